@@ -1,0 +1,1 @@
+"""Diagram builders: the StarlETH station and the closed-loop simulation."""

@@ -1,0 +1,54 @@
+"""Closed-form leg kinematics of StarlETH: foot position from joint angles and back.
+
+Each leg is HAA about the body x axis, then HFE and KFE about the rotated y axis, with a thigh of length
+l_1 and a shank of length l_2 (Hutter 2012, Sec. II: 200 mm segments). Front knees bend backwards and
+hind knees forwards (the X configuration), which selects the inverse-kinematics branch.
+"""
+
+import numpy as np
+
+from hosc.naming import check_leg, is_front, is_left
+
+THIGH_LENGTH = 0.20  # l_1 [m]
+SHANK_LENGTH = 0.20  # l_2 [m]
+HIP_X = 0.25  # [m] HAA joint position in the base frame, x forward
+HIP_Y = 0.185  # [m] and y left
+
+
+def hip_position_in_base(leg: str) -> np.ndarray:
+    check_leg(leg)
+    return np.array([HIP_X if is_front(leg) else -HIP_X, HIP_Y if is_left(leg) else -HIP_Y, 0.0])
+
+
+def foot_position_in_base(leg: str, q_leg) -> np.ndarray:
+    """Foot point in the base frame for the leg's joint angles (HAA, HFE, KFE)."""
+    haa, hfe, kfe = q_leg
+    x = -THIGH_LENGTH * np.sin(hfe) - SHANK_LENGTH * np.sin(hfe + kfe)
+    z_plane = -THIGH_LENGTH * np.cos(hfe) - SHANK_LENGTH * np.cos(hfe + kfe)
+    return hip_position_in_base(leg) + np.array(
+        [x, -np.sin(haa) * z_plane, np.cos(haa) * z_plane]
+    )
+
+
+def leg_inverse_kinematics(leg: str, p_BF: np.ndarray) -> np.ndarray:
+    """Joint angles (HAA, HFE, KFE) that put the foot at p_BF (base frame).
+
+    Raises ValueError when the point is out of the leg's reach.
+    """
+    p = np.asarray(p_BF, dtype=float) - hip_position_in_base(leg)
+    # HAA turns the leg's sagittal plane onto the point: R_x(haa)^T p has no y component.
+    haa = np.arctan2(p[1], -p[2])
+    depth = np.hypot(p[1], p[2])
+    reach = np.hypot(p[0], depth)
+    cos_knee = (reach**2 - THIGH_LENGTH**2 - SHANK_LENGTH**2) / (2 * THIGH_LENGTH * SHANK_LENGTH)
+    if not -1.0 <= cos_knee <= 1.0:
+        raise ValueError(
+            f"foot target of {leg} at distance {reach:.3f} m from the hip is out of reach; "
+            f"allowed: {abs(THIGH_LENGTH - SHANK_LENGTH):.3f} to {THIGH_LENGTH + SHANK_LENGTH:.3f} m"
+        )
+    kfe = np.arccos(cos_knee) * (1.0 if is_front(leg) else -1.0)
+    # Angles of the foot vector measured from straight down, positive towards -x: HFE adds to it.
+    angle_target = np.arctan2(-p[0], depth)
+    angle_leg = np.arctan2(SHANK_LENGTH * np.sin(kfe), THIGH_LENGTH + SHANK_LENGTH * np.cos(kfe))
+    hfe = angle_target - angle_leg
+    return np.array([haa, hfe, kfe])

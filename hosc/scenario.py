@@ -1,0 +1,243 @@
+"""The Scenario: everything one run needs, loaded from YAML with Drake's typed loader.
+
+A scenario is layered as in Drake's hardware_sim: the defaults below, then a named entry of a scenario
+file (`models/scenarios.yaml` by default), then a `--scenario_text` YAML mapping. It round-trips through
+`yaml_dump_typed`, so a worker process can rebuild any run from text.
+"""
+
+import dataclasses as dc
+import math
+import typing
+from importlib import resources
+
+import yaml
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.analysis import SimulatorConfig
+
+
+@dc.dataclass
+class TerrainConfig:
+    # `flat`: level ground with its surface at z = 0. `stem`: a horizontal cylinder (a tree stem)
+    # along the world x axis with its top line at z = 0 (Hutter 2012, Fig. 3 and Sec. VIII-C).
+    kind: str = "flat"
+    # Coulomb friction coefficient mu of the terrain; the feet carry the same value, so that Drake's
+    # combination 2 mu_1 mu_2 / (mu_1 + mu_2) gives exactly this coefficient.
+    friction: float = 0.8
+    # Radius of the tree stem [m]. The default puts feet at the nominal lateral stance (0.185 m from
+    # the axis plane) on a surface inclined about 40 degrees.
+    stem_radius: float = 0.27
+
+
+@dc.dataclass
+class InitialStateConfig:
+    # Base position in the horizontal plane [m].
+    base_xy: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
+    # Height of the base origin above the mean foot contact point [m].
+    base_height: float = 0.345
+    # Base roll, pitch, yaw [deg].
+    base_rpy_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Distance between front and hind feet [m], and between left and right feet [m].
+    stance_length: float = 0.50
+    stance_width: float = 0.37
+
+
+@dc.dataclass
+class ControllerConfig:
+    # `joint_pd`: joint-space PD plus support-consistent gravity compensation (the baseline).
+    kind: str = "joint_pd"
+    # Controller update period [s] (400 Hz as on StarlETH, Sec. VIII-A).
+    period: float = 0.0025
+    # Body mass of the controller's model relative to the simulated robot (1.0: no mismatch).
+    model_mass_scale: float = 1.0
+    # Joint PD gains of the baseline controller [N m/rad], [N m s/rad].
+    joint_kp: float = 150.0
+    joint_kd: float = 3.0
+
+
+@dc.dataclass
+class FallConfig:
+    # The run ends as a fall when the base drops this far below its initial height [m] ...
+    max_base_drop: float = 0.15
+    # ... or when the base tilts (roll or pitch) past this angle [deg].
+    max_tilt_deg: float = 45.0
+
+
+@dc.dataclass
+class VisualizationConfig:
+    # Meshcat publish period [s] (also the frame period of an HTML recording).
+    publish_period: float = 1.0 / 32.0
+    # Draw contact forces as arrows.
+    publish_contacts: bool = True
+
+
+@dc.dataclass
+class Scenario:
+    # Seed for every random element of the run.
+    random_seed: int = 0
+    # Simulated time [s].
+    simulation_duration: float = 3.0
+    simulator_config: SimulatorConfig = dc.field(default_factory=SimulatorConfig)
+    # Point contact with the lagged discrete approximation matches the Coulomb sliding acceleration
+    # on an incline to three digits (see models/starleth/README.md).
+    plant_config: MultibodyPlantConfig = dc.field(
+        default_factory=lambda: MultibodyPlantConfig(
+            time_step=0.001,
+            contact_model="point",
+            discrete_contact_approximation="lagged",
+            stiction_tolerance=1e-4,
+        )
+    )
+    terrain: TerrainConfig = dc.field(default_factory=TerrainConfig)
+    initial_state: InitialStateConfig = dc.field(default_factory=InitialStateConfig)
+    # `ideal`: the controller's joint torques act directly on the joints.
+    actuators: str = "ideal"
+    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    fall: FallConfig = dc.field(default_factory=FallConfig)
+    visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
+
+
+TERRAIN_KINDS = ("flat", "stem")
+ACTUATOR_KINDS = ("ideal",)
+CONTROLLER_KINDS = ("joint_pd",)
+
+
+def default_scenario_file() -> str:
+    return str(resources.files("hosc.models").joinpath("scenarios.yaml"))
+
+
+def _fields_of(schema) -> dict[str, type] | None:
+    """Field names and types of a dataclass or a Drake config struct, None for other types."""
+    if dc.is_dataclass(schema):
+        hints = typing.get_type_hints(schema)
+        return {field.name: hints[field.name] for field in dc.fields(schema)}
+    if hasattr(schema, "__fields__"):
+        return {field.name: field.type for field in schema.__fields__}
+    return None
+
+
+def _check_keys(schema, data, path: str, source: str) -> None:
+    """Raises ValueError naming the full path of the first key the schema does not know.
+
+    Drake's loader reports unknown keys without their path ("The fields ['x'] were unknown"); this
+    check runs first so that the message says where the key is and which keys are allowed.
+    """
+    fields = _fields_of(schema)
+    if fields is None or not isinstance(data, dict):
+        return
+    for key, value in data.items():
+        where = f"{path}.{key}" if path else str(key)
+        if key not in fields:
+            raise ValueError(
+                f"unknown scenario field '{where}' in {source}; allowed fields"
+                f"{' of ' + path if path else ''}: {', '.join(fields)}"
+            )
+        _check_keys(fields[key], value, where, source)
+
+
+def _parse_mapping(text: str, source: str) -> dict:
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ValueError(f"{source} is not valid YAML: {error}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{source} must be a YAML mapping, got {type(data).__name__}")
+    return data
+
+
+def scenario_names(filename: str) -> list[str]:
+    with open(filename) as f:
+        return list(_parse_mapping(f.read(), filename))
+
+
+def load_scenario(
+    *, filename: str | None = None, scenario_name: str, scenario_text: str = "{}"
+) -> Scenario:
+    """Loads a named scenario from a file and merges scenario_text over it, then validates it."""
+    filename = filename or default_scenario_file()
+    try:
+        with open(filename) as f:
+            entries = _parse_mapping(f.read(), filename)
+    except FileNotFoundError:
+        raise ValueError(f"scenario_file '{filename}' does not exist") from None
+    if scenario_name not in entries:
+        raise ValueError(
+            f"scenario_name '{scenario_name}' is not in {filename}; "
+            f"known scenarios: {', '.join(entries)}"
+        )
+    _check_keys(Scenario, entries[scenario_name], "", f"scenario '{scenario_name}'")
+    _check_keys(Scenario, _parse_mapping(scenario_text, "scenario_text"), "", "scenario_text")
+    try:
+        scenario = yaml_load_typed(
+            schema=Scenario, filename=filename, child_name=scenario_name, defaults=Scenario()
+        )
+        scenario = yaml_load_typed(
+            schema=Scenario, data=scenario_text, defaults=scenario, retain_map_defaults=True
+        )
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"scenario '{scenario_name}': {error}") from None
+    validate_scenario(scenario)
+    return scenario
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    return yaml_dump_typed(scenario)
+
+
+def load_scenario_text(text: str) -> Scenario:
+    """Rebuilds a scenario written by dump_scenario (for worker processes)."""
+    scenario = yaml_load_typed(schema=Scenario, data=text, defaults=Scenario())
+    validate_scenario(scenario)
+    return scenario
+
+
+def _check_range(field: str, value: float, low: float, high: float, *, low_open=False) -> None:
+    ok = (value > low if low_open else value >= low) and value <= high and not math.isnan(value)
+    if not ok:
+        low_sign = "<" if low_open else "<="
+        raise ValueError(
+            f"{field}={value!r} is out of range; allowed: {low} {low_sign} {field} <= {high}"
+        )
+
+
+def _check_choice(field: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"{field}={value!r} is not allowed; allowed: {', '.join(allowed)}")
+
+
+def validate_scenario(scenario: Scenario) -> None:
+    """Raises ValueError naming the first field whose value is outside its allowed range."""
+    _check_range("simulation_duration", scenario.simulation_duration, 0.0, 1e6)
+    _check_range("plant_config.time_step", scenario.plant_config.time_step, 0.0, 0.01, low_open=True)
+    if scenario.plant_config.contact_model != "point":
+        raise ValueError(
+            f"plant_config.contact_model={scenario.plant_config.contact_model!r} is not allowed;"
+            " allowed: point (StarlETH has point feet)"
+        )
+    terrain = scenario.terrain
+    _check_choice("terrain.kind", terrain.kind, TERRAIN_KINDS)
+    _check_range("terrain.friction", terrain.friction, 0.0, 5.0, low_open=True)
+    _check_range("terrain.stem_radius", terrain.stem_radius, 0.2, 5.0)
+    init = scenario.initial_state
+    if len(init.base_xy) != 2:
+        raise ValueError(f"initial_state.base_xy={init.base_xy!r} must have 2 entries")
+    if len(init.base_rpy_deg) != 3:
+        raise ValueError(f"initial_state.base_rpy_deg={init.base_rpy_deg!r} must have 3 entries")
+    _check_range("initial_state.base_height", init.base_height, 0.15, 0.41)
+    _check_range("initial_state.stance_length", init.stance_length, 0.2, 0.9)
+    _check_range("initial_state.stance_width", init.stance_width, 0.2, 0.6)
+    _check_choice("actuators", scenario.actuators, ACTUATOR_KINDS)
+    controller = scenario.controller
+    _check_choice("controller.kind", controller.kind, CONTROLLER_KINDS)
+    _check_range("controller.period", controller.period, 0.0, 0.1, low_open=True)
+    _check_range("controller.model_mass_scale", controller.model_mass_scale, 0.5, 2.0)
+    _check_range("controller.joint_kp", controller.joint_kp, 0.0, 1e4)
+    _check_range("controller.joint_kd", controller.joint_kd, 0.0, 1e3)
+    _check_range("fall.max_base_drop", scenario.fall.max_base_drop, 0.0, 1.0, low_open=True)
+    _check_range("fall.max_tilt_deg", scenario.fall.max_tilt_deg, 0.0, 180.0, low_open=True)
+    _check_range(
+        "visualization.publish_period", scenario.visualization.publish_period, 0.0, 1.0,
+        low_open=True,
+    )

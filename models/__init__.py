@@ -1,0 +1,1 @@
+"""Robot, scene and scenario files of hosc (installed as package data)."""
