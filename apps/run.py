@@ -1,2 +1,204 @@
-def main():
-    pass
+"""Runs one hosc scenario: StarlETH in Drake, viewed live in Meshcat or saved as an HTML recording.
+
+Exit status: 0 for a completed run, 1 for a run that ended in a fall or a failure, 2 for bad input.
+"""
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+PROGRESS_WALL_PERIOD = 2.0  # s of wall time between progress lines
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hosc-run", description=__doc__)
+    parser.add_argument("--scenario_file", help="scenario YAML (default: the packaged scenarios)")
+    parser.add_argument("--scenario_name", required=True, help="named scenario, e.g. Stand")
+    parser.add_argument(
+        "--scenario_text", default="{}", help="YAML mapping merged over the named scenario"
+    )
+    parser.add_argument("--meshcat", action="store_true", help="serve the live view on localhost")
+    parser.add_argument(
+        "--realtime", type=float, metavar="RATE", help="target realtime rate (default: run free)"
+    )
+    parser.add_argument("--html_out", metavar="FILE", help="write a self-contained HTML recording")
+    parser.add_argument("--metrics_out", metavar="FILE", help="write the run's metrics as JSON")
+    parser.add_argument("--plots_out", metavar="DIR", help="write plots (PNG) to this folder")
+    parser.add_argument("--graphviz", metavar="FILE", help="write the diagram as a graphviz dot file")
+    return parser
+
+
+def _write_json(path: str, data: dict) -> None:
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def _write_plots(directory: str, simulation, context) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hosc.naming import JOINTS
+
+    os.makedirs(directory, exist_ok=True)
+    written = []
+    state = simulation.state_log.FindLog(context)
+    tau = simulation.tau_log.FindLog(context)
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(state.sample_times(), state.data()[6], label="base height")
+    ax.axhline(simulation.q0[6], color="k", lw=0.8, ls="--", label="initial")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("z [m]")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    written.append(os.path.join(directory, "base_height.png"))
+    fig.savefig(written[-1], dpi=120)
+    plt.close(fig)
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for j, name in enumerate(JOINTS):
+        axes[j % 3].plot(tau.sample_times(), tau.data()[j], label=name)
+    for ax, joint_type in zip(axes, ("HAA", "HFE", "KFE"), strict=True):
+        ax.set_ylabel(f"{joint_type} tau [N m]")
+        ax.legend(ncol=4, fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    fig.tight_layout()
+    written.append(os.path.join(directory, "joint_torques.png"))
+    fig.savefig(written[-1], dpi=120)
+    plt.close(fig)
+    return written
+
+
+def run(args) -> int:
+    from hosc.scenario import load_scenario
+
+    try:
+        scenario = load_scenario(
+            filename=args.scenario_file,
+            scenario_name=args.scenario_name,
+            scenario_text=args.scenario_text,
+        )
+    except ValueError as error:
+        print(f"hosc-run: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.realtime is not None and not args.realtime > 0:
+        print(f"hosc-run: error: --realtime={args.realtime} must be > 0", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    from pydrake.geometry import Meshcat, MeshcatParams
+    from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+    from pydrake.systems.framework import EventStatus
+
+    from hosc.diagrams.simulation import MakeSimulation
+
+    metrics = {"scenario": args.scenario_name}
+    meshcat = None
+    if args.meshcat or args.html_out:
+        meshcat = Meshcat(MeshcatParams(host="localhost"))
+        if args.meshcat:
+            print(f"hosc-run: Meshcat is at {meshcat.web_url()}", flush=True)
+    try:
+        simulation = MakeSimulation(scenario, meshcat=meshcat)
+    except (ValueError, RuntimeError) as error:
+        print(f"hosc-run: error: {error}", file=sys.stderr)
+        if args.metrics_out:
+            _write_json(args.metrics_out, {**metrics, "error": str(error), "fell": False})
+        return EXIT_BAD_INPUT
+    if meshcat is not None:
+        # Look at the robot from the front left, a little above it.
+        target = simulation.q0[4:7]
+        meshcat.SetCameraPose(target + np.array([1.1, 1.3, 0.55]), target)
+    if args.graphviz:
+        with open(args.graphviz, "w") as f:
+            f.write(simulation.diagram.GetGraphvizString(max_depth=2))
+
+    simulator = Simulator(simulation.diagram)
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    if args.realtime is not None:
+        simulator.set_target_realtime_rate(args.realtime)
+    simulation.SetInitialState(simulator.get_mutable_context())
+
+    duration = scenario.simulation_duration
+    wall_start = time.perf_counter()
+    last_print = [wall_start]
+
+    def progress(root_context):
+        now = time.perf_counter()
+        if now - last_print[0] >= PROGRESS_WALL_PERIOD:
+            last_print[0] = now
+            t = root_context.get_time()
+            print(
+                f"hosc-run: t = {t:.2f} / {duration:.2f} s, realtime factor "
+                f"{t / (now - wall_start):.2f}",
+                flush=True,
+            )
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(progress)
+    if meshcat is not None and args.html_out:
+        meshcat.StartRecording(frames_per_second=1.0 / scenario.visualization.publish_period)
+    error = None
+    try:
+        simulator.Initialize()
+        simulator.AdvanceTo(duration)
+    except (RuntimeError, ValueError) as failure:
+        error = str(failure)
+    wall_time = time.perf_counter() - wall_start
+    context = simulator.get_context()
+    sim_time = context.get_time()
+    metrics.update(simulation.monitor.metrics())
+    ticks = np.array(simulation.controller.tick_durations_s) * 1e6
+    metrics.update(
+        {
+            "sim_time_s": sim_time,
+            "wall_time_s": wall_time,
+            "realtime_factor": sim_time / wall_time if wall_time > 0 else math.inf,
+            "controller_tick_median_us": float(np.median(ticks)) if len(ticks) else None,
+            "controller_tick_p99_us": float(np.percentile(ticks, 99)) if len(ticks) else None,
+        }
+    )
+    if error is not None:
+        metrics["error"] = error
+        print(f"hosc-run: the simulation failed at t = {sim_time:.3f} s: {error}", file=sys.stderr)
+
+    # Everything below writes what the run has, also after a fall or a failure.
+    if meshcat is not None and args.html_out:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        with open(args.html_out, "w") as f:
+            f.write(meshcat.StaticHtml())
+    if args.metrics_out:
+        _write_json(args.metrics_out, metrics)
+    if args.plots_out:
+        _write_plots(args.plots_out, simulation, context)
+    if metrics["fell"]:
+        print(f"hosc-run: fell at t = {sim_time:.3f} s: {metrics['fall_reason']}", file=sys.stderr)
+        return EXIT_FAILED
+    if error is not None:
+        return EXIT_FAILED
+    print(
+        f"hosc-run: {args.scenario_name} ran {sim_time:.2f} s in {wall_time:.2f} s "
+        f"(realtime factor {metrics['realtime_factor']:.2f}); fell: false",
+        flush=True,
+    )
+    return EXIT_OK
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    sys.exit(run(args))
+
+
+if __name__ == "__main__":
+    main()

@@ -52,7 +52,7 @@ class ControllerConfig:
     model_mass_scale: float = 1.0
     # Joint PD gains of the baseline controller [N m/rad], [N m s/rad].
     joint_kp: float = 150.0
-    joint_kd: float = 3.0
+    joint_kd: float = 1.5
 
 
 @dc.dataclass

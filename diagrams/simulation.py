@@ -1,0 +1,105 @@
+"""The closed-loop simulation: station, controller, run monitor, loggers and (optionally) Meshcat."""
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+
+from hosc.diagrams.station import MakeStarlethStation
+from hosc.initial_state import MakeInitialPositions
+from hosc.joint_pd_controller import JointPdController
+from hosc.robot_model import RobotModel
+from hosc.run_monitor import RunMonitor
+from hosc.scenario import Scenario
+
+LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
+
+
+@dc.dataclass
+class Simulation:
+    """The built diagram and the handles a runner needs."""
+
+    diagram: Diagram
+    station: Diagram
+    plant: object
+    controller: JointPdController
+    monitor: RunMonitor
+    state_log: VectorLogSink
+    tau_log: VectorLogSink
+    q0: np.ndarray
+
+    def SetInitialState(self, root_context) -> None:
+        plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
+        self.plant.SetPositions(plant_context, self.q0)
+        self.plant.SetVelocities(plant_context, np.zeros(self.plant.num_velocities()))
+
+
+def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Simulation:
+    """Wires the station to the scenario's controller; adds Meshcat visualization if given one."""
+    builder = DiagramBuilder()
+    station, plant, _, terrain = MakeStarlethStation(scenario)
+    builder.AddSystem(station)
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+
+    model = RobotModel(mass_scale=scenario.controller.model_mass_scale)
+    controller = builder.AddNamedSystem(
+        "controller",
+        JointPdController(
+            model=model,
+            q_desired=q0[7:],
+            kp=scenario.controller.joint_kp,
+            kd=scenario.controller.joint_kd,
+            period=scenario.controller.period,
+        ),
+    )
+    builder.Connect(station.GetOutputPort("state"), controller.GetInputPort("state"))
+    builder.Connect(controller.GetOutputPort("tau_desired"), station.GetInputPort("tau_desired"))
+
+    monitor = builder.AddNamedSystem(
+        "run_monitor",
+        RunMonitor(plant=plant, terrain=terrain, fall=scenario.fall, initial_base_height=q0[6]),
+    )
+    builder.Connect(station.GetOutputPort("state"), monitor.GetInputPort("state"))
+    builder.Connect(
+        station.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results")
+    )
+    state_log = LogVectorOutput(station.GetOutputPort("state"), builder, LOG_PERIOD)
+    state_log.set_name("state_log")
+    tau_log = LogVectorOutput(controller.GetOutputPort("tau_desired"), builder, LOG_PERIOD)
+    tau_log.set_name("tau_log")
+
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(
+            builder,
+            station.GetOutputPort("query_object"),
+            meshcat,
+            MeshcatVisualizerParams(
+                role=Role.kIllustration, publish_period=scenario.visualization.publish_period
+            ),
+        )
+        if scenario.visualization.publish_contacts:
+            ContactVisualizer.AddToBuilder(
+                builder,
+                station.GetOutputPort("contact_results"),
+                station.GetOutputPort("query_object"),
+                meshcat,
+                ContactVisualizerParams(
+                    publish_period=scenario.visualization.publish_period, newtons_per_meter=400.0
+                ),
+            )
+
+    diagram = builder.Build()
+    diagram.set_name("hosc_simulation")
+    return Simulation(
+        diagram=diagram,
+        station=station,
+        plant=plant,
+        controller=controller,
+        monitor=monitor,
+        state_log=state_log,
+        tau_log=tau_log,
+        q0=q0,
+    )

@@ -1,0 +1,85 @@
+"""The StarlETH station: the simulated robot on its terrain, with the ports a controller talks to.
+
+.. pydrake_system::
+
+    name: station
+    input_ports:
+    - tau_desired
+    output_ports:
+    - state
+    - contact_results
+    - imu_linear_acceleration
+    - imu_angular_velocity
+    - query_object
+
+`tau_desired` (12, joint order of hosc.naming.JOINTS) drives the joints; with `actuators: ideal` it is
+applied as joint torque, clamped by Drake to the actuators' effort limits. `state` is the ground-truth
+plant state [q (19); v (18)]. The IMU outputs come from Drake's Accelerometer (proper acceleration in
+the base frame) and Gyroscope (base angular velocity in the base frame), mounted at the base origin.
+"""
+
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import AddMultibodyPlant
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.sensors import Accelerometer, Gyroscope
+
+from hosc.naming import BASE_BODY, FEET
+from hosc.scenario import Scenario
+from hosc.starleth import AddStarleth, make_parser
+from hosc.terrain import ApplyFriction, Terrain
+
+
+def _collision_geometries(plant, bodies):
+    ids = []
+    for body in bodies:
+        ids.extend(plant.GetCollisionGeometriesForBody(body))
+    return ids
+
+
+def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
+    """Builds the station Diagram; returns (station, plant, scene_graph, terrain)."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+    plant.set_name("plant")
+    parser = make_parser(plant)
+    AddStarleth(plant, parser)
+    terrain = Terrain(scenario.terrain)
+    (scene,) = parser.AddModelsFromString(terrain.scene_sdf(), "sdf")
+    plant.Finalize()
+
+    # One friction coefficient on both surfaces of every foot contact (see ApplyFriction).
+    feet = [plant.GetFrameByName(foot).body() for foot in FEET]
+    terrain_bodies = [plant.get_body(index) for index in plant.GetBodyIndices(scene)]
+    ApplyFriction(
+        plant,
+        scene_graph,
+        _collision_geometries(plant, feet + terrain_bodies),
+        scenario.terrain.friction,
+    )
+
+    builder.ExportInput(plant.get_actuation_input_port(), "tau_desired")
+    builder.ExportOutput(plant.get_state_output_port(), "state")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+
+    base = plant.GetBodyByName(BASE_BODY)
+    accelerometer = builder.AddNamedSystem(
+        "accelerometer",
+        Accelerometer(base, RigidTransform(), plant.gravity_field().gravity_vector()),
+    )
+    gyroscope = builder.AddNamedSystem("gyroscope", Gyroscope(base, RigidTransform()))
+    for sensor in (accelerometer, gyroscope):
+        builder.Connect(plant.get_body_poses_output_port(), sensor.get_body_poses_input_port())
+        builder.Connect(
+            plant.get_body_spatial_velocities_output_port(), sensor.get_body_velocities_input_port()
+        )
+    builder.Connect(
+        plant.get_body_spatial_accelerations_output_port(),
+        accelerometer.get_body_accelerations_input_port(),
+    )
+    builder.ExportOutput(accelerometer.get_measurement_output_port(), "imu_linear_acceleration")
+    builder.ExportOutput(gyroscope.get_measurement_output_port(), "imu_angular_velocity")
+
+    station = builder.Build()
+    station.set_name(name)
+    return station, plant, scene_graph, terrain

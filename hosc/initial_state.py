@@ -1,0 +1,45 @@
+"""The initial configuration of a scenario: base pose from the scenario, legs by inverse kinematics
+so that every foot rests on the terrain."""
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from hosc.leg_kinematics import leg_inverse_kinematics
+from hosc.naming import LEGS, NUM_POSITIONS, Positions, is_front, is_left, leg_joint_names
+from hosc.scenario import InitialStateConfig
+from hosc.starleth import FOOT_RADIUS
+from hosc.terrain import Terrain
+
+
+def MakeInitialPositions(config: InitialStateConfig, terrain: Terrain) -> np.ndarray:
+    """q (19) with the base at config's pose and all four feet touching the terrain."""
+    yaw = np.deg2rad(config.base_rpy_deg[2])
+    R_yaw = RollPitchYaw(0.0, 0.0, yaw).ToRotationMatrix()
+    base_xy = np.array(config.base_xy, dtype=float)
+    centres, contacts = {}, []
+    for leg in LEGS:
+        offset = np.array(
+            [
+                config.stance_length / 2 * (1 if is_front(leg) else -1),
+                config.stance_width / 2 * (1 if is_left(leg) else -1),
+                0.0,
+            ]
+        )
+        xy = base_xy + (R_yaw @ offset)[:2]
+        centre, contact, _ = terrain.sphere_resting_point(xy[0], xy[1], FOOT_RADIUS)
+        centres[leg] = centre
+        contacts.append(contact)
+    base_z = np.mean([c[2] for c in contacts]) + config.base_height
+    X_WB = RigidTransform(
+        RollPitchYaw(np.deg2rad(config.base_rpy_deg)), np.array([*base_xy, base_z])
+    )
+    q = Positions(np.zeros(NUM_POSITIONS))
+    quaternion = X_WB.rotation().ToQuaternion()
+    q.qw, q.qx, q.qy, q.qz = quaternion.w(), quaternion.x(), quaternion.y(), quaternion.z()
+    q.x, q.y, q.z = X_WB.translation()
+    X_BW = X_WB.inverse()
+    for leg in LEGS:
+        angles = leg_inverse_kinematics(leg, X_BW @ centres[leg])
+        for name, angle in zip(leg_joint_names(leg), angles, strict=True):
+            setattr(q, name, angle)
+    return q[:]

@@ -1,0 +1,75 @@
+"""Joint-space PD with support-consistent gravity compensation: the baseline stand controller."""
+
+import time
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from hosc.naming import FEET, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.robot_model import RobotModel
+
+
+def CalcStaticSupportTorques(model: RobotModel, feet=FEET) -> tuple[np.ndarray, np.ndarray]:
+    """Joint torques that hold the robot still on the given feet, with minimum-norm foot forces.
+
+    With v_dot = 0 and v = 0, Eq. (1) reads g + J_s^T F_s = S^T tau. Its six base rows fix F_s up to
+    the internal forces; the minimum-norm F_s (the flat-ground choice of Eq. 26) then gives
+    tau = S (g + J_s^T F_s). Returns (tau, F_s), F_s being the forces the feet exert on the ground.
+    """
+    g = model.CalcGravityTerm()
+    J_s = model.CalcSupportJacobian(feet)
+    F_s = np.linalg.lstsq(J_s[:, :6].T, -g[:6], rcond=None)[0]
+    tau = model.S @ (g + J_s.T @ F_s)
+    return tau, F_s
+
+
+class JointPdController(LeafSystem):
+    """Holds a joint configuration with a PD law plus gravity compensation on all four feet.
+
+    .. pydrake_system::
+
+        name: JointPdController
+        input_ports:
+        - state
+        output_ports:
+        - tau_desired
+
+    tau = k_p (q_des - q) - k_d q_dot + tau_g, where tau_g carries the robot's weight through the four
+    feet (CalcStaticSupportTorques). The output is held from the last update (a one-sample delay, as on
+    the robot). It is the baseline against which the hybrid operational space controller is compared.
+    """
+
+    def __init__(self, *, model: RobotModel, q_desired: np.ndarray, kp: float, kd: float,
+                 period: float):
+        super().__init__()
+        if kp < 0:
+            raise ValueError(f"kp={kp!r} is out of range; allowed: kp >= 0")
+        if kd < 0:
+            raise ValueError(f"kd={kd!r} is out of range; allowed: kd >= 0")
+        if period <= 0:
+            raise ValueError(f"period={period!r} is out of range; allowed: period > 0")
+        q_desired = np.asarray(q_desired, dtype=float)
+        if q_desired.shape != (NUM_JOINTS,):
+            raise ValueError(f"q_desired has shape {q_desired.shape}; expected ({NUM_JOINTS},)")
+        self._model = model
+        self._q_desired = q_desired
+        self._kp = kp
+        self._kd = kd
+        self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
+        tau = self.DeclareDiscreteState(NUM_JOINTS)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Update)
+        self.DeclareStateOutputPort("tau_desired", tau)
+        self.tick_durations_s: list[float] = []
+
+    def _Update(self, context, discrete_state):
+        start = time.perf_counter()
+        x = self._state.Eval(context)
+        q, v = x[:NUM_POSITIONS], x[NUM_POSITIONS:]
+        self._model.SetState(q, v)
+        tau_g, _ = CalcStaticSupportTorques(self._model)
+        tau = self._kp * (self._q_desired - q[7:]) - self._kd * v[6:] + tau_g
+        limit = self._model.effort_limit
+        discrete_state.set_value(np.clip(tau, -limit, limit))
+        self.tick_durations_s.append(time.perf_counter() - start)
+
+
