@@ -20,9 +20,7 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hosc-run", description=__doc__)
     parser.add_argument("--scenario_file", help="scenario YAML (default: the packaged scenarios)")
     parser.add_argument("--scenario_name", required=True, help="named scenario, e.g. Stand")
-    parser.add_argument(
-        "--scenario_text", default="{}", help="YAML mapping merged over the named scenario"
-    )
+    parser.add_argument("--scenario_text", default="{}", help="YAML mapping merged over the named scenario")
     parser.add_argument("--meshcat", action="store_true", help="serve the live view on localhost")
     parser.add_argument(
         "--realtime", type=float, metavar="RATE", help="target realtime rate (default: run free)"
@@ -139,8 +137,7 @@ def run(args) -> int:
             last_print[0] = now
             t = root_context.get_time()
             print(
-                f"hosc-run: t = {t:.2f} / {duration:.2f} s, realtime factor "
-                f"{t / (now - wall_start):.2f}",
+                f"hosc-run: t = {t:.2f} / {duration:.2f} s, realtime factor {t / (now - wall_start):.2f}",
                 flush=True,
             )
         return EventStatus.Succeeded()

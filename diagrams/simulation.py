@@ -63,9 +63,7 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         RunMonitor(plant=plant, terrain=terrain, fall=scenario.fall, initial_base_height=q0[6]),
     )
     builder.Connect(station.GetOutputPort("state"), monitor.GetInputPort("state"))
-    builder.Connect(
-        station.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results")
-    )
+    builder.Connect(station.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results"))
     state_log = LogVectorOutput(station.GetOutputPort("state"), builder, LOG_PERIOD)
     state_log.set_name("state_log")
     tau_log = LogVectorOutput(controller.GetOutputPort("tau_desired"), builder, LOG_PERIOD)

@@ -30,9 +30,7 @@ def MakeInitialPositions(config: InitialStateConfig, terrain: Terrain) -> np.nda
         centres[leg] = centre
         contacts.append(contact)
     base_z = np.mean([c[2] for c in contacts]) + config.base_height
-    X_WB = RigidTransform(
-        RollPitchYaw(np.deg2rad(config.base_rpy_deg)), np.array([*base_xy, base_z])
-    )
+    X_WB = RigidTransform(RollPitchYaw(np.deg2rad(config.base_rpy_deg)), np.array([*base_xy, base_z]))
     q = Positions(np.zeros(NUM_POSITIONS))
     quaternion = X_WB.rotation().ToQuaternion()
     q.qw, q.qx, q.qy, q.qz = quaternion.w(), quaternion.x(), quaternion.y(), quaternion.z()

@@ -39,8 +39,7 @@ class JointPdController(LeafSystem):
     the robot). It is the baseline against which the hybrid operational space controller is compared.
     """
 
-    def __init__(self, *, model: RobotModel, q_desired: np.ndarray, kp: float, kd: float,
-                 period: float):
+    def __init__(self, *, model: RobotModel, q_desired: np.ndarray, kp: float, kd: float, period: float):
         super().__init__()
         if kp < 0:
             raise ValueError(f"kp={kp!r} is out of range; allowed: kp >= 0")
@@ -71,5 +70,3 @@ class JointPdController(LeafSystem):
         limit = self._model.effort_limit
         discrete_state.set_value(np.clip(tau, -limit, limit))
         self.tick_durations_s.append(time.perf_counter() - start)
-
-

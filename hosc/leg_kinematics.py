@@ -25,15 +25,14 @@ def foot_position_in_base(leg: str, q_leg) -> np.ndarray:
     haa, hfe, kfe = q_leg
     x = -THIGH_LENGTH * np.sin(hfe) - SHANK_LENGTH * np.sin(hfe + kfe)
     z_plane = -THIGH_LENGTH * np.cos(hfe) - SHANK_LENGTH * np.cos(hfe + kfe)
-    return hip_position_in_base(leg) + np.array(
-        [x, -np.sin(haa) * z_plane, np.cos(haa) * z_plane]
-    )
+    return hip_position_in_base(leg) + np.array([x, -np.sin(haa) * z_plane, np.cos(haa) * z_plane])
 
 
 def leg_inverse_kinematics(leg: str, p_BF: np.ndarray) -> np.ndarray:
     """Joint angles (HAA, HFE, KFE) that put the foot at p_BF (base frame).
 
-    Raises ValueError when the point is out of the leg's reach.
+    Of the solutions, this is the one with the foot below the hip (|HAA| < pi/2) and the knee bent
+    the X-configuration way. Raises ValueError when the point is out of the leg's reach.
     """
     p = np.asarray(p_BF, dtype=float) - hip_position_in_base(leg)
     # HAA turns the leg's sagittal plane onto the point: R_x(haa)^T p has no y component.

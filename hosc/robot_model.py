@@ -34,9 +34,7 @@ class RobotModel:
 
     def __init__(self, *, mass_scale: float = 1.0):
         if not 0.5 <= mass_scale <= 2.0:
-            raise ValueError(
-                f"mass_scale={mass_scale!r} is out of range; allowed: 0.5 <= mass_scale <= 2.0"
-            )
+            raise ValueError(f"mass_scale={mass_scale!r} is out of range; allowed: 0.5 <= mass_scale <= 2.0")
         self.plant = MultibodyPlant(time_step=0.0)
         self.model_instance = AddStarleth(self.plant)
         self.plant.Finalize()
@@ -111,14 +109,22 @@ class RobotModel:
     def CalcFootJacobian(self, foot: str) -> np.ndarray:
         """J of the foot point's world velocity with respect to v (3 x nv)."""
         return self.plant.CalcJacobianTranslationalVelocity(
-            self.context, _V, self.foot_frames[foot], np.zeros(3), self.world_frame,
+            self.context,
+            _V,
+            self.foot_frames[foot],
+            np.zeros(3),
+            self.world_frame,
             self.world_frame,
         )
 
     def CalcFootJdotV(self, foot: str) -> np.ndarray:
         """J_dot v of the foot point (3)."""
         return self.plant.CalcBiasTranslationalAcceleration(
-            self.context, _V, self.foot_frames[foot], np.zeros(3), self.world_frame,
+            self.context,
+            _V,
+            self.foot_frames[foot],
+            np.zeros(3),
+            self.world_frame,
             self.world_frame,
         ).ravel()
 

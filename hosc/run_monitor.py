@@ -1,9 +1,9 @@
 """Watches a run: posture extremes, foot slip during stance, and the fall condition that ends it."""
 
 import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
 from pydrake.math import RollPitchYaw
-from pydrake.common.eigen_geometry import Quaternion
 from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import EventStatus, LeafSystem
 
@@ -28,8 +28,15 @@ class RunMonitor(LeafSystem):
     returns ReachedTermination, which ends the simulation.
     """
 
-    def __init__(self, *, plant, terrain: Terrain, fall: FallConfig, initial_base_height: float,
-                 period: float = 0.005):
+    def __init__(
+        self,
+        *,
+        plant,
+        terrain: Terrain,
+        fall: FallConfig,
+        initial_base_height: float,
+        period: float = 0.005,
+    ):
         super().__init__()
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()

@@ -152,9 +152,7 @@ def scenario_names(filename: str) -> list[str]:
         return list(_parse_mapping(f.read(), filename))
 
 
-def load_scenario(
-    *, filename: str | None = None, scenario_name: str, scenario_text: str = "{}"
-) -> Scenario:
+def load_scenario(*, filename: str | None = None, scenario_name: str, scenario_text: str = "{}") -> Scenario:
     """Loads a named scenario from a file and merges scenario_text over it, then validates it."""
     filename = filename or default_scenario_file()
     try:
@@ -164,8 +162,7 @@ def load_scenario(
         raise ValueError(f"scenario_file '{filename}' does not exist") from None
     if scenario_name not in entries:
         raise ValueError(
-            f"scenario_name '{scenario_name}' is not in {filename}; "
-            f"known scenarios: {', '.join(entries)}"
+            f"scenario_name '{scenario_name}' is not in {filename}; known scenarios: {', '.join(entries)}"
         )
     _check_keys(Scenario, entries[scenario_name], "", f"scenario '{scenario_name}'")
     _check_keys(Scenario, _parse_mapping(scenario_text, "scenario_text"), "", "scenario_text")
@@ -176,7 +173,7 @@ def load_scenario(
         scenario = yaml_load_typed(
             schema=Scenario, data=scenario_text, defaults=scenario, retain_map_defaults=True
         )
-    except (RuntimeError, TypeError) as error:
+    except (RuntimeError, TypeError, ValueError) as error:
         raise ValueError(f"scenario '{scenario_name}': {error}") from None
     validate_scenario(scenario)
     return scenario
@@ -197,9 +194,7 @@ def _check_range(field: str, value: float, low: float, high: float, *, low_open=
     ok = (value > low if low_open else value >= low) and value <= high and not math.isnan(value)
     if not ok:
         low_sign = "<" if low_open else "<="
-        raise ValueError(
-            f"{field}={value!r} is out of range; allowed: {low} {low_sign} {field} <= {high}"
-        )
+        raise ValueError(f"{field}={value!r} is out of range; allowed: {low} {low_sign} {field} <= {high}")
 
 
 def _check_choice(field: str, value: str, allowed: tuple[str, ...]) -> None:
@@ -238,6 +233,9 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_range("fall.max_base_drop", scenario.fall.max_base_drop, 0.0, 1.0, low_open=True)
     _check_range("fall.max_tilt_deg", scenario.fall.max_tilt_deg, 0.0, 180.0, low_open=True)
     _check_range(
-        "visualization.publish_period", scenario.visualization.publish_period, 0.0, 1.0,
+        "visualization.publish_period",
+        scenario.visualization.publish_period,
+        0.0,
+        1.0,
         low_open=True,
     )

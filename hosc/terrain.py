@@ -72,9 +72,7 @@ class Terrain:
             return np.array([x, y, sphere_radius]), np.array([x, y, 0.0]), _UP.copy()
         outer = self.radius + sphere_radius
         if abs(y) >= outer:
-            raise ValueError(
-                f"a foot at y={y:.3f} m cannot rest on a stem of radius {self.radius:.3f} m"
-            )
+            raise ValueError(f"a foot at y={y:.3f} m cannot rest on a stem of radius {self.radius:.3f} m")
         centre = np.array([x, y, -self.radius + np.sqrt(outer**2 - y * y)])
         n = (centre - np.array([x, 0.0, -self.radius])) / outer
         return centre, centre - sphere_radius * n, n

@@ -1,0 +1,29 @@
+import numpy as np
+import pytest
+
+from hosc.initial_state import MakeInitialPositions
+from hosc.robot_model import RobotModel
+from hosc.scenario import load_scenario
+from hosc.terrain import Terrain
+
+
+@pytest.fixture(scope="session")
+def robot_model() -> RobotModel:
+    return RobotModel()
+
+
+@pytest.fixture(scope="session")
+def stand_positions() -> np.ndarray:
+    scenario = load_scenario(scenario_name="Stand")
+    return MakeInitialPositions(scenario.initial_state, Terrain(scenario.terrain))
+
+
+def random_state(rng: np.random.Generator, q_nominal: np.ndarray):
+    """A random configuration near the nominal stance and a random velocity."""
+    q = q_nominal.copy()
+    q[:4] = rng.normal(size=4)
+    q[:4] /= np.linalg.norm(q[:4])
+    q[4:7] += rng.uniform(-0.3, 0.3, 3)
+    q[7:] += rng.uniform(-0.4, 0.4, 12)
+    v = rng.normal(scale=1.0, size=18)
+    return q, v

@@ -1,0 +1,194 @@
+"""hosc-run as a user runs it: every shipped scenario, its outputs, and its answers to bad input."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hosc.scenario import default_scenario_file, scenario_names
+
+
+def _run(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "hosc.apps.run", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+@pytest.mark.parametrize("name", scenario_names(default_scenario_file()))
+def test_every_shipped_scenario_runs_briefly(tmp_path, name):
+    metrics_path = tmp_path / "m.json"
+    result = _run(
+        "--scenario_name",
+        name,
+        "--scenario_text",
+        "{simulation_duration: 0.25}",
+        "--metrics_out",
+        str(metrics_path),
+    )
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads(metrics_path.read_text())
+    assert metrics["scenario"] == name
+    assert metrics["fell"] is False
+    assert metrics["sim_time_s"] == pytest.approx(0.25)
+    assert metrics["realtime_factor"] > 0
+
+
+def test_graphviz_names_the_plant_and_the_controller(tmp_path):
+    dot = tmp_path / "d.dot"
+    result = _run(
+        "--scenario_name",
+        "Stand",
+        "--scenario_text",
+        "{simulation_duration: 0.01}",
+        "--graphviz",
+        str(dot),
+    )
+    assert result.returncode == 0, result.stderr
+    text = dot.read_text()
+    assert text.startswith("digraph")
+    assert "plant" in text and "controller" in text
+
+
+def test_metrics_plots_and_recording_are_written(tmp_path):
+    result = _run(
+        "--scenario_name",
+        "Stand",
+        "--scenario_text",
+        "{simulation_duration: 0.3}",
+        "--metrics_out",
+        str(tmp_path / "m.json"),
+        "--plots_out",
+        str(tmp_path / "p"),
+        "--html_out",
+        str(tmp_path / "s.html"),
+    )
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "p" / "base_height.png").stat().st_size > 1000
+    assert (tmp_path / "p" / "joint_torques.png").stat().st_size > 1000
+    html = (tmp_path / "s.html").read_text()
+    assert "<html" in html.lower() and len(html) > 100_000
+    metrics = json.loads((tmp_path / "m.json").read_text())
+    for key in (
+        "base_height_min_m",
+        "roll_max_deg",
+        "pitch_max_deg",
+        "foot_slip_max_m",
+        "wall_time_s",
+        "controller_tick_median_us",
+        "controller_tick_p99_us",
+    ):
+        assert key in metrics
+
+
+def test_unknown_scenario_name_exits_2_listing_the_known_ones():
+    result = _run("--scenario_name", "Nope")
+    assert result.returncode == 2
+    assert "known scenarios: Stand, StemStand" in result.stderr
+
+
+def test_negative_duration_exits_2_naming_the_field():
+    result = _run("--scenario_name", "Stand", "--scenario_text", "{simulation_duration: -1}")
+    assert result.returncode == 2
+    assert "simulation_duration=-1.0 is out of range" in result.stderr
+
+
+def test_unknown_key_exits_2_naming_it():
+    result = _run("--scenario_name", "Stand", "--scenario_text", "{terrain: {slope: 3}}")
+    assert result.returncode == 2
+    assert "unknown scenario field 'terrain.slope'" in result.stderr
+
+
+def test_missing_scenario_file_exits_2_naming_it(tmp_path):
+    missing = tmp_path / "missing.yaml"
+    result = _run("--scenario_file", str(missing), "--scenario_name", "Stand")
+    assert result.returncode == 2
+    assert f"scenario_file '{missing}' does not exist" in result.stderr
+
+
+def test_a_fall_exits_1_and_still_writes_the_metrics(tmp_path):
+    # Without joint stiffness and with a controller model half as heavy as the robot, gravity
+    # compensation carries too little weight: the robot sinks, and the run must end and say so.
+    metrics_path = tmp_path / "m.json"
+    result = _run(
+        "--scenario_name",
+        "Stand",
+        "--scenario_text",
+        "{simulation_duration: 3.0, controller: {joint_kp: 0.0, joint_kd: 0.5, "
+        "model_mass_scale: 0.5}, fall: {max_base_drop: 0.05}}",
+        "--metrics_out",
+        str(metrics_path),
+    )
+    assert result.returncode == 1
+    assert "fell" in result.stderr
+    metrics = json.loads(metrics_path.read_text())
+    assert metrics["fell"] is True
+    assert metrics["sim_time_s"] < 3.0
+    assert "below its initial" in metrics["fall_reason"]
+
+
+def _chromium():
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def test_html_recording_shows_the_robot_in_a_browser(tmp_path):
+    chromium = _chromium()
+    if chromium is None:
+        if os.environ.get("CI"):
+            pytest.fail("Chromium is required in CI for the browser test")
+        pytest.skip("Chromium is not installed")
+    html = tmp_path / "stand.html"
+    result = _run(
+        "--scenario_name",
+        "Stand",
+        "--scenario_text",
+        "{simulation_duration: 0.2, visualization: {publish_contacts: false}}",
+        "--html_out",
+        str(html),
+    )
+    assert result.returncode == 0, result.stderr
+    png = tmp_path / "shot.png"
+    subprocess.run(
+        [
+            chromium,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--no-first-run",
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--window-size=1280,800",
+            "--enable-unsafe-swiftshader",
+            f"--screenshot={png}",
+            html.as_uri(),
+        ],
+        capture_output=True,
+        timeout=120,
+        check=False,
+    )
+    assert png.exists(), "Chromium wrote no screenshot"
+    import matplotlib.image
+
+    image = matplotlib.image.imread(str(png))[..., :3]
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    # The trunk is blue (0.15, 0.35, 0.75) and the thighs orange; the background, grid and ground
+    # are grey. A blank or half-loaded page has neither colour.
+    blue = (b > r + 0.3) & (b > g + 0.2)
+    orange = (r > 0.7) & (r > b + 0.4) & (g > b + 0.1)
+    assert blue.mean() > 0.003, f"only {blue.mean():.4f} of the pixels show the trunk"
+    assert orange.sum() > 100, f"only {orange.sum()} pixels show the thighs"
+    assert np.std(image) > 0.05

@@ -1,0 +1,81 @@
+"""Loading, overriding, round-tripping and validating scenarios."""
+
+import pytest
+
+from hosc.scenario import (
+    default_scenario_file,
+    dump_scenario,
+    load_scenario,
+    load_scenario_text,
+    scenario_names,
+)
+
+
+def test_shipped_scenarios_include_the_interface_names():
+    assert {"Stand", "StemStand"} <= set(scenario_names(default_scenario_file()))
+
+
+@pytest.mark.parametrize("name", scenario_names(default_scenario_file()))
+def test_every_shipped_scenario_round_trips_through_yaml(name):
+    # Drake's config structs have no ==, so compare the YAML text of the scenario and of its copy.
+    text = dump_scenario(load_scenario(scenario_name=name))
+    assert dump_scenario(load_scenario_text(text)) == text
+    assert "terrain:" in text and "plant_config:" in text
+
+
+def test_scenario_text_overrides_the_named_entry():
+    scenario = load_scenario(
+        scenario_name="StemStand",
+        scenario_text="{simulation_duration: 1.5, terrain: {friction: 0.5}}",
+    )
+    assert scenario.simulation_duration == 1.5
+    assert scenario.terrain.friction == 0.5
+    assert scenario.terrain.kind == "stem"  # kept from the named entry
+
+
+def test_unknown_scenario_name_lists_the_known_ones():
+    with pytest.raises(
+        ValueError,
+        match=r"scenario_name 'Nope' is not in .*scenarios\.yaml; "
+        r"known scenarios: Stand, StemStand",
+    ):
+        load_scenario(scenario_name="Nope")
+
+
+def test_negative_duration_is_rejected_naming_the_field():
+    with pytest.raises(
+        ValueError,
+        match=r"^simulation_duration=-1\.0 is out of range; allowed: "
+        r"0\.0 <= simulation_duration <= 1000000\.0$",
+    ):
+        load_scenario(scenario_name="Stand", scenario_text="{simulation_duration: -1}")
+
+
+def test_unknown_nested_key_is_named_with_its_path():
+    with pytest.raises(
+        ValueError,
+        match=r"unknown scenario field 'terrain\.fricton' in "
+        r"scenario_text; allowed fields of terrain: kind, "
+        r"friction, stem_radius",
+    ):
+        load_scenario(scenario_name="Stand", scenario_text="{terrain: {fricton: 0.5}}")
+
+
+def test_unknown_key_in_a_drake_config_struct_is_named():
+    with pytest.raises(ValueError, match=r"unknown scenario field 'plant_config\.timestep'"):
+        load_scenario(scenario_name="Stand", scenario_text="{plant_config: {timestep: 0.001}}")
+
+
+def test_bad_choice_lists_the_allowed_values():
+    with pytest.raises(ValueError, match=r"terrain\.kind='ice' is not allowed; allowed: flat, stem"):
+        load_scenario(scenario_name="Stand", scenario_text="{terrain: {kind: ice}}")
+
+
+def test_missing_scenario_file_is_named():
+    with pytest.raises(ValueError, match=r"scenario_file '/no/such/file\.yaml' does not exist"):
+        load_scenario(filename="/no/such/file.yaml", scenario_name="Stand")
+
+
+def test_wrong_type_is_reported_with_the_scenario_name():
+    with pytest.raises(ValueError, match=r"scenario 'Stand': could not convert string to float"):
+        load_scenario(scenario_name="Stand", scenario_text="{simulation_duration: abc}")
