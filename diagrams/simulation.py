@@ -8,7 +8,9 @@ from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
+from hosc.balance_plan import BalancePlan
 from hosc.diagrams.station import MakeStarlethStation
+from hosc.hybrid_osc import HybridOperationalSpaceController
 from hosc.initial_state import MakeInitialPositions
 from hosc.joint_pd_controller import JointPdController
 from hosc.robot_model import RobotModel
@@ -25,7 +27,8 @@ class Simulation:
     diagram: Diagram
     station: Diagram
     plant: object
-    controller: JointPdController
+    controller: JointPdController | HybridOperationalSpaceController
+    plan: BalancePlan | None
     monitor: RunMonitor
     state_log: VectorLogSink
     tau_log: VectorLogSink
@@ -45,23 +48,51 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
     q0 = MakeInitialPositions(scenario.initial_state, terrain)
 
     model = RobotModel(mass_scale=scenario.controller.model_mass_scale)
-    controller = builder.AddNamedSystem(
-        "controller",
-        JointPdController(
-            model=model,
-            q_desired=q0[7:],
-            kp=scenario.controller.joint_kp,
-            kd=scenario.controller.joint_kd,
-            period=scenario.controller.period,
-        ),
-    )
+    plan = None
+    if scenario.controller.kind == "joint_pd":
+        controller = builder.AddNamedSystem(
+            "controller",
+            JointPdController(
+                model=model,
+                q_desired=q0[7:],
+                kp=scenario.controller.joint_kp,
+                kd=scenario.controller.joint_kd,
+                period=scenario.controller.period,
+            ),
+        )
+    else:
+        controller = builder.AddNamedSystem(
+            "controller",
+            HybridOperationalSpaceController(model=model, config=scenario.controller, q_joint_nominal=q0[7:]),
+        )
+        # The plan starts from the true initial pose (the controller's model may be mismatched).
+        reference_model = RobotModel()
+        reference_model.SetState(q0, np.zeros(reference_model.nv))
+        plan = builder.AddNamedSystem(
+            "plan",
+            BalancePlan(
+                config=scenario.plan,
+                base_position=q0[4:7],
+                foot_positions=reference_model.CalcFootPositions(),
+            ),
+        )
+        for name in ("support_state", "base_references", "swing_foot_references"):
+            builder.Connect(plan.GetOutputPort(name), controller.GetInputPort(name))
     builder.Connect(station.GetOutputPort("state"), controller.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("tau_desired"), station.GetInputPort("tau_desired"))
 
     monitor = builder.AddNamedSystem(
         "run_monitor",
-        RunMonitor(plant=plant, terrain=terrain, fall=scenario.fall, initial_base_height=q0[6]),
+        RunMonitor(
+            plant=plant,
+            terrain=terrain,
+            fall=scenario.fall,
+            initial_base_height=q0[6],
+            with_base_references=plan is not None,
+        ),
     )
+    if plan is not None:
+        builder.Connect(plan.GetOutputPort("base_references"), monitor.GetInputPort("base_references"))
     builder.Connect(station.GetOutputPort("state"), monitor.GetInputPort("state"))
     builder.Connect(station.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results"))
     state_log = LogVectorOutput(station.GetOutputPort("state"), builder, LOG_PERIOD)
@@ -96,6 +127,7 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         station=station,
         plant=plant,
         controller=controller,
+        plan=plan,
         monitor=monitor,
         state_log=state_log,
         tau_log=tau_log,

@@ -8,6 +8,7 @@ from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from hosc.naming import FEET, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.references import BASE_REFERENCE_SIZE
 from hosc.scenario import FallConfig
 from hosc.terrain import Terrain
 
@@ -35,6 +36,7 @@ class RunMonitor(LeafSystem):
         terrain: Terrain,
         fall: FallConfig,
         initial_base_height: float,
+        with_base_references: bool = False,
         period: float = 0.005,
     ):
         super().__init__()
@@ -47,6 +49,11 @@ class RunMonitor(LeafSystem):
         self._contacts = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults())
         )
+        self._base_references = (
+            self.DeclareVectorInputPort("base_references", BASE_REFERENCE_SIZE)
+            if with_base_references
+            else None
+        )
         self.DeclarePeriodicPublishEvent(period, 0.0, self._Sample)
         self._foot_frames = [plant.GetFrameByName(foot) for foot in FEET]
         self._foot_bodies = {frame.body().index(): i for i, frame in enumerate(self._foot_frames)}
@@ -55,6 +62,7 @@ class RunMonitor(LeafSystem):
         self.roll_max_deg = 0.0
         self.pitch_max_deg = 0.0
         self.foot_slip_max_m = 0.0
+        self._base_error_squares = []
         self.fell = False
         self.fall_reason = ""
         self.last_time = 0.0
@@ -78,6 +86,10 @@ class RunMonitor(LeafSystem):
         self.base_height_min_m = min(self.base_height_min_m, z)
         self.roll_max_deg = max(self.roll_max_deg, abs(rpy[0]))
         self.pitch_max_deg = max(self.pitch_max_deg, abs(rpy[1]))
+
+        if self._base_references is not None:
+            error = self._base_references.Eval(context)[:3] - q[4:7]
+            self._base_error_squares.append(float(error @ error))
 
         self._plant.SetPositions(self._plant_context, q)
         in_contact = self._feet_in_contact(self._contacts.Eval(context))
@@ -116,4 +128,9 @@ class RunMonitor(LeafSystem):
             "pitch_max_deg": float(self.pitch_max_deg),
             "foot_slip_max_m": float(self.foot_slip_max_m),
             **({"fall_reason": self.fall_reason} if self.fell else {}),
+            **(
+                {"base_pos_rms_error_m": float(np.sqrt(np.mean(self._base_error_squares)))}
+                if self._base_error_squares
+                else {}
+            ),
         }

@@ -15,6 +15,9 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
 
+from hosc.inverse_dynamics import PROJECTIONS
+from hosc.naming import LEGS
+
 
 @dc.dataclass
 class TerrainConfig:
@@ -43,8 +46,31 @@ class InitialStateConfig:
 
 
 @dc.dataclass
+class TaskConfig:
+    # One task of the hierarchy (Hutter 2012, Sec. VII-B), in priority order within the list:
+    # `support` (the support constraints of Eq. 2, mandatory first on a floating base), `base_position`
+    # or `com_position`, `swing_foot`, `base_orientation`, `joint_posture`.
+    name: str = "support"
+    # PD gains of the task's desired acceleration r_dd = kp (r_des - r) + kd (r_dot_des - r_dot) + r_dd_des
+    # [1/s^2], [1/s]. For `support`, kd damps the feet's velocity (r_dd = -kd r_dot); kp is unused there.
+    kp: float = 0.0
+    kd: float = 0.0
+
+
+def _default_tasks() -> list[TaskConfig]:
+    return [
+        TaskConfig(name="support", kp=0.0, kd=0.0),
+        TaskConfig(name="base_position", kp=150.0, kd=25.0),
+        TaskConfig(name="swing_foot", kp=400.0, kd=40.0),
+        TaskConfig(name="base_orientation", kp=150.0, kd=25.0),
+        TaskConfig(name="joint_posture", kp=20.0, kd=5.0),
+    ]
+
+
+@dc.dataclass
 class ControllerConfig:
     # `joint_pd`: joint-space PD plus support-consistent gravity compensation (the baseline).
+    # `hybrid_osc`: the hybrid operational space controller (Algorithm 1 and Eq. 8).
     kind: str = "joint_pd"
     # Controller update period [s] (400 Hz as on StarlETH, Sec. VIII-A).
     period: float = 0.0025
@@ -53,6 +79,39 @@ class ControllerConfig:
     # Joint PD gains of the baseline controller [N m/rad], [N m s/rad].
     joint_kp: float = 150.0
     joint_kd: float = 1.5
+    # Support null-space projection of the inverse dynamics: `osc` (Eq. 5), `qr` (Eq. 6), `direct` (Eq. 7).
+    projection: str = "qr"
+    # The task hierarchy, highest priority first.
+    tasks: list[TaskConfig] = dc.field(default_factory=_default_tasks)
+    # Diagonal torque weight W of the weighted pseudo-inverse in Eq. (8), per joint type HAA, HFE, KFE.
+    torque_weight: list[float] = dc.field(default_factory=lambda: [1.0, 1.0, 1.0])
+    # Singular values below this (relative to max(1, largest)) count as zero in the pseudo-inverses.
+    singular_value_tolerance: float = 1e-6
+    # Joint damping [N m s/rad] of the fallback used when the task stack cannot be solved.
+    fallback_joint_damping: float = 1.0
+
+
+@dc.dataclass
+class PlanConfig:
+    # `stand`: hold the initial pose on four feet. `balance`: the Balance sequence (a base circle, then
+    # for each leg of lift_legs a shift into the other three feet's triangle, lift, hold, put down).
+    kind: str = "stand"
+    # Time on four feet before the sequence starts [s].
+    settle_duration: float = 0.5
+    # Radius [m] and duration [s] of the base circle in the horizontal plane.
+    circle_radius: float = 0.03
+    circle_duration: float = 3.0
+    # Duration of a base shift between stances [s].
+    shift_duration: float = 1.0
+    # Legs lifted one after the other, their lift height [m], the time to lift or lower [s], and the time
+    # held on three legs [s].
+    lift_legs: list[str] = dc.field(default_factory=lambda: ["LF", "RH"])
+    lift_height: float = 0.06
+    lift_duration: float = 0.5
+    hold_duration: float = 2.0
+    # The lowering foot aims this far below its old foothold [m], so that it is pressed onto the ground
+    # when the plan counts it as a support foot again.
+    touchdown_depth: float = 0.01
 
 
 @dc.dataclass
@@ -93,13 +152,16 @@ class Scenario:
     # `ideal`: the controller's joint torques act directly on the joints.
     actuators: str = "ideal"
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    plan: PlanConfig = dc.field(default_factory=PlanConfig)
     fall: FallConfig = dc.field(default_factory=FallConfig)
     visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
 
 
 TERRAIN_KINDS = ("flat", "stem")
 ACTUATOR_KINDS = ("ideal",)
-CONTROLLER_KINDS = ("joint_pd",)
+CONTROLLER_KINDS = ("joint_pd", "hybrid_osc")
+TASK_NAMES = ("support", "base_position", "com_position", "swing_foot", "base_orientation", "joint_posture")
+PLAN_KINDS = ("stand", "balance")
 
 
 def default_scenario_file() -> str:
@@ -230,6 +292,29 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_range("controller.model_mass_scale", controller.model_mass_scale, 0.5, 2.0)
     _check_range("controller.joint_kp", controller.joint_kp, 0.0, 1e4)
     _check_range("controller.joint_kd", controller.joint_kd, 0.0, 1e3)
+    _check_choice("controller.projection", controller.projection, PROJECTIONS)
+    validate_tasks(controller.tasks)
+    if len(controller.torque_weight) != 3:
+        raise ValueError(
+            f"controller.torque_weight={controller.torque_weight!r} must have 3 entries (HAA, HFE, KFE)"
+        )
+    for i, weight in enumerate(controller.torque_weight):
+        _check_range(f"controller.torque_weight[{i}]", weight, 0.0, 1e6, low_open=True)
+    _check_range(
+        "controller.singular_value_tolerance", controller.singular_value_tolerance, 0.0, 1e-1, low_open=True
+    )
+    _check_range("controller.fallback_joint_damping", controller.fallback_joint_damping, 0.0, 100.0)
+    plan = scenario.plan
+    _check_choice("plan.kind", plan.kind, PLAN_KINDS)
+    if plan.kind != "stand" and controller.kind != "hybrid_osc":
+        raise ValueError(f"plan.kind={plan.kind!r} needs controller.kind='hybrid_osc'")
+    for field in ("settle_duration", "circle_duration", "shift_duration", "lift_duration", "hold_duration"):
+        _check_range(f"plan.{field}", getattr(plan, field), 0.0, 1000.0, low_open=field != "settle_duration")
+    _check_range("plan.circle_radius", plan.circle_radius, 0.0, 0.1)
+    _check_range("plan.lift_height", plan.lift_height, 0.0, 0.2)
+    _check_range("plan.touchdown_depth", plan.touchdown_depth, 0.0, 0.05)
+    for i, leg in enumerate(plan.lift_legs):
+        _check_choice(f"plan.lift_legs[{i}]", leg, LEGS)
     _check_range("fall.max_base_drop", scenario.fall.max_base_drop, 0.0, 1.0, low_open=True)
     _check_range("fall.max_tilt_deg", scenario.fall.max_tilt_deg, 0.0, 180.0, low_open=True)
     _check_range(
@@ -239,3 +324,22 @@ def validate_scenario(scenario: Scenario) -> None:
         1.0,
         low_open=True,
     )
+
+
+def validate_tasks(tasks: list[TaskConfig], field: str = "controller.tasks") -> None:
+    """Raises ValueError naming the first task with an unknown name, a repeat, or a negative gain."""
+    if not tasks or tasks[0].name != "support":
+        first = tasks[0].name if tasks else None
+        raise ValueError(
+            f"{field}[0].name={first!r}: the support constraints must be the first task on a floating base"
+        )
+    seen = set()
+    for i, task in enumerate(tasks):
+        _check_choice(f"{field}[{i}].name", task.name, TASK_NAMES)
+        if task.name in seen:
+            raise ValueError(f"{field}[{i}].name={task.name!r} appears twice")
+        seen.add(task.name)
+        _check_range(f"{field}[{i}].kp", task.kp, 0.0, 1e5)
+        _check_range(f"{field}[{i}].kd", task.kd, 0.0, 1e4)
+    if "base_position" in seen and "com_position" in seen:
+        raise ValueError(f"{field}: use base_position or com_position, not both")

@@ -11,3 +11,11 @@ StemStand:
   simulation_duration: 3.0
   terrain: {kind: stem, friction: 0.9, stem_radius: 0.27}
   initial_state: {base_height: 0.345}
+
+# The hybrid operational space controller on four and three feet (ideal torque actuators, ground-truth
+# state): a 3 cm base circle, then the left-front and the diagonal right-hind leg each lifted and held.
+Balance:
+  simulation_duration: 17.0
+  terrain: {kind: flat, friction: 0.8}
+  controller: {kind: hybrid_osc, projection: qr}
+  plan: {kind: balance, circle_radius: 0.03, lift_legs: [LF, RH], hold_duration: 2.0}

@@ -1,0 +1,191 @@
+"""Scripted references for standing and for the Balance sequence: a base circle and single-leg lifts.
+
+The Balance sequence exercises the controller of Sec. III on four and on three feet: after settling,
+the base travels once around a horizontal circle; then, for each leg of `lift_legs`, the base shifts over the
+centroid of the other three feet (the support triangle of Sec. VII-A), the leg lifts, is held, and is put
+down where it was, and the base returns. All references are smooth (cosine blends), with their velocity and
+acceleration given analytically as the feedforward terms of the task PD laws.
+"""
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from hosc.naming import LEGS
+from hosc.references import (
+    BASE_REFERENCE_SIZE,
+    SUPPORT_STATE_SIZE,
+    SWING_FOOT_REFERENCE_SIZE,
+    base_reference,
+    foot_reference_slices,
+)
+from hosc.scenario import PlanConfig
+
+
+def _blend(s: float, duration: float):
+    """Cosine blend b(s) = 1/2 - 1/2 cos(pi s) of phase s in [0, 1], and its time derivatives."""
+    b = 0.5 - 0.5 * np.cos(np.pi * s)
+    db = 0.5 * np.pi * np.sin(np.pi * s) / duration
+    ddb = 0.5 * np.pi**2 * np.cos(np.pi * s) / duration**2
+    return b, db, ddb
+
+
+@dc.dataclass
+class Segment:
+    kind: str  # "hold", "shift", "circle", "lift", "lower", "hold_lifted"
+    t0: float
+    t1: float
+    base_from: np.ndarray
+    base_to: np.ndarray
+    leg: int | None = None  # the lifted leg, if any
+
+
+class BalancePlan(LeafSystem):
+    """Time-indexed support state, base and swing-foot references.
+
+    .. pydrake_system::
+
+        name: BalancePlan
+        output_ports:
+        - support_state
+        - base_references
+        - swing_foot_references
+    """
+
+    def __init__(self, *, config: PlanConfig, base_position: np.ndarray, foot_positions: np.ndarray):
+        super().__init__()
+        self._config = config
+        self._base0 = np.asarray(base_position, dtype=float).copy()
+        self._feet0 = np.asarray(foot_positions, dtype=float).reshape(len(LEGS), 3).copy()
+        self.segments = self._make_segments()
+        self.DeclareVectorOutputPort(
+            "support_state", SUPPORT_STATE_SIZE, self._CalcSupport, prerequisites_of_calc={self.time_ticket()}
+        )
+        self.DeclareVectorOutputPort(
+            "base_references",
+            BASE_REFERENCE_SIZE,
+            self._CalcBase,
+            prerequisites_of_calc={self.time_ticket()},
+        )
+        self.DeclareVectorOutputPort(
+            "swing_foot_references",
+            SWING_FOOT_REFERENCE_SIZE,
+            self._CalcFeet,
+            prerequisites_of_calc={self.time_ticket()},
+        )
+
+    def _make_segments(self) -> list[Segment]:
+        c = self._config
+        base0 = self._base0
+        segments = [Segment("hold", 0.0, c.settle_duration, base0, base0)]
+        if c.kind == "stand":
+            return segments
+        t = c.settle_duration
+
+        def add(kind, duration, base_from, base_to, leg=None):
+            nonlocal t
+            segments.append(Segment(kind, t, t + duration, base_from, base_to, leg))
+            t += duration
+
+        add("circle", c.circle_duration, base0, base0)
+        for leg_name in c.lift_legs:
+            leg = LEGS.index(leg_name)
+            others = [i for i in range(len(LEGS)) if i != leg]
+            target = base0.copy()
+            target[:2] = self._feet0[others, :2].mean(axis=0)
+            add("shift", c.shift_duration, base0, target)
+            add("lift", c.lift_duration, target, target, leg)
+            add("hold_lifted", c.hold_duration, target, target, leg)
+            add("lower", c.lift_duration, target, target, leg)
+            add("shift", c.shift_duration, target, base0)
+        segments.append(Segment("hold", t, np.inf, base0, base0))
+        return segments
+
+    def duration(self) -> float:
+        """Time at which the sequence is over and the robot stands still again."""
+        return self.segments[-1].t0
+
+    def segment_at(self, t: float) -> Segment:
+        for segment in self.segments:
+            if t < segment.t1:
+                return segment
+        return self.segments[-1]
+
+    def three_leg_intervals(self) -> list[tuple[float, float, str]]:
+        """(start, end, leg) of every interval with a leg out of support."""
+        out = []
+        for segment in self.segments:
+            if segment.leg is not None:
+                if out and out[-1][2] == LEGS[segment.leg] and out[-1][1] == segment.t0:
+                    out[-1] = (out[-1][0], segment.t1, out[-1][2])
+                else:
+                    out.append((segment.t0, segment.t1, LEGS[segment.leg]))
+        return out
+
+    def _CalcSupport(self, context, output):
+        segment = self.segment_at(context.get_time())
+        support = np.ones(SUPPORT_STATE_SIZE)
+        if segment.leg is not None:
+            support[segment.leg] = 0.0
+        output.SetFromVector(support)
+
+    def base_reference_at(self, t: float) -> np.ndarray:
+        segment = self.segment_at(t)
+        if segment.kind == "shift":
+            duration = segment.t1 - segment.t0
+            b, db, ddb = _blend((t - segment.t0) / duration, duration)
+            delta = segment.base_to - segment.base_from
+            return base_reference(segment.base_from + b * delta, db * delta, ddb * delta)
+        if segment.kind == "circle":
+            return self._circle(t - segment.t0, segment.t1 - segment.t0, segment.base_from)
+        return base_reference(segment.base_from)
+
+    def _circle(self, t: float, duration: float, centre_start: np.ndarray) -> np.ndarray:
+        # One loop of radius r through the start point, with theta(s) = 2 pi (s - sin(2 pi s) / (2 pi)),
+        # so the base starts and ends at rest.
+        r = self._config.circle_radius
+        s = t / duration
+        theta = 2 * np.pi * s - np.sin(2 * np.pi * s)
+        dtheta = 2 * np.pi * (1 - np.cos(2 * np.pi * s)) / duration
+        ddtheta = (2 * np.pi) ** 2 * np.sin(2 * np.pi * s) / duration**2
+        p = centre_start + r * np.array([np.sin(theta), 1 - np.cos(theta), 0.0])
+        v = r * np.array([np.cos(theta), np.sin(theta), 0.0]) * dtheta
+        a = r * (
+            np.array([-np.sin(theta), np.cos(theta), 0.0]) * dtheta**2
+            + np.array([np.cos(theta), np.sin(theta), 0.0]) * ddtheta
+        )
+        return base_reference(p, v, a)
+
+    def _CalcBase(self, context, output):
+        output.SetFromVector(self.base_reference_at(context.get_time()))
+
+    def foot_references_at(self, t: float) -> np.ndarray:
+        references = np.zeros(SWING_FOOT_REFERENCE_SIZE)
+        for i in range(len(LEGS)):
+            references[foot_reference_slices(i)[0]] = self._feet0[i]
+        segment = self.segment_at(t)
+        if segment.leg is None:
+            return references
+        p_slice, v_slice, a_slice = foot_reference_slices(segment.leg)
+        height = self._config.lift_height
+        duration = segment.t1 - segment.t0
+        if segment.kind == "hold_lifted":
+            references[p_slice] = self._feet0[segment.leg] + [0, 0, height]
+            return references
+        b, db, ddb = _blend((t - segment.t0) / duration, duration)
+        if segment.kind == "lower":
+            # From the lift height down to touchdown_depth below the old foothold.
+            depth = self._config.touchdown_depth
+            span = height + depth
+            references[p_slice] = self._feet0[segment.leg] + [0, 0, height - span * b]
+            references[v_slice] = [0, 0, -span * db]
+            references[a_slice] = [0, 0, -span * ddb]
+            return references
+        references[p_slice] = self._feet0[segment.leg] + [0, 0, height * b]
+        references[v_slice] = [0, 0, height * db]
+        references[a_slice] = [0, 0, height * ddb]
+        return references
+
+    def _CalcFeet(self, context, output):
+        output.SetFromVector(self.foot_references_at(context.get_time()))
