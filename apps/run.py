@@ -22,9 +22,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--scenario_name", required=True, help="named scenario, e.g. Stand")
     parser.add_argument("--scenario_text", default="{}", help="YAML mapping merged over the named scenario")
     parser.add_argument("--meshcat", action="store_true", help="serve the live view on localhost")
-    parser.add_argument(
-        "--realtime", type=float, metavar="RATE", help="target realtime rate (default: run free)"
-    )
+    parser.add_argument("--realtime", type=float, metavar="RATE", help="target realtime rate (default: run free)")
     parser.add_argument("--html_out", metavar="FILE", help="write a self-contained HTML recording")
     parser.add_argument("--metrics_out", metavar="FILE", help="write the run's metrics as JSON")
     parser.add_argument("--plots_out", metavar="DIR", help="write plots (PNG) to this folder")
@@ -149,12 +147,15 @@ def run(args) -> int:
     try:
         simulator.Initialize()
         simulator.AdvanceTo(duration)
-    except (RuntimeError, ValueError) as failure:
-        error = str(failure)
+    except Exception as failure:  # noqa: BLE001  (whatever failed, the run's results are still written)
+        error = f"{type(failure).__name__}: {failure}"
     wall_time = time.perf_counter() - wall_start
     context = simulator.get_context()
     sim_time = context.get_time()
     metrics.update(simulation.monitor.metrics())
+    if hasattr(simulation.controller, "required_mu_max"):
+        metrics["required_mu_max"] = simulation.controller.required_mu_max
+        metrics["allocator_fallbacks"] = simulation.controller.allocator_fallbacks()
     ticks = np.array(simulation.controller.tick_durations_s) * 1e6
     metrics.update(
         {

@@ -63,7 +63,9 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
     else:
         controller = builder.AddNamedSystem(
             "controller",
-            HybridOperationalSpaceController(model=model, config=scenario.controller, q_joint_nominal=q0[7:]),
+            HybridOperationalSpaceController(
+                model=model, config=scenario.controller, q_joint_nominal=q0[7:], terrain=terrain
+            ),
         )
         # The plan starts from the true initial pose (the controller's model may be mismatched).
         reference_model = RobotModel()
@@ -76,7 +78,7 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
                 foot_positions=reference_model.CalcFootPositions(),
             ),
         )
-        for name in ("support_state", "base_references", "swing_foot_references"):
+        for name in ("support_state", "base_references", "swing_foot_references", "load_transition"):
             builder.Connect(plan.GetOutputPort(name), controller.GetInputPort(name))
     builder.Connect(station.GetOutputPort("state"), controller.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("tau_desired"), station.GetInputPort("tau_desired"))
@@ -85,7 +87,6 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         "run_monitor",
         RunMonitor(
             plant=plant,
-            terrain=terrain,
             fall=scenario.fall,
             initial_base_height=q0[6],
             with_base_references=plan is not None,
@@ -105,9 +106,7 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
             builder,
             station.GetOutputPort("query_object"),
             meshcat,
-            MeshcatVisualizerParams(
-                role=Role.kIllustration, publish_period=scenario.visualization.publish_period
-            ),
+            MeshcatVisualizerParams(role=Role.kIllustration, publish_period=scenario.visualization.publish_period),
         )
         if scenario.visualization.publish_contacts:
             ContactVisualizer.AddToBuilder(
@@ -115,9 +114,7 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
                 station.GetOutputPort("contact_results"),
                 station.GetOutputPort("query_object"),
                 meshcat,
-                ContactVisualizerParams(
-                    publish_period=scenario.visualization.publish_period, newtons_per_meter=400.0
-                ),
+                ContactVisualizerParams(publish_period=scenario.visualization.publish_period, newtons_per_meter=400.0),
             )
 
     diagram = builder.Build()

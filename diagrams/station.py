@@ -70,9 +70,7 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
     gyroscope = builder.AddNamedSystem("gyroscope", Gyroscope(base, RigidTransform()))
     for sensor in (accelerometer, gyroscope):
         builder.Connect(plant.get_body_poses_output_port(), sensor.get_body_poses_input_port())
-        builder.Connect(
-            plant.get_body_spatial_velocities_output_port(), sensor.get_body_velocities_input_port()
-        )
+        builder.Connect(plant.get_body_spatial_velocities_output_port(), sensor.get_body_velocities_input_port())
     builder.Connect(
         plant.get_body_spatial_accelerations_output_port(),
         accelerometer.get_body_accelerations_input_port(),

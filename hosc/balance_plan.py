@@ -15,10 +15,12 @@ from pydrake.systems.framework import LeafSystem
 from hosc.naming import LEGS
 from hosc.references import (
     BASE_REFERENCE_SIZE,
+    LOAD_TRANSITION_SIZE,
     SUPPORT_STATE_SIZE,
     SWING_FOOT_REFERENCE_SIZE,
     base_reference,
     foot_reference_slices,
+    load_transition,
 )
 from hosc.scenario import PlanConfig
 
@@ -39,6 +41,8 @@ class Segment:
     base_from: np.ndarray
     base_to: np.ndarray
     leg: int | None = None  # the lifted leg, if any
+    landed_leg: int | None = None  # in a shift: the leg that landed just before it
+    next_leg: int | None = None  # in a shift: the leg that lifts right after it
 
 
 class BalancePlan(LeafSystem):
@@ -51,6 +55,7 @@ class BalancePlan(LeafSystem):
         - support_state
         - base_references
         - swing_foot_references
+        - load_transition
     """
 
     def __init__(self, *, config: PlanConfig, base_position: np.ndarray, foot_positions: np.ndarray):
@@ -69,6 +74,12 @@ class BalancePlan(LeafSystem):
             prerequisites_of_calc={self.time_ticket()},
         )
         self.DeclareVectorOutputPort(
+            "load_transition",
+            LOAD_TRANSITION_SIZE,
+            self._CalcLoadTransition,
+            prerequisites_of_calc={self.time_ticket()},
+        )
+        self.DeclareVectorOutputPort(
             "swing_foot_references",
             SWING_FOOT_REFERENCE_SIZE,
             self._CalcFeet,
@@ -83,9 +94,9 @@ class BalancePlan(LeafSystem):
             return segments
         t = c.settle_duration
 
-        def add(kind, duration, base_from, base_to, leg=None):
+        def add(kind, duration, base_from, base_to, leg=None, landed_leg=None, next_leg=None):
             nonlocal t
-            segments.append(Segment(kind, t, t + duration, base_from, base_to, leg))
+            segments.append(Segment(kind, t, t + duration, base_from, base_to, leg, landed_leg, next_leg))
             t += duration
 
         add("circle", c.circle_duration, base0, base0)
@@ -94,11 +105,11 @@ class BalancePlan(LeafSystem):
             others = [i for i in range(len(LEGS)) if i != leg]
             target = base0.copy()
             target[:2] = self._feet0[others, :2].mean(axis=0)
-            add("shift", c.shift_duration, base0, target)
+            add("shift", c.shift_duration, base0, target, next_leg=leg)
             add("lift", c.lift_duration, target, target, leg)
             add("hold_lifted", c.hold_duration, target, target, leg)
             add("lower", c.lift_duration, target, target, leg)
-            add("shift", c.shift_duration, target, base0)
+            add("shift", c.shift_duration, target, base0, landed_leg=leg)
         segments.append(Segment("hold", t, np.inf, base0, base0))
         return segments
 
@@ -186,6 +197,15 @@ class BalancePlan(LeafSystem):
         references[v_slice] = [0, 0, height * db]
         references[a_slice] = [0, 0, height * ddb]
         return references
+
+    def load_transition_at(self, t: float) -> np.ndarray:
+        segment = self.segment_at(t)
+        if segment.kind != "shift":
+            return load_transition()
+        return load_transition(segment.base_from, segment.base_to, segment.landed_leg, segment.next_leg)
+
+    def _CalcLoadTransition(self, context, output):
+        output.SetFromVector(self.load_transition_at(context.get_time()))
 
     def _CalcFeet(self, context, output):
         output.SetFromVector(self.foot_references_at(context.get_time()))

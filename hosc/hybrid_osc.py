@@ -15,10 +15,22 @@ from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
+from hosc.contact_forces import (
+    AllocatorConfig,
+    ContactForceAllocator,
+    ContactFrames,
+    MinTangentialTau0,
+    MotionForces,
+    ProjectedProgress,
+    RequiredFriction,
+    SupportTransitionWeights,
+)
 from hosc.inverse_dynamics import SolveInverseDynamics
+from hosc.linalg import complete_qr
 from hosc.naming import FEET, JOINT_TYPES, LEGS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.references import (
     BASE_REFERENCE_SIZE,
+    LOAD_TRANSITION_SIZE,
     SUPPORT_STATE_SIZE,
     SWING_FOOT_REFERENCE_SIZE,
     foot_reference_slices,
@@ -27,6 +39,7 @@ from hosc.references import (
 from hosc.robot_model import RobotModel
 from hosc.scenario import ControllerConfig, TaskConfig, validate_tasks
 from hosc.task_prioritization import OrientationError, PdAcceleration, PrioritizeTasks, Task
+from hosc.terrain import Terrain
 
 # Values of the diagnostics' `status` entry.
 STATUS_OK = 0.0
@@ -44,6 +57,9 @@ STATUS_NAMES = {
 def MakeDiagnosticsView(task_names):
     """The named layout of the `diagnostics` output for a task list."""
     names = ["status", "num_support", "torque_rank", "internal_force_dim", "tick_us"]
+    names += ["allocator_fallback", "allocator_fallbacks", "mu_required_max", "mu_required_true_max"]
+    names += ["load_progress"]
+    names += [f"F_{leg}_{axis}" for leg in LEGS for axis in "xyz"]
     names += [f"{task}_rank" for task in task_names]
     names += [f"{task}_residual" for task in task_names]
     names += [f"{task}_error" for task in task_names]
@@ -70,6 +86,7 @@ class HybridOperationalSpaceController(LeafSystem):
         - support_state
         - base_references
         - swing_foot_references
+        - load_transition
         output_ports:
         - tau_desired
         - diagnostics
@@ -82,7 +99,7 @@ class HybridOperationalSpaceController(LeafSystem):
     says so in `diagnostics.status`.
     """
 
-    def __init__(self, *, model: RobotModel, config: ControllerConfig, q_joint_nominal: np.ndarray):
+    def __init__(self, *, model: RobotModel, config: ControllerConfig, q_joint_nominal: np.ndarray, terrain: Terrain):
         super().__init__()
         validate_tasks(config.tasks)
         if config.period <= 0:
@@ -94,15 +111,26 @@ class HybridOperationalSpaceController(LeafSystem):
         weight = np.asarray(config.torque_weight, dtype=float)
         self._torque_weight = None if np.all(weight == 1.0) else np.tile(weight, len(LEGS))
         assert len(JOINT_TYPES) == len(weight)
+        self._terrain = terrain
+        self._allocator = ContactForceAllocator(
+            AllocatorConfig(method=config.force_method, solver=config.solver, mu_safety=config.mu_safety),
+            torque_limit=model.effort_limit,
+            torque_weight=self._torque_weight,
+        )
+        self._foot_weights = np.asarray(config.foot_weights, dtype=float)
+        self.required_mu_max = 0.0  # largest mu_required_true_max of a tick with two or more support feet
         self.Diagnostics = MakeDiagnosticsView([task.name for task in self._tasks])
         self._num_diagnostics = len(self.Diagnostics._fields)
+        self._diagnostics_index_of = {name: i for i, name in enumerate(self.Diagnostics._fields)}
+        self._task_rank_index = [self._diagnostics_index_of[f"{t.name}_rank"] for t in self._tasks]
+        self._task_residual_index = [self._diagnostics_index_of[f"{t.name}_residual"] for t in self._tasks]
+        self._task_error_index = [self._diagnostics_index_of[f"{t.name}_error"] for t in self._tasks]
 
         self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
         self._support = self.DeclareVectorInputPort("support_state", SUPPORT_STATE_SIZE)
         self._base_references = self.DeclareVectorInputPort("base_references", BASE_REFERENCE_SIZE)
-        self._foot_references = self.DeclareVectorInputPort(
-            "swing_foot_references", SWING_FOOT_REFERENCE_SIZE
-        )
+        self._foot_references = self.DeclareVectorInputPort("swing_foot_references", SWING_FOOT_REFERENCE_SIZE)
+        self._load_transition = self.DeclareVectorInputPort("load_transition", LOAD_TRANSITION_SIZE)
         self._tau_index = self.DeclareDiscreteState(NUM_JOINTS)
         self._diagnostics_index = self.DeclareDiscreteState(self._num_diagnostics)
         self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._Update)
@@ -125,18 +153,14 @@ class HybridOperationalSpaceController(LeafSystem):
                 J, Jdv = model.CalcCenterOfMassJacobian(), model.CalcCenterOfMassJdotV()
                 p = model.CalcCenterOfMass()
             error = p_des - p
-            r_dd = PdAcceleration(
-                kp=task.kp, kd=task.kd, error=error, error_rate=v_des - J @ v, feedforward=a_des
-            )
+            r_dd = PdAcceleration(kp=task.kp, kd=task.kd, error=error, error_rate=v_des - J @ v, feedforward=a_des)
             return Task(task.name, J, Jdv, r_dd), float(np.linalg.norm(error))
         if task.name == "base_orientation":
             *_, quaternion, w_des, alpha_des = split_base_reference(base_ref)
             R_des = RotationMatrix(Quaternion(quaternion / np.linalg.norm(quaternion)))
             error = OrientationError(R_des, model.CalcBasePose().rotation())
             J, Jdv = model.CalcBaseOrientationJacobian(), model.CalcBaseOrientationJdotV()
-            r_dd = PdAcceleration(
-                kp=task.kp, kd=task.kd, error=error, error_rate=w_des - J @ v, feedforward=alpha_des
-            )
+            r_dd = PdAcceleration(kp=task.kp, kd=task.kd, error=error, error_rate=w_des - J @ v, feedforward=alpha_des)
             return Task(task.name, J, Jdv, r_dd), float(np.linalg.norm(error))
         if task.name == "swing_foot":
             swing = [i for i in range(len(LEGS)) if not support[i]]
@@ -159,9 +183,7 @@ class HybridOperationalSpaceController(LeafSystem):
                     )
                 )
                 errors.append(np.linalg.norm(error))
-            return Task("swing_foot", np.vstack(Js), np.concatenate(Jdvs), np.concatenate(r_dds)), float(
-                max(errors)
-            )
+            return Task("swing_foot", np.vstack(Js), np.concatenate(Jdvs), np.concatenate(r_dds)), float(max(errors))
         if task.name == "joint_posture":
             error = self._q_joint_nominal - model.q()[7:]
             r_dd = PdAcceleration(
@@ -170,72 +192,140 @@ class HybridOperationalSpaceController(LeafSystem):
             return Task("joint_posture", model.S, np.zeros(NUM_JOINTS), r_dd), float(np.linalg.norm(error))
         raise AssertionError(task.name)
 
-    def CalcTorques(self, q, v, support, base_ref, foot_ref):
+    def CalcTorques(self, q, v, support, base_ref, foot_ref, transition=None):
         """One controller tick without the framework: returns (tau, diagnostics vector)."""
-        model = self._model
-        diagnostics = self.Diagnostics(np.zeros(self._num_diagnostics))
+        # Diagnostics are written by index: namedview attribute access costs about 2 us per field.
+        d = np.zeros(self._num_diagnostics)
+        index = self._diagnostics_index_of
         support = [bool(s > 0.5) for s in support]
         feet = [FEET[i] for i in range(len(LEGS)) if support[i]]
-        diagnostics.num_support = len(feet)
+        d[index["num_support"]] = len(feet)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-            return self._fallback(v, diagnostics, STATUS_NOT_FINITE)
+            return self._fallback(v, d, STATUS_NOT_FINITE)
         if not feet:
-            return self._fallback(v, diagnostics, STATUS_NO_SUPPORT)
-        model.SetState(q, v)
+            return self._fallback(v, d, STATUS_NO_SUPPORT)
+        self._model.SetState(q, v)
         try:
-            return self._solve(q, v, support, feet, base_ref, foot_ref, diagnostics)
+            return self._solve(v, support, feet, base_ref, foot_ref, transition, d)
         except np.linalg.LinAlgError:
-            return self._fallback(v, diagnostics, STATUS_NOT_FINITE)
+            return self._fallback(v, d, STATUS_NOT_FINITE)
 
-    def _solve(self, q, v, support, feet, base_ref, foot_ref, diagnostics):
+    def _solve(self, v, support, feet, base_ref, foot_ref, transition, d):
         model = self._model
+        index = self._diagnostics_index_of
+        J_s = model.CalcSupportJacobian(feet)
         terms = _TickTerms(
             M=model.CalcMassMatrix(),
             h=model.CalcCoriolisTerm() + model.CalcGravityTerm(),
-            J_s=model.CalcSupportJacobian(feet),
+            J_s=J_s,
             Jdot_v_s=model.CalcSupportJdotV(feet),
         )
-        tasks, errors, built = [], [], []
-        for task_config in self._tasks:
+        tasks = []
+        for k, task_config in enumerate(self._tasks):
             task, error = self._build_task(task_config, terms, support, base_ref, foot_ref, v)
-            built.append(task is not None)
-            errors.append(error)
+            d[self._task_error_index[k]] = error
+            tasks.append(task)
+        result = PrioritizeTasks([t for t in tasks if t is not None], model.nv, self._config.singular_value_tolerance)
+        built = 0
+        for k, task in enumerate(tasks):
             if task is not None:
-                tasks.append(task)
-        result = PrioritizeTasks(tasks, model.nv, self._config.singular_value_tolerance)
-        ranks = iter(result.ranks)
-        residuals = iter(result.residuals)
-        for i, task_config in enumerate(self._tasks):
-            rank = next(ranks) if built[i] else 0
-            residual = next(residuals) if built[i] else 0.0
-            setattr(diagnostics, f"{task_config.name}_rank", rank)
-            setattr(diagnostics, f"{task_config.name}_residual", residual)
-            setattr(diagnostics, f"{task_config.name}_error", errors[i])
-        diagnostics[-NUM_VELOCITIES:] = result.qdd
+                d[self._task_rank_index[k]] = result.ranks[built]
+                d[self._task_residual_index[k]] = result.residuals[built]
+                built += 1
+        d[-NUM_VELOCITIES:] = result.qdd
         if result.ranks[0] < 3 * len(feet):
-            return self._fallback(v, diagnostics, STATUS_RANK_DEFICIENT)
+            return self._fallback(v, d, STATUS_RANK_DEFICIENT)
+        # One QR of J_s^T serves the QR projection (Eq. 6) and the pseudo-inverse (J_s^T)^+ of Eqs. (21), (23).
+        support_qr = complete_qr(J_s.T)
         solution = SolveInverseDynamics(
             M=terms.M,
             h=terms.h,
-            J_s=terms.J_s,
+            J_s=J_s,
             qdd=result.qdd,
             projection=self._config.projection,
             torque_weight=self._torque_weight,
             singular_value_tolerance=self._config.singular_value_tolerance,
+            support_qr=support_qr,
         )
-        diagnostics.torque_rank = solution.rank
-        diagnostics.internal_force_dim = solution.N_P.shape[1]
+        d[index["torque_rank"]] = solution.rank
+        d[index["internal_force_dim"]] = solution.N_P.shape[1]
         if not np.all(np.isfinite(solution.tau_m)):
-            return self._fallback(v, diagnostics, STATUS_NOT_FINITE)
+            return self._fallback(v, d, STATUS_NOT_FINITE)
+        tau = self._allocate(terms, result.qdd, solution, support_qr, support, feet, transition, d)
+        if not np.all(np.isfinite(tau)):
+            return self._fallback(v, d, STATUS_NOT_FINITE)
         limit = model.effort_limit
-        diagnostics.status = STATUS_OK
-        return np.clip(solution.tau_m, -limit, limit), diagnostics[:]
+        d[index["status"]] = STATUS_OK
+        return np.clip(tau, -limit, limit), d
 
-    def _fallback(self, v, diagnostics, status):
-        diagnostics.status = status
+    def _allocate(self, terms, qdd, solution, support_qr, support, feet, transition, d):
+        """Sec. VI: tau = tau_m + N_P tau_0 by the force method, blended across support changes (Eq. 33)."""
+        model = self._model
+        index = self._diagnostics_index_of
+        true_normals = self._terrain.normals_at(model.CalcFootPositions(feet))
+        if self._config.normals == "terrain":
+            normals = true_normals
+        else:
+            normals = np.tile([0.0, 0.0, 1.0], (len(feet), 1))
+        frames = ContactFrames(normals)
+        legs = [i for i in range(len(LEGS)) if support[i]]
+        alphas = self._foot_weights[legs]
+        F_sm, A = MotionForces(
+            M=terms.M,
+            h=terms.h,
+            J_s=terms.J_s,
+            qdd=qdd,
+            tau_m=solution.tau_m,
+            N_P=solution.N_P,
+            support_qr=support_qr,
+        )
+        allocation = self._allocator.AllocateInternalForces(
+            F_sm=F_sm,
+            A=A,
+            tau_m=solution.tau_m,
+            N_P=solution.N_P,
+            normals=normals,
+            alphas=alphas,
+            frames=frames,
+        )
+        tau_0 = allocation.tau_0
+        landed, next_leg = (-1, -1) if transition is None else (int(transition[6]), int(transition[7]))
+        if (
+            self._config.support_change == "eq33"
+            and len(feet) == len(LEGS)
+            and (landed >= 0 or next_leg >= 0)
+            and A.shape[1] > 0
+        ):
+            x = ProjectedProgress(model.CalcBasePose().translation(), transition[0:3], transition[3:6])
+            d[index["load_progress"]] = x
+            tau_0_i = tau_0 if landed < 0 else MinTangentialTau0(F_sm, A, frames, alphas, unloaded=landed)
+            tau_0_j = tau_0 if next_leg < 0 else MinTangentialTau0(F_sm, A, frames, alphas, unloaded=next_leg)
+            # Eq. (33) blends three distributions F = F_sm + A tau_0 with weights that sum to one, so the
+            # blend is reached exactly by blending tau_0: this is Eq. (32) with every foot selected.
+            w_4, w_i, w_j = SupportTransitionWeights(x)
+            tau_0 = w_4 * tau_0 + w_i * tau_0_i + w_j * tau_0_j
+        F_s = F_sm + A @ tau_0
+        mu_true = RequiredFriction(F_s, true_normals)
+        d[index["allocator_fallback"]] = float(allocation.fallback)
+        d[index["allocator_fallbacks"]] = self._allocator.fallbacks
+        d[index["mu_required_max"]] = float(np.max(RequiredFriction(F_s, frames=frames)))
+        d[index["mu_required_true_max"]] = float(np.max(mu_true))
+        if len(feet) >= 2:
+            self.required_mu_max = max(self.required_mu_max, float(np.max(mu_true)))
+        start = index["F_LF_x"]
+        for k, leg in enumerate(legs):
+            d[start + 3 * leg : start + 3 * leg + 3] = F_s[3 * k : 3 * k + 3]
+        return solution.tau_m + solution.N_P @ tau_0
+
+    def allocator_fallbacks(self) -> int:
+        """Ticks in which the force optimizer failed and the (29) solution was used."""
+        return self._allocator.fallbacks
+
+    def _fallback(self, v, d, status):
+        d[self._diagnostics_index_of["status"]] = status
         tau = -self._config.fallback_joint_damping * np.nan_to_num(v[6:])
         limit = self._model.effort_limit
-        return np.clip(tau, -limit, limit), diagnostics[:]
+        return np.clip(tau, -limit, limit), d
 
     def _Update(self, context, discrete_state):
         start = time.perf_counter()
@@ -246,9 +336,10 @@ class HybridOperationalSpaceController(LeafSystem):
             self._support.Eval(context),
             self._base_references.Eval(context),
             self._foot_references.Eval(context),
+            self._load_transition.Eval(context),
         )
         elapsed = time.perf_counter() - start
-        diagnostics[4] = elapsed * 1e6
+        diagnostics[self._diagnostics_index_of["tick_us"]] = elapsed * 1e6
         discrete_state.get_mutable_vector(self._tau_index).set_value(tau)
         discrete_state.get_mutable_vector(self._diagnostics_index).set_value(diagnostics)
         self.tick_durations_s.append(elapsed)

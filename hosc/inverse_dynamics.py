@@ -24,6 +24,8 @@ import dataclasses as dc
 import numpy as np
 import scipy.linalg
 
+from hosc.linalg import complete_qr, svd
+
 PROJECTIONS = ("osc", "qr", "direct")
 
 
@@ -42,7 +44,7 @@ def _lambda_factor(M_cho, J_s):
     return Minv_JT, Lambda
 
 
-def SupportProjection(projection: str, M: np.ndarray, J_s: np.ndarray) -> np.ndarray:
+def SupportProjection(projection: str, M: np.ndarray, J_s: np.ndarray, support_qr=None) -> np.ndarray:
     """The support null-space projection P of Eq. (5), (6) or (7) for the stacked support Jacobian J_s."""
     n = M.shape[0]
     if projection not in PROJECTIONS:
@@ -52,7 +54,7 @@ def SupportProjection(projection: str, M: np.ndarray, J_s: np.ndarray) -> np.nda
         # No support: nothing to eliminate.
         return np.eye(n)[6:] if projection == "osc" else np.eye(n)
     if projection == "qr":
-        Q, _ = np.linalg.qr(J_s.T, mode="complete")
+        Q, _ = complete_qr(J_s.T) if support_qr is None else support_qr
         return Q[:, m:].T.copy()
     M_cho = scipy.linalg.cho_factor(M)
     Minv_JT, Lambda = _lambda_factor(M_cho, J_s)
@@ -74,6 +76,7 @@ def SolveInverseDynamics(
     projection: str = "qr",
     torque_weight: np.ndarray | None = None,
     singular_value_tolerance: float = 1e-9,
+    support_qr=None,
 ) -> InverseDynamicsResult:
     """Motion torques tau_m of Eq. (8) and the internal-force null space N_P of Eq. (20).
 
@@ -85,8 +88,9 @@ def SolveInverseDynamics(
         projection: ``osc``, ``qr`` or ``direct`` (Eqs. 5-7).
         torque_weight: diagonal of W (n - 6, positive) for the weighted pseudo-inverse; None for W = I.
         singular_value_tolerance: singular values of P S^T below this times the largest are zero.
+        support_qr: (Q, R) of J_s^T = Q [R; 0] if already computed (hosc.linalg.complete_qr).
     """
-    P = SupportProjection(projection, M, J_s)
+    P = SupportProjection(projection, M, J_s, support_qr)
     A = P[:, 6:]  # P S^T
     b = P @ (M @ qdd + h)
     if torque_weight is None:
@@ -98,7 +102,7 @@ def SolveInverseDynamics(
             raise ValueError(f"torque_weight must be {A.shape[1]} positive numbers; got {torque_weight!r}")
         w_inv_sqrt = 1.0 / np.sqrt(torque_weight)
         A_w = A * w_inv_sqrt
-    U, sigma, Vt = np.linalg.svd(A_w, full_matrices=True)
+    U, sigma, Vt = svd(A_w)
     tolerance = singular_value_tolerance * max(sigma[0] if len(sigma) else 0.0, 1.0)
     rank = int(np.sum(sigma > tolerance))
     x = Vt[:rank].T @ ((U[:, :rank].T @ b) / sigma[:rank])
@@ -111,9 +115,7 @@ def SolveInverseDynamics(
     return InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=P, rank=rank)
 
 
-def CalcContactForces(
-    *, M: np.ndarray, h: np.ndarray, J_s: np.ndarray, qdd: np.ndarray, tau: np.ndarray
-) -> np.ndarray:
+def CalcContactForces(*, M: np.ndarray, h: np.ndarray, J_s: np.ndarray, qdd: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """The contact forces F_s implied by tau and qdd through Eq. (1): F_s = (J_s^T)^+ (S^T tau - (M qdd + h)).
 
     This is Eq. (23) with the corrected pseudo-inverse (J_s^T)^+ (errata 2); F_s is the force the feet exert

@@ -4,6 +4,9 @@ support_state (4): 1.0 for each leg of LEGS whose foot is in support, 0.0 for a 
 base_references (19): position p_WB, velocity, acceleration of the base origin (world), the desired
     orientation as a unit quaternion (w, x, y, z), angular velocity and angular acceleration (world).
 swing_foot_references (36): per leg in LEGS order, foot position, velocity and acceleration (world).
+load_transition (8): the base way-points r_0, r_1 (world) of the current shift between supports, the index in
+    LEGS of the leg that landed just before it and of the leg that lifts right after it (-1 for none).
+    All -1 and zero outside shifts. The controller blends the contact forces over it (Eq. 33).
 """
 
 import numpy as np
@@ -70,3 +73,20 @@ def split_base_reference(reference: np.ndarray):
 def foot_reference_slices(leg_index: int) -> tuple[slice, slice, slice]:
     base = 9 * leg_index
     return slice(base, base + 3), slice(base + 3, base + 6), slice(base + 6, base + 9)
+
+
+LOAD_TRANSITION_SIZE = 8
+
+
+def load_transition(r_0=None, r_1=None, landed_leg: int | None = None, next_leg: int | None = None) -> np.ndarray:
+    zero = np.zeros(3)
+    return np.concatenate(
+        [
+            zero if r_0 is None else r_0,
+            zero if r_1 is None else r_1,
+            [
+                -1.0 if landed_leg is None else float(landed_leg),
+                -1.0 if next_leg is None else float(next_leg),
+            ],
+        ]
+    )

@@ -60,10 +60,7 @@ class RobotModel:
         self.joint_position_upper = np.array([j.position_upper_limits()[0] for j in joints])
         self.joint_velocity_limit = np.array([j.velocity_upper_limits()[0] for j in joints])
         self.effort_limit = np.array(
-            [
-                self.plant.get_joint_actuator(index).effort_limit()
-                for index in self.plant.GetJointActuatorIndices()
-            ]
+            [self.plant.get_joint_actuator(index).effort_limit() for index in self.plant.GetJointActuatorIndices()]
         )
         assert self.S.shape == (NUM_JOINTS, NUM_VELOCITIES)
 

@@ -15,6 +15,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
 
+from hosc.contact_forces import FORCE_METHODS, SOLVERS
 from hosc.inverse_dynamics import PROJECTIONS
 from hosc.naming import LEGS
 
@@ -89,6 +90,21 @@ class ControllerConfig:
     singular_value_tolerance: float = 1e-6
     # Joint damping [N m s/rad] of the fallback used when the task stack cannot be solved.
     fallback_joint_damping: float = 1.0
+    # Contact force distribution in the null space of the motion (Sec. VI): `none` (tau_0 = 0), `min_force`
+    # (Eq. 26), `min_tangential` (Eq. 29), `min_friction` (Eq. 30), `min_torque` (Eq. 31).
+    force_method: str = "min_tangential"
+    # Surface normals for the force distribution: `terrain` (the true normals of the known terrain) or
+    # `flat` (world z everywhere: the flat-ground assumption of the paper's Fig. 9).
+    normals: str = "terrain"
+    # Solver of min_friction and min_torque: `snopt` or `ipopt`.
+    solver: str = "snopt"
+    # mu_safety of Eq. (31).
+    mu_safety: float = 0.5
+    # Geometric weights alpha_i of Eq. (28) per leg LF, RF, LH, RH.
+    foot_weights: list[float] = dc.field(default_factory=lambda: [1.0, 1.0, 1.0, 1.0])
+    # Support changes: `eq33` blends the contact forces with the base's progress so that a leg is unloaded
+    # before it lifts and loaded gradually after it lands (Eq. 33); `abrupt` switches them at once.
+    support_change: str = "eq33"
 
 
 @dc.dataclass
@@ -162,6 +178,8 @@ ACTUATOR_KINDS = ("ideal",)
 CONTROLLER_KINDS = ("joint_pd", "hybrid_osc")
 TASK_NAMES = ("support", "base_position", "com_position", "swing_foot", "base_orientation", "joint_posture")
 PLAN_KINDS = ("stand", "balance")
+# `selective` (Eq. 32) needs desired forces from a planner; it is used by the support-change blending.
+FORCE_METHOD_CHOICES = tuple(method for method in FORCE_METHODS if method != "selective")
 
 
 def default_scenario_file() -> str:
@@ -223,18 +241,12 @@ def load_scenario(*, filename: str | None = None, scenario_name: str, scenario_t
     except FileNotFoundError:
         raise ValueError(f"scenario_file '{filename}' does not exist") from None
     if scenario_name not in entries:
-        raise ValueError(
-            f"scenario_name '{scenario_name}' is not in {filename}; known scenarios: {', '.join(entries)}"
-        )
+        raise ValueError(f"scenario_name '{scenario_name}' is not in {filename}; known scenarios: {', '.join(entries)}")
     _check_keys(Scenario, entries[scenario_name], "", f"scenario '{scenario_name}'")
     _check_keys(Scenario, _parse_mapping(scenario_text, "scenario_text"), "", "scenario_text")
     try:
-        scenario = yaml_load_typed(
-            schema=Scenario, filename=filename, child_name=scenario_name, defaults=Scenario()
-        )
-        scenario = yaml_load_typed(
-            schema=Scenario, data=scenario_text, defaults=scenario, retain_map_defaults=True
-        )
+        scenario = yaml_load_typed(schema=Scenario, filename=filename, child_name=scenario_name, defaults=Scenario())
+        scenario = yaml_load_typed(schema=Scenario, data=scenario_text, defaults=scenario, retain_map_defaults=True)
     except (RuntimeError, TypeError, ValueError) as error:
         raise ValueError(f"scenario '{scenario_name}': {error}") from None
     validate_scenario(scenario)
@@ -295,14 +307,19 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_choice("controller.projection", controller.projection, PROJECTIONS)
     validate_tasks(controller.tasks)
     if len(controller.torque_weight) != 3:
-        raise ValueError(
-            f"controller.torque_weight={controller.torque_weight!r} must have 3 entries (HAA, HFE, KFE)"
-        )
+        raise ValueError(f"controller.torque_weight={controller.torque_weight!r} must have 3 entries (HAA, HFE, KFE)")
     for i, weight in enumerate(controller.torque_weight):
         _check_range(f"controller.torque_weight[{i}]", weight, 0.0, 1e6, low_open=True)
-    _check_range(
-        "controller.singular_value_tolerance", controller.singular_value_tolerance, 0.0, 1e-1, low_open=True
-    )
+    _check_range("controller.singular_value_tolerance", controller.singular_value_tolerance, 0.0, 1e-1, low_open=True)
+    _check_choice("controller.force_method", controller.force_method, FORCE_METHOD_CHOICES)
+    _check_choice("controller.normals", controller.normals, ("terrain", "flat"))
+    _check_choice("controller.solver", controller.solver, SOLVERS)
+    _check_range("controller.mu_safety", controller.mu_safety, 0.0, 5.0, low_open=True)
+    if len(controller.foot_weights) != len(LEGS):
+        raise ValueError(f"controller.foot_weights={controller.foot_weights!r} must have 4 entries (LF, RF, LH, RH)")
+    for i, weight in enumerate(controller.foot_weights):
+        _check_range(f"controller.foot_weights[{i}]", weight, 0.0, 100.0, low_open=True)
+    _check_choice("controller.support_change", controller.support_change, ("eq33", "abrupt"))
     _check_range("controller.fallback_joint_damping", controller.fallback_joint_damping, 0.0, 100.0)
     plan = scenario.plan
     _check_choice("plan.kind", plan.kind, PLAN_KINDS)

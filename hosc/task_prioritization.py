@@ -18,6 +18,8 @@ import dataclasses as dc
 import numpy as np
 from pydrake.math import RotationMatrix
 
+from hosc.linalg import svd
+
 
 @dc.dataclass
 class Task:
@@ -37,9 +39,7 @@ class PrioritizationResult:
     residuals: list[float]  # |J_i q_dd + J_dot_i v - r_dd_i| per task for the final q_dd
 
 
-def PrioritizeTasks(
-    tasks: list[Task], n: int, singular_value_tolerance: float = 1e-6
-) -> PrioritizationResult:
+def PrioritizeTasks(tasks: list[Task], n: int, singular_value_tolerance: float = 1e-6) -> PrioritizationResult:
     """Algorithm 1: the generalized acceleration that meets the tasks in priority order."""
     qdd = np.zeros(n)
     Z = None  # None stands for the identity (N_0 = I), which saves the first product
@@ -51,7 +51,7 @@ def PrioritizeTasks(
             continue
         JZ = task.J if Z is None else task.J @ Z
         error = task.r_dd_desired - task.Jdot_v - task.J @ qdd
-        U, sigma, Vt = np.linalg.svd(JZ, full_matrices=True)
+        U, sigma, Vt = svd(JZ)
         tolerance = singular_value_tolerance * max(sigma[0] if len(sigma) else 0.0, 1.0)
         rank = int(np.sum(sigma > tolerance))
         step = Vt[:rank].T @ ((U[:, :rank].T @ error) / sigma[:rank])

@@ -5,6 +5,7 @@ height, surface normal and closest-point queries the controller and the planner 
 parameters that shape the simulated geometry (models/scenes/*.sdf), so the two cannot disagree.
 """
 
+import math
 import xml.etree.ElementTree as ElementTree
 from importlib import resources
 
@@ -54,6 +55,19 @@ class Terrain:
         radial = np.array([0.0, p_W[1], p_W[2] + self.radius])
         n = radial / np.linalg.norm(radial)
         return np.array([p_W[0], 0.0, -self.radius]) + self.radius * n, n
+
+    def normals_at(self, points_W: np.ndarray) -> np.ndarray:
+        """Outward normals at the surface points closest to each row of points_W (k x 3)."""
+        points = np.asarray(points_W, dtype=float).reshape(-1, 3)
+        if self.kind == "flat":
+            return np.tile(_UP, (len(points), 1))
+        # Float arithmetic per point: numpy's per-call overhead dominates for a handful of feet.
+        out = np.zeros((len(points), 3))
+        for k, (_, y, z) in enumerate(points.tolist()):
+            dz = z + self.radius
+            norm = math.hypot(y, dz)
+            out[k, 1], out[k, 2] = y / norm, dz / norm
+        return out
 
     def signed_distance(self, p_W: np.ndarray) -> float:
         """Distance of p_W from the surface [m], negative inside the terrain."""

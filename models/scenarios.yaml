@@ -6,11 +6,14 @@ Stand:
   simulation_duration: 3.0
   terrain: {kind: flat, friction: 0.8}
 
-# StarlETH stands astride a tree stem (feet on the flanks, about 40 degrees inclined).
+# StarlETH stands astride a tree stem (feet on the flanks, about 40 degrees inclined) under the hybrid
+# operational space controller; the feet squeeze the stem with internal forces along the true normals.
 StemStand:
   simulation_duration: 3.0
-  terrain: {kind: stem, friction: 0.9, stem_radius: 0.27}
+  terrain: {kind: stem, friction: 0.7, stem_radius: 0.27}
   initial_state: {base_height: 0.345}
+  controller: {kind: hybrid_osc, force_method: min_tangential, normals: terrain}
+  plan: {kind: stand}
 
 # The hybrid operational space controller on four and three feet (ideal torque actuators, ground-truth
 # state): a 3 cm base circle, then the left-front and the diagonal right-hind leg each lifted and held.

@@ -132,9 +132,7 @@ def test_masses_are_those_of_the_paper(robot_model):
     # Paper, Sec. II: 13.2 kg main body, 2.4 kg per leg; 23 kg total is 22.8 kg to two digits.
     assert plant.GetBodyByName("base").default_mass() == pytest.approx(13.2)
     for leg in LEGS:
-        leg_mass = sum(
-            plant.GetBodyByName(f"{leg}_{part}").default_mass() for part in ("HIP", "THIGH", "SHANK")
-        )
+        leg_mass = sum(plant.GetBodyByName(f"{leg}_{part}").default_mass() for part in ("HIP", "THIGH", "SHANK"))
         assert leg_mass == pytest.approx(2.4)
     assert round(robot_model.total_mass()) == 23
     # Most of a leg's mass sits in the hip assembly next to the body.

@@ -29,9 +29,16 @@ def test_robot_stands_for_three_seconds_without_sinking_or_slipping(name):
     assert metrics["roll_max_deg"] < 1.0 and metrics["pitch_max_deg"] < 1.0
 
 
-def test_stem_stand_slips_off_when_friction_is_far_too_low():
-    # The same stand on a stem with friction 0.3 (tan 40 deg = 0.84 is needed by vertical forces)
-    # must fail: this is what makes the passing stand above meaningful.
-    simulation, simulator = _simulate("StemStand", 3.0, "{terrain: {friction: 0.3}}")
+def test_joint_pd_baseline_slips_off_the_stem_when_friction_is_far_too_low():
+    # The baseline carries the weight with vertical forces, which need tan 40 deg = 0.84 on the flanks;
+    # with friction 0.3 it must slip: this is what makes the passing stands above meaningful.
+    simulation, _ = _simulate("StemStand", 3.0, "{terrain: {friction: 0.3}, controller: {kind: joint_pd}}")
+    metrics = simulation.monitor.metrics()
+    assert metrics["fell"] or metrics["foot_slip_max_m"] > 0.01
+
+
+def test_flat_ground_assumption_slips_on_the_stem_where_true_normals_hold():
+    # The paper's Fig. 9 in standing: the same controller with world-z normals cannot stand at friction 0.7.
+    simulation, _ = _simulate("StemStand", 3.0, "{controller: {normals: flat}}")
     metrics = simulation.monitor.metrics()
     assert metrics["fell"] or metrics["foot_slip_max_m"] > 0.01

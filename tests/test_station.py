@@ -33,9 +33,7 @@ def test_accelerometer_reads_zero_in_free_fall():
     q = plant.GetPositions(plant_context)
     q[6] = 2.0
     plant.SetPositions(plant_context, q)
-    np.testing.assert_allclose(
-        station.GetOutputPort("imu_linear_acceleration").Eval(context), [0, 0, 9.81], atol=1e-9
-    )
+    np.testing.assert_allclose(station.GetOutputPort("imu_linear_acceleration").Eval(context), [0, 0, 9.81], atol=1e-9)
     simulator.AdvanceTo(0.01)
     np.testing.assert_allclose(station.GetOutputPort("imu_linear_acceleration").Eval(context), 0.0, atol=1e-9)
     np.testing.assert_allclose(station.GetOutputPort("imu_angular_velocity").Eval(context), 0.0, atol=1e-12)

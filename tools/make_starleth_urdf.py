@@ -90,9 +90,7 @@ def _leg(leg, sx, sy):
     )
     out.append("  </link>\n")
     out.append(f'  <link name="{leg}_THIGH">\n')
-    out.append(
-        _inertial(THIGH_MASS, (0, 0, -0.4 * THIGH_LENGTH), _rod_inertia(THIGH_MASS, THIGH_LENGTH, 0.02))
-    )
+    out.append(_inertial(THIGH_MASS, (0, 0, -0.4 * THIGH_LENGTH), _rod_inertia(THIGH_MASS, THIGH_LENGTH, 0.02)))
     out.append(
         _visual(
             f"{leg}_THIGH",
@@ -103,9 +101,7 @@ def _leg(leg, sx, sy):
     )
     out.append("  </link>\n")
     out.append(f'  <link name="{leg}_SHANK">\n')
-    out.append(
-        _inertial(SHANK_MASS, (0, 0, -0.5 * SHANK_LENGTH), _rod_inertia(SHANK_MASS, SHANK_LENGTH, 0.012))
-    )
+    out.append(_inertial(SHANK_MASS, (0, 0, -0.5 * SHANK_LENGTH), _rod_inertia(SHANK_MASS, SHANK_LENGTH, 0.012)))
     out.append(
         _visual(
             f"{leg}_SHANK",

@@ -1,0 +1,431 @@
+"""Contact force allocation in the null space of the motion (Hutter 2012, Sec. VI, Eqs. 20-33).
+
+With the motion torque tau_m of Eq. (8) and the basis N_P of the null space of P S^T, any
+
+    tau = tau_m + N_P tau_0                                                    (Eq. 20)
+
+produces the same generalized acceleration, and changes the contact forces by A tau_0 with
+A = (J_s^T)^+ S^T N_P (Eq. 21): F_s = F_sm + A tau_0 (Eq. 22), where
+F_sm = (J_s^T)^+ (S^T tau_m - (M q_dd + b + g)) (Eq. 23 with errata 2). F_s is the force the feet exert on the
+ground (the sign of Eq. 1); the ground's reaction on foot i is f_i = -F_s,i, with normal component
+f_i . n_i (positive when pressing) and tangential part t_i^T f_i.
+
+Methods (the scenario's `controller.force_method`):
+
+- ``none``: tau_0 = 0.
+- ``min_force``: least total force, tau_0 = -A^+ F_sm (Eqs. 25-26).
+- ``min_tangential``: least weighted tangential force about the surface normals,
+  tau_0 = -(D^T A)^+ D^T F_sm with D^T = blockdiag(alpha_i t_i^T) (Eqs. 27-29).
+- ``min_friction``: minimize mu_max = max_i |t_i^T f_i| / (n_i^T f_i) subject to the torque limits (Eq. 30).
+- ``min_torque``: minimize (tau_m + N_P tau_0)^T W (tau_m + N_P tau_0) subject to mu_max <= mu_safety (Eq. 31).
+- ``selective`` (Eq. 32): tau_0 = (S_leg A)^+ (F_des - S_leg F_sm) for chosen feet and forces.
+
+The two optimizing methods are solved with Drake's MathematicalProgram by SNOPT (default) or IPOPT,
+warm-started from the (29) solution. Each program is built once per support size and only its linear coefficients change
+from tick to tick: the forces are written in each foot's contact frame (g_i = R_i^T f_i, the last axis
+along n_i), so the friction constraint g_x^2 + g_y^2 <= s^2 g_z^2 is a fixed expression that Drake evaluates in C++,
+and the changing geometry enters only the linear equality f = R g = -(F_sm + A tau_0). When a solve fails, the
+(29) solution is used and the failure is counted and reported.
+"""
+
+import dataclasses as dc
+import math
+
+import numpy as np
+import scipy.linalg
+from pydrake.solvers import (
+    IpoptSolver,
+    MathematicalProgram,
+    SnoptSolver,
+    SolverOptions,
+)
+
+from hosc.linalg import complete_qr, solve_upper_triangular
+
+FORCE_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_torque", "selective")
+SOLVERS = ("snopt", "ipopt")
+
+
+@dc.dataclass
+class AllocatorConfig:
+    # One of FORCE_METHODS.
+    method: str = "min_tangential"
+    # `snopt` or `ipopt` for min_friction and min_torque.
+    solver: str = "snopt"
+    # Upper bound on the friction ratio for min_torque (Eq. 31, mu_safety).
+    mu_safety: float = 0.5
+    # Smallest normal force a stance foot must press with in the optimizing methods [N].
+    min_normal_force: float = 2.0
+    # Iteration limit of the SQP (major iterations for SNOPT, iterations for IPOPT).
+    max_iterations: int = 100
+
+    def validate(self) -> None:
+        if self.method not in FORCE_METHODS:
+            raise ValueError(f"force_method={self.method!r} is not allowed; allowed: {', '.join(FORCE_METHODS)}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver={self.solver!r} is not allowed; allowed: {', '.join(SOLVERS)}")
+        if not self.mu_safety > 0:
+            raise ValueError(f"mu_safety={self.mu_safety!r} is out of range; allowed: mu_safety > 0")
+        if not self.min_normal_force >= 0:
+            raise ValueError(
+                f"min_normal_force={self.min_normal_force!r} is out of range; allowed: min_normal_force >= 0"
+            )
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations={self.max_iterations!r} is out of range; allowed: >= 1")
+
+
+@dc.dataclass
+class AllocationResult:
+    tau: np.ndarray  # tau_m + N_P tau_0 (n - 6)
+    tau_0: np.ndarray  # (r)
+    F_s: np.ndarray  # forces the feet exert on the ground (3c), Eq. (22)
+    mu_required: np.ndarray  # |f_t| / f_n per foot about the given normals (inf if not pressing)
+    fallback: bool  # the optimizer failed and the (29) solution was used
+    solver_status: str
+    F_sm: np.ndarray  # motion forces, Eq. (23)
+    A: np.ndarray  # internal force map, Eq. (21)
+
+
+def ContactFrames(normals: np.ndarray) -> np.ndarray:
+    """Rotations R_i (c x 3 x 3) whose columns are two tangents t_i and the unit normal n_i."""
+    # Plain float arithmetic: for a handful of 3-vectors it is several times faster than numpy's per-call
+    # overhead (numpy.cross alone costs about 20 us), and this runs every controller tick.
+    rows = np.asarray(normals, dtype=float).reshape(-1, 3).tolist()
+    frames = np.empty((len(rows), 3, 3))
+    for i, (nx, ny, nz) in enumerate(rows):
+        norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if not math.isfinite(norm) or norm < 1e-9:
+            raise ValueError(
+                f"contact normal {[nx, ny, nz]} of support foot {i} is not a direction; "
+                "every support foot needs a normal"
+            )
+        nx, ny, nz = nx / norm, ny / norm, nz / norm
+        # t1 = e x n with e = x, or y where n is close to x.
+        if abs(nx) < 0.9:
+            ax, ay, az = 0.0, -nz, ny
+        else:
+            ax, ay, az = nz, 0.0, -nx
+        a_norm = math.sqrt(ax * ax + ay * ay + az * az)
+        ax, ay, az = ax / a_norm, ay / a_norm, az / a_norm
+        frames[i] = (
+            (ax, ny * az - nz * ay, nx),
+            (ay, nz * ax - nx * az, ny),
+            (az, nx * ay - ny * ax, nz),
+        )
+    return frames
+
+
+def RequiredFriction(F_s: np.ndarray, normals: np.ndarray | None = None, *, frames=None) -> np.ndarray:
+    """|f_t| / f_n of each foot's reaction f = -F_s about its normal; inf where the foot does not press."""
+    f = -np.asarray(F_s).reshape(-1, 3)
+    frames = ContactFrames(normals) if frames is None else frames
+    g = np.einsum("cji,cj->ci", frames, f)  # R_i^T f_i
+    tangential = np.sqrt(g[:, 0] ** 2 + g[:, 1] ** 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(g[:, 2] > 1e-9, tangential / g[:, 2], np.inf)
+
+
+def MotionForces(*, M, h, J_s, qdd, tau_m, N_P, support_qr=None):
+    """(F_sm, A) of Eqs. (23) and (21): one application of (J_s^T)^+ to [S^T tau_m - (M qdd + h), S^T N_P].
+
+    With support_qr = (Q, R) of J_s^T = Q [R; 0] and J_s of full row rank, (J_s^T)^+ = R^-1 Q_1^T.
+    """
+    n = M.shape[0]
+    rhs = np.zeros((n, 1 + N_P.shape[1]))
+    rhs[:, 0] = -(M @ qdd + h)
+    rhs[6:, 0] += tau_m
+    rhs[6:, 1:] = N_P
+    m = J_s.shape[0]
+    if support_qr is not None:
+        Q, R = support_qr
+        diagonal = np.abs(np.diag(R))
+        if diagonal.min() > 1e-9 * max(diagonal.max(), 1.0):
+            solution = solve_upper_triangular(R, Q[:, :m].T @ rhs)
+            return solution[:, 0], solution[:, 1:]
+    solution = np.linalg.lstsq(J_s.T, rhs, rcond=None)[0]
+    return solution[:, 0], solution[:, 1:]
+
+
+def _least_squares(matrix, target, rcond=1e-9):
+    """argmin |matrix x - target|, by the normal equations when matrix has well-conditioned full column rank.
+
+    A Cholesky solve of the small normal equations costs a few microseconds against about 30 for
+    numpy.linalg.lstsq; when the Gram matrix is near singular, lstsq's minimum-norm solution is used.
+    """
+    gram = matrix.T @ matrix
+    if gram.size:
+        try:
+            factor = scipy.linalg.cho_factor(gram, check_finite=False)
+            diagonal = np.abs(np.diag(factor[0]))
+            if diagonal.min() > np.sqrt(rcond) * max(diagonal.max(), 1e-12):
+                return scipy.linalg.cho_solve(factor, matrix.T @ target, check_finite=False)
+        except np.linalg.LinAlgError:
+            pass
+    return np.linalg.lstsq(matrix, target, rcond=rcond)[0]
+
+
+def TangentialSelection(frames: np.ndarray, alphas: np.ndarray) -> np.ndarray:
+    """D^T = blockdiag(alpha_i t_i^T) (2c x 3c), Eq. (28)."""
+    c = len(frames)
+    D_T = np.zeros((2 * c, 3 * c))
+    for i, (R, alpha) in enumerate(zip(frames, alphas, strict=True)):
+        D_T[2 * i : 2 * i + 2, 3 * i : 3 * i + 3] = alpha * R[:, :2].T
+    return D_T
+
+
+def MinTangentialTau0(F_sm, A, frames, alphas, *, unloaded: int | None = None):
+    """tau_0 of Eq. (29); with `unloaded`, subject to that foot carrying no force.
+
+    The constrained form gives Eq. (33)'s three-leg distributions F^{i} and F^{j} within the four-foot support.
+    """
+    D_T = TangentialSelection(frames, alphas)
+    if unloaded is None:
+        return -_least_squares(D_T @ A, D_T @ F_sm)
+    rows = slice(3 * unloaded, 3 * unloaded + 3)
+    C, d = A[rows], -F_sm[rows]
+    # tau_0 = C^+ d + Z w with Z a basis of null(C): both from one QR of C^T = Q [R; 0].
+    if C.shape[1] <= C.shape[0]:
+        return np.linalg.lstsq(C, d, rcond=None)[0]
+    Q, R = complete_qr(C.T)
+    diagonal = np.abs(np.diag(R))
+    if diagonal.min() <= 1e-9 * max(diagonal.max(), 1.0):
+        particular = np.linalg.lstsq(C, d, rcond=None)[0]
+        _, sigma, Vt = np.linalg.svd(C)
+        Z = Vt[int(np.sum(sigma > 1e-9 * max(sigma[0], 1.0))) :].T
+    else:
+        particular = Q[:, : C.shape[0]] @ solve_upper_triangular(R, d, transpose=True)
+        Z = Q[:, C.shape[0] :]
+    w = -_least_squares(D_T @ A @ Z, D_T @ (F_sm + A @ particular))
+    return particular + Z @ w
+
+
+def SupportTransitionWeights(x: float) -> tuple[float, float, float]:
+    """Weights (w_4, w_i, w_j) of Eq. (33): F_desired = w_4 F^{4} + w_i F^{i} + w_j F^{j}; they sum to one."""
+    x = min(max(float(x), 0.0), 1.0)
+    if x <= 0.5:
+        return 2 * x, 1 - 2 * x, 0.0
+    return 2 * (1 - x), 0.0, 2 * x - 1
+
+
+def SupportTransitionForces(x: float, F_4: np.ndarray, F_i: np.ndarray, F_j: np.ndarray) -> np.ndarray:
+    """The desired contact forces while the base moves between two 3-leg supports (Eq. 33, errata 5).
+
+    F_i is the distribution in which the leg that just landed carries nothing, F_j the one in which the next
+    swing leg carries nothing, F_4 the four-leg distribution; x in [0, 1] is the base's projected progress.
+    """
+    w_4, w_i, w_j = SupportTransitionWeights(x)
+    return w_4 * F_4 + w_i * F_i + w_j * F_j
+
+
+def ProjectedProgress(r_b: np.ndarray, r_0: np.ndarray, r_1: np.ndarray) -> float:
+    """x = (r_b - r_0) . n_01 / ((r_1 - r_0) . n_01), the base's progress between way-points (Sec. VII-D2)."""
+    delta = np.asarray(r_1) - np.asarray(r_0)
+    length = np.linalg.norm(delta)
+    if length < 1e-9:
+        return 1.0
+    n_01 = delta / length
+    return float(np.clip((np.asarray(r_b) - r_0) @ n_01 / (delta @ n_01), 0.0, 1.0))
+
+
+class _FrictionProgram:
+    """The SQP of Eq. (30) or (31) for one support size, built once; coefficients change per call."""
+
+    def __init__(self, *, method: str, num_feet: int, num_internal: int, num_joints: int, config: AllocatorConfig):
+        self.method = method
+        c, r = num_feet, num_internal
+        prog = MathematicalProgram()
+        self.tau_0 = prog.NewContinuousVariables(r, "tau_0")
+        self.g = prog.NewContinuousVariables(3 * c, "g")  # reactions in the contact frames
+        self.s = prog.NewContinuousVariables(1, "mu")[0]
+        # R g + A tau_0 = -F_sm  (the reactions are f = -F_s = -(F_sm + A tau_0)).
+        self.force_equation = prog.AddLinearEqualityConstraint(
+            np.zeros((3 * c, 3 * c + r)), np.zeros(3 * c), np.concatenate([self.g, self.tau_0])
+        )
+        # tau_min - tau_m <= N_P tau_0 <= tau_max - tau_m.
+        self.torque_limits = prog.AddLinearConstraint(
+            np.zeros((num_joints, r)), -np.inf * np.ones(num_joints), np.inf * np.ones(num_joints), self.tau_0
+        )
+        # The friction cone |f_t| <= mu f_n of every foot, one expression per foot with constant coefficients
+        # (Drake evaluates it in C++): g_x^2 + g_y^2 - mu^2 g_z^2 <= 0 with g_z >= min_normal_force > 0.
+        gx, gy, gz = self.g[0::3], self.g[1::3], self.g[2::3]
+        for i in range(c):
+            prog.AddConstraint(gx[i] * gx[i] + gy[i] * gy[i] - self.s * self.s * gz[i] * gz[i], -np.inf, 0.0)
+        prog.AddBoundingBoxConstraint(config.min_normal_force, np.inf, gz)
+        if method == "min_friction":
+            prog.AddBoundingBoxConstraint(0.0, 10.0, self.s)
+            prog.AddLinearCost([1.0], 0.0, [self.s])
+            self.torque_cost = None
+        else:
+            prog.AddBoundingBoxConstraint(0.0, config.mu_safety, self.s)
+            self.torque_cost = prog.AddQuadraticCost(np.eye(r), np.zeros(r), self.tau_0)
+        self.prog = prog
+        self.solver = SnoptSolver() if config.solver == "snopt" else IpoptSolver()
+        self.options = SolverOptions()
+        if config.solver == "snopt":
+            self.options.SetOption(SnoptSolver.id(), "Major iterations limit", config.max_iterations)
+            self.options.SetOption(SnoptSolver.id(), "Major feasibility tolerance", 1e-6)
+            self.options.SetOption(SnoptSolver.id(), "Major optimality tolerance", 1e-5)
+        else:
+            self.options.SetOption(IpoptSolver.id(), "max_iter", config.max_iterations)
+            self.options.SetOption(IpoptSolver.id(), "print_level", 0)
+            self.options.SetOption(IpoptSolver.id(), "tol", 1e-7)
+        self.initial_guess = np.zeros(prog.num_vars())
+
+    def solve(self, *, F_sm, A, frames, tau_m, N_P, tau_limit, W, warm_tau_0):
+        c = len(frames)
+        R = np.zeros((3 * c, 3 * c))
+        for i, frame in enumerate(frames):
+            R[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = frame
+        self.force_equation.evaluator().UpdateCoefficients(np.hstack([R, A]), -F_sm)
+        self.torque_limits.evaluator().UpdateCoefficients(N_P, -tau_limit - tau_m, tau_limit - tau_m)
+        if self.torque_cost is not None:
+            # (tau_m + N_P tau_0)^T W (tau_m + N_P tau_0) = tau_0^T (N_P^T W N_P) tau_0 + 2 tau_m^T W N_P tau_0 + ...
+            WN = W[:, None] * N_P
+            self.torque_cost.evaluator().UpdateCoefficients(2 * N_P.T @ WN, 2 * WN.T @ tau_m, tau_m @ (W * tau_m))
+        f = -(F_sm + A @ warm_tau_0)
+        g = np.concatenate([frame.T @ f[3 * i : 3 * i + 3] for i, frame in enumerate(frames)])
+        ratios = [np.hypot(g[3 * i], g[3 * i + 1]) / max(g[3 * i + 2], 1e-6) for i in range(c)]
+        guess = self.initial_guess
+        self.prog.SetDecisionVariableValueInVector(self.tau_0, warm_tau_0, guess)
+        self.prog.SetDecisionVariableValueInVector(self.g, g, guess)
+        self.prog.SetDecisionVariableValueInVector([self.s], [min(max(ratios) + 1e-3, 10.0)], guess)
+        result = self.solver.Solve(self.prog, guess, self.options)
+        if not result.is_success():
+            return None, str(result.get_solution_result())
+        tau_0 = result.GetSolution(self.tau_0)
+        if not np.all(np.isfinite(tau_0)):
+            return None, "not finite"
+        return tau_0, "ok"
+
+
+class ContactForceAllocator:
+    """Chooses tau_0 of Eq. (20) by the configured method; a component of the controller tick.
+
+    Args:
+        config: method, solver and limits.
+        torque_limit: |tau| bound per joint (n - 6) for Eq. (30) and the output clamp.
+        torque_weight: diagonal of W for Eq. (31) (n - 6); None for W = I.
+    """
+
+    def __init__(self, config: AllocatorConfig, *, torque_limit: np.ndarray, torque_weight: np.ndarray | None = None):
+        config.validate()
+        self.config = config
+        self.torque_limit = np.asarray(torque_limit, dtype=float)
+        self.W = np.ones_like(self.torque_limit) if torque_weight is None else np.asarray(torque_weight)
+        self._programs: dict[tuple[int, int], _FrictionProgram] = {}
+        self.fallbacks = 0
+
+    def _program(self, num_feet: int, num_internal: int) -> _FrictionProgram:
+        key = (num_feet, num_internal)
+        if key not in self._programs:
+            self._programs[key] = _FrictionProgram(
+                method=self.config.method,
+                num_feet=num_feet,
+                num_internal=num_internal,
+                num_joints=len(self.torque_limit),
+                config=self.config,
+            )
+        return self._programs[key]
+
+    def Allocate(
+        self,
+        *,
+        M,
+        h,
+        J_s,
+        qdd,
+        tau_m,
+        N_P,
+        normals,
+        alphas=None,
+        F_desired=None,
+        selected_feet=None,
+        method=None,
+    ) -> AllocationResult:
+        """tau and F_s for the given motion; `method` overrides the configured one for this call.
+
+        Args:
+            normals: unit surface normal per support foot (c x 3), in the order of J_s's feet.
+            alphas: geometric weights alpha_i of Eq. (28) per support foot; None for all 1.
+            F_desired, selected_feet: for ``selective``: desired F_s of the selected feet (indices into the
+                support feet), stacked (3 k).
+        """
+        c = J_s.shape[0] // 3
+        if np.asarray(normals).reshape(-1, 3).shape[0] != c:
+            raise ValueError(
+                f"normals has {np.asarray(normals).reshape(-1, 3).shape[0]} rows; expected one per support foot ({c})"
+            )
+        F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=tau_m, N_P=N_P)
+        return self.AllocateInternalForces(
+            F_sm=F_sm,
+            A=A,
+            tau_m=tau_m,
+            N_P=N_P,
+            normals=normals,
+            alphas=alphas,
+            F_desired=F_desired,
+            selected_feet=selected_feet,
+            method=method,
+        )
+
+    def AllocateInternalForces(
+        self,
+        *,
+        F_sm,
+        A,
+        tau_m,
+        N_P,
+        normals,
+        alphas=None,
+        F_desired=None,
+        selected_feet=None,
+        method=None,
+        frames=None,
+    ) -> AllocationResult:
+        """Allocate() for known F_sm and A (Eqs. 21, 23), so a tick can allocate twice at the cost of once."""
+        method = method or self.config.method
+        frames = ContactFrames(normals) if frames is None else frames
+        c = len(frames)
+        alphas = np.ones(c) if alphas is None else np.asarray(alphas, dtype=float)
+        r = N_P.shape[1]
+        fallback, status = False, "ok"
+        if r == 0 or method == "none":
+            tau_0 = np.zeros(r)
+        elif method == "min_force":
+            tau_0 = -_least_squares(A, F_sm)
+        elif method == "min_tangential":
+            tau_0 = MinTangentialTau0(F_sm, A, frames, alphas)
+        elif method == "selective":
+            if F_desired is None or selected_feet is None:
+                raise ValueError("selective needs F_desired and selected_feet")
+            rows = np.concatenate([np.arange(3 * k, 3 * k + 3) for k in selected_feet])
+            tau_0 = _least_squares(A[rows], np.asarray(F_desired) - F_sm[rows])
+        elif method in ("min_friction", "min_torque"):
+            warm = MinTangentialTau0(F_sm, A, frames, alphas)
+            tau_0, status = self._program(c, r).solve(
+                F_sm=F_sm,
+                A=A,
+                frames=frames,
+                tau_m=tau_m,
+                N_P=N_P,
+                tau_limit=self.torque_limit,
+                W=self.W,
+                warm_tau_0=warm,
+            )
+            if tau_0 is None:
+                tau_0, fallback = warm, True
+                self.fallbacks += 1
+        else:
+            raise ValueError(f"force_method={method!r} is not allowed; allowed: {', '.join(FORCE_METHODS)}")
+        F_s = F_sm + A @ tau_0
+        tau = tau_m + N_P @ tau_0
+        return AllocationResult(
+            tau=tau,
+            tau_0=tau_0,
+            F_s=F_s,
+            mu_required=RequiredFriction(F_s, frames=frames),
+            fallback=fallback,
+            solver_status=status,
+            F_sm=F_sm,
+            A=A,
+        )
