@@ -70,12 +70,14 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         # The plan starts from the true initial pose (the controller's model may be mismatched).
         reference_model = RobotModel()
         reference_model.SetState(q0, np.zeros(reference_model.nv))
+        feet = reference_model.CalcFootPositions()
         plan = builder.AddNamedSystem(
             "plan",
             BalancePlan(
                 config=scenario.plan,
                 base_position=q0[4:7],
-                foot_positions=reference_model.CalcFootPositions(),
+                foot_positions=feet,
+                foot_normals=terrain.normals_at(feet),
             ),
         )
         for name in ("support_state", "base_references", "swing_foot_references", "load_transition"):

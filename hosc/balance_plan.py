@@ -3,8 +3,9 @@
 The Balance sequence exercises the controller of Sec. III on four and on three feet: after settling,
 the base travels once around a horizontal circle; then, for each leg of `lift_legs`, the base shifts over the
 centroid of the other three feet (the support triangle of Sec. VII-A), the leg lifts, is held, and is put
-down where it was, and the base returns. All references are smooth (cosine blends), with their velocity and
-acceleration given analytically as the feedforward terms of the task PD laws.
+down where it was, and the base returns. Feet lift off and land along the surface normal. All references
+are smooth (cosine blends), with their velocity and acceleration given analytically as the feedforward
+terms of the task PD laws.
 """
 
 import dataclasses as dc
@@ -58,11 +59,24 @@ class BalancePlan(LeafSystem):
         - load_transition
     """
 
-    def __init__(self, *, config: PlanConfig, base_position: np.ndarray, foot_positions: np.ndarray):
+    def __init__(
+        self,
+        *,
+        config: PlanConfig,
+        base_position: np.ndarray,
+        foot_positions: np.ndarray,
+        foot_normals: np.ndarray | None = None,
+    ):
         super().__init__()
         self._config = config
         self._base0 = np.asarray(base_position, dtype=float).copy()
         self._feet0 = np.asarray(foot_positions, dtype=float).reshape(len(LEGS), 3).copy()
+        # Feet lift off and land along the surface normal: pressing a foot onto an inclined surface
+        # (the stem's flanks) straight down would push it tangentially.
+        up = np.array([0.0, 0.0, 1.0])
+        self._lift_directions = (
+            np.tile(up, (len(LEGS), 1)) if foot_normals is None else np.asarray(foot_normals, dtype=float).copy()
+        )
         self.segments = self._make_segments()
         self.DeclareVectorOutputPort(
             "support_state", SUPPORT_STATE_SIZE, self._CalcSupport, prerequisites_of_calc={self.time_ticket()}
@@ -99,12 +113,16 @@ class BalancePlan(LeafSystem):
             segments.append(Segment(kind, t, t + duration, base_from, base_to, leg, landed_leg, next_leg))
             t += duration
 
-        add("circle", c.circle_duration, base0, base0)
-        for leg_name in c.lift_legs:
+        if c.circle_radius > 0:
+            add("circle", c.circle_duration, base0, base0)
+        for k, leg_name in enumerate(c.lift_legs):
             leg = LEGS.index(leg_name)
             others = [i for i in range(len(LEGS)) if i != leg]
             target = base0.copy()
-            target[:2] = self._feet0[others, :2].mean(axis=0)
+            if c.shift_targets:
+                target[:2] = base0[:2] + np.asarray(c.shift_targets[k], dtype=float)
+            else:
+                target[:2] = self._feet0[others, :2].mean(axis=0)
             add("shift", c.shift_duration, base0, target, next_leg=leg)
             add("lift", c.lift_duration, target, target, leg)
             add("hold_lifted", c.hold_duration, target, target, leg)
@@ -180,22 +198,21 @@ class BalancePlan(LeafSystem):
             return references
         p_slice, v_slice, a_slice = foot_reference_slices(segment.leg)
         height = self._config.lift_height
+        direction = self._lift_directions[segment.leg]
         duration = segment.t1 - segment.t0
         if segment.kind == "hold_lifted":
-            references[p_slice] = self._feet0[segment.leg] + [0, 0, height]
+            references[p_slice] = self._feet0[segment.leg] + height * direction
             return references
         b, db, ddb = _blend((t - segment.t0) / duration, duration)
         if segment.kind == "lower":
             # From the lift height down to touchdown_depth below the old foothold.
-            depth = self._config.touchdown_depth
-            span = height + depth
-            references[p_slice] = self._feet0[segment.leg] + [0, 0, height - span * b]
-            references[v_slice] = [0, 0, -span * db]
-            references[a_slice] = [0, 0, -span * ddb]
-            return references
-        references[p_slice] = self._feet0[segment.leg] + [0, 0, height * b]
-        references[v_slice] = [0, 0, height * db]
-        references[a_slice] = [0, 0, height * ddb]
+            span = height + self._config.touchdown_depth
+            offset, rate, acceleration = height - span * b, -span * db, -span * ddb
+        else:
+            offset, rate, acceleration = height * b, height * db, height * ddb
+        references[p_slice] = self._feet0[segment.leg] + offset * direction
+        references[v_slice] = rate * direction
+        references[a_slice] = acceleration * direction
         return references
 
     def load_transition_at(self, t: float) -> np.ndarray:

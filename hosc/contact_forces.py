@@ -115,14 +115,23 @@ def ContactFrames(normals: np.ndarray) -> np.ndarray:
     return frames
 
 
-def RequiredFriction(F_s: np.ndarray, normals: np.ndarray | None = None, *, frames=None) -> np.ndarray:
-    """|f_t| / f_n of each foot's reaction f = -F_s about its normal; inf where the foot does not press."""
+def RequiredFriction(
+    F_s: np.ndarray, normals: np.ndarray | None = None, *, frames=None, unloaded_below: float = 0.0
+) -> np.ndarray:
+    """|f_t| / f_n of each foot's reaction f = -F_s about its normal; inf where the foot pulls.
+
+    Feet whose force is smaller than unloaded_below [N] (a foot being unloaded before lift-off, whose ratio
+    is meaningless) get 0.
+    """
     f = -np.asarray(F_s).reshape(-1, 3)
     frames = ContactFrames(normals) if frames is None else frames
     g = np.einsum("cji,cj->ci", frames, f)  # R_i^T f_i
     tangential = np.sqrt(g[:, 0] ** 2 + g[:, 1] ** 2)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(g[:, 2] > 1e-9, tangential / g[:, 2], np.inf)
+        ratio = np.where(g[:, 2] > 1e-9, tangential / g[:, 2], np.inf)
+    if unloaded_below > 0:
+        ratio[np.sqrt(np.einsum("ij,ij->i", g, g)) < unloaded_below] = 0.0
+    return ratio
 
 
 def MotionForces(*, M, h, J_s, qdd, tau_m, N_P, support_qr=None):

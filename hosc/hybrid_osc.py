@@ -41,6 +41,10 @@ from hosc.scenario import ControllerConfig, TaskConfig, validate_tasks
 from hosc.task_prioritization import OrientationError, PdAcceleration, PrioritizeTasks, Task
 from hosc.terrain import Terrain
 
+# A foot carrying less than this [N] counts as unloaded in the required-friction figures (Eq. 33 unloads a
+# leg to zero before it lifts, where |f_t| / f_n is meaningless).
+UNLOADED_FORCE = 2.0
+
 # Values of the diagnostics' `status` entry.
 STATUS_OK = 0.0
 STATUS_NO_SUPPORT = 1.0  # no foot in support: joint damping
@@ -220,11 +224,7 @@ class HybridOperationalSpaceController(LeafSystem):
             J_s=J_s,
             Jdot_v_s=model.CalcSupportJdotV(feet),
         )
-        tasks = []
-        for k, task_config in enumerate(self._tasks):
-            task, error = self._build_task(task_config, terms, support, base_ref, foot_ref, v)
-            d[self._task_error_index[k]] = error
-            tasks.append(task)
+        tasks = self._build_tasks(terms, support, base_ref, foot_ref, v, d)
         result = PrioritizeTasks([t for t in tasks if t is not None], model.nv, self._config.singular_value_tolerance)
         built = 0
         for k, task in enumerate(tasks):
@@ -257,6 +257,30 @@ class HybridOperationalSpaceController(LeafSystem):
         limit = model.effort_limit
         d[index["status"]] = STATUS_OK
         return np.clip(tau, -limit, limit), d
+
+    def _build_tasks(self, terms, support, base_ref, foot_ref, v, d):
+        """The task list in priority order; None for a task with nothing to do (no swing foot)."""
+        tasks = []
+        for k, task_config in enumerate(self._tasks):
+            task, error = self._build_task(task_config, terms, support, base_ref, foot_ref, v)
+            d[self._task_error_index[k]] = error
+            tasks.append(task)
+        return tasks
+
+    def BuildTasks(self, support, base_ref, foot_ref) -> list:
+        """The tasks of the current model state (after SetState on the controller's model), for inspection."""
+        model = self._model
+        support = [bool(s > 0.5) for s in support]
+        feet = [FEET[i] for i in range(len(LEGS)) if support[i]]
+        terms = _TickTerms(
+            M=model.CalcMassMatrix(),
+            h=model.CalcCoriolisTerm() + model.CalcGravityTerm(),
+            J_s=model.CalcSupportJacobian(feet),
+            Jdot_v_s=model.CalcSupportJdotV(feet),
+        )
+        d = np.zeros(self._num_diagnostics)
+        tasks = self._build_tasks(terms, support, base_ref, foot_ref, model.v(), d)
+        return [task for task in tasks if task is not None]
 
     def _allocate(self, terms, qdd, solution, support_qr, support, feet, transition, d):
         """Sec. VI: tau = tau_m + N_P tau_0 by the force method, blended across support changes (Eq. 33)."""
@@ -305,10 +329,10 @@ class HybridOperationalSpaceController(LeafSystem):
             w_4, w_i, w_j = SupportTransitionWeights(x)
             tau_0 = w_4 * tau_0 + w_i * tau_0_i + w_j * tau_0_j
         F_s = F_sm + A @ tau_0
-        mu_true = RequiredFriction(F_s, true_normals)
+        mu_true = RequiredFriction(F_s, true_normals, unloaded_below=UNLOADED_FORCE)
         d[index["allocator_fallback"]] = float(allocation.fallback)
         d[index["allocator_fallbacks"]] = self._allocator.fallbacks
-        d[index["mu_required_max"]] = float(np.max(RequiredFriction(F_s, frames=frames)))
+        d[index["mu_required_max"]] = float(np.max(RequiredFriction(F_s, frames=frames, unloaded_below=UNLOADED_FORCE)))
         d[index["mu_required_true_max"]] = float(np.max(mu_true))
         if len(feet) >= 2:
             self.required_mu_max = max(self.required_mu_max, float(np.max(mu_true)))

@@ -60,13 +60,16 @@ class JointPdController(LeafSystem):
         self.DeclareStateOutputPort("tau_desired", tau)
         self.tick_durations_s: list[float] = []
 
-    def _Update(self, context, discrete_state):
-        start = time.perf_counter()
-        x = self._state.Eval(context)
-        q, v = x[:NUM_POSITIONS], x[NUM_POSITIONS:]
+    def CalcTorques(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """One controller tick without the framework."""
         self._model.SetState(q, v)
         tau_g, _ = CalcStaticSupportTorques(self._model)
         tau = self._kp * (self._q_desired - q[7:]) - self._kd * v[6:] + tau_g
         limit = self._model.effort_limit
-        discrete_state.set_value(np.clip(tau, -limit, limit))
+        return np.clip(tau, -limit, limit)
+
+    def _Update(self, context, discrete_state):
+        start = time.perf_counter()
+        x = self._state.Eval(context)
+        discrete_state.set_value(self.CalcTorques(x[:NUM_POSITIONS], x[NUM_POSITIONS:]))
         self.tick_durations_s.append(time.perf_counter() - start)

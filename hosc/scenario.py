@@ -114,7 +114,7 @@ class PlanConfig:
     kind: str = "stand"
     # Time on four feet before the sequence starts [s].
     settle_duration: float = 0.5
-    # Radius [m] and duration [s] of the base circle in the horizontal plane.
+    # Radius [m] and duration [s] of the base circle in the horizontal plane (radius 0: no circle).
     circle_radius: float = 0.03
     circle_duration: float = 3.0
     # Duration of a base shift between stances [s].
@@ -122,6 +122,10 @@ class PlanConfig:
     # Legs lifted one after the other, their lift height [m], the time to lift or lower [s], and the time
     # held on three legs [s].
     lift_legs: list[str] = dc.field(default_factory=lambda: ["LF", "RH"])
+    # Base position [m] (x, y relative to the initial base position) held while each leg of lift_legs is
+    # up; empty: the centroid of the other three feet. On the tree stem the friction a three-foot stance
+    # needs depends strongly on this point (see models/starleth/README.md).
+    shift_targets: list[list[float]] = dc.field(default_factory=list)
     lift_height: float = 0.06
     lift_duration: float = 0.5
     hold_duration: float = 2.0
@@ -332,6 +336,16 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_range("plan.touchdown_depth", plan.touchdown_depth, 0.0, 0.05)
     for i, leg in enumerate(plan.lift_legs):
         _check_choice(f"plan.lift_legs[{i}]", leg, LEGS)
+    if plan.shift_targets and len(plan.shift_targets) != len(plan.lift_legs):
+        raise ValueError(
+            f"plan.shift_targets has {len(plan.shift_targets)} entries; it must be empty or have one (x, y) "
+            f"per leg of plan.lift_legs ({len(plan.lift_legs)})"
+        )
+    for i, target in enumerate(plan.shift_targets):
+        if len(target) != 2:
+            raise ValueError(f"plan.shift_targets[{i}]={target!r} must be (x, y)")
+        for k, value in enumerate(target):
+            _check_range(f"plan.shift_targets[{i}][{k}]", value, -0.25, 0.25)
     _check_range("fall.max_base_drop", scenario.fall.max_base_drop, 0.0, 1.0, low_open=True)
     _check_range("fall.max_tilt_deg", scenario.fall.max_tilt_deg, 0.0, 180.0, low_open=True)
     _check_range(

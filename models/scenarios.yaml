@@ -22,3 +22,13 @@ Balance:
   terrain: {kind: flat, friction: 0.8}
   controller: {kind: hybrid_osc, projection: qr}
   plan: {kind: balance, circle_radius: 0.03, lift_legs: [LF, RH], hold_duration: 2.0}
+
+# On the tree stem at friction 0.7 (below the 0.84 that vertical forces would need on its 40-degree
+# flanks): the base shifts to a point of the right-front/hind triangle where the surface-normal least
+# squares (29) needs little friction, the left-front leg lifts and is put down again.
+StemShift:
+  simulation_duration: 5.0
+  terrain: {kind: stem, friction: 0.7, stem_radius: 0.27}
+  initial_state: {base_height: 0.27}
+  controller: {kind: hybrid_osc, force_method: min_tangential, normals: terrain}
+  plan: {kind: balance, circle_radius: 0.0, lift_legs: [LF], shift_targets: [[-0.075, 0.0]], hold_duration: 1.5}

@@ -1,0 +1,168 @@
+"""Times the controller's stages on the shipped StarlETH model, in 4- and 3-foot support.
+
+Prints a table and, with --json, writes {stage: {median_us, p99_us, max_us, n}}. Every stage runs on the
+same sampled states (standing and on three feet, with small random velocities), interleaved, so that
+their ratios are measured under the same machine load.
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from hosc.balance_plan import BalancePlan
+from hosc.contact_forces import AllocatorConfig, ContactForceAllocator, MotionForces
+from hosc.hybrid_osc import HybridOperationalSpaceController
+from hosc.initial_state import MakeInitialPositions
+from hosc.inverse_dynamics import PROJECTIONS, SolveInverseDynamics
+from hosc.joint_pd_controller import JointPdController
+from hosc.naming import FEET
+from hosc.references import load_transition
+from hosc.robot_model import RobotModel
+from hosc.scenario import load_scenario
+from hosc.task_prioritization import PrioritizeTasks
+from hosc.terrain import Terrain
+
+
+def _states(scenario, terrain, model, samples, rng):
+    """(q, v, support, base_ref, foot_ref) samples: standing, and on three feet with LF held up."""
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    model.SetState(q0, np.zeros(model.nv))
+    feet = model.CalcFootPositions()
+    plan = BalancePlan(
+        config=scenario.plan, base_position=q0[4:7], foot_positions=feet, foot_normals=terrain.normals_at(feet)
+    )
+    hold_lifted = next(segment for segment in plan.segments if segment.kind == "hold_lifted")
+    t_three = 0.5 * (hold_lifted.t0 + hold_lifted.t1)
+    out = []
+    for k in range(samples):
+        three = k % 2 == 1
+        t = t_three if three else 0.0
+        q = q0.copy()
+        q[7:] += rng.normal(scale=0.02, size=12)
+        v = rng.normal(scale=0.05, size=model.nv)
+        support = np.ones(4)
+        if three:
+            support[hold_lifted.leg] = 0.0
+        out.append((q, v, support, plan.base_reference_at(t), plan.foot_references_at(t), load_transition()))
+    return out
+
+
+def _stats(samples_ns):
+    us = np.asarray(samples_ns) / 1e3
+    return {
+        "median_us": float(np.median(us)),
+        "p99_us": float(np.percentile(us, 99)),
+        "max_us": float(np.max(us)),
+        "n": int(len(us)),
+    }
+
+
+def run(samples: int, seed: int = 0) -> dict:
+    scenario = load_scenario(scenario_name="Balance")
+    terrain = Terrain(scenario.terrain)
+    rng = np.random.default_rng(seed)
+    model = RobotModel()
+    states = _states(scenario, terrain, model, samples, rng)
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+
+    def controller(**overrides):
+        config = load_scenario(scenario_name="Balance", scenario_text=json.dumps({"controller": overrides})).controller
+        return HybridOperationalSpaceController(
+            model=RobotModel(), config=config, q_joint_nominal=q0[7:], terrain=terrain
+        )
+
+    default_controller = controller()
+    bare_controller = controller(force_method="none", support_change="abrupt")
+    snopt_controller = controller(force_method="min_friction", solver="snopt")
+    joint_pd = JointPdController(model=RobotModel(), q_desired=q0[7:], kp=150.0, kd=1.5, period=0.0025)
+    allocators = {
+        method: ContactForceAllocator(AllocatorConfig(method=method), torque_limit=model.effort_limit)
+        for method in ("none", "min_force", "min_tangential", "min_friction", "min_torque")
+    }
+    allocators["min_friction_snopt"] = allocators["min_friction"]
+    allocators["min_friction_ipopt"] = ContactForceAllocator(
+        AllocatorConfig(method="min_friction", solver="ipopt"), torque_limit=model.effort_limit
+    )
+
+    times: dict[str, list[int]] = {}
+
+    def timed(name, fn):
+        start = time.perf_counter_ns()
+        result = fn()
+        times.setdefault(name, []).append(time.perf_counter_ns() - start)
+        return result
+
+    for q, v, support, base_ref, foot_ref, transition in states:
+        feet = [FEET[i] for i in range(4) if support[i] > 0.5]
+
+        def dynamics():
+            model.SetState(q, v)
+            return (
+                model.CalcMassMatrix(),
+                model.CalcCoriolisTerm() + model.CalcGravityTerm(),
+                model.CalcSupportJacobian(feet),
+                model.CalcSupportJdotV(feet),
+            )
+
+        M, h, J_s, _ = timed("dynamics", dynamics)
+        # Algorithm 1 on the controller's own task list, built once outside the timer.
+        default_controller._model.SetState(q, v)
+        tasks = default_controller.BuildTasks(support, base_ref, foot_ref)
+        qdd = timed("task_prioritization", lambda tasks=tasks: PrioritizeTasks(tasks, model.nv)).qdd
+        for projection in PROJECTIONS:
+            solution = timed(
+                f"inverse_dynamics_{projection}",
+                lambda p=projection: SolveInverseDynamics(M=M, h=h, J_s=J_s, qdd=qdd, projection=p),
+            )
+        normals = terrain.normals_at(model.CalcFootPositions(feet))
+        for name, allocator in allocators.items():
+            if name == "min_friction":
+                continue
+            timed(
+                f"forces_{name}",
+                lambda a=allocator: a.Allocate(
+                    M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals
+                ),
+            )
+        timed(
+            "forces_motion_terms",
+            lambda: MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P),
+        )
+        args = (q, v, support, base_ref, foot_ref, transition)
+        timed("tick", lambda: default_controller.CalcTorques(*args))
+        timed("tick_without_forces", lambda: bare_controller.CalcTorques(*args))
+        timed("tick_min_friction_snopt", lambda: snopt_controller.CalcTorques(*args))
+        timed("tick_joint_pd_baseline", lambda: joint_pd.CalcTorques(q, v))
+    return {name: _stats(samples_ns) for name, samples_ns in times.items()}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="hosc-bench", description=__doc__)
+    parser.add_argument("--json", metavar="FILE", help="write the timings as JSON")
+    parser.add_argument("--samples", type=int, default=400, help="sampled states (half on three feet)")
+    args = parser.parse_args(argv)
+    if args.samples < 10:
+        print(f"hosc-bench: error: --samples={args.samples} must be >= 10", file=sys.stderr)
+        return 2
+    results = run(args.samples)
+    baseline = results["tick_joint_pd_baseline"]["median_us"]
+    print(f"{'stage':32s} {'median us':>10s} {'p99 us':>10s} {'max us':>10s} {'n':>6s} {'x baseline':>11s}")
+    for name, row in results.items():
+        print(
+            f"{name:32s} {row['median_us']:10.1f} {row['p99_us']:10.1f} {row['max_us']:10.1f} {row['n']:6d} "
+            f"{row['median_us'] / baseline:11.2f}"
+        )
+    print(f"(baseline: the joint PD + gravity compensation tick; machine: {os.cpu_count()} cores)")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2)
+            f.write("\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
