@@ -79,7 +79,7 @@ class AllocationResult:
     tau: np.ndarray  # tau_m + N_P tau_0 (n - 6)
     tau_0: np.ndarray  # (r)
     F_s: np.ndarray  # forces the feet exert on the ground (3c), Eq. (22)
-    mu_required: np.ndarray  # |f_t| / f_n per foot about the given normals (inf if not pressing)
+    mu_required: np.ndarray | None  # |f_t| / f_n per foot about the given normals (inf if pulling)
     fallback: bool  # the optimizer failed and the (29) solution was used
     solver_status: str
     F_sm: np.ndarray  # motion forces, Eq. (23)
@@ -390,8 +390,12 @@ class ContactForceAllocator:
         selected_feet=None,
         method=None,
         frames=None,
+        with_friction: bool = True,
     ) -> AllocationResult:
-        """Allocate() for known F_sm and A (Eqs. 21, 23), so a tick can allocate twice at the cost of once."""
+        """Allocate() for known F_sm and A (Eqs. 21, 23), so a tick can allocate twice at the cost of once.
+
+        with_friction=False leaves mu_required out (None) for callers that compute it themselves.
+        """
         method = method or self.config.method
         frames = ContactFrames(normals) if frames is None else frames
         c = len(frames)
@@ -432,7 +436,7 @@ class ContactForceAllocator:
             tau=tau,
             tau_0=tau_0,
             F_s=F_s,
-            mu_required=RequiredFriction(F_s, frames=frames),
+            mu_required=RequiredFriction(F_s, frames=frames) if with_friction else None,
             fallback=fallback,
             solver_status=status,
             F_sm=F_sm,

@@ -7,12 +7,11 @@ swing feet are operational-space tasks.
 """
 
 import dataclasses as dc
+import math
 import time
 
 import numpy as np
 from pydrake.common.containers import namedview
-from pydrake.common.eigen_geometry import Quaternion
-from pydrake.math import RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
 from hosc.contact_forces import (
@@ -38,12 +37,14 @@ from hosc.references import (
 )
 from hosc.robot_model import RobotModel
 from hosc.scenario import ControllerConfig, TaskConfig, validate_tasks
-from hosc.task_prioritization import OrientationError, PdAcceleration, PrioritizeTasks, Task
+from hosc.task_prioritization import PdAcceleration, PrioritizeTasks, QuaternionOrientationError, Task
 from hosc.terrain import Terrain
 
 # A foot carrying less than this [N] counts as unloaded in the required-friction figures (Eq. 33 unloads a
 # leg to zero before it lifts, where |f_t| / f_n is meaningless).
 UNLOADED_FORCE = 2.0
+
+_UP = np.tile([0.0, 0.0, 1.0], (len(LEGS), 1))
 
 # Values of the diagnostics' `status` entry.
 STATUS_OK = 0.0
@@ -69,6 +70,16 @@ def MakeDiagnosticsView(task_names):
     names += [f"{task}_error" for task in task_names]
     names += [f"qdd_{i}" for i in range(NUM_VELOCITIES)]
     return namedview("Diagnostics", names)
+
+
+def _norm(x: np.ndarray) -> float:
+    # numpy.linalg.norm costs several microseconds of Python overhead per call; this is the tick's hot path.
+    return math.sqrt(float(x @ x))
+
+
+def _all_finite(x: np.ndarray) -> bool:
+    # x @ x is NaN or inf exactly when some entry is: one dot product instead of isfinite and all.
+    return math.isfinite(float(x @ x))
 
 
 @dc.dataclass
@@ -152,20 +163,19 @@ class HybridOperationalSpaceController(LeafSystem):
             p_des, v_des, a_des, *_ = split_base_reference(base_ref)
             if task.name == "base_position":
                 J, Jdv = model.CalcBasePositionJacobian(), model.CalcBasePositionJdotV()
-                p = model.CalcBasePose().translation()
+                p = model.BasePosition()
             else:
                 J, Jdv = model.CalcCenterOfMassJacobian(), model.CalcCenterOfMassJdotV()
                 p = model.CalcCenterOfMass()
             error = p_des - p
             r_dd = PdAcceleration(kp=task.kp, kd=task.kd, error=error, error_rate=v_des - J @ v, feedforward=a_des)
-            return Task(task.name, J, Jdv, r_dd), float(np.linalg.norm(error))
+            return Task(task.name, J, Jdv, r_dd), _norm(error)
         if task.name == "base_orientation":
             *_, quaternion, w_des, alpha_des = split_base_reference(base_ref)
-            R_des = RotationMatrix(Quaternion(quaternion / np.linalg.norm(quaternion)))
-            error = OrientationError(R_des, model.CalcBasePose().rotation())
+            error = QuaternionOrientationError(quaternion / _norm(quaternion), model.BaseQuaternion())
             J, Jdv = model.CalcBaseOrientationJacobian(), model.CalcBaseOrientationJdotV()
             r_dd = PdAcceleration(kp=task.kp, kd=task.kd, error=error, error_rate=w_des - J @ v, feedforward=alpha_des)
-            return Task(task.name, J, Jdv, r_dd), float(np.linalg.norm(error))
+            return Task(task.name, J, Jdv, r_dd), _norm(error)
         if task.name == "swing_foot":
             swing = [i for i in range(len(LEGS)) if not support[i]]
             if not swing:
@@ -186,14 +196,14 @@ class HybridOperationalSpaceController(LeafSystem):
                         feedforward=foot_ref[a_slice],
                     )
                 )
-                errors.append(np.linalg.norm(error))
+                errors.append(_norm(error))
             return Task("swing_foot", np.vstack(Js), np.concatenate(Jdvs), np.concatenate(r_dds)), float(max(errors))
         if task.name == "joint_posture":
             error = self._q_joint_nominal - model.q()[7:]
             r_dd = PdAcceleration(
                 kp=task.kp, kd=task.kd, error=error, error_rate=-v[6:], feedforward=np.zeros(NUM_JOINTS)
             )
-            return Task("joint_posture", model.S, np.zeros(NUM_JOINTS), r_dd), float(np.linalg.norm(error))
+            return Task("joint_posture", model.S, np.zeros(NUM_JOINTS), r_dd), _norm(error)
         raise AssertionError(task.name)
 
     def CalcTorques(self, q, v, support, base_ref, foot_ref, transition=None):
@@ -204,7 +214,7 @@ class HybridOperationalSpaceController(LeafSystem):
         support = [bool(s > 0.5) for s in support]
         feet = [FEET[i] for i in range(len(LEGS)) if support[i]]
         d[index["num_support"]] = len(feet)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+        if not (_all_finite(q) and _all_finite(v)):
             return self._fallback(v, d, STATUS_NOT_FINITE)
         if not feet:
             return self._fallback(v, d, STATUS_NO_SUPPORT)
@@ -225,7 +235,15 @@ class HybridOperationalSpaceController(LeafSystem):
             Jdot_v_s=model.CalcSupportJdotV(feet),
         )
         tasks = self._build_tasks(terms, support, base_ref, foot_ref, v, d)
-        result = PrioritizeTasks([t for t in tasks if t is not None], model.nv, self._config.singular_value_tolerance)
+        # One QR of J_s^T serves Algorithm 1's first task (the support constraints), the QR projection
+        # (Eq. 6) and the pseudo-inverse (J_s^T)^+ of Eqs. (21) and (23).
+        support_qr = complete_qr(J_s.T)
+        result = PrioritizeTasks(
+            [t for t in tasks if t is not None],
+            model.nv,
+            self._config.singular_value_tolerance,
+            first_task_qr=support_qr if tasks[0] is not None and tasks[0].name == "support" else None,
+        )
         built = 0
         for k, task in enumerate(tasks):
             if task is not None:
@@ -235,8 +253,6 @@ class HybridOperationalSpaceController(LeafSystem):
         d[-NUM_VELOCITIES:] = result.qdd
         if result.ranks[0] < 3 * len(feet):
             return self._fallback(v, d, STATUS_RANK_DEFICIENT)
-        # One QR of J_s^T serves the QR projection (Eq. 6) and the pseudo-inverse (J_s^T)^+ of Eqs. (21), (23).
-        support_qr = complete_qr(J_s.T)
         solution = SolveInverseDynamics(
             M=terms.M,
             h=terms.h,
@@ -249,10 +265,10 @@ class HybridOperationalSpaceController(LeafSystem):
         )
         d[index["torque_rank"]] = solution.rank
         d[index["internal_force_dim"]] = solution.N_P.shape[1]
-        if not np.all(np.isfinite(solution.tau_m)):
+        if not _all_finite(solution.tau_m):
             return self._fallback(v, d, STATUS_NOT_FINITE)
         tau = self._allocate(terms, result.qdd, solution, support_qr, support, feet, transition, d)
-        if not np.all(np.isfinite(tau)):
+        if not _all_finite(tau):
             return self._fallback(v, d, STATUS_NOT_FINITE)
         limit = model.effort_limit
         d[index["status"]] = STATUS_OK
@@ -287,10 +303,8 @@ class HybridOperationalSpaceController(LeafSystem):
         model = self._model
         index = self._diagnostics_index_of
         true_normals = self._terrain.normals_at(model.CalcFootPositions(feet))
-        if self._config.normals == "terrain":
-            normals = true_normals
-        else:
-            normals = np.tile([0.0, 0.0, 1.0], (len(feet), 1))
+        flat = self._config.normals == "flat"
+        normals = _UP[: len(feet)] if flat else true_normals
         frames = ContactFrames(normals)
         legs = [i for i in range(len(LEGS)) if support[i]]
         alphas = self._foot_weights[legs]
@@ -320,7 +334,7 @@ class HybridOperationalSpaceController(LeafSystem):
             and (landed >= 0 or next_leg >= 0)
             and A.shape[1] > 0
         ):
-            x = ProjectedProgress(model.CalcBasePose().translation(), transition[0:3], transition[3:6])
+            x = ProjectedProgress(model.BasePosition(), transition[0:3], transition[3:6])
             d[index["load_progress"]] = x
             tau_0_i = tau_0 if landed < 0 else MinTangentialTau0(F_sm, A, frames, alphas, unloaded=landed)
             tau_0_j = tau_0 if next_leg < 0 else MinTangentialTau0(F_sm, A, frames, alphas, unloaded=next_leg)
@@ -329,13 +343,14 @@ class HybridOperationalSpaceController(LeafSystem):
             w_4, w_i, w_j = SupportTransitionWeights(x)
             tau_0 = w_4 * tau_0 + w_i * tau_0_i + w_j * tau_0_j
         F_s = F_sm + A @ tau_0
-        mu_true = RequiredFriction(F_s, true_normals, unloaded_below=UNLOADED_FORCE)
+        mu_used = float(RequiredFriction(F_s, frames=frames, unloaded_below=UNLOADED_FORCE).max())
+        mu_true = float(RequiredFriction(F_s, true_normals, unloaded_below=UNLOADED_FORCE).max()) if flat else mu_used
         d[index["allocator_fallback"]] = float(allocation.fallback)
         d[index["allocator_fallbacks"]] = self._allocator.fallbacks
-        d[index["mu_required_max"]] = float(np.max(RequiredFriction(F_s, frames=frames, unloaded_below=UNLOADED_FORCE)))
-        d[index["mu_required_true_max"]] = float(np.max(mu_true))
+        d[index["mu_required_max"]] = mu_used
+        d[index["mu_required_true_max"]] = mu_true
         if len(feet) >= 2:
-            self.required_mu_max = max(self.required_mu_max, float(np.max(mu_true)))
+            self.required_mu_max = max(self.required_mu_max, mu_true)
         start = index["F_LF_x"]
         for k, leg in enumerate(legs):
             d[start + 3 * leg : start + 3 * leg + 3] = F_s[3 * k : 3 * k + 3]

@@ -21,7 +21,19 @@ def complete_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Q, _, info = lapack.dorgqr(square, tau)
     if info != 0:
         raise np.linalg.LinAlgError(f"dorgqr failed (info={info})")
-    return Q, np.triu(qr[:k])
+    R = qr[:k].copy()
+    R[_strictly_lower(k)] = 0.0
+    return Q, R
+
+
+_LOWER_INDICES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _strictly_lower(k: int):
+    # numpy.triu builds a mask each call; the indices depend on k only.
+    if k not in _LOWER_INDICES:
+        _LOWER_INDICES[k] = np.tril_indices(k, -1)
+    return _LOWER_INDICES[k]
 
 
 def solve_upper_triangular(R: np.ndarray, B: np.ndarray, *, transpose: bool = False) -> np.ndarray:

@@ -13,6 +13,8 @@ CalcGravityGeneralizedForces returns tau_g on the right-hand side), and F_s the 
 exert on the ground (the negative of the ground reaction force on the robot).
 """
 
+import math
+
 import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
@@ -63,6 +65,12 @@ class RobotModel:
             [self.plant.get_joint_actuator(index).effort_limit() for index in self.plant.GetJointActuatorIndices()]
         )
         assert self.S.shape == (NUM_JOINTS, NUM_VELOCITIES)
+        self._J_base_orientation = np.eye(3, self.nv)
+        self._J_base_position = np.eye(3, self.nv, 3)
+        self._J_base_orientation.flags.writeable = False
+        self._J_base_position.flags.writeable = False
+        self._q = self.plant.GetPositions(self.context)
+        self._v = self.plant.GetVelocities(self.context)
 
     def total_mass(self) -> float:
         return self.plant.CalcTotalMass(self.context)
@@ -70,15 +78,17 @@ class RobotModel:
     def SetState(self, q: np.ndarray, v: np.ndarray) -> None:
         """Sets the configuration; the quaternion is normalized (SetPositions does not)."""
         q = np.array(q, dtype=float)
-        q[:4] /= np.linalg.norm(q[:4])
-        self.plant.SetPositions(self.context, q)
-        self.plant.SetVelocities(self.context, v)
+        w, x, y, z = q[:4].tolist()
+        q[:4] /= math.sqrt(w * w + x * x + y * y + z * z)
+        v = np.array(v, dtype=float)
+        self.plant.SetPositionsAndVelocities(self.context, np.concatenate([q, v]))
+        self._q, self._v = q, v
 
     def q(self) -> np.ndarray:
-        return self.plant.GetPositions(self.context)
+        return self._q.copy()
 
     def v(self) -> np.ndarray:
-        return self.plant.GetVelocities(self.context)
+        return self._v.copy()
 
     # Terms of Eq. (1).
     def CalcMassMatrix(self) -> np.ndarray:
@@ -137,32 +147,34 @@ class RobotModel:
             return np.zeros(0)
         return np.concatenate([self.CalcFootJdotV(foot) for foot in feet])
 
-    # Base.
+    # Base. Drake's quaternion floating joint has v = [w_WB; v_WB; joint rates] with the base twist in world,
+    # so the base origin's Jacobians are constant selections and their J_dot v vanish (checked against
+    # finite differences in the tests); no kinematics call is needed.
     def CalcBasePose(self) -> RigidTransform:
         """X_WB."""
         return self.plant.EvalBodyPoseInWorld(self.context, self.base)
 
+    def BasePosition(self) -> np.ndarray:
+        """p_WB from the state (no kinematics)."""
+        return self._q[4:7].copy()
+
+    def BaseQuaternion(self) -> np.ndarray:
+        """The base orientation as a unit quaternion (w, x, y, z), from the state."""
+        return self._q[0:4].copy()
+
     def CalcBasePositionJacobian(self) -> np.ndarray:
-        """J of the base origin's world velocity (3 x nv)."""
-        return self.plant.CalcJacobianTranslationalVelocity(
-            self.context, _V, self.base_frame, np.zeros(3), self.world_frame, self.world_frame
-        )
+        """J of the base origin's world velocity (3 x nv): [0 I 0]."""
+        return self._J_base_position
 
     def CalcBasePositionJdotV(self) -> np.ndarray:
-        return self.plant.CalcBiasTranslationalAcceleration(
-            self.context, _V, self.base_frame, np.zeros(3), self.world_frame, self.world_frame
-        ).ravel()
+        return np.zeros(3)
 
     def CalcBaseOrientationJacobian(self) -> np.ndarray:
-        """J of the base's world angular velocity (3 x nv)."""
-        return self.plant.CalcJacobianSpatialVelocity(
-            self.context, _V, self.base_frame, np.zeros(3), self.world_frame, self.world_frame
-        )[:3]
+        """J of the base's world angular velocity (3 x nv): [I 0 0]."""
+        return self._J_base_orientation
 
     def CalcBaseOrientationJdotV(self) -> np.ndarray:
-        return self.plant.CalcBiasSpatialAcceleration(
-            self.context, _V, self.base_frame, np.zeros(3), self.world_frame, self.world_frame
-        ).rotational()
+        return np.zeros(3)
 
     # Centre of mass.
     def CalcCenterOfMass(self) -> np.ndarray:

@@ -14,11 +14,12 @@ work shrinks as the freedom is used up. Singular values at or below the toleranc
 """
 
 import dataclasses as dc
+import math
 
 import numpy as np
 from pydrake.math import RotationMatrix
 
-from hosc.linalg import svd
+from hosc.linalg import solve_upper_triangular, svd
 
 
 @dc.dataclass
@@ -39,12 +40,32 @@ class PrioritizationResult:
     residuals: list[float]  # |J_i q_dd + J_dot_i v - r_dd_i| per task for the final q_dd
 
 
-def PrioritizeTasks(tasks: list[Task], n: int, singular_value_tolerance: float = 1e-6) -> PrioritizationResult:
-    """Algorithm 1: the generalized acceleration that meets the tasks in priority order."""
+def PrioritizeTasks(
+    tasks: list[Task], n: int, singular_value_tolerance: float = 1e-6, first_task_qr=None
+) -> PrioritizationResult:
+    """Algorithm 1: the generalized acceleration that meets the tasks in priority order.
+
+    Args:
+        first_task_qr: optionally (Q, R) with tasks[0].J^T = Q [R; 0] (hosc.linalg.complete_qr). When the
+            first task has full row rank its pseudo-inverse is Q_1 R^-T and its null space Q_2, which saves
+            its SVD (the controller has this QR of the support Jacobian anyway, for Eqs. 6 and 23).
+    """
     qdd = np.zeros(n)
     Z = None  # None stands for the identity (N_0 = I), which saves the first product
     ranks, dims = [], []
-    for task in tasks:
+    remaining = tasks
+    if first_task_qr is not None and tasks:
+        Q, R = first_task_qr
+        m = R.shape[0]
+        diagonal = np.abs(np.diag(R))
+        if m and diagonal.min() > singular_value_tolerance * max(diagonal.max(), 1.0):
+            first = tasks[0]
+            qdd += Q[:, :m] @ solve_upper_triangular(R, first.r_dd_desired - first.Jdot_v, transpose=True)
+            Z = Q[:, m:]
+            ranks.append(m)
+            dims.append(Z.shape[1])
+            remaining = tasks[1:]
+    for task in remaining:
         if Z is not None and Z.shape[1] == 0:
             ranks.append(0)
             dims.append(0)
@@ -53,14 +74,17 @@ def PrioritizeTasks(tasks: list[Task], n: int, singular_value_tolerance: float =
         error = task.r_dd_desired - task.Jdot_v - task.J @ qdd
         U, sigma, Vt = svd(JZ)
         tolerance = singular_value_tolerance * max(sigma[0] if len(sigma) else 0.0, 1.0)
-        rank = int(np.sum(sigma > tolerance))
+        rank = int(np.count_nonzero(sigma > tolerance))
         step = Vt[:rank].T @ ((U[:, :rank].T @ error) / sigma[:rank])
         qdd += step if Z is None else Z @ step
         null_basis = Vt[rank:].T
         Z = null_basis if Z is None else Z @ null_basis
         ranks.append(rank)
         dims.append(Z.shape[1])
-    residuals = [float(np.linalg.norm(t.J @ qdd + t.Jdot_v - t.r_dd_desired)) for t in tasks]
+    residuals = []
+    for task in tasks:
+        r = task.J @ qdd + task.Jdot_v - task.r_dd_desired
+        residuals.append(math.sqrt(r @ r))
     return PrioritizationResult(qdd=qdd, ranks=ranks, null_space_dims=dims, residuals=residuals)
 
 
@@ -75,3 +99,25 @@ def OrientationError(R_WB_desired: RotationMatrix, R_WB: RotationMatrix) -> np.n
     """The rotation vector (world frame) that takes R_WB to R_WB_desired: log(R_des R^T), on SO(3)."""
     angle_axis = (R_WB_desired @ R_WB.inverse()).ToAngleAxis()
     return angle_axis.axis() * angle_axis.angle()
+
+
+def QuaternionOrientationError(quaternion_desired, quaternion) -> np.ndarray:
+    """OrientationError for unit quaternions (w, x, y, z): the rotation vector of q_des q^-1.
+
+    The same log map on SO(3), in float arithmetic (several times faster than building RotationMatrix
+    objects); the sign of either quaternion does not matter.
+    """
+    w1, x1, y1, z1 = (float(c) for c in quaternion_desired)
+    w2, x2, y2, z2 = (float(c) for c in quaternion)
+    # q_des * conj(q)
+    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
+    x = -w1 * x2 + x1 * w2 - y1 * z2 + z1 * y2
+    y = -w1 * y2 + x1 * z2 + y1 * w2 - z1 * x2
+    z = -w1 * z2 - x1 * y2 + y1 * x2 + z1 * w2
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        return np.array([2 * x, 2 * y, 2 * z])
+    angle = 2.0 * math.atan2(s, w)
+    return np.array([x, y, z]) * (angle / s)

@@ -5,8 +5,9 @@ import pytest
 from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RotationMatrix
 
+from hosc.linalg import complete_qr
 from hosc.scenario import load_scenario
-from hosc.task_prioritization import OrientationError, PrioritizeTasks, Task
+from hosc.task_prioritization import OrientationError, PrioritizeTasks, QuaternionOrientationError, Task
 
 N = 18
 
@@ -81,6 +82,20 @@ def test_orientation_error_is_the_rotation_vector_on_so3(angle):
     quaternion = R_des.ToQuaternion().wxyz()
     flipped = RotationMatrix(Quaternion(-quaternion))
     np.testing.assert_allclose(OrientationError(flipped, R), angle * axis, atol=1e-9)
+    # The float quaternion version used in the controller's tick is the same map.
+    np.testing.assert_allclose(
+        QuaternionOrientationError(-quaternion, R.ToQuaternion().wxyz()), angle * axis, atol=1e-9
+    )
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_precomputed_qr_of_the_first_task_gives_the_same_acceleration(seed):
+    rng = np.random.default_rng(50 + seed)
+    tasks = [_random_task(rng, "support", 12), _random_task(rng, "base", 3), _random_task(rng, "orient", 2)]
+    plain = PrioritizeTasks(tasks, N)
+    shortcut = PrioritizeTasks(tasks, N, first_task_qr=complete_qr(tasks[0].J.T))
+    np.testing.assert_allclose(shortcut.qdd, plain.qdd, atol=1e-9)
+    assert shortcut.ranks == plain.ranks and shortcut.null_space_dims == plain.null_space_dims
 
 
 def _unit(rng, n=4):
