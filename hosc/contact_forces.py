@@ -125,12 +125,17 @@ def RequiredFriction(
     """
     f = -np.asarray(F_s).reshape(-1, 3)
     frames = ContactFrames(normals) if frames is None else frames
-    g = np.einsum("cji,cj->ci", frames, f)  # R_i^T f_i
-    tangential = np.sqrt(g[:, 0] ** 2 + g[:, 1] ** 2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(g[:, 2] > 1e-9, tangential / g[:, 2], np.inf)
-    if unloaded_below > 0:
-        ratio[np.sqrt(np.einsum("ij,ij->i", g, g)) < unloaded_below] = 0.0
+    g = np.einsum("cji,cj->ci", frames, f).tolist()  # R_i^T f_i per foot
+    ratio = np.empty(len(g))
+    # Per-foot float arithmetic: numpy.where and errstate cost more than the four ratios themselves.
+    for i, (gx, gy, gz) in enumerate(g):
+        magnitude = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if unloaded_below > 0 and magnitude < unloaded_below:
+            ratio[i] = 0.0
+        elif gz > 1e-9:
+            ratio[i] = math.sqrt(gx * gx + gy * gy) / gz
+        else:
+            ratio[i] = math.inf
     return ratio
 
 

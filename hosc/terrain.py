@@ -17,6 +17,7 @@ from hosc.scenario import TerrainConfig
 
 _SCENE_FILES = {"flat": "flat_ground.sdf", "stem": "tree_stem.sdf"}
 _UP = np.array([0.0, 0.0, 1.0])
+_UPS = np.tile(_UP, (8, 1))
 
 
 class Terrain:
@@ -60,7 +61,7 @@ class Terrain:
         """Outward normals at the surface points closest to each row of points_W (k x 3)."""
         points = np.asarray(points_W, dtype=float).reshape(-1, 3)
         if self.kind == "flat":
-            return np.tile(_UP, (len(points), 1))
+            return _UPS[: len(points)].copy() if len(points) <= len(_UPS) else np.tile(_UP, (len(points), 1))
         # Float arithmetic per point: numpy's per-call overhead dominates for a handful of feet.
         out = np.zeros((len(points), 3))
         for k, (_, y, z) in enumerate(points.tolist()):
