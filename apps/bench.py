@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 
+from hosc import LimitBlasThreads
 from hosc.balance_plan import BalancePlan
 from hosc.contact_forces import AllocatorConfig, ContactForceAllocator
 from hosc.hybrid_osc import HybridOperationalSpaceController
@@ -170,6 +171,7 @@ def main(argv=None) -> int:
     parser.add_argument("--json", metavar="FILE", help="write the timings as JSON")
     parser.add_argument("--samples", type=int, default=400, help="sampled states (half on three feet)")
     args = parser.parse_args(argv)
+    LimitBlasThreads()
     if args.samples < 10:
         print(f"hosc-bench: error: --samples={args.samples} must be >= 10", file=sys.stderr)
         return 2

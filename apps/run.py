@@ -12,6 +12,8 @@ import time
 
 import numpy as np
 
+from hosc import LimitBlasThreads
+
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 PROGRESS_WALL_PERIOD = 2.0  # s of wall time between progress lines
 
@@ -195,6 +197,7 @@ def run(args) -> int:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    LimitBlasThreads()
     sys.exit(run(args))
 
 

@@ -32,6 +32,7 @@ class Simulation:
     monitor: RunMonitor
     state_log: VectorLogSink
     tau_log: VectorLogSink
+    diagnostics_log: VectorLogSink | None  # the controller's diagnostics at every tick (hybrid_osc only)
     q0: np.ndarray
 
     def SetInitialState(self, root_context) -> None:
@@ -100,8 +101,13 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
     builder.Connect(station.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results"))
     state_log = LogVectorOutput(station.GetOutputPort("state"), builder, LOG_PERIOD)
     state_log.set_name("state_log")
-    tau_log = LogVectorOutput(controller.GetOutputPort("tau_desired"), builder, LOG_PERIOD)
+    # Torques are logged at every controller tick, so that their continuity can be checked tick by tick.
+    tau_log = LogVectorOutput(controller.GetOutputPort("tau_desired"), builder, scenario.controller.period)
     tau_log.set_name("tau_log")
+    diagnostics_log = None
+    if plan is not None:
+        diagnostics_log = LogVectorOutput(controller.GetOutputPort("diagnostics"), builder, scenario.controller.period)
+        diagnostics_log.set_name("diagnostics_log")
 
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(
@@ -130,5 +136,6 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         monitor=monitor,
         state_log=state_log,
         tau_log=tau_log,
+        diagnostics_log=diagnostics_log,
         q0=q0,
     )

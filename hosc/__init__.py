@@ -1,3 +1,16 @@
 """hosc: hybrid operational space control (Hutter et al., RSS 2012) for StarlETH in Drake."""
 
 __version__ = "0.1.0"
+
+
+def LimitBlasThreads() -> None:
+    """Runs numpy's BLAS/LAPACK on one thread.
+
+    The controller's matrices are at most 18 x 18; OpenBLAS's worker threads gain nothing on them and spin
+    on the other core (measured: a StemShift run took 7.7 s of CPU in 4.1 s of wall time with two threads,
+    3.8 s in 3.9 s with one), stealing it from the simulator and from a second process. The apps call this
+    at start; a program that embeds hosc can too.
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")

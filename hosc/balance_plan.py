@@ -4,7 +4,7 @@ The Balance sequence exercises the controller of Sec. III on four and on three f
 the base travels once around a horizontal circle; then, for each leg of `lift_legs`, the base shifts over the
 centroid of the other three feet (the support triangle of Sec. VII-A), the leg lifts, is held, and is put
 down where it was, and the base returns. Feet lift off and land along the surface normal. All references
-are smooth (cosine blends), with their velocity and acceleration given analytically as the feedforward
+are smooth (minimum-jerk blends), with their velocity and acceleration given analytically as the feedforward
 terms of the task PD laws.
 """
 
@@ -27,10 +27,15 @@ from hosc.scenario import PlanConfig
 
 
 def _blend(s: float, duration: float):
-    """Cosine blend b(s) = 1/2 - 1/2 cos(pi s) of phase s in [0, 1], and its time derivatives."""
-    b = 0.5 - 0.5 * np.cos(np.pi * s)
-    db = 0.5 * np.pi * np.sin(np.pi * s) / duration
-    ddb = 0.5 * np.pi**2 * np.cos(np.pi * s) / duration**2
+    """Minimum-jerk blend b(s) = 10 s^3 - 15 s^4 + 6 s^5 of phase s in [0, 1], and its time derivatives.
+
+    Velocity and acceleration vanish at both ends, so consecutive segments join without a jump in the
+    feedforward acceleration (a cosine blend would step the base's acceleration, and with it the contact
+    forces, at every segment boundary).
+    """
+    b = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+    db = 30.0 * s * s * (1.0 - s) ** 2 / duration
+    ddb = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / duration**2
     return b, db, ddb
 
 

@@ -30,14 +30,21 @@ def MakeInitialPositions(config: InitialStateConfig, terrain: Terrain) -> np.nda
         centres[leg] = centre
         contacts.append(contact)
     base_z = np.mean([c[2] for c in contacts]) + config.base_height
-    X_WB = RigidTransform(RollPitchYaw(np.deg2rad(config.base_rpy_deg)), np.array([*base_xy, base_z]))
+    return StancePositions(
+        np.array([*base_xy, base_z]), np.array([centres[leg] for leg in LEGS]), np.deg2rad(config.base_rpy_deg)
+    )
+
+
+def StancePositions(base_position: np.ndarray, foot_centres: np.ndarray, base_rpy=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """q (19) with the base at base_position (and roll, pitch, yaw base_rpy [rad]) and each foot centre of
+    LEGS at the given world point (4 x 3), by the closed-form leg inverse kinematics."""
+    X_WB = RigidTransform(RollPitchYaw(np.asarray(base_rpy, dtype=float)), np.asarray(base_position, dtype=float))
     q = Positions(np.zeros(NUM_POSITIONS))
     quaternion = X_WB.rotation().ToQuaternion()
     q.qw, q.qx, q.qy, q.qz = quaternion.w(), quaternion.x(), quaternion.y(), quaternion.z()
     q.x, q.y, q.z = X_WB.translation()
     X_BW = X_WB.inverse()
-    for leg in LEGS:
-        angles = leg_inverse_kinematics(leg, X_BW @ centres[leg])
-        for name, angle in zip(leg_joint_names(leg), angles, strict=True):
+    for leg, centre in zip(LEGS, np.asarray(foot_centres, dtype=float).reshape(len(LEGS), 3), strict=True):
+        for name, angle in zip(leg_joint_names(leg), leg_inverse_kinematics(leg, X_BW @ centre), strict=True):
             setattr(q, name, angle)
     return q[:]

@@ -1,0 +1,222 @@
+"""The contact force allocator (Sec. VI): internal forces, the methods of Eqs. (26)-(32), the stem figure."""
+
+import numpy as np
+import pytest
+from conftest import random_state
+
+from hosc.contact_forces import (
+    AllocatorConfig,
+    ContactForceAllocator,
+    MotionForces,
+    RequiredFriction,
+    SupportTransitionForces,
+)
+from hosc.initial_state import StancePositions
+from hosc.inverse_dynamics import SolveInverseDynamics
+from hosc.naming import FEET, LEGS
+from hosc.scenario import TerrainConfig
+from hosc.starleth import FOOT_RADIUS
+from hosc.terrain import Terrain
+
+ALL_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_torque")
+LARGE_LIMIT = np.full(12, 1e3)
+
+
+def _kkt_acceleration(model, tau, J_s, Jdot_v):
+    """Forward dynamics with the support constraints: [M J^T; J 0] [qdd; F] = [S^T tau - h; -Jdot v]."""
+    M = model.CalcMassMatrix()
+    h = model.CalcCoriolisTerm() + model.CalcGravityTerm()
+    n, m = M.shape[0], J_s.shape[0]
+    kkt = np.block([[M, J_s.T], [J_s, np.zeros((m, m))]])
+    return np.linalg.solve(kkt, np.concatenate([model.S.T @ tau - h, -Jdot_v]))[:n]
+
+
+def _motion(model, q, v, feet, rng):
+    model.SetState(q, v)
+    M = model.CalcMassMatrix()
+    h = model.CalcCoriolisTerm() + model.CalcGravityTerm()
+    J_s, Jdot_v = model.CalcSupportJacobian(feet), model.CalcSupportJdotV(feet)
+    qdd = _kkt_acceleration(model, rng.normal(scale=3.0, size=12), J_s, Jdot_v)
+    solution = SolveInverseDynamics(M=M, h=h, J_s=J_s, qdd=qdd)
+    return M, h, J_s, Jdot_v, qdd, solution
+
+
+@pytest.mark.parametrize("num_feet", [3, 4])
+def test_internal_forces_do_not_change_the_motion(robot_model, stand_positions, num_feet):
+    rng = np.random.default_rng(num_feet)
+    feet = FEET[:num_feet]
+    for _ in range(5):
+        q, v = random_state(rng, stand_positions)
+        q[:4] = [1, 0, 0, 0]
+        _, _, J_s, Jdot_v, qdd, solution = _motion(robot_model, q, v, feet, rng)
+        tau_0 = rng.normal(scale=10.0, size=solution.N_P.shape[1])
+        with_internal = _kkt_acceleration(robot_model, solution.tau_m + solution.N_P @ tau_0, J_s, Jdot_v)
+        without = _kkt_acceleration(robot_model, solution.tau_m, J_s, Jdot_v)
+        np.testing.assert_allclose(without, qdd, atol=1e-8)
+        np.testing.assert_allclose(with_internal, without, atol=1e-8)
+
+
+def _stem_stance(num_feet: int, base_point: str = "centroid"):
+    """The robot on the 40-degree stem: four feet, or LF lifted with the base over the centroid of the other
+    three feet (as in the notes' table) or over StemShift's low-friction point, which needs less torque."""
+    terrain = Terrain(TerrainConfig(kind="stem", stem_radius=0.27))
+    centres = []
+    for leg in LEGS:
+        x = 0.25 if leg[1] == "F" else -0.25
+        y = 0.185 if leg[0] == "L" else -0.185
+        centres.append(terrain.sphere_resting_point(x, y, FOOT_RADIUS)[0])
+    contact_z = terrain.sphere_resting_point(0.0, 0.185, FOOT_RADIUS)[1][2]
+    if num_feet == 4:
+        base, feet = np.array([0.0, 0.0, contact_z + 0.33]), FEET
+    elif base_point == "centroid":
+        base, feet = np.array([*np.mean(np.array(centres)[1:, :2], axis=0), contact_z + 0.30]), FEET[1:]
+    else:
+        base, feet = np.array([-0.075, 0.0, contact_z + 0.27]), FEET[1:]
+    return terrain, StancePositions(base, np.array(centres)), feet
+
+
+def _static_allocations(
+    robot_model, num_feet, methods=ALL_METHODS, torque_limit=LARGE_LIMIT, base_point="centroid", mu_safety=0.5
+):
+    terrain, q, feet = _stem_stance(num_feet, base_point)
+    robot_model.SetState(q, np.zeros(18))
+    M, h = robot_model.CalcMassMatrix(), robot_model.CalcGravityTerm()
+    J_s = robot_model.CalcSupportJacobian(feet)
+    qdd = np.zeros(18)
+    solution = SolveInverseDynamics(M=M, h=h, J_s=J_s, qdd=qdd)
+    normals = terrain.normals_at(robot_model.CalcFootPositions(feet))
+    out = {}
+    for method in methods:
+        allocator = ContactForceAllocator(
+            AllocatorConfig(method=method, mu_safety=mu_safety), torque_limit=torque_limit
+        )
+        out[method] = allocator.Allocate(
+            M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals
+        )
+    return out, (M, h, J_s, qdd, solution, normals)
+
+
+@pytest.mark.parametrize("num_feet", [3, 4])
+def test_every_method_satisfies_equation_1(robot_model, num_feet):
+    allocations, (M, h, J_s, qdd, _, _) = _static_allocations(robot_model, num_feet)
+    for method, result in allocations.items():
+        assert not result.fallback, method
+        residual = M @ qdd + h + J_s.T @ result.F_s
+        residual[6:] -= result.tau
+        np.testing.assert_allclose(residual, 0.0, atol=1e-8, err_msg=method)
+
+
+def test_required_friction_on_the_stem_orders_as_in_the_paper_with_four_feet(robot_model):
+    mu = {m: r.mu_required.max() for m, r in _static_allocations(robot_model, 4)[0].items()}
+    assert mu["min_friction"] <= mu["min_tangential"] + 0.01 <= mu["min_force"] + 0.02
+    # The feet squeeze the stem: the normal forces alone carry the weight.
+    assert mu["min_tangential"] <= 0.05 and mu["min_friction"] <= 0.05
+    # Vertical forces (the flat-ground choice) need about tan 40 deg.
+    assert mu["min_force"] > 0.8 and mu["none"] > 0.6
+
+
+def test_required_friction_on_the_stem_orders_as_in_the_paper_with_three_feet(robot_model):
+    allocations = _static_allocations(robot_model, 3)[0]
+    mu = {m: r.mu_required.max() for m, r in allocations.items()}
+    assert mu["min_friction"] <= mu["min_tangential"] + 0.01 <= mu["min_force"] + 0.02
+    assert mu["min_friction"] <= 0.6 * mu["min_force"]
+    # The constrained minimization spreads the friction equally over the stance feet.
+    ratios = allocations["min_friction"].mu_required
+    assert ratios.max() - ratios.min() <= 0.05
+
+
+def test_torque_limits_hold_for_the_optimizing_methods(robot_model):
+    limit = np.full(12, 16.0)
+    allocations, _ = _static_allocations(
+        robot_model, 3, ("min_friction", "min_torque"), torque_limit=limit, base_point="low_friction", mu_safety=0.6
+    )
+    unconstrained, _ = _static_allocations(robot_model, 3, ("min_friction",), base_point="low_friction")
+    # Without limits the optimum needs more than 16 N m somewhere, so the bound is active.
+    assert np.abs(unconstrained["min_friction"].tau).max() > 16.5
+    for method, result in allocations.items():
+        assert not result.fallback, method
+        assert np.all(np.abs(result.tau) <= limit + 1e-6), method
+
+
+def test_min_torque_keeps_the_friction_below_mu_safety(robot_model):
+    allocator = ContactForceAllocator(AllocatorConfig(method="min_torque", mu_safety=0.3), torque_limit=LARGE_LIMIT)
+    _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 4, ())
+    result = allocator.Allocate(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
+    assert not result.fallback
+    assert result.mu_required.max() <= 0.3 + 1e-4
+    # ... and among such distributions it has less torque than the zero-friction one of (29).
+    tangential = _static_allocations(robot_model, 4, ("min_tangential",))[0]["min_tangential"]
+    assert result.tau @ result.tau < tangential.tau @ tangential.tau
+
+
+def test_selective_forces_are_met_exactly_when_feasible_and_in_least_squares_otherwise(robot_model):
+    _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 4, ())
+    allocator = ContactForceAllocator(AllocatorConfig(method="min_tangential"), torque_limit=LARGE_LIMIT)
+    common = dict(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
+    F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
+    # One foot (3 rows of a rank-6 A): feasible, met exactly.
+    desired = np.array([5.0, -3.0, -40.0])
+    result = allocator.Allocate(**common, method="selective", F_desired=desired, selected_feet=[1])
+    np.testing.assert_allclose(result.F_s[3:6], desired, atol=1e-8)
+    # All four feet with an arbitrary target (12 rows, rank 6): the least-squares solution.
+    target = np.random.default_rng(0).normal(scale=30.0, size=12)
+    result = allocator.Allocate(**common, method="selective", F_desired=target, selected_feet=[0, 1, 2, 3])
+    best = np.linalg.lstsq(A, target - F_sm, rcond=None)[0]
+    np.testing.assert_allclose(result.F_s, F_sm + A @ best, atol=1e-6)
+    assert np.linalg.norm(result.F_s - target) > 1.0
+
+
+def test_a_failed_optimization_falls_back_to_the_least_squares_solution_and_is_counted(robot_model):
+    # mu_safety = 0.01 on three feet of the stem is infeasible (min_friction needs 0.37 there): the (29)
+    # solution is used, and said so.
+    allocator = ContactForceAllocator(AllocatorConfig(method="min_torque", mu_safety=0.01), torque_limit=LARGE_LIMIT)
+    _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 3, ())
+    result = allocator.Allocate(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
+    assert result.fallback and allocator.fallbacks == 1
+    assert result.solver_status != "ok"
+    tangential = _static_allocations(robot_model, 3, ("min_tangential",))[0]["min_tangential"]
+    np.testing.assert_allclose(result.tau, tangential.tau, atol=1e-9)
+    assert np.all(np.isfinite(result.tau))
+
+
+def test_support_transition_blends_continuously_between_the_distributions():
+    F_4, F_i, F_j = np.full(3, 4.0), np.full(3, 1.0), np.full(3, 2.0)
+    np.testing.assert_allclose(SupportTransitionForces(0.0, F_4, F_i, F_j), F_i)
+    np.testing.assert_allclose(SupportTransitionForces(0.5, F_4, F_i, F_j), F_4)
+    np.testing.assert_allclose(SupportTransitionForces(1.0, F_4, F_i, F_j), F_j)
+    xs = np.linspace(0, 1, 1001)
+    values = np.array([SupportTransitionForces(x, F_4, F_i, F_j)[0] for x in xs])
+    assert np.abs(np.diff(values)).max() < 0.01
+
+
+def test_required_friction_of_a_pulling_foot_is_infinite_and_of_an_unloaded_foot_zero():
+    normals = np.tile([0.0, 0.0, 1.0], (3, 1))
+    F_s = np.array([0.0, 1.0, -10.0, 0.0, 1.0, 10.0, 0.1, 0.0, 0.5])  # pressing, pulling, nearly unloaded
+    ratios = RequiredFriction(F_s, normals, unloaded_below=2.0)
+    np.testing.assert_allclose(ratios[0], 0.1)
+    assert ratios[1] == np.inf and ratios[2] == 0.0
+
+
+@pytest.mark.parametrize(
+    "config, message",
+    [
+        (
+            AllocatorConfig(method="max_grip"),
+            r"force_method='max_grip' is not allowed; allowed: none, min_force, min_tangential",
+        ),
+        (AllocatorConfig(mu_safety=0.0), r"mu_safety=0\.0 is out of range; allowed: mu_safety > 0"),
+        (AllocatorConfig(solver="gurobi"), r"solver='gurobi' is not allowed; allowed: snopt, ipopt"),
+    ],
+)
+def test_bad_allocator_settings_are_rejected_naming_the_field(config, message):
+    with pytest.raises(ValueError, match=message):
+        ContactForceAllocator(config, torque_limit=LARGE_LIMIT)
+
+
+def test_a_support_foot_without_a_normal_is_named(robot_model):
+    _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 4, ())
+    normals = normals.copy()
+    normals[2] = 0.0
+    allocator = ContactForceAllocator(AllocatorConfig(), torque_limit=LARGE_LIMIT)
+    with pytest.raises(ValueError, match=r"contact normal \[0\.0, 0\.0, 0\.0\] of support foot 2 is not a direction"):
+        allocator.Allocate(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)

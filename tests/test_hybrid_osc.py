@@ -1,0 +1,151 @@
+"""The hybrid operational space controller in closed loop: Balance, support changes (Eq. 33), the stem."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from hosc.diagrams.simulation import MakeSimulation
+from hosc.hybrid_osc import STATUS_NO_SUPPORT, STATUS_NOT_FINITE, STATUS_OK
+from hosc.naming import LEGS
+from hosc.robot_model import RobotModel
+from hosc.scenario import load_scenario
+
+MG = 22.8 * 9.81
+
+
+def _simulate(name: str, text: str = "{}"):
+    scenario = load_scenario(scenario_name=name, scenario_text=text)
+    simulation = MakeSimulation(scenario)
+    simulator = Simulator(simulation.diagram)
+    simulation.SetInitialState(simulator.get_mutable_context())
+    simulator.AdvanceTo(scenario.simulation_duration)
+    return scenario, simulation, simulator.get_context()
+
+
+@pytest.fixture(scope="module")
+def balance():
+    # The Balance sequence with a shorter circle and lifts (the 1 s shifts and 2 s holds as shipped; shifts much
+    # faster than that move the zero-moment point out of the support triangle).
+    return _simulate("Balance", "{simulation_duration: 12.8, plan: {circle_duration: 2.5, lift_duration: 0.4}}")
+
+
+def test_balance_tracks_the_base_circle_within_5_mm(balance):
+    _, simulation, context = balance
+    log = simulation.state_log.FindLog(context)
+    circle = next(segment for segment in simulation.plan.segments if segment.kind == "circle")
+    times = log.sample_times()
+    inside = (times >= circle.t0) & (times <= circle.t1)
+    desired = np.array([simulation.plan.base_reference_at(t)[:3] for t in times[inside]])
+    error = desired - log.data()[4:7, inside].T
+    assert np.sqrt(np.mean(np.sum(error**2, axis=1))) < 0.005
+    # The circle really was travelled (3 cm radius).
+    assert np.ptp(log.data()[5, inside]) > 0.055
+
+
+def test_balance_holds_each_three_leg_stance_for_two_seconds_without_slipping_or_falling(balance):
+    scenario, simulation, context = balance
+    metrics = simulation.monitor.metrics()
+    assert metrics["fell"] is False
+    assert context.get_time() == pytest.approx(scenario.simulation_duration)
+    assert metrics["foot_slip_max_m"] < 0.002
+    intervals = simulation.plan.three_leg_intervals()
+    assert [leg for _, _, leg in intervals] == ["LF", "RH"]
+    log = simulation.state_log.FindLog(context)
+    model = RobotModel()
+    for _, _, leg in intervals:
+        hold = next(s for s in simulation.plan.segments if s.kind == "hold_lifted" and LEGS[s.leg] == leg)
+        assert hold.t1 - hold.t0 >= 2.0
+        for k in np.flatnonzero((log.sample_times() > hold.t0) & (log.sample_times() < hold.t1)):
+            model.SetState(log.data()[:19, k], np.zeros(18))
+            # The lifted foot stays up (the ground is at z = 0, the foot centre 15 mm above it when down).
+            assert model.CalcFootPosition(f"{leg}_FOOT")[2] > 0.05
+
+
+def test_the_controller_never_falls_back_during_balance(balance):
+    _, simulation, context = balance
+    log = simulation.diagnostics_log.FindLog(context)
+    status = log.data()[simulation.controller.Diagnostics._fields.index("status")]
+    assert np.all(status[log.sample_times() > 0.0] == STATUS_OK)
+
+
+def _support_change(support_change: str):
+    text = (
+        f"{{simulation_duration: 4.6, controller: {{support_change: {support_change}}}, "
+        "plan: {circle_radius: 0.0, lift_legs: [LF], hold_duration: 0.5, shift_duration: 1.0}}"
+    )
+    _, simulation, context = _simulate("Balance", text)
+    diagnostics = simulation.diagnostics_log.FindLog(context)
+    names = simulation.controller.Diagnostics._fields
+    rows = [names.index(f"F_{leg}_{axis}") for leg in LEGS for axis in "xyz"]
+    keep = diagnostics.sample_times() > 0.2  # after the first ticks have filled the held outputs
+    force_jump = np.abs(np.diff(diagnostics.data()[rows][:, keep], axis=1)).max()
+    tau = simulation.tau_log.FindLog(context)
+    keep = tau.sample_times() > 0.2
+    torque_jump = np.abs(np.diff(tau.data()[:, keep], axis=1)).max()
+    return force_jump, torque_jump, simulation.monitor.metrics()
+
+
+def test_support_changes_are_smooth_with_equation_33_and_jump_without_it():
+    force_jump, torque_jump, metrics = _support_change("eq33")
+    abrupt_force_jump, abrupt_torque_jump, _ = _support_change("abrupt")
+    assert metrics["fell"] is False
+    # With Eq. (33) no commanded contact force changes by more than 2 % of m g from one tick to the next,
+    # and no joint torque by more than 0.6 N m (measured: 2.5 N and 0.44 N m); switching the support at once
+    # makes the jumps visible (measured: 15.8 N and 2.2 N m).
+    assert force_jump < 0.02 * MG
+    assert abrupt_force_jump > 0.05 * MG
+    assert torque_jump < 0.6
+    assert abrupt_torque_jump > 2 * torque_jump
+
+
+@pytest.fixture(scope="module")
+def stem_shift():
+    return _simulate("StemShift")
+
+
+def test_on_the_stem_true_normals_keep_the_feet_in_place_through_a_leg_lift(stem_shift):
+    scenario, simulation, context = stem_shift
+    assert scenario.terrain.friction == 0.7
+    metrics = simulation.monitor.metrics()
+    assert metrics["fell"] is False
+    assert context.get_time() == pytest.approx(5.0)
+    assert metrics["foot_slip_max_m"] < 0.002
+    # The commanded friction stays below the coefficient, and the simulator agrees with the command.
+    assert simulation.controller.required_mu_max < 0.7
+    assert metrics["friction_ratio_max"] < 0.7
+
+
+def test_on_the_stem_the_flat_ground_assumption_slips_or_falls():
+    _, simulation, _ = _simulate("StemShift", "{controller: {normals: flat}}")
+    metrics = simulation.monitor.metrics()
+    assert metrics["fell"] or metrics["foot_slip_max_m"] > 0.01
+
+
+def test_without_support_or_with_nan_state_the_controller_outputs_damping_not_nan(balance):
+    _, simulation, _ = balance
+    controller = simulation.controller
+    plan = simulation.plan
+    q, v = simulation.q0, np.full(18, 0.1)
+    args = (plan.base_reference_at(0.0), plan.foot_references_at(0.0), plan.load_transition_at(0.0))
+    status = controller.Diagnostics._fields.index("status")
+    tau, diagnostics = controller.CalcTorques(q, v, np.zeros(4), *args)
+    assert diagnostics[status] == STATUS_NO_SUPPORT
+    np.testing.assert_allclose(tau, -1.0 * v[6:])  # fallback_joint_damping = 1 N m s/rad
+    bad = q.copy()
+    bad[8] = np.nan
+    tau, diagnostics = controller.CalcTorques(bad, v, np.ones(4), *args)
+    assert diagnostics[status] == STATUS_NOT_FINITE
+    assert np.all(np.isfinite(tau))
+    tau, diagnostics = controller.CalcTorques(q, v, np.ones(4), *args)
+    assert diagnostics[status] == STATUS_OK
+
+
+def test_controller_ports_have_the_documented_names_and_sizes(balance):
+    _, simulation, _ = balance
+    controller = simulation.controller
+    sizes = {"state": 37, "support_state": 4, "base_references": 19, "swing_foot_references": 36, "load_transition": 8}
+    for name, size in sizes.items():
+        assert controller.GetInputPort(name).size() == size
+    assert controller.GetOutputPort("tau_desired").size() == 12
+    assert controller.GetOutputPort("diagnostics").size() == len(controller.Diagnostics._fields)
+    assert not controller.HasAnyDirectFeedthrough()
