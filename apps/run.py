@@ -32,10 +32,17 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _finite_or_none(value):
+    # Strict JSON has no Infinity or NaN: an unbounded figure (a foot that would have to pull) is null.
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def _write_json(path: str, data: dict) -> None:
     tmp = f"{path}.tmp"
     with open(tmp, "w") as f:
-        json.dump(data, f, indent=2, sort_keys=True)
+        json.dump({k: _finite_or_none(v) for k, v in data.items()}, f, indent=2, sort_keys=True, allow_nan=False)
         f.write("\n")
     os.replace(tmp, path)
 
