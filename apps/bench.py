@@ -16,7 +16,7 @@ import numpy as np
 
 from hosc import LimitBlasThreads
 from hosc.balance_plan import BalancePlan
-from hosc.contact_forces import AllocatorConfig, ContactForceAllocator
+from hosc.contact_forces import AllocatorConfig, ContactForceAllocator, MotionForces
 from hosc.hybrid_osc import HybridOperationalSpaceController
 from hosc.initial_state import MakeInitialPositions
 from hosc.inverse_dynamics import PROJECTIONS, SolveInverseDynamics
@@ -143,6 +143,9 @@ def run(samples: int, seed: int = 0) -> dict:
         stages[f"inverse_dynamics_{projection}"] = lambda x, p=projection: SolveInverseDynamics(
             M=x["M"], h=x["h"], J_s=x["J_s"], qdd=x["qdd"], projection=p
         )
+    stages["forces_motion_terms"] = lambda x: MotionForces(
+        M=x["M"], h=x["h"], J_s=x["J_s"], qdd=x["qdd"], tau_m=x["solution"].tau_m, N_P=x["solution"].N_P
+    )
     for name, allocator in allocators.items():
         if name != "min_friction":
             stages[f"forces_{name}"] = forces(allocator)
