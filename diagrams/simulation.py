@@ -6,16 +6,18 @@ import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
 from hosc.balance_plan import BalancePlan
 from hosc.diagrams.station import MakeStarlethStation
 from hosc.hybrid_osc import HybridOperationalSpaceController
 from hosc.initial_state import MakeInitialPositions
-from hosc.joint_pd_controller import JointPdController
+from hosc.joint_pd_controller import CalcStaticSupportTorques, JointPdController
+from hosc.naming import NUM_JOINTS
 from hosc.robot_model import RobotModel
 from hosc.run_monitor import RunMonitor
 from hosc.scenario import Scenario
+from hosc.sea_actuators import MODE_TORQUE, SeaActuatorBank
 
 LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
 
@@ -34,11 +36,20 @@ class Simulation:
     tau_log: VectorLogSink
     diagnostics_log: VectorLogSink | None  # the controller's diagnostics at every tick (hybrid_osc only)
     q0: np.ndarray
+    sea: SeaActuatorBank | None = None
 
     def SetInitialState(self, root_context) -> None:
         plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
         self.plant.SetPositions(plant_context, self.q0)
         self.plant.SetVelocities(plant_context, np.zeros(self.plant.num_velocities()))
+        if self.sea is not None:
+            # The springs start loaded with the torques that hold the robot still on four feet.
+            model = RobotModel()
+            model.SetState(self.q0, np.zeros(model.nv))
+            tau_static, _ = CalcStaticSupportTorques(model)
+            self.sea.SetGearState(
+                self.sea.GetMyMutableContextFromRoot(root_context), self.q0[7:], self.q0[7:], tau_static
+            )
 
 
 def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Simulation:
@@ -85,6 +96,11 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
             builder.Connect(plan.GetOutputPort(name), controller.GetInputPort(name))
     builder.Connect(station.GetOutputPort("state"), controller.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("tau_desired"), station.GetInputPort("tau_desired"))
+    if scenario.actuators == "sea":
+        # Every joint torque-controlled (stance and swing alike) until a planner commands position modes.
+        for name, value in (("joint_mode", float(MODE_TORQUE)), ("q_desired", 0.0), ("v_desired", 0.0)):
+            source = builder.AddNamedSystem(f"{name}_source", ConstantVectorSource(np.full(NUM_JOINTS, value)))
+            builder.Connect(source.get_output_port(), station.GetInputPort(name))
 
     monitor = builder.AddNamedSystem(
         "run_monitor",
@@ -138,4 +154,5 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         tau_log=tau_log,
         diagnostics_log=diagnostics_log,
         q0=q0,
+        sea=station.GetSubsystemByName("sea") if scenario.actuators == "sea" else None,
     )

@@ -13,18 +13,24 @@
     - query_object
 
 `tau_desired` (12, joint order of hosc.naming.JOINTS) drives the joints; with `actuators: ideal` it is
-applied as joint torque, clamped by Drake to the actuators' effort limits. `state` is the ground-truth
+applied as joint torque, clamped by Drake to the actuators' effort limits. With `actuators: sea` it goes to the
+series elastic actuators (SeaActuatorBank), and the station has the further inputs `q_desired`, `v_desired`,
+`joint_mode` (per joint, for position-controlled joints) and outputs `tau_measured` (the spring-deflection
+torque sensors) and `gear_state`. `state` is the ground-truth
 plant state [q (19); v (18)]. The IMU outputs come from Drake's Accelerometer (proper acceleration in
 the base frame) and Gyroscope (base angular velocity in the base frame), mounted at the base origin.
 """
 
+import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import MatrixGain
 from pydrake.systems.sensors import Accelerometer, Gyroscope
 
-from hosc.naming import BASE_BODY, FEET
+from hosc.naming import BASE_BODY, FEET, JOINTS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.scenario import Scenario
+from hosc.sea_actuators import SeaActuatorBank
 from hosc.starleth import AddStarleth, make_parser
 from hosc.terrain import ApplyFriction, Terrain
 
@@ -57,7 +63,23 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
         scenario.terrain.friction,
     )
 
-    builder.ExportInput(plant.get_actuation_input_port(), "tau_desired")
+    if scenario.actuators == "ideal":
+        builder.ExportInput(plant.get_actuation_input_port(), "tau_desired")
+    else:
+        parameters = [getattr(scenario.sea, joint.split("_")[1]) for joint in JOINTS]
+        sea = builder.AddNamedSystem("sea", SeaActuatorBank(parameters, period=scenario.sea.period))
+        # [q; v] of the joints out of the plant state [q (19); v (18)].
+        selection = np.zeros((2 * NUM_JOINTS, NUM_POSITIONS + NUM_VELOCITIES))
+        selection[:NUM_JOINTS, 7:NUM_POSITIONS] = np.eye(NUM_JOINTS)
+        selection[NUM_JOINTS:, NUM_POSITIONS + 6 :] = np.eye(NUM_JOINTS)
+        joint_state = builder.AddNamedSystem("joint_state", MatrixGain(selection))
+        builder.Connect(plant.get_state_output_port(), joint_state.get_input_port())
+        builder.Connect(joint_state.get_output_port(), sea.GetInputPort("joint_state"))
+        builder.Connect(sea.GetOutputPort("tau_spring"), plant.get_actuation_input_port())
+        for name in ("tau_desired", "q_desired", "v_desired", "joint_mode"):
+            builder.ExportInput(sea.GetInputPort(name), name)
+        builder.ExportOutput(sea.GetOutputPort("tau_measured"), "tau_measured")
+        builder.ExportOutput(sea.GetOutputPort("gear_state"), "gear_state")
     builder.ExportOutput(plant.get_state_output_port(), "state")
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")

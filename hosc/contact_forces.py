@@ -40,7 +40,7 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
-from hosc.linalg import complete_qr, solve_upper_triangular
+from hosc.linalg import complete_qr, solve_upper_triangular, svd
 
 FORCE_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_torque", "selective")
 SOLVERS = ("snopt", "ipopt")
@@ -187,14 +187,32 @@ def TangentialSelection(frames: np.ndarray, alphas: np.ndarray) -> np.ndarray:
     return D_T
 
 
+def _tangential_then_total(B, b, A, F, tolerance=1e-9):
+    """argmin |B x + b| and, among the minimizers, the x of least total force |F + A x|.
+
+    On flat ground with four feet the tangential forces alone do not fix the internal forces (one internal
+    mode only redistributes normal forces), and Eq. (29)'s pseudo-inverse would pick that mode by the size of
+    tau_0, which has no physical meaning and can ask a lightly loaded foot to pull. The second objective is
+    Eq. (26)'s least total force, so (29) reduces to (26) in the directions that (29) leaves free.
+    """
+    U, sigma, Vt = svd(B)
+    rank = int(np.count_nonzero(sigma > tolerance * max(sigma[0] if len(sigma) else 0.0, 1.0)))
+    x = -(Vt[:rank].T @ ((U[:, :rank].T @ b) / sigma[:rank]))
+    if rank < B.shape[1]:
+        Z = Vt[rank:].T
+        x = x - Z @ _least_squares(A @ Z, F + A @ x)
+    return x
+
+
 def MinTangentialTau0(F_sm, A, frames, alphas, *, unloaded: int | None = None):
     """tau_0 of Eq. (29); with `unloaded`, subject to that foot carrying no force.
 
     The constrained form gives Eq. (33)'s three-leg distributions F^{i} and F^{j} within the four-foot support.
+    Directions that (29) leaves free are set by least total force (see _tangential_then_total).
     """
     D_T = TangentialSelection(frames, alphas)
     if unloaded is None:
-        return -_least_squares(D_T @ A, D_T @ F_sm)
+        return _tangential_then_total(D_T @ A, D_T @ F_sm, A, F_sm)
     rows = slice(3 * unloaded, 3 * unloaded + 3)
     C, d = A[rows], -F_sm[rows]
     # tau_0 = C^+ d + Z w with Z a basis of null(C): both from one QR of C^T = Q [R; 0].
@@ -209,7 +227,8 @@ def MinTangentialTau0(F_sm, A, frames, alphas, *, unloaded: int | None = None):
     else:
         particular = Q[:, : C.shape[0]] @ solve_upper_triangular(R, d, transpose=True)
         Z = Q[:, C.shape[0] :]
-    w = -_least_squares(D_T @ A @ Z, D_T @ (F_sm + A @ particular))
+    F_particular = F_sm + A @ particular
+    w = _tangential_then_total(D_T @ A @ Z, D_T @ F_particular, A @ Z, F_particular)
     return particular + Z @ w
 
 

@@ -18,6 +18,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from hosc.contact_forces import FORCE_METHODS, SOLVERS
 from hosc.inverse_dynamics import PROJECTIONS
 from hosc.naming import LEGS
+from hosc.sea_actuators import SeaParameters
 
 
 @dc.dataclass
@@ -150,6 +151,21 @@ class VisualizationConfig:
     publish_contacts: bool = True
 
 
+def _sea(link_inertia: float) -> SeaParameters:
+    return SeaParameters(design_link_inertia=link_inertia)
+
+
+@dc.dataclass
+class SeaConfig:
+    # The drive loop period [s] (1 kHz); a multiple of plant_config.time_step.
+    period: float = 0.001
+    # Actuator parameters per joint type. The LQG design inertia is the joint's diagonal entry of the mass
+    # matrix in the nominal stance (HAA 0.0225, HFE 0.0224, KFE 0.0033 kg m^2).
+    HAA: SeaParameters = dc.field(default_factory=lambda: _sea(0.0225))
+    HFE: SeaParameters = dc.field(default_factory=lambda: _sea(0.0224))
+    KFE: SeaParameters = dc.field(default_factory=lambda: _sea(0.0033))
+
+
 @dc.dataclass
 class Scenario:
     # Seed for every random element of the run.
@@ -169,8 +185,10 @@ class Scenario:
     )
     terrain: TerrainConfig = dc.field(default_factory=TerrainConfig)
     initial_state: InitialStateConfig = dc.field(default_factory=InitialStateConfig)
-    # `ideal`: the controller's joint torques act directly on the joints.
+    # `ideal`: the controller's joint torques act directly on the joints. `sea`: they are the references of
+    # the series elastic actuators' torque loops (hosc/sea_actuators.py).
     actuators: str = "ideal"
+    sea: SeaConfig = dc.field(default_factory=SeaConfig)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     plan: PlanConfig = dc.field(default_factory=PlanConfig)
     fall: FallConfig = dc.field(default_factory=FallConfig)
@@ -178,7 +196,7 @@ class Scenario:
 
 
 TERRAIN_KINDS = ("flat", "stem")
-ACTUATOR_KINDS = ("ideal",)
+ACTUATOR_KINDS = ("ideal", "sea")
 CONTROLLER_KINDS = ("joint_pd", "hybrid_osc")
 TASK_NAMES = ("support", "base_position", "com_position", "swing_foot", "base_orientation", "joint_posture")
 PLAN_KINDS = ("stand", "balance")
@@ -302,6 +320,15 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_range("initial_state.stance_length", init.stance_length, 0.2, 0.9)
     _check_range("initial_state.stance_width", init.stance_width, 0.2, 0.6)
     _check_choice("actuators", scenario.actuators, ACTUATOR_KINDS)
+    _check_range("sea.period", scenario.sea.period, 0.0, 0.01, low_open=True)
+    steps = scenario.sea.period / scenario.plant_config.time_step
+    if scenario.actuators == "sea" and abs(steps - round(steps)) > 1e-9:
+        raise ValueError(
+            f"sea.period={scenario.sea.period!r} must be a multiple of plant_config.time_step="
+            f"{scenario.plant_config.time_step!r}: the spring torque is held over whole plant steps"
+        )
+    for joint_type in ("HAA", "HFE", "KFE"):
+        getattr(scenario.sea, joint_type).validate(f"sea.{joint_type}")
     controller = scenario.controller
     _check_choice("controller.kind", controller.kind, CONTROLLER_KINDS)
     _check_range("controller.period", controller.period, 0.0, 0.1, low_open=True)

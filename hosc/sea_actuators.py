@@ -1,0 +1,266 @@
+"""Series elastic actuators: one vectorized system for all joints, with the drive's low-level loops.
+
+StarlETH drives every joint through a highly compliant spring (Hutter 2012, Sec. II): the motor and gearbox are a
+velocity source behind a spring, so joint torque is controlled through the spring's deflection (about 11 Hz
+bandwidth) and fast joint tracking needs a model-based position controller (LQG, about 9 Hz) rather than a PD
+producing a torque reference for the torque loop (the cascade of Fig. 2).
+
+Per joint, with gear angle phi_g, joint angle q and spring torque tau_s:
+
+    tau_s = k (phi_g - q) + d (phi_g_dot - q_dot)                         (spring and its damping)
+    phi_g_ddot = (u - phi_g_dot) / T_v                                    (the drive's velocity loop)
+    |u| <= omega_max,   |J_g phi_g_ddot + b_g phi_g_dot + tau_s| <= tau_max (speed and current limits)
+
+u is the gear-velocity command of the selected mode, updated at the drive rate from quantized encoders:
+
+- ``torque``: deflection control, u = q_dot + K_tau (tau_des - tau_meas) with tau_meas = k (phi_g,meas - q_meas);
+- ``position`` (LQG): u = q_dot_des - K (x_hat - x_ref), K from a discrete LQR and x_hat from a steady-state Kalman
+  filter on x = [q, q_dot, phi_g, phi_g_dot] with y = [q_meas, phi_g,meas]; x_ref carries the load feedforward
+  (phi_g,ref = q_des + tau_ff / k);
+- ``cascaded``: tau_ref = K_P (q_des - q) + K_D (q_dot_des - q_dot) + tau_ff into the torque loop (Fig. 2);
+- ``freeze``: u = 0, the gear holds its position;
+- ``disable``: no motor torque, the gear side moves with the spring only.
+"""
+
+import dataclasses as dc
+
+import numpy as np
+import scipy.linalg
+from pydrake.systems.framework import LeafSystem
+
+JOINT_MODES = ("torque", "position", "cascaded", "freeze", "disable")
+MODE_TORQUE, MODE_POSITION, MODE_CASCADED, MODE_FREEZE, MODE_DISABLE = range(len(JOINT_MODES))
+
+
+@dc.dataclass
+class SeaParameters:
+    """One joint's series elastic actuator (values and sources: models/starleth/README.md)."""
+
+    spring_stiffness: float = 80.0  # k [N m/rad]
+    spring_damping: float = 0.3  # d [N m s/rad]
+    gear_inertia: float = 0.0128  # J_g, reflected rotor and gearbox inertia at the gear output [kg m^2]
+    gear_damping: float = 0.0  # b_g [N m s/rad]
+    velocity_loop_time_constant: float = 1.0 / (2.0 * np.pi * 40.0)  # T_v of the drive's velocity loop [s]
+    max_gear_speed: float = 12.0  # omega_max [rad/s]
+    max_gear_torque: float = 19.0  # tau_max = N k_t I_max eta [N m]
+    joint_encoder_resolution: float = 3.8e-4  # [rad] (14-bit absolute)
+    gear_encoder_resolution: float = 3.1e-5  # [rad] (motor encoder through the gear)
+    torque_gain: float = 0.65  # K_tau [rad/s per N m]: about 11 Hz with the output locked
+    # The LQG design model: link inertia and damping seen by the joint [kg m^2], [N m s/rad] ...
+    design_link_inertia: float = 0.05
+    design_link_damping: float = 0.05
+    # ... LQR weights on joint angle and rate (control weight 1) ...
+    lqr_position_weight: float = 1e5
+    lqr_velocity_weight: float = 30.0
+    # ... and Kalman noise: disturbance torque on the link [N m], gear acceleration [rad/s^2].
+    disturbance_torque: float = 2.0
+    gear_acceleration_noise: float = 50.0
+    # The cascaded baseline's PD gains [N m/rad], [N m s/rad] (Fig. 2).
+    cascade_kp: float = 60.0
+    cascade_kd: float = 1.0
+
+    def validate(self, name: str = "sea") -> None:
+        positive = (
+            "spring_stiffness",
+            "gear_inertia",
+            "velocity_loop_time_constant",
+            "max_gear_speed",
+            "max_gear_torque",
+            "joint_encoder_resolution",
+            "gear_encoder_resolution",
+            "torque_gain",
+            "design_link_inertia",
+            "lqr_position_weight",
+            "lqr_velocity_weight",
+            "disturbance_torque",
+            "gear_acceleration_noise",
+        )
+        for field in positive:
+            value = getattr(self, field)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name}.{field}={value!r} is out of range; allowed: {field} > 0")
+        for field in ("spring_damping", "gear_damping", "design_link_damping", "cascade_kp", "cascade_kd"):
+            value = getattr(self, field)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}.{field}={value!r} is out of range; allowed: {field} >= 0")
+
+
+def DesignModel(p: SeaParameters, period: float):
+    """The discrete (ZOH) bench model x+ = A x + B u, y = C x with x = [q, q_dot, phi_g, phi_g_dot]."""
+    k, d, J_l, b_l, T_v = (
+        p.spring_stiffness,
+        p.spring_damping,
+        p.design_link_inertia,
+        p.design_link_damping,
+        p.velocity_loop_time_constant,
+    )
+    A = np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0],
+            [-k / J_l, -(b_l + d) / J_l, k / J_l, d / J_l],
+            [0.0, 0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0, -1.0 / T_v],
+        ]
+    )
+    B = np.array([[0.0], [0.0], [0.0], [1.0 / T_v]])
+    # Exact zero-order-hold discretization through the exponential of the augmented matrix.
+    augmented = np.zeros((5, 5))
+    augmented[:4, :4], augmented[:4, 4:] = A * period, B * period
+    E = scipy.linalg.expm(augmented)
+    C = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    return E[:4, :4], E[:4, 4:], C
+
+
+def DesignLqg(p: SeaParameters, period: float):
+    """(K, L): the discrete LQR gain (1 x 4) and the steady-state Kalman gain (4 x 2) of the bench model."""
+    A, B, C = DesignModel(p, period)
+    Q = np.diag([p.lqr_position_weight, p.lqr_velocity_weight, 0.0, 0.0])
+    R = np.array([[1.0]])
+    X = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    K = np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A)
+    # Process noise: a disturbance torque on the link and noise on the gear acceleration, over one period.
+    G = np.array([[0.0, 0.0], [1.0 / p.design_link_inertia, 0.0], [0.0, 0.0], [0.0, 1.0]]) * period
+    W = G @ np.diag([p.disturbance_torque**2, p.gear_acceleration_noise**2]) @ G.T + 1e-12 * np.eye(4)
+    # Measurement noise: the encoders' quantization (uniform: variance resolution^2 / 12), inflated by 10.
+    V = np.diag([p.joint_encoder_resolution**2, p.gear_encoder_resolution**2]) / 12.0 * 10.0
+    P = scipy.linalg.solve_discrete_are(A.T, C.T, W, V)
+    L = P @ C.T @ np.linalg.inv(C @ P @ C.T + V)
+    return K, L
+
+
+class SeaActuatorBank(LeafSystem):
+    """All joints' series elastic actuators in one discrete system at the drive rate.
+
+    .. pydrake_system::
+
+        name: SeaActuatorBank
+        input_ports:
+        - joint_state
+        - tau_desired
+        - q_desired
+        - v_desired
+        - joint_mode
+        output_ports:
+        - tau_spring
+        - tau_measured
+        - gear_state
+
+    joint_state is [q; q_dot] of the n joints, tau_desired the torque reference (torque mode) or the load
+    feedforward (position and cascaded modes), joint_mode one of JOINT_MODES' indices per joint (a float input,
+    rounded). tau_spring, the spring torque to apply to the joints, is held between updates.
+    """
+
+    def __init__(self, parameters: list[SeaParameters], *, period: float = 0.001):
+        super().__init__()
+        if not period > 0:
+            raise ValueError(f"period={period!r} is out of range; allowed: period > 0")
+        for i, p in enumerate(parameters):
+            p.validate(f"parameters[{i}]")
+        n = len(parameters)
+        self.n = n
+        self.period = period
+        self.parameters = list(parameters)
+
+        def column(field):
+            return np.array([getattr(p, field) for p in parameters], dtype=float)
+
+        self._k, self._d = column("spring_stiffness"), column("spring_damping")
+        self._J_g, self._b_g = column("gear_inertia"), column("gear_damping")
+        self._T_v, self._omega_max = column("velocity_loop_time_constant"), column("max_gear_speed")
+        self._tau_max, self._K_tau = column("max_gear_torque"), column("torque_gain")
+        self._res_q, self._res_g = column("joint_encoder_resolution"), column("gear_encoder_resolution")
+        self._kp_cascade, self._kd_cascade = column("cascade_kp"), column("cascade_kd")
+        # One LQG design per distinct parameter set (HAA, HFE and KFE usually differ).
+        self._designs, self._A, self._B, self._K, self._L = {}, [], [], [], []
+        for p in parameters:
+            key = repr(p)
+            if key not in self._designs:
+                A, B, C = DesignModel(p, period)
+                K, L = DesignLqg(p, period)
+                self._designs[key] = (A, B, K, L)
+            A, B, K, L = self._designs[key]
+            self._A.append(A)
+            self._B.append(B[:, 0])
+            self._K.append(K[0])
+            self._L.append(L)
+        self._A, self._B = np.array(self._A), np.array(self._B)
+        self._K, self._L = np.array(self._K), np.array(self._L)
+
+        self._joint_state = self.DeclareVectorInputPort("joint_state", 2 * n)
+        self._tau_desired = self.DeclareVectorInputPort("tau_desired", n)
+        self._q_desired = self.DeclareVectorInputPort("q_desired", n)
+        self._v_desired = self.DeclareVectorInputPort("v_desired", n)
+        self._mode = self.DeclareVectorInputPort("joint_mode", n)
+        # Gear state [phi_g; phi_g_dot; last command u], estimator state x_hat (4 per joint), outputs.
+        self._gear_index = self.DeclareDiscreteState(3 * n)
+        self._estimate_index = self.DeclareDiscreteState(4 * n)
+        self._tau_spring_index = self.DeclareDiscreteState(n)
+        self._tau_measured_index = self.DeclareDiscreteState(n)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Update)
+        self.DeclareStateOutputPort("tau_spring", self._tau_spring_index)
+        self.DeclareStateOutputPort("tau_measured", self._tau_measured_index)
+        self.DeclareStateOutputPort("gear_state", self._gear_index)
+
+    def SetGearState(
+        self, context, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None
+    ) -> None:
+        """Initial gear angles; with q and a preload torque, phi_g = q + tau / k so the springs start loaded."""
+        phi_g = np.asarray(phi_g, dtype=float)
+        if tau_preload is not None:
+            phi_g = phi_g + np.asarray(tau_preload) / self._k
+        gear = np.concatenate([phi_g, np.zeros(self.n), np.zeros(self.n)])
+        context.get_mutable_discrete_state(self._gear_index).SetFromVector(gear)
+        q = phi_g if q is None else np.asarray(q, dtype=float)
+        estimate = np.column_stack([q, np.zeros(self.n), phi_g, np.zeros(self.n)]).ravel()
+        context.get_mutable_discrete_state(self._estimate_index).SetFromVector(estimate)
+        context.get_mutable_discrete_state(self._tau_spring_index).SetFromVector(self._k * (phi_g - q))
+        context.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(self._k * (phi_g - q))
+
+    def _Update(self, context, discrete_state):
+        n, h = self.n, self.period
+        x = self._joint_state.Eval(context)
+        q, qd = x[:n], x[n:]
+        tau_des = self._tau_desired.Eval(context)
+        q_des, v_des = self._q_desired.Eval(context), self._v_desired.Eval(context)
+        mode = np.rint(self._mode.Eval(context)).astype(int)
+        gear = context.get_discrete_state(self._gear_index).get_value()
+        phi, phid, u_prev = gear[:n], gear[n : 2 * n], gear[2 * n :]
+        x_hat = context.get_discrete_state(self._estimate_index).get_value().reshape(n, 4)
+
+        # Encoders and the spring-deflection torque sensor.
+        q_meas = np.round(q / self._res_q) * self._res_q
+        phi_meas = np.round(phi / self._res_g) * self._res_g
+        tau_meas = self._k * (phi_meas - q_meas)
+
+        # Steady-state Kalman filter on the bench model: predict with the last command, correct.
+        x_pred = np.einsum("nij,nj->ni", self._A, x_hat) + self._B * u_prev[:, None]
+        innovation = np.column_stack([q_meas, phi_meas]) - x_pred[:, [0, 2]]
+        x_hat = x_pred + np.einsum("nij,nj->ni", self._L, innovation)
+
+        # The modes' gear-velocity commands.
+        u_torque = qd + self._K_tau * (tau_des - tau_meas)
+        x_ref = np.column_stack([q_des, v_des, q_des + tau_des / self._k, v_des])
+        u_position = v_des - np.einsum("ni,ni->n", self._K, x_hat - x_ref)
+        tau_ref = self._kp_cascade * (q_des - q_meas) + self._kd_cascade * (v_des - qd) + tau_des
+        u_cascaded = qd + self._K_tau * (tau_ref - tau_meas)
+        u = np.select(
+            [mode == MODE_TORQUE, mode == MODE_POSITION, mode == MODE_CASCADED],
+            [u_torque, u_position, u_cascaded],
+            default=0.0,
+        )
+        u = np.clip(u, -self._omega_max, self._omega_max)
+
+        # Gear side: the velocity loop, limited by the motor's torque; a disabled drive leaves it to the spring.
+        tau_s = self._k * (phi - q) + self._d * (phid - qd)
+        acceleration = (u - phid) / self._T_v
+        motor_torque = np.clip(self._J_g * acceleration + self._b_g * phid + tau_s, -self._tau_max, self._tau_max)
+        motor_torque = np.where(mode == MODE_DISABLE, 0.0, motor_torque)
+        acceleration = (motor_torque - self._b_g * phid - tau_s) / self._J_g
+        phid = phid + h * acceleration
+        phi = phi + h * phid
+        u = np.where(mode == MODE_DISABLE, phid, u)
+
+        discrete_state.get_mutable_vector(self._gear_index).set_value(np.concatenate([phi, phid, u]))
+        discrete_state.get_mutable_vector(self._estimate_index).set_value(x_hat.ravel())
+        discrete_state.get_mutable_vector(self._tau_spring_index).set_value(self._k * (phi - q) + self._d * (phid - qd))
+        discrete_state.get_mutable_vector(self._tau_measured_index).set_value(tau_meas)
