@@ -166,7 +166,27 @@ def run(samples: int, seed: int = 0) -> dict:
             stage(x)
             samples_ns.append(time.perf_counter_ns() - start)
         times[name] = samples_ns
+    # The series elastic actuators' cost: wall time of one simulated second of Balance, ideal against sea,
+    # alternating so that both see the same machine load.
+    for _ in range(3):
+        for actuators in ("ideal", "sea"):
+            times.setdefault(f"simulated_second_{actuators}", []).append(_simulated_second_ns(actuators))
     return {name: _stats(samples_ns) for name, samples_ns in times.items()}
+
+
+def _simulated_second_ns(actuators: str) -> int:
+    from pydrake.systems.analysis import Simulator
+
+    from hosc.diagrams.simulation import MakeSimulation
+
+    scenario = load_scenario(scenario_name="Balance", scenario_text=json.dumps({"actuators": actuators}))
+    simulation = MakeSimulation(scenario)
+    simulator = Simulator(simulation.diagram)
+    simulation.SetInitialState(simulator.get_mutable_context())
+    simulator.AdvanceTo(0.2)
+    start = time.perf_counter_ns()
+    simulator.AdvanceTo(1.2)
+    return time.perf_counter_ns() - start
 
 
 def main(argv=None) -> int:
@@ -187,6 +207,8 @@ def main(argv=None) -> int:
             f"{row['median_us'] / baseline:11.2f}"
         )
     print(f"(baseline: the joint PD + gravity compensation tick; machine: {os.cpu_count()} cores)")
+    ideal, sea = results["simulated_second_ideal"]["median_us"], results["simulated_second_sea"]["median_us"]
+    print(f"series elastic actuators add {100 * (sea / ideal - 1):.0f} % to the wall time of a simulated second")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)

@@ -42,6 +42,7 @@ class BenchRun:
     gear_angle: np.ndarray  # rad
     gear_speed: np.ndarray  # rad/s
     gear_command: np.ndarray  # rad/s, the velocity command after saturation
+    motor_torque: np.ndarray  # N m at the gear output (the current limit bounds it)
 
 
 def RunSeaBench(
@@ -98,4 +99,5 @@ def RunSeaBench(
         gear_angle=gear[0],
         gear_speed=gear[1],
         gear_command=gear[2],
+        motor_torque=gear[3],
     )

@@ -55,9 +55,10 @@ class SeaParameters:
     # ... and Kalman noise: disturbance torque on the link [N m], gear acceleration [rad/s^2].
     disturbance_torque: float = 2.0
     gear_acceleration_noise: float = 50.0
-    # The cascaded baseline's PD gains [N m/rad], [N m s/rad] (Fig. 2).
-    cascade_kp: float = 60.0
-    cascade_kd: float = 1.0
+    # The cascaded baseline's PD gains [N m/rad], [N m s/rad] (Fig. 2), tuned to the LQG's 0.1 rad rise time
+    # (40 ms on the bench), as the paper compares them.
+    cascade_kp: float = 80.0
+    cascade_kd: float = 3.0
 
     def validate(self, name: str = "sea") -> None:
         positive = (
@@ -147,7 +148,8 @@ class SeaActuatorBank(LeafSystem):
 
     joint_state is [q; q_dot] of the n joints, tau_desired the torque reference (torque mode) or the load
     feedforward (position and cascaded modes), joint_mode one of JOINT_MODES' indices per joint (a float input,
-    rounded). tau_spring, the spring torque to apply to the joints, is held between updates.
+    rounded). tau_spring, the spring torque to apply to the joints, is held between updates; gear_state is
+    [phi_g; phi_g_dot; u; motor torque J_g phi_g_ddot + b_g phi_g_dot + tau_s] (4 n).
     """
 
     def __init__(self, parameters: list[SeaParameters], *, period: float = 0.001):
@@ -183,16 +185,22 @@ class SeaActuatorBank(LeafSystem):
             self._B.append(B[:, 0])
             self._K.append(K[0])
             self._L.append(L)
-        self._A, self._B = np.array(self._A), np.array(self._B)
-        self._K, self._L = np.array(self._K), np.array(self._L)
+        # Block-diagonal forms over the joints (state ordered joint by joint), so one update is a few
+        # matrix products instead of per-joint loops.
+        self._A_blk = scipy.linalg.block_diag(*self._A)
+        self._B_blk = scipy.linalg.block_diag(*[b[:, None] for b in self._B])
+        self._L_blk = scipy.linalg.block_diag(*self._L)
+        self._K_blk = scipy.linalg.block_diag(*[k[None, :] for k in self._K])
+        self._measured_rows = np.ravel(np.column_stack([4 * np.arange(n), 4 * np.arange(n) + 2]))
 
         self._joint_state = self.DeclareVectorInputPort("joint_state", 2 * n)
         self._tau_desired = self.DeclareVectorInputPort("tau_desired", n)
         self._q_desired = self.DeclareVectorInputPort("q_desired", n)
         self._v_desired = self.DeclareVectorInputPort("v_desired", n)
         self._mode = self.DeclareVectorInputPort("joint_mode", n)
-        # Gear state [phi_g; phi_g_dot; last command u], estimator state x_hat (4 per joint), outputs.
-        self._gear_index = self.DeclareDiscreteState(3 * n)
+        # Gear state [phi_g; phi_g_dot; last command u; motor torque], estimator state x_hat (4 per joint),
+        # and the held outputs.
+        self._gear_index = self.DeclareDiscreteState(4 * n)
         self._estimate_index = self.DeclareDiscreteState(4 * n)
         self._tau_spring_index = self.DeclareDiscreteState(n)
         self._tau_measured_index = self.DeclareDiscreteState(n)
@@ -208,10 +216,10 @@ class SeaActuatorBank(LeafSystem):
         phi_g = np.asarray(phi_g, dtype=float)
         if tau_preload is not None:
             phi_g = phi_g + np.asarray(tau_preload) / self._k
-        gear = np.concatenate([phi_g, np.zeros(self.n), np.zeros(self.n)])
+        gear = np.concatenate([phi_g, np.zeros(3 * self.n)])
         context.get_mutable_discrete_state(self._gear_index).SetFromVector(gear)
         q = phi_g if q is None else np.asarray(q, dtype=float)
-        estimate = np.column_stack([q, np.zeros(self.n), phi_g, np.zeros(self.n)]).ravel()
+        estimate = np.column_stack([q, np.zeros(self.n), phi_g, np.zeros(self.n)]).ravel()  # joint by joint
         context.get_mutable_discrete_state(self._estimate_index).SetFromVector(estimate)
         context.get_mutable_discrete_state(self._tau_spring_index).SetFromVector(self._k * (phi_g - q))
         context.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(self._k * (phi_g - q))
@@ -224,8 +232,8 @@ class SeaActuatorBank(LeafSystem):
         q_des, v_des = self._q_desired.Eval(context), self._v_desired.Eval(context)
         mode = np.rint(self._mode.Eval(context)).astype(int)
         gear = context.get_discrete_state(self._gear_index).get_value()
-        phi, phid, u_prev = gear[:n], gear[n : 2 * n], gear[2 * n :]
-        x_hat = context.get_discrete_state(self._estimate_index).get_value().reshape(n, 4)
+        phi, phid, u_prev = gear[:n], gear[n : 2 * n], gear[2 * n : 3 * n]
+        x_hat = context.get_discrete_state(self._estimate_index).get_value()
 
         # Encoders and the spring-deflection torque sensor.
         q_meas = np.round(q / self._res_q) * self._res_q
@@ -233,34 +241,38 @@ class SeaActuatorBank(LeafSystem):
         tau_meas = self._k * (phi_meas - q_meas)
 
         # Steady-state Kalman filter on the bench model: predict with the last command, correct.
-        x_pred = np.einsum("nij,nj->ni", self._A, x_hat) + self._B * u_prev[:, None]
-        innovation = np.column_stack([q_meas, phi_meas]) - x_pred[:, [0, 2]]
-        x_hat = x_pred + np.einsum("nij,nj->ni", self._L, innovation)
+        x_pred = self._A_blk @ x_hat + self._B_blk @ u_prev
+        y = np.empty(2 * n)
+        y[0::2], y[1::2] = q_meas, phi_meas
+        x_hat = x_pred + self._L_blk @ (y - x_pred[self._measured_rows])
 
         # The modes' gear-velocity commands.
-        u_torque = qd + self._K_tau * (tau_des - tau_meas)
-        x_ref = np.column_stack([q_des, v_des, q_des + tau_des / self._k, v_des])
-        u_position = v_des - np.einsum("ni,ni->n", self._K, x_hat - x_ref)
-        tau_ref = self._kp_cascade * (q_des - q_meas) + self._kd_cascade * (v_des - qd) + tau_des
-        u_cascaded = qd + self._K_tau * (tau_ref - tau_meas)
-        u = np.select(
-            [mode == MODE_TORQUE, mode == MODE_POSITION, mode == MODE_CASCADED],
-            [u_torque, u_position, u_cascaded],
-            default=0.0,
-        )
+        u = np.zeros(n)
+        torque = mode == MODE_TORQUE
+        u[torque] = (qd + self._K_tau * (tau_des - tau_meas))[torque]
+        position = mode == MODE_POSITION
+        if position.any():
+            x_ref = np.empty(4 * n)
+            x_ref[0::4], x_ref[1::4], x_ref[2::4], x_ref[3::4] = q_des, v_des, q_des + tau_des / self._k, v_des
+            u[position] = (v_des - self._K_blk @ (x_hat - x_ref))[position]
+        cascaded = mode == MODE_CASCADED
+        if cascaded.any():
+            tau_ref = self._kp_cascade * (q_des - q_meas) + self._kd_cascade * (v_des - qd) + tau_des
+            u[cascaded] = (qd + self._K_tau * (tau_ref - tau_meas))[cascaded]
         u = np.clip(u, -self._omega_max, self._omega_max)
 
         # Gear side: the velocity loop, limited by the motor's torque; a disabled drive leaves it to the spring.
         tau_s = self._k * (phi - q) + self._d * (phid - qd)
         acceleration = (u - phid) / self._T_v
         motor_torque = np.clip(self._J_g * acceleration + self._b_g * phid + tau_s, -self._tau_max, self._tau_max)
-        motor_torque = np.where(mode == MODE_DISABLE, 0.0, motor_torque)
+        disabled = mode == MODE_DISABLE
+        motor_torque[disabled] = 0.0
         acceleration = (motor_torque - self._b_g * phid - tau_s) / self._J_g
         phid = phid + h * acceleration
         phi = phi + h * phid
-        u = np.where(mode == MODE_DISABLE, phid, u)
+        u[disabled] = phid[disabled]
 
-        discrete_state.get_mutable_vector(self._gear_index).set_value(np.concatenate([phi, phid, u]))
-        discrete_state.get_mutable_vector(self._estimate_index).set_value(x_hat.ravel())
+        discrete_state.get_mutable_vector(self._gear_index).set_value(np.concatenate([phi, phid, u, motor_torque]))
+        discrete_state.get_mutable_vector(self._estimate_index).set_value(x_hat)
         discrete_state.get_mutable_vector(self._tau_spring_index).set_value(self._k * (phi - q) + self._d * (phid - qd))
         discrete_state.get_mutable_vector(self._tau_measured_index).set_value(tau_meas)

@@ -41,6 +41,21 @@ def test_every_shipped_scenario_runs_briefly(tmp_path, name):
     assert metrics["realtime_factor"] > 0
 
 
+@pytest.mark.parametrize("name", ["StemStand", "Balance", "StemShift"])
+def test_the_controller_scenarios_run_briefly_on_series_elastic_actuators(tmp_path, name):
+    metrics_path = tmp_path / "m.json"
+    result = _run(
+        "--scenario_name",
+        name,
+        "--scenario_text",
+        "{simulation_duration: 0.25, actuators: sea}",
+        "--metrics_out",
+        str(metrics_path),
+    )
+    assert result.returncode == 0, result.stderr
+    assert json.loads(metrics_path.read_text())["fell"] is False
+
+
 def test_graphviz_names_the_plant_and_the_controller(tmp_path):
     dot = tmp_path / "d.dot"
     result = _run(
@@ -192,3 +207,34 @@ def test_html_recording_shows_the_robot_in_a_browser(tmp_path):
     assert blue.mean() > 0.003, f"only {blue.mean():.4f} of the pixels show the trunk"
     assert orange.sum() > 100, f"only {orange.sum()} pixels show the thighs"
     assert np.std(image) > 0.05
+
+
+def test_fig6_experiment_writes_results_with_claims_and_a_report(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "hosc.apps.experiment", "fig6", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert {claim["id"] for claim in results["claims"]} >= {
+        "fig6a_damping",
+        "fig6a_settling",
+        "fig6b_small_signal",
+        "fig6b_large_signal",
+        "torque_bandwidth",
+    }
+    assert result.returncode == (0 if all(c["holds"] for c in results["claims"]) else 1), result.stderr
+    for name in ("report.md", "report.html", "fig6a_step.png", "fig6b_bandwidth.png"):
+        assert (tmp_path / name).stat().st_size > 200
+
+
+def test_unknown_experiment_exits_2_listing_the_available_ones(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "hosc.apps.experiment", "fig99", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    assert "unknown experiment 'fig99'; available: fig6" in result.stderr

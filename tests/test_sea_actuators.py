@@ -1,0 +1,178 @@
+"""Series elastic actuators on the single-joint bench, and StarlETH balancing on them."""
+
+import numpy as np
+import pytest
+
+from hosc.diagrams.sea_bench import RunSeaBench
+from hosc.response_analysis import Bandwidth, SineGain, StepFigures
+from hosc.scenario import SeaConfig, load_scenario
+from hosc.sea_actuators import DesignLqg, DesignModel, SeaActuatorBank, SeaParameters
+
+BENCH_INERTIA = 0.05  # kg m^2, a leg about the hip on the ScarlETH bench
+FREQUENCIES = np.array([2.0, 4.0, 6.0, 8.0, 9.0, 10.0, 11.0, 12.0, 14.0, 17.0, 20.0])
+
+
+def _torque_gain(frequency, amplitude=2.0):
+    run = RunSeaBench(
+        mode="torque",
+        parameters=SeaParameters(),
+        link_inertia=BENCH_INERTIA,
+        locked=True,
+        duration=6.0 / frequency + 0.2,
+        tau_des=lambda t: amplitude * np.sin(2 * np.pi * frequency * t),
+    )
+    return SineGain(run.t, run.tau_spring, frequency, amplitude)
+
+
+def _position_gain(frequency, amplitude):
+    run = RunSeaBench(
+        mode="position",
+        parameters=SeaParameters(),
+        link_inertia=BENCH_INERTIA,
+        duration=6.0 / frequency + 0.2,
+        q_des=lambda t: amplitude * np.sin(2 * np.pi * frequency * t),
+    )
+    return SineGain(run.t, run.q, frequency, amplitude)
+
+
+def test_torque_loop_with_the_output_locked_has_about_11_hz_bandwidth():
+    gains = np.array([_torque_gain(f) for f in FREQUENCIES])
+    assert 9.0 <= Bandwidth(FREQUENCIES, gains) <= 13.0
+
+
+@pytest.mark.parametrize("amplitude, low, high", [(0.05, 8.0, 12.0), (0.6, 3.0, 6.0)])
+def test_lqg_position_bandwidth_drops_with_amplitude_as_in_fig_6b(amplitude, low, high):
+    # Small signals: about 9 Hz; at 0.6 rad the drive's torque and speed limits cut it to a few Hz.
+    gains = np.array([_position_gain(f, amplitude) for f in FREQUENCIES])
+    assert low <= Bandwidth(FREQUENCIES, gains) <= high
+
+
+@pytest.fixture(scope="module")
+def steps():
+    out = {}
+    for mode in ("position", "cascaded"):
+        run = RunSeaBench(
+            mode=mode,
+            parameters=SeaParameters(),
+            link_inertia=BENCH_INERTIA,
+            duration=1.5,
+            q_des=lambda t: 0.1 if t >= 0.1 else 0.0,
+        )
+        out[mode] = (run, StepFigures(run.t, run.q, 0.1, 0.1))
+    return out
+
+
+def test_lqg_step_is_damped_and_settles_faster_than_the_cascade_as_in_fig_6a(steps):
+    lqg, cascade = steps["position"][1], steps["cascaded"][1]
+    assert lqg["overshoot"] < 0.10
+    assert lqg["settling_time_s"] <= 0.5 * cascade["settling_time_s"]
+    assert abs(lqg["rise_time_s"] - cascade["rise_time_s"]) <= 0.3 * cascade["rise_time_s"]
+    # At the same rise time the cascade leaves the spring-link mode lightly damped (measured: 14 %).
+    assert cascade["overshoot"] > 0.1
+
+
+def test_saturations_hold_at_every_step(steps):
+    parameters = SeaParameters()
+    run = RunSeaBench(
+        mode="position",
+        parameters=parameters,
+        link_inertia=BENCH_INERTIA,
+        duration=1.0,
+        q_des=lambda t: 0.6 if t >= 0.1 else 0.0,
+    )
+    for candidate in (run, steps["position"][0], steps["cascaded"][0]):
+        assert np.all(np.abs(candidate.gear_command) <= parameters.max_gear_speed + 1e-12)
+        assert np.all(np.abs(candidate.gear_speed) <= parameters.max_gear_speed + 1e-9)
+        assert np.all(np.abs(candidate.motor_torque) <= parameters.max_gear_torque + 1e-9)
+    # The large step really runs into the limits.
+    assert np.abs(run.gear_command).max() == pytest.approx(parameters.max_gear_speed)
+
+
+@pytest.mark.parametrize("joint_type", ["HAA", "HFE", "KFE"])
+def test_lqr_loop_is_stable_and_kalman_filter_converges_for_each_joint_type(joint_type):
+    parameters = getattr(SeaConfig(), joint_type)
+    A, B, C = DesignModel(parameters, 0.001)
+    K, L = DesignLqg(parameters, 0.001)
+    assert np.abs(np.linalg.eigvals(A - B @ K)).max() < 1.0
+    # Predict-correct estimator error dynamics e+ = (I - L C) A e: stable, so an initial error decays.
+    error_map = (np.eye(4) - L @ C) @ A
+    assert np.abs(np.linalg.eigvals(error_map)).max() < 1.0
+    error = np.array([0.05, 0.5, -0.05, 1.0])
+    for _ in range(2000):
+        error = error_map @ error
+    assert np.linalg.norm(error) < 1e-6
+    assert np.all(np.isfinite(L))
+
+
+def test_the_bank_estimator_converges_from_a_wrong_initial_estimate():
+    from pydrake.systems.analysis import Simulator
+
+    bank = SeaActuatorBank([SeaParameters()], period=0.001)
+    simulator = Simulator(bank)
+    context = simulator.get_mutable_context()
+    bank.SetGearState(context, np.array([0.0]))
+    estimate_index = 1  # the estimator's discrete state group
+    context.get_mutable_discrete_state(estimate_index).SetFromVector([0.2, 1.0, -0.1, 0.0])
+    for name, value in (
+        ("joint_state", [0.0, 0.0]),
+        ("tau_desired", [0.0]),
+        ("q_desired", [0.0]),
+        ("v_desired", [0.0]),
+        ("joint_mode", [1.0]),
+    ):
+        bank.GetInputPort(name).FixValue(context, value)
+    simulator.AdvanceTo(1.0)
+    assert np.abs(context.get_discrete_state(estimate_index).get_value()[[0, 2]]).max() < 2e-3
+
+
+def test_balance_on_series_elastic_actuators():
+    from pydrake.systems.analysis import Simulator
+
+    from hosc.diagrams.simulation import MakeSimulation
+
+    scenario = load_scenario(
+        scenario_name="Balance",
+        scenario_text="{actuators: sea, simulation_duration: 12.8, plan: {circle_duration: 2.5, lift_duration: 0.4}}",
+    )
+    simulation = MakeSimulation(scenario)
+    simulator = Simulator(simulation.diagram)
+    simulation.SetInitialState(simulator.get_mutable_context())
+    simulator.AdvanceTo(scenario.simulation_duration)
+    metrics = simulation.monitor.metrics()
+    assert metrics["fell"] is False
+    assert metrics["base_pos_rms_error_m"] < 0.01
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        (
+            "spring_stiffness",
+            0.0,
+            r"parameters\[0\]\.spring_stiffness=0\.0 is out of range; allowed: spring_stiffness > 0",
+        ),
+        ("gear_inertia", -1.0, r"parameters\[0\]\.gear_inertia=-1\.0 is out of range; allowed: gear_inertia > 0"),
+        ("max_gear_speed", 0.0, r"parameters\[0\]\.max_gear_speed=0\.0 is out of range"),
+    ],
+)
+def test_bad_actuator_parameters_are_rejected_naming_the_field(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        SeaActuatorBank([SeaParameters(**{field: value})])
+
+
+def test_a_drive_period_that_is_not_a_multiple_of_the_plant_step_is_rejected():
+    with pytest.raises(ValueError, match=r"sea\.period=0\.0015 must be a multiple of plant_config\.time_step=0\.001"):
+        load_scenario(scenario_name="Balance", scenario_text="{actuators: sea, sea: {period: 0.0015}}")
+    with pytest.raises(ValueError, match=r"sea\.KFE\.spring_stiffness=-5\.0 is out of range"):
+        load_scenario(scenario_name="Balance", scenario_text="{actuators: sea, sea: {KFE: {spring_stiffness: -5}}}")
+
+
+def test_bank_ports_have_the_documented_names_and_sizes():
+    bank = SeaActuatorBank([SeaParameters()] * 12)
+    assert bank.GetInputPort("joint_state").size() == 24
+    for name in ("tau_desired", "q_desired", "v_desired", "joint_mode"):
+        assert bank.GetInputPort(name).size() == 12
+    assert bank.GetOutputPort("tau_spring").size() == 12
+    assert bank.GetOutputPort("tau_measured").size() == 12
+    assert bank.GetOutputPort("gear_state").size() == 48
+    assert not bank.HasAnyDirectFeedthrough()
