@@ -175,6 +175,13 @@ def run(args) -> int:
             "controller_tick_p99_us": float(np.percentile(ticks, 99)) if len(ticks) else None,
         }
     )
+    from hosc.footstep_planner import FootstepPlanner
+
+    if isinstance(simulation.plan, FootstepPlanner):
+        from hosc.walk_metrics import WalkMetrics
+
+        log = simulation.state_log.FindLog(context)
+        metrics.update(WalkMetrics(simulation.plan, log.sample_times(), log.data()))
     if error is not None:
         metrics["error"] = error
         print(f"hosc-run: the simulation failed at t = {sim_time:.3f} s: {error}", file=sys.stderr)

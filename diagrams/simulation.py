@@ -10,6 +10,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ve
 
 from hosc.balance_plan import BalancePlan
 from hosc.diagrams.station import MakeStarlethStation
+from hosc.footstep_planner import FootstepPlanner
 from hosc.hybrid_osc import HybridOperationalSpaceController
 from hosc.initial_state import MakeInitialPositions
 from hosc.joint_pd_controller import CalcStaticSupportTorques, JointPdController
@@ -83,15 +84,16 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         reference_model = RobotModel()
         reference_model.SetState(q0, np.zeros(reference_model.nv))
         feet = reference_model.CalcFootPositions()
-        plan = builder.AddNamedSystem(
-            "plan",
-            BalancePlan(
+        if scenario.plan.kind == "walk":
+            plan = FootstepPlanner(config=scenario.gait, base_position=q0[4:7], foot_positions=feet, terrain=terrain)
+        else:
+            plan = BalancePlan(
                 config=scenario.plan,
                 base_position=q0[4:7],
                 foot_positions=feet,
                 foot_normals=terrain.normals_at(feet),
-            ),
-        )
+            )
+        builder.AddNamedSystem("plan", plan)
         for name in ("support_state", "base_references", "swing_foot_references", "load_transition"):
             builder.Connect(plan.GetOutputPort(name), controller.GetInputPort(name))
     builder.Connect(station.GetOutputPort("state"), controller.GetInputPort("state"))

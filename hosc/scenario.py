@@ -112,6 +112,7 @@ class ControllerConfig:
 class PlanConfig:
     # `stand`: hold the initial pose on four feet. `balance`: the Balance sequence (a base circle, then
     # for each leg of lift_legs a shift into the other three feet's triangle, lift, hold, put down).
+    # `walk`: the static walk of Sec. VII-A with the settings of `gait`.
     kind: str = "stand"
     # Time on four feet before the sequence starts [s].
     settle_duration: float = 0.5
@@ -133,6 +134,24 @@ class PlanConfig:
     # The lowering foot aims this far below its old foothold [m], so that it is pressed onto the ground
     # when the plan counts it as a support foot again.
     touchdown_depth: float = 0.01
+
+
+@dc.dataclass
+class GaitConfig:
+    # The static walk (plan.kind: walk; hosc/footstep_planner.py). Time on four feet before the first step [s].
+    settle_duration: float = 0.5
+    # Duration of one leg's swing [s] (t_step of Sec. VII-A) and of the four-leg shift before it [s].
+    swing_duration: float = 0.5
+    shift_duration: float = 0.5
+    # Commanded mean speed along the world x axis [m/s].
+    speed: float = 0.05
+    # Distance to walk [m].
+    distance: float = 2.0
+    # Swing clearance h [m], and how far below the new foothold the swing ends [m].
+    step_height: float = 0.05
+    touchdown_depth: float = 0.01
+    # Safety margin by which the support triangles are shrunk for the base way-points [m].
+    support_margin: float = 0.04
 
 
 @dc.dataclass
@@ -191,6 +210,7 @@ class Scenario:
     sea: SeaConfig = dc.field(default_factory=SeaConfig)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     plan: PlanConfig = dc.field(default_factory=PlanConfig)
+    gait: GaitConfig = dc.field(default_factory=GaitConfig)
     fall: FallConfig = dc.field(default_factory=FallConfig)
     visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
 
@@ -199,7 +219,7 @@ TERRAIN_KINDS = ("flat", "stem")
 ACTUATOR_KINDS = ("ideal", "sea")
 CONTROLLER_KINDS = ("joint_pd", "hybrid_osc")
 TASK_NAMES = ("support", "base_position", "com_position", "swing_foot", "base_orientation", "joint_posture")
-PLAN_KINDS = ("stand", "balance")
+PLAN_KINDS = ("stand", "balance", "walk")
 # `selective` (Eq. 32) needs desired forces from a planner; it is used by the support-change blending.
 FORCE_METHOD_CHOICES = tuple(method for method in FORCE_METHODS if method != "selective")
 
@@ -373,6 +393,15 @@ def validate_scenario(scenario: Scenario) -> None:
             raise ValueError(f"plan.shift_targets[{i}]={target!r} must be (x, y)")
         for k, value in enumerate(target):
             _check_range(f"plan.shift_targets[{i}][{k}]", value, -0.25, 0.25)
+    gait = scenario.gait
+    _check_range("gait.swing_duration", gait.swing_duration, 0.0, 5.0, low_open=True)
+    _check_range("gait.shift_duration", gait.shift_duration, 0.0, 5.0, low_open=True)
+    _check_range("gait.settle_duration", gait.settle_duration, 0.0, 100.0)
+    _check_range("gait.speed", gait.speed, 0.0, 0.5)
+    _check_range("gait.distance", gait.distance, 0.0, 100.0)
+    _check_range("gait.step_height", gait.step_height, 0.0, 0.2)
+    _check_range("gait.touchdown_depth", gait.touchdown_depth, 0.0, 0.05)
+    _check_range("gait.support_margin", gait.support_margin, 0.0, 0.15)
     _check_range("fall.max_base_drop", scenario.fall.max_base_drop, 0.0, 1.0, low_open=True)
     _check_range("fall.max_tilt_deg", scenario.fall.max_tilt_deg, 0.0, 180.0, low_open=True)
     _check_range(

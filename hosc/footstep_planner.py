@@ -1,0 +1,254 @@
+"""The static walk of the paper's Sec. VII-A: footholds, main-body way-points and swing trajectories.
+
+Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the base between swings.
+
+- Next foothold of the swing leg i: r_F,i+ = r_c- + r_s + r_O,i, with r_c- the centroid of the four feet before
+  the step, r_s the step vector and r_O,i the leg's offset in the home stance; the heights come from the
+  terrain (on the stem the foot lands on its surface). This converges to the staggered pattern, with the
+  centroid advancing 0.4 r_s per step, so r_s = v T_cycle / 1.6 for a commanded speed v. A step that would take
+  the foot out of the leg's reach is shortened (and counted in `shortened_steps`).
+- Base way-points: for the next three steps k, w_k lies in the support triangle of swing k shrunk by a safety
+  margin, and also in that of swing k+1 where the two intersect, and the way-points minimize the body motion
+  sum |w_k - w_k-1|^2 (a small QP in MathematicalProgram). In the LH, LF, RH, RF order the triangles of a
+  front swing and the following diagonal hind swing only share an edge, so there the base crosses the
+  diagonal in the four-leg shift between them (counted in `diagonal_shifts`).
+- Swing trajectory (Sec. VII-A with errata 1): r(t) = r- + (r+ - r-)(1/2 - 1/2 cos(pi t / T)) horizontally, and
+  a clearance h sin^2(pi t / T) vertically, ending `touchdown_depth` below the foothold so that the foot is
+  pressed onto the ground when it becomes a support foot.
+- Load progress: each shift is a support change of Eq. (33) (the leg that just landed is loaded, the next
+  swing leg unloaded); the controller computes x from the base's progress between the way-points.
+"""
+
+import numpy as np
+from pydrake.solvers import MathematicalProgram, Solve
+
+from hosc.balance_plan import BalancePlan, Segment
+from hosc.leg_kinematics import hip_position_in_base
+from hosc.naming import LEGS
+from hosc.references import SWING_FOOT_REFERENCE_SIZE, foot_reference_slices
+from hosc.scenario import GaitConfig
+from hosc.starleth import FOOT_RADIUS
+from hosc.terrain import Terrain
+
+FOOTFALL_ORDER = ("LH", "LF", "RH", "RF")
+MAX_REACH = 0.38  # m, hip to foot centre; the segments are 2 x 0.2 m
+
+
+def ShrunkTriangle(vertices: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Half-planes A p <= b of the triangle (3 x 2 vertices) moved inwards by `margin`."""
+    centroid = vertices.mean(axis=0)
+    A, b = [], []
+    for i in range(3):
+        p, q = vertices[i], vertices[(i + 1) % 3]
+        edge = q - p
+        normal = np.array([edge[1], -edge[0]]) / np.linalg.norm(edge)
+        if normal @ (centroid - p) > 0:
+            normal = -normal  # outward
+        A.append(normal)
+        b.append(normal @ p - margin)
+    return np.array(A), np.array(b)
+
+
+def _Intersection(first, second):
+    """The stacked half-planes of two shrunk triangles, or None if they do not intersect."""
+    A, b = np.vstack([first[0], second[0]]), np.concatenate([first[1], second[1]])
+    prog = MathematicalProgram()
+    p = prog.NewContinuousVariables(2, "p")
+    prog.AddLinearConstraint(A, -np.inf * np.ones(6), b, p)
+    return (A, b) if Solve(prog).is_success() else None
+
+
+def SupportMargin(point: np.ndarray, vertices: np.ndarray) -> float:
+    """Signed distance of a 2-D point inside the triangle (negative outside)."""
+    A, b = ShrunkTriangle(vertices, 0.0)
+    return float(np.min(b - A @ point))
+
+
+class FootstepPlanner(BalancePlan):
+    """Support state, base and swing-foot references and load transitions of the static walk.
+
+    .. pydrake_system::
+
+        name: FootstepPlanner
+        output_ports:
+        - support_state
+        - base_references
+        - swing_foot_references
+        - load_transition
+
+    The plan is made for the whole walk when the system is built, on the known terrain, with the receding
+    three-step way-point QP above. (The footholds are the planned ones: with ground-truth touchdowns they are
+    where the feet land, to within the touchdown error reported in the run's metrics.)
+    """
+
+    def __init__(self, *, config: GaitConfig, base_position: np.ndarray, foot_positions: np.ndarray, terrain: Terrain):
+        self._gait = config
+        self._terrain = terrain
+        self.shortened_steps = 0
+        self.diagonal_shifts = 0
+        self.footholds: list[np.ndarray] = []  # foot centres (4 x 3) after each step
+        self.swing_legs: list[int] = []
+        self.waypoints: list[np.ndarray] = []
+        super().__init__(config=config, base_position=base_position, foot_positions=foot_positions)
+
+    def step_vector(self) -> np.ndarray:
+        g = self._gait
+        cycle = len(LEGS) * (g.swing_duration + g.shift_duration)
+        return np.array([g.speed * cycle / 1.6, 0.0])
+
+    def _next_foothold(self, feet: np.ndarray, leg: int, base_z: float) -> np.ndarray:
+        centroid = feet[:, :2].mean(axis=0)
+        offset = self._offsets[leg]
+        target = centroid + self.step_vector() + offset
+        # Reach: the hip is over the centroid-plus-offset point at the next way-point, roughly; shorten the
+        # step until the foot is within MAX_REACH of where the hip will be midway through the next cycle.
+        hip = np.array([*(centroid + self.step_vector() * 0.5 + self._hips[leg]), base_z])
+        for _ in range(20):
+            centre, _, _ = self._terrain.sphere_resting_point(target[0], target[1], FOOT_RADIUS)
+            if np.linalg.norm(centre - hip) <= MAX_REACH:
+                return centre
+            target = centroid + 0.8 * (target - centroid)
+            self.shortened_steps += 1
+        return centre
+
+    def _make_segments(self) -> list[Segment]:
+        g = self._gait
+        feet = self._feet0.copy()
+        base = self._base0.copy()
+        base_height = base[2] - np.mean(
+            [self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[1][2] for f in feet]
+        )
+        self._offsets = [feet[i, :2] - feet[:, :2].mean(axis=0) for i in range(len(LEGS))]
+        self._hips = [hip_position_in_base(leg)[:2] for leg in LEGS]
+        # Footholds of every step of the walk, by the rule, until the centroid has covered the distance.
+        order = [LEGS.index(leg) for leg in FOOTFALL_ORDER]
+        plans, legs = [], []
+        start_x = feet[:, 0].mean()
+        k = 0
+        while feet[:, 0].mean() - start_x < g.distance and k < 400:
+            leg = order[k % 4]
+            new = feet.copy()
+            new[leg] = self._next_foothold(feet, leg, base[2])
+            plans.append((feet.copy(), new.copy()))
+            legs.append(leg)
+            feet = new
+            k += 1
+        # Way-points: receding three-step QP over the shrunk support triangles.
+        triangles = [np.delete(before[:, :2], leg, axis=0) for (before, _), leg in zip(plans, legs, strict=True)]
+        previous = base[:2].copy()
+        waypoints = []
+        for k in range(len(plans)):
+            horizon = min(3, len(plans) - k)
+            w, pure_shift = self._waypoints(previous, triangles[k : k + horizon + 1], horizon)
+            if pure_shift:
+                # The next two swing legs are diagonal: the base crosses the diagonal in this step's shift.
+                self.diagonal_shifts += 1
+            waypoints.append(w)
+            previous = w
+        # Segments: shift (four feet) to w_k, then swing of leg k.
+        segments = [Segment("hold", 0.0, g.settle_duration, base, base)]
+        t = g.settle_duration
+        landed = None
+        for k, ((before, after), leg) in enumerate(zip(plans, legs, strict=True)):
+            support_z = np.mean(
+                [
+                    self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[1][2]
+                    for f in np.delete(before, leg, axis=0)
+                ]
+            )
+            target = np.array([*waypoints[k], support_z + base_height])
+            start = segments[-1].base_to
+            shift = g.shift_duration
+            segments.append(Segment("shift", t, t + shift, start, target, landed_leg=landed, next_leg=leg))
+            t += shift
+            swing = Segment("swing", t, t + g.swing_duration, target, target, leg)
+            swing.foot_from, swing.foot_to, swing.feet = before[leg], after[leg], before
+            segments.append(swing)
+            t += g.swing_duration
+            landed = leg
+            self.footholds.append(after)
+            self.swing_legs.append(leg)
+            self.waypoints.append(target)
+        final = segments[-1].base_to
+        segments.append(Segment("shift", t, t + g.shift_duration, final, final, landed_leg=landed))
+        t += g.shift_duration
+        segments.append(Segment("hold", t, np.inf, final, final))
+        self._final_feet = feet
+        return segments
+
+    def _waypoints(self, previous, triangles, horizon):
+        """w_k (2) from the QP over the next `horizon` steps, and whether T_k and T_k+1 were disjoint."""
+        margin = self._gait.support_margin
+        prog = MathematicalProgram()
+        w = prog.NewContinuousVariables(horizon, 2, "w")
+        disjoint_first = False
+        for j in range(horizon):
+            own = ShrunkTriangle(triangles[j], margin)
+            prog.AddLinearConstraint(own[0], -np.inf * np.ones(3), own[1], w[j])
+            if j + 1 < len(triangles):
+                both = _Intersection(own, ShrunkTriangle(triangles[j + 1], margin))
+                if both is not None:
+                    prog.AddLinearConstraint(both[0], -np.inf * np.ones(6), both[1], w[j])
+                elif j == 0:
+                    disjoint_first = True
+            if j == 0:
+                prog.AddQuadraticErrorCost(np.eye(2), previous, w[0])
+            else:
+                # |w_j - w_j-1|^2 = 1/2 x^T Q x with x = [w_j-1; w_j].
+                Q = 2.0 * np.block([[np.eye(2), -np.eye(2)], [-np.eye(2), np.eye(2)]])
+                prog.AddQuadraticCost(Q, np.zeros(4), np.concatenate([w[j - 1], w[j]]))
+        result = Solve(prog)
+        if not result.is_success():
+            raise RuntimeError(
+                f"no base way-point for step {len(self.waypoints)} inside its support triangle shrunk by "
+                f"gait.support_margin={margin}; reduce the margin or the step length"
+            )
+        return result.GetSolution(w[0]), disjoint_first
+
+    def foot_references_at(self, t: float) -> np.ndarray:
+        references = np.zeros(SWING_FOOT_REFERENCE_SIZE)
+        segment = self.segment_at(t)
+        feet = self._feet_at(segment)
+        for i in range(len(LEGS)):
+            references[foot_reference_slices(i)[0]] = feet[i]
+        if segment.kind != "swing":
+            return references
+        p_slice, v_slice, a_slice = foot_reference_slices(segment.leg)
+        p, v, a = SwingTrajectory(
+            t - segment.t0,
+            self._gait.swing_duration,
+            segment.foot_from,
+            segment.foot_to,
+            self._gait.step_height,
+            self._gait.touchdown_depth,
+        )
+        references[p_slice], references[v_slice], references[a_slice] = p, v, a
+        return references
+
+    def _feet_at(self, segment: Segment) -> np.ndarray:
+        index = self.segments.index(segment)
+        for previous in reversed(self.segments[: index + 1]):
+            if previous.kind == "swing":
+                feet = previous.feet.copy()
+                if previous is not segment:
+                    feet[previous.leg] = previous.foot_to
+                return feet
+        return self._feet0
+
+    def distance_planned(self) -> float:
+        return float(self._final_feet[:, 0].mean() - self._feet0[:, 0].mean())
+
+
+def SwingTrajectory(t: float, T: float, start: np.ndarray, end: np.ndarray, height: float, depth: float = 0.0):
+    """Position, velocity, acceleration of the swing foot (Sec. VII-A with errata 1).
+
+    Horizontal and height change: s = 1/2 - 1/2 cos(pi t / T); clearance h sin^2(pi t / T) = h/2 - h/2 cos(2 pi t / T);
+    the foot ends `depth` below `end`.
+    """
+    t = min(max(t, 0.0), T)
+    w = np.pi / T
+    s, ds, dds = 0.5 - 0.5 * np.cos(w * t), 0.5 * w * np.sin(w * t), 0.5 * w * w * np.cos(w * t)
+    h, dh, ddh = height * np.sin(w * t) ** 2, height * w * np.sin(2 * w * t), 2 * height * w * w * np.cos(2 * w * t)
+    delta = np.asarray(end) - np.asarray(start) - np.array([0.0, 0.0, depth])
+    up = np.array([0.0, 0.0, 1.0])
+    return start + s * delta + h * up, ds * delta + dh * up, dds * delta + ddh * up

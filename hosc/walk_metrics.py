@@ -1,0 +1,48 @@
+"""The walking figures of hosc's metrics (INTERFACES.md), from a run's state log and its footstep plan."""
+
+import numpy as np
+
+from hosc.footstep_planner import FootstepPlanner, SupportMargin
+from hosc.naming import FEET
+from hosc.robot_model import RobotModel
+
+
+def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) -> dict:
+    """distance_m, mean_speed_mps, base_pos_swing_mean_abs_error_m, support_margin_min_m, touchdown_error_max_m.
+
+    Args:
+        times, states: the ground-truth state log (samples x [q; v] columns as logged by Drake).
+    """
+    model = RobotModel()
+    x = states[4]
+    walk_start = plan.segments[1].t0
+    walking = times >= walk_start
+    distance = float(x[-1] - x[0])
+    duration = float(times[-1] - walk_start) if walking.any() else 0.0
+    swing_errors, margins, touchdown_errors = [], [], []
+    for segment in plan.segments:
+        if segment.kind != "swing" or segment.t0 > times[-1]:
+            continue
+        inside = (times >= segment.t0) & (times <= segment.t1)
+        stance = np.delete(segment.feet, segment.leg, axis=0)[:, :2]
+        for k in np.flatnonzero(inside):
+            reference = plan.base_reference_at(times[k])[:3]
+            swing_errors.append(np.linalg.norm(reference - states[4:7, k]))
+            model.SetState(states[:19, k], np.zeros(18))
+            margins.append(SupportMargin(model.CalcCenterOfMass()[:2], stance))
+        after = np.flatnonzero(times >= segment.t1 + 0.05)
+        if len(after):
+            model.SetState(states[:19, after[0]], np.zeros(18))
+            foot = model.CalcFootPosition(FEET[segment.leg])
+            touchdown_errors.append(float(np.linalg.norm((foot - segment.foot_to)[:2])))
+    out = {
+        "distance_m": distance,
+        "mean_speed_mps": distance / duration if duration > 0 else 0.0,
+        "steps": int(sum(1 for s in plan.segments if s.kind == "swing" and s.t1 <= times[-1])),
+    }
+    if swing_errors:
+        out["base_pos_swing_mean_abs_error_m"] = float(np.mean(swing_errors))
+        out["support_margin_min_m"] = float(np.min(margins))
+    if touchdown_errors:
+        out["touchdown_error_max_m"] = float(np.max(touchdown_errors))
+    return out
