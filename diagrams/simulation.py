@@ -98,11 +98,21 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
             builder.Connect(plan.GetOutputPort(name), controller.GetInputPort(name))
     builder.Connect(station.GetOutputPort("state"), controller.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("tau_desired"), station.GetInputPort("tau_desired"))
-    if scenario.actuators == "sea":
-        # Every joint torque-controlled (stance and swing alike) until a planner commands position modes.
+    if scenario.actuators == "sea" and plan is not None:
+        # The controller sets each joint's mode (position-controlled swing legs in hybrid mode) and references,
+        # and reads the actuators' torque sensors.
+        for name in ("joint_mode", "q_desired", "v_desired"):
+            builder.Connect(controller.GetOutputPort(name), station.GetInputPort(name))
+        builder.Connect(station.GetOutputPort("tau_measured"), controller.GetInputPort("tau_measured"))
+    elif scenario.actuators == "sea":
+        # The baseline controller: every joint torque controlled.
         for name, value in (("joint_mode", float(MODE_TORQUE)), ("q_desired", 0.0), ("v_desired", 0.0)):
             source = builder.AddNamedSystem(f"{name}_source", ConstantVectorSource(np.full(NUM_JOINTS, value)))
             builder.Connect(source.get_output_port(), station.GetInputPort(name))
+    elif plan is not None:
+        # Ideal actuators have no torque sensors; the controller's torque-mode tick does not read them.
+        zeros = builder.AddNamedSystem("tau_measured_source", ConstantVectorSource(np.zeros(NUM_JOINTS)))
+        builder.Connect(zeros.get_output_port(), controller.GetInputPort("tau_measured"))
 
     monitor = builder.AddNamedSystem(
         "run_monitor",

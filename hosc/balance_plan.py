@@ -224,7 +224,8 @@ class BalancePlan(LeafSystem):
         segment = self.segment_at(t)
         if segment.kind != "shift":
             return load_transition()
-        return load_transition(segment.base_from, segment.base_to, segment.landed_leg, segment.next_leg)
+        fraction = (t - segment.t0) / (segment.t1 - segment.t0)
+        return load_transition(segment.base_from, segment.base_to, segment.landed_leg, segment.next_leg, fraction)
 
     def _CalcLoadTransition(self, context, output):
         output.SetFromVector(self.load_transition_at(context.get_time()))

@@ -12,6 +12,8 @@ import time
 
 import numpy as np
 from pydrake.common.containers import namedview
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.math import RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
 from hosc.contact_forces import (
@@ -24,9 +26,10 @@ from hosc.contact_forces import (
     RequiredFriction,
     SupportTransitionWeights,
 )
-from hosc.inverse_dynamics import SolveInverseDynamics
+from hosc.inverse_dynamics import SolveInverseDynamics, SupportProjection
+from hosc.leg_kinematics import leg_inverse_kinematics
 from hosc.linalg import complete_qr
-from hosc.naming import FEET, JOINT_TYPES, LEGS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.naming import FEET, JOINT_TYPES, LEGS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES, leg_joint_indices
 from hosc.references import (
     BASE_REFERENCE_SIZE,
     LOAD_TRANSITION_SIZE,
@@ -37,6 +40,7 @@ from hosc.references import (
 )
 from hosc.robot_model import RobotModel
 from hosc.scenario import ControllerConfig, TaskConfig, validate_tasks
+from hosc.sea_actuators import MODE_POSITION
 from hosc.task_prioritization import PdAcceleration, PrioritizeTasks, QuaternionOrientationError, Task
 from hosc.terrain import Terrain
 
@@ -45,6 +49,10 @@ from hosc.terrain import Terrain
 UNLOADED_FORCE = 2.0
 
 _UP = np.tile([0.0, 0.0, 1.0], (len(LEGS), 1))
+# Below this way-point distance [m] the load progress x of Eq. (33) is the shift's elapsed time fraction.
+MIN_SHIFT_FOR_PROGRESS = 0.02
+# Joint encoder resolution [rad] used by the `measured` compensation (as the SEA model's joint encoder).
+ENCODER_RESOLUTION = 3.8e-4
 
 # Values of the diagnostics' `status` entry.
 STATUS_OK = 0.0
@@ -102,9 +110,13 @@ class HybridOperationalSpaceController(LeafSystem):
         - base_references
         - swing_foot_references
         - load_transition
+        - tau_measured
         output_ports:
         - tau_desired
         - diagnostics
+        - q_desired
+        - v_desired
+        - joint_mode
 
     Every `period` it builds the tasks (Sec. VII-B: support constraints, base position or CoG, swing foot,
     base orientation, joint posture, in the scenario's order and gains), solves Algorithm 1 for q_dd and
@@ -146,11 +158,27 @@ class HybridOperationalSpaceController(LeafSystem):
         self._base_references = self.DeclareVectorInputPort("base_references", BASE_REFERENCE_SIZE)
         self._foot_references = self.DeclareVectorInputPort("swing_foot_references", SWING_FOOT_REFERENCE_SIZE)
         self._load_transition = self.DeclareVectorInputPort("load_transition", LOAD_TRANSITION_SIZE)
+        self._tau_measured = self.DeclareVectorInputPort("tau_measured", NUM_JOINTS)
         self._tau_index = self.DeclareDiscreteState(NUM_JOINTS)
         self._diagnostics_index = self.DeclareDiscreteState(self._num_diagnostics)
+        self._q_desired_index = self.DeclareDiscreteState(NUM_JOINTS)
+        self._v_desired_index = self.DeclareDiscreteState(NUM_JOINTS)
+        self._joint_mode_index = self.DeclareDiscreteState(NUM_JOINTS)
         self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._Update)
         self.DeclareStateOutputPort("tau_desired", self._tau_index)
         self.DeclareStateOutputPort("diagnostics", self._diagnostics_index)
+        self.DeclareStateOutputPort("q_desired", self._q_desired_index)
+        self.DeclareStateOutputPort("v_desired", self._v_desired_index)
+        self.DeclareStateOutputPort("joint_mode", self._joint_mode_index)
+        self._hybrid = config.mode == "hybrid"
+        # The swing joints' references of the last tick, and the encoder history for `measured`.
+        self.q_desired = np.zeros(NUM_JOINTS)
+        self.v_desired = np.zeros(NUM_JOINTS)
+        self.joint_mode = np.zeros(NUM_JOINTS)
+        self._q_history: list[np.ndarray] = []
+        self._measured_qdd = np.zeros(NUM_JOINTS)
+        self._previous_qdd = np.zeros(NUM_VELOCITIES)
+        self.tau_measured = np.zeros(NUM_JOINTS)
         self.tick_durations_s: list[float] = []
 
     # Task construction (Sec. VII-B).
@@ -219,6 +247,9 @@ class HybridOperationalSpaceController(LeafSystem):
         if not feet:
             return self._fallback(v, d, STATUS_NO_SUPPORT)
         self._model.SetState(q, v)
+        if self._hybrid:
+            self._update_measured_acceleration(q[7:])
+            self._swing_joint_references(q, v, support, foot_ref)
         try:
             return self._solve(v, support, feet, base_ref, foot_ref, transition, d)
         except np.linalg.LinAlgError:
@@ -245,12 +276,16 @@ class HybridOperationalSpaceController(LeafSystem):
             first_task_qr=support_qr if tasks[0] is not None and tasks[0].name == "support" else None,
         )
         built = 0
-        for k, task in enumerate(tasks):
+        configured = [t for k, t in enumerate(tasks) if k != self._extra_task_position]
+        for k, task in enumerate(configured):
             if task is not None:
+                if built == self._extra_task_position:
+                    built += 1  # the swing-joint task has no diagnostics entry of its own
                 d[self._task_rank_index[k]] = result.ranks[built]
                 d[self._task_residual_index[k]] = result.residuals[built]
                 built += 1
         d[-NUM_VELOCITIES:] = result.qdd
+        self._previous_qdd = result.qdd
         if result.ranks[0] < 3 * len(feet):
             return self._fallback(v, d, STATUS_RANK_DEFICIENT)
         solution = SolveInverseDynamics(
@@ -275,13 +310,59 @@ class HybridOperationalSpaceController(LeafSystem):
         return np.clip(tau, -limit, limit), d
 
     def _build_tasks(self, terms, support, base_ref, foot_ref, v, d):
-        """The task list in priority order; None for a task with nothing to do (no swing foot)."""
+        """The task list in priority order; None for a task with nothing to do (no swing foot).
+
+        In hybrid mode the swing feet are not operational-space tasks: their legs are position controlled, and
+        the joint accelerations those legs will have are a task right after the support constraints (Sec. V).
+        """
         tasks = []
         for k, task_config in enumerate(self._tasks):
+            if self._hybrid and task_config.name == "swing_foot":
+                d[self._task_error_index[k]] = self._swing_error(support, foot_ref)
+                tasks.append(None)
+                continue
             task, error = self._build_task(task_config, terms, support, base_ref, foot_ref, v)
             d[self._task_error_index[k]] = error
             tasks.append(task)
+        if self._hybrid and not all(support):
+            tasks.insert(1, self._swing_joint_task(terms, support))
+            self._extra_task_position = 1
+        else:
+            self._extra_task_position = None
         return tasks
+
+    def _swing_error(self, support, foot_ref) -> float:
+        errors = [
+            _norm(foot_ref[foot_reference_slices(i)[0]] - self._model.CalcFootPosition(FEET[i]))
+            for i in range(len(LEGS))
+            if not support[i]
+        ]
+        return max(errors) if errors else 0.0
+
+    def _swing_joint_task(self, terms, support) -> Task:
+        """The swing legs' joint accelerations q_dd_k as a task J = S_k (Sec. V-A to V-D)."""
+        rows = [6 + j for i in range(len(LEGS)) if not support[i] for j in leg_joint_indices(LEGS[i])]
+        J = np.zeros((len(rows), NUM_VELOCITIES))
+        J[np.arange(len(rows)), rows] = 1.0
+        method = self._config.compensation
+        if method == "none":
+            qdd_k = np.zeros(len(rows))  # V-A: neglected
+        elif method == "measured":
+            qdd_k = self._measured_qdd[[r - 6 for r in rows]]  # V-B
+        elif method == "estimated":
+            # V-C, Eq. (18): q_dd_k = S_k (P M)^+ P (S^T tau~ - b - g), with the measured SEA torques.
+            P = SupportProjection(self._config.projection, terms.M, terms.J_s)
+            generalized = -terms.h.copy()
+            generalized[6:] += self.tau_measured
+            qdd_k = (np.linalg.pinv(P @ terms.M) @ (P @ generalized))[rows]
+        else:
+            # V-D, Eq. (19): q_dd_k = (S_k M S_k^T)^-1 (tau~_k - S_k M S_d^T q_dd_d - S_k (b + g)), with q_dd_d the
+            # torque-controlled part of the last tick's desired acceleration.
+            others = [r for r in range(NUM_VELOCITIES) if r not in rows]
+            M_kk = terms.M[np.ix_(rows, rows)]
+            rhs = self.tau_measured[[r - 6 for r in rows]] - terms.M[np.ix_(rows, others)] @ self._previous_qdd[others]
+            qdd_k = np.linalg.solve(M_kk, rhs - terms.h[rows])
+        return Task("swing_joints", J, np.zeros(len(rows)), qdd_k)
 
     def BuildTasks(self, support, base_ref, foot_ref) -> list:
         """The tasks of the current model state (after SetState on the controller's model), for inspection."""
@@ -334,7 +415,11 @@ class HybridOperationalSpaceController(LeafSystem):
             and (landed >= 0 or next_leg >= 0)
             and A.shape[1] > 0
         ):
-            x = ProjectedProgress(model.BasePosition(), transition[0:3], transition[3:6])
+            if _norm(transition[3:6] - transition[0:3]) >= MIN_SHIFT_FOR_PROGRESS:
+                x = ProjectedProgress(model.BasePosition(), transition[0:3], transition[3:6])
+            else:
+                # A shift of a few millimetres: the base's projected progress would be mostly tracking noise.
+                x = float(transition[8])
             d[index["load_progress"]] = x
             tau_0_i = tau_0 if landed < 0 else MinTangentialTau0(F_sm, A, frames, alphas, unloaded=landed)
             tau_0_j = tau_0 if next_leg < 0 else MinTangentialTau0(F_sm, A, frames, alphas, unloaded=next_leg)
@@ -360,6 +445,41 @@ class HybridOperationalSpaceController(LeafSystem):
         """Ticks in which the force optimizer failed and the (29) solution was used."""
         return self._allocator.fallbacks
 
+    def _update_measured_acceleration(self, q_joints):
+        """V-B: double difference of the encoder angles (quantized as the encoders are), low-pass filtered."""
+        quantized = np.round(q_joints / ENCODER_RESOLUTION) * ENCODER_RESOLUTION
+        self._q_history = (self._q_history + [quantized])[-3:]
+        if len(self._q_history) == 3:
+            h = self._config.period
+            raw = (self._q_history[2] - 2 * self._q_history[1] + self._q_history[0]) / (h * h)
+            alpha = 1.0 - math.exp(-2.0 * math.pi * self._config.measured_acceleration_cutoff * h)
+            self._measured_qdd = self._measured_qdd + alpha * (raw - self._measured_qdd)
+
+    def _swing_joint_references(self, q, v, support, foot_ref):
+        """Joint references of the swing legs by inverse kinematics of their foot references (base frame)."""
+        model = self._model
+        R_WB = RotationMatrix(Quaternion(q[:4] / _norm(q[:4]))).matrix()
+        p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
+        self.q_desired = q[7:].copy()
+        self.v_desired = np.zeros(NUM_JOINTS)
+        self.joint_mode = np.zeros(NUM_JOINTS)
+        for i, leg in enumerate(LEGS):
+            if support[i]:
+                continue
+            p_slice, v_slice, _ = foot_reference_slices(i)
+            joints = leg_joint_indices(leg)
+            p_W = foot_ref[p_slice]
+            try:
+                q_leg = leg_inverse_kinematics(leg, R_WB.T @ (p_W - p_WB))
+            except ValueError:
+                continue  # out of reach: keep the leg torque controlled on its task this tick
+            # Joint rates that move the foot at the reference velocity relative to the moving base.
+            J_leg = model.CalcFootJacobian(FEET[i])[:, [6 + j for j in joints]]
+            relative = foot_ref[v_slice] - v_WB - np.cross(w_W, p_W - p_WB)
+            self.q_desired[joints] = q_leg
+            self.v_desired[joints] = np.linalg.lstsq(J_leg, relative, rcond=None)[0]
+            self.joint_mode[joints] = MODE_POSITION
+
     def _fallback(self, v, d, status):
         d[self._diagnostics_index_of["status"]] = status
         tau = -self._config.fallback_joint_damping * np.nan_to_num(v[6:])
@@ -369,6 +489,7 @@ class HybridOperationalSpaceController(LeafSystem):
     def _Update(self, context, discrete_state):
         start = time.perf_counter()
         x = self._state.Eval(context)
+        self.tau_measured = self._tau_measured.Eval(context)
         tau, diagnostics = self.CalcTorques(
             x[:NUM_POSITIONS],
             x[NUM_POSITIONS:],
@@ -381,4 +502,7 @@ class HybridOperationalSpaceController(LeafSystem):
         diagnostics[self._diagnostics_index_of["tick_us"]] = elapsed * 1e6
         discrete_state.get_mutable_vector(self._tau_index).set_value(tau)
         discrete_state.get_mutable_vector(self._diagnostics_index).set_value(diagnostics)
+        discrete_state.get_mutable_vector(self._q_desired_index).set_value(self.q_desired)
+        discrete_state.get_mutable_vector(self._v_desired_index).set_value(self.v_desired)
+        discrete_state.get_mutable_vector(self._joint_mode_index).set_value(self.joint_mode)
         self.tick_durations_s.append(elapsed)

@@ -4,9 +4,10 @@ support_state (4): 1.0 for each leg of LEGS whose foot is in support, 0.0 for a 
 base_references (19): position p_WB, velocity, acceleration of the base origin (world), the desired
     orientation as a unit quaternion (w, x, y, z), angular velocity and angular acceleration (world).
 swing_foot_references (36): per leg in LEGS order, foot position, velocity and acceleration (world).
-load_transition (8): the base way-points r_0, r_1 (world) of the current shift between supports, the index in
-    LEGS of the leg that landed just before it and of the leg that lifts right after it (-1 for none).
-    All -1 and zero outside shifts. The controller blends the contact forces over it (Eq. 33).
+load_transition (9): the base way-points r_0, r_1 (world) of the current shift between supports, the index in
+    LEGS of the leg that landed just before it and of the leg that lifts right after it (-1 for none), and the
+    shift's elapsed fraction of time. All -1 and zero outside shifts. The controller blends the contact forces
+    over it (Eq. 33).
 """
 
 import numpy as np
@@ -75,10 +76,12 @@ def foot_reference_slices(leg_index: int) -> tuple[slice, slice, slice]:
     return slice(base, base + 3), slice(base + 3, base + 6), slice(base + 6, base + 9)
 
 
-LOAD_TRANSITION_SIZE = 8
+LOAD_TRANSITION_SIZE = 9
 
 
-def load_transition(r_0=None, r_1=None, landed_leg: int | None = None, next_leg: int | None = None) -> np.ndarray:
+def load_transition(
+    r_0=None, r_1=None, landed_leg: int | None = None, next_leg: int | None = None, time_fraction: float = 0.0
+) -> np.ndarray:
     zero = np.zeros(3)
     return np.concatenate(
         [
@@ -87,6 +90,7 @@ def load_transition(r_0=None, r_1=None, landed_leg: int | None = None, next_leg:
             [
                 -1.0 if landed_leg is None else float(landed_leg),
                 -1.0 if next_leg is None else float(next_leg),
+                float(time_fraction),
             ],
         ]
     )

@@ -103,6 +103,15 @@ class ControllerConfig:
     mu_safety: float = 0.5
     # Geometric weights alpha_i of Eq. (28) per leg LF, RF, LH, RH.
     foot_weights: list[float] = dc.field(default_factory=lambda: [1.0, 1.0, 1.0, 1.0])
+    # `torque`: every leg torque controlled, swing feet as operational-space tasks. `hybrid` (Sec. V): swing
+    # legs position controlled by the actuators' LQG loops (needs actuators: sea), their joint accelerations a
+    # task of Algorithm 1 obtained by `compensation`.
+    mode: str = "torque"
+    # Swing-leg acceleration in hybrid mode: `none` (V-A, zero), `measured` (V-B, filtered double difference
+    # of the joint encoders), `estimated` (V-C, Eq. 18 from the measured SEA torques), `predicted` (V-D, Eq. 19).
+    compensation: str = "predicted"
+    # Cut-off of the low-pass filter on the double-differenced encoder signal (measured) [Hz].
+    measured_acceleration_cutoff: float = 30.0
     # Support changes: `eq33` blends the contact forces with the base's progress so that a leg is unloaded
     # before it lifts and loaded gradually after it lands (Eq. 33); `abrupt` switches them at once.
     support_change: str = "eq33"
@@ -220,6 +229,7 @@ ACTUATOR_KINDS = ("ideal", "sea")
 CONTROLLER_KINDS = ("joint_pd", "hybrid_osc")
 TASK_NAMES = ("support", "base_position", "com_position", "swing_foot", "base_orientation", "joint_posture")
 PLAN_KINDS = ("stand", "balance", "walk")
+COMPENSATIONS = ("none", "measured", "estimated", "predicted")
 # `selective` (Eq. 32) needs desired forces from a planner; it is used by the support-change blending.
 FORCE_METHOD_CHOICES = tuple(method for method in FORCE_METHODS if method != "selective")
 
@@ -370,6 +380,16 @@ def validate_scenario(scenario: Scenario) -> None:
         raise ValueError(f"controller.foot_weights={controller.foot_weights!r} must have 4 entries (LF, RF, LH, RH)")
     for i, weight in enumerate(controller.foot_weights):
         _check_range(f"controller.foot_weights[{i}]", weight, 0.0, 100.0, low_open=True)
+    _check_choice("controller.mode", controller.mode, ("torque", "hybrid"))
+    _check_choice("controller.compensation", controller.compensation, COMPENSATIONS)
+    _check_range(
+        "controller.measured_acceleration_cutoff", controller.measured_acceleration_cutoff, 0.0, 200.0, low_open=True
+    )
+    if controller.mode == "hybrid" and scenario.actuators != "sea":
+        raise ValueError(
+            "controller.mode='hybrid' position-controls the swing legs through the actuators' LQG "
+            "loops; it needs actuators: sea"
+        )
     _check_choice("controller.support_change", controller.support_change, ("eq33", "abrupt"))
     _check_range("controller.fallback_joint_damping", controller.fallback_joint_damping, 0.0, 100.0)
     plan = scenario.plan

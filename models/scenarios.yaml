@@ -33,11 +33,14 @@ StemShift:
   controller: {kind: hybrid_osc, force_method: min_tangential, normals: terrain}
   plan: {kind: balance, circle_radius: 0.0, lift_legs: [LF], shift_targets: [[-0.075, 0.0]], hold_duration: 1.5}
 
-# The static walk of Sec. VII-A, 2 m on flat ground: footfall LH, LF, RH, RF, base way-points in the shrunk
-# support triangles, contact forces blended over each support change (Eq. 33).
+# The static walk of Sec. VII-A, 2 m on flat ground, with hybrid control (Sec. V): swing legs position
+# controlled by the actuators' LQG loops with predicted swing-leg accelerations (Eq. 19), the rest by the
+# operational space controller; base way-points in the shrunk support triangles; contact forces blended over
+# each support change (Eq. 33).
 FlatWalk:
-  simulation_duration: 50.0
+  simulation_duration: 45.0
   terrain: {kind: flat, friction: 0.8}
-  controller: {kind: hybrid_osc, force_method: min_tangential}
+  actuators: sea
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential}
   plan: {kind: walk}
-  gait: {speed: 0.05, distance: 2.0, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05}
+  gait: {speed: 0.05, distance: 2.0, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0}

@@ -143,7 +143,14 @@ def test_without_support_or_with_nan_state_the_controller_outputs_damping_not_na
 def test_controller_ports_have_the_documented_names_and_sizes(balance):
     _, simulation, _ = balance
     controller = simulation.controller
-    sizes = {"state": 37, "support_state": 4, "base_references": 19, "swing_foot_references": 36, "load_transition": 8}
+    sizes = {
+        "state": 37,
+        "support_state": 4,
+        "base_references": 19,
+        "swing_foot_references": 36,
+        "load_transition": 9,
+        "tau_measured": 12,
+    }
     for name, size in sizes.items():
         assert controller.GetInputPort(name).size() == size
     assert controller.GetOutputPort("tau_desired").size() == 12
