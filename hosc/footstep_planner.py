@@ -81,8 +81,18 @@ class FootstepPlanner(BalancePlan):
     where the feet land, to within the touchdown error reported in the run's metrics.)
     """
 
-    def __init__(self, *, config: GaitConfig, base_position: np.ndarray, foot_positions: np.ndarray, terrain: Terrain):
+    def __init__(
+        self,
+        *,
+        config: GaitConfig,
+        base_position: np.ndarray,
+        foot_positions: np.ndarray,
+        terrain: Terrain,
+        home_stance: tuple[float, float] = (0.50, 0.37),
+    ):
+        """home_stance: (length, width) [m] of the home position that defines the offsets r_O,i."""
         self._gait = config
+        self._home_stance = home_stance
         self._terrain = terrain
         self.shortened_steps = 0
         self.diagonal_shifts = 0
@@ -99,10 +109,18 @@ class FootstepPlanner(BalancePlan):
     def _next_foothold(self, feet: np.ndarray, leg: int, base_z: float) -> np.ndarray:
         centroid = feet[:, :2].mean(axis=0)
         offset = self._offsets[leg]
-        target = centroid + self.step_vector() + offset
-        # Reach: the hip is over the centroid-plus-offset point at the next way-point, roughly; shorten the
-        # step until the foot is within MAX_REACH of where the hip will be midway through the next cycle.
-        hip = np.array([*(centroid + self.step_vector() * 0.5 + self._hips[leg]), base_z])
+        # A stance foot travels 1.6 r_s backwards relative to its hip over a cycle: within the leg's
+        # horizontal reach at this height on either side of the hip, |r_s| <= 2 reach / 1.6.
+        height = base_z - np.mean(feet[:, 2])
+        reach = np.sqrt(max(MAX_REACH**2 - height**2, 0.0))
+        step = self.step_vector()
+        if np.linalg.norm(step) > 2.0 * reach / 1.6:
+            step = step * (2.0 * reach / 1.6) / np.linalg.norm(step)
+            self.shortened_steps += 1
+        target = centroid + step + offset
+        # Reach: the base advances with the centroid, 0.4 r_s per step; shorten the step until the foot is
+        # within MAX_REACH of where its hip will be after this step.
+        hip = np.array([*(centroid + 0.4 * step + self._hips[leg]), base_z])
         for _ in range(20):
             centre, _, _ = self._terrain.sphere_resting_point(target[0], target[1], FOOT_RADIUS)
             if np.linalg.norm(centre - hip) <= MAX_REACH:
@@ -118,7 +136,11 @@ class FootstepPlanner(BalancePlan):
         base_height = base[2] - np.mean(
             [self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[1][2] for f in feet]
         )
-        self._offsets = [feet[i, :2] - feet[:, :2].mean(axis=0) for i in range(len(LEGS))]
+        length, width = self._home_stance
+        self._offsets = [
+            np.array([length / 2 * (1 if leg[1] == "F" else -1), width / 2 * (1 if leg[0] == "L" else -1)])
+            for leg in LEGS
+        ]
         self._hips = [hip_position_in_base(leg)[:2] for leg in LEGS]
         # Footholds of every step of the walk, by the rule, until the centroid has covered the distance.
         order = [LEGS.index(leg) for leg in FOOTFALL_ORDER]

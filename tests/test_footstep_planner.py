@@ -1,0 +1,109 @@
+"""The static-walk planner: swing profile, foothold convergence, way-points in the support triangles."""
+
+import numpy as np
+import pytest
+
+from hosc.footstep_planner import FOOTFALL_ORDER, FootstepPlanner, ShrunkTriangle, SupportMargin, SwingTrajectory
+from hosc.naming import LEGS
+from hosc.scenario import GaitConfig, TerrainConfig, load_scenario
+from hosc.terrain import Terrain
+
+
+def test_swing_profile_hits_both_footholds_at_rest_and_peaks_at_the_clearance():
+    start, end, h, T = np.array([0.0, 0.1, 0.015]), np.array([0.2, 0.1, 0.015]), 0.05, 0.5
+    p0, v0, _ = SwingTrajectory(0.0, T, start, end, h)
+    p1, v1, _ = SwingTrajectory(T, T, start, end, h)
+    np.testing.assert_allclose(p0, start, atol=1e-12)
+    np.testing.assert_allclose(p1, end, atol=1e-12)
+    np.testing.assert_allclose(v0, 0.0, atol=1e-12)
+    np.testing.assert_allclose(v1, 0.0, atol=1e-12)
+    heights = [SwingTrajectory(t, T, start, end, h)[0][2] - start[2] for t in np.linspace(0, T, 501)]
+    assert max(heights) == pytest.approx(h, abs=1e-9)
+    assert np.argmax(heights) == 250  # at T / 2
+    # The profile printed in the paper, h/2 - h cos(pi t / T), starts below the ground (errata 1).
+    printed = h / 2 - h * np.cos(0.0)
+    assert printed == pytest.approx(-h / 2) and min(heights) >= -1e-12
+
+
+def test_swing_velocity_and_acceleration_are_the_derivatives_of_the_position():
+    start, end = np.array([0.0, 0.1, 0.015]), np.array([0.15, 0.12, 0.03])
+    dt = 1e-6
+    for t in (0.05, 0.2, 0.37):
+        p_minus, v_minus, _ = SwingTrajectory(t - dt, 0.5, start, end, 0.05, 0.01)
+        p_plus, v_plus, _ = SwingTrajectory(t + dt, 0.5, start, end, 0.05, 0.01)
+        _, v, a = SwingTrajectory(t, 0.5, start, end, 0.05, 0.01)
+        np.testing.assert_allclose(v, (p_plus - p_minus) / (2 * dt), atol=1e-6)
+        np.testing.assert_allclose(a, (v_plus - v_minus) / (2 * dt), atol=1e-4)
+
+
+def _planner(feet_xy, gait=None):
+    terrain = Terrain(TerrainConfig(kind="flat"))
+    feet = np.array([[x, y, 0.015] for x, y in feet_xy])
+    base = np.array([*feet[:, :2].mean(axis=0), 0.345])
+    return FootstepPlanner(
+        config=gait or GaitConfig(distance=1.5), base_position=base, foot_positions=feet, terrain=terrain
+    )
+
+
+NOMINAL = [(0.25, 0.185), (0.25, -0.185), (-0.25, 0.185), (-0.25, -0.185)]
+
+
+def test_footholds_converge_to_the_staggered_pattern_from_a_perturbed_stance():
+    rng = np.random.default_rng(4)
+    perturbed = [(x + rng.uniform(-0.05, 0.05), y + rng.uniform(-0.05, 0.05)) for x, y in NOMINAL]
+    planner, reference = _planner(perturbed), _planner(NOMINAL)
+    assert [LEGS[leg] for leg in planner.swing_legs[:4]] == list(FOOTFALL_ORDER)
+    # Compare the stance shapes relative to their centroids after 8 and more steps.
+    for k in range(8, 12):
+        a = planner.footholds[k][:, :2] - planner.footholds[k][:, :2].mean(axis=0)
+        b = reference.footholds[k][:, :2] - reference.footholds[k][:, :2].mean(axis=0)
+        assert np.abs(a - b).max() < 0.002
+    # The centroid advances 0.4 r_s per step in the steady pattern.
+    centroid = [f[:, 0].mean() for f in reference.footholds]
+    np.testing.assert_allclose(np.diff(centroid)[8:], 0.4 * reference.step_vector()[0], rtol=0.01)
+
+
+def test_every_way_point_lies_in_its_shrunk_support_triangle_and_diagonal_swings_are_reported():
+    planner = _planner(NOMINAL)
+    margin = planner._gait.support_margin
+    swings = [s for s in planner.segments if s.kind == "swing"]
+    for segment in swings:
+        stance = np.delete(segment.feet, segment.leg, axis=0)[:, :2]
+        assert SupportMargin(segment.base_to[:2], stance) >= margin - 1e-6
+    # In the LH, LF, RH, RF order the base crosses a diagonal twice per cycle.
+    assert planner.diagonal_shifts == pytest.approx(len(swings) / 2, abs=2)
+    A, b = ShrunkTriangle(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), 0.1)
+    assert np.all(A @ np.array([0.2, 0.2]) <= b) and not np.all(A @ np.array([0.05, 0.5]) <= b)
+
+
+def test_a_step_beyond_reach_is_shortened_and_counted():
+    # At 0.3 m/s the rule asks for steps of about 1.2 m; the legs reach 0.38 m from the hip.
+    fast = GaitConfig(speed=0.3, distance=1.0)
+    planner = _planner(NOMINAL, fast)
+    assert planner.shortened_steps > 0
+    pairs = list(zip([planner._feet0, *planner.footholds[:-1]], planner.footholds, strict=True))
+    for before, after in pairs[8:]:
+        # Once the pattern has converged a step spans at most the leg's horizontal reach on both sides of
+        # the hip (2 x 0.19 m at this height).
+        assert np.abs(after - before).max() < 0.4
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "{gait: {swing_duration: 0.0}}",
+            r"gait\.swing_duration=0\.0 is out of range; allowed: 0\.0 < gait\.swing_duration <= 5\.0",
+        ),
+        ("{gait: {swing_duration: 6.0}}", r"gait\.swing_duration=6\.0 is out of range"),
+        ("{gait: {step_height: -0.01}}", r"gait\.step_height=-0\.01 is out of range"),
+        (
+            "{controller: {compensation: guessed}}",
+            r"controller\.compensation='guessed' is not allowed; allowed: none, measured, estimated, predicted",
+        ),
+        ("{actuators: ideal}", r"controller\.mode='hybrid' .* needs actuators: sea"),
+    ],
+)
+def test_bad_gait_settings_are_rejected_naming_the_field(text, message):
+    with pytest.raises(ValueError, match=message):
+        load_scenario(scenario_name="FlatWalk", scenario_text=text)
