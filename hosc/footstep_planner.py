@@ -11,7 +11,10 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   margin, and also in that of swing k+1 where the two intersect, and the way-points minimize the body motion
   sum |w_k - w_k-1|^2 (a small QP in MathematicalProgram). In the LH, LF, RH, RF order the triangles of a
   front swing and the following diagonal hind swing only share an edge, so there the base crosses the
-  diagonal in the four-leg shift between them (counted in `diagonal_shifts`).
+  diagonal in the four-leg shift between them (counted in `diagonal_shifts`). On the tree stem a further cost
+  keeps the way-points near the stem's ridge line (gait.ridge_weight): there the three-foot stance needs
+  the least friction of the points the margin allows, which is how the planner keeps the required friction
+  low as well as the stability margin.
 - Swing trajectory (Sec. VII-A with errata 1): r(t) = r- + (r+ - r-)(1/2 - 1/2 cos(pi t / T)) horizontally, and
   a clearance h sin^2(pi t / T) vertically, ending `touchdown_depth` below the foothold so that the foot is
   pressed onto the ground when it becomes a support foot.
@@ -213,6 +216,8 @@ class FootstepPlanner(BalancePlan):
                     prog.AddLinearConstraint(both[0], -np.inf * np.ones(6), both[1], w[j])
                 elif j == 0:
                     disjoint_first = True
+            if self._gait.ridge_weight > 0:
+                prog.AddQuadraticErrorCost(np.array([[self._gait.ridge_weight]]), [0.0], w[j, 1:2])
             if j == 0:
                 prog.AddQuadraticErrorCost(np.eye(2), previous, w[0])
             else:

@@ -1,0 +1,40 @@
+"""Walking: the static walk on flat ground with hybrid control, and along the tree stem."""
+
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from hosc.diagrams.simulation import MakeSimulation
+from hosc.scenario import load_scenario
+from hosc.walk_metrics import WalkMetrics
+
+
+def _walk(name: str, text: str):
+    scenario = load_scenario(scenario_name=name, scenario_text=text)
+    simulation = MakeSimulation(scenario)
+    simulator = Simulator(simulation.diagram)
+    simulation.SetInitialState(simulator.get_mutable_context())
+    duration = min(scenario.simulation_duration, simulation.plan.duration() + 0.5)
+    simulator.AdvanceTo(duration)
+    log = simulation.state_log.FindLog(simulator.get_context())
+    metrics = {**simulation.monitor.metrics(), **WalkMetrics(simulation.plan, log.sample_times(), log.data())}
+    return scenario, simulation, metrics
+
+
+@pytest.fixture(scope="module")
+def flat_walk():
+    # FlatWalk as shipped (SEAs, hybrid mode, predicted compensation), over 1 m instead of 2 m.
+    return _walk("FlatWalk", "{gait: {distance: 1.0}}")
+
+
+def test_flat_walk_reaches_its_goal_at_the_commanded_speed(flat_walk):
+    scenario, simulation, metrics = flat_walk
+    assert metrics["fell"] is False
+    assert metrics["distance_m"] > 0.9
+    assert metrics["mean_speed_mps"] == pytest.approx(scenario.gait.speed, rel=0.15)
+
+
+def test_flat_walk_keeps_the_body_level_and_the_cog_inside_the_support_triangles(flat_walk):
+    _, _, metrics = flat_walk
+    assert metrics["roll_max_deg"] < 3.0 and metrics["pitch_max_deg"] < 3.0
+    assert metrics["support_margin_min_m"] > 0.0
+    assert metrics["touchdown_error_max_m"] < 0.01
