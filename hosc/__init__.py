@@ -11,6 +11,10 @@ def LimitBlasThreads() -> None:
     3.8 s in 3.9 s with one), stealing it from the simulator and from a second process. The apps call this
     at start; a program that embeds hosc can too.
     """
-    from threadpoolctl import threadpool_limits
+    # Load every BLAS the controller uses (numpy's and scipy's bundle their own OpenBLAS) before limiting.
+    import numpy.linalg  # noqa: F401
+    import scipy.linalg  # noqa: F401
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     threadpool_limits(limits=1, user_api="blas")
+    assert all(pool["num_threads"] == 1 for pool in threadpool_info() if pool["user_api"] == "blas")

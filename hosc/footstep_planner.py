@@ -106,6 +106,8 @@ class FootstepPlanner(BalancePlan):
 
     def step_vector(self) -> np.ndarray:
         g = self._gait
+        if g.step_length > 0:
+            return np.array([g.step_length, 0.0])
         cycle = len(LEGS) * (g.swing_duration + g.shift_duration)
         return np.array([g.speed * cycle / 1.6, 0.0])
 

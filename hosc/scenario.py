@@ -154,6 +154,9 @@ class GaitConfig:
     shift_duration: float = 0.5
     # Commanded mean speed along the world x axis [m/s].
     speed: float = 0.05
+    # The step vector r_s along x [m]; 0 derives it from the speed (r_s = v T_cycle / 1.6). Fixing it keeps
+    # the footholds when the swing duration changes (the paper's Fig. 4 experiment).
+    step_length: float = 0.0
     # Distance to walk [m].
     distance: float = 2.0
     # Swing clearance h [m], and how far below the new foothold the swing ends [m].
@@ -423,6 +426,7 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_range("gait.settle_duration", gait.settle_duration, 0.0, 100.0)
     _check_range("gait.speed", gait.speed, 0.0, 0.5)
     _check_range("gait.distance", gait.distance, 0.0, 100.0)
+    _check_range("gait.step_length", gait.step_length, 0.0, 0.3)
     _check_range("gait.step_height", gait.step_height, 0.0, 0.2)
     _check_range("gait.touchdown_depth", gait.touchdown_depth, 0.0, 0.05)
     _check_range("gait.support_margin", gait.support_margin, 0.0, 0.15)
