@@ -96,6 +96,7 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         builder.AddNamedSystem("plan", plan)
         for name in ("support_state", "base_references", "swing_foot_references", "load_transition"):
             builder.Connect(plan.GetOutputPort(name), controller.GetInputPort(name))
+        builder.Connect(station.GetOutputPort("foot_contact"), controller.GetInputPort("foot_contact"))
     builder.Connect(station.GetOutputPort("state"), controller.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("tau_desired"), station.GetInputPort("tau_desired"))
     if scenario.actuators == "sea" and plan is not None:

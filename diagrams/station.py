@@ -10,6 +10,7 @@
     - contact_results
     - imu_linear_acceleration
     - imu_angular_velocity
+    - foot_contact
     - query_object
 
 `tau_desired` (12, joint order of hosc.naming.JOINTS) drives the joints; with `actuators: ideal` it is
@@ -28,6 +29,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain
 from pydrake.systems.sensors import Accelerometer, Gyroscope
 
+from hosc.contact_sensor import FootContactSensor
 from hosc.naming import BASE_BODY, FEET, JOINTS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.scenario import Scenario
 from hosc.sea_actuators import SeaActuatorBank
@@ -82,6 +84,9 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
         builder.ExportOutput(sea.GetOutputPort("gear_state"), "gear_state")
     builder.ExportOutput(plant.get_state_output_port(), "state")
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
+    contact_sensor = builder.AddNamedSystem("foot_contact_sensor", FootContactSensor(plant))
+    builder.Connect(plant.get_contact_results_output_port(), contact_sensor.GetInputPort("contact_results"))
+    builder.ExportOutput(contact_sensor.GetOutputPort("foot_contact"), "foot_contact")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
 
     base = plant.GetBodyByName(BASE_BODY)

@@ -49,6 +49,9 @@ from hosc.terrain import Terrain
 UNLOADED_FORCE = 2.0
 
 _UP = np.tile([0.0, 0.0, 1.0], (len(LEGS), 1))
+# A planned support foot that has not touched the ground is moved this far [m] along the surface normal
+# below its foothold until it does.
+LATE_FOOT_REACH = 0.005
 # Below this way-point distance [m] the load progress x of Eq. (33) is the shift's elapsed time fraction.
 MIN_SHIFT_FOR_PROGRESS = 0.02
 # Joint encoder resolution [rad] used by the `measured` compensation (as the SEA model's joint encoder).
@@ -111,6 +114,7 @@ class HybridOperationalSpaceController(LeafSystem):
         - swing_foot_references
         - load_transition
         - tau_measured
+        - foot_contact
         output_ports:
         - tau_desired
         - diagnostics
@@ -159,6 +163,9 @@ class HybridOperationalSpaceController(LeafSystem):
         self._foot_references = self.DeclareVectorInputPort("swing_foot_references", SWING_FOOT_REFERENCE_SIZE)
         self._load_transition = self.DeclareVectorInputPort("load_transition", LOAD_TRANSITION_SIZE)
         self._tau_measured = self.DeclareVectorInputPort("tau_measured", NUM_JOINTS)
+        self._foot_contact = self.DeclareVectorInputPort("foot_contact", SUPPORT_STATE_SIZE)
+        self.foot_contact = np.ones(SUPPORT_STATE_SIZE)
+        self.late_feet = np.zeros(SUPPORT_STATE_SIZE, dtype=bool)
         self._tau_index = self.DeclareDiscreteState(NUM_JOINTS)
         self._diagnostics_index = self.DeclareDiscreteState(self._num_diagnostics)
         self._q_desired_index = self.DeclareDiscreteState(NUM_JOINTS)
@@ -490,12 +497,26 @@ class HybridOperationalSpaceController(LeafSystem):
         start = time.perf_counter()
         x = self._state.Eval(context)
         self.tau_measured = self._tau_measured.Eval(context)
+        planned = self._support.Eval(context)
+        contact = self._foot_contact.Eval(context)
+        # A foot the plan puts in support only counts once it touches the ground: a late foot stays a
+        # swing foot, reaching down for the ground (see _swing_joint_references and the swing task).
+        self.late_feet = (planned > 0.5) & (contact < 0.5)
+        foot_ref = self._foot_references.Eval(context)
+        if self.late_feet.any():
+            foot_ref = foot_ref.copy()
+            for i in np.flatnonzero(self.late_feet):
+                p_slice, v_slice, a_slice = foot_reference_slices(i)
+                _, normal = self._terrain.closest_point(foot_ref[p_slice])
+                foot_ref[p_slice] = foot_ref[p_slice] - LATE_FOOT_REACH * normal
+                foot_ref[v_slice] = 0.0
+                foot_ref[a_slice] = 0.0
         tau, diagnostics = self.CalcTorques(
             x[:NUM_POSITIONS],
             x[NUM_POSITIONS:],
-            self._support.Eval(context),
+            np.where(self.late_feet, 0.0, planned),
             self._base_references.Eval(context),
-            self._foot_references.Eval(context),
+            foot_ref,
             self._load_transition.Eval(context),
         )
         elapsed = time.perf_counter() - start

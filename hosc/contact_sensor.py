@@ -1,0 +1,42 @@
+"""Foot contact flags from the simulator's contact forces (a force threshold, like a foot-pad switch)."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.plant import ContactResults
+from pydrake.systems.framework import LeafSystem
+
+from hosc.naming import FEET
+
+
+class FootContactSensor(LeafSystem):
+    """1.0 for each foot (LEGS order) pressing on the terrain with more than `threshold` newtons.
+
+    .. pydrake_system::
+
+        name: FootContactSensor
+        input_ports:
+        - contact_results
+        output_ports:
+        - foot_contact
+    """
+
+    def __init__(self, plant, *, threshold: float = 2.0):
+        super().__init__()
+        if not threshold >= 0:
+            raise ValueError(f"threshold={threshold!r} is out of range; allowed: threshold >= 0")
+        self._threshold = threshold
+        self._foot_bodies = {plant.GetFrameByName(foot).body().index(): i for i, foot in enumerate(FEET)}
+        self._contacts = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
+        self.DeclareVectorOutputPort("foot_contact", len(FEET), self._Calc)
+
+    def _Calc(self, context, output):
+        flags = np.zeros(len(FEET))
+        results = self._contacts.Eval(context)
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            force = info.contact_force()
+            normal = abs(float(force @ info.point_pair().nhat_BA_W))
+            for body in (info.bodyA_index(), info.bodyB_index()):
+                if body in self._foot_bodies and normal > self._threshold:
+                    flags[self._foot_bodies[body]] = 1.0
+        output.SetFromVector(flags)
