@@ -20,7 +20,7 @@ class FootContactSensor(LeafSystem):
         - foot_contact
     """
 
-    def __init__(self, plant, *, threshold: float = 2.0):
+    def __init__(self, plant, *, threshold: float = 0.5):
         super().__init__()
         if not threshold >= 0:
             raise ValueError(f"threshold={threshold!r} is out of range; allowed: threshold >= 0")

@@ -166,6 +166,8 @@ class HybridOperationalSpaceController(LeafSystem):
         self._foot_contact = self.DeclareVectorInputPort("foot_contact", SUPPORT_STATE_SIZE)
         self.foot_contact = np.ones(SUPPORT_STATE_SIZE)
         self.late_feet = np.zeros(SUPPORT_STATE_SIZE, dtype=bool)
+        self._awaiting_contact = np.zeros(SUPPORT_STATE_SIZE, dtype=bool)
+        self._planned_before = np.ones(SUPPORT_STATE_SIZE, dtype=bool)
         self._tau_index = self.DeclareDiscreteState(NUM_JOINTS)
         self._diagnostics_index = self.DeclareDiscreteState(self._num_diagnostics)
         self._q_desired_index = self.DeclareDiscreteState(NUM_JOINTS)
@@ -499,9 +501,14 @@ class HybridOperationalSpaceController(LeafSystem):
         self.tau_measured = self._tau_measured.Eval(context)
         planned = self._support.Eval(context)
         contact = self._foot_contact.Eval(context)
-        # A foot the plan puts in support only counts once it touches the ground: a late foot stays a
-        # swing foot, reaching down for the ground (see _swing_joint_references and the swing task).
-        self.late_feet = (planned > 0.5) & (contact < 0.5)
+        # A foot the plan puts back in support only counts once it has touched the ground: a late foot stays a
+        # swing foot, reaching down for the ground. Once down it stays a support foot even when Eq. (33)
+        # unloads it below the contact threshold before its next lift-off.
+        planned_support = planned > 0.5
+        self._awaiting_contact |= planned_support & ~self._planned_before
+        self._awaiting_contact &= planned_support & (contact < 0.5)
+        self._planned_before = planned_support
+        self.late_feet = self._awaiting_contact.copy()
         foot_ref = self._foot_references.Eval(context)
         if self.late_feet.any():
             foot_ref = foot_ref.copy()
