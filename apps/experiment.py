@@ -1,7 +1,9 @@
 """Reproduces one of the paper's results and writes results.json, plots (PNG) and a report.
 
-Available: fig6 (the low-level position controller of Sec. VIII-B: LQG against the cascaded structure of
-Fig. 2, step responses and bandwidth against amplitude). The other figures come with the parts they need.
+Available: fig4 (swing-leg compensation, Sec. VII-C: base tracking error during swings against swing duration
+for the compensation methods of Sec. V) and fig6 (the low-level position controller of Sec. VIII-B: LQG
+against the cascaded structure of Fig. 2, step responses and bandwidth against amplitude). The other figures
+come with the parts they need.
 """
 
 import argparse
@@ -15,8 +17,10 @@ import numpy as np
 
 from hosc import LimitBlasThreads
 
-EXPERIMENTS = ("fig6",)
-PLANNED = ("fig4", "fig5", "fig7", "fig9", "robustness", "all")
+EXPERIMENTS = ("fig4", "fig6")
+PLANNED = ("fig5", "fig7", "fig9", "robustness", "all")
+FIG4_DURATIONS = (0.2, 0.4, 0.6, 0.8, 1.0)  # s
+FIG4_METHODS = ("none", "measured", "estimated", "predicted")
 FIG6_AMPLITUDES = (0.05, 0.1, 0.2, 0.3, 0.45, 0.6)  # rad
 FIG6_FREQUENCIES = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 14.0, 17.0, 20.0, 25.0])
 BENCH_INERTIA = 0.05  # kg m^2: a leg about the hip, as on the ScarlETH bench
@@ -24,6 +28,18 @@ BENCH_INERTIA = 0.05  # kg m^2: a leg about the hip, as on the ScarlETH bench
 
 def _claim(claim_id, statement, measured, target, holds):
     return {"id": claim_id, "statement": statement, "measured": measured, "target": target, "holds": bool(holds)}
+
+
+def _strict(value):
+    """The value with NaN and infinities as None (null), recursively: results.json is strict JSON. A trial
+    that fell or failed has no error figure (null), and its claim does not hold."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict(v) for v in value]
+    return value
 
 
 def _write_atomic(path: str, text: str) -> None:
@@ -171,6 +187,140 @@ def RunFig6(out: str) -> dict:
     return {"claims": claims, "metrics": metrics}
 
 
+def Fig4Trials(durations=FIG4_DURATIONS, methods=FIG4_METHODS, distance: float = 2.0) -> dict:
+    """Scenario texts of the Fig. 4 sweep: FlatWalk with a fixed step and only the swing duration varied."""
+    from hosc.scenario import dump_scenario, load_scenario
+
+    trials = {}
+    for duration in durations:
+        for method in methods:
+            override = {
+                "gait": {"swing_duration": duration, "distance": distance, "step_length": 0.125},
+                "controller": {"compensation": method},
+                "simulation_duration": 200.0,
+            }
+            scenario = load_scenario(scenario_name="FlatWalk", scenario_text=json.dumps(override))
+            trials[f"{method}_{duration:.1f}"] = dump_scenario(scenario)
+    return trials
+
+
+def RunTrials(trials: dict, out: str, workers: int) -> dict:
+    """Runs each trial once, in `workers` processes; each result is written as it completes, and finished
+    trials found in out/trials are not rerun (an interrupted sweep resumes)."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from hosc.trial import RunTrial
+
+    folder = os.path.join(out, "trials")
+    os.makedirs(folder, exist_ok=True)
+    results = {}
+    todo = {}
+    for key, text in trials.items():
+        path = os.path.join(folder, f"{key}.json")
+        if os.path.exists(path):
+            with open(path) as f:
+                results[key] = json.load(f)
+        else:
+            todo[key] = text
+    done, start = len(results), time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(RunTrial, text): key for key, text in todo.items()}
+        for future in as_completed(futures):
+            key = futures[future]
+            results[key] = future.result()
+            _write_atomic(os.path.join(folder, f"{key}.json"), json.dumps(_strict(results[key]), indent=2) + "\n")
+            done += 1
+            failed = sum(1 for r in results.values() if "error" in r)
+            elapsed = time.perf_counter() - start
+            remaining = elapsed / max(done - (len(trials) - len(todo)), 1) * (len(trials) - done)
+            print(
+                f"hosc-experiment: {done}/{len(trials)} trials done, {failed} failed, about {remaining:.0f} s left",
+                flush=True,
+            )
+    return results
+
+
+def RunFig4(out: str, workers: int, durations=FIG4_DURATIONS, methods=FIG4_METHODS, distance: float = 2.0) -> dict:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(out, exist_ok=True)
+    results = RunTrials(Fig4Trials(durations, methods, distance), out, workers)
+
+    def error(method, duration):
+        r = results[f"{method}_{duration:.1f}"]
+        if "error" in r or r.get("fell", True):
+            return float("nan")
+        return r["base_pos_swing_mean_abs_error_m"]
+
+    table = {m: {f"{d:.1f}": error(m, d) for d in durations} for m in methods}
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for method in methods:
+        ax.plot(
+            durations,
+            [1000 * error(method, d) for d in durations],
+            marker="x" if method == "none" else "o",
+            label=method,
+        )
+    ax.set_xlabel("swing duration [s]")
+    ax.set_ylabel("mean |base position error| during swing [mm]")
+    ax.set_title(f"Swing-leg compensation, {distance} m static walks on SEAs (cf. Fig. 4)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "fig4_compensation.png"), dpi=120)
+    plt.close(fig)
+
+    fast, slow = f"{min(durations):.1f}", f"{max(durations):.1f}"
+    compensating = [m for m in methods if m != "none"]
+    claims = []
+    if "none" in methods:
+        none_fast, none_slow = table["none"][fast], table["none"][slow]
+        claims.append(
+            _claim(
+                "fig4_none_grows",
+                "without compensation the error grows for fast swings",
+                {"fast": none_fast, "slow": none_slow},
+                "fast >= 2 x slow",
+                none_fast >= 2 * none_slow,
+            )
+        )
+        for m in compensating:
+            claims.append(
+                _claim(
+                    f"fig4_{m}_beats_none",
+                    f"{m} compensation beats none for fast swings",
+                    {m: table[m][fast], "none": none_fast},
+                    "none >= 1.5 x " + m,
+                    none_fast >= 1.5 * table[m][fast],
+                )
+            )
+        at_slow = [table[m][slow] for m in methods]
+        claims.append(
+            _claim(
+                "fig4_slow_equal",
+                "for slow swings all methods are about equal",
+                {m: table[m][slow] for m in methods},
+                "within 30 % of each other",
+                max(at_slow) <= 1.3 * min(at_slow),
+            )
+        )
+    for m in compensating:
+        values = list(table[m].values())
+        claims.append(
+            _claim(
+                f"fig4_{m}_flat",
+                f"{m}: nearly independent of the swing duration",
+                {"min": min(values), "max": max(values)},
+                "varies by less than 50 %",
+                max(values) <= 1.5 * min(values),
+            )
+        )
+    return {"claims": claims, "metrics": {"base_pos_swing_mean_abs_error_m": table, "trials": results}}
+
+
 def _report(name: str, out: str, results: dict) -> None:
     rows = "\n".join(
         f"| {c['id']} | {c['statement']} | {json.dumps(c['measured'])} | {c['target']} | "
@@ -220,9 +370,10 @@ def main(argv=None) -> int:
         return 2
     LimitBlasThreads()
     start = time.perf_counter()
-    results = RunFig6(args.out)
+    results = RunFig4(args.out, args.workers) if args.name == "fig4" else RunFig6(args.out)
     results["wall_time_s"] = time.perf_counter() - start
-    _write_atomic(os.path.join(args.out, "results.json"), json.dumps(results, indent=2) + "\n")
+    results = _strict(results)
+    _write_atomic(os.path.join(args.out, "results.json"), json.dumps(results, indent=2, allow_nan=False) + "\n")
     _report(args.name, args.out, results)
     for claim in results["claims"]:
         print(

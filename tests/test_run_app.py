@@ -237,4 +237,4 @@ def test_unknown_experiment_exits_2_listing_the_available_ones(tmp_path):
         timeout=60,
     )
     assert result.returncode == 2
-    assert "unknown experiment 'fig99'; available: fig6" in result.stderr
+    assert "unknown experiment 'fig99'; available: fig4, fig6" in result.stderr

@@ -38,3 +38,18 @@ def test_flat_walk_keeps_the_body_level_and_the_cog_inside_the_support_triangles
     assert metrics["roll_max_deg"] < 3.0 and metrics["pitch_max_deg"] < 3.0
     assert metrics["support_margin_min_m"] > 0.0
     assert metrics["touchdown_error_max_m"] < 0.01
+
+
+def test_fig4_shape_fast_swings_need_compensation(tmp_path):
+    # A subset of the Fig. 4 sweep (the full one is `hosc-experiment fig4`): 0.4 m walks, the fastest and the
+    # slowest swing, without compensation and with the prediction of Eq. (19).
+    from hosc.apps.experiment import RunFig4
+
+    results = RunFig4(str(tmp_path), workers=2, durations=(0.2, 1.0), methods=("none", "predicted"), distance=0.4)
+    claims = {claim["id"]: claim for claim in results["claims"]}
+    # Without compensation the base error during swing grows at least twofold from 1.0 s to 0.2 s swings ...
+    assert claims["fig4_none_grows"]["holds"], claims["fig4_none_grows"]
+    # ... and the prediction of the swing legs' accelerations cuts it by at least a third at 0.2 s.
+    assert claims["fig4_predicted_beats_none"]["holds"], claims["fig4_predicted_beats_none"]
+    assert (tmp_path / "fig4_compensation.png").stat().st_size > 1000
+    assert len(list((tmp_path / "trials").glob("*.json"))) == 4
