@@ -212,7 +212,7 @@ class FootstepPlanner(BalancePlan):
         for j in range(horizon):
             own = ShrunkTriangle(triangles[j], margin)
             prog.AddLinearConstraint(own[0], -np.inf * np.ones(3), own[1], w[j])
-            if j + 1 < len(triangles):
+            if j + 1 < len(triangles) and self._gait.waypoint_rule == "intersection":
                 both = _Intersection(own, ShrunkTriangle(triangles[j + 1], margin))
                 if both is not None:
                     prog.AddLinearConstraint(both[0], -np.inf * np.ones(6), both[1], w[j])

@@ -50,8 +50,10 @@ UNLOADED_FORCE = 2.0
 
 _UP = np.tile([0.0, 0.0, 1.0], (len(LEGS), 1))
 # A planned support foot that has not touched the ground is moved this far [m] along the surface normal
-# below its foothold until it does.
+# below its foothold, and further at the search speed up to the maximum reach, until it does.
 LATE_FOOT_REACH = 0.005
+LATE_FOOT_SEARCH_SPEED = 0.1  # m/s
+LATE_FOOT_MAX_REACH = 0.03  # m
 # Below this way-point distance [m] the load progress x of Eq. (33) is the shift's elapsed time fraction.
 MIN_SHIFT_FOR_PROGRESS = 0.02
 # Joint encoder resolution [rad] used by the `measured` compensation (as the SEA model's joint encoder).
@@ -167,6 +169,7 @@ class HybridOperationalSpaceController(LeafSystem):
         self.foot_contact = np.ones(SUPPORT_STATE_SIZE)
         self.late_feet = np.zeros(SUPPORT_STATE_SIZE, dtype=bool)
         self._awaiting_contact = np.zeros(SUPPORT_STATE_SIZE, dtype=bool)
+        self._late_time = np.zeros(SUPPORT_STATE_SIZE)
         self._planned_before = np.ones(SUPPORT_STATE_SIZE, dtype=bool)
         self._tau_index = self.DeclareDiscreteState(NUM_JOINTS)
         self._diagnostics_index = self.DeclareDiscreteState(self._num_diagnostics)
@@ -509,13 +512,16 @@ class HybridOperationalSpaceController(LeafSystem):
         self._awaiting_contact &= planned_support & (contact < 0.5)
         self._planned_before = planned_support
         self.late_feet = self._awaiting_contact.copy()
+        self._late_time = np.where(self.late_feet, self._late_time + self._config.period, 0.0)
         foot_ref = self._foot_references.Eval(context)
         if self.late_feet.any():
             foot_ref = foot_ref.copy()
             for i in np.flatnonzero(self.late_feet):
                 p_slice, v_slice, a_slice = foot_reference_slices(i)
                 _, normal = self._terrain.closest_point(foot_ref[p_slice])
-                foot_ref[p_slice] = foot_ref[p_slice] - LATE_FOOT_REACH * normal
+                # Search for the ground: reach further down the longer the foot is late.
+                reach = min(LATE_FOOT_REACH + LATE_FOOT_SEARCH_SPEED * self._late_time[i], LATE_FOOT_MAX_REACH)
+                foot_ref[p_slice] = foot_ref[p_slice] - reach * normal
                 foot_ref[v_slice] = 0.0
                 foot_ref[a_slice] = 0.0
         tau, diagnostics = self.CalcTorques(

@@ -164,6 +164,9 @@ class GaitConfig:
     touchdown_depth: float = 0.01
     # Safety margin by which the support triangles are shrunk for the base way-points [m].
     support_margin: float = 0.04
+    # Way-point of each swing: `intersection` (in the shrunk support triangles of this swing and, where they
+    # intersect, the next one) or `own_triangle` (this swing's only, so the base can stay near the ridge).
+    waypoint_rule: str = "intersection"
     # Weight of the base's lateral distance from the terrain's ridge line (y = 0) against the body motion in
     # the way-point QP. On the tree stem the friction a three-foot stance needs grows quickly as the CoG moves
     # off the stem's axis (models/starleth/README.md); 0 on flat ground.
@@ -431,6 +434,7 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_range("gait.touchdown_depth", gait.touchdown_depth, 0.0, 0.05)
     _check_range("gait.support_margin", gait.support_margin, 0.0, 0.15)
     _check_range("gait.ridge_weight", gait.ridge_weight, 0.0, 1e4)
+    _check_choice("gait.waypoint_rule", gait.waypoint_rule, ("intersection", "own_triangle"))
     _check_range("fall.max_base_drop", scenario.fall.max_base_drop, 0.0, 1.0, low_open=True)
     _check_range("fall.max_tilt_deg", scenario.fall.max_tilt_deg, 0.0, 180.0, low_open=True)
     _check_range(

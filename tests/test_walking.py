@@ -53,3 +53,17 @@ def test_fig4_shape_fast_swings_need_compensation(tmp_path):
     assert claims["fig4_predicted_beats_none"]["holds"], claims["fig4_predicted_beats_none"]
     assert (tmp_path / "fig4_compensation.png").stat().st_size > 1000
     assert len(list((tmp_path / "trials").glob("*.json"))) == 4
+
+
+def test_stem_walk_goes_a_metre_along_the_stem_without_slipping():
+    scenario, _, metrics = _walk("StemWalk", "{gait: {distance: 1.0}}")
+    assert scenario.terrain.friction == 0.7
+    assert metrics["fell"] is False
+    assert metrics["distance_m"] > 0.95
+    assert metrics["foot_slip_max_m"] < 0.01
+
+
+def test_stem_walk_under_the_flat_ground_assumption_slips_off():
+    # The paper's Fig. 9: without the true surface normals the robot does not get far along the stem.
+    _, _, metrics = _walk("StemWalk", "{simulation_duration: 6.0, controller: {normals: flat}}")
+    assert metrics["fell"] or metrics["foot_slip_max_m"] > 0.05
