@@ -2,8 +2,12 @@
 
 One tick: the support feet's constraints and the tasks of the scenario's hierarchy give a generalized
 acceleration by recursive prioritization (Algorithm 1); support-consistent inverse dynamics turns it into
-joint torques (Eq. 8). This release drives every leg by torque (the `torque` mode of the paper's comparison):
-swing feet are operational-space tasks.
+joint torques (Eq. 8), and the contact force allocator shapes the internal forces (Sec. VI, Eq. 33).
+
+In `torque` mode every leg is torque controlled and swing feet are operational-space tasks. In `hybrid` mode
+(Sec. V) the swing legs are position controlled by the actuators' LQG loops, with joint references from the
+swing feet's references by inverse kinematics, and their joint accelerations (Sec. V-A to V-D) are a task of
+Algorithm 1 right after the support constraints.
 """
 
 import dataclasses as dc
