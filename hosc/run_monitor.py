@@ -25,7 +25,7 @@ class RunMonitor(LeafSystem):
         - state
         - contact_results
 
-    At every sample (by default each millisecond, the plant's step): base height, roll and pitch extremes;
+    At every sample (by default every 4 ms, 250 Hz): base height, roll and pitch extremes;
     for each foot in contact, the distance it has slid on the terrain since its contact began
     (`foot_slip_max_m`, the integral of the sliding speed in the simulator's contact results), and the largest
     tangential-to-normal force ratio of a foot contact (`friction_ratio_max`). A fall
@@ -40,7 +40,7 @@ class RunMonitor(LeafSystem):
         fall: FallConfig,
         initial_base_height: float,
         with_base_references: bool = False,
-        period: float = 0.001,
+        period: float = 0.004,
     ):
         super().__init__()
         self._fall = fall
