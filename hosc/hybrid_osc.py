@@ -16,8 +16,6 @@ import time
 
 import numpy as np
 from pydrake.common.containers import namedview
-from pydrake.common.eigen_geometry import Quaternion
-from pydrake.math import RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
 from hosc.contact_forces import (
@@ -92,6 +90,20 @@ def MakeDiagnosticsView(task_names):
 def _norm(x: np.ndarray) -> float:
     # numpy.linalg.norm costs several microseconds of Python overhead per call; this is the tick's hot path.
     return math.sqrt(float(x @ x))
+
+
+def _RotationFromQuaternion(quaternion) -> np.ndarray:
+    """R_WB (3 x 3) of a quaternion (w, x, y, z), normalized; float arithmetic instead of pydrake objects."""
+    w, x, y, z = (float(c) for c in quaternion)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _all_finite(x: np.ndarray) -> bool:
@@ -474,7 +486,7 @@ class HybridOperationalSpaceController(LeafSystem):
     def _swing_joint_references(self, q, v, support, foot_ref):
         """Joint references of the swing legs by inverse kinematics of their foot references (base frame)."""
         model = self._model
-        R_WB = RotationMatrix(Quaternion(q[:4] / _norm(q[:4]))).matrix()
+        R_WB = _RotationFromQuaternion(q[:4])
         p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
         self.q_desired = q[7:].copy()
         self.v_desired = np.zeros(NUM_JOINTS)
@@ -488,12 +500,20 @@ class HybridOperationalSpaceController(LeafSystem):
             try:
                 q_leg = leg_inverse_kinematics(leg, R_WB.T @ (p_W - p_WB))
             except ValueError:
-                continue  # out of reach: keep the leg torque controlled on its task this tick
+                continue  # out of reach: the leg stays torque controlled this tick
             # Joint rates that move the foot at the reference velocity relative to the moving base.
             J_leg = model.CalcFootJacobian(FEET[i])[:, [6 + j for j in joints]]
-            relative = foot_ref[v_slice] - v_WB - np.cross(w_W, p_W - p_WB)
+            r = p_W - p_WB
+            w_cross_r = np.array(
+                [w_W[1] * r[2] - w_W[2] * r[1], w_W[2] * r[0] - w_W[0] * r[2], w_W[0] * r[1] - w_W[1] * r[0]]
+            )
+            relative = foot_ref[v_slice] - v_WB - w_cross_r
+            try:
+                rates = np.linalg.solve(J_leg, relative)
+            except np.linalg.LinAlgError:  # a straight knee: the least-squares rates
+                rates = np.linalg.lstsq(J_leg, relative, rcond=None)[0]
             self.q_desired[joints] = q_leg
-            self.v_desired[joints] = np.linalg.lstsq(J_leg, relative, rcond=None)[0]
+            self.v_desired[joints] = rates
             self.joint_mode[joints] = MODE_POSITION
 
     def _fallback(self, v, d, status):

@@ -156,3 +156,16 @@ def test_controller_ports_have_the_documented_names_and_sizes(balance):
     assert controller.GetOutputPort("tau_desired").size() == 12
     assert controller.GetOutputPort("diagnostics").size() == len(controller.Diagnostics._fields)
     assert not controller.HasAnyDirectFeedthrough()
+
+
+def test_the_tick_s_float_rotation_matches_drake_s():
+    from pydrake.common.eigen_geometry import Quaternion
+    from pydrake.math import RotationMatrix
+
+    from hosc.hybrid_osc import _RotationFromQuaternion
+
+    rng = np.random.default_rng(9)
+    for _ in range(10):
+        q = rng.normal(size=4)
+        expected = RotationMatrix(Quaternion(q / np.linalg.norm(q))).matrix()
+        np.testing.assert_allclose(_RotationFromQuaternion(q), expected, atol=1e-14)
