@@ -55,8 +55,8 @@ def RunFig6(out: str) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hosc.diagrams.sea_bench import RunSeaBench
-    from hosc.response_analysis import Bandwidth, SineGain, StepFigures
+    from hosc.diagrams.sea_bench import RunSeaBench, SineGainOnBench
+    from hosc.response_analysis import Bandwidth, StepFigures
     from hosc.sea_actuators import SeaParameters
 
     parameters = SeaParameters()
@@ -90,32 +90,14 @@ def RunFig6(out: str) -> dict:
     metrics["step"] = steps
 
     # Fig. 6b: gain against frequency for several amplitudes (stepped sines), and the -3 dB bandwidth.
-    gains = {}
-    bandwidths = {}
-    for amplitude in FIG6_AMPLITUDES:
-        row = []
-        for frequency in FIG6_FREQUENCIES:
-            run = RunSeaBench(
-                mode="position",
-                parameters=parameters,
-                link_inertia=BENCH_INERTIA,
-                duration=6.0 / frequency + 0.2,
-                q_des=lambda t, a=amplitude, f=frequency: a * np.sin(2 * np.pi * f * t),
-            )
-            row.append(SineGain(run.t, run.q, frequency, amplitude))
-        gains[amplitude] = row
-        bandwidths[amplitude] = Bandwidth(FIG6_FREQUENCIES, np.array(row))
-    torque_gains = []
-    for frequency in FIG6_FREQUENCIES:
-        run = RunSeaBench(
-            mode="torque",
-            parameters=parameters,
-            link_inertia=BENCH_INERTIA,
-            locked=True,
-            duration=6.0 / frequency + 0.2,
-            tau_des=lambda t, f=frequency: 2.0 * np.sin(2 * np.pi * f * t),
+    def gain(mode, frequency, amplitude):
+        return SineGainOnBench(
+            mode=mode, parameters=parameters, link_inertia=BENCH_INERTIA, frequency=frequency, amplitude=amplitude
         )
-        torque_gains.append(SineGain(run.t, run.tau_spring, frequency, 2.0))
+
+    gains = {a: [gain("position", f, a) for f in FIG6_FREQUENCIES] for a in FIG6_AMPLITUDES}
+    bandwidths = {a: Bandwidth(FIG6_FREQUENCIES, np.array(row)) for a, row in gains.items()}
+    torque_gains = [gain("torque", f, 2.0) for f in FIG6_FREQUENCIES]
     torque_bandwidth = Bandwidth(FIG6_FREQUENCIES, np.array(torque_gains))
     metrics["position_gain"] = {str(a): g for a, g in gains.items()}
     metrics["position_bandwidth_hz"] = {str(a): b for a, b in bandwidths.items()}

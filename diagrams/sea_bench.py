@@ -101,3 +101,31 @@ def RunSeaBench(
         gear_command=gear[2],
         motor_torque=gear[3],
     )
+
+
+def SineGainOnBench(
+    *,
+    mode: str,
+    parameters: SeaParameters,
+    link_inertia: float,
+    frequency: float,
+    amplitude: float,
+    periods: float = 6.0,
+) -> float:
+    """Gain of the bench at one frequency: a sine of joint angle (position modes) or of torque with the output
+    locked (torque mode), fitted over all but the first two periods (hosc.response_analysis.SineGain)."""
+    from hosc.response_analysis import SineGain
+
+    def sine(t):
+        return amplitude * np.sin(2 * np.pi * frequency * t)
+
+    torque = mode == "torque"
+    run = RunSeaBench(
+        mode=mode,
+        parameters=parameters,
+        link_inertia=link_inertia,
+        locked=torque,
+        duration=periods / frequency + 0.2,
+        **({"tau_des": sine} if torque else {"q_des": sine}),
+    )
+    return SineGain(run.t, run.tau_spring if torque else run.q, frequency, amplitude)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from hosc.diagrams.sea_bench import RunSeaBench
-from hosc.response_analysis import Bandwidth, SineGain, StepFigures
+from hosc.diagrams.sea_bench import RunSeaBench, SineGainOnBench
+from hosc.response_analysis import Bandwidth, StepFigures
 from hosc.scenario import SeaConfig, load_scenario
 from hosc.sea_actuators import DesignLqg, DesignModel, SeaActuatorBank, SeaParameters
 
@@ -13,26 +13,19 @@ FREQUENCIES = np.array([2.0, 4.0, 6.0, 8.0, 9.0, 10.0, 11.0, 12.0, 14.0, 17.0, 2
 
 
 def _torque_gain(frequency, amplitude=2.0):
-    run = RunSeaBench(
-        mode="torque",
-        parameters=SeaParameters(),
-        link_inertia=BENCH_INERTIA,
-        locked=True,
-        duration=6.0 / frequency + 0.2,
-        tau_des=lambda t: amplitude * np.sin(2 * np.pi * frequency * t),
+    return SineGainOnBench(
+        mode="torque", parameters=SeaParameters(), link_inertia=BENCH_INERTIA, frequency=frequency, amplitude=amplitude
     )
-    return SineGain(run.t, run.tau_spring, frequency, amplitude)
 
 
 def _position_gain(frequency, amplitude):
-    run = RunSeaBench(
+    return SineGainOnBench(
         mode="position",
         parameters=SeaParameters(),
         link_inertia=BENCH_INERTIA,
-        duration=6.0 / frequency + 0.2,
-        q_des=lambda t: amplitude * np.sin(2 * np.pi * frequency * t),
+        frequency=frequency,
+        amplitude=amplitude,
     )
-    return SineGain(run.t, run.q, frequency, amplitude)
 
 
 def test_torque_loop_with_the_output_locked_has_about_11_hz_bandwidth():
