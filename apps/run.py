@@ -182,6 +182,14 @@ def run(args) -> int:
 
         log = simulation.state_log.FindLog(context)
         metrics.update(WalkMetrics(simulation.plan, log.sample_times(), log.data()))
+    if simulation.estimate_log is not None:
+        from hosc.estimator_metrics import EstimatorMetrics
+
+        metrics.update(
+            EstimatorMetrics(
+                simulation.state_log.FindLog(context).data(), simulation.estimate_log.FindLog(context).data()
+            )
+        )
     if error is not None:
         metrics["error"] = error
         print(f"hosc-run: the simulation failed at t = {sim_time:.3f} s: {error}", file=sys.stderr)

@@ -19,8 +19,13 @@ from hosc.robot_model import RobotModel
 from hosc.run_monitor import RunMonitor
 from hosc.scenario import Scenario
 from hosc.sea_actuators import MODE_TORQUE, SeaActuatorBank
+from hosc.sensors import SensorModel
+from hosc.state_estimator import GroundTruthEstimator, StateEstimator
 
 LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
+# The sensors are sampled and the estimator updated this long before each controller tick, as the robot's loop
+# runs the estimator first [s].
+ESTIMATOR_LEAD = 0.0005
 
 
 @dc.dataclass
@@ -38,6 +43,9 @@ class Simulation:
     diagnostics_log: VectorLogSink | None  # the controller's diagnostics at every tick (hybrid_osc only)
     q0: np.ndarray
     sea: SeaActuatorBank | None = None
+    estimator: StateEstimator | GroundTruthEstimator | None = None
+    sensors: SensorModel | None = None
+    estimate_log: VectorLogSink | None = None  # the estimator's state_estimated at LOG_PERIOD (ekf only)
 
     def SetInitialState(self, root_context) -> None:
         plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
@@ -50,6 +58,11 @@ class Simulation:
             tau_static, _ = CalcStaticSupportTorques(model)
             self.sea.SetGearState(
                 self.sea.GetMyMutableContextFromRoot(root_context), self.q0[7:], self.q0[7:], tau_static
+            )
+        if isinstance(self.estimator, StateEstimator):
+            # The robot starts at a known pose, standing on its four feet.
+            self.estimator.SetInitialEstimate(
+                self.estimator.GetMyMutableContextFromRoot(root_context), self.q0, np.zeros(self.plant.num_velocities())
             )
 
 
@@ -97,7 +110,36 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         for name in ("support_state", "base_references", "swing_foot_references", "load_transition"):
             builder.Connect(plan.GetOutputPort(name), controller.GetInputPort(name))
         builder.Connect(station.GetOutputPort("foot_contact"), controller.GetInputPort("foot_contact"))
-    builder.Connect(station.GetOutputPort("state"), controller.GetInputPort("state"))
+    sensors, estimate_log = None, None
+    if scenario.estimator == "ekf":
+        period = scenario.controller.period
+        offset = (period - ESTIMATOR_LEAD) % period
+        sensors = builder.AddNamedSystem(
+            "sensors", SensorModel(scenario.sensors, period=period, offset=offset, seed=scenario.random_seed)
+        )
+        for name in ("state", "imu_linear_acceleration", "imu_angular_velocity"):
+            builder.Connect(station.GetOutputPort(name), sensors.GetInputPort(name))
+        if scenario.sensors.contact_source == "plan":
+            builder.Connect(plan.GetOutputPort("support_state"), sensors.GetInputPort("foot_contact"))
+        else:
+            builder.Connect(station.GetOutputPort("foot_contact"), sensors.GetInputPort("foot_contact"))
+        estimator = builder.AddNamedSystem(
+            "state_estimator", StateEstimator(scenario.ekf, period=period, offset=offset)
+        )
+        for source, target in (
+            ("imu_specific_force", "imu_specific_force"),
+            ("imu_angular_rate", "imu_angular_rate"),
+            ("q_joint_measured", "q_joint_measured"),
+            ("v_joint_measured", "v_joint_measured"),
+            ("foot_contact_measured", "foot_contact"),
+        ):
+            builder.Connect(sensors.GetOutputPort(source), estimator.GetInputPort(target))
+        estimate_log = LogVectorOutput(estimator.GetOutputPort("state_estimated"), builder, LOG_PERIOD)
+        estimate_log.set_name("estimate_log")
+    else:
+        estimator = builder.AddNamedSystem("state_estimator", GroundTruthEstimator())
+        builder.Connect(station.GetOutputPort("state"), estimator.GetInputPort("state"))
+    builder.Connect(estimator.GetOutputPort("state_estimated"), controller.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("tau_desired"), station.GetInputPort("tau_desired"))
     if scenario.actuators == "sea" and plan is not None:
         # The controller sets each joint's mode (position-controlled swing legs in hybrid mode) and references,
@@ -168,4 +210,7 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         diagnostics_log=diagnostics_log,
         q0=q0,
         sea=station.GetSubsystemByName("sea") if scenario.actuators == "sea" else None,
+        estimator=estimator,
+        sensors=sensors,
+        estimate_log=estimate_log,
     )

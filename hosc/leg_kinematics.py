@@ -51,3 +51,40 @@ def leg_inverse_kinematics(leg: str, p_BF: np.ndarray) -> np.ndarray:
     angle_leg = np.arctan2(SHANK_LENGTH * np.sin(kfe), THIGH_LENGTH + SHANK_LENGTH * np.cos(kfe))
     hfe = angle_target - angle_leg
     return np.array([haa, hfe, kfe])
+
+
+_HIP_SIGNS = np.array(
+    [[1.0 if is_front(leg) else -1.0, 1.0 if is_left(leg) else -1.0] for leg in ("LF", "RF", "LH", "RH")]
+)
+
+
+def feet_positions_and_jacobians_in_base(q_joints) -> tuple[np.ndarray, np.ndarray]:
+    """All four feet at once (LEGS order): positions p_BF (4, 3) and Jacobians d p_BF / d q_leg (4, 3, 3).
+
+    The same closed form as foot_position_in_base, vectorized over the legs for the state estimator's
+    400 Hz kinematic update (Bloesch 2012: the leg kinematics measurement and its noise J R_alpha J^T).
+    """
+    q = np.asarray(q_joints, dtype=float).reshape(4, 3)
+    haa, hfe, kfe = q[:, 0], q[:, 1], q[:, 2]
+    s_h, c_h = np.sin(hfe), np.cos(hfe)
+    s_hk, c_hk = np.sin(hfe + kfe), np.cos(hfe + kfe)
+    s_a, c_a = np.sin(haa), np.cos(haa)
+    x = -THIGH_LENGTH * s_h - SHANK_LENGTH * s_hk
+    z_plane = -THIGH_LENGTH * c_h - SHANK_LENGTH * c_hk
+    positions = np.empty((4, 3))
+    positions[:, 0] = HIP_X * _HIP_SIGNS[:, 0] + x
+    positions[:, 1] = HIP_Y * _HIP_SIGNS[:, 1] - s_a * z_plane
+    positions[:, 2] = c_a * z_plane
+    # d x / d hfe = z_plane, d z_plane / d hfe = -x; the knee terms are the shank's alone.
+    shank_x = -SHANK_LENGTH * c_hk
+    shank_z = SHANK_LENGTH * s_hk
+    jacobians = np.zeros((4, 3, 3))
+    jacobians[:, 0, 1] = z_plane
+    jacobians[:, 0, 2] = shank_x
+    jacobians[:, 1, 0] = -c_a * z_plane
+    jacobians[:, 1, 1] = s_a * x
+    jacobians[:, 1, 2] = -s_a * shank_z
+    jacobians[:, 2, 0] = -s_a * z_plane
+    jacobians[:, 2, 1] = -c_a * x
+    jacobians[:, 2, 2] = c_a * shank_z
+    return positions, jacobians

@@ -19,6 +19,8 @@ from hosc.contact_forces import FORCE_METHODS, SOLVERS
 from hosc.inverse_dynamics import PROJECTIONS
 from hosc.naming import LEGS
 from hosc.sea_actuators import SeaParameters
+from hosc.sensors import SensorParameters
+from hosc.state_estimator import EkfParameters
 
 
 @dc.dataclass
@@ -227,6 +229,11 @@ class Scenario:
     # the series elastic actuators' torque loops (hosc/sea_actuators.py).
     actuators: str = "ideal"
     sea: SeaConfig = dc.field(default_factory=SeaConfig)
+    # `ground_truth`: the controller reads the simulator's state. `ekf`: it reads the state estimator's
+    # estimate (hosc/state_estimator.py), which fuses the noisy IMU and joint encoders of `sensors`.
+    estimator: str = "ground_truth"
+    sensors: SensorParameters = dc.field(default_factory=SensorParameters)
+    ekf: EkfParameters = dc.field(default_factory=EkfParameters)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     plan: PlanConfig = dc.field(default_factory=PlanConfig)
     gait: GaitConfig = dc.field(default_factory=GaitConfig)
@@ -236,6 +243,7 @@ class Scenario:
 
 TERRAIN_KINDS = ("flat", "stem")
 ACTUATOR_KINDS = ("ideal", "sea")
+ESTIMATOR_KINDS = ("ground_truth", "ekf")
 CONTROLLER_KINDS = ("joint_pd", "hybrid_osc")
 TASK_NAMES = ("support", "base_position", "com_position", "swing_foot", "base_orientation", "joint_posture")
 PLAN_KINDS = ("stand", "balance", "walk")
@@ -369,6 +377,13 @@ def validate_scenario(scenario: Scenario) -> None:
         )
     for joint_type in ("HAA", "HFE", "KFE"):
         getattr(scenario.sea, joint_type).validate(f"sea.{joint_type}")
+    _check_choice("estimator", scenario.estimator, ESTIMATOR_KINDS)
+    scenario.sensors.validate("sensors")
+    scenario.ekf.validate("ekf")
+    if scenario.sensors.contact_source == "plan" and scenario.controller.kind != "hybrid_osc":
+        raise ValueError(
+            "sensors.contact_source='plan' needs the plan of controller.kind='hybrid_osc'; allowed here: force"
+        )
     controller = scenario.controller
     _check_choice("controller.kind", controller.kind, CONTROLLER_KINDS)
     _check_range("controller.period", controller.period, 0.0, 0.1, low_open=True)

@@ -36,6 +36,14 @@ def RunTrial(scenario_text: str) -> dict:
         if isinstance(simulation.plan, FootstepPlanner):
             log = simulation.state_log.FindLog(context)
             metrics.update(WalkMetrics(simulation.plan, log.sample_times(), log.data()))
+        if simulation.estimate_log is not None:
+            from hosc.estimator_metrics import EstimatorMetrics
+
+            metrics.update(
+                EstimatorMetrics(
+                    simulation.state_log.FindLog(context).data(), simulation.estimate_log.FindLog(context).data()
+                )
+            )
         metrics["sim_time_s"] = context.get_time()
         ticks = np.array(simulation.controller.tick_durations_s) * 1e6
         metrics["controller_tick_median_us"] = float(np.median(ticks)) if len(ticks) else None

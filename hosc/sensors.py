@@ -1,0 +1,194 @@
+"""Sensor models on top of the simulated robot: a noisy, biased IMU, joint encoders and contact flags.
+
+Drake's Accelerometer and Gyroscope are ideal; this system adds what the state estimator has to cope with
+(Bloesch 2012's sensor model, with StarlETH's noise values from the authors' code):
+
+    f_tilde = f + b_f + w_f,        b_f_dot = w_bf        (accelerometer: specific force in the IMU frame)
+    omega_tilde = omega + b_omega + w_omega,  b_omega_dot = w_bomega   (gyroscope)
+    alpha_tilde = res round((alpha + n_alpha) / res)      (joint encoders: noise, then quantization)
+    alpha_dot_tilde = alpha_dot + n_alpha_dot             (the drives' filtered joint velocity)
+
+with white noise of the given densities sampled at the sensor rate (standard deviation density / sqrt(dt)) and
+bias random walks. The SEA torque measurement needs no model here: the actuators already compute it from their
+quantized encoders (hosc/sea_actuators.py). Contact flags are the foot switches (a force threshold on the
+simulated contact) or the plan's support state.
+
+Outputs are direct feedthrough of the true signals plus the noise held in the discrete state, which is drawn
+anew at each sample; so a reader at the sample instant sees that instant's measurement, without a delay. The
+random numbers come from the scenario's seed and restart at each Simulator initialization, so a run is
+reproducible.
+"""
+
+import dataclasses as dc
+import math
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from hosc.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
+
+CONTACT_SOURCES = ("force", "plan")
+
+
+@dc.dataclass
+class SensorParameters:
+    """Noise of StarlETH's sensors (IMU densities of the authors' filter, bloesch/LSE; a 14-bit joint encoder)."""
+
+    accelerometer_noise_density: float = 0.002  # sigma_f [m/s^2/sqrt(Hz)]
+    gyro_noise_density: float = 0.000873  # sigma_omega [rad/s/sqrt(Hz)]
+    accelerometer_bias_random_walk: float = 1e-4  # sigma_bf [m/s^3/sqrt(Hz)]
+    gyro_bias_random_walk: float = 6.18e-4  # sigma_bomega [rad/s^2/sqrt(Hz)]
+    # Turn-on biases are drawn with these standard deviations [m/s^2], [rad/s].
+    accelerometer_bias_initial_std: float = 0.02
+    gyro_bias_initial_std: float = 0.0175
+    encoder_noise: float = 1e-4  # n_alpha standard deviation [rad]
+    encoder_resolution: float = 3.8e-4  # res [rad] (0 for no quantization)
+    joint_velocity_noise: float = 0.02  # n_alpha_dot standard deviation [rad/s]
+    # `force`: the foot switches (1 above the contact sensor's threshold); `plan`: the planned support.
+    contact_source: str = "force"
+
+    def validate(self, prefix: str = "sensors") -> None:
+        for field in dc.fields(self):
+            if field.name == "contact_source":
+                continue
+            value = getattr(self, field.name)
+            if not (value >= 0.0 and math.isfinite(value)):
+                raise ValueError(
+                    f"{prefix}.{field.name}={value!r} is out of range; allowed: 0 <= {prefix}.{field.name} < inf"
+                )
+        if self.contact_source not in CONTACT_SOURCES:
+            raise ValueError(
+                f"{prefix}.contact_source={self.contact_source!r} is not allowed; allowed: {', '.join(CONTACT_SOURCES)}"
+            )
+
+
+# Discrete state layout: b_f, b_omega, w_f, w_omega, n_alpha (12), n_alpha_dot (12).
+_BF, _BW, _WF, _WW = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
+_NQ = slice(12, 12 + NUM_JOINTS)
+_NV = slice(12 + NUM_JOINTS, 12 + 2 * NUM_JOINTS)
+_STATE_SIZE = 12 + 2 * NUM_JOINTS
+
+
+class SensorModel(LeafSystem):
+    """The robot's sensors as the estimator sees them, sampled every `period` at `offset`.
+
+    .. pydrake_system::
+
+        name: SensorModel
+        input_ports:
+        - state
+        - imu_linear_acceleration
+        - imu_angular_velocity
+        - foot_contact
+        output_ports:
+        - imu_specific_force
+        - imu_angular_rate
+        - q_joint_measured
+        - v_joint_measured
+        - foot_contact_measured
+
+    `state` is the plant's true [q; v]; `imu_linear_acceleration` and `imu_angular_velocity` the ideal IMU
+    (proper acceleration and angular velocity in the base frame); `foot_contact` the contact flags to pass on
+    (foot switches or the plan's support state).
+    """
+
+    def __init__(
+        self, parameters: SensorParameters | None = None, *, period: float, offset: float = 0.0, seed: int = 0
+    ):
+        super().__init__()
+        self.parameters = parameters or SensorParameters()
+        self.parameters.validate()
+        if not period > 0:
+            raise ValueError(f"period={period!r} is out of range; allowed: period > 0")
+        self.period = period
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+        p = self.parameters
+        root_rate = 1.0 / math.sqrt(period)
+        self._white_std = np.concatenate(
+            [
+                np.full(3, p.accelerometer_noise_density * root_rate),
+                np.full(3, p.gyro_noise_density * root_rate),
+                np.full(NUM_JOINTS, p.encoder_noise),
+                np.full(NUM_JOINTS, p.joint_velocity_noise),
+            ]
+        )
+        self._walk_std = np.concatenate(
+            [
+                np.full(3, p.accelerometer_bias_random_walk * math.sqrt(period)),
+                np.full(3, p.gyro_bias_random_walk * math.sqrt(period)),
+            ]
+        )
+        self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
+        self._f = self.DeclareVectorInputPort("imu_linear_acceleration", 3)
+        self._omega = self.DeclareVectorInputPort("imu_angular_velocity", 3)
+        self._contact = self.DeclareVectorInputPort("foot_contact", NUM_LEGS)
+        self._noise = self.DeclareDiscreteState(_STATE_SIZE)
+        self.DeclareInitializationDiscreteUpdateEvent(self._Initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._Sample)
+        noise_ticket = {self.discrete_state_ticket(self._noise)}
+        self.DeclareVectorOutputPort(
+            "imu_specific_force",
+            3,
+            self._CalcSpecificForce,
+            prerequisites_of_calc={self.input_port_ticket(self._f.get_index())} | noise_ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "imu_angular_rate",
+            3,
+            self._CalcAngularRate,
+            prerequisites_of_calc={self.input_port_ticket(self._omega.get_index())} | noise_ticket,
+        )
+        state_ticket = {self.input_port_ticket(self._state.get_index())} | noise_ticket
+        self.DeclareVectorOutputPort(
+            "q_joint_measured", NUM_JOINTS, self._CalcJointPositions, prerequisites_of_calc=state_ticket
+        )
+        self.DeclareVectorOutputPort(
+            "v_joint_measured", NUM_JOINTS, self._CalcJointVelocities, prerequisites_of_calc=state_ticket
+        )
+        self.DeclareVectorOutputPort(
+            "foot_contact_measured",
+            NUM_LEGS,
+            lambda context, out: out.SetFromVector(self._contact.Eval(context)),
+            prerequisites_of_calc={self.input_port_ticket(self._contact.get_index())},
+        )
+
+    def _Initialize(self, context, discrete_state):
+        self._rng = np.random.default_rng(self.seed)
+        p = self.parameters
+        x = np.zeros(_STATE_SIZE)
+        x[_BF] = self._rng.normal(0.0, p.accelerometer_bias_initial_std, 3)
+        x[_BW] = self._rng.normal(0.0, p.gyro_bias_initial_std, 3)
+        x[6:] = self._rng.normal(0.0, 1.0, _STATE_SIZE - 6) * self._white_std
+        discrete_state.set_value(self._noise, x)
+
+    def _Sample(self, context, discrete_state):
+        x = context.get_discrete_state(self._noise).value().copy()
+        x[:6] += self._rng.normal(0.0, 1.0, 6) * self._walk_std
+        x[6:] = self._rng.normal(0.0, 1.0, _STATE_SIZE - 6) * self._white_std
+        discrete_state.set_value(self._noise, x)
+
+    def biases(self, context) -> tuple[np.ndarray, np.ndarray]:
+        """The current true accelerometer and gyro biases (for tests and metrics)."""
+        x = context.get_discrete_state(self._noise).value()
+        return x[_BF].copy(), x[_BW].copy()
+
+    def _CalcSpecificForce(self, context, output):
+        x = context.get_discrete_state(self._noise).value()
+        output.SetFromVector(self._f.Eval(context) + x[_BF] + x[_WF])
+
+    def _CalcAngularRate(self, context, output):
+        x = context.get_discrete_state(self._noise).value()
+        output.SetFromVector(self._omega.Eval(context) + x[_BW] + x[_WW])
+
+    def _CalcJointPositions(self, context, output):
+        x = context.get_discrete_state(self._noise).value()
+        q = self._state.Eval(context)[7:NUM_POSITIONS] + x[_NQ]
+        resolution = self.parameters.encoder_resolution
+        if resolution > 0:
+            q = resolution * np.round(q / resolution)
+        output.SetFromVector(q)
+
+    def _CalcJointVelocities(self, context, output):
+        x = context.get_discrete_state(self._noise).value()
+        output.SetFromVector(self._state.Eval(context)[NUM_POSITIONS + 6 :] + x[_NV])
