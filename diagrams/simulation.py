@@ -119,10 +119,12 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         )
         for name in ("state", "imu_linear_acceleration", "imu_angular_velocity"):
             builder.Connect(station.GetOutputPort(name), sensors.GetInputPort(name))
-        if scenario.sensors.contact_source == "plan":
-            builder.Connect(plan.GetOutputPort("support_state"), sensors.GetInputPort("foot_contact"))
+        builder.Connect(station.GetOutputPort("foot_contact"), sensors.GetInputPort("foot_contact"))
+        if plan is not None:
+            builder.Connect(plan.GetOutputPort("support_state"), sensors.GetInputPort("planned_support"))
         else:
-            builder.Connect(station.GetOutputPort("foot_contact"), sensors.GetInputPort("foot_contact"))
+            always = builder.AddNamedSystem("planned_support_source", ConstantVectorSource(np.ones(4)))
+            builder.Connect(always.get_output_port(), sensors.GetInputPort("planned_support"))
         estimator = builder.AddNamedSystem(
             "state_estimator", StateEstimator(scenario.ekf, period=period, offset=offset)
         )

@@ -11,7 +11,7 @@ Drake's Accelerometer and Gyroscope are ideal; this system adds what the state e
 with white noise of the given densities sampled at the sensor rate (standard deviation density / sqrt(dt)) and
 bias random walks. The SEA torque measurement needs no model here: the actuators already compute it from their
 quantized encoders (hosc/sea_actuators.py). Contact flags are the foot switches (a force threshold on the
-simulated contact) or the plan's support state.
+simulated contact), the plan's support state, or both together.
 
 Outputs are direct feedthrough of the true signals plus the noise held in the discrete state, which is drawn
 anew at each sample; so a reader at the sample instant sees that instant's measurement, without a delay. The
@@ -27,7 +27,7 @@ from pydrake.systems.framework import LeafSystem
 
 from hosc.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
 
-CONTACT_SOURCES = ("force", "plan")
+CONTACT_SOURCES = ("force_and_plan", "force", "plan")
 
 
 @dc.dataclass
@@ -44,8 +44,11 @@ class SensorParameters:
     encoder_noise: float = 1e-4  # n_alpha standard deviation [rad]
     encoder_resolution: float = 3.8e-4  # res [rad] (0 for no quantization)
     joint_velocity_noise: float = 0.02  # n_alpha_dot standard deviation [rad/s]
-    # `force`: the foot switches (1 above the contact sensor's threshold); `plan`: the planned support.
-    contact_source: str = "force"
+    # `force`: the foot switches (1 above the contact sensor's threshold); `plan`: the planned support;
+    # `force_and_plan`: a foot the plan has in support once its switch has closed, until the plan lifts it (a
+    # foot that still drags at lift-off is no stance foot, and one the load blend unloads below the switch's
+    # threshold before lift-off still is). Without a plan, `force`.
+    contact_source: str = "force_and_plan"
 
     def validate(self, prefix: str = "sensors") -> None:
         for field in dc.fields(self):
@@ -80,6 +83,7 @@ class SensorModel(LeafSystem):
         - imu_linear_acceleration
         - imu_angular_velocity
         - foot_contact
+        - planned_support
         output_ports:
         - imu_specific_force
         - imu_angular_rate
@@ -88,8 +92,8 @@ class SensorModel(LeafSystem):
         - foot_contact_measured
 
     `state` is the plant's true [q; v]; `imu_linear_acceleration` and `imu_angular_velocity` the ideal IMU
-    (proper acceleration and angular velocity in the base frame); `foot_contact` the contact flags to pass on
-    (foot switches or the plan's support state).
+    (proper acceleration and angular velocity in the base frame); `foot_contact` the foot switches and
+    `planned_support` the plan's support state (all ones without a plan), combined by `contact_source`.
     """
 
     def __init__(
@@ -123,10 +127,13 @@ class SensorModel(LeafSystem):
         self._f = self.DeclareVectorInputPort("imu_linear_acceleration", 3)
         self._omega = self.DeclareVectorInputPort("imu_angular_velocity", 3)
         self._contact = self.DeclareVectorInputPort("foot_contact", NUM_LEGS)
+        self._planned = self.DeclareVectorInputPort("planned_support", NUM_LEGS)
         self._noise = self.DeclareDiscreteState(_STATE_SIZE)
+        self._latched = self.DeclareDiscreteState(NUM_LEGS)
         self.DeclareInitializationDiscreteUpdateEvent(self._Initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._Sample)
         noise_ticket = {self.discrete_state_ticket(self._noise)}
+        latch_ticket = {self.discrete_state_ticket(self._latched)}
         self.DeclareVectorOutputPort(
             "imu_specific_force",
             3,
@@ -149,8 +156,12 @@ class SensorModel(LeafSystem):
         self.DeclareVectorOutputPort(
             "foot_contact_measured",
             NUM_LEGS,
-            lambda context, out: out.SetFromVector(self._contact.Eval(context)),
-            prerequisites_of_calc={self.input_port_ticket(self._contact.get_index())},
+            self._CalcContact,
+            prerequisites_of_calc={
+                self.input_port_ticket(self._contact.get_index()),
+                self.input_port_ticket(self._planned.get_index()),
+            }
+            | latch_ticket,
         )
 
     def _Initialize(self, context, discrete_state):
@@ -161,12 +172,14 @@ class SensorModel(LeafSystem):
         x[_BW] = self._rng.normal(0.0, p.gyro_bias_initial_std, 3)
         x[6:] = self._rng.normal(0.0, 1.0, _STATE_SIZE - 6) * self._white_std
         discrete_state.set_value(self._noise, x)
+        discrete_state.set_value(self._latched, np.ones(NUM_LEGS))
 
     def _Sample(self, context, discrete_state):
         x = context.get_discrete_state(self._noise).value().copy()
         x[:6] += self._rng.normal(0.0, 1.0, 6) * self._walk_std
         x[6:] = self._rng.normal(0.0, 1.0, _STATE_SIZE - 6) * self._white_std
         discrete_state.set_value(self._noise, x)
+        discrete_state.set_value(self._latched, self._ContactFlags(context))
 
     def biases(self, context) -> tuple[np.ndarray, np.ndarray]:
         """The current true accelerometer and gyro biases (for tests and metrics)."""
@@ -188,6 +201,20 @@ class SensorModel(LeafSystem):
         if resolution > 0:
             q = resolution * np.round(q / resolution)
         output.SetFromVector(q)
+
+    def _ContactFlags(self, context) -> np.ndarray:
+        source = self.parameters.contact_source
+        switches = self._contact.Eval(context) > 0.5
+        planned = self._planned.Eval(context) > 0.5
+        if source == "force":
+            return switches.astype(float)
+        if source == "plan":
+            return planned.astype(float)
+        latched = context.get_discrete_state(self._latched).value() > 0.5
+        return (planned & (latched | switches)).astype(float)
+
+    def _CalcContact(self, context, output):
+        output.SetFromVector(self._ContactFlags(context))
 
     def _CalcJointVelocities(self, context, output):
         x = context.get_discrete_state(self._noise).value()

@@ -68,6 +68,10 @@ def _foot(i: int) -> slice:
 # b_omega (3), footholds (12).
 NUM_NOMINAL_STATES = 16 + 3 * NUM_LEGS
 
+# A leg gated on this many consecutive samples has slid: its foothold is re-initialized (one gated sample is
+# an outlier; the 99.95 % gate also rejects about one good sample in 2000).
+GATED_SAMPLES_BEFORE_REINITIALIZATION = 3
+
 # Per-leg status values on the `leg_status` port.
 LEG_SWING, LEG_USED, LEG_TOUCHDOWN, LEG_GATED, LEG_REJECTED = 0.0, 1.0, 2.0, 3.0, 4.0
 
@@ -170,6 +174,8 @@ class EkfParameters:
     velocity_process_noise: float = 1.28
     foothold_random_walk: float = 0.001  # sigma_p, slip expected of a stance foot [m/s/sqrt(Hz)]
     kinematic_noise: float = 0.01  # sigma_s, leg kinematics and contact point [m]
+    # Radius of the spherical feet [m] (0: point feet). A sphere rolls: see the rolling correction below.
+    foot_radius: float = 0.015
     encoder_noise: float = 0.001  # sigma_alpha [rad]
     initial_position_std: float = 0.01  # [m]
     initial_velocity_std: float = 0.1  # [m/s]
@@ -219,6 +225,13 @@ def TransitionMatrix(R_k, R_next, dt, f_r, f_v, omega, f_hat, out=None) -> np.nd
     return F
 
 
+def PropagateMean(r, v, R, f_hat, omega, dt: float):
+    """The discrete model's mean step: (r+, v+, R+) from bias-corrected specific force and angular rate."""
+    R_next = R @ Gammas(omega, dt, (0,))[0]
+    a = GRAVITY + 0.5 * (R + R_next) @ f_hat
+    return r + dt * v + 0.5 * dt * dt * a, v + dt * a, R_next
+
+
 class LeggedEkf:
     """The filter's algorithm on numpy arrays (the LeafSystem below keeps its state in the Drake context).
 
@@ -251,6 +264,8 @@ class LeggedEkf:
         self.R_prior = np.eye(3)
         self.feet_lin = np.zeros((NUM_LEGS, 3))
         self.contact_count = np.zeros(NUM_LEGS, dtype=int)
+        self.foot_attitude_at_touchdown = np.tile(np.eye(3), (NUM_LEGS, 1, 1))
+        self.gated_in_a_row = np.zeros(NUM_LEGS, dtype=int)
         self.last_imu = np.array([0.0, 0.0, 9.81, 0.0, 0.0, 0.0])
         self.innovation = np.zeros((NUM_LEGS, 3))
         self.leg_status = np.zeros(NUM_LEGS)
@@ -258,6 +273,7 @@ class LeggedEkf:
         self.rejected_encoders = 0
         self.gated = 0
         self._noise_dt = None
+        self.transition = np.eye(NUM_ERROR_STATES)  # F of the latest prediction
         self._identity = np.eye(NUM_ERROR_STATES)
 
     # -- initialization ----------------------------------------------------------------------------------
@@ -281,12 +297,21 @@ class LeggedEkf:
         self.r_prior, self.v_prior, self.R_prior = self.r.copy(), self.v.copy(), self.R.copy()
         self.contact_count[:] = 0
         s, J = feet_positions_and_jacobians_in_base(q_joints)
+        q_legs = np.asarray(q_joints, dtype=float).reshape(NUM_LEGS, 3)
         for i in range(NUM_LEGS):
-            self._InitializeFoot(i, s[i], J[i])
+            self._InitializeFoot(i, s[i], J[i], q_legs[i])
             self.contact_count[i] = 1 if contact[i] > 0.5 else 0
 
-    def _InitializeFoot(self, i: int, s_i: np.ndarray, J_i: np.ndarray) -> None:
+    def _RollingDisplacement(self, i: int, q_leg: np.ndarray) -> np.ndarray:
+        """rho phi_i x n: how far foot i's centre has rolled since touchdown (world frame)."""
+        if self.parameters.foot_radius == 0.0:
+            return np.zeros(3)
+        phi = So3Log(self.R @ _ShankAttitude(q_leg) @ self.foot_attitude_at_touchdown[i].T)
+        return self.parameters.foot_radius * np.array([phi[1], -phi[0], 0.0])  # phi x e_z
+
+    def _InitializeFoot(self, i: int, s_i: np.ndarray, J_i: np.ndarray, q_leg: np.ndarray) -> None:
         """p_i = r + R s_i with the covariance of that expression (state augmentation)."""
+        self.foot_attitude_at_touchdown[i] = self.R @ _ShankAttitude(q_leg)
         self.feet[i] = self.r + self.R @ s_i
         self.feet_lin[i] = self.feet[i]
         A = np.zeros((3, NUM_ERROR_STATES))
@@ -346,10 +371,7 @@ class LeggedEkf:
         f_hat = self.last_imu[:3] - self.b_f
         omega = self.last_imu[3:] - self.b_w
         R_k = self.R
-        R_next = R_k @ Gammas(omega, dt, (0,))[0]
-        a = GRAVITY + 0.5 * (R_k + R_next) @ f_hat
-        r_next = self.r + dt * self.v + 0.5 * dt * dt * a
-        v_next = self.v + dt * a
+        r_next, v_next, R_next = PropagateMean(self.r, self.v, R_k, f_hat, omega, dt)
 
         # Observability-constrained linearization points from the priors at k and k + 1.
         R_lin, r_lin, v_lin = self.R_prior, self.r_prior, self.v_prior
@@ -358,6 +380,7 @@ class LeggedEkf:
         f2_lin = 1.0 / dt * R_lin.T @ (v_next - v_lin - dt * GRAVITY)
         F = TransitionMatrix(R_lin, R_next, dt, f1_lin, f2_lin, omega_lin, f_hat, out=self._identity.copy())
         self.P = F @ self.P @ F.T + self._ProcessNoise(dt, omega)
+        self.transition = F
         self.r, self.v, self.R = r_next, v_next, R_next
         self.r_prior, self.v_prior, self.R_prior = r_next.copy(), v_next.copy(), R_next.copy()
         return accepted
@@ -390,7 +413,7 @@ class LeggedEkf:
                 self.leg_status[i] = LEG_REJECTED
                 continue
             if self.contact_count[i] == 0:
-                self._InitializeFoot(i, s[i], J[i])
+                self._InitializeFoot(i, s[i], J[i], q_legs[i])
                 self.contact_count[i] = 1
                 self.leg_status[i] = LEG_TOUCHDOWN
                 continue
@@ -407,7 +430,7 @@ class LeggedEkf:
             rows = slice(3 * k, 3 * k + 3)
             self.MeasurementJacobian(i, H[rows])
             Rm[rows, rows] = self._KinematicsCovariance(J[i])
-            y[rows] = s[i] - C @ (self.feet[i] - self.r)
+            y[rows] = s[i] - C @ (self.feet[i] + self._RollingDisplacement(i, q_legs[i]) - self.r)
         PHt = self.P @ H.T
         S = H @ PHt + Rm
         if self.parameters.slip_gate > 0.0:
@@ -422,6 +445,11 @@ class LeggedEkf:
                     self.leg_status[stance[k]] = LEG_GATED
                     self.innovation[stance[k]] = y_legs[k]
                     self.gated += 1
+                    self.gated_in_a_row[stance[k]] += 1
+                    if self.gated_in_a_row[stance[k]] >= GATED_SAMPLES_BEFORE_REINITIALIZATION:
+                        # The foot has moved: the next sample re-initializes its foothold where it now is.
+                        self.contact_count[stance[k]] = 0
+                        self.gated_in_a_row[stance[k]] = 0
                 rows = np.repeat(3 * np.flatnonzero(keep), 3) + np.tile(np.arange(3), int(keep.sum()))
                 stance = [leg for k, leg in enumerate(stance) if keep[k]]
                 H, y, Rm, PHt = H[rows], y[rows], Rm[np.ix_(rows, rows)], PHt[:, rows]
@@ -445,8 +473,27 @@ class LeggedEkf:
         self.b_w = self.b_w + dx[BW_]
         self.feet = self.feet + dx[15:].reshape(NUM_LEGS, 3)
         for k, i in enumerate(stance):
+            self.gated_in_a_row[i] = 0
             self.leg_status[i] = LEG_USED
             self.innovation[i] = y[3 * k : 3 * k + 3]
+
+    def UnobservableDirections(self) -> np.ndarray:
+        """The four unobservable error-state directions (columns) at the current linearization point.
+
+        A common translation of the base and all footholds (x, y, z), and a rotation of everything about the
+        world's vertical (yaw). The observability-constrained Jacobians keep H N = 0 and F_k N_k = N_k+1.
+        """
+        null = np.zeros((NUM_ERROR_STATES, 4))
+        for i in range(3):
+            null[i, i] = 1.0
+            null[15 + i :: 3, i] = 1.0
+        up = np.array([0.0, 0.0, 1.0])
+        null[R_, 3] = -Skew(self.r_prior) @ up
+        null[V_, 3] = -Skew(self.v_prior) @ up
+        null[PHI_, 3] = self.R_prior.T @ up
+        for foot in range(NUM_LEGS):
+            null[_foot(foot), 3] = -Skew(self.feet_lin[foot]) @ up
+        return null
 
     # -- (de)serialization for the LeafSystem's discrete state ------------------------------------------------
     def NominalVector(self) -> np.ndarray:
@@ -457,7 +504,17 @@ class LeggedEkf:
         quaternion = RotationMatrix(self.R_prior).ToQuaternion().wxyz()
         counters = [self.rejected_imu, self.rejected_encoders, self.gated]
         return np.concatenate(
-            [self.r_prior, self.v_prior, quaternion, self.feet_lin.ravel(), self.contact_count, self.last_imu, counters]
+            [
+                self.r_prior,
+                self.v_prior,
+                quaternion,
+                self.feet_lin.ravel(),
+                self.contact_count,
+                self.last_imu,
+                counters,
+                self.foot_attitude_at_touchdown.ravel(),
+                self.gated_in_a_row,
+            ]
         )
 
     def Load(self, nominal, covariance, memory) -> None:
@@ -472,9 +529,20 @@ class LeggedEkf:
         self.contact_count = memory[22:26].astype(int)
         self.last_imu = memory[26:32].copy()
         self.rejected_imu, self.rejected_encoders, self.gated = (int(x) for x in memory[32:35])
+        self.foot_attitude_at_touchdown = memory[35:71].reshape(NUM_LEGS, 3, 3).copy()
+        self.gated_in_a_row = memory[71:75].astype(int)
 
 
-MEMORY_SIZE = 35
+MEMORY_SIZE = 75
+
+
+def _ShankAttitude(q_leg) -> np.ndarray:
+    """The shank's (and foot's) attitude in the base frame: R_x(HAA) R_y(HFE + KFE) (hosc/leg_kinematics.py)."""
+    haa, pitch = q_leg[0], q_leg[1] + q_leg[2]
+    ca, sa, cp, sp = math.cos(haa), math.sin(haa), math.cos(pitch), math.sin(pitch)
+    R_x = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
+    R_y = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    return R_x @ R_y
 
 
 def _RotationFromWxyz(wxyz) -> np.ndarray:
@@ -559,6 +627,16 @@ class StateEstimator(LeafSystem):
         ekf.Reset(q[4:7], v[3:6], R, q[7:], contact, b_f=b_f, b_w=b_w)
         self._Store(context.get_mutable_discrete_state(), q[7:], v[6:], R.T @ v[0:3] + ekf.b_w, accepted=True)
 
+    def Filter(self, context) -> LeggedEkf:
+        """The filter as it stands in this context (a copy: changing it does not change the context)."""
+        ekf = LeggedEkf(self.parameters)
+        ekf.Load(
+            context.get_discrete_state(self._nominal).value(),
+            context.get_discrete_state(self._covariance).value(),
+            context.get_discrete_state(self._memory).value(),
+        )
+        return ekf
+
     def _Store(self, discrete_state, q_joints, v_joints, omega_tilde, *, accepted: bool) -> None:
         ekf = self._ekf
         discrete_state.set_value(self._nominal, ekf.NominalVector())
@@ -629,4 +707,6 @@ class GroundTruthEstimator(LeafSystem):
             ("leg_status", NUM_LEGS),
             ("estimator_status", STATUS_SIZE),
         ):
-            self.DeclareVectorOutputPort(name, size, lambda context, out: out.SetZero(), prerequisites_of_calc=set())
+            self.DeclareVectorOutputPort(
+                name, size, lambda context, out: out.SetZero(), prerequisites_of_calc={self.nothing_ticket()}
+            )
