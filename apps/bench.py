@@ -166,12 +166,51 @@ def run(samples: int, seed: int = 0) -> dict:
             stage(x)
             samples_ns.append(time.perf_counter_ns() - start)
         times[name] = samples_ns
+    times.update(_estimator_times_ns())
     # The series elastic actuators' cost: wall time of one simulated second of Balance, ideal against sea,
     # alternating so that both see the same machine load.
     for _ in range(3):
         for actuators in ("ideal", "sea"):
             times.setdefault(f"simulated_second_{actuators}", []).append(_simulated_second_ns(actuators))
     return {name: _stats(samples_ns) for name, samples_ns in times.items()}
+
+
+def _estimator_times_ns(samples: int = 2000) -> dict[str, list[int]]:
+    """estimator_update: one predict + update of the OC-EKF with four stance feet (the filter's arithmetic);
+    estimator_tick: the StateEstimator system's whole update (state in and out of the Drake context)."""
+    from hosc.state_estimator import LeggedEkf, StateEstimator
+
+    rng = np.random.default_rng(0)
+    model = RobotModel()
+    scenario = load_scenario(scenario_name="Stand")
+    q0 = MakeInitialPositions(scenario.initial_state, Terrain(scenario.terrain))
+    model.SetState(q0, np.zeros(model.nv))
+    ekf = LeggedEkf()
+    ekf.Reset(q0[4:7], np.zeros(3), np.eye(3), q0[7:], np.ones(4))
+    f = np.array([0.0, 0.0, 9.81]) + rng.normal(0.0, 0.04, (samples, 3))
+    omega = rng.normal(0.0, 0.02, (samples, 3))
+    q_joints = q0[7:] + rng.normal(0.0, 1e-4, (samples, 12))
+    contact = np.ones(4)
+    update = []
+    for k in range(samples):
+        start = time.perf_counter_ns()
+        ekf.Predict(f[k], omega[k], 0.0025)
+        ekf.Update(q_joints[k], contact)
+        update.append(time.perf_counter_ns() - start)
+    estimator = StateEstimator()
+    context = estimator.CreateDefaultContext()
+    estimator.SetInitialEstimate(context, q0, np.zeros(model.nv))
+    estimator.GetInputPort("v_joint_measured").FixValue(context, np.zeros(12))
+    estimator.GetInputPort("foot_contact").FixValue(context, contact)
+    tick = []
+    for k in range(samples):
+        estimator.GetInputPort("imu_specific_force").FixValue(context, f[k])
+        estimator.GetInputPort("imu_angular_rate").FixValue(context, omega[k])
+        estimator.GetInputPort("q_joint_measured").FixValue(context, q_joints[k])
+        start = time.perf_counter_ns()
+        context.SetDiscreteState(estimator.EvalUniquePeriodicDiscreteUpdate(context))
+        tick.append(time.perf_counter_ns() - start)
+    return {"estimator_update": update[50:], "estimator_tick": tick[50:]}
 
 
 def _simulated_second_ns(actuators: str) -> int:

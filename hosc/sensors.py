@@ -45,9 +45,8 @@ class SensorParameters:
     encoder_resolution: float = 3.8e-4  # res [rad] (0 for no quantization)
     joint_velocity_noise: float = 0.02  # n_alpha_dot standard deviation [rad/s]
     # `force`: the foot switches (1 above the contact sensor's threshold); `plan`: the planned support;
-    # `force_and_plan`: a foot the plan has in support once its switch has closed, until the plan lifts it (a
-    # foot that still drags at lift-off is no stance foot, and one the load blend unloads below the switch's
-    # threshold before lift-off still is). Without a plan, `force`.
+    # `force_and_plan`: a foot the switch sees down and the plan has in support (a foot that still drags at
+    # lift-off is no stance foot for the estimator). Without a plan, `force`.
     contact_source: str = "force_and_plan"
 
     def validate(self, prefix: str = "sensors") -> None:
@@ -129,11 +128,9 @@ class SensorModel(LeafSystem):
         self._contact = self.DeclareVectorInputPort("foot_contact", NUM_LEGS)
         self._planned = self.DeclareVectorInputPort("planned_support", NUM_LEGS)
         self._noise = self.DeclareDiscreteState(_STATE_SIZE)
-        self._latched = self.DeclareDiscreteState(NUM_LEGS)
         self.DeclareInitializationDiscreteUpdateEvent(self._Initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._Sample)
         noise_ticket = {self.discrete_state_ticket(self._noise)}
-        latch_ticket = {self.discrete_state_ticket(self._latched)}
         self.DeclareVectorOutputPort(
             "imu_specific_force",
             3,
@@ -160,8 +157,7 @@ class SensorModel(LeafSystem):
             prerequisites_of_calc={
                 self.input_port_ticket(self._contact.get_index()),
                 self.input_port_ticket(self._planned.get_index()),
-            }
-            | latch_ticket,
+            },
         )
 
     def _Initialize(self, context, discrete_state):
@@ -172,14 +168,12 @@ class SensorModel(LeafSystem):
         x[_BW] = self._rng.normal(0.0, p.gyro_bias_initial_std, 3)
         x[6:] = self._rng.normal(0.0, 1.0, _STATE_SIZE - 6) * self._white_std
         discrete_state.set_value(self._noise, x)
-        discrete_state.set_value(self._latched, np.ones(NUM_LEGS))
 
     def _Sample(self, context, discrete_state):
         x = context.get_discrete_state(self._noise).value().copy()
         x[:6] += self._rng.normal(0.0, 1.0, 6) * self._walk_std
         x[6:] = self._rng.normal(0.0, 1.0, _STATE_SIZE - 6) * self._white_std
         discrete_state.set_value(self._noise, x)
-        discrete_state.set_value(self._latched, self._ContactFlags(context))
 
     def biases(self, context) -> tuple[np.ndarray, np.ndarray]:
         """The current true accelerometer and gyro biases (for tests and metrics)."""
@@ -210,8 +204,7 @@ class SensorModel(LeafSystem):
             return switches.astype(float)
         if source == "plan":
             return planned.astype(float)
-        latched = context.get_discrete_state(self._latched).value() > 0.5
-        return (planned & (latched | switches)).astype(float)
+        return (planned & switches).astype(float)
 
     def _CalcContact(self, context, output):
         output.SetFromVector(self._ContactFlags(context))

@@ -90,6 +90,7 @@ _SERIES = {
     )
     for n in range(4)
 }
+_SHORT_SERIES = {n: (series_1[-4:], series_2[-4:]) for n, (series_1, series_2) in _SERIES.items()}
 _I3 = np.eye(3)
 _I3.flags.writeable = False
 
@@ -105,11 +106,12 @@ def _gamma_coefficients(n: int, t: float) -> tuple[float, float]:
     """(c1, c2) with Gamma_n(omega, dt) = dt^n (I / n! + c1 K + c2 K^2), K = [omega dt x], t = |omega dt|.
 
     From K^3 = -t^2 K: c1 = sum_j (-t^2)^j / (2j + 1 + n)!, c2 = sum_j (-t^2)^j / (2j + 2 + n)!; the series
-    (10 terms, below 1e-17 relative error for t < 1) where the closed forms would cancel, the closed forms above.
+    where the closed forms would cancel (t < 1; 10 terms keep the relative error under 1e-17, and 4 terms
+    already do for t < 0.05, which covers 20 rad/s at 400 Hz), the closed forms above.
     """
     if t < 1.0:
         t2 = t * t
-        series_1, series_2 = _SERIES[n]
+        series_1, series_2 = _SERIES[n] if t >= 0.05 else _SHORT_SERIES[n]
         return _horner(series_1, t2), _horner(series_2, t2)
     s, c = math.sin(t), math.cos(t)
     closed = {
@@ -204,7 +206,7 @@ class EkfParameters:
                 )
 
 
-def TransitionMatrix(R_k, R_next, dt, f_r, f_v, omega, f_hat, out=None) -> np.ndarray:
+def TransitionMatrix(R_k, R_next, dt, f_r, f_v, omega, f_hat, out=None, gammas=None) -> np.ndarray:
     """The error-state transition F of one prediction step.
 
     With the measured omega and f and f_r = f_v = (f + Gamma_0 f) / 2, R_next = R_k Gamma_0, this is the exact
@@ -212,7 +214,7 @@ def TransitionMatrix(R_k, R_next, dt, f_r, f_v, omega, f_hat, out=None) -> np.nd
     omega_lin) and the priors instead. The bias columns always use f_hat, the bias-corrected measurement.
     """
     F = np.eye(NUM_ERROR_STATES) if out is None else out
-    Gamma_0, Gamma_1 = Gammas(omega, dt, (0, 1))
+    Gamma_0, Gamma_1 = Gammas(omega, dt, (0, 1)) if gammas is None else gammas
     F[V_, PHI_] = -dt * R_k @ Skew(f_v)
     F[V_, BF_] = -0.5 * dt * (R_k + R_next)
     F[V_, BW_] = 0.5 * dt * R_next @ Skew(f_hat) @ Gamma_1.T
@@ -225,9 +227,9 @@ def TransitionMatrix(R_k, R_next, dt, f_r, f_v, omega, f_hat, out=None) -> np.nd
     return F
 
 
-def PropagateMean(r, v, R, f_hat, omega, dt: float):
+def PropagateMean(r, v, R, f_hat, omega, dt: float, Gamma_0=None):
     """The discrete model's mean step: (r+, v+, R+) from bias-corrected specific force and angular rate."""
-    R_next = R @ Gammas(omega, dt, (0,))[0]
+    R_next = R @ (Gammas(omega, dt, (0,))[0] if Gamma_0 is None else Gamma_0)
     a = GRAVITY + 0.5 * (R + R_next) @ f_hat
     return r + dt * v + 0.5 * dt * dt * a, v + dt * a, R_next
 
@@ -328,7 +330,7 @@ class LeggedEkf:
         return self.R_s * np.eye(3) + self.R_alpha * (J_i @ J_i.T)
 
     # -- prediction ------------------------------------------------------------------------------------------
-    def _ProcessNoise(self, dt: float, omega: np.ndarray) -> np.ndarray:
+    def _ProcessNoise(self, dt: float, Gamma_2: np.ndarray, Gamma_3: np.ndarray) -> np.ndarray:
         """W of the prediction step (Bloesch 2012; the blocks of the authors' code)."""
         if self._noise_dt != dt:
             W = np.zeros((NUM_ERROR_STATES, NUM_ERROR_STATES))
@@ -347,7 +349,6 @@ class LeggedEkf:
         W[BF_, R_] = W[R_, BF_].T
         W[V_, BF_] = -(dt**2) / 2 * self.Q_bf * self.R
         W[BF_, V_] = W[V_, BF_].T
-        Gamma_2, Gamma_3 = Gammas(omega, dt, (2, 3))
         W[PHI_, PHI_] = dt * self.Q_w * _I3 + (Gamma_3 + Gamma_3.T) * self.Q_bw
         W[PHI_, BW_] = -Gamma_2.T * self.Q_bw
         W[BW_, PHI_] = W[PHI_, BW_].T
@@ -371,15 +372,26 @@ class LeggedEkf:
         f_hat = self.last_imu[:3] - self.b_f
         omega = self.last_imu[3:] - self.b_w
         R_k = self.R
-        r_next, v_next, R_next = PropagateMean(self.r, self.v, R_k, f_hat, omega, dt)
+        Gamma_0, _, Gamma_2, Gamma_3 = Gammas(omega, dt)
+        r_next, v_next, R_next = PropagateMean(self.r, self.v, R_k, f_hat, omega, dt, Gamma_0)
 
         # Observability-constrained linearization points from the priors at k and k + 1.
         R_lin, r_lin, v_lin = self.R_prior, self.r_prior, self.v_prior
         omega_lin = So3Log(R_lin.T @ R_next) / dt
         f1_lin = 2.0 / dt**2 * R_lin.T @ (r_next - r_lin - dt * v_lin - 0.5 * dt**2 * GRAVITY)
         f2_lin = 1.0 / dt * R_lin.T @ (v_next - v_lin - dt * GRAVITY)
-        F = TransitionMatrix(R_lin, R_next, dt, f1_lin, f2_lin, omega_lin, f_hat, out=self._identity.copy())
-        self.P = F @ self.P @ F.T + self._ProcessNoise(dt, omega)
+        F = TransitionMatrix(
+            R_lin,
+            R_next,
+            dt,
+            f1_lin,
+            f2_lin,
+            omega_lin,
+            f_hat,
+            out=self._identity.copy(),
+            gammas=Gammas(omega_lin, dt, (0, 1)),
+        )
+        self.P = F @ self.P @ F.T + self._ProcessNoise(dt, Gamma_2, Gamma_3)
         self.transition = F
         self.r, self.v, self.R = r_next, v_next, R_next
         self.r_prior, self.v_prior, self.R_prior = r_next.copy(), v_next.copy(), R_next.copy()
