@@ -129,31 +129,15 @@ def DesignLqg(p: SeaParameters, period: float):
     return K, L
 
 
-class SeaActuatorBank(LeafSystem):
-    """All joints' series elastic actuators in one discrete system at the drive rate.
+class SeaDriveLoops:
+    """The drives' model and low-level loops for n joints, vectorized: one drive-rate step as a pure function.
 
-    .. pydrake_system::
-
-        name: SeaActuatorBank
-        input_ports:
-        - joint_state
-        - tau_desired
-        - q_desired
-        - v_desired
-        - joint_mode
-        output_ports:
-        - tau_spring
-        - tau_measured
-        - gear_state
-
-    joint_state is [q; q_dot] of the n joints, tau_desired the torque reference (torque mode) or the load
-    feedforward (position and cascaded modes), joint_mode one of JOINT_MODES' indices per joint (a float input,
-    rounded). tau_spring, the spring torque to apply to the joints, is held between updates; gear_state is
-    [phi_g; phi_g_dot; u; motor torque J_g phi_g_ddot + b_g phi_g_dot + tau_s] (4 n).
+    SeaActuatorBank runs it as a Drake system wired to the plant; the simulated CAN drive nodes
+    (hosc/can_drive_nodes.py) run the same step behind the bus, so both are one model. The gear state is
+    [phi_g; phi_g_dot; u; motor torque] (4 n), the estimate x_hat joint by joint [q, q_dot, phi_g, phi_g_dot].
     """
 
     def __init__(self, parameters: list[SeaParameters], *, period: float = 0.001):
-        super().__init__()
         if not period > 0:
             raise ValueError(f"period={period!r} is out of range; allowed: period > 0")
         for i, p in enumerate(parameters):
@@ -166,7 +150,8 @@ class SeaActuatorBank(LeafSystem):
         def column(field):
             return np.array([getattr(p, field) for p in parameters], dtype=float)
 
-        self._k, self._d = column("spring_stiffness"), column("spring_damping")
+        self.spring_stiffness = column("spring_stiffness")
+        self._k, self._d = self.spring_stiffness, column("spring_damping")
         self._J_g, self._b_g = column("gear_inertia"), column("gear_damping")
         self._T_v, self._omega_max = column("velocity_loop_time_constant"), column("max_gear_speed")
         self._tau_max, self._K_tau = column("max_gear_torque"), column("torque_gain")
@@ -193,50 +178,32 @@ class SeaActuatorBank(LeafSystem):
         self._K_blk = scipy.linalg.block_diag(*[k[None, :] for k in self._K])
         self._measured_rows = np.ravel(np.column_stack([4 * np.arange(n), 4 * np.arange(n) + 2]))
 
-        self._joint_state = self.DeclareVectorInputPort("joint_state", 2 * n)
-        self._tau_desired = self.DeclareVectorInputPort("tau_desired", n)
-        self._q_desired = self.DeclareVectorInputPort("q_desired", n)
-        self._v_desired = self.DeclareVectorInputPort("v_desired", n)
-        self._mode = self.DeclareVectorInputPort("joint_mode", n)
-        # Gear state [phi_g; phi_g_dot; last command u; motor torque], estimator state x_hat (4 per joint),
-        # and the held outputs.
-        self._gear_index = self.DeclareDiscreteState(4 * n)
-        self._estimate_index = self.DeclareDiscreteState(4 * n)
-        self._tau_spring_index = self.DeclareDiscreteState(n)
-        self._tau_measured_index = self.DeclareDiscreteState(n)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Update)
-        self.DeclareStateOutputPort("tau_spring", self._tau_spring_index)
-        self.DeclareStateOutputPort("tau_measured", self._tau_measured_index)
-        self.DeclareStateOutputPort("gear_state", self._gear_index)
-
-    def SetGearState(
-        self, context, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None
-    ) -> None:
-        """Initial gear angles; with q and a preload torque, phi_g = q + tau / k so the springs start loaded."""
+    def InitialState(self, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None):
+        """(gear, x_hat, tau_spring, tau_measured) at rest; with q and a preload, phi_g = q + tau / k."""
         phi_g = np.asarray(phi_g, dtype=float)
         if tau_preload is not None:
             phi_g = phi_g + np.asarray(tau_preload) / self._k
         gear = np.concatenate([phi_g, np.zeros(3 * self.n)])
-        context.get_mutable_discrete_state(self._gear_index).SetFromVector(gear)
         q = phi_g if q is None else np.asarray(q, dtype=float)
         estimate = np.column_stack([q, np.zeros(self.n), phi_g, np.zeros(self.n)]).ravel()  # joint by joint
-        context.get_mutable_discrete_state(self._estimate_index).SetFromVector(estimate)
-        context.get_mutable_discrete_state(self._tau_spring_index).SetFromVector(self._k * (phi_g - q))
-        context.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(self._k * (phi_g - q))
+        tau = self._k * (phi_g - q)
+        return gear, estimate, tau, tau.copy()
 
-    def _Update(self, context, discrete_state):
+    def MeasureJoints(self, q: np.ndarray) -> np.ndarray:
+        """The joint encoders' reading of q (quantized to their resolution)."""
+        return np.round(q / self._res_q) * self._res_q
+
+    def Step(self, q, qd, tau_des, q_des, v_des, mode, gear, x_hat):
+        """One drive period from the joints' state [q, q_dot] and the commands; mode holds JOINT_MODES indices.
+
+        Returns (gear, x_hat, tau_spring, tau_measured) after the step: the new gear and estimator states, the
+        spring torque to hold on the joints until the next step, and the torque sensor's reading at its start.
+        """
         n, h = self.n, self.period
-        x = self._joint_state.Eval(context)
-        q, qd = x[:n], x[n:]
-        tau_des = self._tau_desired.Eval(context)
-        q_des, v_des = self._q_desired.Eval(context), self._v_desired.Eval(context)
-        mode = np.rint(self._mode.Eval(context)).astype(int)
-        gear = context.get_discrete_state(self._gear_index).get_value()
         phi, phid, u_prev = gear[:n], gear[n : 2 * n], gear[2 * n : 3 * n]
-        x_hat = context.get_discrete_state(self._estimate_index).get_value()
 
         # Encoders and the spring-deflection torque sensor.
-        q_meas = np.round(q / self._res_q) * self._res_q
+        q_meas = self.MeasureJoints(q)
         phi_meas = np.round(phi / self._res_g) * self._res_g
         tau_meas = self._k * (phi_meas - q_meas)
 
@@ -271,8 +238,81 @@ class SeaActuatorBank(LeafSystem):
         phid = phid + h * acceleration
         phi = phi + h * phid
         u[disabled] = phid[disabled]
+        tau_spring = self._k * (phi - q) + self._d * (phid - qd)
+        return np.concatenate([phi, phid, u, motor_torque]), x_hat, tau_spring, tau_meas
 
-        discrete_state.get_mutable_vector(self._gear_index).set_value(np.concatenate([phi, phid, u, motor_torque]))
+
+class SeaActuatorBank(LeafSystem):
+    """All joints' series elastic actuators in one discrete system at the drive rate.
+
+    .. pydrake_system::
+
+        name: SeaActuatorBank
+        input_ports:
+        - joint_state
+        - tau_desired
+        - q_desired
+        - v_desired
+        - joint_mode
+        output_ports:
+        - tau_spring
+        - tau_measured
+        - gear_state
+
+    joint_state is [q; q_dot] of the n joints, tau_desired the torque reference (torque mode) or the load
+    feedforward (position and cascaded modes), joint_mode one of JOINT_MODES' indices per joint (a float input,
+    rounded). tau_spring, the spring torque to apply to the joints, is held between updates; gear_state is
+    [phi_g; phi_g_dot; u; motor torque J_g phi_g_ddot + b_g phi_g_dot + tau_s] (4 n). The step is SeaDriveLoops'.
+    """
+
+    def __init__(self, parameters: list[SeaParameters], *, period: float = 0.001):
+        super().__init__()
+        self.loops = SeaDriveLoops(parameters, period=period)
+        n = self.loops.n
+        self.n = n
+        self.period = period
+        self.parameters = list(parameters)
+
+        self._joint_state = self.DeclareVectorInputPort("joint_state", 2 * n)
+        self._tau_desired = self.DeclareVectorInputPort("tau_desired", n)
+        self._q_desired = self.DeclareVectorInputPort("q_desired", n)
+        self._v_desired = self.DeclareVectorInputPort("v_desired", n)
+        self._mode = self.DeclareVectorInputPort("joint_mode", n)
+        # Gear state [phi_g; phi_g_dot; last command u; motor torque], estimator state x_hat (4 per joint),
+        # and the held outputs.
+        self._gear_index = self.DeclareDiscreteState(4 * n)
+        self._estimate_index = self.DeclareDiscreteState(4 * n)
+        self._tau_spring_index = self.DeclareDiscreteState(n)
+        self._tau_measured_index = self.DeclareDiscreteState(n)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Update)
+        self.DeclareStateOutputPort("tau_spring", self._tau_spring_index)
+        self.DeclareStateOutputPort("tau_measured", self._tau_measured_index)
+        self.DeclareStateOutputPort("gear_state", self._gear_index)
+
+    def SetGearState(
+        self, context, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None
+    ) -> None:
+        """Initial gear angles; with q and a preload torque, phi_g = q + tau / k so the springs start loaded."""
+        gear, estimate, tau_spring, tau_measured = self.loops.InitialState(phi_g, q, tau_preload)
+        context.get_mutable_discrete_state(self._gear_index).SetFromVector(gear)
+        context.get_mutable_discrete_state(self._estimate_index).SetFromVector(estimate)
+        context.get_mutable_discrete_state(self._tau_spring_index).SetFromVector(tau_spring)
+        context.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(tau_measured)
+
+    def _Update(self, context, discrete_state):
+        n = self.n
+        x = self._joint_state.Eval(context)
+        gear, x_hat, tau_spring, tau_measured = self.loops.Step(
+            x[:n],
+            x[n:],
+            self._tau_desired.Eval(context),
+            self._q_desired.Eval(context),
+            self._v_desired.Eval(context),
+            np.rint(self._mode.Eval(context)).astype(int),
+            context.get_discrete_state(self._gear_index).get_value(),
+            context.get_discrete_state(self._estimate_index).get_value(),
+        )
+        discrete_state.get_mutable_vector(self._gear_index).set_value(gear)
         discrete_state.get_mutable_vector(self._estimate_index).set_value(x_hat)
-        discrete_state.get_mutable_vector(self._tau_spring_index).set_value(self._k * (phi - q) + self._d * (phid - qd))
-        discrete_state.get_mutable_vector(self._tau_measured_index).set_value(tau_meas)
+        discrete_state.get_mutable_vector(self._tau_spring_index).set_value(tau_spring)
+        discrete_state.get_mutable_vector(self._tau_measured_index).set_value(tau_measured)
