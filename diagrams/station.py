@@ -18,15 +18,24 @@ applied as joint torque, clamped by Drake to the actuators' effort limits. With 
 series elastic actuators (SeaActuatorBank), and the station has the further inputs `q_desired`, `v_desired`,
 `joint_mode` (per joint, for position-controlled joints) and outputs `tau_measured` (the spring-deflection
 torque sensors) and `gear_state`. `state` is the ground-truth
-plant state [q (19); v (18)]. The IMU outputs come from Drake's Accelerometer (proper acceleration in
-the base frame) and Gyroscope (base angular velocity in the base frame), mounted at the base origin.
+plant state [q (19); v (18)].
+
+`hardware` other than `sim` puts the actuators behind the four CAN buses (diagrams/can_actuators.py, Sec. VIII-A)
+with the same ports: with `can_virtual` (python-can's virtual bus) and `can` (the scenario's python-can interface)
+the plant is driven by the simulated drive nodes, and the joints' positions and velocities in `state` and
+`tau_measured` are those the host decoded from the drives' JointState frames (1.5-2 ms old, quantized by the
+encoders and the frames), while the base's part of `state` stays the plant's ground truth (there is no state
+estimator yet). With `shadow` the station is the direct one, the commands mirrored over CAN for comparison.
+
+The IMU outputs come from Drake's Accelerometer (proper acceleration in the base frame) and Gyroscope (base
+angular velocity in the base frame), mounted at the base origin.
 """
 
 import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import MatrixGain
+from pydrake.systems.primitives import MatrixGain, Multiplexer
 from pydrake.systems.sensors import Accelerometer, Gyroscope
 
 from hosc.contact_sensor import FootContactSensor
@@ -69,7 +78,12 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
         builder.ExportInput(plant.get_actuation_input_port(), "tau_desired")
     else:
         parameters = [getattr(scenario.sea, joint.split("_")[1]) for joint in JOINTS]
-        sea = builder.AddNamedSystem("sea", SeaActuatorBank(parameters, period=scenario.sea.period))
+        if scenario.hardware == "sim":
+            sea = builder.AddNamedSystem("sea", SeaActuatorBank(parameters, period=scenario.sea.period))
+        else:
+            from hosc.diagrams.can_actuators import CanActuators
+
+            sea = builder.AddSystem(CanActuators(scenario, parameters))
         # [q; v] of the joints out of the plant state [q (19); v (18)].
         selection = np.zeros((2 * NUM_JOINTS, NUM_POSITIONS + NUM_VELOCITIES))
         selection[:NUM_JOINTS, 7:NUM_POSITIONS] = np.eye(NUM_JOINTS)
@@ -82,7 +96,26 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
             builder.ExportInput(sea.GetInputPort(name), name)
         builder.ExportOutput(sea.GetOutputPort("tau_measured"), "tau_measured")
         builder.ExportOutput(sea.GetOutputPort("gear_state"), "gear_state")
-    builder.ExportOutput(plant.get_state_output_port(), "state")
+    if scenario.hardware in ("can_virtual", "can"):
+        # The joints' part of `state` is what came over the buses; the base's stays the plant's.
+        mux = builder.AddNamedSystem(
+            "state_and_can_joints", Multiplexer([NUM_POSITIONS + NUM_VELOCITIES, 2 * NUM_JOINTS])
+        )
+        builder.Connect(plant.get_state_output_port(), mux.get_input_port(0))
+        builder.Connect(sea.GetOutputPort("joint_state_measured"), mux.get_input_port(1))
+        merge = np.zeros((NUM_POSITIONS + NUM_VELOCITIES, NUM_POSITIONS + NUM_VELOCITIES + 2 * NUM_JOINTS))
+        base_positions = np.arange(7)
+        base_velocities = NUM_POSITIONS + np.arange(6)
+        merge[base_positions, base_positions] = 1.0
+        merge[base_velocities, base_velocities] = 1.0
+        measured = NUM_POSITIONS + NUM_VELOCITIES
+        merge[7:NUM_POSITIONS, measured : measured + NUM_JOINTS] = np.eye(NUM_JOINTS)
+        merge[NUM_POSITIONS + 6 :, measured + NUM_JOINTS :] = np.eye(NUM_JOINTS)
+        state = builder.AddNamedSystem("state", MatrixGain(merge))
+        builder.Connect(mux.get_output_port(), state.get_input_port())
+        builder.ExportOutput(state.get_output_port(), "state")
+    else:
+        builder.ExportOutput(plant.get_state_output_port(), "state")
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
     contact_sensor = builder.AddNamedSystem("foot_contact_sensor", FootContactSensor(plant))
     builder.Connect(plant.get_contact_results_output_port(), contact_sensor.GetInputPort("contact_results"))

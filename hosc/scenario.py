@@ -17,7 +17,7 @@ from pydrake.systems.analysis import SimulatorConfig
 
 from hosc.contact_forces import FORCE_METHODS, SOLVERS
 from hosc.inverse_dynamics import PROJECTIONS
-from hosc.naming import LEGS
+from hosc.naming import JOINTS, LEGS
 from hosc.sea_actuators import SeaParameters
 
 
@@ -205,6 +205,49 @@ class SeaConfig:
 
 
 @dc.dataclass
+class CanFaultConfig:
+    # A fault injected into the CAN path at a known simulated time (hosc/can_transport.py), for tests and
+    # experiments. On the joint's JointState frames before the host reads them: `state_lost`, `state_bit_flip`
+    # (caught by the CRC), `state_truncated` (a data byte short), `state_out_of_range` (an undefined status with a
+    # valid CRC). On its JointCommand frames before the drive reads them: `command_lost`, `command_bit_flip`.
+    # `bus_off`: the joint's bus goes bus-off for the host (sends fail, nothing arrives, re-opening fails).
+    # `emergency_stop`: an EmergencyStop frame appears on the joint's bus, as from an E-stop node.
+    kind: str = "state_lost"
+    joint: str = "LF_HAA"
+    # First affected instant [s] and length of the window [s]; 0: only the first matching frame.
+    start: float = 0.0
+    duration: float = 0.0
+    # Chance that a frame in the window is affected, drawn from random_seed.
+    probability: float = 1.0
+
+
+@dc.dataclass
+class CanConfig:
+    # The CAN path to the joint drives (hosc/can_interface.py): four buses, one leg each (Sec. VIII-A).
+    # python-can interface and channels (legs LF, RF, LH, RH) of `hardware: can`, e.g. socketcan with can0..can3,
+    # or pcan, kvaser, ...; `can_virtual` and `shadow` always use python-can's virtual bus, on channels of their own.
+    interface: str = "socketcan"
+    channels: list[str] = dc.field(default_factory=lambda: ["can0", "can1", "can2", "can3"])
+    bitrate: int = 1_000_000  # [bit/s], for the bus load and real interfaces
+    # A python-can log (.asc or .blf) of every frame the host sends and receives; empty: no log.
+    log_file: str = ""
+    # Host: a joint whose JointState has been missing this many cycles in a row is `degraded`, at stale_after_missed
+    # it is `stale` (4 cycles: 10 ms at 400 Hz), and a stale or faulty joint puts all joints in FREEZE (safe mode).
+    degraded_after_missed: int = 2
+    stale_after_missed: int = 4
+    # More rejected frames than this within one second make a bus faulty (its joints `fault`).
+    rejected_frames_per_second_fault: int = 40
+    # After a bus-off the host re-opens the bus after this back-off [s].
+    bus_off_backoff: float = 0.05
+    # Drive watchdog: no valid command for this long [s] freezes the drive, for this long [s] disables it.
+    watchdog_freeze: float = 0.010
+    watchdog_disable: float = 0.100
+    # The host repeats an EmergencyStop frame (stop or reset) over this many cycles.
+    emergency_stop_repeats: int = 3
+    faults: list[CanFaultConfig] = dc.field(default_factory=list)
+
+
+@dc.dataclass
 class Scenario:
     # Seed for every random element of the run.
     random_seed: int = 0
@@ -227,6 +270,12 @@ class Scenario:
     # the series elastic actuators' torque loops (hosc/sea_actuators.py).
     actuators: str = "ideal"
     sea: SeaConfig = dc.field(default_factory=SeaConfig)
+    # Where the actuators' commands go: `sim` (wired straight to the simulated SEAs), `can_virtual` (over four
+    # CAN buses of python-can's virtual interface to simulated drive nodes that run the SEAs), `shadow` (the
+    # direct simulation, with the commands mirrored over virtual CAN to drive nodes for comparison), `can` (over
+    # the python-can interface and channels of `can`). Everything but `sim` needs actuators: sea.
+    hardware: str = "sim"
+    can: CanConfig = dc.field(default_factory=CanConfig)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     plan: PlanConfig = dc.field(default_factory=PlanConfig)
     gait: GaitConfig = dc.field(default_factory=GaitConfig)
@@ -235,6 +284,10 @@ class Scenario:
 
 
 TERRAIN_KINDS = ("flat", "stem")
+HARDWARE_KINDS = ("sim", "can_virtual", "shadow", "can")
+CAN_HOST_FAULTS = ("state_lost", "state_bit_flip", "state_truncated", "state_out_of_range", "bus_off", "emergency_stop")
+CAN_DRIVE_FAULTS = ("command_lost", "command_bit_flip", "emergency_stop")
+CAN_FAULT_KINDS = tuple(dict.fromkeys(CAN_HOST_FAULTS + CAN_DRIVE_FAULTS))
 ACTUATOR_KINDS = ("ideal", "sea")
 CONTROLLER_KINDS = ("joint_pd", "hybrid_osc")
 TASK_NAMES = ("support", "base_position", "com_position", "swing_foot", "base_orientation", "joint_posture")
@@ -369,6 +422,7 @@ def validate_scenario(scenario: Scenario) -> None:
         )
     for joint_type in ("HAA", "HFE", "KFE"):
         getattr(scenario.sea, joint_type).validate(f"sea.{joint_type}")
+    validate_can(scenario)
     controller = scenario.controller
     _check_choice("controller.kind", controller.kind, CONTROLLER_KINDS)
     _check_range("controller.period", controller.period, 0.0, 0.1, low_open=True)
@@ -444,6 +498,41 @@ def validate_scenario(scenario: Scenario) -> None:
         1.0,
         low_open=True,
     )
+
+
+def validate_can(scenario: Scenario) -> None:
+    """Raises ValueError naming the first field of `hardware` and `can` outside its allowed range."""
+    _check_choice("hardware", scenario.hardware, HARDWARE_KINDS)
+    if scenario.hardware != "sim" and scenario.actuators != "sea":
+        raise ValueError(
+            f"hardware={scenario.hardware!r} runs the series elastic actuators in drive nodes behind the CAN "
+            f"buses; it needs actuators: sea (actuators={scenario.actuators!r})"
+        )
+    can = scenario.can
+    if len(can.channels) != len(LEGS):
+        raise ValueError(f"can.channels={can.channels!r} must have 4 entries (one bus per leg: LF, RF, LH, RH)")
+    if len(set(can.channels)) != len(can.channels):
+        raise ValueError(f"can.channels={can.channels!r} must name 4 different channels")
+    if not can.interface:
+        raise ValueError("can.interface='' is not allowed; allowed: a python-can interface (socketcan, virtual, ...)")
+    _check_range("can.bitrate", can.bitrate, 10_000, 1_000_000)
+    _check_range("can.degraded_after_missed", can.degraded_after_missed, 1, 100)
+    _check_range("can.stale_after_missed", can.stale_after_missed, can.degraded_after_missed, 100)
+    _check_range("can.rejected_frames_per_second_fault", can.rejected_frames_per_second_fault, 1, 10_000)
+    _check_range("can.bus_off_backoff", can.bus_off_backoff, 0.0, 10.0, low_open=True)
+    _check_range("can.watchdog_freeze", can.watchdog_freeze, scenario.sea.period, 1.0)
+    _check_range("can.watchdog_disable", can.watchdog_disable, can.watchdog_freeze, 10.0)
+    _check_range("can.emergency_stop_repeats", can.emergency_stop_repeats, 1, 100)
+    if can.log_file and not can.log_file.endswith((".asc", ".blf")):
+        raise ValueError(f"can.log_file={can.log_file!r} must end in .asc or .blf (python-can's log formats)")
+    for i, fault in enumerate(can.faults):
+        field = f"can.faults[{i}]"
+        _check_choice(f"{field}.kind", fault.kind, CAN_FAULT_KINDS)
+        if fault.joint not in JOINTS:
+            raise ValueError(f"{field}.joint={fault.joint!r} is not a joint; allowed: {', '.join(JOINTS)}")
+        _check_range(f"{field}.start", fault.start, 0.0, 1e6)
+        _check_range(f"{field}.duration", fault.duration, 0.0, 1e6)
+        _check_range(f"{field}.probability", fault.probability, 0.0, 1.0)
 
 
 def validate_tasks(tasks: list[TaskConfig], field: str = "controller.tasks") -> None:

@@ -1,0 +1,222 @@
+"""Simulated joint drives on the far side of the four CAN buses, running the series elastic actuators' loops."""
+
+import can
+import numpy as np
+from pydrake.systems.framework import EventStatus, LeafSystem
+
+from hosc import can_frames as frames
+from hosc.naming import JOINT_TYPES, LEGS, NUM_JOINTS
+from hosc.scenario import CanConfig
+from hosc.sea_actuators import MODE_DISABLE, MODE_FREEZE, SeaDriveLoops, SeaParameters
+
+NUM_BUSES = len(LEGS)
+NODES_PER_BUS = len(JOINT_TYPES)
+DIAGNOSTICS_PERIOD = 0.020  # s, 50 Hz per drive
+HEARTBEAT_PERIOD = 0.050  # s, 20 Hz per drive
+
+
+class CanDriveNodes(LeafSystem):
+    """The twelve joint drives as CAN nodes (three per bus, one bus per leg, Sec. VIII-A), in one system.
+
+    .. pydrake_system::
+
+        name: CanDriveNodes
+        input_ports:
+        - joint_state
+        output_ports:
+        - tau_spring
+        - tau_measured
+        - gear_state
+        - drive_status
+
+    Every drive period (1 kHz, offset 0: the ticks of SeaActuatorBank) each node reads the frames that reached it,
+    then runs one step of the series elastic actuator's model and loops (SeaDriveLoops, the same step as
+    SeaActuatorBank's) on the plant's joint_state [q; q_dot] with its held command, and replies:
+
+    - JointCommand (validated: length, CRC, range; a repeated counter is dropped as a duplicate): held as the
+      joint's command; the node answers with one JointState (its encoder, q_dot, its spring-deflection torque
+      sensor, the echoed counter, its status) sampled at this tick;
+    - EmergencyStop stop latches FREEZE on every node of the bus until an EmergencyStop reset;
+    - watchdog: no valid command for watchdog_freeze (10 ms) freezes the drive (gear velocity 0), for
+      watchdog_disable (100 ms) disables it (no motor torque); valid commands return it to operation;
+    - DriveDiagnostics every 20 ms and Heartbeat every 50 ms, staggered over the nodes so that no host cycle
+      carries two of a kind on one bus (the bus load of hosc/can_frames.py's table stays below half the bus).
+
+    Until its first command a drive holds FREEZE. tau_spring (to the plant), tau_measured and gear_state are
+    SeaActuatorBank's; drive_status (12) is the status each drive reports (hosc.can_frames.DRIVE_STATUSES).
+    Frames the nodes reject or miss (a gap in the command counter) are counted (Counters).
+    """
+
+    def __init__(self, parameters: list[SeaParameters], config: CanConfig, transports: list, *, period: float = 0.001):
+        super().__init__()
+        if len(parameters) != NUM_JOINTS:
+            raise ValueError(f"parameters has {len(parameters)} entries; it must have {NUM_JOINTS}")
+        if len(transports) != NUM_BUSES:
+            raise ValueError(f"transports has {len(transports)} entries; it must have {NUM_BUSES} (LF, RF, LH, RH)")
+        self.loops = SeaDriveLoops(parameters, period=period)
+        self.config = config
+        self.transports = list(transports)
+        self.period = period
+        self._freeze_ticks = round(config.watchdog_freeze / period)
+        self._disable_ticks = round(config.watchdog_disable / period)
+        self._diagnostics_ticks = max(1, round(DIAGNOSTICS_PERIOD / period))
+        self._heartbeat_ticks = max(1, round(HEARTBEAT_PERIOD / period))
+        nodes = np.arange(NODES_PER_BUS)
+        self._diagnostics_phase = (nodes * self._diagnostics_ticks) // NODES_PER_BUS
+        self._heartbeat_phase = (nodes * self._heartbeat_ticks) // NODES_PER_BUS
+        self.closed = False
+
+        n = NUM_JOINTS
+        self._joint_state = self.DeclareVectorInputPort("joint_state", 2 * n)
+        self._gear_index = self.DeclareDiscreteState(4 * n)
+        self._estimate_index = self.DeclareDiscreteState(4 * n)
+        self._tau_spring_index = self.DeclareDiscreteState(n)
+        self._tau_measured_index = self.DeclareDiscreteState(n)
+        # The held command [mode; q_des; q_dot_des; tau_des], FREEZE until the first command.
+        command = np.zeros((4, n))
+        command[0] = MODE_FREEZE
+        self._command_index = self.DeclareDiscreteState(command.ravel())
+        # Per joint [tick of the last valid command, its counter (-1: none yet), status, rejected, lost,
+        # E-stop latched], and the counters of diagnostics and heartbeat frames.
+        book = np.zeros((6, n))
+        book[1] = -1.0
+        self._book_index = self.DeclareDiscreteState(book.ravel())
+        self._status_index = self.DeclareDiscreteState(n)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._Initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._Tick)
+        self.DeclareStateOutputPort("tau_spring", self._tau_spring_index)
+        self.DeclareStateOutputPort("tau_measured", self._tau_measured_index)
+        self.DeclareStateOutputPort("gear_state", self._gear_index)
+        self.DeclareStateOutputPort("drive_status", self._status_index)
+
+    def SetGearState(
+        self, context, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None
+    ) -> None:
+        """Initial gear angles, as SeaActuatorBank.SetGearState."""
+        gear, estimate, tau_spring, tau_measured = self.loops.InitialState(phi_g, q, tau_preload)
+        context.get_mutable_discrete_state(self._gear_index).SetFromVector(gear)
+        context.get_mutable_discrete_state(self._estimate_index).SetFromVector(estimate)
+        context.get_mutable_discrete_state(self._tau_spring_index).SetFromVector(tau_spring)
+        context.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(tau_measured)
+
+    def Counters(self, context) -> dict:
+        """The drives' counts per joint: commands rejected, and commands missed (gaps in the counter)."""
+        book = context.get_discrete_state(self._book_index).get_value().reshape(6, -1)
+        return {"frames_rejected": book[3].copy(), "frames_lost": book[4].copy()}
+
+    def Close(self) -> None:
+        if not self.closed:
+            for transport in self.transports:
+                transport.Close()
+            self.closed = True
+
+    def _Initialize(self, context, state):
+        for transport in self.transports:
+            transport.Drain()
+        return EventStatus.Succeeded()
+
+    def _Tick(self, context, state):
+        now = context.get_time()
+        tick = round(now / self.period)
+        n = NUM_JOINTS
+        command = context.get_discrete_state(self._command_index).get_value().reshape(4, -1).copy()
+        book = context.get_discrete_state(self._book_index).get_value().reshape(6, -1).copy()
+        reply = np.full(n, -1)
+        for bus, transport in enumerate(self.transports):
+            try:
+                messages = transport.Receive(now)
+            except (can.CanError, OSError):
+                continue
+            for message in messages:
+                kind = frames.FrameKind(message.arbitration_id)
+                if kind is None or kind[0] not in ("command", "emergency_stop"):
+                    continue  # the other nodes' traffic
+                name, node = kind
+                try:
+                    if name == "emergency_stop":
+                        _, stop_or_reset = frames.DecodeEmergencyStop(message.data)
+                        book[5, bus * NODES_PER_BUS : (bus + 1) * NODES_PER_BUS] = stop_or_reset == frames.ESTOP_STOP
+                        continue
+                    j = bus * NODES_PER_BUS + node - 1
+                    counter, mode, position, velocity, torque = frames.DecodeCommand(
+                        message.arbitration_id, message.data
+                    )
+                except frames.FrameError:
+                    j = bus * NODES_PER_BUS + node - 1 if name == "command" else bus * NODES_PER_BUS
+                    book[3, j] += 1.0
+                    continue
+                if counter == book[1, j]:
+                    book[3, j] += 1.0  # a duplicate
+                    continue
+                if book[1, j] >= 0:
+                    book[4, j] += (counter - int(book[1, j]) - 1) % 16
+                command[:, j] = mode, position, velocity, torque
+                book[0, j], book[1, j] = tick, counter
+                reply[j] = counter
+
+        # Watchdog and E-stop latch.
+        silent = tick - book[0]
+        status = np.full(n, frames.DRIVE_OPERATIONAL, dtype=float)
+        modes = np.rint(command[0]).astype(int)
+        frozen = silent >= self._freeze_ticks
+        disabled = silent >= self._disable_ticks
+        status[frozen], modes[frozen] = frames.DRIVE_WATCHDOG_FREEZE, MODE_FREEZE
+        status[disabled], modes[disabled] = frames.DRIVE_WATCHDOG_DISABLE, MODE_DISABLE
+        stopped = book[5] > 0
+        status[stopped], modes[stopped] = frames.DRIVE_EMERGENCY_STOP, MODE_FREEZE
+        book[2] = status
+
+        x = self._joint_state.Eval(context)
+        q, qd = x[:n], x[n:]
+        gear, x_hat, tau_spring, tau_measured = self.loops.Step(
+            q,
+            qd,
+            command[3],
+            command[1],
+            command[2],
+            modes,
+            context.get_discrete_state(self._gear_index).get_value(),
+            context.get_discrete_state(self._estimate_index).get_value(),
+        )
+        q_measured = self.loops.MeasureJoints(q)
+        diagnostics = (tick - self._diagnostics_phase) % self._diagnostics_ticks == 0
+        heartbeat = (tick - self._heartbeat_phase) % self._heartbeat_ticks == 0
+        for bus, transport in enumerate(self.transports):
+            try:
+                for index in range(NODES_PER_BUS):
+                    j, node = bus * NODES_PER_BUS + index, index + 1
+                    drive_status = int(status[j])
+                    if reply[j] >= 0:
+                        data = frames.EncodeState(
+                            node,
+                            int(reply[j]),
+                            drive_status,
+                            frames.Saturate(q_measured[j], frames.POSITION_RANGE),
+                            frames.Saturate(qd[j], frames.VELOCITY_RANGE),
+                            frames.Saturate(tau_measured[j], frames.TORQUE_RANGE),
+                        )
+                        transport.Send(frames.STATE_BASE_ID + node, data, now)
+                    if diagnostics[index]:
+                        data = frames.EncodeDiagnostics(
+                            node,
+                            (tick // self._diagnostics_ticks) % 16,
+                            drive_status,
+                            frames.Saturate(gear[j], frames.POSITION_RANGE),
+                            frames.Saturate(gear[n + j], frames.VELOCITY_RANGE),
+                            frames.Saturate(gear[3 * n + j], frames.TORQUE_RANGE),
+                        )
+                        transport.Send(frames.DIAGNOSTICS_BASE_ID + node, data, now)
+                    if heartbeat[index]:
+                        data = frames.EncodeHeartbeat(node, (tick // self._heartbeat_ticks) % 16, drive_status)
+                        transport.Send(frames.HEARTBEAT_BASE_ID + node, data, now)
+            except (can.CanError, OSError):
+                continue  # a drive on a bus that is off cannot answer
+
+        state.get_mutable_discrete_state(self._gear_index).SetFromVector(gear)
+        state.get_mutable_discrete_state(self._estimate_index).SetFromVector(x_hat)
+        state.get_mutable_discrete_state(self._tau_spring_index).SetFromVector(tau_spring)
+        state.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(tau_measured)
+        state.get_mutable_discrete_state(self._command_index).SetFromVector(command.ravel())
+        state.get_mutable_discrete_state(self._book_index).SetFromVector(book.ravel())
+        state.get_mutable_discrete_state(self._status_index).SetFromVector(status)
+        return EventStatus.Succeeded()
