@@ -166,12 +166,89 @@ def run(samples: int, seed: int = 0) -> dict:
             stage(x)
             samples_ns.append(time.perf_counter_ns() - start)
         times[name] = samples_ns
+    times["can_cycle"], times["can_drive_sea_step"] = _can_cycle_ns(samples)
     # The series elastic actuators' cost: wall time of one simulated second of Balance, ideal against sea,
     # alternating so that both see the same machine load.
     for _ in range(3):
         for actuators in ("ideal", "sea"):
             times.setdefault(f"simulated_second_{actuators}", []).append(_simulated_second_ns(actuators))
     return {name: _stats(samples_ns) for name, samples_ns in times.items()}
+
+
+def _can_cycle_ns(cycles: int) -> tuple[list[int], list[int]]:
+    """Wall time of one 400 Hz cycle of the CAN path on all four buses (Sec. VIII-A), and of the drives' SEA step.
+
+    One cycle is the host's transmit event (12 commands encoded and sent), the CAN work of one tick of the drive
+    nodes (12 commands received and decoded, watchdog, 12 joint states encoded and sent, and the diagnostics and
+    heartbeats that are due) and the host's receive event (12 joint states received and decoded, health and safe
+    mode), on python-can's virtual buses, with the code the simulation runs. The drives' SEA step between their
+    receiving and replying, which real drives run on their own processors, is timed apart (can_drive_sea_step).
+    """
+    from hosc.can_drive_nodes import CanDriveNodes
+    from hosc.can_interface import CanInterface
+    from hosc.can_transport import CanTransport
+    from hosc.naming import JOINTS, LEGS
+    from hosc.sea_actuators import MODE_POSITION, MODE_TORQUE
+
+    scenario = load_scenario(scenario_name="FlatWalk", scenario_text="{hardware: can_virtual}")
+    q0 = MakeInitialPositions(scenario.initial_state, Terrain(scenario.terrain))
+
+    def transports():
+        return [
+            CanTransport(interface="virtual", channel=f"hosc-bench-{leg}", bitrate=scenario.can.bitrate, bus=bus)
+            for bus, leg in enumerate(LEGS)
+        ]
+
+    host = CanInterface(scenario.can, transports(), period=scenario.controller.period)
+    parameters = [getattr(scenario.sea, joint.split("_")[1]) for joint in JOINTS]
+    drives = CanDriveNodes(parameters, scenario.can, transports(), period=scenario.sea.period)
+    host_context, drive_context = host.CreateDefaultContext(), drives.CreateDefaultContext()
+    # The drives' state is kept here: the bench calls the parts of their tick, without Drake's event.
+    rng = np.random.default_rng(0)
+    modes = np.where(np.arange(12) < 3, MODE_POSITION, MODE_TORQUE).astype(float)  # a leg in swing
+    host.GetInputPort("joint_mode").FixValue(host_context, modes)
+    host.GetInputPort("v_desired").FixValue(host_context, np.zeros(12))
+    gear, estimate, _, _ = drives.loops.InitialState(q0[7:], q0[7:], np.full(12, 2.0))
+    command = np.zeros((4, 12))
+    book = np.zeros((6, 12))
+    book[1] = -1.0
+    cycle_ns, step_ns = [], []
+    for k in range(cycles + 20):
+        t = k * host.period
+        host.GetInputPort("tau_desired").FixValue(host_context, rng.normal(scale=3.0, size=12))
+        host.GetInputPort("q_desired").FixValue(host_context, q0[7:] + rng.normal(scale=0.01, size=12))
+        drives.GetInputPort("joint_state").FixValue(
+            drive_context, np.concatenate([q0[7:] + rng.normal(scale=0.01, size=12), rng.normal(size=12)])
+        )
+        host_context.SetTime(t + host.transmit_offset)
+        start = time.perf_counter_ns()
+        host._Transmit(host_context, host_context.get_mutable_state())
+        elapsed = time.perf_counter_ns() - start
+        # The drive tick's CAN work (its parts as _Tick runs them), with its SEA step timed apart.
+        tick = k * 5 // 2 + 1
+        drive_time = tick * drives.period
+        start = time.perf_counter_ns()
+        reply = drives.ReceiveCommands(drive_time, tick, command, book)
+        status, drive_modes = drives.Watchdog(tick, command, book)
+        elapsed += time.perf_counter_ns() - start
+        x = drives.GetInputPort("joint_state").Eval(drive_context)
+        start = time.perf_counter_ns()
+        gear, estimate, _, tau_measured = drives.loops.Step(
+            x[:12], x[12:], command[3], command[1], command[2], drive_modes, gear, estimate
+        )
+        step = time.perf_counter_ns() - start
+        start = time.perf_counter_ns()
+        drives.SendReplies(drive_time, tick, reply, status, x[:12], x[12:], tau_measured, gear)
+        host_context.SetTime(t + host.receive_offset)
+        host._Receive(host_context, host_context.get_mutable_state())
+        elapsed += time.perf_counter_ns() - start
+        if k >= 20:
+            cycle_ns.append(elapsed)
+            step_ns.append(step)
+    assert (host.GetOutputPort("joint_health").Eval(host_context) == 0).all(), "the benchmark's buses lost frames"
+    host.Close()
+    drives.Close()
+    return cycle_ns, step_ns
 
 
 def _simulated_second_ns(actuators: str) -> int:
@@ -209,6 +286,11 @@ def main(argv=None) -> int:
     print(f"(baseline: the joint PD + gravity compensation tick; machine: {os.cpu_count()} cores)")
     ideal, sea = results["simulated_second_ideal"]["median_us"], results["simulated_second_sea"]["median_us"]
     print(f"series elastic actuators add {100 * (sea / ideal - 1):.0f} % to the wall time of a simulated second")
+    can_cycle = results["can_cycle"]
+    print(
+        f"CAN path, one 400 Hz cycle on four buses: median {can_cycle['median_us']:.0f} us, "
+        f"p99 {can_cycle['p99_us']:.0f} us (target: at most 500 us)"
+    )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)

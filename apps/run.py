@@ -182,6 +182,10 @@ def run(args) -> int:
 
         log = simulation.state_log.FindLog(context)
         metrics.update(WalkMetrics(simulation.plan, log.sample_times(), log.data()))
+    if scenario.hardware != "sim":
+        # The CAN path's figures; closing it writes out its log file.
+        metrics.update(simulation.sea.Metrics(simulation.sea.GetMyContextFromRoot(context)))
+        simulation.sea.Close()
     if error is not None:
         metrics["error"] = error
         print(f"hosc-run: the simulation failed at t = {sim_time:.3f} s: {error}", file=sys.stderr)

@@ -34,7 +34,7 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus, LeafSystem
 
 from hosc.can_drive_nodes import CanDriveNodes
-from hosc.can_interface import CanInterface
+from hosc.can_interface import SAFE_MODES, CanInterface
 from hosc.can_transport import CanLog, CanTransport, FaultInjectingTransport
 from hosc.naming import LEGS, NUM_JOINTS
 from hosc.scenario import Scenario
@@ -108,7 +108,14 @@ class CanActuators(Diagram):
             "can_interface", CanInterface(scenario.can, host_transports, period=scenario.controller.period)
         )
         self.drives = builder.AddNamedSystem(
-            "can_drive_nodes", CanDriveNodes(parameters, scenario.can, drive_transports, period=scenario.sea.period)
+            "can_drive_nodes",
+            CanDriveNodes(
+                parameters,
+                scenario.can,
+                drive_transports,
+                period=scenario.sea.period,
+                command_period=scenario.controller.period,
+            ),
         )
         self.bank = None
         self.comparison = None
@@ -158,6 +165,29 @@ class CanActuators(Diagram):
         _, _, tau, _ = self.drives.loops.InitialState(phi_g, q, tau_preload)
         q_held = np.asarray(phi_g if q is None else q, dtype=float)
         self.host.SetJointState(self.GetMutableSubsystemContext(self.host, context), q_held, np.zeros(NUM_JOINTS), tau)
+
+    def Metrics(self, context) -> dict:
+        """The run's CAN figures (hosc-run's metrics): bus load, frames lost and rejected on both ends, and more.
+
+        can_bus_load_max is the largest share of a bus's bit rate that one host cycle's frames (the commands and
+        every frame received for them) take, at worst-case bit stuffing (hosc.can_frames.FrameBits).
+        """
+        host = self.host.Counters(self.GetSubsystemContext(self.host, context))
+        drives = self.drives.Counters(self.GetSubsystemContext(self.drives, context))
+        host_context = self.GetSubsystemContext(self.host, context)
+        safe_mode = int(self.host.GetOutputPort("safe_mode").Eval(host_context)[0])
+        metrics = {
+            "can_bus_load_max": float(host["load_max"].max()),
+            "can_frames_lost": int(host["frames_lost"].sum() + drives["frames_lost"].sum()),
+            "can_frames_rejected": int(host["frames_rejected"].sum() + drives["frames_rejected"].sum()),
+            "can_bus_reopened": int(host["reopened"].sum()),
+            "can_latency_s": float(self.host.GetOutputPort("latency").Eval(host_context).max()),
+            "can_safe_mode": SAFE_MODES[safe_mode],
+        }
+        if self.comparison is not None:
+            metrics["can_shadow_tau_spring_max_difference_Nm"] = self.comparison.torque_max_difference
+            metrics["can_shadow_q_max_difference_rad"] = self.comparison.position_max_difference
+        return metrics
 
     def Close(self) -> None:
         """Closes the buses and writes the log file out."""

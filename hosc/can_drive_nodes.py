@@ -44,10 +44,19 @@ class CanDriveNodes(LeafSystem):
 
     Until its first command a drive holds FREEZE. tau_spring (to the plant), tau_measured and gear_state are
     SeaActuatorBank's; drive_status (12) is the status each drive reports (hosc.can_frames.DRIVE_STATUSES).
-    Frames the nodes reject or miss (a gap in the command counter) are counted (Counters).
+    Frames the nodes reject (bad frames, duplicates) or miss (commands that did not come within a command_period)
+    are counted (Counters).
     """
 
-    def __init__(self, parameters: list[SeaParameters], config: CanConfig, transports: list, *, period: float = 0.001):
+    def __init__(
+        self,
+        parameters: list[SeaParameters],
+        config: CanConfig,
+        transports: list,
+        *,
+        period: float = 0.001,
+        command_period: float = 0.0025,
+    ):
         super().__init__()
         if len(parameters) != NUM_JOINTS:
             raise ValueError(f"parameters has {len(parameters)} entries; it must have {NUM_JOINTS}")
@@ -57,6 +66,7 @@ class CanDriveNodes(LeafSystem):
         self.config = config
         self.transports = list(transports)
         self.period = period
+        self.command_period = command_period
         self._freeze_ticks = round(config.watchdog_freeze / period)
         self._disable_ticks = round(config.watchdog_disable / period)
         self._diagnostics_ticks = max(1, round(DIAGNOSTICS_PERIOD / period))
@@ -100,9 +110,13 @@ class CanDriveNodes(LeafSystem):
         context.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(tau_measured)
 
     def Counters(self, context) -> dict:
-        """The drives' counts per joint: commands rejected, and commands missed (gaps in the counter)."""
+        """The drives' counts per joint: commands rejected, and commands missed."""
         book = context.get_discrete_state(self._book_index).get_value().reshape(6, -1)
         return {"frames_rejected": book[3].copy(), "frames_lost": book[4].copy()}
+
+    def HeldModes(self, context) -> np.ndarray:
+        """The joint mode of each drive's last valid command (JOINT_MODES indices)."""
+        return context.get_discrete_state(self._command_index).get_value()[:NUM_JOINTS].copy()
 
     def Close(self) -> None:
         if not self.closed:
@@ -118,10 +132,42 @@ class CanDriveNodes(LeafSystem):
     def _Tick(self, context, state):
         now = context.get_time()
         tick = round(now / self.period)
-        n = NUM_JOINTS
         command = context.get_discrete_state(self._command_index).get_value().reshape(4, -1).copy()
         book = context.get_discrete_state(self._book_index).get_value().reshape(6, -1).copy()
-        reply = np.full(n, -1)
+        reply = self.ReceiveCommands(now, tick, command, book)
+        status, modes = self.Watchdog(tick, command, book)
+        n = NUM_JOINTS
+        x = self._joint_state.Eval(context)
+        q, qd = x[:n], x[n:]
+        gear, x_hat, tau_spring, tau_measured = self.loops.Step(
+            q,
+            qd,
+            command[3],
+            command[1],
+            command[2],
+            modes,
+            context.get_discrete_state(self._gear_index).get_value(),
+            context.get_discrete_state(self._estimate_index).get_value(),
+        )
+        self.SendReplies(now, tick, reply, status, q, qd, tau_measured, gear)
+        state.get_mutable_discrete_state(self._gear_index).SetFromVector(gear)
+        state.get_mutable_discrete_state(self._estimate_index).SetFromVector(x_hat)
+        state.get_mutable_discrete_state(self._tau_spring_index).SetFromVector(tau_spring)
+        state.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(tau_measured)
+        state.get_mutable_discrete_state(self._command_index).SetFromVector(command.ravel())
+        state.get_mutable_discrete_state(self._book_index).SetFromVector(book.ravel())
+        state.get_mutable_discrete_state(self._status_index).SetFromVector(status)
+        return EventStatus.Succeeded()
+
+    # The parts of a tick (separate so that hosc-bench can time the CAN work without the SEA step).
+    def ReceiveCommands(self, now: float, tick: int, command: np.ndarray, book: np.ndarray) -> np.ndarray:
+        """Reads every bus; updates the held command (4 x 12) and the book (6 x 12) in place.
+
+        Returns, per joint, the counter of the command to answer this tick (-1: none).
+        """
+        reply = [-1] * NUM_JOINTS
+        last_counter = book[1].astype(int).tolist()
+        updates = []  # (joint, mode, position, velocity, torque), applied at once below
         for bus, transport in enumerate(self.transports):
             try:
                 messages = transport.Receive(now)
@@ -145,18 +191,26 @@ class CanDriveNodes(LeafSystem):
                     j = bus * NODES_PER_BUS + node - 1 if name == "command" else bus * NODES_PER_BUS
                     book[3, j] += 1.0
                     continue
-                if counter == book[1, j]:
+                if counter == last_counter[j]:
                     book[3, j] += 1.0  # a duplicate
                     continue
-                if book[1, j] >= 0:
-                    book[4, j] += (counter - int(book[1, j]) - 1) % 16
-                command[:, j] = mode, position, velocity, torque
-                book[0, j], book[1, j] = tick, counter
-                reply[j] = counter
+                if last_counter[j] >= 0:
+                    # Commands missed since the last valid one, from the time between them (the 4-bit counter
+                    # alone cannot tell a gap of 16 from none).
+                    book[4, j] += max(0, round((tick - book[0, j]) * self.period / self.command_period) - 1)
+                last_counter[j] = reply[j] = counter
+                updates.append((j, mode, position, velocity, torque))
+        if updates:
+            joints, *values = zip(*updates, strict=True)
+            command[:, joints] = values
+            book[0, joints] = tick
+            book[1] = last_counter
+        return np.array(reply)
 
-        # Watchdog and E-stop latch.
+    def Watchdog(self, tick: int, command: np.ndarray, book: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(status, effective mode) per joint after the watchdog and the E-stop latch; stores status in book."""
         silent = tick - book[0]
-        status = np.full(n, frames.DRIVE_OPERATIONAL, dtype=float)
+        status = np.full(NUM_JOINTS, frames.DRIVE_OPERATIONAL, dtype=float)
         modes = np.rint(command[0]).astype(int)
         frozen = silent >= self._freeze_ticks
         disabled = silent >= self._disable_ticks
@@ -165,45 +219,33 @@ class CanDriveNodes(LeafSystem):
         stopped = book[5] > 0
         status[stopped], modes[stopped] = frames.DRIVE_EMERGENCY_STOP, MODE_FREEZE
         book[2] = status
+        return status, modes
 
-        x = self._joint_state.Eval(context)
-        q, qd = x[:n], x[n:]
-        gear, x_hat, tau_spring, tau_measured = self.loops.Step(
-            q,
-            qd,
-            command[3],
-            command[1],
-            command[2],
-            modes,
-            context.get_discrete_state(self._gear_index).get_value(),
-            context.get_discrete_state(self._estimate_index).get_value(),
-        )
-        q_measured = self.loops.MeasureJoints(q)
-        diagnostics = (tick - self._diagnostics_phase) % self._diagnostics_ticks == 0
-        heartbeat = (tick - self._heartbeat_phase) % self._heartbeat_ticks == 0
+    def SendReplies(self, now, tick, reply, status, q, qd, tau_measured, gear) -> None:
+        """JointState answers (sampled at this tick), and the diagnostics and heartbeats that are due."""
+        n = NUM_JOINTS
+        diagnostics = ((tick - self._diagnostics_phase) % self._diagnostics_ticks == 0).tolist()
+        heartbeat = ((tick - self._heartbeat_phase) % self._heartbeat_ticks == 0).tolist()
+        if (reply >= 0).any():
+            raw = frames.QuantizeJoints(self.loops.MeasureJoints(q), qd, tau_measured)
+        statuses, replies = status.astype(int).tolist(), reply.tolist()
         for bus, transport in enumerate(self.transports):
             try:
                 for index in range(NODES_PER_BUS):
                     j, node = bus * NODES_PER_BUS + index, index + 1
-                    drive_status = int(status[j])
-                    if reply[j] >= 0:
-                        data = frames.EncodeState(
-                            node,
-                            int(reply[j]),
-                            drive_status,
-                            frames.Saturate(q_measured[j], frames.POSITION_RANGE),
-                            frames.Saturate(qd[j], frames.VELOCITY_RANGE),
-                            frames.Saturate(tau_measured[j], frames.TORQUE_RANGE),
-                        )
-                        transport.Send(frames.STATE_BASE_ID + node, data, now)
+                    drive_status = statuses[j]
+                    if replies[j] >= 0:
+                        arbitration_id = frames.STATE_BASE_ID + node
+                        data = frames.PackFrame(arbitration_id, replies[j], drive_status, *raw[j])
+                        transport.Send(arbitration_id, data, now)
                     if diagnostics[index]:
                         data = frames.EncodeDiagnostics(
                             node,
                             (tick // self._diagnostics_ticks) % 16,
                             drive_status,
-                            frames.Saturate(gear[j], frames.POSITION_RANGE),
-                            frames.Saturate(gear[n + j], frames.VELOCITY_RANGE),
-                            frames.Saturate(gear[3 * n + j], frames.TORQUE_RANGE),
+                            frames.Saturate(float(gear[j]), frames.POSITION_RANGE),
+                            frames.Saturate(float(gear[n + j]), frames.VELOCITY_RANGE),
+                            frames.Saturate(float(gear[3 * n + j]), frames.TORQUE_RANGE),
                         )
                         transport.Send(frames.DIAGNOSTICS_BASE_ID + node, data, now)
                     if heartbeat[index]:
@@ -211,12 +253,3 @@ class CanDriveNodes(LeafSystem):
                         transport.Send(frames.HEARTBEAT_BASE_ID + node, data, now)
             except (can.CanError, OSError):
                 continue  # a drive on a bus that is off cannot answer
-
-        state.get_mutable_discrete_state(self._gear_index).SetFromVector(gear)
-        state.get_mutable_discrete_state(self._estimate_index).SetFromVector(x_hat)
-        state.get_mutable_discrete_state(self._tau_spring_index).SetFromVector(tau_spring)
-        state.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(tau_measured)
-        state.get_mutable_discrete_state(self._command_index).SetFromVector(command.ravel())
-        state.get_mutable_discrete_state(self._book_index).SetFromVector(book.ravel())
-        state.get_mutable_discrete_state(self._status_index).SetFromVector(status)
-        return EventStatus.Succeeded()

@@ -29,6 +29,8 @@ status or command that no frame defines).
 import struct
 from importlib import resources
 
+import numpy as np
+
 from hosc.naming import JOINT_TYPES
 
 EMERGENCY_STOP_ID = 0x000
@@ -153,18 +155,50 @@ def _check_node(node: int) -> None:
         raise ValueError(f"node={node!r} is out of range; allowed: {NODES[0]} <= node <= {NODES[-1]}")
 
 
+def PackFrame(arbitration_id: int, counter: int, nibble: int, a: int, b: int, c: int) -> bytes:
+    """An 8-byte frame (JointCommand, JointState, DriveDiagnostics) from raw field values, unchecked.
+
+    The 400 Hz path: the callers quantize whole vectors at once with Quantize, which saturates them to the fields.
+    """
+    body = _VALUES.pack(counter | nibble << 4, a, b, c)
+    register, table = _REGISTER[arbitration_id], _CRC_TABLE
+    for byte in body:
+        register = table[register ^ byte]
+    return bytes((register ^ 0xFF,)) + body
+
+
+def Quantize(values: np.ndarray, scale: float, limits: tuple[float, float]) -> list[int]:
+    """Raw field values of physical values saturated to the field's range (NaN as 0), rounded half to even (as
+    cantools and Python's round do)."""
+    saturated = np.nan_to_num(np.clip(values, limits[0], limits[1]), nan=0.0)
+    return np.rint(saturated / scale).astype(int).tolist()
+
+
+_JOINT_SCALES = np.array([POSITION_SCALE, VELOCITY_SCALE, TORQUE_SCALE])
+_JOINT_LOW = np.array([POSITION_RANGE[0], VELOCITY_RANGE[0], TORQUE_RANGE[0]])
+_JOINT_HIGH = np.array([POSITION_RANGE[1], VELOCITY_RANGE[1], TORQUE_RANGE[1]])
+
+
+def QuantizeJoints(position: np.ndarray, velocity: np.ndarray, torque: np.ndarray) -> list[list[int]]:
+    """Quantize for n joints at once: per joint [position, velocity, torque] raw (as three calls of Quantize)."""
+    values = np.column_stack([position, velocity, torque])
+    saturated = np.nan_to_num(np.minimum(np.maximum(values, _JOINT_LOW), _JOINT_HIGH), nan=0.0)
+    return np.rint(saturated / _JOINT_SCALES).astype(int).tolist()
+
+
 def _encode_values(arbitration_id, counter, nibble, nibble_name, nibble_high, a, b, c, names, ranges) -> bytes:
     _check("counter", counter, 0, 15)
     _check(nibble_name, nibble, 0, nibble_high)
     for name, value, (low, high) in zip(names, (a, b, c), ranges, strict=True):
         _check(name, value, low, high)
-    body = _VALUES.pack(
-        counter | nibble << 4,
+    return PackFrame(
+        arbitration_id,
+        counter,
+        nibble,
         round(a / POSITION_SCALE),
         round(b / VELOCITY_SCALE),
         round(c / TORQUE_SCALE),
     )
-    return bytes((FrameCrc(arbitration_id, body),)) + body
 
 
 def _decode_values(arbitration_id: int, data, nibble_name: str, nibble_high: int):

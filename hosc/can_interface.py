@@ -22,6 +22,18 @@ NORMAL, SAFE_MODE, EMERGENCY_STOP = range(len(SAFE_MODES))
 BUS_STATUS_ROWS = ("up", "frames_lost", "frames_rejected", "reopened", "faulty", "load_max")
 NUM_BUSES = len(LEGS)
 NODES_PER_BUS = len(JOINT_TYPES)
+_UP, _LOST, _REJECTED, _REOPENED, _FAULTY, _LOAD_MAX = range(len(BUS_STATUS_ROWS))
+# The bookkeeping vector: per joint (4 x 12) [missed cycles, last sent counter, JointState expected, drive
+# status]; per bus (5 x 4) [down, re-open time, time of the last transmit, bits in the current window, rejected
+# in the current second]; then [EmergencyStop frames left to send, their command, cycle count].
+_JOINT_ROWS, _BUS_ROWS = 4, 5
+_BOOK_SIZE = _JOINT_ROWS * NUM_JOINTS + _BUS_ROWS * NUM_BUSES + 3
+
+
+def _views(book: np.ndarray):
+    """(per joint, per bus, global) views into a bookkeeping vector."""
+    a, b = _JOINT_ROWS * NUM_JOINTS, _JOINT_ROWS * NUM_JOINTS + _BUS_ROWS * NUM_BUSES
+    return book[:a].reshape(_JOINT_ROWS, -1), book[a:b].reshape(_BUS_ROWS, -1), book[b:]
 
 
 def _joint(bus: int, node: int) -> int:
@@ -105,15 +117,9 @@ class CanInterface(LeafSystem):
         self._bus_status_index = self.DeclareDiscreteState(bus_status.ravel())
         self._latency_index = self.DeclareDiscreteState(NUM_BUSES)
         self._safe_mode_index = self.DeclareDiscreteState(1)
-        # Bookkeeping: per joint [missed cycles, last sent counter, JointState expected, drive status];
-        # per bus [down, re-open time, time of the last transmit, bits in the current window, rejected in the
-        # current second]; [EmergencyStop frames left to send, their command, cycle count].
-        joints = np.zeros((4, n))
-        joints[1] = 15.0  # so that the first command carries counter 0
-        self._joints_book_index = self.DeclareDiscreteState(joints.ravel())
-        self._bus_book_index = self.DeclareDiscreteState(5 * NUM_BUSES)
-        self._book_index = self.DeclareDiscreteState(3)
-
+        book = np.zeros(_BOOK_SIZE)
+        _views(book)[0][1] = 15.0  # so that the first command carries counter 0
+        self._book_index = self.DeclareDiscreteState(book)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._Initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, transmit_offset, self._Transmit)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, self.receive_offset, self._Receive)
@@ -134,14 +140,18 @@ class CanInterface(LeafSystem):
         """Latches the E-stop: EmergencyStop frames on every bus for emergency_stop_repeats cycles, all FREEZE."""
         context.get_mutable_discrete_state(self._safe_mode_index).SetFromVector([EMERGENCY_STOP])
         book = context.get_discrete_state(self._book_index).get_value().copy()
-        book[0], book[1] = self.config.emergency_stop_repeats, frames.ESTOP_STOP
+        _views(book)[2][:2] = self.config.emergency_stop_repeats, frames.ESTOP_STOP
         context.get_mutable_discrete_state(self._book_index).SetFromVector(book)
 
     def Reset(self, context) -> None:
-        """Releases the E-stop latch (sending EmergencyStop reset frames) and the safe mode."""
+        """Releases the E-stop latch (sending EmergencyStop reset frames) and the safe mode.
+
+        The controller's commands go out again as they are: a plan that moved on while the robot stood frozen is
+        not rewound, so reset only where the controller's references still fit the robot's pose.
+        """
         if context.get_discrete_state(self._safe_mode_index).get_value()[0] == EMERGENCY_STOP:
             book = context.get_discrete_state(self._book_index).get_value().copy()
-            book[0], book[1] = self.config.emergency_stop_repeats, frames.ESTOP_RESET
+            _views(book)[2][:2] = self.config.emergency_stop_repeats, frames.ESTOP_RESET
             context.get_mutable_discrete_state(self._book_index).SetFromVector(book)
         context.get_mutable_discrete_state(self._safe_mode_index).SetFromVector([NORMAL])
         status = context.get_discrete_state(self._bus_status_index).get_value().reshape(len(BUS_STATUS_ROWS), -1)
@@ -173,19 +183,24 @@ class CanInterface(LeafSystem):
         safe_mode = context.get_discrete_state(self._safe_mode_index).get_value()[0]
         if safe_mode != NORMAL:
             modes[:] = MODE_FREEZE
-        joints = context.get_discrete_state(self._joints_book_index).get_value().reshape(4, -1).copy()
-        buses = context.get_discrete_state(self._bus_book_index).get_value().reshape(5, -1).copy()
-        book = context.get_discrete_state(self._book_index).get_value().copy()
+        everything = context.get_discrete_state(self._book_index).get_value().copy()
+        joints, buses, book = _views(everything)
         status = context.get_discrete_state(self._bus_status_index).get_value().reshape(len(BUS_STATUS_ROWS), -1)
         status = status.copy()
-        up, reopened, load_max = (BUS_STATUS_ROWS.index(row) for row in ("up", "reopened", "load_max"))
+        up, reopened, load_max = _UP, _REOPENED, _LOAD_MAX
 
         # The previous cycle's traffic (its commands and the frames received for it) closes its load window.
         status[load_max] = np.maximum(status[load_max], buses[3] / self._window_bits_capacity)
         buses[3] = 0.0
         estop_frames = int(book[0])
+        raw = frames.QuantizeJoints(q, v, tau)
+        modes = np.clip(modes, 0, frames.NUM_MODES - 1).tolist()
+        counters = ((joints[1].astype(int) + 1) % 16).tolist()
+        command_bits = frames.FrameBits(8)
+        sent = [False] * NUM_JOINTS
+        down = buses[0].tolist()
         for bus, transport in enumerate(self.transports):
-            if buses[0, bus]:
+            if down[bus]:
                 if now < buses[1, bus] - 1e-12:
                     continue
                 try:
@@ -203,49 +218,43 @@ class CanInterface(LeafSystem):
                     buses[3, bus] += frames.FrameBits(len(data))
                 for node in frames.NODES:
                     j = _joint(bus, node)
-                    counter = (int(joints[1, j]) + 1) % 16
-                    data = frames.EncodeCommand(
-                        node,
-                        counter,
-                        int(modes[j]),
-                        frames.Saturate(q[j], frames.POSITION_RANGE),
-                        frames.Saturate(v[j], frames.VELOCITY_RANGE),
-                        frames.Saturate(tau[j], frames.TORQUE_RANGE),
-                    )
-                    transport.Send(frames.COMMAND_BASE_ID + node, data, now)
-                    joints[1, j] = counter
-                    joints[2, j] = 1.0
-                    buses[3, bus] += frames.FrameBits(len(data))
+                    arbitration_id = frames.COMMAND_BASE_ID + node
+                    data = frames.PackFrame(arbitration_id, counters[j], modes[j], *raw[j])
+                    transport.Send(arbitration_id, data, now)
+                    sent[j] = True
+                    buses[3, bus] += command_bits
                 buses[2, bus] = now
             except (can.CanError, OSError):
                 buses[0, bus] = 1.0
                 buses[1, bus] = now + config.bus_off_backoff
                 status[up, bus] = 0.0
+        sent = np.array(sent)
+        joints[1, sent] = np.array(counters)[sent]
+        joints[2, sent] = 1.0
         if estop_frames > 0:
             book[0] -= 1
         book[2] += 1
-        state.get_mutable_discrete_state(self._joints_book_index).SetFromVector(joints.ravel())
-        state.get_mutable_discrete_state(self._bus_book_index).SetFromVector(buses.ravel())
-        state.get_mutable_discrete_state(self._book_index).SetFromVector(book)
+        state.get_mutable_discrete_state(self._book_index).SetFromVector(everything)
         state.get_mutable_discrete_state(self._bus_status_index).SetFromVector(status.ravel())
         return EventStatus.Succeeded()
 
     def _Receive(self, context, state):
         now = context.get_time()
         config = self.config
-        x = context.get_discrete_state(self._joint_state_index).get_value().copy()
-        tau = context.get_discrete_state(self._tau_index).get_value().copy()
+        x = context.get_discrete_state(self._joint_state_index).get_value()
+        tau = context.get_discrete_state(self._tau_index).get_value()
         latency = context.get_discrete_state(self._latency_index).get_value().copy()
         safe_mode = context.get_discrete_state(self._safe_mode_index).get_value()[0]
-        joints = context.get_discrete_state(self._joints_book_index).get_value().reshape(4, -1).copy()
-        buses = context.get_discrete_state(self._bus_book_index).get_value().reshape(5, -1).copy()
-        book = context.get_discrete_state(self._book_index).get_value()
+        everything = context.get_discrete_state(self._book_index).get_value().copy()
+        joints, buses, book = _views(everything)
         status = context.get_discrete_state(self._bus_status_index).get_value().reshape(len(BUS_STATUS_ROWS), -1)
         status = status.copy()
-        lost, rejected, faulty = (BUS_STATUS_ROWS.index(row) for row in ("frames_lost", "frames_rejected", "faulty"))
+        lost, rejected, faulty = _LOST, _REJECTED, _FAULTY
         n = NUM_JOINTS
-        received = np.zeros(n, dtype=bool)
-        answered = np.zeros(n, dtype=bool)  # a frame came for the expected JointState, valid or not
+        # The per-frame work runs on Python lists (numpy's per-element access costs more than the decoding).
+        received, answered = [False] * n, [False] * n  # answered: a frame came for the JointState, valid or not
+        sent, drive_statuses = joints[1].astype(int).tolist(), joints[3].tolist()
+        positions, velocities, torques = x[:n].tolist(), x[n:].tolist(), tau.tolist()
         estop_seen = False
         if int(book[2]) % self._cycles_per_second == 0:
             buses[4] = 0.0
@@ -257,11 +266,12 @@ class CanInterface(LeafSystem):
             except (can.CanError, OSError):
                 buses[0, bus] = 1.0
                 buses[1, bus] = now + config.bus_off_backoff
-                status[BUS_STATUS_ROWS.index("up"), bus] = 0.0
+                status[_UP, bus] = 0.0
                 continue
+            bits, rejected_here, answered_here = 0, 0, False
             for message in messages:
                 data = message.data
-                buses[3, bus] += frames.FrameBits(len(data))
+                bits += frames.FrameBits(len(data))
                 kind = frames.FrameKind(message.arbitration_id)
                 try:
                     if kind is None or kind[0] == "command":
@@ -277,22 +287,30 @@ class CanInterface(LeafSystem):
                         counter, drive_status, position, velocity, torque = frames.DecodeState(
                             message.arbitration_id, data
                         )
-                        if received[j] or counter != joints[1, j]:
+                        if received[j] or counter != sent[j]:
                             raise frames.FrameError("counter", "a duplicate or late JointState")
-                        received[j] = True
-                        x[j], x[n + j], tau[j] = position, velocity, torque
-                        joints[3, j] = drive_status
-                        latency[bus] = now - buses[2, bus]
+                        received[j] = answered_here = True
+                        positions[j], velocities[j], torques[j] = position, velocity, torque
+                        drive_statuses[j] = drive_status
                     elif name == "diagnostics":
-                        joints[3, j] = frames.DecodeDiagnostics(message.arbitration_id, data)[1]
+                        drive_statuses[j] = frames.DecodeDiagnostics(message.arbitration_id, data)[1]
                     else:
-                        joints[3, j] = frames.DecodeHeartbeat(message.arbitration_id, data)[1]
+                        drive_statuses[j] = frames.DecodeHeartbeat(message.arbitration_id, data)[1]
                 except frames.FrameError:
-                    status[rejected, bus] += 1.0
-                    buses[4, bus] += 1.0
-            if buses[4, bus] > config.rejected_frames_per_second_fault:
-                status[faulty, bus] = 1.0
-        status[lost] += np.add.reduceat((joints[2] > 0) & ~answered, np.arange(0, n, NODES_PER_BUS))
+                    rejected_here += 1
+            buses[3, bus] += bits
+            if answered_here:
+                latency[bus] = now - buses[2, bus]
+            if rejected_here:
+                status[rejected, bus] += rejected_here
+                buses[4, bus] += rejected_here
+                if buses[4, bus] > config.rejected_frames_per_second_fault:
+                    status[faulty, bus] = 1.0
+        x = np.array(positions + velocities)
+        tau = np.array(torques)
+        joints[3] = drive_statuses
+        received, answered = np.array(received), np.array(answered)
+        status[lost] += ((joints[2] > 0) & ~answered).reshape(NUM_BUSES, NODES_PER_BUS).sum(axis=1)
         joints[0] = np.where(received, 0.0, joints[0] + 1.0)
         joints[2] = 0.0
         health = np.full(n, HEALTH_OK, dtype=float)
@@ -304,12 +322,11 @@ class CanInterface(LeafSystem):
         if resetting:
             drive_fault &= joints[3] != frames.DRIVE_EMERGENCY_STOP
         health[drive_fault] = HEALTH_FAULT
-        health[np.repeat(status[faulty] > 0, NODES_PER_BUS)] = HEALTH_FAULT
-        new_book = book.copy()
+        health.reshape(NUM_BUSES, NODES_PER_BUS)[status[faulty] > 0] = HEALTH_FAULT
         drive_stopped = (joints[3] == frames.DRIVE_EMERGENCY_STOP).any() and not resetting
         if estop_seen or drive_stopped:
             if safe_mode != EMERGENCY_STOP:
-                new_book[0], new_book[1] = config.emergency_stop_repeats, frames.ESTOP_STOP
+                book[0], book[1] = config.emergency_stop_repeats, frames.ESTOP_STOP
             safe_mode = EMERGENCY_STOP
         elif safe_mode == NORMAL and (health >= HEALTH_STALE).any():
             safe_mode = SAFE_MODE
@@ -318,9 +335,7 @@ class CanInterface(LeafSystem):
         state.get_mutable_discrete_state(self._latency_index).SetFromVector(latency)
         state.get_mutable_discrete_state(self._health_index).SetFromVector(health)
         state.get_mutable_discrete_state(self._safe_mode_index).SetFromVector([safe_mode])
-        state.get_mutable_discrete_state(self._joints_book_index).SetFromVector(joints.ravel())
-        state.get_mutable_discrete_state(self._bus_book_index).SetFromVector(buses.ravel())
-        state.get_mutable_discrete_state(self._book_index).SetFromVector(new_book)
+        state.get_mutable_discrete_state(self._book_index).SetFromVector(everything)
         state.get_mutable_discrete_state(self._bus_status_index).SetFromVector(status.ravel())
         return EventStatus.Succeeded()
 
