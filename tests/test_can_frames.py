@@ -170,3 +170,16 @@ def test_frame_bits_are_the_worst_case_stuffed_lengths():
     assert frames.FrameBits(8) == 135
     assert frames.FrameBits(0) == 55
     assert frames.FrameBits(2) == 47 + 16 + (34 + 16 - 1) // 4
+
+
+def test_the_vectorized_400_hz_path_packs_the_same_frames_as_the_checked_encoders():
+    rng = np.random.default_rng(3)
+    q, v, tau = rng.uniform(-3.2, 3.2, 12), rng.uniform(-30, 30, 12), rng.uniform(-30, 30, 12)
+    raw = frames.QuantizeJoints(q, v, tau)
+    for j in range(12):
+        node, counter, mode = j % 3 + 1, j, j % 5
+        assert frames.PackFrame(frames.COMMAND_BASE_ID + node, counter, mode, *raw[j]) == frames.EncodeCommand(
+            node, counter, mode, q[j], v[j], tau[j]
+        )
+    # Beyond the fields' ranges the path saturates (and a NaN becomes 0) instead of raising.
+    assert frames.QuantizeJoints(np.array([4.0]), np.array([np.nan]), np.array([-40.0])) == [[32767, 0, -32768]]

@@ -238,3 +238,23 @@ def test_unknown_experiment_exits_2_listing_the_available_ones(tmp_path):
     )
     assert result.returncode == 2
     assert "unknown experiment 'fig99'; available: fig4, fig6" in result.stderr
+
+
+def test_a_run_over_virtual_can_reports_the_can_metrics_and_writes_its_log(tmp_path):
+    metrics_path, log_path = tmp_path / "m.json", tmp_path / "run.blf"
+    result = _run(
+        "--scenario_name",
+        "FlatWalk",
+        "--scenario_text",
+        f"{{simulation_duration: 0.3, hardware: can_virtual, can: {{log_file: '{log_path}'}}}}",
+        "--metrics_out",
+        str(metrics_path),
+    )
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads(metrics_path.read_text())
+    assert metrics["fell"] is False
+    assert 0.3 < metrics["can_bus_load_max"] <= 0.5
+    assert metrics["can_frames_lost"] == 0 and metrics["can_frames_rejected"] == 0
+    import can
+
+    assert sum(1 for _ in can.LogReader(str(log_path))) > 0.29 / 0.0025 * 24
