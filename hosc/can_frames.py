@@ -317,16 +317,16 @@ def DecodeEmergencyStop(data) -> tuple[int, int]:
     return _decode_short(EMERGENCY_STOP_ID, data, "command", ESTOP_STOP, ESTOP_RESET)
 
 
+_KINDS = {EMERGENCY_STOP_ID: ("emergency_stop", 0)}
+for _kind, _base in (
+    ("state", STATE_BASE_ID),
+    ("command", COMMAND_BASE_ID),
+    ("diagnostics", DIAGNOSTICS_BASE_ID),
+    ("heartbeat", HEARTBEAT_BASE_ID),
+):
+    _KINDS.update({_base + node: (_kind, node) for node in NODES})
+
+
 def FrameKind(arbitration_id: int) -> tuple[str, int] | None:
     """(kind, node) of a known COB-ID, kind one of emergency_stop, state, command, diagnostics, heartbeat."""
-    if arbitration_id == EMERGENCY_STOP_ID:
-        return "emergency_stop", 0
-    for kind, base in (
-        ("state", STATE_BASE_ID),
-        ("command", COMMAND_BASE_ID),
-        ("diagnostics", DIAGNOSTICS_BASE_ID),
-        ("heartbeat", HEARTBEAT_BASE_ID),
-    ):
-        if arbitration_id - base in NODES:
-            return kind, arbitration_id - base
-    return None
+    return _KINDS.get(arbitration_id)
