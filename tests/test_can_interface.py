@@ -384,3 +384,29 @@ def test_a_socketcan_bus_carries_the_walk_where_the_kernel_has_vcan():
 def test_bad_can_settings_are_rejected_naming_the_field(text, message):
     with pytest.raises(ValueError, match=message):
         load_scenario(scenario_name="FlatWalk", scenario_text=text)
+
+
+def test_shadow_leaves_the_direct_simulation_unchanged_and_its_drives_follow_it():
+    def states(text):
+        run = CanRun(text)
+        differences = []
+        for k in range(1, 240):
+            run.AdvanceTo(k * PERIOD)
+            if run.scenario.hardware == "shadow":
+                sea, root = run.sea, run.simulator.get_context()
+                context = sea.GetMyContextFromRoot(root)
+                direct = sea.bank.GetOutputPort("tau_spring").Eval(sea.GetSubsystemContext(sea.bank, context))
+                shadow = sea.drives.GetOutputPort("tau_spring").Eval(sea.GetSubsystemContext(sea.drives, context))
+                differences.append(np.abs(direct - shadow).max())
+        log = run.simulation.state_log.FindLog(run.simulator.get_context()).data().copy()
+        if run.scenario.hardware != "sim":
+            run.Close()
+        return log, np.array(differences)
+
+    direct, _ = states("{}")
+    shadowed, differences = states("{hardware: shadow}")
+    np.testing.assert_array_equal(shadowed, direct)
+    # After start-up (the shadow drives hold FREEZE until their first command, 1 ms in, where the direct bank
+    # runs the controller's initial torque command) they follow the direct actuators' spring torques up to the
+    # frames' quantization of the commands.
+    assert differences[40:].max() < 0.005
