@@ -158,7 +158,7 @@ def _check_node(node: int) -> None:
 def PackFrame(arbitration_id: int, counter: int, nibble: int, a: int, b: int, c: int) -> bytes:
     """An 8-byte frame (JointCommand, JointState, DriveDiagnostics) from raw field values, unchecked.
 
-    The 400 Hz path: the callers quantize whole vectors at once with Quantize, which saturates them to the fields.
+    The 400 Hz path: the callers quantize all joints at once with QuantizeJoints, which saturates them to the fields.
     """
     body = _VALUES.pack(counter | nibble << 4, a, b, c)
     register, table = _REGISTER[arbitration_id], _CRC_TABLE
@@ -167,20 +167,14 @@ def PackFrame(arbitration_id: int, counter: int, nibble: int, a: int, b: int, c:
     return bytes((register ^ 0xFF,)) + body
 
 
-def Quantize(values: np.ndarray, scale: float, limits: tuple[float, float]) -> list[int]:
-    """Raw field values of physical values saturated to the field's range (NaN as 0), rounded half to even (as
-    cantools and Python's round do)."""
-    saturated = np.nan_to_num(np.clip(values, limits[0], limits[1]), nan=0.0)
-    return np.rint(saturated / scale).astype(int).tolist()
-
-
 _JOINT_SCALES = np.array([POSITION_SCALE, VELOCITY_SCALE, TORQUE_SCALE])
 _JOINT_LOW = np.array([POSITION_RANGE[0], VELOCITY_RANGE[0], TORQUE_RANGE[0]])
 _JOINT_HIGH = np.array([POSITION_RANGE[1], VELOCITY_RANGE[1], TORQUE_RANGE[1]])
 
 
 def QuantizeJoints(position: np.ndarray, velocity: np.ndarray, torque: np.ndarray) -> list[list[int]]:
-    """Quantize for n joints at once: per joint [position, velocity, torque] raw (as three calls of Quantize)."""
+    """Raw [position, velocity, torque] per joint, saturated to the fields' ranges (NaN as 0) and rounded half to
+    even, as cantools and Python's round do."""
     values = np.column_stack([position, velocity, torque])
     saturated = np.nan_to_num(np.minimum(np.maximum(values, _JOINT_LOW), _JOINT_HIGH), nan=0.0)
     return np.rint(saturated / _JOINT_SCALES).astype(int).tolist()
