@@ -142,6 +142,8 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         estimator = builder.AddNamedSystem("state_estimator", GroundTruthEstimator())
         builder.Connect(station.GetOutputPort("state"), estimator.GetInputPort("state"))
     builder.Connect(estimator.GetOutputPort("state_estimated"), controller.GetInputPort("state"))
+    if isinstance(plan, FootstepPlanner):
+        builder.Connect(estimator.GetOutputPort("state_estimated"), plan.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("tau_desired"), station.GetInputPort("tau_desired"))
     if scenario.actuators == "sea" and plan is not None:
         # The controller sets each joint's mode (position-controlled swing legs in hybrid mode) and references,

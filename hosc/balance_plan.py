@@ -84,25 +84,28 @@ class BalancePlan(LeafSystem):
         )
         self.segments = self._make_segments()
         self.DeclareVectorOutputPort(
-            "support_state", SUPPORT_STATE_SIZE, self._CalcSupport, prerequisites_of_calc={self.time_ticket()}
+            "support_state",
+            SUPPORT_STATE_SIZE,
+            self._CalcSupport,
+            prerequisites_of_calc={self.time_ticket(), self.all_state_ticket()},
         )
         self.DeclareVectorOutputPort(
             "base_references",
             BASE_REFERENCE_SIZE,
             self._CalcBase,
-            prerequisites_of_calc={self.time_ticket()},
+            prerequisites_of_calc={self.time_ticket(), self.all_state_ticket()},
         )
         self.DeclareVectorOutputPort(
             "load_transition",
             LOAD_TRANSITION_SIZE,
             self._CalcLoadTransition,
-            prerequisites_of_calc={self.time_ticket()},
+            prerequisites_of_calc={self.time_ticket(), self.all_state_ticket()},
         )
         self.DeclareVectorOutputPort(
             "swing_foot_references",
             SWING_FOOT_REFERENCE_SIZE,
             self._CalcFeet,
-            prerequisites_of_calc={self.time_ticket()},
+            prerequisites_of_calc={self.time_ticket(), self.all_state_ticket()},
         )
 
     def _make_segments(self) -> list[Segment]:

@@ -20,20 +20,29 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   pressed onto the ground when it becomes a support foot.
 - Load progress: each shift is a support change of Eq. (33) (the leg that just landed is loaded, the next
   swing leg unloaded); the controller computes x from the base's progress between the way-points.
+- Re-anchoring at touchdown (gait.anchor_to_feet): the plan is made once, on the known terrain; at each
+  touchdown (gait.anchor_delay after it) the planner measures the four feet from the `state` input (the
+  controller's state, estimated or true) and shifts every later reference by the mean offset of the feet from
+  their planned footholds. So the plan's relative geometry (the base way-points in the support triangles, the
+  footholds of the staggered pattern) holds around the feet where they are: with the state estimate, whose
+  position drifts (it is unobservable), the support margins would otherwise shrink by the drift accumulated
+  since each foot landed. On the tree stem the shift is along the stem's axis only, as a lateral or vertical
+  one would take the footholds off its surface.
 """
 
 import numpy as np
 from pydrake.solvers import MathematicalProgram, Solve
 
 from hosc.balance_plan import BalancePlan, Segment
-from hosc.leg_kinematics import hip_position_in_base
-from hosc.naming import LEGS
+from hosc.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
+from hosc.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.references import SWING_FOOT_REFERENCE_SIZE, foot_reference_slices
 from hosc.scenario import GaitConfig
 from hosc.starleth import FOOT_RADIUS
 from hosc.terrain import Terrain
 
 FOOTFALL_ORDER = ("LH", "LF", "RH", "RF")
+ANCHOR_CHECK_PERIOD = 0.01  # s: how often the planner looks for a touchdown to re-anchor on
 MAX_REACH = 0.38  # m, hip to foot centre; the segments are 2 x 0.2 m
 
 
@@ -73,6 +82,8 @@ class FootstepPlanner(BalancePlan):
     .. pydrake_system::
 
         name: FootstepPlanner
+        input_ports:
+        - state
         output_ports:
         - support_state
         - base_references
@@ -80,8 +91,8 @@ class FootstepPlanner(BalancePlan):
         - load_transition
 
     The plan is made for the whole walk when the system is built, on the known terrain, with the receding
-    three-step way-point QP above. (The footholds are the planned ones: with ground-truth touchdowns they are
-    where the feet land, to within the touchdown error reported in the run's metrics.)
+    three-step way-point QP above, and re-anchored to the measured feet at each touchdown (see above; the
+    `state` input is the controller's [q; v], read only for that). `anchor_offset()` is the current shift.
     """
 
     def __init__(
@@ -103,6 +114,72 @@ class FootstepPlanner(BalancePlan):
         self.swing_legs: list[int] = []
         self.waypoints: list[np.ndarray] = []
         super().__init__(config=config, base_position=base_position, foot_positions=foot_positions)
+        self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
+        # [offset (3); index of the next swing segment to anchor on]
+        self._anchor = self.DeclareDiscreteState(4)
+        self._anchor_axes = np.ones(3) if terrain.kind == "flat" else np.array([1.0, 0.0, 0.0])
+        self._swing_ends = [(i, seg.t1) for i, seg in enumerate(self.segments) if seg.kind == "swing"]
+        # Every re-anchoring as (time, offset), for the run's metrics (the offset in effect at time t shifts the
+        # references then; see offset_at).
+        self.anchor_history: list[tuple[float, np.ndarray]] = []
+        if config.anchor_to_feet:
+            self.DeclarePeriodicDiscreteUpdateEvent(ANCHOR_CHECK_PERIOD, 0.0, self._Anchor)
+
+    def _Anchor(self, context, discrete_state):
+        anchor = context.get_discrete_state(self._anchor).value()
+        k = int(anchor[3])
+        if k >= len(self._swing_ends) or context.get_time() < self._swing_ends[k][1] + self._gait.anchor_delay:
+            return
+        index = self._swing_ends[k][0]
+        x = self._state.Eval(context)
+        w, qx, qy, qz = x[0:4] / np.linalg.norm(x[0:4])
+        R = np.array(
+            [
+                [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - w * qz), 2 * (qx * qz + w * qy)],
+                [2 * (qx * qy + w * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - w * qx)],
+                [2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx), 1 - 2 * (qx * qx + qy * qy)],
+            ]
+        )
+        feet_B, _ = feet_positions_and_jacobians_in_base(x[7:NUM_POSITIONS])
+        measured = x[4:7] + feet_B @ R.T
+        planned = self.segments[index].feet.copy()
+        planned[self.segments[index].leg] = self.segments[index].foot_to
+        # On the stem only along its axis: a lateral or vertical shift would take the footholds off its surface.
+        offset = np.mean(measured - planned, axis=0) * self._anchor_axes
+        self.anchor_history.append((context.get_time(), offset))
+        discrete_state.set_value(self._anchor, np.concatenate([offset, [k + 1]]))
+
+    def offset_at(self, t: float) -> np.ndarray:
+        """The re-anchoring offset in effect at time t of the run just simulated."""
+        offset = np.zeros(3)
+        for time, value in self.anchor_history:
+            if time > t:
+                break
+            offset = value
+        return offset
+
+    def anchor_offset(self, context) -> np.ndarray:
+        return context.get_discrete_state(self._anchor).value()[:3].copy()
+
+    def _CalcBase(self, context, output):
+        reference = self.base_reference_at(context.get_time())
+        reference[0:3] += self.anchor_offset(context)
+        output.SetFromVector(reference)
+
+    def _CalcLoadTransition(self, context, output):
+        transition = self.load_transition_at(context.get_time())
+        offset = self.anchor_offset(context)
+        if transition[6] >= 0 or transition[7] >= 0:
+            transition[0:3] += offset
+            transition[3:6] += offset
+        output.SetFromVector(transition)
+
+    def _CalcFeet(self, context, output):
+        references = self.foot_references_at(context.get_time())
+        offset = self.anchor_offset(context)
+        for i in range(len(LEGS)):
+            references[foot_reference_slices(i)[0]] += offset
+        output.SetFromVector(references)
 
     def step_vector(self) -> np.ndarray:
         g = self._gait

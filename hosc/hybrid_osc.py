@@ -187,9 +187,6 @@ class HybridOperationalSpaceController(LeafSystem):
         self._awaiting_contact = np.zeros(SUPPORT_STATE_SIZE, dtype=bool)
         self._late_time = np.zeros(SUPPORT_STATE_SIZE)
         self._planned_before = np.ones(SUPPORT_STATE_SIZE, dtype=bool)
-        self.early_feet = np.zeros(SUPPORT_STATE_SIZE, dtype=bool)
-        self._airborne = np.zeros(SUPPORT_STATE_SIZE, dtype=bool)
-        self._early_hold = np.zeros((SUPPORT_STATE_SIZE, 3))
         self._tau_index = self.DeclareDiscreteState(NUM_JOINTS)
         self._diagnostics_index = self.DeclareDiscreteState(self._num_diagnostics)
         self._q_desired_index = self.DeclareDiscreteState(NUM_JOINTS)
@@ -541,27 +538,8 @@ class HybridOperationalSpaceController(LeafSystem):
         self.late_feet = self._awaiting_contact.copy()
         self._late_time = np.where(self.late_feet, self._late_time + self._config.period, 0.0)
         foot_ref = self._foot_references.Eval(context)
-        # A swing foot that touches the ground again while descending holds where it touched until the plan puts it
-        # down: a position-controlled leg would otherwise keep pressing towards the planned touchdown depth and
-        # lift the other feet (the ground is rarely exactly where the estimate says it is).
-        swinging = ~planned_support
-        self.early_feet &= swinging
-        self._airborne = swinging & (self._airborne | (contact < 0.5))
-        touching = self._airborne & (contact > 0.5) & ~self.early_feet
-        if touching.any():
-            for i in np.flatnonzero(touching):
-                p_slice, v_slice, _ = foot_reference_slices(i)
-                _, normal = self._terrain.closest_point(foot_ref[p_slice])
-                if foot_ref[v_slice] @ normal < 0.0:
-                    self.early_feet[i] = True
-                    self._early_hold[i] = foot_ref[p_slice]
-        if self.early_feet.any() or self.late_feet.any():
+        if self.late_feet.any():
             foot_ref = foot_ref.copy()
-            for i in np.flatnonzero(self.early_feet):
-                p_slice, v_slice, a_slice = foot_reference_slices(i)
-                foot_ref[p_slice] = self._early_hold[i]
-                foot_ref[v_slice] = 0.0
-                foot_ref[a_slice] = 0.0
             for i in np.flatnonzero(self.late_feet):
                 p_slice, v_slice, a_slice = foot_reference_slices(i)
                 _, normal = self._terrain.closest_point(foot_ref[p_slice])

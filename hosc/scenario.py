@@ -166,6 +166,12 @@ class GaitConfig:
     touchdown_depth: float = 0.01
     # Safety margin by which the support triangles are shrunk for the base way-points [m].
     support_margin: float = 0.04
+    # Re-anchor the plan at each touchdown: shift every later reference by the mean offset of the measured
+    # (estimated) feet from their planned footholds, so that the plan's geometry holds around the feet where
+    # they are, also when the state estimate drifts (position is unobservable) or a foot lands off target.
+    anchor_to_feet: bool = True
+    # How long after a touchdown the feet are measured for the re-anchoring [s].
+    anchor_delay: float = 0.05
     # Way-point of each swing: `intersection` (in the shrunk support triangles of this swing and, where they
     # intersect, the next one) or `own_triangle` (this swing's only, so the base can stay near the ridge).
     waypoint_rule: str = "intersection"
@@ -502,6 +508,7 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_range("gait.step_height", gait.step_height, 0.0, 0.2)
     _check_range("gait.touchdown_depth", gait.touchdown_depth, 0.0, 0.05)
     _check_range("gait.support_margin", gait.support_margin, 0.0, 0.15)
+    _check_range("gait.anchor_delay", gait.anchor_delay, 0.0, gait.shift_duration)
     _check_range("gait.ridge_weight", gait.ridge_weight, 0.0, 1e4)
     _check_choice("gait.waypoint_rule", gait.waypoint_rule, ("intersection", "own_triangle"))
     _check_range("fall.max_base_drop", scenario.fall.max_base_drop, 0.0, 1.0, low_open=True)

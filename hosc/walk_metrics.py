@@ -24,17 +24,20 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) ->
         if segment.kind != "swing" or segment.t0 > times[-1]:
             continue
         inside = (times >= segment.t0) & (times <= segment.t1)
-        stance = np.delete(segment.feet, segment.leg, axis=0)[:, :2]
+        stance_feet = [FEET[i] for i in range(len(FEET)) if i != segment.leg]
         for k in np.flatnonzero(inside):
-            reference = plan.base_reference_at(times[k])[:3]
+            reference = plan.base_reference_at(times[k])[:3] + plan.offset_at(times[k])
             swing_errors.append(np.linalg.norm(reference - states[4:7, k]))
             model.SetState(states[:19, k], np.zeros(18))
+            # The triangle of the stance feet where they are (not where they were planned).
+            stance = np.array([model.CalcFootPosition(foot)[:2] for foot in stance_feet])
             margins.append(SupportMargin(model.CalcCenterOfMass()[:2], stance))
         after = np.flatnonzero(times >= segment.t1 + 0.05)
         if len(after):
             model.SetState(states[:19, after[0]], np.zeros(18))
             foot = model.CalcFootPosition(FEET[segment.leg])
-            touchdown_errors.append(float(np.linalg.norm((foot - segment.foot_to)[:2])))
+            target = segment.foot_to + plan.offset_at(segment.t1)
+            touchdown_errors.append(float(np.linalg.norm((foot - target)[:2])))
     out = {
         "distance_m": distance,
         "mean_speed_mps": distance / duration if duration > 0 else 0.0,

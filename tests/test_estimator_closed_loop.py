@@ -8,6 +8,7 @@ from hosc.diagrams.simulation import MakeSimulation
 from hosc.estimator_metrics import EstimatorMetrics
 from hosc.scenario import load_scenario
 from hosc.sensors import SensorModel, SensorParameters
+from hosc.walk_metrics import WalkMetrics
 
 PERIOD = 0.0025
 
@@ -141,22 +142,20 @@ def test_bad_estimator_settings_name_the_field(text, message):
     assert str(error.value) == message
 
 
-def test_the_first_steps_of_flatwalk_run_on_the_estimate():
-    # 12 s: the 2 s settle and ten steps (0.5 m). The thresholds over the whole 2 m walk; the full walk
-    # on the estimate does not yet hold (see README: it falls after about 1.7 m).
-    scenario = load_scenario(scenario_name="FlatWalk", scenario_text="{estimator: ekf, simulation_duration: 12.0}")
+def test_flatwalk_walks_its_two_metres_on_the_estimate():
+    scenario = load_scenario(scenario_name="FlatWalk", scenario_text="{estimator: ekf}")
     simulation = MakeSimulation(scenario)
     simulator = Simulator(simulation.diagram)
     simulation.SetInitialState(simulator.get_mutable_context())
-    simulator.AdvanceTo(scenario.simulation_duration)
+    simulator.AdvanceTo(simulation.plan.duration() + 0.5)
     assert not simulation.monitor.metrics()["fell"]
     context = simulator.get_context()
-    metrics = EstimatorMetrics(
-        simulation.state_log.FindLog(context).data(), simulation.estimate_log.FindLog(context).data()
-    )
+    truth = simulation.state_log.FindLog(context)
+    metrics = EstimatorMetrics(truth.data(), simulation.estimate_log.FindLog(context).data())
     assert metrics["est_horizontal_velocity_rmse_mps"] <= 0.03
     assert metrics["est_xy_drift_ratio"] <= 0.05
     assert metrics["est_z_drift_m"] <= 0.02
     assert metrics["est_roll_pitch_rmse_deg"] <= 0.5
-    truth = simulation.state_log.FindLog(context).data()
-    assert truth[4, -1] - truth[4, 0] > 0.4
+    walk = WalkMetrics(simulation.plan, truth.sample_times(), truth.data())
+    assert walk["distance_m"] >= 0.95 * scenario.gait.distance
+    assert walk["support_margin_min_m"] > 0.0
