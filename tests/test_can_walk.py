@@ -28,8 +28,10 @@ def test_flat_walk_over_virtual_can_follows_the_direct_station_within_a_centimet
     # base part of the station's state is ground truth either way; over CAN the controller sees the joints as
     # the drives' JointState frames report them (1.5-2 ms old, quantized), and the drives get its commands
     # quantized to the frames' resolution.
-    t_direct, base_direct, direct = _walk("{}")
-    t_can, base_can, over_can = _walk("{hardware: can_virtual}")
+    # Both with the open-loop plan: re-anchoring it at each touchdown (gait.anchor_to_feet) would turn the
+    # paths' sub-millimetre touchdown differences into diverging plans, and this compares the paths.
+    t_direct, base_direct, direct = _walk("{gait: {anchor_to_feet: false}}")
+    t_can, base_can, over_can = _walk("{hardware: can_virtual, gait: {anchor_to_feet: false}}")
     assert direct["fell"] is False and over_can["fell"] is False
     assert direct["distance_m"] > 1.9 and over_can["distance_m"] > 1.9
     n = min(len(t_direct), len(t_can))

@@ -107,3 +107,49 @@ def test_a_step_beyond_reach_is_shortened_and_counted():
 def test_bad_gait_settings_are_rejected_naming_the_field(text, message):
     with pytest.raises(ValueError, match=message):
         load_scenario(scenario_name="FlatWalk", scenario_text=text)
+
+
+def _state_with_feet(feet_W: np.ndarray, base_W: np.ndarray) -> np.ndarray:
+    """A level-base state whose feet are at feet_W (inverse kinematics of each leg)."""
+    from hosc.leg_kinematics import leg_inverse_kinematics
+
+    x = np.zeros(37)
+    x[0], x[4:7] = 1.0, base_W
+    x[7:19] = np.concatenate([leg_inverse_kinematics(leg, feet_W[i] - base_W) for i, leg in enumerate(LEGS)])
+    return x
+
+
+@pytest.mark.parametrize("kind, axes", [("flat", [1.0, 1.0, 1.0]), ("stem", [1.0, 0.0, 0.0])])
+def test_a_touchdown_re_anchors_the_rest_of_the_plan_to_the_measured_feet(kind, axes):
+    scenario = load_scenario(scenario_name="FlatWalk" if kind == "flat" else "StemWalk")
+    terrain = Terrain(scenario.terrain)
+    from hosc.initial_state import MakeInitialPositions
+    from hosc.robot_model import RobotModel
+
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    model = RobotModel()
+    model.SetState(q0, np.zeros(18))
+    planner = FootstepPlanner(
+        config=scenario.gait, base_position=q0[4:7], foot_positions=model.CalcFootPositions(), terrain=terrain
+    )
+    context = planner.CreateDefaultContext()
+    swing = next(segment for segment in planner.segments if segment.kind == "swing")
+    planned = swing.feet.copy()
+    planned[swing.leg] = swing.foot_to
+    drift = np.array([0.012, -0.007, 0.004])
+    t = swing.t1 + scenario.gait.anchor_delay + 0.001
+    base = planner.base_reference_at(t)[:3]
+    planner.GetInputPort("state").FixValue(context, _state_with_feet(planned + drift, base + drift))
+    context.SetTime(t)
+    before = planner.GetOutputPort("base_references").Eval(context)[:3].copy()
+    feet_before = planner.GetOutputPort("swing_foot_references").Eval(context).copy()
+    context.SetDiscreteState(planner.EvalUniquePeriodicDiscreteUpdate(context))
+    after = planner.GetOutputPort("base_references").Eval(context)[:3]
+    np.testing.assert_allclose(after - before, drift * np.array(axes), atol=1e-9)
+    feet_after = planner.GetOutputPort("swing_foot_references").Eval(context)
+    np.testing.assert_allclose(
+        (feet_after - feet_before).reshape(4, 9)[:, :3], np.tile(drift * axes, (4, 1)), atol=1e-9
+    )
+    # Only once per touchdown: the next update keeps the offset.
+    context.SetDiscreteState(planner.EvalUniquePeriodicDiscreteUpdate(context))
+    np.testing.assert_allclose(planner.anchor_offset(context), drift * np.array(axes), atol=1e-9)
