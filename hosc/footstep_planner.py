@@ -35,6 +35,7 @@ from pydrake.solvers import MathematicalProgram, Solve
 
 from hosc.balance_plan import BalancePlan, Segment
 from hosc.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
+from hosc.linalg import RotationFromWxyz
 from hosc.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.references import SWING_FOOT_REFERENCE_SIZE, foot_reference_slices
 from hosc.scenario import GaitConfig
@@ -132,14 +133,7 @@ class FootstepPlanner(BalancePlan):
             return
         index = self._swing_ends[k][0]
         x = self._state.Eval(context)
-        w, qx, qy, qz = x[0:4] / np.linalg.norm(x[0:4])
-        R = np.array(
-            [
-                [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - w * qz), 2 * (qx * qz + w * qy)],
-                [2 * (qx * qy + w * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - w * qx)],
-                [2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx), 1 - 2 * (qx * qx + qy * qy)],
-            ]
-        )
+        R = RotationFromWxyz(x[0:4])
         feet_B, _ = feet_positions_and_jacobians_in_base(x[7:NUM_POSITIONS])
         measured = x[4:7] + feet_B @ R.T
         planned = self.segments[index].feet.copy()

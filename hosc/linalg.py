@@ -53,3 +53,16 @@ def svd(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if info != 0:
         raise np.linalg.LinAlgError(f"dgesdd did not converge (info={info})")
     return U, s, Vt
+
+
+def RotationFromWxyz(wxyz) -> np.ndarray:
+    """The rotation matrix of a quaternion (w, x, y, z), normalized first; plain numpy, for the 400 Hz paths
+    where building a pydrake Quaternion and RotationMatrix costs more than the arithmetic."""
+    w, x, y, z = np.asarray(wxyz, dtype=float) / np.linalg.norm(wxyz)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )

@@ -51,6 +51,7 @@ from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotrs as _potrs
 
 from hosc.leg_kinematics import feet_positions_and_jacobians_in_base
+from hosc.linalg import RotationFromWxyz
 from hosc.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
@@ -531,12 +532,12 @@ class LeggedEkf:
 
     def Load(self, nominal, covariance, memory) -> None:
         self.r, self.v = nominal[0:3].copy(), nominal[3:6].copy()
-        self.R = _RotationFromWxyz(nominal[6:10])
+        self.R = RotationFromWxyz(nominal[6:10])
         self.b_f, self.b_w = nominal[10:13].copy(), nominal[13:16].copy()
         self.feet = nominal[16:].reshape(NUM_LEGS, 3).copy()
         self.P = np.array(covariance).reshape(NUM_ERROR_STATES, NUM_ERROR_STATES)
         self.r_prior, self.v_prior = memory[0:3].copy(), memory[3:6].copy()
-        self.R_prior = _RotationFromWxyz(memory[6:10])
+        self.R_prior = RotationFromWxyz(memory[6:10])
         self.feet_lin = memory[10:22].reshape(NUM_LEGS, 3).copy()
         self.contact_count = memory[22:26].astype(int)
         self.last_imu = memory[26:32].copy()
@@ -555,17 +556,6 @@ def _ShankAttitude(q_leg) -> np.ndarray:
     R_x = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
     R_y = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     return R_x @ R_y
-
-
-def _RotationFromWxyz(wxyz) -> np.ndarray:
-    w, x, y, z = np.asarray(wxyz) / np.linalg.norm(wxyz)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 STATUS_SIZE = 4  # imu samples rejected, encoder samples rejected, stance updates gated, 1 if this sample was bad
@@ -635,7 +625,7 @@ class StateEstimator(LeafSystem):
     def SetInitialEstimate(self, context, q: np.ndarray, v: np.ndarray, contact=(1, 1, 1, 1), *, b_f=None, b_w=None):
         """Starts the filter at a known pose (q, v in the plant's layout) with the given feet in contact."""
         ekf = self._ekf
-        R = _RotationFromWxyz(q[0:4])
+        R = RotationFromWxyz(q[0:4])
         ekf.Reset(q[4:7], v[3:6], R, q[7:], contact, b_f=b_f, b_w=b_w)
         self._Store(context.get_mutable_discrete_state(), q[7:], v[6:], R.T @ v[0:3] + ekf.b_w, accepted=True)
 
