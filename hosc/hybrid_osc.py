@@ -58,8 +58,6 @@ LATE_FOOT_SEARCH_SPEED = 0.1  # m/s
 LATE_FOOT_MAX_REACH = 0.03  # m
 # Below this way-point distance [m] the load progress x of Eq. (33) is the shift's elapsed time fraction.
 MIN_SHIFT_FOR_PROGRESS = 0.02
-# Joint encoder resolution [rad] used by the `measured` compensation (as the SEA model's joint encoder).
-ENCODER_RESOLUTION = 3.8e-4
 
 # Values of the diagnostics' `status` entry.
 STATUS_OK = 0.0
@@ -475,7 +473,8 @@ class HybridOperationalSpaceController(LeafSystem):
 
     def _update_measured_acceleration(self, q_joints):
         """V-B: double difference of the encoder angles (quantized as the encoders are), low-pass filtered."""
-        quantized = np.round(q_joints / ENCODER_RESOLUTION) * ENCODER_RESOLUTION
+        resolution = self._config.measured_encoder_resolution
+        quantized = np.round(q_joints / resolution) * resolution if resolution > 0 else np.array(q_joints)
         self._q_history = (self._q_history + [quantized])[-3:]
         if len(self._q_history) == 3:
             h = self._config.period

@@ -114,6 +114,9 @@ class ControllerConfig:
     compensation: str = "predicted"
     # Cut-off of the low-pass filter on the double-differenced encoder signal (measured) [Hz].
     measured_acceleration_cutoff: float = 30.0
+    # Resolution of the encoders the measured compensation differentiates [rad]: StarlETH's 14-bit joint
+    # encoders (as the SEA model's); 0 for ideal encoders.
+    measured_encoder_resolution: float = 3.8e-4
     # Support changes: `eq33` blends the contact forces with the base's progress so that a leg is unloaded
     # before it lifts and loaded gradually after it lands (Eq. 33); `abrupt` switches them at once.
     support_change: str = "eq33"
@@ -467,6 +470,7 @@ def validate_scenario(scenario: Scenario) -> None:
         _check_range(f"controller.foot_weights[{i}]", weight, 0.0, 100.0, low_open=True)
     _check_choice("controller.mode", controller.mode, ("torque", "hybrid"))
     _check_choice("controller.compensation", controller.compensation, COMPENSATIONS)
+    _check_range("controller.measured_encoder_resolution", controller.measured_encoder_resolution, 0.0, 0.01)
     _check_range(
         "controller.measured_acceleration_cutoff", controller.measured_acceleration_cutoff, 0.0, 200.0, low_open=True
     )
