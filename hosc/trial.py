@@ -1,16 +1,82 @@
 """One simulation run as a pure function of scenario text, for experiments and sweeps.
 
 A trial rebuilds its own diagram from the scenario's YAML (Drake's config structs do not pickle), simulates it
-and returns scalar metrics, so that it can run in any worker process.
+and returns scalar metrics, so that it can run in any worker process. Given a log path it also writes the
+run's time series there (an .npz file), for the plots of the experiments.
 """
 
+import os
 import time
 
 import numpy as np
 
+# The first ticks fill the controller's held outputs from zero; the continuity figures start after them [s].
+CONTINUITY_START = 0.2
 
-def RunTrial(scenario_text: str) -> dict:
-    """Simulates the scenario written by hosc.scenario.dump_scenario; returns its metrics (never raises)."""
+
+def _continuity(simulation, context) -> dict:
+    """The largest tick-to-tick change of a commanded contact force and of a joint torque (Fig. 5b, Eq. 33)."""
+    from hosc.naming import LEGS
+
+    out = {}
+    tau = simulation.tau_log.FindLog(context)
+    keep = tau.sample_times() > CONTINUITY_START
+    if keep.sum() > 1:
+        out["torque_jump_max_nm"] = float(np.abs(np.diff(tau.data()[:, keep], axis=1)).max())
+    if simulation.diagnostics_log is not None:
+        diagnostics = simulation.diagnostics_log.FindLog(context)
+        names = simulation.controller.Diagnostics._fields
+        rows = [names.index(f"F_{leg}_{axis}") for leg in LEGS for axis in "xyz"]
+        keep = diagnostics.sample_times() > CONTINUITY_START
+        if keep.sum() > 1:
+            out["contact_force_jump_max_n"] = float(np.abs(np.diff(diagnostics.data()[rows][:, keep], axis=1)).max())
+    return out
+
+
+def _save_logs(path: str, simulation, context) -> None:
+    """times, states, the base references, the four feet's positions (ground truth), the commanded torques and
+    contact forces at every tick, the required friction, the plan's swing phases and the estimate if any."""
+    from hosc.footstep_planner import FootstepPlanner
+    from hosc.naming import FEET, LEGS
+    from hosc.robot_model import RobotModel
+
+    state = simulation.state_log.FindLog(context)
+    times, states = state.sample_times(), state.data()
+    model = RobotModel()
+    feet = np.zeros((len(times), len(FEET), 3))
+    for k in range(len(times)):
+        model.SetState(states[:19, k], np.zeros(model.nv))
+        feet[k] = model.CalcFootPositions()
+    logs = {"t": times, "state": states, "feet": feet}
+    tau = simulation.tau_log.FindLog(context)
+    logs["tau_t"], logs["tau"] = tau.sample_times(), tau.data()
+    if simulation.plan is not None:
+        logs["base_reference"] = np.array([simulation.plan.base_reference_at(t)[:3] for t in times])
+        logs["foot_reference"] = np.array([simulation.plan.foot_references_at(t) for t in times])
+    if simulation.diagnostics_log is not None:
+        diagnostics = simulation.diagnostics_log.FindLog(context)
+        names = simulation.controller.Diagnostics._fields
+        logs["diagnostics_t"] = diagnostics.sample_times()
+        logs["forces"] = diagnostics.data()[[names.index(f"F_{leg}_{axis}") for leg in LEGS for axis in "xyz"]]
+        logs["mu_required"] = diagnostics.data()[names.index("mu_required_true_max")]
+        logs["num_support"] = diagnostics.data()[names.index("num_support")]
+    if isinstance(simulation.plan, FootstepPlanner):
+        logs["swings"] = np.array(
+            [(s.t0, s.t1, s.leg) for s in simulation.plan.segments if s.kind == "swing"], dtype=float
+        ).reshape(-1, 3)
+    if simulation.estimate_log is not None:
+        logs["estimate"] = simulation.estimate_log.FindLog(context).data()
+    tmp = f"{path}.tmp.npz"
+    np.savez_compressed(tmp, **logs)
+    os.replace(tmp, path)
+
+
+def RunTrial(scenario_text: str, log_path: str | None = None) -> dict:
+    """Simulates the scenario written by hosc.scenario.dump_scenario; returns its metrics (never raises).
+
+    Args:
+        log_path: if given, the run's time series are written there (see _save_logs), also after a fall.
+    """
     from pydrake.systems.analysis import Simulator
 
     from hosc import LimitBlasThreads
@@ -36,6 +102,7 @@ def RunTrial(scenario_text: str) -> dict:
         if isinstance(simulation.plan, FootstepPlanner):
             log = simulation.state_log.FindLog(context)
             metrics.update(WalkMetrics(simulation.plan, log.sample_times(), log.data()))
+            metrics["distance_planned_m"] = simulation.plan.distance_planned()
         if simulation.estimate_log is not None:
             from hosc.estimator_metrics import EstimatorMetrics
 
@@ -44,9 +111,15 @@ def RunTrial(scenario_text: str) -> dict:
                     simulation.state_log.FindLog(context).data(), simulation.estimate_log.FindLog(context).data()
                 )
             )
+        if hasattr(simulation.controller, "required_mu_max"):
+            metrics["required_mu_max"] = simulation.controller.required_mu_max
+            metrics["allocator_fallbacks"] = simulation.controller.allocator_fallbacks()
+        metrics.update(_continuity(simulation, context))
         metrics["sim_time_s"] = context.get_time()
         ticks = np.array(simulation.controller.tick_durations_s) * 1e6
         metrics["controller_tick_median_us"] = float(np.median(ticks)) if len(ticks) else None
+        if log_path is not None:
+            _save_logs(log_path, simulation, context)
     except Exception as error:  # noqa: BLE001  (a failed trial is recorded, the sweep goes on)
         metrics["error"] = f"{type(error).__name__}: {error}"
     metrics["wall_time_s"] = time.perf_counter() - start

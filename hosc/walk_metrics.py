@@ -4,11 +4,13 @@ import numpy as np
 
 from hosc.footstep_planner import FootstepPlanner, SupportMargin
 from hosc.naming import FEET
+from hosc.references import foot_reference_slices
 from hosc.robot_model import RobotModel
 
 
 def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) -> dict:
-    """distance_m, mean_speed_mps, base_pos_swing_mean_abs_error_m, support_margin_min_m, touchdown_error_max_m.
+    """distance_m, mean_speed_mps, base_pos_swing_mean_abs_error_m, support_margin_min_m, touchdown_error_max_m,
+    swing_foot_rms_error_m (RMS distance of each swing foot from its reference during its swing, Fig. 7b).
 
     Args:
         times, states: the ground-truth state log (samples x [q; v] columns as logged by Drake).
@@ -19,7 +21,7 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) ->
     walking = times >= walk_start
     distance = float(x[-1] - x[0])
     duration = float(times[-1] - walk_start) if walking.any() else 0.0
-    swing_errors, margins, touchdown_errors = [], [], []
+    swing_errors, margins, touchdown_errors, swing_foot_errors = [], [], [], []
     for segment in plan.segments:
         if segment.kind != "swing" or segment.t0 > times[-1]:
             continue
@@ -30,6 +32,8 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) ->
             swing_errors.append(np.linalg.norm(reference - states[4:7, k]))
             model.SetState(states[:19, k], np.zeros(18))
             margins.append(SupportMargin(model.CalcCenterOfMass()[:2], stance))
+            foot_reference = plan.foot_references_at(times[k])[foot_reference_slices(segment.leg)[0]]
+            swing_foot_errors.append(np.linalg.norm(model.CalcFootPosition(FEET[segment.leg]) - foot_reference))
         after = np.flatnonzero(times >= segment.t1 + 0.05)
         if len(after):
             model.SetState(states[:19, after[0]], np.zeros(18))
@@ -43,6 +47,7 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) ->
     if swing_errors:
         out["base_pos_swing_mean_abs_error_m"] = float(np.mean(swing_errors))
         out["support_margin_min_m"] = float(np.min(margins))
+        out["swing_foot_rms_error_m"] = float(np.sqrt(np.mean(np.square(swing_foot_errors))))
     if touchdown_errors:
         out["touchdown_error_max_m"] = float(np.max(touchdown_errors))
     return out
