@@ -237,7 +237,9 @@ def test_unknown_experiment_exits_2_listing_the_available_ones(tmp_path):
         timeout=60,
     )
     assert result.returncode == 2
-    assert "unknown experiment 'fig99'; available: fig4, fig6" in result.stderr
+    assert (
+        "unknown experiment 'fig99'; available: fig4, fig5, fig6, fig7, fig9, robustness, scaling, all" in result.stderr
+    )
 
 
 def test_a_run_over_virtual_can_reports_the_can_metrics_and_writes_its_log(tmp_path):

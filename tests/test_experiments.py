@@ -1,0 +1,229 @@
+"""The sweep engine (hosc/sweep.py) and hosc-experiment: resume, failing and crashing trials, Dask, strict JSON."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hosc.experiments import (
+    NOISE_FIELDS,
+    ROBUSTNESS_MASS_SCALE,
+    ROBUSTNESS_NOISE_SCALE,
+    RobustnessTrials,
+    _stance_slips,
+)
+from hosc.scenario import dump_scenario, load_scenario, load_scenario_text
+from hosc.sweep import RunSweep, Strict, WilsonInterval, WriteJson
+
+
+def _square_trial(text: str) -> dict:
+    """A trial without a simulation: squares the number in the text, in whichever process runs it."""
+    spec = json.loads(text)
+    if spec.get("crash"):
+        os._exit(3)  # the worker process dies, as on a segmentation fault
+    if spec.get("raise"):
+        raise RuntimeError("this trial is broken on purpose")
+    return {"square": spec["x"] ** 2, "pid": os.getpid()}
+
+
+def _stand(duration: float = 0.1, **override) -> str:
+    return dump_scenario(
+        load_scenario(scenario_name="Stand", scenario_text=json.dumps({"simulation_duration": duration, **override}))
+    )
+
+
+def _strict_load(path):
+    def reject(constant):
+        raise ValueError(f"{path} holds {constant}, which is not JSON")
+
+    return json.loads(path.read_text(), parse_constant=reject)
+
+
+def test_an_interrupted_sweep_resumes_without_rerunning_its_finished_trials(tmp_path):
+    trials = {f"x{k}": json.dumps({"x": k}) for k in range(6)}
+    # The state an interrupted sweep leaves behind: two finished trials and a half-written temporary file.
+    (tmp_path / "trials").mkdir()
+    for key in ("x1", "x4"):
+        (tmp_path / "trials" / f"{key}.json").write_text(json.dumps({"square": -1, "pid": -1}))
+    (tmp_path / "trials" / "x2.json.tmp123").write_text('{"squ')
+    results = RunSweep(trials, str(tmp_path), workers=2, function=_square_trial)
+    assert list(results) == list(trials)
+    for k in range(6):
+        expected = -1 if k in (1, 4) else k * k
+        assert results[f"x{k}"]["square"] == expected
+        assert _strict_load(tmp_path / "trials" / f"x{k}.json")["square"] == expected
+    assert {results[f"x{k}"]["pid"] for k in (0, 2, 3, 5)}.isdisjoint({os.getpid(), -1})
+    # A second run finds everything finished and runs nothing.
+    assert RunSweep(trials, str(tmp_path), workers=2, function=_fail_if_called) == results
+
+
+def _interrupting_trial(text: str) -> dict:
+    """Squares the number; the trial marked `interrupt` stops the sweep as Ctrl-C would, the first time only."""
+    spec = json.loads(text)
+    if spec.get("interrupt") and not os.path.exists(spec["interrupt"]):
+        open(spec["interrupt"], "w").close()
+        raise KeyboardInterrupt
+    return {"square": spec["x"] ** 2, "pid": os.getpid()}
+
+
+def test_a_sweep_stopped_by_an_interrupt_keeps_what_finished_and_runs_only_the_rest(tmp_path):
+    marker = str(tmp_path / "interrupted")
+    trials = {f"x{k}": json.dumps({"x": k, **({"interrupt": marker} if k == 3 else {})}) for k in range(6)}
+    with pytest.raises(KeyboardInterrupt):
+        RunSweep(trials, str(tmp_path), workers=1, function=_interrupting_trial)
+    finished = {path.stem for path in (tmp_path / "trials").glob("*.json")}
+    assert {"x0", "x1", "x2"} <= finished and "x3" not in finished
+    pids = {key: _strict_load(tmp_path / "trials" / f"{key}.json")["pid"] for key in finished}
+    results = RunSweep(trials, str(tmp_path), workers=1, function=_interrupting_trial)
+    assert [results[f"x{k}"]["square"] for k in range(6)] == [k * k for k in range(6)]
+    assert all(results[key]["pid"] == pid for key, pid in pids.items())  # kept, not rerun
+    assert results["x3"]["pid"] not in pids.values()
+
+
+def _fail_if_called(text: str) -> dict:
+    raise AssertionError("a finished trial was run again")
+
+
+def test_a_raising_trial_and_a_dying_worker_are_recorded_and_the_sweep_goes_on(tmp_path):
+    trials = {
+        "good_a": json.dumps({"x": 2}),
+        "raises": json.dumps({"x": 0, "raise": True}),
+        "crashes": json.dumps({"x": 0, "crash": True}),
+        "good_b": json.dumps({"x": 3}),
+        "good_c": json.dumps({"x": 4}),
+    }
+    results = RunSweep(trials, str(tmp_path), workers=2, function=_square_trial)
+    assert results["raises"]["error"] == "RuntimeError: this trial is broken on purpose"
+    assert results["crashes"]["error"] == "the worker process running this trial died"
+    assert [results[key]["square"] for key in ("good_a", "good_b", "good_c")] == [4, 9, 16]
+    assert all((tmp_path / "trials" / f"{key}.json").exists() for key in trials)
+
+
+def test_a_simulation_trial_with_a_bad_scenario_is_recorded_with_the_field_that_is_wrong(tmp_path):
+    bad = _stand().replace("friction: 0.8", "friction: -1.0")
+    assert bad != _stand()
+    results = RunSweep({"bad": bad, "good": _stand()}, str(tmp_path), workers=1, save_logs=True)
+    assert "terrain.friction" in results["bad"]["error"]
+    assert results["good"]["fell"] is False and results["good"]["sim_time_s"] == pytest.approx(0.1)
+    with np.load(tmp_path / "trials" / "good.npz") as logs:
+        assert logs["state"].shape[0] == 37 and logs["feet"].shape[1:] == (4, 3)
+    assert not (tmp_path / "trials" / "bad.npz").exists()
+
+
+def test_the_dask_backend_runs_a_sweep_on_a_local_cluster_and_resumes_it(tmp_path):
+    pytest.importorskip("dask.distributed")
+    from hosc.sweep import DaskClient
+
+    bad = _stand(0.1).replace("kind: flat", "kind: moon", 1)
+    trials = {"short": _stand(0.1), "longer": _stand(0.2), "bad": bad}
+    (tmp_path / "trials").mkdir()
+    (tmp_path / "trials" / "longer.json").write_text(json.dumps({"fell": False, "sim_time_s": -1.0}))
+    client = DaskClient(workers=2)
+    try:
+        assert len(client.scheduler_info()["workers"]) == 2
+        assert client.scheduler.address.startswith("tcp://127.0.0.1:")
+        results = RunSweep(trials, str(tmp_path), client=client)
+    finally:
+        client.close()
+    assert results["short"]["sim_time_s"] == pytest.approx(0.1) and results["short"]["fell"] is False
+    assert results["longer"]["sim_time_s"] == -1.0  # finished before: not run again
+    assert "terrain.kind" in results["bad"]["error"]
+    assert _strict_load(tmp_path / "trials" / "short.json")["sim_time_s"] == pytest.approx(0.1)
+
+
+def test_results_are_strict_json_with_nan_and_infinity_as_null(tmp_path):
+    path = tmp_path / "r.json"
+    WriteJson(str(path), {"a": float("nan"), "b": [np.float64(np.inf), np.int64(3)], "c": {1: np.array([0.5])}})
+    assert _strict_load(path) == {"a": None, "b": [None, 3], "c": {"1": [0.5]}}
+    assert Strict(-math.inf) is None
+
+
+def test_the_wilson_interval_bounds_solve_its_defining_equation():
+    z = 1.959964
+    for successes, trials in ((38, 40), (40, 40), (0, 12), (7, 9)):
+        low, high = WilsonInterval(successes, trials)
+        p = successes / trials
+        assert 0.0 <= low <= p <= high <= 1.0
+        # The Wilson bounds are the rates b with (p - b)^2 = z^2 b (1 - b) / n.
+        for b in (low, high):
+            np.testing.assert_allclose((p - b) ** 2, z * z * b * (1 - b) / trials, atol=1e-12)
+    assert WilsonInterval(40, 40)[0] == pytest.approx(0.9124, abs=1e-4)
+
+
+def test_robustness_trials_draw_their_perturbations_reproducibly_within_the_ranges():
+    trials, parameters = RobustnessTrials(3)
+    assert sorted(trials) == [f"{name}_{k:03d}" for name in ("FlatWalk", "StemWalk") for k in range(3)]
+    assert RobustnessTrials(3) == (trials, parameters)
+    assert len(set(trials.values())) == 6
+    nominal = load_scenario(scenario_name="StemWalk")
+    for key, text in trials.items():
+        scenario = load_scenario_text(text)
+        drawn = parameters[key]
+        assert scenario.estimator == "ekf" and scenario.random_seed == drawn["random_seed"]
+        assert ROBUSTNESS_MASS_SCALE[0] <= scenario.controller.model_mass_scale <= ROBUSTNESS_MASS_SCALE[1]
+        assert ROBUSTNESS_NOISE_SCALE[0] <= drawn["sensor_noise_scale"] <= ROBUSTNESS_NOISE_SCALE[1]
+        for field in NOISE_FIELDS:
+            np.testing.assert_allclose(
+                getattr(scenario.sensors, field), getattr(nominal.sensors, field) * drawn["sensor_noise_scale"]
+            )
+        if key.startswith("StemWalk"):
+            assert 0.9 * 0.27 <= scenario.terrain.stem_radius <= 1.1 * 0.27
+            assert 0.9 * 0.7 <= scenario.terrain.friction <= 1.1 * 0.7
+
+
+def test_stance_slip_is_measured_from_each_stance_start_and_skips_the_swings():
+    times = np.arange(0.0, 4.0, 0.01)
+    foot = np.zeros((len(times), 3))
+    foot[(times > 1.0) & (times < 1.5), 2] = 0.05  # the swing lifts the foot
+    foot[times >= 1.5, 0] = 0.1  # ... and puts it down 10 cm ahead
+    foot[times >= 3.0, 0] += 0.02 * (times[times >= 3.0] - 3.0)  # then it slides 2 cm/s
+    swings = np.array([[1.0, 1.5, 0.0], [1.2, 1.4, 2.0]])
+    slips = _stance_slips(times, foot, swings, leg=0)
+    assert len(slips) == 2
+    assert slips[0] == pytest.approx(0.0)
+    assert slips[1] == pytest.approx(0.02 * 0.99, rel=1e-6)
+
+
+def _experiment(*args, timeout=600):
+    return subprocess.run(
+        [sys.executable, "-m", "hosc.apps.experiment", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def test_bad_experiment_names_and_worker_counts_exit_2_naming_what_is_allowed(tmp_path):
+    result = _experiment("fig8", "--out", str(tmp_path))
+    assert result.returncode == 2
+    assert (
+        "unknown experiment 'fig8'; available: fig4, fig5, fig6, fig7, fig9, robustness, scaling, all" in result.stderr
+    )
+    result = _experiment("fig5", "--out", str(tmp_path), "--workers", "0")
+    assert result.returncode == 2
+    assert "--workers=0 is not allowed; allowed: an integer >= 1" in result.stderr
+    result = _experiment("robustness", "--out", str(tmp_path), "--seeds", "-3")
+    assert result.returncode == 2
+    assert "--seeds=-3 is not allowed; allowed: an integer >= 1" in result.stderr
+    assert not (tmp_path / "trials").exists()
+
+
+def test_fig5_writes_strict_results_with_its_claims_a_report_and_the_plots(tmp_path):
+    result = _experiment("fig5", "--out", str(tmp_path), "--workers", "2")
+    results = _strict_load(tmp_path / "results.json")
+    claims = {claim["id"]: claim for claim in results["claims"]}
+    assert set(claims) == {"fig5a_normals_halve_friction", "fig5b_eq33_smooth", "fig5b_abrupt_jumps"}
+    assert all(set(c) == {"id", "statement", "measured", "target", "holds"} for c in claims.values())
+    assert result.returncode == (0 if all(c["holds"] for c in claims.values()) else 1), result.stderr
+    assert "6/6 trials done, 0 failed" in result.stderr
+    # The figures behind the claims are the trials' own metrics.
+    required = results["metrics"]["required_mu_max"]
+    for method, value in required.items():
+        assert value == _strict_load(tmp_path / "trials" / f"a_{method}.json")["required_mu_max"]
+    assert required["min_friction"] < required["none"]
+    jumps = results["metrics"]["support_change"]
+    assert jumps["eq33"]["contact_force_jump_max_n"] < jumps["abrupt"]["contact_force_jump_max_n"]
+    for name in ("report.md", "report.html", "fig5a_required_friction.png", "fig5b_support_change.png"):
+        assert (tmp_path / name).stat().st_size > 500
+    assert "fig5b_eq33_smooth" in (tmp_path / "report.md").read_text()
