@@ -401,10 +401,14 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
         if "error" in result:
             continue
         logs = _logs(out, key)
+        # The first ticks start the held outputs from zero; the plots start after them.
+        forces_shown, torques_shown = logs["diagnostics_t"] > 0.01, logs["tau_t"] > 0.01
         for i, leg in enumerate(LEGS):
-            axes[0, column].plot(logs["diagnostics_t"], logs["forces"][3 * i + 2], label=f"F_{leg} z")
+            axes[0, column].plot(
+                logs["diagnostics_t"][forces_shown], logs["forces"][3 * i + 2, forces_shown], label=f"F_{leg} z"
+            )
         for j in range(3):  # the left-front leg's joints, which unload and reload
-            axes[1, column].plot(logs["tau_t"], logs["tau"][j], label=JOINTS[j])
+            axes[1, column].plot(logs["tau_t"][torques_shown], logs["tau"][j, torques_shown], label=JOINTS[j])
         axes[0, column].set_title(
             f"{support_change}: largest tick-to-tick jump "
             f"{jumps[support_change]['contact_force_jump_max_n']:.1f} N, "
@@ -427,7 +431,7 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
             "fig5a_normals_halve_friction",
             "on the stem, min_friction (30) and min_tangential (29) need at most half the friction of tau_0 = 0 "
             "and of min_force (26)",
-            required,
+            {**required, "ratio": low / high},
             "max(min_tangential, min_friction) <= 0.5 x min(none, min_force), largest over the run",
             low <= 0.5 * high,
         ),
@@ -747,6 +751,8 @@ def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
         ax.scatter(
             masses, noise, c=["tab:blue" if s else "tab:red" for s in ok], marker="o", label="blue: success, red: fail"
         )
+        ax.set_xlim(ROBUSTNESS_MASS_SCALE[0] - 0.01, ROBUSTNESS_MASS_SCALE[1] + 0.01)
+        ax.set_ylim(ROBUSTNESS_NOISE_SCALE[0] - 0.05, ROBUSTNESS_NOISE_SCALE[1] + 0.05)
         ax.set_xlabel("controller model mass scale")
         ax.set_ylabel("sensor noise scale")
         ax.set_title(f"{name}: {successes}/{len(keys)} (95 % CI {low:.2f}-{high:.2f})")
@@ -784,6 +790,7 @@ def RunScaling(out: str, sweep: Sweep | None = None, *, count: int = SCALING_TRI
         timing[workers] = {
             "wall_time_s": time.perf_counter() - start,
             "failed": sum("error" in r for r in results.values()),
+            "trial_wall_time_sum_s": sum(r.get("wall_time_s", 0.0) for r in results.values()),
             "load_average_1min_before": load_before,
             "load_average_1min_after": os.getloadavg()[0],
         }
