@@ -122,17 +122,31 @@ def test_the_dask_backend_runs_a_sweep_on_a_local_cluster_and_resumes_it(tmp_pat
     trials = {"short": _stand(0.1), "longer": _stand(0.2), "bad": bad}
     (tmp_path / "trials").mkdir()
     (tmp_path / "trials" / "longer.json").write_text(json.dumps({"fell": False, "sim_time_s": -1.0}))
-    client = DaskClient(workers=2)
+    cluster_client = DaskClient(workers=2)
     try:
-        assert len(client.scheduler_info()["workers"]) == 2
-        assert client.scheduler.address.startswith("tcp://127.0.0.1:")
-        results = RunSweep(trials, str(tmp_path), client=client)
+        assert len(cluster_client.scheduler_info()["workers"]) == 2
+        address = cluster_client.scheduler.address
+        assert address.startswith("tcp://127.0.0.1:")
+        # The sweep reaches the cluster by its scheduler's address, as `--scheduler ADDRESS` does.
+        client = DaskClient(scheduler=address)
+        try:
+            results = RunSweep(trials, str(tmp_path), client=client)
+        finally:
+            client.close()
     finally:
-        client.close()
+        cluster_client.close()
     assert results["short"]["sim_time_s"] == pytest.approx(0.1) and results["short"]["fell"] is False
     assert results["longer"]["sim_time_s"] == -1.0  # finished before: not run again
     assert "terrain.kind" in results["bad"]["error"]
     assert _strict_load(tmp_path / "trials" / "short.json")["sim_time_s"] == pytest.approx(0.1)
+
+
+def test_without_dask_the_dask_backend_says_how_to_install_it(monkeypatch):
+    from hosc.sweep import DaskClient, DaskMissingError
+
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)
+    with pytest.raises(DaskMissingError, match=r"install it with pip install 'dask\[distributed\]'"):
+        DaskClient(workers=1)
 
 
 def test_results_are_strict_json_with_nan_and_infinity_as_null(tmp_path):
