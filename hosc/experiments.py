@@ -824,6 +824,7 @@ RUNNERS = {
 
 def RunExperiment(name: str, out: str, sweep: Sweep) -> dict:
     """Runs one experiment into `out`: results.json (strict JSON), report.md, report.html and the plots."""
+    os.makedirs(out, exist_ok=True)
     start = time.perf_counter()
     results = RUNNERS[name](out, sweep)
     results.setdefault("notes", [])
@@ -836,6 +837,7 @@ def RunExperiment(name: str, out: str, sweep: Sweep) -> dict:
 
 def RunAll(out: str, sweep: Sweep) -> dict:
     """Every experiment, each into out/<name>, and one index (index.md, index.html) of all their claims."""
+    os.makedirs(out, exist_ok=True)
     experiments = {}
     for name in ALL_EXPERIMENTS:
         try:

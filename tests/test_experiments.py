@@ -241,3 +241,34 @@ def test_fig5_writes_strict_results_with_its_claims_a_report_and_the_plots(tmp_p
     for name in ("report.md", "report.html", "fig5a_required_friction.png", "fig5b_support_change.png"):
         assert (tmp_path / name).stat().st_size > 500
     assert "fig5b_eq33_smooth" in (tmp_path / "report.md").read_text()
+
+
+def test_all_writes_an_index_of_every_claim_and_keeps_going_past_a_broken_experiment(tmp_path, monkeypatch):
+    import hosc.experiments as experiments
+
+    def holds(out, sweep):
+        return {"claims": [experiments._claim("a_holds", "a holds", {"x": np.float64(1.0)}, "x >= 1", True)]}
+
+    def fails(out, sweep):
+        return {"claims": [experiments._claim("b_fails", "b fails", float("nan"), "x >= 1", False)]}
+
+    def breaks(out, sweep):
+        raise RuntimeError("no such robot")
+
+    monkeypatch.setattr(experiments, "ALL_EXPERIMENTS", ("first", "second", "third"))
+    monkeypatch.setattr(experiments, "RUNNERS", {"first": holds, "second": breaks, "third": fails})
+    results = experiments.RunAll(str(tmp_path), experiments.Sweep())
+    assert [(c["experiment"], c["id"], c["holds"]) for c in results["claims"]] == [
+        ("first", "a_holds", True),
+        ("third", "b_fails", False),
+    ]
+    assert results["notes"] == ["second: RuntimeError: no such robot"]
+    index = _strict_load(tmp_path / "results.json")
+    assert index["claims"][1]["measured"] is None
+    markdown = (tmp_path / "index.md").read_text()
+    assert "1 of 2 claims hold." in markdown
+    assert '| first | a_holds | a holds | {"x": 1.0} | x >= 1 | holds |' in markdown
+    assert "| third | b_fails | b fails | null | x >= 1 | does not hold |" in markdown
+    assert "does not hold" in (tmp_path / "index.html").read_text()
+    assert _strict_load(tmp_path / "first" / "results.json")["experiment"] == "first"
+    assert (tmp_path / "third" / "report.md").exists()
