@@ -338,13 +338,14 @@ def RunFig4(
 
 
 def Fig5Trials() -> dict:
-    """Fig. 5a: StemShift (base shift, left-front leg lifted and put down on the stem) once per force method;
+    """Fig. 5a: StemShift (base shift, left-front leg lifted and put down on the stem) and StemStand (four feet on
+    the stem) once per force method;
     Fig. 5b: the same with and without the support-change blending of Eq. (33)."""
     trials = {}
     for method in FIG5_FORCE_METHODS:
-        trials[f"a_{method}"] = _scenario_text(
-            "StemShift", {"terrain": {"friction": FIG5A_FRICTION}, "controller": {"force_method": method}}
-        )
+        override = {"terrain": {"friction": FIG5A_FRICTION}, "controller": {"force_method": method}}
+        trials[f"a_{method}"] = _scenario_text("StemShift", override)
+        trials[f"stand_{method}"] = _scenario_text("StemStand", override)
     for support_change in FIG5_SUPPORT_CHANGES:
         trials[f"b_{support_change}"] = _scenario_text("StemShift", {"controller": {"support_change": support_change}})
     return trials
@@ -423,6 +424,9 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
     fig.suptitle("Support changes on the stem with Eq. (33) and switched at once (cf. Fig. 5b)")
     _save(fig, out, "fig5b_support_change.png")
 
+    standing = {
+        method: results[f"stand_{method}"].get("required_mu_max", float("nan")) for method in FIG5_FORCE_METHODS
+    }
     low = max(required["min_tangential"], required["min_friction"])
     high = min(required["none"], required["min_force"])
     eq33, abrupt = jumps["eq33"], jumps["abrupt"]
@@ -434,6 +438,14 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
             {**required, "ratio": low / high},
             "max(min_tangential, min_friction) <= 0.5 x min(none, min_force), largest over the run",
             low <= 0.5 * high,
+        ),
+        _claim(
+            "fig5a_normals_halve_friction_on_four_feet",
+            "standing on four feet on the stem, the same comparison",
+            standing,
+            "max(min_tangential, min_friction) <= 0.5 x min(none, min_force)",
+            max(standing["min_tangential"], standing["min_friction"])
+            <= 0.5 * min(standing["none"], standing["min_force"]),
         ),
         _claim(
             "fig5b_eq33_smooth",
@@ -460,6 +472,7 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
         f"5a: StemShift with the stem's friction raised to {FIG5A_FRICTION} so that no method slides and all go "
         "through the same motion; the figure is the largest commanded tangential/normal force ratio about the true "
         "surface normals over the ticks with two or more support feet.",
+        "StemStand (four feet, 3 s) with the same friction and methods gives the four-feet claim.",
         "5b: StemShift at the stem's friction 0.7 with controller.support_change eq33 and abrupt; jumps after "
         "the first 0.2 s.",
     ]
@@ -468,6 +481,7 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
         "metrics": {
             "required_mu_max": required,
             "required_mu_mean": mean_required,
+            "required_mu_max_standing": standing,
             "ratio_of_maxima": low / high,
             "support_change": jumps,
             "m_g_n": weight,
