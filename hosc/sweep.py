@@ -13,6 +13,7 @@ Trials that save logs (`save_logs=True`) write them next to their JSON as `out/t
 of several machines `out` must be on a file system that all of them share.
 """
 
+import hashlib
 import json
 import math
 import os
@@ -118,8 +119,17 @@ def _run_in_processes(function, todo: dict, log_paths: dict, workers: int, recor
 def _run_on_dask(function, todo: dict, log_paths: dict, client, record) -> None:
     from dask.distributed import as_completed
 
+    # Dask reuses a result held under the same task key: the key names the trial and its scenario, so that two
+    # sweeps on one cluster with a trial of the same name do not share results.
     futures = {
-        client.submit(_call_trial, function, text, log_paths[key], key=f"hosc-trial-{key}", pure=False): key
+        client.submit(
+            _call_trial,
+            function,
+            text,
+            log_paths[key],
+            key=f"hosc-trial-{key}-{hashlib.sha1(text.encode()).hexdigest()[:16]}",
+            pure=False,
+        ): key
         for key, text in todo.items()
     }
     for future in as_completed(list(futures)):
