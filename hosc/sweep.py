@@ -116,18 +116,22 @@ def _run_in_processes(function, todo: dict, log_paths: dict, workers: int, recor
     return sorted(broken, key=order.index)
 
 
+def _digest(log_path: str | None, text: str) -> str:
+    return hashlib.sha1(f"{log_path}|{text}".encode()).hexdigest()[:16]
+
+
 def _run_on_dask(function, todo: dict, log_paths: dict, client, record) -> None:
     from dask.distributed import as_completed
 
-    # Dask reuses a result held under the same task key: the key names the trial and its scenario, so that two
-    # sweeps on one cluster with a trial of the same name do not share results.
+    # Dask reuses a result held under the same task key: the key names the trial, its scenario and where its logs
+    # go, so that two sweeps on one cluster with a trial of the same name do not share results.
     futures = {
         client.submit(
             _call_trial,
             function,
             text,
             log_paths[key],
-            key=f"hosc-trial-{key}-{hashlib.sha1(text.encode()).hexdigest()[:16]}",
+            key=f"hosc-trial-{key}-{_digest(log_paths[key], text)}",
             pure=False,
         ): key
         for key, text in todo.items()
