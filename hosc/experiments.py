@@ -22,7 +22,7 @@ EXPERIMENTS = ("fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling", 
 ALL_EXPERIMENTS = ("fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling")
 
 FIG4_DURATIONS = (0.2, 0.4, 0.6, 0.8, 1.0)  # s
-FIG4_METHODS = ("none", "measured", "estimated", "predicted")
+FIG4_METHODS = ("none", "measured", "measured_ideal", "estimated", "predicted")
 FIG6_AMPLITUDES = (0.05, 0.1, 0.2, 0.3, 0.45, 0.6)  # rad
 FIG6_FREQUENCIES = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 14.0, 17.0, 20.0, 25.0])
 BENCH_INERTIA = 0.05  # kg m^2: a leg about the hip, as on the ScarlETH bench
@@ -244,6 +244,18 @@ def RunFig6(out: str, sweep: Sweep | None = None) -> dict:
     return {"claims": claims, "metrics": metrics}
 
 
+# The compensations of Sec. V-A to V-D; `measured` differentiates StarlETH's 14-bit encoders, as the SEA model
+# quantizes them, and `measured_ideal` ideal ones (the paper finds double differentiation "inapplicable in
+# practice due to sensor noise" (Sec. V-B), while its simulated Fig. 4 shows it working).
+FIG4_CONTROLLERS = {
+    "none": {"compensation": "none"},
+    "measured": {"compensation": "measured"},
+    "measured_ideal": {"compensation": "measured", "measured_encoder_resolution": 0.0},
+    "estimated": {"compensation": "estimated"},
+    "predicted": {"compensation": "predicted"},
+}
+
+
 def Fig4Trials(durations=FIG4_DURATIONS, methods=FIG4_METHODS, distance: float = 2.0) -> dict:
     """Scenario texts of the Fig. 4 sweep: FlatWalk with a fixed step and only the swing duration varied."""
     trials = {}
@@ -251,7 +263,7 @@ def Fig4Trials(durations=FIG4_DURATIONS, methods=FIG4_METHODS, distance: float =
         for method in methods:
             override = {
                 "gait": {"swing_duration": duration, "distance": distance, "step_length": 0.125},
-                "controller": {"compensation": method},
+                "controller": FIG4_CONTROLLERS[method],
                 "simulation_duration": 200.0,
             }
             trials[f"{method}_{duration:.1f}"] = _scenario_text("FlatWalk", override)
