@@ -39,7 +39,7 @@ FIG5B_MAX_JUMP_FRACTION = 0.02  # of m g: "smooth" (the acceptance's bound)
 FIG5B_VISIBLE_JUMP_FRACTION = 0.05  # of m g: a jump one sees in the plot
 
 # Fig. 7: a walk shorter than FlatWalk's 2 m, so that the three runs take about a minute each.
-FIG7_DISTANCE = 1.0  # m
+FIG7_DISTANCE = 2.0  # m: FlatWalk's whole walk
 FIG7_MODEL_MASS_SCALE = 1.05  # the realistic controller's model is 5 % heavier than the simulated robot
 FIG7_MAX_BASE_RMS = 0.02  # m
 
