@@ -35,6 +35,7 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) ->
             stance = np.array([model.CalcFootPosition(foot)[:2] for foot in stance_feet])
             margins.append(SupportMargin(model.CalcCenterOfMass()[:2], stance))
             foot_reference = plan.foot_references_at(times[k])[foot_reference_slices(segment.leg)[0]]
+            foot_reference = foot_reference + plan.offset_at(times[k])
             swing_foot_errors.append(np.linalg.norm(model.CalcFootPosition(FEET[segment.leg]) - foot_reference))
         after = np.flatnonzero(times >= segment.t1 + 0.05)
         if len(after):
