@@ -173,8 +173,12 @@ class EkfParameters:
     gyro_noise_density: float = 0.000873  # sigma_omega [rad/s/sqrt(Hz)]
     accelerometer_bias_random_walk: float = 1e-4  # sigma_bf [m/s^3/sqrt(Hz)]
     gyro_bias_random_walk: float = 6.18e-4  # sigma_bomega [rad/s^2/sqrt(Hz)]
-    # Extra white acceleration noise on v, for unmodelled effects (the authors' StarlETH tuning) [m/s^2/sqrt(Hz)].
-    velocity_process_noise: float = 1.28
+    # Extra white acceleration noise on v, for unmodelled effects (impacts, contact compliance) [m/s^2/sqrt(Hz)].
+    # The authors' filter used 1.28 on the real StarlETH; on the simulated robot, whose IMU model is exact, that
+    # much lets every contact change kick the velocity estimate by 3-4 cm/s (enough, through the base's
+    # velocity gain, to unload a lightly loaded stance foot), and 0.2 walks where 1.28 fell (FlatWalk, seeds
+    # 1001 and 1002).
+    velocity_process_noise: float = 0.2
     foothold_random_walk: float = 0.001  # sigma_p, slip expected of a stance foot [m/s/sqrt(Hz)]
     kinematic_noise: float = 0.01  # sigma_s, leg kinematics and contact point [m]
     # Radius of the spherical feet [m] (0: point feet). A sphere rolls: see the rolling correction below.
