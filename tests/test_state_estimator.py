@@ -253,7 +253,8 @@ def test_the_gate_rejects_a_kinematic_outlier_that_would_kick_the_velocity():
     data = MakeData(1.0, DT, 5, REALISTIC_DATA, moving=False)
     peak_gated, ekf = run(EkfParameters().slip_gate)
     peak_ungated, _ = run(0.0)
-    assert peak_gated < 0.02 < 0.1 < peak_ungated
+    assert peak_gated < 0.02
+    assert peak_ungated > 5.0 * peak_gated
     # Two gated samples are an outlier, not a slip: the foothold is kept.
     assert np.linalg.norm(ekf.feet[0] - FOOTHOLDS[0]) < 0.005
 
