@@ -645,11 +645,12 @@ class StateEstimator(LeafSystem):
 
     def _Store(self, discrete_state, q_joints, v_joints, omega_tilde, *, accepted: bool) -> None:
         ekf = self._ekf
-        discrete_state.set_value(self._nominal, ekf.NominalVector())
+        nominal = ekf.NominalVector()
+        discrete_state.set_value(self._nominal, nominal)
         discrete_state.set_value(self._covariance, ekf.P.ravel())
         discrete_state.set_value(self._memory, ekf.MemoryVector())
         estimate = np.empty(NUM_POSITIONS + NUM_VELOCITIES)
-        estimate[0:4] = ekf.NominalVector()[6:10]
+        estimate[0:4] = nominal[6:10]
         estimate[4:7] = ekf.r
         estimate[7:NUM_POSITIONS] = q_joints
         estimate[NUM_POSITIONS : NUM_POSITIONS + 3] = ekf.R @ (omega_tilde - ekf.b_w)
