@@ -250,6 +250,44 @@ def SupportTransitionForces(x: float, F_4: np.ndarray, F_i: np.ndarray, F_j: np.
     return w_4 * F_4 + w_i * F_i + w_j * F_j
 
 
+def StaticTangentialFriction(contacts: np.ndarray, normals: np.ndarray, cog_xy: np.ndarray, alphas=None) -> np.ndarray:
+    """Friction that Eq. (29) needs when the robot stands still with its CoG above each of the points cog_xy.
+
+    The quasi-static version of min_tangential, for planning: the ground's reactions f_i on the c feet at
+    `contacts` (c x 3) carry the weight, sum f_i = W e_z and sum p_i x f_i = c x W e_z, and among those the
+    internal forces (the null space N of that 6 x 3c map E) minimize the weighted tangential force
+    |D^T f|^2 of Eq. (28): f = (I - N (D^T N)^+ D^T) E^+ [e_z; c x e_z] per unit weight. The moment does not
+    depend on the CoG's height, so only its horizontal position enters. As the right-hand side is linear in
+    the CoG, one matrix gives f for all k points at once.
+
+    Returns the largest |t_i^T f_i| / (n_i^T f_i) over the feet for each of the k points (k); inf where a
+    foot would have to pull. Eq. (30)'s optimum (without torque limits) is at most this figure.
+    """
+    contacts = np.asarray(contacts, dtype=float).reshape(-1, 3)
+    c = len(contacts)
+    frames = ContactFrames(normals)
+    alphas = np.ones(c) if alphas is None else np.asarray(alphas, dtype=float)
+    E = np.zeros((6, 3 * c))
+    for i, p in enumerate(contacts):
+        E[0:3, 3 * i : 3 * i + 3] = np.eye(3)
+        E[3:6, 3 * i : 3 * i + 3] = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+    E_pinv = np.linalg.pinv(E)
+    N = scipy.linalg.null_space(E)
+    D_T = TangentialSelection(frames, alphas)
+    P = (np.eye(3 * c) - N @ np.linalg.pinv(D_T @ N) @ D_T) @ E_pinv if N.size else E_pinv
+    cog_xy = np.asarray(cog_xy, dtype=float).reshape(-1, 2)
+    b = np.zeros((len(cog_xy), 6))
+    b[:, 2] = 1.0
+    b[:, 3], b[:, 4] = cog_xy[:, 1], -cog_xy[:, 0]
+    f = (b @ P.T).reshape(-1, c, 3)
+    g = np.einsum("cji,kcj->kci", frames, f)  # R_i^T f_i: tangential (2) and normal (1) per foot
+    normal = g[..., 2]
+    tangential = np.hypot(g[..., 0], g[..., 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(normal > 1e-9, tangential / normal, np.inf)
+    return ratio.max(axis=1)
+
+
 def ProjectedProgress(r_b: np.ndarray, r_0: np.ndarray, r_1: np.ndarray) -> float:
     """x = (r_b - r_0) . n_01 / ((r_1 - r_0) . n_01), the base's progress between way-points (Sec. VII-D2)."""
     delta = np.asarray(r_1) - np.asarray(r_0)

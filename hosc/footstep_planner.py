@@ -12,9 +12,14 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   sum |w_k - w_k-1|^2 (a small QP in MathematicalProgram). In the LH, LF, RH, RF order the triangles of a
   front swing and the following diagonal hind swing only share an edge, so there the base crosses the
   diagonal in the four-leg shift between them (counted in `diagonal_shifts`). On the tree stem a further cost
-  keeps the way-points near the stem's ridge line (gait.ridge_weight): there the three-foot stance needs
-  the least friction of the points the margin allows, which is how the planner keeps the required friction
-  low as well as the stability margin.
+  keeps the way-points near the stem's ridge line (gait.ridge_weight), where a three-foot stance needs less
+  friction than off to the side: that is how the planner keeps the required friction low as well as the
+  stability margin. `waypoint_friction` holds the friction Eq. (29) needs quasi-statically at each way-point
+  (StaticTangentialFriction); on StemWalk's stem the ridge cost lowers its median from 0.49 to 0.46 and its
+  largest value, at the first step from the symmetric stance, from 0.62 to 0.60. The points of least friction
+  lie near each triangle's two-foot edge (0.41 on this stem), but they are 0.2-0.3 m apart from one stance to
+  the next, and a planner that went there loaded the feet so unevenly on the stem that the 19 N m joints
+  saturated in the first shift and the robot fell, so the plan stays near the ridge.
 - Swing trajectory (Sec. VII-A with errata 1): r(t) = r- + (r+ - r-)(1/2 - 1/2 cos(pi t / T)) horizontally, and
   a clearance h sin^2(pi t / T) vertically, ending `touchdown_depth` below the foothold so that the foot is
   pressed onto the ground when it becomes a support foot.
@@ -34,6 +39,7 @@ import numpy as np
 from pydrake.solvers import MathematicalProgram, Solve
 
 from hosc.balance_plan import BalancePlan, Segment
+from hosc.contact_forces import StaticTangentialFriction
 from hosc.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
 from hosc.linalg import RotationFromWxyz
 from hosc.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
@@ -114,6 +120,9 @@ class FootstepPlanner(BalancePlan):
         self.footholds: list[np.ndarray] = []  # foot centres (4 x 3) after each step
         self.swing_legs: list[int] = []
         self.waypoints: list[np.ndarray] = []
+        # The friction Eq. (29) needs, quasi-statically, with the CoG above each way-point (the base stands for
+        # the CoG; StaticTangentialFriction): what the plan asks of the terrain before any dynamics.
+        self.waypoint_friction: list[float] = []
         super().__init__(config=config, base_position=base_position, foot_positions=foot_positions)
         self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
         # [offset (3); index of the next swing segment to anchor on]
@@ -241,6 +250,11 @@ class FootstepPlanner(BalancePlan):
             if pure_shift:
                 # The next two swing legs are diagonal: the base crosses the diagonal in this step's shift.
                 self.diagonal_shifts += 1
+            stance = np.delete(plans[k][0], legs[k], axis=0)
+            contacts, normals = zip(*(self._terrain.closest_point(centre) for centre in stance), strict=True)
+            self.waypoint_friction.append(
+                float(StaticTangentialFriction(np.array(contacts), np.array(normals), w[None, :])[0])
+            )
             waypoints.append(w)
             previous = w
         # Segments: shift (four feet) to w_k, then swing of leg k.

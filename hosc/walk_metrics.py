@@ -10,7 +10,8 @@ from hosc.robot_model import RobotModel
 
 def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) -> dict:
     """distance_m, mean_speed_mps, base_pos_swing_mean_abs_error_m, support_margin_min_m, touchdown_error_max_m,
-    swing_foot_rms_error_m (RMS distance of each swing foot from its reference during its swing, Fig. 7b).
+    swing_foot_rms_error_m (RMS distance of each swing foot from its reference during its swing, Fig. 7b),
+    planned_friction_max (the largest of the plan's quasi-static friction figures, FootstepPlanner.waypoint_friction).
 
     Args:
         times, states: the ground-truth state log (samples x [q; v] columns as logged by Drake).
@@ -47,6 +48,8 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) ->
         "distance_m": distance,
         "mean_speed_mps": distance / duration if duration > 0 else 0.0,
         "steps": int(sum(1 for s in plan.segments if s.kind == "swing" and s.t1 <= times[-1])),
+        # The friction the plan asks of the terrain before any dynamics (Eq. 29, standing still at each way-point).
+        "planned_friction_max": float(max(plan.waypoint_friction, default=0.0)),
     }
     if swing_errors:
         out["base_pos_swing_mean_abs_error_m"] = float(np.mean(swing_errors))

@@ -220,3 +220,22 @@ def test_a_support_foot_without_a_normal_is_named(robot_model):
     allocator = ContactForceAllocator(AllocatorConfig(), torque_limit=LARGE_LIMIT)
     with pytest.raises(ValueError, match=r"contact normal \[0\.0, 0\.0, 0\.0\] of support foot 2 is not a direction"):
         allocator.Allocate(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
+
+
+def test_static_tangential_friction_balances_the_weight_and_matches_the_stem_table():
+    from hosc.contact_forces import StaticTangentialFriction
+
+    # Flat ground: vertical reactions carry the weight without tangential force anywhere in the triangle.
+    contacts = np.array([[0.25, 0.185, 0.0], [0.25, -0.185, 0.0], [-0.25, -0.185, 0.0]])
+    up = np.tile([0.0, 0.0, 1.0], (3, 1))
+    np.testing.assert_allclose(StaticTangentialFriction(contacts, up, [[0.1, -0.05], [0.0, -0.02]]), 0.0, atol=1e-9)
+    # Outside the triangle a foot would have to pull.
+    assert StaticTangentialFriction(contacts, up, [[-0.2, 0.15]])[0] == np.inf
+    # The 40-degree stem (R = 0.29 m; ../notes: CoG at the centroid needs 0.63 under Eq. 29, three feet).
+    terrain = Terrain(TerrainConfig(kind="stem", stem_radius=0.29))
+    points = [np.array([x, y, terrain.height(x, y)]) for x, y in contacts[:, :2]]
+    normals = [terrain.normal(x, y) for x, y in contacts[:, :2]]
+    centroid = np.mean(points, axis=0)[:2]
+    assert StaticTangentialFriction(points, normals, centroid)[0] == pytest.approx(0.63, abs=0.01)
+    # The flat-ground assumption (vertical forces) needs tan(40 deg) = 0.84 on the same feet: (29) needs less.
+    assert StaticTangentialFriction(points, normals, centroid)[0] < np.tan(np.arcsin(0.185 / 0.29))

@@ -153,3 +153,24 @@ def test_a_touchdown_re_anchors_the_rest_of_the_plan_to_the_measured_feet(kind, 
     # Only once per touchdown: the next update keeps the offset.
     context.SetDiscreteState(planner.EvalUniquePeriodicDiscreteUpdate(context))
     np.testing.assert_allclose(planner.anchor_offset(context), drift * np.array(axes), atol=1e-9)
+
+
+def _stem_planner(ridge_weight: float, rule: str) -> FootstepPlanner:
+    terrain = Terrain(TerrainConfig(kind="stem", stem_radius=0.27, friction=0.7))
+    feet = np.array([terrain.sphere_resting_point(x, y, 0.015)[0] for x, y in NOMINAL])
+    gait = GaitConfig(distance=1.2, waypoint_rule=rule, ridge_weight=ridge_weight)
+    return FootstepPlanner(config=gait, base_position=np.array([0.0, 0.0, 0.27]), foot_positions=feet, terrain=terrain)
+
+
+def test_the_ridge_cost_lowers_the_friction_the_stem_walk_plans_for():
+    # StemWalk's way-point rule (own triangle, near the ridge) against the default one without the ridge cost.
+    ridge, plain = _stem_planner(20.0, "own_triangle"), _stem_planner(0.0, "intersection")
+    assert len(ridge.waypoint_friction) == len(ridge.waypoints) > 10
+    # Measured: median 0.46 against 0.49, largest 0.60 against 0.62 on this stem.
+    assert np.median(ridge.waypoint_friction) < np.median(plain.waypoint_friction)
+    assert max(ridge.waypoint_friction) < max(plain.waypoint_friction)
+    # Every stance asks for less than the flat-ground assumption's tan(flank angle) would.
+    flank = np.arcsin(0.185 / 0.27)
+    assert max(ridge.waypoint_friction) < np.tan(flank)
+    # On flat ground the least-squares forces need no friction at all.
+    assert max(_planner(NOMINAL).waypoint_friction) < 1e-6
