@@ -26,7 +26,7 @@ from hosc.references import (
 from hosc.scenario import PlanConfig
 
 
-def _blend(s: float, duration: float):
+def MinimumJerkBlend(s: float, duration: float):
     """Minimum-jerk blend b(s) = 10 s^3 - 15 s^4 + 6 s^5 of phase s in [0, 1], and its time derivatives.
 
     Velocity and acceleration vanish at both ends, so consecutive segments join without a jump in the
@@ -171,7 +171,7 @@ class BalancePlan(LeafSystem):
         segment = self.segment_at(t)
         if segment.kind == "shift":
             duration = segment.t1 - segment.t0
-            b, db, ddb = _blend((t - segment.t0) / duration, duration)
+            b, db, ddb = MinimumJerkBlend((t - segment.t0) / duration, duration)
             delta = segment.base_to - segment.base_from
             return base_reference(segment.base_from + b * delta, db * delta, ddb * delta)
         if segment.kind == "circle":
@@ -211,7 +211,7 @@ class BalancePlan(LeafSystem):
         if segment.kind == "hold_lifted":
             references[p_slice] = self._feet0[segment.leg] + height * direction
             return references
-        b, db, ddb = _blend((t - segment.t0) / duration, duration)
+        b, db, ddb = MinimumJerkBlend((t - segment.t0) / duration, duration)
         if segment.kind == "lower":
             # From the lift height down to touchdown_depth below the old foothold.
             span = height + self._config.touchdown_depth

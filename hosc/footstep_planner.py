@@ -20,6 +20,15 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   lie near each triangle's two-foot edge (0.41 on this stem), but they are 0.2-0.3 m apart from one stance to
   the next, and a planner that went there loaded the feet so unevenly on the stem that the 19 N m joints
   saturated in the first shift and the robot fell, so the plan stays near the ridge.
+- ZMP bounds (gait.zmp_margin, flat ground): the base's minimum-jerk shift decelerates hardest near its end,
+  and in the cart-table model its zero-moment point is w_k-1 + (b(s) - z b''(s) / g) (w_k - w_k-1), which
+  overshoots the way-point by up to 60 % of the shift towards the triangle's edge just as Eq. (33) unloads the
+  next swing leg. That left the opposite foot with a few newtons at lift-off, and a lightly loaded foot slips:
+  on the state estimate, the slipping foot's kinematics kicked the velocity estimate by 4-5 cm/s, and the robot
+  tipped over the diagonal. So the QP also keeps the ZMP zmp_margin inside the next swing's triangle over the
+  last quarter of each shift and inside the previous swing's over the first quarter (where the landed leg is
+  still nearly unloaded), sampled at ZMP_PHASES; these constraints are linear in consecutive way-points. If
+  they cannot be met the way-points are planned without them (counted in `zmp_relaxed_steps`).
 - Swing trajectory (Sec. VII-A with errata 1): r(t) = r- + (r+ - r-)(1/2 - 1/2 cos(pi t / T)) horizontally, and
   a clearance h sin^2(pi t / T) vertically, ending `touchdown_depth` below the foothold so that the foot is
   pressed onto the ground when it becomes a support foot.
@@ -38,7 +47,7 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
 import numpy as np
 from pydrake.solvers import MathematicalProgram, Solve
 
-from hosc.balance_plan import BalancePlan, Segment
+from hosc.balance_plan import BalancePlan, MinimumJerkBlend, Segment
 from hosc.contact_forces import StaticTangentialFriction
 from hosc.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
 from hosc.linalg import RotationFromWxyz
@@ -49,6 +58,10 @@ from hosc.starleth import FOOT_RADIUS
 from hosc.terrain import Terrain
 
 FOOTFALL_ORDER = ("LH", "LF", "RH", "RF")
+GRAVITY = 9.81
+# Phases of a shift at which its ZMP is bounded: early, while the leg that just landed still carries little
+# (x < 1/8 of Eq. 33), in the previous swing's triangle; late, while the next swing leg does, in its own.
+ZMP_PHASES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0)
 ANCHOR_CHECK_PERIOD = 0.01  # s: how often the planner looks for a touchdown to re-anchor on
 MAX_REACH = 0.38  # m, hip to foot centre; the segments are 2 x 0.2 m
 
@@ -117,6 +130,7 @@ class FootstepPlanner(BalancePlan):
         self._terrain = terrain
         self.shortened_steps = 0
         self.diagonal_shifts = 0
+        self.zmp_relaxed_steps = 0  # steps whose way-points could not keep the ZMP bounds (gait.zmp_margin)
         self.footholds: list[np.ndarray] = []  # foot centres (4 x 3) after each step
         self.swing_legs: list[int] = []
         self.waypoints: list[np.ndarray] = []
@@ -246,7 +260,9 @@ class FootstepPlanner(BalancePlan):
         waypoints = []
         for k in range(len(plans)):
             horizon = min(3, len(plans) - k)
-            w, pure_shift = self._waypoints(previous, triangles[k : k + horizon + 1], horizon)
+            w, pure_shift = self._waypoints(
+                previous, triangles[k : k + horizon + 1], horizon, triangles[k - 1] if k > 0 else None, base_height
+            )
             if pure_shift:
                 # The next two swing legs are diagonal: the base crosses the diagonal in this step's shift.
                 self.diagonal_shifts += 1
@@ -288,8 +304,47 @@ class FootstepPlanner(BalancePlan):
         self._final_feet = feet
         return segments
 
-    def _waypoints(self, previous, triangles, horizon):
+    def _zmp_constraints(self, prog, w, j, previous, triangles, previous_triangle, height):
+        """The ZMP of shift j inside the shrunk support triangles while a leg carries little load (see above)."""
+        g = self._gait
+        T = g.shift_duration
+        end = ShrunkTriangle(triangles[j], g.zmp_margin)
+        start = (
+            ShrunkTriangle(triangles[j - 1] if j > 0 else previous_triangle, g.zmp_margin)
+            if (j > 0 or previous_triangle is not None)
+            else None
+        )
+        for phase in ZMP_PHASES:
+            b, _, ddb = MinimumJerkBlend(phase, T)
+            # ZMP = w_j-1 + c (w_j - w_j-1) with c = b - z ddb / g (the flat-ground cart-table model).
+            c = b - height / GRAVITY * ddb
+            triangle = end if phase > 0.5 else start
+            if triangle is None:
+                continue
+            A, bound = triangle
+            if j == 0:
+                prog.AddLinearConstraint(c * A, -np.inf * np.ones(3), bound - (1 - c) * A @ previous, w[0])
+            else:
+                prog.AddLinearConstraint(
+                    np.hstack([(1 - c) * A, c * A]), -np.inf * np.ones(3), bound, np.concatenate([w[j - 1], w[j]])
+                )
+
+    def _waypoints(self, previous, triangles, horizon, previous_triangle=None, height=0.0):
         """w_k (2) from the QP over the next `horizon` steps, and whether T_k and T_k+1 were disjoint."""
+        w, disjoint = self._waypoint_program(previous, triangles, horizon, previous_triangle, height, zmp=True)
+        if w is None:
+            # The ZMP bounds cannot all be met (a long shift): the way-points alone, counted.
+            self.zmp_relaxed_steps += 1
+            w, disjoint = self._waypoint_program(previous, triangles, horizon, previous_triangle, height, zmp=False)
+        if w is None:
+            margin = self._gait.support_margin
+            raise RuntimeError(
+                f"no base way-point for step {len(self.waypoints)} inside its support triangle shrunk by "
+                f"gait.support_margin={margin}; reduce the margin or the step length"
+            )
+        return w, disjoint
+
+    def _waypoint_program(self, previous, triangles, horizon, previous_triangle, height, *, zmp):
         margin = self._gait.support_margin
         prog = MathematicalProgram()
         w = prog.NewContinuousVariables(horizon, 2, "w")
@@ -297,6 +352,8 @@ class FootstepPlanner(BalancePlan):
         for j in range(horizon):
             own = ShrunkTriangle(triangles[j], margin)
             prog.AddLinearConstraint(own[0], -np.inf * np.ones(3), own[1], w[j])
+            if zmp and self._gait.zmp_margin > 0 and self._terrain.kind == "flat":
+                self._zmp_constraints(prog, w, j, previous, triangles, previous_triangle, height)
             if j + 1 < len(triangles) and self._gait.waypoint_rule == "intersection":
                 both = _Intersection(own, ShrunkTriangle(triangles[j + 1], margin))
                 if both is not None:
@@ -313,10 +370,7 @@ class FootstepPlanner(BalancePlan):
                 prog.AddQuadraticCost(Q, np.zeros(4), np.concatenate([w[j - 1], w[j]]))
         result = Solve(prog)
         if not result.is_success():
-            raise RuntimeError(
-                f"no base way-point for step {len(self.waypoints)} inside its support triangle shrunk by "
-                f"gait.support_margin={margin}; reduce the margin or the step length"
-            )
+            return None, disjoint_first
         return result.GetSolution(w[0]), disjoint_first
 
     def foot_references_at(self, t: float) -> np.ndarray:

@@ -169,6 +169,13 @@ class GaitConfig:
     touchdown_depth: float = 0.01
     # Safety margin by which the support triangles are shrunk for the base way-points [m].
     support_margin: float = 0.04
+    # ... and the margin [m] by which the zero-moment point (cart-table model) stays inside them while a leg is
+    # nearly unloaded, at the start and end of each shift (0 to leave it free). A shift that decelerates onto
+    # its way-point moves the ZMP past it by z_CoG / g times the deceleration, towards the triangle's edge,
+    # just as Eq. (33) unloads the next swing leg. Flat ground only. Measured on FlatWalk on the estimate, 10
+    # perturbed trials of the robustness campaign: 8 walk without the bound, 10 with 0.02 and with 0.04; with
+    # 0.04 (and 0.03) the open-loop plan over virtual CAN fell (at 25 s), with 0.02 it walks.
+    zmp_margin: float = 0.02
     # Re-anchor the plan at each touchdown: shift every later reference by the mean offset of the measured
     # (estimated) feet from their planned footholds, so that the plan's geometry holds around the feet where
     # they are, also when the state estimate drifts (position is unobservable) or a foot lands off target.
@@ -512,6 +519,7 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_range("gait.step_height", gait.step_height, 0.0, 0.2)
     _check_range("gait.touchdown_depth", gait.touchdown_depth, 0.0, 0.05)
     _check_range("gait.support_margin", gait.support_margin, 0.0, 0.15)
+    _check_range("gait.zmp_margin", gait.zmp_margin, 0.0, 0.15)
     _check_range("gait.anchor_delay", gait.anchor_delay, 0.0, gait.shift_duration)
     _check_range("gait.ridge_weight", gait.ridge_weight, 0.0, 1e4)
     _check_choice("gait.waypoint_rule", gait.waypoint_rule, ("intersection", "own_triangle"))

@@ -174,3 +174,38 @@ def test_the_ridge_cost_lowers_the_friction_the_stem_walk_plans_for():
     assert max(ridge.waypoint_friction) < np.tan(flank)
     # On flat ground the least-squares forces need no friction at all.
     assert max(_planner(NOMINAL).waypoint_friction) < 1e-6
+
+
+def _shift_zmp_margins(planner: FootstepPlanner, height: float) -> tuple[list[float], list[float]]:
+    """Margins of the cart-table ZMP of each shift's planned base motion: late in the next swing's support
+    triangle, early in the previous swing's (where Eq. 33 has a leg nearly unloaded)."""
+    from hosc.balance_plan import MinimumJerkBlend
+
+    late, early = [], []
+    segments = planner.segments
+    for i, shift in enumerate(segments):
+        if shift.kind != "shift" or shift.next_leg is None:
+            continue
+        following = segments[i + 1]
+        delta = shift.base_to[:2] - shift.base_from[:2]
+        for phase in np.linspace(0.0, 1.0, 81):
+            b, _, ddb = MinimumJerkBlend(phase, shift.t1 - shift.t0)
+            zmp = shift.base_from[:2] + (b - height / 9.81 * ddb) * delta
+            if phase >= 0.75:
+                late.append(SupportMargin(zmp, np.delete(following.feet[:, :2], following.leg, axis=0)))
+            elif phase <= 0.25 and i >= 3:
+                before = segments[i - 1]
+                early.append(SupportMargin(zmp, np.delete(before.feet[:, :2], before.leg, axis=0)))
+    return late, early
+
+
+def test_the_zmp_stays_inside_the_support_triangle_while_a_leg_is_nearly_unloaded():
+    planner = _planner(NOMINAL)
+    margin = planner._gait.zmp_margin
+    late, early = _shift_zmp_margins(planner, height=0.345)
+    assert planner.zmp_relaxed_steps == 0 and margin == 0.02
+    # Bounded at 12 phases; between them it may dip by a fraction of a millimetre.
+    assert min(late) > margin - 1e-3 and min(early) > margin - 1e-3
+    # Without the bound the decelerating base takes the ZMP much closer to the edge (measured: 12 mm).
+    free_late, _ = _shift_zmp_margins(_planner(NOMINAL, GaitConfig(distance=1.5, zmp_margin=0.0)), height=0.345)
+    assert min(free_late) < 0.02
