@@ -62,7 +62,10 @@ GRAVITY = 9.81
 # Phases of a shift at which its ZMP is bounded: early, while the leg that just landed still carries little
 # (x < 1/8 of Eq. 33), in the previous swing's triangle; late, while the next swing leg does, in its own.
 ZMP_PHASES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0)
-ANCHOR_CHECK_PERIOD = 0.01  # s: how often the planner looks for a touchdown to re-anchor on
+# s: how often the planner looks for a touchdown to re-anchor on and for a swing about to start (the
+# controller's period)
+CHECK_PERIOD = 0.0025
+LIFT_OFF_LEAD = 0.005  # s: how long before a swing its foot is measured (the foot is unloaded and at rest)
 MAX_REACH = 0.38  # m, hip to foot centre; the segments are 2 x 0.2 m
 
 
@@ -146,8 +149,35 @@ class FootstepPlanner(BalancePlan):
         # Every re-anchoring as (time, offset), for the run's metrics (the offset in effect at time t shifts the
         # references then; see offset_at).
         self.anchor_history: list[tuple[float, np.ndarray]] = []
-        if config.anchor_to_feet:
-            self.DeclarePeriodicDiscreteUpdateEvent(ANCHOR_CHECK_PERIOD, 0.0, self._Anchor)
+        # [measured - planned start of the swing foot (3); index of the swing segment it belongs to]
+        self._lift_off = self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, -1.0]))
+        self._swing_starts = [(i, seg.t0) for i, seg in enumerate(self.segments) if seg.kind == "swing"]
+        if config.anchor_to_feet or config.swing_from_measured:
+            self.DeclarePeriodicDiscreteUpdateEvent(CHECK_PERIOD, 0.0, self._Update)
+
+    def _Update(self, context, discrete_state):
+        if self._gait.anchor_to_feet:
+            self._Anchor(context, discrete_state)
+        if self._gait.swing_from_measured:
+            self._CaptureLiftOff(context, discrete_state)
+
+    def _measured_feet(self, context) -> np.ndarray:
+        x = self._state.Eval(context)
+        R = RotationFromWxyz(x[0:4])
+        feet_B, _ = feet_positions_and_jacobians_in_base(x[7:NUM_POSITIONS])
+        return x[4:7] + feet_B @ R.T
+
+    def _CaptureLiftOff(self, context, discrete_state):
+        """Just before each swing: where the swing foot is against where the plan starts its trajectory."""
+        t = context.get_time()
+        captured = int(context.get_discrete_state(self._lift_off).value()[3])
+        for index, t0 in self._swing_starts:
+            if index > captured and t0 - LIFT_OFF_LEAD <= t < t0:
+                segment = self.segments[index]
+                planned = segment.foot_from + self.anchor_offset(context)
+                delta = self._measured_feet(context)[segment.leg] - planned
+                discrete_state.set_value(self._lift_off, np.concatenate([delta, [index]]))
+                return
 
     def _Anchor(self, context, discrete_state):
         anchor = context.get_discrete_state(self._anchor).value()
@@ -155,10 +185,7 @@ class FootstepPlanner(BalancePlan):
         if k >= len(self._swing_ends) or context.get_time() < self._swing_ends[k][1] + self._gait.anchor_delay:
             return
         index = self._swing_ends[k][0]
-        x = self._state.Eval(context)
-        R = RotationFromWxyz(x[0:4])
-        feet_B, _ = feet_positions_and_jacobians_in_base(x[7:NUM_POSITIONS])
-        measured = x[4:7] + feet_B @ R.T
+        measured = self._measured_feet(context)
         planned = self.segments[index].feet.copy()
         planned[self.segments[index].leg] = self.segments[index].foot_to
         # On the stem only along its axis: a lateral or vertical shift would take the footholds off its surface.
@@ -192,10 +219,21 @@ class FootstepPlanner(BalancePlan):
         output.SetFromVector(transition)
 
     def _CalcFeet(self, context, output):
-        references = self.foot_references_at(context.get_time())
+        t = context.get_time()
+        references = self.foot_references_at(t)
         offset = self.anchor_offset(context)
         for i in range(len(LEGS)):
             references[foot_reference_slices(i)[0]] += offset
+        lift_off = context.get_discrete_state(self._lift_off).value()
+        segment = self.segment_at(t)
+        if segment.kind == "swing" and int(lift_off[3]) == self.segments.index(segment):
+            # Start from where the foot is: the plan's start error fades out with the horizontal blend s, whose
+            # rate is zero at lift-off, so the reference stays continuous and starts at rest.
+            s, ds, dds = SwingBlend(t - segment.t0, self._gait.swing_duration)
+            p_slice, v_slice, a_slice = foot_reference_slices(segment.leg)
+            references[p_slice] += (1.0 - s) * lift_off[:3]
+            references[v_slice] -= ds * lift_off[:3]
+            references[a_slice] -= dds * lift_off[:3]
         output.SetFromVector(references)
 
     def step_vector(self) -> np.ndarray:
@@ -407,15 +445,22 @@ class FootstepPlanner(BalancePlan):
         return float(self._final_feet[:, 0].mean() - self._feet0[:, 0].mean())
 
 
+def SwingBlend(t: float, T: float) -> tuple[float, float, float]:
+    """s = 1/2 - 1/2 cos(pi t / T) of the swing's horizontal motion and its first two time derivatives."""
+    t = min(max(t, 0.0), T)
+    w = np.pi / T
+    return 0.5 - 0.5 * np.cos(w * t), 0.5 * w * np.sin(w * t), 0.5 * w * w * np.cos(w * t)
+
+
 def SwingTrajectory(t: float, T: float, start: np.ndarray, end: np.ndarray, height: float, depth: float = 0.0):
     """Position, velocity, acceleration of the swing foot (Sec. VII-A with errata 1).
 
     Horizontal and height change: s = 1/2 - 1/2 cos(pi t / T); clearance h sin^2(pi t / T) = h/2 - h/2 cos(2 pi t / T);
     the foot ends `depth` below `end`.
     """
+    s, ds, dds = SwingBlend(t, T)
     t = min(max(t, 0.0), T)
     w = np.pi / T
-    s, ds, dds = 0.5 - 0.5 * np.cos(w * t), 0.5 * w * np.sin(w * t), 0.5 * w * w * np.cos(w * t)
     h, dh, ddh = height * np.sin(w * t) ** 2, height * w * np.sin(2 * w * t), 2 * height * w * w * np.cos(2 * w * t)
     delta = np.asarray(end) - np.asarray(start) - np.array([0.0, 0.0, depth])
     up = np.array([0.0, 0.0, 1.0])

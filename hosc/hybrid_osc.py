@@ -388,6 +388,18 @@ class HybridOperationalSpaceController(LeafSystem):
             M_kk = terms.M[np.ix_(rows, rows)]
             rhs = self.tau_measured[[r - 6 for r in rows]] - terms.M[np.ix_(rows, others)] @ self._previous_qdd[others]
             qdd_k = np.linalg.solve(M_kk, rhs - terms.h[rows])
+        if method != "none":
+            # A swing foot on the ground (just before lift-off clears it, or touching down early) does not
+            # accelerate as a free leg would under its actuators' torques: Eqs. (18) and (19) would turn the
+            # torque with which its position loop presses against the ground into a large acceleration, and
+            # Algorithm 1 into reaction forces on the stance feet that can pull on them. Its legs' joints are
+            # taken as at rest instead.
+            k = 0
+            for i in range(len(LEGS)):
+                if not support[i]:
+                    if self.foot_contact[i] > 0.5:
+                        qdd_k[k : k + 3] = 0.0
+                    k += 3
         return Task("swing_joints", J, np.zeros(len(rows)), qdd_k)
 
     def BuildTasks(self, support, base_ref, foot_ref) -> list:
@@ -527,6 +539,7 @@ class HybridOperationalSpaceController(LeafSystem):
         self.tau_measured = self._tau_measured.Eval(context)
         planned = self._support.Eval(context)
         contact = self._foot_contact.Eval(context)
+        self.foot_contact = contact
         # A foot the plan puts back in support only counts once it has touched the ground: a late foot stays a
         # swing foot, reaching down for the ground. Once down it stays a support foot even when Eq. (33)
         # unloads it below the contact threshold before its next lift-off.

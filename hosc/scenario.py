@@ -182,6 +182,11 @@ class GaitConfig:
     anchor_to_feet: bool = True
     # How long after a touchdown the feet are measured for the re-anchoring [s].
     anchor_delay: float = 0.05
+    # Start each swing trajectory at the swing foot's measured position rather than at its planned foothold.
+    # The re-anchoring shifts all feet by their mean offset, so a single foot can sit a few millimetres off its
+    # reference at lift-off; pressed into the ground by its position loop, the swing leg then does not move
+    # while its predicted acceleration (Eq. 19) tilts the stance forces.
+    swing_from_measured: bool = True
     # Way-point of each swing: `intersection` (in the shrunk support triangles of this swing and, where they
     # intersect, the next one) or `own_triangle` (this swing's only, so the base can stay near the ridge).
     waypoint_rule: str = "intersection"

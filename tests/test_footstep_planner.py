@@ -209,3 +209,40 @@ def test_the_zmp_stays_inside_the_support_triangle_while_a_leg_is_nearly_unloade
     # Without the bound the decelerating base takes the ZMP much closer to the edge (measured: 12 mm).
     free_late, _ = _shift_zmp_margins(_planner(NOMINAL, GaitConfig(distance=1.5, zmp_margin=0.0)), height=0.345)
     assert min(free_late) < 0.02
+
+
+def test_a_swing_starts_where_its_foot_is_and_ends_on_the_planned_foothold():
+    scenario = load_scenario(scenario_name="FlatWalk")
+    terrain = Terrain(scenario.terrain)
+    from hosc.initial_state import MakeInitialPositions
+    from hosc.references import foot_reference_slices
+    from hosc.robot_model import RobotModel
+
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    model = RobotModel()
+    model.SetState(q0, np.zeros(18))
+    planner = FootstepPlanner(
+        config=scenario.gait, base_position=q0[4:7], foot_positions=model.CalcFootPositions(), terrain=terrain
+    )
+    context = planner.CreateDefaultContext()
+    swing = next(segment for segment in planner.segments if segment.kind == "swing")
+    feet = swing.feet.copy()
+    error = np.array([0.003, -0.002, -0.004])  # the swing foot sits 4 mm lower than the plan starts it
+    feet[swing.leg] += error
+    planner.GetInputPort("state").FixValue(context, _state_with_feet(feet, planner.base_reference_at(swing.t0)[:3]))
+    p, v, _ = foot_reference_slices(swing.leg)
+    context.SetTime(swing.t0 - 0.0025)
+    context.SetDiscreteState(planner.EvalUniquePeriodicDiscreteUpdate(context))
+    for t, position, velocity in ((swing.t0, swing.foot_from + error, 0.0), (swing.t1 - 1e-9, swing.foot_to, 0.0)):
+        context.SetTime(t)
+        references = planner.GetOutputPort("swing_foot_references").Eval(context)
+        np.testing.assert_allclose(references[p], position, atol=1e-6)
+        np.testing.assert_allclose(references[v], velocity, atol=1e-6)
+    # Without it the swing starts at the planned foothold, 5 mm from the foot.
+    planner = FootstepPlanner(
+        config=load_scenario(scenario_name="FlatWalk", scenario_text="{gait: {swing_from_measured: false}}").gait,
+        base_position=q0[4:7],
+        foot_positions=model.CalcFootPositions(),
+        terrain=terrain,
+    )
+    np.testing.assert_allclose(planner.foot_references_at(swing.t0)[p], swing.foot_from, atol=1e-9)
