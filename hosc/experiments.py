@@ -38,8 +38,8 @@ FIG5_SUPPORT_CHANGES = ("eq33", "abrupt")
 FIG5B_MAX_JUMP_FRACTION = 0.02  # of m g: "smooth" (the acceptance's bound)
 FIG5B_VISIBLE_JUMP_FRACTION = 0.05  # of m g: a jump one sees in the plot
 
-# Fig. 7: a walk shorter than FlatWalk's 2 m, so that the three runs take about a minute each.
-FIG7_DISTANCE = 2.0  # m: FlatWalk's whole walk
+# Fig. 7: the length of the three walks (FlatWalk's whole walk).
+FIG7_DISTANCE = 2.0  # m
 FIG7_MODEL_MASS_SCALE = 1.05  # the realistic controller's model is 5 % heavier than the simulated robot
 FIG7_MAX_BASE_RMS = 0.02  # m
 
@@ -601,7 +601,7 @@ def RunFig7(out: str, sweep: Sweep | None = None, *, distance: float = FIG7_DIST
         ),
     ]
     notes = [
-        f"A {distance} m walk (FlatWalk's gait) rather than FlatWalk's 2 m, to keep the three runs short.",
+        f"A {distance} m walk with FlatWalk's gait.",
         "idealized: ideal torque actuators, ground-truth state, exact model (torque mode: the hybrid mode needs "
         "the SEAs' position loops); sea_ground_truth: SEAs and hybrid mode with the true state; realistic: SEAs, "
         f"hybrid mode, noisy sensors and the OC-EKF, controller model mass x {FIG7_MODEL_MASS_SCALE}.",
