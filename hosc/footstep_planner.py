@@ -142,6 +142,9 @@ class FootstepPlanner(BalancePlan):
         self.waypoint_friction: list[float] = []
         super().__init__(config=config, base_position=base_position, foot_positions=foot_positions)
         self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
+        # A segment's index by identity: list.index would compare the dataclasses field by field (about 2 us a
+        # segment, and the references are evaluated every controller tick).
+        self._index_of = {id(segment): i for i, segment in enumerate(self.segments)}
         # [offset (3); index of the next swing segment to anchor on]
         self._anchor = self.DeclareDiscreteState(4)
         self._anchor_axes = np.ones(3) if terrain.kind == "flat" else np.array([1.0, 0.0, 0.0])
@@ -226,7 +229,7 @@ class FootstepPlanner(BalancePlan):
             references[foot_reference_slices(i)[0]] += offset
         lift_off = context.get_discrete_state(self._lift_off).value()
         segment = self.segment_at(t)
-        if segment.kind == "swing" and int(lift_off[3]) == self.segments.index(segment):
+        if segment.kind == "swing" and int(lift_off[3]) == self._index_of[id(segment)]:
             # Start from where the foot is: the plan's start error fades out with the horizontal blend s, whose
             # rate is zero at lift-off, so the reference stays continuous and starts at rest.
             s, ds, dds = SwingBlend(t - segment.t0, self._gait.swing_duration)
@@ -432,7 +435,7 @@ class FootstepPlanner(BalancePlan):
         return references
 
     def _feet_at(self, segment: Segment) -> np.ndarray:
-        index = self.segments.index(segment)
+        index = self._index_of[id(segment)]
         for previous in reversed(self.segments[: index + 1]):
             if previous.kind == "swing":
                 feet = previous.feet.copy()
