@@ -119,19 +119,25 @@ def _state_with_feet(feet_W: np.ndarray, base_W: np.ndarray) -> np.ndarray:
     return x
 
 
-@pytest.mark.parametrize("kind, axes", [("flat", [1.0, 1.0, 1.0]), ("stem", [1.0, 0.0, 0.0])])
-def test_a_touchdown_re_anchors_the_rest_of_the_plan_to_the_measured_feet(kind, axes):
-    scenario = load_scenario(scenario_name="FlatWalk" if kind == "flat" else "StemWalk")
-    terrain = Terrain(scenario.terrain)
+def _scenario_planner(name: str, text: str = "{}"):
+    """The scenario and the planner that MakeSimulation would build for it."""
     from hosc.initial_state import MakeInitialPositions
     from hosc.robot_model import RobotModel
 
+    scenario = load_scenario(scenario_name=name, scenario_text=text)
+    terrain = Terrain(scenario.terrain)
     q0 = MakeInitialPositions(scenario.initial_state, terrain)
     model = RobotModel()
     model.SetState(q0, np.zeros(18))
     planner = FootstepPlanner(
         config=scenario.gait, base_position=q0[4:7], foot_positions=model.CalcFootPositions(), terrain=terrain
     )
+    return scenario, planner
+
+
+@pytest.mark.parametrize("kind, axes", [("flat", [1.0, 1.0, 1.0]), ("stem", [1.0, 0.0, 0.0])])
+def test_a_touchdown_re_anchors_the_rest_of_the_plan_to_the_measured_feet(kind, axes):
+    scenario, planner = _scenario_planner("FlatWalk" if kind == "flat" else "StemWalk")
     context = planner.CreateDefaultContext()
     swing = next(segment for segment in planner.segments if segment.kind == "swing")
     planned = swing.feet.copy()
@@ -212,18 +218,9 @@ def test_the_zmp_stays_inside_the_support_triangle_while_a_leg_is_nearly_unloade
 
 
 def test_a_swing_starts_where_its_foot_is_and_ends_on_the_planned_foothold():
-    scenario = load_scenario(scenario_name="FlatWalk")
-    terrain = Terrain(scenario.terrain)
-    from hosc.initial_state import MakeInitialPositions
     from hosc.references import foot_reference_slices
-    from hosc.robot_model import RobotModel
 
-    q0 = MakeInitialPositions(scenario.initial_state, terrain)
-    model = RobotModel()
-    model.SetState(q0, np.zeros(18))
-    planner = FootstepPlanner(
-        config=scenario.gait, base_position=q0[4:7], foot_positions=model.CalcFootPositions(), terrain=terrain
-    )
+    _, planner = _scenario_planner("FlatWalk")
     context = planner.CreateDefaultContext()
     swing = next(segment for segment in planner.segments if segment.kind == "swing")
     feet = swing.feet.copy()
@@ -239,10 +236,5 @@ def test_a_swing_starts_where_its_foot_is_and_ends_on_the_planned_foothold():
         np.testing.assert_allclose(references[p], position, atol=1e-6)
         np.testing.assert_allclose(references[v], velocity, atol=1e-6)
     # Without it the swing starts at the planned foothold, 5 mm from the foot.
-    planner = FootstepPlanner(
-        config=load_scenario(scenario_name="FlatWalk", scenario_text="{gait: {swing_from_measured: false}}").gait,
-        base_position=q0[4:7],
-        foot_positions=model.CalcFootPositions(),
-        terrain=terrain,
-    )
+    _, planner = _scenario_planner("FlatWalk", "{gait: {swing_from_measured: false}}")
     np.testing.assert_allclose(planner.foot_references_at(swing.t0)[p], swing.foot_from, atol=1e-9)
