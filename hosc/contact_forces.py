@@ -43,6 +43,9 @@ from pydrake.solvers import (
 from hosc.linalg import complete_qr, solve_upper_triangular, svd
 
 FORCE_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_torque", "selective")
+WEIGHTINGS = ("fixed", "load")
+# Smallest normal force LoadWeights() divides by, relative to the support's mean normal force.
+LOAD_WEIGHT_FLOOR = 0.1
 SOLVERS = ("snopt", "ipopt")
 
 
@@ -58,10 +61,14 @@ class AllocatorConfig:
     min_normal_force: float = 2.0
     # Iteration limit of the SQP (major iterations for SNOPT, iterations for IPOPT).
     max_iterations: int = 100
+    # Eq. (28)'s alpha_i in (29): `fixed` (as given) or `load` (adapted to the normal forces, LoadWeights).
+    weighting: str = "fixed"
 
     def validate(self) -> None:
         if self.method not in FORCE_METHODS:
             raise ValueError(f"force_method={self.method!r} is not allowed; allowed: {', '.join(FORCE_METHODS)}")
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f"weighting={self.weighting!r} is not allowed; allowed: {', '.join(WEIGHTINGS)}")
         if self.solver not in SOLVERS:
             raise ValueError(f"solver={self.solver!r} is not allowed; allowed: {', '.join(SOLVERS)}")
         if not self.mu_safety > 0:
@@ -204,12 +211,44 @@ def _tangential_then_total(B, b, A, F, tolerance=1e-9):
     return x
 
 
-def MinTangentialTau0(F_sm, A, frames, alphas, *, unloaded: int | None = None):
+def LoadWeights(normal_forces: np.ndarray, alphas: np.ndarray, *, unloaded: int | None = None) -> np.ndarray:
+    """Eq. (28)'s geometric weights adapted to the loads: alpha_i n_mean / max(n_i, LOAD_WEIGHT_FLOOR n_mean).
+
+    With alpha_i = 1 / n_i the cost |D^T F|^2 of (29) becomes sum_i (|t_i^T f_i| / n_i)^2, the sum of the
+    squared friction ratios at the given normal forces n_i, so a second (29) with these weights moves
+    tangential force from lightly to heavily loaded feet: a closed-form step towards Eq. (30). The floor keeps
+    the weights finite for a foot that carries little. The unloaded foot keeps its weight (it carries nothing
+    either way); so does every foot when the support carries no net normal force.
+    """
+    n = np.asarray(normal_forces, dtype=float)
+    loaded = np.ones(len(n), dtype=bool)
+    if unloaded is not None:
+        loaded[unloaded] = False
+    mean = float(n[loaded].mean()) if loaded.any() else 0.0
+    weights = np.array(alphas, dtype=float)
+    if not mean > 0.0:
+        return weights
+    weights[loaded] *= mean / np.maximum(n[loaded], LOAD_WEIGHT_FLOOR * mean)
+    return weights
+
+
+def MinTangentialTau0(F_sm, A, frames, alphas, *, unloaded: int | None = None, weighting: str = "fixed"):
     """tau_0 of Eq. (29); with `unloaded`, subject to that foot carrying no force.
 
     The constrained form gives Eq. (33)'s three-leg distributions F^{i} and F^{j} within the four-foot support.
     Directions that (29) leaves free are set by least total force (see _tangential_then_total).
+    weighting: `fixed` uses `alphas` as given; `load` solves once with them, then again with the weights
+    LoadWeights() derives from that solution's normal forces.
     """
+    tau_0 = _min_tangential(F_sm, A, frames, alphas, unloaded)
+    if weighting == "fixed":
+        return tau_0
+    F_s = F_sm + A @ tau_0
+    normal_forces = -np.einsum("ci,ci->c", frames[:, :, 2], F_s.reshape(-1, 3))
+    return _min_tangential(F_sm, A, frames, LoadWeights(normal_forces, alphas, unloaded=unloaded), unloaded)
+
+
+def _min_tangential(F_sm, A, frames, alphas, unloaded):
     D_T = TangentialSelection(frames, alphas)
     if unloaded is None:
         return _tangential_then_total(D_T @ A, D_T @ F_sm, A, F_sm)
@@ -321,7 +360,10 @@ class _FrictionProgram:
         gx, gy, gz = self.g[0::3], self.g[1::3], self.g[2::3]
         for i in range(c):
             prog.AddConstraint(gx[i] * gx[i] + gy[i] * gy[i] - self.s * self.s * gz[i] * gz[i], -np.inf, 0.0)
-        prog.AddBoundingBoxConstraint(config.min_normal_force, np.inf, gz)
+        # Every stance foot presses with at least min_normal_force; an unloaded foot (Eq. 33's F^{i}, F^{j})
+        # gets g = 0 instead, set per call.
+        self.g_lower = np.tile([-np.inf, -np.inf, config.min_normal_force], c)
+        self.g_bounds = prog.AddBoundingBoxConstraint(self.g_lower, np.full(3 * c, np.inf), self.g)
         if method == "min_friction":
             prog.AddBoundingBoxConstraint(0.0, 10.0, self.s)
             prog.AddLinearCost([1.0], 0.0, [self.s])
@@ -342,8 +384,14 @@ class _FrictionProgram:
             self.options.SetOption(IpoptSolver.id(), "tol", 1e-7)
         self.initial_guess = np.zeros(prog.num_vars())
 
-    def solve(self, *, F_sm, A, frames, tau_m, N_P, tau_limit, W, warm_tau_0):
+    def solve(self, *, F_sm, A, frames, tau_m, N_P, tau_limit, W, warm_tau_0, unloaded=None):
+        """tau_0 and "ok", or None and the solver's status; `unloaded`: index of a foot held at zero force."""
         c = len(frames)
+        lower, upper = self.g_lower.copy(), np.full(3 * c, np.inf)
+        if unloaded is not None:
+            lower[3 * unloaded : 3 * unloaded + 3] = 0.0
+            upper[3 * unloaded : 3 * unloaded + 3] = 0.0
+        self.g_bounds.evaluator().set_bounds(lower, upper)
         R = np.zeros((3 * c, 3 * c))
         for i, frame in enumerate(frames):
             R[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = frame
@@ -355,6 +403,8 @@ class _FrictionProgram:
             self.torque_cost.evaluator().UpdateCoefficients(2 * N_P.T @ WN, 2 * WN.T @ tau_m, tau_m @ (W * tau_m))
         f = -(F_sm + A @ warm_tau_0)
         g = np.concatenate([frame.T @ f[3 * i : 3 * i + 3] for i, frame in enumerate(frames)])
+        if unloaded is not None:
+            g[3 * unloaded : 3 * unloaded + 3] = 0.0
         ratios = [np.hypot(g[3 * i], g[3 * i + 1]) / max(g[3 * i + 2], 1e-6) for i in range(c)]
         guess = self.initial_guess
         self.prog.SetDecisionVariableValueInVector(self.tau_0, warm_tau_0, guess)
@@ -453,10 +503,15 @@ class ContactForceAllocator:
         method=None,
         frames=None,
         with_friction: bool = True,
+        unloaded: int | None = None,
     ) -> AllocationResult:
         """Allocate() for known F_sm and A (Eqs. 21, 23), so a tick can allocate twice at the cost of once.
 
         with_friction=False leaves mu_required out (None) for callers that compute it themselves.
+        unloaded: index of a support foot that must carry no force, for Eq. (33)'s three-leg distributions
+        F^{i} and F^{j} inside the four-foot support. min_friction and min_torque then solve their own program
+        with that foot's force held at zero, so that the blend ends in the distribution the method will use
+        once the foot lifts; the other methods use the constrained (29).
         """
         method = method or self.config.method
         frames = ContactFrames(normals) if frames is None else frames
@@ -464,19 +519,25 @@ class ContactForceAllocator:
         alphas = np.ones(c) if alphas is None else np.asarray(alphas, dtype=float)
         r = N_P.shape[1]
         fallback, status = False, "ok"
-        if r == 0 or method == "none":
+        if unloaded is not None and not 0 <= unloaded < c:
+            raise ValueError(f"unloaded={unloaded!r} is out of range; allowed: 0 to {c - 1} (the support feet)")
+        if r == 0:
+            tau_0 = np.zeros(r)
+        elif unloaded is not None and method not in ("min_friction", "min_torque"):
+            tau_0 = MinTangentialTau0(F_sm, A, frames, alphas, unloaded=unloaded, weighting=self.config.weighting)
+        elif method == "none":
             tau_0 = np.zeros(r)
         elif method == "min_force":
             tau_0 = -_least_squares(A, F_sm)
         elif method == "min_tangential":
-            tau_0 = MinTangentialTau0(F_sm, A, frames, alphas)
+            tau_0 = MinTangentialTau0(F_sm, A, frames, alphas, weighting=self.config.weighting)
         elif method == "selective":
             if F_desired is None or selected_feet is None:
                 raise ValueError("selective needs F_desired and selected_feet")
             rows = np.concatenate([np.arange(3 * k, 3 * k + 3) for k in selected_feet])
             tau_0 = _least_squares(A[rows], np.asarray(F_desired) - F_sm[rows])
         elif method in ("min_friction", "min_torque"):
-            warm = MinTangentialTau0(F_sm, A, frames, alphas)
+            warm = MinTangentialTau0(F_sm, A, frames, alphas, unloaded=unloaded, weighting=self.config.weighting)
             tau_0, status = self._program(c, r).solve(
                 F_sm=F_sm,
                 A=A,
@@ -486,6 +547,7 @@ class ContactForceAllocator:
                 tau_limit=self.torque_limit,
                 W=self.W,
                 warm_tau_0=warm,
+                unloaded=unloaded,
             )
             if tau_0 is None:
                 tau_0, fallback = warm, True

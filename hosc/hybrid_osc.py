@@ -22,7 +22,6 @@ from hosc.contact_forces import (
     AllocatorConfig,
     ContactForceAllocator,
     ContactFrames,
-    MinTangentialTau0,
     MotionForces,
     ProjectedProgress,
     RequiredFriction,
@@ -160,7 +159,12 @@ class HybridOperationalSpaceController(LeafSystem):
         assert len(JOINT_TYPES) == len(weight)
         self._terrain = terrain
         self._allocator = ContactForceAllocator(
-            AllocatorConfig(method=config.force_method, solver=config.solver, mu_safety=config.mu_safety),
+            AllocatorConfig(
+                method=config.force_method,
+                solver=config.solver,
+                mu_safety=config.mu_safety,
+                weighting=config.foot_weighting,
+            ),
             torque_limit=model.effort_limit,
             torque_weight=self._torque_weight,
         )
@@ -459,12 +463,18 @@ class HybridOperationalSpaceController(LeafSystem):
                 # A shift of a few millimetres: the base's projected progress would be mostly tracking noise.
                 x = float(transition[8])
             d[index["load_progress"]] = x
-            tau_0_i = tau_0 if landed < 0 else MinTangentialTau0(F_sm, A, frames, alphas, unloaded=landed)
-            tau_0_j = tau_0 if next_leg < 0 else MinTangentialTau0(F_sm, A, frames, alphas, unloaded=next_leg)
             # Eq. (33) blends three distributions F = F_sm + A tau_0 with weights that sum to one, so the
-            # blend is reached exactly by blending tau_0: this is Eq. (32) with every foot selected.
+            # blend is reached exactly by blending tau_0: this is Eq. (32) with every foot selected. The
+            # three-leg distributions come from the same force method (with that foot unloaded), and only those
+            # with a nonzero weight are computed (at most one of w_i, w_j is).
             w_4, w_i, w_j = SupportTransitionWeights(x)
-            tau_0 = w_4 * tau_0 + w_i * tau_0_i + w_j * tau_0_j
+            blended = w_4 * tau_0
+            for weight, leg in ((w_i, landed), (w_j, next_leg)):
+                if weight > 0.0 and leg < 0:
+                    blended = blended + weight * tau_0
+                elif weight > 0.0:
+                    blended = blended + weight * self._unloaded_tau_0(F_sm, A, solution, normals, alphas, frames, leg)
+            tau_0 = blended
         F_s = F_sm + A @ tau_0
         mu_used = float(RequiredFriction(F_s, frames=frames, unloaded_below=UNLOADED_FORCE).max())
         mu_true = float(RequiredFriction(F_s, true_normals, unloaded_below=UNLOADED_FORCE).max()) if flat else mu_used
@@ -478,6 +488,20 @@ class HybridOperationalSpaceController(LeafSystem):
         for k, leg in enumerate(legs):
             d[start + 3 * leg : start + 3 * leg + 3] = F_s[3 * k : 3 * k + 3]
         return solution.tau_m + solution.N_P @ tau_0
+
+    def _unloaded_tau_0(self, F_sm, A, solution, normals, alphas, frames, leg):
+        """tau_0 of the configured force method with `leg` carrying nothing (Eq. 33's F^{i} or F^{j})."""
+        return self._allocator.AllocateInternalForces(
+            F_sm=F_sm,
+            A=A,
+            tau_m=solution.tau_m,
+            N_P=solution.N_P,
+            normals=normals,
+            alphas=alphas,
+            frames=frames,
+            with_friction=False,
+            unloaded=leg,
+        ).tau_0
 
     def allocator_fallbacks(self) -> int:
         """Ticks in which the force optimizer failed and the (29) solution was used."""

@@ -15,7 +15,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
 
-from hosc.contact_forces import FORCE_METHODS, SOLVERS
+from hosc.contact_forces import FORCE_METHODS, SOLVERS, WEIGHTINGS
 from hosc.inverse_dynamics import PROJECTIONS
 from hosc.naming import JOINTS, LEGS
 from hosc.sea_actuators import SeaParameters
@@ -105,6 +105,10 @@ class ControllerConfig:
     mu_safety: float = 0.5
     # Geometric weights alpha_i of Eq. (28) per leg LF, RF, LH, RH.
     foot_weights: list[float] = dc.field(default_factory=lambda: [1.0, 1.0, 1.0, 1.0])
+    # How (29) uses them: `fixed` (as given) or `load` (each tick, scaled by the inverse of the normal force
+    # the foot carries under the fixed weights, so (29) minimizes the sum of squared friction ratios; see
+    # contact_forces.LoadWeights).
+    foot_weighting: str = "fixed"
     # `torque`: every leg torque controlled, swing feet as operational-space tasks. `hybrid` (Sec. V): swing
     # legs position controlled by the actuators' LQG loops (needs actuators: sea), their joint accelerations a
     # task of Algorithm 1 obtained by `compensation`.
@@ -480,6 +484,7 @@ def validate_scenario(scenario: Scenario) -> None:
         raise ValueError(f"controller.foot_weights={controller.foot_weights!r} must have 4 entries (LF, RF, LH, RH)")
     for i, weight in enumerate(controller.foot_weights):
         _check_range(f"controller.foot_weights[{i}]", weight, 0.0, 100.0, low_open=True)
+    _check_choice("controller.foot_weighting", controller.foot_weighting, WEIGHTINGS)
     _check_choice("controller.mode", controller.mode, ("torque", "hybrid"))
     _check_choice("controller.compensation", controller.compensation, COMPENSATIONS)
     _check_range("controller.measured_encoder_resolution", controller.measured_encoder_resolution, 0.0, 0.01)

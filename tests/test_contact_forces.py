@@ -7,6 +7,7 @@ from conftest import random_state
 from hosc.contact_forces import (
     AllocatorConfig,
     ContactForceAllocator,
+    LoadWeights,
     MotionForces,
     RequiredFriction,
     SupportTransitionForces,
@@ -239,3 +240,76 @@ def test_static_tangential_friction_balances_the_weight_and_matches_the_stem_tab
     assert StaticTangentialFriction(points, normals, centroid)[0] == pytest.approx(0.63, abs=0.01)
     # The flat-ground assumption (vertical forces) needs tan(40 deg) = 0.84 on the same feet: (29) needs less.
     assert StaticTangentialFriction(points, normals, centroid)[0] < np.tan(np.arcsin(0.185 / 0.29))
+
+
+@pytest.mark.parametrize("method", ["min_tangential", "min_friction", "min_torque"])
+def test_an_unloaded_foot_gives_the_three_foot_distribution_of_the_same_method(robot_model, method):
+    # Eq. (33)'s F^{i}: within the four-foot support, the distribution in which foot i carries nothing. Standing
+    # still, its forces on the other feet are the ones the method chooses once foot i has lifted, so the blend
+    # arrives where the three-foot support starts. The base stands over the centroid of the other three feet.
+    terrain, q, _ = _stem_stance(3)
+    robot_model.SetState(q, np.zeros(18))
+    M, h, qdd = robot_model.CalcMassMatrix(), robot_model.CalcGravityTerm(), np.zeros(18)
+    limit = np.full(12, 40.0)
+
+    def allocate(feet, **kwargs):
+        J_s = robot_model.CalcSupportJacobian(feet)
+        solution = SolveInverseDynamics(M=M, h=h, J_s=J_s, qdd=qdd)
+        normals = terrain.normals_at(robot_model.CalcFootPositions(feet))
+        allocator = ContactForceAllocator(AllocatorConfig(method=method, mu_safety=0.6), torque_limit=limit)
+        F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
+        result = allocator.AllocateInternalForces(
+            F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, with_friction=False, **kwargs
+        )
+        assert not result.fallback
+        return result, normals
+
+    unloaded, normals = allocate(FEET, unloaded=0)
+    lifted, lifted_normals = allocate(FEET[1:])
+    np.testing.assert_allclose(unloaded.F_s[:3], 0.0, atol=1e-5)
+    assert np.all(np.abs(unloaded.tau) <= limit + 1e-6)
+    mu_unloaded = RequiredFriction(unloaded.F_s[3:], normals[1:])
+    mu_lifted = RequiredFriction(lifted.F_s, lifted_normals)
+    if method == "min_tangential":
+        np.testing.assert_allclose(unloaded.F_s[3:], lifted.F_s, atol=1e-6)
+    else:
+        # The optimizing methods reach the same optimum (the forces need not be unique).
+        assert mu_unloaded.max() == pytest.approx(mu_lifted.max(), abs=2e-3)
+    # min_friction's unloaded distribution needs less friction than (29)'s.
+    if method == "min_friction":
+        tangential, _ = allocate(FEET, unloaded=0, method="min_tangential")
+        assert mu_unloaded.max() < RequiredFriction(tangential.F_s[3:], normals[1:]).max() - 0.05
+
+
+def test_an_unloaded_foot_outside_the_support_is_named(robot_model):
+    _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 3, ())
+    F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
+    allocator = ContactForceAllocator(AllocatorConfig(), torque_limit=LARGE_LIMIT)
+    with pytest.raises(ValueError, match=r"unloaded=3 is out of range; allowed: 0 to 2 \(the support feet\)"):
+        allocator.AllocateInternalForces(
+            F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, unloaded=3
+        )
+
+
+def test_load_weights_move_tangential_force_to_the_loaded_feet_and_lower_the_friction(robot_model):
+    # Eq. (28)'s alpha_i from the normal forces (LoadWeights): (29) then minimizes the squared friction ratios.
+    allocations, (M, h, J_s, qdd, solution, normals) = _static_allocations(
+        robot_model, 3, ("min_tangential", "min_friction")
+    )
+    weighted = ContactForceAllocator(AllocatorConfig(weighting="load"), torque_limit=LARGE_LIMIT).Allocate(
+        M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals
+    )
+    fixed, optimal = allocations["min_tangential"].mu_required.max(), allocations["min_friction"].mu_required.max()
+    residual = M @ qdd + h + J_s.T @ weighted.F_s
+    residual[6:] -= weighted.tau
+    np.testing.assert_allclose(residual, 0.0, atol=1e-8)
+    assert optimal - 1e-3 <= weighted.mu_required.max() < fixed - 0.05
+    # The weights: the mean normal force over each foot's own, with a floor of a tenth of the mean; an unloaded
+    # foot keeps its weight and is left out of the mean.
+    np.testing.assert_allclose(LoadWeights(np.array([50.0, 10.0, 0.0]), np.ones(3)), [0.4, 2.0, 10.0])
+    np.testing.assert_allclose(LoadWeights(np.array([50.0, 10.0, 0.0]), np.full(3, 2.0), unloaded=2), [1.2, 6.0, 2.0])
+
+
+def test_an_unknown_weighting_is_named():
+    with pytest.raises(ValueError, match=r"weighting='area' is not allowed; allowed: fixed, load"):
+        ContactForceAllocator(AllocatorConfig(weighting="area"), torque_limit=LARGE_LIMIT)

@@ -65,6 +65,20 @@ def test_stem_walk_goes_a_metre_along_the_stem_without_slipping():
     assert metrics["foot_slip_max_m"] < 0.01
 
 
+def test_stem_walk_with_min_friction_walks_a_metre_on_a_stem_of_friction_0_6():
+    # Eq. (30) needs about half the friction of (29) on the stem (../notes/stem-statics.md); at 0.6 the
+    # shipped (29) slips off in the first step, (30) within the torque limits walks on.
+    scenario, simulation, metrics = _walk(
+        "StemWalk", "{terrain: {friction: 0.6}, controller: {force_method: min_friction}, gait: {distance: 1.0}}"
+    )
+    assert metrics["fell"] is False
+    assert metrics["distance_m"] > 0.95
+    assert metrics["foot_slip_max_m"] < 0.01
+    # The SQP solves nearly every tick; on a failure the tick falls back to (29) (counted, not hidden).
+    ticks = simulation.plan.duration() / scenario.controller.period
+    assert simulation.controller.allocator_fallbacks() < 1e-3 * ticks
+
+
 def test_stem_walk_under_the_flat_ground_assumption_slips_off():
     # The paper's Fig. 9: without the true surface normals the robot does not get far along the stem.
     _, _, metrics = _walk("StemWalk", "{simulation_duration: 6.0, controller: {normals: flat}}")
