@@ -36,6 +36,7 @@ import scipy.linalg
 from pydrake.solvers import (
     IpoptSolver,
     MathematicalProgram,
+    OsqpSolver,
     SnoptSolver,
     SolverOptions,
 )
@@ -63,6 +64,9 @@ class AllocatorConfig:
     max_iterations: int = 100
     # Eq. (28)'s alpha_i in (29): `fixed` (as given) or `load` (adapted to the normal forces, LoadWeights).
     weighting: str = "fixed"
+    # Keep (29) (and its Eq. 33 variants) within the joint torque limits: where the closed form asks more of
+    # a joint than its limit, a QP finds the least tangential force within them. (30) and (31) always are.
+    limit_torques: bool = False
 
     def validate(self) -> None:
         if self.method not in FORCE_METHODS:
@@ -240,12 +244,18 @@ def MinTangentialTau0(F_sm, A, frames, alphas, *, unloaded: int | None = None, w
     weighting: `fixed` uses `alphas` as given; `load` solves once with them, then again with the weights
     LoadWeights() derives from that solution's normal forces.
     """
+    return _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, weighting)[0]
+
+
+def _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, weighting):
+    """MinTangentialTau0() and the weights alpha_i it used in the end."""
     tau_0 = _min_tangential(F_sm, A, frames, alphas, unloaded)
     if weighting == "fixed":
-        return tau_0
+        return tau_0, alphas
     F_s = F_sm + A @ tau_0
     normal_forces = -np.einsum("ci,ci->c", frames[:, :, 2], F_s.reshape(-1, 3))
-    return _min_tangential(F_sm, A, frames, LoadWeights(normal_forces, alphas, unloaded=unloaded), unloaded)
+    alphas = LoadWeights(normal_forces, alphas, unloaded=unloaded)
+    return _min_tangential(F_sm, A, frames, alphas, unloaded), alphas
 
 
 def _min_tangential(F_sm, A, frames, alphas, unloaded):
@@ -419,6 +429,49 @@ class _FrictionProgram:
         return tau_0, "ok"
 
 
+class _TorqueLimitedTangentialProgram:
+    """Eq. (29) subject to the joint torque limits, a QP for one support size, built once.
+
+    minimize |D^T (F_sm + A tau_0)|^2 + TOTAL_FORCE_WEIGHT |F_sm + A tau_0|^2
+    subject to -tau_max <= tau_m + N_P tau_0 <= tau_max and, for an unloaded foot k, F_sm,k + A_k tau_0 = 0.
+
+    The small second term stands in for the least-total-force choice that (29)'s closed form makes in the
+    directions the tangential cost leaves free (_tangential_then_total). OSQP (with solution polishing)
+    solves it in about 60 us on this size; it runs only on ticks where the closed form exceeds a limit.
+    """
+
+    TOTAL_FORCE_WEIGHT = 1e-4
+
+    def __init__(self, *, num_feet: int, num_internal: int, num_joints: int):
+        prog = MathematicalProgram()
+        self.tau_0 = prog.NewContinuousVariables(num_internal, "tau_0")
+        self.cost = prog.AddQuadraticCost(np.eye(num_internal), np.zeros(num_internal), self.tau_0)
+        self.torque_limits = prog.AddLinearConstraint(
+            np.zeros((num_joints, num_internal)), np.full(num_joints, -np.inf), np.full(num_joints, np.inf), self.tau_0
+        )
+        self.unloaded_foot = prog.AddLinearEqualityConstraint(np.zeros((3, num_internal)), np.zeros(3), self.tau_0)
+        self.prog = prog
+        self.solver = OsqpSolver()
+        self.options = SolverOptions()
+        for name, value in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("polishing", 1), ("max_iter", 20000)):
+            self.options.SetOption(OsqpSolver.id(), name, value)
+
+    def solve(self, *, F_sm, A, D_T, tau_m, N_P, tau_limit, unloaded, warm_tau_0):
+        B, b = D_T @ A, D_T @ F_sm
+        w = self.TOTAL_FORCE_WEIGHT
+        self.cost.evaluator().UpdateCoefficients(2 * (B.T @ B + w * A.T @ A), 2 * (B.T @ b + w * A.T @ F_sm))
+        self.torque_limits.evaluator().UpdateCoefficients(N_P, -tau_limit - tau_m, tau_limit - tau_m)
+        if unloaded is None:
+            self.unloaded_foot.evaluator().UpdateCoefficients(np.zeros((3, A.shape[1])), np.zeros(3))
+        else:
+            rows = slice(3 * unloaded, 3 * unloaded + 3)
+            self.unloaded_foot.evaluator().UpdateCoefficients(A[rows], -F_sm[rows])
+        result = self.solver.Solve(self.prog, warm_tau_0, self.options)
+        if not result.is_success():
+            return None, str(result.get_solution_result())
+        return result.GetSolution(self.tau_0), "ok"
+
+
 class ContactForceAllocator:
     """Chooses tau_0 of Eq. (20) by the configured method; a component of the controller tick.
 
@@ -434,7 +487,10 @@ class ContactForceAllocator:
         self.torque_limit = np.asarray(torque_limit, dtype=float)
         self.W = np.ones_like(self.torque_limit) if torque_weight is None else np.asarray(torque_weight)
         self._programs: dict[tuple[int, int], _FrictionProgram] = {}
+        self._tangential_programs: dict[tuple[int, int], _TorqueLimitedTangentialProgram] = {}
         self.fallbacks = 0
+        # Calls in which (29) hit a torque limit and the QP gave the distribution (limit_torques).
+        self.torque_limited = 0
 
     def _program(self, num_feet: int, num_internal: int) -> _FrictionProgram:
         key = (num_feet, num_internal)
@@ -447,6 +503,33 @@ class ContactForceAllocator:
                 config=self.config,
             )
         return self._programs[key]
+
+    def _tangential(self, F_sm, A, frames, alphas, tau_m, N_P, unloaded):
+        """(29), or with limit_torques its torque-limited QP where the closed form exceeds a limit; and whether
+        the QP failed (the closed form is used then)."""
+        tau_0, alphas = _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, self.config.weighting)
+        if not self.config.limit_torques or np.all(np.abs(tau_m + N_P @ tau_0) <= self.torque_limit):
+            return tau_0, False, "ok"
+        key = (len(frames), A.shape[1])
+        if key not in self._tangential_programs:
+            self._tangential_programs[key] = _TorqueLimitedTangentialProgram(
+                num_feet=key[0], num_internal=key[1], num_joints=len(self.torque_limit)
+            )
+        limited, status = self._tangential_programs[key].solve(
+            F_sm=F_sm,
+            A=A,
+            D_T=TangentialSelection(frames, alphas),
+            tau_m=tau_m,
+            N_P=N_P,
+            tau_limit=self.torque_limit,
+            unloaded=unloaded,
+            warm_tau_0=tau_0,
+        )
+        if limited is None or not np.all(np.isfinite(limited)):
+            self.fallbacks += 1
+            return tau_0, True, status
+        self.torque_limited += 1
+        return limited, False, "ok"
 
     def Allocate(
         self,
@@ -524,13 +607,13 @@ class ContactForceAllocator:
         if r == 0:
             tau_0 = np.zeros(r)
         elif unloaded is not None and method not in ("min_friction", "min_torque"):
-            tau_0 = MinTangentialTau0(F_sm, A, frames, alphas, unloaded=unloaded, weighting=self.config.weighting)
+            tau_0, fallback, status = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, unloaded)
         elif method == "none":
             tau_0 = np.zeros(r)
         elif method == "min_force":
             tau_0 = -_least_squares(A, F_sm)
         elif method == "min_tangential":
-            tau_0 = MinTangentialTau0(F_sm, A, frames, alphas, weighting=self.config.weighting)
+            tau_0, fallback, status = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, None)
         elif method == "selective":
             if F_desired is None or selected_feet is None:
                 raise ValueError("selective needs F_desired and selected_feet")

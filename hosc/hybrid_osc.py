@@ -164,6 +164,7 @@ class HybridOperationalSpaceController(LeafSystem):
                 solver=config.solver,
                 mu_safety=config.mu_safety,
                 weighting=config.foot_weighting,
+                limit_torques=config.limit_torques,
             ),
             torque_limit=model.effort_limit,
             torque_weight=self._torque_weight,

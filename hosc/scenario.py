@@ -109,6 +109,9 @@ class ControllerConfig:
     # the foot carries under the fixed weights, so (29) minimizes the sum of squared friction ratios; see
     # contact_forces.LoadWeights).
     foot_weighting: str = "fixed"
+    # Keep min_tangential (29) within the joint torque limits (a QP on the ticks where it would exceed one)
+    # instead of clamping its torques, which changes the contact forces it chose.
+    limit_torques: bool = False
     # `torque`: every leg torque controlled, swing feet as operational-space tasks. `hybrid` (Sec. V): swing
     # legs position controlled by the actuators' LQG loops (needs actuators: sea), their joint accelerations a
     # task of Algorithm 1 obtained by `compensation`.
