@@ -313,3 +313,53 @@ def test_load_weights_move_tangential_force_to_the_loaded_feet_and_lower_the_fri
 def test_an_unknown_weighting_is_named():
     with pytest.raises(ValueError, match=r"weighting='area' is not allowed; allowed: fixed, load"):
         ContactForceAllocator(AllocatorConfig(weighting="area"), torque_limit=LARGE_LIMIT)
+
+
+def test_min_tangential_within_the_torque_limits_gives_up_friction_for_torque_and_nothing_else(robot_model):
+    _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 3, ())
+    common = dict(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
+    free = ContactForceAllocator(AllocatorConfig(), torque_limit=LARGE_LIMIT).Allocate(**common)
+    peak = np.abs(free.tau).max()
+    # The stem's three-foot stance asks more than StarlETH's joints give (../notes/stem-statics.md, table).
+    limit = np.full(12, 19.0)
+    assert peak > 21.0
+
+    def limited(limit, **config):
+        allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True, **config), torque_limit=limit)
+        return allocator.Allocate(**common), allocator
+
+    result, allocator = limited(limit)
+    assert allocator.torque_limited == 1 and not result.fallback
+    assert np.all(np.abs(result.tau) <= limit + 1e-5)
+    residual = M @ qdd + h + J_s.T @ result.F_s
+    residual[6:] -= result.tau
+    np.testing.assert_allclose(residual, 0.0, atol=1e-6)
+    # The friction it needs rises, but stays well below the flat-ground choice's.
+    min_force = _static_allocations(robot_model, 3, ("min_force",), torque_limit=limit)[0]["min_force"]
+    assert free.mu_required.max() < result.mu_required.max() < min_force.mu_required.max() - 0.05
+    # Where no limit binds, the closed form is used unchanged ...
+    result, allocator = limited(np.full(12, peak + 0.01))
+    assert allocator.torque_limited == 0
+    np.testing.assert_array_equal(result.tau, free.tau)
+    # ... and just inside the limit the QP's forces are the closed form's: no jump where a limit starts to bind.
+    result, allocator = limited(np.full(12, peak - 0.01))
+    assert allocator.torque_limited == 1
+    np.testing.assert_allclose(result.F_s, free.F_s, atol=0.1)
+
+
+def test_an_unloaded_foot_within_the_torque_limits_carries_nothing(robot_model):
+    terrain, q, _ = _stem_stance(3)
+    robot_model.SetState(q, np.zeros(18))
+    M, h, qdd = robot_model.CalcMassMatrix(), robot_model.CalcGravityTerm(), np.zeros(18)
+    J_s = robot_model.CalcSupportJacobian(FEET)
+    solution = SolveInverseDynamics(M=M, h=h, J_s=J_s, qdd=qdd)
+    F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
+    normals = terrain.normals_at(robot_model.CalcFootPositions(FEET))
+    limit = np.full(12, 19.0)
+    allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True, weighting="load"), torque_limit=limit)
+    result = allocator.AllocateInternalForces(
+        F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, unloaded=0
+    )
+    assert allocator.torque_limited == 1 and not result.fallback
+    np.testing.assert_allclose(result.F_s[:3], 0.0, atol=1e-5)
+    assert np.all(np.abs(result.tau) <= limit + 1e-5)
