@@ -63,6 +63,12 @@ def _stats(samples_ns):
     }
 
 
+def _allocation_inputs(x: dict) -> dict:
+    """The arguments of ContactForceAllocator.Allocate() for one sampled state."""
+    keys = ("M", "h", "J_s", "qdd", "normals")
+    return {**{key: x[key] for key in keys}, "tau_m": x["solution"].tau_m, "N_P": x["solution"].N_P}
+
+
 def run(samples: int, seed: int = 0) -> dict:
     scenario = load_scenario(scenario_name="Balance")
     terrain = Terrain(scenario.terrain)
@@ -128,15 +134,7 @@ def run(samples: int, seed: int = 0) -> dict:
         )
 
     def forces(allocator):
-        return lambda x: allocator.Allocate(
-            M=x["M"],
-            h=x["h"],
-            J_s=x["J_s"],
-            qdd=x["qdd"],
-            tau_m=x["solution"].tau_m,
-            N_P=x["solution"].N_P,
-            normals=x["normals"],
-        )
+        return lambda x: allocator.Allocate(**_allocation_inputs(x))
 
     stages = {"dynamics": dynamics, "task_prioritization": lambda x: PrioritizeTasks(x["tasks"], model.nv)}
     for projection in PROJECTIONS:
@@ -149,6 +147,11 @@ def run(samples: int, seed: int = 0) -> dict:
     for name, allocator in allocators.items():
         if name != "min_friction":
             stages[f"forces_{name}"] = forces(allocator)
+    # (29) within the torque limits when a limit binds on every sample: the limit is set 10 % below the smallest
+    # torque peak of the closed-form distributions, so each call solves the QP.
+    peak = min(np.abs(allocators["min_tangential"].Allocate(**_allocation_inputs(x)).tau).max() for x in inputs)
+    limited = ContactForceAllocator(AllocatorConfig(limit_torques=True), torque_limit=np.full(12, 0.9 * peak))
+    stages["forces_min_tangential_torque_limited"] = forces(limited)
     stages["tick"] = lambda x: default_controller.CalcTorques(*x["args"])
     stages["tick_without_forces"] = lambda x: bare_controller.CalcTorques(*x["args"])
     stages["tick_min_friction_snopt"] = lambda x: snopt_controller.CalcTorques(*x["args"])

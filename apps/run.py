@@ -165,6 +165,8 @@ def run(args) -> int:
     if hasattr(simulation.controller, "required_mu_max"):
         metrics["required_mu_max"] = simulation.controller.required_mu_max
         metrics["allocator_fallbacks"] = simulation.controller.allocator_fallbacks()
+        metrics["allocator_torque_limited"] = simulation.controller.allocator_torque_limited()
+        metrics["allocator_torque_infeasible"] = simulation.controller.allocator_torque_infeasible()
     ticks = np.array(simulation.controller.tick_durations_s) * 1e6
     metrics.update(
         {

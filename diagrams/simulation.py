@@ -98,7 +98,13 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         reference_model.SetState(q0, np.zeros(reference_model.nv))
         feet = reference_model.CalcFootPositions()
         if scenario.plan.kind == "walk":
-            plan = FootstepPlanner(config=scenario.gait, base_position=q0[4:7], foot_positions=feet, terrain=terrain)
+            plan = FootstepPlanner(
+                config=scenario.gait,
+                base_position=q0[4:7],
+                foot_positions=feet,
+                terrain=terrain,
+                foot_weighting=scenario.controller.foot_weighting,
+            )
         else:
             plan = BalancePlan(
                 config=scenario.plan,

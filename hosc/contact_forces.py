@@ -45,6 +45,8 @@ from hosc.linalg import complete_qr, solve_upper_triangular, svd
 
 FORCE_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_torque", "selective")
 WEIGHTINGS = ("fixed", "load")
+# Torque excess [N m] above which the torque-limited (29) reports that the limits could not be met.
+TORQUE_EXCESS_TOLERANCE = 1e-3
 # Smallest normal force LoadWeights() divides by, relative to the support's mean normal force.
 LOAD_WEIGHT_FLOOR = 0.1
 SOLVERS = ("snopt", "ipopt")
@@ -299,7 +301,9 @@ def SupportTransitionForces(x: float, F_4: np.ndarray, F_i: np.ndarray, F_j: np.
     return w_4 * F_4 + w_i * F_i + w_j * F_j
 
 
-def StaticTangentialFriction(contacts: np.ndarray, normals: np.ndarray, cog_xy: np.ndarray, alphas=None) -> np.ndarray:
+def StaticTangentialFriction(
+    contacts: np.ndarray, normals: np.ndarray, cog_xy: np.ndarray, alphas=None, weighting: str = "fixed"
+) -> np.ndarray:
     """Friction that Eq. (29) needs when the robot stands still with its CoG above each of the points cog_xy.
 
     The quasi-static version of min_tangential, for planning: the ground's reactions f_i on the c feet at
@@ -307,7 +311,8 @@ def StaticTangentialFriction(contacts: np.ndarray, normals: np.ndarray, cog_xy: 
     internal forces (the null space N of that 6 x 3c map E) minimize the weighted tangential force
     |D^T f|^2 of Eq. (28): f = (I - N (D^T N)^+ D^T) E^+ [e_z; c x e_z] per unit weight. The moment does not
     depend on the CoG's height, so only its horizontal position enters. As the right-hand side is linear in
-    the CoG, one matrix gives f for all k points at once.
+    the CoG, one matrix gives f for all k points at once; weighting `load` (LoadWeights, as the controller's
+    controller.foot_weighting) takes a second solve per point. Joint torque limits are not modelled here.
 
     Returns the largest |t_i^T f_i| / (n_i^T f_i) over the feet for each of the k points (k); inf where a
     foot would have to pull. Eq. (30)'s optimum (without torque limits) is at most this figure.
@@ -322,14 +327,23 @@ def StaticTangentialFriction(contacts: np.ndarray, normals: np.ndarray, cog_xy: 
         E[3:6, 3 * i : 3 * i + 3] = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
     E_pinv = np.linalg.pinv(E)
     N = scipy.linalg.null_space(E)
-    D_T = TangentialSelection(frames, alphas)
-    P = (np.eye(3 * c) - N @ np.linalg.pinv(D_T @ N) @ D_T) @ E_pinv if N.size else E_pinv
+
+    def reactions(alphas):
+        """The map from the right-hand side [e_z; c x e_z] to the reactions f (3c x 6)."""
+        if not N.size:
+            return E_pinv
+        D_T = TangentialSelection(frames, alphas)
+        return (np.eye(3 * c) - N @ np.linalg.pinv(D_T @ N) @ D_T) @ E_pinv
+
     cog_xy = np.asarray(cog_xy, dtype=float).reshape(-1, 2)
     b = np.zeros((len(cog_xy), 6))
     b[:, 2] = 1.0
     b[:, 3], b[:, 4] = cog_xy[:, 1], -cog_xy[:, 0]
-    f = (b @ P.T).reshape(-1, c, 3)
-    g = np.einsum("cji,kcj->kci", frames, f)  # R_i^T f_i: tangential (2) and normal (1) per foot
+    g = np.einsum("cji,kcj->kci", frames, (b @ reactions(alphas).T).reshape(-1, c, 3))  # R_i^T f_i per foot
+    if weighting == "load":
+        for k in range(len(b)):
+            f = reactions(LoadWeights(g[k, :, 2], alphas)) @ b[k]
+            g[k] = np.einsum("cji,cj->ci", frames, f.reshape(c, 3))
     normal = g[..., 2]
     tangential = np.hypot(g[..., 0], g[..., 1])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -432,24 +446,38 @@ class _FrictionProgram:
 class _TorqueLimitedTangentialProgram:
     """Eq. (29) subject to the joint torque limits, a QP for one support size, built once.
 
-    minimize |D^T (F_sm + A tau_0)|^2 + TOTAL_FORCE_WEIGHT |F_sm + A tau_0|^2
-    subject to -tau_max <= tau_m + N_P tau_0 <= tau_max and, for an unloaded foot k, F_sm,k + A_k tau_0 = 0.
+    minimize |D^T (F_sm + A tau_0)|^2 + TOTAL_FORCE_WEIGHT |F_sm + A tau_0|^2 + EXCESS_WEIGHT sum(e)
+    subject to -tau_max - e <= tau_m + N_P tau_0 <= tau_max + e, e >= 0, and, for an unloaded foot k,
+    F_sm,k + A_k tau_0 = 0.
 
     The small second term stands in for the least-total-force choice that (29)'s closed form makes in the
-    directions the tangential cost leaves free (_tangential_then_total). OSQP (with solution polishing)
-    solves it in about 60 us on this size; it runs only on ticks where the closed form exceeds a limit.
+    directions the tangential cost leaves free (_tangential_then_total). The excess e makes the program
+    feasible when no internal force brings every joint within its limit (the motion itself asks too much):
+    the linear penalty is exact, so e = 0 whenever the limits can be met, and otherwise the excess is the
+    least there is. OSQP (with solution polishing) solves it in well under 0.1 ms at this size; it runs only
+    on ticks where the closed form exceeds a limit.
     """
 
     TOTAL_FORCE_WEIGHT = 1e-4
+    EXCESS_WEIGHT = 1e4  # per N m of excess, against squared newtons of tangential force
 
     def __init__(self, *, num_feet: int, num_internal: int, num_joints: int):
         prog = MathematicalProgram()
         self.tau_0 = prog.NewContinuousVariables(num_internal, "tau_0")
+        self.excess = prog.NewContinuousVariables(num_joints, "e")
         self.cost = prog.AddQuadraticCost(np.eye(num_internal), np.zeros(num_internal), self.tau_0)
-        self.torque_limits = prog.AddLinearConstraint(
-            np.zeros((num_joints, num_internal)), np.full(num_joints, -np.inf), np.full(num_joints, np.inf), self.tau_0
+        prog.AddLinearCost(np.full(num_joints, self.EXCESS_WEIGHT), 0.0, self.excess)
+        prog.AddBoundingBoxConstraint(0.0, np.inf, self.excess)
+        variables = np.concatenate([self.tau_0, self.excess])
+        zeros, eye = np.zeros((num_joints, num_internal)), np.eye(num_joints)
+        self.upper = prog.AddLinearConstraint(
+            np.hstack([zeros, -eye]), np.full(num_joints, -np.inf), np.zeros(num_joints), variables
+        )
+        self.lower = prog.AddLinearConstraint(
+            np.hstack([zeros, eye]), np.zeros(num_joints), np.full(num_joints, np.inf), variables
         )
         self.unloaded_foot = prog.AddLinearEqualityConstraint(np.zeros((3, num_internal)), np.zeros(3), self.tau_0)
+        self.num_joints = num_joints
         self.prog = prog
         self.solver = OsqpSolver()
         self.options = SolverOptions()
@@ -457,19 +485,33 @@ class _TorqueLimitedTangentialProgram:
             self.options.SetOption(OsqpSolver.id(), name, value)
 
     def solve(self, *, F_sm, A, D_T, tau_m, N_P, tau_limit, unloaded, warm_tau_0):
+        """tau_0, the largest torque excess [N m] (0 when the limits hold) and "ok"; or None, inf and the
+        solver's status."""
         B, b = D_T @ A, D_T @ F_sm
         w = self.TOTAL_FORCE_WEIGHT
         self.cost.evaluator().UpdateCoefficients(2 * (B.T @ B + w * A.T @ A), 2 * (B.T @ b + w * A.T @ F_sm))
-        self.torque_limits.evaluator().UpdateCoefficients(N_P, -tau_limit - tau_m, tau_limit - tau_m)
+        eye = np.eye(self.num_joints)
+        # N_P tau_0 - e <= tau_max - tau_m and N_P tau_0 + e >= -tau_max - tau_m.
+        self.upper.evaluator().UpdateCoefficients(
+            np.hstack([N_P, -eye]), np.full(self.num_joints, -np.inf), tau_limit - tau_m
+        )
+        self.lower.evaluator().UpdateCoefficients(
+            np.hstack([N_P, eye]), -tau_limit - tau_m, np.full(self.num_joints, np.inf)
+        )
         if unloaded is None:
             self.unloaded_foot.evaluator().UpdateCoefficients(np.zeros((3, A.shape[1])), np.zeros(3))
         else:
             rows = slice(3 * unloaded, 3 * unloaded + 3)
             self.unloaded_foot.evaluator().UpdateCoefficients(A[rows], -F_sm[rows])
-        result = self.solver.Solve(self.prog, warm_tau_0, self.options)
+        guess = np.concatenate(
+            [warm_tau_0, np.minimum(np.maximum(np.abs(tau_m + N_P @ warm_tau_0) - tau_limit, 0.0), 1e6)]
+        )
+        result = self.solver.Solve(self.prog, guess, self.options)
         if not result.is_success():
-            return None, str(result.get_solution_result())
-        return result.GetSolution(self.tau_0), "ok"
+            return None, np.inf, str(result.get_solution_result())
+        tau_0 = result.GetSolution(self.tau_0)
+        excess = float(np.max(np.abs(tau_m + N_P @ tau_0) - tau_limit, initial=0.0))
+        return tau_0, excess, "ok"
 
 
 class ContactForceAllocator:
@@ -489,8 +531,10 @@ class ContactForceAllocator:
         self._programs: dict[tuple[int, int], _FrictionProgram] = {}
         self._tangential_programs: dict[tuple[int, int], _TorqueLimitedTangentialProgram] = {}
         self.fallbacks = 0
-        # Calls in which (29) hit a torque limit and the QP gave the distribution (limit_torques).
+        # Calls in which (29) hit a torque limit and the QP gave the distribution (limit_torques), and those
+        # of them in which no distribution met every limit (the least excess was used).
         self.torque_limited = 0
+        self.torque_infeasible = 0
 
     def _program(self, num_feet: int, num_internal: int) -> _FrictionProgram:
         key = (num_feet, num_internal)
@@ -508,20 +552,25 @@ class ContactForceAllocator:
         """(29), or with limit_torques its torque-limited QP where the closed form exceeds a limit; and whether
         the QP failed (the closed form is used then)."""
         tau_0, alphas = _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, self.config.weighting)
-        if not self.config.limit_torques or np.all(np.abs(tau_m + N_P @ tau_0) <= self.torque_limit):
+        if not self.config.limit_torques:
+            return tau_0, False, "ok"
+        # Only the joints the internal forces act on: a swing leg's torque (rows of N_P that are zero) is the
+        # same for every distribution, so its limit is the output clamp's business, not the allocation's.
+        limit = np.where(np.abs(N_P).max(axis=1) > 1e-9, self.torque_limit, np.inf)
+        if np.all(np.abs(tau_m + N_P @ tau_0) <= limit):
             return tau_0, False, "ok"
         key = (len(frames), A.shape[1])
         if key not in self._tangential_programs:
             self._tangential_programs[key] = _TorqueLimitedTangentialProgram(
                 num_feet=key[0], num_internal=key[1], num_joints=len(self.torque_limit)
             )
-        limited, status = self._tangential_programs[key].solve(
+        limited, excess, status = self._tangential_programs[key].solve(
             F_sm=F_sm,
             A=A,
             D_T=TangentialSelection(frames, alphas),
             tau_m=tau_m,
             N_P=N_P,
-            tau_limit=self.torque_limit,
+            tau_limit=limit,
             unloaded=unloaded,
             warm_tau_0=tau_0,
         )
@@ -529,6 +578,10 @@ class ContactForceAllocator:
             self.fallbacks += 1
             return tau_0, True, status
         self.torque_limited += 1
+        if excess > TORQUE_EXCESS_TOLERANCE:
+            # No internal force keeps every joint within its limit: the least excess is used, and reported.
+            self.torque_infeasible += 1
+            return limited, False, f"torque limits exceeded by {excess:.2f} N m at least"
         return limited, False, "ok"
 
     def Allocate(

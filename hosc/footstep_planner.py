@@ -126,11 +126,14 @@ class FootstepPlanner(BalancePlan):
         foot_positions: np.ndarray,
         terrain: Terrain,
         home_stance: tuple[float, float] = (0.50, 0.37),
+        foot_weighting: str = "fixed",
     ):
-        """home_stance: (length, width) [m] of the home position that defines the offsets r_O,i."""
+        """home_stance: (length, width) [m] of the home position that defines the offsets r_O,i.
+        foot_weighting: the controller's controller.foot_weighting, for the planned friction figures."""
         self._gait = config
         self._home_stance = home_stance
         self._terrain = terrain
+        self._foot_weighting = foot_weighting
         self.shortened_steps = 0
         self.diagonal_shifts = 0
         self.zmp_relaxed_steps = 0  # steps whose way-points could not keep the ZMP bounds (gait.zmp_margin)
@@ -310,7 +313,11 @@ class FootstepPlanner(BalancePlan):
             stance = np.delete(plans[k][0], legs[k], axis=0)
             contacts, normals = zip(*(self._terrain.closest_point(centre) for centre in stance), strict=True)
             self.waypoint_friction.append(
-                float(StaticTangentialFriction(np.array(contacts), np.array(normals), w[None, :])[0])
+                float(
+                    StaticTangentialFriction(
+                        np.array(contacts), np.array(normals), w[None, :], weighting=self._foot_weighting
+                    )[0]
+                )
             )
             waypoints.append(w)
             previous = w

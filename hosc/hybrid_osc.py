@@ -508,6 +508,15 @@ class HybridOperationalSpaceController(LeafSystem):
         """Ticks in which the force optimizer failed and the (29) solution was used."""
         return self._allocator.fallbacks
 
+    def allocator_torque_limited(self) -> int:
+        """Distributions that (29) gave within the torque limits by its QP (controller.limit_torques); a tick
+        blending Eq. (33)'s distributions may count twice."""
+        return self._allocator.torque_limited
+
+    def allocator_torque_infeasible(self) -> int:
+        """Of those, the distributions in which no internal force met every limit (the least excess was used)."""
+        return self._allocator.torque_infeasible
+
     def _update_measured_acceleration(self, q_joints):
         """V-B: double difference of the encoder angles (quantized as the encoders are), low-pass filtered."""
         resolution = self._config.measured_encoder_resolution

@@ -114,6 +114,8 @@ def RunTrial(scenario_text: str, log_path: str | None = None) -> dict:
         if hasattr(simulation.controller, "required_mu_max"):
             metrics["required_mu_max"] = simulation.controller.required_mu_max
             metrics["allocator_fallbacks"] = simulation.controller.allocator_fallbacks()
+            metrics["allocator_torque_limited"] = simulation.controller.allocator_torque_limited()
+            metrics["allocator_torque_infeasible"] = simulation.controller.allocator_torque_infeasible()
         metrics.update(_continuity(simulation, context))
         metrics["sim_time_s"] = context.get_time()
         ticks = np.array(simulation.controller.tick_durations_s) * 1e6

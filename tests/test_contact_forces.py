@@ -363,3 +363,19 @@ def test_an_unloaded_foot_within_the_torque_limits_carries_nothing(robot_model):
     assert allocator.torque_limited == 1 and not result.fallback
     np.testing.assert_allclose(result.F_s[:3], 0.0, atol=1e-5)
     assert np.all(np.abs(result.tau) <= limit + 1e-5)
+
+
+def test_min_tangential_under_limits_no_distribution_meets_uses_the_least_excess_and_says_so(robot_model):
+    _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 3, ())
+    common = dict(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
+    free = ContactForceAllocator(AllocatorConfig(), torque_limit=LARGE_LIMIT).Allocate(**common)
+    limit = np.full(12, 5.0)  # far below what holding the robot up takes
+    allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True), torque_limit=limit)
+    result = allocator.Allocate(**common)
+    assert not result.fallback and allocator.torque_infeasible == 1
+    excess = np.abs(result.tau).max() - 5.0
+    assert result.solver_status == f"torque limits exceeded by {excess:.2f} N m at least"
+    assert 0.0 < excess < np.abs(free.tau).max() - 5.0
+    residual = M @ qdd + h + J_s.T @ result.F_s
+    residual[6:] -= result.tau
+    np.testing.assert_allclose(residual, 0.0, atol=1e-6)

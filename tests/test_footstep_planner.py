@@ -130,7 +130,11 @@ def _scenario_planner(name: str, text: str = "{}"):
     model = RobotModel()
     model.SetState(q0, np.zeros(18))
     planner = FootstepPlanner(
-        config=scenario.gait, base_position=q0[4:7], foot_positions=model.CalcFootPositions(), terrain=terrain
+        config=scenario.gait,
+        base_position=q0[4:7],
+        foot_positions=model.CalcFootPositions(),
+        terrain=terrain,
+        foot_weighting=scenario.controller.foot_weighting,
     )
     return scenario, planner
 
@@ -161,11 +165,17 @@ def test_a_touchdown_re_anchors_the_rest_of_the_plan_to_the_measured_feet(kind, 
     np.testing.assert_allclose(planner.anchor_offset(context), drift * np.array(axes), atol=1e-9)
 
 
-def _stem_planner(ridge_weight: float, rule: str) -> FootstepPlanner:
+def _stem_planner(ridge_weight: float, rule: str, foot_weighting: str = "fixed") -> FootstepPlanner:
     terrain = Terrain(TerrainConfig(kind="stem", stem_radius=0.27, friction=0.7))
     feet = np.array([terrain.sphere_resting_point(x, y, 0.015)[0] for x, y in NOMINAL])
     gait = GaitConfig(distance=1.2, waypoint_rule=rule, ridge_weight=ridge_weight)
-    return FootstepPlanner(config=gait, base_position=np.array([0.0, 0.0, 0.27]), foot_positions=feet, terrain=terrain)
+    return FootstepPlanner(
+        config=gait,
+        base_position=np.array([0.0, 0.0, 0.27]),
+        foot_positions=feet,
+        terrain=terrain,
+        foot_weighting=foot_weighting,
+    )
 
 
 def test_the_ridge_cost_lowers_the_friction_the_stem_walk_plans_for():

@@ -69,6 +69,8 @@ def test_unknown_key_in_a_drake_config_struct_is_named():
 def test_bad_choice_lists_the_allowed_values():
     with pytest.raises(ValueError, match=r"terrain\.kind='ice' is not allowed; allowed: flat, stem"):
         load_scenario(scenario_name="Stand", scenario_text="{terrain: {kind: ice}}")
+    with pytest.raises(ValueError, match=r"controller\.foot_weighting='area' is not allowed; allowed: fixed, load"):
+        load_scenario(scenario_name="StemWalk", scenario_text="{controller: {foot_weighting: area}}")
 
 
 def test_missing_scenario_file_is_named():
