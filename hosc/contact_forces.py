@@ -45,6 +45,8 @@ from hosc.linalg import complete_qr, solve_upper_triangular, svd
 
 FORCE_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_torque", "selective")
 WEIGHTINGS = ("fixed", "load")
+# Constraint tolerance for accepting an SQP iterate left by the iteration limit (N, N m).
+ITERATE_TOLERANCE = 1e-5
 # Torque excess [N m] above which the torque-limited (29) reports that the limits could not be met.
 TORQUE_EXCESS_TOLERANCE = 1e-3
 # Smallest normal force LoadWeights() divides by, relative to the support's mean normal force.
@@ -409,7 +411,8 @@ class _FrictionProgram:
         self.initial_guess = np.zeros(prog.num_vars())
 
     def solve(self, *, F_sm, A, frames, tau_m, N_P, tau_limit, W, warm_tau_0, unloaded=None):
-        """tau_0 and "ok", or None and the solver's status; `unloaded`: index of a foot held at zero force."""
+        """tau_0 and "ok" (or a note on the iterate used), or None and the solver's status; `unloaded`: index of
+        a foot held at zero force."""
         c = len(frames)
         lower, upper = self.g_lower.copy(), np.full(3 * c, np.inf)
         if unloaded is not None:
@@ -435,12 +438,26 @@ class _FrictionProgram:
         self.prog.SetDecisionVariableValueInVector(self.g, g, guess)
         self.prog.SetDecisionVariableValueInVector([self.s], [min(max(ratios) + 1e-3, 10.0)], guess)
         result = self.solver.Solve(self.prog, guess, self.options)
+        status = "ok"
         if not result.is_success():
-            return None, str(result.get_solution_result())
+            status = str(result.get_solution_result())
+            # Out of iterations, the last iterate is still a valid distribution if it meets every constraint,
+            # and for (30) worth taking if it needs no more friction than the (29) start: use it, not more
+            # iterations, so the worst-case solve time stays bounded.
+            x = result.get_x_val()
+            usable = (
+                status == "SolutionResult.kIterationLimit"
+                and np.all(np.isfinite(x))
+                and self.prog.CheckSatisfied(self.prog.GetAllConstraints(), x, ITERATE_TOLERANCE)
+                and (self.method != "min_friction" or result.GetSolution(self.s) <= max(ratios))
+            )
+            if not usable:
+                return None, status
+            status = "iteration limit; a feasible iterate used"
         tau_0 = result.GetSolution(self.tau_0)
         if not np.all(np.isfinite(tau_0)):
             return None, "not finite"
-        return tau_0, "ok"
+        return tau_0, status
 
 
 class _TorqueLimitedTangentialProgram:
@@ -673,7 +690,8 @@ class ContactForceAllocator:
             rows = np.concatenate([np.arange(3 * k, 3 * k + 3) for k in selected_feet])
             tau_0 = _least_squares(A[rows], np.asarray(F_desired) - F_sm[rows])
         elif method in ("min_friction", "min_torque"):
-            warm = MinTangentialTau0(F_sm, A, frames, alphas, unloaded=unloaded, weighting=self.config.weighting)
+            # The start, and the fallback if the SQP fails: (29), within the torque limits if limit_torques.
+            warm, _, _ = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, unloaded)
             tau_0, status = self._program(c, r).solve(
                 F_sm=F_sm,
                 A=A,

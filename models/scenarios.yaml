@@ -46,14 +46,16 @@ FlatWalk:
   gait: {speed: 0.05, distance: 2.0, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0}
 
 # The static walk along the tree stem (friction 0.7, flanks inclined 40 degrees): the feet land on the stem's
-# surface and the contact forces follow the true surface normals (Eq. 29). The base way-points stay near the
-# stem's ridge line, where the three-foot stances need the least friction (gait.ridge_weight).
+# surface and the contact forces follow the true surface normals (Eq. 29), with geometric weights adapted to
+# the feet's loads and within the joints' torque limits. The base way-points stay near the stem's ridge line,
+# where the three-foot stances need the least friction (gait.ridge_weight).
 StemWalk:
   simulation_duration: 30.0
   terrain: {kind: stem, friction: 0.7, stem_radius: 0.27}
   initial_state: {base_height: 0.27}
   actuators: sea
-  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, normals: terrain}
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, normals: terrain,
+               foot_weighting: load, limit_torques: true}
   plan: {kind: walk}
   gait: {speed: 0.05, distance: 1.2, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0,
          ridge_weight: 20.0, waypoint_rule: own_triangle}

@@ -379,3 +379,29 @@ def test_min_tangential_under_limits_no_distribution_meets_uses_the_least_excess
     residual = M @ qdd + h + J_s.T @ result.F_s
     residual[6:] -= result.tau
     np.testing.assert_allclose(residual, 0.0, atol=1e-6)
+
+
+def test_an_sqp_out_of_iterations_uses_a_feasible_iterate_or_falls_back_within_the_limits(robot_model):
+    _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 3, ())
+    common = dict(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
+    limit = np.full(12, 19.0)
+
+    def allocate(iterations, limit_torques=False):
+        config = AllocatorConfig(method="min_friction", max_iterations=iterations, limit_torques=limit_torques)
+        allocator = ContactForceAllocator(config, torque_limit=limit)
+        return allocator.Allocate(**common), allocator
+
+    converged, _ = allocate(100)
+    tangential = _static_allocations(robot_model, 3, ("min_tangential",))[0]["min_tangential"]
+    assert converged.solver_status == "ok"
+    # One major iteration leaves SNOPT at a point that meets every constraint: it is used, and said so.
+    first, allocator = allocate(1)
+    assert first.solver_status == "iteration limit; a feasible iterate used" and not first.fallback
+    assert allocator.fallbacks == 0 and np.all(np.abs(first.tau) <= limit + 1e-5)
+    assert converged.mu_required.max() < first.mu_required.max() <= tangential.mu_required.max() + 1e-6
+    # Three leave it at an infeasible one: the fallback is (29), within the torque limits if so configured.
+    third, allocator = allocate(3)
+    assert third.fallback and third.solver_status == "SolutionResult.kIterationLimit" and allocator.fallbacks == 1
+    np.testing.assert_allclose(third.tau, tangential.tau, atol=1e-9)
+    third, allocator = allocate(3, limit_torques=True)
+    assert third.fallback and np.all(np.abs(third.tau) <= limit + 1e-5)
