@@ -147,11 +147,20 @@ def run(samples: int, seed: int = 0) -> dict:
     for name, allocator in allocators.items():
         if name != "min_friction":
             stages[f"forces_{name}"] = forces(allocator)
-    # (29) within the torque limits when a limit binds on every sample: the limit is set 10 % below the smallest
-    # torque peak of the closed-form distributions, so each call solves the QP.
-    peak = min(np.abs(allocators["min_tangential"].Allocate(**_allocation_inputs(x)).tau).max() for x in inputs)
-    limited = ContactForceAllocator(AllocatorConfig(limit_torques=True), torque_limit=np.full(12, 0.9 * peak))
-    stages["forces_min_tangential_torque_limited"] = forces(limited)
+    # (29) within the torque limits where a limit binds: each sample gets limits 5 % below its closed-form
+    # distribution's torque peak, so each call solves the QP (and can meet them); and limits of 2 N m, which no
+    # distribution meets, so each call also solves the program with the torque excess.
+    config = AllocatorConfig(limit_torques=True)
+    for x in inputs:
+        x["torque_limit"] = 0.95 * np.abs(allocators["min_tangential"].Allocate(**_allocation_inputs(x)).tau).max()
+    limited = ContactForceAllocator(config, torque_limit=np.full(12, np.inf))
+
+    def torque_limited(x):
+        limited.torque_limit = np.full(12, x["torque_limit"])
+        return limited.Allocate(**_allocation_inputs(x))
+
+    stages["forces_min_tangential_torque_limited"] = torque_limited
+    stages["forces_min_tangential_torque_excess"] = forces(ContactForceAllocator(config, torque_limit=np.full(12, 2.0)))
     stages["tick"] = lambda x: default_controller.CalcTorques(*x["args"])
     stages["tick_without_forces"] = lambda x: bare_controller.CalcTorques(*x["args"])
     stages["tick_min_friction_snopt"] = lambda x: snopt_controller.CalcTorques(*x["args"])

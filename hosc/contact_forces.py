@@ -262,24 +262,29 @@ def _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, weighting):
     return _min_tangential(F_sm, A, frames, alphas, unloaded), alphas
 
 
+def _unloaded_parametrization(F_sm, A, unloaded):
+    """tau_0 = particular + Z w: every tau_0 with which foot `unloaded` carries no force (F_sm,k + A_k tau_0 = 0),
+    the least-norm one and a basis Z of the rest (r x 0 when there is none)."""
+    rows = slice(3 * unloaded, 3 * unloaded + 3)
+    C, d = A[rows], -F_sm[rows]
+    if C.shape[1] <= C.shape[0]:
+        return np.linalg.lstsq(C, d, rcond=None)[0], np.zeros((C.shape[1], 0))
+    # Both from one QR of C^T = Q [R; 0].
+    Q, R = complete_qr(C.T)
+    diagonal = np.abs(np.diag(R))
+    if diagonal.min() <= 1e-9 * max(diagonal.max(), 1.0):
+        _, sigma, Vt = np.linalg.svd(C)
+        return np.linalg.lstsq(C, d, rcond=None)[0], Vt[int(np.sum(sigma > 1e-9 * max(sigma[0], 1.0))) :].T
+    return Q[:, : C.shape[0]] @ solve_upper_triangular(R, d, transpose=True), Q[:, C.shape[0] :]
+
+
 def _min_tangential(F_sm, A, frames, alphas, unloaded):
     D_T = TangentialSelection(frames, alphas)
     if unloaded is None:
         return _tangential_then_total(D_T @ A, D_T @ F_sm, A, F_sm)
-    rows = slice(3 * unloaded, 3 * unloaded + 3)
-    C, d = A[rows], -F_sm[rows]
-    # tau_0 = C^+ d + Z w with Z a basis of null(C): both from one QR of C^T = Q [R; 0].
-    if C.shape[1] <= C.shape[0]:
-        return np.linalg.lstsq(C, d, rcond=None)[0]
-    Q, R = complete_qr(C.T)
-    diagonal = np.abs(np.diag(R))
-    if diagonal.min() <= 1e-9 * max(diagonal.max(), 1.0):
-        particular = np.linalg.lstsq(C, d, rcond=None)[0]
-        _, sigma, Vt = np.linalg.svd(C)
-        Z = Vt[int(np.sum(sigma > 1e-9 * max(sigma[0], 1.0))) :].T
-    else:
-        particular = Q[:, : C.shape[0]] @ solve_upper_triangular(R, d, transpose=True)
-        Z = Q[:, C.shape[0] :]
+    particular, Z = _unloaded_parametrization(F_sm, A, unloaded)
+    if Z.shape[1] == 0:
+        return particular
     F_particular = F_sm + A @ particular
     w = _tangential_then_total(D_T @ A @ Z, D_T @ F_particular, A @ Z, F_particular)
     return particular + Z @ w
@@ -463,70 +468,85 @@ class _FrictionProgram:
 class _TorqueLimitedTangentialProgram:
     """Eq. (29) subject to the joint torque limits, a QP for one support size, built once.
 
-    minimize |D^T (F_sm + A tau_0)|^2 + TOTAL_FORCE_WEIGHT |F_sm + A tau_0|^2 + EXCESS_WEIGHT sum(e)
-    subject to -tau_max - e <= tau_m + N_P tau_0 <= tau_max + e, e >= 0, and, for an unloaded foot k,
-    F_sm,k + A_k tau_0 = 0.
+    minimize |D^T (F_sm + A tau_0)|^2 + TOTAL_FORCE_WEIGHT |F_sm + A tau_0|^2
+    subject to -tau_max <= tau_m + N_P tau_0 <= tau_max. (For an unloaded foot the caller passes the problem
+    in the coordinates w of tau_0 = particular + Z w, _unloaded_parametrization, so no equality is needed.)
 
     The small second term stands in for the least-total-force choice that (29)'s closed form makes in the
-    directions the tangential cost leaves free (_tangential_then_total). The excess e makes the program
-    feasible when no internal force brings every joint within its limit (the motion itself asks too much):
-    the linear penalty is exact, so e = 0 whenever the limits can be met, and otherwise the excess is the
-    least there is. OSQP (with solution polishing) solves it in well under 0.1 ms at this size; it runs only
-    on ticks where the closed form exceeds a limit.
+    directions the tangential cost leaves free (_tangential_then_total). OSQP (with solution polishing) solves
+    it in about 60 us median, 250 us at most, on hosc-bench's states; it runs only on ticks where the closed
+    form exceeds a limit. When no internal force brings every joint within its limit (the motion itself asks
+    too much), a second program adds an excess e >= 0 to the limits with the exact penalty
+    EXCESS_WEIGHT sum(e), and its solution, the least excess there is, is used. That program is kept apart
+    because its penalty makes OSQP take ten times the iterations.
     """
 
     TOTAL_FORCE_WEIGHT = 1e-4
     EXCESS_WEIGHT = 1e4  # per N m of excess, against squared newtons of tangential force
 
-    def __init__(self, *, num_feet: int, num_internal: int, num_joints: int):
-        prog = MathematicalProgram()
-        self.tau_0 = prog.NewContinuousVariables(num_internal, "tau_0")
-        self.excess = prog.NewContinuousVariables(num_joints, "e")
-        self.cost = prog.AddQuadraticCost(np.eye(num_internal), np.zeros(num_internal), self.tau_0)
-        prog.AddLinearCost(np.full(num_joints, self.EXCESS_WEIGHT), 0.0, self.excess)
-        prog.AddBoundingBoxConstraint(0.0, np.inf, self.excess)
-        variables = np.concatenate([self.tau_0, self.excess])
-        zeros, eye = np.zeros((num_joints, num_internal)), np.eye(num_joints)
-        self.upper = prog.AddLinearConstraint(
-            np.hstack([zeros, -eye]), np.full(num_joints, -np.inf), np.zeros(num_joints), variables
-        )
-        self.lower = prog.AddLinearConstraint(
-            np.hstack([zeros, eye]), np.zeros(num_joints), np.full(num_joints, np.inf), variables
-        )
-        self.unloaded_foot = prog.AddLinearEqualityConstraint(np.zeros((3, num_internal)), np.zeros(3), self.tau_0)
-        self.num_joints = num_joints
-        self.prog = prog
+    def __init__(self, *, num_internal: int, num_joints: int):
+        self.num_joints, self.num_internal = num_joints, num_internal
+        self.hard = self._program(with_excess=False)
+        self.soft = self._program(with_excess=True)
         self.solver = OsqpSolver()
         self.options = SolverOptions()
-        for name, value in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("polishing", 1), ("max_iter", 20000)):
+        for name, value in (("eps_abs", 1e-5), ("eps_rel", 1e-5), ("polishing", 1), ("max_iter", 4000)):
             self.options.SetOption(OsqpSolver.id(), name, value)
 
-    def solve(self, *, F_sm, A, D_T, tau_m, N_P, tau_limit, unloaded, warm_tau_0):
+    def _program(self, *, with_excess: bool) -> dict:
+        nj, r = self.num_joints, self.num_internal
+        prog = MathematicalProgram()
+        tau_0 = prog.NewContinuousVariables(r, "tau_0")
+        cost = prog.AddQuadraticCost(np.eye(r), np.zeros(r), tau_0)
+        # lower <= N_P tau_0 (+ e) and N_P tau_0 (- e) <= upper: one row per joint each.
+        if with_excess:
+            excess = prog.NewContinuousVariables(nj, "e")
+            prog.AddLinearCost(np.full(nj, self.EXCESS_WEIGHT), 0.0, excess)
+            prog.AddBoundingBoxConstraint(0.0, np.inf, excess)
+            variables = np.concatenate([tau_0, excess])
+        else:
+            variables = tau_0
+        n = len(variables)
+        upper = prog.AddLinearConstraint(np.zeros((nj, n)), np.full(nj, -np.inf), np.zeros(nj), variables)
+        lower = prog.AddLinearConstraint(np.zeros((nj, n)), np.zeros(nj), np.full(nj, np.inf), variables)
+        return dict(prog=prog, tau_0=tau_0, cost=cost, upper=upper, lower=lower, excess=with_excess)
+
+    def _solve(self, program, *, Q, c, tau_m, N_P, tau_limit, warm_tau_0):
+        nj = self.num_joints
+        program["cost"].evaluator().UpdateCoefficients(Q, c)
+        if program["excess"]:
+            upper_A, lower_A = np.hstack([N_P, -np.eye(nj)]), np.hstack([N_P, np.eye(nj)])
+            guess = np.concatenate(
+                [warm_tau_0, np.minimum(np.maximum(np.abs(tau_m + N_P @ warm_tau_0) - tau_limit, 0), 1e6)]
+            )
+        else:
+            upper_A = lower_A = N_P
+            guess = warm_tau_0
+        program["upper"].evaluator().UpdateCoefficients(upper_A, np.full(nj, -np.inf), tau_limit - tau_m)
+        program["lower"].evaluator().UpdateCoefficients(lower_A, -tau_limit - tau_m, np.full(nj, np.inf))
+        return self.solver.Solve(program["prog"], guess, self.options)
+
+    def solve(self, *, F_sm, A, D_T, tau_m, N_P, tau_limit, warm_tau_0):
         """tau_0, the largest torque excess [N m] (0 when the limits hold) and "ok"; or None, inf and the
         solver's status."""
         B, b = D_T @ A, D_T @ F_sm
         w = self.TOTAL_FORCE_WEIGHT
-        self.cost.evaluator().UpdateCoefficients(2 * (B.T @ B + w * A.T @ A), 2 * (B.T @ b + w * A.T @ F_sm))
-        eye = np.eye(self.num_joints)
-        # N_P tau_0 - e <= tau_max - tau_m and N_P tau_0 + e >= -tau_max - tau_m.
-        self.upper.evaluator().UpdateCoefficients(
-            np.hstack([N_P, -eye]), np.full(self.num_joints, -np.inf), tau_limit - tau_m
+        arguments = dict(
+            Q=2 * (B.T @ B + w * A.T @ A),
+            c=2 * (B.T @ b + w * A.T @ F_sm),
+            tau_m=tau_m,
+            N_P=N_P,
+            tau_limit=tau_limit,
+            warm_tau_0=warm_tau_0,
         )
-        self.lower.evaluator().UpdateCoefficients(
-            np.hstack([N_P, eye]), -tau_limit - tau_m, np.full(self.num_joints, np.inf)
-        )
-        if unloaded is None:
-            self.unloaded_foot.evaluator().UpdateCoefficients(np.zeros((3, A.shape[1])), np.zeros(3))
-        else:
-            rows = slice(3 * unloaded, 3 * unloaded + 3)
-            self.unloaded_foot.evaluator().UpdateCoefficients(A[rows], -F_sm[rows])
-        guess = np.concatenate(
-            [warm_tau_0, np.minimum(np.maximum(np.abs(tau_m + N_P @ warm_tau_0) - tau_limit, 0.0), 1e6)]
-        )
-        result = self.solver.Solve(self.prog, guess, self.options)
+        program = self.hard
+        result = self._solve(program, **arguments)
+        if not result.is_success():
+            program = self.soft
+            result = self._solve(program, **arguments)
         if not result.is_success():
             return None, np.inf, str(result.get_solution_result())
-        tau_0 = result.GetSolution(self.tau_0)
+        tau_0 = result.GetSolution(program["tau_0"])
         excess = float(np.max(np.abs(tau_m + N_P @ tau_0) - tau_limit, initial=0.0))
         return tau_0, excess, "ok"
 
@@ -546,7 +566,7 @@ class ContactForceAllocator:
         self.torque_limit = np.asarray(torque_limit, dtype=float)
         self.W = np.ones_like(self.torque_limit) if torque_weight is None else np.asarray(torque_weight)
         self._programs: dict[tuple[int, int], _FrictionProgram] = {}
-        self._tangential_programs: dict[tuple[int, int], _TorqueLimitedTangentialProgram] = {}
+        self._tangential_programs: dict[int, _TorqueLimitedTangentialProgram] = {}  # by number of variables
         self.fallbacks = 0
         # Calls in which (29) hit a torque limit and the QP gave the distribution (limit_torques), and those
         # of them in which no distribution met every limit (the least excess was used).
@@ -576,21 +596,26 @@ class ContactForceAllocator:
         limit = np.where(np.abs(N_P).max(axis=1) > 1e-9, self.torque_limit, np.inf)
         if np.all(np.abs(tau_m + N_P @ tau_0) <= limit):
             return tau_0, False, "ok"
-        key = (len(frames), A.shape[1])
+        particular, Z = np.zeros(A.shape[1]), np.eye(A.shape[1])
+        if unloaded is not None:
+            particular, Z = _unloaded_parametrization(F_sm, A, unloaded)
+        if Z.shape[1] == 0:
+            return tau_0, False, "ok"  # the unloaded foot fixes every internal force
+        key = Z.shape[1]
         if key not in self._tangential_programs:
             self._tangential_programs[key] = _TorqueLimitedTangentialProgram(
-                num_feet=key[0], num_internal=key[1], num_joints=len(self.torque_limit)
+                num_internal=key, num_joints=len(self.torque_limit)
             )
-        limited, excess, status = self._tangential_programs[key].solve(
-            F_sm=F_sm,
-            A=A,
+        w, excess, status = self._tangential_programs[key].solve(
+            F_sm=F_sm + A @ particular,
+            A=A @ Z,
             D_T=TangentialSelection(frames, alphas),
-            tau_m=tau_m,
-            N_P=N_P,
+            tau_m=tau_m + N_P @ particular,
+            N_P=N_P @ Z,
             tau_limit=limit,
-            unloaded=unloaded,
-            warm_tau_0=tau_0,
+            warm_tau_0=Z.T @ (tau_0 - particular),
         )
+        limited = None if w is None else particular + Z @ w
         if limited is None or not np.all(np.isfinite(limited)):
             self.fallbacks += 1
             return tau_0, True, status
