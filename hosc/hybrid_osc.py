@@ -441,15 +441,7 @@ class HybridOperationalSpaceController(LeafSystem):
             N_P=solution.N_P,
             support_qr=support_qr,
         )
-        allocation = self._allocator.AllocateInternalForces(
-            F_sm=F_sm,
-            A=A,
-            tau_m=solution.tau_m,
-            N_P=solution.N_P,
-            normals=normals,
-            alphas=alphas,
-            frames=frames,
-        )
+        allocation = self._internal_forces(F_sm, A, solution, normals, alphas, frames)
         tau_0 = allocation.tau_0
         landed, next_leg = (-1, -1) if transition is None else (int(transition[6]), int(transition[7]))
         if (
@@ -474,7 +466,8 @@ class HybridOperationalSpaceController(LeafSystem):
                 if weight > 0.0 and leg < 0:
                     blended = blended + weight * tau_0
                 elif weight > 0.0:
-                    blended = blended + weight * self._unloaded_tau_0(F_sm, A, solution, normals, alphas, frames, leg)
+                    unloaded = self._internal_forces(F_sm, A, solution, normals, alphas, frames, unloaded=leg)
+                    blended = blended + weight * unloaded.tau_0
             tau_0 = blended
         F_s = F_sm + A @ tau_0
         mu_used = float(RequiredFriction(F_s, frames=frames, unloaded_below=UNLOADED_FORCE).max())
@@ -490,8 +483,9 @@ class HybridOperationalSpaceController(LeafSystem):
             d[start + 3 * leg : start + 3 * leg + 3] = F_s[3 * k : 3 * k + 3]
         return solution.tau_m + solution.N_P @ tau_0
 
-    def _unloaded_tau_0(self, F_sm, A, solution, normals, alphas, frames, leg):
-        """tau_0 of the configured force method with `leg` carrying nothing (Eq. 33's F^{i} or F^{j})."""
+    def _internal_forces(self, F_sm, A, solution, normals, alphas, frames, unloaded=None):
+        """The configured force method's allocation; with `unloaded`, with that leg carrying nothing (Eq. 33's
+        F^{i} or F^{j}). The caller computes the friction figures itself."""
         return self._allocator.AllocateInternalForces(
             F_sm=F_sm,
             A=A,
@@ -501,8 +495,8 @@ class HybridOperationalSpaceController(LeafSystem):
             alphas=alphas,
             frames=frames,
             with_friction=False,
-            unloaded=leg,
-        ).tau_0
+            unloaded=unloaded,
+        )
 
     def allocator_fallbacks(self) -> int:
         """Ticks in which the force optimizer failed and the (29) solution was used."""
