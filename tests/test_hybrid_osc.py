@@ -98,6 +98,21 @@ def test_support_changes_are_smooth_with_equation_33_and_jump_without_it():
     assert abrupt_torque_jump > 2 * torque_jump
 
 
+def test_support_changes_with_the_friction_program_are_smooth_too():
+    # Eq. (33) with (30): the three-leg distributions come from (30) with the foot unloaded, so the blend ends
+    # where (30) on three feet starts. Blending towards (29)'s instead made a 23 N jump at the lift-off and
+    # needed 0.63 of friction; with (30)'s: 2.6 N and 0.49 (StemShift at friction 1.5, measured).
+    text = "{terrain: {friction: 1.5}, controller: {force_method: min_friction}}"
+    _, simulation, context = _simulate("StemShift", text)
+    diagnostics = simulation.diagnostics_log.FindLog(context)
+    names = simulation.controller.Diagnostics._fields
+    rows = [names.index(f"F_{leg}_{axis}") for leg in LEGS for axis in "xyz"]
+    keep = diagnostics.sample_times() > 0.2
+    assert np.abs(np.diff(diagnostics.data()[rows][:, keep], axis=1)).max() < 0.02 * MG
+    assert simulation.controller.required_mu_max < 0.55
+    assert simulation.monitor.metrics()["fell"] is False
+
+
 @pytest.fixture(scope="module")
 def stem_shift():
     return _simulate("StemShift")
