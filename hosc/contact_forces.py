@@ -490,7 +490,7 @@ class _TorqueLimitedTangentialProgram:
         self.soft = self._program(with_excess=True)
         self.solver = OsqpSolver()
         self.options = SolverOptions()
-        for name, value in (("eps_abs", 1e-5), ("eps_rel", 1e-5), ("polishing", 1), ("max_iter", 4000)):
+        for name, value in (("eps_abs", 1e-5), ("eps_rel", 1e-5), ("polishing", 1), ("max_iter", 4000), ("verbose", 0)):
             self.options.SetOption(OsqpSolver.id(), name, value)
 
     def _program(self, *, with_excess: bool) -> dict:
