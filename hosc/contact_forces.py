@@ -466,7 +466,7 @@ class _FrictionProgram:
 
 
 class _TorqueLimitedTangentialProgram:
-    """Eq. (29) subject to the joint torque limits, a QP for one support size, built once.
+    """Eq. (29) subject to the joint torque limits: a QP, built once per number of internal-force variables.
 
     minimize |D^T (F_sm + A tau_0)|^2 + TOTAL_FORCE_WEIGHT |F_sm + A tau_0|^2
     subject to -tau_max <= tau_m + N_P tau_0 <= tau_max. (For an unloaded foot the caller passes the problem
@@ -474,10 +474,11 @@ class _TorqueLimitedTangentialProgram:
 
     The small second term stands in for the least-total-force choice that (29)'s closed form makes in the
     directions the tangential cost leaves free (_tangential_then_total). OSQP (with solution polishing) solves
-    it in about 60 us median, 250 us at most, on hosc-bench's states; it runs only on ticks where the closed
-    form exceeds a limit. When no internal force brings every joint within its limit (the motion itself asks
-    too much), a second program adds an excess e >= 0 to the limits with the exact penalty
-    EXCESS_WEIGHT sum(e), and its solution, the least excess there is, is used. That program is kept apart
+    it in roughly 0.1-0.25 ms on hosc-bench's states (the whole allocation, forces_min_tangential_torque_limited,
+    about 0.64 ms median); it runs only on ticks where the closed form exceeds a limit. When no internal force
+    brings every joint within its limit (the motion itself asks too much), a second program adds an excess
+    e >= 0 to the limits with the exact penalty EXCESS_WEIGHT sum(e), and its solution, the least excess there
+    is, is used. That program is kept apart
     because its penalty makes OSQP take ten times the iterations.
     """
 
@@ -586,8 +587,8 @@ class ContactForceAllocator:
         return self._programs[key]
 
     def _tangential(self, F_sm, A, frames, alphas, tau_m, N_P, unloaded):
-        """(29), or with limit_torques its torque-limited QP where the closed form exceeds a limit; and whether
-        the QP failed (the closed form is used then)."""
+        """tau_0 of (29), or with limit_torques of its torque-limited QP where the closed form exceeds a limit;
+        whether the QP failed (the closed form is used then, and counted); and the status."""
         tau_0, alphas = _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, self.config.weighting)
         if not self.config.limit_torques:
             return tau_0, False, "ok"

@@ -461,14 +461,13 @@ class HybridOperationalSpaceController(LeafSystem):
             # three-leg distributions come from the same force method (with that foot unloaded), and only those
             # with a nonzero weight are computed (at most one of w_i, w_j is).
             w_4, w_i, w_j = SupportTransitionWeights(x)
-            blended = w_4 * tau_0
-            for weight, leg in ((w_i, landed), (w_j, next_leg)):
-                if weight > 0.0 and leg < 0:
-                    blended = blended + weight * tau_0
-                elif weight > 0.0:
-                    unloaded = self._internal_forces(F_sm, A, solution, normals, alphas, frames, unloaded=leg)
-                    blended = blended + weight * unloaded.tau_0
-            tau_0 = blended
+
+            def three_leg(leg):
+                if leg < 0:
+                    return tau_0
+                return self._internal_forces(F_sm, A, solution, normals, alphas, frames, unloaded=leg).tau_0
+
+            tau_0 = w_4 * tau_0 + sum(w * three_leg(leg) for w, leg in ((w_i, landed), (w_j, next_leg)) if w > 0.0)
         F_s = F_sm + A @ tau_0
         mu_used = float(RequiredFriction(F_s, frames=frames, unloaded_below=UNLOADED_FORCE).max())
         mu_true = float(RequiredFriction(F_s, true_normals, unloaded_below=UNLOADED_FORCE).max()) if flat else mu_used
