@@ -540,6 +540,13 @@ class _TorqueLimitedTangentialProgram:
             tau_limit=tau_limit,
             warm_tau_0=warm_tau_0,
         )
+        # The closed form that brought us here least-squares the total force in (29)'s free directions, the QP
+        # weighs it by TOTAL_FORCE_WEIGHT, so the QP's unconstrained minimizer can meet the limits where the
+        # closed form did not. Then it is the solution, and OSQP is not called: its polish, finding no active
+        # constraint, would print a note to stdout whatever its verbosity (OSQP 1.0).
+        free = np.linalg.lstsq(arguments["Q"], -arguments["c"], rcond=None)[0]
+        if np.all(np.abs(tau_m + N_P @ free) <= tau_limit):
+            return free, 0.0, "ok"
         program = self.hard
         result = self._solve(program, **arguments)
         if not result.is_success():

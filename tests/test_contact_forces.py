@@ -11,6 +11,7 @@ from hosc.contact_forces import (
     MotionForces,
     RequiredFriction,
     SupportTransitionForces,
+    _TorqueLimitedTangentialProgram,
 )
 from hosc.initial_state import StancePositions
 from hosc.inverse_dynamics import SolveInverseDynamics
@@ -345,6 +346,32 @@ def test_min_tangential_within_the_torque_limits_gives_up_friction_for_torque_an
     result, allocator = limited(np.full(12, peak - 0.01))
     assert allocator.torque_limited == 1
     np.testing.assert_allclose(result.F_s, free.F_s, atol=0.1)
+
+
+def test_a_torque_limited_qp_whose_unconstrained_minimizer_meets_the_limits_is_not_handed_to_osqp(
+    robot_model, monkeypatch
+):
+    # The QP weighs the total force a little where the closed form least-squares it, so its unconstrained
+    # minimizer can meet a limit the closed form misses by a hair; OSQP would then find no active constraint
+    # and print a note on stdout, whatever its verbosity.
+    _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 3, ())
+    common = dict(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
+    free = ContactForceAllocator(AllocatorConfig(), torque_limit=LARGE_LIMIT).Allocate(**common)
+    limit = np.full(12, np.abs(free.tau).max() - 0.001)
+    solves = []
+    original = _TorqueLimitedTangentialProgram._solve
+    monkeypatch.setattr(
+        _TorqueLimitedTangentialProgram, "_solve", lambda self, *a, **k: solves.append(1) or original(self, *a, **k)
+    )
+    allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True), torque_limit=limit)
+    result = allocator.Allocate(**common)
+    assert solves == [] and allocator.torque_limited == 1 and not result.fallback
+    assert np.all(np.abs(result.tau) <= limit)
+    np.testing.assert_allclose(result.F_s, free.F_s, atol=0.02)
+    # A limit it misses too goes to OSQP.
+    allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True), torque_limit=limit - 0.01)
+    allocator.Allocate(**common)
+    assert solves == [1] and allocator.torque_limited == 1
 
 
 def test_an_unloaded_foot_within_the_torque_limits_carries_nothing(robot_model):
