@@ -33,6 +33,9 @@ GRAVITY = 9.81  # m/s^2
 # them go through the same motion; the figure is the friction each one would need.
 FIG5_FORCE_METHODS = ("none", "min_force", "min_tangential", "min_friction")
 FIG5A_FRICTION = 1.5
+# (29) once more with the geometric weights alpha_i adapted to the feet's loads (controller.foot_weighting: load,
+# as StemWalk ships): reported beside the claim, which takes the methods as StemShift configures them (alpha = 1).
+FIG5A_LOAD_WEIGHTS_KEY = "a_min_tangential_load_weights"
 # Fig. 5b: support changes blended by Eq. (33), against switching the support at once.
 FIG5_SUPPORT_CHANGES = ("eq33", "abrupt")
 FIG5B_MAX_JUMP_FRACTION = 0.02  # of m g: "smooth" (the acceptance's bound)
@@ -358,6 +361,13 @@ def Fig5Trials() -> dict:
         override = {"terrain": {"friction": FIG5A_FRICTION}, "controller": {"force_method": method}}
         trials[f"a_{method}"] = _scenario_text("StemShift", override)
         trials[f"stand_{method}"] = _scenario_text("StemStand", override)
+    trials[FIG5A_LOAD_WEIGHTS_KEY] = _scenario_text(
+        "StemShift",
+        {
+            "terrain": {"friction": FIG5A_FRICTION},
+            "controller": {"force_method": "min_tangential", "foot_weighting": "load"},
+        },
+    )
     for support_change in FIG5_SUPPORT_CHANGES:
         trials[f"b_{support_change}"] = _scenario_text("StemShift", {"controller": {"support_change": support_change}})
     return trials
@@ -393,6 +403,20 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
         mu = np.where(logs["num_support"] >= 2, logs["mu_required"], np.nan)
         mean_required[method] = float(np.nanmean(mu))
         ax.plot(logs["diagnostics_t"], mu, styles[method], label=f"{labels[method]}: max {required[method]:.2f}")
+    load_weights = results[FIG5A_LOAD_WEIGHTS_KEY]
+    load_weights_required = load_weights.get("required_mu_max", float("nan")) if "error" not in load_weights else None
+    if load_weights_required is not None:
+        logs = _logs(out, FIG5A_LOAD_WEIGHTS_KEY)
+        mu = np.where(logs["num_support"] >= 2, logs["mu_required"], np.nan)
+        ax.plot(
+            logs["diagnostics_t"],
+            mu,
+            "c-",
+            lw=0.8,
+            label=f"(29), load-adapted alpha_i: max {load_weights_required:.2f}",
+        )
+    else:
+        load_weights_required = float("nan")
     ax.axhline(0.7, color="gray", lw=0.8, label="the walk's stem friction 0.7")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("required friction coefficient")
@@ -485,6 +509,9 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
         "through the same motion; the figure is the largest commanded tangential/normal force ratio about the true "
         "surface normals over the ticks with two or more support feet.",
         "StemStand (four feet, 3 s) with the same friction and methods gives the four-feet claim.",
+        f"Outside the claims: (29) with the geometric weights alpha_i adapted to the feet's loads (StemWalk's "
+        f"controller.foot_weighting: load) needs {load_weights_required:.3f} at most on StemShift, "
+        f"{max(load_weights_required, required['min_friction']) / high:.3f} of min(none, min_force) with (30).",
         "5b: StemShift at the stem's friction 0.7 with controller.support_change eq33 and abrupt; jumps after "
         "the first 0.2 s.",
     ]
@@ -495,6 +522,8 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
             "required_mu_mean": mean_required,
             "required_mu_max_standing": standing,
             "ratio_of_maxima": low / high,
+            "required_mu_max_min_tangential_load_weights": load_weights_required,
+            "ratio_of_maxima_min_tangential_load_weights": max(load_weights_required, required["min_friction"]) / high,
             "support_change": jumps,
             "m_g_n": weight,
             "trials": results,

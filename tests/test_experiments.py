@@ -235,12 +235,16 @@ def test_fig5_writes_strict_results_with_its_claims_a_report_and_the_plots(tmp_p
     }
     assert all(set(c) == {"id", "statement", "measured", "target", "holds"} for c in claims.values())
     assert result.returncode == (0 if all(c["holds"] for c in claims.values()) else 1), result.stderr
-    assert "10/10 trials done, 0 failed" in result.stderr
+    assert "11/11 trials done, 0 failed" in result.stderr
     # The figures behind the claims are the trials' own metrics.
     required = results["metrics"]["required_mu_max"]
     for method, value in required.items():
         assert value == _strict_load(tmp_path / "trials" / f"a_{method}.json")["required_mu_max"]
     assert required["min_friction"] < required["none"]
+    # (29) with load-adapted weights, reported beside the claim.
+    load_weights = _strict_load(tmp_path / "trials" / "a_min_tangential_load_weights.json")["required_mu_max"]
+    assert results["metrics"]["required_mu_max_min_tangential_load_weights"] == load_weights
+    assert required["min_friction"] - 0.01 < load_weights < required["none"]
     jumps = results["metrics"]["support_change"]
     assert jumps["eq33"]["contact_force_jump_max_n"] < jumps["abrupt"]["contact_force_jump_max_n"]
     for name in ("report.md", "report.html", "fig5a_required_friction.png", "fig5b_support_change.png"):
