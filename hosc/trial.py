@@ -38,6 +38,7 @@ def _save_logs(path: str, simulation, context) -> None:
     contact forces at every tick, the required friction, the plan's swing phases and the estimate if any."""
     from hosc.footstep_planner import FootstepPlanner
     from hosc.naming import FEET, LEGS
+    from hosc.references import foot_reference_slices
     from hosc.robot_model import RobotModel
 
     state = simulation.state_log.FindLog(context)
@@ -53,6 +54,13 @@ def _save_logs(path: str, simulation, context) -> None:
     if simulation.plan is not None:
         logs["base_reference"] = np.array([simulation.plan.base_reference_at(t)[:3] for t in times])
         logs["foot_reference"] = np.array([simulation.plan.foot_references_at(t) for t in times])
+    if isinstance(simulation.plan, FootstepPlanner):
+        # The walk's references as the controller had them: shifted by the re-anchoring offset then in effect,
+        # as WalkMetrics measures them.
+        offsets = np.array([simulation.plan.offset_at(t) for t in times])
+        logs["base_reference"] += offsets
+        for i in range(len(LEGS)):
+            logs["foot_reference"][:, foot_reference_slices(i)[0]] += offsets
     if simulation.diagnostics_log is not None:
         diagnostics = simulation.diagnostics_log.FindLog(context)
         names = simulation.controller.Diagnostics._fields

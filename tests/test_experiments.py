@@ -114,6 +114,24 @@ def test_a_simulation_trial_with_a_bad_scenario_is_recorded_with_the_field_that_
     assert not (tmp_path / "trials" / "bad.npz").exists()
 
 
+def test_a_walk_trial_logs_the_references_it_was_measured_against(tmp_path):
+    from hosc.trial import RunTrial
+
+    # Two swings of FlatWalk: the feet re-anchor the plan at the first touchdown, so the second swing's
+    # references are shifted.
+    text = dump_scenario(load_scenario(scenario_name="FlatWalk", scenario_text="{simulation_duration: 3.5}"))
+    path = str(tmp_path / "walk.npz")
+    metrics = RunTrial(text, log_path=path)
+    with np.load(path) as logs:
+        t, base, reference, swings = logs["t"], logs["state"][4:7], logs["base_reference"], logs["swings"]
+    during = np.zeros(len(t), dtype=bool)
+    for t0, t1, _ in swings:
+        during |= (t >= t0) & (t <= t1)
+    errors = np.linalg.norm(base[:, during].T - reference[during], axis=1)
+    assert errors.mean() == pytest.approx(metrics["base_pos_swing_mean_abs_error_m"], rel=1e-9)
+    assert errors.mean() < 1e-3
+
+
 def test_the_dask_backend_runs_a_sweep_on_a_local_cluster_and_resumes_it(tmp_path):
     pytest.importorskip("dask.distributed")
     from hosc.sweep import DaskClient
