@@ -5,6 +5,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -268,6 +269,61 @@ def test_fig5_writes_strict_results_with_its_claims_a_report_and_the_plots(tmp_p
     for name in ("report.md", "report.html", "fig5a_required_friction.png", "fig5b_support_change.png"):
         assert (tmp_path / name).stat().st_size > 500
     assert "fig5b_eq33_smooth" in (tmp_path / "report.md").read_text()
+
+
+def test_an_experiment_runs_on_a_dask_cluster_of_separate_processes_given_its_scheduler_address(tmp_path):
+    pytest.importorskip("dask.distributed")
+    # As on a cluster of machines: a scheduler and a worker started by Dask's own command line, hosc-experiment
+    # reaching them only by address, the output folder shared.
+    scheduler_file = tmp_path / "scheduler.json"
+    dask = [sys.executable, "-m", "dask"]
+    processes = [
+        subprocess.Popen(
+            [*dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"]
+            + ["--scheduler-file", str(scheduler_file)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
+    try:
+        deadline = 60  # polls of 0.5 s; the scheduler writes its address once it listens
+        while not scheduler_file.exists() and deadline:
+            time.sleep(0.5)
+            deadline -= 1
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        processes.append(
+            subprocess.Popen(
+                [*dask, "worker", address, "--nworkers", "2", "--nthreads", "1", "--no-dashboard"],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
+        result = _experiment("fig5", "--out", str(tmp_path / "fig5"), "--scheduler", address)
+        from dask.distributed import Client
+
+        with Client(address) as client:  # the trials went through this scheduler: 3 transitions or more each
+            transitions = client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.transition_counter)
+    finally:
+        for process in processes[::-1]:
+            process.terminate()
+            process.wait(timeout=30)
+    assert "11/11 trials done, 0 failed" in result.stderr, result.stderr
+    assert transitions >= 3 * 11
+    results = _strict_load(tmp_path / "fig5" / "results.json")
+    assert result.returncode == (0 if all(c["holds"] for c in results["claims"]) else 1)
+    assert len(list((tmp_path / "fig5" / "trials").glob("*.npz"))) == 11
+    # A scheduler that is not there is named, after dask's connect timeout.
+    result = subprocess.run(
+        [sys.executable, "-m", "hosc.apps.experiment", "fig5", "--out", str(tmp_path / "none")]
+        + ["--scheduler", "tcp://127.0.0.1:9"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"},
+    )
+    assert result.returncode == 2
+    assert "--scheduler=tcp://127.0.0.1:9: cannot connect (Timed out trying to connect" in result.stderr
 
 
 def test_all_writes_an_index_of_every_claim_and_keeps_going_past_a_broken_experiment(tmp_path, monkeypatch):
