@@ -475,10 +475,10 @@ class _TorqueLimitedTangentialProgram:
     The small second term stands in for the least-total-force choice that (29)'s closed form makes in the
     directions the tangential cost leaves free (_tangential_then_total). OSQP (with solution polishing) solves
     it in roughly 0.1-0.25 ms on hosc-bench's states (the whole allocation, forces_min_tangential_torque_limited,
-    about 0.64 ms median); it runs only on ticks where the closed form exceeds a limit. When no internal force
-    brings every joint within its limit (the motion itself asks too much), a second program adds an excess
-    e >= 0 to the limits with the exact penalty EXCESS_WEIGHT sum(e), and its solution, the least excess there
-    is, is used. That program is kept apart
+    about 0.64 ms median); it runs only on ticks where the closed form, and the QP's own unconstrained
+    minimizer, exceed a limit. When no internal force brings every joint within its limit (the motion itself
+    asks too much), a second program adds an excess e >= 0 to the limits with the exact penalty
+    EXCESS_WEIGHT sum(e), and its solution, the least excess there is, is used. That program is kept apart
     because its penalty makes OSQP take ten times the iterations.
     """
 

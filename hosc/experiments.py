@@ -404,19 +404,12 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
         mean_required[method] = float(np.nanmean(mu))
         ax.plot(logs["diagnostics_t"], mu, styles[method], label=f"{labels[method]}: max {required[method]:.2f}")
     load_weights = results[FIG5A_LOAD_WEIGHTS_KEY]
-    load_weights_required = load_weights.get("required_mu_max", float("nan")) if "error" not in load_weights else None
-    if load_weights_required is not None:
+    load_weights_required = load_weights.get("required_mu_max", float("nan"))  # an error record has none
+    if "error" not in load_weights:
         logs = _logs(out, FIG5A_LOAD_WEIGHTS_KEY)
         mu = np.where(logs["num_support"] >= 2, logs["mu_required"], np.nan)
-        ax.plot(
-            logs["diagnostics_t"],
-            mu,
-            "c-",
-            lw=0.8,
-            label=f"(29), load-adapted alpha_i: max {load_weights_required:.2f}",
-        )
-    else:
-        load_weights_required = float("nan")
+        label = f"(29), load-adapted alpha_i: max {load_weights_required:.2f}"
+        ax.plot(logs["diagnostics_t"], mu, "c-", lw=0.8, label=label)
     ax.axhline(0.7, color="gray", lw=0.8, label="the walk's stem friction 0.7")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("required friction coefficient")
