@@ -103,8 +103,8 @@ def run(samples: int, seed: int = 0) -> dict:
         model.SetState(q, v)
         M, h = model.CalcMassMatrix(), model.CalcCoriolisTerm() + model.CalcGravityTerm()
         J_s = model.CalcSupportJacobian(feet)
-        default_controller._model.SetState(q, v)
-        tasks = default_controller.BuildTasks(support, base_ref, foot_ref)
+        default_controller.tick._model.SetState(q, v)
+        tasks = default_controller.tick.BuildTasks(support, base_ref, foot_ref)
         qdd = PrioritizeTasks(tasks, model.nv).qdd
         solution = SolveInverseDynamics(M=M, h=h, J_s=J_s, qdd=qdd)
         normals = terrain.normals_at(model.CalcFootPositions(feet))
@@ -161,9 +161,9 @@ def run(samples: int, seed: int = 0) -> dict:
 
     stages["forces_min_tangential_torque_limited"] = torque_limited
     stages["forces_min_tangential_torque_excess"] = forces(ContactForceAllocator(config, torque_limit=np.full(12, 2.0)))
-    stages["tick"] = lambda x: default_controller.CalcTorques(*x["args"])
-    stages["tick_without_forces"] = lambda x: bare_controller.CalcTorques(*x["args"])
-    stages["tick_min_friction_snopt"] = lambda x: snopt_controller.CalcTorques(*x["args"])
+    stages["tick"] = lambda x: default_controller.tick.CalcTorques(*x["args"])
+    stages["tick_without_forces"] = lambda x: bare_controller.tick.CalcTorques(*x["args"])
+    stages["tick_min_friction_snopt"] = lambda x: snopt_controller.tick.CalcTorques(*x["args"])
     stages["tick_joint_pd_baseline"] = lambda x: joint_pd.CalcTorques(x["q"], x["v"])
 
     # Each stage runs over all sampled states in a row, as a controller thread runs tick after tick: the

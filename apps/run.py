@@ -161,37 +161,13 @@ def run(args) -> int:
     wall_time = time.perf_counter() - wall_start
     context = simulator.get_context()
     sim_time = context.get_time()
-    metrics.update(simulation.monitor.metrics())
-    if hasattr(simulation.controller, "required_mu_max"):
-        metrics["required_mu_max"] = simulation.controller.required_mu_max
-        metrics["allocator_fallbacks"] = simulation.controller.allocator_fallbacks()
-        metrics["allocator_torque_limited"] = simulation.controller.allocator_torque_limited()
-        metrics["allocator_torque_infeasible"] = simulation.controller.allocator_torque_infeasible()
-    ticks = np.array(simulation.controller.tick_durations_s) * 1e6
+    metrics.update(simulation.Metrics(context))
     metrics.update(
         {
-            "sim_time_s": sim_time,
             "wall_time_s": wall_time,
             "realtime_factor": sim_time / wall_time if wall_time > 0 else math.inf,
-            "controller_tick_median_us": float(np.median(ticks)) if len(ticks) else None,
-            "controller_tick_p99_us": float(np.percentile(ticks, 99)) if len(ticks) else None,
         }
     )
-    from hosc.footstep_planner import FootstepPlanner
-
-    if isinstance(simulation.plan, FootstepPlanner):
-        from hosc.walk_metrics import WalkMetrics
-
-        log = simulation.state_log.FindLog(context)
-        metrics.update(WalkMetrics(simulation.plan, log.sample_times(), log.data()))
-    if simulation.estimate_log is not None:
-        from hosc.estimator_metrics import EstimatorMetrics
-
-        metrics.update(
-            EstimatorMetrics(
-                simulation.state_log.FindLog(context).data(), simulation.estimate_log.FindLog(context).data()
-            )
-        )
     if scenario.hardware != "sim":
         # The CAN path's figures; closing it writes out its log file.
         metrics.update(simulation.sea.Metrics(simulation.sea.GetMyContextFromRoot(context)))

@@ -3,6 +3,7 @@
 import dataclasses as dc
 
 import numpy as np
+from pydrake.common import RandomGenerator
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.systems.framework import Diagram, DiagramBuilder
@@ -10,6 +11,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ve
 
 from hosc.balance_plan import BalancePlan
 from hosc.diagrams.station import MakeStarlethStation
+from hosc.estimator_metrics import EstimatorMetrics
 from hosc.footstep_planner import FootstepPlanner
 from hosc.hybrid_osc import HybridOperationalSpaceController
 from hosc.initial_state import MakeInitialPositions
@@ -21,6 +23,7 @@ from hosc.scenario import Scenario
 from hosc.sea_actuators import MODE_TORQUE, SeaActuatorBank
 from hosc.sensors import SensorModel
 from hosc.state_estimator import GroundTruthEstimator, StateEstimator
+from hosc.walk_metrics import WalkMetrics
 
 LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
 # The sensors are sampled and the estimator updated this long before each controller tick, as the robot's loop
@@ -40,14 +43,25 @@ class Simulation:
     monitor: RunMonitor
     state_log: VectorLogSink
     tau_log: VectorLogSink
-    diagnostics_log: VectorLogSink | None  # the controller's diagnostics at every tick (hybrid_osc only)
+    diagnostics_log: VectorLogSink  # the controller's diagnostics at every tick (see its Diagnostics view)
     q0: np.ndarray
+    random_seed: int
     sea: SeaActuatorBank | None = None
     estimator: StateEstimator | GroundTruthEstimator | None = None
     sensors: SensorModel | None = None
     estimate_log: VectorLogSink | None = None  # the estimator's state_estimated at LOG_PERIOD (ekf only)
+    # The planner's anchor_offset at LOG_PERIOD, at the state log's times (walks only).
+    anchor_log: VectorLogSink | None = None
 
-    def SetInitialState(self, root_context) -> None:
+    def SetInitialState(self, root_context, generator: RandomGenerator | None = None) -> None:
+        """The run's initial state: the random streams (sensor noise) drawn by Drake's SetRandomContext from
+        `generator` (by default RandomGenerator(scenario.random_seed)), then the robot standing at q0.
+
+        Everything a run changes lives in the Context, so a context set up here and simulated gives the same run
+        whichever diagram of the scenario it belongs to and whatever ran on that diagram before.
+        """
+        generator = RandomGenerator(self.random_seed) if generator is None else generator
+        self.diagram.SetRandomContext(root_context, generator)
         plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
         self.plant.SetPositions(plant_context, self.q0)
         self.plant.SetVelocities(plant_context, np.zeros(self.plant.num_velocities()))
@@ -64,6 +78,26 @@ class Simulation:
             self.estimator.SetInitialEstimate(
                 self.estimator.GetMyMutableContextFromRoot(root_context), self.q0, np.zeros(self.plant.num_velocities())
             )
+
+    def Metrics(self, root_context) -> dict:
+        """The run's metrics (docs/reference.md) from its context: the run monitor's figures, the walk's and the
+        estimator's against ground truth, the controller's counts and its tick's cost."""
+        metrics = self.monitor.Metrics(self.monitor.GetMyContextFromRoot(root_context))
+        metrics["sim_time_s"] = root_context.get_time()
+        if isinstance(self.controller, HybridOperationalSpaceController):
+            metrics.update(self.controller.RunStatistics(self.controller.GetMyContextFromRoot(root_context)))
+        diagnostics = self.diagnostics_log.FindLog(root_context)
+        ticks = diagnostics.data()[self.controller.Diagnostics._fields.index("tick_us")]
+        metrics["controller_tick_median_us"] = float(np.median(ticks)) if len(ticks) else None
+        metrics["controller_tick_p99_us"] = float(np.percentile(ticks, 99)) if len(ticks) else None
+        state = self.state_log.FindLog(root_context)
+        if isinstance(self.plan, FootstepPlanner):
+            offsets = self.anchor_log.FindLog(root_context).data()
+            metrics.update(WalkMetrics(self.plan, state.sample_times(), state.data(), offsets))
+            metrics["distance_planned_m"] = self.plan.distance_planned()
+        if self.estimate_log is not None:
+            metrics.update(EstimatorMetrics(state.data(), self.estimate_log.FindLog(root_context).data()))
+        return metrics
 
 
 def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Simulation:
@@ -120,9 +154,7 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
     if scenario.estimator == "ekf":
         period = scenario.controller.period
         offset = (period - ESTIMATOR_LEAD) % period
-        sensors = builder.AddNamedSystem(
-            "sensors", SensorModel(scenario.sensors, period=period, offset=offset, seed=scenario.random_seed)
-        )
+        sensors = builder.AddNamedSystem("sensors", SensorModel(scenario.sensors, period=period, offset=offset))
         for name in ("state", "imu_linear_acceleration", "imu_angular_velocity"):
             builder.Connect(station.GetOutputPort(name), sensors.GetInputPort(name))
         builder.Connect(station.GetOutputPort("foot_contact"), sensors.GetInputPort("foot_contact"))
@@ -185,10 +217,12 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
     # Torques are logged at every controller tick, so that their continuity can be checked tick by tick.
     tau_log = LogVectorOutput(controller.GetOutputPort("tau_desired"), builder, scenario.controller.period)
     tau_log.set_name("tau_log")
-    diagnostics_log = None
-    if plan is not None:
-        diagnostics_log = LogVectorOutput(controller.GetOutputPort("diagnostics"), builder, scenario.controller.period)
-        diagnostics_log.set_name("diagnostics_log")
+    diagnostics_log = LogVectorOutput(controller.GetOutputPort("diagnostics"), builder, scenario.controller.period)
+    diagnostics_log.set_name("diagnostics_log")
+    anchor_log = None
+    if isinstance(plan, FootstepPlanner):
+        anchor_log = LogVectorOutput(plan.GetOutputPort("anchor_offset"), builder, LOG_PERIOD)
+        anchor_log.set_name("anchor_log")
 
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(
@@ -219,8 +253,10 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         tau_log=tau_log,
         diagnostics_log=diagnostics_log,
         q0=q0,
+        random_seed=scenario.random_seed,
         sea=station.GetSubsystemByName("sea") if scenario.actuators == "sea" else None,
         estimator=estimator,
         sensors=sensors,
         estimate_log=estimate_log,
+        anchor_log=anchor_log,
     )

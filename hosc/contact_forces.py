@@ -99,6 +99,22 @@ class AllocationResult:
     solver_status: str
     F_sm: np.ndarray  # motion forces, Eq. (23)
     A: np.ndarray  # internal force map, Eq. (21)
+    # Whether (29) hit a torque limit and its QP gave the distribution (limit_torques), and whether no
+    # distribution met every limit then (the least excess was used). The allocator keeps no counts: whoever
+    # runs it (the controller, in its Context) adds these up.
+    torque_limited: bool = False
+    torque_infeasible: bool = False
+
+
+@dc.dataclass(frozen=True)
+class _Tangential:
+    """(29)'s tau_0 and what happened computing it (see AllocationResult)."""
+
+    tau_0: np.ndarray
+    fallback: bool = False
+    status: str = "ok"
+    torque_limited: bool = False
+    torque_infeasible: bool = False
 
 
 def ContactFrames(normals: np.ndarray) -> np.ndarray:
@@ -575,11 +591,6 @@ class ContactForceAllocator:
         self.W = np.ones_like(self.torque_limit) if torque_weight is None else np.asarray(torque_weight)
         self._programs: dict[tuple[int, int], _FrictionProgram] = {}
         self._tangential_programs: dict[int, _TorqueLimitedTangentialProgram] = {}  # by number of variables
-        self.fallbacks = 0
-        # Calls in which (29) hit a torque limit and the QP gave the distribution (limit_torques), and those
-        # of them in which no distribution met every limit (the least excess was used).
-        self.torque_limited = 0
-        self.torque_infeasible = 0
 
     def _program(self, num_feet: int, num_internal: int) -> _FrictionProgram:
         key = (num_feet, num_internal)
@@ -593,22 +604,22 @@ class ContactForceAllocator:
             )
         return self._programs[key]
 
-    def _tangential(self, F_sm, A, frames, alphas, tau_m, N_P, unloaded):
-        """tau_0 of (29), or with limit_torques of its torque-limited QP where the closed form exceeds a limit;
-        whether the QP failed (the closed form is used then, and counted); and the status."""
+    def _tangential(self, F_sm, A, frames, alphas, tau_m, N_P, unloaded) -> _Tangential:
+        """tau_0 of (29), or with limit_torques of its torque-limited QP where the closed form exceeds a limit
+        (if the QP fails, the closed form is used and `fallback` says so)."""
         tau_0, alphas = _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, self.config.weighting)
         if not self.config.limit_torques:
-            return tau_0, False, "ok"
+            return _Tangential(tau_0)
         # Only the joints the internal forces act on: a swing leg's torque (rows of N_P that are zero) is the
         # same for every distribution, so its limit is the output clamp's business, not the allocation's.
         limit = np.where(np.abs(N_P).max(axis=1) > 1e-9, self.torque_limit, np.inf)
         if np.all(np.abs(tau_m + N_P @ tau_0) <= limit):
-            return tau_0, False, "ok"
+            return _Tangential(tau_0)
         particular, Z = np.zeros(A.shape[1]), np.eye(A.shape[1])
         if unloaded is not None:
             particular, Z = _unloaded_parametrization(F_sm, A, unloaded)
         if Z.shape[1] == 0:
-            return tau_0, False, "ok"  # the unloaded foot fixes every internal force
+            return _Tangential(tau_0)  # the unloaded foot fixes every internal force
         key = Z.shape[1]
         if key not in self._tangential_programs:
             self._tangential_programs[key] = _TorqueLimitedTangentialProgram(
@@ -625,14 +636,16 @@ class ContactForceAllocator:
         )
         limited = None if w is None else particular + Z @ w
         if limited is None or not np.all(np.isfinite(limited)):
-            self.fallbacks += 1
-            return tau_0, True, status
-        self.torque_limited += 1
+            return _Tangential(tau_0, fallback=True, status=status)
         if excess > TORQUE_EXCESS_TOLERANCE:
             # No internal force keeps every joint within its limit: the least excess is used, and reported.
-            self.torque_infeasible += 1
-            return limited, False, f"torque limits exceeded by {excess:.2f} N m at least"
-        return limited, False, "ok"
+            return _Tangential(
+                limited,
+                status=f"torque limits exceeded by {excess:.2f} N m at least",
+                torque_limited=True,
+                torque_infeasible=True,
+            )
+        return _Tangential(limited, torque_limited=True)
 
     def Allocate(
         self,
@@ -704,19 +717,22 @@ class ContactForceAllocator:
         c = len(frames)
         alphas = np.ones(c) if alphas is None else np.asarray(alphas, dtype=float)
         r = N_P.shape[1]
-        fallback, status = False, "ok"
+        tangential = _Tangential(np.zeros(r))
         if unloaded is not None and not 0 <= unloaded < c:
             raise ValueError(f"unloaded={unloaded!r} is out of range; allowed: 0 to {c - 1} (the support feet)")
+        fallback, status = False, "ok"
         if r == 0:
             tau_0 = np.zeros(r)
         elif unloaded is not None and method not in ("min_friction", "min_torque"):
-            tau_0, fallback, status = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, unloaded)
+            tangential = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, unloaded)
+            tau_0, fallback, status = tangential.tau_0, tangential.fallback, tangential.status
         elif method == "none":
             tau_0 = np.zeros(r)
         elif method == "min_force":
             tau_0 = -_least_squares(A, F_sm)
         elif method == "min_tangential":
-            tau_0, fallback, status = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, None)
+            tangential = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, None)
+            tau_0, fallback, status = tangential.tau_0, tangential.fallback, tangential.status
         elif method == "selective":
             if F_desired is None or selected_feet is None:
                 raise ValueError("selective needs F_desired and selected_feet")
@@ -724,7 +740,9 @@ class ContactForceAllocator:
             tau_0 = _least_squares(A[rows], np.asarray(F_desired) - F_sm[rows])
         elif method in ("min_friction", "min_torque"):
             # The start, and the fallback if the SQP fails: (29), within the torque limits if limit_torques.
-            warm, _, _ = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, unloaded)
+            tangential = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, unloaded)
+            # A failed torque-limited QP for the start counts as a fallback too, whatever the SQP does.
+            warm, fallback = tangential.tau_0, tangential.fallback
             tau_0, status = self._program(c, r).solve(
                 F_sm=F_sm,
                 A=A,
@@ -738,7 +756,6 @@ class ContactForceAllocator:
             )
             if tau_0 is None:
                 tau_0, fallback = warm, True
-                self.fallbacks += 1
         else:
             raise ValueError(f"force_method={method!r} is not allowed; allowed: {', '.join(FORCE_METHODS)}")
         F_s = F_sm + A @ tau_0
@@ -752,4 +769,6 @@ class ContactForceAllocator:
             solver_status=status,
             F_sm=F_sm,
             A=A,
+            torque_limited=tangential.torque_limited,
+            torque_infeasible=tangential.torque_infeasible,
         )

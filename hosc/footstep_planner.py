@@ -112,6 +112,7 @@ class FootstepPlanner(BalancePlan):
         - base_references
         - swing_foot_references
         - load_transition
+        - anchor_offset
 
     The plan is made for the whole walk when the system is built, on the known terrain, with the receding
     three-step way-point QP above, and re-anchored to the measured feet at each touchdown (see above; the
@@ -152,9 +153,10 @@ class FootstepPlanner(BalancePlan):
         self._anchor = self.DeclareDiscreteState(4)
         self._anchor_axes = np.ones(3) if terrain.kind == "flat" else np.array([1.0, 0.0, 0.0])
         self._swing_ends = [(i, seg.t1) for i, seg in enumerate(self.segments) if seg.kind == "swing"]
-        # Every re-anchoring as (time, offset), for the run's metrics (the offset in effect at time t shifts the
-        # references then; see offset_at).
-        self.anchor_history: list[tuple[float, np.ndarray]] = []
+        # The offset in effect, for the run's logs and metrics (the references are the plan's shifted by it).
+        self.DeclareVectorOutputPort(
+            "anchor_offset", 3, self._CalcAnchorOffset, prerequisites_of_calc={self.discrete_state_ticket(self._anchor)}
+        )
         # [measured - planned start of the swing foot (3); index of the swing segment it belongs to]
         self._lift_off = self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, -1.0]))
         self._swing_starts = [(i, seg.t0) for i, seg in enumerate(self.segments) if seg.kind == "swing"]
@@ -196,17 +198,10 @@ class FootstepPlanner(BalancePlan):
         planned[self.segments[index].leg] = self.segments[index].foot_to
         # On the stem only along its axis: a lateral or vertical shift would take the footholds off its surface.
         offset = np.mean(measured - planned, axis=0) * self._anchor_axes
-        self.anchor_history.append((context.get_time(), offset))
         discrete_state.set_value(self._anchor, np.concatenate([offset, [k + 1]]))
 
-    def offset_at(self, t: float) -> np.ndarray:
-        """The re-anchoring offset in effect at time t of the run just simulated."""
-        offset = np.zeros(3)
-        for time, value in self.anchor_history:
-            if time > t:
-                break
-            offset = value
-        return offset
+    def _CalcAnchorOffset(self, context, output):
+        output.SetFromVector(self.anchor_offset(context))
 
     def anchor_offset(self, context) -> np.ndarray:
         return context.get_discrete_state(self._anchor).value()[:3].copy()

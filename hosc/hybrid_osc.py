@@ -116,37 +116,126 @@ class _TickTerms:
     Jdot_v_s: np.ndarray
 
 
-class HybridOperationalSpaceController(LeafSystem):
-    """Prioritized task-space control with support-consistent inverse dynamics.
+@dc.dataclass(frozen=True)
+class TickInputs:
+    """What the controller reads at a tick: its input ports' values."""
 
-    .. pydrake_system::
+    q: np.ndarray  # generalized positions (19): base quaternion (w, x, y, z), base position [m], joints [rad]
+    v: np.ndarray  # generalized velocities (18): base angular [rad/s] and linear [m/s] (world), joints [rad/s]
+    planned_support: np.ndarray  # the plan's support state per leg (4): 1 support, 0 swing
+    base_references: np.ndarray  # (BASE_REFERENCE_SIZE), see hosc.references
+    swing_foot_references: np.ndarray  # (SWING_FOOT_REFERENCE_SIZE), see hosc.references
+    load_transition: np.ndarray | None = None  # (LOAD_TRANSITION_SIZE), Eq. (33); None: no transition
+    tau_measured: np.ndarray | None = None  # the actuators' torque sensors (12) [N m]; None: zeros
+    foot_contact: np.ndarray | None = None  # contact per foot (4), 1 in contact; None: all in contact
 
-        name: HybridOperationalSpaceController
-        input_ports:
-        - state
-        - support_state
-        - base_references
-        - swing_foot_references
-        - load_transition
-        - tau_measured
-        - foot_contact
-        output_ports:
-        - tau_desired
-        - diagnostics
-        - q_desired
-        - v_desired
-        - joint_mode
 
-    Every `period` it builds the tasks (Sec. VII-B: support constraints, base position or CoG, swing foot,
-    base orientation, joint posture, in the scenario's order and gains), solves Algorithm 1 for q_dd and
-    Eq. (8) for tau_m with the scenario's projection (Eq. 5, 6 or 7), and holds tau_desired = tau_m clamped
-    to the effort limits until the next tick (the one-sample delay of the hardware). With no foot in
-    support, a rank-deficient stack or a non-finite result it outputs joint damping instead, never NaN, and
-    says so in `diagnostics.status`.
+@dc.dataclass(frozen=True)
+class TickMemory:
+    """The controller's run state, carried from one tick to the next in the Context (one discrete state vector).
+
+    Everything the tick remembers is here; the tick itself is a function of (TickInputs, TickMemory).
+    """
+
+    # The last (up to) three quantized joint angles, oldest first [rad], for V-B's double difference.
+    q_history: np.ndarray = dc.field(default_factory=lambda: np.zeros((3, NUM_JOINTS)))
+    q_history_count: int = 0
+    measured_qdd: np.ndarray = dc.field(default_factory=lambda: np.zeros(NUM_JOINTS))  # V-B, filtered [rad/s^2]
+    previous_qdd: np.ndarray = dc.field(default_factory=lambda: np.zeros(NUM_VELOCITIES))  # last q_dd_d, Eq. (19)
+    # Feet the plan put back in support that have not touched the ground yet, and for how long [s].
+    awaiting_contact: np.ndarray = dc.field(default_factory=lambda: np.zeros(SUPPORT_STATE_SIZE, dtype=bool))
+    late_time: np.ndarray = dc.field(default_factory=lambda: np.zeros(SUPPORT_STATE_SIZE))
+    planned_before: np.ndarray = dc.field(default_factory=lambda: np.ones(SUPPORT_STATE_SIZE, dtype=bool))
+    # Run statistics: the largest mu_required_true_max of a tick with two or more support feet, the force
+    # optimizer's fallbacks, and the torque-limited (29)'s QP distributions and infeasible ones (a tick blending
+    # Eq. (33)'s distributions may count twice).
+    required_mu_max: float = 0.0
+    allocator_fallbacks: int = 0
+    allocator_torque_limited: int = 0
+    allocator_torque_infeasible: int = 0
+
+    SIZE = 3 * NUM_JOINTS + 1 + NUM_JOINTS + NUM_VELOCITIES + 3 * SUPPORT_STATE_SIZE + 4
+
+    def to_vector(self) -> np.ndarray:
+        return np.concatenate(
+            [
+                self.q_history.ravel(),
+                [self.q_history_count],
+                self.measured_qdd,
+                self.previous_qdd,
+                self.awaiting_contact.astype(float),
+                self.late_time,
+                self.planned_before.astype(float),
+                [
+                    self.required_mu_max,
+                    self.allocator_fallbacks,
+                    self.allocator_torque_limited,
+                    self.allocator_torque_infeasible,
+                ],
+            ]
+        )
+
+    @staticmethod
+    def from_vector(x: np.ndarray) -> "TickMemory":
+        n, f = NUM_JOINTS, SUPPORT_STATE_SIZE
+        k = 3 * n + 1
+        rest = x[k + n + NUM_VELOCITIES + 3 * f :]
+        return TickMemory(
+            q_history=x[: 3 * n].reshape(3, n).copy(),
+            q_history_count=int(x[3 * n]),
+            measured_qdd=x[k : k + n].copy(),
+            previous_qdd=x[k + n : k + n + NUM_VELOCITIES].copy(),
+            awaiting_contact=x[k + n + NUM_VELOCITIES : k + n + NUM_VELOCITIES + f] > 0.5,
+            late_time=x[k + n + NUM_VELOCITIES + f : k + n + NUM_VELOCITIES + 2 * f].copy(),
+            planned_before=x[k + n + NUM_VELOCITIES + 2 * f : k + n + NUM_VELOCITIES + 3 * f] > 0.5,
+            required_mu_max=float(rest[0]),
+            allocator_fallbacks=int(rest[1]),
+            allocator_torque_limited=int(rest[2]),
+            allocator_torque_infeasible=int(rest[3]),
+        )
+
+
+@dc.dataclass(frozen=True)
+class TickOutputs:
+    """What the controller outputs after a tick (held until the next one)."""
+
+    tau: np.ndarray  # joint torques (12) [N m], clamped to the effort limits
+    diagnostics: np.ndarray  # see MakeDiagnosticsView
+    q_desired: np.ndarray  # joint position references (12) [rad] of the position-controlled swing legs
+    v_desired: np.ndarray  # their joint rate references (12) [rad/s]
+    joint_mode: np.ndarray  # per joint (12): MODE_POSITION for a position-controlled swing joint, else 0
+
+
+@dc.dataclass
+class _Work:
+    """Values one tick computes for its later stages; made fresh at every tick, never kept."""
+
+    foot_contact: np.ndarray
+    tau_measured: np.ndarray
+    q_history: np.ndarray
+    q_history_count: int
+    measured_qdd: np.ndarray
+    previous_qdd: np.ndarray
+    # The swing joints' references; None where the tick did not compute them (a fallback), so that the held
+    # outputs keep the last ones.
+    q_desired: np.ndarray | None = None
+    v_desired: np.ndarray | None = None
+    joint_mode: np.ndarray | None = None
+    extra_task_position: int | None = None
+    required_mu: float | None = None  # mu_required_true_max of this tick if two or more feet support
+    fallbacks: int = 0
+    torque_limited: int = 0
+    torque_infeasible: int = 0
+
+
+class ControllerTick:
+    """One controller tick as a function of (TickInputs, TickMemory), without the framework.
+
+    It holds only what does not change during a run (the configuration, the model used as scratch space, the
+    force programs built once per support size); `Step` returns the outputs and the next memory.
     """
 
     def __init__(self, *, model: RobotModel, config: ControllerConfig, q_joint_nominal: np.ndarray, terrain: Terrain):
-        super().__init__()
         validate_tasks(config.tasks)
         if config.period <= 0:
             raise ValueError(f"period={config.period!r} is out of range; allowed: period > 0")
@@ -170,47 +259,109 @@ class HybridOperationalSpaceController(LeafSystem):
             torque_weight=self._torque_weight,
         )
         self._foot_weights = np.asarray(config.foot_weights, dtype=float)
-        self.required_mu_max = 0.0  # largest mu_required_true_max of a tick with two or more support feet
         self.Diagnostics = MakeDiagnosticsView([task.name for task in self._tasks])
-        self._num_diagnostics = len(self.Diagnostics._fields)
+        self.num_diagnostics = len(self.Diagnostics._fields)
         self._diagnostics_index_of = {name: i for i, name in enumerate(self.Diagnostics._fields)}
         self._task_rank_index = [self._diagnostics_index_of[f"{t.name}_rank"] for t in self._tasks]
         self._task_residual_index = [self._diagnostics_index_of[f"{t.name}_residual"] for t in self._tasks]
         self._task_error_index = [self._diagnostics_index_of[f"{t.name}_error"] for t in self._tasks]
-
-        self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
-        self._support = self.DeclareVectorInputPort("support_state", SUPPORT_STATE_SIZE)
-        self._base_references = self.DeclareVectorInputPort("base_references", BASE_REFERENCE_SIZE)
-        self._foot_references = self.DeclareVectorInputPort("swing_foot_references", SWING_FOOT_REFERENCE_SIZE)
-        self._load_transition = self.DeclareVectorInputPort("load_transition", LOAD_TRANSITION_SIZE)
-        self._tau_measured = self.DeclareVectorInputPort("tau_measured", NUM_JOINTS)
-        self._foot_contact = self.DeclareVectorInputPort("foot_contact", SUPPORT_STATE_SIZE)
-        self.foot_contact = np.ones(SUPPORT_STATE_SIZE)
-        self.late_feet = np.zeros(SUPPORT_STATE_SIZE, dtype=bool)
-        self._awaiting_contact = np.zeros(SUPPORT_STATE_SIZE, dtype=bool)
-        self._late_time = np.zeros(SUPPORT_STATE_SIZE)
-        self._planned_before = np.ones(SUPPORT_STATE_SIZE, dtype=bool)
-        self._tau_index = self.DeclareDiscreteState(NUM_JOINTS)
-        self._diagnostics_index = self.DeclareDiscreteState(self._num_diagnostics)
-        self._q_desired_index = self.DeclareDiscreteState(NUM_JOINTS)
-        self._v_desired_index = self.DeclareDiscreteState(NUM_JOINTS)
-        self._joint_mode_index = self.DeclareDiscreteState(NUM_JOINTS)
-        self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._Update)
-        self.DeclareStateOutputPort("tau_desired", self._tau_index)
-        self.DeclareStateOutputPort("diagnostics", self._diagnostics_index)
-        self.DeclareStateOutputPort("q_desired", self._q_desired_index)
-        self.DeclareStateOutputPort("v_desired", self._v_desired_index)
-        self.DeclareStateOutputPort("joint_mode", self._joint_mode_index)
         self._hybrid = config.mode == "hybrid"
-        # The swing joints' references of the last tick, and the encoder history for `measured`.
-        self.q_desired = np.zeros(NUM_JOINTS)
-        self.v_desired = np.zeros(NUM_JOINTS)
-        self.joint_mode = np.zeros(NUM_JOINTS)
-        self._q_history: list[np.ndarray] = []
-        self._measured_qdd = np.zeros(NUM_JOINTS)
-        self._previous_qdd = np.zeros(NUM_VELOCITIES)
-        self.tau_measured = np.zeros(NUM_JOINTS)
-        self.tick_durations_s: list[float] = []
+
+    def Step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
+        """The outputs of this tick and the memory for the next."""
+        start = time.perf_counter()
+        planned = np.asarray(inputs.planned_support, dtype=float)
+        contact = np.ones(SUPPORT_STATE_SIZE) if inputs.foot_contact is None else np.asarray(inputs.foot_contact)
+        # A foot the plan puts back in support only counts once it has touched the ground: a late foot stays a
+        # swing foot, reaching down for the ground. Once down it stays a support foot even when Eq. (33)
+        # unloads it below the contact threshold before its next lift-off.
+        planned_support = planned > 0.5
+        awaiting = memory.awaiting_contact | (planned_support & ~memory.planned_before)
+        awaiting = awaiting & planned_support & (contact < 0.5)
+        late_time = np.where(awaiting, memory.late_time + self._config.period, 0.0)
+        foot_ref = inputs.swing_foot_references
+        if awaiting.any():
+            foot_ref = np.array(foot_ref, dtype=float)
+            for i in np.flatnonzero(awaiting):
+                p_slice, v_slice, a_slice = foot_reference_slices(i)
+                _, normal = self._terrain.closest_point(foot_ref[p_slice])
+                # Search for the ground: reach further down the longer the foot is late.
+                reach = min(LATE_FOOT_REACH + LATE_FOOT_SEARCH_SPEED * late_time[i], LATE_FOOT_MAX_REACH)
+                foot_ref[p_slice] = foot_ref[p_slice] - reach * normal
+                foot_ref[v_slice] = 0.0
+                foot_ref[a_slice] = 0.0
+        q, v = np.asarray(inputs.q), np.asarray(inputs.v)
+        work = _Work(
+            foot_contact=contact,
+            tau_measured=np.zeros(NUM_JOINTS) if inputs.tau_measured is None else np.asarray(inputs.tau_measured),
+            q_history=memory.q_history,
+            q_history_count=memory.q_history_count,
+            measured_qdd=memory.measured_qdd,
+            previous_qdd=memory.previous_qdd,
+        )
+        tau, diagnostics = self._torques(
+            q, v, np.where(awaiting, 0.0, planned), inputs.base_references, foot_ref, inputs.load_transition, work
+        )
+        diagnostics[self._diagnostics_index_of["allocator_fallbacks"]] = memory.allocator_fallbacks + work.fallbacks
+        diagnostics[self._diagnostics_index_of["tick_us"]] = (time.perf_counter() - start) * 1e6
+        required_mu_max = memory.required_mu_max
+        if work.required_mu is not None:
+            required_mu_max = max(required_mu_max, work.required_mu)
+        next_memory = TickMemory(
+            q_history=work.q_history,
+            q_history_count=work.q_history_count,
+            measured_qdd=work.measured_qdd,
+            previous_qdd=work.previous_qdd,
+            awaiting_contact=awaiting,
+            late_time=late_time,
+            planned_before=planned_support,
+            required_mu_max=required_mu_max,
+            allocator_fallbacks=memory.allocator_fallbacks + work.fallbacks,
+            allocator_torque_limited=memory.allocator_torque_limited + work.torque_limited,
+            allocator_torque_infeasible=memory.allocator_torque_infeasible + work.torque_infeasible,
+        )
+        outputs = TickOutputs(
+            tau=tau,
+            diagnostics=diagnostics,
+            q_desired=work.q_desired,
+            v_desired=work.v_desired,
+            joint_mode=work.joint_mode,
+        )
+        return outputs, next_memory
+
+    def CalcTorques(self, q, v, support, base_ref, foot_ref, transition=None, memory: TickMemory | None = None):
+        """(tau, diagnostics) of one tick from a fresh memory (or the given one), with every planned support
+        foot on the ground: for tests, benchmarks and scripts."""
+        inputs = TickInputs(
+            q=q,
+            v=v,
+            planned_support=support,
+            base_references=base_ref,
+            swing_foot_references=foot_ref,
+            load_transition=transition,
+        )
+        outputs, _ = self.Step(inputs, memory or TickMemory(planned_before=np.asarray(support) > 0.5))
+        return outputs.tau, outputs.diagnostics
+
+    def _torques(self, q, v, support, base_ref, foot_ref, transition, work: _Work):
+        # Diagnostics are written by index: namedview attribute access costs about 2 us per field.
+        d = np.zeros(self.num_diagnostics)
+        index = self._diagnostics_index_of
+        support = [bool(s > 0.5) for s in support]
+        feet = [FEET[i] for i in range(len(LEGS)) if support[i]]
+        d[index["num_support"]] = len(feet)
+        if not (_all_finite(q) and _all_finite(v)):
+            return self._fallback(v, d, STATUS_NOT_FINITE)
+        if not feet:
+            return self._fallback(v, d, STATUS_NO_SUPPORT)
+        self._model.SetState(q, v)
+        if self._hybrid:
+            self._update_measured_acceleration(q[7:], work)
+            self._swing_joint_references(q, v, support, foot_ref, work)
+        try:
+            return self._solve(v, support, feet, base_ref, foot_ref, transition, d, work)
+        except np.linalg.LinAlgError:
+            return self._fallback(v, d, STATUS_NOT_FINITE)
 
     # Task construction (Sec. VII-B).
     def _build_task(self, task: TaskConfig, terms: _TickTerms, support, base_ref, foot_ref, v):
@@ -265,28 +416,7 @@ class HybridOperationalSpaceController(LeafSystem):
             return Task("joint_posture", model.S, np.zeros(NUM_JOINTS), r_dd), _norm(error)
         raise AssertionError(task.name)
 
-    def CalcTorques(self, q, v, support, base_ref, foot_ref, transition=None):
-        """One controller tick without the framework: returns (tau, diagnostics vector)."""
-        # Diagnostics are written by index: namedview attribute access costs about 2 us per field.
-        d = np.zeros(self._num_diagnostics)
-        index = self._diagnostics_index_of
-        support = [bool(s > 0.5) for s in support]
-        feet = [FEET[i] for i in range(len(LEGS)) if support[i]]
-        d[index["num_support"]] = len(feet)
-        if not (_all_finite(q) and _all_finite(v)):
-            return self._fallback(v, d, STATUS_NOT_FINITE)
-        if not feet:
-            return self._fallback(v, d, STATUS_NO_SUPPORT)
-        self._model.SetState(q, v)
-        if self._hybrid:
-            self._update_measured_acceleration(q[7:])
-            self._swing_joint_references(q, v, support, foot_ref)
-        try:
-            return self._solve(v, support, feet, base_ref, foot_ref, transition, d)
-        except np.linalg.LinAlgError:
-            return self._fallback(v, d, STATUS_NOT_FINITE)
-
-    def _solve(self, v, support, feet, base_ref, foot_ref, transition, d):
+    def _solve(self, v, support, feet, base_ref, foot_ref, transition, d, work: _Work):
         model = self._model
         index = self._diagnostics_index_of
         J_s = model.CalcSupportJacobian(feet)
@@ -296,7 +426,7 @@ class HybridOperationalSpaceController(LeafSystem):
             J_s=J_s,
             Jdot_v_s=model.CalcSupportJdotV(feet),
         )
-        tasks = self._build_tasks(terms, support, base_ref, foot_ref, v, d)
+        tasks = self._build_tasks(terms, support, base_ref, foot_ref, v, d, work)
         # One QR of J_s^T serves Algorithm 1's first task (the support constraints), the QR projection
         # (Eq. 6) and the pseudo-inverse (J_s^T)^+ of Eqs. (21) and (23).
         support_qr = complete_qr(J_s.T)
@@ -307,16 +437,16 @@ class HybridOperationalSpaceController(LeafSystem):
             first_task_qr=support_qr if tasks[0] is not None and tasks[0].name == "support" else None,
         )
         built = 0
-        configured = [t for k, t in enumerate(tasks) if k != self._extra_task_position]
+        configured = [t for k, t in enumerate(tasks) if k != work.extra_task_position]
         for k, task in enumerate(configured):
             if task is not None:
-                if built == self._extra_task_position:
+                if built == work.extra_task_position:
                     built += 1  # the swing-joint task has no diagnostics entry of its own
                 d[self._task_rank_index[k]] = result.ranks[built]
                 d[self._task_residual_index[k]] = result.residuals[built]
                 built += 1
         d[-NUM_VELOCITIES:] = result.qdd
-        self._previous_qdd = result.qdd
+        work.previous_qdd = result.qdd
         if result.ranks[0] < 3 * len(feet):
             return self._fallback(v, d, STATUS_RANK_DEFICIENT)
         solution = SolveInverseDynamics(
@@ -333,14 +463,14 @@ class HybridOperationalSpaceController(LeafSystem):
         d[index["internal_force_dim"]] = solution.N_P.shape[1]
         if not _all_finite(solution.tau_m):
             return self._fallback(v, d, STATUS_NOT_FINITE)
-        tau = self._allocate(terms, result.qdd, solution, support_qr, support, feet, transition, d)
+        tau = self._allocate(terms, result.qdd, solution, support_qr, support, feet, transition, d, work)
         if not _all_finite(tau):
             return self._fallback(v, d, STATUS_NOT_FINITE)
         limit = model.effort_limit
         d[index["status"]] = STATUS_OK
         return np.clip(tau, -limit, limit), d
 
-    def _build_tasks(self, terms, support, base_ref, foot_ref, v, d):
+    def _build_tasks(self, terms, support, base_ref, foot_ref, v, d, work: _Work):
         """The task list in priority order; None for a task with nothing to do (no swing foot).
 
         In hybrid mode the swing feet are not operational-space tasks: their legs are position controlled, and
@@ -356,10 +486,10 @@ class HybridOperationalSpaceController(LeafSystem):
             d[self._task_error_index[k]] = error
             tasks.append(task)
         if self._hybrid and not all(support):
-            tasks.insert(1, self._swing_joint_task(terms, support))
-            self._extra_task_position = 1
+            tasks.insert(1, self._swing_joint_task(terms, support, work))
+            work.extra_task_position = 1
         else:
-            self._extra_task_position = None
+            work.extra_task_position = None
         return tasks
 
     def _swing_error(self, support, foot_ref) -> float:
@@ -370,7 +500,7 @@ class HybridOperationalSpaceController(LeafSystem):
         ]
         return max(errors) if errors else 0.0
 
-    def _swing_joint_task(self, terms, support) -> Task:
+    def _swing_joint_task(self, terms, support, work: _Work) -> Task:
         """The swing legs' joint accelerations q_dd_k as a task J = S_k (Sec. V-A to V-D)."""
         rows = [6 + j for i in range(len(LEGS)) if not support[i] for j in leg_joint_indices(LEGS[i])]
         J = np.zeros((len(rows), NUM_VELOCITIES))
@@ -379,19 +509,19 @@ class HybridOperationalSpaceController(LeafSystem):
         if method == "none":
             qdd_k = np.zeros(len(rows))  # V-A: neglected
         elif method == "measured":
-            qdd_k = self._measured_qdd[[r - 6 for r in rows]]  # V-B
+            qdd_k = work.measured_qdd[[r - 6 for r in rows]]  # V-B
         elif method == "estimated":
             # V-C, Eq. (18): q_dd_k = S_k (P M)^+ P (S^T tau~ - b - g), with the measured SEA torques.
             P = SupportProjection(self._config.projection, terms.M, terms.J_s)
             generalized = -terms.h.copy()
-            generalized[6:] += self.tau_measured
+            generalized[6:] += work.tau_measured
             qdd_k = (np.linalg.pinv(P @ terms.M) @ (P @ generalized))[rows]
         else:
             # V-D, Eq. (19): q_dd_k = (S_k M S_k^T)^-1 (tau~_k - S_k M S_d^T q_dd_d - S_k (b + g)), with q_dd_d the
             # torque-controlled part of the last tick's desired acceleration.
             others = [r for r in range(NUM_VELOCITIES) if r not in rows]
             M_kk = terms.M[np.ix_(rows, rows)]
-            rhs = self.tau_measured[[r - 6 for r in rows]] - terms.M[np.ix_(rows, others)] @ self._previous_qdd[others]
+            rhs = work.tau_measured[[r - 6 for r in rows]] - terms.M[np.ix_(rows, others)] @ work.previous_qdd[others]
             qdd_k = np.linalg.solve(M_kk, rhs - terms.h[rows])
         if method != "none":
             # A swing foot on the ground (just before lift-off clears it, or touching down early) does not
@@ -402,7 +532,7 @@ class HybridOperationalSpaceController(LeafSystem):
             k = 0
             for i in range(len(LEGS)):
                 if not support[i]:
-                    if self.foot_contact[i] > 0.5:
+                    if work.foot_contact[i] > 0.5:
                         qdd_k[k : k + 3] = 0.0
                     k += 3
         return Task("swing_joints", J, np.zeros(len(rows)), qdd_k)
@@ -418,11 +548,19 @@ class HybridOperationalSpaceController(LeafSystem):
             J_s=model.CalcSupportJacobian(feet),
             Jdot_v_s=model.CalcSupportJdotV(feet),
         )
-        d = np.zeros(self._num_diagnostics)
-        tasks = self._build_tasks(terms, support, base_ref, foot_ref, model.v(), d)
+        d = np.zeros(self.num_diagnostics)
+        work = _Work(
+            foot_contact=np.ones(SUPPORT_STATE_SIZE),
+            tau_measured=np.zeros(NUM_JOINTS),
+            q_history=np.zeros((3, NUM_JOINTS)),
+            q_history_count=0,
+            measured_qdd=np.zeros(NUM_JOINTS),
+            previous_qdd=np.zeros(NUM_VELOCITIES),
+        )
+        tasks = self._build_tasks(terms, support, base_ref, foot_ref, model.v(), d, work)
         return [task for task in tasks if task is not None]
 
-    def _allocate(self, terms, qdd, solution, support_qr, support, feet, transition, d):
+    def _allocate(self, terms, qdd, solution, support_qr, support, feet, transition, d, work: _Work):
         """Sec. VI: tau = tau_m + N_P tau_0 by the force method, blended across support changes (Eq. 33)."""
         model = self._model
         index = self._diagnostics_index_of
@@ -441,7 +579,7 @@ class HybridOperationalSpaceController(LeafSystem):
             N_P=solution.N_P,
             support_qr=support_qr,
         )
-        allocation = self._internal_forces(F_sm, A, solution, normals, alphas, frames)
+        allocation = self._internal_forces(F_sm, A, solution, normals, alphas, frames, work)
         tau_0 = allocation.tau_0
         landed, next_leg = (-1, -1) if transition is None else (int(transition[6]), int(transition[7]))
         if (
@@ -465,27 +603,26 @@ class HybridOperationalSpaceController(LeafSystem):
             def three_leg(leg):
                 if leg < 0:
                     return tau_0
-                return self._internal_forces(F_sm, A, solution, normals, alphas, frames, unloaded=leg).tau_0
+                return self._internal_forces(F_sm, A, solution, normals, alphas, frames, work, unloaded=leg).tau_0
 
             tau_0 = w_4 * tau_0 + sum(w * three_leg(leg) for w, leg in ((w_i, landed), (w_j, next_leg)) if w > 0.0)
         F_s = F_sm + A @ tau_0
         mu_used = float(RequiredFriction(F_s, frames=frames, unloaded_below=UNLOADED_FORCE).max())
         mu_true = float(RequiredFriction(F_s, true_normals, unloaded_below=UNLOADED_FORCE).max()) if flat else mu_used
         d[index["allocator_fallback"]] = float(allocation.fallback)
-        d[index["allocator_fallbacks"]] = self._allocator.fallbacks
         d[index["mu_required_max"]] = mu_used
         d[index["mu_required_true_max"]] = mu_true
         if len(feet) >= 2:
-            self.required_mu_max = max(self.required_mu_max, mu_true)
+            work.required_mu = mu_true
         start = index["F_LF_x"]
         for k, leg in enumerate(legs):
             d[start + 3 * leg : start + 3 * leg + 3] = F_s[3 * k : 3 * k + 3]
         return solution.tau_m + solution.N_P @ tau_0
 
-    def _internal_forces(self, F_sm, A, solution, normals, alphas, frames, unloaded=None):
+    def _internal_forces(self, F_sm, A, solution, normals, alphas, frames, work: _Work, unloaded=None):
         """The configured force method's allocation; with `unloaded`, with that leg carrying nothing (Eq. 33's
-        F^{i} or F^{j}). The caller computes the friction figures itself."""
-        return self._allocator.AllocateInternalForces(
+        F^{i} or F^{j}). The caller computes the friction figures itself; the counts go to `work`."""
+        allocation = self._allocator.AllocateInternalForces(
             F_sm=F_sm,
             A=A,
             tau_m=solution.tau_m,
@@ -496,39 +633,31 @@ class HybridOperationalSpaceController(LeafSystem):
             with_friction=False,
             unloaded=unloaded,
         )
+        work.fallbacks += int(allocation.fallback)
+        work.torque_limited += int(allocation.torque_limited)
+        work.torque_infeasible += int(allocation.torque_infeasible)
+        return allocation
 
-    def allocator_fallbacks(self) -> int:
-        """Ticks in which the force optimizer failed and the (29) solution was used."""
-        return self._allocator.fallbacks
-
-    def allocator_torque_limited(self) -> int:
-        """Distributions that (29) gave within the torque limits by its QP (controller.limit_torques); a tick
-        blending Eq. (33)'s distributions may count twice."""
-        return self._allocator.torque_limited
-
-    def allocator_torque_infeasible(self) -> int:
-        """Of those, the distributions in which no internal force met every limit (the least excess was used)."""
-        return self._allocator.torque_infeasible
-
-    def _update_measured_acceleration(self, q_joints):
+    def _update_measured_acceleration(self, q_joints, work: _Work):
         """V-B: double difference of the encoder angles (quantized as the encoders are), low-pass filtered."""
         resolution = self._config.measured_encoder_resolution
         quantized = np.round(q_joints / resolution) * resolution if resolution > 0 else np.array(q_joints)
-        self._q_history = (self._q_history + [quantized])[-3:]
-        if len(self._q_history) == 3:
+        history = np.vstack([work.q_history[1:], quantized])
+        work.q_history, work.q_history_count = history, min(work.q_history_count + 1, 3)
+        if work.q_history_count == 3:
             h = self._config.period
-            raw = (self._q_history[2] - 2 * self._q_history[1] + self._q_history[0]) / (h * h)
+            raw = (history[2] - 2 * history[1] + history[0]) / (h * h)
             alpha = 1.0 - math.exp(-2.0 * math.pi * self._config.measured_acceleration_cutoff * h)
-            self._measured_qdd = self._measured_qdd + alpha * (raw - self._measured_qdd)
+            work.measured_qdd = work.measured_qdd + alpha * (raw - work.measured_qdd)
 
-    def _swing_joint_references(self, q, v, support, foot_ref):
+    def _swing_joint_references(self, q, v, support, foot_ref, work: _Work):
         """Joint references of the swing legs by inverse kinematics of their foot references (base frame)."""
         model = self._model
         R_WB = _RotationFromQuaternion(q[:4])
         p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
-        self.q_desired = q[7:].copy()
-        self.v_desired = np.zeros(NUM_JOINTS)
-        self.joint_mode = np.zeros(NUM_JOINTS)
+        work.q_desired = q[7:].copy()
+        work.v_desired = np.zeros(NUM_JOINTS)
+        work.joint_mode = np.zeros(NUM_JOINTS)
         for i, leg in enumerate(LEGS):
             if support[i]:
                 continue
@@ -550,9 +679,9 @@ class HybridOperationalSpaceController(LeafSystem):
                 rates = np.linalg.solve(J_leg, relative)
             except np.linalg.LinAlgError:  # a straight knee: the least-squares rates
                 rates = np.linalg.lstsq(J_leg, relative, rcond=None)[0]
-            self.q_desired[joints] = q_leg
-            self.v_desired[joints] = rates
-            self.joint_mode[joints] = MODE_POSITION
+            work.q_desired[joints] = q_leg
+            work.v_desired[joints] = rates
+            work.joint_mode[joints] = MODE_POSITION
 
     def _fallback(self, v, d, status):
         d[self._diagnostics_index_of["status"]] = status
@@ -560,46 +689,101 @@ class HybridOperationalSpaceController(LeafSystem):
         limit = self._model.effort_limit
         return np.clip(tau, -limit, limit), d
 
+
+class HybridOperationalSpaceController(LeafSystem):
+    """Prioritized task-space control with support-consistent inverse dynamics.
+
+    .. pydrake_system::
+
+        name: HybridOperationalSpaceController
+        input_ports:
+        - state
+        - support_state
+        - base_references
+        - swing_foot_references
+        - load_transition
+        - tau_measured
+        - foot_contact
+        output_ports:
+        - tau_desired
+        - diagnostics
+        - q_desired
+        - v_desired
+        - joint_mode
+
+    Every `period` it builds the tasks (Sec. VII-B: support constraints, base position or CoG, swing foot,
+    base orientation, joint posture, in the scenario's order and gains), solves Algorithm 1 for q_dd and
+    Eq. (8) for tau_m with the scenario's projection (Eq. 5, 6 or 7), and holds tau_desired = tau_m clamped
+    to the effort limits until the next tick (the one-sample delay of the hardware). With no foot in
+    support, a rank-deficient stack or a non-finite result it outputs joint damping instead, never NaN, and
+    says so in `diagnostics.status`.
+
+    The tick is `ControllerTick.Step`, a function of the inputs and of the memory this system keeps in its
+    Context (TickMemory); `RunStatistics(context)` reads the run's counters from there.
+    """
+
+    def __init__(self, *, model: RobotModel, config: ControllerConfig, q_joint_nominal: np.ndarray, terrain: Terrain):
+        super().__init__()
+        self.tick = ControllerTick(model=model, config=config, q_joint_nominal=q_joint_nominal, terrain=terrain)
+        self.Diagnostics = self.tick.Diagnostics
+        self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
+        self._support = self.DeclareVectorInputPort("support_state", SUPPORT_STATE_SIZE)
+        self._base_references = self.DeclareVectorInputPort("base_references", BASE_REFERENCE_SIZE)
+        self._foot_references = self.DeclareVectorInputPort("swing_foot_references", SWING_FOOT_REFERENCE_SIZE)
+        self._load_transition = self.DeclareVectorInputPort("load_transition", LOAD_TRANSITION_SIZE)
+        self._tau_measured = self.DeclareVectorInputPort("tau_measured", NUM_JOINTS)
+        self._foot_contact = self.DeclareVectorInputPort("foot_contact", SUPPORT_STATE_SIZE)
+        self._tau_index = self.DeclareDiscreteState(NUM_JOINTS)
+        self._diagnostics_index = self.DeclareDiscreteState(self.tick.num_diagnostics)
+        self._q_desired_index = self.DeclareDiscreteState(NUM_JOINTS)
+        self._v_desired_index = self.DeclareDiscreteState(NUM_JOINTS)
+        self._joint_mode_index = self.DeclareDiscreteState(NUM_JOINTS)
+        self._memory_index = self.DeclareDiscreteState(TickMemory().to_vector())
+        self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._Update)
+        self.DeclareStateOutputPort("tau_desired", self._tau_index)
+        self.DeclareStateOutputPort("diagnostics", self._diagnostics_index)
+        self.DeclareStateOutputPort("q_desired", self._q_desired_index)
+        self.DeclareStateOutputPort("v_desired", self._v_desired_index)
+        self.DeclareStateOutputPort("joint_mode", self._joint_mode_index)
+
+    def memory(self, context) -> TickMemory:
+        """The controller's run state in this (the controller's own) context."""
+        return TickMemory.from_vector(context.get_discrete_state(self._memory_index).value())
+
+    def RunStatistics(self, context) -> dict:
+        """The run's controller figures for the metrics: required_mu_max and the allocator's counts."""
+        memory = self.memory(context)
+        return {
+            "required_mu_max": memory.required_mu_max,
+            "allocator_fallbacks": memory.allocator_fallbacks,
+            "allocator_torque_limited": memory.allocator_torque_limited,
+            "allocator_torque_infeasible": memory.allocator_torque_infeasible,
+        }
+
     def _Update(self, context, discrete_state):
         start = time.perf_counter()
         x = self._state.Eval(context)
-        self.tau_measured = self._tau_measured.Eval(context)
-        planned = self._support.Eval(context)
-        contact = self._foot_contact.Eval(context)
-        self.foot_contact = contact
-        # A foot the plan puts back in support only counts once it has touched the ground: a late foot stays a
-        # swing foot, reaching down for the ground. Once down it stays a support foot even when Eq. (33)
-        # unloads it below the contact threshold before its next lift-off.
-        planned_support = planned > 0.5
-        self._awaiting_contact |= planned_support & ~self._planned_before
-        self._awaiting_contact &= planned_support & (contact < 0.5)
-        self._planned_before = planned_support
-        self.late_feet = self._awaiting_contact.copy()
-        self._late_time = np.where(self.late_feet, self._late_time + self._config.period, 0.0)
-        foot_ref = self._foot_references.Eval(context)
-        if self.late_feet.any():
-            foot_ref = foot_ref.copy()
-            for i in np.flatnonzero(self.late_feet):
-                p_slice, v_slice, a_slice = foot_reference_slices(i)
-                _, normal = self._terrain.closest_point(foot_ref[p_slice])
-                # Search for the ground: reach further down the longer the foot is late.
-                reach = min(LATE_FOOT_REACH + LATE_FOOT_SEARCH_SPEED * self._late_time[i], LATE_FOOT_MAX_REACH)
-                foot_ref[p_slice] = foot_ref[p_slice] - reach * normal
-                foot_ref[v_slice] = 0.0
-                foot_ref[a_slice] = 0.0
-        tau, diagnostics = self.CalcTorques(
-            x[:NUM_POSITIONS],
-            x[NUM_POSITIONS:],
-            np.where(self.late_feet, 0.0, planned),
-            self._base_references.Eval(context),
-            foot_ref,
-            self._load_transition.Eval(context),
+        inputs = TickInputs(
+            q=x[:NUM_POSITIONS],
+            v=x[NUM_POSITIONS:],
+            planned_support=self._support.Eval(context),
+            base_references=self._base_references.Eval(context),
+            swing_foot_references=self._foot_references.Eval(context),
+            load_transition=self._load_transition.Eval(context),
+            tau_measured=self._tau_measured.Eval(context),
+            foot_contact=self._foot_contact.Eval(context),
         )
-        elapsed = time.perf_counter() - start
-        diagnostics[self._diagnostics_index_of["tick_us"]] = elapsed * 1e6
-        discrete_state.get_mutable_vector(self._tau_index).set_value(tau)
-        discrete_state.get_mutable_vector(self._diagnostics_index).set_value(diagnostics)
-        discrete_state.get_mutable_vector(self._q_desired_index).set_value(self.q_desired)
-        discrete_state.get_mutable_vector(self._v_desired_index).set_value(self.v_desired)
-        discrete_state.get_mutable_vector(self._joint_mode_index).set_value(self.joint_mode)
-        self.tick_durations_s.append(elapsed)
+        outputs, memory = self.tick.Step(inputs, self.memory(context))
+        # The tick's cost as a walk sees it: with the input ports' evaluation and the state's copies.
+        outputs.diagnostics[self.tick.Diagnostics._fields.index("tick_us")] = (time.perf_counter() - start) * 1e6
+        discrete_state.get_mutable_vector(self._tau_index).set_value(outputs.tau)
+        discrete_state.get_mutable_vector(self._diagnostics_index).set_value(outputs.diagnostics)
+        # Where the tick fell back before computing the swing joints' references, the last ones are held.
+        for index, value in (
+            (self._q_desired_index, outputs.q_desired),
+            (self._v_desired_index, outputs.v_desired),
+            (self._joint_mode_index, outputs.joint_mode),
+        ):
+            if value is not None:
+                discrete_state.get_mutable_vector(index).set_value(value)
+        discrete_state.get_mutable_vector(self._memory_index).set_value(memory.to_vector())

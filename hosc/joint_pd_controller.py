@@ -3,6 +3,7 @@
 import time
 
 import numpy as np
+from pydrake.common.containers import namedview
 from pydrake.systems.framework import LeafSystem
 
 from hosc.naming import FEET, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
@@ -33,11 +34,15 @@ class JointPdController(LeafSystem):
         - state
         output_ports:
         - tau_desired
+        - diagnostics
 
     tau = k_p (q_des - q) - k_d q_dot + tau_g, where tau_g carries the robot's weight through the four
     feet (CalcStaticSupportTorques). The output is held from the last update (a one-sample delay, as on
     the robot). It is the baseline against which the hybrid operational space controller is compared.
+    `diagnostics` holds the last update's wall time [us] (`tick_us`, as in the other controller's).
     """
+
+    Diagnostics = namedview("JointPdDiagnostics", ["tick_us"])
 
     def __init__(self, *, model: RobotModel, q_desired: np.ndarray, kp: float, kd: float, period: float):
         super().__init__()
@@ -55,10 +60,11 @@ class JointPdController(LeafSystem):
         self._kp = kp
         self._kd = kd
         self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
-        tau = self.DeclareDiscreteState(NUM_JOINTS)
+        self._tau_index = self.DeclareDiscreteState(NUM_JOINTS)
+        self._diagnostics_index = self.DeclareDiscreteState(len(self.Diagnostics._fields))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Update)
-        self.DeclareStateOutputPort("tau_desired", tau)
-        self.tick_durations_s: list[float] = []
+        self.DeclareStateOutputPort("tau_desired", self._tau_index)
+        self.DeclareStateOutputPort("diagnostics", self._diagnostics_index)
 
     def CalcTorques(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """One controller tick without the framework."""
@@ -71,5 +77,7 @@ class JointPdController(LeafSystem):
     def _Update(self, context, discrete_state):
         start = time.perf_counter()
         x = self._state.Eval(context)
-        discrete_state.set_value(self.CalcTorques(x[:NUM_POSITIONS], x[NUM_POSITIONS:]))
-        self.tick_durations_s.append(time.perf_counter() - start)
+        discrete_state.get_mutable_vector(self._tau_index).set_value(
+            self.CalcTorques(x[:NUM_POSITIONS], x[NUM_POSITIONS:])
+        )
+        discrete_state.get_mutable_vector(self._diagnostics_index).set_value([(time.perf_counter() - start) * 1e6])

@@ -15,6 +15,28 @@ from hosc.scenario import FallConfig
 MIN_NORMAL_FORCE_FOR_RATIO = 2.0
 
 
+# The monitor's state vector: the sliding distance of each foot in its current stance phase [m], the figures of
+# the metrics, the sum and count of squared base errors, and the fall: whether, why (_DROP or _TILT) and the base
+# height [m], roll and pitch [deg] when it happened.
+_SLIDE = slice(0, len(FEET))
+(
+    _HEIGHT_MIN,
+    _ROLL_MAX,
+    _PITCH_MAX,
+    _SLIP_MAX,
+    _RATIO_MAX,
+    _ERROR_SQUARES,
+    _ERROR_COUNT,
+    _FELL,
+    _FALL_KIND,
+    _FALL_Z,
+    _FALL_ROLL,
+    _FALL_PITCH,
+) = range(len(FEET), len(FEET) + 12)
+_STATE_SIZE = len(FEET) + 12
+_DROP, _TILT = 1.0, 2.0
+
+
 class RunMonitor(LeafSystem):
     """Records the figures of hosc's metrics JSON from ground truth and stops the run on a fall.
 
@@ -24,13 +46,15 @@ class RunMonitor(LeafSystem):
         input_ports:
         - state
         - contact_results
+        - base_references (optional)
 
     At every sample (by default every 4 ms, 250 Hz): base height, roll and pitch extremes;
     for each foot in contact, the distance it has slid on the terrain since its contact began
     (`foot_slip_max_m`, the integral of the sliding speed in the simulator's contact results), and the largest
     tangential-to-normal force ratio of a foot contact (`friction_ratio_max`). A fall
     (base below its initial height by more than fall.max_base_drop, or tilted past fall.max_tilt_deg)
-    returns ReachedTermination, which ends the simulation.
+    returns ReachedTermination, which ends the simulation. The figures are discrete state of the Context;
+    `Metrics(context)` reads them.
     """
 
     def __init__(
@@ -50,23 +74,16 @@ class RunMonitor(LeafSystem):
         self._base_references = (
             self.DeclareVectorInputPort("base_references", BASE_REFERENCE_SIZE) if with_base_references else None
         )
-        self.DeclarePeriodicPublishEvent(period, 0.0, self._Sample)
+        initial = np.zeros(_STATE_SIZE)
+        initial[_HEIGHT_MIN] = np.inf
+        self._figures = self.DeclareDiscreteState(initial)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Sample)
         self._foot_bodies = {plant.GetFrameByName(foot).body().index(): i for i, foot in enumerate(FEET)}
-        self._slide = [0.0] * len(FEET)  # sliding distance in the current stance phase [m]
         self._period = period
-        self.base_height_min_m = np.inf
-        self.roll_max_deg = 0.0
-        self.pitch_max_deg = 0.0
-        self.foot_slip_max_m = 0.0
-        self.friction_ratio_max = 0.0
-        self._base_error_squares = []
-        self.fell = False
-        self.fall_reason = ""
-        self.last_time = 0.0
 
-    def _foot_slip_speeds(self, contact_results) -> dict[int, float]:
-        """Sliding speed at the contact of each foot that touches the terrain; updates friction_ratio_max."""
-        speeds = {}
+    def _foot_contacts(self, contact_results) -> tuple[dict[int, float], float]:
+        """Sliding speed at the contact of each foot that touches the terrain, and the largest friction ratio."""
+        speeds, ratio_max = {}, 0.0
         for i in range(contact_results.num_point_pair_contacts()):
             info = contact_results.point_pair_contact_info(i)
             for body in (info.bodyA_index(), info.bodyB_index()):
@@ -76,60 +93,75 @@ class RunMonitor(LeafSystem):
                     n = info.point_pair().nhat_BA_W
                     f_n = abs(f @ n)
                     if f_n > MIN_NORMAL_FORCE_FOR_RATIO:
-                        ratio = np.linalg.norm(f - (f @ n) * n) / f_n
-                        self.friction_ratio_max = max(self.friction_ratio_max, float(ratio))
-        return speeds
+                        ratio_max = max(ratio_max, float(np.linalg.norm(f - (f @ n) * n) / f_n))
+        return speeds, ratio_max
 
-    def _Sample(self, context):
+    def _Sample(self, context, discrete_state):
+        m = context.get_discrete_state(self._figures).value().copy()
+        if m[_FELL]:
+            return EventStatus.ReachedTermination(self, f"fell: {self._fall_reason(m)}")
         x = self._state.Eval(context)
         q = x[:NUM_POSITIONS]
-        self.last_time = context.get_time()
         quaternion = Quaternion(q[:4] / np.linalg.norm(q[:4]))
         rpy = np.rad2deg(RollPitchYaw(quaternion).vector())
         z = q[6]
-        self.base_height_min_m = min(self.base_height_min_m, z)
-        self.roll_max_deg = max(self.roll_max_deg, abs(rpy[0]))
-        self.pitch_max_deg = max(self.pitch_max_deg, abs(rpy[1]))
+        m[_HEIGHT_MIN] = min(m[_HEIGHT_MIN], z)
+        m[_ROLL_MAX] = max(m[_ROLL_MAX], abs(rpy[0]))
+        m[_PITCH_MAX] = max(m[_PITCH_MAX], abs(rpy[1]))
 
         if self._base_references is not None:
             error = self._base_references.Eval(context)[:3] - q[4:7]
-            self._base_error_squares.append(float(error @ error))
+            m[_ERROR_SQUARES] += float(error @ error)
+            m[_ERROR_COUNT] += 1
 
         # Slip is the distance a foot slides on the terrain within one stance phase: the integral of the
         # simulator's tangential sliding speed at its contact. A rolling foot sphere does not slide.
-        speeds = self._foot_slip_speeds(self._contacts.Eval(context))
+        speeds, ratio_max = self._foot_contacts(self._contacts.Eval(context))
+        m[_RATIO_MAX] = max(m[_RATIO_MAX], ratio_max)
+        slide = m[_SLIDE]
         for i in range(len(FEET)):
             if i not in speeds:
-                self._slide[i] = 0.0
+                slide[i] = 0.0
                 continue
-            self._slide[i] += speeds[i] * self._period
-            self.foot_slip_max_m = max(self.foot_slip_max_m, self._slide[i])
+            slide[i] += speeds[i] * self._period
+            m[_SLIP_MAX] = max(m[_SLIP_MAX], slide[i])
+        m[_SLIDE] = slide
 
         if z < self._initial_base_height - self._fall.max_base_drop:
-            self.fell = True
-            self.fall_reason = (
-                f"base height {z:.3f} m is more than {self._fall.max_base_drop} m below its "
-                f"initial {self._initial_base_height:.3f} m"
-            )
+            m[_FELL], m[_FALL_KIND] = 1.0, _DROP
         elif max(abs(rpy[0]), abs(rpy[1])) > self._fall.max_tilt_deg:
-            self.fell = True
-            self.fall_reason = f"base tilted past {self._fall.max_tilt_deg} deg (roll, pitch {rpy[:2]})"
-        if self.fell:
-            return EventStatus.ReachedTermination(self, f"fell: {self.fall_reason}")
+            m[_FELL], m[_FALL_KIND] = 1.0, _TILT
+        if m[_FELL]:
+            m[_FALL_Z], m[_FALL_ROLL], m[_FALL_PITCH] = z, rpy[0], rpy[1]
+        discrete_state.set_value(self._figures, m)
+        if m[_FELL]:
+            return EventStatus.ReachedTermination(self, f"fell: {self._fall_reason(m)}")
         return EventStatus.Succeeded()
 
-    def metrics(self) -> dict:
+    def _fall_reason(self, m: np.ndarray) -> str:
+        if m[_FALL_KIND] == _DROP:
+            return (
+                f"base height {m[_FALL_Z]:.3f} m is more than {self._fall.max_base_drop} m below its "
+                f"initial {self._initial_base_height:.3f} m"
+            )
+        rpy = np.array([m[_FALL_ROLL], m[_FALL_PITCH]])
+        return f"base tilted past {self._fall.max_tilt_deg} deg (roll, pitch {rpy})"
+
+    def Metrics(self, context) -> dict:
+        """The run's figures in this (the monitor's own) context."""
+        m = context.get_discrete_state(self._figures).value()
+        fell = bool(m[_FELL])
         return {
-            "fell": self.fell,
-            "base_height_min_m": float(self.base_height_min_m),
-            "roll_max_deg": float(self.roll_max_deg),
-            "pitch_max_deg": float(self.pitch_max_deg),
-            "foot_slip_max_m": float(self.foot_slip_max_m),
-            "friction_ratio_max": float(self.friction_ratio_max),
-            **({"fall_reason": self.fall_reason} if self.fell else {}),
+            "fell": fell,
+            "base_height_min_m": float(m[_HEIGHT_MIN]),
+            "roll_max_deg": float(m[_ROLL_MAX]),
+            "pitch_max_deg": float(m[_PITCH_MAX]),
+            "foot_slip_max_m": float(m[_SLIP_MAX]),
+            "friction_ratio_max": float(m[_RATIO_MAX]),
+            **({"fall_reason": self._fall_reason(m)} if fell else {}),
             **(
-                {"base_pos_rms_error_m": float(np.sqrt(np.mean(self._base_error_squares)))}
-                if self._base_error_squares
+                {"base_pos_rms_error_m": float(np.sqrt(m[_ERROR_SQUARES] / m[_ERROR_COUNT]))}
+                if m[_ERROR_COUNT] > 0
                 else {}
             ),
         }

@@ -15,15 +15,18 @@ simulated contact), the plan's support state, or both together.
 
 Outputs are direct feedthrough of the true signals plus the noise held in the discrete state, which is drawn
 anew at each sample; so a reader at the sample instant sees that instant's measurement, without a delay. The
-random numbers come from the scenario's seed and restart at each Simulator initialization, so a run is
-reproducible.
+random numbers come from Drake's RandomSource inside the system, whose stream is part of the Context:
+`diagram.SetRandomContext(context, RandomGenerator(seed))` seeds it (the simulation's SetInitialState does,
+with the scenario's random_seed), so a run is a function of its seed.
 """
 
 import dataclasses as dc
 import math
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common import RandomDistribution
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import RandomSource
 
 from hosc.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
 
@@ -69,9 +72,13 @@ _BF, _BW, _WF, _WW = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 _NQ = slice(12, 12 + NUM_JOINTS)
 _NV = slice(12 + NUM_JOINTS, 12 + 2 * NUM_JOINTS)
 _STATE_SIZE = 12 + 2 * NUM_JOINTS
+# The standard normal draws of one sample: the turn-on biases (used at initialization only), the bias walks'
+# increments, and the white noise of every channel.
+_DRAW_BIAS0, _DRAW_WALK, _DRAW_WHITE = slice(0, 6), slice(6, 12), slice(12, 12 + _STATE_SIZE - 6)
+_DRAW_SIZE = 12 + _STATE_SIZE - 6
 
 
-class SensorModel(LeafSystem):
+class SensorModel(Diagram):
     """The robot's sensors as the estimator sees them, sampled every `period` at `offset`.
 
     .. pydrake_system::
@@ -95,17 +102,41 @@ class SensorModel(LeafSystem):
     `planned_support` the plan's support state (all ones without a plan), combined by `contact_source`.
     """
 
-    def __init__(
-        self, parameters: SensorParameters | None = None, *, period: float, offset: float = 0.0, seed: int = 0
-    ):
+    def __init__(self, parameters: SensorParameters | None = None, *, period: float, offset: float = 0.0):
         super().__init__()
-        self.parameters = parameters or SensorParameters()
-        self.parameters.validate()
+        parameters = parameters or SensorParameters()
+        parameters.validate()
         if not period > 0:
             raise ValueError(f"period={period!r} is out of range; allowed: period > 0")
-        self.period = period
-        self.seed = int(seed)
-        self._rng = np.random.default_rng(self.seed)
+        self.parameters, self.period = parameters, period
+        builder = DiagramBuilder()
+        # Drawn at the sensor rate; each sample at `offset` reads the draw made at the period's start.
+        draws = builder.AddNamedSystem("noise_source", RandomSource(RandomDistribution.kGaussian, _DRAW_SIZE, period))
+        self._noise = builder.AddNamedSystem("noise", _SensorNoise(parameters, period=period, offset=offset))
+        builder.Connect(draws.get_output_port(), self._noise.GetInputPort("standard_normal"))
+        for name in ("state", "imu_linear_acceleration", "imu_angular_velocity", "foot_contact", "planned_support"):
+            builder.ExportInput(self._noise.GetInputPort(name), name)
+        for name in (
+            "imu_specific_force",
+            "imu_angular_rate",
+            "q_joint_measured",
+            "v_joint_measured",
+            "foot_contact_measured",
+        ):
+            builder.ExportOutput(self._noise.GetOutputPort(name), name)
+        builder.BuildInto(self)
+
+    def biases(self, root_or_own_context) -> tuple[np.ndarray, np.ndarray]:
+        """The current true accelerometer and gyro biases (for tests and metrics), from this system's context."""
+        return self._noise.biases(self._noise.GetMyContextFromRoot(root_or_own_context))
+
+
+class _SensorNoise(LeafSystem):
+    """SensorModel's noise, integrated from the standard normal draws on `standard_normal`."""
+
+    def __init__(self, parameters: SensorParameters, *, period: float, offset: float):
+        super().__init__()
+        self.parameters = parameters
         p = self.parameters
         root_rate = 1.0 / math.sqrt(period)
         self._white_std = np.concatenate(
@@ -127,6 +158,7 @@ class SensorModel(LeafSystem):
         self._omega = self.DeclareVectorInputPort("imu_angular_velocity", 3)
         self._contact = self.DeclareVectorInputPort("foot_contact", NUM_LEGS)
         self._planned = self.DeclareVectorInputPort("planned_support", NUM_LEGS)
+        self._draws = self.DeclareVectorInputPort("standard_normal", _DRAW_SIZE)
         self._noise = self.DeclareDiscreteState(_STATE_SIZE)
         self.DeclareInitializationDiscreteUpdateEvent(self._Initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._Sample)
@@ -161,18 +193,19 @@ class SensorModel(LeafSystem):
         )
 
     def _Initialize(self, context, discrete_state):
-        self._rng = np.random.default_rng(self.seed)
         p = self.parameters
+        draws = self._draws.Eval(context)
         x = np.zeros(_STATE_SIZE)
-        x[_BF] = self._rng.normal(0.0, p.accelerometer_bias_initial_std, 3)
-        x[_BW] = self._rng.normal(0.0, p.gyro_bias_initial_std, 3)
-        x[6:] = self._rng.normal(0.0, 1.0, _STATE_SIZE - 6) * self._white_std
+        x[_BF] = draws[_DRAW_BIAS0][:3] * p.accelerometer_bias_initial_std
+        x[_BW] = draws[_DRAW_BIAS0][3:] * p.gyro_bias_initial_std
+        x[6:] = draws[_DRAW_WHITE] * self._white_std
         discrete_state.set_value(self._noise, x)
 
     def _Sample(self, context, discrete_state):
+        draws = self._draws.Eval(context)
         x = context.get_discrete_state(self._noise).value().copy()
-        x[:6] += self._rng.normal(0.0, 1.0, 6) * self._walk_std
-        x[6:] = self._rng.normal(0.0, 1.0, _STATE_SIZE - 6) * self._white_std
+        x[:6] += draws[_DRAW_WALK] * self._walk_std
+        x[6:] = draws[_DRAW_WHITE] * self._white_std
         discrete_state.set_value(self._noise, x)
 
     def biases(self, context) -> tuple[np.ndarray, np.ndarray]:

@@ -23,9 +23,9 @@ def _continuity(simulation, context) -> dict:
     keep = tau.sample_times() > CONTINUITY_START
     if keep.sum() > 1:
         out["torque_jump_max_nm"] = float(np.abs(np.diff(tau.data()[:, keep], axis=1)).max())
-    if simulation.diagnostics_log is not None:
+    names = simulation.controller.Diagnostics._fields
+    if "F_LF_x" in names:
         diagnostics = simulation.diagnostics_log.FindLog(context)
-        names = simulation.controller.Diagnostics._fields
         rows = [names.index(f"F_{leg}_{axis}") for leg in LEGS for axis in "xyz"]
         keep = diagnostics.sample_times() > CONTINUITY_START
         if keep.sum() > 1:
@@ -57,13 +57,13 @@ def _save_logs(path: str, simulation, context) -> None:
     if isinstance(simulation.plan, FootstepPlanner):
         # The walk's references as the controller had them: shifted by the re-anchoring offset then in effect,
         # as WalkMetrics measures them.
-        offsets = np.array([simulation.plan.offset_at(t) for t in times])
+        offsets = simulation.anchor_log.FindLog(context).data().T
         logs["base_reference"] += offsets
         for i in range(len(LEGS)):
             logs["foot_reference"][:, foot_reference_slices(i)[0]] += offsets
-    if simulation.diagnostics_log is not None:
+    names = simulation.controller.Diagnostics._fields
+    if "F_LF_x" in names:
         diagnostics = simulation.diagnostics_log.FindLog(context)
-        names = simulation.controller.Diagnostics._fields
         logs["diagnostics_t"] = diagnostics.sample_times()
         logs["forces"] = diagnostics.data()[[names.index(f"F_{leg}_{axis}") for leg in LEGS for axis in "xyz"]]
         logs["mu_required"] = diagnostics.data()[names.index("mu_required_true_max")]
@@ -91,7 +91,6 @@ def RunTrial(scenario_text: str, log_path: str | None = None) -> dict:
     from hosc.diagrams.simulation import MakeSimulation
     from hosc.footstep_planner import FootstepPlanner
     from hosc.scenario import load_scenario_text
-    from hosc.walk_metrics import WalkMetrics
 
     LimitBlasThreads()
     metrics: dict = {}
@@ -106,28 +105,8 @@ def RunTrial(scenario_text: str, log_path: str | None = None) -> dict:
             duration = min(duration, simulation.plan.duration() + 0.5)
         simulator.AdvanceTo(duration)
         context = simulator.get_context()
-        metrics.update(simulation.monitor.metrics())
-        if isinstance(simulation.plan, FootstepPlanner):
-            log = simulation.state_log.FindLog(context)
-            metrics.update(WalkMetrics(simulation.plan, log.sample_times(), log.data()))
-            metrics["distance_planned_m"] = simulation.plan.distance_planned()
-        if simulation.estimate_log is not None:
-            from hosc.estimator_metrics import EstimatorMetrics
-
-            metrics.update(
-                EstimatorMetrics(
-                    simulation.state_log.FindLog(context).data(), simulation.estimate_log.FindLog(context).data()
-                )
-            )
-        if hasattr(simulation.controller, "required_mu_max"):
-            metrics["required_mu_max"] = simulation.controller.required_mu_max
-            metrics["allocator_fallbacks"] = simulation.controller.allocator_fallbacks()
-            metrics["allocator_torque_limited"] = simulation.controller.allocator_torque_limited()
-            metrics["allocator_torque_infeasible"] = simulation.controller.allocator_torque_infeasible()
+        metrics.update(simulation.Metrics(context))
         metrics.update(_continuity(simulation, context))
-        metrics["sim_time_s"] = context.get_time()
-        ticks = np.array(simulation.controller.tick_durations_s) * 1e6
-        metrics["controller_tick_median_us"] = float(np.median(ticks)) if len(ticks) else None
         if log_path is not None:
             _save_logs(log_path, simulation, context)
     except Exception as error:  # noqa: BLE001  (a failed trial is recorded, the sweep goes on)

@@ -1,4 +1,4 @@
-"""The walking figures of hosc's metrics (INTERFACES.md), from a run's state log and its footstep plan."""
+"""The walking figures of hosc's metrics (docs/reference.md), from a run's state log and its footstep plan."""
 
 import numpy as np
 
@@ -8,13 +8,15 @@ from hosc.references import foot_reference_slices
 from hosc.robot_model import RobotModel
 
 
-def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) -> dict:
+def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, offsets: np.ndarray) -> dict:
     """distance_m, mean_speed_mps, base_pos_swing_mean_abs_error_m, support_margin_min_m, touchdown_error_max_m,
     swing_foot_rms_error_m (RMS distance of each swing foot from its reference during its swing, Fig. 7b),
     planned_friction_max (the largest of the plan's quasi-static friction figures, FootstepPlanner.waypoint_friction).
 
     Args:
         times, states: the ground-truth state log (samples x [q; v] columns as logged by Drake).
+        offsets: the planner's `anchor_offset` logged at the same times (3 x samples); the references the
+            controller followed are the plan's shifted by it.
     """
     model = RobotModel()
     x = states[4]
@@ -29,20 +31,21 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray) ->
         inside = (times >= segment.t0) & (times <= segment.t1)
         stance_feet = [FEET[i] for i in range(len(FEET)) if i != segment.leg]
         for k in np.flatnonzero(inside):
-            reference = plan.base_reference_at(times[k])[:3] + plan.offset_at(times[k])
+            reference = plan.base_reference_at(times[k])[:3] + offsets[:, k]
             swing_errors.append(np.linalg.norm(reference - states[4:7, k]))
             model.SetState(states[:19, k], np.zeros(18))
             # The triangle of the stance feet where they are (not where they were planned).
             stance = np.array([model.CalcFootPosition(foot)[:2] for foot in stance_feet])
             margins.append(SupportMargin(model.CalcCenterOfMass()[:2], stance))
             foot_reference = plan.foot_references_at(times[k])[foot_reference_slices(segment.leg)[0]]
-            foot_reference = foot_reference + plan.offset_at(times[k])
+            foot_reference = foot_reference + offsets[:, k]
             swing_foot_errors.append(np.linalg.norm(model.CalcFootPosition(FEET[segment.leg]) - foot_reference))
         after = np.flatnonzero(times >= segment.t1 + 0.05)
         if len(after):
             model.SetState(states[:19, after[0]], np.zeros(18))
             foot = model.CalcFootPosition(FEET[segment.leg])
-            target = segment.foot_to + plan.offset_at(segment.t1)
+            # The offset in effect at touchdown: the last sample at or before it.
+            target = segment.foot_to + offsets[:, max(np.searchsorted(times, segment.t1, side="right") - 1, 0)]
             touchdown_errors.append(float(np.linalg.norm((foot - target)[:2])))
     out = {
         "distance_m": distance,

@@ -86,7 +86,7 @@ class CanRun:
         self.AdvanceTo(until - 0.4)
         before = self.BasePosition()
         self.AdvanceTo(until)
-        assert self.simulation.monitor.metrics()["fell"] is False
+        assert self.simulation.Metrics(self.simulator.get_context())["fell"] is False
         np.testing.assert_array_equal(self.sea.drives.HeldModes(self.drives_context()), MODE_FREEZE)
         assert np.linalg.norm(self.BasePosition() - before) < 2e-3
         assert self.BasePosition()[2] > self.simulation.q0[6] - 0.03
@@ -324,7 +324,7 @@ def test_an_emergency_stop_latches_freeze_on_every_drive_until_reset():
     assert run.Output("safe_mode")[0] == NORMAL
     assert (run.Output("joint_health") == HEALTH_OK).all()
     run.AdvanceTo(1.5)
-    assert run.simulation.monitor.metrics()["fell"] is False
+    assert run.simulation.Metrics(run.simulator.get_context())["fell"] is False
     run.Close()
 
 
@@ -364,7 +364,7 @@ def test_a_socketcan_bus_carries_the_walk_where_the_kernel_has_vcan():
     text = "{hardware: can, can: {interface: socketcan, channels: [vcan0, vcan1, vcan2, vcan3]}}"
     run = CanRun(text)
     run.AdvanceTo(0.3)
-    assert run.simulation.monitor.metrics()["fell"] is False
+    assert run.simulation.Metrics(run.simulator.get_context())["fell"] is False
     run.Close()
 
 

@@ -5,7 +5,6 @@ from pydrake.systems.analysis import Simulator
 
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.scenario import load_scenario
-from hosc.walk_metrics import WalkMetrics
 
 
 def _walk(text: str):
@@ -16,7 +15,7 @@ def _walk(text: str):
     simulator.AdvanceTo(min(scenario.simulation_duration, simulation.plan.duration() + 0.5))
     context = simulator.get_context()
     log = simulation.state_log.FindLog(context)
-    metrics = {**simulation.monitor.metrics(), **WalkMetrics(simulation.plan, log.sample_times(), log.data())}
+    metrics = simulation.Metrics(context)
     if scenario.hardware != "sim":
         metrics.update(simulation.sea.Metrics(simulation.sea.GetMyContextFromRoot(context)))
         simulation.sea.Close()

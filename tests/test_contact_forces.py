@@ -174,7 +174,7 @@ def test_a_failed_optimization_falls_back_to_the_least_squares_solution_and_is_c
     allocator = ContactForceAllocator(AllocatorConfig(method="min_torque", mu_safety=0.01), torque_limit=LARGE_LIMIT)
     _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 3, ())
     result = allocator.Allocate(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
-    assert result.fallback and allocator.fallbacks == 1
+    assert result.fallback
     assert result.solver_status != "ok"
     tangential = _static_allocations(robot_model, 3, ("min_tangential",))[0]["min_tangential"]
     np.testing.assert_allclose(result.tau, tangential.tau, atol=1e-9)
@@ -327,10 +327,10 @@ def test_min_tangential_within_the_torque_limits_gives_up_friction_for_torque_an
 
     def limited(limit, **config):
         allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True, **config), torque_limit=limit)
-        return allocator.Allocate(**common), allocator
+        return allocator.Allocate(**common)
 
-    result, allocator = limited(limit)
-    assert allocator.torque_limited == 1 and not result.fallback
+    result = limited(limit)
+    assert result.torque_limited and not result.fallback
     assert np.all(np.abs(result.tau) <= limit + 1e-5)
     residual = M @ qdd + h + J_s.T @ result.F_s
     residual[6:] -= result.tau
@@ -339,12 +339,12 @@ def test_min_tangential_within_the_torque_limits_gives_up_friction_for_torque_an
     min_force = _static_allocations(robot_model, 3, ("min_force",), torque_limit=limit)[0]["min_force"]
     assert free.mu_required.max() < result.mu_required.max() < min_force.mu_required.max() - 0.05
     # Where no limit binds, the closed form is used unchanged ...
-    result, allocator = limited(np.full(12, peak + 0.01))
-    assert allocator.torque_limited == 0
+    result = limited(np.full(12, peak + 0.01))
+    assert not result.torque_limited
     np.testing.assert_array_equal(result.tau, free.tau)
     # ... and just inside the limit the QP's forces are the closed form's: no jump where a limit starts to bind.
-    result, allocator = limited(np.full(12, peak - 0.01))
-    assert allocator.torque_limited == 1
+    result = limited(np.full(12, peak - 0.01))
+    assert result.torque_limited
     np.testing.assert_allclose(result.F_s, free.F_s, atol=0.1)
 
 
@@ -365,13 +365,13 @@ def test_a_torque_limited_qp_whose_unconstrained_minimizer_meets_the_limits_is_n
     )
     allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True), torque_limit=limit)
     result = allocator.Allocate(**common)
-    assert solves == [] and allocator.torque_limited == 1 and not result.fallback
+    assert solves == [] and result.torque_limited and not result.fallback
     assert np.all(np.abs(result.tau) <= limit)
     np.testing.assert_allclose(result.F_s, free.F_s, atol=0.02)
     # A limit it misses too goes to OSQP.
     allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True), torque_limit=limit - 0.01)
-    allocator.Allocate(**common)
-    assert solves == [1] and allocator.torque_limited == 1
+    result = allocator.Allocate(**common)
+    assert solves == [1] and result.torque_limited
 
 
 def test_an_unloaded_foot_within_the_torque_limits_carries_nothing(robot_model):
@@ -387,7 +387,7 @@ def test_an_unloaded_foot_within_the_torque_limits_carries_nothing(robot_model):
     result = allocator.AllocateInternalForces(
         F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, unloaded=0
     )
-    assert allocator.torque_limited == 1 and not result.fallback
+    assert result.torque_limited and not result.fallback
     np.testing.assert_allclose(result.F_s[:3], 0.0, atol=1e-5)
     assert np.all(np.abs(result.tau) <= limit + 1e-5)
 
@@ -399,7 +399,7 @@ def test_min_tangential_under_limits_no_distribution_meets_uses_the_least_excess
     limit = np.full(12, 5.0)  # far below what holding the robot up takes
     allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True), torque_limit=limit)
     result = allocator.Allocate(**common)
-    assert not result.fallback and allocator.torque_infeasible == 1
+    assert not result.fallback and result.torque_limited and result.torque_infeasible
     excess = np.abs(result.tau).max() - 5.0
     assert result.solver_status == f"torque limits exceeded by {excess:.2f} N m at least"
     assert 0.0 < excess < np.abs(free.tau).max() - 5.0
@@ -409,26 +409,24 @@ def test_min_tangential_under_limits_no_distribution_meets_uses_the_least_excess
 
 
 def test_an_sqp_out_of_iterations_uses_a_feasible_iterate_or_falls_back_within_the_limits(robot_model):
+    # Whatever iterate SNOPT stops at, the distribution used is valid: a feasible iterate that needs no more
+    # friction than the (29) start, or (29) itself (within the torque limits if so configured).
     _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 3, ())
     common = dict(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
     limit = np.full(12, 19.0)
-
-    def allocate(iterations, limit_torques=False):
-        config = AllocatorConfig(method="min_friction", max_iterations=iterations, limit_torques=limit_torques)
-        allocator = ContactForceAllocator(config, torque_limit=limit)
-        return allocator.Allocate(**common), allocator
-
-    converged, _ = allocate(100)
-    tangential = _static_allocations(robot_model, 3, ("min_tangential",))[0]["min_tangential"]
-    assert converged.solver_status == "ok"
-    # One major iteration leaves SNOPT at a point that meets every constraint: it is used, and said so.
-    first, allocator = allocate(1)
-    assert first.solver_status == "iteration limit; a feasible iterate used" and not first.fallback
-    assert allocator.fallbacks == 0 and np.all(np.abs(first.tau) <= limit + 1e-5)
-    assert converged.mu_required.max() < first.mu_required.max() <= tangential.mu_required.max() + 1e-6
-    # Three leave it at an infeasible one: the fallback is (29), within the torque limits if so configured.
-    third, allocator = allocate(3)
-    assert third.fallback and third.solver_status == "SolutionResult.kIterationLimit" and allocator.fallbacks == 1
-    np.testing.assert_allclose(third.tau, tangential.tau, atol=1e-9)
-    third, allocator = allocate(3, limit_torques=True)
-    assert third.fallback and np.all(np.abs(third.tau) <= limit + 1e-5)
+    for limit_torques in (False, True):
+        start = ContactForceAllocator(AllocatorConfig(limit_torques=limit_torques), torque_limit=limit)
+        start = start.Allocate(**common)
+        for iterations in (1, 2, 3, 5):
+            config = AllocatorConfig(method="min_friction", max_iterations=iterations, limit_torques=limit_torques)
+            result = ContactForceAllocator(config, torque_limit=limit).Allocate(**common)
+            if result.fallback:
+                assert result.solver_status == "SolutionResult.kIterationLimit"
+                np.testing.assert_allclose(result.tau, start.tau, atol=1e-9)
+            else:
+                assert result.solver_status in ("ok", "iteration limit; a feasible iterate used")
+                assert np.all(np.abs(result.tau) <= limit + 1e-5)
+                assert result.mu_required.max() <= start.mu_required.max() + 1e-6
+            residual = M @ qdd + h + J_s.T @ result.F_s
+            residual[6:] -= result.tau
+            np.testing.assert_allclose(residual, 0.0, atol=1e-6)

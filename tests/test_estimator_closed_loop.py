@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import Simulator
 
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.estimator_metrics import EstimatorMetrics
 from hosc.scenario import load_scenario
 from hosc.sensors import SensorModel, SensorParameters
-from hosc.walk_metrics import WalkMetrics
 
 PERIOD = 0.0025
 
@@ -71,31 +71,38 @@ def _max_tilt_error_deg(truth, estimate):
     return worst
 
 
+def _sensor_samples(parameters, generator_seed: int, samples: int) -> np.ndarray:
+    """The gyro and encoder readings at each sample of a SensorModel on a robot at rest, seeded through Drake."""
+    sensors = SensorModel(parameters, period=PERIOD)
+    simulator = Simulator(sensors)
+    context = simulator.get_mutable_context()
+    sensors.SetRandomContext(context, RandomGenerator(generator_seed))
+    state = np.zeros(37)
+    state[0] = 1.0
+    sensors.GetInputPort("state").FixValue(context, state)
+    sensors.GetInputPort("imu_linear_acceleration").FixValue(context, [0.0, 0.0, 9.81])
+    sensors.GetInputPort("imu_angular_velocity").FixValue(context, np.zeros(3))
+    sensors.GetInputPort("foot_contact").FixValue(context, np.ones(4))
+    sensors.GetInputPort("planned_support").FixValue(context, np.ones(4))
+    simulator.Initialize()
+    readings = []
+    for k in range(samples):
+        # Half a period past each sample instant (the samples are at multiples of PERIOD).
+        simulator.AdvanceTo((k + 0.5) * PERIOD)
+        readings.append(
+            np.concatenate(
+                [
+                    sensors.GetOutputPort("imu_angular_rate").Eval(context),
+                    sensors.GetOutputPort("q_joint_measured").Eval(context),
+                ]
+            )
+        )
+    return np.array(readings)
+
+
 def test_sensor_noise_has_the_configured_statistics_and_is_reproducible():
     parameters = SensorParameters(encoder_resolution=0.0)
-    outputs = []
-    for seed in (3, 3, 4):
-        sensors = SensorModel(parameters, period=PERIOD, seed=seed)
-        context = sensors.CreateDefaultContext()
-        state = np.zeros(37)
-        state[0] = 1.0
-        sensors.GetInputPort("state").FixValue(context, state)
-        sensors.GetInputPort("imu_linear_acceleration").FixValue(context, [0.0, 0.0, 9.81])
-        sensors.GetInputPort("imu_angular_velocity").FixValue(context, np.zeros(3))
-        sensors.GetInputPort("foot_contact").FixValue(context, np.ones(4))
-        sensors.GetInputPort("planned_support").FixValue(context, np.ones(4))
-        samples = []
-        for _ in range(4000):
-            context.SetDiscreteState(sensors.EvalUniquePeriodicDiscreteUpdate(context))
-            samples.append(
-                np.concatenate(
-                    [
-                        sensors.GetOutputPort("imu_angular_rate").Eval(context),
-                        sensors.GetOutputPort("q_joint_measured").Eval(context),
-                    ]
-                )
-            )
-        outputs.append(np.array(samples))
+    outputs = [_sensor_samples(parameters, seed, 4000) for seed in (3, 3, 4)]
     np.testing.assert_array_equal(outputs[0], outputs[1])
     assert not np.array_equal(outputs[0], outputs[2])
     gyro_white = np.diff(outputs[0][:, :3], axis=0).std(axis=0) / np.sqrt(2.0)
@@ -105,7 +112,7 @@ def test_sensor_noise_has_the_configured_statistics_and_is_reproducible():
 
 def test_quantized_encoders_read_multiples_of_their_resolution():
     parameters = SensorParameters()
-    sensors = SensorModel(parameters, period=PERIOD, seed=1)
+    sensors = SensorModel(parameters, period=PERIOD)
     context = sensors.CreateDefaultContext()
     state = np.zeros(37)
     state[0] = 1.0
@@ -148,14 +155,14 @@ def test_flatwalk_walks_its_two_metres_on_the_estimate():
     simulator = Simulator(simulation.diagram)
     simulation.SetInitialState(simulator.get_mutable_context())
     simulator.AdvanceTo(simulation.plan.duration() + 0.5)
-    assert not simulation.monitor.metrics()["fell"]
     context = simulator.get_context()
+    assert not simulation.Metrics(context)["fell"]
     truth = simulation.state_log.FindLog(context)
     metrics = EstimatorMetrics(truth.data(), simulation.estimate_log.FindLog(context).data())
     assert metrics["est_horizontal_velocity_rmse_mps"] <= 0.03
     assert metrics["est_xy_drift_ratio"] <= 0.05
     assert metrics["est_z_drift_m"] <= 0.02
     assert metrics["est_roll_pitch_rmse_deg"] <= 0.5
-    walk = WalkMetrics(simulation.plan, truth.sample_times(), truth.data())
+    walk = simulation.Metrics(context)
     assert walk["distance_m"] >= 0.95 * scenario.gait.distance
     assert walk["support_margin_min_m"] > 0.0

@@ -44,7 +44,7 @@ def test_balance_tracks_the_base_circle_within_5_mm(balance):
 
 def test_balance_holds_each_three_leg_stance_for_two_seconds_without_slipping_or_falling(balance):
     scenario, simulation, context = balance
-    metrics = simulation.monitor.metrics()
+    metrics = simulation.Metrics(context)
     assert metrics["fell"] is False
     assert context.get_time() == pytest.approx(scenario.simulation_duration)
     assert metrics["foot_slip_max_m"] < 0.002
@@ -82,7 +82,7 @@ def _support_change(support_change: str):
     tau = simulation.tau_log.FindLog(context)
     keep = tau.sample_times() > 0.2
     torque_jump = np.abs(np.diff(tau.data()[:, keep], axis=1)).max()
-    return force_jump, torque_jump, simulation.monitor.metrics()
+    return force_jump, torque_jump, simulation.Metrics(context)
 
 
 def test_support_changes_are_smooth_with_equation_33_and_jump_without_it():
@@ -109,8 +109,9 @@ def test_support_changes_with_the_friction_program_are_smooth_too():
     rows = [names.index(f"F_{leg}_{axis}") for leg in LEGS for axis in "xyz"]
     keep = diagnostics.sample_times() > 0.2
     assert np.abs(np.diff(diagnostics.data()[rows][:, keep], axis=1)).max() < 0.02 * MG
-    assert simulation.controller.required_mu_max < 0.55
-    assert simulation.monitor.metrics()["fell"] is False
+    metrics = simulation.Metrics(context)
+    assert metrics["required_mu_max"] < 0.55
+    assert metrics["fell"] is False
 
 
 @pytest.fixture(scope="module")
@@ -121,24 +122,24 @@ def stem_shift():
 def test_on_the_stem_true_normals_keep_the_feet_in_place_through_a_leg_lift(stem_shift):
     scenario, simulation, context = stem_shift
     assert scenario.terrain.friction == 0.7
-    metrics = simulation.monitor.metrics()
+    metrics = simulation.Metrics(context)
     assert metrics["fell"] is False
     assert context.get_time() == pytest.approx(5.0)
     assert metrics["foot_slip_max_m"] < 0.002
     # The commanded friction stays below the coefficient, and the simulator agrees with the command.
-    assert simulation.controller.required_mu_max < 0.7
+    assert metrics["required_mu_max"] < 0.7
     assert metrics["friction_ratio_max"] < 0.7
 
 
 def test_on_the_stem_the_flat_ground_assumption_slips_or_falls():
-    _, simulation, _ = _simulate("StemShift", "{controller: {normals: flat}}")
-    metrics = simulation.monitor.metrics()
+    _, simulation, context = _simulate("StemShift", "{controller: {normals: flat}}")
+    metrics = simulation.Metrics(context)
     assert metrics["fell"] or metrics["foot_slip_max_m"] > 0.01
 
 
 def test_without_support_or_with_nan_state_the_controller_outputs_damping_not_nan(balance):
     _, simulation, _ = balance
-    controller = simulation.controller
+    controller = simulation.controller.tick
     plan = simulation.plan
     q, v = simulation.q0, np.full(18, 0.1)
     args = (plan.base_reference_at(0.0), plan.foot_references_at(0.0), plan.load_transition_at(0.0))

@@ -131,7 +131,7 @@ def test_balance_on_series_elastic_actuators():
     simulator = Simulator(simulation.diagram)
     simulation.SetInitialState(simulator.get_mutable_context())
     simulator.AdvanceTo(scenario.simulation_duration)
-    metrics = simulation.monitor.metrics()
+    metrics = simulation.Metrics(simulator.get_context())
     assert metrics["fell"] is False
     assert metrics["base_pos_rms_error_m"] < 0.01
 

@@ -21,7 +21,7 @@ def _simulate(name: str, duration: float, text: str = "{}"):
 def test_robot_stands_for_three_seconds_without_sinking_or_slipping(name):
     simulation, simulator = _simulate(name, 3.0)
     assert simulator.get_context().get_time() == pytest.approx(3.0)
-    metrics = simulation.monitor.metrics()
+    metrics = simulation.Metrics(simulator.get_context())
     assert metrics["fell"] is False
     heights = simulation.state_log.FindLog(simulator.get_context()).data()[6]
     assert np.max(np.abs(heights - simulation.q0[6])) < 0.01
@@ -32,13 +32,13 @@ def test_robot_stands_for_three_seconds_without_sinking_or_slipping(name):
 def test_joint_pd_baseline_slips_off_the_stem_when_friction_is_far_too_low():
     # The baseline carries the weight with vertical forces, which need tan 40 deg = 0.84 on the flanks;
     # with friction 0.3 it must slip: this is what makes the passing stands above meaningful.
-    simulation, _ = _simulate("StemStand", 3.0, "{terrain: {friction: 0.3}, controller: {kind: joint_pd}}")
-    metrics = simulation.monitor.metrics()
+    simulation, simulator = _simulate("StemStand", 3.0, "{terrain: {friction: 0.3}, controller: {kind: joint_pd}}")
+    metrics = simulation.Metrics(simulator.get_context())
     assert metrics["fell"] or metrics["foot_slip_max_m"] > 0.01
 
 
 def test_flat_ground_assumption_slips_on_the_stem_where_true_normals_hold():
     # The paper's Fig. 9 in standing: the same controller with world-z normals cannot stand at friction 0.7.
-    simulation, _ = _simulate("StemStand", 3.0, "{controller: {normals: flat}}")
-    metrics = simulation.monitor.metrics()
+    simulation, simulator = _simulate("StemStand", 3.0, "{controller: {normals: flat}}")
+    metrics = simulation.Metrics(simulator.get_context())
     assert metrics["fell"] or metrics["foot_slip_max_m"] > 0.01

@@ -5,7 +5,6 @@ from pydrake.systems.analysis import Simulator
 
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.scenario import load_scenario
-from hosc.walk_metrics import WalkMetrics
 
 
 def _walk(name: str, text: str):
@@ -15,8 +14,7 @@ def _walk(name: str, text: str):
     simulation.SetInitialState(simulator.get_mutable_context())
     duration = min(scenario.simulation_duration, simulation.plan.duration() + 0.5)
     simulator.AdvanceTo(duration)
-    log = simulation.state_log.FindLog(simulator.get_context())
-    metrics = {**simulation.monitor.metrics(), **WalkMetrics(simulation.plan, log.sample_times(), log.data())}
+    metrics = simulation.Metrics(simulator.get_context())
     return scenario, simulation, metrics
 
 
@@ -77,7 +75,7 @@ def test_stem_walk_with_min_friction_walks_a_metre_on_a_stem_of_friction_0_6():
     # SNOPT converges on nearly every tick (about 13 000 solves with Eq. 33's); when it runs out of iterations
     # at an infeasible point the tick falls back to (29) within the torque limits, counted: 16 times here.
     ticks = simulation.plan.duration() / scenario.controller.period
-    assert simulation.controller.allocator_fallbacks() < 5e-3 * ticks
+    assert metrics["allocator_fallbacks"] < 5e-3 * ticks
 
 
 def test_stem_walk_under_the_flat_ground_assumption_slips_off():
