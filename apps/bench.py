@@ -15,18 +15,18 @@ import time
 import numpy as np
 
 from hosc import LimitBlasThreads
-from hosc.balance_plan import BalancePlan
-from hosc.contact_forces import AllocatorConfig, ContactForceAllocator, MotionForces
-from hosc.hybrid_osc import HybridOperationalSpaceController
-from hosc.initial_state import MakeInitialPositions
-from hosc.inverse_dynamics import PROJECTIONS, SolveInverseDynamics
-from hosc.joint_pd_controller import JointPdController
-from hosc.naming import FEET
-from hosc.references import load_transition
-from hosc.robot_model import RobotModel
+from hosc.control.hybrid_osc import HybridOperationalSpaceController
+from hosc.control.inverse_dynamics import PROJECTIONS, SolveInverseDynamics
+from hosc.control.joint_pd import JointPdController
+from hosc.control.task_prioritization import PrioritizeTasks
+from hosc.forces.contact_forces import AllocatorConfig, ContactForceAllocator, MotionForces
+from hosc.model.initial_state import MakeInitialPositions
+from hosc.model.naming import FEET
+from hosc.model.robot_model import RobotModel
+from hosc.model.terrain import Terrain
+from hosc.planning.balance_plan import BalancePlan
+from hosc.planning.references import load_transition
 from hosc.scenario import load_scenario
-from hosc.task_prioritization import PrioritizeTasks
-from hosc.terrain import Terrain
 
 
 def _states(scenario, terrain, model, samples, rng):
@@ -191,7 +191,7 @@ def run(samples: int, seed: int = 0) -> dict:
 def _estimator_times_ns(samples: int = 2000) -> dict[str, list[int]]:
     """estimator_update: one predict + update of the OC-EKF with four stance feet (the filter's arithmetic);
     estimator_tick: the StateEstimator system's whole update (state in and out of the Drake context)."""
-    from hosc.state_estimator import LeggedEkf, StateEstimator
+    from hosc.estimation.state_estimator import LeggedEkf, StateEstimator
 
     rng = np.random.default_rng(0)
     model = RobotModel()
@@ -235,11 +235,11 @@ def _can_cycle_ns(cycles: int) -> tuple[list[int], list[int]]:
     mode), on python-can's virtual buses, with the code the simulation runs. The drives' SEA step between their
     receiving and replying, which real drives run on their own processors, is timed apart (can_drive_sea_step).
     """
-    from hosc.can_drive_nodes import CanDriveNodes
-    from hosc.can_interface import CanInterface
-    from hosc.can_transport import CanTransport
-    from hosc.naming import JOINTS, LEGS
-    from hosc.sea_actuators import MODE_POSITION, MODE_TORQUE
+    from hosc.actuators.sea import MODE_POSITION, MODE_TORQUE
+    from hosc.can.drive_nodes import CanDriveNodes
+    from hosc.can.host_interface import CanInterface
+    from hosc.can.transport import CanTransport
+    from hosc.model.naming import JOINTS, LEGS
 
     scenario = load_scenario(scenario_name="FlatWalk", scenario_text="{hardware: can_virtual}")
     q0 = MakeInitialPositions(scenario.initial_state, Terrain(scenario.terrain))

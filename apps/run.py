@@ -53,7 +53,7 @@ def _write_plots(directory: str, simulation, context) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hosc.naming import JOINTS
+    from hosc.model.naming import JOINTS
 
     os.makedirs(directory, exist_ok=True)
     written = []

@@ -20,7 +20,7 @@
     - safe_mode
 
 The same ports as SeaActuatorBank (and a few more), so the station swaps one for the other. The commands go into
-CanInterface (hosc/can_interface.py), over python-can to CanDriveNodes (hosc/can_drive_nodes.py), which run the
+CanInterface (hosc/can/host_interface.py), over python-can to CanDriveNodes (hosc/can/drive_nodes.py), which run the
 actuators on the plant's joint_state and output tau_spring for the plant; tau_measured and joint_state_measured
 [q; q_dot] are what the host decoded from the drives' JointState frames, gear_state is the simulated drives' own.
 With `shadow` the direct SeaActuatorBank drives the plant (its tau_spring, tau_measured and gear_state are the
@@ -33,12 +33,12 @@ import itertools
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus, LeafSystem
 
-from hosc.can_drive_nodes import CanDriveNodes
-from hosc.can_interface import SAFE_MODES, CanInterface
-from hosc.can_transport import CanLog, CanTransport, FaultInjectingTransport
-from hosc.naming import LEGS, NUM_JOINTS
+from hosc.actuators.sea import SeaActuatorBank
+from hosc.can.drive_nodes import CanDriveNodes
+from hosc.can.host_interface import SAFE_MODES, CanInterface
+from hosc.can.transport import CanLog, CanTransport, FaultInjectingTransport
+from hosc.model.naming import LEGS, NUM_JOINTS
 from hosc.scenario import Scenario
-from hosc.sea_actuators import SeaActuatorBank
 
 _virtual_buses = itertools.count()
 
@@ -170,7 +170,7 @@ class CanActuators(Diagram):
         """The run's CAN figures (hosc-run's metrics): bus load, frames lost and rejected on both ends, and more.
 
         can_bus_load_max is the largest share of a bus's bit rate that one host cycle's frames (the commands and
-        every frame received for them) take, at worst-case bit stuffing (hosc.can_frames.FrameBits).
+        every frame received for them) take, at worst-case bit stuffing (hosc.can.frames.FrameBits).
         """
         host = self.host.Counters(self.GetSubsystemContext(self.host, context))
         drives = self.drives.Counters(self.GetSubsystemContext(self.drives, context))

@@ -14,7 +14,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from hosc.sea_actuators import JOINT_MODES, SeaActuatorBank, SeaParameters
+from hosc.actuators.sea import JOINT_MODES, SeaActuatorBank, SeaParameters
 
 LOCKED_INERTIA = 1e5  # kg m^2: the link does not move under the actuator's torques
 
@@ -113,8 +113,8 @@ def SineGainOnBench(
     periods: float = 6.0,
 ) -> float:
     """Gain of the bench at one frequency: a sine of joint angle (position modes) or of torque with the output
-    locked (torque mode), fitted over all but the first two periods (hosc.response_analysis.SineGain)."""
-    from hosc.response_analysis import SineGain
+    locked (torque mode), fitted over all but the first two periods (hosc.actuators.response_analysis.SineGain)."""
+    from hosc.actuators.response_analysis import SineGain
 
     def sine(t):
         return amplitude * np.sin(2 * np.pi * frequency * t)

@@ -9,21 +9,21 @@ from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
-from hosc.balance_plan import BalancePlan
+from hosc.actuators.sea import MODE_TORQUE, SeaActuatorBank
+from hosc.control.hybrid_osc import HybridOperationalSpaceController
+from hosc.control.joint_pd import CalcStaticSupportTorques, JointPdController
 from hosc.diagrams.station import MakeStarlethStation
-from hosc.estimator_metrics import EstimatorMetrics
-from hosc.footstep_planner import FootstepPlanner
-from hosc.hybrid_osc import HybridOperationalSpaceController
-from hosc.initial_state import MakeInitialPositions
-from hosc.joint_pd_controller import CalcStaticSupportTorques, JointPdController
-from hosc.naming import NUM_JOINTS
-from hosc.robot_model import RobotModel
-from hosc.run_monitor import RunMonitor
+from hosc.estimation.sensors import SensorModel
+from hosc.estimation.state_estimator import GroundTruthEstimator, StateEstimator
+from hosc.metrics.estimator_metrics import EstimatorMetrics
+from hosc.metrics.run_monitor import RunMonitor
+from hosc.metrics.walk_metrics import WalkMetrics
+from hosc.model.initial_state import MakeInitialPositions
+from hosc.model.naming import NUM_JOINTS
+from hosc.model.robot_model import RobotModel
+from hosc.planning.balance_plan import BalancePlan
+from hosc.planning.footstep_planner import FootstepPlanner
 from hosc.scenario import Scenario
-from hosc.sea_actuators import MODE_TORQUE, SeaActuatorBank
-from hosc.sensors import SensorModel
-from hosc.state_estimator import GroundTruthEstimator, StateEstimator
-from hosc.walk_metrics import WalkMetrics
 
 LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
 # The sensors are sampled and the estimator updated this long before each controller tick, as the robot's loop

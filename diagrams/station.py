@@ -13,7 +13,7 @@
     - foot_contact
     - query_object
 
-`tau_desired` (12, joint order of hosc.naming.JOINTS) drives the joints; with `actuators: ideal` it is
+`tau_desired` (12, joint order of hosc.model.naming.JOINTS) drives the joints; with `actuators: ideal` it is
 applied as joint torque, clamped by Drake to the actuators' effort limits. With `actuators: sea` it goes to the
 series elastic actuators (SeaActuatorBank), and the station has the further inputs `q_desired`, `v_desired`,
 `joint_mode` (per joint, for position-controlled joints) and outputs `tau_measured` (the spring-deflection
@@ -38,12 +38,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain, Multiplexer
 from pydrake.systems.sensors import Accelerometer, Gyroscope
 
-from hosc.contact_sensor import FootContactSensor
-from hosc.naming import BASE_BODY, FEET, JOINTS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.actuators.sea import SeaActuatorBank
+from hosc.estimation.contact_sensor import FootContactSensor
+from hosc.model.naming import BASE_BODY, FEET, JOINTS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.model.starleth import AddStarleth, make_parser
+from hosc.model.terrain import ApplyFriction, Terrain
 from hosc.scenario import Scenario
-from hosc.sea_actuators import SeaActuatorBank
-from hosc.starleth import AddStarleth, make_parser
-from hosc.terrain import ApplyFriction, Terrain
 
 
 def _collision_geometries(plant, bodies):

@@ -1,20 +1,40 @@
-"""hosc: hybrid operational space control (Hutter et al., RSS 2012) for StarlETH in Drake."""
+"""hosc: hybrid operational space control (Hutter et al., RSS 2012) for StarlETH in Drake.
+
+The public API::
+
+    import hosc
+    scenario = hosc.load_scenario(scenario_name="FlatWalk", scenario_text="{simulation_duration: 3.0}")
+    simulation = hosc.MakeSimulation(scenario)  # the built diagram and its handles
+    context = simulation.diagram.CreateDefaultContext()
+    simulation.SetInitialState(context)
+    metrics = hosc.RunTrial(hosc.dump_scenario(scenario))  # or a whole run in one call
+
+Importing hosc is cheap: Drake is loaded when one of these is first used.
+"""
+
+import importlib
+
+from hosc.blas import LimitBlasThreads
 
 __version__ = "0.1.0"
 
+# Name -> module of the public API, loaded on first use (PEP 562).
+_API = {
+    "Scenario": "hosc.scenario",
+    "load_scenario": "hosc.scenario",
+    "dump_scenario": "hosc.scenario",
+    "MakeSimulation": "hosc.diagrams.simulation",
+    "Simulation": "hosc.diagrams.simulation",
+    "RunTrial": "hosc.experiments.trial",
+}
+__all__ = ["LimitBlasThreads", *_API]
 
-def LimitBlasThreads() -> None:
-    """Runs numpy's BLAS/LAPACK on one thread.
 
-    The controller's matrices are at most 18 x 18; OpenBLAS's worker threads gain nothing on them and spin
-    on the other core (measured: a StemShift run took 7.7 s of CPU in 4.1 s of wall time with two threads,
-    3.8 s in 3.9 s with one), stealing it from the simulator and from a second process. The apps call this
-    at start; a program that embeds hosc can too.
-    """
-    # Load every BLAS the controller uses (numpy's and scipy's bundle their own OpenBLAS) before limiting.
-    import numpy.linalg  # noqa: F401
-    import scipy.linalg  # noqa: F401
-    from threadpoolctl import threadpool_info, threadpool_limits
+def __getattr__(name: str):
+    if name in _API:
+        return getattr(importlib.import_module(_API[name]), name)
+    raise AttributeError(f"module 'hosc' has no attribute {name!r}")
 
-    threadpool_limits(limits=1, user_api="blas")
-    assert all(pool["num_threads"] == 1 for pool in threadpool_info() if pool["user_api"] == "blas")
+
+def __dir__():
+    return sorted([*globals(), *_API])

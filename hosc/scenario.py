@@ -15,12 +15,12 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
 
-from hosc.contact_forces import FORCE_METHODS, SOLVERS, WEIGHTINGS
-from hosc.inverse_dynamics import PROJECTIONS
-from hosc.naming import JOINTS, LEGS
-from hosc.sea_actuators import SeaParameters
-from hosc.sensors import SensorParameters
-from hosc.state_estimator import EkfParameters
+from hosc.actuators.sea import SeaParameters
+from hosc.control.inverse_dynamics import PROJECTIONS
+from hosc.estimation.sensors import SensorParameters
+from hosc.estimation.state_estimator import EkfParameters
+from hosc.forces.contact_forces import FORCE_METHODS, SOLVERS, WEIGHTINGS
+from hosc.model.naming import JOINTS, LEGS
 
 
 @dc.dataclass
@@ -159,7 +159,7 @@ class PlanConfig:
 
 @dc.dataclass
 class GaitConfig:
-    # The static walk (plan.kind: walk; hosc/footstep_planner.py). Time on four feet before the first step [s].
+    # The static walk (plan.kind: walk; hosc/planning/footstep_planner.py). Time on four feet before the first step [s].
     settle_duration: float = 0.5
     # Duration of one leg's swing [s] (t_step of Sec. VII-A) and of the four-leg shift before it [s].
     swing_duration: float = 0.5
@@ -236,7 +236,7 @@ class SeaConfig:
 
 @dc.dataclass
 class CanFaultConfig:
-    # A fault injected into the CAN path at a known simulated time (hosc/can_transport.py), for tests and
+    # A fault injected into the CAN path at a known simulated time (hosc/can/transport.py), for tests and
     # experiments. On the joint's JointState frames before the host reads them: `state_lost`, `state_bit_flip`
     # (caught by the CRC), `state_truncated` (a data byte short), `state_out_of_range` (an undefined status with a
     # valid CRC). On its JointCommand frames before the drive reads them: `command_lost`, `command_bit_flip`.
@@ -253,7 +253,7 @@ class CanFaultConfig:
 
 @dc.dataclass
 class CanConfig:
-    # The CAN path to the joint drives (hosc/can_interface.py): four buses, one leg each (Sec. VIII-A).
+    # The CAN path to the joint drives (hosc/can/host_interface.py): four buses, one leg each (Sec. VIII-A).
     # python-can interface and channels (legs LF, RF, LH, RH) of `hardware: can`, e.g. socketcan with can0..can3,
     # or pcan, kvaser, ...; `can_virtual` and `shadow` always use python-can's virtual bus, on channels of their own.
     interface: str = "socketcan"
@@ -297,11 +297,11 @@ class Scenario:
     terrain: TerrainConfig = dc.field(default_factory=TerrainConfig)
     initial_state: InitialStateConfig = dc.field(default_factory=InitialStateConfig)
     # `ideal`: the controller's joint torques act directly on the joints. `sea`: they are the references of
-    # the series elastic actuators' torque loops (hosc/sea_actuators.py).
+    # the series elastic actuators' torque loops (hosc/actuators/sea.py).
     actuators: str = "ideal"
     sea: SeaConfig = dc.field(default_factory=SeaConfig)
     # `ground_truth`: the controller reads the simulator's state. `ekf`: it reads the state estimator's
-    # estimate (hosc/state_estimator.py), which fuses the noisy IMU and joint encoders of `sensors`.
+    # estimate (hosc/estimation/state_estimator.py), which fuses the noisy IMU and joint encoders of `sensors`.
     estimator: str = "ground_truth"
     sensors: SensorParameters = dc.field(default_factory=SensorParameters)
     ekf: EkfParameters = dc.field(default_factory=EkfParameters)

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 
 from hosc import LimitBlasThreads
-from hosc.initial_state import MakeInitialPositions
-from hosc.robot_model import RobotModel
+from hosc.model.initial_state import MakeInitialPositions
+from hosc.model.robot_model import RobotModel
+from hosc.model.terrain import Terrain
 from hosc.scenario import load_scenario
-from hosc.terrain import Terrain
 
 # As in the apps: one BLAS thread, so that the simulations do not spin the other core.
 LimitBlasThreads()

@@ -12,9 +12,9 @@ import dataclasses as dc
 import numpy as np
 from pydrake.math import RollPitchYaw
 
-from hosc.leg_kinematics import leg_inverse_kinematics
-from hosc.naming import LEGS
-from hosc.state_estimator import GRAVITY, EkfParameters, LeggedEkf, So3Exp
+from hosc.estimation.state_estimator import GRAVITY, EkfParameters, LeggedEkf, So3Exp
+from hosc.model.leg_kinematics import leg_inverse_kinematics
+from hosc.model.naming import LEGS
 
 FOOTHOLDS = np.array([[0.25, 0.185, 0.0], [0.25, -0.185, 0.0], [-0.25, 0.185, 0.0], [-0.25, -0.185, 0.0]])
 BASE_HEIGHT = 0.30

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from crccheck.crc import Crc8Autosar
 
-from hosc import can_frames as frames
-from hosc.sea_actuators import JOINT_MODES
+from hosc.actuators.sea import JOINT_MODES
+from hosc.can import frames
 
 
 @pytest.fixture(scope="module")

@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from hosc import can_frames as frames
-from hosc.can_interface import (
+from hosc.actuators.sea import MODE_FREEZE
+from hosc.can import frames
+from hosc.can.host_interface import (
     BUS_STATUS_ROWS,
     EMERGENCY_STOP,
     HEALTH_DEGRADED,
@@ -27,9 +28,8 @@ from hosc.can_interface import (
 )
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.diagrams.station import MakeStarlethStation
-from hosc.naming import JOINTS, LEGS
+from hosc.model.naming import JOINTS, LEGS
 from hosc.scenario import load_scenario
-from hosc.sea_actuators import MODE_FREEZE
 
 PERIOD = 0.0025
 T0 = 0.3  # s, the faults' start: FlatWalk settles on four feet until 0.5 s

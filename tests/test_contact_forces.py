@@ -2,9 +2,11 @@
 
 import numpy as np
 import pytest
+import scipy.linalg
 from conftest import random_state
 
-from hosc.contact_forces import (
+from hosc.control.inverse_dynamics import SolveInverseDynamics
+from hosc.forces.contact_forces import (
     AllocatorConfig,
     ContactForceAllocator,
     LoadWeights,
@@ -13,12 +15,11 @@ from hosc.contact_forces import (
     SupportTransitionForces,
     _TorqueLimitedTangentialProgram,
 )
-from hosc.initial_state import StancePositions
-from hosc.inverse_dynamics import SolveInverseDynamics
-from hosc.naming import FEET, LEGS
+from hosc.model.initial_state import StancePositions
+from hosc.model.naming import FEET, LEGS
+from hosc.model.starleth import FOOT_RADIUS
+from hosc.model.terrain import Terrain
 from hosc.scenario import TerrainConfig
-from hosc.starleth import FOOT_RADIUS
-from hosc.terrain import Terrain
 
 ALL_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_torque")
 LARGE_LIMIT = np.full(12, 1e3)
@@ -224,8 +225,12 @@ def test_a_support_foot_without_a_normal_is_named(robot_model):
         allocator.Allocate(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
 
 
-def test_static_tangential_friction_balances_the_weight_and_matches_the_stem_table():
-    from hosc.contact_forces import StaticTangentialFriction
+def _cross_matrix(p):
+    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+
+
+def test_static_tangential_friction_balances_the_weight_and_matches_an_independent_solution():
+    from hosc.forces.contact_forces import StaticTangentialFriction
 
     # Flat ground: vertical reactions carry the weight without tangential force anywhere in the triangle.
     contacts = np.array([[0.25, 0.185, 0.0], [0.25, -0.185, 0.0], [-0.25, -0.185, 0.0]])
@@ -233,12 +238,20 @@ def test_static_tangential_friction_balances_the_weight_and_matches_the_stem_tab
     np.testing.assert_allclose(StaticTangentialFriction(contacts, up, [[0.1, -0.05], [0.0, -0.02]]), 0.0, atol=1e-9)
     # Outside the triangle a foot would have to pull.
     assert StaticTangentialFriction(contacts, up, [[-0.2, 0.15]])[0] == np.inf
-    # The 40-degree stem (R = 0.29 m; ../notes: CoG at the centroid needs 0.63 under Eq. 29, three feet).
+    # The 40-degree stem (R = 0.29 m), CoG above the centroid of three feet: against the same problem solved
+    # independently, as the KKT system of min |tangential reactions|^2 subject to force and moment balance.
     terrain = Terrain(TerrainConfig(kind="stem", stem_radius=0.29))
-    points = [np.array([x, y, terrain.height(x, y)]) for x, y in contacts[:, :2]]
-    normals = [terrain.normal(x, y) for x, y in contacts[:, :2]]
+    points = np.array([[x, y, terrain.height(x, y)] for x, y in contacts[:, :2]])
+    normals = np.array([terrain.normal(x, y) for x, y in contacts[:, :2]])
     centroid = np.mean(points, axis=0)[:2]
-    assert StaticTangentialFriction(points, normals, centroid)[0] == pytest.approx(0.63, abs=0.01)
+    E = np.vstack([np.hstack([np.eye(3)] * 3), np.hstack([_cross_matrix(p) for p in points])])
+    tangents = [scipy.linalg.null_space(n[None, :]).T for n in normals]
+    D_T = scipy.linalg.block_diag(*tangents)
+    kkt = np.block([[2.0 * D_T.T @ D_T, E.T], [E, np.zeros((6, 6))]])
+    rhs = np.concatenate([np.zeros(9), [0.0, 0.0, 1.0, centroid[1], -centroid[0], 0.0]])
+    f = np.linalg.solve(kkt, rhs)[:9].reshape(3, 3)
+    expected = max(np.linalg.norm(t @ f_i) / (n @ f_i) for t, n, f_i in zip(tangents, normals, f, strict=True))
+    assert StaticTangentialFriction(points, normals, centroid)[0] == pytest.approx(expected, rel=1e-9)
     # The flat-ground assumption (vertical forces) needs tan(40 deg) = 0.84 on the same feet: (29) needs less.
     assert StaticTangentialFriction(points, normals, centroid)[0] < np.tan(np.arcsin(0.185 / 0.29))
 
@@ -321,7 +334,7 @@ def test_min_tangential_within_the_torque_limits_gives_up_friction_for_torque_an
     common = dict(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
     free = ContactForceAllocator(AllocatorConfig(), torque_limit=LARGE_LIMIT).Allocate(**common)
     peak = np.abs(free.tau).max()
-    # The stem's three-foot stance asks more than StarlETH's joints give (../notes/stem-statics.md, table).
+    # The stem's three-foot stance asks more than StarlETH's joints give (19 N m, the drives' limit).
     limit = np.full(12, 19.0)
     assert peak > 21.0
 

@@ -6,9 +6,9 @@ from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import Simulator
 
 from hosc.diagrams.simulation import MakeSimulation
-from hosc.estimator_metrics import EstimatorMetrics
+from hosc.estimation.sensors import SensorModel, SensorParameters
+from hosc.metrics.estimator_metrics import EstimatorMetrics
 from hosc.scenario import load_scenario
-from hosc.sensors import SensorModel, SensorParameters
 
 PERIOD = 0.0025
 

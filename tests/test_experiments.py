@@ -1,4 +1,5 @@
-"""The sweep engine (hosc/sweep.py) and hosc-experiment: resume, failing and crashing trials, Dask, strict JSON."""
+"""The sweep engine (hosc/experiments/sweep.py) and hosc-experiment: resume, failing and crashing trials, Dask,
+strict JSON."""
 
 import json
 import math
@@ -10,15 +11,15 @@ import time
 import numpy as np
 import pytest
 
-from hosc.experiments import (
+from hosc.experiments.figures import (
     NOISE_FIELDS,
     ROBUSTNESS_MASS_SCALE,
     ROBUSTNESS_NOISE_SCALE,
     RobustnessTrials,
     _stance_slips,
 )
+from hosc.experiments.sweep import RunSweep, Strict, WilsonInterval, WriteJson
 from hosc.scenario import dump_scenario, load_scenario, load_scenario_text
-from hosc.sweep import RunSweep, Strict, WilsonInterval, WriteJson
 
 
 def _square_trial(text: str) -> dict:
@@ -116,7 +117,7 @@ def test_a_simulation_trial_with_a_bad_scenario_is_recorded_with_the_field_that_
 
 
 def test_a_walk_trial_logs_the_references_it_was_measured_against(tmp_path):
-    from hosc.trial import RunTrial
+    from hosc.experiments.trial import RunTrial
 
     # Two swings of FlatWalk: the feet re-anchor the plan at the first touchdown, so the second swing's
     # references are shifted.
@@ -135,7 +136,7 @@ def test_a_walk_trial_logs_the_references_it_was_measured_against(tmp_path):
 
 def test_the_dask_backend_runs_a_sweep_on_a_local_cluster_and_resumes_it(tmp_path):
     pytest.importorskip("dask.distributed")
-    from hosc.sweep import DaskClient
+    from hosc.experiments.sweep import DaskClient
 
     bad = _stand(0.1).replace("kind: flat", "kind: moon", 1)
     trials = {"short": _stand(0.1), "longer": _stand(0.2), "bad": bad}
@@ -161,7 +162,7 @@ def test_the_dask_backend_runs_a_sweep_on_a_local_cluster_and_resumes_it(tmp_pat
 
 
 def test_without_dask_the_dask_backend_says_how_to_install_it(monkeypatch):
-    from hosc.sweep import DaskClient, DaskMissingError
+    from hosc.experiments.sweep import DaskClient, DaskMissingError
 
     monkeypatch.setitem(sys.modules, "dask.distributed", None)
     with pytest.raises(DaskMissingError, match=r"install it with pip install 'dask\[distributed\]'"):
@@ -327,7 +328,7 @@ def test_an_experiment_runs_on_a_dask_cluster_of_separate_processes_given_its_sc
 
 
 def test_all_writes_an_index_of_every_claim_and_keeps_going_past_a_broken_experiment(tmp_path, monkeypatch):
-    import hosc.experiments as experiments
+    import hosc.experiments.figures as experiments
 
     def holds(out, sweep):
         return {"claims": [experiments._claim("a_holds", "a holds", {"x": np.float64(1.0)}, "x >= 1", True)]}

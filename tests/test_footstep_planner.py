@@ -3,10 +3,16 @@
 import numpy as np
 import pytest
 
-from hosc.footstep_planner import FOOTFALL_ORDER, FootstepPlanner, ShrunkTriangle, SupportMargin, SwingTrajectory
-from hosc.naming import LEGS
+from hosc.model.naming import LEGS
+from hosc.model.terrain import Terrain
+from hosc.planning.footstep_planner import (
+    FOOTFALL_ORDER,
+    FootstepPlanner,
+    ShrunkTriangle,
+    SupportMargin,
+    SwingTrajectory,
+)
 from hosc.scenario import GaitConfig, TerrainConfig, load_scenario
-from hosc.terrain import Terrain
 
 
 def test_swing_profile_hits_both_footholds_at_rest_and_peaks_at_the_clearance():
@@ -111,7 +117,7 @@ def test_bad_gait_settings_are_rejected_naming_the_field(text, message):
 
 def _state_with_feet(feet_W: np.ndarray, base_W: np.ndarray) -> np.ndarray:
     """A level-base state whose feet are at feet_W (inverse kinematics of each leg)."""
-    from hosc.leg_kinematics import leg_inverse_kinematics
+    from hosc.model.leg_kinematics import leg_inverse_kinematics
 
     x = np.zeros(37)
     x[0], x[4:7] = 1.0, base_W
@@ -121,8 +127,8 @@ def _state_with_feet(feet_W: np.ndarray, base_W: np.ndarray) -> np.ndarray:
 
 def _scenario_planner(name: str, text: str = "{}"):
     """The scenario and the planner that MakeSimulation would build for it."""
-    from hosc.initial_state import MakeInitialPositions
-    from hosc.robot_model import RobotModel
+    from hosc.model.initial_state import MakeInitialPositions
+    from hosc.model.robot_model import RobotModel
 
     scenario = load_scenario(scenario_name=name, scenario_text=text)
     terrain = Terrain(scenario.terrain)
@@ -195,7 +201,7 @@ def test_the_ridge_cost_lowers_the_friction_the_stem_walk_plans_for():
 def _shift_zmp_margins(planner: FootstepPlanner, height: float) -> tuple[list[float], list[float]]:
     """Margins of the cart-table ZMP of each shift's planned base motion: late in the next swing's support
     triangle, early in the previous swing's (where Eq. 33 has a leg nearly unloaded)."""
-    from hosc.balance_plan import MinimumJerkBlend
+    from hosc.planning.balance_plan import MinimumJerkBlend
 
     late, early = [], []
     segments = planner.segments
@@ -228,7 +234,7 @@ def test_the_zmp_stays_inside_the_support_triangle_while_a_leg_is_nearly_unloade
 
 
 def test_a_swing_starts_where_its_foot_is_and_ends_on_the_planned_foothold():
-    from hosc.references import foot_reference_slices
+    from hosc.planning.references import foot_reference_slices
 
     _, planner = _scenario_planner("FlatWalk")
     context = planner.CreateDefaultContext()

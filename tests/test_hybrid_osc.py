@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from hosc.control.hybrid_osc import STATUS_NO_SUPPORT, STATUS_NOT_FINITE, STATUS_OK
 from hosc.diagrams.simulation import MakeSimulation
-from hosc.hybrid_osc import STATUS_NO_SUPPORT, STATUS_NOT_FINITE, STATUS_OK
-from hosc.naming import LEGS
-from hosc.robot_model import RobotModel
+from hosc.model.naming import LEGS
+from hosc.model.robot_model import RobotModel
 from hosc.scenario import load_scenario
 
 MG = 22.8 * 9.81
@@ -178,7 +178,7 @@ def test_the_tick_s_float_rotation_matches_drake_s():
     from pydrake.common.eigen_geometry import Quaternion
     from pydrake.math import RotationMatrix
 
-    from hosc.hybrid_osc import _RotationFromQuaternion
+    from hosc.control.hybrid_osc import _RotationFromQuaternion
 
     rng = np.random.default_rng(9)
     for _ in range(10):

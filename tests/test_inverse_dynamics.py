@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from conftest import random_state
 
-from hosc.inverse_dynamics import (
+from hosc.control.inverse_dynamics import (
     PROJECTIONS,
     CalcContactForces,
     SolveInverseDynamics,

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from hosc.leg_kinematics import foot_position_in_base, leg_inverse_kinematics
-from hosc.naming import LEGS, is_front, leg_joint_names
+from hosc.model.leg_kinematics import foot_position_in_base, leg_inverse_kinematics
+from hosc.model.naming import LEGS, is_front, leg_joint_names
 
 
 @pytest.mark.parametrize("leg", LEGS)

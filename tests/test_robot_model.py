@@ -7,8 +7,8 @@ from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RotationMatrix
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from hosc.naming import FEET, LEGS
-from hosc.robot_model import RobotModel
+from hosc.model.naming import FEET, LEGS
+from hosc.model.robot_model import RobotModel
 
 
 def _advance(q: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:

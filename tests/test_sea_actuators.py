@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from hosc.actuators.response_analysis import Bandwidth, StepFigures
+from hosc.actuators.sea import DesignLqg, DesignModel, SeaActuatorBank, SeaParameters
 from hosc.diagrams.sea_bench import RunSeaBench, SineGainOnBench
-from hosc.response_analysis import Bandwidth, StepFigures
 from hosc.scenario import SeaConfig, load_scenario
-from hosc.sea_actuators import DesignLqg, DesignModel, SeaActuatorBank, SeaParameters
 
 BENCH_INERTIA = 0.05  # kg m^2, a leg about the hip on the ScarlETH bench
 FREQUENCIES = np.array([2.0, 4.0, 6.0, 8.0, 9.0, 10.0, 11.0, 12.0, 14.0, 17.0, 20.0])

@@ -7,9 +7,7 @@ import pytest
 from estimator_data import FOOTHOLDS, MakeData, StartFilter
 from scipy.stats import chi2
 
-from hosc.leg_kinematics import feet_positions_and_jacobians_in_base, leg_inverse_kinematics
-from hosc.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
-from hosc.state_estimator import (
+from hosc.estimation.state_estimator import (
     BF_,
     BW_,
     GRAVITY,
@@ -29,6 +27,8 @@ from hosc.state_estimator import (
     StateEstimator,
     TransitionMatrix,
 )
+from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, leg_inverse_kinematics
+from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 
 DT = 0.0025
 # Data with the IMU of the filter's model but the simulated robot's kinematic errors (encoder noise and 14-bit

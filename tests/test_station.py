@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from hosc.control.joint_pd import CalcStaticSupportTorques, JointPdController
 from hosc.diagrams.station import MakeStarlethStation
-from hosc.joint_pd_controller import CalcStaticSupportTorques, JointPdController
-from hosc.naming import FEET
+from hosc.model.naming import FEET
 from hosc.scenario import Scenario
 
 

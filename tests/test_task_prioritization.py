@@ -5,9 +5,9 @@ import pytest
 from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RotationMatrix
 
+from hosc.control.task_prioritization import OrientationError, PrioritizeTasks, QuaternionOrientationError, Task
 from hosc.linalg import complete_qr
 from hosc.scenario import load_scenario
-from hosc.task_prioritization import OrientationError, PrioritizeTasks, QuaternionOrientationError, Task
 
 N = 18
 

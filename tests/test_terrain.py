@@ -5,9 +5,9 @@ import pytest
 from pydrake.multibody.plant import CoulombFriction
 
 from hosc.diagrams.station import MakeStarlethStation
-from hosc.naming import FEET
+from hosc.model.naming import FEET
+from hosc.model.terrain import Terrain
 from hosc.scenario import Scenario, TerrainConfig
-from hosc.terrain import Terrain
 
 
 def _station(kind, radius=0.27, friction=0.8):

@@ -41,7 +41,7 @@ def test_flat_walk_keeps_the_body_level_and_the_cog_inside_the_support_triangles
 def test_fig4_shape_fast_swings_need_compensation(tmp_path):
     # A subset of the Fig. 4 sweep (the full one is `hosc-experiment fig4`): 0.4 m walks, the fastest and the
     # slowest swing, without compensation and with the prediction of Eq. (19).
-    from hosc.experiments import RunFig4, Sweep
+    from hosc.experiments.figures import RunFig4, Sweep
 
     results = RunFig4(
         str(tmp_path), Sweep(workers=2), durations=(0.2, 1.0), methods=("none", "predicted"), distance=0.4
@@ -64,7 +64,7 @@ def test_stem_walk_goes_a_metre_along_the_stem_without_slipping():
 
 
 def test_stem_walk_with_min_friction_walks_a_metre_on_a_stem_of_friction_0_6():
-    # Eq. (30) needs about half the friction of (29) on the stem (../notes/stem-statics.md); at 0.6 the
+    # Eq. (30) needs less friction than (29) on the stem (docs/results.md, Fig. 5a); at 0.6 the
     # shipped (29) slips off in the first step, (30) within the torque limits walks on.
     scenario, simulation, metrics = _walk(
         "StemWalk", "{terrain: {friction: 0.6}, controller: {force_method: min_friction}, gait: {distance: 1.0}}"

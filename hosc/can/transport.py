@@ -1,7 +1,7 @@
 """Transports of the CAN path: one end of one bus through python-can, a log writer, and a seeded fault injector.
 
-The bus is a side channel outside Drake's context: the host (hosc/can_interface.py) and the drive nodes
-(hosc/can_drive_nodes.py) send and receive in their update events, which run at distinct instants of simulated
+The bus is a side channel outside Drake's context: the host (hosc/can/host_interface.py) and the drive nodes
+(hosc/can/drive_nodes.py) send and receive in their update events, which run at distinct instants of simulated
 time (explicit offsets), so the order of every send and receive is fixed. Every call carries the simulated time
 `now`, which stamps the frames (and the log) and drives the fault injector, so nothing depends on the wall clock.
 
@@ -13,8 +13,8 @@ at one instant is received at the next event of the other side: lock-step, as th
 import can
 import numpy as np
 
-from hosc import can_frames as frames
-from hosc.naming import JOINT_TYPES, LEGS
+from hosc.can import frames
+from hosc.model.naming import JOINT_TYPES, LEGS
 from hosc.scenario import CAN_DRIVE_FAULTS as DRIVE_FAULTS
 from hosc.scenario import CAN_HOST_FAULTS as HOST_FAULTS
 from hosc.scenario import CanFaultConfig

@@ -10,7 +10,7 @@ Drake's Accelerometer and Gyroscope are ideal; this system adds what the state e
 
 with white noise of the given densities sampled at the sensor rate (standard deviation density / sqrt(dt)) and
 bias random walks. The SEA torque measurement needs no model here: the actuators already compute it from their
-quantized encoders (hosc/sea_actuators.py). Contact flags are the foot switches (a force threshold on the
+quantized encoders (hosc/actuators/sea.py). Contact flags are the foot switches (a force threshold on the
 simulated contact), the plan's support state, or both together.
 
 Outputs are direct feedthrough of the true signals plus the noise held in the discrete state, which is drawn
@@ -28,7 +28,7 @@ from pydrake.common import RandomDistribution
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import RandomSource
 
-from hosc.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.model.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
 
 CONTACT_SOURCES = ("force_and_plan", "force", "plan")
 

@@ -18,7 +18,10 @@ import numpy as np
 from pydrake.common.containers import namedview
 from pydrake.systems.framework import LeafSystem
 
-from hosc.contact_forces import (
+from hosc.actuators.sea import MODE_POSITION
+from hosc.control.inverse_dynamics import SolveInverseDynamics, SupportProjection
+from hosc.control.task_prioritization import PdAcceleration, PrioritizeTasks, QuaternionOrientationError, Task
+from hosc.forces.contact_forces import (
     AllocatorConfig,
     ContactForceAllocator,
     ContactFrames,
@@ -27,11 +30,12 @@ from hosc.contact_forces import (
     RequiredFriction,
     SupportTransitionWeights,
 )
-from hosc.inverse_dynamics import SolveInverseDynamics, SupportProjection
-from hosc.leg_kinematics import leg_inverse_kinematics
 from hosc.linalg import complete_qr
-from hosc.naming import FEET, JOINT_TYPES, LEGS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES, leg_joint_indices
-from hosc.references import (
+from hosc.model.leg_kinematics import leg_inverse_kinematics
+from hosc.model.naming import FEET, JOINT_TYPES, LEGS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES, leg_joint_indices
+from hosc.model.robot_model import RobotModel
+from hosc.model.terrain import Terrain
+from hosc.planning.references import (
     BASE_REFERENCE_SIZE,
     LOAD_TRANSITION_SIZE,
     SUPPORT_STATE_SIZE,
@@ -39,11 +43,7 @@ from hosc.references import (
     foot_reference_slices,
     split_base_reference,
 )
-from hosc.robot_model import RobotModel
 from hosc.scenario import ControllerConfig, TaskConfig, validate_tasks
-from hosc.sea_actuators import MODE_POSITION
-from hosc.task_prioritization import PdAcceleration, PrioritizeTasks, QuaternionOrientationError, Task
-from hosc.terrain import Terrain
 
 # A foot carrying less than this [N] counts as unloaded in the required-friction figures (Eq. 33 unloads a
 # leg to zero before it lifts, where |f_t| / f_n is meaningless).
@@ -123,8 +123,8 @@ class TickInputs:
     q: np.ndarray  # generalized positions (19): base quaternion (w, x, y, z), base position [m], joints [rad]
     v: np.ndarray  # generalized velocities (18): base angular [rad/s] and linear [m/s] (world), joints [rad/s]
     planned_support: np.ndarray  # the plan's support state per leg (4): 1 support, 0 swing
-    base_references: np.ndarray  # (BASE_REFERENCE_SIZE), see hosc.references
-    swing_foot_references: np.ndarray  # (SWING_FOOT_REFERENCE_SIZE), see hosc.references
+    base_references: np.ndarray  # (BASE_REFERENCE_SIZE), see hosc.planning.references
+    swing_foot_references: np.ndarray  # (SWING_FOOT_REFERENCE_SIZE), see hosc.planning.references
     load_transition: np.ndarray | None = None  # (LOAD_TRANSITION_SIZE), Eq. (33); None: no transition
     tau_measured: np.ndarray | None = None  # the actuators' torque sensors (12) [N m]; None: zeros
     foot_contact: np.ndarray | None = None  # contact per foot (4), 1 in contact; None: all in contact

@@ -1,6 +1,6 @@
 """Loading the StarlETH model (models/starleth/starleth.urdf) into a MultibodyPlant.
 
-Both the simulated plant (diagrams/station.py) and the controller's own model (hosc/robot_model.py)
+Both the simulated plant (diagrams/station.py) and the controller's own model (hosc/model/robot_model.py)
 load the robot through AddStarleth, so they agree on names, frames and the foot points.
 """
 
@@ -11,7 +11,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.tree import FixedOffsetFrame, ModelInstanceIndex
 
-from hosc.naming import FEET, LEGS
+from hosc.model.naming import FEET, LEGS
 
 STARLETH_URL = "package://hosc/starleth/starleth.urdf"
 # Foot sphere centre in the shank frame [m]; the paper models StarlETH's feet as points, and the

@@ -13,7 +13,7 @@ load_transition (9): the base way-points r_0, r_1 (world) of the current shift b
 import numpy as np
 from pydrake.common.containers import namedview
 
-from hosc.naming import LEGS
+from hosc.model.naming import LEGS
 
 BaseReference = namedview(
     "BaseReference",

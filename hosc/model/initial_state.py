@@ -4,11 +4,11 @@ so that every foot rests on the terrain."""
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from hosc.leg_kinematics import leg_inverse_kinematics
-from hosc.naming import LEGS, NUM_POSITIONS, Positions, is_front, is_left, leg_joint_names
+from hosc.model.leg_kinematics import leg_inverse_kinematics
+from hosc.model.naming import LEGS, NUM_POSITIONS, Positions, is_front, is_left, leg_joint_names
+from hosc.model.starleth import FOOT_RADIUS
+from hosc.model.terrain import Terrain
 from hosc.scenario import InitialStateConfig
-from hosc.starleth import FOOT_RADIUS
-from hosc.terrain import Terrain
 
 
 def MakeInitialPositions(config: InitialStateConfig, terrain: Terrain) -> np.ndarray:

@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from hosc.footstep_planner import FootstepPlanner, SupportMargin
-from hosc.naming import FEET
-from hosc.references import foot_reference_slices
-from hosc.robot_model import RobotModel
+from hosc.model.naming import FEET
+from hosc.model.robot_model import RobotModel
+from hosc.planning.footstep_planner import FootstepPlanner, SupportMargin
+from hosc.planning.references import foot_reference_slices
 
 
 def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, offsets: np.ndarray) -> dict:

@@ -4,10 +4,10 @@ import can
 import numpy as np
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from hosc import can_frames as frames
-from hosc.naming import JOINT_TYPES, LEGS, NUM_JOINTS
+from hosc.actuators.sea import MODE_DISABLE, MODE_FREEZE, SeaDriveLoops, SeaParameters
+from hosc.can import frames
+from hosc.model.naming import JOINT_TYPES, LEGS, NUM_JOINTS
 from hosc.scenario import CanConfig
-from hosc.sea_actuators import MODE_DISABLE, MODE_FREEZE, SeaDriveLoops, SeaParameters
 
 NUM_BUSES = len(LEGS)
 NODES_PER_BUS = len(JOINT_TYPES)
@@ -40,10 +40,10 @@ class CanDriveNodes(LeafSystem):
     - watchdog: no valid command for watchdog_freeze (10 ms) freezes the drive (gear velocity 0), for
       watchdog_disable (100 ms) disables it (no motor torque); valid commands return it to operation;
     - DriveDiagnostics every 20 ms and Heartbeat every 50 ms, staggered over the nodes so that no host cycle
-      carries two of a kind on one bus (the bus load of hosc/can_frames.py's table stays below half the bus).
+      carries two of a kind on one bus (the bus load of hosc/can/frames.py's table stays below half the bus).
 
     Until its first command a drive holds FREEZE. tau_spring (to the plant), tau_measured and gear_state are
-    SeaActuatorBank's; drive_status (12) is the status each drive reports (hosc.can_frames.DRIVE_STATUSES).
+    SeaActuatorBank's; drive_status (12) is the status each drive reports (hosc.can.frames.DRIVE_STATUSES).
     Frames the nodes reject (bad frames, duplicates) or miss (commands that did not come within a command_period)
     are counted (Counters).
     """

@@ -13,8 +13,8 @@ import dataclasses as dc
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from hosc.naming import LEGS
-from hosc.references import (
+from hosc.model.naming import LEGS
+from hosc.planning.references import (
     BASE_REFERENCE_SIZE,
     LOAD_TRANSITION_SIZE,
     SUPPORT_STATE_SIZE,

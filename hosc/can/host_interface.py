@@ -2,17 +2,17 @@
 
 StarlETH's controller reaches its joint drives over four parallel CAN buses (Hutter 2012, Sec. VIII-A) at the
 control rate of 400 Hz; "a change in the communication layer allows switching to the actual robotic system or
-even running both simultaneously". hosc puts one leg per bus and the frames of hosc/can_frames.py on it.
+even running both simultaneously". hosc puts one leg per bus and the frames of hosc/can/frames.py on it.
 """
 
 import can
 import numpy as np
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from hosc import can_frames as frames
-from hosc.naming import JOINT_TYPES, LEGS, NUM_JOINTS
+from hosc.actuators.sea import MODE_FREEZE
+from hosc.can import frames
+from hosc.model.naming import JOINT_TYPES, LEGS, NUM_JOINTS
 from hosc.scenario import CanConfig
-from hosc.sea_actuators import MODE_FREEZE
 
 JOINT_HEALTH = ("ok", "degraded", "stale", "fault")
 HEALTH_OK, HEALTH_DEGRADED, HEALTH_STALE, HEALTH_FAULT = range(len(JOINT_HEALTH))
@@ -37,7 +37,7 @@ def _views(book: np.ndarray):
 
 
 def _joint(bus: int, node: int) -> int:
-    """Index in hosc.naming.JOINTS of node (1 HAA, 2 HFE, 3 KFE) on bus (leg)."""
+    """Index in hosc.model.naming.JOINTS of node (1 HAA, 2 HFE, 3 KFE) on bus (leg)."""
     return bus * NODES_PER_BUS + node - 1
 
 
@@ -83,7 +83,7 @@ class CanInterface(LeafSystem):
     EmergencyStop, requested with RequestEmergencyStop or seen on a bus, is sent on every bus and latches until
     Reset, which also leaves the safe mode.
 
-    The transports (hosc/can_transport.py) live outside the context: a CanInterface belongs to one simulation.
+    The transports (hosc/can/transport.py) live outside the context: a CanInterface belongs to one simulation.
     """
 
     def __init__(self, config: CanConfig, transports: list, *, period: float = 0.0025, transmit_offset: float = 2.5e-4):

@@ -31,7 +31,7 @@ from importlib import resources
 
 import numpy as np
 
-from hosc.naming import JOINT_TYPES
+from hosc.model.naming import JOINT_TYPES
 
 EMERGENCY_STOP_ID = 0x000
 STATE_BASE_ID = 0x180
@@ -44,7 +44,7 @@ NODES = tuple(range(1, len(JOINT_TYPES) + 1))  # node n drives joint type JOINT_
 DRIVE_STATUSES = ("operational", "watchdog_freeze", "watchdog_disable", "emergency_stop")
 DRIVE_OPERATIONAL, DRIVE_WATCHDOG_FREEZE, DRIVE_WATCHDOG_DISABLE, DRIVE_EMERGENCY_STOP = range(len(DRIVE_STATUSES))
 ESTOP_STOP, ESTOP_RESET = 1, 2
-NUM_MODES = 5  # hosc.sea_actuators.JOINT_MODES
+NUM_MODES = 5  # hosc.actuators.sea.JOINT_MODES
 
 POSITION_SCALE = 1e-4  # rad per bit
 VELOCITY_SCALE = 1e-3  # rad/s per bit

@@ -7,7 +7,7 @@ hind knees forwards (the X configuration), which selects the inverse-kinematics 
 
 import numpy as np
 
-from hosc.naming import check_leg, is_front, is_left
+from hosc.model.naming import check_leg, is_front, is_left
 
 THIGH_LENGTH = 0.20  # l_1 [m]
 SHANK_LENGTH = 0.20  # l_2 [m]

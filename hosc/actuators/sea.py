@@ -133,7 +133,7 @@ class SeaDriveLoops:
     """The drives' model and low-level loops for n joints, vectorized: one drive-rate step as a pure function.
 
     SeaActuatorBank runs it as a Drake system wired to the plant; the simulated CAN drive nodes
-    (hosc/can_drive_nodes.py) run the same step behind the bus, so both are one model. The gear state is
+    (hosc/can/drive_nodes.py) run the same step behind the bus, so both are one model. The gear state is
     [phi_g; phi_g_dot; u; motor torque] (4 n), the estimate x_hat joint by joint [q, q_dot, phi_g, phi_g_dot].
     """
 

@@ -6,8 +6,8 @@ import numpy as np
 from pydrake.common.containers import namedview
 from pydrake.systems.framework import LeafSystem
 
-from hosc.naming import FEET, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
-from hosc.robot_model import RobotModel
+from hosc.model.naming import FEET, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.model.robot_model import RobotModel
 
 
 def CalcStaticSupportTorques(model: RobotModel, feet=FEET) -> tuple[np.ndarray, np.ndarray]:

@@ -1,9 +1,9 @@
 """The paper's experiments (Hutter 2012, Figs. 4-7 and 9, Sec. VII-VIII) and hosc's robustness campaign.
 
-Each experiment builds the scenario texts of its trials, runs them with the sweep engine (hosc/sweep.py: local
-worker processes or Dask, resumable, every trial saved as it finishes), reduces their metrics and logs to the
+Each experiment builds the scenario texts of its trials, runs them with the sweep engine (hosc/experiments/sweep.py:
+local worker processes or Dask, resumable, every trial saved as it finishes), reduces their metrics and logs to the
 paper's figures, and returns `{claims, metrics, notes}`: one claim `{id, statement, measured, target, holds}`
-per statement of the paper it checks (INTERFACES.md). WriteReport turns that into report.md and report.html
+per statement of the paper it checks (docs/reference.md). WriteReport turns that into report.md and report.html
 beside the plots (PNG).
 """
 
@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from hosc.sweep import RunSweep, WilsonInterval, WriteAtomic, WriteJson
+from hosc.experiments.sweep import RunSweep, WilsonInterval, WriteAtomic, WriteJson
 
 EXPERIMENTS = ("fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling", "all")
 # What `all` runs, in this order (scaling last: it measures the machine, not the paper).
@@ -124,7 +124,7 @@ def _logs(out: str, key: str) -> dict:
 
 
 def _robot_weight() -> float:
-    from hosc.robot_model import RobotModel
+    from hosc.model.robot_model import RobotModel
 
     return RobotModel().total_mass() * GRAVITY
 
@@ -133,9 +133,9 @@ def RunFig6(out: str, sweep: Sweep | None = None) -> dict:
     """Fig. 6 (Sec. VIII-B): the SEA's LQG position controller against the cascade of Fig. 2 on one joint."""
     plt = _pyplot()
 
+    from hosc.actuators.response_analysis import Bandwidth, StepFigures
+    from hosc.actuators.sea import SeaParameters
     from hosc.diagrams.sea_bench import RunSeaBench, SineGainOnBench
-    from hosc.response_analysis import Bandwidth, StepFigures
-    from hosc.sea_actuators import SeaParameters
 
     parameters = SeaParameters()
     os.makedirs(out, exist_ok=True)
@@ -376,7 +376,7 @@ def Fig5Trials() -> dict:
 def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
     """Fig. 5 (Sec. VIII-A): (a) the friction each force distribution of Sec. VI needs on the 40-degree stem,
     (b) contact forces and joint torques through support changes with the blending of Eq. (33) and without."""
-    from hosc.naming import JOINTS, LEGS
+    from hosc.model.naming import JOINTS, LEGS
 
     plt = _pyplot()
     sweep = sweep if sweep is not None else Sweep()
@@ -548,8 +548,8 @@ def _rms_difference(a: np.ndarray, b: np.ndarray) -> float:
 def RunFig7(out: str, sweep: Sweep | None = None, *, distance: float = FIG7_DISTANCE) -> dict:
     """Fig. 7 (Sec. VIII-C) without hardware: the same walk in an idealized and in a realistic simulation;
     (a) base trajectories overlaid, (b) swing-foot tracking."""
-    from hosc.naming import LEGS
-    from hosc.references import foot_reference_slices
+    from hosc.model.naming import LEGS
+    from hosc.planning.references import foot_reference_slices
 
     plt = _pyplot()
     sweep = sweep if sweep is not None else Sweep()
@@ -650,7 +650,7 @@ def _stance_slips(times: np.ndarray, foot: np.ndarray, swings: np.ndarray, leg: 
 def RunFig9(out: str, sweep: Sweep | None = None) -> dict:
     """Fig. 9 (Sec. VIII-C): StemWalk at friction 0.7 with the flat-ground force assumption (world z normals)
     against the surface-normal least squares (29); the left-front foot's position over time for both."""
-    from hosc.naming import LEGS
+    from hosc.model.naming import LEGS
 
     plt = _pyplot()
     sweep = sweep if sweep is not None else Sweep()
@@ -916,7 +916,7 @@ def _measured(value) -> str:
             return [rounded(x) for x in v]
         return v
 
-    from hosc.sweep import Strict
+    from hosc.experiments.sweep import Strict
 
     return json.dumps(rounded(Strict(value)))
 

@@ -7,8 +7,8 @@ from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from hosc.naming import FEET, NUM_POSITIONS, NUM_VELOCITIES
-from hosc.references import BASE_REFERENCE_SIZE
+from hosc.model.naming import FEET, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.planning.references import BASE_REFERENCE_SIZE
 from hosc.scenario import FallConfig
 
 # Contacts pressing less than this [N] (a foot grazing the ground) are left out of friction_ratio_max.

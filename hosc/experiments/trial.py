@@ -16,7 +16,7 @@ CONTINUITY_START = 0.2
 
 def _continuity(simulation, context) -> dict:
     """The largest tick-to-tick change of a commanded contact force and of a joint torque (Fig. 5b, Eq. 33)."""
-    from hosc.naming import LEGS
+    from hosc.model.naming import LEGS
 
     out = {}
     tau = simulation.tau_log.FindLog(context)
@@ -36,10 +36,10 @@ def _continuity(simulation, context) -> dict:
 def _save_logs(path: str, simulation, context) -> None:
     """times, states, the base references, the four feet's positions (ground truth), the commanded torques and
     contact forces at every tick, the required friction, the plan's swing phases and the estimate if any."""
-    from hosc.footstep_planner import FootstepPlanner
-    from hosc.naming import FEET, LEGS
-    from hosc.references import foot_reference_slices
-    from hosc.robot_model import RobotModel
+    from hosc.model.naming import FEET, LEGS
+    from hosc.model.robot_model import RobotModel
+    from hosc.planning.footstep_planner import FootstepPlanner
+    from hosc.planning.references import foot_reference_slices
 
     state = simulation.state_log.FindLog(context)
     times, states = state.sample_times(), state.data()
@@ -89,7 +89,7 @@ def RunTrial(scenario_text: str, log_path: str | None = None) -> dict:
 
     from hosc import LimitBlasThreads
     from hosc.diagrams.simulation import MakeSimulation
-    from hosc.footstep_planner import FootstepPlanner
+    from hosc.planning.footstep_planner import FootstepPlanner
     from hosc.scenario import load_scenario_text
 
     LimitBlasThreads()

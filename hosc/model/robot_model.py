@@ -20,8 +20,8 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, SpatialInertia
 
-from hosc.naming import BASE_BODY, FEET, JOINTS, NUM_JOINTS, NUM_VELOCITIES
-from hosc.starleth import AddStarleth
+from hosc.model.naming import BASE_BODY, FEET, JOINTS, NUM_JOINTS, NUM_VELOCITIES
+from hosc.model.starleth import AddStarleth
 
 _V = JacobianWrtVariable.kV
 

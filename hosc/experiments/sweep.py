@@ -57,7 +57,7 @@ def WriteJson(path: str, data) -> None:
 
 
 def _trial_function_default():
-    from hosc.trial import RunTrial
+    from hosc.experiments.trial import RunTrial
 
     return RunTrial
 
@@ -182,7 +182,7 @@ def RunSweep(
         workers: local worker processes, when no Dask `client` is given.
         client: a dask.distributed Client (see DaskClient) to run the trials on instead.
         function: the trial, `function(text)` or with logs `function(text, log_path)`, returning a dict of
-            scalars; module-level so that it pickles (default: hosc.trial.RunTrial).
+            scalars; module-level so that it pickles (default: hosc.experiments.trial.RunTrial).
         save_logs: give each trial the path out/trials/<key>.npz to write its logs to; a finished trial
             without its logs (and without an error) is run again.
     """

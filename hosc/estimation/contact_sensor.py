@@ -5,7 +5,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import LeafSystem
 
-from hosc.naming import FEET
+from hosc.model.naming import FEET
 
 
 class FootContactSensor(LeafSystem):

@@ -47,15 +47,15 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
 import numpy as np
 from pydrake.solvers import MathematicalProgram, Solve
 
-from hosc.balance_plan import BalancePlan, MinimumJerkBlend, Segment
-from hosc.contact_forces import StaticTangentialFriction
-from hosc.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
+from hosc.forces.contact_forces import StaticTangentialFriction
 from hosc.linalg import RotationFromWxyz
-from hosc.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
-from hosc.references import SWING_FOOT_REFERENCE_SIZE, foot_reference_slices
+from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
+from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.model.starleth import FOOT_RADIUS
+from hosc.model.terrain import Terrain
+from hosc.planning.balance_plan import BalancePlan, MinimumJerkBlend, Segment
+from hosc.planning.references import SWING_FOOT_REFERENCE_SIZE, foot_reference_slices
 from hosc.scenario import GaitConfig
-from hosc.starleth import FOOT_RADIUS
-from hosc.terrain import Terrain
 
 FOOTFALL_ORDER = ("LH", "LF", "RH", "RF")
 GRAVITY = 9.81

@@ -50,9 +50,9 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotrs as _potrs
 
-from hosc.leg_kinematics import feet_positions_and_jacobians_in_base
 from hosc.linalg import RotationFromWxyz
-from hosc.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base
+from hosc.model.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
@@ -554,7 +554,7 @@ MEMORY_SIZE = 75
 
 
 def _ShankAttitude(q_leg) -> np.ndarray:
-    """The shank's (and foot's) attitude in the base frame: R_x(HAA) R_y(HFE + KFE) (hosc/leg_kinematics.py)."""
+    """The shank's (and foot's) attitude in the base frame: R_x(HAA) R_y(HFE + KFE) (hosc/model/leg_kinematics.py)."""
     haa, pitch = q_leg[0], q_leg[1] + q_leg[2]
     ca, sa, cp, sp = math.cos(haa), math.sin(haa), math.cos(pitch), math.sin(pitch)
     R_x = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])

@@ -1,10 +1,10 @@
-"""The state estimator's accuracy against ground truth (the `est_*` metrics of INTERFACES.md)."""
+"""The state estimator's accuracy against ground truth (the `est_*` metrics of docs/reference.md)."""
 
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RollPitchYaw, RotationMatrix
 
-from hosc.naming import NUM_POSITIONS
+from hosc.model.naming import NUM_POSITIONS
 
 
 def _rotations(states: np.ndarray) -> list[np.ndarray]:

@@ -1,0 +1,1 @@
+"""Series elastic actuators and their response analysis (Sec. II, Fig. 6)."""

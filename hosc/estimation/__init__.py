@@ -1,0 +1,1 @@
+"""State estimation: sensor models, contact sensing and the OC-EKF (Sec. VIII-A, ref. [3])."""

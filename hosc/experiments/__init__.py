@@ -1,0 +1,1 @@
+"""The paper's experiments: trials, the sweep engine and the figures."""

@@ -1,0 +1,1 @@
+"""Contact force allocation in the null space of the motion (Sec. VI)."""

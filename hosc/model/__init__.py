@@ -1,0 +1,1 @@
+"""The robot model: StarlETH's names, its MultibodyPlant, kinematics, terrain and initial pose."""
