@@ -88,12 +88,12 @@ def run(samples: int, seed: int = 0) -> dict:
     snopt_controller = controller(force_method="min_friction", solver="snopt")
     joint_pd = JointPdController(model=RobotModel(), q_desired=q0[7:], kp=150.0, kd=1.5, period=0.0025)
     allocators = {
-        method: ContactForceAllocator(AllocatorConfig(method=method), torque_limit=model.effort_limit)
+        method: ContactForceAllocator(AllocatorConfig(force_method=method), torque_limit=model.effort_limit)
         for method in ("none", "min_force", "min_tangential", "min_friction", "min_torque")
     }
     allocators["min_friction_snopt"] = allocators["min_friction"]
     allocators["min_friction_ipopt"] = ContactForceAllocator(
-        AllocatorConfig(method="min_friction", solver="ipopt"), torque_limit=model.effort_limit
+        AllocatorConfig(force_method="min_friction", solver="ipopt"), torque_limit=model.effort_limit
     )
 
     # Inputs of every stage, per sampled state, computed once.

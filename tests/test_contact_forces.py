@@ -91,7 +91,7 @@ def _static_allocations(
     out = {}
     for method in methods:
         allocator = ContactForceAllocator(
-            AllocatorConfig(method=method, mu_safety=mu_safety), torque_limit=torque_limit
+            AllocatorConfig(force_method=method, mu_safety=mu_safety), torque_limit=torque_limit
         )
         out[method] = allocator.Allocate(
             M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals
@@ -142,7 +142,8 @@ def test_torque_limits_hold_for_the_optimizing_methods(robot_model):
 
 
 def test_min_torque_keeps_the_friction_below_mu_safety(robot_model):
-    allocator = ContactForceAllocator(AllocatorConfig(method="min_torque", mu_safety=0.3), torque_limit=LARGE_LIMIT)
+    config = AllocatorConfig(force_method="min_torque", mu_safety=0.3)
+    allocator = ContactForceAllocator(config, torque_limit=LARGE_LIMIT)
     _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 4, ())
     result = allocator.Allocate(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
     assert not result.fallback
@@ -154,7 +155,7 @@ def test_min_torque_keeps_the_friction_below_mu_safety(robot_model):
 
 def test_selective_forces_are_met_exactly_when_feasible_and_in_least_squares_otherwise(robot_model):
     _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 4, ())
-    allocator = ContactForceAllocator(AllocatorConfig(method="min_tangential"), torque_limit=LARGE_LIMIT)
+    allocator = ContactForceAllocator(AllocatorConfig(force_method="min_tangential"), torque_limit=LARGE_LIMIT)
     common = dict(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
     F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
     # One foot (3 rows of a rank-6 A): feasible, met exactly.
@@ -172,7 +173,8 @@ def test_selective_forces_are_met_exactly_when_feasible_and_in_least_squares_oth
 def test_a_failed_optimization_falls_back_to_the_least_squares_solution_and_is_counted(robot_model):
     # mu_safety = 0.01 on three feet of the stem is infeasible (min_friction needs 0.37 there): the (29)
     # solution is used, and said so.
-    allocator = ContactForceAllocator(AllocatorConfig(method="min_torque", mu_safety=0.01), torque_limit=LARGE_LIMIT)
+    config = AllocatorConfig(force_method="min_torque", mu_safety=0.01)
+    allocator = ContactForceAllocator(config, torque_limit=LARGE_LIMIT)
     _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 3, ())
     result = allocator.Allocate(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
     assert result.fallback
@@ -204,16 +206,20 @@ def test_required_friction_of_a_pulling_foot_is_infinite_and_of_an_unloaded_foot
     "config, message",
     [
         (
-            AllocatorConfig(method="max_grip"),
-            r"force_method='max_grip' is not allowed; allowed: none, min_force, min_tangential",
+            AllocatorConfig(force_method="max_grip"),
+            "force_method='max_grip' is not allowed; allowed: none, min_force, min_tangential, min_friction, "
+            "min_torque, selective",
         ),
-        (AllocatorConfig(mu_safety=0.0), r"mu_safety=0\.0 is out of range; allowed: mu_safety > 0"),
-        (AllocatorConfig(solver="gurobi"), r"solver='gurobi' is not allowed; allowed: snopt, ipopt"),
+        (AllocatorConfig(mu_safety=0.0), "mu_safety=0.0 is out of range; allowed: 0.0 < mu_safety <= 5.0"),
+        (AllocatorConfig(solver="gurobi"), "solver='gurobi' is not allowed; allowed: snopt, ipopt"),
+        (AllocatorConfig(foot_weighting="area"), "foot_weighting='area' is not allowed; allowed: fixed, load"),
+        (AllocatorConfig(max_iterations=0), "max_iterations=0 is out of range; allowed: 1 <= max_iterations <= 100000"),
     ],
 )
 def test_bad_allocator_settings_are_rejected_naming_the_field(config, message):
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(ValueError) as error:
         ContactForceAllocator(config, torque_limit=LARGE_LIMIT)
+    assert str(error.value) == message
 
 
 def test_a_support_foot_without_a_normal_is_named(robot_model):
@@ -270,7 +276,7 @@ def test_an_unloaded_foot_gives_the_three_foot_distribution_of_the_same_method(r
         J_s = robot_model.CalcSupportJacobian(feet)
         solution = SolveInverseDynamics(M=M, h=h, J_s=J_s, qdd=qdd)
         normals = terrain.normals_at(robot_model.CalcFootPositions(feet))
-        allocator = ContactForceAllocator(AllocatorConfig(method=method, mu_safety=0.6), torque_limit=limit)
+        allocator = ContactForceAllocator(AllocatorConfig(force_method=method, mu_safety=0.6), torque_limit=limit)
         F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
         result = allocator.AllocateInternalForces(
             F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, with_friction=False, **kwargs
@@ -310,7 +316,7 @@ def test_load_weights_move_tangential_force_to_the_loaded_feet_and_lower_the_fri
     allocations, (M, h, J_s, qdd, solution, normals) = _static_allocations(
         robot_model, 3, ("min_tangential", "min_friction")
     )
-    weighted = ContactForceAllocator(AllocatorConfig(weighting="load"), torque_limit=LARGE_LIMIT).Allocate(
+    weighted = ContactForceAllocator(AllocatorConfig(foot_weighting="load"), torque_limit=LARGE_LIMIT).Allocate(
         M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals
     )
     fixed, optimal = allocations["min_tangential"].mu_required.max(), allocations["min_friction"].mu_required.max()
@@ -322,11 +328,6 @@ def test_load_weights_move_tangential_force_to_the_loaded_feet_and_lower_the_fri
     # foot keeps its weight and is left out of the mean.
     np.testing.assert_allclose(LoadWeights(np.array([50.0, 10.0, 0.0]), np.ones(3)), [0.4, 2.0, 10.0])
     np.testing.assert_allclose(LoadWeights(np.array([50.0, 10.0, 0.0]), np.full(3, 2.0), unloaded=2), [1.2, 6.0, 2.0])
-
-
-def test_an_unknown_weighting_is_named():
-    with pytest.raises(ValueError, match=r"weighting='area' is not allowed; allowed: fixed, load"):
-        ContactForceAllocator(AllocatorConfig(weighting="area"), torque_limit=LARGE_LIMIT)
 
 
 def test_min_tangential_within_the_torque_limits_gives_up_friction_for_torque_and_nothing_else(robot_model):
@@ -396,7 +397,7 @@ def test_an_unloaded_foot_within_the_torque_limits_carries_nothing(robot_model):
     F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
     normals = terrain.normals_at(robot_model.CalcFootPositions(FEET))
     limit = np.full(12, 19.0)
-    allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True, weighting="load"), torque_limit=limit)
+    allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True, foot_weighting="load"), torque_limit=limit)
     result = allocator.AllocateInternalForces(
         F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, unloaded=0
     )
@@ -431,7 +432,9 @@ def test_an_sqp_out_of_iterations_uses_a_feasible_iterate_or_falls_back_within_t
         start = ContactForceAllocator(AllocatorConfig(limit_torques=limit_torques), torque_limit=limit)
         start = start.Allocate(**common)
         for iterations in (1, 2, 3, 5):
-            config = AllocatorConfig(method="min_friction", max_iterations=iterations, limit_torques=limit_torques)
+            config = AllocatorConfig(
+                force_method="min_friction", max_iterations=iterations, limit_torques=limit_torques
+            )
             result = ContactForceAllocator(config, torque_limit=limit).Allocate(**common)
             if result.fallback:
                 assert result.solver_status == "SolutionResult.kIterationLimit"

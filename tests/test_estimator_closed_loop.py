@@ -47,11 +47,16 @@ def test_standing_ten_seconds_on_noisy_sensors_the_estimate_holds():
     metrics = EstimatorMetrics(truth.data(), estimate.data())
     assert metrics["est_velocity_rmse_mps"] < 0.005
     after_two_seconds = truth.sample_times() >= 2.0
-    tail = EstimatorMetrics(truth.data()[:, after_two_seconds], estimate.data()[:, after_two_seconds])
-    # The largest tilt error after 2 s, not only its RMS, stays under 0.2 degrees.
-    assert tail["est_roll_pitch_rmse_deg"] < 0.2
+    # Standing still, the horizontal accelerometer bias is indistinguishable from a tilt (it is observable only
+    # as the body rotates), so the estimate tilts by |b_xy| / g; on top of that, fusing gyro and accelerometer
+    # leaves a tilt noise of about sqrt(sigma_omega sigma_f / g) per axis (the two noise densities balanced by
+    # the filter's time constant). The largest tilt error after 2 s stays within that bias plus 5 of those.
+    parameters = load_scenario(scenario_name="Stand").sensors
+    b_f, _ = simulation.sensors.biases(simulation.sensors.GetMyContextFromRoot(context))
+    bias_tilt = np.degrees(np.hypot(b_f[0], b_f[1]) / 9.81)
+    noise_tilt = np.degrees(np.sqrt(parameters.gyro_noise_density * parameters.accelerometer_noise_density / 9.81))
     tilt_max = _max_tilt_error_deg(truth.data()[:, after_two_seconds], estimate.data()[:, after_two_seconds])
-    assert tilt_max < 0.2
+    assert tilt_max <= bias_tilt + 5.0 * noise_tilt
     # Position and yaw are unobservable: their variances never decrease (to rounding).
     assert np.all(np.diff(yaw_variance) >= -1e-9 * yaw_variance[1:])
     assert np.all(np.diff(xy_variance) >= -1e-9 * xy_variance[1:])

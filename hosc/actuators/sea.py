@@ -28,6 +28,8 @@ import numpy as np
 import scipy.linalg
 from pydrake.systems.framework import LeafSystem
 
+from hosc.validation import check_range
+
 JOINT_MODES = ("torque", "position", "cascaded", "freeze", "disable")
 MODE_TORQUE, MODE_POSITION, MODE_CASCADED, MODE_FREEZE, MODE_DISABLE = range(len(JOINT_MODES))
 
@@ -84,6 +86,26 @@ class SeaParameters:
             value = getattr(self, field)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}.{field}={value!r} is out of range; allowed: {field} >= 0")
+
+
+def _sea(link_inertia: float) -> SeaParameters:
+    return SeaParameters(design_link_inertia=link_inertia)
+
+
+@dc.dataclass
+class SeaConfig:
+    # The drive loop period [s] (1 kHz); a multiple of plant_config.time_step.
+    period: float = 0.001
+    # Actuator parameters per joint type. The LQG design inertia is the joint's diagonal entry of the mass
+    # matrix in the nominal stance (HAA 0.0225, HFE 0.0224, KFE 0.0033 kg m^2).
+    HAA: SeaParameters = dc.field(default_factory=lambda: _sea(0.0225))
+    HFE: SeaParameters = dc.field(default_factory=lambda: _sea(0.0224))
+    KFE: SeaParameters = dc.field(default_factory=lambda: _sea(0.0033))
+
+    def validate(self, prefix: str = "sea") -> None:
+        check_range(f"{prefix}.period", self.period, 0.0, 0.01, low_open=True)
+        for joint_type in ("HAA", "HFE", "KFE"):
+            getattr(self, joint_type).validate(f"{prefix}.{joint_type}")
 
 
 def DesignModel(p: SeaParameters, period: float):

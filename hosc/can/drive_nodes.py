@@ -6,8 +6,8 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 
 from hosc.actuators.sea import MODE_DISABLE, MODE_FREEZE, SeaDriveLoops, SeaParameters
 from hosc.can import frames
+from hosc.can.config import CanConfig
 from hosc.model.naming import JOINT_TYPES, LEGS, NUM_JOINTS
-from hosc.scenario import CanConfig
 
 NUM_BUSES = len(LEGS)
 NODES_PER_BUS = len(JOINT_TYPES)

@@ -11,8 +11,8 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 
 from hosc.actuators.sea import MODE_FREEZE
 from hosc.can import frames
+from hosc.can.config import CanConfig
 from hosc.model.naming import JOINT_TYPES, LEGS, NUM_JOINTS
-from hosc.scenario import CanConfig
 
 JOINT_HEALTH = ("ok", "degraded", "stale", "fault")
 HEALTH_OK, HEALTH_DEGRADED, HEALTH_STALE, HEALTH_FAULT = range(len(JOINT_HEALTH))

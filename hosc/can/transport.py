@@ -14,10 +14,10 @@ import can
 import numpy as np
 
 from hosc.can import frames
+from hosc.can.config import CAN_DRIVE_FAULTS as DRIVE_FAULTS
+from hosc.can.config import CAN_HOST_FAULTS as HOST_FAULTS
+from hosc.can.config import CanFaultConfig
 from hosc.model.naming import JOINT_TYPES, LEGS
-from hosc.scenario import CAN_DRIVE_FAULTS as DRIVE_FAULTS
-from hosc.scenario import CAN_HOST_FAULTS as HOST_FAULTS
-from hosc.scenario import CanFaultConfig
 
 
 class CanLog:

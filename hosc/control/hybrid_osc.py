@@ -19,10 +19,10 @@ from pydrake.common.containers import namedview
 from pydrake.systems.framework import LeafSystem
 
 from hosc.actuators.sea import MODE_POSITION
+from hosc.control.config import ControllerConfig, TaskConfig
 from hosc.control.inverse_dynamics import SolveInverseDynamics, SupportProjection
 from hosc.control.task_prioritization import PdAcceleration, PrioritizeTasks, QuaternionOrientationError, Task
 from hosc.forces.contact_forces import (
-    AllocatorConfig,
     ContactForceAllocator,
     ContactFrames,
     MotionForces,
@@ -43,7 +43,6 @@ from hosc.planning.references import (
     foot_reference_slices,
     split_base_reference,
 )
-from hosc.scenario import ControllerConfig, TaskConfig, validate_tasks
 
 # A foot carrying less than this [N] counts as unloaded in the required-friction figures (Eq. 33 unloads a
 # leg to zero before it lifts, where |f_t| / f_n is meaningless).
@@ -236,9 +235,7 @@ class ControllerTick:
     """
 
     def __init__(self, *, model: RobotModel, config: ControllerConfig, q_joint_nominal: np.ndarray, terrain: Terrain):
-        validate_tasks(config.tasks)
-        if config.period <= 0:
-            raise ValueError(f"period={config.period!r} is out of range; allowed: period > 0")
+        config.validate()
         self._model = model
         self._config = config
         self._tasks: list[TaskConfig] = list(config.tasks)
@@ -247,14 +244,9 @@ class ControllerTick:
         self._torque_weight = None if np.all(weight == 1.0) else np.tile(weight, len(LEGS))
         assert len(JOINT_TYPES) == len(weight)
         self._terrain = terrain
+        # The controller's config extends the allocator's (force_method, solver, mu_safety, ...).
         self._allocator = ContactForceAllocator(
-            AllocatorConfig(
-                method=config.force_method,
-                solver=config.solver,
-                mu_safety=config.mu_safety,
-                weighting=config.foot_weighting,
-                limit_torques=config.limit_torques,
-            ),
+            config,
             torque_limit=model.effort_limit,
             torque_weight=self._torque_weight,
         )

@@ -126,9 +126,9 @@ class SensorModel(Diagram):
             builder.ExportOutput(self._noise.GetOutputPort(name), name)
         builder.BuildInto(self)
 
-    def biases(self, root_or_own_context) -> tuple[np.ndarray, np.ndarray]:
+    def biases(self, context) -> tuple[np.ndarray, np.ndarray]:
         """The current true accelerometer and gyro biases (for tests and metrics), from this system's context."""
-        return self._noise.biases(self._noise.GetMyContextFromRoot(root_or_own_context))
+        return self._noise.biases(self.GetSubsystemContext(self._noise, context))
 
 
 class _SensorNoise(LeafSystem):

@@ -42,6 +42,7 @@ from pydrake.solvers import (
 )
 
 from hosc.linalg import complete_qr, solve_upper_triangular, svd
+from hosc.validation import check_choice, check_range
 
 FORCE_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_torque", "selective")
 WEIGHTINGS = ("fixed", "load")
@@ -56,37 +57,42 @@ SOLVERS = ("snopt", "ipopt")
 
 @dc.dataclass
 class AllocatorConfig:
-    # One of FORCE_METHODS.
-    method: str = "min_tangential"
-    # `snopt` or `ipopt` for min_friction and min_torque.
+    """The contact force allocator's settings. The controller's config (controller.* in a scenario) extends this
+    one, so these fields are also the scenario's controller.force_method, controller.solver, ..."""
+
+    # Contact force distribution in the null space of the motion (Sec. VI): `none` (tau_0 = 0), `min_force`
+    # (Eq. 26), `min_tangential` (Eq. 29), `min_friction` (Eq. 30), `min_torque` (Eq. 31); `selective`
+    # (Eq. 32) needs desired forces and is for callers that have them.
+    force_method: str = "min_tangential"
+    # Solver of min_friction and min_torque: `snopt` or `ipopt`.
     solver: str = "snopt"
-    # Upper bound on the friction ratio for min_torque (Eq. 31, mu_safety).
+    # mu_safety of Eq. (31): the friction ratio min_torque may use.
     mu_safety: float = 0.5
+    # How (29) uses the geometric weights alpha_i of Eq. (28): `fixed` (as given) or `load` (each tick, scaled
+    # by the inverse of the normal force the foot carries under the fixed weights, so (29) minimizes the sum of
+    # squared friction ratios; see LoadWeights).
+    foot_weighting: str = "fixed"
+    # Keep (29) (and its Eq. 33 variants) within the joint torque limits: where the closed form asks more of a
+    # joint than its limit, a QP finds the least tangential force within them, instead of the torques being
+    # clamped (which changes the contact forces it chose). (30) and (31) always are.
+    limit_torques: bool = False
     # Smallest normal force a stance foot must press with in the optimizing methods [N].
     min_normal_force: float = 2.0
-    # Iteration limit of the SQP (major iterations for SNOPT, iterations for IPOPT).
+    # Iteration limit of the SQP of (30) and (31) (major iterations for SNOPT, iterations for IPOPT).
     max_iterations: int = 100
-    # Eq. (28)'s alpha_i in (29): `fixed` (as given) or `load` (adapted to the normal forces, LoadWeights).
-    weighting: str = "fixed"
-    # Keep (29) (and its Eq. 33 variants) within the joint torque limits: where the closed form asks more of
-    # a joint than its limit, a QP finds the least tangential force within them. (30) and (31) always are.
-    limit_torques: bool = False
 
-    def validate(self) -> None:
-        if self.method not in FORCE_METHODS:
-            raise ValueError(f"force_method={self.method!r} is not allowed; allowed: {', '.join(FORCE_METHODS)}")
-        if self.weighting not in WEIGHTINGS:
-            raise ValueError(f"weighting={self.weighting!r} is not allowed; allowed: {', '.join(WEIGHTINGS)}")
-        if self.solver not in SOLVERS:
-            raise ValueError(f"solver={self.solver!r} is not allowed; allowed: {', '.join(SOLVERS)}")
-        if not self.mu_safety > 0:
-            raise ValueError(f"mu_safety={self.mu_safety!r} is out of range; allowed: mu_safety > 0")
-        if not self.min_normal_force >= 0:
-            raise ValueError(
-                f"min_normal_force={self.min_normal_force!r} is out of range; allowed: min_normal_force >= 0"
-            )
-        if self.max_iterations < 1:
-            raise ValueError(f"max_iterations={self.max_iterations!r} is out of range; allowed: >= 1")
+    def validate(self, prefix: str = "") -> None:
+        """Raises ValueError naming the first field out of range (as `prefix.field`, e.g. controller.solver)."""
+
+        def name(field: str) -> str:
+            return f"{prefix}.{field}" if prefix else field
+
+        check_choice(name("force_method"), self.force_method, FORCE_METHODS)
+        check_choice(name("solver"), self.solver, SOLVERS)
+        check_range(name("mu_safety"), self.mu_safety, 0.0, 5.0, low_open=True)
+        check_choice(name("foot_weighting"), self.foot_weighting, WEIGHTINGS)
+        check_range(name("min_normal_force"), self.min_normal_force, 0.0, 100.0)
+        check_range(name("max_iterations"), self.max_iterations, 1, 100_000)
 
 
 @dc.dataclass
@@ -585,7 +591,7 @@ class ContactForceAllocator:
     """
 
     def __init__(self, config: AllocatorConfig, *, torque_limit: np.ndarray, torque_weight: np.ndarray | None = None):
-        config.validate()
+        AllocatorConfig.validate(config)  # only the allocator's own fields, whatever config extends it
         self.config = config
         self.torque_limit = np.asarray(torque_limit, dtype=float)
         self.W = np.ones_like(self.torque_limit) if torque_weight is None else np.asarray(torque_weight)
@@ -596,7 +602,7 @@ class ContactForceAllocator:
         key = (num_feet, num_internal)
         if key not in self._programs:
             self._programs[key] = _FrictionProgram(
-                method=self.config.method,
+                method=self.config.force_method,
                 num_feet=num_feet,
                 num_internal=num_internal,
                 num_joints=len(self.torque_limit),
@@ -607,7 +613,7 @@ class ContactForceAllocator:
     def _tangential(self, F_sm, A, frames, alphas, tau_m, N_P, unloaded) -> _Tangential:
         """tau_0 of (29), or with limit_torques of its torque-limited QP where the closed form exceeds a limit
         (if the QP fails, the closed form is used and `fallback` says so)."""
-        tau_0, alphas = _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, self.config.weighting)
+        tau_0, alphas = _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, self.config.foot_weighting)
         if not self.config.limit_torques:
             return _Tangential(tau_0)
         # Only the joints the internal forces act on: a swing leg's torque (rows of N_P that are zero) is the
@@ -712,7 +718,7 @@ class ContactForceAllocator:
         with that foot's force held at zero, so that the blend ends in the distribution the method will use
         once the foot lifts; the other methods use the constrained (29).
         """
-        method = method or self.config.method
+        method = method or self.config.force_method
         frames = ContactFrames(normals) if frames is None else frames
         c = len(frames)
         alphas = np.ones(c) if alphas is None else np.asarray(alphas, dtype=float)

@@ -1,5 +1,7 @@
 """Watches a run: posture extremes, foot slip during stance, and the fall condition that ends it."""
 
+import dataclasses as dc
+
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
@@ -9,7 +11,20 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 
 from hosc.model.naming import FEET, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.planning.references import BASE_REFERENCE_SIZE
-from hosc.scenario import FallConfig
+from hosc.validation import check_range
+
+
+@dc.dataclass
+class FallConfig:
+    # The run ends as a fall when the base drops this far below its initial height [m] ...
+    max_base_drop: float = 0.15
+    # ... or when the base tilts (roll or pitch) past this angle [deg].
+    max_tilt_deg: float = 45.0
+
+    def validate(self, prefix: str = "fall") -> None:
+        check_range(f"{prefix}.max_base_drop", self.max_base_drop, 0.0, 1.0, low_open=True)
+        check_range(f"{prefix}.max_tilt_deg", self.max_tilt_deg, 0.0, 180.0, low_open=True)
+
 
 # Contacts pressing less than this [N] (a foot grazing the ground) are left out of friction_ratio_max.
 MIN_NORMAL_FORCE_FOR_RATIO = 2.0

@@ -1,6 +1,8 @@
 """The initial configuration of a scenario: base pose from the scenario, legs by inverse kinematics
 so that every foot rests on the terrain."""
 
+import dataclasses as dc
+
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
@@ -8,7 +10,29 @@ from hosc.model.leg_kinematics import leg_inverse_kinematics
 from hosc.model.naming import LEGS, NUM_POSITIONS, Positions, is_front, is_left, leg_joint_names
 from hosc.model.starleth import FOOT_RADIUS
 from hosc.model.terrain import Terrain
-from hosc.scenario import InitialStateConfig
+from hosc.validation import check_range
+
+
+@dc.dataclass
+class InitialStateConfig:
+    # Base position in the horizontal plane [m].
+    base_xy: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
+    # Height of the base origin above the mean foot contact point [m].
+    base_height: float = 0.345
+    # Base roll, pitch, yaw [deg].
+    base_rpy_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Distance between front and hind feet [m], and between left and right feet [m].
+    stance_length: float = 0.50
+    stance_width: float = 0.37
+
+    def validate(self, prefix: str = "initial_state") -> None:
+        if len(self.base_xy) != 2:
+            raise ValueError(f"{prefix}.base_xy={self.base_xy!r} must have 2 entries")
+        if len(self.base_rpy_deg) != 3:
+            raise ValueError(f"{prefix}.base_rpy_deg={self.base_rpy_deg!r} must have 3 entries")
+        check_range(f"{prefix}.base_height", self.base_height, 0.15, 0.41)
+        check_range(f"{prefix}.stance_length", self.stance_length, 0.2, 0.9)
+        check_range(f"{prefix}.stance_width", self.stance_width, 0.2, 0.6)
 
 
 def MakeInitialPositions(config: InitialStateConfig, terrain: Terrain) -> np.ndarray:

@@ -5,6 +5,7 @@ height, surface normal and closest-point queries the controller and the planner 
 parameters that shape the simulated geometry (models/scenes/*.sdf), so the two cannot disagree.
 """
 
+import dataclasses as dc
 import math
 import xml.etree.ElementTree as ElementTree
 from importlib import resources
@@ -13,7 +14,28 @@ import numpy as np
 from pydrake.geometry import ProximityProperties, RoleAssign
 from pydrake.multibody.plant import CoulombFriction
 
-from hosc.scenario import TerrainConfig
+from hosc.validation import check_choice, check_range
+
+TERRAIN_KINDS = ("flat", "stem")
+
+
+@dc.dataclass
+class TerrainConfig:
+    # `flat`: level ground with its surface at z = 0. `stem`: a horizontal cylinder (a tree stem)
+    # along the world x axis with its top line at z = 0 (Hutter 2012, Fig. 3 and Sec. VIII-C).
+    kind: str = "flat"
+    # Coulomb friction coefficient mu of the terrain; the feet carry the same value, so that Drake's
+    # combination 2 mu_1 mu_2 / (mu_1 + mu_2) gives exactly this coefficient.
+    friction: float = 0.8
+    # Radius of the tree stem [m]. The default puts feet at the nominal lateral stance (0.185 m from
+    # the axis plane) on a surface inclined about 40 degrees.
+    stem_radius: float = 0.27
+
+    def validate(self, prefix: str = "terrain") -> None:
+        check_choice(f"{prefix}.kind", self.kind, TERRAIN_KINDS)
+        check_range(f"{prefix}.friction", self.friction, 0.0, 5.0, low_open=True)
+        check_range(f"{prefix}.stem_radius", self.stem_radius, 0.2, 5.0)
+
 
 _SCENE_FILES = {"flat": "flat_ground.sdf", "stem": "tree_stem.sdf"}
 _UP = np.array([0.0, 0.0, 1.0])

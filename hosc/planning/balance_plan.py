@@ -23,7 +23,57 @@ from hosc.planning.references import (
     foot_reference_slices,
     load_transition,
 )
-from hosc.scenario import PlanConfig
+from hosc.validation import check_choice, check_range
+
+PLAN_KINDS = ("stand", "balance", "walk")
+
+
+@dc.dataclass
+class PlanConfig:
+    # `stand`: hold the initial pose on four feet. `balance`: the Balance sequence (a base circle, then
+    # for each leg of lift_legs a shift into the other three feet's triangle, lift, hold, put down).
+    # `walk`: the static walk of Sec. VII-A with the settings of `gait`.
+    kind: str = "stand"
+    # Time on four feet before the sequence starts [s].
+    settle_duration: float = 0.5
+    # Radius [m] and duration [s] of the base circle in the horizontal plane (radius 0: no circle).
+    circle_radius: float = 0.03
+    circle_duration: float = 3.0
+    # Duration of a base shift between stances [s].
+    shift_duration: float = 1.0
+    # Legs lifted one after the other, their lift height [m], the time to lift or lower [s], and the time
+    # held on three legs [s].
+    lift_legs: list[str] = dc.field(default_factory=lambda: ["LF", "RH"])
+    # Base position [m] (x, y relative to the initial base position) held while each leg of lift_legs is
+    # up; empty: the centroid of the other three feet. On the tree stem the friction a three-foot stance
+    # needs depends strongly on this point (see models/starleth/README.md).
+    shift_targets: list[list[float]] = dc.field(default_factory=list)
+    lift_height: float = 0.06
+    lift_duration: float = 0.5
+    hold_duration: float = 2.0
+    # The lowering foot aims this far below its old foothold [m], so that it is pressed onto the ground
+    # when the plan counts it as a support foot again.
+    touchdown_depth: float = 0.01
+
+    def validate(self, prefix: str = "plan") -> None:
+        check_choice(f"{prefix}.kind", self.kind, PLAN_KINDS)
+        for field in ("settle_duration", "circle_duration", "shift_duration", "lift_duration", "hold_duration"):
+            check_range(f"{prefix}.{field}", getattr(self, field), 0.0, 1000.0, low_open=field != "settle_duration")
+        check_range(f"{prefix}.circle_radius", self.circle_radius, 0.0, 0.1)
+        check_range(f"{prefix}.lift_height", self.lift_height, 0.0, 0.2)
+        check_range(f"{prefix}.touchdown_depth", self.touchdown_depth, 0.0, 0.05)
+        for i, leg in enumerate(self.lift_legs):
+            check_choice(f"{prefix}.lift_legs[{i}]", leg, LEGS)
+        if self.shift_targets and len(self.shift_targets) != len(self.lift_legs):
+            raise ValueError(
+                f"{prefix}.shift_targets has {len(self.shift_targets)} entries; it must be empty or have one (x, y) "
+                f"per leg of {prefix}.lift_legs ({len(self.lift_legs)})"
+            )
+        for i, target in enumerate(self.shift_targets):
+            if len(target) != 2:
+                raise ValueError(f"{prefix}.shift_targets[{i}]={target!r} must be (x, y)")
+            for k, value in enumerate(target):
+                check_range(f"{prefix}.shift_targets[{i}][{k}]", value, -0.25, 0.25)
 
 
 def MinimumJerkBlend(s: float, duration: float):

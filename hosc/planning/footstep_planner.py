@@ -44,6 +44,8 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   one would take the footholds off its surface.
 """
 
+import dataclasses as dc
+
 import numpy as np
 from pydrake.solvers import MathematicalProgram, Solve
 
@@ -55,7 +57,69 @@ from hosc.model.starleth import FOOT_RADIUS
 from hosc.model.terrain import Terrain
 from hosc.planning.balance_plan import BalancePlan, MinimumJerkBlend, Segment
 from hosc.planning.references import SWING_FOOT_REFERENCE_SIZE, foot_reference_slices
-from hosc.scenario import GaitConfig
+from hosc.validation import check_choice, check_range
+
+
+@dc.dataclass
+class GaitConfig:
+    # The static walk (plan.kind: walk; hosc/planning/footstep_planner.py). Time on four feet before the first step [s].
+    settle_duration: float = 0.5
+    # Duration of one leg's swing [s] (t_step of Sec. VII-A) and of the four-leg shift before it [s].
+    swing_duration: float = 0.5
+    shift_duration: float = 0.5
+    # Commanded mean speed along the world x axis [m/s].
+    speed: float = 0.05
+    # The step vector r_s along x [m]; 0 derives it from the speed (r_s = v T_cycle / 1.6). Fixing it keeps
+    # the footholds when the swing duration changes (the paper's Fig. 4 experiment).
+    step_length: float = 0.0
+    # Distance to walk [m].
+    distance: float = 2.0
+    # Swing clearance h [m], and how far below the new foothold the swing ends [m].
+    step_height: float = 0.05
+    touchdown_depth: float = 0.01
+    # Safety margin by which the support triangles are shrunk for the base way-points [m].
+    support_margin: float = 0.04
+    # ... and the margin [m] by which the zero-moment point (cart-table model) stays inside them while a leg is
+    # nearly unloaded, at the start and end of each shift (0 to leave it free). A shift that decelerates onto
+    # its way-point moves the ZMP past it by z_CoG / g times the deceleration, towards the triangle's edge,
+    # just as Eq. (33) unloads the next swing leg. Flat ground only. Measured on FlatWalk on the estimate, 10
+    # perturbed trials of the robustness campaign: 8 walk without the bound, 10 with 0.02 and with 0.04; with
+    # 0.04 (and 0.03) the open-loop plan over virtual CAN fell (at 25 s), with 0.02 it walks.
+    zmp_margin: float = 0.02
+    # Re-anchor the plan at each touchdown: shift every later reference by the mean offset of the measured
+    # (estimated) feet from their planned footholds, so that the plan's geometry holds around the feet where
+    # they are, also when the state estimate drifts (position is unobservable) or a foot lands off target.
+    anchor_to_feet: bool = True
+    # How long after a touchdown the feet are measured for the re-anchoring [s].
+    anchor_delay: float = 0.05
+    # Start each swing trajectory at the swing foot's measured position rather than at its planned foothold.
+    # The re-anchoring shifts all feet by their mean offset, so a single foot can sit a few millimetres off its
+    # reference at lift-off; pressed into the ground by its position loop, the swing leg then does not move
+    # while its predicted acceleration (Eq. 19) tilts the stance forces.
+    swing_from_measured: bool = True
+    # Way-point of each swing: `intersection` (in the shrunk support triangles of this swing and, where they
+    # intersect, the next one) or `own_triangle` (this swing's only, so the base can stay near the ridge).
+    waypoint_rule: str = "intersection"
+    # Weight of the base's lateral distance from the terrain's ridge line (y = 0) against the body motion in
+    # the way-point QP. On the tree stem the friction a three-foot stance needs grows quickly as the CoG moves
+    # off the stem's axis (models/starleth/README.md); 0 on flat ground.
+    ridge_weight: float = 0.0
+
+    def validate(self, prefix: str = "gait") -> None:
+        check_range(f"{prefix}.swing_duration", self.swing_duration, 0.0, 5.0, low_open=True)
+        check_range(f"{prefix}.shift_duration", self.shift_duration, 0.0, 5.0, low_open=True)
+        check_range(f"{prefix}.settle_duration", self.settle_duration, 0.0, 100.0)
+        check_range(f"{prefix}.speed", self.speed, 0.0, 0.5)
+        check_range(f"{prefix}.distance", self.distance, 0.0, 100.0)
+        check_range(f"{prefix}.step_length", self.step_length, 0.0, 0.3)
+        check_range(f"{prefix}.step_height", self.step_height, 0.0, 0.2)
+        check_range(f"{prefix}.touchdown_depth", self.touchdown_depth, 0.0, 0.05)
+        check_range(f"{prefix}.support_margin", self.support_margin, 0.0, 0.15)
+        check_range(f"{prefix}.zmp_margin", self.zmp_margin, 0.0, 0.15)
+        check_range(f"{prefix}.anchor_delay", self.anchor_delay, 0.0, self.shift_duration)
+        check_range(f"{prefix}.ridge_weight", self.ridge_weight, 0.0, 1e4)
+        check_choice(f"{prefix}.waypoint_rule", self.waypoint_rule, ("intersection", "own_triangle"))
+
 
 FOOTFALL_ORDER = ("LH", "LF", "RH", "RF")
 GRAVITY = 9.81

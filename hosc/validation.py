@@ -1,0 +1,18 @@
+"""The checks every config's validate() uses, so that a bad value is answered the same way everywhere:
+"<field>=<value> is out of range; allowed: <low> <= <field> <= <high>" or "... is not allowed; allowed: ..."."""
+
+import math
+
+
+def check_range(field: str, value: float, low: float, high: float, *, low_open: bool = False) -> None:
+    """Raises ValueError unless low <= value <= high (low < value with low_open); NaN is out of every range."""
+    ok = (value > low if low_open else value >= low) and value <= high and not math.isnan(value)
+    if not ok:
+        low_sign = "<" if low_open else "<="
+        raise ValueError(f"{field}={value!r} is out of range; allowed: {low} {low_sign} {field} <= {high}")
+
+
+def check_choice(field: str, value: str, allowed: tuple[str, ...]) -> None:
+    """Raises ValueError unless value is one of allowed."""
+    if value not in allowed:
+        raise ValueError(f"{field}={value!r} is not allowed; allowed: {', '.join(allowed)}")
