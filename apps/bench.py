@@ -317,11 +317,15 @@ def _simulated_second_ns(actuators: str) -> int:
     return time.perf_counter_ns() - start
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hosc-bench", description=__doc__)
     parser.add_argument("--json", metavar="FILE", help="write the timings as JSON")
     parser.add_argument("--samples", type=int, default=400, help="sampled states (half on three feet)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
     LimitBlasThreads()
     if args.samples < 10:
         print(f"hosc-bench: error: --samples={args.samples} must be >= 10", file=sys.stderr)

@@ -22,7 +22,7 @@ EXIT_OK, EXIT_CLAIM_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def _parser() -> argparse.ArgumentParser:
-    from hosc.experiments.figures import EXPERIMENTS, ROBUSTNESS_MIN_TRIALS
+    from hosc.experiments.common import EXPERIMENTS, ROBUSTNESS_MIN_TRIALS
 
     parser = argparse.ArgumentParser(
         prog="hosc-experiment", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -47,7 +47,8 @@ def _error(message: str) -> int:
 
 
 def main(argv=None) -> int:
-    from hosc.experiments.figures import EXPERIMENTS, RunAll, RunExperiment, Sweep
+    from hosc.experiments.common import EXPERIMENTS, Sweep
+    from hosc.experiments.runner import RunAll, RunExperiment
     from hosc.experiments.sweep import DaskClient, DaskMissingError, Strict
 
     args = _parser().parse_args(argv)

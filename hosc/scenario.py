@@ -91,6 +91,34 @@ def _fields_of(schema) -> dict[str, type] | None:
     return None
 
 
+def scenario_field_paths(schema=None, prefix: str = "") -> list[str]:
+    """Every field of a scenario as written in YAML (`controller.tasks[].kp`), in declaration order.
+
+    Fields of the same config type side by side (sea.HAA, sea.HFE, sea.KFE) are written once, as
+    `sea.{HAA,HFE,KFE}.spring_stiffness`.
+    """
+    schema = Scenario if schema is None else schema
+    fields = _fields_of(schema)
+    paths = []
+    done = set()
+    for name, kind in fields.items():
+        if name in done:
+            continue
+        siblings = [other for other, other_kind in fields.items() if other_kind is kind and _fields_of(kind)]
+        if len(siblings) > 1:
+            done.update(siblings)
+            name = "{" + ",".join(siblings) + "}"
+        where = f"{prefix}.{name}" if prefix else name
+        item = typing.get_args(kind)[0] if typing.get_origin(kind) is list else None
+        if _fields_of(kind) is not None:
+            paths += scenario_field_paths(kind, where)
+        elif item is not None and _fields_of(item) is not None:
+            paths += scenario_field_paths(item, f"{where}[]")
+        else:
+            paths.append(where)
+    return paths
+
+
 def _check_keys(schema, data, path: str, source: str) -> None:
     """Raises ValueError naming the full path of the first key the schema does not know.
 

@@ -11,13 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from hosc.experiments.figures import (
-    NOISE_FIELDS,
-    ROBUSTNESS_MASS_SCALE,
-    ROBUSTNESS_NOISE_SCALE,
-    RobustnessTrials,
-    _stance_slips,
-)
+from hosc.experiments.fig9 import StanceSlips
+from hosc.experiments.robustness import NOISE_FIELDS, ROBUSTNESS_MASS_SCALE, ROBUSTNESS_NOISE_SCALE, RobustnessTrials
 from hosc.experiments.sweep import RunSweep, Strict, WilsonInterval, WriteJson
 from hosc.scenario import dump_scenario, load_scenario, load_scenario_text
 
@@ -124,6 +119,9 @@ def test_a_walk_trial_logs_the_references_it_was_measured_against(tmp_path):
     text = dump_scenario(load_scenario(scenario_name="FlatWalk", scenario_text="{simulation_duration: 3.5}"))
     path = str(tmp_path / "walk.npz")
     metrics = RunTrial(text, log_path=path)
+    from hosc.metrics import METRICS
+
+    assert set(metrics) <= set(METRICS)  # every key is documented (docs/reference.md)
     with np.load(path) as logs:
         t, base, reference, swings = logs["t"], logs["state"][4:7], logs["base_reference"], logs["swings"]
     during = np.zeros(len(t), dtype=bool)
@@ -216,7 +214,7 @@ def test_stance_slip_is_measured_from_each_stance_start_and_skips_the_swings():
     foot[times >= 1.5, 0] = 0.1  # ... and puts it down 10 cm ahead
     foot[times >= 3.0, 0] += 0.02 * (times[times >= 3.0] - 3.0)  # then it slides 2 cm/s
     swings = np.array([[1.0, 1.5, 0.0], [1.2, 1.4, 2.0]])
-    slips = _stance_slips(times, foot, swings, leg=0)
+    slips = StanceSlips(times, foot, swings, leg=0)
     assert len(slips) == 2
     assert slips[0] == pytest.approx(0.0)
     assert slips[1] == pytest.approx(0.02 * 0.99, rel=1e-6)
@@ -328,13 +326,14 @@ def test_an_experiment_runs_on_a_dask_cluster_of_separate_processes_given_its_sc
 
 
 def test_all_writes_an_index_of_every_claim_and_keeps_going_past_a_broken_experiment(tmp_path, monkeypatch):
-    import hosc.experiments.figures as experiments
+    import hosc.experiments.runner as experiments
+    from hosc.experiments.common import Claim
 
     def holds(out, sweep):
-        return {"claims": [experiments._claim("a_holds", "a holds", {"x": np.float64(1.0)}, "x >= 1", True)]}
+        return {"claims": [Claim("a_holds", "a holds", {"x": np.float64(1.0)}, "x >= 1", True)]}
 
     def fails(out, sweep):
-        return {"claims": [experiments._claim("b_fails", "b fails", float("nan"), "x >= 1", False)]}
+        return {"claims": [Claim("b_fails", "b fails", float("nan"), "x >= 1", False)]}
 
     def breaks(out, sweep):
         raise RuntimeError("no such robot")

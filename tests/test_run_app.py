@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from hosc.metrics import METRICS
 from hosc.scenario import default_scenario_file, scenario_names
 
 
@@ -36,6 +37,7 @@ def test_every_shipped_scenario_runs_briefly(tmp_path, name):
     assert result.returncode == 0, result.stderr
     metrics = json.loads(metrics_path.read_text())
     assert metrics["scenario"] == name
+    assert set(metrics) <= set(METRICS)  # every key is documented (docs/reference.md)
     assert metrics["fell"] is False
     assert metrics["sim_time_s"] == pytest.approx(0.25)
     assert metrics["realtime_factor"] > 0
@@ -144,6 +146,7 @@ def test_a_fall_exits_1_and_still_writes_the_metrics(tmp_path):
     assert result.returncode == 1
     assert "fell" in result.stderr
     metrics = json.loads(metrics_path.read_text())
+    assert set(metrics) <= set(METRICS)
     assert metrics["fell"] is True
     assert metrics["sim_time_s"] < 3.0
     assert "below its initial" in metrics["fall_reason"]
@@ -254,6 +257,7 @@ def test_a_run_over_virtual_can_reports_the_can_metrics_and_writes_its_log(tmp_p
     )
     assert result.returncode == 0, result.stderr
     metrics = json.loads(metrics_path.read_text())
+    assert set(metrics) <= set(METRICS)
     assert metrics["fell"] is False
     assert 0.3 < metrics["can_bus_load_max"] <= 0.5
     assert metrics["can_frames_lost"] == 0 and metrics["can_frames_rejected"] == 0

@@ -41,7 +41,8 @@ def test_flat_walk_keeps_the_body_level_and_the_cog_inside_the_support_triangles
 def test_fig4_shape_fast_swings_need_compensation(tmp_path):
     # A subset of the Fig. 4 sweep (the full one is `hosc-experiment fig4`): 0.4 m walks, the fastest and the
     # slowest swing, without compensation and with the prediction of Eq. (19).
-    from hosc.experiments.figures import RunFig4, Sweep
+    from hosc.experiments.common import Sweep
+    from hosc.experiments.fig4 import RunFig4
 
     results = RunFig4(
         str(tmp_path), Sweep(workers=2), durations=(0.2, 1.0), methods=("none", "predicted"), distance=0.4

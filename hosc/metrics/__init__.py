@@ -1,1 +1,62 @@
-"""What a run is measured by: the run monitor, the walk's and the estimator's figures."""
+"""What a run is measured by: the run monitor, the walk's and the estimator's figures.
+
+METRICS names every key a run's metrics (hosc-run's --metrics_out, a trial's JSON) may hold, with its meaning;
+docs/reference.md lists the same keys, and the tests check that runs write no other.
+"""
+
+METRICS = {
+    # What ran and how fast.
+    "scenario": "the scenario's name (hosc-run)",
+    "sim_time_s": "simulated time reached [s]",
+    "wall_time_s": "wall time of the run [s]",
+    "realtime_factor": "simulated time over wall time (hosc-run)",
+    "error": "what failed, when a component raised (the run's other figures are still written)",
+    # The run monitor (ground truth, 250 Hz).
+    "fell": "the base dropped more than fall.max_base_drop below its initial height or tilted past fall.max_tilt_deg",
+    "fall_reason": "which of the two, with the values (only after a fall)",
+    "base_height_min_m": "lowest base height [m]",
+    "roll_max_deg": "largest absolute base roll [deg]",
+    "pitch_max_deg": "largest absolute base pitch [deg]",
+    "foot_slip_max_m": "largest distance a foot slid within one stance phase (the simulator's slip speed, integrated) "
+    "[m]",
+    "friction_ratio_max": "largest tangential-to-normal force ratio of a foot contact in the simulator",
+    "base_pos_rms_error_m": "RMS of the base position's distance from its reference [m]",
+    # The controller (hybrid_osc), from its Context.
+    "required_mu_max": "largest commanded tangential-to-normal force ratio of a stance foot, about the true normal",
+    "allocator_fallbacks": "distributions in which a force optimizer failed and (29) was used",
+    "allocator_torque_limited": "distributions that (29) gave within the torque limits by its QP (limit_torques)",
+    "allocator_torque_infeasible": "of those, the ones in which no distribution met every limit",
+    "controller_tick_median_us": "median wall time of a controller update inside the run [us]",
+    "controller_tick_p99_us": "99th percentile of the same [us]",
+    # Walks (plan.kind: walk).
+    "distance_m": "base travel along x [m]",
+    "distance_planned_m": "the plan's distance (its footholds' centroid from first to last) [m]",
+    "mean_speed_mps": "distance_m over the time from the first step to the end of the run [m/s]",
+    "steps": "swings completed",
+    "planned_friction_max": "the most friction (29) needs standing still at any of the plan's way-points",
+    "base_pos_swing_mean_abs_error_m": "mean distance of the base from its reference during swings (Fig. 4) [m]",
+    "support_margin_min_m": "smallest distance of the CoG's ground projection inside the stance triangle during "
+    "swings (negative: outside) [m]",
+    "swing_foot_rms_error_m": "RMS distance of each swing foot from its reference during its swing (Fig. 7b) [m]",
+    "touchdown_error_max_m": "largest horizontal distance between a planned and the actual foothold [m]",
+    # The state estimator (estimator: ekf), against ground truth.
+    "est_velocity_rmse_mps": "RMS of the base velocity error [m/s]",
+    "est_horizontal_velocity_rmse_mps": "RMS of its horizontal part [m/s]",
+    "est_xy_drift_m": "final horizontal position error [m]",
+    "est_xy_drift_ratio": "the same over the horizontal path length",
+    "est_z_drift_m": "largest vertical position error [m]",
+    "est_roll_pitch_rmse_deg": "RMS of the tilt error [deg]",
+    "est_yaw_drift_deg": "largest yaw error [deg]",
+    # Trials of hosc-experiment.
+    "torque_jump_max_nm": "largest tick-to-tick change of a commanded joint torque after 0.2 s [N m]",
+    "contact_force_jump_max_n": "largest tick-to-tick change of a commanded contact force after 0.2 s [N]",
+    # The CAN path (hardware other than sim).
+    "can_bus_load_max": "largest share of a bus's bit rate one host cycle takes, at worst-case bit stuffing",
+    "can_frames_lost": "frames lost on both ends",
+    "can_frames_rejected": "frames rejected (CRC, length, range) on both ends",
+    "can_bus_reopened": "buses re-opened after a bus-off",
+    "can_latency_s": "largest command-to-state latency [s]",
+    "can_safe_mode": "the host's safe mode at the end of the run",
+    "can_shadow_tau_spring_max_difference_Nm": "shadow: largest spring torque difference, direct against CAN [N m]",
+    "can_shadow_q_max_difference_rad": "shadow: largest joint position difference, direct against CAN [rad]",
+}

@@ -1,0 +1,104 @@
+"""Fig. 9 (Sec. VIII-C): walking on the tree stem with the surface normals against the flat-ground assumption."""
+
+import os
+
+import numpy as np
+
+from hosc.experiments.common import Claim, Pyplot, SaveFigure, ScenarioText, Sweep, TrialLogs
+from hosc.experiments.robustness import ROBUSTNESS_MIN_DISTANCE_FRACTION
+
+# Fig. 9: the stem walk at friction 0.7 with the flat-ground force assumption and with the true normals (29).
+FIG9_FLAT_SLIP = 0.05  # m: "slips" (the acceptance's bound)
+FIG9_TERRAIN_SLIP = 0.01  # m per stance: "walks on"
+FIG9_GAIT_CYCLES = 2
+LANDING_SETTLE = 0.05  # s after a touchdown before the stance's slip is measured from the foot's position
+
+
+def StanceSlips(times: np.ndarray, foot: np.ndarray, swings: np.ndarray, leg: int) -> list[float]:
+    """For each stance of the leg (between its swings, from LANDING_SETTLE after touchdown): the largest
+    distance of the foot from where the stance began."""
+    own = swings[swings[:, 2] == leg]
+    starts = [0.0] + [t1 + LANDING_SETTLE for t1 in own[:, 1]]
+    ends = list(own[:, 0]) + [np.inf]
+    slips = []
+    for start, end in zip(starts, ends, strict=True):
+        inside = np.flatnonzero((times >= start) & (times <= end))
+        if len(inside) < 2:
+            continue
+        displacement = foot[inside] - foot[inside[0]]
+        slips.append(float(np.max(np.linalg.norm(displacement, axis=1))))
+    return slips
+
+
+def RunFig9(out: str, sweep: Sweep | None = None) -> dict:
+    """Fig. 9 (Sec. VIII-C): StemWalk at friction 0.7 with the flat-ground force assumption (world z normals)
+    against the surface-normal least squares (29); the left-front foot's position over time for both."""
+    from hosc.model.naming import LEGS
+
+    plt = Pyplot()
+    sweep = sweep if sweep is not None else Sweep()
+    os.makedirs(out, exist_ok=True)
+    trials = {
+        normals: ScenarioText("StemWalk", {"controller": {"normals": normals}}) for normals in ("flat", "terrain")
+    }
+    results = sweep.run(trials, out, save_logs=True)
+    leg = LEGS.index("LF")
+    figures = {}
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    styles = {"flat": "r:", "terrain": "b-"}
+    for normals, result in results.items():
+        if "error" in result:
+            figures[normals] = {"error": result["error"]}
+            continue
+        logs = TrialLogs(out, normals)
+        swings = logs["swings"]
+        slips = StanceSlips(logs["t"], logs["feet"][:, leg], swings, leg)
+        cycle_end = swings[4 * FIG9_GAIT_CYCLES - 1, 1] if len(swings) >= 4 * FIG9_GAIT_CYCLES else np.inf
+        figures[normals] = {
+            "fell": result["fell"],
+            "fall_time_s": result["sim_time_s"] if result["fell"] else None,
+            "two_gait_cycles_end_s": float(cycle_end),
+            "lf_slip_per_stance_max_m": max(slips) if slips else None,
+            "foot_slip_max_m": result.get("foot_slip_max_m"),
+            "distance_m": result.get("distance_m"),
+            "distance_planned_m": result.get("distance_planned_m"),
+        }
+        label = "flat-ground assumption" if normals == "flat" else "surface normals (29)"
+        for i, axis in enumerate("xyz"):
+            axes[i].plot(logs["t"], logs["feet"][:, leg, i], styles[normals], label=label)
+            axes[i].set_ylabel(f"LF foot {axis} [m]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle("Left-front foot on the tree stem, friction 0.7 (cf. Fig. 9)")
+    SaveFigure(fig, out, "fig9_left_front_foot.png")
+
+    flat, terrain = figures["flat"], figures["terrain"]
+    flat_fails = "error" not in flat and (
+        (flat["fell"] and flat["fall_time_s"] <= flat["two_gait_cycles_end_s"])
+        or (flat["lf_slip_per_stance_max_m"] or 0.0) > FIG9_FLAT_SLIP
+    )
+    terrain_walks = (
+        "error" not in terrain
+        and not terrain["fell"]
+        and terrain["distance_m"] >= ROBUSTNESS_MIN_DISTANCE_FRACTION * terrain["distance_planned_m"]
+        and terrain["lf_slip_per_stance_max_m"] < FIG9_TERRAIN_SLIP
+    )
+    claims = [
+        Claim(
+            "fig9_flat_assumption_fails",
+            "with the flat-ground assumption the left-front foot slips or the robot falls within two gait cycles",
+            flat,
+            f"LF slips > {FIG9_FLAT_SLIP} m in a stance, or falls before the end of the {4 * FIG9_GAIT_CYCLES}th swing",
+            flat_fails,
+        ),
+        Claim(
+            "fig9_normals_walk_on",
+            "with the surface-normal least squares (29) it walks on along the stem",
+            terrain,
+            f"no fall, >= 90 % of the planned distance, LF slip < {FIG9_TERRAIN_SLIP} m per stance",
+            terrain_walks,
+        ),
+    ]
+    return {"claims": claims, "metrics": {"runs": figures}, "notes": []}

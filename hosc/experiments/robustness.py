@@ -1,0 +1,122 @@
+"""The robustness campaign: Monte-Carlo success rates of the walks on the estimate under perturbed sensors,
+model mass and terrain, with 95 % Wilson intervals."""
+
+import os
+
+import numpy as np
+
+from hosc.experiments.common import ROBUSTNESS_MIN_TRIALS, Claim, Failed, Pyplot, SaveFigure, ScenarioText, Sweep
+from hosc.experiments.sweep import WilsonInterval
+
+# The robustness campaign: each trial draws its perturbations from its own seed.
+ROBUSTNESS_SCENARIOS = {"FlatWalk": 0.95, "StemWalk": 0.90}  # scenario -> required success rate
+ROBUSTNESS_NOISE_SCALE = (0.5, 1.5)  # all sensor noise figures scaled by U(0.5, 1.5)
+ROBUSTNESS_MASS_SCALE = (0.9, 1.1)  # controller model's body mass, +-10 %
+ROBUSTNESS_FRICTION_SCALE = (0.9, 1.1)  # terrain friction, +-10 % about the scenario's
+ROBUSTNESS_STEM_RADIUS_SCALE = (0.9, 1.1)  # stem radius, +-10 % about the scenario's
+ROBUSTNESS_MIN_DISTANCE_FRACTION = 0.9  # success: no fall, no error and 90 % of the planned distance walked
+NOISE_FIELDS = (
+    "accelerometer_noise_density",
+    "gyro_noise_density",
+    "accelerometer_bias_random_walk",
+    "gyro_bias_random_walk",
+    "accelerometer_bias_initial_std",
+    "gyro_bias_initial_std",
+    "encoder_noise",
+    "joint_velocity_noise",
+)
+
+
+def RobustnessTrials(seeds: int) -> tuple[dict, dict]:
+    """Scenario texts and drawn perturbations of the campaign: `seeds` trials per scenario, each with its own
+    random seed (sensor noise and the estimator), sensor noise scale, controller model mass, terrain friction
+    and (on the stem) stem radius, drawn from a generator seeded by the trial's index."""
+    from hosc.scenario import load_scenario
+
+    trials, parameters = {}, {}
+    for name in ROBUSTNESS_SCENARIOS:
+        nominal = load_scenario(scenario_name=name)
+        for k in range(seeds):
+            rng = np.random.default_rng([k, list(ROBUSTNESS_SCENARIOS).index(name)])
+            noise = float(rng.uniform(*ROBUSTNESS_NOISE_SCALE))
+            drawn = {
+                "random_seed": 1000 + k,
+                "sensor_noise_scale": noise,
+                "model_mass_scale": float(rng.uniform(*ROBUSTNESS_MASS_SCALE)),
+                "friction": nominal.terrain.friction * float(rng.uniform(*ROBUSTNESS_FRICTION_SCALE)),
+            }
+            terrain = {"friction": drawn["friction"]}
+            if nominal.terrain.kind == "stem":
+                drawn["stem_radius"] = nominal.terrain.stem_radius * float(rng.uniform(*ROBUSTNESS_STEM_RADIUS_SCALE))
+                terrain["stem_radius"] = drawn["stem_radius"]
+            override = {
+                "random_seed": drawn["random_seed"],
+                "estimator": "ekf",
+                "sensors": {field: getattr(nominal.sensors, field) * noise for field in NOISE_FIELDS},
+                "controller": {"model_mass_scale": drawn["model_mass_scale"]},
+                "terrain": terrain,
+            }
+            key = f"{name}_{k:03d}"
+            trials[key] = ScenarioText(name, override)
+            parameters[key] = drawn
+    return trials, parameters
+
+
+def _succeeded(result: dict) -> bool:
+    return not Failed(result) and result.get("distance_m", 0.0) >= ROBUSTNESS_MIN_DISTANCE_FRACTION * result.get(
+        "distance_planned_m", np.inf
+    )
+
+
+def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
+    """Monte-Carlo campaign over seeds, sensor noise, +-10 % body mass in the controller model, terrain friction
+    and stem radius, with the state estimator in the loop: the success rate of FlatWalk and StemWalk with its
+    95 % Wilson interval."""
+    plt = Pyplot()
+    sweep = sweep if sweep is not None else Sweep()
+    os.makedirs(out, exist_ok=True)
+    trials, parameters = RobustnessTrials(sweep.seeds)
+    results = sweep.run(trials, out)
+    rates, claims = {}, []
+    fig, axes = plt.subplots(1, len(ROBUSTNESS_SCENARIOS), figsize=(11, 4), squeeze=False)
+    for ax, (name, required) in zip(axes[0], ROBUSTNESS_SCENARIOS.items(), strict=True):
+        keys = [key for key in trials if key.startswith(f"{name}_")]
+        successes = sum(_succeeded(results[key]) for key in keys)
+        low, high = WilsonInterval(successes, len(keys))
+        rates[name] = {
+            "trials": len(keys),
+            "successes": successes,
+            "success_rate": successes / len(keys) if keys else float("nan"),
+            "wilson_95": [low, high],
+            "errors": sum("error" in results[key] for key in keys),
+        }
+        claims.append(
+            Claim(
+                f"robustness_{name}",
+                f"{name} succeeds under the perturbations (no fall, 90 % of the distance)",
+                rates[name],
+                f"success rate >= {required:.0%} over >= {ROBUSTNESS_MIN_TRIALS} trials",
+                rates[name]["success_rate"] >= required and len(keys) >= ROBUSTNESS_MIN_TRIALS,
+            )
+        )
+        masses = [parameters[key]["model_mass_scale"] for key in keys]
+        noise = [parameters[key]["sensor_noise_scale"] for key in keys]
+        ok = [_succeeded(results[key]) for key in keys]
+        ax.scatter(
+            masses, noise, c=["tab:blue" if s else "tab:red" for s in ok], marker="o", label="blue: success, red: fail"
+        )
+        ax.set_xlim(ROBUSTNESS_MASS_SCALE[0] - 0.01, ROBUSTNESS_MASS_SCALE[1] + 0.01)
+        ax.set_ylim(ROBUSTNESS_NOISE_SCALE[0] - 0.05, ROBUSTNESS_NOISE_SCALE[1] + 0.05)
+        ax.set_xlabel("controller model mass scale")
+        ax.set_ylabel("sensor noise scale")
+        ax.set_title(f"{name}: {successes}/{len(keys)} (95 % CI {low:.2f}-{high:.2f})")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    SaveFigure(fig, out, "robustness.png")
+    table = {key: {**parameters[key], "success": _succeeded(results[key]), **results[key]} for key in trials}
+    notes = [
+        f"{sweep.seeds} trials per scenario (--seeds); the estimator (OC-EKF) runs in every trial. Perturbations: "
+        f"sensor noise x U{ROBUSTNESS_NOISE_SCALE}, controller model mass x U{ROBUSTNESS_MASS_SCALE}, friction x "
+        f"U{ROBUSTNESS_FRICTION_SCALE}, stem radius x U{ROBUSTNESS_STEM_RADIUS_SCALE}.",
+    ]
+    return {"claims": claims, "metrics": {"success": rates, "trials": table}, "notes": notes}

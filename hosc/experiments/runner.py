@@ -1,0 +1,61 @@
+"""Runs an experiment, or all of them, into a folder: results.json (strict JSON), the report and the plots."""
+
+import os
+import time
+
+from hosc.experiments.common import ALL_EXPERIMENTS, Sweep
+from hosc.experiments.fig4 import RunFig4
+from hosc.experiments.fig5 import RunFig5
+from hosc.experiments.fig6 import RunFig6
+from hosc.experiments.fig7 import RunFig7
+from hosc.experiments.fig9 import RunFig9
+from hosc.experiments.report import WriteReport
+from hosc.experiments.robustness import RunRobustness
+from hosc.experiments.scaling import RunScaling
+from hosc.experiments.sweep import WriteJson
+
+RUNNERS = {
+    "fig4": RunFig4,
+    "fig5": RunFig5,
+    "fig6": RunFig6,
+    "fig7": RunFig7,
+    "fig9": RunFig9,
+    "robustness": RunRobustness,
+    "scaling": RunScaling,
+}
+
+
+def RunExperiment(name: str, out: str, sweep: Sweep) -> dict:
+    """Runs one experiment into `out`: results.json (strict JSON), report.md, report.html and the plots."""
+    os.makedirs(out, exist_ok=True)
+    start = time.perf_counter()
+    results = RUNNERS[name](out, sweep)
+    results.setdefault("notes", [])
+    results["experiment"] = name
+    results["wall_time_s"] = time.perf_counter() - start
+    WriteJson(os.path.join(out, "results.json"), results)
+    WriteReport(name, out, results)
+    return results
+
+
+def RunAll(out: str, sweep: Sweep) -> dict:
+    """Every experiment, each into out/<name>, and one index (index.md, index.html) of all their claims."""
+    os.makedirs(out, exist_ok=True)
+    experiments = {}
+    for name in ALL_EXPERIMENTS:
+        try:
+            experiments[name] = RunExperiment(name, os.path.join(out, name), sweep)
+        except Exception as error:  # noqa: BLE001  (one broken experiment does not lose the others)
+            experiments[name] = {"claims": [], "error": f"{type(error).__name__}: {error}", "notes": []}
+    claims = [{**claim, "experiment": name} for name, result in experiments.items() for claim in result["claims"]]
+    results = {
+        "claims": claims,
+        "metrics": {
+            name: {"wall_time_s": r.get("wall_time_s"), "error": r.get("error")} for name, r in experiments.items()
+        },
+        "notes": [f"{name}: {r['error']}" for name, r in experiments.items() if "error" in r],
+        "experiment": "all",
+    }
+    WriteJson(os.path.join(out, "results.json"), results)
+    WriteReport("all", out, results, index=True)
+    return results
