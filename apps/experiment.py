@@ -1,10 +1,11 @@
 """Reproduces the paper's results (Hutter et al., RSS 2012) and writes results.json, plots (PNG) and a report.
 
-Experiments: fig4 (swing-leg compensation, Sec. VII-C), fig5 (required friction per force method on the stem,
-and support changes with Eq. 33, Sec. VIII-A), fig6 (the SEA's LQG position controller, Sec. VIII-B), fig7
-(the same controller in an idealized and in a realistic simulation), fig9 (walking on the tree stem with and
-without the surface normals), robustness (Monte-Carlo success rates with 95 % intervals), scaling (the same
-sweep with one and two workers) and all (every one of them and an index of the paper's claims).
+Experiments: speed (hosc-bench's stages and FlatWalk's realtime factor), fig4 (swing-leg compensation,
+Sec. VII-C), fig5 (required friction per force method on the stem, and support changes with Eq. 33,
+Sec. VIII-A), fig6 (the SEA's LQG position controller, Sec. VIII-B), fig7 (the same controller in an idealized
+and in a realistic simulation), fig9 (walking on the tree stem with and without the surface normals),
+robustness (Monte-Carlo success rates with 95 % intervals), scaling (the same sweep with one and two workers)
+and all (every one of them and an index of the paper's claims).
 
 Trials run in local worker processes (--workers), on a Dask LocalCluster of that many processes (--dask), or
 on the Dask scheduler at --scheduler. An interrupted experiment resumes: run the same command again.
@@ -37,6 +38,12 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=ROBUSTNESS_MIN_TRIALS,
         help=f"Monte-Carlo trials per scenario for robustness (default {ROBUSTNESS_MIN_TRIALS})",
+    )
+    parser.add_argument(
+        "--docs",
+        metavar="DIR",
+        help="with all: also write DIR/results.md with the plots beside it, and the results table of the "
+        "README.md next to DIR (between its results markers)",
     )
     return parser
 
@@ -77,6 +84,14 @@ def main(argv=None) -> int:
         if client is not None:
             client.close()
     results = Strict(results)
+    if args.docs:
+        if args.name != "all":
+            return _error("--docs needs the experiment 'all' (results.md covers every experiment)")
+        from hosc.experiments.report import WriteResultsDoc
+
+        readme = os.path.join(os.path.dirname(os.path.abspath(args.docs)), "README.md")
+        WriteResultsDoc(args.out, args.docs, readme if os.path.exists(readme) else None)
+        print(f"hosc-experiment: wrote {os.path.join(args.docs, 'results.md')}")
     for claim in results["claims"]:
         print(
             f"{'holds' if claim['holds'] else 'FAILS'}  {claim['id']}: {claim['statement']} "

@@ -6,6 +6,8 @@ takes about 26 us against 11 us for dgeqrf + dorgqr here, and numpy.linalg.svd o
 14 us against 9 us for dgesdd. The results are the same factorizations.
 """
 
+import math
+
 import numpy as np
 from scipy.linalg import lapack
 
@@ -56,9 +58,12 @@ def svd(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def RotationFromWxyz(wxyz) -> np.ndarray:
-    """The rotation matrix of a quaternion (w, x, y, z), normalized first; plain numpy, for the 400 Hz paths
-    where building a pydrake Quaternion and RotationMatrix costs more than the arithmetic."""
-    w, x, y, z = np.asarray(wxyz, dtype=float) / np.linalg.norm(wxyz)
+    """R (3 x 3) of a quaternion (w, x, y, z), normalized first. Float arithmetic instead of pydrake's Quaternion
+    and RotationMatrix (or numpy's per-call overhead), for the 400 Hz paths where building those costs more than
+    the arithmetic."""
+    w, x, y, z = (float(c) for c in wxyz)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],

@@ -31,6 +31,9 @@ from hosc.diagrams.station import MakeStarlethStation
 from hosc.model.naming import JOINTS, LEGS
 from hosc.scenario import load_scenario
 
+# Closed-loop simulations: deselect with -m 'not slow'.
+pytestmark = pytest.mark.slow
+
 PERIOD = 0.0025
 T0 = 0.3  # s, the faults' start: FlatWalk settles on four feet until 0.5 s
 

@@ -1,10 +1,14 @@
 """FlatWalk through the CAN path against the direct station: the whole 2 m walk, once each way."""
 
 import numpy as np
+import pytest
 from pydrake.systems.analysis import Simulator
 
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.scenario import load_scenario
+
+# Closed-loop simulations: deselect with -m 'not slow'.
+pytestmark = pytest.mark.slow
 
 
 def _walk(text: str):

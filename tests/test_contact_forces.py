@@ -12,7 +12,7 @@ from hosc.forces.contact_forces import (
     LoadWeights,
     MotionForces,
     RequiredFriction,
-    SupportTransitionForces,
+    SupportTransitionWeights,
     _TorqueLimitedTangentialProgram,
 )
 from hosc.model.initial_state import StancePositions
@@ -185,13 +185,22 @@ def test_a_failed_optimization_falls_back_to_the_least_squares_solution_and_is_c
 
 
 def test_support_transition_blends_continuously_between_the_distributions():
+    # Eq. (33) with errata 5: F = w_4 F^4 + w_i F^i + w_j F^j, from F^i (the landed leg unloaded) at x = 0
+    # through F^4 at x = 1/2 to F^j (the next swing leg unloaded) at x = 1.
     F_4, F_i, F_j = np.full(3, 4.0), np.full(3, 1.0), np.full(3, 2.0)
-    np.testing.assert_allclose(SupportTransitionForces(0.0, F_4, F_i, F_j), F_i)
-    np.testing.assert_allclose(SupportTransitionForces(0.5, F_4, F_i, F_j), F_4)
-    np.testing.assert_allclose(SupportTransitionForces(1.0, F_4, F_i, F_j), F_j)
+
+    def blend(x):
+        w_4, w_i, w_j = SupportTransitionWeights(x)
+        return w_4 * F_4 + w_i * F_i + w_j * F_j
+
+    np.testing.assert_allclose(blend(0.0), F_i)
+    np.testing.assert_allclose(blend(0.5), F_4)
+    np.testing.assert_allclose(blend(1.0), F_j)
     xs = np.linspace(0, 1, 1001)
-    values = np.array([SupportTransitionForces(x, F_4, F_i, F_j)[0] for x in xs])
-    assert np.abs(np.diff(values)).max() < 0.01
+    assert all(sum(SupportTransitionWeights(x)) == pytest.approx(1.0) for x in xs)
+    values = np.array([blend(x)[0] for x in xs])
+    # Continuous: over a step of 1/1000 in x the blend moves by at most the spread of the distributions / 100.
+    assert np.abs(np.diff(values)).max() < 0.01 * (4.0 - 1.0)
 
 
 def test_required_friction_of_a_pulling_foot_is_infinite_and_of_an_unloaded_foot_zero():

@@ -38,6 +38,7 @@ def _simulate_with_covariance(scenario_name, text, duration, sample_period=0.05)
     return simulation, simulator.get_context(), np.array(yaw_variance), np.array(xy_variance)
 
 
+@pytest.mark.slow
 def test_standing_ten_seconds_on_noisy_sensors_the_estimate_holds():
     simulation, context, yaw_variance, xy_variance = _simulate_with_covariance(
         "Stand", "{estimator: ekf, simulation_duration: 10.0}", 10.0
@@ -154,6 +155,7 @@ def test_bad_estimator_settings_name_the_field(text, message):
     assert str(error.value) == message
 
 
+@pytest.mark.slow
 def test_flatwalk_walks_its_two_metres_on_the_estimate():
     scenario = load_scenario(scenario_name="FlatWalk", scenario_text="{estimator: ekf}")
     simulation = MakeSimulation(scenario)

@@ -100,6 +100,7 @@ def test_a_raising_trial_and_a_dying_worker_are_recorded_and_the_sweep_goes_on(t
     assert all((tmp_path / "trials" / f"{key}.json").exists() for key in trials)
 
 
+@pytest.mark.slow
 def test_a_simulation_trial_with_a_bad_scenario_is_recorded_with_the_field_that_is_wrong(tmp_path):
     bad = _stand().replace("friction: 0.8", "friction: -1.0")
     assert bad != _stand()
@@ -111,6 +112,7 @@ def test_a_simulation_trial_with_a_bad_scenario_is_recorded_with_the_field_that_
     assert not (tmp_path / "trials" / "bad.npz").exists()
 
 
+@pytest.mark.slow
 def test_a_walk_trial_logs_the_references_it_was_measured_against(tmp_path):
     from hosc.experiments.trial import RunTrial
 
@@ -132,6 +134,7 @@ def test_a_walk_trial_logs_the_references_it_was_measured_against(tmp_path):
     assert errors.mean() < 1e-3
 
 
+@pytest.mark.slow
 def test_the_dask_backend_runs_a_sweep_on_a_local_cluster_and_resumes_it(tmp_path):
     pytest.importorskip("dask.distributed")
     from hosc.experiments.sweep import DaskClient
@@ -230,7 +233,8 @@ def test_bad_experiment_names_and_worker_counts_exit_2_naming_what_is_allowed(tm
     result = _experiment("fig8", "--out", str(tmp_path))
     assert result.returncode == 2
     assert (
-        "unknown experiment 'fig8'; available: fig4, fig5, fig6, fig7, fig9, robustness, scaling, all" in result.stderr
+        "unknown experiment 'fig8'; available: speed, fig4, fig5, fig6, fig7, fig9, robustness, scaling, all"
+        in result.stderr
     )
     result = _experiment("fig5", "--out", str(tmp_path), "--workers", "0")
     assert result.returncode == 2
@@ -241,6 +245,7 @@ def test_bad_experiment_names_and_worker_counts_exit_2_naming_what_is_allowed(tm
     assert not (tmp_path / "trials").exists()
 
 
+@pytest.mark.slow
 def test_fig5_writes_strict_results_with_its_claims_a_report_and_the_plots(tmp_path):
     result = _experiment("fig5", "--out", str(tmp_path), "--workers", "2")
     results = _strict_load(tmp_path / "results.json")
@@ -270,6 +275,7 @@ def test_fig5_writes_strict_results_with_its_claims_a_report_and_the_plots(tmp_p
     assert "fig5b_eq33_smooth" in (tmp_path / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_an_experiment_runs_on_a_dask_cluster_of_separate_processes_given_its_scheduler_address(tmp_path):
     pytest.importorskip("dask.distributed")
     # As on a cluster of machines: a scheduler and a worker started by Dask's own command line, hosc-experiment
@@ -355,3 +361,20 @@ def test_all_writes_an_index_of_every_claim_and_keeps_going_past_a_broken_experi
     assert "does not hold" in (tmp_path / "index.html").read_text()
     assert _strict_load(tmp_path / "first" / "results.json")["experiment"] == "first"
     assert (tmp_path / "third" / "report.md").exists()
+    # docs/results.md and the README's table come from these results, not from anyone's hand.
+    from hosc.experiments.report import README_TABLE_BEGIN, README_TABLE_END, WriteResultsDoc
+
+    monkeypatch.setattr("hosc.experiments.report._topic", lambda name: f"what {name} measures.")
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# title\n\n{README_TABLE_BEGIN}\nold table\n{README_TABLE_END}\n\nmore\n")
+    WriteResultsDoc(str(tmp_path), str(tmp_path / "docs"), str(readme))
+    doc = (tmp_path / "docs" / "results.md").read_text()
+    assert "1 of 2 of the paper's claims hold." in doc
+    assert '| [first](#first) | a_holds | a holds | {"x": 1.0} | x >= 1 | holds |' in doc
+    assert (
+        "## third (`hosc-experiment third`)" in doc and "| b_fails | b fails | null | x >= 1 | does not hold |" in doc
+    )
+    text = readme.read_text()
+    assert "old table" not in text and text.endswith(f"{README_TABLE_END}\n\nmore\n")
+    assert "| [first](docs/results.md#first) | what first measures. | 1 of 1 |" in text
+    assert "| [third](docs/results.md#third) | what third measures. | 0 of 1 |" in text

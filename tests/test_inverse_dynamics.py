@@ -6,10 +6,21 @@ from conftest import random_state
 
 from hosc.control.inverse_dynamics import (
     PROJECTIONS,
-    CalcContactForces,
     SolveInverseDynamics,
     SupportProjection,
 )
+
+
+def _contact_forces(*, M: np.ndarray, h: np.ndarray, J_s: np.ndarray, qdd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """The contact forces F_s implied by tau and qdd through Eq. (1): F_s = (J_s^T)^+ (S^T tau - (M qdd + h)).
+
+    This is Eq. (23) with the corrected pseudo-inverse (J_s^T)^+ (errata 2); F_s is the force the feet exert
+    on the ground, in the sign convention of Eq. (1).
+    """
+    residual = -(M @ qdd + h)
+    residual[6:] += tau
+    return np.linalg.lstsq(J_s.T, residual, rcond=None)[0]
+
 
 SUPPORT_SETS = {
     2: ("LF_FOOT", "RH_FOOT"),
@@ -75,7 +86,7 @@ def test_torques_and_contact_forces_satisfy_equation_1(robot_model, stand_positi
     for seed in range(3):
         M, h, J_s, qdd = _problem(robot_model, stand_positions, 20 + seed, SUPPORT_SETS[num_feet])
         tau = SolveInverseDynamics(M=M, h=h, J_s=J_s, qdd=qdd, projection=projection).tau_m
-        F_s = CalcContactForces(M=M, h=h, J_s=J_s, qdd=qdd, tau=tau)  # Eq. (23), corrected
+        F_s = _contact_forces(M=M, h=h, J_s=J_s, qdd=qdd, tau=tau)  # Eq. (23), corrected
         residual = M @ qdd + h + J_s.T @ F_s
         residual[6:] -= tau
         np.testing.assert_allclose(residual, 0.0, atol=1e-8)

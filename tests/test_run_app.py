@@ -23,6 +23,7 @@ def _run(*args, cwd=None):
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", scenario_names(default_scenario_file()))
 def test_every_shipped_scenario_runs_briefly(tmp_path, name):
     metrics_path = tmp_path / "m.json"
@@ -43,6 +44,7 @@ def test_every_shipped_scenario_runs_briefly(tmp_path, name):
     assert metrics["realtime_factor"] > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["StemStand", "Balance", "StemShift"])
 def test_the_controller_scenarios_run_briefly_on_series_elastic_actuators(tmp_path, name):
     metrics_path = tmp_path / "m.json"
@@ -58,6 +60,7 @@ def test_the_controller_scenarios_run_briefly_on_series_elastic_actuators(tmp_pa
     assert json.loads(metrics_path.read_text())["fell"] is False
 
 
+@pytest.mark.slow
 def test_graphviz_names_the_plant_and_the_controller(tmp_path):
     dot = tmp_path / "d.dot"
     result = _run(
@@ -74,6 +77,7 @@ def test_graphviz_names_the_plant_and_the_controller(tmp_path):
     assert "plant" in text and "controller" in text
 
 
+@pytest.mark.slow
 def test_metrics_plots_and_recording_are_written(tmp_path):
     result = _run(
         "--scenario_name",
@@ -130,6 +134,7 @@ def test_missing_scenario_file_exits_2_naming_it(tmp_path):
     assert f"scenario_file '{missing}' does not exist" in result.stderr
 
 
+@pytest.mark.slow
 def test_a_fall_exits_1_and_still_writes_the_metrics(tmp_path):
     # Without joint stiffness and with a controller model half as heavy as the robot, gravity
     # compensation carries too little weight: the robot sinks, and the run must end and say so.
@@ -160,6 +165,7 @@ def _chromium():
     return None
 
 
+@pytest.mark.slow
 def test_html_recording_shows_the_robot_in_a_browser(tmp_path):
     chromium = _chromium()
     if chromium is None:
@@ -212,6 +218,7 @@ def test_html_recording_shows_the_robot_in_a_browser(tmp_path):
     assert np.std(image) > 0.05
 
 
+@pytest.mark.slow
 def test_fig6_experiment_writes_results_with_claims_and_a_report(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "hosc.apps.experiment", "fig6", "--out", str(tmp_path)],
@@ -241,10 +248,12 @@ def test_unknown_experiment_exits_2_listing_the_available_ones(tmp_path):
     )
     assert result.returncode == 2
     assert (
-        "unknown experiment 'fig99'; available: fig4, fig5, fig6, fig7, fig9, robustness, scaling, all" in result.stderr
+        "unknown experiment 'fig99'; available: speed, fig4, fig5, fig6, fig7, fig9, robustness, scaling, all"
+        in result.stderr
     )
 
 
+@pytest.mark.slow
 def test_a_run_over_virtual_can_reports_the_can_metrics_and_writes_its_log(tmp_path):
     metrics_path, log_path = tmp_path / "m.json", tmp_path / "run.blf"
     result = _run(

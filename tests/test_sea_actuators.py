@@ -118,6 +118,7 @@ def test_the_bank_estimator_converges_from_a_wrong_initial_estimate():
     assert np.abs(context.get_discrete_state(estimate_index).get_value()[[0, 2]]).max() < 2e-3
 
 
+@pytest.mark.slow
 def test_balance_on_series_elastic_actuators():
     from pydrake.systems.analysis import Simulator
 

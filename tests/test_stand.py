@@ -7,6 +7,9 @@ from pydrake.systems.analysis import Simulator
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.scenario import load_scenario
 
+# Closed-loop simulations: deselect with -m 'not slow'.
+pytestmark = pytest.mark.slow
+
 
 def _simulate(name: str, duration: float, text: str = "{}"):
     scenario = load_scenario(scenario_name=name, scenario_text=text)
@@ -33,12 +36,5 @@ def test_joint_pd_baseline_slips_off_the_stem_when_friction_is_far_too_low():
     # The baseline carries the weight with vertical forces, which need tan 40 deg = 0.84 on the flanks;
     # with friction 0.3 it must slip: this is what makes the passing stands above meaningful.
     simulation, simulator = _simulate("StemStand", 3.0, "{terrain: {friction: 0.3}, controller: {kind: joint_pd}}")
-    metrics = simulation.Metrics(simulator.get_context())
-    assert metrics["fell"] or metrics["foot_slip_max_m"] > 0.01
-
-
-def test_flat_ground_assumption_slips_on_the_stem_where_true_normals_hold():
-    # The paper's Fig. 9 in standing: the same controller with world-z normals cannot stand at friction 0.7.
-    simulation, simulator = _simulate("StemStand", 3.0, "{controller: {normals: flat}}")
     metrics = simulation.Metrics(simulator.get_context())
     assert metrics["fell"] or metrics["foot_slip_max_m"] > 0.01

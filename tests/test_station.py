@@ -56,3 +56,69 @@ def test_controller_ports_and_bad_gains(robot_model):
     assert not controller.HasDirectFeedthrough(0, 0)
     with pytest.raises(ValueError, match=r"kp=-1\.0 is out of range; allowed: kp >= 0"):
         JointPdController(model=robot_model, q_desired=np.zeros(12), kp=-1.0, kd=0.1, period=0.0025)
+
+
+def _standing_station(lift: float):
+    """The station with the robot standing on flat ground at its initial pose, raised by `lift` [m]."""
+    from hosc.model.initial_state import MakeInitialPositions
+
+    scenario = Scenario()
+    station, plant, _, terrain = MakeStarlethStation(scenario)
+    context = station.CreateDefaultContext()
+    station.GetInputPort("tau_desired").FixValue(context, np.zeros(12))
+    q = MakeInitialPositions(scenario.initial_state, terrain)
+    q[6] += lift
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), q)
+    return station, plant, context
+
+
+def test_the_foot_switches_see_the_feet_on_the_ground_and_not_in_the_air():
+    # Resting on the ground the feet press into it (point contact at the foot spheres); raised by a centimetre
+    # no foot touches it. The switch's threshold is 0.5 N; standing, each foot carries about a quarter of 224 N.
+    # The discrete plant's contact results are sampled at its steps: take two (2 ms, in which a raised robot
+    # falls by 0.02 mm).
+    for lift, expected in ((-0.001, np.ones(4)), (0.01, np.zeros(4))):
+        station, _, context = _standing_station(lift)
+        Simulator(station, context).AdvanceTo(0.002)
+        np.testing.assert_array_equal(station.GetOutputPort("foot_contact").Eval(context), expected)
+
+
+def test_the_run_monitor_ends_the_run_at_a_fall_and_names_its_reason():
+    from pydrake.common.value import AbstractValue
+    from pydrake.multibody.plant import ContactResults
+    from pydrake.systems.analysis import SimulatorStatus
+
+    from hosc.metrics.run_monitor import FallConfig, RunMonitor
+
+    station, plant, _ = _standing_station(0.0)
+    fall = FallConfig(max_base_drop=0.1, max_tilt_deg=30.0)
+    for q_change, reason in (
+        ({6: 0.145}, "base height 0.145 m is more than 0.1 m below its initial 0.345 m"),
+        ({0: np.cos(np.radians(20)), 1: np.sin(np.radians(20))}, "base tilted past 30.0 deg"),
+    ):
+        monitor = RunMonitor(plant=plant, fall=fall, initial_base_height=0.345)
+        simulator = Simulator(monitor)
+        context = simulator.get_mutable_context()
+        x = np.zeros(37)
+        x[0], x[6] = 1.0, 0.345
+        for index, value in q_change.items():
+            x[index] = value
+        monitor.GetInputPort("state").FixValue(context, x)
+        monitor.GetInputPort("contact_results").FixValue(context, AbstractValue.Make(ContactResults()))
+        status = simulator.AdvanceTo(1.0)
+        assert status.reason() == SimulatorStatus.ReturnReason.kReachedTerminationCondition
+        assert context.get_time() == 0.0  # the first sample sees the fall
+        metrics = monitor.Metrics(context)
+        assert metrics["fell"] is True and metrics["fall_reason"].startswith(reason)
+    # Upright at its initial height it runs to the end, and says it did not fall.
+    monitor = RunMonitor(plant=plant, fall=fall, initial_base_height=0.345)
+    simulator = Simulator(monitor)
+    context = simulator.get_mutable_context()
+    x = np.zeros(37)
+    x[0], x[6] = 1.0, 0.345
+    monitor.GetInputPort("state").FixValue(context, x)
+    monitor.GetInputPort("contact_results").FixValue(context, AbstractValue.Make(ContactResults()))
+    simulator.AdvanceTo(0.1)
+    metrics = monitor.Metrics(context)
+    assert metrics["fell"] is False and metrics["base_height_min_m"] == pytest.approx(0.345)
+    assert metrics["foot_slip_max_m"] == 0.0 and "base_pos_rms_error_m" not in metrics

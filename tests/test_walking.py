@@ -6,6 +6,9 @@ from pydrake.systems.analysis import Simulator
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.scenario import load_scenario
 
+# Closed-loop simulations: deselect with -m 'not slow'.
+pytestmark = pytest.mark.slow
+
 
 def _walk(name: str, text: str):
     scenario = load_scenario(scenario_name=name, scenario_text=text)

@@ -30,7 +30,7 @@ from hosc.forces.contact_forces import (
     RequiredFriction,
     SupportTransitionWeights,
 )
-from hosc.linalg import complete_qr
+from hosc.linalg import RotationFromWxyz, complete_qr
 from hosc.model.leg_kinematics import leg_inverse_kinematics
 from hosc.model.naming import FEET, JOINT_TYPES, LEGS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES, leg_joint_indices
 from hosc.model.robot_model import RobotModel
@@ -86,20 +86,6 @@ def MakeDiagnosticsView(task_names):
 def _norm(x: np.ndarray) -> float:
     # numpy.linalg.norm costs several microseconds of Python overhead per call; this is the tick's hot path.
     return math.sqrt(float(x @ x))
-
-
-def _RotationFromQuaternion(quaternion) -> np.ndarray:
-    """R_WB (3 x 3) of a quaternion (w, x, y, z), normalized; float arithmetic instead of pydrake objects."""
-    w, x, y, z = (float(c) for c in quaternion)
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def _all_finite(x: np.ndarray) -> bool:
@@ -645,7 +631,7 @@ class ControllerTick:
     def _swing_joint_references(self, q, v, support, foot_ref, work: _Work):
         """Joint references of the swing legs by inverse kinematics of their foot references (base frame)."""
         model = self._model
-        R_WB = _RotationFromQuaternion(q[:4])
+        R_WB = RotationFromWxyz(q[:4])
         p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
         work.q_desired = q[7:].copy()
         work.v_desired = np.zeros(NUM_JOINTS)

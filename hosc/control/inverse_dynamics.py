@@ -113,14 +113,3 @@ def SolveInverseDynamics(
         # The null space of A itself (not of A W^-1/2): orthonormalize W^-1/2 null(A W^-1/2).
         N_P = np.linalg.qr(w_inv_sqrt[:, None] * Vt[rank:].T)[0] if rank < A.shape[1] else Vt[rank:].T
     return InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=P, rank=rank)
-
-
-def CalcContactForces(*, M: np.ndarray, h: np.ndarray, J_s: np.ndarray, qdd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """The contact forces F_s implied by tau and qdd through Eq. (1): F_s = (J_s^T)^+ (S^T tau - (M qdd + h)).
-
-    This is Eq. (23) with the corrected pseudo-inverse (J_s^T)^+ (errata 2); F_s is the force the feet exert
-    on the ground, in the sign convention of Eq. (1).
-    """
-    residual = -(M @ qdd + h)
-    residual[6:] += tau
-    return np.linalg.lstsq(J_s.T, residual, rcond=None)[0]

@@ -8,9 +8,10 @@ import numpy as np
 
 from hosc.experiments.sweep import RunSweep
 
-EXPERIMENTS = ("fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling", "all")
-# What `all` runs, in this order (scaling last: it measures the machine, not the paper).
-ALL_EXPERIMENTS = ("fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling")
+EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling", "all")
+# What `all` runs, in this order: speed first, on a machine the sweeps have not loaded yet; scaling last (both
+# measure the machine, not the paper).
+ALL_EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling")
 GRAVITY = 9.81  # m/s^2
 ROBUSTNESS_MIN_TRIALS = 40  # the default number of Monte-Carlo trials per scenario
 

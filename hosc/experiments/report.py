@@ -66,3 +66,132 @@ def WriteReport(name: str, out: str, results: dict, *, index: bool = False) -> N
         + "</body></html>"
     )
     WriteAtomic(os.path.join(out, "index.html" if index else "report.html"), page)
+
+
+# The README's table of the paper's figures sits between these lines; WriteResultsDoc rewrites what is between.
+README_TABLE_BEGIN = "<!-- results table: written by hosc-experiment all --docs docs -->"
+README_TABLE_END = "<!-- end of results table -->"
+_TITLES = {
+    "speed": "Speed",
+    "fig4": "Fig. 4",
+    "fig5": "Fig. 5",
+    "fig6": "Fig. 6",
+    "fig7": "Fig. 7",
+    "fig9": "Fig. 9",
+    "robustness": "Robustness",
+    "scaling": "Scaling",
+}
+
+
+def _topic(name: str) -> str:
+    """The first sentence of the experiment module's docstring."""
+    import importlib
+
+    doc = importlib.import_module(f"hosc.experiments.{name}").__doc__ or ""
+    text = " ".join(doc.split())
+    return text.split(". ")[0].rstrip(".") + "."
+
+
+def _flat(metrics, prefix: str = "", depth: int = 0) -> list[tuple[str, object]]:
+    rows = []
+    for key, value in (metrics or {}).items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and depth < 2:
+            rows += _flat(value, f"{name}.", depth + 1)
+        elif not isinstance(value, (dict, list)) or len(json.dumps(value)) <= 80:
+            rows.append((name, value))
+    return rows
+
+
+def _speed_section(results: dict) -> list[str]:
+    metrics = results.get("metrics", {})
+    stages = metrics.get("stages", {})
+    if not stages:
+        return []
+    baseline = stages.get("tick_joint_pd_baseline", {}).get("median_us")
+    lines = ["| stage | median [us] | p99 [us] | max [us] | x joint PD baseline |", "|---|---|---|---|---|"]
+    for name, row in stages.items():
+        ratio = f"{row['median_us'] / baseline:.2f}" if baseline else ""
+        lines.append(f"| `{name}` | {row['median_us']:.0f} | {row['p99_us']:.0f} | {row['max_us']:.0f} | {ratio} |")
+    walk = metrics.get("flatwalk", {})
+    if metrics.get("flatwalk_realtime_factor") is not None:
+        lines += [
+            "",
+            f"FlatWalk to its end: {walk['sim_time_s']:.1f} s simulated in {walk['wall_time_s']:.1f} s, realtime "
+            f"factor {metrics['flatwalk_realtime_factor']:.2f}; the controller's update inside the walk "
+            f"{walk['controller_tick_median_us']:.0f} us median, {walk['controller_tick_p99_us']:.0f} us p99.",
+        ]
+    return lines + [""]
+
+
+def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
+    """docs/results.md from the results.json files that `hosc-experiment all --out OUT` wrote, the experiments'
+    plots copied beside it, and (given the README's path) the README's table of the paper's figures between
+    README_TABLE_BEGIN and README_TABLE_END. Nothing in them is written by hand, so they cannot go stale."""
+    import shutil
+
+    with open(os.path.join(out, "results.json")) as f:
+        index = json.load(f)
+    os.makedirs(docs, exist_ok=True)
+    run = index.get("run", {})
+    claims = index["claims"]
+    held = sum(c["holds"] for c in claims)
+    lines = [
+        "# Results",
+        "",
+        f"Written by `hosc-experiment all --docs` from the results of one run: {run.get('date', '?')}, "
+        f"{run.get('cpus', '?')} CPUs ({run.get('processor', '?')}), Python {run.get('python', '?')}, "
+        f"Drake {run.get('drake', '?')}, {run.get('workers', '?')} worker(s), {run.get('seeds', '?')} seeds per "
+        f"robustness scenario. {held} of {len(claims)} of the paper's claims hold.",
+        "",
+        "| experiment | claim | statement | measured (hosc) | target | result |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in claims:
+        lines.append(
+            f"| [{c['experiment']}](#{c['experiment']}) | {c['id']} | {c['statement'].replace('|', '/')} | "
+            f"{_measured(c['measured']).replace('|', '/')} | {c['target'].replace('|', '/')} | "
+            f"{'holds' if c['holds'] else 'does not hold'} |"
+        )
+    lines.append("")
+    table = ["| | what hosc measures | claims that hold |", "|---|---|---|"]
+    for name in index.get("metrics", {}):
+        path = os.path.join(out, name, "results.json")
+        if not os.path.exists(path):
+            continue
+        with open(path) as f:
+            results = json.load(f)
+        mine = results.get("claims", [])
+        lines += [f'<a id="{name}"></a>', "", f"## {_TITLES.get(name, name)} (`hosc-experiment {name}`)", ""]
+        lines += [_topic(name), ""]
+        if name == "speed":
+            lines += _speed_section(results)
+        if mine:
+            lines += ["| claim | statement | measured | target | result |", "|---|---|---|---|---|"]
+            lines += [
+                f"| {c['id']} | {c['statement'].replace('|', '/')} | {_measured(c['measured']).replace('|', '/')} | "
+                f"{c['target'].replace('|', '/')} | {'holds' if c['holds'] else 'does not hold'} |"
+                for c in mine
+            ]
+            lines.append("")
+        lines += [f"- {note}" for note in results.get("notes", [])]
+        rows = _flat(results.get("metrics"))
+        if rows:
+            lines += ["", "<details><summary>All figures of this experiment</summary>", ""]
+            lines += ["| figure | value |", "|---|---|"] + [f"| `{k}` | {_measured(v)} |" for k, v in rows]
+            lines += ["", "</details>"]
+        lines.append("")
+        for image in sorted(f for f in os.listdir(os.path.join(out, name)) if f.endswith(".png")):
+            shutil.copyfile(os.path.join(out, name, image), os.path.join(docs, image))
+            lines += [f"![{image}]({image})", ""]
+        wall = results.get("wall_time_s")
+        lines += [f"Wall time: {wall:.0f} s." if wall is not None else "", ""]
+        if name != "speed":
+            count = f"{sum(c['holds'] for c in mine)} of {len(mine)}" if mine else "none checked"
+            table.append(f"| [{_TITLES.get(name, name)}](docs/results.md#{name}) | {_topic(name)} | {count} |")
+    WriteAtomic(os.path.join(docs, "results.md"), "\n".join(lines).rstrip() + "\n")
+    if readme is not None:
+        with open(readme) as f:
+            text = f.read()
+        begin, end = text.index(README_TABLE_BEGIN) + len(README_TABLE_BEGIN), text.index(README_TABLE_END)
+        WriteAtomic(readme, text[:begin] + "\n" + "\n".join(table) + "\n" + text[end:])

@@ -12,9 +12,11 @@ from hosc.experiments.fig9 import RunFig9
 from hosc.experiments.report import WriteReport
 from hosc.experiments.robustness import RunRobustness
 from hosc.experiments.scaling import RunScaling
+from hosc.experiments.speed import RunSpeed
 from hosc.experiments.sweep import WriteJson
 
 RUNNERS = {
+    "speed": RunSpeed,
     "fig4": RunFig4,
     "fig5": RunFig5,
     "fig6": RunFig6,
@@ -55,7 +57,25 @@ def RunAll(out: str, sweep: Sweep) -> dict:
         },
         "notes": [f"{name}: {r['error']}" for name, r in experiments.items() if "error" in r],
         "experiment": "all",
+        "run": _RunDescription(sweep),
     }
     WriteJson(os.path.join(out, "results.json"), results)
     WriteReport("all", out, results, index=True)
     return results
+
+
+def _RunDescription(sweep: Sweep) -> dict:
+    """When, where and how `all` ran, for docs/results.md."""
+    import datetime
+    import importlib.metadata
+    import platform
+
+    return {
+        "date": datetime.date.today().isoformat(),
+        "cpus": os.cpu_count(),
+        "processor": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "drake": importlib.metadata.version("drake"),
+        "workers": "Dask" if sweep.client is not None else sweep.workers,
+        "seeds": sweep.seeds,
+    }

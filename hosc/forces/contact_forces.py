@@ -262,19 +262,14 @@ def LoadWeights(normal_forces: np.ndarray, alphas: np.ndarray, *, unloaded: int 
     return weights
 
 
-def MinTangentialTau0(F_sm, A, frames, alphas, *, unloaded: int | None = None, weighting: str = "fixed"):
-    """tau_0 of Eq. (29); with `unloaded`, subject to that foot carrying no force.
+def _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, weighting):
+    """tau_0 of Eq. (29), and the weights alpha_i it used in the end; with `unloaded`, subject to that foot
+    carrying no force (Eq. 33's three-leg distributions F^{i} and F^{j} within the four-foot support).
 
-    The constrained form gives Eq. (33)'s three-leg distributions F^{i} and F^{j} within the four-foot support.
     Directions that (29) leaves free are set by least total force (see _tangential_then_total).
     weighting: `fixed` uses `alphas` as given; `load` solves once with them, then again with the weights
     LoadWeights() derives from that solution's normal forces.
     """
-    return _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, weighting)[0]
-
-
-def _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, weighting):
-    """MinTangentialTau0() and the weights alpha_i it used in the end."""
     tau_0 = _min_tangential(F_sm, A, frames, alphas, unloaded)
     if weighting == "fixed":
         return tau_0, alphas
@@ -318,16 +313,6 @@ def SupportTransitionWeights(x: float) -> tuple[float, float, float]:
     if x <= 0.5:
         return 2 * x, 1 - 2 * x, 0.0
     return 2 * (1 - x), 0.0, 2 * x - 1
-
-
-def SupportTransitionForces(x: float, F_4: np.ndarray, F_i: np.ndarray, F_j: np.ndarray) -> np.ndarray:
-    """The desired contact forces while the base moves between two 3-leg supports (Eq. 33, errata 5).
-
-    F_i is the distribution in which the leg that just landed carries nothing, F_j the one in which the next
-    swing leg carries nothing, F_4 the four-leg distribution; x in [0, 1] is the base's projected progress.
-    """
-    w_4, w_i, w_j = SupportTransitionWeights(x)
-    return w_4 * F_4 + w_i * F_i + w_j * F_j
 
 
 def StaticTangentialFriction(

@@ -20,10 +20,6 @@ FOOT_IN_SHANK = np.array([0.0, 0.0, -0.20])
 FOOT_RADIUS = 0.015  # m
 
 
-def models_dir() -> str:
-    return str(resources.files("hosc.models"))
-
-
 def package_xml_path() -> str:
     return str(resources.files("hosc.models").joinpath("package.xml"))
 

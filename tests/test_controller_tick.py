@@ -1,0 +1,84 @@
+"""The controller's tick on fixed inputs: a function of (inputs, memory), without the framework."""
+
+import numpy as np
+import pytest
+
+from hosc.control.hybrid_osc import STATUS_OK, TickInputs, TickMemory
+from hosc.diagrams.simulation import MakeSimulation
+from hosc.model.robot_model import RobotModel
+from hosc.scenario import load_scenario
+
+GRAVITY = 9.81
+
+
+@pytest.fixture(scope="module")
+def balance():
+    simulation = MakeSimulation(load_scenario(scenario_name="Balance"))
+    return simulation.controller.tick, simulation.plan, simulation.q0
+
+
+def _inputs(plan, q0, t=0.0, **overrides) -> TickInputs:
+    values = dict(
+        q=q0,
+        v=np.zeros(18),
+        planned_support=np.ones(4),
+        base_references=plan.base_reference_at(t),
+        swing_foot_references=plan.foot_references_at(t),
+        load_transition=plan.load_transition_at(t),
+        tau_measured=np.zeros(12),
+        foot_contact=np.ones(4),
+    )
+    values.update(overrides)
+    return TickInputs(**values)
+
+
+def test_standing_at_its_references_the_tick_carries_the_weight_with_vertical_forces(balance):
+    tick, plan, q0 = balance
+    outputs, _ = tick.Step(_inputs(plan, q0), TickMemory())
+    d = dict(zip(tick.Diagnostics._fields, outputs.diagnostics, strict=True))
+    assert d["status"] == STATUS_OK and d["num_support"] == 4
+    forces = np.array([[d[f"F_{leg}_{axis}"] for axis in "xyz"] for leg in ("LF", "RF", "LH", "RH")])
+    weight = RobotModel().total_mass() * GRAVITY
+    # F_s is what the feet exert on the ground: together the weight, downwards (Eq. 1 at rest).
+    np.testing.assert_allclose(forces.sum(axis=0), [0.0, 0.0, -weight], atol=1e-6 * weight)
+    # On flat ground (29) leaves no tangential force (the robot stands at its base reference, so the motion
+    # asks for none).
+    np.testing.assert_allclose(forces[:, :2], 0.0, atol=1e-6 * weight)
+    # Eq. (1) holds for the commanded torques: M q_dd + h = S^T tau - J_s^T F_s with q_dd = 0 at rest.
+    model = RobotModel()
+    model.SetState(q0, np.zeros(18))
+    J_s = model.CalcSupportJacobian(("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT"))
+    generalized = model.S.T @ outputs.tau - J_s.T @ forces.ravel() - model.CalcGravityTerm()
+    np.testing.assert_allclose(generalized, 0.0, atol=1e-6 * weight)
+
+
+def test_the_tick_is_a_function_of_inputs_and_memory(balance):
+    tick, plan, q0 = balance
+    inputs = _inputs(plan, q0, v=np.full(18, 0.05))
+    memory = TickMemory(required_mu_max=0.3, allocator_fallbacks=2)
+    first, first_memory = tick.Step(inputs, memory)
+    tick.Step(_inputs(plan, q0, planned_support=np.array([1.0, 0.0, 1.0, 1.0])), TickMemory())  # something else
+    again, again_memory = tick.Step(inputs, memory)
+    np.testing.assert_array_equal(first.tau, again.tau)
+    np.testing.assert_array_equal(first_memory.to_vector(), again_memory.to_vector())
+    # The counters carry over and the memory round-trips through the Context's vector.
+    assert first_memory.allocator_fallbacks == 2 and first_memory.required_mu_max >= 0.3
+    np.testing.assert_array_equal(
+        TickMemory.from_vector(first_memory.to_vector()).to_vector(), first_memory.to_vector()
+    )
+    assert len(first_memory.to_vector()) == TickMemory.SIZE
+
+
+def test_a_planned_support_foot_still_in_the_air_stays_a_swing_foot_until_it_touches_down(balance):
+    tick, plan, q0 = balance
+    lifted = np.array([0.0, 1.0, 1.0, 1.0])
+    _, memory = tick.Step(_inputs(plan, q0, planned_support=lifted), TickMemory())
+    # The plan puts LF back in support, but its foot switch does not see the ground yet.
+    outputs, memory = tick.Step(_inputs(plan, q0, foot_contact=lifted), memory)
+    num_support = tick.Diagnostics._fields.index("num_support")
+    assert outputs.diagnostics[num_support] == 3 and memory.awaiting_contact[0]
+    assert memory.late_time[0] == pytest.approx(tick._config.period)
+    # Once it touches down it is a support foot again.
+    outputs, memory = tick.Step(_inputs(plan, q0), memory)
+    assert outputs.diagnostics[num_support] == 4 and not memory.awaiting_contact.any()
+    assert memory.late_time[0] == 0.0
