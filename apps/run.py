@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from hosc import LimitBlasThreads
+import hosc
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 PROGRESS_WALL_PERIOD = 2.0  # s of wall time between progress lines
@@ -86,10 +86,8 @@ def _write_plots(directory: str, simulation, context) -> list[str]:
 
 
 def run(args) -> int:
-    from hosc.scenario import load_scenario
-
     try:
-        scenario = load_scenario(
+        scenario = hosc.load_scenario(
             filename=args.scenario_file,
             scenario_name=args.scenario_name,
             scenario_text=args.scenario_text,
@@ -105,8 +103,6 @@ def run(args) -> int:
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
     from pydrake.systems.framework import EventStatus
 
-    from hosc.diagrams.simulation import MakeSimulation
-
     metrics = {"scenario": args.scenario_name}
     meshcat = None
     if args.meshcat or args.html_out:
@@ -114,7 +110,7 @@ def run(args) -> int:
         if args.meshcat:
             print(f"hosc-run: Meshcat is at {meshcat.web_url()}", flush=True)
     try:
-        simulation = MakeSimulation(scenario, meshcat=meshcat)
+        simulation = hosc.MakeSimulation(scenario, meshcat=meshcat)
     except (ValueError, RuntimeError) as error:
         print(f"hosc-run: error: {error}", file=sys.stderr)
         if args.metrics_out:
@@ -201,7 +197,7 @@ def run(args) -> int:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    LimitBlasThreads()
+    hosc.LimitBlasThreads()
     sys.exit(run(args))
 
 

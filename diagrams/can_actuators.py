@@ -63,16 +63,22 @@ class ShadowComparison(LeafSystem):
         self._shadow = self.DeclareVectorInputPort("tau_spring_shadow", n)
         self._truth = self.DeclareVectorInputPort("joint_state", 2 * n)
         self._measured = self.DeclareVectorInputPort("joint_state_measured", 2 * n)
-        self.DeclarePeriodicPublishEvent(period, offset, self._Sample)
-        self.torque_max_difference = 0.0  # N m
-        self.position_max_difference = 0.0  # rad, ground truth now against the last decoded JointState
+        # [largest spring torque difference [N m]; largest joint position difference [rad], ground truth now
+        # against the last decoded JointState]
+        self._largest = self.DeclareDiscreteState(2)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._Sample)
 
-    def _Sample(self, context):
+    def _Sample(self, context, discrete_state):
         torque = np.abs(self._direct.Eval(context) - self._shadow.Eval(context)).max()
         position = np.abs(self._truth.Eval(context)[:NUM_JOINTS] - self._measured.Eval(context)[:NUM_JOINTS]).max()
-        self.torque_max_difference = max(self.torque_max_difference, float(torque))
-        self.position_max_difference = max(self.position_max_difference, float(position))
+        largest = context.get_discrete_state(self._largest).value()
+        discrete_state.set_value(self._largest, np.maximum(largest, [torque, position]))
         return EventStatus.Succeeded()
+
+    def LargestDifferences(self, context) -> tuple[float, float]:
+        """(spring torque [N m], joint position [rad]) from this system's context."""
+        torque, position = context.get_discrete_state(self._largest).value()
+        return float(torque), float(position)
 
 
 def _transports(scenario: Scenario):
@@ -185,8 +191,9 @@ class CanActuators(Diagram):
             "can_safe_mode": SAFE_MODES[safe_mode],
         }
         if self.comparison is not None:
-            metrics["can_shadow_tau_spring_max_difference_Nm"] = self.comparison.torque_max_difference
-            metrics["can_shadow_q_max_difference_rad"] = self.comparison.position_max_difference
+            torque, position = self.comparison.LargestDifferences(self.GetSubsystemContext(self.comparison, context))
+            metrics["can_shadow_tau_spring_max_difference_Nm"] = torque
+            metrics["can_shadow_q_max_difference_rad"] = position
         return metrics
 
     def Close(self) -> None:

@@ -41,7 +41,7 @@ from pydrake.systems.sensors import Accelerometer, Gyroscope
 from hosc.actuators.sea import SeaActuatorBank
 from hosc.estimation.contact_sensor import FootContactSensor
 from hosc.model.naming import BASE_BODY, FEET, JOINTS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
-from hosc.model.starleth import AddStarleth, make_parser
+from hosc.model.starleth import AddStarleth, MakeParser
 from hosc.model.terrain import ApplyFriction, Terrain
 from hosc.scenario import Scenario
 
@@ -58,7 +58,7 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
     plant.set_name("plant")
-    parser = make_parser(plant)
+    parser = MakeParser(plant)
     AddStarleth(plant, parser)
     terrain = Terrain(scenario.terrain)
     (scene,) = parser.AddModelsFromString(terrain.scene_sdf(), "sdf")

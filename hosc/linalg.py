@@ -57,7 +57,7 @@ def svd(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return U, s, Vt
 
 
-def RotationFromWxyz(wxyz) -> np.ndarray:
+def rotation_from_wxyz(wxyz) -> np.ndarray:
     """R (3 x 3) of a quaternion (w, x, y, z), normalized first. Float arithmetic instead of pydrake's Quaternion
     and RotationMatrix (or numpy's per-call overhead), for the 400 Hz paths where building those costs more than
     the arithmetic."""

@@ -162,7 +162,7 @@ def test_the_log_of_a_short_run_decodes_with_the_dbc_and_gives_the_reported_bus_
     reported = run.BusStatus("load_max").max()
     last_window = (round((0.2 - 0.00025) / PERIOD - 0.5)) * PERIOD + 0.00025
     run.Close()
-    database = cantools.database.load_file(frames.dbc_file())
+    database = cantools.database.load_file(frames.DbcFile())
     messages = list(can.LogReader(str(log_file)))
     assert len(messages) > 0.19 / PERIOD * 24
     kinds = {}

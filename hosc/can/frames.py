@@ -65,7 +65,7 @@ class FrameError(ValueError):
         self.reason = reason
 
 
-def dbc_file() -> str:
+def DbcFile() -> str:
     """Path of the DBC file that describes the frames (shipped with hosc)."""
     return str(resources.files("hosc.models").joinpath("can", "starleth.dbc"))
 
@@ -74,7 +74,7 @@ def LoadDatabase():
     """The frames as a cantools database (for logs, tools and the codec's tests; not used on the 400 Hz path)."""
     import cantools
 
-    return cantools.database.load_file(dbc_file(), strict=True)
+    return cantools.database.load_file(DbcFile(), strict=True)
 
 
 def FrameBits(dlc: int) -> int:

@@ -121,8 +121,14 @@ class FaultInjectingTransport:
         self._faults = [
             (fault, _target(fault)[1]) for fault in faults if fault.kind in kinds and _target(fault)[0] == inner.bus
         ]
+        self._seed = [seed, inner.bus, 0 if side == "host" else 1]
+        self._Restart()
+
+    def _Restart(self) -> None:
+        # The faults are a side channel outside Drake's Context, like the bus itself; each run of the system
+        # (Drain, at its initialization) replays them from the start, so a run is a function of its seed.
         self._done = [False] * len(self._faults)
-        self._rng = np.random.default_rng([seed, inner.bus, 0 if side == "host" else 1])
+        self._rng = np.random.default_rng(self._seed)
 
     def _Active(self, i: int, now: float) -> bool:
         fault = self._faults[i][0]
@@ -192,6 +198,7 @@ class FaultInjectingTransport:
 
     def Drain(self) -> None:
         self.inner.Drain()
+        self._Restart()
 
     def Close(self) -> None:
         self.inner.Close()

@@ -30,7 +30,7 @@ from hosc.forces.contact_forces import (
     RequiredFriction,
     SupportTransitionWeights,
 )
-from hosc.linalg import RotationFromWxyz, complete_qr
+from hosc.linalg import complete_qr, rotation_from_wxyz
 from hosc.model.leg_kinematics import leg_inverse_kinematics
 from hosc.model.naming import FEET, JOINT_TYPES, LEGS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES, leg_joint_indices
 from hosc.model.robot_model import RobotModel
@@ -631,7 +631,7 @@ class ControllerTick:
     def _swing_joint_references(self, q, v, support, foot_ref, work: _Work):
         """Joint references of the swing legs by inverse kinematics of their foot references (base frame)."""
         model = self._model
-        R_WB = RotationFromWxyz(q[:4])
+        R_WB = rotation_from_wxyz(q[:4])
         p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
         work.q_desired = q[7:].copy()
         work.v_desired = np.zeros(NUM_JOINTS)

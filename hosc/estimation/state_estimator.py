@@ -50,7 +50,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotrs as _potrs
 
-from hosc.linalg import RotationFromWxyz
+from hosc.linalg import rotation_from_wxyz
 from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base
 from hosc.model.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
 
@@ -536,12 +536,12 @@ class LeggedEkf:
 
     def Load(self, nominal, covariance, memory) -> None:
         self.r, self.v = nominal[0:3].copy(), nominal[3:6].copy()
-        self.R = RotationFromWxyz(nominal[6:10])
+        self.R = rotation_from_wxyz(nominal[6:10])
         self.b_f, self.b_w = nominal[10:13].copy(), nominal[13:16].copy()
         self.feet = nominal[16:].reshape(NUM_LEGS, 3).copy()
         self.P = np.array(covariance).reshape(NUM_ERROR_STATES, NUM_ERROR_STATES)
         self.r_prior, self.v_prior = memory[0:3].copy(), memory[3:6].copy()
-        self.R_prior = RotationFromWxyz(memory[6:10])
+        self.R_prior = rotation_from_wxyz(memory[6:10])
         self.feet_lin = memory[10:22].reshape(NUM_LEGS, 3).copy()
         self.contact_count = memory[22:26].astype(int)
         self.last_imu = memory[26:32].copy()
@@ -629,7 +629,7 @@ class StateEstimator(LeafSystem):
     def SetInitialEstimate(self, context, q: np.ndarray, v: np.ndarray, contact=(1, 1, 1, 1), *, b_f=None, b_w=None):
         """Starts the filter at a known pose (q, v in the plant's layout) with the given feet in contact."""
         ekf = self._ekf
-        R = RotationFromWxyz(q[0:4])
+        R = rotation_from_wxyz(q[0:4])
         ekf.Reset(q[4:7], v[3:6], R, q[7:], contact, b_f=b_f, b_w=b_w)
         self._Store(context.get_mutable_discrete_state(), q[7:], v[6:], R.T @ v[0:3] + ekf.b_w, accepted=True)
 

@@ -193,5 +193,9 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
     if readme is not None:
         with open(readme) as f:
             text = f.read()
+        if README_TABLE_BEGIN not in text or README_TABLE_END not in text:
+            raise ValueError(
+                f"{readme} has no results table: it needs the lines {README_TABLE_BEGIN} and {README_TABLE_END}"
+            )
         begin, end = text.index(README_TABLE_BEGIN) + len(README_TABLE_BEGIN), text.index(README_TABLE_END)
         WriteAtomic(readme, text[:begin] + "\n" + "\n".join(table) + "\n" + text[end:])

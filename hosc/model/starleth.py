@@ -20,20 +20,20 @@ FOOT_IN_SHANK = np.array([0.0, 0.0, -0.20])
 FOOT_RADIUS = 0.015  # m
 
 
-def package_xml_path() -> str:
+def PackageXmlPath() -> str:
     return str(resources.files("hosc.models").joinpath("package.xml"))
 
 
-def make_parser(plant, scene_graph=None) -> Parser:
+def MakeParser(plant, scene_graph=None) -> Parser:
     """A Parser that resolves package://hosc/... to the installed models folder."""
     parser = Parser(plant, scene_graph) if scene_graph is not None else Parser(plant)
-    parser.package_map().AddPackageXml(package_xml_path())
+    parser.package_map().AddPackageXml(PackageXmlPath())
     return parser
 
 
 def AddStarleth(plant, parser: Parser | None = None) -> ModelInstanceIndex:
     """Adds StarlETH and a frame `{leg}_FOOT` at each foot point; call before Finalize()."""
-    parser = parser or make_parser(plant)
+    parser = parser or MakeParser(plant)
     (model,) = parser.AddModels(url=STARLETH_URL)
     for leg, foot in zip(LEGS, FEET, strict=True):
         shank = plant.GetFrameByName(f"{leg}_SHANK", model)

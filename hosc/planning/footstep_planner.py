@@ -50,7 +50,7 @@ import numpy as np
 from pydrake.solvers import MathematicalProgram, Solve
 
 from hosc.forces.contact_forces import StaticTangentialFriction
-from hosc.linalg import RotationFromWxyz
+from hosc.linalg import rotation_from_wxyz
 from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
 from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.model.starleth import FOOT_RADIUS
@@ -235,7 +235,7 @@ class FootstepPlanner(BalancePlan):
 
     def _measured_feet(self, context) -> np.ndarray:
         x = self._state.Eval(context)
-        R = RotationFromWxyz(x[0:4])
+        R = rotation_from_wxyz(x[0:4])
         feet_B, _ = feet_positions_and_jacobians_in_base(x[7:NUM_POSITIONS])
         return x[4:7] + feet_B @ R.T
 
