@@ -106,13 +106,12 @@ def _transports(scenario: Scenario):
 class CanActuators(Diagram):
     """The actuators over CAN for the scenario's `hardware` (can_virtual, shadow or can); see the module."""
 
-    def __init__(self, scenario: Scenario, parameters):
+    def __init__(self, scenario: Scenario, parameters, *, initial_joints=None, initial_torques=None):
+        """initial_joints (12) [rad] and initial_torques (12) [N m]: the drives' springs hold those torques at
+        those joint angles by default, and the host holds that joint state until the first JointState."""
         super().__init__()
         builder = DiagramBuilder()
         host_transports, drive_transports, self.log = _transports(scenario)
-        self.host = builder.AddNamedSystem(
-            "can_interface", CanInterface(scenario.can, host_transports, period=scenario.controller.period)
-        )
         self.drives = builder.AddNamedSystem(
             "can_drive_nodes",
             CanDriveNodes(
@@ -121,6 +120,22 @@ class CanActuators(Diagram):
                 drive_transports,
                 period=scenario.sea.period,
                 command_period=scenario.controller.period,
+                initial_joints=initial_joints,
+                initial_torques=initial_torques,
+            ),
+        )
+        held_state, held_torques = None, None
+        if initial_joints is not None:
+            _, _, held_torques, _ = self.drives.loops.DefaultState(initial_joints, initial_torques)
+            held_state = np.concatenate([initial_joints, np.zeros(NUM_JOINTS)])
+        self.host = builder.AddNamedSystem(
+            "can_interface",
+            CanInterface(
+                scenario.can,
+                host_transports,
+                period=scenario.controller.period,
+                initial_joint_state=held_state,
+                initial_torques=held_torques,
             ),
         )
         self.bank = None
@@ -129,7 +144,15 @@ class CanActuators(Diagram):
         for name in ("tau_desired", "q_desired", "v_desired", "joint_mode"):
             builder.ExportInput(self.host.GetInputPort(name), name)
         if scenario.hardware == "shadow":
-            self.bank = builder.AddNamedSystem("sea_direct", SeaActuatorBank(parameters, period=scenario.sea.period))
+            self.bank = builder.AddNamedSystem(
+                "sea_direct",
+                SeaActuatorBank(
+                    parameters,
+                    period=scenario.sea.period,
+                    initial_joints=initial_joints,
+                    initial_torques=initial_torques,
+                ),
+            )
             builder.ConnectInput(joint_state, self.bank.GetInputPort("joint_state"))
             for name in ("tau_desired", "q_desired", "v_desired", "joint_mode"):
                 builder.ConnectInput(name, self.bank.GetInputPort(name))

@@ -11,7 +11,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ve
 
 from hosc.actuators.sea import MODE_TORQUE, SeaActuatorBank
 from hosc.control.hybrid_osc import HybridOperationalSpaceController
-from hosc.control.joint_pd import CalcStaticSupportTorques, JointPdController
+from hosc.control.joint_pd import JointPdController
 from hosc.diagrams.station import MakeStarlethStation
 from hosc.estimation.sensors import SensorModel
 from hosc.estimation.state_estimator import GroundTruthEstimator, StateEstimator
@@ -54,30 +54,17 @@ class Simulation:
     anchor_log: VectorLogSink | None = None
 
     def SetInitialState(self, root_context, generator: RandomGenerator | None = None) -> None:
-        """The run's initial state: the random streams (sensor noise) drawn by Drake's SetRandomContext from
-        `generator` (by default RandomGenerator(scenario.random_seed)), then the robot standing at q0.
+        """The run's initial state: the diagram's defaults (the robot standing at rest at q0, its springs loaded
+        with the torques that carry it, the estimator starting there) with the random streams (sensor noise)
+        drawn by Drake's SetRandomContext from `generator`, by default RandomGenerator(scenario.random_seed).
 
-        Everything a run changes lives in the Context, so a context set up here and simulated gives the same run
-        whichever diagram of the scenario it belongs to and whatever ran on that diagram before.
+        This is diagram.SetRandomContext(root_context, generator): a tool that seeds contexts itself (Drake's
+        MonteCarloSimulation) gets the same runs. Everything a run changes lives in the Context, so a context set
+        up here and simulated gives the same run whichever diagram of the scenario it belongs to and whatever
+        ran on that diagram before.
         """
         generator = RandomGenerator(self.random_seed) if generator is None else generator
         self.diagram.SetRandomContext(root_context, generator)
-        plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
-        self.plant.SetPositions(plant_context, self.q0)
-        self.plant.SetVelocities(plant_context, np.zeros(self.plant.num_velocities()))
-        if self.sea is not None:
-            # The springs start loaded with the torques that hold the robot still on four feet.
-            model = RobotModel()
-            model.SetState(self.q0, np.zeros(model.nv))
-            tau_static, _ = CalcStaticSupportTorques(model)
-            self.sea.SetGearState(
-                self.sea.GetMyMutableContextFromRoot(root_context), self.q0[7:], self.q0[7:], tau_static
-            )
-        if isinstance(self.estimator, StateEstimator):
-            # The robot starts at a known pose, standing on its four feet.
-            self.estimator.SetInitialEstimate(
-                self.estimator.GetMyMutableContextFromRoot(root_context), self.q0, np.zeros(self.plant.num_velocities())
-            )
 
     def Metrics(self, root_context) -> dict:
         """The run's metrics (docs/reference.md) from its context: the run monitor's figures, the walk's and the
@@ -163,8 +150,9 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         else:
             always = builder.AddNamedSystem("planned_support_source", ConstantVectorSource(np.ones(4)))
             builder.Connect(always.get_output_port(), sensors.GetInputPort("planned_support"))
+        # The robot starts at a known pose, standing on its four feet.
         estimator = builder.AddNamedSystem(
-            "state_estimator", StateEstimator(scenario.ekf, period=period, offset=offset)
+            "state_estimator", StateEstimator(scenario.ekf, period=period, offset=offset, initial_q=q0)
         )
         for source, target in (
             ("imu_specific_force", "imu_specific_force"),

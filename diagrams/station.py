@@ -39,8 +39,11 @@ from pydrake.systems.primitives import MatrixGain, Multiplexer
 from pydrake.systems.sensors import Accelerometer, Gyroscope
 
 from hosc.actuators.sea import SeaActuatorBank
+from hosc.control.joint_pd import CalcStaticSupportTorques
 from hosc.estimation.contact_sensor import FootContactSensor
+from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.naming import BASE_BODY, FEET, JOINTS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.model.robot_model import RobotModel
 from hosc.model.starleth import AddStarleth, MakeParser
 from hosc.model.terrain import ApplyFriction, Terrain
 from hosc.scenario import Scenario
@@ -63,6 +66,14 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
     terrain = Terrain(scenario.terrain)
     (scene,) = parser.AddModelsFromString(terrain.scene_sdf(), "sdf")
     plant.Finalize()
+    # The default state is the scenario's initial one: the robot standing on its four feet at rest, with the
+    # actuators' springs holding the torques that carry it; a context made from the defaults is ready to run.
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    plant.SetDefaultPositions(q0)
+    model = RobotModel()
+    model.SetState(q0, np.zeros(model.nv))
+    tau_static, _ = CalcStaticSupportTorques(model)
+    initial = dict(initial_joints=q0[7:], initial_torques=tau_static)
 
     # One friction coefficient on both surfaces of every foot contact (see ApplyFriction).
     feet = [plant.GetFrameByName(foot).body() for foot in FEET]
@@ -79,11 +90,11 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
     else:
         parameters = [getattr(scenario.sea, joint.split("_")[1]) for joint in JOINTS]
         if scenario.hardware == "sim":
-            sea = builder.AddNamedSystem("sea", SeaActuatorBank(parameters, period=scenario.sea.period))
+            sea = builder.AddNamedSystem("sea", SeaActuatorBank(parameters, period=scenario.sea.period, **initial))
         else:
             from hosc.diagrams.can_actuators import CanActuators
 
-            sea = builder.AddSystem(CanActuators(scenario, parameters))
+            sea = builder.AddSystem(CanActuators(scenario, parameters, **initial))
         # [q; v] of the joints out of the plant state [q (19); v (18)].
         selection = np.zeros((2 * NUM_JOINTS, NUM_POSITIONS + NUM_VELOCITIES))
         selection[:NUM_JOINTS, 7:NUM_POSITIONS] = np.eye(NUM_JOINTS)

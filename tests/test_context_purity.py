@@ -102,3 +102,37 @@ def test_the_random_generator_seeds_the_sensor_noise():
     simulator = _simulator(seeded)
     simulator.AdvanceTo(1.0)
     np.testing.assert_array_equal(seeded.estimate_log.FindLog(simulator.get_context()).data(), other)
+
+
+def test_drakes_monte_carlo_simulation_runs_the_scenario_from_its_default_context():
+    # MonteCarloSimulation seeds each sample's context itself (SetRandomContext) and never calls hosc: the
+    # diagram's default state must already be the robot standing at rest, and a sample must be reproducible
+    # from the generator it was drawn with.
+    from pydrake.systems.analysis import MonteCarloSimulation, RandomSimulation
+
+    simulation = _build("{simulation_duration: 0.5, estimator: ekf}")
+
+    def make_simulator(generator):
+        return Simulator(simulation.diagram)
+
+    def estimated_height(system, context):
+        return simulation.estimate_log.FindLog(context).data()[6, -1]
+
+    results = MonteCarloSimulation(
+        make_simulator=make_simulator,
+        output=estimated_height,
+        final_time=0.5,
+        num_samples=2,
+        generator=RandomGenerator(3),
+    )
+    assert len(results) == 2 and results[0].output != results[1].output
+    for result in results:
+        # Standing: the estimate's base height stays within a centimetre of the initial pose's.
+        assert abs(result.output - simulation.q0[6]) < 0.01
+        again = RandomSimulation(
+            make_simulator=make_simulator,
+            output=estimated_height,
+            final_time=0.5,
+            generator=result.generator_snapshot,
+        )
+        assert again == result.output

@@ -211,6 +211,12 @@ class SeaDriveLoops:
         tau = self._k * (phi_g - q)
         return gear, estimate, tau, tau.copy()
 
+    def DefaultState(self, joints: np.ndarray | None, torques: np.ndarray | None):
+        """InitialState(joints, joints, torques), or all zeros without joints: a system's default state."""
+        if joints is None:
+            return np.zeros(4 * self.n), np.zeros(4 * self.n), np.zeros(self.n), np.zeros(self.n)
+        return self.InitialState(joints, joints, torques)
+
     def MeasureJoints(self, q: np.ndarray) -> np.ndarray:
         """The joint encoders' reading of q (quantized to their resolution)."""
         return np.round(q / self._res_q) * self._res_q
@@ -285,9 +291,19 @@ class SeaActuatorBank(LeafSystem):
     feedforward (position and cascaded modes), joint_mode one of JOINT_MODES' indices per joint (a float input,
     rounded). tau_spring, the spring torque to apply to the joints, is held between updates; gear_state is
     [phi_g; phi_g_dot; u; motor torque J_g phi_g_ddot + b_g phi_g_dot + tau_s] (4 n). The step is SeaDriveLoops'.
+
+    The default state is at rest: with initial_joints (n) [rad] and initial_torques (n) [N m], the springs hold
+    those torques at those joint angles (as SetGearState(context, q, q, tau) would set them).
     """
 
-    def __init__(self, parameters: list[SeaParameters], *, period: float = 0.001):
+    def __init__(
+        self,
+        parameters: list[SeaParameters],
+        *,
+        period: float = 0.001,
+        initial_joints: np.ndarray | None = None,
+        initial_torques: np.ndarray | None = None,
+    ):
         super().__init__()
         self.loops = SeaDriveLoops(parameters, period=period)
         n = self.loops.n
@@ -302,10 +318,11 @@ class SeaActuatorBank(LeafSystem):
         self._mode = self.DeclareVectorInputPort("joint_mode", n)
         # Gear state [phi_g; phi_g_dot; last command u; motor torque], estimator state x_hat (4 per joint),
         # and the held outputs.
-        self._gear_index = self.DeclareDiscreteState(4 * n)
-        self._estimate_index = self.DeclareDiscreteState(4 * n)
-        self._tau_spring_index = self.DeclareDiscreteState(n)
-        self._tau_measured_index = self.DeclareDiscreteState(n)
+        gear, estimate, tau_spring, tau_measured = self.loops.DefaultState(initial_joints, initial_torques)
+        self._gear_index = self.DeclareDiscreteState(gear)
+        self._estimate_index = self.DeclareDiscreteState(estimate)
+        self._tau_spring_index = self.DeclareDiscreteState(tau_spring)
+        self._tau_measured_index = self.DeclareDiscreteState(tau_measured)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Update)
         self.DeclareStateOutputPort("tau_spring", self._tau_spring_index)
         self.DeclareStateOutputPort("tau_measured", self._tau_measured_index)

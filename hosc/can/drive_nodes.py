@@ -56,6 +56,8 @@ class CanDriveNodes(LeafSystem):
         *,
         period: float = 0.001,
         command_period: float = 0.0025,
+        initial_joints: np.ndarray | None = None,
+        initial_torques: np.ndarray | None = None,
     ):
         super().__init__()
         if len(parameters) != NUM_JOINTS:
@@ -78,10 +80,12 @@ class CanDriveNodes(LeafSystem):
 
         n = NUM_JOINTS
         self._joint_state = self.DeclareVectorInputPort("joint_state", 2 * n)
-        self._gear_index = self.DeclareDiscreteState(4 * n)
-        self._estimate_index = self.DeclareDiscreteState(4 * n)
-        self._tau_spring_index = self.DeclareDiscreteState(n)
-        self._tau_measured_index = self.DeclareDiscreteState(n)
+        # At rest by default, as SeaActuatorBank (initial_joints, initial_torques).
+        gear, estimate, tau_spring, tau_measured = self.loops.DefaultState(initial_joints, initial_torques)
+        self._gear_index = self.DeclareDiscreteState(gear)
+        self._estimate_index = self.DeclareDiscreteState(estimate)
+        self._tau_spring_index = self.DeclareDiscreteState(tau_spring)
+        self._tau_measured_index = self.DeclareDiscreteState(tau_measured)
         # The held command [mode; q_des; q_dot_des; tau_des], FREEZE until the first command.
         command = np.zeros((4, n))
         command[0] = MODE_FREEZE

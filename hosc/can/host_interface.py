@@ -86,7 +86,18 @@ class CanInterface(LeafSystem):
     The transports (hosc/can/transport.py) live outside the context: a CanInterface belongs to one simulation.
     """
 
-    def __init__(self, config: CanConfig, transports: list, *, period: float = 0.0025, transmit_offset: float = 2.5e-4):
+    def __init__(
+        self,
+        config: CanConfig,
+        transports: list,
+        *,
+        period: float = 0.0025,
+        transmit_offset: float = 2.5e-4,
+        initial_joint_state: np.ndarray | None = None,
+        initial_torques: np.ndarray | None = None,
+    ):
+        """initial_joint_state ([q; v], 2 n) and initial_torques (n): what the host holds before the first
+        JointState arrives, by default (SetJointState sets it in a context)."""
         super().__init__()
         if len(transports) != NUM_BUSES:
             raise ValueError(f"transports has {len(transports)} entries; it must have {NUM_BUSES} (LF, RF, LH, RH)")
@@ -109,8 +120,12 @@ class CanInterface(LeafSystem):
         self._v_desired = self.DeclareVectorInputPort("v_desired", n)
         self._joint_mode = self.DeclareVectorInputPort("joint_mode", n)
 
-        self._joint_state_index = self.DeclareDiscreteState(2 * n)
-        self._tau_index = self.DeclareDiscreteState(n)
+        self._joint_state_index = self.DeclareDiscreteState(
+            np.zeros(2 * n) if initial_joint_state is None else np.asarray(initial_joint_state, dtype=float)
+        )
+        self._tau_index = self.DeclareDiscreteState(
+            np.zeros(n) if initial_torques is None else np.asarray(initial_torques, dtype=float)
+        )
         self._health_index = self.DeclareDiscreteState(n)
         bus_status = np.zeros((len(BUS_STATUS_ROWS), NUM_BUSES))
         bus_status[BUS_STATUS_ROWS.index("up")] = 1.0

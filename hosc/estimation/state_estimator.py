@@ -595,7 +595,17 @@ class StateEstimator(LeafSystem):
     (the estimator runs first in the robot's 400 Hz loop).
     """
 
-    def __init__(self, parameters: EkfParameters | None = None, *, period: float = 0.0025, offset: float = 0.0):
+    def __init__(
+        self,
+        parameters: EkfParameters | None = None,
+        *,
+        period: float = 0.0025,
+        offset: float = 0.0,
+        initial_q: np.ndarray | None = None,
+        initial_v: np.ndarray | None = None,
+    ):
+        """initial_q, initial_v: the pose the filter starts at by default (as SetInitialEstimate, all four feet in
+        contact); without them the default state is all zeros and SetInitialEstimate must set it."""
         super().__init__()
         if not period > 0:
             raise ValueError(f"period={period!r} is out of range; allowed: period > 0")
@@ -610,15 +620,26 @@ class StateEstimator(LeafSystem):
         self._q_joints = self.DeclareVectorInputPort("q_joint_measured", NUM_JOINTS)
         self._v_joints = self.DeclareVectorInputPort("v_joint_measured", NUM_JOINTS)
         self._contact = self.DeclareVectorInputPort("foot_contact", NUM_LEGS)
-        self._nominal = self.DeclareDiscreteState(NUM_NOMINAL_STATES)
-        self._covariance = self.DeclareDiscreteState(NUM_ERROR_STATES**2)
-        self._memory = self.DeclareDiscreteState(MEMORY_SIZE)
-        initial = np.zeros(NUM_POSITIONS + NUM_VELOCITIES)
-        initial[0] = 1.0
-        self._estimate = self.DeclareDiscreteState(BasicVector(initial))
-        self._innovation = self.DeclareDiscreteState(3 * NUM_LEGS)
-        self._leg_status = self.DeclareDiscreteState(NUM_LEGS)
-        self._status = self.DeclareDiscreteState(STATUS_SIZE)
+        estimate = np.zeros(NUM_POSITIONS + NUM_VELOCITIES)
+        estimate[0] = 1.0
+        default = {
+            "nominal": np.zeros(NUM_NOMINAL_STATES),
+            "covariance": np.zeros(NUM_ERROR_STATES**2),
+            "memory": np.zeros(MEMORY_SIZE),
+            "estimate": estimate,
+            "innovation": np.zeros(3 * NUM_LEGS),
+            "leg_status": np.zeros(NUM_LEGS),
+            "status": np.zeros(STATUS_SIZE),
+        }
+        if initial_q is not None:
+            default = self._InitialVectors(initial_q, np.zeros(NUM_VELOCITIES) if initial_v is None else initial_v)
+        self._nominal = self.DeclareDiscreteState(default["nominal"])
+        self._covariance = self.DeclareDiscreteState(default["covariance"])
+        self._memory = self.DeclareDiscreteState(default["memory"])
+        self._estimate = self.DeclareDiscreteState(BasicVector(default["estimate"]))
+        self._innovation = self.DeclareDiscreteState(default["innovation"])
+        self._leg_status = self.DeclareDiscreteState(default["leg_status"])
+        self._status = self.DeclareDiscreteState(default["status"])
         self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._Update)
         self.DeclareStateOutputPort("state_estimated", self._estimate)
         self.DeclareStateOutputPort("covariance", self._covariance)
@@ -628,10 +649,26 @@ class StateEstimator(LeafSystem):
 
     def SetInitialEstimate(self, context, q: np.ndarray, v: np.ndarray, contact=(1, 1, 1, 1), *, b_f=None, b_w=None):
         """Starts the filter at a known pose (q, v in the plant's layout) with the given feet in contact."""
+        vectors = self._InitialVectors(q, v, contact, b_f=b_f, b_w=b_w)
+        for index, name in self._StateNames():
+            context.get_mutable_discrete_state(index).SetFromVector(vectors[name])
+
+    def _InitialVectors(self, q, v, contact=(1, 1, 1, 1), *, b_f=None, b_w=None) -> dict[str, np.ndarray]:
         ekf = self._ekf
         R = rotation_from_wxyz(q[0:4])
         ekf.Reset(q[4:7], v[3:6], R, q[7:], contact, b_f=b_f, b_w=b_w)
-        self._Store(context.get_mutable_discrete_state(), q[7:], v[6:], R.T @ v[0:3] + ekf.b_w, accepted=True)
+        return self._Vectors(q[7:], v[6:], R.T @ v[0:3] + ekf.b_w, accepted=True)
+
+    def _StateNames(self):
+        return (
+            (self._nominal, "nominal"),
+            (self._covariance, "covariance"),
+            (self._memory, "memory"),
+            (self._estimate, "estimate"),
+            (self._innovation, "innovation"),
+            (self._leg_status, "leg_status"),
+            (self._status, "status"),
+        )
 
     def Filter(self, context) -> LeggedEkf:
         """The filter as it stands in this context (a copy: changing it does not change the context)."""
@@ -644,11 +681,14 @@ class StateEstimator(LeafSystem):
         return ekf
 
     def _Store(self, discrete_state, q_joints, v_joints, omega_tilde, *, accepted: bool) -> None:
+        vectors = self._Vectors(q_joints, v_joints, omega_tilde, accepted=accepted)
+        for index, name in self._StateNames():
+            discrete_state.set_value(index, vectors[name])
+
+    def _Vectors(self, q_joints, v_joints, omega_tilde, *, accepted: bool) -> dict[str, np.ndarray]:
+        """The system's state vectors for the filter as it stands (self._ekf) and these joint readings."""
         ekf = self._ekf
         nominal = ekf.NominalVector()
-        discrete_state.set_value(self._nominal, nominal)
-        discrete_state.set_value(self._covariance, ekf.P.ravel())
-        discrete_state.set_value(self._memory, ekf.MemoryVector())
         estimate = np.empty(NUM_POSITIONS + NUM_VELOCITIES)
         estimate[0:4] = nominal[6:10]
         estimate[4:7] = ekf.r
@@ -656,11 +696,15 @@ class StateEstimator(LeafSystem):
         estimate[NUM_POSITIONS : NUM_POSITIONS + 3] = ekf.R @ (omega_tilde - ekf.b_w)
         estimate[NUM_POSITIONS + 3 : NUM_POSITIONS + 6] = ekf.v
         estimate[NUM_POSITIONS + 6 :] = v_joints
-        discrete_state.set_value(self._estimate, estimate)
-        discrete_state.set_value(self._innovation, ekf.innovation.ravel())
-        discrete_state.set_value(self._leg_status, ekf.leg_status)
-        status = [ekf.rejected_imu, ekf.rejected_encoders, ekf.gated, 0.0 if accepted else 1.0]
-        discrete_state.set_value(self._status, status)
+        return {
+            "nominal": nominal,
+            "covariance": ekf.P.ravel().copy(),
+            "memory": ekf.MemoryVector(),
+            "estimate": estimate,
+            "innovation": ekf.innovation.ravel().copy(),
+            "leg_status": np.array(ekf.leg_status, dtype=float),
+            "status": np.array([ekf.rejected_imu, ekf.rejected_encoders, ekf.gated, 0.0 if accepted else 1.0]),
+        }
 
     def _Update(self, context, discrete_state):
         ekf = self._ekf
