@@ -370,7 +370,8 @@ def test_all_writes_an_index_of_every_claim_and_keeps_going_past_a_broken_experi
     WriteResultsDoc(str(tmp_path), str(tmp_path / "docs"), str(readme))
     doc = (tmp_path / "docs" / "results.md").read_text()
     assert "1 of 2 of the paper's claims hold." in doc
-    assert '| [first](#first) | a_holds | a holds | {"x": 1.0} | x >= 1 | holds |' in doc
+    assert "| [first](#first) | what first measures. | 1 of 1 |" in doc
+    assert '| a_holds | a holds | {"x": 1.0} | x >= 1 | holds |' in doc.split("## first (`hosc-experiment first`)")[1]
     assert (
         "## third (`hosc-experiment third`)" in doc and "| b_fails | b fails | null | x >= 1 | does not hold |" in doc
     )

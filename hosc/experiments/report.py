@@ -84,17 +84,25 @@ _TITLES = {
 
 
 def _topic(name: str) -> str:
-    """The first sentence of the experiment module's docstring."""
+    """What the experiment measures: its module docstring's first paragraph, after the figure's name."""
     import importlib
 
     doc = importlib.import_module(f"hosc.experiments.{name}").__doc__ or ""
-    text = " ".join(doc.split())
-    return text.split(". ")[0].rstrip(".") + "."
+    text = " ".join(doc.strip().split("\n\n")[0].split())
+    text = text.split(": ", 1)[1] if ": " in text else text
+    return text if text.startswith("hosc") else text[:1].upper() + text[1:]
+
+
+# Left out of results.md's figure tables: each trial's raw metrics and the speed stages' table above them
+# (results.json keeps both).
+_NOT_IN_TABLES = ("trials", "stages")
 
 
 def _flat(metrics, prefix: str = "", depth: int = 0) -> list[tuple[str, object]]:
     rows = []
     for key, value in (metrics or {}).items():
+        if depth == 0 and key in _NOT_IN_TABLES:
+            continue
         name = f"{prefix}{key}"
         if isinstance(value, dict) and depth < 2:
             rows += _flat(value, f"{name}.", depth + 1)
@@ -144,16 +152,8 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
         f"Drake {run.get('drake', '?')}, {run.get('workers', '?')} worker(s), {run.get('seeds', '?')} seeds per "
         f"robustness scenario. {held} of {len(claims)} of the paper's claims hold.",
         "",
-        "| experiment | claim | statement | measured (hosc) | target | result |",
-        "|---|---|---|---|---|---|",
     ]
-    for c in claims:
-        lines.append(
-            f"| [{c['experiment']}](#{c['experiment']}) | {c['id']} | {c['statement'].replace('|', '/')} | "
-            f"{_measured(c['measured']).replace('|', '/')} | {c['target'].replace('|', '/')} | "
-            f"{'holds' if c['holds'] else 'does not hold'} |"
-        )
-    lines.append("")
+    summary_at = len(lines)
     table = ["| | what hosc measures | claims that hold |", "|---|---|---|"]
     for name in index.get("metrics", {}):
         path = os.path.join(out, name, "results.json")
@@ -189,6 +189,8 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
         if name != "speed":
             count = f"{sum(c['holds'] for c in mine)} of {len(mine)}" if mine else "none checked"
             table.append(f"| [{_TITLES.get(name, name)}](docs/results.md#{name}) | {_topic(name)} | {count} |")
+    local = [row.replace("(docs/results.md#", "(#") for row in table]
+    lines[summary_at:summary_at] = [*local, ""]
     WriteAtomic(os.path.join(docs, "results.md"), "\n".join(lines).rstrip() + "\n")
     if readme is not None:
         with open(readme) as f:
