@@ -85,7 +85,37 @@ def _write_plots(directory: str, simulation, context) -> list[str]:
     return written
 
 
+def _check_outputs(args) -> str | None:
+    """What is wrong with an output path, found before the simulation rather than after it; None if nothing."""
+    for flag, path in (
+        ("--metrics_out", args.metrics_out),
+        ("--html_out", args.html_out),
+        ("--graphviz", args.graphviz),
+    ):
+        if path is None:
+            continue
+        folder = os.path.dirname(os.path.abspath(path))
+        if os.path.isdir(path):
+            return f"{flag}={path} is a folder; give a file name"
+        if not os.path.isdir(folder):
+            return f"{flag}={path}: the folder {folder} does not exist"
+        if not os.access(folder, os.W_OK):
+            return f"{flag}={path}: the folder {folder} is not writable"
+    if args.plots_out is not None:
+        if os.path.exists(args.plots_out) and not os.path.isdir(args.plots_out):
+            return f"--plots_out={args.plots_out} is a file; give a folder"
+        try:
+            os.makedirs(args.plots_out, exist_ok=True)
+        except OSError as error:
+            return f"--plots_out={args.plots_out}: cannot create the folder ({error.strerror})"
+    return None
+
+
 def run(args) -> int:
+    problem = _check_outputs(args)
+    if problem is not None:
+        print(f"hosc-run: error: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         scenario = hosc.load_scenario(
             filename=args.scenario_file,

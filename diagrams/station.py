@@ -24,8 +24,9 @@ plant state [q (19); v (18)].
 with the same ports: with `can_virtual` (python-can's virtual bus) and `can` (the scenario's python-can interface)
 the plant is driven by the simulated drive nodes, and the joints' positions and velocities in `state` and
 `tau_measured` are those the host decoded from the drives' JointState frames (1.5-2 ms old, quantized by the
-encoders and the frames), while the base's part of `state` stays the plant's ground truth (there is no state
-estimator yet). With `shadow` the station is the direct one, the commands mirrored over CAN for comparison.
+encoders and the frames), while the base's part of `state` stays the plant's ground truth (the state estimator,
+`estimator: ekf`, sits outside the station). With `shadow` the station is the direct one, the commands mirrored
+over CAN for comparison.
 
 The IMU outputs come from Drake's Accelerometer (proper acceleration in the base frame) and Gyroscope (base
 angular velocity in the base frame), mounted at the base origin.
@@ -103,8 +104,8 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
         builder.Connect(plant.get_state_output_port(), joint_state.get_input_port())
         builder.Connect(joint_state.get_output_port(), sea.GetInputPort("joint_state"))
         builder.Connect(sea.GetOutputPort("tau_spring"), plant.get_actuation_input_port())
-        for name in ("tau_desired", "q_desired", "v_desired", "joint_mode"):
-            builder.ExportInput(sea.GetInputPort(name), name)
+        for port in ("tau_desired", "q_desired", "v_desired", "joint_mode"):
+            builder.ExportInput(sea.GetInputPort(port), port)
         builder.ExportOutput(sea.GetOutputPort("tau_measured"), "tau_measured")
         builder.ExportOutput(sea.GetOutputPort("gear_state"), "gear_state")
     if scenario.hardware in ("can_virtual", "can"):

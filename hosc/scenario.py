@@ -119,11 +119,33 @@ def scenario_field_paths(schema=None, prefix: str = "") -> list[str]:
     return paths
 
 
-def _check_keys(schema, data, path: str, source: str) -> None:
-    """Raises ValueError naming the full path of the first key the schema does not know.
+_EXPECTED = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}
 
-    Drake's loader reports unknown keys without their path ("The fields ['x'] were unknown"); this
-    check runs first so that the message says where the key is and which keys are allowed.
+
+def _type_problem(kind, value) -> str | None:
+    """What is wrong with the type of a YAML value for a field of type `kind` (None: nothing we check)."""
+    if kind in _EXPECTED:
+        if kind is float:
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        elif kind is int:
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        else:
+            ok = isinstance(value, kind)
+        return None if ok else _EXPECTED[kind]
+    if typing.get_origin(kind) is list:
+        return None if isinstance(value, list) else "a list"
+    if _fields_of(kind) is not None:
+        return None if isinstance(value, dict) else "a mapping of its fields"
+    return None
+
+
+def _check_keys(schema, data, path: str, source: str) -> None:
+    """Raises ValueError naming the full path of the first key the schema does not know, or of the first value
+    of the wrong type.
+
+    Drake's loader reports unknown keys without their path ("The fields ['x'] were unknown") and wrong types
+    without the field ("could not convert string to float"); this check runs first so that the message says
+    where the key is and what is allowed there.
     """
     fields = _fields_of(schema)
     if fields is None or not isinstance(data, dict):
@@ -135,14 +157,26 @@ def _check_keys(schema, data, path: str, source: str) -> None:
                 f"unknown scenario field '{where}' in {source}; allowed fields"
                 f"{' of ' + path if path else ''}: {', '.join(fields)}"
             )
-        _check_keys(fields[key], value, where, source)
+        kind = fields[key]
+        expected = _type_problem(kind, value)
+        if expected is not None:
+            raise ValueError(f"{where}: expected {expected}, got {value!r} (in {source})")
+        if typing.get_origin(kind) is list:
+            item = typing.get_args(kind)[0]
+            for i, entry in enumerate(value):
+                expected = _type_problem(item, entry)
+                if expected is not None:
+                    raise ValueError(f"{where}[{i}]: expected {expected}, got {entry!r} (in {source})")
+                _check_keys(item, entry, f"{where}[{i}]", source)
+        else:
+            _check_keys(kind, value, where, source)
 
 
 def _parse_mapping(text: str, source: str) -> dict:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as error:
-        raise ValueError(f"{source} is not valid YAML: {error}") from None
+        raise ValueError(f"{source} is not valid YAML: {' '.join(str(error).split())}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -158,6 +192,8 @@ def scenario_names(filename: str) -> list[str]:
 def load_scenario(*, filename: str | None = None, scenario_name: str, scenario_text: str = "{}") -> Scenario:
     """Loads a named scenario from a file and merges scenario_text over it, then validates it."""
     filename = filename or default_scenario_file()
+    if scenario_text is None or not scenario_text.strip():
+        scenario_text = "{}"  # an empty override changes nothing
     try:
         with open(filename) as f:
             entries = _parse_mapping(f.read(), filename)

@@ -78,6 +78,32 @@ def test_missing_scenario_file_is_named():
         load_scenario(filename="/no/such/file.yaml", scenario_name="Stand")
 
 
-def test_wrong_type_is_reported_with_the_scenario_name():
-    with pytest.raises(ValueError, match=r"scenario 'Stand': could not convert string to float"):
-        load_scenario(scenario_name="Stand", scenario_text="{simulation_duration: abc}")
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("{simulation_duration: abc}", "simulation_duration: expected a number, got 'abc' (in scenario_text)"),
+        ("{gait: {speed: fast}}", "gait.speed: expected a number, got 'fast' (in scenario_text)"),
+        ("{random_seed: 1.5}", "random_seed: expected an integer, got 1.5 (in scenario_text)"),
+        (
+            "{controller: {limit_torques: 3}}",
+            "controller.limit_torques: expected true or false, got 3 (in scenario_text)",
+        ),
+        ("{terrain: {kind: [flat]}}", "terrain.kind: expected a string, got ['flat'] (in scenario_text)"),
+        ("{terrain: 5}", "terrain: expected a mapping of its fields, got 5 (in scenario_text)"),
+        (
+            "{controller: {tasks: [{name: support, kp: x}]}}",
+            "controller.tasks[0].kp: expected a number, got 'x' (in scenario_text)",
+        ),
+        ("{initial_state: {base_xy: 0.1}}", "initial_state.base_xy: expected a list, got 0.1 (in scenario_text)"),
+    ],
+)
+def test_a_value_of_the_wrong_type_is_named_with_its_field_path(text, message):
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="Stand", scenario_text=text)
+    assert str(error.value) == message
+
+
+def test_an_empty_scenario_text_changes_nothing():
+    assert dump_scenario(load_scenario(scenario_name="Stand", scenario_text="")) == dump_scenario(
+        load_scenario(scenario_name="Stand")
+    )

@@ -122,3 +122,10 @@ def test_the_run_monitor_ends_the_run_at_a_fall_and_names_its_reason():
     metrics = monitor.Metrics(context)
     assert metrics["fell"] is False and metrics["base_height_min_m"] == pytest.approx(0.345)
     assert metrics["foot_slip_max_m"] == 0.0 and "base_pos_rms_error_m" not in metrics
+
+
+@pytest.mark.parametrize("actuators", ["ideal", "sea"])
+def test_the_station_is_named_station_whatever_its_actuators(actuators):
+    # The diagram's name labels it in --graphviz and in every connection map.
+    station, _, _, _ = MakeStarlethStation(Scenario(actuators=actuators))
+    assert station.get_name() == "station"

@@ -225,13 +225,12 @@ def RunSweep(
     return {key: results[key] for key in trials}
 
 
-def WilsonInterval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
-    """The Wilson score interval of a success rate (95 % for the default z), which stays inside [0, 1] and is
-    honest for rates near 1 and few trials, unlike the normal approximation."""
+def WilsonInterval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (scipy's), which stays inside [0, 1] and is honest for rates
+    near 1 and few trials, unlike the normal approximation; (0, 1) for no trials."""
+    from scipy.stats import binomtest
+
     if trials == 0:
         return (0.0, 1.0)
-    p = successes / trials
-    denominator = 1.0 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denominator
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    interval = binomtest(successes, trials).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(interval.low), float(interval.high))
