@@ -13,7 +13,6 @@ Exit status: 0 when every claim holds, 1 when one does not, 2 for bad input.
 """
 
 import argparse
-import json
 import os
 import sys
 
@@ -55,6 +54,7 @@ def _error(message: str) -> int:
 
 def main(argv=None) -> int:
     from hosc.experiments.common import EXPERIMENTS, Sweep
+    from hosc.experiments.report import FormatMeasured
     from hosc.experiments.runner import RunAll, RunExperiment
     from hosc.experiments.sweep import DaskClient, DaskMissingError, Strict
 
@@ -95,7 +95,7 @@ def main(argv=None) -> int:
     for claim in results["claims"]:
         print(
             f"{'holds' if claim['holds'] else 'FAILS'}  {claim['id']}: {claim['statement']} "
-            f"(measured {json.dumps(claim['measured'])}, target {claim['target']})"
+            f"(measured {FormatMeasured(claim['measured'])}, target {claim['target']})"
         )
     report = "index.md and index.html" if args.name == "all" else "report.md and report.html"
     print(f"hosc-experiment: wrote {os.path.join(args.out, 'results.json')}, {report} and plots")

@@ -5,6 +5,7 @@ Exit status: 0 for a completed run, 1 for a run that ended in a fall or a failur
 
 import argparse
 import json
+import logging
 import math
 import os
 import sys
@@ -29,6 +30,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--metrics_out", metavar="FILE", help="write the run's metrics as JSON")
     parser.add_argument("--plots_out", metavar="DIR", help="write plots (PNG) to this folder")
     parser.add_argument("--graphviz", metavar="FILE", help="write the diagram as a graphviz dot file")
+    parser.add_argument("--verbose", action="store_true", help="show Drake's and the solvers' informational messages")
     return parser
 
 
@@ -134,6 +136,10 @@ def run(args) -> int:
     from pydrake.systems.framework import EventStatus
 
     metrics = {"scenario": args.scenario_name}
+    if not args.verbose:
+        # Drake logs through Python's logging (the "drake" logger): its informational lines, such as Meshcat's
+        # "listening for connections" when only a recording was asked for, only with --verbose.
+        logging.getLogger("drake").setLevel(logging.WARNING)
     meshcat = None
     if args.meshcat or args.html_out:
         meshcat = Meshcat(MeshcatParams(host="localhost"))

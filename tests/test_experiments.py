@@ -40,7 +40,7 @@ def _strict_load(path):
     return json.loads(path.read_text(), parse_constant=reject)
 
 
-def test_an_interrupted_sweep_resumes_without_rerunning_its_finished_trials(tmp_path):
+def test_an_interrupted_sweep_resumes_without_rerunning_its_finished_trials(tmp_path, capsys):
     trials = {f"x{k}": json.dumps({"x": k}) for k in range(6)}
     # The state an interrupted sweep leaves behind: two finished trials and a half-written temporary file.
     (tmp_path / "trials").mkdir()
@@ -49,6 +49,10 @@ def test_an_interrupted_sweep_resumes_without_rerunning_its_finished_trials(tmp_
     (tmp_path / "trials" / "x2.json.tmp123").write_text('{"squ')
     results = RunSweep(trials, str(tmp_path), workers=2, function=_square_trial)
     assert list(results) == list(trials)
+    # It says so first.
+    assert capsys.readouterr().err.startswith(
+        "hosc-experiment: resuming: 2 of 6 trials already done (0 failed), 4 to run\n"
+    )
     for k in range(6):
         expected = -1 if k in (1, 4) else k * k
         assert results[f"x{k}"]["square"] == expected

@@ -366,3 +366,12 @@ def test_hundreds_of_bad_scenario_texts_exit_2_naming_the_field_without_a_traceb
         assert exit_status.value.code == 2, (text, err)
         assert err.startswith("hosc-run: error: ") and err.count("\n") == 1, (text, err)
         assert named in err and "Traceback" not in err, (text, named, err)
+
+
+def test_a_recording_alone_starts_no_server_banner_unless_verbose(tmp_path):
+    args = ("--scenario_name", "Stand", "--scenario_text", "{simulation_duration: 0.02}")
+    quiet = _run(*args, "--html_out", str(tmp_path / "a.html"))
+    assert quiet.returncode == 0, quiet.stderr
+    assert "listening" not in quiet.stderr + quiet.stdout
+    verbose = _run(*args, "--html_out", str(tmp_path / "b.html"), "--verbose")
+    assert "Meshcat listening for connections" in verbose.stderr

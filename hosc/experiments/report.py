@@ -7,7 +7,9 @@ import os
 from hosc.experiments.sweep import WriteAtomic
 
 
-def _measured(value) -> str:
+def FormatMeasured(value) -> str:
+    """A claim's measured figure as compact JSON, floats to 4 significant digits (0.04, not 0.039999999999999994)."""
+
     def rounded(v):
         if isinstance(v, float):
             return float(f"{v:.4g}")
@@ -33,7 +35,7 @@ def WriteReport(name: str, out: str, results: dict, *, index: bool = False) -> N
         return row + [
             c["id"],
             c["statement"],
-            _measured(c["measured"]),
+            FormatMeasured(c["measured"]),
             c["target"],
             "holds" if c["holds"] else "does not hold",
         ]
@@ -168,17 +170,18 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
             lines += _speed_section(results)
         if mine:
             lines += ["| claim | statement | measured | target | result |", "|---|---|---|---|---|"]
-            lines += [
-                f"| {c['id']} | {c['statement'].replace('|', '/')} | {_measured(c['measured']).replace('|', '/')} | "
-                f"{c['target'].replace('|', '/')} | {'holds' if c['holds'] else 'does not hold'} |"
-                for c in mine
-            ]
+            for c in mine:
+                measured = FormatMeasured(c["measured"]).replace("|", "/")
+                lines.append(
+                    f"| {c['id']} | {c['statement'].replace('|', '/')} | {measured} | "
+                    f"{c['target'].replace('|', '/')} | {'holds' if c['holds'] else 'does not hold'} |"
+                )
             lines.append("")
         lines += [f"- {note}" for note in results.get("notes", [])]
         rows = _flat(results.get("metrics"))
         if rows:
             lines += ["", "<details><summary>All figures of this experiment</summary>", ""]
-            lines += ["| figure | value |", "|---|---|"] + [f"| `{k}` | {_measured(v)} |" for k, v in rows]
+            lines += ["| figure | value |", "|---|---|"] + [f"| `{k}` | {FormatMeasured(v)} |" for k, v in rows]
             lines += ["", "</details>"]
         lines.append("")
         for image in sorted(f for f in os.listdir(os.path.join(out, name)) if f.endswith(".png")):

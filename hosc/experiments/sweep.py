@@ -81,6 +81,13 @@ class _Progress:
         self._label = label
         self._start = time.perf_counter()
         self._stream = stream if stream is not None else sys.stderr
+        if already_done:
+            print(
+                f"{label}: resuming: {already_done} of {total} trials already done ({already_failed} failed), "
+                f"{total - already_done} to run",
+                file=self._stream,
+                flush=True,
+            )
 
     def update(self, result: dict) -> None:
         self.done += 1
