@@ -73,7 +73,11 @@ def _call_trial(function: Callable, text: str, log_path: str | None) -> dict:
 
 
 class _Progress:
-    """The progress line: a bar, trials done and failed, and the time left estimated from this session."""
+    """The progress line: a bar, trials done and failed, and the time left estimated from this session.
+
+    Not tqdm: it is not among hosc's dependencies, and one plain line per finished trial reads the same in a
+    sweep's log file (or a Dask worker's) as on a terminal, where a bar redrawn with carriage returns does not.
+    """
 
     def __init__(self, total: int, already_done: int, already_failed: int, label: str, stream=None):
         self.total, self.done, self.failed = total, already_done, already_failed
