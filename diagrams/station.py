@@ -71,10 +71,6 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
     # actuators' springs holding the torques that carry it; a context made from the defaults is ready to run.
     q0 = MakeInitialPositions(scenario.initial_state, terrain)
     plant.SetDefaultPositions(q0)
-    model = RobotModel()
-    model.SetState(q0, np.zeros(model.nv))
-    tau_static, _ = CalcStaticSupportTorques(model)
-    initial = dict(initial_joints=q0[7:], initial_torques=tau_static)
 
     # One friction coefficient on both surfaces of every foot contact (see ApplyFriction).
     feet = [plant.GetFrameByName(foot).body() for foot in FEET]
@@ -89,6 +85,10 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
     if scenario.actuators == "ideal":
         builder.ExportInput(plant.get_actuation_input_port(), "tau_desired")
     else:
+        model = RobotModel()
+        model.SetState(q0, np.zeros(model.nv))
+        tau_static, _ = CalcStaticSupportTorques(model)
+        initial = dict(initial_joints=q0[7:], initial_torques=tau_static)
         parameters = [getattr(scenario.sea, joint.split("_")[1]) for joint in JOINTS]
         if scenario.hardware == "sim":
             sea = builder.AddNamedSystem("sea", SeaActuatorBank(parameters, period=scenario.sea.period, **initial))

@@ -704,6 +704,7 @@ class HybridOperationalSpaceController(LeafSystem):
         super().__init__()
         self.tick = ControllerTick(model=model, config=config, q_joint_nominal=q_joint_nominal, terrain=terrain)
         self.Diagnostics = self.tick.Diagnostics
+        self._tick_us_index = self.Diagnostics._fields.index("tick_us")
         self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
         self._support = self.DeclareVectorInputPort("support_state", SUPPORT_STATE_SIZE)
         self._base_references = self.DeclareVectorInputPort("base_references", BASE_REFERENCE_SIZE)
@@ -753,7 +754,7 @@ class HybridOperationalSpaceController(LeafSystem):
         )
         outputs, memory = self.tick.Step(inputs, self.memory(context))
         # The tick's cost as a walk sees it: with the input ports' evaluation and the state's copies.
-        outputs.diagnostics[self.tick.Diagnostics._fields.index("tick_us")] = (time.perf_counter() - start) * 1e6
+        outputs.diagnostics[self._tick_us_index] = (time.perf_counter() - start) * 1e6
         discrete_state.get_mutable_vector(self._tau_index).set_value(outputs.tau)
         discrete_state.get_mutable_vector(self._diagnostics_index).set_value(outputs.diagnostics)
         # Where the tick fell back before computing the swing joints' references, the last ones are held.
