@@ -5,7 +5,7 @@ import pytest
 from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RotationMatrix
 
-from hosc.control.task_prioritization import OrientationError, PrioritizeTasks, QuaternionOrientationError, Task
+from hosc.control.task_prioritization import OrientationError, PrioritizeTasks, QuaternionOrientationError, TaskTerms
 from hosc.linalg import complete_qr
 from hosc.scenario import load_scenario
 
@@ -13,7 +13,7 @@ N = 18
 
 
 def _random_task(rng, name, rows):
-    return Task(name, rng.normal(size=(rows, N)), rng.normal(size=rows), rng.normal(size=rows))
+    return TaskTerms(rng.normal(size=(rows, N)), rng.normal(size=rows), rng.normal(size=rows))
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -37,7 +37,7 @@ def test_a_conflicting_lower_task_is_met_in_least_squares_and_the_higher_one_exa
     high = _random_task(rng, "high", 12)
     # The low task asks 10 rows of its own and 4 rows that repeat high's rows with other targets.
     low_J = np.vstack([rng.normal(size=(10, N)), high.J[:4]])
-    low = Task("low", low_J, np.zeros(14), rng.normal(size=14))
+    low = TaskTerms(low_J, np.zeros(14), rng.normal(size=14))
     result = PrioritizeTasks([high, low], N)
     np.testing.assert_allclose(high.J @ result.qdd + high.Jdot_v, high.r_dd_desired, atol=1e-9)
     # Least squares over the null space of the high task: no other acceleration that keeps the high task
@@ -65,7 +65,7 @@ def test_singular_directions_below_the_tolerance_are_ignored():
     J[0, 0] = 1.0
     J[1, 0] = 1.0 + 1e-12  # a second row that is numerically the first one
     J[2, 1] = 1.0
-    task = Task("t", J, np.zeros(3), np.array([1.0, 1.0, 2.0]))
+    task = TaskTerms(J, np.zeros(3), np.array([1.0, 1.0, 2.0]))
     result = PrioritizeTasks([task], N)
     assert result.ranks == [2]
     assert np.all(np.isfinite(result.qdd)) and np.abs(result.qdd).max() < 10

@@ -10,6 +10,7 @@ from hosc.validation import check_choice, check_range
 
 CONTROLLER_KINDS = ("joint_pd", "hybrid_osc")
 TASK_NAMES = ("support", "base_position", "com_position", "swing_foot", "base_orientation", "joint_posture")
+IMPLEMENTATIONS = ("compiled", "reference")
 COMPENSATIONS = ("none", "measured", "estimated", "predicted")
 FORCE_METHOD_CHOICES = tuple(method for method in FORCE_METHODS if method != "selective")
 
@@ -51,6 +52,9 @@ class ControllerConfig(AllocatorConfig):
     # Joint PD gains of the baseline controller [N m/rad], [N m s/rad].
     joint_kp: float = 150.0
     joint_kd: float = 1.5
+    # How the tick computes: `compiled` (the numerical core as compiled code, hosc.control.kernels) or
+    # `reference` (numpy and Drake throughout: the executable specification the compiled tick is tested against).
+    implementation: str = "compiled"
     # Support null-space projection of the inverse dynamics: `osc` (Eq. 5), `qr` (Eq. 6), `direct` (Eq. 7).
     projection: str = "qr"
     # The task hierarchy, highest priority first.
@@ -109,6 +113,7 @@ class ControllerConfig(AllocatorConfig):
         check_range(
             f"{prefix}.measured_acceleration_cutoff", self.measured_acceleration_cutoff, 0.0, 200.0, low_open=True
         )
+        check_choice(f"{prefix}.implementation", self.implementation, IMPLEMENTATIONS)
         check_choice(f"{prefix}.support_change", self.support_change, ("eq33", "abrupt"))
         check_range(f"{prefix}.fallback_joint_damping", self.fallback_joint_damping, 0.0, 100.0)
 

@@ -19,9 +19,21 @@ from pydrake.common.containers import namedview
 from pydrake.systems.framework import LeafSystem
 
 from hosc.actuators.sea import MODE_POSITION
-from hosc.control.config import ControllerConfig, TaskConfig
-from hosc.control.inverse_dynamics import SolveInverseDynamics, SupportProjection
-from hosc.control.task_prioritization import PdAcceleration, PrioritizeTasks, QuaternionOrientationError, Task
+from hosc.control import kernels
+from hosc.control.config import ControllerConfig
+from hosc.control.inverse_dynamics import InverseDynamicsResult, SolveInverseDynamics, SupportProjection
+from hosc.control.task_prioritization import PrioritizeTasks, TaskTerms
+from hosc.control.tasks import (
+    BaseOrientationTask,
+    BasePositionTask,
+    JointPostureTask,
+    MakeTasks,
+    SupportTask,
+    SwingFootTask,
+    Task,
+    TaskState,
+    swing_rows,
+)
 from hosc.forces.contact_forces import (
     ContactForceAllocator,
     ContactFrames,
@@ -41,7 +53,6 @@ from hosc.planning.references import (
     SUPPORT_STATE_SIZE,
     SWING_FOOT_REFERENCE_SIZE,
     foot_reference_slices,
-    split_base_reference,
 )
 
 # A foot carrying less than this [N] counts as unloaded in the required-friction figures (Eq. 33 unloads a
@@ -56,6 +67,44 @@ LATE_FOOT_SEARCH_SPEED = 0.1  # m/s
 LATE_FOOT_MAX_REACH = 0.03  # m
 # Below this way-point distance [m] the load progress x of Eq. (33) is the shift's elapsed time fraction.
 MIN_SHIFT_FOR_PROGRESS = 0.02
+
+# The force methods that the compiled tick computes in closed form.
+_CLOSED_FORM_METHODS = {
+    "none": kernels.METHOD_NONE,
+    "min_force": kernels.METHOD_MIN_FORCE,
+    "min_tangential": kernels.METHOD_MIN_TANGENTIAL,
+}
+
+_COMPENSATION_KINDS = {
+    "none": kernels.COMPENSATION_NONE,
+    "measured": kernels.COMPENSATION_MEASURED,
+    "estimated": kernels.COMPENSATION_GIVEN,
+    "predicted": kernels.COMPENSATION_PREDICTED,
+}
+_KERNEL_TASKS = {
+    SupportTask: kernels.TASK_SUPPORT,
+    BasePositionTask: kernels.TASK_BASE_POSITION,
+    SwingFootTask: kernels.TASK_SWING_FOOT,
+    BaseOrientationTask: kernels.TASK_BASE_ORIENTATION,
+    JointPostureTask: kernels.TASK_JOINT_POSTURE,
+}
+_NO_ROWS = np.zeros((0, NUM_VELOCITIES))
+_NO_VALUES = np.zeros(0)
+_NO_TRANSITION = np.array([0.0] * 6 + [-1.0, -1.0, 0.0])
+
+
+def _kernel_kind(task) -> int:
+    """The kernel's kind for a task: its own for the paper's tasks as such (not subclasses, no row weights)."""
+    if task.weight is None and type(task) in _KERNEL_TASKS:
+        return _KERNEL_TASKS[type(task)]
+    return kernels.TASK_GIVEN
+
+
+def _weighted(task, terms: TaskTerms) -> TaskTerms:
+    """The task's rows scaled by the square roots of its row weights (weighted least squares in Algorithm 1)."""
+    root = np.sqrt(np.broadcast_to(task.weight, terms.r_dd_desired.shape))
+    return TaskTerms(root[:, None] * terms.J, root * terms.Jdot_v, root * terms.r_dd_desired, terms.error)
+
 
 # Values of the diagnostics' `status` entry.
 STATUS_OK = 0.0
@@ -91,14 +140,6 @@ def _norm(x: np.ndarray) -> float:
 def _all_finite(x: np.ndarray) -> bool:
     # x @ x is NaN or inf exactly when some entry is: one dot product instead of isfinite and all.
     return math.isfinite(float(x @ x))
-
-
-@dc.dataclass
-class _TickTerms:
-    M: np.ndarray
-    h: np.ndarray
-    J_s: np.ndarray
-    Jdot_v_s: np.ndarray
 
 
 @dc.dataclass(frozen=True)
@@ -211,23 +252,39 @@ class _Work:
     fallbacks: int = 0
     torque_limited: int = 0
     torque_infeasible: int = 0
+    fallback_this_tick: bool = False  # the main allocation (not Eq. 33's three-leg ones) fell back
 
 
 class ControllerTick:
     """One controller tick as a function of (TickInputs, TickMemory), without the framework.
 
-    It holds only what does not change during a run (the configuration, the model used as scratch space, the
-    force programs built once per support size); `Step` returns the outputs and the next memory.
+    It holds only what does not change during a run (the configuration, the task hierarchy, the model used as
+    scratch space, the force programs built once per support size); `Step` returns the outputs and the next
+    memory.
+
+    Args:
+        tasks: the hierarchy, highest priority first, as Task objects (hosc.control.tasks); None for the
+            scenario's controller.tasks. The first must be the support constraints (SupportTask).
     """
 
-    def __init__(self, *, model: RobotModel, config: ControllerConfig, q_joint_nominal: np.ndarray, terrain: Terrain):
+    def __init__(
+        self,
+        *,
+        model: RobotModel,
+        config: ControllerConfig,
+        q_joint_nominal: np.ndarray,
+        terrain: Terrain,
+        tasks: list[Task] | None = None,
+    ):
         config.validate()
         self._model = model
         self._config = config
-        self._tasks: list[TaskConfig] = list(config.tasks)
         self._q_joint_nominal = np.asarray(q_joint_nominal, dtype=float).copy()
+        self.tasks: list[Task] = list(MakeTasks(config.tasks, self._q_joint_nominal) if tasks is None else tasks)
+        CheckTasks(self.tasks)
         weight = np.asarray(config.torque_weight, dtype=float)
         self._torque_weight = None if np.all(weight == 1.0) else np.tile(weight, len(LEGS))
+        self._w_inv_sqrt = np.ones(NUM_JOINTS) if self._torque_weight is None else 1.0 / np.sqrt(self._torque_weight)
         assert len(JOINT_TYPES) == len(weight)
         self._terrain = terrain
         # The controller's config extends the allocator's (force_method, solver, mu_safety, ...).
@@ -237,13 +294,33 @@ class ControllerTick:
             torque_weight=self._torque_weight,
         )
         self._foot_weights = np.asarray(config.foot_weights, dtype=float)
-        self.Diagnostics = MakeDiagnosticsView([task.name for task in self._tasks])
+        names = [task.name for task in self.tasks]
+        self.Diagnostics = MakeDiagnosticsView(names)
         self.num_diagnostics = len(self.Diagnostics._fields)
         self._diagnostics_index_of = {name: i for i, name in enumerate(self.Diagnostics._fields)}
-        self._task_rank_index = [self._diagnostics_index_of[f"{t.name}_rank"] for t in self._tasks]
-        self._task_residual_index = [self._diagnostics_index_of[f"{t.name}_residual"] for t in self._tasks]
-        self._task_error_index = [self._diagnostics_index_of[f"{t.name}_error"] for t in self._tasks]
+        self._task_rank_index = [self._diagnostics_index_of[f"{name}_rank"] for name in names]
+        self._task_residual_index = [self._diagnostics_index_of[f"{name}_residual"] for name in names]
+        self._task_error_index = [self._diagnostics_index_of[f"{name}_error"] for name in names]
         self._hybrid = config.mode == "hybrid"
+        self.compiled = config.implementation == "compiled"
+        # The force methods the compiled tick computes itself; the others (and limit_torques, which may need a
+        # QP) go through the allocator, as in the reference.
+        self._closed_form = None
+        if self.compiled and not config.limit_torques:
+            self._closed_form = _CLOSED_FORM_METHODS.get(config.force_method)
+        self._weighting = kernels.WEIGHTING_LOAD if config.foot_weighting == "load" else kernels.WEIGHTING_FIXED
+        # The compiled tick evaluates the paper's tasks itself; any other task (a subclass, the CoG task, a task
+        # with row weights) is evaluated by its Evaluate and its rows handed over.
+        self._kinds = np.array([_kernel_kind(task) for task in self.tasks], dtype=np.int64)
+        self._kp = np.array([task.kp for task in self.tasks])
+        self._kd = np.array([task.kd for task in self.tasks])
+        postures = [task for task in self.tasks if type(task) is JointPostureTask]
+        self._posture_nominal = postures[0].q_joint_nominal if postures else np.zeros(NUM_JOINTS)
+        self._compensation = _COMPENSATION_KINDS[config.compensation]
+        self._no_offsets = np.zeros(len(self.tasks) + 1, dtype=np.int64)
+        self._no_errors = np.zeros(len(self.tasks))
+        start = self._diagnostics_index_of["F_LF_x"]
+        self._force_index = np.arange(start, start + 3 * len(LEGS))
 
     def Step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
         """The outputs of this tick and the memory for the next."""
@@ -321,186 +398,315 @@ class ControllerTick:
         outputs, _ = self.Step(inputs, memory or TickMemory(planned_before=np.asarray(support) > 0.5))
         return outputs.tau, outputs.diagnostics
 
+    def _kinematics(self, q, v):
+        """Foot positions (4, 3), Jacobians (4, 3, 18) and J_dot v (4, 3), after SetState on the model: in closed
+        form (compiled) or from Drake (reference)."""
+        if self.compiled:
+            return kernels.feet_kinematics(q, v)
+        model = self._model
+        return (
+            model.CalcFootPositions(),
+            np.array([model.CalcFootJacobian(foot) for foot in FEET]),
+            np.array([model.CalcFootJdotV(foot) for foot in FEET]),
+        )
+
     def _torques(self, q, v, support, base_ref, foot_ref, transition, work: _Work):
         # Diagnostics are written by index: namedview attribute access costs about 2 us per field.
         d = np.zeros(self.num_diagnostics)
         index = self._diagnostics_index_of
-        support = [bool(s > 0.5) for s in support]
-        feet = [FEET[i] for i in range(len(LEGS)) if support[i]]
-        d[index["num_support"]] = len(feet)
+        support = np.asarray(support) > 0.5
+        d[index["num_support"]] = int(support.sum())
         if not (_all_finite(q) and _all_finite(v)):
             return self._fallback(v, d, STATUS_NOT_FINITE)
-        if not feet:
+        if not support.any():
             return self._fallback(v, d, STATUS_NO_SUPPORT)
-        self._model.SetState(q, v)
+        model = self._model
+        model.SetState(q, v)
+        q = model.q()  # with the quaternion normalized
+        v = np.asarray(v, dtype=float)
+        positions, jacobians, jdot_v = self._kinematics(q, v)
         if self._hybrid:
             self._update_measured_acceleration(q[7:], work)
-            self._swing_joint_references(q, v, support, foot_ref, work)
+            if not self.compiled:
+                self._swing_joint_references(q, v, support, foot_ref, jacobians, work)
+        state = TaskState(
+            q=q,
+            v=v,
+            support=support,
+            base_references=base_ref,
+            swing_foot_references=foot_ref,
+            foot_positions=positions,
+            foot_jacobians=jacobians,
+            foot_jdot_v=jdot_v,
+            M=model.CalcMassMatrix(),
+            h=model.CalcCoriolisTerm() + model.CalcGravityTerm(),
+            model=model,
+        )
         try:
-            return self._solve(v, support, feet, base_ref, foot_ref, transition, d, work)
+            if self.compiled:
+                return self._compiled_solve(state, transition, d, work)
+            return self._solve(state, transition, d, work)
         except np.linalg.LinAlgError:
             return self._fallback(v, d, STATUS_NOT_FINITE)
 
-    # Task construction (Sec. VII-B).
-    def _build_task(self, task: TaskConfig, terms: _TickTerms, support, base_ref, foot_ref, v):
-        model = self._model
-        if task.name == "support":
-            r_dot = terms.J_s @ v
-            return Task("support", terms.J_s, terms.Jdot_v_s, -task.kd * r_dot), 0.0
-        if task.name in ("base_position", "com_position"):
-            p_des, v_des, a_des, *_ = split_base_reference(base_ref)
-            if task.name == "base_position":
-                J, Jdv = model.CalcBasePositionJacobian(), model.CalcBasePositionJdotV()
-                p = model.BasePosition()
-            else:
-                J, Jdv = model.CalcCenterOfMassJacobian(), model.CalcCenterOfMassJdotV()
-                p = model.CalcCenterOfMass()
-            error = p_des - p
-            r_dd = PdAcceleration(kp=task.kp, kd=task.kd, error=error, error_rate=v_des - J @ v, feedforward=a_des)
-            return Task(task.name, J, Jdv, r_dd), _norm(error)
-        if task.name == "base_orientation":
-            *_, quaternion, w_des, alpha_des = split_base_reference(base_ref)
-            error = QuaternionOrientationError(quaternion / _norm(quaternion), model.BaseQuaternion())
-            J, Jdv = model.CalcBaseOrientationJacobian(), model.CalcBaseOrientationJdotV()
-            r_dd = PdAcceleration(kp=task.kp, kd=task.kd, error=error, error_rate=w_des - J @ v, feedforward=alpha_des)
-            return Task(task.name, J, Jdv, r_dd), _norm(error)
-        if task.name == "swing_foot":
-            swing = [i for i in range(len(LEGS)) if not support[i]]
-            if not swing:
-                return None, 0.0
-            Js, Jdvs, r_dds, errors = [], [], [], []
-            for i in swing:
-                p_slice, v_slice, a_slice = foot_reference_slices(i)
-                J = model.CalcFootJacobian(FEET[i])
-                error = foot_ref[p_slice] - model.CalcFootPosition(FEET[i])
-                Js.append(J)
-                Jdvs.append(model.CalcFootJdotV(FEET[i]))
-                r_dds.append(
-                    PdAcceleration(
-                        kp=task.kp,
-                        kd=task.kd,
-                        error=error,
-                        error_rate=foot_ref[v_slice] - J @ v,
-                        feedforward=foot_ref[a_slice],
-                    )
-                )
-                errors.append(_norm(error))
-            return Task("swing_foot", np.vstack(Js), np.concatenate(Jdvs), np.concatenate(r_dds)), float(max(errors))
-        if task.name == "joint_posture":
-            error = self._q_joint_nominal - model.q()[7:]
-            r_dd = PdAcceleration(
-                kp=task.kp, kd=task.kd, error=error, error_rate=-v[6:], feedforward=np.zeros(NUM_JOINTS)
-            )
-            return Task("joint_posture", model.S, np.zeros(NUM_JOINTS), r_dd), _norm(error)
-        raise AssertionError(task.name)
-
-    def _solve(self, v, support, feet, base_ref, foot_ref, transition, d, work: _Work):
-        model = self._model
+    def _compiled_solve(self, state: TaskState, transition, d, work: _Work):
+        """_solve by kernels.tick: the same results, with the numerical core compiled."""
         index = self._diagnostics_index_of
-        J_s = model.CalcSupportJacobian(feet)
-        terms = _TickTerms(
-            M=model.CalcMassMatrix(),
-            h=model.CalcCoriolisTerm() + model.CalcGravityTerm(),
-            J_s=J_s,
-            Jdot_v_s=model.CalcSupportJdotV(feet),
+        support = state.support
+        given = [None] * len(self.tasks)
+        for t, task in enumerate(self.tasks):
+            if self._kinds[t] == kernels.TASK_GIVEN:
+                terms = task.Evaluate(state)
+                if terms is not None and task.weight is not None:
+                    terms = _weighted(task, terms)
+                given[t] = terms
+        if any(terms is not None for terms in given):
+            rows = [
+                0 if terms is None or (self._hybrid and isinstance(task, SwingFootTask)) else len(terms.r_dd_desired)
+                for task, terms in zip(self.tasks, given, strict=True)
+            ]
+            offsets = np.zeros(len(rows) + 1, dtype=np.int64)
+            offsets[1:] = np.cumsum(rows)
+            chosen = [terms for terms, k in zip(given, rows, strict=True) if k > 0]
+            given_J = np.vstack([terms.J for terms in chosen]) if chosen else _NO_ROWS
+            given_jdot_v = np.concatenate([terms.Jdot_v for terms in chosen]) if chosen else _NO_VALUES
+            given_r_dd = np.concatenate([terms.r_dd_desired for terms in chosen]) if chosen else _NO_VALUES
+            errors = np.array([0.0 if terms is None else terms.error for terms in given])
+        else:
+            offsets, errors = self._no_offsets, self._no_errors
+            given_J, given_jdot_v, given_r_dd = _NO_ROWS, _NO_VALUES, _NO_VALUES
+        given_qdd_k = _NO_VALUES
+        if self._hybrid and not support.all() and self._config.compensation == "estimated":
+            given_qdd_k = self._swing_joint_task(state, work).r_dd_desired
+        projection_qr = self._config.projection == "qr"
+        P_given = _NO_ROWS
+        if not projection_qr:
+            J_s = state.foot_jacobians[support].reshape(-1, NUM_VELOCITIES)
+            P_given = SupportProjection(self._config.projection, state.M, J_s)
+        true_normals = self._terrain.normals_at(state.foot_positions)
+        flat = self._config.normals == "flat"
+        (
+            status,
+            tau,
+            qdd,
+            ranks,
+            residuals,
+            task_errors,
+            torque_rank,
+            internal_dim,
+            tau_m,
+            N_P,
+            F_sm,
+            A,
+            F_legs,
+            mu_used,
+            mu_true,
+            load_progress,
+            q_desired,
+            v_desired,
+            joint_mode,
+            J_s,
+            Q,
+            R,
+        ) = kernels.tick(
+            state.q,
+            state.v,
+            support.astype(np.int64),
+            work.foot_contact,
+            state.base_references,
+            state.swing_foot_references,
+            _NO_TRANSITION if transition is None else np.asarray(transition, dtype=float),
+            state.M,
+            state.h,
+            state.foot_positions,
+            state.foot_jacobians,
+            state.foot_jdot_v,
+            self._kinds,
+            self._kp,
+            self._kd,
+            self._posture_nominal,
+            given_J,
+            given_jdot_v,
+            given_r_dd,
+            offsets,
+            errors,
+            self._hybrid,
+            self._compensation,
+            work.tau_measured,
+            work.measured_qdd,
+            work.previous_qdd,
+            given_qdd_k,
+            self._config.singular_value_tolerance,
+            projection_qr,
+            P_given,
+            self._w_inv_sqrt,
+            self._torque_weight is not None,
+            _UP if flat else true_normals,
+            true_normals,
+            flat,
+            self._foot_weights,
+            self._closed_form is not None,
+            kernels.METHOD_NONE if self._closed_form is None else self._closed_form,
+            self._weighting,
+            self._config.support_change == "eq33",
+            UNLOADED_FORCE,
+            self._model.effort_limit,
         )
-        tasks = self._build_tasks(terms, support, base_ref, foot_ref, v, d, work)
+        d[self._task_rank_index] = ranks
+        d[self._task_residual_index] = residuals
+        d[self._task_error_index] = task_errors
+        d[-NUM_VELOCITIES:] = qdd
+        work.previous_qdd = qdd
+        if self._hybrid:
+            work.q_desired, work.v_desired, work.joint_mode = q_desired, v_desired, joint_mode
+        v = state.v
+        if status == kernels.STATUS_RANK_DEFICIENT:
+            return self._fallback(v, d, STATUS_RANK_DEFICIENT)
+        d[index["torque_rank"]] = torque_rank
+        d[index["internal_force_dim"]] = internal_dim
+        if not _all_finite(tau_m):
+            return self._fallback(v, d, STATUS_NOT_FINITE)
+        if self._closed_form is None:
+            solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=None, rank=torque_rank)
+            tau = self._allocate(state, qdd, solution, (Q, R), transition, d, work, motion=(F_sm, A))
+            if not _all_finite(tau):
+                return self._fallback(v, d, STATUS_NOT_FINITE)
+            limit = self._model.effort_limit
+            d[index["status"]] = STATUS_OK
+            return np.clip(tau, -limit, limit), d
+        d[index["load_progress"]] = load_progress
+        d[index["mu_required_max"]] = mu_used
+        d[index["mu_required_true_max"]] = mu_true
+        if support.sum() >= 2:
+            work.required_mu = mu_true
+        d[self._force_index] = F_legs
+        if status == kernels.STATUS_NOT_FINITE:
+            return self._fallback(v, d, STATUS_NOT_FINITE)
+        d[index["status"]] = STATUS_OK
+        return tau, d
+
+    def _solve(self, state: TaskState, transition, d, work: _Work):
+        index = self._diagnostics_index_of
+        v, M, h = state.v, state.M, state.h
+        terms = self._build_tasks(state, d, work)
+        J_s = terms[0].J
+        num_feet = J_s.shape[0] // 3
+        built = [t for t in terms if t is not None]
+        tolerance = self._config.singular_value_tolerance
         # One QR of J_s^T serves Algorithm 1's first task (the support constraints), the QR projection
         # (Eq. 6) and the pseudo-inverse (J_s^T)^+ of Eqs. (21) and (23).
-        support_qr = complete_qr(J_s.T)
-        result = PrioritizeTasks(
-            [t for t in tasks if t is not None],
-            model.nv,
-            self._config.singular_value_tolerance,
-            first_task_qr=support_qr if tasks[0] is not None and tasks[0].name == "support" else None,
-        )
-        built = 0
-        configured = [t for k, t in enumerate(tasks) if k != work.extra_task_position]
-        for k, task in enumerate(configured):
-            if task is not None:
-                if built == work.extra_task_position:
-                    built += 1  # the swing-joint task has no diagnostics entry of its own
-                d[self._task_rank_index[k]] = result.ranks[built]
-                d[self._task_residual_index[k]] = result.residuals[built]
-                built += 1
-        d[-NUM_VELOCITIES:] = result.qdd
-        work.previous_qdd = result.qdd
-        if result.ranks[0] < 3 * len(feet):
+        if self.compiled:
+            support_qr = kernels.complete_qr(np.ascontiguousarray(J_s.T))
+            offsets = np.zeros(len(built) + 1, dtype=np.int64)
+            offsets[1:] = np.cumsum([len(t.r_dd_desired) for t in built])
+            qdd, ranks, _, residuals = kernels.prioritize(
+                np.vstack([t.J for t in built]),
+                np.concatenate([t.Jdot_v for t in built]),
+                np.concatenate([t.r_dd_desired for t in built]),
+                offsets,
+                NUM_VELOCITIES,
+                tolerance,
+                support_qr[0],
+                support_qr[1],
+                True,
+            )
+        else:
+            support_qr = complete_qr(J_s.T)
+            result = PrioritizeTasks(built, NUM_VELOCITIES, tolerance, first_task_qr=support_qr)
+            qdd, ranks, residuals = result.qdd, result.ranks, result.residuals
+        k_built = 0
+        configured = [t for k, t in enumerate(terms) if k != work.extra_task_position]
+        for k, task_terms in enumerate(configured):
+            if task_terms is not None:
+                if k_built == work.extra_task_position:
+                    k_built += 1  # the swing-joint task has no diagnostics entry of its own
+                d[self._task_rank_index[k]] = ranks[k_built]
+                d[self._task_residual_index[k]] = residuals[k_built]
+                k_built += 1
+        d[-NUM_VELOCITIES:] = qdd
+        work.previous_qdd = qdd
+        if ranks[0] < 3 * num_feet:
             return self._fallback(v, d, STATUS_RANK_DEFICIENT)
-        solution = SolveInverseDynamics(
-            M=terms.M,
-            h=terms.h,
-            J_s=J_s,
-            qdd=result.qdd,
-            projection=self._config.projection,
-            torque_weight=self._torque_weight,
-            singular_value_tolerance=self._config.singular_value_tolerance,
-            support_qr=support_qr,
-        )
+        if self.compiled:
+            m = J_s.shape[0]
+            if self._config.projection == "qr":
+                P = np.ascontiguousarray(support_qr[0][:, m:].T)
+            else:
+                P = SupportProjection(self._config.projection, M, J_s)
+            tau_m, N_P, rank = kernels.inverse_dynamics(
+                P, M, h, qdd, self._w_inv_sqrt, self._torque_weight is not None, tolerance
+            )
+            solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=P, rank=rank)
+        else:
+            solution = SolveInverseDynamics(
+                M=M,
+                h=h,
+                J_s=J_s,
+                qdd=qdd,
+                projection=self._config.projection,
+                torque_weight=self._torque_weight,
+                singular_value_tolerance=tolerance,
+                support_qr=support_qr,
+            )
         d[index["torque_rank"]] = solution.rank
         d[index["internal_force_dim"]] = solution.N_P.shape[1]
         if not _all_finite(solution.tau_m):
             return self._fallback(v, d, STATUS_NOT_FINITE)
-        tau = self._allocate(terms, result.qdd, solution, support_qr, support, feet, transition, d, work)
+        tau = self._allocate(state, qdd, solution, support_qr, transition, d, work)
         if not _all_finite(tau):
             return self._fallback(v, d, STATUS_NOT_FINITE)
-        limit = model.effort_limit
+        limit = self._model.effort_limit
         d[index["status"]] = STATUS_OK
         return np.clip(tau, -limit, limit), d
 
-    def _build_tasks(self, terms, support, base_ref, foot_ref, v, d, work: _Work):
-        """The task list in priority order; None for a task with nothing to do (no swing foot).
+    def _build_tasks(self, state: TaskState, d, work: _Work) -> list:
+        """Each task's terms in priority order; None for a task with nothing to do (no swing foot).
 
         In hybrid mode the swing feet are not operational-space tasks: their legs are position controlled, and
         the joint accelerations those legs will have are a task right after the support constraints (Sec. V).
         """
-        tasks = []
-        for k, task_config in enumerate(self._tasks):
-            if self._hybrid and task_config.name == "swing_foot":
-                d[self._task_error_index[k]] = self._swing_error(support, foot_ref)
-                tasks.append(None)
-                continue
-            task, error = self._build_task(task_config, terms, support, base_ref, foot_ref, v)
-            d[self._task_error_index[k]] = error
-            tasks.append(task)
-        if self._hybrid and not all(support):
-            tasks.insert(1, self._swing_joint_task(terms, support, work))
+        terms = []
+        for k, task in enumerate(self.tasks):
+            task_terms = task.Evaluate(state)
+            d[self._task_error_index[k]] = 0.0 if task_terms is None else task_terms.error
+            if self._hybrid and isinstance(task, SwingFootTask):
+                task_terms = None
+            elif task_terms is not None and task.weight is not None:
+                task_terms = _weighted(task, task_terms)
+            terms.append(task_terms)
+        if self._hybrid and not state.support.all():
+            terms.insert(1, self._swing_joint_task(state, work))
             work.extra_task_position = 1
         else:
             work.extra_task_position = None
-        return tasks
+        return terms
 
-    def _swing_error(self, support, foot_ref) -> float:
-        errors = [
-            _norm(foot_ref[foot_reference_slices(i)[0]] - self._model.CalcFootPosition(FEET[i]))
-            for i in range(len(LEGS))
-            if not support[i]
-        ]
-        return max(errors) if errors else 0.0
-
-    def _swing_joint_task(self, terms, support, work: _Work) -> Task:
+    def _swing_joint_task(self, state: TaskState, work: _Work) -> TaskTerms:
         """The swing legs' joint accelerations q_dd_k as a task J = S_k (Sec. V-A to V-D)."""
-        rows = [6 + j for i in range(len(LEGS)) if not support[i] for j in leg_joint_indices(LEGS[i])]
+        support = state.support
+        rows = swing_rows(support)
         J = np.zeros((len(rows), NUM_VELOCITIES))
         J[np.arange(len(rows)), rows] = 1.0
         method = self._config.compensation
+        M, h = state.M, state.h
         if method == "none":
             qdd_k = np.zeros(len(rows))  # V-A: neglected
         elif method == "measured":
             qdd_k = work.measured_qdd[[r - 6 for r in rows]]  # V-B
         elif method == "estimated":
             # V-C, Eq. (18): q_dd_k = S_k (P M)^+ P (S^T tau~ - b - g), with the measured SEA torques.
-            P = SupportProjection(self._config.projection, terms.M, terms.J_s)
-            generalized = -terms.h.copy()
+            J_s = state.foot_jacobians[support].reshape(-1, NUM_VELOCITIES)
+            P = SupportProjection(self._config.projection, M, J_s)
+            generalized = -h.copy()
             generalized[6:] += work.tau_measured
-            qdd_k = (np.linalg.pinv(P @ terms.M) @ (P @ generalized))[rows]
+            qdd_k = (np.linalg.pinv(P @ M) @ (P @ generalized))[rows]
         else:
             # V-D, Eq. (19): q_dd_k = (S_k M S_k^T)^-1 (tau~_k - S_k M S_d^T q_dd_d - S_k (b + g)), with q_dd_d the
             # torque-controlled part of the last tick's desired acceleration.
             others = [r for r in range(NUM_VELOCITIES) if r not in rows]
-            M_kk = terms.M[np.ix_(rows, rows)]
-            rhs = work.tau_measured[[r - 6 for r in rows]] - terms.M[np.ix_(rows, others)] @ work.previous_qdd[others]
-            qdd_k = np.linalg.solve(M_kk, rhs - terms.h[rows])
+            M_kk = M[np.ix_(rows, rows)]
+            rhs = work.tau_measured[[r - 6 for r in rows]] - M[np.ix_(rows, others)] @ work.previous_qdd[others]
+            qdd_k = np.linalg.solve(M_kk, rhs - h[rows])
         if method != "none":
             # A swing foot on the ground (just before lift-off clears it, or touching down early) does not
             # accelerate as a free leg would under its actuators' torques: Eqs. (18) and (19) would turn the
@@ -513,20 +719,27 @@ class ControllerTick:
                     if work.foot_contact[i] > 0.5:
                         qdd_k[k : k + 3] = 0.0
                     k += 3
-        return Task("swing_joints", J, np.zeros(len(rows)), qdd_k)
+        return TaskTerms(J, np.zeros(len(rows)), qdd_k)
 
-    def BuildTasks(self, support, base_ref, foot_ref) -> list:
-        """The tasks of the current model state (after SetState on the controller's model), for inspection."""
+    def BuildTasks(self, support, base_ref, foot_ref) -> list[TaskTerms]:
+        """The tasks' terms at the current model state (after SetState on the controller's model), for
+        inspection and benchmarks."""
         model = self._model
-        support = [bool(s > 0.5) for s in support]
-        feet = [FEET[i] for i in range(len(LEGS)) if support[i]]
-        terms = _TickTerms(
+        q, v = model.q(), model.v()
+        positions, jacobians, jdot_v = self._kinematics(q, v)
+        state = TaskState(
+            q=q,
+            v=v,
+            support=np.asarray(support) > 0.5,
+            base_references=base_ref,
+            swing_foot_references=foot_ref,
+            foot_positions=positions,
+            foot_jacobians=jacobians,
+            foot_jdot_v=jdot_v,
             M=model.CalcMassMatrix(),
             h=model.CalcCoriolisTerm() + model.CalcGravityTerm(),
-            J_s=model.CalcSupportJacobian(feet),
-            Jdot_v_s=model.CalcSupportJdotV(feet),
+            model=model,
         )
-        d = np.zeros(self.num_diagnostics)
         work = _Work(
             foot_contact=np.ones(SUPPORT_STATE_SIZE),
             tau_measured=np.zeros(NUM_JOINTS),
@@ -535,39 +748,46 @@ class ControllerTick:
             measured_qdd=np.zeros(NUM_JOINTS),
             previous_qdd=np.zeros(NUM_VELOCITIES),
         )
-        tasks = self._build_tasks(terms, support, base_ref, foot_ref, model.v(), d, work)
-        return [task for task in tasks if task is not None]
+        terms = self._build_tasks(state, np.zeros(self.num_diagnostics), work)
+        return [t for t in terms if t is not None]
 
-    def _allocate(self, terms, qdd, solution, support_qr, support, feet, transition, d, work: _Work):
-        """Sec. VI: tau = tau_m + N_P tau_0 by the force method, blended across support changes (Eq. 33)."""
-        model = self._model
+    def _allocate(self, state: TaskState, qdd, solution, support_qr, transition, d, work: _Work, motion=None):
+        """Sec. VI: tau = tau_m + N_P tau_0 by the force method, blended across support changes (Eq. 33).
+        motion: (F_sm, A) if already computed."""
         index = self._diagnostics_index_of
-        true_normals = self._terrain.normals_at(model.CalcFootPositions(feet))
+        support = state.support
+        legs = np.flatnonzero(support)
+        num_feet = len(legs)
+        J_s = state.foot_jacobians[legs].reshape(-1, NUM_VELOCITIES)
+        true_normals = self._terrain.normals_at(state.foot_positions[legs])
         flat = self._config.normals == "flat"
-        normals = _UP[: len(feet)] if flat else true_normals
-        frames = ContactFrames(normals)
-        legs = [i for i in range(len(LEGS)) if support[i]]
+        normals = _UP[:num_feet] if flat else true_normals
         alphas = self._foot_weights[legs]
-        F_sm, A = MotionForces(
-            M=terms.M,
-            h=terms.h,
-            J_s=terms.J_s,
-            qdd=qdd,
-            tau_m=solution.tau_m,
-            N_P=solution.N_P,
-            support_qr=support_qr,
-        )
-        allocation = self._internal_forces(F_sm, A, solution, normals, alphas, frames, work)
-        tau_0 = allocation.tau_0
+        if motion is not None:
+            frames = ContactFrames(normals)
+            F_sm, A = motion
+        else:
+            frames = ContactFrames(normals)
+            F_sm, A = MotionForces(
+                M=state.M,
+                h=state.h,
+                J_s=J_s,
+                qdd=qdd,
+                tau_m=solution.tau_m,
+                N_P=solution.N_P,
+                support_qr=support_qr,
+            )
+        tau_0 = self._internal_forces(F_sm, A, solution, normals, alphas, frames, work)
+        d[index["allocator_fallback"]] = float(work.fallback_this_tick)
         landed, next_leg = (-1, -1) if transition is None else (int(transition[6]), int(transition[7]))
         if (
             self._config.support_change == "eq33"
-            and len(feet) == len(LEGS)
+            and num_feet == len(LEGS)
             and (landed >= 0 or next_leg >= 0)
             and A.shape[1] > 0
         ):
             if _norm(transition[3:6] - transition[0:3]) >= MIN_SHIFT_FOR_PROGRESS:
-                x = ProjectedProgress(model.BasePosition(), transition[0:3], transition[3:6])
+                x = ProjectedProgress(state.q[4:7], transition[0:3], transition[3:6])
             else:
                 # A shift of a few millimetres: the base's projected progress would be mostly tracking noise.
                 x = float(transition[8])
@@ -581,16 +801,15 @@ class ControllerTick:
             def three_leg(leg):
                 if leg < 0:
                     return tau_0
-                return self._internal_forces(F_sm, A, solution, normals, alphas, frames, work, unloaded=leg).tau_0
+                return self._internal_forces(F_sm, A, solution, normals, alphas, frames, work, unloaded=leg)
 
             tau_0 = w_4 * tau_0 + sum(w * three_leg(leg) for w, leg in ((w_i, landed), (w_j, next_leg)) if w > 0.0)
         F_s = F_sm + A @ tau_0
         mu_used = float(RequiredFriction(F_s, frames=frames, unloaded_below=UNLOADED_FORCE).max())
         mu_true = float(RequiredFriction(F_s, true_normals, unloaded_below=UNLOADED_FORCE).max()) if flat else mu_used
-        d[index["allocator_fallback"]] = float(allocation.fallback)
         d[index["mu_required_max"]] = mu_used
         d[index["mu_required_true_max"]] = mu_true
-        if len(feet) >= 2:
+        if num_feet >= 2:
             work.required_mu = mu_true
         start = index["F_LF_x"]
         for k, leg in enumerate(legs):
@@ -598,8 +817,8 @@ class ControllerTick:
         return solution.tau_m + solution.N_P @ tau_0
 
     def _internal_forces(self, F_sm, A, solution, normals, alphas, frames, work: _Work, unloaded=None):
-        """The configured force method's allocation; with `unloaded`, with that leg carrying nothing (Eq. 33's
-        F^{i} or F^{j}). The caller computes the friction figures itself; the counts go to `work`."""
+        """tau_0 of the configured force method; with `unloaded`, with that leg carrying nothing (Eq. 33's
+        F^{i} or F^{j}). The counts and the fallback flag go to `work` and the diagnostics."""
         allocation = self._allocator.AllocateInternalForces(
             F_sm=F_sm,
             A=A,
@@ -612,9 +831,10 @@ class ControllerTick:
             unloaded=unloaded,
         )
         work.fallbacks += int(allocation.fallback)
+        work.fallback_this_tick = work.fallback_this_tick or (unloaded is None and allocation.fallback)
         work.torque_limited += int(allocation.torque_limited)
         work.torque_infeasible += int(allocation.torque_infeasible)
-        return allocation
+        return allocation.tau_0
 
     def _update_measured_acceleration(self, q_joints, work: _Work):
         """V-B: double difference of the encoder angles (quantized as the encoders are), low-pass filtered."""
@@ -628,9 +848,8 @@ class ControllerTick:
             alpha = 1.0 - math.exp(-2.0 * math.pi * self._config.measured_acceleration_cutoff * h)
             work.measured_qdd = work.measured_qdd + alpha * (raw - work.measured_qdd)
 
-    def _swing_joint_references(self, q, v, support, foot_ref, work: _Work):
+    def _swing_joint_references(self, q, v, support, foot_ref, jacobians, work: _Work):
         """Joint references of the swing legs by inverse kinematics of their foot references (base frame)."""
-        model = self._model
         R_WB = rotation_from_wxyz(q[:4])
         p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
         work.q_desired = q[7:].copy()
@@ -647,7 +866,7 @@ class ControllerTick:
             except ValueError:
                 continue  # out of reach: the leg stays torque controlled this tick
             # Joint rates that move the foot at the reference velocity relative to the moving base.
-            J_leg = model.CalcFootJacobian(FEET[i])[:, [6 + j for j in joints]]
+            J_leg = jacobians[i][:, [6 + j for j in joints]]
             r = p_W - p_WB
             w_cross_r = np.array(
                 [w_W[1] * r[2] - w_W[2] * r[1], w_W[2] * r[0] - w_W[0] * r[2], w_W[0] * r[1] - w_W[1] * r[0]]
@@ -666,6 +885,22 @@ class ControllerTick:
         tau = -self._config.fallback_joint_damping * np.nan_to_num(v[6:])
         limit = self._model.effort_limit
         return np.clip(tau, -limit, limit), d
+
+
+def CheckTasks(tasks) -> None:
+    """Raises ValueError unless the hierarchy is Task objects with distinct names, the support constraints first."""
+    if not tasks or not isinstance(tasks[0], SupportTask):
+        first = tasks[0] if tasks else None
+        raise ValueError(f"tasks[0]={first!r}: the support constraints (SupportTask) must be the first task")
+    seen = set()
+    for i, task in enumerate(tasks):
+        if not isinstance(task, Task):
+            raise ValueError(f"tasks[{i}]={task!r} is not a hosc.control.tasks.Task")
+        if isinstance(task, SupportTask) and i > 0:
+            raise ValueError(f"tasks[{i}]: the support constraints can only be the first task")
+        if task.name in seen:
+            raise ValueError(f"tasks[{i}].name={task.name!r} appears twice")
+        seen.add(task.name)
 
 
 class HybridOperationalSpaceController(LeafSystem):
@@ -700,9 +935,19 @@ class HybridOperationalSpaceController(LeafSystem):
     Context (TickMemory); `RunStatistics(context)` reads the run's counters from there.
     """
 
-    def __init__(self, *, model: RobotModel, config: ControllerConfig, q_joint_nominal: np.ndarray, terrain: Terrain):
+    def __init__(
+        self,
+        *,
+        model: RobotModel,
+        config: ControllerConfig,
+        q_joint_nominal: np.ndarray,
+        terrain: Terrain,
+        tasks: list[Task] | None = None,
+    ):
         super().__init__()
-        self.tick = ControllerTick(model=model, config=config, q_joint_nominal=q_joint_nominal, terrain=terrain)
+        self.tick = ControllerTick(
+            model=model, config=config, q_joint_nominal=q_joint_nominal, terrain=terrain, tasks=tasks
+        )
         self.Diagnostics = self.tick.Diagnostics
         self._tick_us_index = self.Diagnostics._fields.index("tick_us")
         self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)

@@ -23,13 +23,14 @@ from hosc.linalg import solve_upper_triangular, svd
 
 
 @dc.dataclass
-class Task:
-    """One acceleration task: J q_dd + J_dot v = r_dd_desired."""
+class TaskTerms:
+    """One acceleration task's rows at a tick: J q_dd + J_dot v = r_dd_desired; `error` is the norm of its tracking
+    error, for the diagnostics (hosc.control.tasks makes these from Task objects)."""
 
-    name: str
     J: np.ndarray  # m x n
     Jdot_v: np.ndarray  # m
     r_dd_desired: np.ndarray  # m
+    error: float = 0.0
 
 
 @dc.dataclass
@@ -41,7 +42,7 @@ class PrioritizationResult:
 
 
 def PrioritizeTasks(
-    tasks: list[Task], n: int, singular_value_tolerance: float = 1e-6, first_task_qr=None
+    tasks: list[TaskTerms], n: int, singular_value_tolerance: float = 1e-6, first_task_qr=None
 ) -> PrioritizationResult:
     """Algorithm 1: the generalized acceleration that meets the tasks in priority order.
 

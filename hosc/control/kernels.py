@@ -1,0 +1,1063 @@
+"""The controller tick's numerical core as compiled, allocation-light code (numba, cached on disk).
+
+These are the same algorithms as the reference implementation (hosc.control.task_prioritization,
+hosc.control.inverse_dynamics, hosc.forces.contact_forces, hosc.model.leg_kinematics), written once more for
+numba's nopython mode; tests compare the two on sampled stance, swing and transition states.
+
+Why numba: at the controller's sizes (18 generalized velocities, at most 12 constraint rows) the arithmetic is
+a few microseconds and the reference's time goes to Python and to numpy's and scipy's per-call overhead
+(about 1-6 us per call, several hundred calls per tick). Compiled, the loops and small matrix products cost
+what they compute. numba installs from wheels wherever Drake does, needs no compiler on the user's machine,
+and with cache=True compiles once per installation (a few seconds on first use), not once per run. A C++
+extension would need a build step in the install, and pydrake's Eigen is not reachable from Python for these
+small products.
+
+Factorizations are written out (Householder QR, Cholesky, triangular solves) where numba's numpy.linalg has no
+equivalent (the complete QR) or allocates more than the operation costs; SVDs and least squares use numba's
+numpy.linalg (LAPACK's dgesdd and dgelsd, as numpy's). Bases of null spaces may differ from the reference's by
+an orthogonal change of basis; every result the tick outputs is invariant to it.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
+
+_CACHE = True
+
+# Force methods with a closed form, as codes for the kernels.
+METHOD_NONE = 0
+METHOD_MIN_FORCE = 1
+METHOD_MIN_TANGENTIAL = 2
+WEIGHTING_FIXED = 0
+WEIGHTING_LOAD = 1
+# numpy.linalg.lstsq's rcond=None: machine epsilon times the larger dimension.
+_EPS = 2.220446049250313e-16
+LOAD_WEIGHT_FLOOR = 0.1  # as hosc.forces.contact_forces.LOAD_WEIGHT_FLOOR (checked by a test)
+
+_HIP_SIGN_X = np.array([1.0, 1.0, -1.0, -1.0])  # LF, RF, LH, RH
+_HIP_SIGN_Y = np.array([1.0, -1.0, 1.0, -1.0])
+
+
+# Leg kinematics ------------------------------------------------------------------------------------------------
+
+
+@njit(cache=_CACHE)
+def rotation_from_wxyz(q4):
+    w, x, y, z = q4[0], q4[1], q4[2], q4[3]
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    R = np.empty((3, 3))
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - w * z)
+    R[0, 2] = 2 * (x * z + w * y)
+    R[1, 0] = 2 * (x * y + w * z)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - w * x)
+    R[2, 0] = 2 * (x * z - w * y)
+    R[2, 1] = 2 * (y * z + w * x)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+@njit(cache=_CACHE)
+def _cross(a, b):
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@njit(cache=_CACHE)
+def feet_kinematics(q, v):
+    """World positions p_WF (4, 3), Jacobians J_WF with respect to v (4, 3, 18) and J_dot v (4, 3) of the feet.
+
+    With Drake's quaternion floating base (v = [w_WB; v_WB; joint rates], the base twist in world), the foot
+    point p_WF = p_WB + R_WB p_BF(q_leg) has the velocity v_WB + w x r + R_WB J_leg q_dot_leg with r = R_WB p_BF,
+    so J = [-[r]x, I, R_WB J_leg], and at zero acceleration its derivative is
+    w x (w x r) + 2 w x (R_WB J_leg q_dot_leg) + R_WB (dJ_leg/dt) q_dot_leg.
+    p_BF and J_leg are the closed forms of hosc.model.leg_kinematics.
+    """
+    R = rotation_from_wxyz(q[0:4])
+    w = v[0:3]
+    positions = np.empty((4, 3))
+    jacobians = np.zeros((4, 3, 18))
+    jdot_v = np.empty((4, 3))
+    l1, l2 = THIGH_LENGTH, SHANK_LENGTH
+    for i in range(4):
+        haa, hfe, kfe = q[7 + 3 * i], q[8 + 3 * i], q[9 + 3 * i]
+        dhaa, dhfe, dkfe = v[6 + 3 * i], v[7 + 3 * i], v[8 + 3 * i]
+        s_h, c_h = math.sin(hfe), math.cos(hfe)
+        s_hk, c_hk = math.sin(hfe + kfe), math.cos(hfe + kfe)
+        s_a, c_a = math.sin(haa), math.cos(haa)
+        x = -l1 * s_h - l2 * s_hk
+        zp = -l1 * c_h - l2 * c_hk  # the foot's height in the leg's plane
+        p_B = np.empty(3)
+        p_B[0] = HIP_X * _HIP_SIGN_X[i] + x
+        p_B[1] = HIP_Y * _HIP_SIGN_Y[i] - s_a * zp
+        p_B[2] = c_a * zp
+        # d x / d hfe = zp, d zp / d hfe = -x; the knee's terms are the shank's alone.
+        sx = -l2 * c_hk  # d x / d kfe
+        sz = l2 * s_hk  # d zp / d kfe
+        J_leg = np.empty((3, 3))
+        J_leg[0, 0] = 0.0
+        J_leg[0, 1] = zp
+        J_leg[0, 2] = sx
+        J_leg[1, 0] = -c_a * zp
+        J_leg[1, 1] = s_a * x
+        J_leg[1, 2] = -s_a * sz
+        J_leg[2, 0] = -s_a * zp
+        J_leg[2, 1] = -c_a * x
+        J_leg[2, 2] = c_a * sz
+        # Time derivatives of x and zp and of the knee terms, for dJ_leg/dt.
+        dx = zp * dhfe + sx * dkfe
+        dzp = -x * dhfe + sz * dkfe
+        dsx = l2 * s_hk * (dhfe + dkfe)
+        dsz = l2 * c_hk * (dhfe + dkfe)
+        ds_a, dc_a = c_a * dhaa, -s_a * dhaa
+        Jd = np.empty((3, 3))
+        Jd[0, 0] = 0.0
+        Jd[0, 1] = dzp
+        Jd[0, 2] = dsx
+        Jd[1, 0] = -(dc_a * zp + c_a * dzp)
+        Jd[1, 1] = ds_a * x + s_a * dx
+        Jd[1, 2] = -(ds_a * sz + s_a * dsz)
+        Jd[2, 0] = -(ds_a * zp + s_a * dzp)
+        Jd[2, 1] = -(dc_a * x + c_a * dx)
+        Jd[2, 2] = dc_a * sz + c_a * dsz
+        r = R @ p_B
+        qd = v[6 + 3 * i : 9 + 3 * i]
+        RJ = R @ J_leg
+        u = RJ @ qd  # the foot's velocity relative to the base, in world
+        for a in range(3):
+            positions[i, a] = q[4 + a] + r[a]
+            jacobians[i, a, 3 + a] = 1.0
+            for b in range(3):
+                jacobians[i, a, 6 + 3 * i + b] = RJ[a, b]
+        # -[r]x: w x r = -r x w.
+        jacobians[i, 0, 1] = r[2]
+        jacobians[i, 0, 2] = -r[1]
+        jacobians[i, 1, 0] = -r[2]
+        jacobians[i, 1, 2] = r[0]
+        jacobians[i, 2, 0] = r[1]
+        jacobians[i, 2, 1] = -r[0]
+        a1 = _cross(w, _cross(w, r))
+        a2 = _cross(w, u)
+        a3 = R @ (Jd @ qd)
+        for a in range(3):
+            jdot_v[i, a] = a1[a] + 2.0 * a2[a] + a3[a]
+    return positions, jacobians, jdot_v
+
+
+# Factorizations -----------------------------------------------------------------------------------------------
+
+
+@njit(cache=_CACHE)
+def complete_qr(A):
+    """A = Q [R; 0] for a tall m x k A: Householder reflections, Q (m x m) accumulated, R (k x k)."""
+    m, k = A.shape
+    work = A.copy()
+    Q = np.eye(m)
+    u = np.empty(m)
+    for j in range(k):
+        norm = 0.0
+        for i in range(j, m):
+            norm += work[i, j] * work[i, j]
+        norm = math.sqrt(norm)
+        if norm == 0.0:
+            continue
+        alpha = -norm if work[j, j] >= 0.0 else norm
+        for i in range(j, m):
+            u[i] = work[i, j]
+        u[j] -= alpha
+        unorm2 = 0.0
+        for i in range(j, m):
+            unorm2 += u[i] * u[i]
+        if unorm2 == 0.0:
+            continue
+        scale = 2.0 / unorm2
+        # work <- (I - 2 u u^T / u^T u) work, Q <- Q (I - 2 u u^T / u^T u)
+        for c in range(j, k):
+            s = 0.0
+            for i in range(j, m):
+                s += u[i] * work[i, c]
+            s *= scale
+            for i in range(j, m):
+                work[i, c] -= s * u[i]
+        for r in range(m):
+            s = 0.0
+            for i in range(j, m):
+                s += Q[r, i] * u[i]
+            s *= scale
+            for i in range(j, m):
+                Q[r, i] -= s * u[i]
+    R = np.zeros((k, k))
+    for i in range(k):
+        for c in range(i, k):
+            R[i, c] = work[i, c]
+    return Q, R
+
+
+@njit(cache=_CACHE)
+def certified_full_rank(R, tolerance):
+    """Whether every singular value of R (upper triangular, k x k) exceeds tolerance * max(largest, 1), proved
+    by bounds: sigma_min >= 1 / |R^-1|_F and sigma_max <= |R|_F. Where this says True, a decomposition by QR
+    gives what the SVD with the same rank tolerance gives (the pseudo-inverse of a full-rank matrix is unique);
+    where it says False, the caller uses the SVD."""
+    k = R.shape[0]
+    if k == 0:
+        return False
+    frobenius = 0.0
+    for i in range(k):
+        if R[i, i] == 0.0:
+            return False
+        for j in range(i, k):
+            frobenius += R[i, j] * R[i, j]
+    # R^-1 column by column (upper triangular), accumulating its Frobenius norm.
+    inverse_frobenius = 0.0
+    x = np.empty(k)
+    for c in range(k):
+        for i in range(k - 1, -1, -1):
+            s = 1.0 if i == c else 0.0
+            for j in range(i + 1, k):
+                s -= R[i, j] * x[j]
+            x[i] = s / R[i, i]
+            inverse_frobenius += x[i] * x[i]
+    return 1.0 / math.sqrt(inverse_frobenius) > tolerance * max(math.sqrt(frobenius), 1.0)
+
+
+@njit(cache=_CACHE)
+def jacobi_svd(B):
+    """B V = W with V (n x n) orthogonal and W's columns orthogonal, for a tall m x n B (m >= n): one-sided
+    Jacobi (Hestenes), to full relative accuracy. sigma_j = |W_j|, sorted in decreasing order (W and V with
+    them). Returns (W, sigma, V): B = sum_j (W_j / sigma_j) sigma_j V_j^T.
+
+    For the few columns here (at most 6) this is a few microseconds, several times less than LAPACK's dgesdd
+    with its workspace, and gives the full V, so the null space too."""
+    m, n = B.shape
+    W = B.copy()
+    V = np.eye(n)
+    for _ in range(60):
+        rotated = False
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                alpha, beta, gamma = 0.0, 0.0, 0.0
+                for i in range(m):
+                    alpha += W[i, p] * W[i, p]
+                    beta += W[i, q] * W[i, q]
+                    gamma += W[i, p] * W[i, q]
+                if gamma == 0.0 or abs(gamma) <= 1e-15 * math.sqrt(alpha * beta):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                s = c * t
+                for i in range(m):
+                    wp, wq = W[i, p], W[i, q]
+                    W[i, p] = c * wp - s * wq
+                    W[i, q] = s * wp + c * wq
+                for i in range(n):
+                    vp, vq = V[i, p], V[i, q]
+                    V[i, p] = c * vp - s * vq
+                    V[i, q] = s * vp + c * vq
+        if not rotated:
+            break
+    sigma = np.empty(n)
+    for j in range(n):
+        s = 0.0
+        for i in range(m):
+            s += W[i, j] * W[i, j]
+        sigma[j] = math.sqrt(s)
+    order = np.argsort(-sigma)
+    return np.ascontiguousarray(W[:, order]), sigma[order], np.ascontiguousarray(V[:, order])
+
+
+@njit(cache=_CACHE)
+def _jacobi_pinv_apply(W, sigma, V, rank, b):
+    """V_r diag(1 / sigma_r^2) W_r^T b: the pseudo-inverse of B = W V^T, truncated at `rank`, applied to b."""
+    n = V.shape[0]
+    x = np.zeros(n)
+    for j in range(rank):
+        s = 0.0
+        for i in range(W.shape[0]):
+            s += W[i, j] * b[i]
+        s /= sigma[j] * sigma[j]
+        for i in range(n):
+            x[i] += V[i, j] * s
+    return x
+
+
+@njit(cache=_CACHE)
+def pinv_and_null_space(A, b, tolerance):
+    """(A^+ b, an orthonormal basis of null(A), rank) with singular values at or below
+    tolerance * max(largest, 1) counted as zero, as the reference's SVD gives them. Wide matrices of full row
+    rank by a QR of A^T (certified_full_rank), tall ones by one-sided Jacobi, the rest by LAPACK's SVD."""
+    m, n = A.shape
+    if m == 0 or n == 0:
+        return np.zeros(n), np.eye(n), 0
+    if m <= n:
+        Q, R = complete_qr(np.ascontiguousarray(A.T))
+        if certified_full_rank(R, tolerance):
+            x = np.ascontiguousarray(Q[:, :m]) @ solve_upper_transposed(R, b)
+            return x, np.ascontiguousarray(Q[:, m:]), m
+        U, sigma, Vt = np.linalg.svd(np.ascontiguousarray(A), full_matrices=True)
+        rank = _rank(sigma, tolerance)
+        return _pinv_apply(U, sigma, Vt, rank, b), np.ascontiguousarray(Vt[rank:].T), rank
+    W, sigma, V = jacobi_svd(A)
+    rank = _rank(sigma, tolerance)
+    return _jacobi_pinv_apply(W, sigma, V, rank, b), np.ascontiguousarray(V[:, rank:]), rank
+
+
+@njit(cache=_CACHE)
+def solve_upper(R, B):
+    """R^-1 B for upper-triangular R (k x k) and B (k x p)."""
+    k, p = B.shape
+    X = B.copy()
+    for c in range(p):
+        for i in range(k - 1, -1, -1):
+            s = X[i, c]
+            for j in range(i + 1, k):
+                s -= R[i, j] * X[j, c]
+            X[i, c] = s / R[i, i]
+    return X
+
+
+@njit(cache=_CACHE)
+def solve_upper_transposed(R, b):
+    """R^-T b for upper-triangular R (k x k) and a vector b (k)."""
+    k = b.shape[0]
+    x = b.copy()
+    for i in range(k):
+        s = x[i]
+        for j in range(i):
+            s -= R[j, i] * x[j]
+        x[i] = s / R[i, i]
+    return x
+
+
+@njit(cache=_CACHE)
+def _well_conditioned(R, tolerance, floor):
+    """Whether |diag R| has no entry at or below tolerance * max(max |diag R|, floor) (and R is not empty)."""
+    k = R.shape[0]
+    if k == 0:
+        return False
+    smallest, largest = math.inf, 0.0
+    for i in range(k):
+        d = abs(R[i, i])
+        smallest = min(smallest, d)
+        largest = max(largest, d)
+    return smallest > tolerance * max(largest, floor)
+
+
+@njit(cache=_CACHE)
+def svd(A):
+    """Full SVD, as numpy.linalg.svd(A, full_matrices=True), also for empty matrices."""
+    m, n = A.shape
+    if m == 0 or n == 0:
+        return np.eye(m), np.zeros(0), np.eye(n)
+    return np.linalg.svd(np.ascontiguousarray(A), full_matrices=True)
+
+
+@njit(cache=_CACHE)
+def _rank(sigma, tolerance):
+    top = sigma[0] if sigma.shape[0] else 0.0
+    threshold = tolerance * max(top, 1.0)
+    rank = 0
+    for s in sigma:
+        if s > threshold:
+            rank += 1
+    return rank
+
+
+@njit(cache=_CACHE)
+def _pinv_apply(U, sigma, Vt, rank, b):
+    """Vt[:rank].T @ ((U[:, :rank].T @ b) / sigma[:rank])."""
+    n = Vt.shape[1]
+    x = np.zeros(n)
+    for i in range(rank):
+        s = 0.0
+        for r in range(U.shape[0]):
+            s += U[r, i] * b[r]
+        s /= sigma[i]
+        for j in range(n):
+            x[j] += Vt[i, j] * s
+    return x
+
+
+@njit(cache=_CACHE)
+def least_squares(matrix, target, rcond):
+    """argmin |matrix x - target| by a Cholesky solve of the normal equations when they are well conditioned,
+    else the minimum-norm least squares (as hosc.forces.contact_forces._least_squares)."""
+    n = matrix.shape[1]
+    if n == 0:
+        return np.zeros(0)
+    gram = matrix.T @ matrix
+    L = np.zeros((n, n))
+    ok = True
+    for j in range(n):
+        s = gram[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > 0.0:
+            ok = False
+            break
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, n):
+            t = gram[i, j]
+            for p in range(j):
+                t -= L[i, p] * L[j, p]
+            L[i, j] = t / L[j, j]
+    if ok:
+        smallest, largest = math.inf, 0.0
+        for i in range(n):
+            smallest = min(smallest, L[i, i])
+            largest = max(largest, L[i, i])
+        if smallest > math.sqrt(rcond) * max(largest, 1e-12):
+            y = matrix.T @ target
+            for i in range(n):  # L y' = y
+                s = y[i]
+                for p in range(i):
+                    s -= L[i, p] * y[p]
+                y[i] = s / L[i, i]
+            for i in range(n - 1, -1, -1):  # L^T x = y'
+                s = y[i]
+                for p in range(i + 1, n):
+                    s -= L[p, i] * y[p]
+                y[i] = s / L[i, i]
+            return y
+    return np.linalg.lstsq(np.ascontiguousarray(matrix), np.ascontiguousarray(target), rcond)[0]
+
+
+# Algorithm 1 and Eq. (8) ----------------------------------------------------------------------------------------
+
+
+@njit(cache=_CACHE)
+def prioritize(J, jdot_v, r_dd, offsets, n, tolerance, Q, R, use_qr):
+    """Algorithm 1 over tasks stacked by rows (task t has rows offsets[t]:offsets[t + 1]); as
+    hosc.control.task_prioritization.PrioritizeTasks, with (Q, R) of the first task's J^T when use_qr.
+
+    Returns (qdd, ranks, null-space dimensions, residuals)."""
+    num_tasks = offsets.shape[0] - 1
+    qdd = np.zeros(n)
+    ranks = np.zeros(num_tasks, dtype=np.int64)
+    dims = np.zeros(num_tasks, dtype=np.int64)
+    Z = np.eye(n)
+    identity = True
+    first = 0
+    if use_qr and num_tasks > 0:
+        m = R.shape[0]
+        if _well_conditioned(R, tolerance, 1.0):
+            rhs = r_dd[offsets[0] : offsets[1]] - jdot_v[offsets[0] : offsets[1]]
+            qdd += np.ascontiguousarray(Q[:, :m]) @ solve_upper_transposed(R, rhs)
+            Z = np.ascontiguousarray(Q[:, m:])
+            identity = False
+            ranks[0] = m
+            dims[0] = Z.shape[1]
+            first = 1
+    for t in range(first, num_tasks):
+        if not identity and Z.shape[1] == 0:
+            continue
+        J_t = np.ascontiguousarray(J[offsets[t] : offsets[t + 1]])
+        JZ = J_t if identity else J_t @ Z
+        error = r_dd[offsets[t] : offsets[t + 1]] - jdot_v[offsets[t] : offsets[t + 1]] - J_t @ qdd
+        step, null_basis, rank = pinv_and_null_space(JZ, error, tolerance)
+        if identity:
+            qdd += step
+            Z = null_basis
+        else:
+            qdd += Z @ step
+            Z = Z @ null_basis
+        identity = False
+        ranks[t] = rank
+        dims[t] = Z.shape[1]
+    residuals = np.empty(num_tasks)
+    for t in range(num_tasks):
+        r = (
+            np.ascontiguousarray(J[offsets[t] : offsets[t + 1]]) @ qdd
+            + jdot_v[offsets[t] : offsets[t + 1]]
+            - r_dd[offsets[t] : offsets[t + 1]]
+        )
+        residuals[t] = math.sqrt(r @ r)
+    return qdd, ranks, dims, residuals
+
+
+@njit(cache=_CACHE)
+def inverse_dynamics(P, M, h, qdd, w_inv_sqrt, weighted, tolerance):
+    """tau_m of Eq. (8) and the orthonormal basis N_P of null(P S^T) (Eq. 20), as
+    hosc.control.inverse_dynamics.SolveInverseDynamics for a given projection P. Returns (tau_m, N_P, rank)."""
+    A = np.ascontiguousarray(P[:, 6:])
+    b = P @ (M @ qdd + h)
+    nj = A.shape[1]
+    A_w = A.copy()
+    if weighted:
+        for j in range(nj):
+            A_w[:, j] *= w_inv_sqrt[j]
+    x, null_basis, rank = pinv_and_null_space(A_w, b, tolerance)
+    if not weighted:
+        return x, null_basis, rank
+    tau_m = w_inv_sqrt * x
+    if rank < nj:
+        scaled = null_basis.copy()
+        for j in range(nj):
+            scaled[j] *= w_inv_sqrt[j]
+        null_basis = np.ascontiguousarray(np.linalg.qr(scaled)[0])
+    return tau_m, null_basis, rank
+
+
+@njit(cache=_CACHE)
+def motion_forces(M, h, J_s, qdd, tau_m, N_P, Q, R):
+    """(F_sm, A) of Eqs. (23) and (21), as hosc.forces.contact_forces.MotionForces with support_qr=(Q, R)."""
+    n = M.shape[0]
+    r = N_P.shape[1]
+    m = J_s.shape[0]
+    rhs = np.zeros((n, 1 + r))
+    rhs[:, 0] = -(M @ qdd + h)
+    for j in range(n - 6):
+        rhs[6 + j, 0] += tau_m[j]
+        for c in range(r):
+            rhs[6 + j, 1 + c] = N_P[j, c]
+    if _well_conditioned(R, 1e-9, 1.0):
+        solution = solve_upper(R, np.ascontiguousarray(Q[:, :m].T) @ rhs)
+    else:
+        solution = np.linalg.lstsq(np.ascontiguousarray(J_s.T), rhs, _EPS * max(n, m))[0]
+    return solution[:, 0].copy(), np.ascontiguousarray(solution[:, 1:])
+
+
+# Sec. VI's closed forms ---------------------------------------------------------------------------------------
+
+
+@njit(cache=_CACHE)
+def contact_frames(normals):
+    """As hosc.forces.contact_forces.ContactFrames (normals already checked to be directions)."""
+    c = normals.shape[0]
+    frames = np.empty((c, 3, 3))
+    for i in range(c):
+        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+        norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+        nx, ny, nz = nx / norm, ny / norm, nz / norm
+        if abs(nx) < 0.9:
+            ax, ay, az = 0.0, -nz, ny
+        else:
+            ax, ay, az = nz, 0.0, -nx
+        a_norm = math.sqrt(ax * ax + ay * ay + az * az)
+        ax, ay, az = ax / a_norm, ay / a_norm, az / a_norm
+        frames[i, 0, 0], frames[i, 0, 1], frames[i, 0, 2] = ax, ny * az - nz * ay, nx
+        frames[i, 1, 0], frames[i, 1, 1], frames[i, 1, 2] = ay, nz * ax - nx * az, ny
+        frames[i, 2, 0], frames[i, 2, 1], frames[i, 2, 2] = az, nx * ay - ny * ax, nz
+    return frames
+
+
+@njit(cache=_CACHE)
+def required_friction(F_s, frames, unloaded_below):
+    """As hosc.forces.contact_forces.RequiredFriction."""
+    c = frames.shape[0]
+    ratio = np.empty(c)
+    for i in range(c):
+        g = np.zeros(3)
+        for a in range(3):
+            for b in range(3):
+                g[a] -= frames[i, b, a] * F_s[3 * i + b]
+        magnitude = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+        if unloaded_below > 0 and magnitude < unloaded_below:
+            ratio[i] = 0.0
+        elif g[2] > 1e-9:
+            ratio[i] = math.sqrt(g[0] * g[0] + g[1] * g[1]) / g[2]
+        else:
+            ratio[i] = math.inf
+    return ratio
+
+
+@njit(cache=_CACHE)
+def _tangential_selection(frames, alphas):
+    c = frames.shape[0]
+    D_T = np.zeros((2 * c, 3 * c))
+    for i in range(c):
+        for a in range(2):
+            for b in range(3):
+                D_T[2 * i + a, 3 * i + b] = alphas[i] * frames[i, b, a]
+    return D_T
+
+
+@njit(cache=_CACHE)
+def _tangential_then_total(B, b, A, F):
+    x, Z, rank = pinv_and_null_space(B, b, 1e-9)
+    x = -x
+    if rank < B.shape[1]:
+        x = x - Z @ least_squares(A @ Z, F + A @ x, 1e-9)
+    return x
+
+
+@njit(cache=_CACHE)
+def _unloaded_parametrization(F_sm, A, unloaded):
+    """(particular, Z): every tau_0 with which foot `unloaded` carries no force is particular + Z w."""
+    C = np.ascontiguousarray(A[3 * unloaded : 3 * unloaded + 3])
+    d = -F_sm[3 * unloaded : 3 * unloaded + 3]
+    r = C.shape[1]
+    if r <= 3:
+        return np.linalg.lstsq(C, d, _EPS * max(3, r))[0], np.zeros((r, 0))
+    Q, R = complete_qr(np.ascontiguousarray(C.T))
+    if not _well_conditioned(R, 1e-9, 1.0):
+        _, sigma, Vt = svd(C)
+        top = max(sigma[0], 1.0)
+        rank = 0
+        for s in sigma:
+            if s > 1e-9 * top:
+                rank += 1
+        return np.linalg.lstsq(C, d, _EPS * max(3, r))[0], np.ascontiguousarray(Vt[rank:].T)
+    return np.ascontiguousarray(Q[:, :3]) @ solve_upper_transposed(R, d), np.ascontiguousarray(Q[:, 3:])
+
+
+@njit(cache=_CACHE)
+def _min_tangential(F_sm, A, frames, alphas, unloaded):
+    D_T = _tangential_selection(frames, alphas)
+    if unloaded < 0:
+        return _tangential_then_total(D_T @ A, D_T @ F_sm, A, F_sm)
+    particular, Z = _unloaded_parametrization(F_sm, A, unloaded)
+    if Z.shape[1] == 0:
+        return particular
+    F_particular = F_sm + A @ particular
+    AZ = A @ Z
+    w = _tangential_then_total(D_T @ AZ, D_T @ F_particular, AZ, F_particular)
+    return particular + Z @ w
+
+
+@njit(cache=_CACHE)
+def _load_weights(normal_forces, alphas, unloaded):
+    c = normal_forces.shape[0]
+    total, count = 0.0, 0
+    for i in range(c):
+        if i != unloaded:
+            total += normal_forces[i]
+            count += 1
+    weights = alphas.copy()
+    mean = total / count if count else 0.0
+    if not mean > 0.0:
+        return weights
+    for i in range(c):
+        if i != unloaded:
+            weights[i] *= mean / max(normal_forces[i], LOAD_WEIGHT_FLOOR * mean)
+    return weights
+
+
+@njit(cache=_CACHE)
+def internal_forces(F_sm, A, frames, alphas, method, weighting, unloaded):
+    """tau_0 of a closed-form force method: none, (26) or (29) (with `weighting` fixed or load); with
+    unloaded >= 0, (29) with that support foot carrying nothing (Eq. 33's three-leg distributions), as
+    ContactForceAllocator.AllocateInternalForces without limit_torques."""
+    r = A.shape[1]
+    if r == 0:
+        return np.zeros(0)
+    if unloaded < 0 and method == METHOD_NONE:
+        return np.zeros(r)
+    if unloaded < 0 and method == METHOD_MIN_FORCE:
+        return -least_squares(A, F_sm, 1e-9)
+    tau_0 = _min_tangential(F_sm, A, frames, alphas, unloaded)
+    if weighting == WEIGHTING_FIXED:
+        return tau_0
+    F_s = F_sm + A @ tau_0
+    c = frames.shape[0]
+    normal_forces = np.empty(c)
+    for i in range(c):
+        s = 0.0
+        for a in range(3):
+            s += frames[i, a, 2] * F_s[3 * i + a]
+        normal_forces[i] = -s
+    return _min_tangential(F_sm, A, frames, _load_weights(normal_forces, alphas, unloaded), unloaded)
+
+
+# The whole tick -------------------------------------------------------------------------------------------------
+
+# Task kinds of tick(): the paper's tasks are evaluated in compiled code; GIVEN rows come from Task.Evaluate
+# in Python (a task of the user's own, the CoG task, any task with row weights).
+TASK_SUPPORT = 0
+TASK_BASE_POSITION = 1
+TASK_SWING_FOOT = 2
+TASK_BASE_ORIENTATION = 3
+TASK_JOINT_POSTURE = 4
+TASK_GIVEN = 5
+# Swing-leg compensation of the hybrid mode (Sec. V); ESTIMATED (V-C) is computed in Python and given.
+COMPENSATION_NONE = 0
+COMPENSATION_MEASURED = 1
+COMPENSATION_GIVEN = 2
+COMPENSATION_PREDICTED = 3
+# tick()'s status codes (as the controller's diagnostics status values).
+STATUS_OK = 0
+STATUS_RANK_DEFICIENT = 2
+STATUS_NOT_FINITE = 3
+MIN_SHIFT_FOR_PROGRESS = 0.02  # as hosc.control.hybrid_osc (checked by a test)
+MODE_POSITION = 1.0  # as hosc.actuators.sea.MODE_POSITION (checked by a test)
+
+
+@njit(cache=_CACHE)
+def quaternion_error(desired, actual):
+    """As hosc.control.task_prioritization.QuaternionOrientationError, with `desired` normalized first."""
+    n = math.sqrt(desired @ desired)
+    w1, x1, y1, z1 = desired[0] / n, desired[1] / n, desired[2] / n, desired[3] / n
+    w2, x2, y2, z2 = actual[0], actual[1], actual[2], actual[3]
+    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
+    x = -w1 * x2 + x1 * w2 - y1 * z2 + z1 * y2
+    y = -w1 * y2 + x1 * z2 + y1 * w2 - z1 * x2
+    z = -w1 * z2 - x1 * y2 + y1 * x2 + z1 * w2
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    out = np.empty(3)
+    if s < 1e-12:
+        out[0], out[1], out[2] = 2 * x, 2 * y, 2 * z
+        return out
+    angle = 2.0 * math.atan2(s, w)
+    out[0], out[1], out[2] = x * (angle / s), y * (angle / s), z * (angle / s)
+    return out
+
+
+@njit(cache=_CACHE)
+def leg_inverse_kinematics(i, p_BF):
+    """As hosc.model.leg_kinematics.leg_inverse_kinematics for leg index i; (False, angles) when out of reach."""
+    l1, l2 = THIGH_LENGTH, SHANK_LENGTH
+    p0 = p_BF[0] - HIP_X * _HIP_SIGN_X[i]
+    p1 = p_BF[1] - HIP_Y * _HIP_SIGN_Y[i]
+    p2 = p_BF[2]
+    angles = np.zeros(3)
+    angles[0] = math.atan2(p1, -p2)
+    depth = math.hypot(p1, p2)
+    reach = math.hypot(p0, depth)
+    cos_knee = (reach**2 - l1**2 - l2**2) / (2 * l1 * l2)
+    if not -1.0 <= cos_knee <= 1.0:
+        return False, angles
+    kfe = math.acos(cos_knee) * _HIP_SIGN_X[i]  # front knees one way, hind knees the other
+    angles[2] = kfe
+    angles[1] = math.atan2(-p0, depth) - math.atan2(l2 * math.sin(kfe), l1 + l2 * math.cos(kfe))
+    return True, angles
+
+
+@njit(cache=_CACHE)
+def _pd(kp, kd, error, error_rate, feedforward):
+    return kp * error + kd * error_rate + feedforward
+
+
+@njit(cache=_CACHE)
+def _projected_progress(r_b, r_0, r_1):
+    delta = r_1 - r_0
+    length = math.sqrt(delta @ delta)
+    if length < 1e-9:
+        return 1.0
+    n_01 = delta / length
+    return min(max(((r_b - r_0) @ n_01) / (delta @ n_01), 0.0), 1.0)
+
+
+@njit(cache=_CACHE)
+def tick(
+    q,
+    v,
+    support,
+    foot_contact,
+    base_ref,
+    foot_ref,
+    transition,
+    M,
+    h,
+    positions,
+    jacobians,
+    jdot_v,
+    task_kinds,
+    task_kp,
+    task_kd,
+    q_nominal,
+    given_J,
+    given_jdot_v,
+    given_r_dd,
+    given_offsets,
+    given_errors,
+    hybrid,
+    compensation,
+    tau_measured,
+    measured_qdd,
+    previous_qdd,
+    given_qdd_k,
+    tolerance,
+    use_qr_projection,
+    P_given,
+    w_inv_sqrt,
+    weighted,
+    normals,
+    true_normals,
+    flat,
+    alphas,
+    closed_form,
+    method,
+    weighting,
+    eq33,
+    unloaded_force,
+    effort_limit,
+):
+    """One tick's numerical core (Algorithm 1, Eqs. 8, 19-23, 26, 29, 33 and the swing legs' inverse kinematics),
+    as hosc.control.hybrid_osc.ControllerTick's reference path computes it.
+
+    support: 0/1 per leg (the feet that support this tick); task_kinds etc.: the hierarchy in order (given
+    tasks' rows in given_*, task t's rows at given_offsets[t]:given_offsets[t + 1]); normals, true_normals
+    (4, 3): at every foot; closed_form: whether `method` (METHOD_*) is computed here; else the outputs stop at
+    F_sm and A and the caller allocates.
+
+    Returns a tuple (see the unpacking in ControllerTick._compiled_solve).
+    """
+    n = 18
+    num_tasks = task_kinds.shape[0]
+    legs = np.flatnonzero(support)
+    swing = np.flatnonzero(support == 0)
+    c = legs.shape[0]
+    ns = swing.shape[0]
+    R_WB = rotation_from_wxyz(q[0:4])
+    task_errors = np.zeros(num_tasks)
+    task_ranks = np.zeros(num_tasks)
+    task_residuals = np.zeros(num_tasks)
+    # The swing legs' joint references (hybrid mode): inverse kinematics of their foot references.
+    q_desired = q[7:].copy()
+    v_desired = np.zeros(12)
+    joint_mode = np.zeros(12)
+    if hybrid:
+        p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
+        for i in swing:
+            p_W = foot_ref[9 * i : 9 * i + 3]
+            ok, q_leg = leg_inverse_kinematics(i, R_WB.T @ (p_W - p_WB))
+            if not ok:
+                continue  # out of reach: the leg stays torque controlled this tick
+            J_leg = np.ascontiguousarray(jacobians[i, :, 6 + 3 * i : 9 + 3 * i])
+            relative = foot_ref[9 * i + 3 : 9 * i + 6] - v_WB - _cross(w_W, p_W - p_WB)
+            try:
+                rates = np.linalg.solve(J_leg, relative)
+            except Exception:  # a straight knee: the least-squares rates
+                rates = np.linalg.lstsq(J_leg, relative, _EPS * 3)[0]
+            for j in range(3):
+                q_desired[3 * i + j] = q_leg[j]
+                v_desired[3 * i + j] = rates[j]
+                joint_mode[3 * i + j] = MODE_POSITION
+    # Rows of each task this tick, in the order Algorithm 1 solves them.
+    extra = hybrid and ns > 0  # the swing joints' accelerations, right after the support constraints
+    rows = np.zeros(num_tasks, dtype=np.int64)
+    for t in range(num_tasks):
+        kind = task_kinds[t]
+        if kind == TASK_SUPPORT:
+            rows[t] = 3 * c
+        elif kind == TASK_BASE_POSITION or kind == TASK_BASE_ORIENTATION:
+            rows[t] = 3
+        elif kind == TASK_SWING_FOOT:
+            rows[t] = 0 if hybrid else 3 * ns
+        elif kind == TASK_JOINT_POSTURE:
+            rows[t] = 12
+        else:
+            rows[t] = given_offsets[t + 1] - given_offsets[t]
+    total = rows.sum() + (3 * ns if extra else 0)
+    J = np.zeros((total, n))
+    jdv = np.zeros(total)
+    rdd = np.zeros(total)
+    # Algorithm 1's order: task t at built position (skipping empty tasks), the extra one at 1.
+    built_of_task = np.full(num_tasks, -1, dtype=np.int64)
+    offsets = np.zeros(num_tasks + 2, dtype=np.int64)
+    num_built = 0
+    row = 0
+    for t in range(num_tasks):
+        kind = task_kinds[t]
+        kp, kd = task_kp[t], task_kd[t]
+        if kind == TASK_SWING_FOOT:
+            worst = 0.0
+            for i in swing:
+                error = foot_ref[9 * i : 9 * i + 3] - positions[i]
+                worst = max(worst, math.sqrt(error @ error))
+            task_errors[t] = worst
+        if rows[t] == 0:
+            continue
+        offsets[num_built] = row
+        built_of_task[t] = num_built
+        num_built += 1
+        if kind == TASK_SUPPORT:
+            for k in range(c):
+                i = legs[k]
+                J[row + 3 * k : row + 3 * k + 3] = jacobians[i]
+                jdv[row + 3 * k : row + 3 * k + 3] = jdot_v[i]
+            rdd[row : row + 3 * c] = -kd * (J[row : row + 3 * c] @ v)
+        elif kind == TASK_BASE_POSITION:
+            error = base_ref[0:3] - q[4:7]
+            for a in range(3):
+                J[row + a, 3 + a] = 1.0
+            rdd[row : row + 3] = _pd(kp, kd, error, base_ref[3:6] - v[3:6], base_ref[6:9])
+            task_errors[t] = math.sqrt(error @ error)
+        elif kind == TASK_BASE_ORIENTATION:
+            error = quaternion_error(base_ref[9:13], q[0:4])
+            for a in range(3):
+                J[row + a, a] = 1.0
+            rdd[row : row + 3] = _pd(kp, kd, error, base_ref[13:16] - v[0:3], base_ref[16:19])
+            task_errors[t] = math.sqrt(error @ error)
+        elif kind == TASK_SWING_FOOT:
+            for k in range(ns):
+                i = swing[k]
+                J[row + 3 * k : row + 3 * k + 3] = jacobians[i]
+                jdv[row + 3 * k : row + 3 * k + 3] = jdot_v[i]
+                error = foot_ref[9 * i : 9 * i + 3] - positions[i]
+                rate = foot_ref[9 * i + 3 : 9 * i + 6] - jacobians[i] @ v
+                rdd[row + 3 * k : row + 3 * k + 3] = _pd(kp, kd, error, rate, foot_ref[9 * i + 6 : 9 * i + 9])
+        elif kind == TASK_JOINT_POSTURE:
+            error = q_nominal - q[7:]
+            for a in range(12):
+                J[row + a, 6 + a] = 1.0
+            rdd[row : row + 12] = _pd(kp, kd, error, -v[6:], np.zeros(12))
+            task_errors[t] = math.sqrt(error @ error)
+        else:
+            g0 = given_offsets[t]
+            J[row : row + rows[t]] = given_J[g0 : g0 + rows[t]]
+            jdv[row : row + rows[t]] = given_jdot_v[g0 : g0 + rows[t]]
+            rdd[row : row + rows[t]] = given_r_dd[g0 : g0 + rows[t]]
+            task_errors[t] = given_errors[t]
+        row += rows[t]
+    if extra:
+        # Sec. V: the swing legs' joint accelerations q_dd_k, a task J = S_k right after the support constraints.
+        swing_rows = np.empty(3 * ns, dtype=np.int64)
+        for k in range(ns):
+            for j in range(3):
+                swing_rows[3 * k + j] = 6 + 3 * swing[k] + j
+        if compensation == COMPENSATION_NONE:
+            qdd_k = np.zeros(3 * ns)  # V-A: neglected
+        elif compensation == COMPENSATION_MEASURED:
+            qdd_k = np.empty(3 * ns)  # V-B
+            for a in range(3 * ns):
+                qdd_k[a] = measured_qdd[swing_rows[a] - 6]
+        elif compensation == COMPENSATION_GIVEN:
+            qdd_k = given_qdd_k.copy()  # V-C, Eq. (18), from Python
+        else:
+            # V-D, Eq. (19): q_dd_k = (S_k M S_k^T)^-1 (tau~_k - S_k M S_d^T q_dd_d - S_k (b + g)).
+            is_swing = np.zeros(n, dtype=np.bool_)
+            for a in range(3 * ns):
+                is_swing[swing_rows[a]] = True
+            M_kk = np.empty((3 * ns, 3 * ns))
+            rhs = np.empty(3 * ns)
+            for a in range(3 * ns):
+                ra = swing_rows[a]
+                s = 0.0
+                for b in range(n):
+                    if not is_swing[b]:
+                        s += M[ra, b] * previous_qdd[b]
+                rhs[a] = tau_measured[ra - 6] - s - h[ra]
+                for b in range(3 * ns):
+                    M_kk[a, b] = M[ra, swing_rows[b]]
+            qdd_k = np.linalg.solve(M_kk, rhs)
+        if compensation != COMPENSATION_NONE:
+            # A swing foot on the ground is taken as at rest (see the reference's _swing_joint_task).
+            for k in range(ns):
+                if foot_contact[swing[k]] > 0.5:
+                    qdd_k[3 * k : 3 * k + 3] = 0.0
+        # Insert its rows after the support task's (built position 0): shift the rest down.
+        support_rows = 3 * c
+        extra_rows = 3 * ns
+        J[support_rows + extra_rows :] = J[support_rows : total - extra_rows].copy()
+        jdv[support_rows + extra_rows :] = jdv[support_rows : total - extra_rows].copy()
+        rdd[support_rows + extra_rows :] = rdd[support_rows : total - extra_rows].copy()
+        J[support_rows : support_rows + extra_rows] = 0.0
+        jdv[support_rows : support_rows + extra_rows] = 0.0
+        for a in range(extra_rows):
+            J[support_rows + a, swing_rows[a]] = 1.0
+        rdd[support_rows : support_rows + extra_rows] = qdd_k
+        for b in range(num_built, 1, -1):
+            offsets[b] = offsets[b - 1] + extra_rows
+        offsets[1] = support_rows
+        for t in range(num_tasks):
+            if built_of_task[t] >= 1:
+                built_of_task[t] += 1
+        num_built += 1
+    offsets[num_built] = total
+    # Algorithm 1, with the support constraints' QR shared by Eqs. (6), (21) and (23).
+    J_s = np.ascontiguousarray(J[0 : 3 * c])
+    Q, R = complete_qr(np.ascontiguousarray(J_s.T))
+    qdd, ranks, _, residuals = prioritize(J, jdv, rdd, offsets[: num_built + 1], n, tolerance, Q, R, True)
+    for t in range(num_tasks):
+        if built_of_task[t] >= 0:
+            task_ranks[t] = ranks[built_of_task[t]]
+            task_residuals[t] = residuals[built_of_task[t]]
+    empty = np.zeros(0)
+    status = STATUS_OK
+    tau = np.zeros(12)
+    tau_m = np.zeros(12)
+    N_P = np.zeros((12, 0))
+    torque_rank = 0
+    F_sm = np.zeros(3 * c)
+    A = np.zeros((3 * c, 0))
+    F_legs = np.zeros(12)
+    mu_used, mu_true, load_progress = 0.0, 0.0, 0.0
+    if ranks[0] < 3 * c:
+        status = STATUS_RANK_DEFICIENT
+    else:
+        m = 3 * c
+        P = np.ascontiguousarray(Q[:, m:].T) if use_qr_projection else P_given
+        tau_m, N_P, torque_rank = inverse_dynamics(P, M, h, qdd, w_inv_sqrt, weighted, tolerance)
+        if not math.isfinite(tau_m @ tau_m):
+            status = STATUS_NOT_FINITE
+        else:
+            F_sm, A = motion_forces(M, h, J_s, qdd, tau_m, N_P, Q, R)
+            if closed_form:
+                used = np.ascontiguousarray(normals[legs])
+                frames = contact_frames(used)
+                foot_alphas = alphas[legs].copy()
+                tau_0 = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, -1)
+                landed, next_leg = int(transition[6]), int(transition[7])
+                if eq33 and c == 4 and (landed >= 0 or next_leg >= 0) and A.shape[1] > 0:
+                    shift = transition[3:6] - transition[0:3]
+                    if math.sqrt(shift @ shift) >= MIN_SHIFT_FOR_PROGRESS:
+                        x = _projected_progress(q[4:7], transition[0:3], transition[3:6])
+                    else:
+                        x = transition[8]
+                    load_progress = x
+                    x = min(max(x, 0.0), 1.0)
+                    if x <= 0.5:
+                        w_4, w_i, w_j = 2 * x, 1 - 2 * x, 0.0
+                    else:
+                        w_4, w_i, w_j = 2 * (1 - x), 0.0, 2 * x - 1
+                    blend = np.zeros(tau_0.shape[0])
+                    for w, leg in ((w_i, landed), (w_j, next_leg)):
+                        if w > 0.0:
+                            if leg < 0:
+                                blend += w * tau_0
+                            else:
+                                blend += w * internal_forces(F_sm, A, frames, foot_alphas, method, weighting, leg)
+                    tau_0 = w_4 * tau_0 + blend
+                F_s = F_sm + A @ tau_0
+                mu_used = required_friction(F_s, frames, unloaded_force).max()
+                if flat:
+                    true_frames = contact_frames(np.ascontiguousarray(true_normals[legs]))
+                    mu_true = required_friction(F_s, true_frames, unloaded_force).max()
+                else:
+                    mu_true = mu_used
+                for k in range(c):
+                    F_legs[3 * legs[k] : 3 * legs[k] + 3] = F_s[3 * k : 3 * k + 3]
+                tau = tau_m + N_P @ tau_0
+                if not math.isfinite(tau @ tau):
+                    status = STATUS_NOT_FINITE
+                else:
+                    for j in range(12):
+                        tau[j] = min(max(tau[j], -effort_limit[j]), effort_limit[j])
+    _ = empty
+    return (
+        status,
+        tau,
+        qdd,
+        task_ranks,
+        task_residuals,
+        task_errors,
+        torque_rank,
+        N_P.shape[1],
+        tau_m,
+        N_P,
+        F_sm,
+        A,
+        F_legs,
+        mu_used,
+        mu_true,
+        load_progress,
+        q_desired,
+        v_desired,
+        joint_mode,
+        J_s,
+        Q,
+        R,
+    )

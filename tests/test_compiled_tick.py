@@ -1,0 +1,150 @@
+"""The compiled tick against the reference tick (the executable specification), and the closed-form kinematics
+against Drake's."""
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from hosc.actuators.sea import MODE_POSITION
+from hosc.control import hybrid_osc, kernels
+from hosc.control.hybrid_osc import ControllerTick, TickMemory
+from hosc.diagrams.simulation import MakeSimulation
+from hosc.forces import contact_forces
+from hosc.model.naming import FEET
+from hosc.scenario import load_scenario
+
+# Both implementations compute the same quantities by the same algorithms in double precision; they differ in
+# the order of floating-point operations and in the bases chosen for null spaces (results are invariant to
+# them). Torques of up to a few hundred N m computed through products of 18 x 18 matrices agree to a few
+# hundred ulps; 1e-9 N m leaves room for conditioning and is far below any torque sensor's resolution.
+TORQUE_TOLERANCE = 1e-9
+
+
+def _random_state(rng):
+    q = np.zeros(19)
+    quaternion = rng.normal(size=4)
+    q[:4] = quaternion / np.linalg.norm(quaternion)
+    q[4:7] = rng.normal(size=3)
+    q[7:] = rng.normal(scale=0.8, size=12)
+    return q, rng.normal(size=18)
+
+
+def test_the_closed_form_foot_kinematics_agree_with_drake(robot_model):
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        q, v = _random_state(rng)
+        robot_model.SetState(q, v)
+        positions, jacobians, jdot_v = kernels.feet_kinematics(robot_model.q(), v)
+        for i, foot in enumerate(FEET):
+            np.testing.assert_allclose(positions[i], robot_model.CalcFootPosition(foot), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(jacobians[i], robot_model.CalcFootJacobian(foot), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(jdot_v[i], robot_model.CalcFootJdotV(foot), rtol=0, atol=1e-12)
+
+
+def test_the_kernels_constants_are_the_reference_ones():
+    assert kernels.LOAD_WEIGHT_FLOOR == contact_forces.LOAD_WEIGHT_FLOOR
+    assert kernels.MIN_SHIFT_FOR_PROGRESS == hybrid_osc.MIN_SHIFT_FOR_PROGRESS
+    assert kernels.MODE_POSITION == MODE_POSITION
+    assert kernels.STATUS_RANK_DEFICIENT == hybrid_osc.STATUS_RANK_DEFICIENT
+    assert kernels.STATUS_NOT_FINITE == hybrid_osc.STATUS_NOT_FINITE
+
+
+def test_the_jacobi_svd_is_an_svd_and_finds_the_null_space():
+    rng = np.random.default_rng(0)
+    for rows, cols, rank in ((8, 6, 5), (6, 3, 3), (12, 4, 2), (3, 3, 3)):
+        B = rng.normal(size=(rows, rank)) @ rng.normal(size=(rank, cols))
+        W, sigma, V = kernels.jacobi_svd(B)
+        np.testing.assert_allclose(V.T @ V, np.eye(cols), atol=1e-13)
+        np.testing.assert_allclose(W @ V.T, B, atol=1e-12)
+        np.testing.assert_allclose(sigma, np.linalg.svd(B, compute_uv=False), atol=1e-12)
+        x, Z, found = kernels.pinv_and_null_space(B, np.ones(rows), 1e-9)
+        assert found == rank
+        np.testing.assert_allclose(x, np.linalg.pinv(B) @ np.ones(rows), atol=1e-10)
+        np.testing.assert_allclose(B @ Z, 0.0, atol=1e-12)
+
+
+def test_the_qr_path_is_taken_only_where_it_equals_the_svd():
+    # A wide matrix with a singular value just above and just below the rank tolerance.
+    U, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))
+    V, _ = np.linalg.qr(np.random.default_rng(2).normal(size=(6, 6)))
+    for smallest, rank in ((1e-3, 3), (1e-8, 2)):
+        A = U @ np.diag([2.0, 1.0, smallest]) @ V[:3]
+        x, Z, found = kernels.pinv_and_null_space(A, np.ones(3), 1e-6)
+        assert found == rank
+        assert Z.shape == (6, 6 - rank)
+        np.testing.assert_allclose(A @ Z, 0.0, atol=1e-7)
+
+
+def _recorded_ticks(scenario_name: str, duration: float):
+    """(reference tick, [(inputs, memory, outputs, next memory)]) of every tick of a run of the reference."""
+    scenario = load_scenario(
+        scenario_name=scenario_name,
+        scenario_text=f"{{simulation_duration: {duration}, controller: {{implementation: reference}}}}",
+    )
+    simulation = MakeSimulation(scenario)
+    reference = simulation.controller.tick
+    original = reference.Step
+    recorded = []
+
+    def recording(inputs, memory):
+        outputs, next_memory = original(inputs, memory)
+        recorded.append((inputs, memory, outputs, next_memory))
+        return outputs, next_memory
+
+    reference.Step = recording
+    simulator = Simulator(simulation.diagram)
+    simulation.SetInitialState(simulator.get_mutable_context())
+    simulator.AdvanceTo(duration)
+    return reference, recorded
+
+
+def _sample(recorded, count: int):
+    """Up to `count` ticks: every swing and support-change tick first, the rest spread over the run."""
+    special = [
+        k
+        for k, (inputs, *_) in enumerate(recorded)
+        if not np.all(inputs.planned_support > 0.5) or np.any(inputs.load_transition[6:8] >= 0)
+    ]
+    step = max(1, len(special) // (count // 2))
+    chosen = set(special[::step])
+    rest = [k for k in range(len(recorded)) if k not in chosen]
+    chosen |= set(rest[:: max(1, len(rest) // (count - len(chosen)))])
+    return sorted(chosen)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario_name, duration", [("Balance", 6.0), ("FlatWalk", 6.0), ("StemWalk", 6.0)])
+def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario_name, duration):
+    reference, recorded = _recorded_ticks(scenario_name, duration)
+    compiled = ControllerTick(
+        model=reference._model,
+        config=dc.replace(reference._config, implementation="compiled"),
+        q_joint_nominal=reference._q_joint_nominal,
+        terrain=reference._terrain,
+    )
+    assert compiled.compiled and not reference.compiled
+    ticks = _sample(recorded, 250)
+    assert len(ticks) >= 200
+    kinds = {"swing": 0, "transition": 0}
+    tick_us = reference.Diagnostics._fields.index("tick_us")
+    for k in ticks:
+        inputs, memory, expected, expected_memory = recorded[k]
+        outputs, next_memory = compiled.Step(inputs, memory)
+        kinds["swing"] += not np.all(inputs.planned_support > 0.5)
+        kinds["transition"] += bool(np.any(inputs.load_transition[6:8] >= 0))
+        np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=TORQUE_TOLERANCE, err_msg=f"tick {k}")
+        d, d_expected = outputs.diagnostics.copy(), expected.diagnostics.copy()
+        d[tick_us] = d_expected[tick_us] = 0.0
+        # Forces [N] and accelerations: the same relative precision as the torques.
+        np.testing.assert_allclose(d, d_expected, rtol=0, atol=1e-8, err_msg=f"tick {k}")
+        for name in ("q_desired", "v_desired", "joint_mode"):
+            value, value_expected = getattr(outputs, name), getattr(expected, name)
+            assert (value is None) == (value_expected is None)
+            if value is not None:
+                np.testing.assert_allclose(value, value_expected, rtol=0, atol=1e-9, err_msg=f"{name}, tick {k}")
+        np.testing.assert_allclose(next_memory.to_vector(), expected_memory.to_vector(), rtol=0, atol=1e-8)
+    if scenario_name != "Balance":
+        assert kinds["swing"] >= 50 and kinds["transition"] >= 20, kinds
+    assert isinstance(memory, TickMemory)
