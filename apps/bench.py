@@ -1,12 +1,14 @@
-"""Times the controller's stages on the shipped StarlETH model, in 4- and 3-foot support.
+"""Times the controller's stages on the shipped StarlETH model, in 4- and 3-foot support and in a walk.
 
 Prints a table and, with --json, writes {stage: {median_us, p99_us, max_us, n}}. Every stage runs on the
 same sampled states (standing and on three feet, with small random velocities), stage after stage in one
-process, and the table gives each stage's median relative to the joint PD baseline measured in the same
-run.
+process; `tick_walk` and `tick_walk_snopt` run on states of a FlatWalk (swings, hybrid-mode legs and Eq. 33's
+support changes). The table gives each stage's median relative to the joint PD baseline and to the Drake
+dynamics bundle (`dynamics`: M, b, g and the support Jacobians) measured in the same run.
 """
 
 import argparse
+import dataclasses as dc
 import json
 import os
 import sys
@@ -162,6 +164,8 @@ def run(samples: int, seed: int = 0) -> dict:
     stages["forces_min_tangential_torque_limited"] = torque_limited
     stages["forces_min_tangential_torque_excess"] = forces(ContactForceAllocator(config, torque_limit=np.full(12, 2.0)))
     stages["tick"] = lambda x: default_controller.tick.CalcTorques(*x["args"])
+    reference_controller = controller(implementation="reference")
+    stages["tick_reference"] = lambda x: reference_controller.tick.CalcTorques(*x["args"])
     stages["tick_without_forces"] = lambda x: bare_controller.tick.CalcTorques(*x["args"])
     stages["tick_min_friction_snopt"] = lambda x: snopt_controller.tick.CalcTorques(*x["args"])
     stages["tick_joint_pd_baseline"] = lambda x: joint_pd.CalcTorques(x["q"], x["v"])
@@ -178,6 +182,7 @@ def run(samples: int, seed: int = 0) -> dict:
             stage(x)
             samples_ns.append(time.perf_counter_ns() - start)
         times[name] = samples_ns
+    times.update(_walk_tick_times_ns(samples))
     times.update(_estimator_times_ns())
     times["can_cycle"], times["can_drive_sea_step"] = _can_cycle_ns(samples)
     # The series elastic actuators' cost: wall time of one simulated second of Balance, ideal against sea,
@@ -186,6 +191,52 @@ def run(samples: int, seed: int = 0) -> dict:
         for actuators in ("ideal", "sea"):
             times.setdefault(f"simulated_second_{actuators}", []).append(_simulated_second_ns(actuators))
     return {name: _stats(samples_ns) for name, samples_ns in times.items()}
+
+
+def _walk_tick_times_ns(samples: int, duration: float = 8.0) -> dict[str, list[int]]:
+    """tick_walk, tick_walk_snopt: the tick (ControllerTick.Step, without the framework) on states of a
+    FlatWalk: its inputs and memory recorded from a run of `duration` seconds, sampled with every swing and
+    support-change tick weighed as often as they occur."""
+    from pydrake.systems.analysis import Simulator
+
+    from hosc.control.hybrid_osc import ControllerTick
+    from hosc.diagrams.simulation import MakeSimulation
+
+    scenario = load_scenario(scenario_name="FlatWalk", scenario_text=json.dumps({"simulation_duration": duration}))
+    simulation = MakeSimulation(scenario)
+    tick = simulation.controller.tick
+    original = tick.Step
+    recorded = []
+
+    def recording(inputs, memory):
+        recorded.append((inputs, memory))
+        return original(inputs, memory)
+
+    tick.Step = recording
+    simulator = Simulator(simulation.diagram)
+    simulation.SetInitialState(simulator.get_mutable_context())
+    simulator.AdvanceTo(duration)
+    tick.Step = original
+    rng = np.random.default_rng(1)
+    chosen = [recorded[k] for k in rng.choice(len(recorded), size=min(samples, len(recorded)), replace=False)]
+    config = scenario.controller
+    snopt = ControllerTick(
+        model=RobotModel(),
+        config=dc.replace(config, force_method="min_friction", solver="snopt"),
+        q_joint_nominal=tick._q_joint_nominal,
+        terrain=tick._terrain,
+    )
+    times = {}
+    for name, step in (("tick_walk", tick.Step), ("tick_walk_snopt", snopt.Step)):
+        for inputs, memory in chosen[:5]:
+            step(inputs, memory)
+        samples_ns = []
+        for inputs, memory in chosen:
+            start = time.perf_counter_ns()
+            step(inputs, memory)
+            samples_ns.append(time.perf_counter_ns() - start)
+        times[name] = samples_ns
+    return times
 
 
 def _estimator_times_ns(samples: int = 2000) -> dict[str, list[int]]:
@@ -332,13 +383,22 @@ def main(argv=None) -> int:
         return 2
     results = run(args.samples)
     baseline = results["tick_joint_pd_baseline"]["median_us"]
-    print(f"{'stage':32s} {'median us':>10s} {'p99 us':>10s} {'max us':>10s} {'n':>6s} {'x baseline':>11s}")
+    dynamics = results["dynamics"]["median_us"]
+    print(
+        f"{'stage':36s} {'median us':>10s} {'p99 us':>10s} {'max us':>10s} {'n':>6s} {'x baseline':>11s}"
+        f" {'x dynamics':>11s}"
+    )
     for name, row in results.items():
         print(
-            f"{name:32s} {row['median_us']:10.1f} {row['p99_us']:10.1f} {row['max_us']:10.1f} {row['n']:6d} "
-            f"{row['median_us'] / baseline:11.2f}"
+            f"{name:36s} {row['median_us']:10.1f} {row['p99_us']:10.1f} {row['max_us']:10.1f} {row['n']:6d} "
+            f"{row['median_us'] / baseline:11.2f} {row['median_us'] / dynamics:11.2f}"
         )
-    print(f"(baseline: the joint PD + gravity compensation tick; machine: {os.cpu_count()} cores)")
+    print(
+        "(baseline: the joint PD + gravity compensation tick; dynamics: Drake's M, b, g and the support "
+        f"Jacobians; machine: {os.cpu_count()} cores)"
+    )
+    tick, reference = results["tick"]["median_us"], results["tick_reference"]["median_us"]
+    print(f"the compiled tick takes {tick / reference:.2f} of the reference tick's median time")
     ideal, sea = results["simulated_second_ideal"]["median_us"], results["simulated_second_sea"]["median_us"]
     print(f"series elastic actuators add {100 * (sea / ideal - 1):.0f} % to the wall time of a simulated second")
     can_cycle = results["can_cycle"]

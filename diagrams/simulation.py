@@ -12,6 +12,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ve
 from hosc.actuators.sea import MODE_TORQUE, SeaActuatorBank
 from hosc.control.hybrid_osc import HybridOperationalSpaceController
 from hosc.control.joint_pd import JointPdController
+from hosc.control.tasks import MakeTasks, Task
 from hosc.diagrams.station import MakeStarlethStation
 from hosc.estimation.sensors import SensorModel
 from hosc.estimation.state_estimator import GroundTruthEstimator, StateEstimator
@@ -21,6 +22,7 @@ from hosc.metrics.walk_metrics import WalkMetrics
 from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.naming import NUM_JOINTS
 from hosc.model.robot_model import RobotModel
+from hosc.model.terrain import Terrain
 from hosc.planning.balance_plan import BalancePlan
 from hosc.planning.footstep_planner import FootstepPlanner
 from hosc.scenario import Scenario
@@ -87,8 +89,25 @@ class Simulation:
         return metrics
 
 
-def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Simulation:
-    """Wires the station to the scenario's controller; adds Meshcat visualization if given one."""
+def MakeScenarioTasks(scenario: Scenario) -> list[Task]:
+    """The task hierarchy of the scenario's controller.tasks as Task objects (highest priority first), to change
+    or extend and pass to MakeSimulation(scenario, tasks=...)."""
+    terrain = Terrain(scenario.terrain)
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    return MakeTasks(scenario.controller.tasks, q_joint_nominal=q0[7:])
+
+
+def MakeSimulation(
+    scenario: Scenario, *, meshcat: Meshcat | None = None, tasks: list[Task] | None = None
+) -> Simulation:
+    """Wires the station to the scenario's controller; adds Meshcat visualization if given one.
+
+    Args:
+        tasks: the hybrid operational space controller's hierarchy as Task objects (hosc.control.tasks), e.g.
+            MakeScenarioTasks(scenario) with a task of your own inserted; None for the scenario's.
+    """
+    if tasks is not None and scenario.controller.kind != "hybrid_osc":
+        raise ValueError(f"tasks are for controller.kind=hybrid_osc; this scenario has {scenario.controller.kind!r}")
     builder = DiagramBuilder()
     station, plant, _, terrain = MakeStarlethStation(scenario)
     builder.AddSystem(station)
@@ -111,7 +130,7 @@ def MakeSimulation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Sim
         controller = builder.AddNamedSystem(
             "controller",
             HybridOperationalSpaceController(
-                model=model, config=scenario.controller, q_joint_nominal=q0[7:], terrain=terrain
+                model=model, config=scenario.controller, q_joint_nominal=q0[7:], terrain=terrain, tasks=tasks
             ),
         )
         # The plan starts from the true initial pose (the controller's model may be mismatched).

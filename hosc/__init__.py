@@ -24,6 +24,7 @@ _API = {
     "load_scenario": "hosc.scenario",
     "dump_scenario": "hosc.scenario",
     "MakeSimulation": "hosc.diagrams.simulation",
+    "MakeScenarioTasks": "hosc.diagrams.simulation",
     "Simulation": "hosc.diagrams.simulation",
     "RunTrial": "hosc.experiments.trial",
 }

@@ -170,3 +170,23 @@ def test_bank_ports_have_the_documented_names_and_sizes():
     assert bank.GetOutputPort("tau_measured").size() == 12
     assert bank.GetOutputPort("gear_state").size() == 48
     assert not bank.HasAnyDirectFeedthrough()
+
+
+def test_the_compiled_drive_step_is_the_reference_step():
+    from hosc.actuators.sea import JOINT_MODES, SeaDriveLoops
+
+    scenario = load_scenario(scenario_name="FlatWalk")
+    parameters = [getattr(scenario.sea, joint_type) for joint_type in ("HAA", "HFE", "KFE")] * 4
+    loops = SeaDriveLoops(parameters, period=scenario.sea.period)
+    rng = np.random.default_rng(7)
+    n = loops.n
+    for _ in range(300):
+        q, qd = rng.normal(scale=0.5, size=n), rng.normal(scale=2.0, size=n)
+        tau_des, q_des, v_des = rng.normal(scale=20.0, size=n), rng.normal(scale=0.5, size=n), rng.normal(size=n)
+        mode = rng.integers(0, len(JOINT_MODES), size=n)
+        gear = np.concatenate([q + rng.normal(scale=0.1, size=n), rng.normal(scale=3.0, size=3 * n)])
+        x_hat = rng.normal(scale=0.5, size=4 * n)
+        expected = loops.StepReference(q, qd, tau_des, q_des, v_des, mode, gear, x_hat)
+        for value, reference in zip(loops.Step(q, qd, tau_des, q_des, v_des, mode, gear, x_hat), expected, strict=True):
+            # Per joint the same arithmetic; only the order of a few sums differs (1e-12 of values up to ~1e3).
+            np.testing.assert_allclose(value, reference, rtol=0, atol=1e-12)

@@ -28,6 +28,7 @@ import numpy as np
 import scipy.linalg
 from pydrake.systems.framework import LeafSystem
 
+from hosc.actuators.sea_kernels import drive_step
 from hosc.validation import check_range
 
 JOINT_MODES = ("torque", "position", "cascaded", "freeze", "disable")
@@ -199,6 +200,28 @@ class SeaDriveLoops:
         self._L_blk = scipy.linalg.block_diag(*self._L)
         self._K_blk = scipy.linalg.block_diag(*[k[None, :] for k in self._K])
         self._measured_rows = np.ravel(np.column_stack([4 * np.arange(n), 4 * np.arange(n) + 2]))
+        # The same designs joint by joint, for the compiled step.
+        self._kernel_designs = (
+            np.array(self._A),
+            np.array(self._B),
+            np.array(self._K),
+            np.array([np.asarray(L).reshape(4, 2) for L in self._L]),
+        )
+        self._kernel_parameters = (
+            self.period,
+            self._k,
+            self._d,
+            self._J_g,
+            self._b_g,
+            self._T_v,
+            self._omega_max,
+            self._tau_max,
+            self._K_tau,
+            self._res_q,
+            self._res_g,
+            self._kp_cascade,
+            self._kd_cascade,
+        )
 
     def InitialState(self, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None):
         """(gear, x_hat, tau_spring, tau_measured) at rest; with q and a preload, phi_g = q + tau / k."""
@@ -226,7 +249,24 @@ class SeaDriveLoops:
 
         Returns (gear, x_hat, tau_spring, tau_measured) after the step: the new gear and estimator states, the
         spring torque to hold on the joints until the next step, and the torque sensor's reading at its start.
+        Compiled (hosc.actuators.sea_kernels); StepReference is the same step in numpy.
         """
+        as_float = np.asarray
+        return drive_step(
+            as_float(q, dtype=float),
+            as_float(qd, dtype=float),
+            as_float(tau_des, dtype=float),
+            as_float(q_des, dtype=float),
+            as_float(v_des, dtype=float),
+            as_float(mode, dtype=np.int64),
+            as_float(gear, dtype=float),
+            as_float(x_hat, dtype=float),
+            *self._kernel_parameters,
+            *self._kernel_designs,
+        )
+
+    def StepReference(self, q, qd, tau_des, q_des, v_des, mode, gear, x_hat):
+        """Step in numpy, block-diagonal over the joints: the specification the compiled step is tested against."""
         n, h = self.n, self.period
         phi, phid, u_prev = gear[:n], gear[n : 2 * n], gear[2 * n : 3 * n]
 

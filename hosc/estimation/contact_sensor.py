@@ -32,11 +32,16 @@ class FootContactSensor(LeafSystem):
     def _Calc(self, context, output):
         flags = np.zeros(len(FEET))
         results = self._contacts.Eval(context)
+        feet = self._foot_bodies
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
-            force = info.contact_force()
-            normal = abs(float(force @ info.point_pair().nhat_BA_W))
-            for body in (info.bodyA_index(), info.bodyB_index()):
-                if body in self._foot_bodies and normal > self._threshold:
-                    flags[self._foot_bodies[body]] = 1.0
+            # The force is only read for a foot not yet known to be in contact (each pybind call costs about a
+            # microsecond, and this runs at every plant step).
+            leg_a, leg_b = feet.get(info.bodyA_index(), -1), feet.get(info.bodyB_index(), -1)
+            if (leg_a < 0 or flags[leg_a]) and (leg_b < 0 or flags[leg_b]):
+                continue
+            if abs(float(info.contact_force() @ info.point_pair().nhat_BA_W)) > self._threshold:
+                for leg in (leg_a, leg_b):
+                    if leg >= 0:
+                        flags[leg] = 1.0
         output.SetFromVector(flags)

@@ -8,6 +8,7 @@ are smooth (minimum-jerk blends), with their velocity and acceleration given ana
 terms of the task PD laws.
 """
 
+import bisect
 import dataclasses as dc
 
 import numpy as np
@@ -133,6 +134,9 @@ class BalancePlan(LeafSystem):
             np.tile(up, (len(LEGS), 1)) if foot_normals is None else np.asarray(foot_normals, dtype=float).copy()
         )
         self.segments = self._make_segments()
+        # Segment end times for a binary search: the references are evaluated every controller tick, and a walk
+        # has hundreds of segments.
+        self._segment_ends = [segment.t1 for segment in self.segments]
         self.DeclareVectorOutputPort(
             "support_state",
             SUPPORT_STATE_SIZE,
@@ -194,10 +198,8 @@ class BalancePlan(LeafSystem):
         return self.segments[-1].t0
 
     def segment_at(self, t: float) -> Segment:
-        for segment in self.segments:
-            if t < segment.t1:
-                return segment
-        return self.segments[-1]
+        """The first segment that ends after t (the last one after the end)."""
+        return self.segments[min(bisect.bisect_right(self._segment_ends, t), len(self.segments) - 1)]
 
     def three_leg_intervals(self) -> list[tuple[float, float, str]]:
         """(start, end, leg) of every interval with a leg out of support."""

@@ -213,6 +213,7 @@ class FootstepPlanner(BalancePlan):
         # A segment's index by identity: list.index would compare the dataclasses field by field (about 2 us a
         # segment, and the references are evaluated every controller tick).
         self._index_of = {id(segment): i for i, segment in enumerate(self.segments)}
+        self._feet_of = [self._planned_feet(i) for i in range(len(self.segments))]
         # [offset (3); index of the next swing segment to anchor on]
         self._anchor = self.DeclareDiscreteState(4)
         self._anchor_axes = np.ones(3) if terrain.kind == "flat" else np.array([1.0, 0.0, 0.0])
@@ -501,7 +502,11 @@ class FootstepPlanner(BalancePlan):
         return references
 
     def _feet_at(self, segment: Segment) -> np.ndarray:
-        index = self._index_of[id(segment)]
+        return self._feet_of[self._index_of[id(segment)]]
+
+    def _planned_feet(self, index: int) -> np.ndarray:
+        """The planned feet during segment `index` (the swing foot where it lifted off)."""
+        segment = self.segments[index]
         for previous in reversed(self.segments[: index + 1]):
             if previous.kind == "swing":
                 feet = previous.feet.copy()

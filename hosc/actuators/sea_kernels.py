@@ -1,0 +1,100 @@
+"""The series elastic actuators' drive step (hosc.actuators.sea.SeaDriveLoops.Step) as compiled code (numba).
+
+The bank runs at the drive rate (1 kHz), so in a simulation it is called more often than anything else in
+Python; the numpy form spends most of its time in per-call overhead of a dozen 12-vector operations and three
+block-diagonal products. Here the joints are looped over with their own 4 x 4 LQG matrices instead. Same model
+and same arithmetic per joint (tested against SeaDriveLoops.StepReference to 1e-12).
+"""
+
+import numpy as np
+from numba import njit
+
+# As hosc.actuators.sea's MODE_* (checked by a test).
+_TORQUE, _POSITION, _CASCADED, _FREEZE, _DISABLE = 0, 1, 2, 3, 4
+
+
+@njit(cache=True)
+def drive_step(
+    q,
+    qd,
+    tau_des,
+    q_des,
+    v_des,
+    mode,
+    gear,
+    x_hat,
+    period,
+    k,
+    d,
+    J_g,
+    b_g,
+    T_v,
+    omega_max,
+    tau_max,
+    K_tau,
+    res_q,
+    res_g,
+    kp_cascade,
+    kd_cascade,
+    A,
+    B,
+    K,
+    L,
+):
+    """(gear, x_hat, tau_spring, tau_measured) after one drive period; see SeaDriveLoops.Step.
+
+    A (n, 4, 4), B (n, 4), K (n, 4), L (n, 4, 2): each joint's LQG design; the rest per joint (n)."""
+    n = q.shape[0]
+    h = period
+    new_gear = np.empty(4 * n)
+    new_estimate = np.empty(4 * n)
+    tau_spring = np.empty(n)
+    tau_measured = np.empty(n)
+    x_ref = np.empty(4)
+    for i in range(n):
+        phi, phid, u_prev = gear[i], gear[n + i], gear[2 * n + i]
+        # Encoders and the spring-deflection torque sensor.
+        q_meas = np.rint(q[i] / res_q[i]) * res_q[i]
+        phi_meas = np.rint(phi / res_g[i]) * res_g[i]
+        tau_meas = k[i] * (phi_meas - q_meas)
+        # Steady-state Kalman filter: predict with the last command, correct with [q_meas, phi_meas].
+        x_pred = np.empty(4)
+        for a in range(4):
+            s = 0.0
+            for b in range(4):
+                s += A[i, a, b] * x_hat[4 * i + b]
+            x_pred[a] = s + B[i, a] * u_prev
+        innovation_q = q_meas - x_pred[0]
+        innovation_g = phi_meas - x_pred[2]
+        for a in range(4):
+            new_estimate[4 * i + a] = x_pred[a] + (L[i, a, 0] * innovation_q + L[i, a, 1] * innovation_g)
+        # The mode's gear-velocity command.
+        m = mode[i]
+        u = 0.0
+        if m == _TORQUE:
+            u = qd[i] + K_tau[i] * (tau_des[i] - tau_meas)
+        elif m == _POSITION:
+            x_ref[0], x_ref[1], x_ref[2], x_ref[3] = q_des[i], v_des[i], q_des[i] + tau_des[i] / k[i], v_des[i]
+            s = 0.0
+            for a in range(4):
+                s += K[i, a] * (new_estimate[4 * i + a] - x_ref[a])
+            u = v_des[i] - s
+        elif m == _CASCADED:
+            tau_ref = kp_cascade[i] * (q_des[i] - q_meas) + kd_cascade[i] * (v_des[i] - qd[i]) + tau_des[i]
+            u = qd[i] + K_tau[i] * (tau_ref - tau_meas)
+        u = min(max(u, -omega_max[i]), omega_max[i])
+        # Gear side: the velocity loop, limited by the motor's torque; a disabled drive leaves it to the spring.
+        tau_s = k[i] * (phi - q[i]) + d[i] * (phid - qd[i])
+        acceleration = (u - phid) / T_v[i]
+        motor_torque = min(max(J_g[i] * acceleration + b_g[i] * phid + tau_s, -tau_max[i]), tau_max[i])
+        if m == _DISABLE:
+            motor_torque = 0.0
+        acceleration = (motor_torque - b_g[i] * phid - tau_s) / J_g[i]
+        phid = phid + h * acceleration
+        phi = phi + h * phid
+        if m == _DISABLE:
+            u = phid
+        new_gear[i], new_gear[n + i], new_gear[2 * n + i], new_gear[3 * n + i] = phi, phid, u, motor_torque
+        tau_spring[i] = k[i] * (phi - q[i]) + d[i] * (phid - qd[i])
+        tau_measured[i] = tau_meas
+    return new_gear, new_estimate, tau_spring, tau_measured
