@@ -321,6 +321,10 @@ class ControllerTick:
         self._no_errors = np.zeros(len(self.tasks))
         start = self._diagnostics_index_of["F_LF_x"]
         self._force_index = np.arange(start, start + 3 * len(LEGS))
+        # The compiled tick's output buffers and the kinematics' (scratch, like the model's context).
+        self._out = np.zeros(kernels.OUT_TASKS + 3 * len(self.tasks))
+        self._motion = np.zeros(kernels.MOTION_SIZE)
+        self._feet = (np.zeros((4, 3)), np.zeros((4, 3, NUM_VELOCITIES)), np.zeros((4, 3)))
 
     def Step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
         """The outputs of this tick and the memory for the next."""
@@ -402,7 +406,9 @@ class ControllerTick:
         """Foot positions (4, 3), Jacobians (4, 3, 18) and J_dot v (4, 3), after SetState on the model: in closed
         form (compiled) or from Drake (reference)."""
         if self.compiled:
-            return kernels.feet_kinematics(q, v)
+            positions, jacobians, jdot_v = self._feet
+            kernels.feet_kinematics_into(q, v, positions, jacobians, jdot_v)
+            return positions, jacobians, jdot_v
         model = self._model
         return (
             model.CalcFootPositions(),
@@ -438,7 +444,7 @@ class ControllerTick:
             foot_positions=positions,
             foot_jacobians=jacobians,
             foot_jdot_v=jdot_v,
-            M=model.CalcMassMatrix(),
+            M=np.ascontiguousarray(model.CalcMassMatrix()),
             h=model.CalcCoriolisTerm() + model.CalcGravityTerm(),
             model=model,
         )
@@ -485,30 +491,8 @@ class ControllerTick:
             P_given = SupportProjection(self._config.projection, state.M, J_s)
         true_normals = self._terrain.normals_at(state.foot_positions)
         flat = self._config.normals == "flat"
-        (
-            status,
-            tau,
-            qdd,
-            ranks,
-            residuals,
-            task_errors,
-            torque_rank,
-            internal_dim,
-            tau_m,
-            N_P,
-            F_sm,
-            A,
-            F_legs,
-            mu_used,
-            mu_true,
-            load_progress,
-            q_desired,
-            v_desired,
-            joint_mode,
-            J_s,
-            Q,
-            R,
-        ) = kernels.tick(
+        out, motion = self._out, self._motion
+        status = kernels.tick(
             state.q,
             state.v,
             support.astype(np.int64),
@@ -551,39 +535,52 @@ class ControllerTick:
             self._config.support_change == "eq33",
             UNLOADED_FORCE,
             self._model.effort_limit,
+            out,
+            motion,
         )
-        d[self._task_rank_index] = ranks
-        d[self._task_residual_index] = residuals
-        d[self._task_error_index] = task_errors
+        T = len(self.tasks)
+        tasks = kernels.OUT_TASKS
+        d[self._task_rank_index] = out[tasks : tasks + T]
+        d[self._task_residual_index] = out[tasks + T : tasks + 2 * T]
+        d[self._task_error_index] = out[tasks + 2 * T : tasks + 3 * T]
+        qdd = out[kernels.OUT_QDD : kernels.OUT_QDD + NUM_VELOCITIES].copy()
         d[-NUM_VELOCITIES:] = qdd
         work.previous_qdd = qdd
         if self._hybrid:
-            work.q_desired, work.v_desired, work.joint_mode = q_desired, v_desired, joint_mode
+            work.q_desired = out[kernels.OUT_Q_DESIRED : kernels.OUT_Q_DESIRED + NUM_JOINTS].copy()
+            work.v_desired = out[kernels.OUT_V_DESIRED : kernels.OUT_V_DESIRED + NUM_JOINTS].copy()
+            work.joint_mode = out[kernels.OUT_JOINT_MODE : kernels.OUT_JOINT_MODE + NUM_JOINTS].copy()
         v = state.v
         if status == kernels.STATUS_RANK_DEFICIENT:
             return self._fallback(v, d, STATUS_RANK_DEFICIENT)
-        d[index["torque_rank"]] = torque_rank
-        d[index["internal_force_dim"]] = internal_dim
-        if not _all_finite(tau_m):
-            return self._fallback(v, d, STATUS_NOT_FINITE)
+        r = int(out[kernels.OUT_INTERNAL_DIM])
+        d[index["torque_rank"]] = out[kernels.OUT_TORQUE_RANK]
+        d[index["internal_force_dim"]] = r
+        if status == kernels.STATUS_NOT_FINITE and self._closed_form is None:
+            return self._fallback(v, d, STATUS_NOT_FINITE)  # tau_m itself
         if self._closed_form is None:
-            solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=None, rank=torque_rank)
-            tau = self._allocate(state, qdd, solution, (Q, R), transition, d, work, motion=(F_sm, A))
+            rows = int(motion[kernels.MOTION_ROWS])
+            tau_m = motion[kernels.MOTION_TAU_M : kernels.MOTION_TAU_M + NUM_JOINTS].copy()
+            F_sm = motion[kernels.MOTION_F_SM : kernels.MOTION_F_SM + rows].copy()
+            N_P = motion[kernels.MOTION_N_P : kernels.MOTION_N_P + 144].reshape(12, 12)[:, :r].copy()
+            A = motion[kernels.MOTION_A : kernels.MOTION_A + 12 * rows].reshape(rows, 12)[:, :r].copy()
+            solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=None, rank=int(out[kernels.OUT_TORQUE_RANK]))
+            tau = self._allocate(state, qdd, solution, None, transition, d, work, motion=(F_sm, A))
             if not _all_finite(tau):
                 return self._fallback(v, d, STATUS_NOT_FINITE)
             limit = self._model.effort_limit
             d[index["status"]] = STATUS_OK
             return np.clip(tau, -limit, limit), d
-        d[index["load_progress"]] = load_progress
-        d[index["mu_required_max"]] = mu_used
-        d[index["mu_required_true_max"]] = mu_true
+        d[index["load_progress"]] = out[kernels.OUT_LOAD_PROGRESS]
+        d[index["mu_required_max"]] = out[kernels.OUT_MU_USED]
+        d[index["mu_required_true_max"]] = out[kernels.OUT_MU_TRUE]
         if support.sum() >= 2:
-            work.required_mu = mu_true
-        d[self._force_index] = F_legs
+            work.required_mu = float(out[kernels.OUT_MU_TRUE])
+        d[self._force_index] = out[kernels.OUT_FORCES : kernels.OUT_FORCES + 12]
         if status == kernels.STATUS_NOT_FINITE:
             return self._fallback(v, d, STATUS_NOT_FINITE)
         d[index["status"]] = STATUS_OK
-        return tau, d
+        return out[kernels.OUT_TAU : kernels.OUT_TAU + NUM_JOINTS].copy(), d
 
     def _solve(self, state: TaskState, transition, d, work: _Work):
         index = self._diagnostics_index_of
@@ -736,7 +733,7 @@ class ControllerTick:
             foot_positions=positions,
             foot_jacobians=jacobians,
             foot_jdot_v=jdot_v,
-            M=model.CalcMassMatrix(),
+            M=np.ascontiguousarray(model.CalcMassMatrix()),
             h=model.CalcCoriolisTerm() + model.CalcGravityTerm(),
             model=model,
         )

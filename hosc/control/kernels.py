@@ -73,6 +73,16 @@ def _cross(a, b):
 
 @njit(cache=_CACHE)
 def feet_kinematics(q, v):
+    """feet_kinematics_into with new arrays: (positions, jacobians, jdot_v)."""
+    positions = np.empty((4, 3))
+    jacobians = np.zeros((4, 3, 18))
+    jdot_v = np.empty((4, 3))
+    feet_kinematics_into(q, v, positions, jacobians, jdot_v)
+    return positions, jacobians, jdot_v
+
+
+@njit(cache=_CACHE)
+def feet_kinematics_into(q, v, positions, jacobians, jdot_v):
     """World positions p_WF (4, 3), Jacobians J_WF with respect to v (4, 3, 18) and J_dot v (4, 3) of the feet.
 
     With Drake's quaternion floating base (v = [w_WB; v_WB; joint rates], the base twist in world), the foot
@@ -83,9 +93,7 @@ def feet_kinematics(q, v):
     """
     R = rotation_from_wxyz(q[0:4])
     w = v[0:3]
-    positions = np.empty((4, 3))
-    jacobians = np.zeros((4, 3, 18))
-    jdot_v = np.empty((4, 3))
+    jacobians[:] = 0.0
     l1, l2 = THIGH_LENGTH, SHANK_LENGTH
     for i in range(4):
         haa, hfe, kfe = q[7 + 3 * i], q[8 + 3 * i], q[9 + 3 * i]
@@ -149,7 +157,6 @@ def feet_kinematics(q, v):
         a3 = R @ (Jd @ qd)
         for a in range(3):
             jdot_v[i, a] = a1[a] + 2.0 * a2[a] + a3[a]
-    return positions, jacobians, jdot_v
 
 
 # Factorizations -----------------------------------------------------------------------------------------------
@@ -690,6 +697,28 @@ STATUS_RANK_DEFICIENT = 2
 STATUS_NOT_FINITE = 3
 MIN_SHIFT_FOR_PROGRESS = 0.02  # as hosc.control.hybrid_osc (checked by a test)
 MODE_POSITION = 1.0  # as hosc.actuators.sea.MODE_POSITION (checked by a test)
+# tick()'s `out` vector: fixed entries, then per task its rank, residual and error (3 x the number of tasks).
+OUT_STATUS = 0
+OUT_TAU = 1
+OUT_QDD = 13
+OUT_TORQUE_RANK = 31
+OUT_INTERNAL_DIM = 32
+OUT_MU_USED = 33
+OUT_MU_TRUE = 34
+OUT_LOAD_PROGRESS = 35
+OUT_FORCES = 36
+OUT_Q_DESIRED = 48
+OUT_V_DESIRED = 60
+OUT_JOINT_MODE = 72
+OUT_TASKS = 84
+# tick()'s `motion` vector (written when the caller allocates the forces): the number of force rows 3c, tau_m
+# (12), F_sm (3c), N_P (12 x r, rows of 12) and A (3c x r, rows of 12); r is out[OUT_INTERNAL_DIM].
+MOTION_ROWS = 0
+MOTION_TAU_M = 1
+MOTION_F_SM = 13
+MOTION_N_P = 25
+MOTION_A = 25 + 144
+MOTION_SIZE = 25 + 2 * 144
 
 
 @njit(cache=_CACHE)
@@ -793,6 +822,8 @@ def tick(
     eq33,
     unloaded_force,
     effort_limit,
+    out,
+    motion,
 ):
     """One tick's numerical core (Algorithm 1, Eqs. 8, 19-23, 26, 29, 33 and the swing legs' inverse kinematics),
     as hosc.control.hybrid_osc.ControllerTick's reference path computes it.
@@ -802,7 +833,8 @@ def tick(
     (4, 3): at every foot; closed_form: whether `method` (METHOD_*) is computed here; else the outputs stop at
     F_sm and A and the caller allocates.
 
-    Returns a tuple (see the unpacking in ControllerTick._compiled_solve).
+    Writes its results into `out` (layout: OutputLayout) and, where it computed them, tau_m, N_P, F_sm and A
+    into `motion` (layout: MotionLayout), so that nothing is allocated for the caller; returns the status.
     """
     n = 18
     num_tasks = task_kinds.shape[0]
@@ -975,7 +1007,6 @@ def tick(
         if built_of_task[t] >= 0:
             task_ranks[t] = ranks[built_of_task[t]]
             task_residuals[t] = residuals[built_of_task[t]]
-    empty = np.zeros(0)
     status = STATUS_OK
     tau = np.zeros(12)
     tau_m = np.zeros(12)
@@ -1036,28 +1067,30 @@ def tick(
                 else:
                     for j in range(12):
                         tau[j] = min(max(tau[j], -effort_limit[j]), effort_limit[j])
-    _ = empty
-    return (
-        status,
-        tau,
-        qdd,
-        task_ranks,
-        task_residuals,
-        task_errors,
-        torque_rank,
-        N_P.shape[1],
-        tau_m,
-        N_P,
-        F_sm,
-        A,
-        F_legs,
-        mu_used,
-        mu_true,
-        load_progress,
-        q_desired,
-        v_desired,
-        joint_mode,
-        J_s,
-        Q,
-        R,
-    )
+    out[OUT_STATUS] = status
+    out[OUT_TAU : OUT_TAU + 12] = tau
+    out[OUT_QDD : OUT_QDD + 18] = qdd
+    out[OUT_TORQUE_RANK] = torque_rank
+    out[OUT_INTERNAL_DIM] = N_P.shape[1]
+    out[OUT_MU_USED] = mu_used
+    out[OUT_MU_TRUE] = mu_true
+    out[OUT_LOAD_PROGRESS] = load_progress
+    out[OUT_FORCES : OUT_FORCES + 12] = F_legs
+    out[OUT_Q_DESIRED : OUT_Q_DESIRED + 12] = q_desired
+    out[OUT_V_DESIRED : OUT_V_DESIRED + 12] = v_desired
+    out[OUT_JOINT_MODE : OUT_JOINT_MODE + 12] = joint_mode
+    out[OUT_TASKS : OUT_TASKS + num_tasks] = task_ranks
+    out[OUT_TASKS + num_tasks : OUT_TASKS + 2 * num_tasks] = task_residuals
+    out[OUT_TASKS + 2 * num_tasks : OUT_TASKS + 3 * num_tasks] = task_errors
+    if not closed_form:
+        rows, r = F_sm.shape[0], N_P.shape[1]
+        motion[MOTION_ROWS] = rows
+        motion[MOTION_TAU_M : MOTION_TAU_M + 12] = tau_m
+        motion[MOTION_F_SM : MOTION_F_SM + rows] = F_sm
+        for i in range(12):
+            for j in range(r):
+                motion[MOTION_N_P + 12 * i + j] = N_P[i, j]
+        for i in range(rows):
+            for j in range(r):
+                motion[MOTION_A + 12 * i + j] = A[i, j]
+    return status

@@ -1,6 +1,7 @@
 """Watches a run: posture extremes, foot slip during stance, and the fall condition that ends it."""
 
 import dataclasses as dc
+import math
 
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
@@ -99,16 +100,23 @@ class RunMonitor(LeafSystem):
     def _foot_contacts(self, contact_results) -> tuple[dict[int, float], float]:
         """Sliding speed at the contact of each foot that touches the terrain, and the largest friction ratio."""
         speeds, ratio_max = {}, 0.0
+        feet = self._foot_bodies
         for i in range(contact_results.num_point_pair_contacts()):
             info = contact_results.point_pair_contact_info(i)
-            for body in (info.bodyA_index(), info.bodyB_index()):
-                if body in self._foot_bodies:
-                    speeds[self._foot_bodies[body]] = info.slip_speed()
-                    f = info.contact_force()
-                    n = info.point_pair().nhat_BA_W
-                    f_n = abs(f @ n)
-                    if f_n > MIN_NORMAL_FORCE_FOR_RATIO:
-                        ratio_max = max(ratio_max, float(np.linalg.norm(f - (f @ n) * n) / f_n))
+            legs = [leg for leg in (feet.get(info.bodyA_index()), feet.get(info.bodyB_index())) if leg is not None]
+            if not legs:
+                continue
+            slip = info.slip_speed()
+            # Float arithmetic on the 3-vectors: numpy's per-call overhead would dominate (this runs at 250 Hz).
+            fx, fy, fz = info.contact_force().tolist()
+            nx, ny, nz = info.point_pair().nhat_BA_W.tolist()
+            f_dot_n = fx * nx + fy * ny + fz * nz
+            f_n = abs(f_dot_n)
+            for leg in legs:
+                speeds[leg] = slip
+                if f_n > MIN_NORMAL_FORCE_FOR_RATIO:
+                    tx, ty, tz = fx - f_dot_n * nx, fy - f_dot_n * ny, fz - f_dot_n * nz
+                    ratio_max = max(ratio_max, math.sqrt(tx * tx + ty * ty + tz * tz) / f_n)
         return speeds, ratio_max
 
     def _Sample(self, context, discrete_state):
