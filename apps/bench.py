@@ -1,6 +1,7 @@
 """Times the controller's stages on the shipped StarlETH model, in 4- and 3-foot support and in a walk.
 
-Prints a table and, with --json, writes {stage: {median_us, p99_us, max_us, n}}. Every stage runs on the
+Prints a table and, with --json, writes {stage: {median_us, p99_us, max_us, n}} (and, for the optimizing force
+methods, solves_not_ok: the solves that ended in an iteration limit or an infeasible program). Every stage runs on the
 same sampled states (standing and on three feet, with small random velocities), stage after stage in one
 process; `tick_walk` and `tick_walk_snopt` run on states of a FlatWalk (swings, hybrid-mode legs and Eq. 33's
 support changes). The table gives each stage's median relative to the joint PD baseline and to the Drake
@@ -10,6 +11,7 @@ dynamics bundle (`dynamics`: M, b, g and the support Jacobians) measured in the 
 import argparse
 import dataclasses as dc
 import json
+import logging
 import os
 import sys
 import time
@@ -21,7 +23,7 @@ from hosc.control.hybrid_osc import HybridOperationalSpaceController
 from hosc.control.inverse_dynamics import PROJECTIONS, SolveInverseDynamics
 from hosc.control.joint_pd import JointPdController
 from hosc.control.task_prioritization import PrioritizeTasks
-from hosc.forces.contact_forces import AllocatorConfig, ContactForceAllocator, MotionForces
+from hosc.forces.contact_forces import AllocationResult, AllocatorConfig, ContactForceAllocator, MotionForces
 from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.naming import FEET
 from hosc.model.robot_model import RobotModel
@@ -173,15 +175,26 @@ def run(samples: int, seed: int = 0) -> dict:
     # Each stage runs over all sampled states in a row, as a controller thread runs tick after tick: the
     # figures are for warm caches. (Interleaving every stage per state roughly doubles the small ones.)
     times: dict[str, list[int]] = {}
-    for name, stage in stages.items():
-        for x in inputs[:5]:
-            stage(x)
-        samples_ns = []
-        for x in inputs:
-            start = time.perf_counter_ns()
-            stage(x)
-            samples_ns.append(time.perf_counter_ns() - start)
-        times[name] = samples_ns
+    # The optimizing force methods' solves that ended other than "ok" (an iteration limit, an infeasible
+    # program): counted for the JSON instead of Drake's warning per solve on the console.
+    not_ok: dict[str, int] = {}
+    drake_logger = logging.getLogger("drake")
+    level = drake_logger.level
+    drake_logger.setLevel(logging.ERROR)
+    try:
+        for name, stage in stages.items():
+            for x in inputs[:5]:
+                stage(x)
+            samples_ns = []
+            for x in inputs:
+                start = time.perf_counter_ns()
+                result = stage(x)
+                samples_ns.append(time.perf_counter_ns() - start)
+                if isinstance(result, AllocationResult) and result.solver_status != "ok":
+                    not_ok[name] = not_ok.get(name, 0) + 1
+            times[name] = samples_ns
+    finally:
+        drake_logger.setLevel(level)
     times.update(_walk_tick_times_ns(samples))
     times.update(_estimator_times_ns())
     times["can_cycle"], times["can_drive_sea_step"] = _can_cycle_ns(samples)
@@ -190,7 +203,11 @@ def run(samples: int, seed: int = 0) -> dict:
     for _ in range(3):
         for actuators in ("ideal", "sea"):
             times.setdefault(f"simulated_second_{actuators}", []).append(_simulated_second_ns(actuators))
-    return {name: _stats(samples_ns) for name, samples_ns in times.items()}
+    results = {name: _stats(samples_ns) for name, samples_ns in times.items()}
+    for name in results:
+        if name.startswith("forces_min_friction") or name.startswith("forces_min_torque"):
+            results[name]["solves_not_ok"] = not_ok.get(name, 0)
+    return results
 
 
 def _walk_tick_times_ns(samples: int, duration: float = 8.0) -> dict[str, list[int]]:
@@ -399,6 +416,9 @@ def main(argv=None) -> int:
     )
     tick, reference = results["tick"]["median_us"], results["tick_reference"]["median_us"]
     print(f"the compiled tick takes {tick / reference:.2f} of the reference tick's median time")
+    for name, row in results.items():
+        if row.get("solves_not_ok"):
+            print(f"{name}: {row['solves_not_ok']} of {row['n']} solves did not end in 'ok' (see the JSON)")
     ideal, sea = results["simulated_second_ideal"]["median_us"], results["simulated_second_sea"]["median_us"]
     print(f"series elastic actuators add {100 * (sea / ideal - 1):.0f} % to the wall time of a simulated second")
     can_cycle = results["can_cycle"]

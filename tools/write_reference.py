@@ -110,7 +110,9 @@ def Reference() -> str:
         "recording and plots are still written), 2 for bad input (with a message that names the field and what is",
         "allowed). hosc-experiment: 0 when every claim holds, 1 when one does not, 2 for bad input.",
         "",
-        "`hosc-bench --json FILE` writes an object mapping each stage to `{median_us, p99_us, max_us, n}`.",
+        "`hosc-bench --json FILE` writes an object mapping each stage to `{median_us, p99_us, max_us, n}`; the"
+        " optimizing force methods' stages add `solves_not_ok`, the solves that ended in an iteration limit or"
+        " an infeasible program.",
         "`hosc-experiment` writes `results.json` per experiment: `claims` (a list of",
         "`{id, statement, measured, target, holds}`), `metrics` (the figures behind them) and `notes`.",
         "",
