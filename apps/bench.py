@@ -96,6 +96,9 @@ def run(samples: int, seed: int = 0) -> dict:
         for method in ("none", "min_force", "min_tangential", "min_friction", "min_torque")
     }
     allocators["min_friction_snopt"] = allocators["min_friction"]
+    allocators["min_torque_clarabel"] = ContactForceAllocator(
+        AllocatorConfig(force_method="min_torque", solver="clarabel"), torque_limit=model.effort_limit
+    )
     allocators["min_friction_ipopt"] = ContactForceAllocator(
         AllocatorConfig(force_method="min_friction", solver="ipopt"), torque_limit=model.effort_limit
     )

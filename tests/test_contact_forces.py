@@ -79,7 +79,13 @@ def _stem_stance(num_feet: int, base_point: str = "centroid"):
 
 
 def _static_allocations(
-    robot_model, num_feet, methods=ALL_METHODS, torque_limit=LARGE_LIMIT, base_point="centroid", mu_safety=0.5
+    robot_model,
+    num_feet,
+    methods=ALL_METHODS,
+    torque_limit=LARGE_LIMIT,
+    base_point="centroid",
+    mu_safety=0.5,
+    solver="snopt",
 ):
     terrain, q, feet = _stem_stance(num_feet, base_point)
     robot_model.SetState(q, np.zeros(18))
@@ -91,7 +97,10 @@ def _static_allocations(
     out = {}
     for method in methods:
         allocator = ContactForceAllocator(
-            AllocatorConfig(force_method=method, mu_safety=mu_safety), torque_limit=torque_limit
+            AllocatorConfig(
+                force_method=method, mu_safety=mu_safety, solver=solver if method == "min_torque" else "snopt"
+            ),
+            torque_limit=torque_limit,
         )
         out[method] = allocator.Allocate(
             M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals
@@ -128,10 +137,17 @@ def test_required_friction_on_the_stem_orders_as_in_the_paper_with_three_feet(ro
     assert ratios.max() - ratios.min() <= 0.05
 
 
-def test_torque_limits_hold_for_the_optimizing_methods(robot_model):
+@pytest.mark.parametrize("solver", ["snopt", "clarabel"])
+def test_torque_limits_hold_for_the_optimizing_methods(robot_model, solver):
     limit = np.full(12, 16.0)
     allocations, _ = _static_allocations(
-        robot_model, 3, ("min_friction", "min_torque"), torque_limit=limit, base_point="low_friction", mu_safety=0.6
+        robot_model,
+        3,
+        ("min_friction", "min_torque"),
+        torque_limit=limit,
+        base_point="low_friction",
+        mu_safety=0.6,
+        solver=solver,
     )
     unconstrained, _ = _static_allocations(robot_model, 3, ("min_friction",), base_point="low_friction")
     # Without limits the optimum needs more than 16 N m somewhere, so the bound is active.
@@ -141,8 +157,9 @@ def test_torque_limits_hold_for_the_optimizing_methods(robot_model):
         assert np.all(np.abs(result.tau) <= limit + 1e-6), method
 
 
-def test_min_torque_keeps_the_friction_below_mu_safety(robot_model):
-    config = AllocatorConfig(force_method="min_torque", mu_safety=0.3)
+@pytest.mark.parametrize("solver", ["snopt", "clarabel"])
+def test_min_torque_keeps_the_friction_below_mu_safety(robot_model, solver):
+    config = AllocatorConfig(force_method="min_torque", mu_safety=0.3, solver=solver)
     allocator = ContactForceAllocator(config, torque_limit=LARGE_LIMIT)
     _, (M, h, J_s, qdd, solution, normals) = _static_allocations(robot_model, 4, ())
     result = allocator.Allocate(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
@@ -220,7 +237,12 @@ def test_required_friction_of_a_pulling_foot_is_infinite_and_of_an_unloaded_foot
             "min_torque, selective",
         ),
         (AllocatorConfig(mu_safety=0.0), "mu_safety=0.0 is out of range; allowed: 0.0 < mu_safety <= 5.0"),
-        (AllocatorConfig(solver="gurobi"), "solver='gurobi' is not allowed; allowed: snopt, ipopt"),
+        (AllocatorConfig(solver="gurobi"), "solver='gurobi' is not allowed; allowed: snopt, ipopt, clarabel"),
+        (
+            AllocatorConfig(force_method="min_friction", solver="clarabel"),
+            "solver='clarabel' solves min_torque (Eq. 31, a second-order cone program); min_friction (Eq. 30) is "
+            "not convex: use snopt or ipopt",
+        ),
         (AllocatorConfig(foot_weighting="area"), "foot_weighting='area' is not allowed; allowed: fixed, load"),
         (AllocatorConfig(max_iterations=0), "max_iterations=0 is out of range; allowed: 1 <= max_iterations <= 100000"),
     ],
@@ -271,8 +293,11 @@ def test_static_tangential_friction_balances_the_weight_and_matches_an_independe
     assert StaticTangentialFriction(points, normals, centroid)[0] < np.tan(np.arcsin(0.185 / 0.29))
 
 
-@pytest.mark.parametrize("method", ["min_tangential", "min_friction", "min_torque"])
-def test_an_unloaded_foot_gives_the_three_foot_distribution_of_the_same_method(robot_model, method):
+@pytest.mark.parametrize(
+    "method, solver",
+    [("min_tangential", "snopt"), ("min_friction", "snopt"), ("min_torque", "snopt"), ("min_torque", "clarabel")],
+)
+def test_an_unloaded_foot_gives_the_three_foot_distribution_of_the_same_method(robot_model, method, solver):
     # Eq. (33)'s F^{i}: within the four-foot support, the distribution in which foot i carries nothing. Standing
     # still, its forces on the other feet are the ones the method chooses once foot i has lifted, so the blend
     # arrives where the three-foot support starts. The base stands over the centroid of the other three feet.
@@ -285,7 +310,9 @@ def test_an_unloaded_foot_gives_the_three_foot_distribution_of_the_same_method(r
         J_s = robot_model.CalcSupportJacobian(feet)
         solution = SolveInverseDynamics(M=M, h=h, J_s=J_s, qdd=qdd)
         normals = terrain.normals_at(robot_model.CalcFootPositions(feet))
-        allocator = ContactForceAllocator(AllocatorConfig(force_method=method, mu_safety=0.6), torque_limit=limit)
+        allocator = ContactForceAllocator(
+            AllocatorConfig(force_method=method, mu_safety=0.6, solver=solver), torque_limit=limit
+        )
         F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
         result = allocator.AllocateInternalForces(
             F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, with_friction=False, **kwargs
@@ -455,3 +482,26 @@ def test_an_sqp_out_of_iterations_uses_a_feasible_iterate_or_falls_back_within_t
             residual = M @ qdd + h + J_s.T @ result.F_s
             residual[6:] -= result.tau
             np.testing.assert_allclose(residual, 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("num_feet, limit", [(4, LARGE_LIMIT), (3, LARGE_LIMIT), (3, np.full(12, 16.0))])
+def test_the_cone_program_of_eq_31_finds_the_nonlinear_programs_optimum(robot_model, num_feet, limit):
+    # (31) at a fixed mu_safety is convex with a strictly convex cost: Clarabel's interior point and SNOPT's SQP
+    # reach the same optimum, to their tolerances (1e-6 relative on constraints and optimality).
+    results = {
+        solver: _static_allocations(
+            robot_model,
+            num_feet,
+            ("min_torque",),
+            torque_limit=limit,
+            base_point="low_friction",
+            mu_safety=0.6,
+            solver=solver,
+        )[0]["min_torque"]
+        for solver in ("snopt", "clarabel")
+    }
+    for solver, result in results.items():
+        assert not result.fallback and result.solver_status == "ok", solver
+        assert result.mu_required.max() <= 0.6 + 1e-5, solver
+        assert np.all(np.abs(result.tau) <= limit + 1e-5), solver
+    np.testing.assert_allclose(results["clarabel"].tau, results["snopt"].tau, rtol=0, atol=1e-3)

@@ -21,8 +21,9 @@ Methods (the scenario's `controller.force_method`):
 - ``selective`` (Eq. 32): tau_0 = (S_leg A)^+ (F_des - S_leg F_sm) for chosen feet and forces.
 
 The two optimizing methods are solved with Drake's MathematicalProgram by SNOPT (default) or IPOPT,
-warm-started from the (29) solution. Each program is built once per support size and only its linear coefficients change
-from tick to tick: the forces are written in each foot's contact frame (g_i = R_i^T f_i, the last axis
+warm-started from the (29) solution; (31) also by Clarabel as the second-order cone program it is (solver
+`clarabel`, _ConeTorqueProgram). Each program is built once per support size and only its coefficients change
+from tick to tick. In the SQP programs the forces are written in each foot's contact frame (g_i = R_i^T f_i, the last axis
 along n_i), so the friction constraint g_x^2 + g_y^2 <= s^2 g_z^2 is a fixed expression that Drake evaluates in C++,
 and the changing geometry enters only the linear equality f = R g = -(F_sm + A tau_0). When a solve fails, the
 (29) solution is used and the failure is counted and reported.
@@ -34,6 +35,7 @@ import math
 import numpy as np
 import scipy.linalg
 from pydrake.solvers import (
+    ClarabelSolver,
     IpoptSolver,
     MathematicalProgram,
     OsqpSolver,
@@ -52,7 +54,7 @@ ITERATE_TOLERANCE = 1e-5
 TORQUE_EXCESS_TOLERANCE = 1e-3
 # Smallest normal force LoadWeights() divides by, relative to the support's mean normal force.
 LOAD_WEIGHT_FLOOR = 0.1
-SOLVERS = ("snopt", "ipopt")
+SOLVERS = ("snopt", "ipopt", "clarabel")
 
 
 @dc.dataclass
@@ -64,7 +66,8 @@ class AllocatorConfig:
     # (Eq. 26), `min_tangential` (Eq. 29), `min_friction` (Eq. 30), `min_torque` (Eq. 31); `selective`
     # (Eq. 32) needs desired forces and is for callers that have them.
     force_method: str = "min_tangential"
-    # Solver of min_friction and min_torque: `snopt` or `ipopt`.
+    # Solver of min_friction and min_torque: `snopt` or `ipopt` (the paper's nonlinear programs), or for
+    # min_torque `clarabel`, which solves (31) as the second-order cone program it is at a fixed mu_safety.
     solver: str = "snopt"
     # mu_safety of Eq. (31): the friction ratio min_torque may use.
     mu_safety: float = 0.5
@@ -89,6 +92,11 @@ class AllocatorConfig:
 
         check_choice(name("force_method"), self.force_method, FORCE_METHODS)
         check_choice(name("solver"), self.solver, SOLVERS)
+        if self.solver == "clarabel" and self.force_method == "min_friction":
+            raise ValueError(
+                f"{name('solver')}='clarabel' solves min_torque (Eq. 31, a second-order cone program); "
+                "min_friction (Eq. 30) is not convex: use snopt or ipopt"
+            )
         check_range(name("mu_safety"), self.mu_safety, 0.0, 5.0, low_open=True)
         check_choice(name("foot_weighting"), self.foot_weighting, WEIGHTINGS)
         check_range(name("min_normal_force"), self.min_normal_force, 0.0, 100.0)
@@ -472,6 +480,70 @@ class _FrictionProgram:
         return tau_0, status
 
 
+class _ConeTorqueProgram:
+    """Eq. (31) as the second-order cone program it is at a fixed mu_safety, for Clarabel; built once per support
+    size, its coefficients updated per call.
+
+    In tau_0 alone: with the reactions in each foot's contact frame g_i = R_i^T f_i = C_i tau_0 + d_i (affine,
+    f = -(F_sm + A tau_0)), minimize (tau_m + N_P tau_0)^T W (tau_m + N_P tau_0) subject to the cones
+    mu_safety g_z,i >= |(g_x,i, g_y,i)|, g_z,i >= min_normal_force and the torque limits. The program is convex
+    and its cost strictly convex in tau_0 (N_P has full column rank), so it has one solution, which is (31)'s;
+    an interior-point method finds it in a bounded number of iterations. An unloaded foot (Eq. 33's F^{i}, F^{j})
+    has its force held at zero by an equality instead of its cone.
+    """
+
+    def __init__(self, *, num_feet: int, num_internal: int, num_joints: int, config: AllocatorConfig):
+        c, r = num_feet, num_internal
+        self.mu, self.min_normal_force = config.mu_safety, config.min_normal_force
+        prog = MathematicalProgram()
+        self.tau_0 = prog.NewContinuousVariables(r, "tau_0")
+        self.cost = prog.AddQuadraticCost(np.eye(r), np.zeros(r), self.tau_0)
+        self.cones = [
+            prog.AddLorentzConeConstraint(np.zeros((3, r)), np.array([1.0, 0, 0]), self.tau_0) for _ in range(c)
+        ]
+        self.normal = prog.AddLinearConstraint(np.zeros((c, r)), np.full(c, -np.inf), np.full(c, np.inf), self.tau_0)
+        self.torque_limits = prog.AddLinearConstraint(
+            np.zeros((num_joints, r)), np.full(num_joints, -np.inf), np.full(num_joints, np.inf), self.tau_0
+        )
+        self.unloaded_force = prog.AddLinearEqualityConstraint(np.zeros((3, r)), np.zeros(3), self.tau_0)
+        self.prog = prog
+        self.solver = ClarabelSolver()
+        self.options = SolverOptions()
+        self.options.SetOption(ClarabelSolver.id(), "max_iter", config.max_iterations)
+
+    def solve(self, *, F_sm, A, frames, tau_m, N_P, tau_limit, W, warm_tau_0, unloaded=None):
+        """tau_0 and "ok", or None and the solver's status (the start is not used: interior-point)."""
+        del warm_tau_0
+        c, r = len(frames), A.shape[1]
+        normal_rows, normal_lower = np.zeros((c, r)), np.full(c, -np.inf)
+        for i, frame in enumerate(frames):
+            C = -frame.T @ A[3 * i : 3 * i + 3]
+            d = -frame.T @ F_sm[3 * i : 3 * i + 3]
+            if i == unloaded:
+                self.cones[i].evaluator().UpdateCoefficients(np.zeros((3, r)), np.array([1.0, 0.0, 0.0]))
+                continue
+            self.cones[i].evaluator().UpdateCoefficients(
+                np.vstack([self.mu * C[2], C[0], C[1]]), np.array([self.mu * d[2], d[0], d[1]])
+            )
+            normal_rows[i], normal_lower[i] = C[2], self.min_normal_force - d[2]
+        self.normal.evaluator().UpdateCoefficients(normal_rows, normal_lower, np.full(c, np.inf))
+        if unloaded is None:
+            self.unloaded_force.evaluator().UpdateCoefficients(np.zeros((3, r)), np.zeros(3))
+        else:
+            rows = slice(3 * unloaded, 3 * unloaded + 3)
+            self.unloaded_force.evaluator().UpdateCoefficients(A[rows], -F_sm[rows])
+        self.torque_limits.evaluator().UpdateCoefficients(N_P, -tau_limit - tau_m, tau_limit - tau_m)
+        WN = W[:, None] * N_P
+        self.cost.evaluator().UpdateCoefficients(2 * N_P.T @ WN, 2 * WN.T @ tau_m, tau_m @ (W * tau_m))
+        result = self.solver.Solve(self.prog, None, self.options)
+        if not result.is_success():
+            return None, str(result.get_solution_result())
+        tau_0 = result.GetSolution(self.tau_0)
+        if not np.all(np.isfinite(tau_0)):
+            return None, "not finite"
+        return tau_0, "ok"
+
+
 class _TorqueLimitedTangentialProgram:
     """Eq. (29) subject to the joint torque limits: a QP, built once per number of internal-force variables.
 
@@ -583,8 +655,12 @@ class ContactForceAllocator:
         self._programs: dict[tuple[int, int], _FrictionProgram] = {}
         self._tangential_programs: dict[int, _TorqueLimitedTangentialProgram] = {}  # by number of variables
 
-    def _program(self, num_feet: int, num_internal: int) -> _FrictionProgram:
+    def _program(self, num_feet: int, num_internal: int):
         key = (num_feet, num_internal)
+        if key not in self._programs and self.config.solver == "clarabel":
+            self._programs[key] = _ConeTorqueProgram(
+                num_feet=num_feet, num_internal=num_internal, num_joints=len(self.torque_limit), config=self.config
+            )
         if key not in self._programs:
             self._programs[key] = _FrictionProgram(
                 method=self.config.force_method,
