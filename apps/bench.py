@@ -260,27 +260,30 @@ def _walk_tick_times_ns(samples: int, duration: float = 8.0) -> dict[str, list[i
 
 
 def _estimator_times_ns(samples: int = 2000) -> dict[str, list[int]]:
-    """estimator_update: one predict + update of the OC-EKF with four stance feet (the filter's arithmetic);
+    """estimator_update: one predict + update of the OC-EKF with four stance feet (the filter's arithmetic, compiled
+    as the estimator runs it); estimator_update_reference: the same in numpy (LeggedEkf, the specification);
     estimator_tick: the StateEstimator system's whole update (state in and out of the Drake context)."""
-    from hosc.estimation.state_estimator import LeggedEkf, StateEstimator
+    from hosc.estimation.state_estimator import CompiledLeggedEkf, LeggedEkf, StateEstimator
 
     rng = np.random.default_rng(0)
     model = RobotModel()
     scenario = load_scenario(scenario_name="Stand")
     q0 = MakeInitialPositions(scenario.initial_state, Terrain(scenario.terrain))
     model.SetState(q0, np.zeros(model.nv))
-    ekf = LeggedEkf()
-    ekf.Reset(q0[4:7], np.zeros(3), np.eye(3), q0[7:], np.ones(4))
     f = np.array([0.0, 0.0, 9.81]) + rng.normal(0.0, 0.04, (samples, 3))
     omega = rng.normal(0.0, 0.02, (samples, 3))
     q_joints = q0[7:] + rng.normal(0.0, 1e-4, (samples, 12))
     contact = np.ones(4)
-    update = []
-    for k in range(samples):
-        start = time.perf_counter_ns()
-        ekf.Predict(f[k], omega[k], 0.0025)
-        ekf.Update(q_joints[k], contact)
-        update.append(time.perf_counter_ns() - start)
+    times = {}
+    for name, ekf in (("estimator_update", CompiledLeggedEkf()), ("estimator_update_reference", LeggedEkf())):
+        ekf.Reset(q0[4:7], np.zeros(3), np.eye(3), q0[7:], np.ones(4))
+        update = []
+        for k in range(samples):
+            start = time.perf_counter_ns()
+            ekf.Predict(f[k], omega[k], 0.0025)
+            ekf.Update(q_joints[k], contact)
+            update.append(time.perf_counter_ns() - start)
+        times[name] = update[50:]
     estimator = StateEstimator()
     context = estimator.CreateDefaultContext()
     estimator.SetInitialEstimate(context, q0, np.zeros(model.nv))
@@ -294,7 +297,8 @@ def _estimator_times_ns(samples: int = 2000) -> dict[str, list[int]]:
         start = time.perf_counter_ns()
         context.SetDiscreteState(estimator.EvalUniquePeriodicDiscreteUpdate(context))
         tick.append(time.perf_counter_ns() - start)
-    return {"estimator_update": update[50:], "estimator_tick": tick[50:]}
+    times["estimator_tick"] = tick[50:]
+    return times
 
 
 def _can_cycle_ns(cycles: int) -> tuple[list[int], list[int]]:

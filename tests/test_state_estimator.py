@@ -339,3 +339,76 @@ def test_estimators_share_their_output_ports():
         assert ekf.GetOutputPort(name).size() == truth.GetOutputPort(name).size()
     assert ekf.GetOutputPort("state_estimated").size() == NUM_POSITIONS + NUM_VELOCITIES
     assert ekf.GetOutputPort("covariance").size() == NUM_ERROR_STATES**2
+
+
+def test_the_compiled_filter_is_the_reference_filter_step_by_step():
+    from hosc.estimation import ekf_kernels
+    from hosc.estimation.state_estimator import (
+        LEG_GATED,
+        LEG_REJECTED,
+        LEG_SWING,
+        LEG_TOUCHDOWN,
+        LEG_USED,
+        CompiledLeggedEkf,
+        LeggedEkf,
+    )
+
+    assert (
+        ekf_kernels._SWING,
+        ekf_kernels._USED,
+        ekf_kernels._TOUCHDOWN,
+        ekf_kernels._GATED,
+        ekf_kernels._REJECTED,
+    ) == (
+        LEG_SWING,
+        LEG_USED,
+        LEG_TOUCHDOWN,
+        LEG_GATED,
+        LEG_REJECTED,
+    )
+    parameters = EkfParameters()
+    dt = 0.0025
+
+    def slip(t):  # RH slides 3 cm at t = 0.6 s: the gate rejects it, then the foothold is re-initialized
+        offset = np.zeros((4, 3))
+        offset[3, 0] = 0.03 if t > 0.6 else 0.0
+        return offset
+
+    data = MakeData(1.2, dt, 11, parameters, foot_offset=slip)
+    filters = [LeggedEkf(parameters), CompiledLeggedEkf(parameters)]
+    for ekf in filters:
+        ekf.Reset(data[0].r, data[0].v, data[0].R, data[0].q_joints, np.ones(4))
+    statuses = set()
+    for k, sample in enumerate(data[1:], start=1):
+        f, omega, q = sample.f_tilde.copy(), sample.omega_tilde.copy(), sample.q_joints.copy()
+        contact = np.ones(4)
+        if 100 <= k < 160:
+            contact[0] = 0.0  # LF in swing, then a touchdown
+        if k == 50:
+            f[0] = np.nan  # a bad IMU sample
+        if k == 70:
+            omega[2] = 100.0  # beyond the gyro's range
+        if k == 90:
+            q[4] = np.nan  # a bad encoder sample of RF
+        for ekf in filters:
+            ekf.Predict(f, omega, dt)
+            ekf.Update(q, contact)
+        reference, compiled = filters
+        statuses.update(reference.leg_status.tolist())
+        for name in ("r", "v", "R", "b_f", "b_w", "feet", "P", "r_prior", "v_prior", "R_prior", "feet_lin"):
+            np.testing.assert_allclose(
+                getattr(compiled, name), getattr(reference, name), rtol=0, atol=1e-10, err_msg=f"{name}, step {k}"
+            )
+        np.testing.assert_allclose(compiled.innovation, reference.innovation, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(compiled.transition, reference.transition, rtol=0, atol=1e-10)
+        np.testing.assert_array_equal(compiled.leg_status, reference.leg_status)
+        np.testing.assert_array_equal(compiled.contact_count, reference.contact_count)
+        np.testing.assert_array_equal(compiled.gated_in_a_row, reference.gated_in_a_row)
+        assert (compiled.rejected_imu, compiled.rejected_encoders, compiled.gated) == (
+            reference.rejected_imu,
+            reference.rejected_encoders,
+            reference.gated,
+        )
+    # The sequence went through every leg status, so every branch of the update was compared.
+    assert statuses == {LEG_SWING, LEG_USED, LEG_TOUCHDOWN, LEG_GATED, LEG_REJECTED}
+    assert reference.rejected_imu == 2 and reference.rejected_encoders == 1

@@ -50,6 +50,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotrs as _potrs
 
+from hosc.estimation import ekf_kernels
 from hosc.linalg import rotation_from_wxyz
 from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base
 from hosc.model.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
@@ -552,6 +553,84 @@ class LeggedEkf:
 
 MEMORY_SIZE = 75
 
+_SERIES_1 = np.array([_SERIES[n][0] for n in range(4)])
+_SERIES_2 = np.array([_SERIES[n][1] for n in range(4)])
+_EKF_STATE_SIZE = 42
+
+
+class CompiledLeggedEkf(LeggedEkf):
+    """LeggedEkf with Predict and Update compiled (hosc.estimation.ekf_kernels): the same filter and results;
+    LeggedEkf's own methods are the specification it is tested against."""
+
+    def _Pack(self) -> np.ndarray:
+        state = np.empty(_EKF_STATE_SIZE)
+        state[0:3], state[3:6], state[6:15] = self.r, self.v, self.R.ravel()
+        state[15:18], state[18:21] = self.b_f, self.b_w
+        state[21:24], state[24:27], state[27:36] = self.r_prior, self.v_prior, self.R_prior.ravel()
+        state[36:42] = self.last_imu
+        return state
+
+    def _Unpack(self, state: np.ndarray) -> None:
+        self.r, self.v, self.R = state[0:3].copy(), state[3:6].copy(), state[6:15].reshape(3, 3).copy()
+        self.b_f, self.b_w = state[15:18].copy(), state[18:21].copy()
+        self.r_prior, self.v_prior = state[21:24].copy(), state[24:27].copy()
+        self.R_prior = state[27:36].reshape(3, 3).copy()
+        self.last_imu = state[36:42].copy()
+
+    def Predict(self, f_tilde, omega_tilde, dt: float) -> bool:
+        if self._noise_dt != dt:
+            self._ProcessNoise(dt, np.zeros((3, 3)), np.zeros((3, 3)))  # its dt-dependent constant part
+        state = self._Pack()
+        self.P = np.ascontiguousarray(self.P, dtype=float)
+        accepted, self.transition = ekf_kernels.predict(
+            np.asarray(f_tilde, dtype=float),
+            np.asarray(omega_tilde, dtype=float),
+            float(dt),
+            state,
+            self.P,
+            self._noise_constant,
+            np.array([self.Q_bf, self.Q_w, self.Q_bw]),
+            np.array([self.parameters.max_specific_force, self.parameters.max_angular_rate]),
+            _SERIES_1,
+            _SERIES_2,
+        )
+        if not accepted:
+            self.rejected_imu += 1
+        self._Unpack(state)
+        return bool(accepted)
+
+    def Update(self, q_joints, contact) -> None:
+        p = self.parameters
+        state = self._Pack()
+        self.P = np.ascontiguousarray(self.P, dtype=float)
+        self.feet = np.ascontiguousarray(self.feet, dtype=float)
+        self.feet_lin = np.ascontiguousarray(self.feet_lin, dtype=float)
+        self.contact_count = np.asarray(self.contact_count, dtype=np.int64)
+        self.gated_in_a_row = np.asarray(self.gated_in_a_row, dtype=np.int64)
+        self.leg_status = np.asarray(self.leg_status, dtype=float)
+        counters = np.array([self.rejected_imu, self.rejected_encoders, self.gated], dtype=np.int64)
+        ok = ekf_kernels.update(
+            np.asarray(q_joints, dtype=float),
+            np.asarray(contact, dtype=float),
+            state,
+            self.P,
+            self.feet,
+            self.feet_lin,
+            self.foot_attitude_at_touchdown,
+            self.contact_count,
+            self.gated_in_a_row,
+            counters,
+            self.leg_status,
+            self.innovation,
+            np.array([self.R_s, self.R_alpha, p.foot_radius, p.slip_gate, p.max_joint_angle]),
+            _SERIES_1,
+            _SERIES_2,
+        )
+        self.rejected_imu, self.rejected_encoders, self.gated = (int(x) for x in counters)
+        self._Unpack(state)
+        if not ok:
+            raise np.linalg.LinAlgError("innovation covariance is not positive definite")
+
 
 def _ShankAttitude(q_leg) -> np.ndarray:
     """The shank's (and foot's) attitude in the base frame: R_x(HAA) R_y(HFE + KFE) (hosc/model/leg_kinematics.py)."""
@@ -614,7 +693,7 @@ class StateEstimator(LeafSystem):
         self.parameters = parameters or EkfParameters()
         self.parameters.validate()
         self.period = period
-        self._ekf = LeggedEkf(self.parameters)
+        self._ekf = CompiledLeggedEkf(self.parameters)
         self._f = self.DeclareVectorInputPort("imu_specific_force", 3)
         self._omega = self.DeclareVectorInputPort("imu_angular_rate", 3)
         self._q_joints = self.DeclareVectorInputPort("q_joint_measured", NUM_JOINTS)

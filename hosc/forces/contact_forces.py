@@ -23,10 +23,10 @@ Methods (the scenario's `controller.force_method`):
 The two optimizing methods are solved with Drake's MathematicalProgram by SNOPT (default) or IPOPT,
 warm-started from the (29) solution; (31) also by Clarabel as the second-order cone program it is (solver
 `clarabel`, _ConeTorqueProgram). Each program is built once per support size and only its coefficients change
-from tick to tick. In the SQP programs the forces are written in each foot's contact frame (g_i = R_i^T f_i, the last axis
-along n_i), so the friction constraint g_x^2 + g_y^2 <= s^2 g_z^2 is a fixed expression that Drake evaluates in C++,
-and the changing geometry enters only the linear equality f = R g = -(F_sm + A tau_0). When a solve fails, the
-(29) solution is used and the failure is counted and reported.
+from tick to tick. In the SQP programs the forces are written in each foot's contact frame (g_i = R_i^T f_i,
+the last axis along n_i), so the friction constraint g_x^2 + g_y^2 <= s^2 g_z^2 is a fixed expression that Drake
+evaluates in C++, and the changing geometry enters only the linear equality f = R g = -(F_sm + A tau_0). When a
+solve fails, the (29) solution is used and the failure is counted and reported.
 """
 
 import dataclasses as dc

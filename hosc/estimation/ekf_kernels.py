@@ -1,0 +1,358 @@
+"""The OC-EKF's prediction and kinematic update (hosc.estimation.state_estimator.LeggedEkf) as compiled code.
+
+The filter's arithmetic is a few 27 x 27 products per step; in numpy most of a step's time went to the per-call
+overhead of some hundred small operations (3 x 3 blocks, Gamma series, rotation logs). These functions are the
+same algorithm, written once more for numba and called once per step; LeggedEkf's Predict and Update stay as the
+specification, and a test runs both side by side on sequences with touchdowns, lift-offs, slips and rejected
+samples (to 1e-10).
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
+
+# Leg status values, as hosc.estimation.state_estimator's LEG_* (checked by a test).
+_SWING, _USED, _TOUCHDOWN, _GATED, _REJECTED = 0.0, 1.0, 2.0, 3.0, 4.0
+_GATED_SAMPLES_BEFORE_REINITIALIZATION = 3
+_GRAVITY = np.array([0.0, 0.0, -9.81])
+_HIP_SIGN_X = np.array([1.0, 1.0, -1.0, -1.0])
+_HIP_SIGN_Y = np.array([1.0, -1.0, 1.0, -1.0])
+_FACTORIALS = np.array([1.0, 1.0, 2.0, 6.0])
+
+
+@njit(cache=True)
+def _skew(w):
+    K = np.zeros((3, 3))
+    K[0, 1], K[0, 2] = -w[2], w[1]
+    K[1, 0], K[1, 2] = w[2], -w[0]
+    K[2, 0], K[2, 1] = -w[1], w[0]
+    return K
+
+
+@njit(cache=True)
+def _horner(coefficients, x):
+    value = 0.0
+    for c in coefficients:
+        value = value * x + c
+    return value
+
+
+@njit(cache=True)
+def _gamma_coefficients(n, t, series_1, series_2):
+    if t < 1.0:
+        t2 = t * t
+        if t >= 0.05:
+            return _horner(series_1[n], t2), _horner(series_2[n], t2)
+        return _horner(series_1[n, -4:], t2), _horner(series_2[n, -4:], t2)
+    s, c = math.sin(t), math.cos(t)
+    if n == 0:
+        return s / t, (1 - c) / t**2
+    if n == 1:
+        return (1 - c) / t**2, (t - s) / t**3
+    if n == 2:
+        return (t - s) / t**3, (t**2 / 2 - 1 + c) / t**4
+    return (t**2 / 2 - 1 + c) / t**4, (t**3 / 6 - t + s) / t**5
+
+
+@njit(cache=True)
+def gammas(omega, dt, series_1, series_2):
+    """Gamma_0 ... Gamma_3 of (omega, dt), as state_estimator.Gammas: (4, 3, 3)."""
+    theta = omega * dt
+    K = _skew(theta)
+    K2 = K @ K
+    t = math.sqrt(theta @ theta)
+    out = np.empty((4, 3, 3))
+    for n in range(4):
+        c1, c2 = _gamma_coefficients(n, t, series_1, series_2)
+        out[n] = dt**n * (np.eye(3) / _FACTORIALS[n] + c1 * K + c2 * K2)
+    return out
+
+
+@njit(cache=True)
+def so3_log(R):
+    """As state_estimator.So3Log."""
+    cos_angle = min(1.0, max(-1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
+    angle = math.acos(cos_angle)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-6:
+        return 0.5 * w
+    if angle > math.pi - 1e-6:
+        k = 0
+        for j in range(1, 3):
+            if R[j, j] > R[k, k]:
+                k = j
+        axis = (R[:, k] + R[k, :]) / 2.0
+        axis[k] = math.sqrt(max(0.0, (R[k, k] + 1.0) / 2.0))
+        axis /= math.sqrt(axis @ axis)
+        return angle * axis
+    return angle / (2.0 * math.sin(angle)) * w
+
+
+@njit(cache=True)
+def predict(f_tilde, omega_tilde, dt, state, P, W_constant, noise, limits, series_1, series_2):
+    """LeggedEkf.Predict: `state` is [r, v, R (row-major), b_f, b_w, r_prior, v_prior, R_prior, last_imu] (42),
+    updated in place with P; noise = [Q_bf, Q_w, Q_bw]; limits = [max specific force, max angular rate].
+    Returns (accepted, F)."""
+    accepted = f_tilde @ f_tilde <= limits[0] ** 2 and omega_tilde @ omega_tilde <= limits[1] ** 2
+    if accepted:
+        state[36:39] = f_tilde
+        state[39:42] = omega_tilde
+    r, v = state[0:3].copy(), state[3:6].copy()
+    R_k = state[6:15].copy().reshape(3, 3)
+    b_f, b_w = state[15:18], state[18:21]
+    r_lin, v_lin = state[21:24].copy(), state[24:27].copy()
+    R_lin = state[27:36].copy().reshape(3, 3)
+    f_hat = state[36:39] - b_f
+    omega = state[39:42] - b_w
+    G = gammas(omega, dt, series_1, series_2)
+    R_next = R_k @ G[0]
+    a = _GRAVITY + 0.5 * (R_k + R_next) @ f_hat
+    r_next = r + dt * v + 0.5 * dt * dt * a
+    v_next = v + dt * a
+    # Observability-constrained linearization points from the priors at k and k + 1.
+    omega_lin = so3_log(R_lin.T @ R_next) / dt
+    f1_lin = 2.0 / dt**2 * R_lin.T @ (r_next - r_lin - dt * v_lin - 0.5 * dt**2 * _GRAVITY)
+    f2_lin = 1.0 / dt * R_lin.T @ (v_next - v_lin - dt * _GRAVITY)
+    L = gammas(omega_lin, dt, series_1, series_2)
+    # TransitionMatrix(R_lin, R_next, dt, f1_lin, f2_lin, omega_lin, f_hat) with Gammas(omega_lin).
+    F = np.eye(27)
+    F[3:6, 6:9] = -dt * R_lin @ _skew(f2_lin)
+    F[3:6, 9:12] = -0.5 * dt * (R_lin + R_next)
+    F[3:6, 12:15] = 0.5 * dt * R_next @ _skew(f_hat) @ L[1].T
+    F[0:3, 3:6] = dt * np.eye(3)
+    F[0:3, 6:9] = -0.5 * dt * dt * R_lin @ _skew(f1_lin)
+    F[0:3, 9:12] = 0.5 * dt * F[3:6, 9:12]
+    F[0:3, 12:15] = 0.5 * dt * F[3:6, 12:15]
+    F[6:9, 6:9] = L[0].T
+    F[6:9, 12:15] = -L[1].T
+    # The process noise W (LeggedEkf._ProcessNoise), with this step's R_k and Gammas.
+    Q_bf, Q_w, Q_bw = noise[0], noise[1], noise[2]
+    W = W_constant.copy()
+    W[0:3, 9:12] = -(dt**3) / 6 * Q_bf * R_k
+    W[9:12, 0:3] = W[0:3, 9:12].T
+    W[3:6, 9:12] = -(dt**2) / 2 * Q_bf * R_k
+    W[9:12, 3:6] = W[3:6, 9:12].T
+    W[6:9, 6:9] = dt * Q_w * np.eye(3) + (G[3] + G[3].T) * Q_bw
+    W[6:9, 12:15] = -G[2].T * Q_bw
+    W[12:15, 6:9] = W[6:9, 12:15].T
+    P[:] = F @ P @ F.T + W
+    state[0:3], state[3:6] = r_next, v_next
+    state[6:15] = R_next.ravel()
+    state[21:24], state[24:27] = r_next, v_next
+    state[27:36] = R_next.ravel()
+    return accepted, F
+
+
+@njit(cache=True)
+def _feet_in_base(q_legs):
+    """As leg_kinematics.feet_positions_and_jacobians_in_base."""
+    positions = np.empty((4, 3))
+    jacobians = np.zeros((4, 3, 3))
+    for i in range(4):
+        haa, hfe, kfe = q_legs[i, 0], q_legs[i, 1], q_legs[i, 2]
+        s_h, c_h = math.sin(hfe), math.cos(hfe)
+        s_hk, c_hk = math.sin(hfe + kfe), math.cos(hfe + kfe)
+        s_a, c_a = math.sin(haa), math.cos(haa)
+        x = -THIGH_LENGTH * s_h - SHANK_LENGTH * s_hk
+        z_plane = -THIGH_LENGTH * c_h - SHANK_LENGTH * c_hk
+        positions[i, 0] = HIP_X * _HIP_SIGN_X[i] + x
+        positions[i, 1] = HIP_Y * _HIP_SIGN_Y[i] - s_a * z_plane
+        positions[i, 2] = c_a * z_plane
+        shank_x = -SHANK_LENGTH * c_hk
+        shank_z = SHANK_LENGTH * s_hk
+        jacobians[i, 0, 1] = z_plane
+        jacobians[i, 0, 2] = shank_x
+        jacobians[i, 1, 0] = -c_a * z_plane
+        jacobians[i, 1, 1] = s_a * x
+        jacobians[i, 1, 2] = -s_a * shank_z
+        jacobians[i, 2, 0] = -s_a * z_plane
+        jacobians[i, 2, 1] = -c_a * x
+        jacobians[i, 2, 2] = c_a * shank_z
+    return positions, jacobians
+
+
+@njit(cache=True)
+def _shank_attitude(q_leg):
+    haa, pitch = q_leg[0], q_leg[1] + q_leg[2]
+    ca, sa, cp, sp = math.cos(haa), math.sin(haa), math.cos(pitch), math.sin(pitch)
+    R_x = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
+    R_y = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    return R_x @ R_y
+
+
+@njit(cache=True)
+def update(
+    q_joints,
+    contact,
+    state,
+    P,
+    feet,
+    feet_lin,
+    attitude_at_touchdown,
+    contact_count,
+    gated_in_a_row,
+    counters,
+    leg_status,
+    innovation,
+    parameters,
+    series_1,
+    series_2,
+):
+    """LeggedEkf.Update, in place: `state` as in predict(); feet, feet_lin (4, 3); attitude_at_touchdown
+    (4, 3, 3); contact_count, gated_in_a_row (4, int); counters = [rejected_imu, rejected_encoders, gated];
+    parameters = [R_s, R_alpha, foot_radius, slip_gate, max_joint_angle]. Returns False when the innovation's
+    covariance was not positive definite (nothing changed then)."""
+    R_s, R_alpha, radius, gate, max_angle = parameters[0], parameters[1], parameters[2], parameters[3], parameters[4]
+    leg_status[:] = _SWING
+    innovation[:] = 0.0
+    q_legs = q_joints.copy().reshape(4, 3)
+    valid = np.ones(4, dtype=np.bool_)
+    for i in range(4):
+        for j in range(3):
+            if not (math.isfinite(q_legs[i, j]) and abs(q_legs[i, j]) <= max_angle):
+                valid[i] = False
+    if not valid.all():
+        counters[1] += 1
+    kinematic_q = q_legs.copy()
+    for i in range(4):
+        if not valid[i]:
+            kinematic_q[i] = 0.0
+    s, J = _feet_in_base(kinematic_q)
+    r = state[0:3]
+    R = state[6:15].copy().reshape(3, 3)
+    stance = np.empty(4, dtype=np.int64)
+    m = 0
+    for i in range(4):
+        if contact[i] <= 0.5:
+            contact_count[i] = 0
+            continue
+        if not valid[i]:
+            leg_status[i] = _REJECTED
+            continue
+        if contact_count[i] == 0:
+            # p_i = r + R s_i with the covariance of that expression (state augmentation).
+            attitude_at_touchdown[i] = R @ _shank_attitude(q_legs[i])
+            feet[i] = r + R @ s[i]
+            feet_lin[i] = feet[i]
+            A = np.zeros((3, 27))
+            A[:, 0:3] = np.eye(3)
+            A[:, 6:9] = -R @ _skew(s[i])
+            row = A @ P
+            block = row @ A.T + R @ (R_s * np.eye(3) + R_alpha * (J[i] @ J[i].T)) @ R.T
+            P[15 + 3 * i : 18 + 3 * i, :] = row
+            P[:, 15 + 3 * i : 18 + 3 * i] = row.T
+            P[15 + 3 * i : 18 + 3 * i, 15 + 3 * i : 18 + 3 * i] = block
+            contact_count[i] = 1
+            leg_status[i] = _TOUCHDOWN
+            continue
+        contact_count[i] += 1
+        stance[m] = i
+        m += 1
+    if m == 0:
+        return True
+    C = R.T
+    C_lin = state[27:36].copy().reshape(3, 3).T
+    r_prior = state[21:24]
+    H = np.zeros((3 * m, 27))
+    Rm = np.zeros((3 * m, 3 * m))
+    y = np.empty(3 * m)
+    for k in range(m):
+        i = stance[k]
+        H[3 * k : 3 * k + 3, 0:3] = -C_lin
+        H[3 * k : 3 * k + 3, 6:9] = _skew(C_lin @ (feet_lin[i] - r_prior))
+        H[3 * k : 3 * k + 3, 15 + 3 * i : 18 + 3 * i] = C_lin
+        Rm[3 * k : 3 * k + 3, 3 * k : 3 * k + 3] = R_s * np.eye(3) + R_alpha * (J[i] @ J[i].T)
+        rolled = np.zeros(3)
+        if radius != 0.0:
+            phi = so3_log(R @ _shank_attitude(q_legs[i]) @ attitude_at_touchdown[i].T)
+            rolled[0], rolled[1] = radius * phi[1], -radius * phi[0]  # phi x e_z
+        y[3 * k : 3 * k + 3] = s[i] - C @ (feet[i] + rolled - r)
+    PHt = P @ H.T
+    S = H @ PHt + Rm
+    keep = np.ones(m, dtype=np.bool_)
+    if gate > 0.0:
+        d2 = np.empty(m)
+        for k in range(m):
+            block = np.ascontiguousarray(S[3 * k : 3 * k + 3, 3 * k : 3 * k + 3])
+            y_k = y[3 * k : 3 * k + 3].copy()
+            d2[k] = y_k @ np.linalg.solve(block, y_k)
+        for k in range(m):
+            keep[k] = d2[k] <= gate
+        if not keep.any():
+            smallest = d2.min()
+            for k in range(m):
+                keep[k] = d2[k] <= 1.5 * smallest
+        if not keep.all():
+            for k in range(m):
+                if not keep[k]:
+                    i = stance[k]
+                    leg_status[i] = _GATED
+                    innovation[i] = y[3 * k : 3 * k + 3]
+                    counters[2] += 1
+                    gated_in_a_row[i] += 1
+                    if gated_in_a_row[i] >= _GATED_SAMPLES_BEFORE_REINITIALIZATION:
+                        # The foot has moved: the next sample re-initializes its foothold where it now is.
+                        contact_count[i] = 0
+                        gated_in_a_row[i] = 0
+            kept = int(keep.sum())
+            rows = np.empty(3 * kept, dtype=np.int64)
+            legs = np.empty(kept, dtype=np.int64)
+            n = 0
+            for k in range(m):
+                if keep[k]:
+                    for a in range(3):
+                        rows[3 * n + a] = 3 * k + a
+                    legs[n] = stance[k]
+                    n += 1
+            H, y, PHt = H[rows], y[rows], np.ascontiguousarray(PHt[:, rows])
+            Rm = Rm[rows][:, rows]
+            S = S[rows][:, rows]
+            stance, m = legs, kept
+    # K = P H^T S^-1 by a Cholesky factor of S (symmetric positive definite).
+    size = S.shape[0]
+    L = np.zeros((size, size))
+    for j in range(size):
+        d = S[j, j]
+        for p in range(j):
+            d -= L[j, p] * L[j, p]
+        if not d > 0.0:
+            return False
+        L[j, j] = math.sqrt(d)
+        for i in range(j + 1, size):
+            t = S[i, j]
+            for p in range(j):
+                t -= L[i, p] * L[j, p]
+            L[i, j] = t / L[j, j]
+    X = np.ascontiguousarray(PHt.T)  # solve S X = PHt^T, then K = X^T
+    for c in range(X.shape[1]):
+        for i in range(size):
+            t = X[i, c]
+            for p in range(i):
+                t -= L[i, p] * X[p, c]
+            X[i, c] = t / L[i, i]
+        for i in range(size - 1, -1, -1):
+            t = X[i, c]
+            for p in range(i + 1, size):
+                t -= L[p, i] * X[p, c]
+            X[i, c] = t / L[i, i]
+    K = np.ascontiguousarray(X.T)
+    dx = K @ y
+    IKH = np.eye(27) - K @ H
+    P_new = IKH @ P @ IKH.T + K @ Rm @ K.T
+    P[:] = 0.5 * (P_new + P_new.T)
+    state[0:3] += dx[0:3]
+    state[3:6] += dx[3:6]
+    state[6:15] = (R @ gammas(dx[6:9], 1.0, series_1, series_2)[0]).ravel()
+    state[15:18] += dx[9:12]
+    state[18:21] += dx[12:15]
+    for i in range(4):
+        feet[i] += dx[15 + 3 * i : 18 + 3 * i]
+    for k in range(m):
+        i = stance[k]
+        gated_in_a_row[i] = 0
+        leg_status[i] = _USED
+        innovation[i] = y[3 * k : 3 * k + 3]
+    return True
