@@ -183,23 +183,24 @@ class TickMemory:
     SIZE = 3 * NUM_JOINTS + 1 + NUM_JOINTS + NUM_VELOCITIES + 3 * SUPPORT_STATE_SIZE + 4
 
     def to_vector(self) -> np.ndarray:
-        return np.concatenate(
-            [
-                self.q_history.ravel(),
-                [self.q_history_count],
-                self.measured_qdd,
-                self.previous_qdd,
-                self.awaiting_contact.astype(float),
-                self.late_time,
-                self.planned_before.astype(float),
-                [
-                    self.required_mu_max,
-                    self.allocator_fallbacks,
-                    self.allocator_torque_limited,
-                    self.allocator_torque_infeasible,
-                ],
-            ]
+        # Slice assignments into one array: np.concatenate of the fields costs several times more per tick.
+        x = np.empty(TickMemory.SIZE)
+        n, f, k = NUM_JOINTS, SUPPORT_STATE_SIZE, 3 * NUM_JOINTS + 1
+        x[: 3 * n] = self.q_history.ravel()
+        x[3 * n] = self.q_history_count
+        x[k : k + n] = self.measured_qdd
+        x[k + n : k + n + NUM_VELOCITIES] = self.previous_qdd
+        j = k + n + NUM_VELOCITIES
+        x[j : j + f] = self.awaiting_contact
+        x[j + f : j + 2 * f] = self.late_time
+        x[j + 2 * f : j + 3 * f] = self.planned_before
+        x[j + 3 * f :] = (
+            self.required_mu_max,
+            self.allocator_fallbacks,
+            self.allocator_torque_limited,
+            self.allocator_torque_infeasible,
         )
+        return x
 
     @staticmethod
     def from_vector(x: np.ndarray) -> "TickMemory":
@@ -835,6 +836,17 @@ class ControllerTick:
 
     def _update_measured_acceleration(self, q_joints, work: _Work):
         """V-B: double difference of the encoder angles (quantized as the encoders are), low-pass filtered."""
+        if self.compiled:
+            work.q_history, work.measured_qdd, work.q_history_count = kernels.measured_acceleration(
+                np.asarray(q_joints, dtype=float),
+                self._config.measured_encoder_resolution,
+                np.ascontiguousarray(work.q_history, dtype=float),
+                work.q_history_count,
+                np.asarray(work.measured_qdd, dtype=float),
+                self._config.period,
+                self._config.measured_acceleration_cutoff,
+            )
+            return
         resolution = self._config.measured_encoder_resolution
         quantized = np.round(q_joints / resolution) * resolution if resolution > 0 else np.array(q_joints)
         history = np.vstack([work.q_history[1:], quantized])

@@ -1094,3 +1094,23 @@ def tick(
             for j in range(r):
                 motion[MOTION_A + 12 * i + j] = A[i, j]
     return status
+
+
+@njit(cache=_CACHE)
+def measured_acceleration(q_joints, resolution, history, count, measured, period, cutoff):
+    """Sec. V-B's measured joint accelerations, as ControllerTick._update_measured_acceleration: the encoder
+    angles quantized to their resolution, double differenced over the last three ticks, low-pass filtered.
+    Returns (history (3, n), filtered accelerations (n), number of samples in the history)."""
+    n = q_joints.shape[0]
+    new_history = np.empty((3, n))
+    new_history[0:2] = history[1:3]
+    for j in range(n):
+        new_history[2, j] = np.rint(q_joints[j] / resolution) * resolution if resolution > 0 else q_joints[j]
+    count = min(count + 1, 3)
+    new_measured = measured.copy()
+    if count == 3:
+        alpha = 1.0 - math.exp(-2.0 * math.pi * cutoff * period)
+        for j in range(n):
+            raw = (new_history[2, j] - 2 * new_history[1, j] + new_history[0, j]) / (period * period)
+            new_measured[j] = measured[j] + alpha * (raw - measured[j])
+    return new_history, new_measured, count

@@ -213,7 +213,11 @@ class FootstepPlanner(BalancePlan):
         # A segment's index by identity: list.index would compare the dataclasses field by field (about 2 us a
         # segment, and the references are evaluated every controller tick).
         self._index_of = {id(segment): i for i, segment in enumerate(self.segments)}
-        self._feet_of = [self._planned_feet(i) for i in range(len(self.segments))]
+        self._references_of = []
+        for feet in (self._planned_feet(i) for i in range(len(self.segments))):
+            references = np.zeros(SWING_FOOT_REFERENCE_SIZE)
+            references.reshape(len(LEGS), 9)[:, 0:3] = feet
+            self._references_of.append(references)
         # [offset (3); index of the next swing segment to anchor on]
         self._anchor = self.DeclareDiscreteState(4)
         self._anchor_axes = np.ones(3) if terrain.kind == "flat" else np.array([1.0, 0.0, 0.0])
@@ -288,8 +292,7 @@ class FootstepPlanner(BalancePlan):
         t = context.get_time()
         references = self.foot_references_at(t)
         offset = self.anchor_offset(context)
-        for i in range(len(LEGS)):
-            references[foot_reference_slices(i)[0]] += offset
+        references.reshape(len(LEGS), 9)[:, 0:3] += offset  # every foot's position (foot_reference_slices)
         lift_off = context.get_discrete_state(self._lift_off).value()
         segment = self.segment_at(t)
         if segment.kind == "swing" and int(lift_off[3]) == self._index_of[id(segment)]:
@@ -482,11 +485,9 @@ class FootstepPlanner(BalancePlan):
         return result.GetSolution(w[0]), disjoint_first
 
     def foot_references_at(self, t: float) -> np.ndarray:
-        references = np.zeros(SWING_FOOT_REFERENCE_SIZE)
         segment = self.segment_at(t)
-        feet = self._feet_at(segment)
-        for i in range(len(LEGS)):
-            references[foot_reference_slices(i)[0]] = feet[i]
+        # The planned feet at rest, laid out as the references (precomputed per segment: this runs every tick).
+        references = self._references_of[self._index_of[id(segment)]].copy()
         if segment.kind != "swing":
             return references
         p_slice, v_slice, a_slice = foot_reference_slices(segment.leg)
@@ -500,9 +501,6 @@ class FootstepPlanner(BalancePlan):
         )
         references[p_slice], references[v_slice], references[a_slice] = p, v, a
         return references
-
-    def _feet_at(self, segment: Segment) -> np.ndarray:
-        return self._feet_of[self._index_of[id(segment)]]
 
     def _planned_feet(self, index: int) -> np.ndarray:
         """The planned feet during segment `index` (the swing foot where it lifted off)."""
