@@ -135,6 +135,8 @@ def run(args) -> int:
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
     from pydrake.systems.framework import EventStatus
 
+    from hosc.control import kernels
+
     metrics = {"scenario": args.scenario_name}
     if not args.verbose:
         # Drake logs through Python's logging (the "drake" logger): its informational lines, such as Meshcat's
@@ -160,6 +162,19 @@ def run(args) -> int:
         with open(args.graphviz, "w") as f:
             f.write(simulation.diagram.GetGraphvizString(max_depth=2))
 
+    controller = scenario.controller
+    if (
+        controller.kind == "hybrid_osc"
+        and controller.implementation == "compiled"
+        and not kernels.CompiledCodeIsCached()
+    ):
+        print(
+            "hosc-run: compiling the controller's numerical core (the first run after an install; about a minute on "
+            "2 cores, then cached)",
+            flush=True,
+        )
+    # Compiled code loaded before the clock starts: the realtime factor measures the simulation.
+    simulation.WarmUp()
     simulator = Simulator(simulation.diagram)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
     if args.realtime is not None:

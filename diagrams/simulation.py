@@ -6,6 +6,7 @@ import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
+from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
@@ -28,6 +29,8 @@ from hosc.planning.footstep_planner import FootstepPlanner
 from hosc.scenario import Scenario
 
 LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
+# Simulation.WarmUp's run [s]: every periodic system (the slowest, the controller, at 400 Hz) updates several times.
+WARM_UP_DURATION = 0.01
 # The sensors are sampled and the estimator updated this long before each controller tick, as the robot's loop
 # runs the estimator first [s].
 ESTIMATOR_LEAD = 0.0005
@@ -54,6 +57,14 @@ class Simulation:
     estimate_log: VectorLogSink | None = None  # the estimator's state_estimated at LOG_PERIOD (ekf only)
     # The planner's anchor_offset at LOG_PERIOD, at the state log's times (walks only).
     anchor_log: VectorLogSink | None = None
+
+    def WarmUp(self) -> None:
+        """Simulates a throwaway context of this diagram for WARM_UP_DURATION, so that the compiled parts (the
+        controller's tick, the actuators' and the estimator's steps) are loaded from numba's cache, or on the
+        first run after an install compiled, before a timed run starts. No other context changes."""
+        context = self.diagram.CreateDefaultContext()
+        self.SetInitialState(context)
+        Simulator(self.diagram, context).AdvanceTo(WARM_UP_DURATION)
 
     def SetInitialState(self, root_context, generator: RandomGenerator | None = None) -> None:
         """The run's initial state: the diagram's defaults (the robot standing at rest at q0, its springs loaded

@@ -676,6 +676,16 @@ def internal_forces(F_sm, A, frames, alphas, method, weighting, unloaded):
     return _min_tangential(F_sm, A, frames, _load_weights(normal_forces, alphas, unloaded), unloaded)
 
 
+def CompiledCodeIsCached() -> bool:
+    """Whether numba's on-disk cache already holds the tick's compiled code: for a message before a slow first
+    start. It reads numba's cache index, which numba does not document; where that fails it says True (no
+    message rather than a wrong one)."""
+    try:
+        return len(tick._cache._cache_file._load_index()) > 0
+    except Exception:  # noqa: BLE001
+        return True
+
+
 # The whole tick -------------------------------------------------------------------------------------------------
 
 # Task kinds of tick(): the paper's tasks are evaluated in compiled code; GIVEN rows come from Task.Evaluate

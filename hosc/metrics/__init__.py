@@ -9,7 +9,7 @@ METRICS = {
     "scenario": "the scenario's name (hosc-run)",
     "sim_time_s": "simulated time reached [s]",
     "wall_time_s": "wall time of the run [s]",
-    "realtime_factor": "simulated time over wall time (hosc-run)",
+    "realtime_factor": "simulated time over wall time (hosc-run; timed after the compiled code is loaded)",
     "error": "what failed, when a component raised (the run's other figures are still written)",
     # The run monitor (ground truth, 250 Hz).
     "fell": "the base dropped more than fall.max_base_drop below its initial height or tilted past fall.max_tilt_deg",
