@@ -90,6 +90,9 @@ class Simulation:
         ticks = diagnostics.data()[self.controller.Diagnostics._fields.index("tick_us")]
         metrics["controller_tick_median_us"] = float(np.median(ticks)) if len(ticks) else None
         metrics["controller_tick_p99_us"] = float(np.percentile(ticks, 99)) if len(ticks) else None
+        if "tick_inputs_us" in self.controller.Diagnostics._fields:
+            inputs = diagnostics.data()[self.controller.Diagnostics._fields.index("tick_inputs_us")]
+            metrics["controller_tick_inputs_median_us"] = float(np.median(inputs)) if len(inputs) else None
         state = self.state_log.FindLog(root_context)
         if isinstance(self.plan, FootstepPlanner):
             offsets = self.anchor_log.FindLog(root_context).data()

@@ -121,7 +121,7 @@ STATUS_NAMES = {
 
 def MakeDiagnosticsView(task_names):
     """The named layout of the `diagnostics` output for a task list."""
-    names = ["status", "num_support", "torque_rank", "internal_force_dim", "tick_us"]
+    names = ["status", "num_support", "torque_rank", "internal_force_dim", "tick_us", "tick_inputs_us"]
     names += ["allocator_fallback", "allocator_fallbacks", "mu_required_max", "mu_required_true_max"]
     names += ["load_progress"]
     names += [f"F_{leg}_{axis}" for leg in LEGS for axis in "xyz"]
@@ -959,6 +959,7 @@ class HybridOperationalSpaceController(LeafSystem):
         )
         self.Diagnostics = self.tick.Diagnostics
         self._tick_us_index = self.Diagnostics._fields.index("tick_us")
+        self._tick_inputs_us_index = self.Diagnostics._fields.index("tick_inputs_us")
         self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
         self._support = self.DeclareVectorInputPort("support_state", SUPPORT_STATE_SIZE)
         self._base_references = self.DeclareVectorInputPort("base_references", BASE_REFERENCE_SIZE)
@@ -1006,9 +1007,13 @@ class HybridOperationalSpaceController(LeafSystem):
             tau_measured=self._tau_measured.Eval(context),
             foot_contact=self._foot_contact.Eval(context),
         )
+        inputs_done = time.perf_counter()
         outputs, memory = self.tick.Step(inputs, self.memory(context))
-        # The tick's cost as a walk sees it: with the input ports' evaluation and the state's copies.
+        # The tick's cost as a walk sees it: with the input ports' evaluation (which computes what upstream
+        # systems output at this time: the planner's references, the contact switches) and the state's copies;
+        # tick_inputs_us is that evaluation's part.
         outputs.diagnostics[self._tick_us_index] = (time.perf_counter() - start) * 1e6
+        outputs.diagnostics[self._tick_inputs_us_index] = (inputs_done - start) * 1e6
         discrete_state.get_mutable_vector(self._tau_index).set_value(outputs.tau)
         discrete_state.get_mutable_vector(self._diagnostics_index).set_value(outputs.diagnostics)
         # Where the tick fell back before computing the swing joints' references, the last ones are held.

@@ -28,6 +28,10 @@ METRICS = {
     "allocator_torque_infeasible": "of those, the ones in which no distribution met every limit",
     "controller_tick_median_us": "median wall time of a controller update inside the run [us]",
     "controller_tick_p99_us": "99th percentile of the same [us]",
+    "controller_tick_inputs_median_us": (
+        "median of the part of that update spent evaluating its input ports, which computes what upstream systems"
+        " output (the planner's references, the contact switches) [us]"
+    ),
     # Walks (plan.kind: walk).
     "distance_m": "base travel along x [m]",
     "distance_planned_m": "the plan's distance (its footholds' centroid from first to last) [m]",
