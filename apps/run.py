@@ -173,8 +173,6 @@ def run(args) -> int:
             "2 cores, then cached)",
             flush=True,
         )
-    # Compiled code loaded before the clock starts: the realtime factor measures the simulation.
-    simulation.WarmUp()
     simulator = Simulator(simulation.diagram)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
     if args.realtime is not None:
@@ -182,6 +180,15 @@ def run(args) -> int:
     simulation.SetInitialState(simulator.get_mutable_context())
 
     duration = scenario.simulation_duration
+    error = None
+    if scenario.hardware == "sim":
+        # Compiled code loaded (or compiled) before the clock starts and before the recording: the realtime
+        # factor measures the simulation. Over CAN a throwaway run would send frames, so there the first ticks
+        # load it.
+        try:
+            simulation.WarmUp()
+        except Exception as failure:  # noqa: BLE001  (reported as the run's failure, its results still written)
+            error = f"{type(failure).__name__}: {failure}"
     wall_start = time.perf_counter()
     last_print = [wall_start]
 
@@ -199,10 +206,10 @@ def run(args) -> int:
     simulator.set_monitor(progress)
     if meshcat is not None and args.html_out:
         meshcat.StartRecording(frames_per_second=1.0 / scenario.visualization.publish_period)
-    error = None
     try:
-        simulator.Initialize()
-        simulator.AdvanceTo(duration)
+        if error is None:
+            simulator.Initialize()
+            simulator.AdvanceTo(duration)
     except Exception as failure:  # noqa: BLE001  (whatever failed, the run's results are still written)
         error = f"{type(failure).__name__}: {failure}"
     wall_time = time.perf_counter() - wall_start

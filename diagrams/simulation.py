@@ -29,7 +29,7 @@ from hosc.planning.footstep_planner import FootstepPlanner
 from hosc.scenario import Scenario
 
 LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
-# Simulation.WarmUp's run [s]: every periodic system (the slowest, the controller, at 400 Hz) updates several times.
+# Simulation.WarmUp's run [s]: the controller (400 Hz), the actuators (1 kHz) and the estimator update several times.
 WARM_UP_DURATION = 0.01
 # The sensors are sampled and the estimator updated this long before each controller tick, as the robot's loop
 # runs the estimator first [s].
@@ -57,11 +57,15 @@ class Simulation:
     estimate_log: VectorLogSink | None = None  # the estimator's state_estimated at LOG_PERIOD (ekf only)
     # The planner's anchor_offset at LOG_PERIOD, at the state log's times (walks only).
     anchor_log: VectorLogSink | None = None
+    hardware: str = "sim"  # the scenario's hardware: sim, or one of the CAN paths
 
     def WarmUp(self) -> None:
         """Simulates a throwaway context of this diagram for WARM_UP_DURATION, so that the compiled parts (the
         controller's tick, the actuators' and the estimator's steps) are loaded from numba's cache, or on the
-        first run after an install compiled, before a timed run starts. No other context changes."""
+        first run after an install compiled, before a timed run starts. No other context changes. Only for
+        hardware: sim: over CAN the throwaway run would send frames (to real drives, or into the bus log)."""
+        if self.hardware != "sim":
+            raise ValueError(f"WarmUp is for hardware: sim; this simulation has hardware: {self.hardware}")
         context = self.diagram.CreateDefaultContext()
         self.SetInitialState(context)
         Simulator(self.diagram, context).AdvanceTo(WARM_UP_DURATION)
@@ -280,4 +284,5 @@ def MakeSimulation(
         sensors=sensors,
         estimate_log=estimate_log,
         anchor_log=anchor_log,
+        hardware=scenario.hardware,
     )

@@ -9,11 +9,18 @@ from pydrake.systems.analysis import Simulator
 
 from hosc.actuators.sea import MODE_POSITION
 from hosc.control import hybrid_osc, kernels
-from hosc.control.hybrid_osc import ControllerTick, TickMemory
+from hosc.control.hybrid_osc import ControllerTick
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.forces import contact_forces
+from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.naming import FEET
+from hosc.model.terrain import Terrain
 from hosc.scenario import load_scenario
+
+
+def _balance_scenario():
+    return load_scenario(scenario_name="Balance")
+
 
 # Both implementations compute the same quantities by the same algorithms in double precision; they differ in
 # the order of floating-point operations and in the bases chosen for null spaces (results are invariant to
@@ -128,7 +135,8 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
     ticks = _sample(recorded, 250)
     assert len(ticks) >= 200
     kinds = {"swing": 0, "transition": 0}
-    tick_us = reference.Diagnostics._fields.index("tick_us")
+    # Wall-clock figures, the one part of the diagnostics that is not a function of the inputs.
+    timings = [reference.Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
     for k in ticks:
         inputs, memory, expected, expected_memory = recorded[k]
         outputs, next_memory = compiled.Step(inputs, memory)
@@ -136,8 +144,9 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
         kinds["transition"] += bool(np.any(inputs.load_transition[6:8] >= 0))
         np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=TORQUE_TOLERANCE, err_msg=f"tick {k}")
         d, d_expected = outputs.diagnostics.copy(), expected.diagnostics.copy()
-        d[tick_us] = d_expected[tick_us] = 0.0
-        # Forces [N] and accelerations: the same relative precision as the torques.
+        d[timings] = d_expected[timings] = 0.0
+        # Forces (up to ~300 N) and accelerations (up to ~1e3 rad/s^2) come out of the same products as the
+        # torques: the same relative precision, 1e-8 in their units.
         np.testing.assert_allclose(d, d_expected, rtol=0, atol=1e-8, err_msg=f"tick {k}")
         for name in ("q_desired", "v_desired", "joint_mode"):
             value, value_expected = getattr(outputs, name), getattr(expected, name)
@@ -147,4 +156,131 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
         np.testing.assert_allclose(next_memory.to_vector(), expected_memory.to_vector(), rtol=0, atol=1e-8)
     if scenario_name != "Balance":
         assert kinds["swing"] >= 50 and kinds["transition"] >= 20, kinds
-    assert isinstance(memory, TickMemory)
+
+
+# Configurations the scenarios do not run by default, each replayed on the same recorded states through both
+# implementations: every swing-leg compensation, projection and closed-form force method, the weighted
+# pseudo-inverse, flat normals, abrupt support changes, load weights, the torque-limited (29) and a program.
+VARIANTS = [
+    dict(compensation="none"),
+    dict(compensation="measured"),
+    dict(compensation="estimated"),
+    dict(projection="osc"),
+    dict(projection="direct"),
+    dict(torque_weight=[1.0, 2.0, 3.0]),
+    dict(normals="flat"),
+    dict(support_change="abrupt"),
+    dict(force_method="none"),
+    dict(force_method="min_force"),
+    dict(foot_weighting="load"),
+    dict(mode="torque"),
+]
+
+
+@pytest.fixture(scope="module")
+def flatwalk_ticks():
+    return _recorded_ticks("FlatWalk", 4.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", VARIANTS, ids=lambda v: ",".join(f"{k}={v[k]}" for k in v))
+def test_the_compiled_tick_matches_the_reference_in_every_configuration(flatwalk_ticks, variant):
+    recorded_reference, recorded = flatwalk_ticks
+    config = dc.replace(recorded_reference._config, **variant)
+    ticks = {
+        implementation: ControllerTick(
+            model=recorded_reference._model,
+            config=dc.replace(config, implementation=implementation),
+            q_joint_nominal=recorded_reference._q_joint_nominal,
+            terrain=recorded_reference._terrain,
+        )
+        for implementation in ("reference", "compiled")
+    }
+    timings = [ticks["reference"].Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
+    for k in _sample(recorded, 60):
+        inputs, memory, *_ = recorded[k]
+        expected, expected_memory = ticks["reference"].Step(inputs, memory)
+        outputs, next_memory = ticks["compiled"].Step(inputs, memory)
+        np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=TORQUE_TOLERANCE, err_msg=f"tick {k}")
+        d, d_expected = outputs.diagnostics.copy(), expected.diagnostics.copy()
+        d[timings] = d_expected[timings] = 0.0
+        np.testing.assert_allclose(d, d_expected, rtol=0, atol=1e-8, err_msg=f"tick {k}")
+        np.testing.assert_allclose(next_memory.to_vector(), expected_memory.to_vector(), rtol=0, atol=1e-8)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", [dict(force_method="min_torque", solver="clarabel"), dict(limit_torques=True)])
+def test_the_compiled_tick_matches_the_reference_through_the_force_programs(flatwalk_ticks, variant):
+    # The programs see N_P in another orthonormal basis: the same convex program, so the same optimum to the
+    # solvers' tolerances (OSQP's and Clarabel's 1e-5 to 1e-8 relative), not to rounding.
+    recorded_reference, recorded = flatwalk_ticks
+    config = dc.replace(recorded_reference._config, **variant)
+    ticks = {
+        implementation: ControllerTick(
+            model=recorded_reference._model,
+            config=dc.replace(config, implementation=implementation),
+            q_joint_nominal=recorded_reference._q_joint_nominal,
+            terrain=recorded_reference._terrain,
+        )
+        for implementation in ("reference", "compiled")
+    }
+    for k in _sample(recorded, 40):
+        inputs, memory, *_ = recorded[k]
+        expected, _ = ticks["reference"].Step(inputs, memory)
+        outputs, _ = ticks["compiled"].Step(inputs, memory)
+        np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=1e-2, err_msg=f"tick {k}")
+
+
+def test_a_task_given_by_python_reports_its_error_even_without_rows(robot_model):
+    from hosc.control.tasks import MakeTasks, SwingFootTask, Task, TaskTerms
+
+    class Nothing(Task):
+        def Evaluate(self, state):
+            return TaskTerms(np.zeros((0, 18)), np.zeros(0), np.zeros(0), 0.25)
+
+    scenario = _balance_scenario()
+    terrain = Terrain(scenario.terrain)
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    tasks = MakeTasks(scenario.controller.tasks, q0[7:])
+    tasks.append(Nothing("nothing"))
+    assert isinstance(tasks[2], SwingFootTask)
+    results = {}
+    for implementation in ("reference", "compiled"):
+        tick = ControllerTick(
+            model=robot_model,
+            config=dc.replace(scenario.controller, implementation=implementation),
+            q_joint_nominal=q0[7:],
+            terrain=terrain,
+            tasks=tasks,
+        )
+        base = np.concatenate([q0[4:7], np.zeros(6), [1.0, 0.0, 0.0, 0.0], np.zeros(6)])
+        _, d = tick.CalcTorques(q0, np.zeros(18), np.ones(4), base, np.zeros(36))
+        results[implementation] = d[tick.Diagnostics._fields.index("nothing_error")]
+    assert results == {"reference": 0.25, "compiled": 0.25}
+
+
+@pytest.mark.parametrize("variant", [{}, dict(force_method="min_force"), dict(projection="direct")])
+def test_the_compiled_tick_matches_the_reference_on_sampled_stances(robot_model, variant):
+    # The fast counterpart of the run-based comparisons: Balance's standing and three-foot stances with joint
+    # offsets and random velocities (hosc-bench's states), in torque mode.
+    from hosc.apps.bench import _states
+
+    scenario = _balance_scenario()
+    terrain = Terrain(scenario.terrain)
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    config = dc.replace(scenario.controller, **variant)
+    ticks = [
+        ControllerTick(
+            model=robot_model,
+            config=dc.replace(config, implementation=implementation),
+            q_joint_nominal=q0[7:],
+            terrain=terrain,
+        )
+        for implementation in ("reference", "compiled")
+    ]
+    timings = [ticks[0].Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
+    for state in _states(scenario, terrain, robot_model, 40, np.random.default_rng(5)):
+        (tau, d), (tau_compiled, d_compiled) = (tick.CalcTorques(*state) for tick in ticks)
+        np.testing.assert_allclose(tau_compiled, tau, rtol=0, atol=TORQUE_TOLERANCE)
+        d[timings] = d_compiled[timings] = 0.0
+        np.testing.assert_allclose(d_compiled, d, rtol=0, atol=1e-8)

@@ -487,7 +487,8 @@ def test_an_sqp_out_of_iterations_uses_a_feasible_iterate_or_falls_back_within_t
 @pytest.mark.parametrize("num_feet, limit", [(4, LARGE_LIMIT), (3, LARGE_LIMIT), (3, np.full(12, 16.0))])
 def test_the_cone_program_of_eq_31_finds_the_nonlinear_programs_optimum(robot_model, num_feet, limit):
     # (31) at a fixed mu_safety is convex with a strictly convex cost: Clarabel's interior point and SNOPT's SQP
-    # reach the same optimum, to their tolerances (1e-6 relative on constraints and optimality).
+    # reach the same optimum, to their tolerances (SNOPT's major optimality 1e-5 and feasibility 1e-6, relative,
+    # on torques of tens of N m: a few 1e-4 N m), so 1e-3 N m.
     results = {
         solver: _static_allocations(
             robot_model,

@@ -30,9 +30,9 @@ def _final(simulation, simulator) -> tuple[np.ndarray, dict]:
     context = simulator.get_context()
     plant_context = simulation.plant.GetMyContextFromRoot(context)
     metrics = simulation.Metrics(context)
-    # The tick's wall-clock cost is the one figure that may differ from run to run.
-    for key in ("controller_tick_median_us", "controller_tick_p99_us"):
-        metrics.pop(key)
+    # The tick's wall-clock costs are the figures that may differ from run to run.
+    for key in ("controller_tick_median_us", "controller_tick_p99_us", "controller_tick_inputs_median_us"):
+        metrics.pop(key, None)
     return simulation.plant.GetPositionsAndVelocities(plant_context), metrics
 
 

@@ -173,7 +173,11 @@ def test_bank_ports_have_the_documented_names_and_sizes():
 
 
 def test_the_compiled_drive_step_is_the_reference_step():
+    from hosc.actuators import sea_kernels
     from hosc.actuators.sea import JOINT_MODES, SeaDriveLoops
+
+    kernel_modes = (sea_kernels._TORQUE, sea_kernels._POSITION, sea_kernels._CASCADED, sea_kernels._FREEZE)
+    assert kernel_modes + (sea_kernels._DISABLE,) == tuple(range(len(JOINT_MODES)))
 
     scenario = load_scenario(scenario_name="FlatWalk")
     parameters = [getattr(scenario.sea, joint_type) for joint_type in ("HAA", "HFE", "KFE")] * 4

@@ -395,10 +395,14 @@ def test_the_compiled_filter_is_the_reference_filter_step_by_step():
             ekf.Update(q, contact)
         reference, compiled = filters
         statuses.update(reference.leg_status.tolist())
-        for name in ("r", "v", "R", "b_f", "b_w", "feet", "P", "r_prior", "v_prior", "R_prior", "feet_lin"):
+        # The same arithmetic in another order: agreement to rounding, relative to each quantity's own size
+        # (the covariance's entries span 1e-8 to 1).
+        for name in ("r", "v", "R", "b_f", "b_w", "feet", "r_prior", "v_prior", "R_prior", "feet_lin"):
             np.testing.assert_allclose(
                 getattr(compiled, name), getattr(reference, name), rtol=0, atol=1e-10, err_msg=f"{name}, step {k}"
             )
+        scale = np.sqrt(np.outer(np.diag(reference.P), np.diag(reference.P)))
+        np.testing.assert_array_less(np.abs(compiled.P - reference.P), 1e-8 * scale + 1e-300, err_msg=f"P, step {k}")
         np.testing.assert_allclose(compiled.innovation, reference.innovation, rtol=0, atol=1e-10)
         np.testing.assert_allclose(compiled.transition, reference.transition, rtol=0, atol=1e-10)
         np.testing.assert_array_equal(compiled.leg_status, reference.leg_status)

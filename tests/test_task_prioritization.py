@@ -12,7 +12,7 @@ from hosc.scenario import load_scenario
 N = 18
 
 
-def _random_task(rng, name, rows):
+def _random_task(rng, rows):
     return TaskTerms(rng.normal(size=(rows, N)), rng.normal(size=rows), rng.normal(size=rows))
 
 
@@ -20,7 +20,7 @@ def _random_task(rng, name, rows):
 def test_lower_tasks_never_change_the_acceleration_of_higher_ones(seed):
     rng = np.random.default_rng(seed)
     # 12 + 3 + 3 = 18 rows: every task is feasible on its own freedom.
-    tasks = [_random_task(rng, "support", 12), _random_task(rng, "base", 3), _random_task(rng, "orient", 3)]
+    tasks = [_random_task(rng, 12), _random_task(rng, 3), _random_task(rng, 3)]
     full = PrioritizeTasks(tasks, N)
     for k in range(1, len(tasks) + 1):
         partial = PrioritizeTasks(tasks[:k], N)
@@ -34,7 +34,7 @@ def test_lower_tasks_never_change_the_acceleration_of_higher_ones(seed):
 
 def test_a_conflicting_lower_task_is_met_in_least_squares_and_the_higher_one_exactly():
     rng = np.random.default_rng(42)
-    high = _random_task(rng, "high", 12)
+    high = _random_task(rng, 12)
     # The low task asks 10 rows of its own and 4 rows that repeat high's rows with other targets.
     low_J = np.vstack([rng.normal(size=(10, N)), high.J[:4]])
     low = TaskTerms(low_J, np.zeros(14), rng.normal(size=14))
@@ -54,7 +54,7 @@ def test_a_conflicting_lower_task_is_met_in_least_squares_and_the_higher_one_exa
 
 def test_tasks_beyond_the_available_freedom_get_nothing():
     rng = np.random.default_rng(1)
-    tasks = [_random_task(rng, "a", 18), _random_task(rng, "b", 3)]
+    tasks = [_random_task(rng, 18), _random_task(rng, 3)]
     result = PrioritizeTasks(tasks, N)
     assert result.ranks == [18, 0]
     np.testing.assert_allclose(tasks[0].J @ result.qdd + tasks[0].Jdot_v, tasks[0].r_dd_desired, atol=1e-9)
@@ -91,7 +91,7 @@ def test_orientation_error_is_the_rotation_vector_on_so3(angle):
 @pytest.mark.parametrize("seed", range(3))
 def test_a_precomputed_qr_of_the_first_task_gives_the_same_acceleration(seed):
     rng = np.random.default_rng(50 + seed)
-    tasks = [_random_task(rng, "support", 12), _random_task(rng, "base", 3), _random_task(rng, "orient", 2)]
+    tasks = [_random_task(rng, 12), _random_task(rng, 3), _random_task(rng, 2)]
     plain = PrioritizeTasks(tasks, N)
     shortcut = PrioritizeTasks(tasks, N, first_task_qr=complete_qr(tasks[0].J.T))
     np.testing.assert_allclose(shortcut.qdd, plain.qdd, atol=1e-9)

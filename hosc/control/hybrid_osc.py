@@ -312,11 +312,14 @@ class ControllerTick:
         self._weighting = kernels.WEIGHTING_LOAD if config.foot_weighting == "load" else kernels.WEIGHTING_FIXED
         # The compiled tick evaluates the paper's tasks itself; any other task (a subclass, the CoG task, a task
         # with row weights) is evaluated by its Evaluate and its rows handed over.
-        self._kinds = np.array([_kernel_kind(task) for task in self.tasks], dtype=np.int64)
+        kinds = [_kernel_kind(task) for task in self.tasks]
+        postures = [t for t, kind in enumerate(kinds) if kind == kernels.TASK_JOINT_POSTURE]
+        for t in postures[1:]:
+            kinds[t] = kernels.TASK_GIVEN  # the kernel has one nominal posture; any further one is given
+        self._kinds = np.array(kinds, dtype=np.int64)
         self._kp = np.array([task.kp for task in self.tasks])
         self._kd = np.array([task.kd for task in self.tasks])
-        postures = [task for task in self.tasks if type(task) is JointPostureTask]
-        self._posture_nominal = postures[0].q_joint_nominal if postures else np.zeros(NUM_JOINTS)
+        self._posture_nominal = self.tasks[postures[0]].q_joint_nominal if postures else np.zeros(NUM_JOINTS)
         self._compensation = _COMPENSATION_KINDS[config.compensation]
         self._no_offsets = np.zeros(len(self.tasks) + 1, dtype=np.int64)
         self._no_errors = np.zeros(len(self.tasks))
@@ -454,10 +457,16 @@ class ControllerTick:
                 return self._compiled_solve(state, transition, d, work)
             return self._solve(state, transition, d, work)
         except np.linalg.LinAlgError:
+            if self.compiled and self._hybrid:
+                # As the reference has them by now: the swing legs' references are computed before the solve.
+                self._swing_joint_references(q, v, support, foot_ref, jacobians, work)
             return self._fallback(v, d, STATUS_NOT_FINITE)
 
     def _compiled_solve(self, state: TaskState, transition, d, work: _Work):
-        """_solve by kernels.tick: the same results, with the numerical core compiled."""
+        """_solve by kernels.tick, with the numerical core compiled: the same results to rounding for the closed
+        forms. The programs (min_friction, min_torque, limit_torques) get N_P in another orthonormal basis of the
+        same space, so they agree with the reference to the solvers' tolerances (and, for the non-convex Eq. 30,
+        may stop at another local optimum)."""
         index = self._diagnostics_index_of
         support = state.support
         given = [None] * len(self.tasks)
@@ -557,11 +566,11 @@ class ControllerTick:
         r = int(out[kernels.OUT_INTERNAL_DIM])
         d[index["torque_rank"]] = out[kernels.OUT_TORQUE_RANK]
         d[index["internal_force_dim"]] = r
-        if status == kernels.STATUS_NOT_FINITE and self._closed_form is None:
-            return self._fallback(v, d, STATUS_NOT_FINITE)  # tau_m itself
+        tau_m = motion[kernels.MOTION_TAU_M : kernels.MOTION_TAU_M + NUM_JOINTS].copy()
+        if not _all_finite(tau_m):
+            return self._fallback(v, d, STATUS_NOT_FINITE)
         if self._closed_form is None:
             rows = int(motion[kernels.MOTION_ROWS])
-            tau_m = motion[kernels.MOTION_TAU_M : kernels.MOTION_TAU_M + NUM_JOINTS].copy()
             F_sm = motion[kernels.MOTION_F_SM : kernels.MOTION_F_SM + rows].copy()
             N_P = motion[kernels.MOTION_N_P : kernels.MOTION_N_P + 144].reshape(12, 12)[:, :r].copy()
             A = motion[kernels.MOTION_A : kernels.MOTION_A + 12 * rows].reshape(rows, 12)[:, :r].copy()
@@ -593,25 +602,9 @@ class ControllerTick:
         tolerance = self._config.singular_value_tolerance
         # One QR of J_s^T serves Algorithm 1's first task (the support constraints), the QR projection
         # (Eq. 6) and the pseudo-inverse (J_s^T)^+ of Eqs. (21) and (23).
-        if self.compiled:
-            support_qr = kernels.complete_qr(np.ascontiguousarray(J_s.T))
-            offsets = np.zeros(len(built) + 1, dtype=np.int64)
-            offsets[1:] = np.cumsum([len(t.r_dd_desired) for t in built])
-            qdd, ranks, _, residuals = kernels.prioritize(
-                np.vstack([t.J for t in built]),
-                np.concatenate([t.Jdot_v for t in built]),
-                np.concatenate([t.r_dd_desired for t in built]),
-                offsets,
-                NUM_VELOCITIES,
-                tolerance,
-                support_qr[0],
-                support_qr[1],
-                True,
-            )
-        else:
-            support_qr = complete_qr(J_s.T)
-            result = PrioritizeTasks(built, NUM_VELOCITIES, tolerance, first_task_qr=support_qr)
-            qdd, ranks, residuals = result.qdd, result.ranks, result.residuals
+        support_qr = complete_qr(J_s.T)
+        result = PrioritizeTasks(built, NUM_VELOCITIES, tolerance, first_task_qr=support_qr)
+        qdd, ranks, residuals = result.qdd, result.ranks, result.residuals
         k_built = 0
         configured = [t for k, t in enumerate(terms) if k != work.extra_task_position]
         for k, task_terms in enumerate(configured):
@@ -625,27 +618,16 @@ class ControllerTick:
         work.previous_qdd = qdd
         if ranks[0] < 3 * num_feet:
             return self._fallback(v, d, STATUS_RANK_DEFICIENT)
-        if self.compiled:
-            m = J_s.shape[0]
-            if self._config.projection == "qr":
-                P = np.ascontiguousarray(support_qr[0][:, m:].T)
-            else:
-                P = SupportProjection(self._config.projection, M, J_s)
-            tau_m, N_P, rank = kernels.inverse_dynamics(
-                P, M, h, qdd, self._w_inv_sqrt, self._torque_weight is not None, tolerance
-            )
-            solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=P, rank=rank)
-        else:
-            solution = SolveInverseDynamics(
-                M=M,
-                h=h,
-                J_s=J_s,
-                qdd=qdd,
-                projection=self._config.projection,
-                torque_weight=self._torque_weight,
-                singular_value_tolerance=tolerance,
-                support_qr=support_qr,
-            )
+        solution = SolveInverseDynamics(
+            M=M,
+            h=h,
+            J_s=J_s,
+            qdd=qdd,
+            projection=self._config.projection,
+            torque_weight=self._torque_weight,
+            singular_value_tolerance=tolerance,
+            support_qr=support_qr,
+        )
         d[index["torque_rank"]] = solution.rank
         d[index["internal_force_dim"]] = solution.N_P.shape[1]
         if not _all_finite(solution.tau_m):
@@ -761,11 +743,10 @@ class ControllerTick:
         flat = self._config.normals == "flat"
         normals = _UP[:num_feet] if flat else true_normals
         alphas = self._foot_weights[legs]
+        frames = ContactFrames(normals)
         if motion is not None:
-            frames = ContactFrames(normals)
             F_sm, A = motion
         else:
-            frames = ContactFrames(normals)
             F_sm, A = MotionForces(
                 M=state.M,
                 h=state.h,
@@ -898,7 +879,8 @@ class ControllerTick:
 
 def CheckTasks(tasks) -> None:
     """Raises ValueError unless the hierarchy is Task objects with distinct names, the support constraints first."""
-    if not tasks or not isinstance(tasks[0], SupportTask):
+    if not tasks or type(tasks[0]) is not SupportTask:
+        # Exactly SupportTask: the tick takes its rows as the support Jacobian of Eqs. (4)-(8) and (21)-(23).
         first = tasks[0] if tasks else None
         raise ValueError(f"tasks[0]={first!r}: the support constraints (SupportTask) must be the first task")
     seen = set()

@@ -8,14 +8,17 @@ Why numba: at the controller's sizes (18 generalized velocities, at most 12 cons
 a few microseconds and the reference's time goes to Python and to numpy's and scipy's per-call overhead
 (about 1-6 us per call, several hundred calls per tick). Compiled, the loops and small matrix products cost
 what they compute. numba installs from wheels wherever Drake does, needs no compiler on the user's machine,
-and with cache=True compiles once per installation (a few seconds on first use), not once per run. A C++
+and with cache=True compiles once per installation (about a minute on 2 cores, on first use), not once per run. A C++
 extension would need a build step in the install, and pydrake's Eigen is not reachable from Python for these
 small products.
 
-Factorizations are written out (Householder QR, Cholesky, triangular solves) where numba's numpy.linalg has no
-equivalent (the complete QR) or allocates more than the operation costs; SVDs and least squares use numba's
-numpy.linalg (LAPACK's dgesdd and dgelsd, as numpy's). Bases of null spaces may differ from the reference's by
-an orthogonal change of basis; every result the tick outputs is invariant to it.
+Factorizations are written out (Householder QR, one-sided Jacobi SVD, Cholesky, triangular solves) where
+numba's numpy.linalg has no equivalent (the complete QR) or costs more than the operation at these sizes: wide
+matrices of certified full row rank go through a QR of their transpose, tall ones through Jacobi, and only the
+rest (rank-deficient wide matrices) and the least-squares fallbacks through numba's numpy.linalg (LAPACK's
+dgesdd and dgelsd, as numpy's). Bases of null spaces may differ from the reference's by an orthogonal change of
+basis; what the closed forms output is invariant to it, and the force programs, which take N_P's coordinates as
+their variables, agree with the reference to their solvers' tolerances.
 """
 
 import math
@@ -843,8 +846,9 @@ def tick(
     (4, 3): at every foot; closed_form: whether `method` (METHOD_*) is computed here; else the outputs stop at
     F_sm and A and the caller allocates.
 
-    Writes its results into `out` (layout: OutputLayout) and, where it computed them, tau_m, N_P, F_sm and A
-    into `motion` (layout: MotionLayout), so that nothing is allocated for the caller; returns the status.
+    Writes its results into `out` (layout: the OUT_* offsets), tau_m into `motion` and, when the caller allocates
+    the forces, F_sm, N_P and A too (layout: the MOTION_* offsets), so that no array is returned; returns the
+    status.
     """
     n = 18
     num_tasks = task_kinds.shape[0]
@@ -910,6 +914,8 @@ def tick(
                 error = foot_ref[9 * i : 9 * i + 3] - positions[i]
                 worst = max(worst, math.sqrt(error @ error))
             task_errors[t] = worst
+        if kind == TASK_GIVEN:
+            task_errors[t] = given_errors[t]
         if rows[t] == 0:
             continue
         offsets[num_built] = row
@@ -952,7 +958,6 @@ def tick(
             J[row : row + rows[t]] = given_J[g0 : g0 + rows[t]]
             jdv[row : row + rows[t]] = given_jdot_v[g0 : g0 + rows[t]]
             rdd[row : row + rows[t]] = given_r_dd[g0 : g0 + rows[t]]
-            task_errors[t] = given_errors[t]
         row += rows[t]
     if extra:
         # Sec. V: the swing legs' joint accelerations q_dd_k, a task J = S_k right after the support constraints.
@@ -1092,10 +1097,10 @@ def tick(
     out[OUT_TASKS : OUT_TASKS + num_tasks] = task_ranks
     out[OUT_TASKS + num_tasks : OUT_TASKS + 2 * num_tasks] = task_residuals
     out[OUT_TASKS + 2 * num_tasks : OUT_TASKS + 3 * num_tasks] = task_errors
+    motion[MOTION_TAU_M : MOTION_TAU_M + 12] = tau_m
     if not closed_form:
         rows, r = F_sm.shape[0], N_P.shape[1]
         motion[MOTION_ROWS] = rows
-        motion[MOTION_TAU_M : MOTION_TAU_M + 12] = tau_m
         motion[MOTION_F_SM : MOTION_F_SM + rows] = F_sm
         for i in range(12):
             for j in range(r):

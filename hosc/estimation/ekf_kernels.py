@@ -204,7 +204,8 @@ def update(
     """LeggedEkf.Update, in place: `state` as in predict(); feet, feet_lin (4, 3); attitude_at_touchdown
     (4, 3, 3); contact_count, gated_in_a_row (4, int); counters = [rejected_imu, rejected_encoders, gated];
     parameters = [R_s, R_alpha, foot_radius, slip_gate, max_joint_angle]. Returns False when the innovation's
-    covariance was not positive definite (nothing changed then)."""
+    covariance was not positive definite; the contact bookkeeping, gating and touchdowns before that point are
+    kept then, as the reference keeps them when it raises."""
     R_s, R_alpha, radius, gate, max_angle = parameters[0], parameters[1], parameters[2], parameters[3], parameters[4]
     leg_status[:] = _SWING
     innovation[:] = 0.0
