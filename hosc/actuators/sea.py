@@ -379,19 +379,23 @@ class SeaActuatorBank(LeafSystem):
         context.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(tau_measured)
 
     def _Update(self, context, discrete_state):
+        # The compiled step straight on the ports' values: this runs at 1 kHz, where each Python-level call of
+        # the update (port evaluations, conversions, state writes) is a visible share of a simulated second.
         n = self.n
         x = self._joint_state.Eval(context)
-        gear, x_hat, tau_spring, tau_measured = self.loops.Step(
+        gear, x_hat, tau_spring, tau_measured = drive_step(
             x[:n],
             x[n:],
             self._tau_desired.Eval(context),
             self._q_desired.Eval(context),
             self._v_desired.Eval(context),
-            np.rint(self._mode.Eval(context)).astype(int),
-            context.get_discrete_state(self._gear_index).get_value(),
-            context.get_discrete_state(self._estimate_index).get_value(),
+            np.rint(self._mode.Eval(context)).astype(np.int64),
+            context.get_discrete_state(self._gear_index).value(),
+            context.get_discrete_state(self._estimate_index).value(),
+            *self.loops._kernel_parameters,
+            *self.loops._kernel_designs,
         )
-        discrete_state.get_mutable_vector(self._gear_index).set_value(gear)
-        discrete_state.get_mutable_vector(self._estimate_index).set_value(x_hat)
-        discrete_state.get_mutable_vector(self._tau_spring_index).set_value(tau_spring)
-        discrete_state.get_mutable_vector(self._tau_measured_index).set_value(tau_measured)
+        discrete_state.set_value(self._gear_index, gear)
+        discrete_state.set_value(self._estimate_index, x_hat)
+        discrete_state.set_value(self._tau_spring_index, tau_spring)
+        discrete_state.set_value(self._tau_measured_index, tau_measured)
