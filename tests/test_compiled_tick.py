@@ -177,6 +177,20 @@ VARIANTS = [
 ]
 
 
+def _both_implementations(recorded_reference, variant) -> dict:
+    """The recorded run's tick with `variant` applied to its configuration, in both implementations."""
+    config = dc.replace(recorded_reference._config, **variant)
+    return {
+        implementation: ControllerTick(
+            model=recorded_reference._model,
+            config=dc.replace(config, implementation=implementation),
+            q_joint_nominal=recorded_reference._q_joint_nominal,
+            terrain=recorded_reference._terrain,
+        )
+        for implementation in ("reference", "compiled")
+    }
+
+
 @pytest.fixture(scope="module")
 def flatwalk_ticks():
     return _recorded_ticks("FlatWalk", 4.0)
@@ -186,16 +200,7 @@ def flatwalk_ticks():
 @pytest.mark.parametrize("variant", VARIANTS, ids=lambda v: ",".join(f"{k}={v[k]}" for k in v))
 def test_the_compiled_tick_matches_the_reference_in_every_configuration(flatwalk_ticks, variant):
     recorded_reference, recorded = flatwalk_ticks
-    config = dc.replace(recorded_reference._config, **variant)
-    ticks = {
-        implementation: ControllerTick(
-            model=recorded_reference._model,
-            config=dc.replace(config, implementation=implementation),
-            q_joint_nominal=recorded_reference._q_joint_nominal,
-            terrain=recorded_reference._terrain,
-        )
-        for implementation in ("reference", "compiled")
-    }
+    ticks = _both_implementations(recorded_reference, variant)
     timings = [ticks["reference"].Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
     for k in _sample(recorded, 60):
         inputs, memory, *_ = recorded[k]
@@ -214,16 +219,7 @@ def test_the_compiled_tick_matches_the_reference_through_the_force_programs(flat
     # The programs see N_P in another orthonormal basis: the same convex program, so the same optimum to the
     # solvers' tolerances (OSQP's and Clarabel's 1e-5 to 1e-8 relative), not to rounding.
     recorded_reference, recorded = flatwalk_ticks
-    config = dc.replace(recorded_reference._config, **variant)
-    ticks = {
-        implementation: ControllerTick(
-            model=recorded_reference._model,
-            config=dc.replace(config, implementation=implementation),
-            q_joint_nominal=recorded_reference._q_joint_nominal,
-            terrain=recorded_reference._terrain,
-        )
-        for implementation in ("reference", "compiled")
-    }
+    ticks = _both_implementations(recorded_reference, variant)
     for k in _sample(recorded, 40):
         inputs, memory, *_ = recorded[k]
         expected, _ = ticks["reference"].Step(inputs, memory)
