@@ -317,6 +317,7 @@ class ControllerTick:
         for t in postures[1:]:
             kinds[t] = kernels.TASK_GIVEN  # the kernel has one nominal posture; any further one is given
         self._kinds = np.array(kinds, dtype=np.int64)
+        self._given_tasks = [t for t, kind in enumerate(kinds) if kind == kernels.TASK_GIVEN]
         self._kp = np.array([task.kp for task in self.tasks])
         self._kd = np.array([task.kd for task in self.tasks])
         self._posture_nominal = self.tasks[postures[0]].q_joint_nominal if postures else np.zeros(NUM_JOINTS)
@@ -470,12 +471,12 @@ class ControllerTick:
         index = self._diagnostics_index_of
         support = state.support
         given = [None] * len(self.tasks)
-        for t, task in enumerate(self.tasks):
-            if self._kinds[t] == kernels.TASK_GIVEN:
-                terms = task.Evaluate(state)
-                if terms is not None and task.weight is not None:
-                    terms = _weighted(task, terms)
-                given[t] = terms
+        for t in self._given_tasks:
+            task = self.tasks[t]
+            terms = task.Evaluate(state)
+            if terms is not None and task.weight is not None:
+                terms = _weighted(task, terms)
+            given[t] = terms
         if any(terms is not None for terms in given):
             rows = [
                 0 if terms is None or (self._hybrid and isinstance(task, SwingFootTask)) else len(terms.r_dd_desired)
@@ -996,8 +997,8 @@ class HybridOperationalSpaceController(LeafSystem):
         # tick_inputs_us is that evaluation's part.
         outputs.diagnostics[self._tick_us_index] = (time.perf_counter() - start) * 1e6
         outputs.diagnostics[self._tick_inputs_us_index] = (inputs_done - start) * 1e6
-        discrete_state.get_mutable_vector(self._tau_index).set_value(outputs.tau)
-        discrete_state.get_mutable_vector(self._diagnostics_index).set_value(outputs.diagnostics)
+        discrete_state.set_value(self._tau_index, outputs.tau)
+        discrete_state.set_value(self._diagnostics_index, outputs.diagnostics)
         # Where the tick fell back before computing the swing joints' references, the last ones are held.
         for index, value in (
             (self._q_desired_index, outputs.q_desired),
@@ -1005,5 +1006,5 @@ class HybridOperationalSpaceController(LeafSystem):
             (self._joint_mode_index, outputs.joint_mode),
         ):
             if value is not None:
-                discrete_state.get_mutable_vector(index).set_value(value)
-        discrete_state.get_mutable_vector(self._memory_index).set_value(memory.to_vector())
+                discrete_state.set_value(index, value)
+        discrete_state.set_value(self._memory_index, memory.to_vector())
