@@ -43,7 +43,8 @@ def test_the_closed_form_foot_kinematics_agree_with_drake(robot_model):
     for _ in range(100):
         q, v = _random_state(rng)
         robot_model.SetState(q, v)
-        positions, jacobians, jdot_v = kernels.feet_kinematics(robot_model.q(), v)
+        positions, jacobians, jdot_v = np.empty((4, 3)), np.empty((4, 3, 18)), np.empty((4, 3))
+        kernels.feet_kinematics_into(robot_model.q(), v, positions, jacobians, jdot_v)
         for i, foot in enumerate(FEET):
             np.testing.assert_allclose(positions[i], robot_model.CalcFootPosition(foot), rtol=0, atol=1e-12)
             np.testing.assert_allclose(jacobians[i], robot_model.CalcFootJacobian(foot), rtol=0, atol=1e-12)

@@ -26,6 +26,7 @@ import math
 import numpy as np
 from numba import njit
 
+from hosc.compiled_linalg import cholesky_lower, cholesky_solve_in_place
 from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
 
 _CACHE = True
@@ -72,16 +73,6 @@ def _cross(a, b):
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
     return out
-
-
-@njit(cache=_CACHE)
-def feet_kinematics(q, v):
-    """feet_kinematics_into with new arrays: (positions, jacobians, jdot_v)."""
-    positions = np.empty((4, 3))
-    jacobians = np.zeros((4, 3, 18))
-    jdot_v = np.empty((4, 3))
-    feet_kinematics_into(q, v, positions, jacobians, jdot_v)
-    return positions, jacobians, jdot_v
 
 
 @njit(cache=_CACHE)
@@ -405,40 +396,16 @@ def least_squares(matrix, target, rcond):
     n = matrix.shape[1]
     if n == 0:
         return np.zeros(0)
-    gram = matrix.T @ matrix
-    L = np.zeros((n, n))
-    ok = True
-    for j in range(n):
-        s = gram[j, j]
-        for p in range(j):
-            s -= L[j, p] * L[j, p]
-        if not s > 0.0:
-            ok = False
-            break
-        L[j, j] = math.sqrt(s)
-        for i in range(j + 1, n):
-            t = gram[i, j]
-            for p in range(j):
-                t -= L[i, p] * L[j, p]
-            L[i, j] = t / L[j, j]
+    L, ok = cholesky_lower(matrix.T @ matrix)
     if ok:
         smallest, largest = math.inf, 0.0
         for i in range(n):
             smallest = min(smallest, L[i, i])
             largest = max(largest, L[i, i])
         if smallest > math.sqrt(rcond) * max(largest, 1e-12):
-            y = matrix.T @ target
-            for i in range(n):  # L y' = y
-                s = y[i]
-                for p in range(i):
-                    s -= L[i, p] * y[p]
-                y[i] = s / L[i, i]
-            for i in range(n - 1, -1, -1):  # L^T x = y'
-                s = y[i]
-                for p in range(i + 1, n):
-                    s -= L[p, i] * y[p]
-                y[i] = s / L[i, i]
-            return y
+            y = (matrix.T @ target).reshape(n, 1)
+            cholesky_solve_in_place(L, y)
+            return y[:, 0].copy()
     return np.linalg.lstsq(np.ascontiguousarray(matrix), np.ascontiguousarray(target), rcond)[0]
 
 

@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
+from hosc.compiled_linalg import cholesky_lower, cholesky_solve_in_place
 from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
 
 # Leg status values, as hosc.estimation.state_estimator's LEG_* (checked by a test).
@@ -313,32 +314,11 @@ def update(
             S = S[rows][:, rows]
             stance, m = legs, kept
     # K = P H^T S^-1 by a Cholesky factor of S (symmetric positive definite).
-    size = S.shape[0]
-    L = np.zeros((size, size))
-    for j in range(size):
-        d = S[j, j]
-        for p in range(j):
-            d -= L[j, p] * L[j, p]
-        if not d > 0.0:
-            return False
-        L[j, j] = math.sqrt(d)
-        for i in range(j + 1, size):
-            t = S[i, j]
-            for p in range(j):
-                t -= L[i, p] * L[j, p]
-            L[i, j] = t / L[j, j]
+    L, ok = cholesky_lower(np.ascontiguousarray(S))
+    if not ok:
+        return False
     X = np.ascontiguousarray(PHt.T)  # solve S X = PHt^T, then K = X^T
-    for c in range(X.shape[1]):
-        for i in range(size):
-            t = X[i, c]
-            for p in range(i):
-                t -= L[i, p] * X[p, c]
-            X[i, c] = t / L[i, i]
-        for i in range(size - 1, -1, -1):
-            t = X[i, c]
-            for p in range(i + 1, size):
-                t -= L[p, i] * X[p, c]
-            X[i, c] = t / L[i, i]
+    cholesky_solve_in_place(L, X)
     K = np.ascontiguousarray(X.T)
     dx = K @ y
     IKH = np.eye(27) - K @ H
