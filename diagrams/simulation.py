@@ -189,7 +189,7 @@ def MakeSimulation(
             builder.Connect(always.get_output_port(), sensors.GetInputPort("planned_support"))
         # The robot starts at a known pose, standing on its four feet.
         estimator = builder.AddNamedSystem(
-            "state_estimator", StateEstimator(scenario.ekf, period=period, offset=offset, initial_q=q0)
+            "state_estimator", StateEstimator(scenario.ekf, period=period, offset=offset, initial_q=q0, terrain=terrain)
         )
         for source, target in (
             ("imu_specific_force", "imu_specific_force"),

@@ -173,3 +173,29 @@ def test_flatwalk_walks_its_two_metres_on_the_estimate():
     walk = simulation.Metrics(context)
     assert walk["distance_m"] >= 0.95 * scenario.gait.distance
     assert walk["support_margin_min_m"] > 0.0
+
+
+def _walk_on_the_estimate(scenario_name, text):
+    scenario = load_scenario(scenario_name=scenario_name, scenario_text=text)
+    simulation = MakeSimulation(scenario)
+    simulator = Simulator(simulation.diagram)
+    simulation.SetInitialState(simulator.get_mutable_context())
+    simulator.AdvanceTo(simulation.plan.duration() + 0.5)
+    return scenario, simulation, simulator.get_context()
+
+
+@pytest.mark.slow
+def test_stemwalk_on_the_estimate_has_no_rolling_bias():
+    # The spherical feet roll on the stem's inclined surface. A rolling correction along e_z instead of the terrain's
+    # normal misplaces each new foothold along the walk: the estimate drifts 1.1 % of the path (0.59 mm/s, 1.2 % of
+    # the walking speed) and its touchdowns land up to 20 mm off.
+    scenario, simulation, context = _walk_on_the_estimate("StemWalk", "{estimator: ekf}")
+    metrics = simulation.Metrics(context)
+    assert not metrics["fell"]
+    assert metrics["distance_m"] >= 0.95 * scenario.gait.distance
+    truth = simulation.state_log.FindLog(context)
+    estimate = simulation.estimate_log.FindLog(context).data()[:, : truth.data().shape[1]]
+    displacement_error = (estimate[4:6, -1] - estimate[4:6, 0]) - (truth.data()[4:6, -1] - truth.data()[4:6, 0])
+    walking_time = simulation.plan.duration()
+    assert np.linalg.norm(displacement_error) / walking_time < 0.01 * scenario.gait.speed
+    assert metrics["est_xy_drift_ratio"] < 0.005

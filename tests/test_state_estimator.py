@@ -29,6 +29,7 @@ from hosc.estimation.state_estimator import (
 )
 from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, leg_inverse_kinematics
 from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.model.terrain import Terrain, TerrainConfig
 
 DT = 0.0025
 # Data with the IMU of the filter's model but the simulated robot's kinematic errors (encoder noise and 14-bit
@@ -341,7 +342,8 @@ def test_estimators_share_their_output_ports():
     assert ekf.GetOutputPort("covariance").size() == NUM_ERROR_STATES**2
 
 
-def test_the_compiled_filter_is_the_reference_filter_step_by_step():
+@pytest.mark.parametrize("terrain", [None, "stem"])
+def test_the_compiled_filter_is_the_reference_filter_step_by_step(terrain):
     from hosc.estimation import ekf_kernels
     from hosc.estimation.state_estimator import (
         LEG_GATED,
@@ -375,7 +377,10 @@ def test_the_compiled_filter_is_the_reference_filter_step_by_step():
         return offset
 
     data = MakeData(1.2, dt, 11, parameters, foot_offset=slip)
-    filters = [LeggedEkf(parameters), CompiledLeggedEkf(parameters)]
+    if terrain == "stem":  # the rolling correction on tilted normals (the feet at y = +-0.185 m of a 0.3 m stem)
+        terrain = Terrain(TerrainConfig(kind="stem", stem_radius=0.3))
+        assert np.all(np.abs(terrain.normals_at(FOOTHOLDS)[:, 1]) > 0.5)
+    filters = [LeggedEkf(parameters, terrain), CompiledLeggedEkf(parameters, terrain)]
     for ekf in filters:
         ekf.Reset(data[0].r, data[0].v, data[0].R, data[0].q_joints, np.ones(4))
     statuses = set()

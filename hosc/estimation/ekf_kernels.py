@@ -198,12 +198,14 @@ def update(
     counters,
     leg_status,
     innovation,
+    normals,
     parameters,
     series_1,
     series_2,
 ):
     """LeggedEkf.Update, in place: `state` as in predict(); feet, feet_lin (4, 3); attitude_at_touchdown
     (4, 3, 3); contact_count, gated_in_a_row (4, int); counters = [rejected_imu, rejected_encoders, gated];
+    normals (4, 3) the terrain's normal under each foothold, for the rolling correction;
     parameters = [R_s, R_alpha, foot_radius, slip_gate, max_joint_angle]. Returns False when the innovation's
     covariance was not positive definite; the contact bookkeeping, gating and touchdowns before that point are
     kept then, as the reference keeps them when it raises."""
@@ -270,7 +272,10 @@ def update(
         rolled = np.zeros(3)
         if radius != 0.0:
             phi = so3_log(R @ _shank_attitude(q_legs[i]) @ attitude_at_touchdown[i].T)
-            rolled[0], rolled[1] = radius * phi[1], -radius * phi[0]  # phi x e_z
+            n = normals[i]
+            rolled[0] = radius * (phi[1] * n[2] - phi[2] * n[1])  # rho phi x n
+            rolled[1] = radius * (phi[2] * n[0] - phi[0] * n[2])
+            rolled[2] = radius * (phi[0] * n[1] - phi[1] * n[0])
         y[3 * k : 3 * k + 3] = s[i] - C @ (feet[i] + rolled - r)
     PHt = P @ H.T
     S = H @ PHt + Rm

@@ -95,6 +95,7 @@ _SERIES = {
 _SHORT_SERIES = {n: (series_1[-4:], series_2[-4:]) for n, (series_1, series_2) in _SERIES.items()}
 _I3 = np.eye(3)
 _I3.flags.writeable = False
+_E_Z = np.array([0.0, 0.0, 1.0])
 
 
 def _horner(coefficients, x: float) -> float:
@@ -248,9 +249,12 @@ class LeggedEkf:
     estimate) and per-leg contact counters.
     """
 
-    def __init__(self, parameters: EkfParameters | None = None):
+    def __init__(self, parameters: EkfParameters | None = None, terrain=None):
+        """terrain: the surface the feet stand on (its normals_at(points) gives the outward normal at the surface
+        point closest to each foot), for the rolling correction; None for flat ground (normal e_z)."""
         self.parameters = parameters or EkfParameters()
         self.parameters.validate()
+        self.terrain = terrain
         p = self.parameters
         self.Q_f = p.accelerometer_noise_density**2
         self.Q_w = p.gyro_noise_density**2
@@ -310,12 +314,22 @@ class LeggedEkf:
             self._InitializeFoot(i, s[i], J[i], q_legs[i])
             self.contact_count[i] = 1 if contact[i] > 0.5 else 0
 
-    def _RollingDisplacement(self, i: int, q_leg: np.ndarray) -> np.ndarray:
-        """rho phi_i x n: how far foot i's centre has rolled since touchdown (world frame)."""
+    def FootNormals(self) -> np.ndarray:
+        """The terrain's outward normal under each foothold estimate (4, 3)."""
+        if self.terrain is None:
+            return np.tile(_E_Z, (NUM_LEGS, 1))
+        return np.ascontiguousarray(self.terrain.normals_at(self.feet), dtype=float)
+
+    def _RollingDisplacement(self, i: int, q_leg: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """rho phi_i x n: how far foot i's centre has rolled since touchdown (world frame).
+
+        A sphere rolling without slipping on a surface of normal n moves its centre by rho omega x n; phi_i is the
+        foot's rotation since touchdown (about a nearly constant axis during a stance).
+        """
         if self.parameters.foot_radius == 0.0:
             return np.zeros(3)
         phi = So3Log(self.R @ _ShankAttitude(q_leg) @ self.foot_attitude_at_touchdown[i].T)
-        return self.parameters.foot_radius * np.array([phi[1], -phi[0], 0.0])  # phi x e_z
+        return self.parameters.foot_radius * np.cross(phi, normal)
 
     def _InitializeFoot(self, i: int, s_i: np.ndarray, J_i: np.ndarray, q_leg: np.ndarray) -> None:
         """p_i = r + R s_i with the covariance of that expression (state augmentation)."""
@@ -441,6 +455,7 @@ class LeggedEkf:
             return
         m = len(stance)
         C = self.R.T
+        normals = self.FootNormals()
         H = np.zeros((3 * m, NUM_ERROR_STATES))
         Rm = np.zeros((3 * m, 3 * m))
         y = np.empty(3 * m)
@@ -448,7 +463,7 @@ class LeggedEkf:
             rows = slice(3 * k, 3 * k + 3)
             self.MeasurementJacobian(i, H[rows])
             Rm[rows, rows] = self._KinematicsCovariance(J[i])
-            y[rows] = s[i] - C @ (self.feet[i] + self._RollingDisplacement(i, q_legs[i]) - self.r)
+            y[rows] = s[i] - C @ (self.feet[i] + self._RollingDisplacement(i, q_legs[i], normals[i]) - self.r)
         PHt = self.P @ H.T
         S = H @ PHt + Rm
         if self.parameters.slip_gate > 0.0:
@@ -622,6 +637,7 @@ class CompiledLeggedEkf(LeggedEkf):
             counters,
             self.leg_status,
             self.innovation,
+            self.FootNormals(),
             np.array([self.R_s, self.R_alpha, p.foot_radius, p.slip_gate, p.max_joint_angle]),
             _SERIES_1,
             _SERIES_2,
@@ -682,9 +698,12 @@ class StateEstimator(LeafSystem):
         offset: float = 0.0,
         initial_q: np.ndarray | None = None,
         initial_v: np.ndarray | None = None,
+        terrain=None,
     ):
         """initial_q, initial_v: the pose the filter starts at by default (as SetInitialEstimate, all four feet in
-        contact); without them the default state is all zeros and SetInitialEstimate must set it."""
+        contact); without them the default state is all zeros and SetInitialEstimate must set it. terrain: the
+        controller's terrain model (hosc.model.terrain.Terrain), whose normals the rolling feet roll on; None for
+        flat ground."""
         super().__init__()
         if not period > 0:
             raise ValueError(f"period={period!r} is out of range; allowed: period > 0")
@@ -693,7 +712,8 @@ class StateEstimator(LeafSystem):
         self.parameters = parameters or EkfParameters()
         self.parameters.validate()
         self.period = period
-        self._ekf = CompiledLeggedEkf(self.parameters)
+        self.terrain = terrain
+        self._ekf = CompiledLeggedEkf(self.parameters, terrain)
         self._f = self.DeclareVectorInputPort("imu_specific_force", 3)
         self._omega = self.DeclareVectorInputPort("imu_angular_rate", 3)
         self._q_joints = self.DeclareVectorInputPort("q_joint_measured", NUM_JOINTS)
@@ -751,7 +771,7 @@ class StateEstimator(LeafSystem):
 
     def Filter(self, context) -> LeggedEkf:
         """The filter as it stands in this context (a copy: changing it does not change the context)."""
-        ekf = LeggedEkf(self.parameters)
+        ekf = LeggedEkf(self.parameters, self.terrain)
         ekf.Load(
             context.get_discrete_state(self._nominal).value(),
             context.get_discrete_state(self._covariance).value(),

@@ -46,6 +46,7 @@ METRICS = {
     # The state estimator (estimator: ekf), against ground truth.
     "est_velocity_rmse_mps": "RMS of the base velocity error [m/s]",
     "est_horizontal_velocity_rmse_mps": "RMS of its horizontal part [m/s]",
+    "est_horizontal_velocity_bias_mps": "magnitude of that part's mean over the run [m/s]",
     "est_xy_drift_m": "final horizontal position error [m]",
     "est_xy_drift_ratio": "the same over the horizontal path length",
     "est_z_drift_m": "largest vertical position error [m]",

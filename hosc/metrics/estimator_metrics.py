@@ -16,7 +16,8 @@ def EstimatorMetrics(true_states: np.ndarray, estimated_states: np.ndarray) -> d
     """Velocity RMSE, drift and attitude errors of an estimate, both as logged (columns [q; v] at equal times).
 
     est_velocity_rmse_mps: RMS of the base velocity error (3D); est_horizontal_velocity_rmse_mps: of its
-    horizontal part; est_xy_drift_ratio: the final horizontal position error over the horizontal path length;
+    horizontal part; est_horizontal_velocity_bias_mps: the magnitude of its horizontal part's mean (what integrates
+    into drift); est_xy_drift_ratio: the final horizontal position error over the horizontal path length;
     est_z_drift_m: the largest vertical position error; est_roll_pitch_rmse_deg: RMS of the tilt error (the
     attitude error's component about horizontal axes); est_yaw_drift_deg: the largest yaw error.
     """
@@ -34,6 +35,7 @@ def EstimatorMetrics(true_states: np.ndarray, estimated_states: np.ndarray) -> d
     return {
         "est_velocity_rmse_mps": float(np.sqrt(np.mean(np.sum(velocity_error**2, axis=0)))),
         "est_horizontal_velocity_rmse_mps": float(np.sqrt(np.mean(np.sum(velocity_error[:2] ** 2, axis=0)))),
+        "est_horizontal_velocity_bias_mps": float(np.linalg.norm(np.mean(velocity_error[:2], axis=1))),
         "est_xy_drift_ratio": float(np.linalg.norm(position_error[:2, -1]) / path) if path > 1e-9 else None,
         "est_xy_drift_m": float(np.linalg.norm(position_error[:2, -1])),
         "est_z_drift_m": float(np.max(np.abs(position_error[2]))),
