@@ -6,7 +6,8 @@ from pydrake.systems.analysis import Simulator
 
 from hosc.control.hybrid_osc import STATUS_NO_SUPPORT, STATUS_NOT_FINITE, STATUS_OK
 from hosc.diagrams.simulation import MakeSimulation
-from hosc.model.naming import LEGS
+from hosc.forces.contact_forces import TORQUE_EXCESS_TOLERANCE
+from hosc.model.naming import JOINTS, LEGS
 from hosc.model.robot_model import RobotModel
 from hosc.scenario import load_scenario
 
@@ -134,6 +135,37 @@ def test_on_the_stem_true_normals_keep_the_feet_in_place_through_a_leg_lift(stem
     # The commanded friction stays below the coefficient, and the simulator agrees with the command.
     assert metrics["required_mu_max"] < 0.7
     assert metrics["friction_ratio_max"] < 0.7
+
+
+def test_the_torque_limit_is_a_reported_stage_that_limit_torques_keeps_at_zero():
+    # StemShift with the base shifted 3 cm further right: (29)'s distribution asks more of LH's HAA than its 19 N m.
+    text = "{plan: {shift_targets: [[-0.075, -0.03]]}, controller: {limit_torques: %s}}"
+    _, simulation, context = _simulate("StemShift", text % "false")
+    metrics = simulation.Metrics(context)
+    assert metrics["fell"] is False
+    assert metrics["torque_saturated_ticks"] > 0
+    assert metrics["torque_saturation_max_nm"] > 0.1
+    # Per tick and joint, the diagnostics carry what the limit removed; the torque sent is at the limit there.
+    fields = simulation.controller.Diagnostics._fields
+    rows = [fields.index(f"saturation_{joint}") for joint in JOINTS]
+    clipped = simulation.diagnostics_log.FindLog(context).data()[rows]
+    tau = simulation.tau_log.FindLog(context).data()
+    limit = RobotModel().effort_limit[:, None]
+    saturated = np.abs(clipped) > TORQUE_EXCESS_TOLERANCE
+    assert np.count_nonzero(saturated.any(axis=0)) == metrics["torque_saturated_ticks"]
+    assert np.max(np.abs(clipped)) == pytest.approx(metrics["torque_saturation_max_nm"])
+    np.testing.assert_allclose(np.abs(tau[saturated]), np.broadcast_to(limit, tau.shape)[saturated])
+    np.testing.assert_array_equal(np.sign(clipped[saturated]), np.sign(tau[saturated]))
+    assert np.all(np.abs(tau) <= limit)
+    assert JOINTS.index("LH_HAA") in set(np.flatnonzero(saturated.any(axis=1)))
+    # A distribution within the limits exists on this stance: the torque-limited (29) finds it.
+    _, simulation, context = _simulate("StemShift", text % "true")
+    metrics = simulation.Metrics(context)
+    assert metrics["fell"] is False
+    assert metrics["allocator_torque_limited"] > 0
+    assert metrics["allocator_torque_infeasible"] == 0
+    assert metrics["torque_saturated_ticks"] == 0
+    assert metrics["torque_saturation_max_nm"] <= TORQUE_EXCESS_TOLERANCE
 
 
 def test_without_support_or_with_nan_state_the_controller_outputs_damping_not_nan(balance):

@@ -35,6 +35,7 @@ from hosc.control.tasks import (
     swing_rows,
 )
 from hosc.forces.contact_forces import (
+    TORQUE_EXCESS_TOLERANCE,
     ContactForceAllocator,
     ContactFrames,
     MotionForces,
@@ -44,7 +45,16 @@ from hosc.forces.contact_forces import (
 )
 from hosc.linalg import complete_qr, rotation_from_wxyz
 from hosc.model.leg_kinematics import leg_inverse_kinematics
-from hosc.model.naming import FEET, JOINT_TYPES, LEGS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES, leg_joint_indices
+from hosc.model.naming import (
+    FEET,
+    JOINT_TYPES,
+    JOINTS,
+    LEGS,
+    NUM_JOINTS,
+    NUM_POSITIONS,
+    NUM_VELOCITIES,
+    leg_joint_indices,
+)
 from hosc.model.robot_model import RobotModel
 from hosc.model.terrain import Terrain
 from hosc.planning.references import (
@@ -124,6 +134,9 @@ def MakeDiagnosticsView(task_names):
     names = ["status", "num_support", "torque_rank", "internal_force_dim", "tick_us", "tick_inputs_us"]
     names += ["allocator_fallback", "allocator_fallbacks", "mu_required_max", "mu_required_true_max"]
     names += ["load_progress"]
+    # The torque limit's stage: per joint the torque it removed, tau_allocated - tau_applied [N m] (0: not
+    # saturated).
+    names += [f"saturation_{joint}" for joint in JOINTS]
     names += [f"F_{leg}_{axis}" for leg in LEGS for axis in "xyz"]
     names += [f"{task}_rank" for task in task_names]
     names += [f"{task}_residual" for task in task_names]
@@ -179,8 +192,12 @@ class TickMemory:
     allocator_fallbacks: int = 0
     allocator_torque_limited: int = 0
     allocator_torque_infeasible: int = 0
+    # Ticks on which the effort limits clipped a torque by more than TORQUE_EXCESS_TOLERANCE (one bit of the drives'
+    # torque command: a solution at an active limit overshoots it by rounding), and the most any tick clipped [N m].
+    torque_saturated_ticks: int = 0
+    torque_saturation_max: float = 0.0
 
-    SIZE = 3 * NUM_JOINTS + 1 + NUM_JOINTS + NUM_VELOCITIES + 3 * SUPPORT_STATE_SIZE + 4
+    SIZE = 3 * NUM_JOINTS + 1 + NUM_JOINTS + NUM_VELOCITIES + 3 * SUPPORT_STATE_SIZE + 6
 
     def to_vector(self) -> np.ndarray:
         # Slice assignments into one array: np.concatenate of the fields costs several times more per tick.
@@ -199,6 +216,8 @@ class TickMemory:
             self.allocator_fallbacks,
             self.allocator_torque_limited,
             self.allocator_torque_infeasible,
+            self.torque_saturated_ticks,
+            self.torque_saturation_max,
         )
         return x
 
@@ -219,6 +238,8 @@ class TickMemory:
             allocator_fallbacks=int(rest[1]),
             allocator_torque_limited=int(rest[2]),
             allocator_torque_infeasible=int(rest[3]),
+            torque_saturated_ticks=int(rest[4]),
+            torque_saturation_max=float(rest[5]),
         )
 
 
@@ -226,7 +247,7 @@ class TickMemory:
 class TickOutputs:
     """What the controller outputs after a tick (held until the next one)."""
 
-    tau: np.ndarray  # joint torques (12) [N m], clamped to the effort limits
+    tau: np.ndarray  # joint torques (12) [N m], within the effort limits (the clipped part in the diagnostics)
     diagnostics: np.ndarray  # see MakeDiagnosticsView
     q_desired: np.ndarray  # joint position references (12) [rad] of the position-controlled swing legs
     v_desired: np.ndarray  # their joint rate references (12) [rad/s]
@@ -302,6 +323,8 @@ class ControllerTick:
         self._task_rank_index = [self._diagnostics_index_of[f"{name}_rank"] for name in names]
         self._task_residual_index = [self._diagnostics_index_of[f"{name}_residual"] for name in names]
         self._task_error_index = [self._diagnostics_index_of[f"{name}_error"] for name in names]
+        start = self._diagnostics_index_of[f"saturation_{JOINTS[0]}"]
+        self._saturation_index = slice(start, start + NUM_JOINTS)
         self._hybrid = config.mode == "hybrid"
         self.compiled = config.implementation == "compiled"
         # The force methods the compiled tick computes itself; the others (and limit_torques, which may need a
@@ -366,6 +389,15 @@ class ControllerTick:
         tau, diagnostics = self._torques(
             q, v, np.where(awaiting, 0.0, planned), inputs.base_references, foot_ref, inputs.load_transition, work
         )
+        # The effort limits, as a stage of their own: wherever they bind, Eq. (1) no longer holds for the forces
+        # the allocator chose, so the clipped torque is reported (limit_torques: true keeps it at zero wherever
+        # a distribution within the limits exists).
+        limit = self._model.effort_limit
+        applied = np.minimum(np.maximum(tau, -limit), limit)
+        clipped = tau - applied
+        diagnostics[self._saturation_index] = clipped
+        saturation = float(np.max(np.abs(clipped)))
+        tau = applied
         diagnostics[self._diagnostics_index_of["allocator_fallbacks"]] = memory.allocator_fallbacks + work.fallbacks
         diagnostics[self._diagnostics_index_of["tick_us"]] = (time.perf_counter() - start) * 1e6
         required_mu_max = memory.required_mu_max
@@ -383,6 +415,8 @@ class ControllerTick:
             allocator_fallbacks=memory.allocator_fallbacks + work.fallbacks,
             allocator_torque_limited=memory.allocator_torque_limited + work.torque_limited,
             allocator_torque_infeasible=memory.allocator_torque_infeasible + work.torque_infeasible,
+            torque_saturated_ticks=memory.torque_saturated_ticks + (saturation > TORQUE_EXCESS_TOLERANCE),
+            torque_saturation_max=max(memory.torque_saturation_max, saturation),
         )
         outputs = TickOutputs(
             tau=tau,
@@ -545,7 +579,6 @@ class ControllerTick:
             self._weighting,
             self._config.support_change == "eq33",
             UNLOADED_FORCE,
-            self._model.effort_limit,
             out,
             motion,
         )
@@ -579,9 +612,8 @@ class ControllerTick:
             tau = self._allocate(state, qdd, solution, None, transition, d, work, motion=(F_sm, A))
             if not _all_finite(tau):
                 return self._fallback(v, d, STATUS_NOT_FINITE)
-            limit = self._model.effort_limit
             d[index["status"]] = STATUS_OK
-            return np.clip(tau, -limit, limit), d
+            return tau, d
         d[index["load_progress"]] = out[kernels.OUT_LOAD_PROGRESS]
         d[index["mu_required_max"]] = out[kernels.OUT_MU_USED]
         d[index["mu_required_true_max"]] = out[kernels.OUT_MU_TRUE]
@@ -636,9 +668,8 @@ class ControllerTick:
         tau = self._allocate(state, qdd, solution, support_qr, transition, d, work)
         if not _all_finite(tau):
             return self._fallback(v, d, STATUS_NOT_FINITE)
-        limit = self._model.effort_limit
         d[index["status"]] = STATUS_OK
-        return np.clip(tau, -limit, limit), d
+        return tau, d
 
     def _build_tasks(self, state: TaskState, d, work: _Work) -> list:
         """Each task's terms in priority order; None for a task with nothing to do (no swing foot).
@@ -873,9 +904,7 @@ class ControllerTick:
 
     def _fallback(self, v, d, status):
         d[self._diagnostics_index_of["status"]] = status
-        tau = -self._config.fallback_joint_damping * np.nan_to_num(v[6:])
-        limit = self._model.effort_limit
-        return np.clip(tau, -limit, limit), d
+        return -self._config.fallback_joint_damping * np.nan_to_num(v[6:]), d
 
 
 def CheckTasks(tasks) -> None:
@@ -968,9 +997,12 @@ class HybridOperationalSpaceController(LeafSystem):
         return TickMemory.from_vector(context.get_discrete_state(self._memory_index).value())
 
     def RunStatistics(self, context) -> dict:
-        """The run's controller figures for the metrics: required_mu_max and the allocator's counts."""
+        """The run's controller figures for the metrics: required_mu_max, the allocator's counts and the torque
+        limit's."""
         memory = self.memory(context)
         return {
+            "torque_saturated_ticks": memory.torque_saturated_ticks,
+            "torque_saturation_max_nm": memory.torque_saturation_max,
             "required_mu_max": memory.required_mu_max,
             "allocator_fallbacks": memory.allocator_fallbacks,
             "allocator_torque_limited": memory.allocator_torque_limited,

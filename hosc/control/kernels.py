@@ -801,7 +801,6 @@ def tick(
     weighting,
     eq33,
     unloaded_force,
-    effort_limit,
     out,
     motion,
 ):
@@ -1043,12 +1042,9 @@ def tick(
                     mu_true = mu_used
                 for k in range(c):
                     F_legs[3 * legs[k] : 3 * legs[k] + 3] = F_s[3 * k : 3 * k + 3]
-                tau = tau_m + N_P @ tau_0
+                tau = tau_m + N_P @ tau_0  # the caller applies the effort limits, as a stage it reports
                 if not math.isfinite(tau @ tau):
                     status = STATUS_NOT_FINITE
-                else:
-                    for j in range(12):
-                        tau[j] = min(max(tau[j], -effort_limit[j]), effort_limit[j])
     out[OUT_STATUS] = status
     out[OUT_TAU : OUT_TAU + 12] = tau
     out[OUT_QDD : OUT_QDD + 18] = qdd

@@ -50,7 +50,8 @@ FORCE_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_tor
 WEIGHTINGS = ("fixed", "load")
 # Constraint tolerance for accepting an SQP iterate left by the iteration limit (N, N m).
 ITERATE_TOLERANCE = 1e-5
-# Torque excess [N m] above which the torque-limited (29) reports that the limits could not be met.
+# Torque excess [N m] above which the torque-limited (29) reports that the limits could not be met, and the
+# controller counts a tick as saturated: one bit of the drives' torque command (hosc.can.frames.TORQUE_SCALE).
 TORQUE_EXCESS_TOLERANCE = 1e-3
 # Smallest normal force LoadWeights() divides by, relative to the support's mean normal force.
 LOAD_WEIGHT_FLOOR = 0.1
