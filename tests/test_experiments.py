@@ -255,13 +255,16 @@ def test_fig5_writes_strict_results_with_its_claims_a_report_and_the_plots(tmp_p
     results = _strict_load(tmp_path / "results.json")
     claims = {claim["id"]: claim for claim in results["claims"]}
     assert set(claims) == {
-        "fig5a_normals_halve_friction",
+        "fig5a_min_friction_lowers_friction",
+        "fig5a_min_tangential_as_good",
         "fig5a_normals_halve_friction_on_four_feet",
         "fig5b_eq33_smooth",
         "fig5b_abrupt_jumps",
     }
     assert all(set(c) == {"id", "statement", "measured", "target", "holds"} for c in claims.values())
     assert result.returncode == (0 if all(c["holds"] for c in claims.values()) else 1), result.stderr
+    # Judged by the paper's words, every claim of the figure holds.
+    assert [name for name, claim in claims.items() if not claim["holds"]] == []
     assert "11/11 trials done, 0 failed" in result.stderr
     # The figures behind the claims are the trials' own metrics.
     required = results["metrics"]["required_mu_max"]

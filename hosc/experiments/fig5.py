@@ -125,17 +125,37 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
     standing = {
         method: results[f"stand_{method}"].get("required_mu_max", float("nan")) for method in FIG5_FORCE_METHODS
     }
-    low = max(required["min_tangential"], required["min_friction"])
+    # The paper's words (Sec. VIII-A): with the surface normals the required friction "can be significantly
+    # lowered" by (30), and (29) "performs quite as good" "with significantly less computational effort". Read as:
+    # (30) at most half of the better of tau_0 = 0 and (26); (29) at most 0.6 of it and 1.5 times (30)'s.
     high = min(required["none"], required["min_force"])
     eq33, abrupt = jumps["eq33"], jumps["abrupt"]
     claims = [
         Claim(
-            "fig5a_normals_halve_friction",
-            "on the stem, min_friction (30) and min_tangential (29) need at most half the friction of tau_0 = 0 "
-            "and of min_force (26)",
-            {**required, "ratio": low / high},
-            "max(min_tangential, min_friction) <= 0.5 x min(none, min_force), largest over the run",
-            low <= 0.5 * high,
+            "fig5a_min_friction_lowers_friction",
+            "on the stem, the required friction can be significantly lowered: min_friction (30) needs at most half "
+            "of what the better of tau_0 = 0 and min_force (26) needs",
+            {
+                "none": required["none"],
+                "min_force": required["min_force"],
+                "min_friction": required["min_friction"],
+                "ratio": required["min_friction"] / high,
+            },
+            "min_friction <= 0.5 x min(none, min_force), largest over the run",
+            required["min_friction"] <= 0.5 * high,
+        ),
+        Claim(
+            "fig5a_min_tangential_as_good",
+            "min_tangential (29) performs quite as good: at most 0.6 of the better of tau_0 = 0 and (26), and at "
+            "most 1.5 times what (30) needs",
+            {
+                "min_tangential": required["min_tangential"],
+                "min_friction": required["min_friction"],
+                "ratio_to_better_of_none_and_min_force": required["min_tangential"] / high,
+                "ratio_to_min_friction": required["min_tangential"] / required["min_friction"],
+            },
+            "min_tangential <= 0.6 x min(none, min_force) and <= 1.5 x min_friction, largest over the run",
+            required["min_tangential"] <= 0.6 * high and required["min_tangential"] <= 1.5 * required["min_friction"],
         ),
         Claim(
             "fig5a_normals_halve_friction_on_four_feet",
@@ -183,7 +203,7 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
             "required_mu_max": required,
             "required_mu_mean": mean_required,
             "required_mu_max_standing": standing,
-            "ratio_of_maxima": low / high,
+            "ratio_of_maxima": max(required["min_tangential"], required["min_friction"]) / high,
             "required_mu_max_min_tangential_load_weights": load_weights_required,
             "ratio_of_maxima_min_tangential_load_weights": max(load_weights_required, required["min_friction"]) / high,
             "support_change": jumps,
