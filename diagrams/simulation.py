@@ -173,7 +173,6 @@ def MakeSimulation(
         builder.AddNamedSystem("plan", plan)
         for name in ("support_state", "base_references", "swing_foot_references", "load_transition"):
             builder.Connect(plan.GetOutputPort(name), controller.GetInputPort(name))
-        builder.Connect(station.GetOutputPort("foot_contact"), controller.GetInputPort("foot_contact"))
     sensors, estimate_log = None, None
     if scenario.estimator == "ekf":
         period = scenario.controller.period
@@ -205,6 +204,14 @@ def MakeSimulation(
         estimator = builder.AddNamedSystem("state_estimator", GroundTruthEstimator())
         builder.Connect(station.GetOutputPort("state"), estimator.GetInputPort("state"))
     builder.Connect(estimator.GetOutputPort("state_estimated"), controller.GetInputPort("state"))
+    if plan is not None:
+        # On the estimate the controller reads the foot switches as the sensors sampled them (ahead of its tick,
+        # with the estimator's inputs), never the simulator's contact state: docs/signals.md.
+        contact = station if sensors is None else sensors
+        builder.Connect(
+            contact.GetOutputPort("foot_contact" if sensors is None else "foot_switches"),
+            controller.GetInputPort("foot_contact"),
+        )
     if isinstance(plan, FootstepPlanner):
         builder.Connect(estimator.GetOutputPort("state_estimated"), plan.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("tau_desired"), station.GetInputPort("tau_desired"))

@@ -14,7 +14,9 @@ quantized encoders (hosc/actuators/sea.py). Contact flags are the foot switches 
 simulated contact), the plan's support state, or both together.
 
 Outputs are direct feedthrough of the true signals plus the noise held in the discrete state, which is drawn
-anew at each sample; so a reader at the sample instant sees that instant's measurement, without a delay. The
+anew at each sample; so a reader at the sample instant (the estimator) sees that instant's measurement, without
+a delay. `foot_switches` is the one exception: the switches as sampled at the latest sample instant and held, for
+readers at other instants (the controller's tick), which so see nothing of the simulator's later contact state. The
 random numbers come from Drake's RandomSource inside the system, whose stream is part of the Context:
 `diagram.SetRandomContext(context, RandomGenerator(seed))` seeds it (the simulation's SetInitialState does,
 with the scenario's random_seed), so a run is a function of its seed.
@@ -96,6 +98,7 @@ class SensorModel(Diagram):
         - q_joint_measured
         - v_joint_measured
         - foot_contact_measured
+        - foot_switches
 
     `state` is the plant's true [q; v]; `imu_linear_acceleration` and `imu_angular_velocity` the ideal IMU
     (proper acceleration and angular velocity in the base frame); `foot_contact` the foot switches and
@@ -122,6 +125,7 @@ class SensorModel(Diagram):
             "q_joint_measured",
             "v_joint_measured",
             "foot_contact_measured",
+            "foot_switches",
         ):
             builder.ExportOutput(self._noise.GetOutputPort(name), name)
         builder.BuildInto(self)
@@ -160,6 +164,7 @@ class _SensorNoise(LeafSystem):
         self._planned = self.DeclareVectorInputPort("planned_support", NUM_LEGS)
         self._draws = self.DeclareVectorInputPort("standard_normal", _DRAW_SIZE)
         self._noise = self.DeclareDiscreteState(_STATE_SIZE)
+        self._switches = self.DeclareDiscreteState(NUM_LEGS)
         self.DeclareInitializationDiscreteUpdateEvent(self._Initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._Sample)
         noise_ticket = {self.discrete_state_ticket(self._noise)}
@@ -191,6 +196,7 @@ class _SensorNoise(LeafSystem):
                 self.input_port_ticket(self._planned.get_index()),
             },
         )
+        self.DeclareStateOutputPort("foot_switches", self._switches)
 
     def _Initialize(self, context, discrete_state):
         p = self.parameters
@@ -200,6 +206,7 @@ class _SensorNoise(LeafSystem):
         x[_BW] = draws[_DRAW_BIAS0][3:] * p.gyro_bias_initial_std
         x[6:] = draws[_DRAW_WHITE] * self._white_std
         discrete_state.set_value(self._noise, x)
+        discrete_state.set_value(self._switches, self._Switches(context))
 
     def _Sample(self, context, discrete_state):
         draws = self._draws.Eval(context)
@@ -207,6 +214,10 @@ class _SensorNoise(LeafSystem):
         x[:6] += draws[_DRAW_WALK] * self._walk_std
         x[6:] = draws[_DRAW_WHITE] * self._white_std
         discrete_state.set_value(self._noise, x)
+        discrete_state.set_value(self._switches, self._Switches(context))
+
+    def _Switches(self, context) -> np.ndarray:
+        return (self._contact.Eval(context) > 0.5).astype(float)
 
     def biases(self, context) -> tuple[np.ndarray, np.ndarray]:
         """The current true accelerometer and gyro biases (for tests and metrics)."""
