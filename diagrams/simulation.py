@@ -19,9 +19,9 @@ from hosc.estimation.sensors import SensorModel
 from hosc.estimation.state_estimator import GroundTruthEstimator, StateEstimator
 from hosc.metrics.estimator_metrics import EstimatorMetrics
 from hosc.metrics.run_monitor import RunMonitor
-from hosc.metrics.walk_metrics import WalkMetrics
+from hosc.metrics.walk_metrics import SwingAccelerationMetrics, WalkMetrics
 from hosc.model.initial_state import MakeInitialPositions
-from hosc.model.naming import NUM_JOINTS
+from hosc.model.naming import NUM_JOINTS, NUM_VELOCITIES
 from hosc.model.robot_model import RobotModel
 from hosc.model.terrain import Terrain
 from hosc.planning.balance_plan import BalancePlan
@@ -101,6 +101,14 @@ class Simulation:
         if isinstance(self.plan, FootstepPlanner):
             offsets = self.anchor_log.FindLog(root_context).data()
             metrics.update(WalkMetrics(self.plan, state.sample_times(), state.data(), offsets))
+            fields = self.controller.Diagnostics._fields
+            if "qdd_0" in fields:
+                qdd = diagnostics.data()[[fields.index(f"qdd_{i}") for i in range(NUM_VELOCITIES)]]
+                metrics.update(
+                    SwingAccelerationMetrics(
+                        self.plan, state.sample_times(), state.data(), diagnostics.sample_times(), qdd
+                    )
+                )
             metrics["distance_planned_m"] = self.plan.distance_planned()
         if self.estimate_log is not None:
             metrics.update(EstimatorMetrics(state.data(), self.estimate_log.FindLog(root_context).data()))

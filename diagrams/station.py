@@ -91,7 +91,12 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
         initial = dict(initial_joints=q0[7:], initial_torques=tau_static)
         parameters = [getattr(scenario.sea, joint.split("_")[1]) for joint in JOINTS]
         if scenario.hardware == "sim":
-            sea = builder.AddNamedSystem("sea", SeaActuatorBank(parameters, period=scenario.sea.period, **initial))
+            sea = builder.AddNamedSystem(
+                "sea",
+                SeaActuatorBank(
+                    parameters, period=scenario.sea.period, torque_sensor=scenario.sea.torque_sensor, **initial
+                ),
+            )
         else:
             from hosc.diagrams.can_actuators import CanActuators
 

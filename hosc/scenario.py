@@ -9,6 +9,7 @@ rules that involve more than one.
 """
 
 import dataclasses as dc
+import re
 import typing
 from importlib import resources
 
@@ -122,11 +123,18 @@ def scenario_field_paths(schema=None, prefix: str = "") -> list[str]:
 _EXPECTED = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}
 
 
+_YAML12_EXPONENT_FLOAT = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)[eE][-+]?[0-9]+")
+
+
 def _type_problem(kind, value) -> str | None:
     """What is wrong with the type of a YAML value for a field of type `kind` (None: nothing we check)."""
     if kind in _EXPECTED:
         if kind is float:
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            # PyYAML reads YAML 1.1, where 1e-9 (no dot) is a string; Drake's loader (YAML 1.2) reads it as the
+            # number it is.
+            ok = (isinstance(value, (int, float)) and not isinstance(value, bool)) or (
+                isinstance(value, str) and _YAML12_EXPONENT_FLOAT.fullmatch(value) is not None
+            )
         elif kind is int:
             ok = isinstance(value, int) and not isinstance(value, bool)
         else:
@@ -236,6 +244,11 @@ def validate_scenario(scenario: Scenario) -> None:
     scenario.initial_state.validate("initial_state")
     check_choice("actuators", scenario.actuators, ACTUATOR_KINDS)
     scenario.sea.validate("sea")
+    if scenario.sea.torque_sensor != "deflection" and scenario.hardware != "sim":
+        raise ValueError(
+            f"sea.torque_sensor={scenario.sea.torque_sensor!r} is an experiment's ideal sensor, for hardware: sim; "
+            f"this scenario has hardware: {scenario.hardware}"
+        )
     steps = scenario.sea.period / scenario.plant_config.time_step
     if scenario.actuators == "sea" and abs(steps - round(steps)) > 1e-9:
         raise ValueError(

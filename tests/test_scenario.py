@@ -107,3 +107,32 @@ def test_an_empty_scenario_text_changes_nothing():
     assert dump_scenario(load_scenario(scenario_name="Stand", scenario_text="")) == dump_scenario(
         load_scenario(scenario_name="Stand")
     )
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "{sea: {torque_sensor: strain_gauge}}",
+            "sea.torque_sensor='strain_gauge' is not allowed; allowed: deflection, spring_and_damper, applied",
+        ),
+        (
+            "{sea: {torque_sensor: applied}, hardware: can_virtual}",
+            "sea.torque_sensor='applied' is an experiment's ideal sensor, for hardware: sim; this scenario has "
+            "hardware: can_virtual",
+        ),
+    ],
+)
+def test_the_drives_torque_sensor_is_one_of_the_kinds_and_ideal_ones_only_in_simulation(text, message):
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="FlatWalk", scenario_text=text)
+    assert str(error.value) == message
+
+
+def test_a_number_in_exponent_notation_without_a_dot_is_a_number():
+    # YAML 1.1 (PyYAML) reads 1e-9 as a string; the scenario is YAML 1.2, as Drake's loader reads it.
+    scenario = load_scenario(scenario_name="FlatWalk", scenario_text="{sea: {KFE: {joint_encoder_resolution: 1e-9}}}")
+    assert scenario.sea.KFE.joint_encoder_resolution == 1e-9
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="FlatWalk", scenario_text="{sea: {KFE: {joint_encoder_resolution: 1e-}}}")
+    assert str(error.value) == "sea.KFE.joint_encoder_resolution: expected a number, got '1e-' (in scenario_text)"

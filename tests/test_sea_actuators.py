@@ -172,16 +172,19 @@ def test_bank_ports_have_the_documented_names_and_sizes():
     assert not bank.HasAnyDirectFeedthrough()
 
 
-def test_the_compiled_drive_step_is_the_reference_step():
+@pytest.mark.parametrize("torque_sensor", ["deflection", "spring_and_damper", "applied"])
+def test_the_compiled_drive_step_is_the_reference_step(torque_sensor):
     from hosc.actuators import sea_kernels
-    from hosc.actuators.sea import JOINT_MODES, SeaDriveLoops
+    from hosc.actuators.sea import JOINT_MODES, TORQUE_SENSORS, SeaDriveLoops
 
     kernel_modes = (sea_kernels._TORQUE, sea_kernels._POSITION, sea_kernels._CASCADED, sea_kernels._FREEZE)
     assert kernel_modes + (sea_kernels._DISABLE,) == tuple(range(len(JOINT_MODES)))
+    kernel_sensors = (sea_kernels._DEFLECTION, sea_kernels._SPRING_AND_DAMPER, sea_kernels._APPLIED)
+    assert kernel_sensors == tuple(range(len(TORQUE_SENSORS)))
 
     scenario = load_scenario(scenario_name="FlatWalk")
     parameters = [getattr(scenario.sea, joint_type) for joint_type in ("HAA", "HFE", "KFE")] * 4
-    loops = SeaDriveLoops(parameters, period=scenario.sea.period)
+    loops = SeaDriveLoops(parameters, period=scenario.sea.period, torque_sensor=torque_sensor)
     rng = np.random.default_rng(7)
     n = loops.n
     for _ in range(300):
@@ -194,3 +197,14 @@ def test_the_compiled_drive_step_is_the_reference_step():
         for value, reference in zip(loops.Step(q, qd, tau_des, q_des, v_des, mode, gear, x_hat), expected, strict=True):
             # Per joint the same arithmetic; only the order of a few sums differs (1e-12 of values up to ~1e3).
             np.testing.assert_allclose(value, reference, rtol=0, atol=1e-12)
+        # What the sensor reports, from the step's inputs and outputs.
+        _, _, tau_spring, tau_measured = expected
+        k, d, n = loops._k, loops._d, loops.n
+        if torque_sensor == "applied":
+            np.testing.assert_array_equal(tau_measured, tau_spring)
+        elif torque_sensor == "spring_and_damper":
+            np.testing.assert_allclose(tau_measured, k * (gear[:n] - q) + d * (gear[n : 2 * n] - qd), atol=1e-12)
+        else:
+            np.testing.assert_array_equal(
+                tau_measured, k * (np.round(gear[:n] / loops._res_g) * loops._res_g - loops.MeasureJoints(q))
+            )

@@ -48,7 +48,12 @@ def test_fig4_shape_fast_swings_need_compensation(tmp_path):
     from hosc.experiments.fig4 import RunFig4
 
     results = RunFig4(
-        str(tmp_path), Sweep(workers=2), durations=(0.2, 1.0), methods=("none", "predicted"), distance=0.4
+        str(tmp_path),
+        Sweep(workers=2),
+        durations=(0.2, 1.0),
+        methods=("none", "predicted"),
+        distance=0.4,
+        diagnosis=(),
     )
     claims = {claim["id"]: claim for claim in results["claims"]}
     # Without compensation the base error during swing grows at least twofold from 1.0 s to 0.2 s swings ...
@@ -57,6 +62,40 @@ def test_fig4_shape_fast_swings_need_compensation(tmp_path):
     assert claims["fig4_predicted_beats_none"]["holds"], claims["fig4_predicted_beats_none"]
     assert (tmp_path / "fig4_compensation.png").stat().st_size > 1000
     assert len(list((tmp_path / "trials").glob("*.json"))) == 4
+
+
+def test_fig4_slow_swing_floor_is_the_compensations_torque_reading(tmp_path):
+    # The diagnosis of `hosc-experiment fig4` at the slowest swing (1.0 s), on its 0.5 m walks.
+    from hosc.experiments.common import Sweep
+    from hosc.experiments.fig4 import RunFig4
+
+    variants = (
+        "none",
+        "predicted",
+        "predicted_exact_encoders",
+        "predicted_sensor_applied",
+        "none_no_damper",
+        "predicted_no_damper",
+    )
+    results = RunFig4(
+        str(tmp_path), Sweep(workers=2), durations=(1.0,), methods=(), diagnosis=variants, diagnosis_durations=(1.0,)
+    )
+    table = {variant: entry["1.0"] for variant, entry in results["metrics"]["diagnosis"].items()}
+    assert not any(table[v]["fell"] for v in variants if v != "predicted_no_damper")
+    error = {variant: entry["base_error_m"] for variant, entry in table.items()}
+    # The prediction's q_dd_k misses the swing joints' accelerations by more than they are (zero would miss by
+    # less), and the compensation adds that to the base's error: the floor.
+    predicted = table["predicted"]
+    assert predicted["swing_qdd_error_rms_radps2"] > predicted["swing_qdd_rms_radps2"]
+    assert error["predicted"] > 1.5 * error["none"]
+    # Not the encoders' quantization ...
+    assert error["predicted_exact_encoders"] > 0.8 * error["predicted"]
+    # ... but the torque the prediction reads: the torque the legs feel until the next drive step removes it.
+    assert error["predicted_sensor_applied"] <= error["none"]
+    # The loop through the compensation needs the springs' damping; without compensation the walk needs none.
+    assert table["predicted_no_damper"]["fell"] or error["predicted_no_damper"] > 10 * error["none_no_damper"]
+    assert any(note.startswith("The torque reading does.") for note in results["notes"])
+    assert (tmp_path / "fig4_diagnosis.png").stat().st_size > 1000
 
 
 def test_stem_walk_goes_a_metre_along_the_stem_without_slipping():

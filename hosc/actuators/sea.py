@@ -33,6 +33,13 @@ from hosc.validation import check_range
 
 JOINT_MODES = ("torque", "position", "cascaded", "freeze", "disable")
 MODE_TORQUE, MODE_POSITION, MODE_CASCADED, MODE_FREEZE, MODE_DISABLE = range(len(JOINT_MODES))
+# What a drive reports as tau_measured. `deflection`: the spring's torque k (phi_g - q) from its two quantized
+# encoders at the drive's sample, what a series elastic actuator measures. For experiments on what the
+# controller is blind to: `spring_and_damper`, the spring's and its damper's torque k (phi_g - q) + d (phi_g_dot -
+# q_dot) at the sample, exact; `applied`, the torque the spring and damper apply to the joint until the next drive
+# step (an ideal sensor one drive period ahead of the real one). The drive's own torque loop always runs on the
+# deflection.
+TORQUE_SENSORS = ("deflection", "spring_and_damper", "applied")
 
 
 @dc.dataclass
@@ -102,9 +109,15 @@ class SeaConfig:
     HAA: SeaParameters = dc.field(default_factory=lambda: _sea(0.0225))
     HFE: SeaParameters = dc.field(default_factory=lambda: _sea(0.0224))
     KFE: SeaParameters = dc.field(default_factory=lambda: _sea(0.0033))
+    # What the drives report as their torque measurement (TORQUE_SENSORS): `deflection` on a robot.
+    torque_sensor: str = "deflection"
 
     def validate(self, prefix: str = "sea") -> None:
         check_range(f"{prefix}.period", self.period, 0.0, 0.01, low_open=True)
+        if self.torque_sensor not in TORQUE_SENSORS:
+            raise ValueError(
+                f"{prefix}.torque_sensor={self.torque_sensor!r} is not allowed; allowed: {', '.join(TORQUE_SENSORS)}"
+            )
         for joint_type in ("HAA", "HFE", "KFE"):
             getattr(self, joint_type).validate(f"{prefix}.{joint_type}")
 
@@ -160,9 +173,12 @@ class SeaDriveLoops:
     [phi_g; phi_g_dot; u; motor torque] (4 n), the estimate x_hat joint by joint [q, q_dot, phi_g, phi_g_dot].
     """
 
-    def __init__(self, parameters: list[SeaParameters], *, period: float = 0.001):
+    def __init__(self, parameters: list[SeaParameters], *, period: float = 0.001, torque_sensor: str = "deflection"):
         if not period > 0:
             raise ValueError(f"period={period!r} is out of range; allowed: period > 0")
+        if torque_sensor not in TORQUE_SENSORS:
+            raise ValueError(f"torque_sensor={torque_sensor!r} is not allowed; allowed: {', '.join(TORQUE_SENSORS)}")
+        self.torque_sensor = torque_sensor
         for i, p in enumerate(parameters):
             p.validate(f"parameters[{i}]")
         n = len(parameters)
@@ -221,6 +237,7 @@ class SeaDriveLoops:
             self._res_g,
             self._kp_cascade,
             self._kd_cascade,
+            TORQUE_SENSORS.index(torque_sensor),
         )
 
     def InitialState(self, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None):
@@ -307,6 +324,10 @@ class SeaDriveLoops:
         phi = phi + h * phid
         u[disabled] = phid[disabled]
         tau_spring = self._k * (phi - q) + self._d * (phid - qd)
+        if self.torque_sensor == "spring_and_damper":
+            tau_meas = self._k * (gear[:n] - q) + self._d * (gear[n : 2 * n] - qd)
+        elif self.torque_sensor == "applied":
+            tau_meas = tau_spring.copy()
         return np.concatenate([phi, phid, u, motor_torque]), x_hat, tau_spring, tau_meas
 
 
@@ -343,9 +364,10 @@ class SeaActuatorBank(LeafSystem):
         period: float = 0.001,
         initial_joints: np.ndarray | None = None,
         initial_torques: np.ndarray | None = None,
+        torque_sensor: str = "deflection",
     ):
         super().__init__()
-        self.loops = SeaDriveLoops(parameters, period=period)
+        self.loops = SeaDriveLoops(parameters, period=period, torque_sensor=torque_sensor)
         n = self.loops.n
         self.n = n
         self.period = period

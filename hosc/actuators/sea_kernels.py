@@ -9,8 +9,9 @@ and same arithmetic per joint (tested against SeaDriveLoops.StepReference to 1e-
 import numpy as np
 from numba import njit
 
-# As hosc.actuators.sea's MODE_* (checked by a test).
+# As hosc.actuators.sea's MODE_* and TORQUE_SENSORS (checked by a test).
 _TORQUE, _POSITION, _CASCADED, _FREEZE, _DISABLE = 0, 1, 2, 3, 4
+_DEFLECTION, _SPRING_AND_DAMPER, _APPLIED = 0, 1, 2
 
 
 @njit(cache=True)
@@ -36,6 +37,7 @@ def drive_step(
     res_g,
     kp_cascade,
     kd_cascade,
+    sensor,
     A,
     B,
     K,
@@ -43,7 +45,8 @@ def drive_step(
 ):
     """(gear, x_hat, tau_spring, tau_measured) after one drive period; see SeaDriveLoops.Step.
 
-    A (n, 4, 4), B (n, 4), K (n, 4), L (n, 4, 2): each joint's LQG design; the rest per joint (n)."""
+    A (n, 4, 4), B (n, 4), K (n, 4), L (n, 4, 2): each joint's LQG design; sensor: what tau_measured reports
+    (_DEFLECTION, _SPRING_AND_DAMPER, _APPLIED); the rest per joint (n)."""
     n = q.shape[0]
     h = period
     new_gear = np.empty(4 * n)
@@ -96,5 +99,10 @@ def drive_step(
             u = phid
         new_gear[i], new_gear[n + i], new_gear[2 * n + i], new_gear[3 * n + i] = phi, phid, u, motor_torque
         tau_spring[i] = k[i] * (phi - q[i]) + d[i] * (phid - qd[i])
-        tau_measured[i] = tau_meas
+        if sensor == _SPRING_AND_DAMPER:  # at the sample, exact
+            tau_measured[i] = k[i] * (gear[i] - q[i]) + d[i] * (gear[n + i] - qd[i])
+        elif sensor == _APPLIED:
+            tau_measured[i] = tau_spring[i]
+        else:
+            tau_measured[i] = tau_meas
     return new_gear, new_estimate, tau_spring, tau_measured

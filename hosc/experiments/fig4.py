@@ -10,6 +10,57 @@ FIG4_DURATIONS = (0.2, 0.4, 0.6, 0.8, 1.0)  # s
 FIG4_METHODS = ("none", "measured", "measured_ideal", "estimated", "predicted")
 
 
+def _every_joint_type(parameters: dict) -> dict:
+    return {joint_type: dict(parameters) for joint_type in ("HAA", "HFE", "KFE")}
+
+
+# Why the compensations add error at slow swings: controlled changes of one link at a time of the loop swing
+# torque -> q_dd_k (Eq. 19) -> stance torques -> base -> swing legs, at the sweep's slowest and fastest swings, on
+# shorter walks with their own `none` and `predicted` baselines. Each variant is (method, scenario override).
+FIG4_DIAGNOSIS = {
+    "none": ("none", {}),
+    "predicted": ("predicted", {}),
+    # The encoders' quantization (14-bit joint, gear encoder), which the spring torque reading inherits.
+    "predicted_exact_encoders": (
+        "predicted",
+        {"sea": _every_joint_type({"joint_encoder_resolution": 1e-9, "gear_encoder_resolution": 1e-9})},
+    ),
+    # The stance legs' torque loops (about 11 Hz), three times as fast.
+    "predicted_torque_loop_3x": ("predicted", {"sea": _every_joint_type({"torque_gain": 1.95})}),
+    # The controller's tick delay halved (800 Hz).
+    "predicted_tick_800hz": ("predicted", {"controller": {"period": 0.00125}}),
+    # The torque reading: with the springs' dampers' torque, exact, at the drive's sample; and the torque the
+    # springs and dampers apply until the next drive step (an ideal sensor one drive period ahead).
+    "predicted_sensor_spring_and_damper": ("predicted", {"sea": {"torque_sensor": "spring_and_damper"}}),
+    "predicted_sensor_applied": ("predicted", {"sea": {"torque_sensor": "applied"}}),
+    # Springs without dampers (d = 0), with and without the compensation.
+    "none_no_damper": ("none", {"sea": _every_joint_type({"spring_damping": 0.0})}),
+    "predicted_no_damper": ("predicted", {"sea": _every_joint_type({"spring_damping": 0.0})}),
+}
+FIG4_DIAGNOSIS_DISTANCE = 0.5  # m
+
+
+def _merge(base: dict, override: dict) -> dict:
+    merged = dict(base)
+    for key, value in override.items():
+        merged[key] = _merge(merged[key], value) if isinstance(value, dict) and key in merged else value
+    return merged
+
+
+def Fig4DiagnosisTrials(durations, variants=tuple(FIG4_DIAGNOSIS), distance: float = FIG4_DIAGNOSIS_DISTANCE):
+    trials = {}
+    for duration in durations:
+        for variant in variants:
+            method, override = FIG4_DIAGNOSIS[variant]
+            base = {
+                "gait": {"swing_duration": duration, "distance": distance, "step_length": 0.125},
+                "controller": FIG4_CONTROLLERS[method],
+                "simulation_duration": 200.0,
+            }
+            trials[f"diagnosis_{variant}_{duration:.1f}"] = ScenarioText("FlatWalk", _merge(base, override))
+    return trials
+
+
 def Fig4Trials(durations=FIG4_DURATIONS, methods=FIG4_METHODS, distance: float = 2.0) -> dict:
     """Scenario texts of the Fig. 4 sweep: FlatWalk with a fixed step and only the swing duration varied."""
     trials = {}
@@ -25,13 +76,27 @@ def Fig4Trials(durations=FIG4_DURATIONS, methods=FIG4_METHODS, distance: float =
 
 
 def RunFig4(
-    out: str, sweep: Sweep | None = None, *, durations=FIG4_DURATIONS, methods=FIG4_METHODS, distance: float = 2.0
+    out: str,
+    sweep: Sweep | None = None,
+    *,
+    durations=FIG4_DURATIONS,
+    methods=FIG4_METHODS,
+    distance: float = 2.0,
+    diagnosis=tuple(FIG4_DIAGNOSIS),
+    diagnosis_durations=None,
+    diagnosis_distance: float = FIG4_DIAGNOSIS_DISTANCE,
 ) -> dict:
-    """Fig. 4 (Sec. VII-C): base error during swings against swing duration for the compensations of Sec. V."""
+    """Fig. 4 (Sec. VII-C): base error during swings against swing duration for the compensations of Sec. V, and
+    the diagnosis of its slow-swing floor (the FIG4_DIAGNOSIS variants at diagnosis_durations, by default the
+    slowest and the fastest swing; diagnosis=() skips it)."""
     plt = Pyplot()
     sweep = sweep if sweep is not None else Sweep()
     os.makedirs(out, exist_ok=True)
-    results = sweep.run(Fig4Trials(durations, methods, distance), out)
+    diagnosis_durations = (max(durations), min(durations)) if diagnosis_durations is None else diagnosis_durations
+    trials = Fig4Trials(durations, methods, distance)
+    if diagnosis:
+        trials.update(Fig4DiagnosisTrials(diagnosis_durations, diagnosis, diagnosis_distance))
+    results = sweep.run(trials, out)
 
     def error(method, duration):
         r = results[f"{method}_{duration:.1f}"]
@@ -40,20 +105,21 @@ def RunFig4(
         return r["base_pos_swing_mean_abs_error_m"]
 
     table = {m: {f"{d:.1f}": error(m, d) for d in durations} for m in methods}
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for method in methods:
-        ax.plot(
-            durations,
-            [1000 * error(method, d) for d in durations],
-            marker="x" if method == "none" else "o",
-            label=method,
-        )
-    ax.set_xlabel("swing duration [s]")
-    ax.set_ylabel("mean |base position error| during swing [mm]")
-    ax.set_title(f"Swing-leg compensation, {distance} m static walks on SEAs (cf. Fig. 4)")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    SaveFigure(fig, out, "fig4_compensation.png")
+    if methods:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for method in methods:
+            ax.plot(
+                durations,
+                [1000 * error(method, d) for d in durations],
+                marker="x" if method == "none" else "o",
+                label=method,
+            )
+        ax.set_xlabel("swing duration [s]")
+        ax.set_ylabel("mean |base position error| during swing [mm]")
+        ax.set_title(f"Swing-leg compensation, {distance} m static walks on SEAs (cf. Fig. 4)")
+        ax.legend()
+        ax.grid(alpha=0.3)
+        SaveFigure(fig, out, "fig4_compensation.png")
 
     fast, slow = f"{min(durations):.1f}", f"{max(durations):.1f}"
     compensating = [m for m in methods if m != "none"]
@@ -100,4 +166,148 @@ def RunFig4(
                 max(values) <= 1.5 * min(values),
             )
         )
-    return {"claims": claims, "metrics": {"base_pos_swing_mean_abs_error_m": table, "trials": results}}
+    metrics = {"base_pos_swing_mean_abs_error_m": table, "trials": results}
+    notes = []
+    if diagnosis:
+        metrics["diagnosis"] = _Diagnosis(results, diagnosis, diagnosis_durations)
+        notes = _DiagnosisNotes(metrics["diagnosis"], diagnosis_durations, diagnosis_distance)
+        if {"measured", "measured_ideal"} <= set(methods):
+            notes.append(
+                "Eq. (18) (`estimated`) reads the same torques. `measured` (V-B) double-differences the joint "
+                f"encoders instead; at {slow} s swings it gives {1000 * table['measured'][slow]:.3f} mm with the "
+                f"14-bit encoders and {1000 * table['measured_ideal'][slow]:.3f} mm with exact ones."
+            )
+        _PlotDiagnosis(plt, out, metrics["diagnosis"], diagnosis, diagnosis_durations, diagnosis_distance)
+    return {"claims": claims, "metrics": metrics, "notes": notes}
+
+
+def _Diagnosis(results: dict, variants, durations) -> dict:
+    """Per variant and swing duration: the base error during swings, the swing joints' accelerations and the
+    error of the controller's q_dd_k for them, and whether the walk fell."""
+    table = {}
+    for variant in variants:
+        table[variant] = {}
+        for duration in durations:
+            r = results[f"diagnosis_{variant}_{duration:.1f}"]
+            table[variant][f"{duration:.1f}"] = {
+                "base_error_m": float("nan") if "error" in r else r.get("base_pos_swing_mean_abs_error_m"),
+                "swing_qdd_rms_radps2": r.get("swing_qdd_rms_radps2"),
+                "swing_qdd_error_rms_radps2": r.get("swing_qdd_error_rms_radps2"),
+                "fell": r.get("fell", True),
+            }
+    return table
+
+
+def _mm(entry) -> str:
+    if entry is None:
+        return "not run"
+    text = f"{1000 * entry['base_error_m']:.3f} mm"
+    return text + " (fell)" if entry["fell"] else text
+
+
+def _DiagnosisNotes(table: dict, durations, distance: float) -> list[str]:
+    """The diagnosis in words, with its figures (each sentence only for the variants that ran)."""
+    slow, fast = f"{durations[0]:.1f}", f"{durations[-1]:.1f}"
+
+    def at(variant, duration=slow):
+        return table.get(variant, {}).get(duration)
+
+    notes = [
+        f"Diagnosis of the slow-swing floor ({distance} m walks at {slow} s and {fast} s swings, `predicted` unless "
+        "named; base error during swings, swing-joint accelerations): "
+        + "; ".join(
+            f"{variant}: {_mm(at(variant))} at {slow} s, {_mm(at(variant, fast))} at {fast} s" for variant in table
+        )
+        + "."
+    ]
+    predicted, none = at("predicted"), at("none")
+    if predicted and none and predicted["swing_qdd_error_rms_radps2"] is not None:
+        further = predicted["swing_qdd_error_rms_radps2"] > none["swing_qdd_error_rms_radps2"]
+        notes.append(
+            f"At {slow} s swings the prediction's q_dd_k is "
+            + (
+                "further from the swing joints' actual accelerations than zero is"
+                if further
+                else "closer to the swing joints' actual accelerations than zero is"
+            )
+            + f": its error is {predicted['swing_qdd_error_rms_radps2']:.1f} rad/s^2 RMS against the "
+            f"accelerations' own {predicted['swing_qdd_rms_radps2']:.1f} rad/s^2 (none's q_dd_k = 0 misses by "
+            f"{none['swing_qdd_error_rms_radps2']:.1f}). Algorithm 1 turns that error into stance torques, so the "
+            f"base's error is {_mm(predicted)} against none's {_mm(none)}."
+        )
+    ruled_out = [
+        (name, at(variant))
+        for name, variant in (
+            ("exact encoders", "predicted_exact_encoders"),
+            ("stance torque loops three times as fast", "predicted_torque_loop_3x"),
+            ("the tick at 800 Hz", "predicted_tick_800hz"),
+        )
+        if at(variant)
+    ]
+
+    # A change removes the floor if it brings predicted's error down to none's; it leaves it if it stays within
+    # 20 % of predicted's.
+    def leaves_floor(entry):
+        return not entry["fell"] and entry["base_error_m"] >= 0.8 * predicted["base_error_m"]
+
+    def removes_floor(entry):
+        return not entry["fell"] and entry["base_error_m"] <= none["base_error_m"]
+
+    ruled_out_all = bool(ruled_out) and predicted and none and all(leaves_floor(entry) for _, entry in ruled_out)
+    if ruled_out and predicted:
+        figures = ", ".join(f"{name}: {_mm(entry)}" for name, entry in ruled_out) + f", against {_mm(predicted)}"
+        if ruled_out_all:
+            notes.append(
+                "Neither the encoders' quantization nor the stance legs' torque bandwidth nor the tick's delay sets "
+                f"it ({figures})."
+            )
+        else:
+            notes.append(f"Single changes of the sensing and the loops: {figures}.")
+    damper, applied = at("predicted_sensor_spring_and_damper"), at("predicted_sensor_applied")
+    reading_sets_it = bool(applied and none and predicted) and removes_floor(applied)
+    if reading_sets_it:
+        with_damper = f"With the dampers' torque in the reading the base's error is {_mm(damper)}; w" if damper else "W"
+        notes.append(
+            "The torque reading does. The drives measure the spring's deflection k (phi_g - q) at their 1 kHz "
+            "sample: blind to the spring damper's torque d (phi_g_dot - q_dot), and one drive period behind the "
+            "torque the leg then feels, a difference of about k phi_dot / 1 kHz that the light legs (the knee's "
+            f"0.0033 kg m^2) turn into tens of rad/s^2. {with_damper}ith the torque as applied until the next drive "
+            f"step (an ideal sensor one drive period ahead) the base's error is {_mm(applied)}, against none's "
+            f"{_mm(none)}."
+        )
+    no_damper, none_no_damper = at("predicted_no_damper"), at("none_no_damper")
+    if (
+        no_damper
+        and none_no_damper
+        and not none_no_damper["fell"]
+        and (no_damper["fell"] or no_damper["base_error_m"] >= 10 * none_no_damper["base_error_m"])
+    ):
+        notes.append(
+            "The compensation closes a loop (swing torque -> q_dd_k -> stance torques -> base -> swing legs' "
+            f"springs) that the springs' damping holds stable: without dampers (d = 0) `predicted` gives "
+            f"{_mm(no_damper)} while none gives {_mm(none_no_damper)}."
+        )
+    if reading_sets_it and ruled_out_all:
+        notes.append(
+            "So the floor is the physics of this sensing chain (light legs on series elastic actuators read at their "
+            "drives' rate), not a defect of the controller's arithmetic; the claims above are kept as measured."
+        )
+    return notes
+
+
+def _PlotDiagnosis(plt, out: str, table: dict, variants, durations, distance: float) -> None:
+    fig, ax = plt.subplots(figsize=(9, 4))
+    width = 0.8 / len(durations)
+    for k, duration in enumerate(durations):
+        values = [1000 * table[v][f"{duration:.1f}"]["base_error_m"] for v in variants]
+        positions = [i + (k - (len(durations) - 1) / 2) * width for i in range(len(variants))]
+        ax.bar(positions, values, width, label=f"{duration:.1f} s swings")
+    ax.set_xticks(range(len(variants)))
+    ax.set_xticklabels([v.replace("predicted_", "pred. ").replace("_", " ") for v in variants], rotation=30, ha="right")
+    ax.set_ylabel("mean |base position error| during swing [mm]")
+    ax.set_yscale("log")
+    ax.set_title(f"The slow-swing floor: one link of the compensation's loop changed at a time ({distance} m walks)")
+    ax.legend()
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    SaveFigure(fig, out, "fig4_diagnosis.png")

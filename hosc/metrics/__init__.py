@@ -45,6 +45,10 @@ METRICS = {
     "support_margin_min_m": "smallest distance of the CoG's ground projection inside the stance triangle during "
     "swings (negative: outside) [m]",
     "swing_foot_rms_error_m": "RMS distance of each swing foot from its reference during its swing (Fig. 7b) [m]",
+    "swing_qdd_rms_radps2": "RMS acceleration of the swing legs' joints during their swings, each the mean over a"
+    " log interval [rad/s^2]",
+    "swing_qdd_error_rms_radps2": "RMS of the controller's accelerations for those joints (q_dd_k of Sec. V in hybrid"
+    " mode, zero without compensation) minus theirs, over the same intervals [rad/s^2]",
     "touchdown_error_max_m": "largest horizontal distance between a planned and the actual foothold [m]",
     # The state estimator (estimator: ekf), against ground truth.
     "est_velocity_rmse_mps": "RMS of the base velocity error [m/s]",

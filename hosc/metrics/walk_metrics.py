@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from hosc.model.naming import FEET
+from hosc.model.naming import FEET, NUM_POSITIONS
 from hosc.model.robot_model import RobotModel
 from hosc.planning.footstep_planner import FootstepPlanner, SupportMargin
 from hosc.planning.references import foot_reference_slices
@@ -61,3 +61,38 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, of
     if touchdown_errors:
         out["touchdown_error_max_m"] = float(np.max(touchdown_errors))
     return out
+
+
+def SwingAccelerationMetrics(
+    plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, tick_times: np.ndarray, qdd: np.ndarray
+) -> dict:
+    """swing_qdd_rms_radps2 and swing_qdd_error_rms_radps2: how fast the swing legs' joints accelerate, and how far
+    the controller's joint accelerations for them (q_dd_k of Sec. V in hybrid mode: zero without compensation)
+    are from that, RMS over every swing leg joint and every log interval inside a swing.
+
+    Both are means over each log interval: the true one the change of the logged joint velocity over it, the
+    controller's the mean of its ticks in it.
+
+    Args:
+        times, states: the ground-truth state log (samples x [q; v] columns).
+        tick_times, qdd: the controller's ticks and its desired accelerations (18 x ticks).
+    """
+    true_values, errors = [], []
+    tick = np.searchsorted(tick_times, times)
+    for segment in plan.segments:
+        if segment.kind != "swing":
+            continue
+        rows = [NUM_POSITIONS + 6 + 3 * segment.leg + j for j in range(3)]
+        for k in np.flatnonzero((times[:-1] >= segment.t0) & (times[1:] <= segment.t1)):
+            if tick[k + 1] <= tick[k]:
+                continue
+            actual = (states[rows, k + 1] - states[rows, k]) / (times[k + 1] - times[k])
+            commanded = qdd[[r - NUM_POSITIONS for r in rows], tick[k] : tick[k + 1]].mean(axis=1)
+            true_values.append(actual)
+            errors.append(commanded - actual)
+    if not true_values:
+        return {"swing_qdd_rms_radps2": None, "swing_qdd_error_rms_radps2": None}
+    return {
+        "swing_qdd_rms_radps2": float(np.sqrt(np.mean(np.square(true_values)))),
+        "swing_qdd_error_rms_radps2": float(np.sqrt(np.mean(np.square(errors)))),
+    }
