@@ -165,3 +165,30 @@ def test_joint_limits_and_efforts_are_read_from_the_robot_file(robot_model):
     assert robot_model.effort_limit.shape == (12,)
     assert np.all(robot_model.effort_limit == pytest.approx(19.0))
     assert np.all(robot_model.joint_position_lower < robot_model.joint_position_upper)
+
+
+def test_each_cylindrical_links_inertia_is_symmetric_about_the_axis_it_is_drawn_along():
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    from pydrake.math import RollPitchYaw
+
+    root = ET.parse(Path(__file__).resolve().parents[1] / "models" / "starleth" / "starleth.urdf").getroot()
+    checked = 0
+    for link in root.iter("link"):
+        visual = link.find("visual")
+        if visual is None or visual.find("geometry/cylinder") is None:
+            continue
+        origin = visual.find("origin")
+        rpy = [float(x) for x in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
+        axis = RollPitchYaw(rpy).ToRotationMatrix().matrix()[:, 2]
+        along = int(np.argmax(np.abs(axis)))
+        assert abs(axis[along]) == pytest.approx(1.0, abs=1e-5), link.get("name")
+        inertia = link.find("inertial/inertia")
+        moments = [float(inertia.get(name)) for name in ("ixx", "iyy", "izz")]
+        across = [moments[k] for k in range(3) if k != along]
+        # A solid cylinder: equal moments about the two axes across it, another about its own.
+        assert across[0] == pytest.approx(across[1], rel=1e-6), link.get("name")
+        assert abs(moments[along] - across[0]) > 1e-3 * across[0], link.get("name")
+        checked += 1
+    assert checked == 8  # hips and shanks

@@ -49,9 +49,10 @@ def _box_inertia(m, a, b, c):
     return (m / 12 * (b * b + c * c), m / 12 * (a * a + c * c), m / 12 * (a * a + b * b))
 
 
-def _rod_inertia(m, length, radius):
-    transverse = m * (3 * radius**2 + length**2) / 12
-    return (transverse, transverse, m * radius**2 / 2)
+def _rod_inertia(m, length, radius, axis="z"):
+    """(ixx, iyy, izz) of a solid cylinder along the link frame's `axis`."""
+    transverse, axial = m * (3 * radius**2 + length**2) / 12, m * radius**2 / 2
+    return tuple(axial if name == axis else transverse for name in "xyz")
 
 
 def _inertial(m, xyz, ixx_iyy_izz):
@@ -76,9 +77,10 @@ def _visual(name, geometry, xyz, color, rpy="0 0 0"):
 def _leg(leg, sx, sy):
     kfe_limits = KFE_LIMITS_FRONT if sx > 0 else KFE_LIMITS_HIND
     out = []
-    # Hip assembly: its mass sits close to the HAA axis, slightly outboard.
+    # Hip assembly: its mass sits close to the HAA axis, slightly outboard, in a cylinder along the HFE axis (y),
+    # as drawn.
     out.append(f'  <link name="{leg}_HIP">\n')
-    out.append(_inertial(HIP_MASS, (0, sy * 0.03, 0), _rod_inertia(HIP_MASS, 0.08, 0.04)))
+    out.append(_inertial(HIP_MASS, (0, sy * 0.03, 0), _rod_inertia(HIP_MASS, 0.08, 0.04, axis="y")))
     out.append(
         _visual(
             f"{leg}_HIP",

@@ -20,7 +20,7 @@
     <inertial>
       <origin xyz="0 0.03 0"/>
       <mass value="1.6"/>
-      <inertia ixx="0.00149333" ixy="0" ixz="0" iyy="0.00149333" iyz="0" izz="0.00128"/>
+      <inertia ixx="0.00149333" ixy="0" ixz="0" iyy="0.00128" iyz="0" izz="0.00149333"/>
     </inertial>
     <visual name="LF_HIP">
       <origin xyz="0 0.03 0" rpy="1.5708 0 0"/>
@@ -108,7 +108,7 @@
     <inertial>
       <origin xyz="0 -0.03 0"/>
       <mass value="1.6"/>
-      <inertia ixx="0.00149333" ixy="0" ixz="0" iyy="0.00149333" iyz="0" izz="0.00128"/>
+      <inertia ixx="0.00149333" ixy="0" ixz="0" iyy="0.00128" iyz="0" izz="0.00149333"/>
     </inertial>
     <visual name="RF_HIP">
       <origin xyz="0 -0.03 0" rpy="1.5708 0 0"/>
@@ -196,7 +196,7 @@
     <inertial>
       <origin xyz="0 0.03 0"/>
       <mass value="1.6"/>
-      <inertia ixx="0.00149333" ixy="0" ixz="0" iyy="0.00149333" iyz="0" izz="0.00128"/>
+      <inertia ixx="0.00149333" ixy="0" ixz="0" iyy="0.00128" iyz="0" izz="0.00149333"/>
     </inertial>
     <visual name="LH_HIP">
       <origin xyz="0 0.03 0" rpy="1.5708 0 0"/>
@@ -284,7 +284,7 @@
     <inertial>
       <origin xyz="0 -0.03 0"/>
       <mass value="1.6"/>
-      <inertia ixx="0.00149333" ixy="0" ixz="0" iyy="0.00149333" iyz="0" izz="0.00128"/>
+      <inertia ixx="0.00149333" ixy="0" ixz="0" iyy="0.00128" iyz="0" izz="0.00149333"/>
     </inertial>
     <visual name="RH_HIP">
       <origin xyz="0 -0.03 0" rpy="1.5708 0 0"/>
