@@ -106,7 +106,12 @@ class Simulation:
                 qdd = diagnostics.data()[[fields.index(f"qdd_{i}") for i in range(NUM_VELOCITIES)]]
                 metrics.update(
                     SwingAccelerationMetrics(
-                        self.plan, state.sample_times(), state.data(), diagnostics.sample_times(), qdd
+                        self.plan,
+                        state.sample_times(),
+                        state.data(),
+                        diagnostics.sample_times(),
+                        qdd,
+                        self.controller.period,
                     )
                 )
             metrics["distance_planned_m"] = self.plan.distance_planned()

@@ -94,7 +94,8 @@ def test_fig4_slow_swing_floor_is_the_compensations_torque_reading(tmp_path):
     assert error["predicted_sensor_applied"] <= error["none"]
     # The loop through the compensation needs the springs' damping; without compensation the walk needs none.
     assert table["predicted_no_damper"]["fell"] or error["predicted_no_damper"] > 10 * error["none_no_damper"]
-    assert any(note.startswith("The torque reading does.") for note in results["notes"])
+    assert any(note.startswith("Set by the torque reading:") for note in results["notes"])
+    assert any(note.startswith("Not set by the encoders' quantization (") for note in results["notes"])
     assert (tmp_path / "fig4_diagnosis.png").stat().st_size > 1000
 
 

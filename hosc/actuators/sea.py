@@ -265,7 +265,8 @@ class SeaDriveLoops:
         """One drive period from the joints' state [q, q_dot] and the commands; mode holds JOINT_MODES indices.
 
         Returns (gear, x_hat, tau_spring, tau_measured) after the step: the new gear and estimator states, the
-        spring torque to hold on the joints until the next step, and the torque sensor's reading at its start.
+        spring torque to hold on the joints until the next step, and the torque sensor's reading: with the default
+        torque_sensor (deflection) the spring deflection at the step's start (TORQUE_SENSORS for the others).
         Compiled (hosc.actuators.sea_kernels); StepReference is the same step in numpy.
         """
         as_float = np.asarray

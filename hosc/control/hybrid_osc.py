@@ -947,10 +947,11 @@ class HybridOperationalSpaceController(LeafSystem):
 
     Every `period` it builds the tasks (Sec. VII-B: support constraints, base position or CoG, swing foot,
     base orientation, joint posture, in the scenario's order and gains), solves Algorithm 1 for q_dd and
-    Eq. (8) for tau_m with the scenario's projection (Eq. 5, 6 or 7), and holds tau_desired = tau_m clamped
-    to the effort limits until the next tick (the one-sample delay of the hardware). With no foot in
-    support, a rank-deficient stack or a non-finite result it outputs joint damping instead, never NaN, and
-    says so in `diagnostics.status`.
+    Eq. (8) for tau_m with the scenario's projection (Eq. 5, 6 or 7), and holds tau_desired = tau_m within
+    the effort limits (what a limit clipped is in the diagnostics, saturation_<joint>, and counted in the
+    metrics torque_saturated_ticks and torque_saturation_max_nm) until the next tick (the one-sample delay of
+    the hardware). With no foot in support, a rank-deficient stack or a non-finite result it outputs joint
+    damping instead, never NaN, and says so in `diagnostics.status`.
 
     The tick is `ControllerTick.Step`, a function of the inputs and of the memory this system keeps in its
     Context (TickMemory); `RunStatistics(context)` reads the run's counters from there.
@@ -985,6 +986,7 @@ class HybridOperationalSpaceController(LeafSystem):
         self._v_desired_index = self.DeclareDiscreteState(NUM_JOINTS)
         self._joint_mode_index = self.DeclareDiscreteState(NUM_JOINTS)
         self._memory_index = self.DeclareDiscreteState(TickMemory().to_vector())
+        self.period = config.period
         self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._Update)
         self.DeclareStateOutputPort("tau_desired", self._tau_index)
         self.DeclareStateOutputPort("diagnostics", self._diagnostics_index)

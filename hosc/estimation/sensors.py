@@ -102,7 +102,9 @@ class SensorModel(Diagram):
 
     `state` is the plant's true [q; v]; `imu_linear_acceleration` and `imu_angular_velocity` the ideal IMU
     (proper acceleration and angular velocity in the base frame); `foot_contact` the foot switches and
-    `planned_support` the plan's support state (all ones without a plan), combined by `contact_source`.
+    `planned_support` the plan's support state (all ones without a plan), combined by `contact_source` into
+    `foot_contact_measured`, which the estimator reads at the sample instant; `foot_switches` are the switches alone
+    (1 for a foot pressing), sampled at each sample instant and held, which the controller reads at its tick.
     """
 
     def __init__(self, parameters: SensorParameters | None = None, *, period: float, offset: float = 0.0):

@@ -1,8 +1,10 @@
 """Fig. 4 (Sec. VII-C): the base's tracking error during swings against the swing duration, for each swing-leg
 compensation of Sec. V."""
 
+import math
 import os
 
+from hosc.actuators.sea import SeaParameters
 from hosc.experiments.common import Claim, Failed, Pyplot, SaveFigure, ScenarioText, Sweep
 from hosc.experiments.fig6 import FIG4_CONTROLLERS
 
@@ -26,7 +28,10 @@ FIG4_DIAGNOSIS = {
         {"sea": _every_joint_type({"joint_encoder_resolution": 1e-9, "gear_encoder_resolution": 1e-9})},
     ),
     # The stance legs' torque loops (about 11 Hz), three times as fast.
-    "predicted_torque_loop_3x": ("predicted", {"sea": _every_joint_type({"torque_gain": 1.95})}),
+    "predicted_torque_loop_3x": (
+        "predicted",
+        {"sea": _every_joint_type({"torque_gain": 3 * SeaParameters().torque_gain})},
+    ),
     # The controller's tick delay halved (800 Hz).
     "predicted_tick_800hz": ("predicted", {"controller": {"period": 0.00125}}),
     # The torque reading: with the springs' dampers' torque, exact, at the drive's sample; and the torque the
@@ -92,7 +97,10 @@ def RunFig4(
     plt = Pyplot()
     sweep = sweep if sweep is not None else Sweep()
     os.makedirs(out, exist_ok=True)
-    diagnosis_durations = (max(durations), min(durations)) if diagnosis_durations is None else diagnosis_durations
+    if diagnosis_durations is None:
+        diagnosis_durations = (max(durations), min(durations))
+    # Slowest first: the notes speak of the slowest and the fastest.
+    diagnosis_durations = tuple(sorted(set(diagnosis_durations), reverse=True))
     trials = Fig4Trials(durations, methods, distance)
     if diagnosis:
         trials.update(Fig4DiagnosisTrials(diagnosis_durations, diagnosis, diagnosis_distance))
@@ -189,8 +197,10 @@ def _Diagnosis(results: dict, variants, durations) -> dict:
         table[variant] = {}
         for duration in durations:
             r = results[f"diagnosis_{variant}_{duration:.1f}"]
+            error = None if "error" in r else r.get("base_pos_swing_mean_abs_error_m")
             table[variant][f"{duration:.1f}"] = {
-                "base_error_m": float("nan") if "error" in r else r.get("base_pos_swing_mean_abs_error_m"),
+                # NaN for a trial that failed, or fell before any swing.
+                "base_error_m": float("nan") if error is None else error,
                 "swing_qdd_rms_radps2": r.get("swing_qdd_rms_radps2"),
                 "swing_qdd_error_rms_radps2": r.get("swing_qdd_error_rms_radps2"),
                 "fell": r.get("fell", True),
@@ -201,85 +211,94 @@ def _Diagnosis(results: dict, variants, durations) -> dict:
 def _mm(entry) -> str:
     if entry is None:
         return "not run"
-    text = f"{1000 * entry['base_error_m']:.3f} mm"
+    text = "no figure" if math.isnan(entry["base_error_m"]) else f"{1000 * entry['base_error_m']:.3f} mm"
     return text + " (fell)" if entry["fell"] else text
 
 
 def _DiagnosisNotes(table: dict, durations, distance: float) -> list[str]:
-    """The diagnosis in words, with its figures (each sentence only for the variants that ran)."""
-    slow, fast = f"{durations[0]:.1f}", f"{durations[-1]:.1f}"
+    """The diagnosis in words, with its figures. Each conclusion is stated only where the figures show it (a
+    change removes the floor if it brings `predicted`'s error down to `none`'s, and leaves it if it stays within
+    20 % of `predicted`'s); otherwise the figures alone are given."""
+    from hosc.scenario import load_scenario
+
+    sea = load_scenario(scenario_name="FlatWalk").sea
+    slow, fast = f"{max(durations):.1f}", f"{min(durations):.1f}"
 
     def at(variant, duration=slow):
         return table.get(variant, {}).get(duration)
 
+    def walked(entry):
+        return entry is not None and not entry["fell"] and not math.isnan(entry["base_error_m"])
+
+    speeds = f"{slow} s swings" if slow == fast else f"{slow} s and {fast} s swings"
     notes = [
-        f"Diagnosis of the slow-swing floor ({distance} m walks at {slow} s and {fast} s swings, `predicted` unless "
-        "named; base error during swings, swing-joint accelerations): "
+        f"Diagnosis of the slow-swing floor ({distance} m walks at {speeds}; the base's error during swings): "
         + "; ".join(
-            f"{variant}: {_mm(at(variant))} at {slow} s, {_mm(at(variant, fast))} at {fast} s" for variant in table
+            f"{variant}: {_mm(at(variant))}"
+            + ("" if slow == fast else f" at {slow} s, {_mm(at(variant, fast))} at {fast} s")
+            for variant in table
         )
         + "."
     ]
     predicted, none = at("predicted"), at("none")
-    if predicted and none and predicted["swing_qdd_error_rms_radps2"] is not None:
-        further = predicted["swing_qdd_error_rms_radps2"] > none["swing_qdd_error_rms_radps2"]
-        notes.append(
-            f"At {slow} s swings the prediction's q_dd_k is "
-            + (
-                "further from the swing joints' actual accelerations than zero is"
-                if further
-                else "closer to the swing joints' actual accelerations than zero is"
-            )
-            + f": its error is {predicted['swing_qdd_error_rms_radps2']:.1f} rad/s^2 RMS against the "
-            f"accelerations' own {predicted['swing_qdd_rms_radps2']:.1f} rad/s^2 (none's q_dd_k = 0 misses by "
-            f"{none['swing_qdd_error_rms_radps2']:.1f}). Algorithm 1 turns that error into stance torques, so the "
-            f"base's error is {_mm(predicted)} against none's {_mm(none)}."
-        )
-    ruled_out = [
-        (name, at(variant))
-        for name, variant in (
-            ("exact encoders", "predicted_exact_encoders"),
-            ("stance torque loops three times as fast", "predicted_torque_loop_3x"),
-            ("the tick at 800 Hz", "predicted_tick_800hz"),
-        )
-        if at(variant)
-    ]
+    if not (walked(predicted) and walked(none)):
+        return notes
+    floor = predicted["base_error_m"] > none["base_error_m"]
 
-    # A change removes the floor if it brings predicted's error down to none's; it leaves it if it stays within
-    # 20 % of predicted's.
     def leaves_floor(entry):
-        return not entry["fell"] and entry["base_error_m"] >= 0.8 * predicted["base_error_m"]
+        return walked(entry) and entry["base_error_m"] >= 0.8 * predicted["base_error_m"]
 
     def removes_floor(entry):
-        return not entry["fell"] and entry["base_error_m"] <= none["base_error_m"]
+        return walked(entry) and entry["base_error_m"] <= none["base_error_m"]
 
-    ruled_out_all = bool(ruled_out) and predicted and none and all(leaves_floor(entry) for _, entry in ruled_out)
-    if ruled_out and predicted:
-        figures = ", ".join(f"{name}: {_mm(entry)}" for name, entry in ruled_out) + f", against {_mm(predicted)}"
-        if ruled_out_all:
-            notes.append(
-                "Neither the encoders' quantization nor the stance legs' torque bandwidth nor the tick's delay sets "
-                f"it ({figures})."
+    error, acceleration = predicted["swing_qdd_error_rms_radps2"], predicted["swing_qdd_rms_radps2"]
+    misses = error is not None and acceleration is not None and error > none["swing_qdd_error_rms_radps2"]
+    if error is not None and acceleration is not None:
+        sentence = (
+            f"At {slow} s swings the prediction's q_dd_k misses the swing joints' actual accelerations by "
+            f"{error:.1f} rad/s^2 RMS; they are {acceleration:.1f} rad/s^2 RMS themselves, which is what `none`'s "
+            f"q_dd_k = 0 misses by ({none['swing_qdd_error_rms_radps2']:.1f})."
+        )
+        if misses and floor:
+            sentence += (
+                " Algorithm 1 turns that error into stance torques: the base's error is "
+                f"{_mm(predicted)} against none's {_mm(none)}."
             )
+        notes.append(sentence)
+    candidates = (
+        ("the encoders' quantization", "exact encoders", "predicted_exact_encoders"),
+        ("the stance legs' torque bandwidth", "stance torque loops three times as fast", "predicted_torque_loop_3x"),
+        ("the tick's delay", "the tick at 800 Hz", "predicted_tick_800hz"),
+    )
+    ran = [(cause, name, at(variant)) for cause, name, variant in candidates if at(variant) is not None]
+    if ran:
+        figures = ", ".join(f"{name}: {_mm(entry)}" for _, name, entry in ran) + f", against {_mm(predicted)}"
+        left = [cause for cause, _, entry in ran if leaves_floor(entry)]
+        if floor and len(left) == len(ran):
+            notes.append(f"Not set by {' nor by '.join(left)} ({figures}).")
         else:
             notes.append(f"Single changes of the sensing and the loops: {figures}.")
+    ruled_out_all = floor and len(ran) == len(candidates) and all(leaves_floor(entry) for _, _, entry in ran)
     damper, applied = at("predicted_sensor_spring_and_damper"), at("predicted_sensor_applied")
-    reading_sets_it = bool(applied and none and predicted) and removes_floor(applied)
+    reading_sets_it = floor and removes_floor(applied)
     if reading_sets_it:
-        with_damper = f"With the dampers' torque in the reading the base's error is {_mm(damper)}; w" if damper else "W"
-        notes.append(
-            "The torque reading does. The drives measure the spring's deflection k (phi_g - q) at their 1 kHz "
-            "sample: blind to the spring damper's torque d (phi_g_dot - q_dot), and one drive period behind the "
-            "torque the leg then feels, a difference of about k phi_dot / 1 kHz that the light legs (the knee's "
-            f"0.0033 kg m^2) turn into tens of rad/s^2. {with_damper}ith the torque as applied until the next drive "
-            f"step (an ideal sensor one drive period ahead) the base's error is {_mm(applied)}, against none's "
-            f"{_mm(none)}."
+        sentence = (
+            f"Set by the torque reading: the drives measure the spring's deflection k (phi_g - q) at their "
+            f"{1 / sea.period:.0f} Hz sample, blind to the spring damper's torque d (phi_g_dot - q_dot) and one drive "
+            "period behind the torque the leg then feels, and the light legs (the knee's "
+            f"{sea.KFE.design_link_inertia:g} kg m^2) turn small torque differences into large accelerations. With "
+            f"the torque as applied until the next drive step (an ideal sensor one drive period ahead) the base's "
+            f"error is {_mm(applied)}, against none's {_mm(none)}"
         )
+        if damper is not None:
+            sentence += f"; with the dampers' torque added at the sample, {_mm(damper)}" + (
+                " (the damper's part alone leaves most of the floor)" if leaves_floor(damper) else ""
+            )
+        notes.append(sentence + ".")
     no_damper, none_no_damper = at("predicted_no_damper"), at("none_no_damper")
     if (
-        no_damper
-        and none_no_damper
-        and not none_no_damper["fell"]
+        walked(none_no_damper)
+        and no_damper is not None
         and (no_damper["fell"] or no_damper["base_error_m"] >= 10 * none_no_damper["base_error_m"])
     ):
         notes.append(
@@ -287,7 +306,7 @@ def _DiagnosisNotes(table: dict, durations, distance: float) -> list[str]:
             f"springs) that the springs' damping holds stable: without dampers (d = 0) `predicted` gives "
             f"{_mm(no_damper)} while none gives {_mm(none_no_damper)}."
         )
-    if reading_sets_it and ruled_out_all:
+    if reading_sets_it and ruled_out_all and misses:
         notes.append(
             "So the floor is the physics of this sensing chain (light legs on series elastic actuators read at their "
             "drives' rate), not a defect of the controller's arithmetic; the claims above are kept as measured."
@@ -299,7 +318,7 @@ def _PlotDiagnosis(plt, out: str, table: dict, variants, durations, distance: fl
     fig, ax = plt.subplots(figsize=(9, 4))
     width = 0.8 / len(durations)
     for k, duration in enumerate(durations):
-        values = [1000 * table[v][f"{duration:.1f}"]["base_error_m"] for v in variants]
+        values = [1000 * table[v][f"{duration:.1f}"]["base_error_m"] for v in variants]  # NaN: no bar
         positions = [i + (k - (len(durations) - 1) / 2) * width for i in range(len(variants))]
         ax.bar(positions, values, width, label=f"{duration:.1f} s swings")
     ax.set_xticks(range(len(variants)))

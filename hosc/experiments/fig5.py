@@ -159,7 +159,8 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
         ),
         Claim(
             "fig5a_normals_halve_friction_on_four_feet",
-            "standing on four feet on the stem, the same comparison",
+            "standing on four feet on the stem, min_tangential (29) and min_friction (30) need at most half the "
+            "friction of tau_0 = 0 and of min_force (26)",
             standing,
             "max(min_tangential, min_friction) <= 0.5 x min(none, min_force)",
             max(standing["min_tangential"], standing["min_friction"])

@@ -64,7 +64,12 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, of
 
 
 def SwingAccelerationMetrics(
-    plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, tick_times: np.ndarray, qdd: np.ndarray
+    plan: FootstepPlanner,
+    times: np.ndarray,
+    states: np.ndarray,
+    log_times: np.ndarray,
+    qdd: np.ndarray,
+    period: float,
 ) -> dict:
     """swing_qdd_rms_radps2 and swing_qdd_error_rms_radps2: how fast the swing legs' joints accelerate, and how far
     the controller's joint accelerations for them (q_dd_k of Sec. V in hybrid mode: zero without compensation)
@@ -75,10 +80,12 @@ def SwingAccelerationMetrics(
 
     Args:
         times, states: the ground-truth state log (samples x [q; v] columns).
-        tick_times, qdd: the controller's ticks and its desired accelerations (18 x ticks).
+        log_times, qdd: the controller's desired accelerations (18 x samples) as logged at its period: the sample
+            at t holds what the tick at t - period computed (a periodic log publishes before that time's update).
+        period: the controller's period [s].
     """
     true_values, errors = [], []
-    tick = np.searchsorted(tick_times, times)
+    tick = np.searchsorted(np.asarray(log_times) - period, times - 1e-9 * period)
     for segment in plan.segments:
         if segment.kind != "swing":
             continue

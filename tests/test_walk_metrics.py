@@ -1,0 +1,32 @@
+"""The walk's metrics on known motions."""
+
+import types
+
+import numpy as np
+import pytest
+
+from hosc.metrics.walk_metrics import SwingAccelerationMetrics
+from hosc.model.naming import NUM_POSITIONS
+
+
+def test_the_swing_acceleration_metrics_compare_each_tick_with_the_acceleration_it_commanded():
+    # A known motion: the swing leg's joints accelerate as c t (a ramp), and each tick commands the mean
+    # acceleration of its own period. Logged as Drake logs a held output: the sample at t holds the tick at t - P.
+    period, log_period, c = 0.0025, 0.01, 3.0
+    plan = types.SimpleNamespace(segments=[types.SimpleNamespace(kind="swing", t0=0.2, t1=0.8, leg=1)])
+    times = np.arange(0.0, 1.0 + 1e-9, log_period)
+    states = np.zeros((NUM_POSITIONS + 18, len(times)))
+    rows = [NUM_POSITIONS + 6 + 3 + j for j in range(3)]
+    states[rows] = 0.5 * c * times**2
+    log_times = np.arange(0.0, 1.0 + 1e-9, period)
+    ticks = log_times - period
+    qdd = np.zeros((18, len(log_times)))
+    qdd[[r - NUM_POSITIONS for r in rows]] = c * (ticks + period / 2)
+    metrics = SwingAccelerationMetrics(plan, times, states, log_times, qdd, period)
+    assert metrics["swing_qdd_error_rms_radps2"] == pytest.approx(0.0, abs=1e-9)
+    # The RMS of the true accelerations over the swing's intervals, c (t_k + t_k+1) / 2.
+    centres = times[20:80] + log_period / 2
+    assert metrics["swing_qdd_rms_radps2"] == pytest.approx(c * np.sqrt(np.mean(centres**2)), rel=1e-9)
+    # Read one tick off (as if the sample at t held the tick at t), the ramp shows as an error of c P.
+    shifted = SwingAccelerationMetrics(plan, times, states, log_times - period, qdd, period)
+    assert shifted["swing_qdd_error_rms_radps2"] == pytest.approx(c * period, rel=1e-6)
