@@ -15,6 +15,7 @@ from hosc.control.hybrid_osc import HybridOperationalSpaceController
 from hosc.control.joint_pd import JointPdController
 from hosc.control.tasks import MakeTasks, Task
 from hosc.diagrams.station import MakeStarlethStation
+from hosc.diagrams.visualization import FollowTheBase
 from hosc.estimation.sensors import SensorModel
 from hosc.estimation.state_estimator import GroundTruthEstimator, StateEstimator
 from hosc.metrics.estimator_metrics import EstimatorMetrics
@@ -276,6 +277,12 @@ def MakeSimulation(
             meshcat,
             MeshcatVisualizerParams(role=Role.kIllustration, publish_period=scenario.visualization.publish_period),
         )
+        if scenario.visualization.follow_base:
+            follower = builder.AddNamedSystem(
+                "follow_the_base",
+                FollowTheBase(meshcat, base_xy_start=q0[4:6], publish_period=scenario.visualization.publish_period),
+            )
+            builder.Connect(station.GetOutputPort("state"), follower.GetInputPort("state"))
         if scenario.visualization.publish_contacts:
             ContactVisualizer.AddToBuilder(
                 builder,

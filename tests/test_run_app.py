@@ -2,6 +2,7 @@
 
 import json
 import os
+import pathlib
 import shutil
 import subprocess
 import sys
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from hosc.metrics import METRICS
-from hosc.scenario import default_scenario_file, scenario_names
+from hosc.scenario import default_scenario_file, load_scenario, scenario_names
 
 
 def _run(*args, cwd=None):
@@ -165,24 +166,16 @@ def _chromium():
     return None
 
 
-@pytest.mark.slow
-def test_html_recording_shows_the_robot_in_a_browser(tmp_path):
-    chromium = _chromium()
-    if chromium is None:
-        if os.environ.get("CI"):
-            pytest.fail("Chromium is required in CI for the browser test")
-        pytest.skip("Chromium is not installed: apt-get install chromium (Debian) runs this test")
-    html = tmp_path / "stand.html"
-    result = _run(
-        "--scenario_name",
-        "Stand",
-        "--scenario_text",
-        "{simulation_duration: 0.2, visualization: {publish_contacts: false}}",
-        "--html_out",
-        str(html),
+def _screenshot(chromium, html: pathlib.Path, png: pathlib.Path, time: float) -> np.ndarray:
+    """The recording as headless Chromium shows it, paused at `time` [s]."""
+    # Meshcat's page keeps its viewer in a global; its animator plays, pauses and seeks the recording.
+    seek = (
+        "<script>window.addEventListener('load', () => setTimeout(() => { const a = viewer.animator; "
+        f"a.play(); a.pause(); a.seek({time}); viewer.set_dirty(); }}, 3000));</script>"
     )
-    assert result.returncode == 0, result.stderr
-    png = tmp_path / "shot.png"
+    page = html.read_text().replace("</body>", seek + "</body>")
+    shown = png.with_suffix(".html")
+    shown.write_text(page)
     subprocess.run(
         [
             chromium,
@@ -194,28 +187,47 @@ def test_html_recording_shows_the_robot_in_a_browser(tmp_path):
             "--disable-component-update",
             "--disable-sync",
             "--no-first-run",
-            f"--user-data-dir={tmp_path / 'profile'}",
+            f"--user-data-dir={png.parent / 'profile'}",
             "--window-size=1280,800",
             "--enable-unsafe-swiftshader",
+            "--virtual-time-budget=15000",
             f"--screenshot={png}",
-            html.as_uri(),
+            shown.as_uri(),
         ],
         capture_output=True,
-        timeout=120,
+        timeout=180,
         check=False,
     )
     assert png.exists(), "Chromium wrote no screenshot"
     import matplotlib.image
 
-    image = matplotlib.image.imread(str(png))[..., :3]
-    r, g, b = image[..., 0], image[..., 1], image[..., 2]
-    # The trunk is blue (0.15, 0.35, 0.75) and the thighs orange; the background, grid and ground
-    # are grey. A blank or half-loaded page has neither colour.
-    blue = (b > r + 0.3) & (b > g + 0.2)
-    orange = (r > 0.7) & (r > b + 0.4) & (g > b + 0.1)
-    assert blue.mean() > 0.003, f"only {blue.mean():.4f} of the pixels show the trunk"
-    assert orange.sum() > 100, f"only {orange.sum()} pixels show the thighs"
-    assert np.std(image) > 0.05
+    return matplotlib.image.imread(str(png))[..., :3]
+
+
+@pytest.mark.slow
+def test_the_html_recording_keeps_the_walking_robot_in_view(tmp_path):
+    chromium = _chromium()
+    if chromium is None:
+        if os.environ.get("CI"):
+            pytest.fail("Chromium is required in CI for the browser test")
+        pytest.skip("Chromium is not installed: apt-get install chromium (Debian) runs this test")
+    html = tmp_path / "flatwalk.html"
+    result = _run("--scenario_name", "FlatWalk", "--html_out", str(html))
+    assert result.returncode == 0, result.stderr
+    duration = load_scenario(scenario_name="FlatWalk").simulation_duration
+    for k, time in enumerate((0.5, duration / 2, duration - 0.5)):  # start, middle, end: 2 m apart
+        image = _screenshot(chromium, html, tmp_path / f"shot{k}.png", time)
+        r, g, b = image[..., 0], image[..., 1], image[..., 2]
+        # The trunk is blue (0.15, 0.35, 0.75) and the thighs orange; the background, grid and ground are grey.
+        blue = (b > r + 0.3) & (b > g + 0.2)
+        orange = (r > 0.7) & (r > b + 0.4) & (g > b + 0.1)
+        height, width = blue.shape
+        assert blue.mean() > 0.003, f"t = {time} s: only {blue.mean():.4f} of the pixels show the trunk"
+        assert orange.sum() > 100, f"t = {time} s: only {orange.sum()} pixels show the thighs"
+        # In view throughout: the trunk's centre in the middle third of the picture.
+        rows, columns = np.nonzero(blue)
+        assert height / 3 < rows.mean() < 2 * height / 3, f"t = {time} s: the trunk is at row {rows.mean():.0f}"
+        assert width / 3 < columns.mean() < 2 * width / 3, f"t = {time} s: the trunk is at column {columns.mean():.0f}"
 
 
 @pytest.mark.slow
