@@ -49,7 +49,8 @@ def _write_json(path: str, data: dict) -> None:
     os.replace(tmp, path)
 
 
-def _write_plots(directory: str, simulation, context) -> list[str]:
+def _write_plots(directory: str, simulation, context, title: str) -> list[str]:
+    """base_height.png and joint_torques.png; `title` names the scenario and its overrides."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -65,21 +66,24 @@ def _write_plots(directory: str, simulation, context) -> list[str]:
     ax.plot(state.sample_times(), state.data()[6], label="base height")
     ax.axhline(simulation.q0[6], color="k", lw=0.8, ls="--", label="initial")
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("z [m]")
-    ax.legend()
+    ax.set_ylabel("base height above the world's z = 0 [m]", fontsize=8)
+    ax.set_title(f"{title}: base height", fontsize=10)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     written.append(os.path.join(directory, "base_height.png"))
     fig.savefig(written[-1], dpi=120)
     plt.close(fig)
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for j, name in enumerate(JOINTS):
-        axes[j % 3].plot(tau.sample_times(), tau.data()[j], label=name)
+        axes[j % 3].plot(tau.sample_times(), tau.data()[j], lw=0.8, label=name.split("_")[0])
     for ax, joint_type in zip(axes, ("HAA", "HFE", "KFE"), strict=True):
-        ax.set_ylabel(f"{joint_type} tau [N m]")
-        ax.legend(ncol=4, fontsize=7)
+        ax.set_ylabel(f"{joint_type} torque command [N m]", fontsize=8)
         ax.grid(alpha=0.3)
+    # One legend (the legs), beside the plots, where it covers no trace.
+    axes[0].legend(title="leg", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
     axes[-1].set_xlabel("time [s]")
+    fig.suptitle(f"{title}: joint torque commands (tau_desired)", fontsize=10)
     fig.tight_layout()
     written.append(os.path.join(directory, "joint_torques.png"))
     fig.savefig(written[-1], dpi=120)
@@ -239,7 +243,12 @@ def run(args) -> int:
     if args.metrics_out:
         _write_json(args.metrics_out, metrics)
     if args.plots_out:
-        _write_plots(args.plots_out, simulation, context)
+        title = args.scenario_name + (
+            f" {args.scenario_text.strip()}"
+            if args.scenario_text and args.scenario_text.strip() not in ("", "{}")
+            else ""
+        )
+        _write_plots(args.plots_out, simulation, context, title)
     if metrics["fell"]:
         print(f"hosc-run: fell at t = {sim_time:.3f} s: {metrics['fall_reason']}", file=sys.stderr)
         return EXIT_FAILED

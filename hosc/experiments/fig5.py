@@ -61,7 +61,7 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
     }
     styles = {"none": "k:", "min_force": "r-.", "min_tangential": "b-", "min_friction": "g--"}
     required, mean_required = {}, {}
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(11, 4))
     for method in FIG5_FORCE_METHODS:
         key = f"a_{method}"
         result = results[key]
@@ -82,9 +82,15 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
     ax.axhline(0.7, color="gray", lw=0.8, label="the walk's stem friction 0.7")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("required friction coefficient")
-    ax.set_title("Required friction on the 40-degree stem, shift and left-front lift (cf. Fig. 5a)")
-    ax.legend(fontsize=8)
+    ax.set_title(
+        f"StemShift at friction {FIG5A_FRICTION}: required friction on the 40-degree stem, shift and left-front "
+        "lift (cf. Fig. 5a)",
+        fontsize=10,
+    )
+    # Beside the axes, where it covers no curve.
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.grid(alpha=0.3)
+    fig.tight_layout()
     SaveFigure(fig, out, "fig5a_required_friction.png")
 
     jumps = {}
@@ -103,8 +109,10 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
         # The first ticks start the held outputs from zero; the plots start after them.
         forces_shown, torques_shown = logs["diagnostics_t"] > 0.01, logs["tau_t"] > 0.01
         for i, leg in enumerate(LEGS):
+            # The diagnostics carry F_s, the force each foot exerts on the ground (Eq. 1's sign); plotted is the
+            # ground's reaction on the foot, -F_s, positive up.
             axes[0, column].plot(
-                logs["diagnostics_t"][forces_shown], logs["forces"][3 * i + 2, forces_shown], label=f"F_{leg} z"
+                logs["diagnostics_t"][forces_shown], -logs["forces"][3 * i + 2, forces_shown], label=leg
             )
         for j in range(3):  # the left-front leg's joints, which unload and reload
             axes[1, column].plot(logs["tau_t"][torques_shown], logs["tau"][j, torques_shown], label=JOINTS[j])
@@ -113,13 +121,15 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
             f"{jumps[support_change]['contact_force_jump_max_n']:.1f} N, "
             f"{jumps[support_change]['torque_jump_max_nm']:.2f} N m"
         )
-        axes[0, column].set_ylabel("commanded contact force z [N]")
+        axes[0, column].set_ylabel("ground reaction on the foot, z up [N]", fontsize=8)
         axes[1, column].set_ylabel("joint torque [N m]")
         axes[1, column].set_xlabel("time [s]")
         for ax in axes[:, column]:
-            ax.legend(fontsize=7, ncol=2)
             ax.grid(alpha=0.3)
-    fig.suptitle("Support changes on the stem with Eq. (33) and switched at once (cf. Fig. 5b)")
+    for row in range(2):  # one legend per row, beside the right-hand plot
+        axes[row, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    fig.suptitle("StemShift at friction 0.7: support changes with Eq. (33) and switched at once (cf. Fig. 5b)")
+    fig.tight_layout()
     SaveFigure(fig, out, "fig5b_support_change.png")
 
     standing = {
