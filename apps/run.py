@@ -259,6 +259,24 @@ def run(args) -> int:
         f"(realtime factor {metrics['realtime_factor']:.2f}); fell: false",
         flush=True,
     )
+    short = metrics.get("distance_short_m")
+    if short is not None and sim_time < simulation.plan.duration():
+        # Asked for: the scenario's simulation_duration ends the run before the walk.
+        print(
+            f"hosc-run: the run ended at t = {sim_time:.2f} s, before the walk's end at "
+            f"{simulation.plan.duration():.2f} s (simulation_duration); the base travelled "
+            f"{metrics['distance_m']:.3f} m",
+            file=sys.stderr,
+        )
+    elif short is not None and short > scenario.gait.support_margin:
+        # A walk whose base ends further behind the plan's than the plan's own margin inside the support
+        # triangles did not walk what was asked (its feet landed short, and the re-anchoring followed them).
+        print(
+            f"hosc-run: the walk ended {short:.3f} m short: the base travelled {metrics['distance_m']:.3f} m of the "
+            f"planned {metrics['distance_m'] + short:.3f} m",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
     return EXIT_OK
 
 

@@ -266,6 +266,14 @@ def test_unknown_experiment_exits_2_listing_the_available_ones(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_run_that_ends_before_its_walk_says_so(tmp_path):
+    result = _run("--scenario_name", "FlatWalk", "--scenario_text", "{simulation_duration: 3.0}")
+    assert result.returncode == 0, result.stderr
+    assert "hosc-run: the run ended at t = 3.00 s, before the walk's end at " in result.stderr
+    assert "(simulation_duration); the base travelled " in result.stderr
+
+
+@pytest.mark.slow
 def test_a_run_over_virtual_can_reports_the_can_metrics_and_writes_its_log(tmp_path):
     metrics_path, log_path = tmp_path / "m.json", tmp_path / "run.blf"
     result = _run(

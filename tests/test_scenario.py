@@ -136,3 +136,19 @@ def test_a_number_in_exponent_notation_without_a_dot_is_a_number():
     with pytest.raises(ValueError) as error:
         load_scenario(scenario_name="FlatWalk", scenario_text="{sea: {KFE: {joint_encoder_resolution: 1e-}}}")
     assert str(error.value) == "sea.KFE.joint_encoder_resolution: expected a number, got '1e-' (in scenario_text)"
+
+
+def test_a_walk_faster_than_its_durations_allow_is_rejected_with_the_largest_speed():
+    # 4 x (0.5 + 0.5) s per cycle, 1.6 steps of at most 0.15 m: 0.06 m/s.
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="FlatWalk", scenario_text="{gait: {speed: 0.1}}")
+    assert str(error.value) == (
+        "gait.speed=0.1 is out of range for gait.swing_duration=0.5 and gait.shift_duration=0.5; allowed: "
+        "0 <= gait.speed <= 0.060 m/s (a cycle of 4 s advances 1.6 step lengths, and steps longer than 0.15 m "
+        "saturate the joints)"
+    )
+    # Shorter durations allow more; a fixed step length is not derived from the speed.
+    assert load_scenario(
+        scenario_name="FlatWalk", scenario_text="{gait: {speed: 0.075, swing_duration: 0.4, shift_duration: 0.4}}"
+    )
+    assert load_scenario(scenario_name="FlatWalk", scenario_text="{gait: {speed: 0.1, step_length: 0.125}}")

@@ -38,7 +38,10 @@ METRICS = {
     # Walks (plan.kind: walk).
     "distance_m": "base travel along x [m]",
     "distance_planned_m": "the plan's distance (its footholds' centroid from first to last) [m]",
-    "mean_speed_mps": "distance_m over the time from the first step to the end of the run [m/s]",
+    "mean_speed_mps": "the base's travel over the walking time, from the first step to the plan's end (or the run's"
+    " end if it ends first) [m/s]",
+    "distance_short_m": "how much less the base travelled along x than the plan's base references do from start to"
+    " end, before any re-anchoring (negative: further) [m]",
     "steps": "swings completed",
     "planned_friction_max": "the most friction (29) needs standing still at any of the plan's way-points",
     "base_pos_swing_mean_abs_error_m": "mean distance of the base from its reference during swings (Fig. 4) [m]",

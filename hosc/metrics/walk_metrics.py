@@ -9,7 +9,10 @@ from hosc.planning.references import foot_reference_slices
 
 
 def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, offsets: np.ndarray) -> dict:
-    """distance_m, mean_speed_mps, base_pos_swing_mean_abs_error_m, support_margin_min_m, touchdown_error_max_m,
+    """distance_m, mean_speed_mps (over the walking time: from the first step to the plan's end, or to the run's
+    end if it ends first), distance_short_m (how much less the base travelled than the plan's base references do
+    from start to end, before any re-anchoring; negative: further), base_pos_swing_mean_abs_error_m,
+    support_margin_min_m, touchdown_error_max_m,
     swing_foot_rms_error_m (RMS distance of each swing foot from its reference during its swing, Fig. 7b),
     planned_friction_max (the largest of the plan's quasi-static friction figures, FootstepPlanner.waypoint_friction).
 
@@ -21,9 +24,15 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, of
     model = RobotModel()
     x = states[4]
     walk_start = plan.segments[1].t0
-    walking = times >= walk_start
+    walk_end = min(plan.duration(), float(times[-1]))
     distance = float(x[-1] - x[0])
-    duration = float(times[-1] - walk_start) if walking.any() else 0.0
+    duration = walk_end - walk_start
+    # The base's travel over the walking time, from the samples nearest its start and end.
+    start, end = np.searchsorted(times, [walk_start, walk_end])
+    end = min(end, len(times) - 1)
+    walked = float(x[end] - x[start]) if duration > 0 else 0.0
+    # The plan as made, not as re-anchored: feet that land short shift every later reference back with them.
+    planned_travel = plan.base_reference_at(plan.duration())[0] - plan.base_reference_at(0.0)[0]
     swing_errors, margins, touchdown_errors, swing_foot_errors = [], [], [], []
     for segment in plan.segments:
         if segment.kind != "swing" or segment.t0 > times[-1]:
@@ -49,7 +58,8 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, of
             touchdown_errors.append(float(np.linalg.norm((foot - target)[:2])))
     out = {
         "distance_m": distance,
-        "mean_speed_mps": distance / duration if duration > 0 else 0.0,
+        "mean_speed_mps": walked / duration if duration > 0 else 0.0,
+        "distance_short_m": float(planned_travel - distance),
         "steps": int(sum(1 for s in plan.segments if s.kind == "swing" and s.t1 <= times[-1])),
         # The friction the plan asks of the terrain before any dynamics (Eq. 29, standing still at each way-point).
         "planned_friction_max": float(max(plan.waypoint_friction, default=0.0)),

@@ -67,7 +67,8 @@ class GaitConfig:
     # Duration of one leg's swing [s] (t_step of Sec. VII-A) and of the four-leg shift before it [s].
     swing_duration: float = 0.5
     shift_duration: float = 0.5
-    # Commanded mean speed along the world x axis [m/s].
+    # Commanded mean speed along the world x axis [m/s]. At most 1.6 x MAX_STEP_LENGTH per cycle of
+    # 4 x (swing_duration + shift_duration) when the step is derived from it (0.06 m/s at the default durations).
     speed: float = 0.05
     # The step vector r_s along x [m]; 0 derives it from the speed (r_s = v T_cycle / 1.6). Fixing it keeps
     # the footholds when the swing duration changes (the paper's Fig. 4 experiment).
@@ -110,6 +111,16 @@ class GaitConfig:
         check_range(f"{prefix}.shift_duration", self.shift_duration, 0.0, 5.0, low_open=True)
         check_range(f"{prefix}.settle_duration", self.settle_duration, 0.0, 100.0)
         check_range(f"{prefix}.speed", self.speed, 0.0, 0.5)
+        if self.step_length == 0:
+            cycle = len(LEGS) * (self.swing_duration + self.shift_duration)
+            fastest = 1.6 * MAX_STEP_LENGTH / cycle
+            if self.speed > fastest:
+                raise ValueError(
+                    f"{prefix}.speed={self.speed!r} is out of range for {prefix}.swing_duration="
+                    f"{self.swing_duration!r} and {prefix}.shift_duration={self.shift_duration!r}; allowed: "
+                    f"0 <= {prefix}.speed <= {fastest:.3f} m/s (a cycle of {cycle:g} s advances 1.6 step lengths, "
+                    f"and steps longer than {MAX_STEP_LENGTH} m saturate the joints)"
+                )
         check_range(f"{prefix}.distance", self.distance, 0.0, 100.0)
         check_range(f"{prefix}.step_length", self.step_length, 0.0, 0.3)
         check_range(f"{prefix}.step_height", self.step_height, 0.0, 0.2)
@@ -131,6 +142,10 @@ ZMP_PHASES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0)
 CHECK_PERIOD = 0.0025
 LIFT_OFF_LEAD = 0.005  # s: how long before a swing its foot is measured (the foot is unloaded and at rest)
 MAX_REACH = 0.38  # m, hip to foot centre; the segments are 2 x 0.2 m
+# The longest step r_s [m] FlatWalk's stance carries without saturating a joint: measured at the default
+# durations, 0.15 m steps walk 1 m with no saturated tick, 0.175 m saturates on 143 ticks and slips 12 mm, 0.2 m
+# saturates and falls.
+MAX_STEP_LENGTH = 0.15
 
 
 def ShrunkTriangle(vertices: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
