@@ -8,6 +8,7 @@ from pydrake.systems.analysis import Simulator
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.estimation.sensors import SensorModel, SensorParameters
 from hosc.metrics.estimator_metrics import EstimatorMetrics
+from hosc.model.starleth import FOOT_RADIUS
 from hosc.scenario import load_scenario
 
 PERIOD = 0.0025
@@ -199,3 +200,6 @@ def test_stemwalk_on_the_estimate_has_no_rolling_bias():
     walking_time = simulation.plan.duration()
     assert np.linalg.norm(displacement_error) / walking_time < 0.01 * scenario.gait.speed
     assert metrics["est_xy_drift_ratio"] < 0.005
+    # The plan is re-anchored on the estimated feet: with the e_z correction the feet landed up to 20 mm off their
+    # footholds, more than a foot's own radius.
+    assert metrics["touchdown_error_max_m"] < FOOT_RADIUS

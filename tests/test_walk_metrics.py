@@ -30,3 +30,28 @@ def test_the_swing_acceleration_metrics_compare_each_tick_with_the_acceleration_
     # Read one tick off (as if the sample at t held the tick at t), the ramp shows as an error of c P.
     shifted = SwingAccelerationMetrics(plan, times, states, log_times - period, qdd, period)
     assert shifted["swing_qdd_error_rms_radps2"] == pytest.approx(c * period, rel=1e-6)
+
+
+def test_the_estimator_metrics_of_a_constant_velocity_offset():
+    from hosc.metrics.estimator_metrics import EstimatorMetrics
+
+    n = 200
+    truth = np.zeros((NUM_POSITIONS + 18, n))
+    truth[0] = 1.0  # identity attitude
+    truth[4] = np.linspace(0.0, 1.0, n)  # 1 m along x
+    truth[NUM_POSITIONS + 3] = 0.05
+    estimate = truth.copy()
+    estimate[NUM_POSITIONS + 3] += 0.003  # +3 mm/s in x
+    estimate[NUM_POSITIONS + 4] -= 0.004  # -4 mm/s in y
+    estimate[5, -1] += 0.01  # 1 cm off in y at the end
+    metrics = EstimatorMetrics(truth, estimate)
+    assert metrics["est_horizontal_velocity_bias_mps"] == pytest.approx(0.005)
+    assert metrics["est_horizontal_velocity_rmse_mps"] == pytest.approx(0.005)
+    assert metrics["est_xy_drift_m"] == pytest.approx(0.01)
+    assert metrics["est_xy_drift_ratio"] == pytest.approx(0.01)
+    # A zero-mean error has no bias, whatever its RMS.
+    estimate[NUM_POSITIONS + 3] = truth[NUM_POSITIONS + 3] + 0.003 * np.where(np.arange(n) % 2, 1.0, -1.0)
+    estimate[NUM_POSITIONS + 4] = truth[NUM_POSITIONS + 4]
+    metrics = EstimatorMetrics(truth, estimate)
+    assert metrics["est_horizontal_velocity_bias_mps"] == pytest.approx(0.0, abs=1e-12)
+    assert metrics["est_horizontal_velocity_rmse_mps"] == pytest.approx(0.003)
