@@ -168,10 +168,12 @@ def _chromium():
 
 def _screenshot(chromium, html: pathlib.Path, png: pathlib.Path, time: float) -> np.ndarray:
     """The recording as headless Chromium shows it, paused at `time` [s]."""
-    # Meshcat's page keeps its viewer in a global; its animator plays, pauses and seeks the recording.
+    # Meshcat's page keeps its viewer in a global; its animator plays, pauses and seeks the recording. As soon as
+    # the recording is loaded (its commands arrive asynchronously) it is paused at `time`: a playing animation
+    # would make Chromium render every frame of the virtual time below in software.
     seek = (
-        "<script>window.addEventListener('load', () => setTimeout(() => { const a = viewer.animator; "
-        f"a.play(); a.pause(); a.seek({time}); viewer.set_dirty(); }}, 3000));</script>"
+        "<script>const hoscSeek = setInterval(() => { const a = viewer.animator; if (a.actions.length == 0) return; "
+        f"clearInterval(hoscSeek); a.play(); a.pause(); a.seek({time}); viewer.set_dirty(); }}, 20);</script>"
     )
     page = html.read_text().replace("</body>", seek + "</body>")
     shown = png.with_suffix(".html")
@@ -190,7 +192,7 @@ def _screenshot(chromium, html: pathlib.Path, png: pathlib.Path, time: float) ->
             f"--user-data-dir={png.parent / 'profile'}",
             "--window-size=1280,800",
             "--enable-unsafe-swiftshader",
-            "--virtual-time-budget=15000",
+            "--virtual-time-budget=5000",
             f"--screenshot={png}",
             shown.as_uri(),
         ],
@@ -215,6 +217,7 @@ def test_the_html_recording_keeps_the_walking_robot_in_view(tmp_path):
     result = _run("--scenario_name", "FlatWalk", "--html_out", str(html))
     assert result.returncode == 0, result.stderr
     duration = load_scenario(scenario_name="FlatWalk").simulation_duration
+    images = []
     for k, time in enumerate((0.5, duration / 2, duration - 0.5)):  # start, middle, end: 2 m apart
         image = _screenshot(chromium, html, tmp_path / f"shot{k}.png", time)
         r, g, b = image[..., 0], image[..., 1], image[..., 2]
@@ -228,6 +231,10 @@ def test_the_html_recording_keeps_the_walking_robot_in_view(tmp_path):
         rows, columns = np.nonzero(blue)
         assert height / 3 < rows.mean() < 2 * height / 3, f"t = {time} s: the trunk is at row {rows.mean():.0f}"
         assert width / 3 < columns.mean() < 2 * width / 3, f"t = {time} s: the trunk is at column {columns.mean():.0f}"
+        images.append(image)
+    # Three different moments were shown (the legs and the ground differ), not one frame three times.
+    assert np.abs(images[0] - images[2]).mean() > 1e-4
+    assert np.abs(images[1] - images[2]).mean() > 1e-4
 
 
 @pytest.mark.slow
