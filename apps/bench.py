@@ -207,6 +207,7 @@ def run(samples: int, seed: int = 0) -> dict:
         for actuators in ("ideal", "sea"):
             times.setdefault(f"simulated_second_{actuators}", []).append(_simulated_second_ns(actuators))
     results = {name: _stats(samples_ns) for name, samples_ns in times.items()}
+    results["simulated_second_breakdown"] = _simulated_second_breakdown()
     for name in results:
         if name.startswith("forces_min_friction") or name.startswith("forces_min_torque"):
             results[name]["solves_not_ok"] = not_ok.get(name, 0)
@@ -392,6 +393,84 @@ def _simulated_second_ns(actuators: str) -> int:
     return time.perf_counter_ns() - start
 
 
+class ExclusiveTimer:
+    """Wall time spent inside wrapped callables, each call's own time only: a call made from inside another wrapped
+    call (the controller's update evaluating the planner's outputs) counts for the inner one, not twice.
+
+    Written here rather than taken from cProfile: cProfile attributes time per function, not per system, and
+    its instrumentation of every call would weigh on a tick that is mostly small Python calls.
+    """
+
+    def __init__(self, clock=time.perf_counter_ns):
+        self.exclusive_ns: dict[str, int] = {}
+        self._clock = clock
+        self._stack: list[list] = []  # [label, start, time of the calls inside]
+
+    def wrap(self, label: str, function):
+        def timed(*args, **kwargs):
+            self._stack.append([label, self._clock(), 0])
+            try:
+                return function(*args, **kwargs)
+            finally:
+                _, start, inner = self._stack.pop()
+                elapsed = self._clock() - start
+                self.exclusive_ns[label] = self.exclusive_ns.get(label, 0) + elapsed - inner
+                if self._stack:
+                    self._stack[-1][2] += elapsed
+
+        return timed
+
+
+def _simulated_second_breakdown(duration: float = 1.0) -> dict:
+    """Where the wall time of a simulated second of FlatWalk goes: each system's own callbacks (its updates and
+    output calculations, without what they evaluate of other systems), the rest being the plant, the integrator
+    and Drake's framework. Measured after 2 s of walking, so that the compiled code is loaded."""
+    from pydrake.systems.analysis import Simulator
+
+    from hosc.actuators.sea import SeaActuatorBank
+    from hosc.diagrams.simulation import MakeSimulation
+    from hosc.estimation.contact_sensor import FootContactSensor
+    from hosc.metrics.run_monitor import RunMonitor
+    from hosc.planning.footstep_planner import FootstepPlanner
+
+    profiled = {
+        "controller": (HybridOperationalSpaceController, ("_Update",)),
+        "actuators": (SeaActuatorBank, ("_Update",)),
+        "planner": (
+            FootstepPlanner,
+            ("_Update", "_CalcAnchorOffset", "_CalcBase", "_CalcFeet", "_CalcLoadTransition", "_CalcSupport"),
+        ),
+        "contact_sensor": (FootContactSensor, ("_Calc",)),
+        "run_monitor": (RunMonitor, ("_Sample",)),
+    }
+    timer = ExclusiveTimer()
+    originals = []
+    # The systems bind their callbacks when they are built: the class methods are wrapped before, restored after.
+    for label, (cls, names) in profiled.items():
+        for name in names:
+            original = getattr(cls, name)
+            originals.append((cls, name, cls.__dict__.get(name)))
+            setattr(cls, name, timer.wrap(label, original))
+    try:
+        simulation = MakeSimulation(load_scenario(scenario_name="FlatWalk"))
+    finally:
+        for cls, name, own in originals:
+            if own is None:
+                delattr(cls, name)
+            else:
+                setattr(cls, name, own)
+    simulator = Simulator(simulation.diagram)
+    simulation.SetInitialState(simulator.get_mutable_context())
+    simulator.AdvanceTo(2.0)
+    timer.exclusive_ns.clear()
+    start = time.perf_counter_ns()
+    simulator.AdvanceTo(2.0 + duration)
+    total = time.perf_counter_ns() - start
+    shares = {label: timer.exclusive_ns.get(label, 0) / total for label in profiled}
+    shares["plant_and_framework"] = 1.0 - sum(shares.values())
+    return {"simulated_s": duration, "wall_ms": total / 1e6, "shares": shares}
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hosc-bench", description=__doc__)
     parser.add_argument("--json", metavar="FILE", help="write the timings as JSON")
@@ -412,7 +491,8 @@ def main(argv=None) -> int:
         f"{'stage':36s} {'median us':>10s} {'p99 us':>10s} {'max us':>10s} {'n':>6s} {'x baseline':>11s}"
         f" {'x dynamics':>11s}"
     )
-    for name, row in results.items():
+    stages = {name: row for name, row in results.items() if "median_us" in row}
+    for name, row in stages.items():
         print(
             f"{name:36s} {row['median_us']:10.1f} {row['p99_us']:10.1f} {row['max_us']:10.1f} {row['n']:6d} "
             f"{row['median_us'] / baseline:11.2f} {row['median_us'] / dynamics:11.2f}"
@@ -423,11 +503,16 @@ def main(argv=None) -> int:
     )
     tick, reference = results["tick"]["median_us"], results["tick_reference"]["median_us"]
     print(f"the compiled tick takes {tick / reference:.2f} of the reference tick's median time")
-    for name, row in results.items():
+    for name, row in stages.items():
         if row.get("solves_not_ok"):
             print(f"{name}: {row['solves_not_ok']} of {row['n']} solves did not end in 'ok' (see the JSON)")
     ideal, sea = results["simulated_second_ideal"]["median_us"], results["simulated_second_sea"]["median_us"]
     print(f"series elastic actuators add {100 * (sea / ideal - 1):.0f} % to the wall time of a simulated second")
+    breakdown = results["simulated_second_breakdown"]
+    print(
+        f"one simulated second of FlatWalk took {breakdown['wall_ms']:.0f} ms: "
+        + ", ".join(f"{label} {100 * share:.0f} %" for label, share in breakdown["shares"].items())
+    )
     can_cycle = results["can_cycle"]
     print(
         f"CAN path, one 400 Hz cycle on four buses: median {can_cycle['median_us']:.0f} us, "

@@ -55,3 +55,28 @@ def test_the_estimator_metrics_of_a_constant_velocity_offset():
     metrics = EstimatorMetrics(truth, estimate)
     assert metrics["est_horizontal_velocity_bias_mps"] == pytest.approx(0.0, abs=1e-12)
     assert metrics["est_horizontal_velocity_rmse_mps"] == pytest.approx(0.003)
+
+
+def test_the_benchmarks_timer_counts_each_call_once_for_the_innermost_system():
+    from hosc.apps.bench import ExclusiveTimer
+
+    now = [0]
+
+    def clock():  # a clock that the calls below advance by known amounts
+        return now[0]
+
+    def spend(ns):
+        now[0] += ns
+
+    timer = ExclusiveTimer(clock)
+    planner = timer.wrap("planner", lambda: spend(30))
+
+    def update():
+        spend(100)
+        planner()  # evaluated from inside the controller's update
+        spend(20)
+
+    controller = timer.wrap("controller", update)
+    controller()
+    planner()
+    assert timer.exclusive_ns == {"controller": 120, "planner": 60}

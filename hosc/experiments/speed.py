@@ -44,6 +44,8 @@ def RunSpeed(out: str, sweep: Sweep | None = None, *, samples: int = SPEED_SAMPL
     metrics = {
         "stages": {name: stages[name] for name in SPEED_STAGES if name in stages},
         "tick_over_joint_pd_baseline": stages["tick"]["median_us"] / baseline,
+        # Each system's own share of a simulated second of FlatWalk (hosc-bench's ExclusiveTimer).
+        "simulated_second_breakdown": stages["simulated_second_breakdown"],
         "flatwalk": {
             key: walk.get(key)
             for key in ("sim_time_s", "wall_time_s", "controller_tick_median_us", "controller_tick_p99_us", "fell")
@@ -55,6 +57,12 @@ def RunSpeed(out: str, sweep: Sweep | None = None, *, samples: int = SPEED_SAMPL
         f"hosc-bench's stages on {samples} sampled states; FlatWalk simulated to its end in this process; "
         f"{os.cpu_count()} CPUs."
     ]
+    breakdown = stages["simulated_second_breakdown"]
+    notes.append(
+        f"One simulated second of FlatWalk (after 2 s of walking) took {breakdown['wall_ms']:.0f} ms: "
+        + ", ".join(f"{label.replace('_', ' ')} {100 * share:.0f} %" for label, share in breakdown["shares"].items())
+        + " (each system's own callbacks; the rest is the plant, the integrator and Drake's framework)."
+    )
     if "error" in walk:
         notes.append(f"FlatWalk failed: {walk['error']}")
     return {"claims": [], "metrics": metrics, "notes": notes}
