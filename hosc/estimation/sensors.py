@@ -244,7 +244,7 @@ class _SensorNoise(LeafSystem):
 
     def _ContactFlags(self, context) -> np.ndarray:
         source = self.parameters.contact_source
-        switches = self._contact.Eval(context) > 0.5
+        switches = self._Switches(context) > 0.5
         planned = self._planned.Eval(context) > 0.5
         if source == "force":
             return switches.astype(float)

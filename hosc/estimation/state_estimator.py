@@ -96,6 +96,9 @@ _SHORT_SERIES = {n: (series_1[-4:], series_2[-4:]) for n, (series_1, series_2) i
 _I3 = np.eye(3)
 _I3.flags.writeable = False
 _E_Z = np.array([0.0, 0.0, 1.0])
+# Flat ground's normal under every foot, shared by every update; nothing writes it (left writeable: numba compiles
+# read-only arrays as another type, a second specialization of the update).
+_FLAT_NORMALS = np.tile(_E_Z, (NUM_LEGS, 1))
 
 
 def _horner(coefficients, x: float) -> float:
@@ -317,7 +320,7 @@ class LeggedEkf:
     def FootNormals(self) -> np.ndarray:
         """The terrain's outward normal under each foothold estimate (4, 3)."""
         if self.terrain is None:
-            return np.tile(_E_Z, (NUM_LEGS, 1))
+            return _FLAT_NORMALS
         return np.ascontiguousarray(self.terrain.normals_at(self.feet), dtype=float)
 
     def _RollingDisplacement(self, i: int, q_leg: np.ndarray, normal: np.ndarray) -> np.ndarray:
