@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 
 from hosc.compiled_linalg import cholesky_lower, cholesky_solve_in_place
+from hosc.model.leg_kernels import HIP_SIGN_X, HIP_SIGN_Y, leg_in_base_into
 from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
 
 _CACHE = True
@@ -41,8 +42,7 @@ WEIGHTING_LOAD = 1
 _EPS = 2.220446049250313e-16
 LOAD_WEIGHT_FLOOR = 0.1  # as hosc.forces.contact_forces.LOAD_WEIGHT_FLOOR (checked by a test)
 
-_HIP_SIGN_X = np.array([1.0, 1.0, -1.0, -1.0])  # LF, RF, LH, RH
-_HIP_SIGN_Y = np.array([1.0, -1.0, 1.0, -1.0])
+_HIP_SIGN_X, _HIP_SIGN_Y = HIP_SIGN_X, HIP_SIGN_Y
 
 
 # Leg kinematics ------------------------------------------------------------------------------------------------
@@ -88,32 +88,12 @@ def feet_kinematics_into(q, v, positions, jacobians, jdot_v):
     R = rotation_from_wxyz(q[0:4])
     w = v[0:3]
     jacobians[:] = 0.0
-    l1, l2 = THIGH_LENGTH, SHANK_LENGTH
+    l2 = SHANK_LENGTH
     for i in range(4):
-        haa, hfe, kfe = q[7 + 3 * i], q[8 + 3 * i], q[9 + 3 * i]
         dhaa, dhfe, dkfe = v[6 + 3 * i], v[7 + 3 * i], v[8 + 3 * i]
-        s_h, c_h = math.sin(hfe), math.cos(hfe)
-        s_hk, c_hk = math.sin(hfe + kfe), math.cos(hfe + kfe)
-        s_a, c_a = math.sin(haa), math.cos(haa)
-        x = -l1 * s_h - l2 * s_hk
-        zp = -l1 * c_h - l2 * c_hk  # the foot's height in the leg's plane
         p_B = np.empty(3)
-        p_B[0] = HIP_X * _HIP_SIGN_X[i] + x
-        p_B[1] = HIP_Y * _HIP_SIGN_Y[i] - s_a * zp
-        p_B[2] = c_a * zp
-        # d x / d hfe = zp, d zp / d hfe = -x; the knee's terms are the shank's alone.
-        sx = -l2 * c_hk  # d x / d kfe
-        sz = l2 * s_hk  # d zp / d kfe
         J_leg = np.empty((3, 3))
-        J_leg[0, 0] = 0.0
-        J_leg[0, 1] = zp
-        J_leg[0, 2] = sx
-        J_leg[1, 0] = -c_a * zp
-        J_leg[1, 1] = s_a * x
-        J_leg[1, 2] = -s_a * sz
-        J_leg[2, 0] = -s_a * zp
-        J_leg[2, 1] = -c_a * x
-        J_leg[2, 2] = c_a * sz
+        x, zp, sx, sz, s_a, c_a, s_hk, c_hk = leg_in_base_into(i, q[7 + 3 * i], q[8 + 3 * i], q[9 + 3 * i], p_B, J_leg)
         # Time derivatives of x and zp and of the knee terms, for dJ_leg/dt.
         dx = zp * dhfe + sx * dkfe
         dzp = -x * dhfe + sz * dkfe

@@ -13,14 +13,12 @@ import numpy as np
 from numba import njit
 
 from hosc.compiled_linalg import cholesky_lower, cholesky_solve_in_place
-from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
+from hosc.model.leg_kernels import leg_in_base_into
 
 # Leg status values, as hosc.estimation.state_estimator's LEG_* (checked by a test).
 _SWING, _USED, _TOUCHDOWN, _GATED, _REJECTED = 0.0, 1.0, 2.0, 3.0, 4.0
 _GATED_SAMPLES_BEFORE_REINITIALIZATION = 3
 _GRAVITY = np.array([0.0, 0.0, -9.81])
-_HIP_SIGN_X = np.array([1.0, 1.0, -1.0, -1.0])
-_HIP_SIGN_Y = np.array([1.0, -1.0, 1.0, -1.0])
 _FACTORIALS = np.array([1.0, 1.0, 2.0, 6.0])
 
 
@@ -151,27 +149,9 @@ def predict(f_tilde, omega_tilde, dt, state, P, W_constant, noise, limits, serie
 def _feet_in_base(q_legs):
     """As leg_kinematics.feet_positions_and_jacobians_in_base."""
     positions = np.empty((4, 3))
-    jacobians = np.zeros((4, 3, 3))
+    jacobians = np.empty((4, 3, 3))
     for i in range(4):
-        haa, hfe, kfe = q_legs[i, 0], q_legs[i, 1], q_legs[i, 2]
-        s_h, c_h = math.sin(hfe), math.cos(hfe)
-        s_hk, c_hk = math.sin(hfe + kfe), math.cos(hfe + kfe)
-        s_a, c_a = math.sin(haa), math.cos(haa)
-        x = -THIGH_LENGTH * s_h - SHANK_LENGTH * s_hk
-        z_plane = -THIGH_LENGTH * c_h - SHANK_LENGTH * c_hk
-        positions[i, 0] = HIP_X * _HIP_SIGN_X[i] + x
-        positions[i, 1] = HIP_Y * _HIP_SIGN_Y[i] - s_a * z_plane
-        positions[i, 2] = c_a * z_plane
-        shank_x = -SHANK_LENGTH * c_hk
-        shank_z = SHANK_LENGTH * s_hk
-        jacobians[i, 0, 1] = z_plane
-        jacobians[i, 0, 2] = shank_x
-        jacobians[i, 1, 0] = -c_a * z_plane
-        jacobians[i, 1, 1] = s_a * x
-        jacobians[i, 1, 2] = -s_a * shank_z
-        jacobians[i, 2, 0] = -s_a * z_plane
-        jacobians[i, 2, 1] = -c_a * x
-        jacobians[i, 2, 2] = c_a * shank_z
+        leg_in_base_into(i, q_legs[i, 0], q_legs[i, 1], q_legs[i, 2], positions[i], jacobians[i])
     return positions, jacobians
 
 

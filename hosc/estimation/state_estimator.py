@@ -580,6 +580,14 @@ class CompiledLeggedEkf(LeggedEkf):
     """LeggedEkf with Predict and Update compiled (hosc.estimation.ekf_kernels): the same filter and results;
     LeggedEkf's own methods are the specification it is tested against."""
 
+    def __init__(self, parameters: EkfParameters | None = None, terrain=None):
+        super().__init__(parameters, terrain)
+        p = self.parameters
+        # The kernels' constant arguments, built once rather than at every update.
+        self._noise_variances = np.array([self.Q_bf, self.Q_w, self.Q_bw])
+        self._imu_limits = np.array([p.max_specific_force, p.max_angular_rate])
+        self._update_parameters = np.array([self.R_s, self.R_alpha, p.foot_radius, p.slip_gate, p.max_joint_angle])
+
     def _Pack(self) -> np.ndarray:
         state = np.empty(_EKF_STATE_SIZE)
         state[0:3], state[3:6], state[6:15] = self.r, self.v, self.R.ravel()
@@ -607,8 +615,8 @@ class CompiledLeggedEkf(LeggedEkf):
             state,
             self.P,
             self._noise_constant,
-            np.array([self.Q_bf, self.Q_w, self.Q_bw]),
-            np.array([self.parameters.max_specific_force, self.parameters.max_angular_rate]),
+            self._noise_variances,
+            self._imu_limits,
             _SERIES_1,
             _SERIES_2,
         )
@@ -618,7 +626,6 @@ class CompiledLeggedEkf(LeggedEkf):
         return bool(accepted)
 
     def Update(self, q_joints, contact) -> None:
-        p = self.parameters
         state = self._Pack()
         self.P = np.ascontiguousarray(self.P, dtype=float)
         self.feet = np.ascontiguousarray(self.feet, dtype=float)
@@ -641,7 +648,7 @@ class CompiledLeggedEkf(LeggedEkf):
             self.leg_status,
             self.innovation,
             self.FootNormals(),
-            np.array([self.R_s, self.R_alpha, p.foot_radius, p.slip_gate, p.max_joint_angle]),
+            self._update_parameters,
             _SERIES_1,
             _SERIES_2,
         )
