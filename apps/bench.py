@@ -24,7 +24,7 @@ from hosc.control.inverse_dynamics import PROJECTIONS, SolveInverseDynamics
 from hosc.control.joint_pd import JointPdController
 from hosc.control.task_prioritization import PrioritizeTasks
 from hosc.forces.contact_forces import AllocationResult, AllocatorConfig, ContactForceAllocator, MotionForces
-from hosc.model.initial_state import MakeInitialPositions
+from hosc.model.initial_state import MakeInitialPositions, StancePositions
 from hosc.model.naming import FEET
 from hosc.model.robot_model import RobotModel
 from hosc.model.terrain import Terrain
@@ -43,11 +43,16 @@ def _states(scenario, terrain, model, samples, rng):
     )
     hold_lifted = next(segment for segment in plan.segments if segment.kind == "hold_lifted")
     t_three = 0.5 * (hold_lifted.t0 + hold_lifted.t1)
+    # On three feet the base stands where the plan holds it with LF lifted (its CoG over the support triangle),
+    # the legs reaching the plan's footholds and the lifted foot: a stance the forces can carry.
+    q_three = StancePositions(
+        plan.base_reference_at(t_three)[:3], plan.foot_references_at(t_three).reshape(4, 9)[:, :3]
+    )
     out = []
     for k in range(samples):
         three = k % 2 == 1
         t = t_three if three else 0.0
-        q = q0.copy()
+        q = (q_three if three else q0).copy()
         q[7:] += rng.normal(scale=0.02, size=12)
         v = rng.normal(scale=0.05, size=model.nv)
         support = np.ones(4)

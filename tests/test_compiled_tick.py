@@ -281,3 +281,21 @@ def test_the_compiled_tick_matches_the_reference_on_sampled_stances(robot_model,
         np.testing.assert_allclose(tau_compiled, tau, rtol=0, atol=TORQUE_TOLERANCE)
         d[timings] = d_compiled[timings] = 0.0
         np.testing.assert_allclose(d_compiled, d, rtol=0, atol=1e-8)
+
+
+def test_the_benchs_sampled_stances_can_be_carried(robot_model):
+    # hosc-bench times the force programs on these states: each must be a stance whose forces exist (no foot
+    # pulling), so that the figures are of solves, not of infeasibility detection. On three feet the CoG must be
+    # over the support triangle.
+    from hosc.apps.bench import _states
+
+    scenario = _balance_scenario()
+    terrain = Terrain(scenario.terrain)
+    for q, v, support, *_ in _states(scenario, terrain, robot_model, 20, np.random.default_rng(1)):
+        robot_model.SetState(q, v)
+        feet = [FEET[i] for i in range(4) if support[i] > 0.5]
+        feet_at = robot_model.CalcFootPositions(feet)
+        ratio = contact_forces.StaticTangentialFriction(
+            feet_at, terrain.normals_at(feet_at), robot_model.CalcCenterOfMass()[:2]
+        )
+        assert np.isfinite(ratio).all(), (support, ratio)
