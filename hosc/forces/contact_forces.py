@@ -42,6 +42,7 @@ from pydrake.solvers import (
     SnoptSolver,
     SolverOptions,
 )
+from pydrake.symbolic import sqrt
 
 from hosc.linalg import complete_qr, solve_upper_triangular, svd
 from hosc.validation import check_choice, check_range
@@ -50,6 +51,10 @@ FORCE_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_tor
 WEIGHTINGS = ("fixed", "load")
 # Constraint tolerance for accepting an SQP iterate left by the iteration limit (N, N m).
 ITERATE_TOLERANCE = 1e-5
+# The SQP's friction cones are |f_t| = sqrt(f_x^2 + f_y^2 + CONE_SMOOTHING^2) <= mu f_n [N]: far below a drive's
+# torque resolution mapped to the foot, so the cone is the same; an unloaded foot (f = 0) misses it by this much,
+# well inside the solvers' feasibility tolerance.
+CONE_SMOOTHING = 1e-9
 # Torque excess [N m] above which the torque-limited (29) reports that the limits could not be met, and the
 # controller counts a tick as saturated: one bit of the drives' torque command (hosc.can.frames.TORQUE_SCALE).
 TORQUE_EXCESS_TOLERANCE = 1e-3
@@ -402,11 +407,17 @@ class _FrictionProgram:
         self.torque_limits = prog.AddLinearConstraint(
             np.zeros((num_joints, r)), -np.inf * np.ones(num_joints), np.inf * np.ones(num_joints), self.tau_0
         )
-        # The friction cone |f_t| <= mu f_n of every foot, one expression per foot with constant coefficients
-        # (Drake evaluates it in C++): g_x^2 + g_y^2 - mu^2 g_z^2 <= 0 with g_z >= min_normal_force > 0.
+        # The friction cone |f_t| <= mu f_n of every foot, as written, one expression per foot with constant
+        # coefficients (Drake evaluates it in C++), with g_z >= min_normal_force > 0. On hosc-bench's stances SNOPT
+        # takes fewer iterations on this form than on its square g_x^2 + g_y^2 <= mu^2 g_z^2 (measured in one
+        # run: tick_min_friction_snopt 1322 / 2594 us median / p99 against 1596 / 3339, tick_walk_snopt's p99
+        # 3245 against 5638 us), with the same optimum to the solver's tolerance. CONE_SMOOTHING keeps its
+        # gradient defined at f_t = 0.
         gx, gy, gz = self.g[0::3], self.g[1::3], self.g[2::3]
+        smoothing = CONE_SMOOTHING**2
         for i in range(c):
-            prog.AddConstraint(gx[i] * gx[i] + gy[i] * gy[i] - self.s * self.s * gz[i] * gz[i], -np.inf, 0.0)
+            tangential = sqrt(gx[i] * gx[i] + gy[i] * gy[i] + smoothing)
+            prog.AddConstraint(tangential - self.s * gz[i], -np.inf, 0.0)
         # Every stance foot presses with at least min_normal_force; an unloaded foot (Eq. 33's F^{i}, F^{j})
         # gets g = 0 instead, set per call.
         self.g_lower = np.tile([-np.inf, -np.inf, config.min_normal_force], c)
