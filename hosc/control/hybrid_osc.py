@@ -608,8 +608,10 @@ class ControllerTick:
             F_sm = motion[kernels.MOTION_F_SM : kernels.MOTION_F_SM + rows].copy()
             N_P = motion[kernels.MOTION_N_P : kernels.MOTION_N_P + 144].reshape(12, 12)[:, :r].copy()
             A = motion[kernels.MOTION_A : kernels.MOTION_A + 12 * rows].reshape(rows, 12)[:, :r].copy()
+            start = kernels.MOTION_TANGENTIAL_TAU_0
+            tangential = motion[start : start + r].copy()
             solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=None, rank=int(out[kernels.OUT_TORQUE_RANK]))
-            tau = self._allocate(state, qdd, solution, None, transition, d, work, motion=(F_sm, A))
+            tau = self._allocate(state, qdd, solution, None, transition, d, work, motion=(F_sm, A, tangential))
             if not _all_finite(tau):
                 return self._fallback(v, d, STATUS_NOT_FINITE)
             d[index["status"]] = STATUS_OK
@@ -765,7 +767,7 @@ class ControllerTick:
 
     def _allocate(self, state: TaskState, qdd, solution, support_qr, transition, d, work: _Work, motion=None):
         """Sec. VI: tau = tau_m + N_P tau_0 by the force method, blended across support changes (Eq. 33).
-        motion: (F_sm, A) if already computed."""
+        motion: (F_sm, A, tau_0 of the closed form 29) if already computed."""
         index = self._diagnostics_index_of
         support = state.support
         legs = np.flatnonzero(support)
@@ -776,8 +778,9 @@ class ControllerTick:
         normals = _UP[:num_feet] if flat else true_normals
         alphas = self._foot_weights[legs]
         frames = ContactFrames(normals)
+        tangential = None
         if motion is not None:
-            F_sm, A = motion
+            F_sm, A, tangential = motion
         else:
             F_sm, A = MotionForces(
                 M=state.M,
@@ -788,7 +791,7 @@ class ControllerTick:
                 N_P=solution.N_P,
                 support_qr=support_qr,
             )
-        tau_0 = self._internal_forces(F_sm, A, solution, normals, alphas, frames, work)
+        tau_0 = self._internal_forces(F_sm, A, solution, normals, alphas, frames, work, tangential=tangential)
         d[index["allocator_fallback"]] = float(work.fallback_this_tick)
         landed, next_leg = (-1, -1) if transition is None else (int(transition[6]), int(transition[7]))
         if (
@@ -827,10 +830,12 @@ class ControllerTick:
             d[start + 3 * leg : start + 3 * leg + 3] = F_s[3 * k : 3 * k + 3]
         return solution.tau_m + solution.N_P @ tau_0
 
-    def _internal_forces(self, F_sm, A, solution, normals, alphas, frames, work: _Work, unloaded=None):
+    def _internal_forces(self, F_sm, A, solution, normals, alphas, frames, work: _Work, unloaded=None, tangential=None):
         """tau_0 of the configured force method; with `unloaded`, with that leg carrying nothing (Eq. 33's
-        F^{i} or F^{j}). The counts and the fallback flag go to `work` and the diagnostics."""
+        F^{i} or F^{j}); `tangential`: (29)'s tau_0 if known. The counts and the fallback flag go to `work` and
+        the diagnostics."""
         allocation = self._allocator.AllocateInternalForces(
+            tangential_tau_0=tangential,
             F_sm=F_sm,
             A=A,
             tau_m=solution.tau_m,

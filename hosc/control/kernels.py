@@ -672,13 +672,15 @@ OUT_V_DESIRED = 60
 OUT_JOINT_MODE = 72
 OUT_TASKS = 84
 # tick()'s `motion` vector (written when the caller allocates the forces): the number of force rows 3c, tau_m
-# (12), F_sm (3c), N_P (12 x r, rows of 12) and A (3c x r, rows of 12); r is out[OUT_INTERNAL_DIM].
+# (12), F_sm (3c), N_P (12 x r, rows of 12), A (3c x r, rows of 12) and (29)'s tau_0 (r), the start of the
+# caller's force program; r is out[OUT_INTERNAL_DIM].
 MOTION_ROWS = 0
 MOTION_TAU_M = 1
 MOTION_F_SM = 13
 MOTION_N_P = 25
 MOTION_A = 25 + 144
-MOTION_SIZE = 25 + 2 * 144
+MOTION_TANGENTIAL_TAU_0 = 25 + 2 * 144
+MOTION_SIZE = MOTION_TANGENTIAL_TAU_0 + 12
 
 
 @njit(cache=_CACHE)
@@ -793,8 +795,8 @@ def tick(
     F_sm and A and the caller allocates.
 
     Writes its results into `out` (layout: the OUT_* offsets), tau_m into `motion` and, when the caller allocates
-    the forces, F_sm, N_P and A too (layout: the MOTION_* offsets), so that no array is returned; returns the
-    status.
+    the forces, F_sm, N_P, A and (29)'s tau_0 too (layout: the MOTION_* offsets), so that no array is returned;
+    returns the status.
     """
     n = 18
     num_tasks = task_kinds.shape[0]
@@ -1025,6 +1027,12 @@ def tick(
                 tau = tau_m + N_P @ tau_0  # the caller applies the effort limits, as a stage it reports
                 if not math.isfinite(tau @ tau):
                     status = STATUS_NOT_FINITE
+            elif A.shape[1] > 0:
+                # (29) in this tick's basis of the internal forces: the start of the caller's force program, as
+                # the allocator would compute it.
+                frames = contact_frames(np.ascontiguousarray(normals[legs]))
+                start = internal_forces(F_sm, A, frames, alphas[legs].copy(), METHOD_MIN_TANGENTIAL, weighting, -1)
+                motion[MOTION_TANGENTIAL_TAU_0 : MOTION_TANGENTIAL_TAU_0 + start.shape[0]] = start
     out[OUT_STATUS] = status
     out[OUT_TAU : OUT_TAU + 12] = tau
     out[OUT_QDD : OUT_QDD + 18] = qdd

@@ -441,34 +441,43 @@ class _FrictionProgram:
             self.options.SetOption(IpoptSolver.id(), "print_level", 0)
             self.options.SetOption(IpoptSolver.id(), "tol", 1e-7)
         self.initial_guess = np.zeros(prog.num_vars())
+        self.tau_0_index = np.array([prog.FindDecisionVariableIndex(x) for x in self.tau_0], dtype=int)
+        self.g_index = np.array([prog.FindDecisionVariableIndex(x) for x in self.g], dtype=int)
+        self.s_index = prog.FindDecisionVariableIndex(self.s)
+        self.g_upper = np.full(3 * c, np.inf)
+        self.force_matrix = np.zeros((3 * c, 3 * c + r))
 
     def solve(self, *, F_sm, A, frames, tau_m, N_P, tau_limit, W, warm_tau_0, unloaded=None):
         """tau_0 and "ok" (or a note on the iterate used), or None and the solver's status; `unloaded`: index of
         a foot held at zero force."""
         c = len(frames)
-        lower, upper = self.g_lower.copy(), np.full(3 * c, np.inf)
+        lower, upper = self.g_lower, self.g_upper
         if unloaded is not None:
+            lower, upper = lower.copy(), upper.copy()
             lower[3 * unloaded : 3 * unloaded + 3] = 0.0
             upper[3 * unloaded : 3 * unloaded + 3] = 0.0
         self.g_bounds.evaluator().set_bounds(lower, upper)
-        R = np.zeros((3 * c, 3 * c))
+        # [R | A] with R = diag(R_i): only the frames' blocks and A change.
+        equation = self.force_matrix
         for i, frame in enumerate(frames):
-            R[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = frame
-        self.force_equation.evaluator().UpdateCoefficients(np.hstack([R, A]), -F_sm)
+            equation[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = frame
+        equation[:, 3 * c :] = A
+        self.force_equation.evaluator().UpdateCoefficients(equation, -F_sm)
         self.torque_limits.evaluator().UpdateCoefficients(N_P, -tau_limit - tau_m, tau_limit - tau_m)
         if self.torque_cost is not None:
             # (tau_m + N_P tau_0)^T W (tau_m + N_P tau_0) = tau_0^T (N_P^T W N_P) tau_0 + 2 tau_m^T W N_P tau_0 + ...
             WN = W[:, None] * N_P
             self.torque_cost.evaluator().UpdateCoefficients(2 * N_P.T @ WN, 2 * WN.T @ tau_m, tau_m @ (W * tau_m))
         f = -(F_sm + A @ warm_tau_0)
-        g = np.concatenate([frame.T @ f[3 * i : 3 * i + 3] for i, frame in enumerate(frames)])
+        g = np.einsum("cji,cj->ci", np.asarray(frames), f.reshape(c, 3))  # R_i^T f_i per foot
         if unloaded is not None:
-            g[3 * unloaded : 3 * unloaded + 3] = 0.0
-        ratios = [np.hypot(g[3 * i], g[3 * i + 1]) / max(g[3 * i + 2], 1e-6) for i in range(c)]
+            g[unloaded] = 0.0
+        start_friction = float(np.max(np.hypot(g[:, 0], g[:, 1]) / np.maximum(g[:, 2], 1e-6)))
+        # The start in the program's own variable order (tau_0, g, mu), without a lookup per variable.
         guess = self.initial_guess
-        self.prog.SetDecisionVariableValueInVector(self.tau_0, warm_tau_0, guess)
-        self.prog.SetDecisionVariableValueInVector(self.g, g, guess)
-        self.prog.SetDecisionVariableValueInVector([self.s], [min(max(ratios) + 1e-3, 10.0)], guess)
+        guess[self.tau_0_index] = warm_tau_0
+        guess[self.g_index] = g.ravel()
+        guess[self.s_index] = min(start_friction + 1e-3, 10.0)
         result = self.solver.Solve(self.prog, guess, self.options)
         status = "ok"
         if not result.is_success():
@@ -481,7 +490,7 @@ class _FrictionProgram:
                 status == "SolutionResult.kIterationLimit"
                 and np.all(np.isfinite(x))
                 and self.prog.CheckSatisfied(self.prog.GetAllConstraints(), x, ITERATE_TOLERANCE)
-                and (self.method != "min_friction" or result.GetSolution(self.s) <= max(ratios))
+                and (self.method != "min_friction" or result.GetSolution(self.s) <= start_friction)
             )
             if not usable:
                 return None, status
@@ -683,9 +692,12 @@ class ContactForceAllocator:
             )
         return self._programs[key]
 
-    def _tangential(self, F_sm, A, frames, alphas, tau_m, N_P, unloaded) -> _Tangential:
+    def _tangential(self, F_sm, A, frames, alphas, tau_m, N_P, unloaded, closed_form=None) -> _Tangential:
         """tau_0 of (29), or with limit_torques of its torque-limited QP where the closed form exceeds a limit
-        (if the QP fails, the closed form is used and `fallback` says so)."""
+        (if the QP fails, the closed form is used and `fallback` says so); closed_form: (29)'s tau_0 without
+        `unloaded` if known."""
+        if closed_form is not None and unloaded is None and not self.config.limit_torques:
+            return _Tangential(np.asarray(closed_form, dtype=float))
         tau_0, alphas = _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, self.config.foot_weighting)
         if not self.config.limit_torques:
             return _Tangential(tau_0)
@@ -782,6 +794,7 @@ class ContactForceAllocator:
         frames=None,
         with_friction: bool = True,
         unloaded: int | None = None,
+        tangential_tau_0: np.ndarray | None = None,
     ) -> AllocationResult:
         """Allocate() for known F_sm and A (Eqs. 21, 23), so a tick can allocate twice at the cost of once.
 
@@ -790,6 +803,8 @@ class ContactForceAllocator:
         F^{i} and F^{j} inside the four-foot support. min_friction and min_torque then solve their own program
         with that foot's force held at zero, so that the blend ends in the distribution the method will use
         once the foot lifts; the other methods use the constrained (29).
+        tangential_tau_0: the closed form (29)'s tau_0 for these F_sm, A, frames and alphas (without `unloaded`),
+        if the caller has computed it (the compiled tick does), so that it is not computed twice.
         """
         method = method or self.config.force_method
         frames = ContactFrames(normals) if frames is None else frames
@@ -810,7 +825,7 @@ class ContactForceAllocator:
         elif method == "min_force":
             tau_0 = -_least_squares(A, F_sm)
         elif method == "min_tangential":
-            tangential = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, None)
+            tangential = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, None, tangential_tau_0)
             tau_0, fallback, status = tangential.tau_0, tangential.fallback, tangential.status
         elif method == "selective":
             if F_desired is None or selected_feet is None:
@@ -819,7 +834,7 @@ class ContactForceAllocator:
             tau_0 = _least_squares(A[rows], np.asarray(F_desired) - F_sm[rows])
         elif method in ("min_friction", "min_torque"):
             # The start, and the fallback if the SQP fails: (29), within the torque limits if limit_torques.
-            tangential = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, unloaded)
+            tangential = self._tangential(F_sm, A, frames, alphas, tau_m, N_P, unloaded, tangential_tau_0)
             # A failed torque-limited QP for the start counts as a fallback too, whatever the SQP does.
             warm, fallback = tangential.tau_0, tangential.fallback
             tau_0, status = self._program(c, r).solve(
