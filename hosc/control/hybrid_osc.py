@@ -44,6 +44,7 @@ from hosc.forces.contact_forces import (
     SupportTransitionWeights,
 )
 from hosc.linalg import complete_qr, rotation_from_wxyz
+from hosc.model import dynamics_kernels
 from hosc.model.leg_kinematics import leg_inverse_kinematics
 from hosc.model.naming import (
     FEET,
@@ -353,6 +354,10 @@ class ControllerTick:
         self._out = np.zeros(kernels.OUT_TASKS + 3 * len(self.tasks))
         self._motion = np.zeros(kernels.MOTION_SIZE)
         self._feet = (np.zeros((4, 3)), np.zeros((4, 3, NUM_VELOCITIES)), np.zeros((4, 3)))
+        # The compiled tick's M and h come from the model's parameters as its context holds them now (a mass
+        # mismatch included), read once.
+        self._tree = dynamics_kernels.MakeTreeParameters(model.plant, model.context).arrays() if self.compiled else None
+        self._M, self._h = np.zeros((NUM_VELOCITIES, NUM_VELOCITIES)), np.zeros(NUM_VELOCITIES)
 
     def Step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
         """The outputs of this tick and the memory for the next."""
@@ -466,9 +471,20 @@ class ControllerTick:
         if not support.any():
             return self._fallback(v, d, STATUS_NO_SUPPORT)
         model = self._model
-        model.SetState(q, v)
-        q = model.q()  # with the quaternion normalized
-        v = np.asarray(v, dtype=float)
+        if self.compiled:
+            q = np.array(q, dtype=float)
+            w, x, y, z = q[:4].tolist()
+            q[:4] /= math.sqrt(w * w + x * x + y * y + z * z)  # as RobotModel.SetState normalizes it
+            v = np.asarray(v, dtype=float)
+            M, h = self._M, self._h
+            dynamics_kernels.mass_matrix_and_bias_into(q, v, *self._tree, M, h)
+            if self._given_tasks:
+                model.SetState(q, v)  # a task the kernel does not evaluate may ask the model anything
+        else:
+            model.SetState(q, v)
+            q = model.q()  # with the quaternion normalized
+            v = np.asarray(v, dtype=float)
+            M, h = np.ascontiguousarray(model.CalcMassMatrix()), model.CalcCoriolisTerm() + model.CalcGravityTerm()
         positions, jacobians, jdot_v = self._kinematics(q, v)
         if self._hybrid:
             self._update_measured_acceleration(q[7:], work)
@@ -483,8 +499,8 @@ class ControllerTick:
             foot_positions=positions,
             foot_jacobians=jacobians,
             foot_jdot_v=jdot_v,
-            M=np.ascontiguousarray(model.CalcMassMatrix()),
-            h=model.CalcCoriolisTerm() + model.CalcGravityTerm(),
+            M=M,
+            h=h,
             model=model,
         )
         try:
