@@ -226,14 +226,15 @@ class TickMemory:
     def from_vector(x: np.ndarray) -> "TickMemory":
         n, f = NUM_JOINTS, SUPPORT_STATE_SIZE
         k = 3 * n + 1
+        x = np.array(x, dtype=float)  # one copy, of which the fields are views: the context's vector stays apart
         rest = x[k + n + NUM_VELOCITIES + 3 * f :]
         return TickMemory(
-            q_history=x[: 3 * n].reshape(3, n).copy(),
+            q_history=x[: 3 * n].reshape(3, n),
             q_history_count=int(x[3 * n]),
-            measured_qdd=x[k : k + n].copy(),
-            previous_qdd=x[k + n : k + n + NUM_VELOCITIES].copy(),
+            measured_qdd=x[k : k + n],
+            previous_qdd=x[k + n : k + n + NUM_VELOCITIES],
             awaiting_contact=x[k + n + NUM_VELOCITIES : k + n + NUM_VELOCITIES + f] > 0.5,
-            late_time=x[k + n + NUM_VELOCITIES + f : k + n + NUM_VELOCITIES + 2 * f].copy(),
+            late_time=x[k + n + NUM_VELOCITIES + f : k + n + NUM_VELOCITIES + 2 * f],
             planned_before=x[k + n + NUM_VELOCITIES + 2 * f : k + n + NUM_VELOCITIES + 3 * f] > 0.5,
             required_mu_max=float(rest[0]),
             allocator_fallbacks=int(rest[1]),

@@ -44,6 +44,7 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   one would take the footholds off its surface.
 """
 
+import bisect
 import dataclasses as dc
 
 import numpy as np
@@ -244,6 +245,7 @@ class FootstepPlanner(BalancePlan):
         # [measured - planned start of the swing foot (3); index of the swing segment it belongs to]
         self._lift_off = self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, -1.0]))
         self._swing_starts = [(i, seg.t0) for i, seg in enumerate(self.segments) if seg.kind == "swing"]
+        self._swing_start_times = [t0 for _, t0 in self._swing_starts]
         if config.anchor_to_feet or config.swing_from_measured:
             self.DeclarePeriodicDiscreteUpdateEvent(CHECK_PERIOD, 0.0, self._Update)
 
@@ -263,8 +265,13 @@ class FootstepPlanner(BalancePlan):
         """Just before each swing: where the swing foot is against where the plan starts its trajectory."""
         t = context.get_time()
         captured = int(context.get_discrete_state(self._lift_off).value()[3])
-        for index, t0 in self._swing_starts:
-            if index > captured and t0 - LIFT_OFF_LEAD <= t < t0:
+        # The swings that start within LIFT_OFF_LEAD after t, found by bisection (this runs at 400 Hz and a walk
+        # has hundreds of swings).
+        for k in range(bisect.bisect_right(self._swing_start_times, t), len(self._swing_starts)):
+            index, t0 = self._swing_starts[k]
+            if t0 - LIFT_OFF_LEAD > t:
+                break
+            if index > captured:
                 segment = self.segments[index]
                 planned = segment.foot_from + self.anchor_offset(context)
                 delta = self._measured_feet(context)[segment.leg] - planned
