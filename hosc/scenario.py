@@ -280,5 +280,10 @@ def validate_scenario(scenario: Scenario) -> None:
     if scenario.plan.kind != "stand" and controller.kind != "hybrid_osc":
         raise ValueError(f"plan.kind={scenario.plan.kind!r} needs controller.kind='hybrid_osc'")
     scenario.gait.validate("gait")
+    if scenario.gait.base_motion == "continuous" and scenario.terrain.kind != "flat":
+        raise ValueError(
+            f"gait.base_motion='continuous' is for flat ground (its ZMP model); terrain.kind="
+            f"{scenario.terrain.kind!r} needs gait.base_motion='stop_and_go'"
+        )
     scenario.fall.validate("fall")
     scenario.visualization.validate("visualization")

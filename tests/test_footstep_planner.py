@@ -254,3 +254,56 @@ def test_a_swing_starts_where_its_foot_is_and_ends_on_the_planned_foothold():
     # Without it the swing starts at the planned foothold, 5 mm from the foot.
     _, planner = _scenario_planner("FlatWalk", "{gait: {swing_from_measured: false}}")
     np.testing.assert_allclose(planner.foot_references_at(swing.t0)[p], swing.foot_from, atol=1e-9)
+
+
+FAST = "{gait: {speed: 0.1, swing_duration: 0.3, shift_duration: 0.3, base_motion: continuous}}"
+
+
+def test_the_continuous_base_keeps_the_cog_in_each_support_triangle_and_the_zmp_in_the_support_polygon():
+    import scipy.spatial
+
+    from hosc.planning.footstep_planner import GRAVITY
+
+    scenario, planner = _scenario_planner("FlatWalk", FAST)
+    gait = scenario.gait
+    height = planner._base0[2]  # the cart-table model's height: the base above the contacts (flat ground, z = 0)
+    worst_cog, worst_zmp = np.inf, np.inf
+    for i, segment in enumerate(planner.segments):
+        if segment.kind not in ("swing", "shift"):
+            continue
+        feet = planner._planned_feet(i)[:, :2]
+        for t in np.linspace(segment.t0, segment.t1, 61):
+            reference = planner.base_reference_at(t)
+            zmp = reference[0:2] - height / GRAVITY * reference[6:8]
+            if segment.kind == "swing":
+                triangle = np.delete(feet, segment.leg, axis=0)
+                worst_cog = min(worst_cog, SupportMargin(reference[0:2], triangle) - gait.support_margin)
+                worst_zmp = min(worst_zmp, SupportMargin(zmp, triangle) - gait.zmp_margin)
+            else:
+                hull = scipy.spatial.ConvexHull(feet)
+                inside = float(np.min(-(hull.equations[:, :2] @ zmp + hull.equations[:, 2])))
+                worst_zmp = min(worst_zmp, inside - gait.zmp_margin)
+    # Bounded at 9 samples per phase; between them a quintic may cross its bound by a fraction of a millimetre.
+    assert worst_cog > -1e-3 and worst_zmp > -1e-3, (worst_cog, worst_zmp)
+
+
+def test_the_continuous_base_is_smooth_and_starts_and_ends_at_rest():
+    _, planner = _scenario_planner("FlatWalk", FAST)
+    segments = planner.segments
+    start, end = segments[1].t0, segments[-1].t0
+    np.testing.assert_allclose(planner.base_reference_at(start)[3:9], 0.0, atol=1e-9)
+    np.testing.assert_allclose(planner.base_reference_at(end)[3:9], 0.0, atol=1e-9)
+    np.testing.assert_allclose(planner.base_reference_at(end)[0:2], planner._final_feet[:, :2].mean(axis=0), atol=1e-9)
+    dt = 1e-6
+    for segment in segments[1:-1]:
+        # Position, velocity and acceleration continuous at each boundary...
+        before, after = planner.base_reference_at(segment.t0 - dt), planner.base_reference_at(segment.t0 + dt)
+        np.testing.assert_allclose(after[0:9], before[0:9], atol=1e-4)
+        # ... and the velocity and acceleration the derivatives of the position inside each phase.
+        t = 0.5 * (segment.t0 + segment.t1)
+        minus, here, plus = (planner.base_reference_at(t + k * dt) for k in (-1, 0, 1))
+        np.testing.assert_allclose(here[3:6], (plus[0:3] - minus[0:3]) / (2 * dt), atol=1e-6)
+        np.testing.assert_allclose(here[6:9], (plus[3:6] - minus[3:6]) / (2 * dt), atol=1e-4)
+    # Unlike the stop-and-go base, it moves during the swings.
+    swing = next(s for s in segments if s.kind == "swing")
+    assert np.linalg.norm(swing.base_to - swing.base_from) > 0.005

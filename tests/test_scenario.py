@@ -149,6 +149,28 @@ def test_a_walk_faster_than_its_durations_allow_is_rejected_with_the_largest_spe
     )
     # Shorter durations allow more; a fixed step length is not derived from the speed.
     assert load_scenario(
-        scenario_name="FlatWalk", scenario_text="{gait: {speed: 0.075, swing_duration: 0.4, shift_duration: 0.4}}"
+        scenario_name="FlatWalk",
+        scenario_text="{gait: {speed: 0.075, swing_duration: 0.4, shift_duration: 0.4, base_motion: continuous}}",
     )
     assert load_scenario(scenario_name="FlatWalk", scenario_text="{gait: {speed: 0.1, step_length: 0.125}}")
+
+
+def test_a_stop_and_go_shift_too_short_to_walk_is_rejected_with_the_alternative():
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="FlatWalk", scenario_text="{gait: {swing_duration: 0.4, shift_duration: 0.4}}")
+    assert str(error.value) == (
+        "gait.shift_duration=0.4 is out of range for gait.base_motion='stop_and_go'; allowed: "
+        "gait.shift_duration >= 0.5 s, or gait.base_motion: continuous (shorter stop-and-go shifts accelerate the "
+        "base across the support's diagonal hard enough that the feet slip: every such walk tried fell)"
+    )
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="StemWalk", scenario_text="{gait: {base_motion: continuous}}")
+    assert str(error.value) == (
+        "gait.base_motion='continuous' is for flat ground (its ZMP model); terrain.kind='stem' needs "
+        "gait.base_motion='stop_and_go'"
+    )
+    # The bound itself is allowed, despite its rounding: 1.6 x 0.15 m per 4 x (0.2 + 0.4) s is 0.1 m/s.
+    assert load_scenario(
+        scenario_name="FlatWalk",
+        scenario_text="{gait: {speed: 0.1, swing_duration: 0.2, shift_duration: 0.4, base_motion: continuous}}",
+    )

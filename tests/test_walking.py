@@ -41,6 +41,19 @@ def test_flat_walk_keeps_the_body_level_and_the_cog_inside_the_support_triangles
     assert metrics["touchdown_error_max_m"] < 0.01
 
 
+def test_flat_walk_at_a_tenth_of_a_metre_per_second_walks_its_two_metres():
+    # The README's fast walk: 0.3 s swings and shifts, 0.15 m steps, the continuous base.
+    text = "{gait: {speed: 0.1, swing_duration: 0.3, shift_duration: 0.3, base_motion: continuous}}"
+    scenario, _, metrics = _walk("FlatWalk", text)
+    assert metrics["fell"] is False
+    assert metrics["distance_m"] >= scenario.gait.distance
+    # Within 15 % of the commanded speed (what the planner promises), and the feet hold: less than a foot
+    # sphere's radius of slip in any stance.
+    assert metrics["mean_speed_mps"] == pytest.approx(0.1, rel=0.15)
+    assert metrics["foot_slip_max_m"] < 0.015
+    assert metrics["torque_saturated_ticks"] == 0
+
+
 def test_fig4_shape_fast_swings_need_compensation(tmp_path):
     # A subset of the Fig. 4 sweep (the full one is `hosc-experiment fig4`): 0.4 m walks, the fastest and the
     # slowest swing, without compensation and with the prediction of Eq. (19).

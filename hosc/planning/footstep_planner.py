@@ -29,6 +29,13 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   last quarter of each shift and inside the previous swing's over the first quarter (where the landed leg is
   still nearly unloaded), sampled at ZMP_PHASES; these constraints are linear in consecutive way-points. If
   they cannot be met the way-points are planned without them (counted in `zmp_relaxed_steps`).
+- Continuous base (gait.base_motion: continuous, flat ground): instead of standing still during each swing and
+  shifting between way-points, the base follows one trajectory through the whole walk, a quintic per phase with
+  position, velocity and acceleration continuous at the phase boundaries, from one QP (ContinuousBaseKnots): the
+  CoG inside each swing's support triangle shrunk by support_margin, the cart-table ZMP inside the support
+  polygon shrunk by zmp_margin (in the triangle of the loaded feet while Eq. 33 leaves a foot nearly unloaded),
+  the squared acceleration least. A stop-and-go shift of 0.3 s across the diagonal accelerates the base at up to
+  7.6 m/s^2 at 0.1 m/s; the continuous base at 1.5 m/s^2, and that walk holds its feet.
 - Swing trajectory (Sec. VII-A with errata 1): r(t) = r- + (r+ - r-)(1/2 - 1/2 cos(pi t / T)) horizontally, and
   a clearance h sin^2(pi t / T) vertically, ending `touchdown_depth` below the foothold so that the foot is
   pressed onto the ground when it becomes a support foot.
@@ -48,7 +55,8 @@ import bisect
 import dataclasses as dc
 
 import numpy as np
-from pydrake.solvers import MathematicalProgram, Solve
+import scipy.spatial
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, Solve
 
 from hosc.forces.contact_forces import StaticTangentialFriction
 from hosc.linalg import rotation_from_wxyz
@@ -57,7 +65,7 @@ from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.model.starleth import FOOT_RADIUS
 from hosc.model.terrain import Terrain
 from hosc.planning.balance_plan import BalancePlan, MinimumJerkBlend, Segment
-from hosc.planning.references import SWING_FOOT_REFERENCE_SIZE, foot_reference_slices
+from hosc.planning.references import SWING_FOOT_REFERENCE_SIZE, base_reference, foot_reference_slices
 from hosc.validation import check_choice, check_range
 
 
@@ -102,6 +110,12 @@ class GaitConfig:
     # Way-point of each swing: `intersection` (in the shrunk support triangles of this swing and, where they
     # intersect, the next one) or `own_triangle` (this swing's only, so the base can stay near the ridge).
     waypoint_rule: str = "intersection"
+    # How the base moves: `stop_and_go` (Sec. VII-A: still during each swing, a minimum-jerk shift on four feet
+    # between swings) or `continuous` (flat ground: one smooth trajectory through the whole walk that also moves
+    # during the swings, its CoG inside each swing's support triangle and its ZMP inside the support polygon at
+    # every instant, planned as one QP). Fast walks need `continuous`: a 0.3 s stop-and-go shift across the
+    # diagonal accelerates the base so hard that its ZMP leaves the support triangle.
+    base_motion: str = "stop_and_go"
     # Weight of the base's lateral distance from the terrain's ridge line (y = 0) against the body motion in
     # the way-point QP. On the tree stem the friction a three-foot stance needs grows quickly as the CoG moves
     # off the stem's axis (models/starleth/README.md); 0 on flat ground.
@@ -115,7 +129,7 @@ class GaitConfig:
         if self.step_length == 0:
             cycle = len(LEGS) * (self.swing_duration + self.shift_duration)
             fastest = 1.6 * MAX_STEP_LENGTH / cycle
-            if self.speed > fastest:
+            if self.speed > fastest * (1 + 1e-9):  # the bound itself allowed despite its rounding
                 raise ValueError(
                     f"{prefix}.speed={self.speed!r} is out of range for {prefix}.swing_duration="
                     f"{self.swing_duration!r} and {prefix}.shift_duration={self.shift_duration!r}; allowed: "
@@ -131,9 +145,27 @@ class GaitConfig:
         check_range(f"{prefix}.anchor_delay", self.anchor_delay, 0.0, self.shift_duration)
         check_range(f"{prefix}.ridge_weight", self.ridge_weight, 0.0, 1e4)
         check_choice(f"{prefix}.waypoint_rule", self.waypoint_rule, ("intersection", "own_triangle"))
+        check_choice(f"{prefix}.base_motion", self.base_motion, BASE_MOTIONS)
+        if self.base_motion == "stop_and_go" and self.shift_duration < STOP_AND_GO_MIN_SHIFT:
+            raise ValueError(
+                f"{prefix}.shift_duration={self.shift_duration!r} is out of range for {prefix}.base_motion="
+                f"'stop_and_go'; allowed: {prefix}.shift_duration >= {STOP_AND_GO_MIN_SHIFT} s, or "
+                f"{prefix}.base_motion: continuous (shorter stop-and-go shifts accelerate the base across the "
+                f"support's diagonal hard enough that the feet slip: every such walk tried fell)"
+            )
 
 
 FOOTFALL_ORDER = ("LH", "LF", "RH", "RF")
+BASE_MOTIONS = ("stop_and_go", "continuous")
+# The shortest shift [s] of the stop-and-go base. Measured on FlatWalk: 0.5 s shifts walk (the base accelerates at
+# up to 2.2 m/s^2); stop-and-go shifts of 0.4 s fell at 0.06 and 0.075 m/s (3.4 and 4.0 m/s^2, the feet slipping
+# 7 and 11 cm), of 0.3 s at 0.08 and 0.1 m/s, while the continuous base walked each of these gaits.
+STOP_AND_GO_MIN_SHIFT = 0.5
+# gait.base_motion continuous: samples per phase at which the CoG and the ZMP are bounded, and the fractions of a
+# shift at its start and end during which the leg that just landed, or lifts next, carries little (Eq. 33), so
+# that the ZMP is held in the three loaded feet's triangle.
+CONTINUOUS_SAMPLES = 9
+CONTINUOUS_UNLOADED_FRACTION = 0.25
 GRAVITY = 9.81
 # Phases of a shift at which its ZMP is bounded: early, while the leg that just landed still carries little
 # (x < 1/8 of Eq. 33), in the previous swing's triangle; late, while the next swing leg does, in its own.
@@ -171,6 +203,92 @@ def _Intersection(first, second):
     p = prog.NewContinuousVariables(2, "p")
     prog.AddLinearConstraint(A, -np.inf * np.ones(6), b, p)
     return (A, b) if Solve(prog).is_success() else None
+
+
+# The quintic Hermite basis: row j is the j-th basis function (for p0, T v0, T^2 a0, p1, T v1, T^2 a1) in the
+# monomials 1, s, ..., s^5.
+_QUINTIC_BASIS = np.array(
+    [
+        [1, 0, 0, -10, 15, -6],
+        [0, 1, 0, -6, 8, -3],
+        [0, 0, 0.5, -1.5, 1.5, -0.5],
+        [0, 0, 0, 10, -15, 6],
+        [0, 0, 0, -4, 7, -3],
+        [0, 0, 0, 0.5, -1, 0.5],
+    ]
+)
+
+
+def QuinticHermite(s: float, T: float) -> np.ndarray:
+    """(3, 6): position, velocity and acceleration at phase s in [0, 1] of a quintic over a duration T, as linear
+    maps of its end conditions (p0, v0, a0, p1, v1, a1): the rows apply to each coordinate alike."""
+    powers = np.array([s**k for k in range(6)])
+    d_powers = np.array([k * s ** (k - 1) if k >= 1 else 0.0 for k in range(6)])
+    dd_powers = np.array([k * (k - 1) * s ** (k - 2) if k >= 2 else 0.0 for k in range(6)])
+    basis = _QUINTIC_BASIS
+    scale = np.array([1.0, T, T * T, 1.0, T, T * T])
+    return np.vstack([basis @ powers, basis @ d_powers / T, basis @ dd_powers / T**2]) * scale
+
+
+def _HalfPlanes(points: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """A p <= b of the convex hull of 2-D points moved inwards by `margin`."""
+    hull = scipy.spatial.ConvexHull(points)
+    return hull.equations[:, :2], -hull.equations[:, 2] - margin
+
+
+def ContinuousBaseKnots(
+    phases, start: np.ndarray, end: np.ndarray, height: float, *, support_margin: float, zmp_margin: float
+):
+    """The base's horizontal position, velocity and acceleration (each 2) at every phase boundary of the walk, one
+    quintic per phase between them, from one QP (gait.base_motion: continuous).
+
+    phases: (duration, kind, polygons) per phase in order, kind "swing" with polygons (triangle,) of the three
+    support feet, or "shift" with (feet, early, late): the four feet (4 x 2), and the triangles (3 x 2 or None)
+    of the loaded feet at its start and end. The walk starts at `start` at rest and ends at `end` at rest; at every
+    sample the CoG (the base) lies in each swing's triangle shrunk by support_margin, the ZMP of the cart-table
+    model p - (height / g) p_dd inside the support polygon shrunk by zmp_margin (in a shift's first and last
+    CONTINUOUS_UNLOADED_FRACTION inside the loaded feet's triangle), and the squared acceleration integrated over
+    the walk is least. Returns (K + 1, 3, 2) knots, or None if no such trajectory exists.
+    """
+    prog = MathematicalProgram()
+    knots = prog.NewContinuousVariables(len(phases) + 1, 6, "knot")  # per knot (p, v, a), each (x, y)
+    prog.AddBoundingBoxConstraint(np.concatenate([start, np.zeros(4)]), np.concatenate([start, np.zeros(4)]), knots[0])
+    prog.AddBoundingBoxConstraint(np.concatenate([end, np.zeros(4)]), np.concatenate([end, np.zeros(4)]), knots[-1])
+    zmp_scale = height / GRAVITY
+    for k, (T, kind, polygons) in enumerate(phases):
+        variables = np.concatenate([knots[k], knots[k + 1]])
+        if kind == "swing":
+            (triangle,) = polygons
+            bounds = [("cog", ShrunkTriangle(triangle, support_margin), 0.0, 1.0)]
+            bounds.append(("zmp", ShrunkTriangle(triangle, zmp_margin), 0.0, 1.0))
+        else:
+            feet, early, late = polygons
+            bounds = [("zmp", _HalfPlanes(feet, zmp_margin), 0.0, 1.0)]
+            if early is not None:
+                bounds.append(("zmp", ShrunkTriangle(early, zmp_margin), 0.0, CONTINUOUS_UNLOADED_FRACTION))
+            if late is not None:
+                bounds.append(("zmp", ShrunkTriangle(late, zmp_margin), 1.0 - CONTINUOUS_UNLOADED_FRACTION, 1.0))
+        for phase in np.linspace(0.0, 1.0, CONTINUOUS_SAMPLES):
+            H = QuinticHermite(phase, T)
+            point = {"cog": H[0], "zmp": H[0] - zmp_scale * H[2]}
+            # The map from [knot k; knot k + 1] (p, v, a per coordinate, as laid out in `knots`) to a 2-D point.
+            for what, (A, b), lo, hi in bounds:
+                if lo - 1e-9 <= phase <= hi + 1e-9:
+                    row = point[what]
+                    P = np.zeros((2, 12))
+                    for axis in range(2):
+                        P[axis, [axis, 2 + axis, 4 + axis, 6 + axis, 8 + axis, 10 + axis]] = row
+                    prog.AddLinearConstraint(A @ P, np.full(len(b), -np.inf), b, variables)
+            # The integral of |p_dd|^2 by the samples (trapezoid weights).
+            weight = T / (CONTINUOUS_SAMPLES - 1) * (0.5 if phase in (0.0, 1.0) else 1.0)
+            P = np.zeros((2, 12))
+            for axis in range(2):
+                P[axis, [axis, 2 + axis, 4 + axis, 6 + axis, 8 + axis, 10 + axis]] = H[2]
+            prog.AddQuadraticCost(2.0 * weight * P.T @ P, np.zeros(12), variables, is_convex=True)
+    result = ClarabelSolver().Solve(prog)
+    if not result.is_success():
+        return None
+    return result.GetSolution(knots).reshape(-1, 3, 2)
 
 
 def SupportMargin(point: np.ndarray, vertices: np.ndarray) -> float:
@@ -383,18 +501,25 @@ class FootstepPlanner(BalancePlan):
             legs.append(leg)
             feet = new
             k += 1
-        # Way-points: receding three-step QP over the shrunk support triangles.
         triangles = [np.delete(before[:, :2], leg, axis=0) for (before, _), leg in zip(plans, legs, strict=True)]
+        self._knots = None
+        if g.base_motion == "continuous":
+            self._knots = self._continuous_knots(plans, triangles, base, base_height)
+        # Way-points: receding three-step QP over the shrunk support triangles (stop_and_go), or where the
+        # continuous trajectory is as each swing starts.
         previous = base[:2].copy()
         waypoints = []
         for k in range(len(plans)):
-            horizon = min(3, len(plans) - k)
-            w, pure_shift = self._waypoints(
-                previous, triangles[k : k + horizon + 1], horizon, triangles[k - 1] if k > 0 else None, base_height
-            )
-            if pure_shift:
-                # The next two swing legs are diagonal: the base crosses the diagonal in this step's shift.
-                self.diagonal_shifts += 1
+            if self._knots is not None:
+                w = self._knots[2 * k + 1, 0]
+            else:
+                horizon = min(3, len(plans) - k)
+                w, pure_shift = self._waypoints(
+                    previous, triangles[k : k + horizon + 1], horizon, triangles[k - 1] if k > 0 else None, base_height
+                )
+                if pure_shift:
+                    # The next two swing legs are diagonal: the base crosses the diagonal in this step's shift.
+                    self.diagonal_shifts += 1
             stance = np.delete(plans[k][0], legs[k], axis=0)
             contacts, normals = zip(*(self._terrain.closest_point(centre) for centre in stance), strict=True)
             self.waypoint_friction.append(
@@ -422,7 +547,10 @@ class FootstepPlanner(BalancePlan):
             shift = g.shift_duration
             segments.append(Segment("shift", t, t + shift, start, target, landed_leg=landed, next_leg=leg))
             t += shift
-            swing = Segment("swing", t, t + g.swing_duration, target, target, leg)
+            swing_end = target
+            if self._knots is not None:
+                swing_end = np.array([*self._knots[2 * k + 2, 0], target[2]])
+            swing = Segment("swing", t, t + g.swing_duration, target, swing_end, leg)
             swing.foot_from, swing.foot_to, swing.feet = before[leg], after[leg], before
             segments.append(swing)
             t += g.swing_duration
@@ -430,12 +558,62 @@ class FootstepPlanner(BalancePlan):
             self.footholds.append(after)
             self.swing_legs.append(leg)
             self.waypoints.append(target)
-        final = segments[-1].base_to
-        segments.append(Segment("shift", t, t + g.shift_duration, final, final, landed_leg=landed))
+        last = segments[-1].base_to
+        final = last if self._knots is None else np.array([*self._knots[-1, 0], last[2]])
+        segments.append(Segment("shift", t, t + g.shift_duration, last, final, landed_leg=landed))
         t += g.shift_duration
         segments.append(Segment("hold", t, np.inf, final, final))
         self._final_feet = feet
         return segments
+
+    def _continuous_knots(self, plans, triangles, base, height) -> np.ndarray:
+        """ContinuousBaseKnots over the walk's phases: a shift on four feet before each swing, and one after the
+        last; each quintic's monomial coefficients are kept for base_reference_at."""
+        g = self._gait
+        phases = []
+        for k, (before, _) in enumerate(plans):
+            phases.append(
+                (g.shift_duration, "shift", (before[:, :2], triangles[k - 1] if k > 0 else None, triangles[k]))
+            )
+            phases.append((g.swing_duration, "swing", (triangles[k],)))
+        phases.append((g.shift_duration, "shift", (plans[-1][1][:, :2], triangles[-1], None)))
+        # The walk ends standing over the centre of its last four footholds, where every foot carries its share
+        # (ended anywhere in the support polygon, the last foot to land could be left with almost nothing).
+        knots = ContinuousBaseKnots(
+            phases,
+            base[:2],
+            plans[-1][1][:, :2].mean(axis=0),
+            height,
+            support_margin=g.support_margin,
+            zmp_margin=g.zmp_margin,
+        )
+        if knots is None:
+            raise ValueError(
+                f"gait.base_motion=continuous: no base trajectory keeps the CoG inside the support triangles "
+                f"(gait.support_margin={g.support_margin}) and the ZMP inside the support polygons "
+                f"(gait.zmp_margin={g.zmp_margin}) at gait.speed={g.speed} with gait.swing_duration="
+                f"{g.swing_duration} and gait.shift_duration={g.shift_duration}; lower the speed or the margins"
+            )
+        # p(s) = sum_k m_k s^k per phase, from the Hermite form (QuinticHermite at s = 0 and 1 fixes it).
+        self._quintics = []
+        for k, (T, _, _) in enumerate(phases):
+            ends = np.vstack([knots[k], knots[k + 1]]) * np.array([1.0, T, T * T, 1.0, T, T * T])[:, None]
+            self._quintics.append((T, _QUINTIC_BASIS.T @ ends))
+        return knots
+
+    def base_reference_at(self, t: float) -> np.ndarray:
+        if self._knots is None:
+            return super().base_reference_at(t)
+        segment = self.segment_at(t)
+        if segment.kind == "hold":
+            return base_reference(segment.base_from)
+        T, m = self._quintics[self._index_of[id(segment)] - 1]  # segment i is phase i - 1 (after the hold)
+        s = min(max((t - segment.t0) / T, 0.0), 1.0)
+        powers = s ** np.arange(6)
+        p = powers @ m
+        v = (np.arange(1, 6) * powers[:5]) @ m[1:] / T
+        a = (np.arange(2, 6) * np.arange(1, 5) * powers[:4]) @ m[2:] / (T * T)
+        return base_reference(np.array([p[0], p[1], segment.base_from[2]]), np.append(v, 0.0), np.append(a, 0.0))
 
     def _zmp_constraints(self, prog, w, j, previous, triangles, previous_triangle, height):
         """The ZMP of shift j inside the shrunk support triangles while a leg carries little load (see above)."""
