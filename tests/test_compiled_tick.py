@@ -299,3 +299,30 @@ def test_the_benchs_sampled_stances_can_be_carried(robot_model):
             feet_at, terrain.normals_at(feet_at), robot_model.CalcCenterOfMass()[:2]
         )
         assert np.isfinite(ratio).all(), (support, ratio)
+
+
+@pytest.mark.parametrize("weighting", ["fixed", "load"])
+def test_the_compiled_tick_starts_the_friction_program_from_the_closed_form_29(robot_model, weighting):
+    # The start the compiled tick hands to SNOPT is (29) for this tick's F_sm, A and feet, as the allocator would
+    # compute it: a wrong start would still converge on most stances, so it is checked here directly.
+    from hosc.apps.bench import _states
+
+    scenario = _balance_scenario()
+    terrain = Terrain(scenario.terrain)
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    config = dc.replace(scenario.controller, force_method="min_friction", solver="snopt", foot_weighting=weighting)
+    tick = ControllerTick(model=robot_model, config=config, q_joint_nominal=q0[7:], terrain=terrain)
+    compared = 0
+    for state in _states(scenario, terrain, robot_model, 10, np.random.default_rng(2)):
+        tick.CalcTorques(*state)
+        motion = tick._motion
+        rows, r = int(motion[kernels.MOTION_ROWS]), int(tick._out[kernels.OUT_INTERNAL_DIM])
+        F_sm = motion[kernels.MOTION_F_SM : kernels.MOTION_F_SM + rows]
+        A = motion[kernels.MOTION_A : kernels.MOTION_A + 12 * rows].reshape(rows, 12)[:, :r]
+        feet = np.flatnonzero(state[2] > 0.5)
+        frames = contact_forces.ContactFrames(np.tile([0.0, 0.0, 1.0], (len(feet), 1)))
+        expected, _ = contact_forces._weighted_min_tangential(F_sm, A, frames, np.ones(len(feet)), None, weighting)
+        start = motion[kernels.MOTION_TANGENTIAL_TAU_0 : kernels.MOTION_TANGENTIAL_TAU_0 + r]
+        np.testing.assert_allclose(start, expected, rtol=0, atol=1e-9)
+        compared += 1
+    assert compared == 10

@@ -58,3 +58,54 @@ def test_the_compiled_dynamics_reject_other_joint_types():
     plant.Finalize()
     with pytest.raises(ValueError, match="joint 'rail' of type 'prismatic' is not supported"):
         dynamics_kernels.MakeTreeParameters(plant, plant.CreateDefaultContext())
+
+
+def test_the_compiled_dynamics_match_drake_on_a_tree_with_welds_offset_frames_and_oblique_axes():
+    # StarlETH's file has none of these: rotated joint frames on both bodies, axes off the coordinate axes, bodies
+    # welded to others (merged into them) and inertias off their frames' origins and axes.
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import FixedOffsetFrame, RevoluteJoint, RotationalInertia, SpatialInertia, WeldJoint
+
+    rng = np.random.default_rng(7)
+
+    def pose():
+        return RigidTransform(RollPitchYaw(rng.uniform(-np.pi, np.pi, 3)), rng.normal(scale=0.2, size=3))
+
+    def inertia():
+        # Principal moments that satisfy the triangle inequality, about axes rotated at random, off the origin.
+        a, b, c = rng.uniform(0.01, 0.05, 3)
+        central = RotationalInertia(b + c, a + c, a + b).ReExpress(
+            RollPitchYaw(rng.uniform(-np.pi, np.pi, 3)).ToRotationMatrix()
+        )
+        return SpatialInertia.MakeFromCentralInertia(rng.uniform(0.2, 3.0), rng.normal(scale=0.05, size=3), central)
+
+    plant = MultibodyPlant(0.0)
+    bodies = [plant.AddRigidBody("base", inertia())]
+    for k in range(5):
+        body = plant.AddRigidBody(f"link{k}", inertia())
+        parent = bodies[rng.integers(len(bodies))]
+        on_parent = plant.AddFrame(FixedOffsetFrame(f"F{k}", parent.body_frame(), pose()))
+        on_child = plant.AddFrame(FixedOffsetFrame(f"M{k}", body.body_frame(), pose()))
+        axis = rng.normal(size=3)
+        plant.AddJoint(RevoluteJoint(f"joint{k}", on_parent, on_child, axis / np.linalg.norm(axis)))
+        bodies.append(body)
+        if k in (1, 3):  # a body welded to this one, which later joints may hang from
+            welded = plant.AddRigidBody(f"welded{k}", inertia())
+            plant.AddJoint(WeldJoint(f"weld{k}", body.body_frame(), welded.body_frame(), pose()))
+            bodies.append(welded)
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    tree = dynamics_kernels.MakeTreeParameters(plant, context).arrays()
+    nq, nv = plant.num_positions(), plant.num_velocities()
+    M, h = np.zeros((nv, nv)), np.zeros(nv)
+    for _ in range(20):
+        q = np.concatenate([rng.normal(size=4), rng.normal(size=3), rng.uniform(-2, 2, nq - 7)])
+        v = rng.normal(size=nv)
+        dynamics_kernels.mass_matrix_and_bias_into(q, v, *tree, M, h)
+        q[:4] /= np.linalg.norm(q[:4])
+        plant.SetPositions(context, q)
+        plant.SetVelocities(context, v)
+        np.testing.assert_allclose(M, plant.CalcMassMatrix(context), rtol=0, atol=1e-12)
+        expected = plant.CalcBiasTerm(context) - plant.CalcGravityGeneralizedForces(context)
+        np.testing.assert_allclose(h, expected, rtol=0, atol=1e-11)

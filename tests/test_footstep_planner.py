@@ -283,6 +283,17 @@ def test_the_continuous_base_keeps_the_cog_in_each_support_triangle_and_the_zmp_
                 hull = scipy.spatial.ConvexHull(feet)
                 inside = float(np.min(-(hull.equations[:, :2] @ zmp + hull.equations[:, 2])))
                 worst_zmp = min(worst_zmp, inside - gait.zmp_margin)
+                # While Eq. (33), blended by the elapsed time here, leaves the landed or the next swing leg with
+                # less than half its share: the ZMP in the other three feet's triangle.
+                phase = (t - segment.t0) / (segment.t1 - segment.t0)
+                for leg, window in ((segment.landed_leg, phase <= 0.25), (segment.next_leg, phase >= 0.75)):
+                    if leg is not None and window:
+                        triangle = np.delete(feet, leg, axis=0)
+                        worst_zmp = min(worst_zmp, SupportMargin(zmp, triangle) - gait.zmp_margin)
+        if segment.kind == "shift" and (segment.landed_leg is not None or segment.next_leg is not None):
+            # The controller is told to blend by time: r_0 = r_1.
+            transition = planner.load_transition_at(0.5 * (segment.t0 + segment.t1))
+            np.testing.assert_array_equal(transition[0:3], transition[3:6])
     # Bounded at 9 samples per phase; between them a quintic may cross its bound by a fraction of a millimetre.
     assert worst_cog > -1e-3 and worst_zmp > -1e-3, (worst_cog, worst_zmp)
 

@@ -160,8 +160,9 @@ def test_a_stop_and_go_shift_too_short_to_walk_is_rejected_with_the_alternative(
         load_scenario(scenario_name="FlatWalk", scenario_text="{gait: {swing_duration: 0.4, shift_duration: 0.4}}")
     assert str(error.value) == (
         "gait.shift_duration=0.4 is out of range for gait.base_motion='stop_and_go'; allowed: "
-        "gait.shift_duration >= 0.5 s, or gait.base_motion: continuous (shorter stop-and-go shifts accelerate the "
-        "base across the support's diagonal hard enough that the feet slip: every such walk tried fell)"
+        "gait.shift_duration >= 0.5 s, or gait.base_motion: continuous on flat ground (shorter stop-and-go shifts "
+        "accelerate the base across the support's diagonal hard enough that the feet slip: every such walk tried "
+        "fell)"
     )
     with pytest.raises(ValueError) as error:
         load_scenario(scenario_name="StemWalk", scenario_text="{gait: {base_motion: continuous}}")

@@ -47,10 +47,10 @@ def test_flat_walk_at_a_tenth_of_a_metre_per_second_walks_its_two_metres():
     scenario, _, metrics = _walk("FlatWalk", text)
     assert metrics["fell"] is False
     assert metrics["distance_m"] >= scenario.gait.distance
-    # Within 15 % of the commanded speed (what the planner promises), and the feet hold: less than a foot
-    # sphere's radius of slip in any stance.
+    # Within 15 % of the commanded speed (what the planner promises), and the feet hold: under 1 cm of slip in any
+    # stance, a quarter of the support margin the base way-points keep from the triangles' edges.
     assert metrics["mean_speed_mps"] == pytest.approx(0.1, rel=0.15)
-    assert metrics["foot_slip_max_m"] < 0.015
+    assert metrics["foot_slip_max_m"] < 0.25 * scenario.gait.support_margin
     assert metrics["torque_saturated_ticks"] == 0
 
 

@@ -335,6 +335,11 @@ class ControllerTick:
         if self.compiled and not config.limit_torques:
             self._closed_form = _CLOSED_FORM_METHODS.get(config.force_method)
         self._weighting = kernels.WEIGHTING_LOAD if config.foot_weighting == "load" else kernels.WEIGHTING_FIXED
+        # The programs (30) and (31) start from (29), which the compiled tick then computes for them (with
+        # limit_torques the start is the torque-limited (29), which the allocator computes itself).
+        self._program_start = (
+            self.compiled and config.force_method in ("min_friction", "min_torque") and not config.limit_torques
+        )
         # The compiled tick evaluates the paper's tasks itself; any other task (a subclass, the CoG task, a task
         # with row weights) is evaluated by its Evaluate and its rows handed over.
         kinds = [_kernel_kind(task) for task in self.tasks]
@@ -596,6 +601,7 @@ class ControllerTick:
             self._weighting,
             self._config.support_change == "eq33",
             UNLOADED_FORCE,
+            self._program_start,
             out,
             motion,
         )
@@ -626,7 +632,7 @@ class ControllerTick:
             N_P = motion[kernels.MOTION_N_P : kernels.MOTION_N_P + 144].reshape(12, 12)[:, :r].copy()
             A = motion[kernels.MOTION_A : kernels.MOTION_A + 12 * rows].reshape(rows, 12)[:, :r].copy()
             start = kernels.MOTION_TANGENTIAL_TAU_0
-            tangential = motion[start : start + r].copy()
+            tangential = motion[start : start + r].copy() if self._program_start else None
             solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=None, rank=int(out[kernels.OUT_TORQUE_RANK]))
             tau = self._allocate(state, qdd, solution, None, transition, d, work, motion=(F_sm, A, tangential))
             if not _all_finite(tau):

@@ -783,6 +783,7 @@ def tick(
     weighting,
     eq33,
     unloaded_force,
+    program_start,
     out,
     motion,
 ):
@@ -792,7 +793,8 @@ def tick(
     support: 0/1 per leg (the feet that support this tick); task_kinds etc.: the hierarchy in order (given
     tasks' rows in given_*, task t's rows at given_offsets[t]:given_offsets[t + 1]); normals, true_normals
     (4, 3): at every foot; closed_form: whether `method` (METHOD_*) is computed here; else the outputs stop at
-    F_sm and A and the caller allocates.
+    F_sm and A and the caller allocates; program_start: whether to compute (29) for the caller as the start of
+    its force program.
 
     Writes its results into `out` (layout: the OUT_* offsets), tau_m into `motion` and, when the caller allocates
     the forces, F_sm, N_P, A and (29)'s tau_0 too (layout: the MOTION_* offsets), so that no array is returned;
@@ -1027,7 +1029,7 @@ def tick(
                 tau = tau_m + N_P @ tau_0  # the caller applies the effort limits, as a stage it reports
                 if not math.isfinite(tau @ tau):
                     status = STATUS_NOT_FINITE
-            elif A.shape[1] > 0:
+            elif program_start and A.shape[1] > 0:
                 # (29) in this tick's basis of the internal forces: the start of the caller's force program, as
                 # the allocator would compute it.
                 frames = contact_frames(np.ascontiguousarray(normals[legs]))

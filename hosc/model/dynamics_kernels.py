@@ -161,8 +161,8 @@ def MakeTreeParameters(plant, context) -> TreeParameters:
     )
 
 
-# Small fixed-size arithmetic written out: numba's @ on 3 x 3 arrays goes through BLAS and allocates, which made
-# a first version of this kernel three times slower than Drake's calls.
+# Small fixed-size arithmetic written out: numba's @ on 3 x 3 arrays goes through BLAS and allocates, which costs
+# more than the arithmetic at this size.
 
 
 @njit(cache=True, inline="always")

@@ -113,7 +113,7 @@ class GaitConfig:
     # How the base moves: `stop_and_go` (Sec. VII-A: still during each swing, a minimum-jerk shift on four feet
     # between swings) or `continuous` (flat ground: one smooth trajectory through the whole walk that also moves
     # during the swings, its CoG inside each swing's support triangle and its ZMP inside the support polygon at
-    # every instant, planned as one QP). Fast walks need `continuous`: a 0.3 s stop-and-go shift across the
+    # 9 samples of every phase, planned as one QP). Fast walks need `continuous`: a 0.3 s stop-and-go shift across the
     # diagonal accelerates the base so hard that its ZMP leaves the support triangle.
     base_motion: str = "stop_and_go"
     # Weight of the base's lateral distance from the terrain's ridge line (y = 0) against the body motion in
@@ -150,20 +150,21 @@ class GaitConfig:
             raise ValueError(
                 f"{prefix}.shift_duration={self.shift_duration!r} is out of range for {prefix}.base_motion="
                 f"'stop_and_go'; allowed: {prefix}.shift_duration >= {STOP_AND_GO_MIN_SHIFT} s, or "
-                f"{prefix}.base_motion: continuous (shorter stop-and-go shifts accelerate the base across the "
-                f"support's diagonal hard enough that the feet slip: every such walk tried fell)"
+                f"{prefix}.base_motion: continuous on flat ground (shorter stop-and-go shifts accelerate the base "
+                f"across the support's diagonal hard enough that the feet slip: every such walk tried fell)"
             )
 
 
 FOOTFALL_ORDER = ("LH", "LF", "RH", "RF")
 BASE_MOTIONS = ("stop_and_go", "continuous")
-# The shortest shift [s] of the stop-and-go base. Measured on FlatWalk: 0.5 s shifts walk (the base accelerates at
-# up to 2.2 m/s^2); stop-and-go shifts of 0.4 s fell at 0.06 and 0.075 m/s (3.4 and 4.0 m/s^2, the feet slipping
-# 7 and 11 cm), of 0.3 s at 0.08 and 0.1 m/s, while the continuous base walked each of these gaits.
+# The shortest shift [s] of the stop-and-go base. Measured on FlatWalk: 0.5 s shifts walk (at 0.05 m/s the base
+# accelerates at up to 2.2 m/s^2); stop-and-go shifts of 0.4 s fell at 0.06 and 0.075 m/s (3.4 and 4.0 m/s^2, the
+# feet slipping 7 and 11 cm), of 0.3 s at 0.08 and 0.1 m/s, while the continuous base walked each of these gaits.
 STOP_AND_GO_MIN_SHIFT = 0.5
 # gait.base_motion continuous: samples per phase at which the CoG and the ZMP are bounded, and the fractions of a
-# shift at its start and end during which the leg that just landed, or lifts next, carries little (Eq. 33), so
-# that the ZMP is held in the three loaded feet's triangle.
+# shift's time at its start and end during which the leg that just landed, or lifts next, carries at most half
+# its four-foot share (Eq. 33 blended by the elapsed time, x < 1/4 or x > 3/4), so that the ZMP is held in the
+# three loaded feet's triangle.
 CONTINUOUS_SAMPLES = 9
 CONTINUOUS_UNLOADED_FRACTION = 0.25
 GRAVITY = 9.81
@@ -329,6 +330,11 @@ class FootstepPlanner(BalancePlan):
     ):
         """home_stance: (length, width) [m] of the home position that defines the offsets r_O,i.
         foot_weighting: the controller's controller.foot_weighting, for the planned friction figures."""
+        if config.base_motion == "continuous" and terrain.kind != "flat":
+            raise ValueError(
+                f"gait.base_motion='continuous' is for flat ground (its ZMP model); terrain.kind={terrain.kind!r} "
+                "needs gait.base_motion='stop_and_go'"
+            )
         self._gait = config
         self._home_stance = home_stance
         self._terrain = terrain
@@ -614,6 +620,15 @@ class FootstepPlanner(BalancePlan):
         v = (np.arange(1, 6) * powers[:5]) @ m[1:] / T
         a = (np.arange(2, 6) * np.arange(1, 5) * powers[:4]) @ m[2:] / (T * T)
         return base_reference(np.array([p[0], p[1], segment.base_from[2]]), np.append(v, 0.0), np.append(a, 0.0))
+
+    def load_transition_at(self, t: float) -> np.ndarray:
+        transition = super().load_transition_at(t)
+        if self._knots is not None and (transition[6] >= 0 or transition[7] >= 0):
+            # The continuous base does not shift along the line between its end points, so its projected progress
+            # is no measure of the shift's phase: r_0 = r_1 tells the controller to blend Eq. (33) by the elapsed
+            # time, the phase in which ContinuousBaseKnots holds the ZMP in the loaded feet's triangles.
+            transition[3:6] = transition[0:3]
+        return transition
 
     def _zmp_constraints(self, prog, w, j, previous, triangles, previous_triangle, height):
         """The ZMP of shift j inside the shrunk support triangles while a leg carries little load (see above)."""

@@ -7,7 +7,9 @@ swing_foot_references (36): per leg in LEGS order, foot position, velocity and a
 load_transition (9): the base way-points r_0, r_1 (world) of the current shift between supports, the index in
     LEGS of the leg that landed just before it and of the leg that lifts right after it (-1 for none), and the
     shift's elapsed fraction of time. All -1 and zero outside shifts. The controller blends the contact forces
-    over it (Eq. 33).
+    over it (Eq. 33), by the base's projected progress from r_0 to r_1, or by the elapsed time where r_0 and r_1
+    are (nearly) the same point (a shift of a few millimetres, or gait.base_motion: continuous, whose base does
+    not shift along that line).
 """
 
 import numpy as np
