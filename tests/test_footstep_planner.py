@@ -318,3 +318,14 @@ def test_the_continuous_base_is_smooth_and_starts_and_ends_at_rest():
     # Unlike the stop-and-go base, it moves during the swings.
     swing = next(s for s in segments if s.kind == "swing")
     assert np.linalg.norm(swing.base_to - swing.base_from) > 0.005
+
+
+def test_a_continuous_base_that_cannot_keep_its_bounds_is_refused_naming_them():
+    # Triangles shrunk by 0.14 m are empty: FlatWalk's stance triangles have an inradius of about 0.12 m.
+    with pytest.raises(ValueError) as error:
+        _scenario_planner("FlatWalk", "{gait: {base_motion: continuous, support_margin: 0.14}}")
+    assert str(error.value) == (
+        "gait.base_motion=continuous: no base trajectory keeps the CoG inside the support triangles "
+        "(gait.support_margin=0.14) and the ZMP inside the support polygons (gait.zmp_margin=0.02) at "
+        "gait.speed=0.05 with gait.swing_duration=0.5 and gait.shift_duration=0.5; lower the speed or the margins"
+    )
