@@ -145,7 +145,8 @@ def test_a_walk_faster_than_its_durations_allow_is_rejected_with_the_largest_spe
     assert str(error.value) == (
         "gait.speed=0.1 is out of range for gait.swing_duration=0.5 and gait.shift_duration=0.5; allowed: "
         "0 <= gait.speed <= 0.060 m/s (a cycle of 4 s advances 1.6 step lengths, and steps longer than 0.15 m "
-        "saturate the joints)"
+        "saturate the joints); shorter swings and shifts allow more, e.g. 0.1 m/s with gait.swing_duration: 0.3, "
+        "gait.shift_duration: 0.3 and gait.base_motion: continuous"
     )
     # Shorter durations allow more; a fixed step length is not derived from the speed.
     assert load_scenario(

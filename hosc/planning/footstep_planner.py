@@ -134,7 +134,9 @@ class GaitConfig:
                     f"{prefix}.speed={self.speed!r} is out of range for {prefix}.swing_duration="
                     f"{self.swing_duration!r} and {prefix}.shift_duration={self.shift_duration!r}; allowed: "
                     f"0 <= {prefix}.speed <= {fastest:.3f} m/s (a cycle of {cycle:g} s advances 1.6 step lengths, "
-                    f"and steps longer than {MAX_STEP_LENGTH} m saturate the joints)"
+                    f"and steps longer than {MAX_STEP_LENGTH} m saturate the joints); shorter swings and shifts "
+                    f"allow more, e.g. 0.1 m/s with {prefix}.swing_duration: 0.3, {prefix}.shift_duration: 0.3 and "
+                    f"{prefix}.base_motion: continuous"
                 )
         check_range(f"{prefix}.distance", self.distance, 0.0, 100.0)
         check_range(f"{prefix}.step_length", self.step_length, 0.0, 0.3)
