@@ -26,7 +26,7 @@ import math
 import numpy as np
 from numba import njit
 
-from hosc.compiled_linalg import cholesky_lower, cholesky_solve_in_place
+from hosc.compiled_linalg import cholesky_lower, cholesky_solve_in_place, rotation_from_wxyz
 from hosc.model.leg_kernels import HIP_SIGN_X, HIP_SIGN_Y, leg_in_base_into
 from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
 
@@ -46,24 +46,6 @@ _HIP_SIGN_X, _HIP_SIGN_Y = HIP_SIGN_X, HIP_SIGN_Y
 
 
 # Leg kinematics ------------------------------------------------------------------------------------------------
-
-
-@njit(cache=_CACHE)
-def rotation_from_wxyz(q4):
-    w, x, y, z = q4[0], q4[1], q4[2], q4[3]
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    R = np.empty((3, 3))
-    R[0, 0] = 1 - 2 * (y * y + z * z)
-    R[0, 1] = 2 * (x * y - w * z)
-    R[0, 2] = 2 * (x * z + w * y)
-    R[1, 0] = 2 * (x * y + w * z)
-    R[1, 1] = 1 - 2 * (x * x + z * z)
-    R[1, 2] = 2 * (y * z - w * x)
-    R[2, 0] = 2 * (x * z - w * y)
-    R[2, 1] = 2 * (y * z + w * x)
-    R[2, 2] = 1 - 2 * (x * x + y * y)
-    return R
 
 
 @njit(cache=_CACHE)

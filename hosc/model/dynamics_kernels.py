@@ -23,6 +23,8 @@ from numba import njit
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import JointIndex
 
+from hosc.compiled_linalg import rotation_from_wxyz
+
 
 @dc.dataclass(frozen=True)
 class TreeParameters:
@@ -225,14 +227,9 @@ def mass_matrix_and_bias_into(
     as RobotModel.SetState does)."""
     L = parent.shape[0]
     nv = v.shape[0]
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
     R = np.empty((L, 3, 3))
     p = np.empty((L, 3))
-    R[0, 0, 0], R[0, 0, 1], R[0, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    R[0, 1, 0], R[0, 1, 1], R[0, 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    R[0, 2, 0], R[0, 2, 1], R[0, 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    R[0] = rotation_from_wxyz(q[0:4])
     p[0, 0], p[0, 1], p[0, 2] = q[4], q[5], q[6]
     omega = np.empty((L, 3))  # each body's angular velocity (world)
     v_origin = np.empty((L, 3))  # the velocity of each body's frame origin (world)

@@ -239,6 +239,15 @@ def _HalfPlanes(points: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarr
     return hull.equations[:, :2], -hull.equations[:, 2] - margin
 
 
+def _PlanarMap(row: np.ndarray) -> np.ndarray:
+    """(2, 12): a QuinticHermite row applied to x and y of [knot k; knot k + 1], each knot laid out as
+    (p_x, p_y, v_x, v_y, a_x, a_y)."""
+    P = np.zeros((2, 12))
+    for axis in range(2):
+        P[axis, axis::2] = row
+    return P
+
+
 def ContinuousBaseKnots(
     phases, start: np.ndarray, end: np.ndarray, height: float, *, support_margin: float, zmp_margin: float
 ):
@@ -271,23 +280,19 @@ def ContinuousBaseKnots(
                 bounds.append(("zmp", ShrunkTriangle(early, zmp_margin), 0.0, CONTINUOUS_UNLOADED_FRACTION))
             if late is not None:
                 bounds.append(("zmp", ShrunkTriangle(late, zmp_margin), 1.0 - CONTINUOUS_UNLOADED_FRACTION, 1.0))
+        hessian = np.zeros((12, 12))
         for phase in np.linspace(0.0, 1.0, CONTINUOUS_SAMPLES):
             H = QuinticHermite(phase, T)
-            point = {"cog": H[0], "zmp": H[0] - zmp_scale * H[2]}
-            # The map from [knot k; knot k + 1] (p, v, a per coordinate, as laid out in `knots`) to a 2-D point.
+            # Maps from [knot k; knot k + 1] to the 2-D CoG, ZMP and acceleration at this phase.
+            cog, zmp, acceleration = (_PlanarMap(row) for row in (H[0], H[0] - zmp_scale * H[2], H[2]))
             for what, (A, b), lo, hi in bounds:
                 if lo - 1e-9 <= phase <= hi + 1e-9:
-                    row = point[what]
-                    P = np.zeros((2, 12))
-                    for axis in range(2):
-                        P[axis, [axis, 2 + axis, 4 + axis, 6 + axis, 8 + axis, 10 + axis]] = row
+                    P = cog if what == "cog" else zmp
                     prog.AddLinearConstraint(A @ P, np.full(len(b), -np.inf), b, variables)
-            # The integral of |p_dd|^2 by the samples (trapezoid weights).
+            # The integral of |p_dd|^2 by the samples (trapezoid weights), one cost per phase.
             weight = T / (CONTINUOUS_SAMPLES - 1) * (0.5 if phase in (0.0, 1.0) else 1.0)
-            P = np.zeros((2, 12))
-            for axis in range(2):
-                P[axis, [axis, 2 + axis, 4 + axis, 6 + axis, 8 + axis, 10 + axis]] = H[2]
-            prog.AddQuadraticCost(2.0 * weight * P.T @ P, np.zeros(12), variables, is_convex=True)
+            hessian += 2.0 * weight * acceleration.T @ acceleration
+        prog.AddQuadraticCost(hessian, np.zeros(12), variables, is_convex=True)
     result = ClarabelSolver().Solve(prog)
     if not result.is_success():
         return None
