@@ -443,7 +443,7 @@ def _simulated_second_breakdown(duration: float = 1.0) -> dict:
         "actuators": (SeaActuatorBank, ("_Update",)),
         "planner": (
             FootstepPlanner,
-            ("_Update", "_CalcAnchorOffset", "_CalcBase", "_CalcFeet", "_CalcLoadTransition", "_CalcSupport"),
+            ("_Update", "_CalcAnchorOffset", "_CalcReferences", "_CalcPart"),
         ),
         "contact_sensor": (FootContactSensor, ("_Calc",)),
         "run_monitor": (RunMonitor, ("_Sample",)),

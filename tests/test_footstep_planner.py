@@ -329,3 +329,26 @@ def test_a_continuous_base_that_cannot_keep_its_bounds_is_refused_naming_them():
         "(gait.support_margin=0.14) and the ZMP inside the support polygons (gait.zmp_margin=0.02) at "
         "gait.speed=0.05 with gait.swing_duration=0.5 and gait.shift_duration=0.5; lower the speed or the margins"
     )
+
+
+@pytest.mark.parametrize("scenario_name, text", [("FlatWalk", "{}"), ("FlatWalk", FAST), ("StemWalk", "{}")])
+def test_the_compiled_references_equal_the_python_ones_over_a_walk(scenario_name, text):
+    """The output ports (reference_kernels) against references_at (Python), at random times and segment ends,
+    with random anchor offsets and lift-off errors, the swing's own or another segment's."""
+    _, planner = _scenario_planner(scenario_name, text)
+    context = planner.CreateDefaultContext()
+    rng = np.random.default_rng(7)
+    ends = [segment.t0 for segment in planner.segments] + [segment.t1 for segment in planner.segments[:-1]]
+    times = np.concatenate([rng.uniform(0.0, planner.segments[-1].t0 + 1.0, 400), ends])
+    ports = ["support_state", "base_references", "swing_foot_references", "load_transition"]
+    swings = 0
+    for t in times:
+        context.SetTime(t)
+        index = planner.segments.index(planner.segment_at(t))
+        swings += planner.segments[index].kind == "swing"
+        context.SetDiscreteState(planner._anchor, [*rng.normal(0.0, 0.01, 3), 0.0])
+        lift_off = index if rng.random() < 0.7 else index - 1
+        context.SetDiscreteState(planner._lift_off, [*rng.normal(0.0, 0.005, 3), lift_off])
+        compiled = np.concatenate([planner.GetOutputPort(name).Eval(context) for name in ports])
+        np.testing.assert_allclose(compiled, planner.references_at(context), rtol=0, atol=1e-12)
+    assert swings > 100

@@ -12,9 +12,11 @@ import bisect
 import dataclasses as dc
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from hosc.model.naming import LEGS
+from hosc.planning.reference_kernels import BASE_START, FEET_START, REFERENCES_SIZE, SUPPORT_START, TRANSITION_START
 from hosc.planning.references import (
     BASE_REFERENCE_SIZE,
     LOAD_TRANSITION_SIZE,
@@ -27,6 +29,12 @@ from hosc.planning.references import (
 from hosc.validation import check_choice, check_range
 
 PLAN_KINDS = ("stand", "balance", "walk")
+
+# The planner's references in one vector, as its output ports slice it (references_at).
+_SUPPORT = slice(SUPPORT_START, SUPPORT_START + SUPPORT_STATE_SIZE)
+_BASE = slice(BASE_START, BASE_START + BASE_REFERENCE_SIZE)
+_FEET = slice(FEET_START, FEET_START + SWING_FOOT_REFERENCE_SIZE)
+_TRANSITION = slice(TRANSITION_START, TRANSITION_START + LOAD_TRANSITION_SIZE)
 
 
 @dc.dataclass
@@ -137,30 +145,27 @@ class BalancePlan(LeafSystem):
         # Segment end times for a binary search: the references are evaluated every controller tick, and a walk
         # has hundreds of segments.
         self._segment_ends = [segment.t1 for segment in self.segments]
-        self.DeclareVectorOutputPort(
-            "support_state",
-            SUPPORT_STATE_SIZE,
-            self._CalcSupport,
+        # The four outputs are slices of one cache entry, computed once per time and state: the controller reads
+        # all four every tick, and each evaluation in Python costs several microseconds on its own.
+        self._references = self.DeclareCacheEntry(
+            description="references",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make(np.zeros(REFERENCES_SIZE)).Clone, calc=self._CalcReferences
+            ),
             prerequisites_of_calc={self.time_ticket(), self.all_state_ticket()},
         )
-        self.DeclareVectorOutputPort(
-            "base_references",
-            BASE_REFERENCE_SIZE,
-            self._CalcBase,
-            prerequisites_of_calc={self.time_ticket(), self.all_state_ticket()},
-        )
-        self.DeclareVectorOutputPort(
-            "load_transition",
-            LOAD_TRANSITION_SIZE,
-            self._CalcLoadTransition,
-            prerequisites_of_calc={self.time_ticket(), self.all_state_ticket()},
-        )
-        self.DeclareVectorOutputPort(
-            "swing_foot_references",
-            SWING_FOOT_REFERENCE_SIZE,
-            self._CalcFeet,
-            prerequisites_of_calc={self.time_ticket(), self.all_state_ticket()},
-        )
+        for name, size, part in (
+            ("support_state", SUPPORT_STATE_SIZE, _SUPPORT),
+            ("base_references", BASE_REFERENCE_SIZE, _BASE),
+            ("load_transition", LOAD_TRANSITION_SIZE, _TRANSITION),
+            ("swing_foot_references", SWING_FOOT_REFERENCE_SIZE, _FEET),
+        ):
+            self.DeclareVectorOutputPort(
+                name,
+                size,
+                lambda context, output, part=part: self._CalcPart(context, output, part),
+                prerequisites_of_calc={self._references.ticket()},
+            )
 
     def _make_segments(self) -> list[Segment]:
         c = self._config
@@ -212,12 +217,25 @@ class BalancePlan(LeafSystem):
                     out.append((segment.t0, segment.t1, LEGS[segment.leg]))
         return out
 
-    def _CalcSupport(self, context, output):
-        segment = self.segment_at(context.get_time())
+    def support_at(self, t: float) -> np.ndarray:
+        segment = self.segment_at(t)
         support = np.ones(SUPPORT_STATE_SIZE)
         if segment.leg is not None:
             support[segment.leg] = 0.0
-        output.SetFromVector(support)
+        return support
+
+    def references_at(self, context) -> np.ndarray:
+        """[support_state; base_references; swing_foot_references; load_transition] at the context's time."""
+        t = context.get_time()
+        return np.concatenate(
+            [self.support_at(t), self.base_reference_at(t), self.foot_references_at(t), self.load_transition_at(t)]
+        )
+
+    def _CalcReferences(self, context, value):
+        value.set_value(self.references_at(context))
+
+    def _CalcPart(self, context, output, part: slice):
+        output.SetFromVector(self._references.Eval(context)[part])
 
     def base_reference_at(self, t: float) -> np.ndarray:
         segment = self.segment_at(t)
@@ -245,9 +263,6 @@ class BalancePlan(LeafSystem):
             + np.array([np.cos(theta), np.sin(theta), 0.0]) * ddtheta
         )
         return base_reference(p, v, a)
-
-    def _CalcBase(self, context, output):
-        output.SetFromVector(self.base_reference_at(context.get_time()))
 
     def foot_references_at(self, t: float) -> np.ndarray:
         references = np.zeros(SWING_FOOT_REFERENCE_SIZE)
@@ -281,9 +296,3 @@ class BalancePlan(LeafSystem):
             return load_transition()
         fraction = (t - segment.t0) / (segment.t1 - segment.t0)
         return load_transition(segment.base_from, segment.base_to, segment.landed_leg, segment.next_leg, fraction)
-
-    def _CalcLoadTransition(self, context, output):
-        output.SetFromVector(self.load_transition_at(context.get_time()))
-
-    def _CalcFeet(self, context, output):
-        output.SetFromVector(self.foot_references_at(context.get_time()))

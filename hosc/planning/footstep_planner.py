@@ -53,6 +53,7 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
 
 import bisect
 import dataclasses as dc
+import math
 
 import numpy as np
 import scipy.spatial
@@ -64,6 +65,7 @@ from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, hip_
 from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.model.starleth import FOOT_RADIUS
 from hosc.model.terrain import Terrain
+from hosc.planning import reference_kernels
 from hosc.planning.balance_plan import BalancePlan, MinimumJerkBlend, Segment
 from hosc.planning.references import SWING_FOOT_REFERENCE_SIZE, base_reference, foot_reference_slices
 from hosc.validation import check_choice, check_range
@@ -379,6 +381,54 @@ class FootstepPlanner(BalancePlan):
         self._swing_start_times = [t0 for _, t0 in self._swing_starts]
         if config.anchor_to_feet or config.swing_from_measured:
             self.DeclarePeriodicDiscreteUpdateEvent(CHECK_PERIOD, 0.0, self._Update)
+        self._segment_arrays = self._lay_out_segments()
+
+    def _lay_out_segments(self) -> tuple:
+        """The segments as arrays for reference_kernels.walk_references_into."""
+        n = len(self.segments)
+        kinds = {"hold": reference_kernels.KIND_HOLD, "shift": reference_kernels.KIND_SHIFT}
+        kinds["swing"] = reference_kernels.KIND_SWING
+        quintic, quintic_duration = np.zeros((n, 6, 2)), np.ones(n)
+        foot_from, foot_to = np.zeros((n, 3)), np.zeros((n, 3))
+        for i, segment in enumerate(self.segments):
+            if segment.kind == "swing":
+                foot_from[i], foot_to[i] = segment.foot_from, segment.foot_to
+            if self._knots is not None and segment.kind != "hold":
+                quintic_duration[i], quintic[i] = self._quintics[i - 1]  # segment i is phase i - 1 (after the hold)
+
+        def legs(name):
+            return np.array([-1 if getattr(seg, name) is None else getattr(seg, name) for seg in self.segments])
+
+        return (
+            np.array([seg.t0 for seg in self.segments]),
+            np.array([seg.t1 for seg in self.segments]),
+            np.array([kinds[seg.kind] for seg in self.segments], dtype=np.int64),
+            legs("leg"),
+            legs("landed_leg"),
+            legs("next_leg"),
+            np.array([seg.base_from for seg in self.segments]),
+            np.array([seg.base_to for seg in self.segments]),
+            foot_from,
+            foot_to,
+            np.array(self._references_of),
+            quintic,
+            quintic_duration,
+            self._knots is not None,
+            self._gait.swing_duration,
+            self._gait.step_height,
+            self._gait.touchdown_depth,
+        )
+
+    def _CalcReferences(self, context, value):
+        # Compiled (reference_kernels); references_at is the same in Python.
+        discrete = context.get_discrete_state()
+        reference_kernels.walk_references_into(
+            context.get_time(),
+            *self._segment_arrays,
+            discrete.get_vector(self._anchor).value()[:3],
+            discrete.get_vector(self._lift_off).value(),
+            value.get_mutable_value(),
+        )
 
     def _Update(self, context, discrete_state):
         if self._gait.anchor_to_feet:
@@ -428,24 +478,19 @@ class FootstepPlanner(BalancePlan):
     def anchor_offset(self, context) -> np.ndarray:
         return context.get_discrete_state(self._anchor).value()[:3].copy()
 
-    def _CalcBase(self, context, output):
-        reference = self.base_reference_at(context.get_time())
-        reference[0:3] += self.anchor_offset(context)
-        output.SetFromVector(reference)
-
-    def _CalcLoadTransition(self, context, output):
-        transition = self.load_transition_at(context.get_time())
+    def references_at(self, context) -> np.ndarray:
+        """The plan's references at the context's time, shifted by the anchor offset, the swing foot's starting
+        from where it lifted off (swing_from_measured)."""
+        t = context.get_time()
         offset = self.anchor_offset(context)
+        base = self.base_reference_at(t)
+        base[0:3] += offset
+        transition = self.load_transition_at(t)
         if transition[6] >= 0 or transition[7] >= 0:
             transition[0:3] += offset
             transition[3:6] += offset
-        output.SetFromVector(transition)
-
-    def _CalcFeet(self, context, output):
-        t = context.get_time()
-        references = self.foot_references_at(t)
-        offset = self.anchor_offset(context)
-        references.reshape(len(LEGS), 9)[:, 0:3] += offset  # every foot's position (foot_reference_slices)
+        feet = self.foot_references_at(t)
+        feet.reshape(len(LEGS), 9)[:, 0:3] += offset  # every foot's position (foot_reference_slices)
         lift_off = context.get_discrete_state(self._lift_off).value()
         segment = self.segment_at(t)
         if segment.kind == "swing" and int(lift_off[3]) == self._index_of[id(segment)]:
@@ -453,10 +498,10 @@ class FootstepPlanner(BalancePlan):
             # rate is zero at lift-off, so the reference stays continuous and starts at rest.
             s, ds, dds = SwingBlend(t - segment.t0, self._gait.swing_duration)
             p_slice, v_slice, a_slice = foot_reference_slices(segment.leg)
-            references[p_slice] += (1.0 - s) * lift_off[:3]
-            references[v_slice] -= ds * lift_off[:3]
-            references[a_slice] -= dds * lift_off[:3]
-        output.SetFromVector(references)
+            feet[p_slice] += (1.0 - s) * lift_off[:3]
+            feet[v_slice] -= ds * lift_off[:3]
+            feet[a_slice] -= dds * lift_off[:3]
+        return np.concatenate([self.support_at(t), base, feet, transition])
 
     def step_vector(self) -> np.ndarray:
         g = self._gait
@@ -741,9 +786,11 @@ class FootstepPlanner(BalancePlan):
 
 def SwingBlend(t: float, T: float) -> tuple[float, float, float]:
     """s = 1/2 - 1/2 cos(pi t / T) of the swing's horizontal motion and its first two time derivatives."""
+    # Scalar math: numpy's functions cost about a microsecond each on a float, and this runs every tick.
     t = min(max(t, 0.0), T)
-    w = np.pi / T
-    return 0.5 - 0.5 * np.cos(w * t), 0.5 * w * np.sin(w * t), 0.5 * w * w * np.cos(w * t)
+    w = math.pi / T
+    sin, cos = math.sin(w * t), math.cos(w * t)
+    return 0.5 - 0.5 * cos, 0.5 * w * sin, 0.5 * w * w * cos
 
 
 def SwingTrajectory(t: float, T: float, start: np.ndarray, end: np.ndarray, height: float, depth: float = 0.0):
@@ -754,8 +801,13 @@ def SwingTrajectory(t: float, T: float, start: np.ndarray, end: np.ndarray, heig
     """
     s, ds, dds = SwingBlend(t, T)
     t = min(max(t, 0.0), T)
-    w = np.pi / T
-    h, dh, ddh = height * np.sin(w * t) ** 2, height * w * np.sin(2 * w * t), 2 * height * w * w * np.cos(2 * w * t)
-    delta = np.asarray(end) - np.asarray(start) - np.array([0.0, 0.0, depth])
-    up = np.array([0.0, 0.0, 1.0])
-    return start + s * delta + h * up, ds * delta + dh * up, dds * delta + ddh * up
+    w = math.pi / T
+    h = height * math.sin(w * t) ** 2
+    dh, ddh = height * w * math.sin(2 * w * t), 2 * height * w * w * math.cos(2 * w * t)
+    delta = np.subtract(end, start)
+    delta[2] -= depth
+    p, v, a = start + s * delta, ds * delta, dds * delta
+    p[2] += h
+    v[2] += dh
+    a[2] += ddh
+    return p, v, a

@@ -54,17 +54,19 @@ def base_reference(
     angular_velocity=None,
     angular_acceleration=None,
 ) -> np.ndarray:
-    zero = np.zeros(3)
-    return np.concatenate(
-        [
-            position,
-            zero if velocity is None else velocity,
-            zero if acceleration is None else acceleration,
-            quaternion_wxyz,
-            zero if angular_velocity is None else angular_velocity,
-            zero if angular_acceleration is None else angular_acceleration,
-        ]
-    )
+    # Written into one array rather than concatenated: the planners call this every controller tick.
+    reference = np.zeros(BASE_REFERENCE_SIZE)
+    reference[0:3] = position
+    if velocity is not None:
+        reference[3:6] = velocity
+    if acceleration is not None:
+        reference[6:9] = acceleration
+    reference[9:13] = quaternion_wxyz
+    if angular_velocity is not None:
+        reference[13:16] = angular_velocity
+    if angular_acceleration is not None:
+        reference[16:19] = angular_acceleration
+    return reference
 
 
 def split_base_reference(reference: np.ndarray):
@@ -84,15 +86,12 @@ LOAD_TRANSITION_SIZE = 9
 def load_transition(
     r_0=None, r_1=None, landed_leg: int | None = None, next_leg: int | None = None, time_fraction: float = 0.0
 ) -> np.ndarray:
-    zero = np.zeros(3)
-    return np.concatenate(
-        [
-            zero if r_0 is None else r_0,
-            zero if r_1 is None else r_1,
-            [
-                -1.0 if landed_leg is None else float(landed_leg),
-                -1.0 if next_leg is None else float(next_leg),
-                float(time_fraction),
-            ],
-        ]
-    )
+    transition = np.zeros(LOAD_TRANSITION_SIZE)
+    if r_0 is not None:
+        transition[0:3] = r_0
+    if r_1 is not None:
+        transition[3:6] = r_1
+    transition[6] = -1.0 if landed_leg is None else float(landed_leg)
+    transition[7] = -1.0 if next_leg is None else float(next_leg)
+    transition[8] = float(time_fraction)
+    return transition

@@ -1,0 +1,173 @@
+"""The static walk's references at a time, compiled (numba, cached on disk).
+
+FootstepPlanner evaluates its references for the controller at every tick and for the loggers and the run
+monitor in between (about 600 times a simulated second). In Python that is some 50 us a time inside a walk: a
+few dozen small numpy operations and scalar functions, each with its per-call overhead. Here it is one call
+over the plan's segments laid out as arrays (WalkSegments), with the same arithmetic as the Python methods
+(FootstepPlanner.base_reference_at, foot_references_at, load_transition_at and references_at), which stay as its
+reference: a test compares the two over a walk.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from hosc.planning.references import (
+    BASE_REFERENCE_SIZE,
+    LOAD_TRANSITION_SIZE,
+    SUPPORT_STATE_SIZE,
+    SWING_FOOT_REFERENCE_SIZE,
+)
+
+KIND_HOLD = 0
+KIND_SHIFT = 1
+KIND_SWING = 2
+
+# The layout of references_at's vector.
+SUPPORT_START = 0
+BASE_START = SUPPORT_START + SUPPORT_STATE_SIZE
+FEET_START = BASE_START + BASE_REFERENCE_SIZE
+TRANSITION_START = FEET_START + SWING_FOOT_REFERENCE_SIZE
+REFERENCES_SIZE = TRANSITION_START + LOAD_TRANSITION_SIZE
+
+
+@njit(cache=True)
+def _minimum_jerk(s, duration):
+    # As hosc.planning.balance_plan.MinimumJerkBlend.
+    b = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+    db = 30.0 * s * s * (1.0 - s) ** 2 / duration
+    ddb = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / duration**2
+    return b, db, ddb
+
+
+@njit(cache=True)
+def _swing_blend(t, T):
+    # As hosc.planning.footstep_planner.SwingBlend.
+    t = min(max(t, 0.0), T)
+    w = math.pi / T
+    return 0.5 - 0.5 * math.cos(w * t), 0.5 * w * math.sin(w * t), 0.5 * w * w * math.cos(w * t)
+
+
+@njit(cache=True)
+def walk_references_into(
+    t,
+    t0,
+    t1,
+    kind,
+    leg,
+    landed_leg,
+    next_leg,
+    base_from,
+    base_to,
+    foot_from,
+    foot_to,
+    feet_at_rest,
+    quintic,
+    quintic_duration,
+    continuous,
+    swing_duration,
+    step_height,
+    touchdown_depth,
+    offset,
+    lift_off,
+    out,
+):
+    """Writes [support_state; base_references; swing_foot_references; load_transition] at time t into out.
+
+    The segments (n): their start and end times, kind (KIND_*), swing leg, landed and next leg of a shift (-1 for
+    none), base end points (n, 3), swing foot end points (n, 3), the feet at rest laid out as the foot references
+    (n, 36), and for a continuous base each segment's quintic (n, 6, 2: monomial coefficients in the phase s) and
+    duration. offset: the anchor offset (3); lift_off: [measured - planned start of the swing foot (3); index of
+    its segment].
+    """
+    n = t1.shape[0]
+    i = min(np.searchsorted(t1, t, side="right"), n - 1)
+    out[:] = 0.0
+    k = kind[i]
+    # support_state
+    for f in range(SUPPORT_STATE_SIZE):
+        out[SUPPORT_START + f] = 1.0
+    if k == KIND_SWING:
+        out[SUPPORT_START + leg[i]] = 0.0
+    # base_references: position, velocity, acceleration, identity orientation, no rotation.
+    base = out[BASE_START : BASE_START + BASE_REFERENCE_SIZE]
+    if continuous and k != KIND_HOLD:
+        T = quintic_duration[i]
+        s = min(max((t - t0[i]) / T, 0.0), 1.0)
+        for c in range(2):
+            p = v = a = 0.0
+            power = 1.0  # s^j
+            for j in range(6):
+                m = quintic[i, j, c]
+                p += power * m
+                if j + 1 < 6:
+                    v += (j + 1) * power * quintic[i, j + 1, c]
+                if j + 2 < 6:
+                    a += (j + 2) * (j + 1) * power * quintic[i, j + 2, c]
+                power *= s
+            base[c] = p
+            base[3 + c] = v / T
+            base[6 + c] = a / (T * T)
+        base[2] = base_from[i, 2]
+    elif k == KIND_SHIFT:
+        duration = t1[i] - t0[i]
+        b, db, ddb = _minimum_jerk((t - t0[i]) / duration, duration)
+        for c in range(3):
+            delta = base_to[i, c] - base_from[i, c]
+            base[c] = base_from[i, c] + b * delta
+            base[3 + c] = db * delta
+            base[6 + c] = ddb * delta
+    else:
+        for c in range(3):
+            base[c] = base_from[i, c]
+    base[9] = 1.0
+    for c in range(3):
+        base[c] += offset[c]
+    # swing_foot_references: the feet at rest, the swing foot on its trajectory (Sec. VII-A with errata 1).
+    feet = out[FEET_START : FEET_START + SWING_FOOT_REFERENCE_SIZE]
+    feet[:] = feet_at_rest[i]
+    if k == KIND_SWING:
+        T = swing_duration
+        s, ds, dds = _swing_blend(t - t0[i], T)
+        tau = min(max(t - t0[i], 0.0), T)
+        w = math.pi / T
+        h = step_height * math.sin(w * tau) ** 2
+        dh = step_height * w * math.sin(2 * w * tau)
+        ddh = 2 * step_height * w * w * math.cos(2 * w * tau)
+        j = 9 * leg[i]
+        for c in range(3):
+            delta = foot_to[i, c] - foot_from[i, c] - (touchdown_depth if c == 2 else 0.0)
+            feet[j + c] = foot_from[i, c] + s * delta
+            feet[j + 3 + c] = ds * delta
+            feet[j + 6 + c] = dds * delta
+        feet[j + 2] += h
+        feet[j + 5] += dh
+        feet[j + 8] += ddh
+    for f in range(SUPPORT_STATE_SIZE):
+        for c in range(3):
+            feet[9 * f + c] += offset[c]
+    if k == KIND_SWING and int(lift_off[3]) == i:
+        s, ds, dds = _swing_blend(t - t0[i], swing_duration)
+        j = 9 * leg[i]
+        for c in range(3):
+            feet[j + c] += (1.0 - s) * lift_off[c]
+            feet[j + 3 + c] -= ds * lift_off[c]
+            feet[j + 6 + c] -= dds * lift_off[c]
+    # load_transition: the shift's way-points, landed and next leg, elapsed fraction (Eq. 33).
+    transition = out[TRANSITION_START : TRANSITION_START + LOAD_TRANSITION_SIZE]
+    transition[6] = -1.0
+    transition[7] = -1.0
+    if k == KIND_SHIFT:
+        for c in range(3):
+            transition[c] = base_from[i, c]
+            transition[3 + c] = base_to[i, c]
+        transition[6] = landed_leg[i]
+        transition[7] = next_leg[i]
+        transition[8] = (t - t0[i]) / (t1[i] - t0[i])
+        if landed_leg[i] >= 0 or next_leg[i] >= 0:
+            for c in range(3):
+                if continuous:
+                    transition[3 + c] = transition[c]
+                transition[c] += offset[c]
+                transition[3 + c] += offset[c]
