@@ -220,7 +220,7 @@ def run(samples: int, seed: int = 0) -> dict:
 
 
 def _walk_tick_times_ns(samples: int, duration: float = 8.0) -> dict[str, list[int]]:
-    """tick_walk, tick_walk_snopt: the tick (ControllerTick.Step, without the framework) on states of a
+    """tick_walk, tick_walk_snopt: the tick (ControllerTick.StepVectors, without the framework) on states of a
     FlatWalk: its inputs and memory recorded from a run of `duration` seconds, sampled with every swing and
     support-change tick weighed as often as they occur."""
     from pydrake.systems.analysis import Simulator
@@ -231,18 +231,18 @@ def _walk_tick_times_ns(samples: int, duration: float = 8.0) -> dict[str, list[i
     scenario = load_scenario(scenario_name="FlatWalk", scenario_text=json.dumps({"simulation_duration": duration}))
     simulation = MakeSimulation(scenario)
     tick = simulation.controller.tick
-    original = tick.Step
+    original = tick.StepVectors
     recorded = []
 
     def recording(inputs, memory):
-        recorded.append((inputs, memory))
+        recorded.append((inputs, np.array(memory)))  # the context's vector, copied: it changes
         return original(inputs, memory)
 
-    tick.Step = recording
+    tick.StepVectors = recording
     simulator = Simulator(simulation.diagram)
     simulation.SetInitialState(simulator.get_mutable_context())
     simulator.AdvanceTo(duration)
-    tick.Step = original
+    del tick.StepVectors
     rng = np.random.default_rng(1)
     chosen = [recorded[k] for k in rng.choice(len(recorded), size=min(samples, len(recorded)), replace=False)]
     config = scenario.controller
@@ -253,7 +253,8 @@ def _walk_tick_times_ns(samples: int, duration: float = 8.0) -> dict[str, list[i
         terrain=tick._terrain,
     )
     times = {}
-    for name, step in (("tick_walk", tick.Step), ("tick_walk_snopt", snopt.Step)):
+    # Timed as the controller steps (StepVectors, the memory as its context's vector).
+    for name, step in (("tick_walk", tick.StepVectors), ("tick_walk_snopt", snopt.StepVectors)):
         for inputs, memory in chosen[:5]:
             step(inputs, memory)
         samples_ns = []

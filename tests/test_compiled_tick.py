@@ -9,7 +9,7 @@ from pydrake.systems.analysis import Simulator
 
 from hosc.actuators.sea import MODE_POSITION
 from hosc.control import hybrid_osc, kernels
-from hosc.control.hybrid_osc import ControllerTick
+from hosc.control.hybrid_osc import ControllerTick, TickMemory
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.forces import contact_forces
 from hosc.model.initial_state import MakeInitialPositions
@@ -57,6 +57,23 @@ def test_the_kernels_constants_are_the_reference_ones():
     assert kernels.MODE_POSITION == MODE_POSITION
     assert kernels.STATUS_RANK_DEFICIENT == hybrid_osc.STATUS_RANK_DEFICIENT
     assert kernels.STATUS_NOT_FINITE == hybrid_osc.STATUS_NOT_FINITE
+    assert kernels.STATUS_NO_SUPPORT == hybrid_osc.STATUS_NO_SUPPORT
+    search = [hybrid_osc.LATE_FOOT_REACH, hybrid_osc.LATE_FOOT_SEARCH_SPEED, hybrid_osc.LATE_FOOT_MAX_REACH]
+    assert kernels.LATE_FOOT_SEARCH.tolist() == search
+
+
+@pytest.mark.parametrize("kind", ["flat", "stem"])
+def test_the_kernels_terrain_normals_are_the_terrains(kind):
+    from hosc.scenario import TerrainConfig
+
+    terrain = Terrain(TerrainConfig(kind=kind, stem_radius=0.31))
+    points = np.random.default_rng(2).normal(scale=0.2, size=(50, 3))
+    normals = np.empty((50, 3))
+    for point, normal in zip(points, normals, strict=True):
+        kernels.terrain_normal_into(hybrid_osc._KERNEL_TERRAINS[kind], terrain.radius, point, normal)
+    np.testing.assert_allclose(normals, terrain.normals_at(points), rtol=0, atol=1e-15)
+    for point, normal in zip(points, normals, strict=True):
+        np.testing.assert_allclose(normal, terrain.closest_point(point)[1], rtol=0, atol=1e-15)
 
 
 def test_the_jacobi_svd_is_an_svd_and_finds_the_null_space():
@@ -93,15 +110,16 @@ def _recorded_ticks(scenario_name: str, duration: float):
     )
     simulation = MakeSimulation(scenario)
     reference = simulation.controller.tick
-    original = reference.Step
+    original = reference.StepVectors
     recorded = []
 
     def recording(inputs, memory):
+        # The controller steps with its memory as the vector in its context (copied here, as it changes).
         outputs, next_memory = original(inputs, memory)
-        recorded.append((inputs, memory, outputs, next_memory))
+        recorded.append((inputs, TickMemory.from_vector(memory), outputs, TickMemory.from_vector(next_memory)))
         return outputs, next_memory
 
-    reference.Step = recording
+    reference.StepVectors = recording
     simulator = Simulator(simulation.diagram)
     simulation.SetInitialState(simulator.get_mutable_context())
     simulator.AdvanceTo(duration)
@@ -133,6 +151,9 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
         terrain=reference._terrain,
     )
     assert compiled.compiled and not reference.compiled
+    # FlatWalk and Balance take the tick in one compiled call (kernels.step); StemWalk's torque-limited (29) goes
+    # through the allocator's QP.
+    assert (compiled._whole_step is not None) == (scenario_name != "StemWalk")
     ticks = _sample(recorded, 250)
     assert len(ticks) >= 200
     kinds = {"swing": 0, "transition": 0}
@@ -326,3 +347,79 @@ def test_the_compiled_tick_starts_the_friction_program_from_the_closed_form_29(r
         np.testing.assert_allclose(start, expected, rtol=0, atol=1e-9)
         compared += 1
     assert compared == 10
+
+
+def _assert_same_tick(outputs, next_memory, expected, expected_memory, timings, label):
+    np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=TORQUE_TOLERANCE, err_msg=label)
+    d, d_expected = outputs.diagnostics.copy(), expected.diagnostics.copy()
+    d[timings] = d_expected[timings] = 0.0
+    np.testing.assert_allclose(d, d_expected, rtol=0, atol=1e-8, err_msg=label)
+    for name in ("q_desired", "v_desired", "joint_mode"):
+        value, value_expected = getattr(outputs, name), getattr(expected, name)
+        assert (value is None) == (value_expected is None), (name, label)
+        if value is not None:
+            np.testing.assert_allclose(value, value_expected, rtol=0, atol=1e-9, err_msg=f"{name}, {label}")
+    np.testing.assert_allclose(next_memory.to_vector(), expected_memory.to_vector(), rtol=0, atol=1e-8, err_msg=label)
+
+
+@pytest.fixture(scope="module")
+def stemwalk_ticks():
+    return _recorded_ticks("StemWalk", 4.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["FlatWalk", "StemWalk"])
+def test_a_late_foot_searches_for_the_ground_alike_in_both_implementations(flatwalk_ticks, stemwalk_ticks, scenario):
+    # A foot the plan puts back in support that has not touched down reaches down along the terrain's normal,
+    # further the longer it is late: a touchdown replayed with that foot's contact switch open for 12 ticks.
+    recorded_reference, recorded = flatwalk_ticks if scenario == "FlatWalk" else stemwalk_ticks
+    ticks = _both_implementations(recorded_reference, dict(limit_torques=False))
+    assert ticks["compiled"]._whole_step is not None
+    timings = [ticks["reference"].Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
+    touchdowns = [
+        k
+        for k in range(1, len(recorded))
+        if np.any((recorded[k][0].planned_support > 0.5) & (recorded[k - 1][0].planned_support < 0.5))
+    ]
+    assert len(touchdowns) >= 2
+    late = 0
+    for k in touchdowns[:2]:
+        leg = int(
+            np.flatnonzero((recorded[k][0].planned_support > 0.5) & (recorded[k - 1][0].planned_support < 0.5))[0]
+        )
+        memory = {name: recorded[k][1] for name in ticks}
+        for j in range(k, k + 12):
+            contact = np.ones(4)
+            contact[leg] = 0.0
+            inputs = dc.replace(recorded[j][0], foot_contact=contact)
+            (expected, expected_memory), (outputs, next_memory) = (
+                ticks[name].Step(inputs, memory[name]) for name in ("reference", "compiled")
+            )
+            _assert_same_tick(outputs, next_memory, expected, expected_memory, timings, f"tick {j}")
+            late += bool(next_memory.awaiting_contact[leg])
+            memory = {"reference": expected_memory, "compiled": next_memory}
+    assert late == 24
+
+
+def test_a_tick_reads_the_contact_switches_only_where_it_says_it_needs_them(flatwalk_ticks):
+    recorded_reference, recorded = flatwalk_ticks
+    tick = ControllerTick(
+        model=recorded_reference._model,
+        config=dc.replace(recorded_reference._config, implementation="compiled"),
+        q_joint_nominal=recorded_reference._q_joint_nominal,
+        terrain=recorded_reference._terrain,
+    )
+    timings = [tick.Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
+    needed = differed = 0
+    for k in _sample(recorded, 200):
+        inputs, memory, *_ = recorded[k]
+        if tick.NeedsFootContact(inputs.planned_support, memory.to_vector()):
+            needed += 1
+            # Where it needs them, they matter at least somewhere: a swing foot's compensation, a touchdown.
+            on, off = (tick.Step(dc.replace(inputs, foot_contact=np.full(4, value)), memory) for value in (1.0, 0.0))
+            differed += not np.allclose(on[0].tau, off[0].tau)
+            continue
+        expected = tick.Step(dc.replace(inputs, foot_contact=None), memory)
+        outputs = tick.Step(dc.replace(inputs, foot_contact=np.zeros(4)), memory)
+        _assert_same_tick(*outputs, *expected, timings, f"tick {k}")
+    assert needed >= 50 and differed >= 20 and needed < 200, (needed, differed)

@@ -102,6 +102,10 @@ _KERNEL_TASKS = {
 _NO_ROWS = np.zeros((0, NUM_VELOCITIES))
 _NO_VALUES = np.zeros(0)
 _NO_TRANSITION = np.array([0.0] * 6 + [-1.0, -1.0, 0.0])
+_ALL_IN_CONTACT = np.ones(SUPPORT_STATE_SIZE)
+_NO_TORQUES = np.zeros(NUM_JOINTS)
+_KERNEL_TERRAINS = {"flat": kernels.TERRAIN_FLAT, "stem": kernels.TERRAIN_STEM}
+_JOINT_REFERENCE_OUTPUTS = (kernels.OUT_Q_DESIRED, kernels.OUT_V_DESIRED, kernels.OUT_JOINT_MODE)
 
 
 def _kernel_kind(task) -> int:
@@ -198,21 +202,20 @@ class TickMemory:
     torque_saturated_ticks: int = 0
     torque_saturation_max: float = 0.0
 
-    SIZE = 3 * NUM_JOINTS + 1 + NUM_JOINTS + NUM_VELOCITIES + 3 * SUPPORT_STATE_SIZE + 6
+    SIZE = kernels.MEMORY_SIZE  # the layout: kernels.MEM_*
 
     def to_vector(self) -> np.ndarray:
         # Slice assignments into one array: np.concatenate of the fields costs several times more per tick.
         x = np.empty(TickMemory.SIZE)
-        n, f, k = NUM_JOINTS, SUPPORT_STATE_SIZE, 3 * NUM_JOINTS + 1
-        x[: 3 * n] = self.q_history.ravel()
-        x[3 * n] = self.q_history_count
-        x[k : k + n] = self.measured_qdd
-        x[k + n : k + n + NUM_VELOCITIES] = self.previous_qdd
-        j = k + n + NUM_VELOCITIES
-        x[j : j + f] = self.awaiting_contact
-        x[j + f : j + 2 * f] = self.late_time
-        x[j + 2 * f : j + 3 * f] = self.planned_before
-        x[j + 3 * f :] = (
+        n, f = NUM_JOINTS, SUPPORT_STATE_SIZE
+        x[kernels.MEM_Q_HISTORY : kernels.MEM_Q_HISTORY + 3 * n] = self.q_history.ravel()
+        x[kernels.MEM_Q_HISTORY_COUNT] = self.q_history_count
+        x[kernels.MEM_MEASURED_QDD : kernels.MEM_MEASURED_QDD + n] = self.measured_qdd
+        x[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES] = self.previous_qdd
+        x[kernels.MEM_AWAITING : kernels.MEM_AWAITING + f] = self.awaiting_contact
+        x[kernels.MEM_LATE_TIME : kernels.MEM_LATE_TIME + f] = self.late_time
+        x[kernels.MEM_PLANNED_BEFORE : kernels.MEM_PLANNED_BEFORE + f] = self.planned_before
+        x[kernels.MEM_REQUIRED_MU_MAX :] = (
             self.required_mu_max,
             self.allocator_fallbacks,
             self.allocator_torque_limited,
@@ -225,23 +228,21 @@ class TickMemory:
     @staticmethod
     def from_vector(x: np.ndarray) -> "TickMemory":
         n, f = NUM_JOINTS, SUPPORT_STATE_SIZE
-        k = 3 * n + 1
         x = np.array(x, dtype=float)  # one copy, of which the fields are views: the context's vector stays apart
-        rest = x[k + n + NUM_VELOCITIES + 3 * f :]
         return TickMemory(
-            q_history=x[: 3 * n].reshape(3, n),
-            q_history_count=int(x[3 * n]),
-            measured_qdd=x[k : k + n],
-            previous_qdd=x[k + n : k + n + NUM_VELOCITIES],
-            awaiting_contact=x[k + n + NUM_VELOCITIES : k + n + NUM_VELOCITIES + f] > 0.5,
-            late_time=x[k + n + NUM_VELOCITIES + f : k + n + NUM_VELOCITIES + 2 * f],
-            planned_before=x[k + n + NUM_VELOCITIES + 2 * f : k + n + NUM_VELOCITIES + 3 * f] > 0.5,
-            required_mu_max=float(rest[0]),
-            allocator_fallbacks=int(rest[1]),
-            allocator_torque_limited=int(rest[2]),
-            allocator_torque_infeasible=int(rest[3]),
-            torque_saturated_ticks=int(rest[4]),
-            torque_saturation_max=float(rest[5]),
+            q_history=x[kernels.MEM_Q_HISTORY : kernels.MEM_Q_HISTORY + 3 * n].reshape(3, n),
+            q_history_count=int(x[kernels.MEM_Q_HISTORY_COUNT]),
+            measured_qdd=x[kernels.MEM_MEASURED_QDD : kernels.MEM_MEASURED_QDD + n],
+            previous_qdd=x[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES],
+            awaiting_contact=x[kernels.MEM_AWAITING : kernels.MEM_AWAITING + f] > 0.5,
+            late_time=x[kernels.MEM_LATE_TIME : kernels.MEM_LATE_TIME + f],
+            planned_before=x[kernels.MEM_PLANNED_BEFORE : kernels.MEM_PLANNED_BEFORE + f] > 0.5,
+            required_mu_max=float(x[kernels.MEM_REQUIRED_MU_MAX]),
+            allocator_fallbacks=int(x[kernels.MEM_FALLBACKS]),
+            allocator_torque_limited=int(x[kernels.MEM_TORQUE_LIMITED]),
+            allocator_torque_infeasible=int(x[kernels.MEM_TORQUE_INFEASIBLE]),
+            torque_saturated_ticks=int(x[kernels.MEM_SATURATED_TICKS]),
+            torque_saturation_max=float(x[kernels.MEM_SATURATION_MAX]),
         )
 
 
@@ -364,9 +365,127 @@ class ControllerTick:
         # mismatch included), read once.
         self._tree = dynamics_kernels.MakeTreeParameters(model.plant, model.context).arrays() if self.compiled else None
         self._M, self._h = np.zeros((NUM_VELOCITIES, NUM_VELOCITIES)), np.zeros(NUM_VELOCITIES)
+        # The whole tick in one compiled call (kernels.step) where nothing of it needs Python: a closed-form force
+        # method, only the paper's tasks, no compensation by Eq. (18)'s pseudo-inverse, the QR projection, and a
+        # terrain whose normals the kernel knows. Everything else goes through _torques, as the reference does.
+        self._whole_step = None
+        if (
+            self._closed_form is not None
+            and not self._given_tasks
+            and config.compensation != "estimated"
+            and config.projection == "qr"
+            and terrain.kind in _KERNEL_TERRAINS
+        ):
+            self._whole_step = self._whole_step_arguments(model, terrain)
+
+    def _whole_step_arguments(self, model: RobotModel, terrain: Terrain) -> tuple:
+        """kernels.step's settings and its work buffers."""
+        c, T, index = self._config, len(self.tasks), self._diagnostics_index_of
+        layout = np.zeros(12, dtype=np.int64)
+        for entry, name in (
+            (kernels.D_STATUS, "status"),
+            (kernels.D_NUM_SUPPORT, "num_support"),
+            (kernels.D_TORQUE_RANK, "torque_rank"),
+            (kernels.D_INTERNAL_DIM, "internal_force_dim"),
+            (kernels.D_ALLOCATOR_FALLBACKS, "allocator_fallbacks"),
+            (kernels.D_MU_USED, "mu_required_max"),
+            (kernels.D_MU_TRUE, "mu_required_true_max"),
+            (kernels.D_LOAD_PROGRESS, "load_progress"),
+            (kernels.D_SATURATION, f"saturation_{JOINTS[0]}"),
+            (kernels.D_FORCES, "F_LF_x"),
+            (kernels.D_TASK_RANKS, f"{self.tasks[0].name}_rank"),
+            (kernels.D_QDD, "qdd_0"),
+        ):
+            layout[entry] = index[name]
+        # The blocks the kernel writes whole lie as it assumes (MakeDiagnosticsView's order).
+        assert self._task_error_index == list(
+            range(layout[kernels.D_TASK_RANKS] + 2 * T, layout[kernels.D_TASK_RANKS] + 3 * T)
+        )
+        settings = (
+            self._kinds,
+            self._kp,
+            self._kd,
+            self._posture_nominal,
+            self._hybrid,
+            self._compensation,
+            c.singular_value_tolerance,
+            self._w_inv_sqrt,
+            self._torque_weight is not None,
+            c.normals == "flat",
+            self._foot_weights,
+            self._closed_form,
+            self._weighting,
+            c.support_change == "eq33",
+            UNLOADED_FORCE,
+            c.measured_encoder_resolution,
+            c.period,
+            c.measured_acceleration_cutoff,
+            np.asarray(model.effort_limit, dtype=float),
+            c.fallback_joint_damping,
+            TORQUE_EXCESS_TOLERANCE,
+            _KERNEL_TERRAINS[terrain.kind],
+            float(terrain.radius),
+            layout,
+        )
+        work = (
+            self._out,
+            self._motion,
+            self._M,
+            self._h,
+            *self._feet,
+            np.zeros(NUM_JOINTS),
+            np.zeros(self.num_diagnostics),
+            np.zeros(TickMemory.SIZE),
+        )
+        return settings, work
+
+    def NeedsFootContact(self, planned_support: np.ndarray, memory: np.ndarray) -> bool:
+        """Whether the tick reads `foot_contact` with this plan and memory (TickMemory's vector): only for a swing
+        foot or a foot the plan puts back in support. Where it does not, TickInputs.foot_contact may be None."""
+        return kernels.needs_foot_contact(np.asarray(planned_support, dtype=float), memory)
+
+    def StepVectors(self, inputs: TickInputs, memory: np.ndarray) -> tuple[TickOutputs, np.ndarray]:
+        """Step with the memory as its vector (TickMemory.to_vector), as the controller keeps it in its Context."""
+        if self._whole_step is None:
+            outputs, next_memory = self._step(inputs, TickMemory.from_vector(memory))
+            return outputs, next_memory.to_vector()
+        start = time.perf_counter()
+        settings, work = self._whole_step
+        try:
+            references = kernels.step(
+                np.asarray(inputs.q, dtype=float),
+                np.asarray(inputs.v, dtype=float),
+                np.asarray(inputs.planned_support, dtype=float),
+                _ALL_IN_CONTACT if inputs.foot_contact is None else np.asarray(inputs.foot_contact, dtype=float),
+                np.asarray(inputs.base_references, dtype=float),
+                np.asarray(inputs.swing_foot_references, dtype=float),
+                _NO_TRANSITION if inputs.load_transition is None else np.asarray(inputs.load_transition, dtype=float),
+                _NO_TORQUES if inputs.tau_measured is None else np.asarray(inputs.tau_measured, dtype=float),
+                np.asarray(memory, dtype=float),
+                settings,
+                self._tree,
+                work,
+            )
+        except np.linalg.LinAlgError:
+            # As the reference handles it (a fallback), by the general path.
+            outputs, next_memory = self._step(inputs, TickMemory.from_vector(memory))
+            return outputs, next_memory.to_vector()
+        out, tau, d, next_memory = work[0], work[-3], work[-2], work[-1]
+        d = d.copy()
+        d[self._diagnostics_index_of["tick_us"]] = (time.perf_counter() - start) * 1e6
+        joints = [None, None, None]
+        if references:
+            joints = [out[k : k + NUM_JOINTS].copy() for k in _JOINT_REFERENCE_OUTPUTS]
+        return TickOutputs(tau.copy(), d, *joints), next_memory.copy()
 
     def Step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
         """The outputs of this tick and the memory for the next."""
+        if self._whole_step is not None:
+            outputs, next_memory = self.StepVectors(inputs, memory.to_vector())
+            return outputs, TickMemory.from_vector(next_memory)
+        return self._step(inputs, memory)
+
+    def _step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
         start = time.perf_counter()
         planned = np.asarray(inputs.planned_support, dtype=float)
         contact = np.ones(SUPPORT_STATE_SIZE) if inputs.foot_contact is None else np.asarray(inputs.foot_contact)
@@ -982,7 +1101,8 @@ class HybridOperationalSpaceController(LeafSystem):
     damping instead, never NaN, and says so in `diagnostics.status`.
 
     The tick is `ControllerTick.Step`, a function of the inputs and of the memory this system keeps in its
-    Context (TickMemory); `RunStatistics(context)` reads the run's counters from there.
+    Context (TickMemory; the system calls StepVectors, the same with the memory as that vector);
+    `RunStatistics(context)` reads the run's counters from there.
     """
 
     def __init__(
@@ -1042,18 +1162,21 @@ class HybridOperationalSpaceController(LeafSystem):
     def _Update(self, context, discrete_state):
         start = time.perf_counter()
         x = self._state.Eval(context)
+        memory = context.get_discrete_state(self._memory_index).value()
+        planned = self._support.Eval(context)
         inputs = TickInputs(
             q=x[:NUM_POSITIONS],
             v=x[NUM_POSITIONS:],
-            planned_support=self._support.Eval(context),
+            planned_support=planned,
             base_references=self._base_references.Eval(context),
             swing_foot_references=self._foot_references.Eval(context),
             load_transition=self._load_transition.Eval(context),
             tau_measured=self._tau_measured.Eval(context),
-            foot_contact=self._foot_contact.Eval(context),
+            # Evaluated only where the tick reads it (it is the plant's contact results, pulled through Python).
+            foot_contact=self._foot_contact.Eval(context) if self.tick.NeedsFootContact(planned, memory) else None,
         )
         inputs_done = time.perf_counter()
-        outputs, memory = self.tick.Step(inputs, self.memory(context))
+        outputs, next_memory = self.tick.StepVectors(inputs, memory)
         # The tick's cost as a walk sees it: with the input ports' evaluation (which computes what upstream
         # systems output at this time: the planner's references, the contact switches) and the state's copies;
         # tick_inputs_us is that evaluation's part.
@@ -1069,4 +1192,4 @@ class HybridOperationalSpaceController(LeafSystem):
         ):
             if value is not None:
                 discrete_state.set_value(index, value)
-        discrete_state.set_value(self._memory_index, memory.to_vector())
+        discrete_state.set_value(self._memory_index, next_memory)

@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 
 from hosc.compiled_linalg import cholesky_lower, cholesky_solve_in_place, rotation_from_wxyz
+from hosc.model.dynamics_kernels import mass_matrix_and_bias_into
 from hosc.model.leg_kernels import HIP_SIGN_X, HIP_SIGN_Y, leg_in_base_into
 from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
 
@@ -1064,3 +1065,252 @@ def measured_acceleration(q_joints, resolution, history, count, measured, period
             raw = (new_history[2, j] - 2 * new_history[1, j] + new_history[0, j]) / (period * period)
             new_measured[j] = measured[j] + alpha * (raw - measured[j])
     return new_history, new_measured, count
+
+
+# A whole tick for the closed-form force methods ------------------------------------------------------------------
+
+# TickMemory's vector (hosc.control.hybrid_osc.TickMemory.to_vector lays it out).
+MEM_Q_HISTORY = 0  # (3, 12), oldest first
+MEM_Q_HISTORY_COUNT = 36
+MEM_MEASURED_QDD = 37
+MEM_PREVIOUS_QDD = 49
+MEM_AWAITING = 67
+MEM_LATE_TIME = 71
+MEM_PLANNED_BEFORE = 75
+MEM_REQUIRED_MU_MAX = 79
+MEM_FALLBACKS = 80
+MEM_TORQUE_LIMITED = 81
+MEM_TORQUE_INFEASIBLE = 82
+MEM_SATURATED_TICKS = 83
+MEM_SATURATION_MAX = 84
+MEMORY_SIZE = 85
+# step()'s `layout` argument: where the diagnostics' entries are (MakeDiagnosticsView's order).
+D_STATUS = 0
+D_NUM_SUPPORT = 1
+D_TORQUE_RANK = 2
+D_INTERNAL_DIM = 3
+D_ALLOCATOR_FALLBACKS = 4
+D_MU_USED = 5
+D_MU_TRUE = 6
+D_LOAD_PROGRESS = 7
+D_SATURATION = 8  # the first of 12
+D_FORCES = 9  # the first of 12
+D_TASK_RANKS = 10  # the first of one per task; residuals and errors follow in blocks of as many
+D_QDD = 11  # the first of 18
+# Terrains whose normals step() computes.
+TERRAIN_FLAT = 0
+TERRAIN_STEM = 1
+STATUS_NO_SUPPORT = 1
+_LARGEST = 1.7976931348623157e308
+LATE_FOOT_SEARCH = np.array([0.005, 0.1, 0.03])  # as hosc.control.hybrid_osc's LATE_FOOT_* (checked by a test)
+
+
+@njit(cache=_CACHE)
+def terrain_normal_into(kind, radius, p, out):
+    """The outward normal at the terrain point closest to p (as hosc.model.terrain.Terrain.normals_at)."""
+    if kind == TERRAIN_FLAT:
+        out[0], out[1], out[2] = 0.0, 0.0, 1.0
+    else:
+        dz = p[2] + radius
+        norm = math.hypot(p[1], dz)
+        out[0], out[1], out[2] = 0.0, p[1] / norm, dz / norm
+
+
+@njit(cache=_CACHE)
+def needs_foot_contact(planned, memory):
+    """Whether a tick with this plan and memory reads the feet's contact: for a swing foot (its compensation) or
+    a foot the plan puts back in support (whether it has touched down)."""
+    for i in range(4):
+        if planned[i] <= 0.5:
+            return True
+        if memory[MEM_AWAITING + i] > 0.5 or memory[MEM_PLANNED_BEFORE + i] <= 0.5:
+            return True
+    return False
+
+
+@njit(cache=_CACHE)
+def step(q_in, v_in, planned, contact, base_ref, foot_ref_in, transition, tau_measured, memory, settings, tree, work):
+    """ControllerTick.Step for the closed-form force methods, with no task given by Python: the late feet's search
+    for the ground, the kinematics and dynamics, tick(), the effort limits and the next memory, in one call.
+
+    settings: the tick's constants (ControllerTick builds the tuple); tree: the dynamics' parameters
+    (hosc.model.dynamics_kernels); work: (out, motion, M, h, positions, jacobians, jdot_v, tau, d, memory_out),
+    written. Returns whether the swing legs' joint references in out (OUT_Q_DESIRED...) are this tick's (False:
+    a fallback before they were computed, or torque mode).
+    """
+    (
+        task_kinds,
+        task_kp,
+        task_kd,
+        q_nominal,
+        hybrid,
+        compensation,
+        tolerance,
+        w_inv_sqrt,
+        weighted,
+        flat,
+        alphas,
+        method,
+        weighting,
+        eq33,
+        unloaded_force,
+        resolution,
+        period,
+        cutoff,
+        effort_limit,
+        fallback_damping,
+        excess_tolerance,
+        terrain_kind,
+        terrain_radius,
+        layout,
+    ) = settings
+    out, motion, M, h, positions, jacobians, jdot_v, tau, d, memory_out = work
+    num_tasks = task_kinds.shape[0]
+    memory_out[:] = memory
+    d[:] = 0.0
+    # A foot the plan puts back in support only counts once it has touched the ground (see ControllerTick.Step).
+    support = np.zeros(4, dtype=np.int64)
+    foot_ref = foot_ref_in.copy()
+    normal = np.empty(3)
+    for i in range(4):
+        planned_support = planned[i] > 0.5
+        awaiting = memory[MEM_AWAITING + i] > 0.5 or (planned_support and memory[MEM_PLANNED_BEFORE + i] <= 0.5)
+        awaiting = awaiting and planned_support and contact[i] < 0.5
+        late = memory[MEM_LATE_TIME + i] + period if awaiting else 0.0
+        memory_out[MEM_AWAITING + i] = 1.0 if awaiting else 0.0
+        memory_out[MEM_LATE_TIME + i] = late
+        memory_out[MEM_PLANNED_BEFORE + i] = 1.0 if planned_support else 0.0
+        support[i] = 1 if planned_support and not awaiting else 0
+        if awaiting:
+            # Search for the ground: reach further down the longer the foot is late.
+            terrain_normal_into(terrain_kind, terrain_radius, foot_ref[9 * i : 9 * i + 3], normal)
+            reach = min(LATE_FOOT_SEARCH[0] + LATE_FOOT_SEARCH[1] * late, LATE_FOOT_SEARCH[2])
+            for c in range(3):
+                foot_ref[9 * i + c] -= reach * normal[c]
+                foot_ref[9 * i + 3 + c] = 0.0
+                foot_ref[9 * i + 6 + c] = 0.0
+    num_support = support.sum()
+    d[layout[D_NUM_SUPPORT]] = num_support
+    d[layout[D_ALLOCATOR_FALLBACKS]] = memory[MEM_FALLBACKS]
+    references = False
+    status = STATUS_OK
+    if not (math.isfinite(q_in @ q_in) and math.isfinite(v_in @ v_in)):
+        status = STATUS_NOT_FINITE
+    elif num_support == 0:
+        status = STATUS_NO_SUPPORT
+    else:
+        q = q_in.copy()
+        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        for c in range(4):
+            q[c] /= norm  # as RobotModel.SetState normalizes it
+        mass_matrix_and_bias_into(q, v_in, *tree, M, h)
+        feet_kinematics_into(q, v_in, positions, jacobians, jdot_v)
+        measured_qdd = memory[MEM_MEASURED_QDD : MEM_MEASURED_QDD + 12].copy()
+        if hybrid:
+            history, measured_qdd, count = measured_acceleration(
+                q[7:],
+                resolution,
+                memory[MEM_Q_HISTORY : MEM_Q_HISTORY + 36].copy().reshape(3, 12),
+                int(memory[MEM_Q_HISTORY_COUNT]),
+                measured_qdd,
+                period,
+                cutoff,
+            )
+            memory_out[MEM_Q_HISTORY : MEM_Q_HISTORY + 36] = history.ravel()
+            memory_out[MEM_Q_HISTORY_COUNT] = count
+            memory_out[MEM_MEASURED_QDD : MEM_MEASURED_QDD + 12] = measured_qdd
+        true_normals = np.empty((4, 3))
+        for i in range(4):
+            terrain_normal_into(terrain_kind, terrain_radius, positions[i], true_normals[i])
+        normals = true_normals
+        if flat:
+            normals = np.zeros((4, 3))
+            normals[:, 2] = 1.0
+        status = tick(
+            q,
+            v_in,
+            support,
+            contact,
+            base_ref,
+            foot_ref,
+            transition,
+            M,
+            h,
+            positions,
+            jacobians,
+            jdot_v,
+            task_kinds,
+            task_kp,
+            task_kd,
+            q_nominal,
+            np.zeros((0, 18)),
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(num_tasks + 1, dtype=np.int64),
+            np.zeros(num_tasks),
+            hybrid,
+            compensation,
+            tau_measured,
+            measured_qdd,
+            memory[MEM_PREVIOUS_QDD : MEM_PREVIOUS_QDD + 18].copy(),
+            np.zeros(0),
+            tolerance,
+            True,
+            np.zeros((0, 18)),
+            w_inv_sqrt,
+            weighted,
+            normals,
+            true_normals,
+            flat,
+            alphas,
+            True,
+            method,
+            weighting,
+            eq33,
+            unloaded_force,
+            False,
+            out,
+            motion,
+        )
+        references = hybrid
+        tasks = layout[D_TASK_RANKS]
+        d[tasks : tasks + 3 * num_tasks] = out[OUT_TASKS : OUT_TASKS + 3 * num_tasks]
+        d[layout[D_QDD] : layout[D_QDD] + 18] = out[OUT_QDD : OUT_QDD + 18]
+        memory_out[MEM_PREVIOUS_QDD : MEM_PREVIOUS_QDD + 18] = out[OUT_QDD : OUT_QDD + 18]
+        if status != STATUS_RANK_DEFICIENT:
+            d[layout[D_TORQUE_RANK]] = out[OUT_TORQUE_RANK]
+            d[layout[D_INTERNAL_DIM]] = out[OUT_INTERNAL_DIM]
+            tau_m = motion[MOTION_TAU_M : MOTION_TAU_M + 12]
+            if not math.isfinite(tau_m @ tau_m):
+                status = STATUS_NOT_FINITE
+            else:
+                d[layout[D_LOAD_PROGRESS]] = out[OUT_LOAD_PROGRESS]
+                d[layout[D_MU_USED]] = out[OUT_MU_USED]
+                d[layout[D_MU_TRUE]] = out[OUT_MU_TRUE]
+                if num_support >= 2:
+                    memory_out[MEM_REQUIRED_MU_MAX] = max(memory[MEM_REQUIRED_MU_MAX], out[OUT_MU_TRUE])
+                d[layout[D_FORCES] : layout[D_FORCES] + 12] = out[OUT_FORCES : OUT_FORCES + 12]
+    d[layout[D_STATUS]] = status
+    if status == STATUS_OK:
+        tau[:] = out[OUT_TAU : OUT_TAU + 12]
+    else:
+        # Joint damping instead, never NaN (numpy.nan_to_num's rates: NaN as 0, infinities as the largest floats).
+        for j in range(12):
+            rate = v_in[6 + j]
+            if math.isnan(rate):
+                rate = 0.0
+            elif math.isinf(rate):
+                rate = _LARGEST if rate > 0 else -_LARGEST
+            tau[j] = -fallback_damping * rate
+    # The effort limits, as a stage of their own (see ControllerTick.Step).
+    saturation = 0.0
+    for j in range(12):
+        applied = min(max(tau[j], -effort_limit[j]), effort_limit[j])
+        clipped = tau[j] - applied
+        d[layout[D_SATURATION] + j] = clipped
+        saturation = max(saturation, abs(clipped))
+        tau[j] = applied
+    if saturation > excess_tolerance:
+        memory_out[MEM_SATURATED_TICKS] += 1.0
+    memory_out[MEM_SATURATION_MAX] = max(memory[MEM_SATURATION_MAX], saturation)
+    return references
