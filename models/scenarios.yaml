@@ -45,6 +45,27 @@ FlatWalk:
   plan: {kind: walk}
   gait: {speed: 0.05, distance: 2.0, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0}
 
+# Turning in place on flat ground: 16 steps of the static walk with no forward speed, the base and the
+# footholds' home offsets turning 90 degrees at 0.098 rad/s (pi / 2 over the 16 s of stepping).
+TurnInPlace:
+  simulation_duration: 19.0
+  terrain: {kind: flat, friction: 0.8}
+  actuators: sea
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential}
+  plan: {kind: walk}
+  gait: {speed: 0.0, yaw_rate: 0.0982, steps: 16, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05,
+         touchdown_depth: 0.0}
+
+# Walking sideways, to the left, 0.3 m at 0.02 m/s on flat ground.
+SideStep:
+  simulation_duration: 18.0
+  terrain: {kind: flat, friction: 0.8}
+  actuators: sea
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential}
+  plan: {kind: walk}
+  gait: {speed: 0.0, lateral_speed: 0.02, distance: 0.3, swing_duration: 0.5, shift_duration: 0.5,
+         step_height: 0.05, touchdown_depth: 0.0}
+
 # The static walk along the tree stem (friction 0.7, flanks inclined 40 degrees): the feet land on the stem's
 # surface and the contact forces follow the true surface normals (Eq. 29), with geometric weights adapted to
 # the feet's loads and within the joints' torque limits. The base way-points stay near the stem's ridge line,

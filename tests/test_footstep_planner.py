@@ -8,7 +8,9 @@ from hosc.model.terrain import Terrain
 from hosc.planning.footstep_planner import (
     FOOTFALL_ORDER,
     FootstepPlanner,
+    PlanarRotation,
     ShrunkTriangle,
+    StanceHeading,
     SupportMargin,
     SwingTrajectory,
 )
@@ -331,7 +333,9 @@ def test_a_continuous_base_that_cannot_keep_its_bounds_is_refused_naming_them():
     )
 
 
-@pytest.mark.parametrize("scenario_name, text", [("FlatWalk", "{}"), ("FlatWalk", FAST), ("StemWalk", "{}")])
+@pytest.mark.parametrize(
+    "scenario_name, text", [("FlatWalk", "{}"), ("FlatWalk", FAST), ("StemWalk", "{}"), ("TurnInPlace", "{}")]
+)
 def test_the_compiled_references_equal_the_python_ones_over_a_walk(scenario_name, text):
     """The output ports (reference_kernels) against references_at (Python), at random times and segment ends,
     with random anchor offsets and lift-off errors, the swing's own or another segment's."""
@@ -352,3 +356,74 @@ def test_the_compiled_references_equal_the_python_ones_over_a_walk(scenario_name
         compiled = np.concatenate([planner.GetOutputPort(name).Eval(context) for name in ports])
         np.testing.assert_allclose(compiled, planner.references_at(context), rtol=0, atol=1e-12)
     assert swings > 100
+
+
+def test_a_turn_places_each_foot_on_the_home_stance_turned_to_the_commanded_heading():
+    _, planner = _scenario_planner("TurnInPlace")
+    offsets = np.array(planner._offsets)
+    before = planner._feet0
+    for k, (after, leg) in enumerate(zip(planner.footholds, planner.swing_legs, strict=True)):
+        heading = planner.commanded_heading(k)
+        expected = before[:, :2].mean(axis=0) + PlanarRotation(heading) @ offsets[leg]
+        np.testing.assert_allclose(after[leg, :2], expected, atol=1e-12)
+        before = after
+    assert planner.commanded_heading(len(planner.footholds) - 1) == pytest.approx(np.pi / 2, abs=1e-3)
+    # The four feet turn with it, behind by what their footholds' last four steps give (each placed about the
+    # centre of the stance before it): between one and two and a half steps' turn.
+    turn = planner._gait.yaw_rate * (planner._gait.swing_duration + planner._gait.shift_duration)
+    lag = np.pi / 2 - StanceHeading(planner.footholds[-1][:, :2], offsets)
+    assert turn < lag < 2.5 * turn
+
+
+def test_the_base_turns_through_each_step_with_its_rate_the_derivative_of_its_heading():
+    _, planner = _scenario_planner("TurnInPlace")
+
+    def heading(t):
+        w, _, _, z = planner.base_reference_at(t)[9:13]
+        return 2 * np.arctan2(z, w)
+
+    dt = 1e-6
+    for segment in planner.segments[1:-1]:
+        assert heading(segment.t1 - 1e-9) == pytest.approx(segment.yaw_to, abs=1e-6)
+        for t in np.linspace(segment.t0, segment.t1, 7)[1:-1]:
+            reference = planner.base_reference_at(t)
+            assert reference[15] == pytest.approx((heading(t + dt) - heading(t - dt)) / (2 * dt), abs=1e-6)
+            assert reference[13] == reference[14] == 0.0
+    assert planner.segments[-1].yaw_to == pytest.approx(np.pi / 2, abs=1e-3)
+
+
+def test_a_sideways_walk_steps_along_the_headings_left():
+    _, planner = _scenario_planner("SideStep")
+    centres = np.array([feet[:, :2].mean(axis=0) for feet in [planner._feet0, *planner.footholds]])
+    assert centres[-1, 1] - centres[0, 1] >= 0.3
+    assert np.abs(centres[:, 0] - centres[0, 0]).max() < 1e-9
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "{gait: {yaw_rate: 0.2}}",
+            "gait.yaw_rate=0.2 is out of range; allowed: -0.1 <= gait.yaw_rate <= 0.1",
+        ),
+        (
+            "{gait: {speed: 0.0, steps: 0}}",
+            "gait.steps=0 walks until gait.distance is covered, which gait.speed=0 and gait.lateral_speed=0 never "
+            "do; allowed: gait.steps >= 1 (e.g. for turning in place)",
+        ),
+        (
+            "{gait: {steps: -1}}",
+            "gait.steps=-1 is out of range; allowed: an integer, 0 <= gait.steps <= 10000",
+        ),
+        (
+            "{gait: {speed: 0.04, lateral_speed: 0.02}}",
+            "gait.speed=0.04 with gait.lateral_speed=0.02 is out of range for gait.swing_duration=0.5 and "
+            "gait.shift_duration=0.5; allowed: (speed / 0.060)^2 + (lateral_speed / 0.020)^2 <= 1 [m/s] (steps of "
+            "at most 0.15 m forward and 0.05 m sideways)",
+        ),
+    ],
+)
+def test_bad_commands_are_rejected_naming_the_field(text, message):
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="FlatWalk", scenario_text=text)
+    assert str(error.value) == message

@@ -1,4 +1,7 @@
-"""Walking: the static walk on flat ground with hybrid control, and along the tree stem."""
+"""Walking: the static walk on flat ground with hybrid control, and along the tree stem; turning and walking
+sideways."""
+
+import math
 
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -139,3 +142,24 @@ def test_stem_walk_under_the_flat_ground_assumption_slips_off():
     # The paper's Fig. 9: without the true surface normals the robot does not get far along the stem.
     _, _, metrics = _walk("StemWalk", "{simulation_duration: 6.0, controller: {normals: flat}}")
     assert metrics["fell"] or metrics["foot_slip_max_m"] > 0.05
+
+
+def test_turn_in_place_turns_ninety_degrees_without_a_fall():
+    # 16 steps at 0.0982 rad/s: the commanded heading reaches pi / 2 at the last touchdown.
+    scenario, _, metrics = _walk("TurnInPlace", "{}")
+    assert metrics["fell"] is False
+    assert metrics["heading_change_rad"] == pytest.approx(math.pi / 2, abs=math.radians(10))
+    # In place: the base stays within the home stance's half-width (0.185 m) of where it started.
+    assert math.hypot(metrics["distance_m"], metrics["lateral_distance_m"]) < 0.185
+
+
+def test_side_step_walks_its_thirty_centimetres_sideways():
+    scenario, _, metrics = _walk("SideStep", "{}")
+    assert metrics["fell"] is False
+    # The plan's distance (its centroid's travel, along y here) within 15 %, and no turn or drift forward beyond
+    # a tenth of it.
+    assert metrics["lateral_distance_m"] == pytest.approx(metrics["distance_planned_m"], rel=0.15)
+    assert metrics["distance_planned_m"] >= scenario.gait.distance
+    assert abs(metrics["distance_m"]) < 0.1 * scenario.gait.distance
+    assert abs(metrics["heading_change_rad"]) < math.radians(2)
+    assert metrics["foot_slip_max_m"] < 0.25 * scenario.gait.support_margin

@@ -37,7 +37,9 @@ METRICS = {
     ),
     # Walks (plan.kind: walk).
     "distance_m": "base travel along x [m]",
-    "distance_planned_m": "the plan's distance (its footholds' centroid from first to last) [m]",
+    "lateral_distance_m": "base travel along y [m]",
+    "heading_change_rad": "the base's turn about the vertical from start to end, positive to the left [rad]",
+    "distance_planned_m": "the plan's distance (its footholds' centroid from first to last, in the plane) [m]",
     "mean_speed_mps": "the base's travel over the walking time, from the first step to the plan's end (or the run's"
     " end if it ends first) [m/s]",
     "distance_short_m": "how much less the base travelled along x than the plan's base references do from start to"

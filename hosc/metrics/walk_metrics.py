@@ -9,12 +9,13 @@ from hosc.planning.references import foot_reference_slices
 
 
 def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, offsets: np.ndarray) -> dict:
-    """distance_m, mean_speed_mps (over the walking time: from the first step to the plan's end, or to the run's
-    end if it ends first), distance_short_m (how much less the base travelled than the plan's base references do
-    from start to end, before any re-anchoring; negative: further), base_pos_swing_mean_abs_error_m,
-    support_margin_min_m, touchdown_error_max_m,
-    swing_foot_rms_error_m (RMS distance of each swing foot from its reference during its swing, Fig. 7b),
-    planned_friction_max (the largest of the plan's quasi-static friction figures, FootstepPlanner.waypoint_friction).
+    """distance_m (along the world x axis), lateral_distance_m (along y), heading_change_rad (the base's turn about
+    the vertical, positive to the left), mean_speed_mps (over the walking time: from the first step to the plan's
+    end, or to the run's end if it ends first), distance_short_m (how much less the base travelled than the plan's
+    base references do from start to end, before any re-anchoring; negative: further),
+    base_pos_swing_mean_abs_error_m, support_margin_min_m, touchdown_error_max_m, swing_foot_rms_error_m (RMS
+    distance of each swing foot from its reference during its swing, Fig. 7b), planned_friction_max (the largest of
+    the plan's quasi-static friction figures, FootstepPlanner.waypoint_friction).
 
     Args:
         times, states: the ground-truth state log (samples x [q; v] columns as logged by Drake).
@@ -56,8 +57,13 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, of
             # The offset in effect at touchdown: the last sample at or before it.
             target = segment.foot_to + offsets[:, max(np.searchsorted(times, segment.t1, side="right") - 1, 0)]
             touchdown_errors.append(float(np.linalg.norm((foot - target)[:2])))
+    # The base's heading about the vertical from its quaternion (w, x, y, z), unwrapped over the run.
+    w, qx, qy, qz = states[0:4]
+    heading = np.unwrap(np.arctan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz)))
     out = {
         "distance_m": distance,
+        "lateral_distance_m": float(states[5, -1] - states[5, 0]),
+        "heading_change_rad": float(heading[-1] - heading[0]),
         "mean_speed_mps": walked / duration if duration > 0 else 0.0,
         "distance_short_m": float(planned_travel - distance),
         "steps": int(sum(1 for s in plan.segments if s.kind == "swing" and s.t1 <= times[-1])),

@@ -108,6 +108,9 @@ class Segment:
     leg: int | None = None  # the lifted leg, if any
     landed_leg: int | None = None  # in a shift: the leg that landed just before it
     next_leg: int | None = None  # in a shift: the leg that lifts right after it
+    # The base's heading [rad] at the start and end (walks turn it in their shifts).
+    yaw_from: float = 0.0
+    yaw_to: float = 0.0
 
 
 class BalancePlan(LeafSystem):

@@ -78,9 +78,17 @@ class GaitConfig:
     # Duration of one leg's swing [s] (t_step of Sec. VII-A) and of the four-leg shift before it [s].
     swing_duration: float = 0.5
     shift_duration: float = 0.5
-    # Commanded mean speed along the world x axis [m/s]. At most 1.6 x MAX_STEP_LENGTH per cycle of
-    # 4 x (swing_duration + shift_duration) when the step is derived from it (0.06 m/s at the default durations).
+    # Commanded mean speed forward [m/s], along the stance's heading (the world x axis at the start). Forward and
+    # lateral speed together at most 1.6 x MAX_STEP_LENGTH per cycle of 4 x (swing_duration + shift_duration)
+    # when the step is derived from them (0.06 m/s at the default durations).
     speed: float = 0.05
+    # Commanded mean speed to the left of the heading [m/s] (negative: to the right), and turning rate about the
+    # vertical [rad/s] (positive: to the left; at most MAX_TURN_PER_CYCLE per cycle, 0.1 rad/s at the default
+    # durations). The base turns in the shifts, the footholds' home offsets turn with it.
+    lateral_speed: float = 0.0
+    yaw_rate: float = 0.0
+    # Number of steps to walk; 0: as many as `distance` needs at the commanded speed.
+    steps: int = 0
     # The step vector r_s along x [m]; 0 derives it from the speed (r_s = v T_cycle / 1.6). Fixing it keeps
     # the footholds when the swing duration changes (the paper's Fig. 4 experiment).
     step_length: float = 0.0
@@ -128,10 +136,22 @@ class GaitConfig:
         check_range(f"{prefix}.shift_duration", self.shift_duration, 0.0, 5.0, low_open=True)
         check_range(f"{prefix}.settle_duration", self.settle_duration, 0.0, 100.0)
         check_range(f"{prefix}.speed", self.speed, 0.0, 0.5)
+        check_range(f"{prefix}.lateral_speed", self.lateral_speed, -0.5, 0.5)
+        cycle = len(LEGS) * (self.swing_duration + self.shift_duration)
+        fastest_turn = MAX_TURN_PER_CYCLE / cycle
+        check_range(f"{prefix}.yaw_rate", self.yaw_rate, -fastest_turn, fastest_turn)
+        if not (isinstance(self.steps, int) and 0 <= self.steps <= 10000):
+            raise ValueError(
+                f"{prefix}.steps={self.steps!r} is out of range; allowed: an integer, 0 <= {prefix}.steps <= 10000"
+            )
+        if self.steps == 0 and self.step_length == 0 and self.speed == 0 and self.lateral_speed == 0:
+            raise ValueError(
+                f"{prefix}.steps=0 walks until {prefix}.distance is covered, which {prefix}.speed=0 and "
+                f"{prefix}.lateral_speed=0 never do; allowed: {prefix}.steps >= 1 (e.g. for turning in place)"
+            )
         if self.step_length == 0:
-            cycle = len(LEGS) * (self.swing_duration + self.shift_duration)
             fastest = 1.6 * MAX_STEP_LENGTH / cycle
-            if self.speed > fastest * (1 + 1e-9):  # the bound itself allowed despite its rounding
+            if self.lateral_speed == 0 and self.speed > fastest * (1 + 1e-9):  # the bound allowed despite rounding
                 raise ValueError(
                     f"{prefix}.speed={self.speed!r} is out of range for {prefix}.swing_duration="
                     f"{self.swing_duration!r} and {prefix}.shift_duration={self.shift_duration!r}; allowed: "
@@ -139,6 +159,15 @@ class GaitConfig:
                     f"and steps longer than {MAX_STEP_LENGTH} m saturate the joints); shorter swings and shifts "
                     f"allow more, e.g. 0.1 m/s with {prefix}.swing_duration: 0.3, {prefix}.shift_duration: 0.3 and "
                     f"{prefix}.base_motion: continuous"
+                )
+            fastest_lateral = 1.6 * MAX_LATERAL_STEP / cycle
+            if math.hypot(self.speed / fastest, self.lateral_speed / fastest_lateral) > 1 + 1e-9:
+                raise ValueError(
+                    f"{prefix}.speed={self.speed!r} with {prefix}.lateral_speed={self.lateral_speed!r} is out of "
+                    f"range for {prefix}.swing_duration={self.swing_duration!r} and {prefix}.shift_duration="
+                    f"{self.shift_duration!r}; allowed: (speed / {fastest:.3f})^2 + (lateral_speed / "
+                    f"{fastest_lateral:.3f})^2 <= 1 [m/s] (steps of at most {MAX_STEP_LENGTH} m forward and "
+                    f"{MAX_LATERAL_STEP} m sideways)"
                 )
         check_range(f"{prefix}.distance", self.distance, 0.0, 100.0)
         check_range(f"{prefix}.step_length", self.step_length, 0.0, 0.3)
@@ -165,6 +194,9 @@ BASE_MOTIONS = ("stop_and_go", "continuous")
 # accelerates at up to 2.2 m/s^2); stop-and-go shifts of 0.4 s fell at 0.06 and 0.075 m/s (3.4 and 4.0 m/s^2, the
 # feet slipping 7 and 11 cm), of 0.3 s at 0.08 and 0.1 m/s, while the continuous base walked each of these gaits.
 STOP_AND_GO_MIN_SHIFT = 0.5
+# The largest turn of the stance per cycle of four steps [rad] (gait.yaw_rate): each foot of the home stance
+# (0.31 m from its centre) then moves 12 cm per step, half as far as at the fastest speed.
+MAX_TURN_PER_CYCLE = 0.4
 # gait.base_motion continuous: samples per phase at which the CoG and the ZMP are bounded, and the fractions of a
 # shift's time at its start and end during which the leg that just landed, or lifts next, carries at most half
 # its four-foot share (Eq. 33 blended by the elapsed time, x < 1/4 or x > 3/4), so that the ZMP is held in the
@@ -184,6 +216,9 @@ MAX_REACH = 0.38  # m, hip to foot centre; the segments are 2 x 0.2 m
 # durations, 0.15 m steps walk 1 m with no saturated tick, 0.175 m saturates on 143 ticks and slips 12 mm, 0.2 m
 # saturates and falls.
 MAX_STEP_LENGTH = 0.15
+# ... and sideways [m]: measured on SideStep (0.3 m to the left) at the default durations, steps of 0.05 m
+# (0.02 m/s) walk with 0.5 mm of slip, steps of 0.075 m (0.03 m/s) saturate the hip abduction and fall.
+MAX_LATERAL_STEP = 0.05
 
 
 def ShrunkTriangle(vertices: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
@@ -301,6 +336,19 @@ def ContinuousBaseKnots(
     return result.GetSolution(knots).reshape(-1, 3, 2)
 
 
+def PlanarRotation(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+def StanceHeading(feet_xy: np.ndarray, offsets) -> float:
+    """The heading [rad] of a four-foot stance: the rotation that best maps the home stance's offsets r_O,i onto
+    the feet about their centre (least squares, as in Kabsch's method in the plane)."""
+    d = feet_xy - feet_xy.mean(axis=0)
+    o = np.asarray(offsets)
+    return math.atan2(float(np.sum(o[:, 0] * d[:, 1] - o[:, 1] * d[:, 0])), float(np.sum(o * d)))
+
+
 def SupportMargin(point: np.ndarray, vertices: np.ndarray) -> float:
     """Signed distance of a 2-D point inside the triangle (negative outside)."""
     A, b = ShrunkTriangle(vertices, 0.0)
@@ -408,6 +456,8 @@ class FootstepPlanner(BalancePlan):
             legs("next_leg"),
             np.array([seg.base_from for seg in self.segments]),
             np.array([seg.base_to for seg in self.segments]),
+            np.array([seg.yaw_from for seg in self.segments]),
+            np.array([seg.yaw_to for seg in self.segments]),
             foot_from,
             foot_to,
             np.array(self._references_of),
@@ -503,28 +553,43 @@ class FootstepPlanner(BalancePlan):
             feet[a_slice] -= dds * lift_off[:3]
         return np.concatenate([self.support_at(t), base, feet, transition])
 
-    def step_vector(self) -> np.ndarray:
+    def step_vector(self, heading: float = 0.0) -> np.ndarray:
+        """The step r_s in the world for a stance whose heading is `heading` [rad]."""
         g = self._gait
         if g.step_length > 0:
-            return np.array([g.step_length, 0.0])
-        cycle = len(LEGS) * (g.swing_duration + g.shift_duration)
-        return np.array([g.speed * cycle / 1.6, 0.0])
+            body = np.array([g.step_length, 0.0])
+        else:
+            cycle = len(LEGS) * (g.swing_duration + g.shift_duration)
+            body = np.array([g.speed, g.lateral_speed]) * cycle / 1.6
+        return PlanarRotation(heading) @ body
 
-    def _next_foothold(self, feet: np.ndarray, leg: int, base_z: float) -> np.ndarray:
+    def commanded_heading(self, step: int) -> float:
+        """The heading [rad] the command has turned to by the touchdown of step `step` (0 first): yaw_rate times
+        the time walked since the first step started."""
+        g = self._gait
+        return g.yaw_rate * (step + 1) * (g.swing_duration + g.shift_duration)
+
+    def _next_foothold(self, feet: np.ndarray, leg: int, base_z: float, heading: float = 0.0) -> np.ndarray:
+        """The foothold of `leg` after the stance `feet`, by the rule, for a base heading `heading` [rad] after
+        the step: the step and the home offset turned to it. (The stance's own heading, StanceHeading, then lags
+        the base's by about two steps' turn, its four footholds being one to four steps old; turning the offsets
+        1.5 steps' turn ahead of the base instead tripled the slip of the feet as they landed, measured on
+        TurnInPlace.)"""
         centroid = feet[:, :2].mean(axis=0)
-        offset = self._offsets[leg]
+        offset = PlanarRotation(heading) @ self._offsets[leg]
         # A stance foot travels 1.6 r_s backwards relative to its hip over a cycle: within the leg's
         # horizontal reach at this height on either side of the hip, |r_s| <= 2 reach / 1.6.
         height = base_z - np.mean(feet[:, 2])
         reach = np.sqrt(max(MAX_REACH**2 - height**2, 0.0))
-        step = self.step_vector()
+        step = self.step_vector(heading)
         if np.linalg.norm(step) > 2.0 * reach / 1.6:
             step = step * (2.0 * reach / 1.6) / np.linalg.norm(step)
             self.shortened_steps += 1
         target = centroid + step + offset
-        # Reach: the base advances with the centroid, 0.4 r_s per step; shorten the step until the foot is
-        # within MAX_REACH of where its hip will be after this step.
-        hip = np.array([*(centroid + 0.4 * step + self._hips[leg]), base_z])
+        # Reach: the base advances with the centroid, 0.4 r_s per step, turned to the heading; shorten the step
+        # until the foot is within MAX_REACH of where its hip will be after this step.
+        hip_xy = centroid + 0.4 * step + PlanarRotation(heading) @ self._hips[leg]
+        hip = np.array([*hip_xy, base_z])
         for _ in range(20):
             centre, _, _ = self._terrain.sphere_resting_point(target[0], target[1], FOOT_RADIUS)
             if np.linalg.norm(centre - hip) <= MAX_REACH:
@@ -546,15 +611,20 @@ class FootstepPlanner(BalancePlan):
             for leg in LEGS
         ]
         self._hips = [hip_position_in_base(leg)[:2] for leg in LEGS]
-        # Footholds of every step of the walk, by the rule, until the centroid has covered the distance.
+        # Footholds of every step of the walk, by the rule: gait.steps of them, or until the centroid has covered
+        # the distance.
         order = [LEGS.index(leg) for leg in FOOTFALL_ORDER]
         plans, legs = [], []
-        start_x = feet[:, 0].mean()
+        start = feet[:, :2].mean(axis=0)
         k = 0
-        while feet[:, 0].mean() - start_x < g.distance and k < 400:
+        while (
+            (k < g.steps)
+            if g.steps > 0
+            else (np.linalg.norm(feet[:, :2].mean(axis=0) - start) < g.distance and k < 400)
+        ):
             leg = order[k % 4]
             new = feet.copy()
-            new[leg] = self._next_foothold(feet, leg, base[2])
+            new[leg] = self._next_foothold(feet, leg, base[2], self.commanded_heading(k))
             plans.append((feet.copy(), new.copy()))
             legs.append(leg)
             feet = new
@@ -603,12 +673,29 @@ class FootstepPlanner(BalancePlan):
             target = np.array([*waypoints[k], support_z + base_height])
             start = segments[-1].base_to
             shift = g.shift_duration
-            segments.append(Segment("shift", t, t + shift, start, target, landed_leg=landed, next_leg=leg))
+            # The base turns through each step, half in its shift and half in its swing, to the heading commanded
+            # by the step's touchdown (gait.yaw_rate on average); turning about its own vertical, it keeps the CoG
+            # where the way-points put it.
+            yaw = self.commanded_heading(k)
+            half = (segments[-1].yaw_to + yaw) / 2
+            segments.append(
+                Segment(
+                    "shift",
+                    t,
+                    t + shift,
+                    start,
+                    target,
+                    landed_leg=landed,
+                    next_leg=leg,
+                    yaw_from=segments[-1].yaw_to,
+                    yaw_to=half,
+                )
+            )
             t += shift
             swing_end = target
             if self._knots is not None:
                 swing_end = np.array([*self._knots[2 * k + 2, 0], target[2]])
-            swing = Segment("swing", t, t + g.swing_duration, target, swing_end, leg)
+            swing = Segment("swing", t, t + g.swing_duration, target, swing_end, leg, yaw_from=half, yaw_to=yaw)
             swing.foot_from, swing.foot_to, swing.feet = before[leg], after[leg], before
             segments.append(swing)
             t += g.swing_duration
@@ -618,9 +705,12 @@ class FootstepPlanner(BalancePlan):
             self.waypoints.append(target)
         last = segments[-1].base_to
         final = last if self._knots is None else np.array([*self._knots[-1, 0], last[2]])
-        segments.append(Segment("shift", t, t + g.shift_duration, last, final, landed_leg=landed))
+        yaw = segments[-1].yaw_to
+        segments.append(
+            Segment("shift", t, t + g.shift_duration, last, final, landed_leg=landed, yaw_from=yaw, yaw_to=yaw)
+        )
         t += g.shift_duration
-        segments.append(Segment("hold", t, np.inf, final, final))
+        segments.append(Segment("hold", t, np.inf, final, final, yaw_from=yaw, yaw_to=yaw))
         self._final_feet = feet
         return segments
 
@@ -660,18 +750,29 @@ class FootstepPlanner(BalancePlan):
         return knots
 
     def base_reference_at(self, t: float) -> np.ndarray:
-        if self._knots is None:
-            return super().base_reference_at(t)
         segment = self.segment_at(t)
-        if segment.kind == "hold":
-            return base_reference(segment.base_from)
-        T, m = self._quintics[self._index_of[id(segment)] - 1]  # segment i is phase i - 1 (after the hold)
-        s = min(max((t - segment.t0) / T, 0.0), 1.0)
-        powers = s ** np.arange(6)
-        p = powers @ m
-        v = (np.arange(1, 6) * powers[:5]) @ m[1:] / T
-        a = (np.arange(2, 6) * np.arange(1, 5) * powers[:4]) @ m[2:] / (T * T)
-        return base_reference(np.array([p[0], p[1], segment.base_from[2]]), np.append(v, 0.0), np.append(a, 0.0))
+        if self._knots is None or segment.kind == "hold":
+            reference = super().base_reference_at(t)
+        else:
+            T, m = self._quintics[self._index_of[id(segment)] - 1]  # segment i is phase i - 1 (after the hold)
+            s = min(max((t - segment.t0) / T, 0.0), 1.0)
+            powers = s ** np.arange(6)
+            p = powers @ m
+            v = (np.arange(1, 6) * powers[:5]) @ m[1:] / T
+            a = (np.arange(2, 6) * np.arange(1, 5) * powers[:4]) @ m[2:] / (T * T)
+            reference = base_reference(
+                np.array([p[0], p[1], segment.base_from[2]]), np.append(v, 0.0), np.append(a, 0.0)
+            )
+        # The heading: a minimum-jerk turn over each segment from yaw_from to yaw_to.
+        yaw, rate, acceleration = segment.yaw_to, 0.0, 0.0
+        if segment.kind != "hold":
+            duration = segment.t1 - segment.t0
+            b, db, ddb = MinimumJerkBlend((t - segment.t0) / duration, duration)
+            turn = segment.yaw_to - segment.yaw_from
+            yaw, rate, acceleration = segment.yaw_from + b * turn, db * turn, ddb * turn
+        reference[9:13] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        reference[15], reference[18] = rate, acceleration
+        return reference
 
     def load_transition_at(self, t: float) -> np.ndarray:
         transition = super().load_transition_at(t)
@@ -781,7 +882,8 @@ class FootstepPlanner(BalancePlan):
         return self._feet0
 
     def distance_planned(self) -> float:
-        return float(self._final_feet[:, 0].mean() - self._feet0[:, 0].mean())
+        """How far the footholds' centroid moves from the first stance to the last, in the plane [m]."""
+        return float(np.linalg.norm(self._final_feet[:, :2].mean(axis=0) - self._feet0[:, :2].mean(axis=0)))
 
 
 def SwingBlend(t: float, T: float) -> tuple[float, float, float]:

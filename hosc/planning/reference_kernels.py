@@ -60,6 +60,8 @@ def walk_references_into(
     next_leg,
     base_from,
     base_to,
+    yaw_from,
+    yaw_to,
     foot_from,
     foot_to,
     feet_at_rest,
@@ -76,10 +78,10 @@ def walk_references_into(
     """Writes [support_state; base_references; swing_foot_references; load_transition] at time t into out.
 
     The segments (n): their start and end times, kind (KIND_*), swing leg, landed and next leg of a shift (-1 for
-    none), base end points (n, 3), swing foot end points (n, 3), the feet at rest laid out as the foot references
-    (n, 36), and for a continuous base each segment's quintic (n, 6, 2: monomial coefficients in the phase s) and
-    duration. offset: the anchor offset (3); lift_off: [measured - planned start of the swing foot (3); index of
-    its segment].
+    none), base end points (n, 3) and headings (n), swing foot end points (n, 3), the feet at rest laid out as the
+    foot references (n, 36), and for a continuous base each segment's quintic (n, 6, 2: monomial coefficients in
+    the phase s) and duration. offset: the anchor offset (3); lift_off: [measured - planned start of the swing foot
+    (3); index of its segment].
     """
     n = t1.shape[0]
     i = min(np.searchsorted(t1, t, side="right"), n - 1)
@@ -90,7 +92,7 @@ def walk_references_into(
         out[SUPPORT_START + f] = 1.0
     if k == KIND_SWING:
         out[SUPPORT_START + leg[i]] = 0.0
-    # base_references: position, velocity, acceleration, identity orientation, no rotation.
+    # base_references: position, velocity, acceleration, heading about the vertical, its rate and acceleration.
     base = out[BASE_START : BASE_START + BASE_REFERENCE_SIZE]
     if continuous and k != KIND_HOLD:
         T = quintic_duration[i]
@@ -121,7 +123,17 @@ def walk_references_into(
     else:
         for c in range(3):
             base[c] = base_from[i, c]
-    base[9] = 1.0
+    # The heading: a minimum-jerk turn over each segment from yaw_from to yaw_to.
+    yaw, rate, acceleration = yaw_to[i], 0.0, 0.0
+    if k != KIND_HOLD:
+        duration = t1[i] - t0[i]
+        b, db, ddb = _minimum_jerk((t - t0[i]) / duration, duration)
+        turn = yaw_to[i] - yaw_from[i]
+        yaw, rate, acceleration = yaw_from[i] + b * turn, db * turn, ddb * turn
+    base[9] = math.cos(yaw / 2)
+    base[12] = math.sin(yaw / 2)
+    base[15] = rate
+    base[18] = acceleration
     for c in range(3):
         base[c] += offset[c]
     # swing_foot_references: the feet at rest, the swing foot on its trajectory (Sec. VII-A with errata 1).
