@@ -151,8 +151,12 @@ def run(args) -> int:
         meshcat = Meshcat(MeshcatParams(host="localhost"))
         if args.meshcat:
             print(f"hosc-run: Meshcat is at {meshcat.web_url()}", flush=True)
+    # Live, a walk follows the sliders in the Meshcat page (they start at the scenario's gait command).
+    teleop = args.meshcat and scenario.plan.kind == "walk"
+    if teleop:
+        print("hosc-run: the sliders in the Meshcat page command the walk at each touchdown", flush=True)
     try:
-        simulation = hosc.MakeSimulation(scenario, meshcat=meshcat)
+        simulation = hosc.MakeSimulation(scenario, meshcat=meshcat, teleop=teleop)
     except (ValueError, RuntimeError) as error:
         print(f"hosc-run: error: {error}", file=sys.stderr)
         if args.metrics_out:

@@ -15,7 +15,7 @@ from hosc.control.hybrid_osc import HybridOperationalSpaceController
 from hosc.control.joint_pd import JointPdController
 from hosc.control.tasks import MakeTasks, Task
 from hosc.diagrams.station import MakeStarlethStation
-from hosc.diagrams.visualization import FollowTheBase
+from hosc.diagrams.visualization import FollowTheBase, MeshcatVelocitySliders
 from hosc.estimation.sensors import SensorModel
 from hosc.estimation.state_estimator import GroundTruthEstimator, StateEstimator
 from hosc.metrics.estimator_metrics import EstimatorMetrics
@@ -26,7 +26,7 @@ from hosc.model.naming import NUM_JOINTS, NUM_VELOCITIES
 from hosc.model.robot_model import RobotModel
 from hosc.model.terrain import Terrain
 from hosc.planning.balance_plan import BalancePlan
-from hosc.planning.footstep_planner import FootstepPlanner
+from hosc.planning.footstep_planner import CommandLimits, FootstepPlanner
 from hosc.scenario import Scenario
 
 LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
@@ -56,8 +56,10 @@ class Simulation:
     estimator: StateEstimator | GroundTruthEstimator | None = None
     sensors: SensorModel | None = None
     estimate_log: VectorLogSink | None = None  # the estimator's state_estimated at LOG_PERIOD (ekf only)
-    # The planner's anchor_offset at LOG_PERIOD, at the state log's times (walks only).
-    anchor_log: VectorLogSink | None = None
+    # The planner's base_references and swing_foot_references as the controller read them (replanned or
+    # re-anchored), at LOG_PERIOD, at the state log's times.
+    base_reference_log: VectorLogSink | None = None
+    foot_reference_log: VectorLogSink | None = None
     hardware: str = "sim"  # the scenario's hardware: sim, or one of the CAN paths
 
     def WarmUp(self) -> None:
@@ -100,8 +102,9 @@ class Simulation:
             metrics["controller_tick_inputs_median_us"] = float(np.median(inputs)) if len(inputs) else None
         state = self.state_log.FindLog(root_context)
         if isinstance(self.plan, FootstepPlanner):
-            offsets = self.anchor_log.FindLog(root_context).data()
-            metrics.update(WalkMetrics(self.plan, state.sample_times(), state.data(), offsets))
+            base = self.base_reference_log.FindLog(root_context).data()
+            feet = self.foot_reference_log.FindLog(root_context).data()
+            metrics.update(WalkMetrics(self.plan, state.sample_times(), state.data(), base, feet))
             fields = self.controller.Diagnostics._fields
             if "qdd_0" in fields:
                 qdd = diagnostics.data()[[fields.index(f"qdd_{i}") for i in range(NUM_VELOCITIES)]]
@@ -130,14 +133,21 @@ def MakeScenarioTasks(scenario: Scenario) -> list[Task]:
 
 
 def MakeSimulation(
-    scenario: Scenario, *, meshcat: Meshcat | None = None, tasks: list[Task] | None = None
+    scenario: Scenario, *, meshcat: Meshcat | None = None, tasks: list[Task] | None = None, teleop: bool = False
 ) -> Simulation:
     """Wires the station to the scenario's controller; adds Meshcat visualization if given one.
+
+    A walk's planner takes its velocity command from the diagram's `velocity_command` input port (forward and
+    lateral speed [m/s], yaw rate [rad/s]; unconnected: the scenario's gait), or with teleop from sliders in the
+    Meshcat page (MeshcatVelocitySliders).
 
     Args:
         tasks: the hybrid operational space controller's hierarchy as Task objects (hosc.control.tasks), e.g.
             MakeScenarioTasks(scenario) with a task of your own inserted; None for the scenario's.
+        teleop: drive a walk from Meshcat sliders (needs meshcat).
     """
+    if teleop and (meshcat is None or scenario.plan.kind != "walk"):
+        raise ValueError(f"teleop needs meshcat and plan.kind=walk; this scenario has plan.kind={scenario.plan.kind!r}")
     if tasks is not None and scenario.controller.kind != "hybrid_osc":
         raise ValueError(f"tasks are for controller.kind=hybrid_osc; this scenario has {scenario.controller.kind!r}")
     builder = DiagramBuilder()
@@ -228,6 +238,19 @@ def MakeSimulation(
         )
     if isinstance(plan, FootstepPlanner):
         builder.Connect(estimator.GetOutputPort("state_estimated"), plan.GetInputPort("state"))
+        if teleop:
+            gait = scenario.gait
+            sliders = builder.AddNamedSystem(
+                "velocity_sliders",
+                MeshcatVelocitySliders(
+                    meshcat,
+                    initial=np.array([gait.speed, gait.lateral_speed, gait.yaw_rate]),
+                    limits=CommandLimits(gait),
+                ),
+            )
+            builder.Connect(sliders.get_output_port(), plan.GetInputPort("velocity_command"))
+        else:
+            builder.ExportInput(plan.GetInputPort("velocity_command"), "velocity_command")
     builder.Connect(controller.GetOutputPort("tau_desired"), station.GetInputPort("tau_desired"))
     if scenario.actuators == "sea" and plan is not None:
         # The controller sets each joint's mode (position-controlled swing legs in hybrid mode) and references,
@@ -265,10 +288,12 @@ def MakeSimulation(
     tau_log.set_name("tau_log")
     diagnostics_log = LogVectorOutput(controller.GetOutputPort("diagnostics"), builder, scenario.controller.period)
     diagnostics_log.set_name("diagnostics_log")
-    anchor_log = None
-    if isinstance(plan, FootstepPlanner):
-        anchor_log = LogVectorOutput(plan.GetOutputPort("anchor_offset"), builder, LOG_PERIOD)
-        anchor_log.set_name("anchor_log")
+    base_reference_log = foot_reference_log = None
+    if plan is not None:
+        base_reference_log = LogVectorOutput(plan.GetOutputPort("base_references"), builder, LOG_PERIOD)
+        base_reference_log.set_name("base_reference_log")
+        foot_reference_log = LogVectorOutput(plan.GetOutputPort("swing_foot_references"), builder, LOG_PERIOD)
+        foot_reference_log.set_name("foot_reference_log")
 
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(
@@ -310,6 +335,7 @@ def MakeSimulation(
         estimator=estimator,
         sensors=sensors,
         estimate_log=estimate_log,
-        anchor_log=anchor_log,
+        base_reference_log=base_reference_log,
+        foot_reference_log=foot_reference_log,
         hardware=scenario.hardware,
     )

@@ -57,3 +57,38 @@ class FollowTheBase(LeafSystem):
         shift = RigidTransform([-travel[0], -travel[1], 0.0])
         for path in WORLD_PATHS:
             self._meshcat.SetTransform(path, shift, context.get_time())
+
+
+# The sliders of MeshcatVelocitySliders: name, unit, and the command's entry (forward, lateral, yaw rate).
+VELOCITY_SLIDERS = (("forward speed", "m/s"), ("lateral speed", "m/s"), ("yaw rate", "rad/s"))
+SLIDER_STEP = 0.001  # the sliders' resolution [m/s, rad/s]; Meshcat rounds a value to it, counted from the minimum
+
+
+class MeshcatVelocitySliders(LeafSystem):
+    """Three sliders in the Meshcat page that command the walk: forward and lateral speed and yaw rate.
+
+    The sliders are read every `period` into this system's state, which the `velocity_command` output holds
+    (sample and hold, as a drive's command input is sampled): the run then depends on what the user does in the
+    browser, and on nothing else. The planner takes a new command at each touchdown and keeps it within the
+    gait's limits.
+
+    .. pydrake_system::
+
+        name: MeshcatVelocitySliders
+        output_ports:
+        - velocity_command
+    """
+
+    def __init__(self, meshcat, *, initial: np.ndarray, limits: np.ndarray, period: float = 0.05):
+        """initial: the command before the sliders move (3); limits: each slider's largest magnitude (3)."""
+        super().__init__()
+        self._meshcat = meshcat
+        self._names = [f"{name} [{unit}]" for name, unit in VELOCITY_SLIDERS]
+        for name, value, limit in zip(self._names, initial, limits, strict=True):
+            meshcat.AddSlider(name, -float(limit), float(limit), SLIDER_STEP, float(value))
+        self._command = self.DeclareDiscreteState(np.asarray(initial, dtype=float))
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Sample)
+        self.DeclareStateOutputPort("velocity_command", self._command)
+
+    def _Sample(self, context, discrete_state):
+        discrete_state.set_value(self._command, [self._meshcat.GetSliderValue(name) for name in self._names])

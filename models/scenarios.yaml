@@ -66,6 +66,18 @@ SideStep:
   gait: {speed: 0.0, lateral_speed: 0.02, distance: 0.3, swing_duration: 0.5, shift_duration: 0.5,
          step_height: 0.05, touchdown_depth: 0.0}
 
+# Driving the robot by hand: `hosc-run --scenario_name Teleop --meshcat` (and --realtime 1.0) puts sliders for
+# the forward and lateral speed and the yaw rate in the Meshcat page; the walk takes them at each touchdown.
+# Without --meshcat it steps in place (the command is the gait's: zero), or follows the diagram's
+# velocity_command input port.
+Teleop:
+  simulation_duration: 600.0
+  terrain: {kind: flat, friction: 0.8}
+  actuators: sea
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential}
+  plan: {kind: walk}
+  gait: {speed: 0.0, steps: 600, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0}
+
 # The static walk along the tree stem (friction 0.7, flanks inclined 40 degrees): the feet land on the stem's
 # surface and the contact forces follow the true surface normals (Eq. 29), with geometric weights adapted to
 # the feet's loads and within the joints' torque limits. The base way-points stay near the stem's ridge line,

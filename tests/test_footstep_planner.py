@@ -7,6 +7,7 @@ from hosc.model.naming import LEGS
 from hosc.model.terrain import Terrain
 from hosc.planning.footstep_planner import (
     FOOTFALL_ORDER,
+    CommandLimits,
     FootstepPlanner,
     PlanarRotation,
     ShrunkTriangle,
@@ -148,10 +149,11 @@ def _scenario_planner(name: str, text: str = "{}"):
 
 
 @pytest.mark.parametrize("kind, axes", [("flat", [1.0, 1.0, 1.0]), ("stem", [1.0, 0.0, 0.0])])
-def test_a_touchdown_re_anchors_the_rest_of_the_plan_to_the_measured_feet(kind, axes):
+def test_a_touchdown_replans_the_next_steps_from_the_measured_feet(kind, axes):
     scenario, planner = _scenario_planner("FlatWalk" if kind == "flat" else "StemWalk")
     context = planner.CreateDefaultContext()
-    swing = next(segment for segment in planner.segments if segment.kind == "swing")
+    swings = [segment for segment in planner.segments if segment.kind == "swing"]
+    swing, following = swings[0], swings[1]
     planned = swing.feet.copy()
     planned[swing.leg] = swing.foot_to
     drift = np.array([0.012, -0.007, 0.004])
@@ -159,18 +161,28 @@ def test_a_touchdown_re_anchors_the_rest_of_the_plan_to_the_measured_feet(kind, 
     base = planner.base_reference_at(t)[:3]
     planner.GetInputPort("state").FixValue(context, _state_with_feet(planned + drift, base + drift))
     context.SetTime(t)
-    before = planner.GetOutputPort("base_references").Eval(context)[:3].copy()
-    feet_before = planner.GetOutputPort("swing_foot_references").Eval(context).copy()
     context.SetDiscreteState(planner.EvalUniquePeriodicDiscreteUpdate(context))
-    after = planner.GetOutputPort("base_references").Eval(context)[:3]
-    np.testing.assert_allclose(after - before, drift * np.array(axes), atol=1e-9)
-    feet_after = planner.GetOutputPort("swing_foot_references").Eval(context)
-    np.testing.assert_allclose(
-        (feet_after - feet_before).reshape(4, 9)[:, :3], np.tile(drift * axes, (4, 1)), atol=1e-9
-    )
-    # Only once per touchdown: the next update keeps the offset.
+    measured = planned + drift * np.array(axes)  # on the stem only along its axis
+    # The feet at rest where they were measured ...
+    context.SetTime(following.t0 + 0.01)
+    feet = planner.GetOutputPort("swing_foot_references").Eval(context).reshape(4, 9)[:, :3]
+    others = [i for i in range(4) if i != following.leg]
+    np.testing.assert_allclose(feet[others], measured[others], atol=1e-9)
+    # ... the next foothold by the rule from them (on flat ground the rule moves with the stance; its height
+    # is the terrain's) ...
+    context.SetTime(following.t1)
+    landing = planner.GetOutputPort("swing_foot_references").Eval(context)[9 * following.leg : 9 * following.leg + 3]
+    expected = following.foot_to + drift * np.array([1.0, 1.0, 0.0]) * np.array(axes)
+    np.testing.assert_allclose(landing[:2], expected[:2], atol=1e-9)
+    # ... and the base's next way-point inside the triangle of the feet that carry that swing, shrunk by the
+    # margin.
+    waypoint = planner.GetOutputPort("base_references").Eval(context)[:2]
+    assert SupportMargin(waypoint, measured[others, :2]) >= scenario.gait.support_margin - 1e-6
+    # Only once per touchdown: the next update changes nothing.
+    window = context.get_discrete_state(planner._window).value().copy()
+    context.SetTime(t + 0.0025)
     context.SetDiscreteState(planner.EvalUniquePeriodicDiscreteUpdate(context))
-    np.testing.assert_allclose(planner.anchor_offset(context), drift * np.array(axes), atol=1e-9)
+    np.testing.assert_array_equal(context.get_discrete_state(planner._window).value(), window)
 
 
 def _stem_planner(ridge_weight: float, rule: str, foot_weighting: str = "fixed") -> FootstepPlanner:
@@ -356,6 +368,18 @@ def test_the_compiled_references_equal_the_python_ones_over_a_walk(scenario_name
         compiled = np.concatenate([planner.GetOutputPort(name).Eval(context) for name in ports])
         np.testing.assert_allclose(compiled, planner.references_at(context), rtol=0, atol=1e-12)
     assert swings > 100
+    if planner._replanning:
+        # And on replanned positions: after each touchdown, through the segments it replanned.
+        context = planner.CreateDefaultContext()
+        compared = 0
+        for swing in _replan_on_planned_feet(planner, context):
+            context.SetDiscreteState(planner._lift_off, [*rng.normal(0.0, 0.005, 3), planner._index_of[id(swing)] + 2])
+            for t in np.linspace(swing.t1, swing.t1 + 2 * (swing.t1 - swing.t0), 9):
+                context.SetTime(t)
+                compiled = np.concatenate([planner.GetOutputPort(name).Eval(context) for name in ports])
+                np.testing.assert_allclose(compiled, planner.references_at(context), rtol=0, atol=1e-12)
+                compared += 1
+        assert compared > 100
 
 
 def test_a_turn_places_each_foot_on_the_home_stance_turned_to_the_commanded_heading():
@@ -427,3 +451,80 @@ def test_bad_commands_are_rejected_naming_the_field(text, message):
     with pytest.raises(ValueError) as error:
         load_scenario(scenario_name="FlatWalk", scenario_text=text)
     assert str(error.value) == message
+
+
+def _replan_on_planned_feet(planner, context):
+    """Each touchdown's replan, with the feet measured where the plan (as built) put them."""
+
+    def planned_feet(context):
+        t = context.get_time()
+        swing = max((seg for seg in planner.segments if seg.kind == "swing" and seg.t1 <= t), key=lambda s: s.t1)
+        feet = swing.feet.copy()
+        feet[swing.leg] = swing.foot_to
+        return feet
+
+    planner._measured_feet = planned_feet
+    planner.GetInputPort("state").FixValue(context, np.zeros(37))
+    for swing in [segment for segment in planner.segments if segment.kind == "swing"]:
+        context.SetTime(swing.t1)
+        context.SetDiscreteState(planner.EvalUniquePeriodicDiscreteUpdate(context))
+        yield swing
+
+
+@pytest.mark.parametrize(
+    "scenario_name, text",
+    [
+        ("FlatWalk", "{}"),
+        ("FlatWalk", "{gait: {swing_duration: 1.0, step_length: 0.125}}"),  # Fig. 4's fixed step
+        ("TurnInPlace", "{}"),
+        ("StemWalk", "{}"),
+    ],
+)
+def test_replanning_on_the_feet_where_the_plan_put_them_gives_the_plan(scenario_name, text):
+    # The replan's foothold rule and way-point QP are the plan's own: fed the planned feet, each touchdown gives
+    # the next shift and swing as the plan built them (to the QP's tolerance); only its forecast beyond differs.
+    _, planner = _scenario_planner(scenario_name, text)
+    context = planner.CreateDefaultContext()
+    replans = 0
+    for _ in _replan_on_planned_feet(planner, context):
+        rows, start = planner._positions(context)
+        n = min(2, len(planner.segments) - start)
+        np.testing.assert_allclose(rows[:n], planner._rows[start : start + n], rtol=0, atol=1e-6)
+        replans += 1
+    assert replans == len(planner.swing_legs)
+
+
+def test_a_command_takes_effect_at_the_next_touchdown():
+    scenario, planner = _scenario_planner("FlatWalk")
+    context = planner.CreateDefaultContext()
+    planner.GetInputPort("velocity_command").FixValue(context, [0.03, 0.01, 0.0])
+    swings = [segment for segment in planner.segments if segment.kind == "swing"]
+    replanned = _replan_on_planned_feet(planner, context)
+    next(replanned)  # the first touchdown replans with the command
+    following = swings[1]
+    # The swing after it lands with the commanded step instead of the plan's (r_s = v T_cycle / 1.6: 0.075 m
+    # forward and 0.025 m to the left against 0.125 m forward).
+    context.SetTime(following.t1)
+    landing = planner.GetOutputPort("swing_foot_references").Eval(context)[9 * following.leg : 9 * following.leg + 3]
+    np.testing.assert_allclose(landing[:2] - following.foot_to[:2], [-0.05, 0.025], atol=1e-9)
+    # Until a touchdown replans, the plan's references hold: the swing before it is the plan's own.
+    fresh = planner.CreateDefaultContext()
+    planner.GetInputPort("velocity_command").FixValue(fresh, [0.0, 0.02, 0.0])
+    fresh.SetTime(swings[0].t1 - 0.01)
+    np.testing.assert_array_equal(
+        planner.GetOutputPort("swing_foot_references").Eval(fresh), planner.foot_references_at(swings[0].t1 - 0.01)
+    )
+
+
+def test_a_command_beyond_the_gaits_limits_is_scaled_onto_them():
+    scenario, planner = _scenario_planner("FlatWalk")
+    context = planner.CreateDefaultContext()
+    fastest, fastest_lateral, fastest_turn = CommandLimits(scenario.gait)
+    planner.GetInputPort("velocity_command").FixValue(context, [1.0, 1.0, -1.0])
+    forward, lateral, yaw_rate = planner._command_in(context)
+    assert np.hypot(forward / fastest, lateral / fastest_lateral) == pytest.approx(1.0)
+    assert forward / lateral == pytest.approx(1.0) and yaw_rate == -fastest_turn
+    planner.GetInputPort("velocity_command").FixValue(context, [np.nan, 0.0, 0.0])
+    np.testing.assert_array_equal(planner._command_in(context), np.zeros(3))
+    # Unconnected: the gait's.
+    np.testing.assert_array_equal(planner._command_in(planner.CreateDefaultContext()), [scenario.gait.speed, 0, 0])

@@ -163,3 +163,23 @@ def test_side_step_walks_its_thirty_centimetres_sideways():
     assert abs(metrics["distance_m"]) < 0.1 * scenario.gait.distance
     assert abs(metrics["heading_change_rad"]) < math.radians(2)
     assert metrics["foot_slip_max_m"] < 0.25 * scenario.gait.support_margin
+
+
+def test_a_live_command_through_the_velocity_command_port_turns_the_walk():
+    # Straight ahead for 6 steps, then the port commands a left turn: the heading changes only after.
+    scenario = load_scenario(scenario_name="FlatWalk", scenario_text="{gait: {speed: 0.03, steps: 12}}")
+    simulation = MakeSimulation(scenario)
+    simulator = Simulator(simulation.diagram)
+    context = simulator.get_mutable_context()
+    simulation.SetInitialState(context)
+    port = simulation.diagram.GetInputPort("velocity_command")
+    port.FixValue(context, [0.03, 0.0, 0.0])
+    simulator.AdvanceTo(scenario.gait.settle_duration + 6.0)
+    straight = simulation.Metrics(context)
+    port.FixValue(context, [0.03, 0.0, 0.08])
+    simulator.AdvanceTo(simulation.plan.duration() + 0.5)
+    turned = simulation.Metrics(context)
+    assert turned["fell"] is False
+    assert abs(straight["heading_change_rad"]) < math.radians(1)
+    # Six steps of 1 s at 0.08 rad/s: 0.48 rad commanded; the base turns with the steps (within a third).
+    assert turned["heading_change_rad"] == pytest.approx(0.48, rel=0.33)

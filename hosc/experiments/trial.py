@@ -39,7 +39,6 @@ def _save_logs(path: str, simulation, context) -> None:
     from hosc.model.naming import FEET, LEGS
     from hosc.model.robot_model import RobotModel
     from hosc.planning.footstep_planner import FootstepPlanner
-    from hosc.planning.references import foot_reference_slices
 
     state = simulation.state_log.FindLog(context)
     times, states = state.sample_times(), state.data()
@@ -52,15 +51,9 @@ def _save_logs(path: str, simulation, context) -> None:
     tau = simulation.tau_log.FindLog(context)
     logs["tau_t"], logs["tau"] = tau.sample_times(), tau.data()
     if simulation.plan is not None:
-        logs["base_reference"] = np.array([simulation.plan.base_reference_at(t)[:3] for t in times])
-        logs["foot_reference"] = np.array([simulation.plan.foot_references_at(t) for t in times])
-    if isinstance(simulation.plan, FootstepPlanner):
-        # The walk's references as the controller had them: shifted by the re-anchoring offset then in effect,
-        # as WalkMetrics measures them.
-        offsets = simulation.anchor_log.FindLog(context).data().T
-        logs["base_reference"] += offsets
-        for i in range(len(LEGS)):
-            logs["foot_reference"][:, foot_reference_slices(i)[0]] += offsets
+        # The references as the controller read them (a walk's replanned or re-anchored), at the state's times.
+        logs["base_reference"] = simulation.base_reference_log.FindLog(context).data()[:3].T
+        logs["foot_reference"] = simulation.foot_reference_log.FindLog(context).data().T
     names = simulation.controller.Diagnostics._fields
     if "F_LF_x" in names:
         diagnostics = simulation.diagnostics_log.FindLog(context)

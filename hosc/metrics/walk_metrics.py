@@ -8,7 +8,9 @@ from hosc.planning.footstep_planner import FootstepPlanner, SupportMargin
 from hosc.planning.references import foot_reference_slices
 
 
-def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, offsets: np.ndarray) -> dict:
+def WalkMetrics(
+    plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, base_references: np.ndarray, foot_references
+) -> dict:
     """distance_m (along the world x axis), lateral_distance_m (along y), heading_change_rad (the base's turn about
     the vertical, positive to the left), mean_speed_mps (over the walking time: from the first step to the plan's
     end, or to the run's end if it ends first), distance_short_m (how much less the base travelled than the plan's
@@ -19,8 +21,8 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, of
 
     Args:
         times, states: the ground-truth state log (samples x [q; v] columns as logged by Drake).
-        offsets: the planner's `anchor_offset` logged at the same times (3 x samples); the references the
-            controller followed are the plan's shifted by it.
+        base_references, foot_references: the planner's outputs logged at the same times (19 and 36 x samples),
+            the references the controller followed (replanned at each touchdown, or re-anchored).
     """
     model = RobotModel()
     x = states[4]
@@ -41,21 +43,21 @@ def WalkMetrics(plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, of
         inside = (times >= segment.t0) & (times <= segment.t1)
         stance_feet = [FEET[i] for i in range(len(FEET)) if i != segment.leg]
         for k in np.flatnonzero(inside):
-            reference = plan.base_reference_at(times[k])[:3] + offsets[:, k]
+            reference = base_references[:3, k]
             swing_errors.append(np.linalg.norm(reference - states[4:7, k]))
             model.SetState(states[:19, k], np.zeros(18))
             # The triangle of the stance feet where they are (not where they were planned).
             stance = np.array([model.CalcFootPosition(foot)[:2] for foot in stance_feet])
             margins.append(SupportMargin(model.CalcCenterOfMass()[:2], stance))
-            foot_reference = plan.foot_references_at(times[k])[foot_reference_slices(segment.leg)[0]]
-            foot_reference = foot_reference + offsets[:, k]
+            foot_reference = foot_references[foot_reference_slices(segment.leg)[0], k]
             swing_foot_errors.append(np.linalg.norm(model.CalcFootPosition(FEET[segment.leg]) - foot_reference))
         after = np.flatnonzero(times >= segment.t1 + 0.05)
         if len(after):
             model.SetState(states[:19, after[0]], np.zeros(18))
             foot = model.CalcFootPosition(FEET[segment.leg])
-            # The offset in effect at touchdown: the last sample at or before it.
-            target = segment.foot_to + offsets[:, max(np.searchsorted(times, segment.t1, side="right") - 1, 0)]
+            # The foothold as the controller had it at touchdown: the swing's reference at its last sample.
+            last = max(np.searchsorted(times, segment.t1, side="right") - 1, 0)
+            target = foot_references[foot_reference_slices(segment.leg)[0], last]
             touchdown_errors.append(float(np.linalg.norm((foot - target)[:2])))
     # The base's heading about the vertical from its quaternion (w, x, y, z), unwrapped over the run.
     w, qx, qy, qz = states[0:4]

@@ -41,14 +41,20 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   pressed onto the ground when it becomes a support foot.
 - Load progress: each shift is a support change of Eq. (33) (the leg that just landed is loaded, the next
   swing leg unloaded); the controller computes x from the base's progress between the way-points.
-- Re-anchoring at touchdown (gait.anchor_to_feet): the plan is made once, on the known terrain; at each
-  touchdown (gait.anchor_delay after it) the planner measures the four feet from the `state` input (the
-  controller's state, estimated or true) and shifts every later reference by the mean offset of the feet from
-  their planned footholds. So the plan's relative geometry (the base way-points in the support triangles, the
-  footholds of the staggered pattern) holds around the feet where they are: with the state estimate, whose
-  position drifts (it is unobservable), the support margins would otherwise shrink by the drift accumulated
-  since each foot landed. On the tree stem the shift is along the stem's axis only, as a lateral or vertical
-  one would take the footholds off its surface.
+- Replanning at every touchdown (gait.anchor_to_feet, stop-and-go): the plan made when the system is built is
+  only a forecast. At each touchdown the planner measures the four feet from the `state` input (the
+  controller's state, estimated or true), computes the next footholds by the rule from them (turned to the
+  commanded heading, with the terrain's heights, lowered by the stance's mean sinking into the ground) with the
+  velocity command then in effect (the `velocity_command` input port, or the gait's speed, lateral_speed and
+  yaw_rate), and re-solves the way-point QP over the triangles they make. The replanned positions of the shift
+  under way and the next segments are state (a window of WINDOW_ROWS segments). With the state estimate, whose
+  position drifts (it is unobservable), a plan fixed in the world would shrink the support margins by the drift
+  accumulated since each foot landed. On the tree stem the measured feet count only along its axis, as a
+  lateral or vertical offset would take the footholds off its surface. The continuous base (planned once as a
+  whole) is instead re-anchored: every later reference shifts by the mean offset of the feet from their planned
+  footholds.
+- Commands: the step r_s = R(psi) (v_x, v_y) T_cycle / 1.6 along the heading psi, which turns by yaw_rate per
+  unit of walking time; the home offsets r_O,i turn with it and the base turns through each step to it.
 """
 
 import bisect
@@ -67,7 +73,12 @@ from hosc.model.starleth import FOOT_RADIUS
 from hosc.model.terrain import Terrain
 from hosc.planning import reference_kernels
 from hosc.planning.balance_plan import BalancePlan, MinimumJerkBlend, Segment
-from hosc.planning.references import SWING_FOOT_REFERENCE_SIZE, base_reference, foot_reference_slices
+from hosc.planning.references import (
+    SWING_FOOT_REFERENCE_SIZE,
+    base_reference,
+    foot_reference_slices,
+    load_transition,
+)
 from hosc.validation import check_choice, check_range
 
 
@@ -106,11 +117,15 @@ class GaitConfig:
     # perturbed trials of the robustness campaign: 8 walk without the bound, 10 with 0.02 and with 0.04; with
     # 0.04 (and 0.03) the open-loop plan over virtual CAN fell (at 25 s), with 0.02 it walks.
     zmp_margin: float = 0.02
-    # Re-anchor the plan at each touchdown: shift every later reference by the mean offset of the measured
-    # (estimated) feet from their planned footholds, so that the plan's geometry holds around the feet where
-    # they are, also when the state estimate drifts (position is unobservable) or a foot lands off target.
+    # Replan at each touchdown from the measured (estimated) feet: the stop-and-go walk computes its next footholds
+    # by the rule from where the feet are and its base way-points from the triangles they make, with the command
+    # then in effect (the planner's velocity_command port, or speed, lateral_speed and yaw_rate); the continuous
+    # base, planned once, shifts every later reference by the mean offset of the feet from their footholds. So
+    # the plan's geometry holds around the feet where they are, also when the state estimate drifts (position is
+    # unobservable) or a foot lands off target. false: the plan as built, open loop.
     anchor_to_feet: bool = True
-    # How long after a touchdown the feet are measured for the re-anchoring [s].
+    # How long after a touchdown the feet are measured for the continuous base's re-anchoring [s] (the stop-and-go
+    # walk replans at the touchdown itself, when the shift after it starts).
     anchor_delay: float = 0.05
     # Start each swing trajectory at the swing foot's measured position rather than at its planned foothold.
     # The re-anchoring shifts all feet by their mean offset, so a single foot can sit a few millimetres off its
@@ -219,6 +234,9 @@ MAX_STEP_LENGTH = 0.15
 # ... and sideways [m]: measured on SideStep (0.3 m to the left) at the default durations, steps of 0.05 m
 # (0.02 m/s) walk with 0.5 mm of slip, steps of 0.075 m (0.03 m/s) saturate the hip abduction and fall.
 MAX_LATERAL_STEP = 0.05
+# The replanned positions a walk keeps in its state: the shift under way and the segments up to the next
+# touchdown's replan (shift, swing, shift), and one more.
+WINDOW_ROWS = 4
 
 
 def ShrunkTriangle(vertices: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
@@ -336,6 +354,13 @@ def ContinuousBaseKnots(
     return result.GetSolution(knots).reshape(-1, 3, 2)
 
 
+def CommandLimits(gait: GaitConfig) -> np.ndarray:
+    """The largest forward and lateral speed [m/s] and yaw rate [rad/s] the gait's durations allow, each alone
+    (forward and lateral together within the ellipse they span)."""
+    cycle = len(LEGS) * (gait.swing_duration + gait.shift_duration)
+    return np.array([1.6 * MAX_STEP_LENGTH / cycle, 1.6 * MAX_LATERAL_STEP / cycle, MAX_TURN_PER_CYCLE / cycle])
+
+
 def PlanarRotation(angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s], [s, c]])
@@ -429,59 +454,106 @@ class FootstepPlanner(BalancePlan):
         self._swing_start_times = [t0 for _, t0 in self._swing_starts]
         if config.anchor_to_feet or config.swing_from_measured:
             self.DeclarePeriodicDiscreteUpdateEvent(CHECK_PERIOD, 0.0, self._Update)
-        self._segment_arrays = self._lay_out_segments()
+        self._timing, self._continuous, self._rows = self._lay_out_segments()
+        # The stop-and-go walk replans at every touchdown (anchor_to_feet): its positions for the segments from
+        # `start` on are state, [start; rows (WINDOW_ROWS x ROW_SIZE)], and the rest of the plan made when the
+        # system was built is only its forecast. Otherwise the plan as built is followed (shifted by the anchor
+        # offset for the continuous base).
+        self._replanning = config.anchor_to_feet and config.base_motion == "stop_and_go"
+        self._window = None
+        if self._replanning:
+            initial = np.concatenate([[0.0], self._rows[:WINDOW_ROWS].ravel()])
+            self._window = self.DeclareDiscreteState(initial)
+        # [forward speed along the heading [m/s], lateral speed to its left [m/s], yaw rate [rad/s]] taking effect
+        # at the next touchdown; unconnected: the gait's speed, lateral_speed and yaw_rate.
+        self._command = self.DeclareVectorInputPort("velocity_command", 3)
 
     def _lay_out_segments(self) -> tuple:
-        """The segments as arrays for reference_kernels.walk_references_into."""
+        """The segments' timing as arrays for reference_kernels.walk_references_into, and their positions as rows."""
         n = len(self.segments)
         kinds = {"hold": reference_kernels.KIND_HOLD, "shift": reference_kernels.KIND_SHIFT}
         kinds["swing"] = reference_kernels.KIND_SWING
         quintic, quintic_duration = np.zeros((n, 6, 2)), np.ones(n)
-        foot_from, foot_to = np.zeros((n, 3)), np.zeros((n, 3))
         for i, segment in enumerate(self.segments):
-            if segment.kind == "swing":
-                foot_from[i], foot_to[i] = segment.foot_from, segment.foot_to
             if self._knots is not None and segment.kind != "hold":
                 quintic_duration[i], quintic[i] = self._quintics[i - 1]  # segment i is phase i - 1 (after the hold)
 
         def legs(name):
             return np.array([-1 if getattr(seg, name) is None else getattr(seg, name) for seg in self.segments])
 
-        return (
+        timing = (
             np.array([seg.t0 for seg in self.segments]),
             np.array([seg.t1 for seg in self.segments]),
             np.array([kinds[seg.kind] for seg in self.segments], dtype=np.int64),
             legs("leg"),
             legs("landed_leg"),
             legs("next_leg"),
-            np.array([seg.base_from for seg in self.segments]),
-            np.array([seg.base_to for seg in self.segments]),
-            np.array([seg.yaw_from for seg in self.segments]),
-            np.array([seg.yaw_to for seg in self.segments]),
-            foot_from,
-            foot_to,
-            np.array(self._references_of),
-            quintic,
-            quintic_duration,
-            self._knots is not None,
-            self._gait.swing_duration,
-            self._gait.step_height,
-            self._gait.touchdown_depth,
         )
+        rows = np.array([self._row(segment, self._references_of[i]) for i, segment in enumerate(self.segments)])
+        return timing, (quintic, quintic_duration, self._knots is not None), rows
+
+    @staticmethod
+    def _row(segment: Segment, feet_at_rest: np.ndarray) -> np.ndarray:
+        row = np.zeros(reference_kernels.ROW_SIZE)
+        row[reference_kernels.ROW_BASE_FROM : reference_kernels.ROW_BASE_FROM + 3] = segment.base_from
+        row[reference_kernels.ROW_BASE_TO : reference_kernels.ROW_BASE_TO + 3] = segment.base_to
+        row[reference_kernels.ROW_YAW_FROM], row[reference_kernels.ROW_YAW_TO] = segment.yaw_from, segment.yaw_to
+        if segment.kind == "swing":
+            row[reference_kernels.ROW_FOOT_FROM : reference_kernels.ROW_FOOT_FROM + 3] = segment.foot_from
+            row[reference_kernels.ROW_FOOT_TO : reference_kernels.ROW_FOOT_TO + 3] = segment.foot_to
+        row[reference_kernels.ROW_FEET :] = feet_at_rest
+        return row
+
+    def _positions(self, context) -> tuple[np.ndarray, int]:
+        """(rows, start): the positions of segments start, start + 1, ... in this context."""
+        if self._window is None:
+            return self._rows, 0
+        window = context.get_discrete_state(self._window).value()
+        return window[1:].reshape(WINDOW_ROWS, reference_kernels.ROW_SIZE), int(window[0])
+
+    def _segment_in(self, context, index: int) -> Segment:
+        """Segment `index` with its positions as this context has them (replanned or as built)."""
+        rows, start = self._positions(context)
+        row = rows[index - start] if 0 <= index - start < len(rows) else self._rows[index]  # else the forecast
+        segment = dc.replace(
+            self.segments[index],
+            base_from=row[reference_kernels.ROW_BASE_FROM : reference_kernels.ROW_BASE_FROM + 3].copy(),
+            base_to=row[reference_kernels.ROW_BASE_TO : reference_kernels.ROW_BASE_TO + 3].copy(),
+            yaw_from=float(row[reference_kernels.ROW_YAW_FROM]),
+            yaw_to=float(row[reference_kernels.ROW_YAW_TO]),
+        )
+        segment.feet_at_rest = row[reference_kernels.ROW_FEET :].copy()
+        if segment.kind == "swing":
+            segment.foot_from = row[reference_kernels.ROW_FOOT_FROM : reference_kernels.ROW_FOOT_FROM + 3].copy()
+            segment.foot_to = row[reference_kernels.ROW_FOOT_TO : reference_kernels.ROW_FOOT_TO + 3].copy()
+        return segment
 
     def _CalcReferences(self, context, value):
         # Compiled (reference_kernels); references_at is the same in Python.
         discrete = context.get_discrete_state()
+        rows, start = self._positions(context)
+        quintic, quintic_duration, continuous = self._continuous
         reference_kernels.walk_references_into(
             context.get_time(),
-            *self._segment_arrays,
+            *self._timing,
+            rows,
+            start,
+            self._rows,
+            quintic,
+            quintic_duration,
+            continuous,
+            self._gait.swing_duration,
+            self._gait.step_height,
+            self._gait.touchdown_depth,
             discrete.get_vector(self._anchor).value()[:3],
             discrete.get_vector(self._lift_off).value(),
             value.get_mutable_value(),
         )
 
     def _Update(self, context, discrete_state):
-        if self._gait.anchor_to_feet:
+        if self._replanning:
+            self._Replan(context, discrete_state)
+        elif self._gait.anchor_to_feet:
             self._Anchor(context, discrete_state)
         if self._gait.swing_from_measured:
             self._CaptureLiftOff(context, discrete_state)
@@ -503,11 +575,114 @@ class FootstepPlanner(BalancePlan):
             if t0 - LIFT_OFF_LEAD > t:
                 break
             if index > captured:
-                segment = self.segments[index]
+                segment = self._segment_in(context, index)
                 planned = segment.foot_from + self.anchor_offset(context)
                 delta = self._measured_feet(context)[segment.leg] - planned
                 discrete_state.set_value(self._lift_off, np.concatenate([delta, [index]]))
                 return
+
+    def _command_in(self, context) -> np.ndarray:
+        """The velocity command (forward, lateral, yaw rate) of the input port, or the gait's, within its limits."""
+        g = self._gait
+        if not self._command.HasValue(context):
+            return np.array([g.speed, g.lateral_speed, g.yaw_rate])
+        forward, lateral, yaw_rate = (float(value) for value in self._command.Eval(context))
+        if not all(math.isfinite(value) for value in (forward, lateral, yaw_rate)):
+            return np.zeros(3)
+        fastest, fastest_lateral, fastest_turn = CommandLimits(g)
+        # Scaled onto the ellipse of GaitConfig.validate's limits where outside it (backwards too).
+        scale = math.hypot(forward / fastest, lateral / fastest_lateral)
+        if scale > 1.0:
+            forward, lateral = forward / scale, lateral / scale
+        return np.array([forward, lateral, min(max(yaw_rate, -fastest_turn), fastest_turn)])
+
+    def _Replan(self, context, discrete_state):
+        """At each touchdown: the next footholds from the measured feet and the
+        command, by the foothold rule with the terrain's heights, and the base way-points from the receding QP
+        over the triangles they make."""
+        window = context.get_discrete_state(self._window).value()
+        start = int(window[0])
+        k = 0 if start == 0 else (start - 1) // 2  # the swing whose touchdown is awaited
+        swings = len(self.swing_legs)
+        swing_index = 2 + 2 * k
+        # At the touchdown itself: the shift after it starts there, and a way-point changed later would move the
+        # base's reference under way (the landing foot is where its trajectory ends, within its tracking error).
+        if k >= swings or context.get_time() < self.segments[swing_index].t1:
+            return
+        g = self._gait
+        rows = window[1:].reshape(WINDOW_ROWS, reference_kernels.ROW_SIZE)
+        now = rows[swing_index - start]
+        feet = self._measured_feet(context)
+        if self._terrain.kind != "flat":
+            # On the stem only along its axis: across it the measured feet would leave its surface.
+            planned = now[reference_kernels.ROW_FEET :].reshape(len(LEGS), 9)[:, 0:3].copy()
+            planned[self.swing_legs[k]] = now[reference_kernels.ROW_FOOT_TO : reference_kernels.ROW_FOOT_TO + 3]
+            feet = planned + np.mean(feet - planned, axis=0) * self._anchor_axes
+        # The feet sink into the ground a little under load: the planned heights are lowered by the stance's mean
+        # sinking, as the re-anchoring did (a foot that lands at the unloaded surface height is barely pressed
+        # on at first, and slips: 2.5 mm on FlatWalk without this, 0.4 mm with it).
+        resting = [self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[0][2] for f in feet]
+        sinking = float(np.mean(feet[:, 2] - np.array(resting)))
+        forward, lateral, yaw_rate = self._command_in(context)
+        # The gait's own command keeps its step_length where it fixes one.
+        command = (forward, lateral) if self._command.HasValue(context) else None
+        step_time = g.swing_duration + g.shift_duration
+        heading = float(now[reference_kernels.ROW_YAW_TO])
+        base = now[reference_kernels.ROW_BASE_TO : reference_kernels.ROW_BASE_TO + 3].copy()
+        # The next steps by the rule: the QP's horizon of three and the triangle after it (gait.waypoint_rule
+        # intersection), the first two of which are written.
+        order = [LEGS.index(leg) for leg in FOOTFALL_ORDER]
+        stances, legs, headings = [feet], [], []
+        for j in range(1, min(4, swings - 1 - k) + 1):
+            leg = order[(k + j) % 4]
+            heading += yaw_rate * step_time
+            new = stances[-1].copy()
+            new[leg] = self._next_foothold(stances[-1], leg, base[2], heading, command)
+            new[leg, 2] += sinking
+            stances.append(new)
+            legs.append(leg)
+            headings.append(heading)
+        new_rows = np.zeros((WINDOW_ROWS, reference_kernels.ROW_SIZE))
+        index = swing_index + 1  # the shift after the touchdown, under way since it
+        yaw = float(now[reference_kernels.ROW_YAW_TO])
+        if legs:
+            triangles = [np.delete(stances[j][:, :2], legs[j], axis=0) for j in range(len(legs))]
+            previous_triangle = np.delete(feet[:, :2], self.swing_legs[k], axis=0)
+            w, _ = self._waypoints(
+                base[:2], triangles, min(3, len(legs)), previous_triangle, self._base_height, all_steps=True
+            )
+        for r in range(WINDOW_ROWS):
+            i = index + r
+            if i >= len(self.segments):
+                break
+            nominal = self.segments[i]
+            j = (i - index) // 2  # the step of this shift or swing among the replanned ones
+            if j < len(legs):
+                # The base's height over the ground under the feet that carry the swing, as planned (the contact
+                # points', not the foot centres').
+                support_z = np.mean(
+                    [
+                        self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[1][2]
+                        for f in np.delete(stances[j], legs[j], axis=0)
+                    ]
+                )
+                target = np.array([*w[j], support_z + self._base_height + sinking])
+                half = (yaw + headings[j]) / 2
+                if nominal.kind == "shift":
+                    segment = dc.replace(nominal, base_from=base, base_to=target, yaw_from=yaw, yaw_to=half)
+                else:
+                    segment = dc.replace(nominal, base_from=target, base_to=target, yaw_from=half, yaw_to=headings[j])
+                    segment.foot_from, segment.foot_to = stances[j][legs[j]], stances[j + 1][legs[j]]
+                    base, yaw = target, headings[j]
+                at_rest = stances[j]
+            else:
+                # The last shift and the final hold: standing where the last step left the base.
+                segment = dc.replace(nominal, base_from=base, base_to=base, yaw_from=yaw, yaw_to=yaw)
+                at_rest = stances[-1]
+            references = np.zeros(SWING_FOOT_REFERENCE_SIZE)
+            references.reshape(len(LEGS), 9)[:, 0:3] = at_rest
+            new_rows[r] = self._row(segment, references)
+        discrete_state.set_value(self._window, np.concatenate([[index], new_rows.ravel()]))
 
     def _Anchor(self, context, discrete_state):
         anchor = context.get_discrete_state(self._anchor).value()
@@ -529,21 +704,22 @@ class FootstepPlanner(BalancePlan):
         return context.get_discrete_state(self._anchor).value()[:3].copy()
 
     def references_at(self, context) -> np.ndarray:
-        """The plan's references at the context's time, shifted by the anchor offset, the swing foot's starting
-        from where it lifted off (swing_from_measured)."""
+        """The plan's references at the context's time with its positions as the context has them (replanned or
+        shifted by the anchor offset), the swing foot's starting from where it lifted off (swing_from_measured)."""
         t = context.get_time()
+        index = self._index_of[id(self.segment_at(t))]
+        segment = self._segment_in(context, index)
         offset = self.anchor_offset(context)
-        base = self.base_reference_at(t)
+        base = self._base_reference(segment, index, t)
         base[0:3] += offset
-        transition = self.load_transition_at(t)
+        transition = self._load_transition(segment, t)
         if transition[6] >= 0 or transition[7] >= 0:
             transition[0:3] += offset
             transition[3:6] += offset
-        feet = self.foot_references_at(t)
+        feet = self._foot_references(segment, t)
         feet.reshape(len(LEGS), 9)[:, 0:3] += offset  # every foot's position (foot_reference_slices)
         lift_off = context.get_discrete_state(self._lift_off).value()
-        segment = self.segment_at(t)
-        if segment.kind == "swing" and int(lift_off[3]) == self._index_of[id(segment)]:
+        if segment.kind == "swing" and int(lift_off[3]) == index:
             # Start from where the foot is: the plan's start error fades out with the horizontal blend s, whose
             # rate is zero at lift-off, so the reference stays continuous and starts at rest.
             s, ds, dds = SwingBlend(t - segment.t0, self._gait.swing_duration)
@@ -553,14 +729,15 @@ class FootstepPlanner(BalancePlan):
             feet[a_slice] -= dds * lift_off[:3]
         return np.concatenate([self.support_at(t), base, feet, transition])
 
-    def step_vector(self, heading: float = 0.0) -> np.ndarray:
-        """The step r_s in the world for a stance whose heading is `heading` [rad]."""
+    def step_vector(self, heading: float = 0.0, command: tuple[float, float] | None = None) -> np.ndarray:
+        """The step r_s in the world for a base heading `heading` [rad] and a command (forward, lateral) [m/s]
+        (None: the gait's speed and lateral_speed, or its step_length)."""
         g = self._gait
-        if g.step_length > 0:
+        if command is None and g.step_length > 0:
             body = np.array([g.step_length, 0.0])
         else:
             cycle = len(LEGS) * (g.swing_duration + g.shift_duration)
-            body = np.array([g.speed, g.lateral_speed]) * cycle / 1.6
+            body = np.array([g.speed, g.lateral_speed] if command is None else command) * cycle / 1.6
         return PlanarRotation(heading) @ body
 
     def commanded_heading(self, step: int) -> float:
@@ -569,7 +746,9 @@ class FootstepPlanner(BalancePlan):
         g = self._gait
         return g.yaw_rate * (step + 1) * (g.swing_duration + g.shift_duration)
 
-    def _next_foothold(self, feet: np.ndarray, leg: int, base_z: float, heading: float = 0.0) -> np.ndarray:
+    def _next_foothold(
+        self, feet: np.ndarray, leg: int, base_z: float, heading: float = 0.0, command: tuple | None = None
+    ) -> np.ndarray:
         """The foothold of `leg` after the stance `feet`, by the rule, for a base heading `heading` [rad] after
         the step: the step and the home offset turned to it. (The stance's own heading, StanceHeading, then lags
         the base's by about two steps' turn, its four footholds being one to four steps old; turning the offsets
@@ -581,7 +760,7 @@ class FootstepPlanner(BalancePlan):
         # horizontal reach at this height on either side of the hip, |r_s| <= 2 reach / 1.6.
         height = base_z - np.mean(feet[:, 2])
         reach = np.sqrt(max(MAX_REACH**2 - height**2, 0.0))
-        step = self.step_vector(heading)
+        step = self.step_vector(heading, command)
         if np.linalg.norm(step) > 2.0 * reach / 1.6:
             step = step * (2.0 * reach / 1.6) / np.linalg.norm(step)
             self.shortened_steps += 1
@@ -605,6 +784,7 @@ class FootstepPlanner(BalancePlan):
         base_height = base[2] - np.mean(
             [self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[1][2] for f in feet]
         )
+        self._base_height = base_height
         length, width = self._home_stance
         self._offsets = [
             np.array([length / 2 * (1 if leg[1] == "F" else -1), width / 2 * (1 if leg[0] == "L" else -1)])
@@ -750,11 +930,23 @@ class FootstepPlanner(BalancePlan):
         return knots
 
     def base_reference_at(self, t: float) -> np.ndarray:
+        """The base references of the plan as built (see references_at for those a run follows)."""
         segment = self.segment_at(t)
-        if self._knots is None or segment.kind == "hold":
-            reference = super().base_reference_at(t)
+        return self._base_reference(segment, self._index_of[id(segment)], t)
+
+    def _base_reference(self, segment: Segment, index: int, t: float) -> np.ndarray:
+        if segment.kind == "hold":
+            reference = base_reference(segment.base_from)
+        elif self._knots is None:
+            if segment.kind == "shift":
+                duration = segment.t1 - segment.t0
+                b, db, ddb = MinimumJerkBlend((t - segment.t0) / duration, duration)
+                delta = segment.base_to - segment.base_from
+                reference = base_reference(segment.base_from + b * delta, db * delta, ddb * delta)
+            else:
+                reference = base_reference(segment.base_from)
         else:
-            T, m = self._quintics[self._index_of[id(segment)] - 1]  # segment i is phase i - 1 (after the hold)
+            T, m = self._quintics[index - 1]  # segment i is phase i - 1 (after the hold)
             s = min(max((t - segment.t0) / T, 0.0), 1.0)
             powers = s ** np.arange(6)
             p = powers @ m
@@ -775,7 +967,13 @@ class FootstepPlanner(BalancePlan):
         return reference
 
     def load_transition_at(self, t: float) -> np.ndarray:
-        transition = super().load_transition_at(t)
+        return self._load_transition(self.segment_at(t), t)
+
+    def _load_transition(self, segment: Segment, t: float) -> np.ndarray:
+        if segment.kind != "shift":
+            return load_transition()
+        fraction = (t - segment.t0) / (segment.t1 - segment.t0)
+        transition = load_transition(segment.base_from, segment.base_to, segment.landed_leg, segment.next_leg, fraction)
         if self._knots is not None and (transition[6] >= 0 or transition[7] >= 0):
             # The continuous base does not shift along the line between its end points, so its projected progress
             # is no measure of the shift's phase: r_0 = r_1 tells the controller to blend Eq. (33) by the elapsed
@@ -808,13 +1006,18 @@ class FootstepPlanner(BalancePlan):
                     np.hstack([(1 - c) * A, c * A]), -np.inf * np.ones(3), bound, np.concatenate([w[j - 1], w[j]])
                 )
 
-    def _waypoints(self, previous, triangles, horizon, previous_triangle=None, height=0.0):
-        """w_k (2) from the QP over the next `horizon` steps, and whether T_k and T_k+1 were disjoint."""
-        w, disjoint = self._waypoint_program(previous, triangles, horizon, previous_triangle, height, zmp=True)
+    def _waypoints(self, previous, triangles, horizon, previous_triangle=None, height=0.0, *, all_steps=False):
+        """w_k (2) from the QP over the next `horizon` steps (all_steps: w_k ... w_k+horizon-1, horizon x 2), and
+        whether T_k and T_k+1 were disjoint."""
+        w, disjoint = self._waypoint_program(
+            previous, triangles, horizon, previous_triangle, height, zmp=True, all_steps=all_steps
+        )
         if w is None:
             # The ZMP bounds cannot all be met (a long shift): the way-points alone, counted.
             self.zmp_relaxed_steps += 1
-            w, disjoint = self._waypoint_program(previous, triangles, horizon, previous_triangle, height, zmp=False)
+            w, disjoint = self._waypoint_program(
+                previous, triangles, horizon, previous_triangle, height, zmp=False, all_steps=all_steps
+            )
         if w is None:
             margin = self._gait.support_margin
             raise RuntimeError(
@@ -823,7 +1026,7 @@ class FootstepPlanner(BalancePlan):
             )
         return w, disjoint
 
-    def _waypoint_program(self, previous, triangles, horizon, previous_triangle, height, *, zmp):
+    def _waypoint_program(self, previous, triangles, horizon, previous_triangle, height, *, zmp, all_steps=False):
         margin = self._gait.support_margin
         prog = MathematicalProgram()
         w = prog.NewContinuousVariables(horizon, 2, "w")
@@ -850,12 +1053,16 @@ class FootstepPlanner(BalancePlan):
         result = Solve(prog)
         if not result.is_success():
             return None, disjoint_first
-        return result.GetSolution(w[0]), disjoint_first
+        return result.GetSolution(w if all_steps else w[0]), disjoint_first
 
     def foot_references_at(self, t: float) -> np.ndarray:
         segment = self.segment_at(t)
-        # The planned feet at rest, laid out as the references (precomputed per segment: this runs every tick).
-        references = self._references_of[self._index_of[id(segment)]].copy()
+        return self._foot_references(segment, t, self._references_of[self._index_of[id(segment)]])
+
+    def _foot_references(self, segment: Segment, t: float, at_rest: np.ndarray | None = None) -> np.ndarray:
+        """The feet at rest (laid out as the references; the segment's own where None), the swing foot on its
+        trajectory."""
+        references = (segment.feet_at_rest if at_rest is None else at_rest).copy()
         if segment.kind != "swing":
             return references
         p_slice, v_slice, a_slice = foot_reference_slices(segment.leg)

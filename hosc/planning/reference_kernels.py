@@ -30,6 +30,15 @@ BASE_START = SUPPORT_START + SUPPORT_STATE_SIZE
 FEET_START = BASE_START + BASE_REFERENCE_SIZE
 TRANSITION_START = FEET_START + SWING_FOOT_REFERENCE_SIZE
 REFERENCES_SIZE = TRANSITION_START + LOAD_TRANSITION_SIZE
+# A segment's positions in one row: base end points and headings, swing foot end points, feet at rest.
+ROW_BASE_FROM = 0
+ROW_BASE_TO = 3
+ROW_YAW_FROM = 6
+ROW_YAW_TO = 7
+ROW_FOOT_FROM = 8
+ROW_FOOT_TO = 11
+ROW_FEET = 14
+ROW_SIZE = ROW_FEET + SWING_FOOT_REFERENCE_SIZE
 
 
 @njit(cache=True)
@@ -58,13 +67,9 @@ def walk_references_into(
     leg,
     landed_leg,
     next_leg,
-    base_from,
-    base_to,
-    yaw_from,
-    yaw_to,
-    foot_from,
-    foot_to,
-    feet_at_rest,
+    rows,
+    start,
+    forecast,
     quintic,
     quintic_duration,
     continuous,
@@ -78,13 +83,21 @@ def walk_references_into(
     """Writes [support_state; base_references; swing_foot_references; load_transition] at time t into out.
 
     The segments (n): their start and end times, kind (KIND_*), swing leg, landed and next leg of a shift (-1 for
-    none), base end points (n, 3) and headings (n), swing foot end points (n, 3), the feet at rest laid out as the
-    foot references (n, 36), and for a continuous base each segment's quintic (n, 6, 2: monomial coefficients in
-    the phase s) and duration. offset: the anchor offset (3); lift_off: [measured - planned start of the swing foot
-    (3); index of its segment].
+    none), and for a continuous base each segment's quintic (n, 6, 2: monomial coefficients in the phase s) and
+    duration; rows (m, ROW_SIZE): the positions of segments start to start + m - 1 (ROW_* layout: base end points
+    and headings, swing foot end points, the feet at rest laid out as the foot references), and forecast (n,
+    ROW_SIZE) those of every segment, for the segments outside rows. offset: the anchor
+    offset (3); lift_off: [measured - planned start of the swing foot (3); index of its segment].
     """
     n = t1.shape[0]
     i = min(np.searchsorted(t1, t, side="right"), n - 1)
+    r = i - start
+    row = rows[r] if 0 <= r < rows.shape[0] else forecast[i]
+    base_from = row[ROW_BASE_FROM : ROW_BASE_FROM + 3]
+    base_to = row[ROW_BASE_TO : ROW_BASE_TO + 3]
+    foot_from = row[ROW_FOOT_FROM : ROW_FOOT_FROM + 3]
+    foot_to = row[ROW_FOOT_TO : ROW_FOOT_TO + 3]
+    yaw_from, yaw_to = row[ROW_YAW_FROM], row[ROW_YAW_TO]
     out[:] = 0.0
     k = kind[i]
     # support_state
@@ -111,25 +124,25 @@ def walk_references_into(
             base[c] = p
             base[3 + c] = v / T
             base[6 + c] = a / (T * T)
-        base[2] = base_from[i, 2]
+        base[2] = base_from[2]
     elif k == KIND_SHIFT:
         duration = t1[i] - t0[i]
         b, db, ddb = _minimum_jerk((t - t0[i]) / duration, duration)
         for c in range(3):
-            delta = base_to[i, c] - base_from[i, c]
-            base[c] = base_from[i, c] + b * delta
+            delta = base_to[c] - base_from[c]
+            base[c] = base_from[c] + b * delta
             base[3 + c] = db * delta
             base[6 + c] = ddb * delta
     else:
         for c in range(3):
-            base[c] = base_from[i, c]
+            base[c] = base_from[c]
     # The heading: a minimum-jerk turn over each segment from yaw_from to yaw_to.
-    yaw, rate, acceleration = yaw_to[i], 0.0, 0.0
+    yaw, rate, acceleration = yaw_to, 0.0, 0.0
     if k != KIND_HOLD:
         duration = t1[i] - t0[i]
         b, db, ddb = _minimum_jerk((t - t0[i]) / duration, duration)
-        turn = yaw_to[i] - yaw_from[i]
-        yaw, rate, acceleration = yaw_from[i] + b * turn, db * turn, ddb * turn
+        turn = yaw_to - yaw_from
+        yaw, rate, acceleration = yaw_from + b * turn, db * turn, ddb * turn
     base[9] = math.cos(yaw / 2)
     base[12] = math.sin(yaw / 2)
     base[15] = rate
@@ -138,7 +151,7 @@ def walk_references_into(
         base[c] += offset[c]
     # swing_foot_references: the feet at rest, the swing foot on its trajectory (Sec. VII-A with errata 1).
     feet = out[FEET_START : FEET_START + SWING_FOOT_REFERENCE_SIZE]
-    feet[:] = feet_at_rest[i]
+    feet[:] = row[ROW_FEET : ROW_FEET + SWING_FOOT_REFERENCE_SIZE]
     if k == KIND_SWING:
         T = swing_duration
         s, ds, dds = _swing_blend(t - t0[i], T)
@@ -149,8 +162,8 @@ def walk_references_into(
         ddh = 2 * step_height * w * w * math.cos(2 * w * tau)
         j = 9 * leg[i]
         for c in range(3):
-            delta = foot_to[i, c] - foot_from[i, c] - (touchdown_depth if c == 2 else 0.0)
-            feet[j + c] = foot_from[i, c] + s * delta
+            delta = foot_to[c] - foot_from[c] - (touchdown_depth if c == 2 else 0.0)
+            feet[j + c] = foot_from[c] + s * delta
             feet[j + 3 + c] = ds * delta
             feet[j + 6 + c] = dds * delta
         feet[j + 2] += h
@@ -172,8 +185,8 @@ def walk_references_into(
     transition[7] = -1.0
     if k == KIND_SHIFT:
         for c in range(3):
-            transition[c] = base_from[i, c]
-            transition[3 + c] = base_to[i, c]
+            transition[c] = base_from[c]
+            transition[3 + c] = base_to[c]
         transition[6] = landed_leg[i]
         transition[7] = next_leg[i]
         transition[8] = (t - t0[i]) / (t1[i] - t0[i])
