@@ -44,6 +44,7 @@ from hosc.control.joint_pd import CalcStaticSupportTorques
 from hosc.estimation.contact_sensor import FootContactSensor
 from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.naming import BASE_BODY, FEET, JOINTS, NUM_JOINTS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.model.push import BasePush
 from hosc.model.robot_model import RobotModel
 from hosc.model.starleth import AddStarleth, MakeParser
 from hosc.model.terrain import ApplyFriction, Terrain
@@ -133,6 +134,9 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
         builder.ExportOutput(state.get_output_port(), "state")
     else:
         builder.ExportOutput(plant.get_state_output_port(), "state")
+    if scenario.push.active():
+        push = builder.AddNamedSystem("push", BasePush(plant.GetBodyByName(BASE_BODY).index(), scenario.push))
+        builder.Connect(push.get_output_port(), plant.get_applied_spatial_force_input_port())
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
     contact_sensor = builder.AddNamedSystem("foot_contact_sensor", FootContactSensor(plant))
     builder.Connect(plant.get_contact_results_output_port(), contact_sensor.GetInputPort("contact_results"))

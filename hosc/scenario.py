@@ -26,6 +26,7 @@ from hosc.estimation.sensors import SensorParameters
 from hosc.estimation.state_estimator import EkfParameters
 from hosc.metrics.run_monitor import FallConfig
 from hosc.model.initial_state import InitialStateConfig
+from hosc.model.push import PushConfig
 from hosc.model.terrain import TerrainConfig
 from hosc.planning.balance_plan import PlanConfig
 from hosc.planning.footstep_planner import GaitConfig
@@ -70,6 +71,8 @@ class Scenario:
     plan: PlanConfig = dc.field(default_factory=PlanConfig)
     gait: GaitConfig = dc.field(default_factory=GaitConfig)
     fall: FallConfig = dc.field(default_factory=FallConfig)
+    # A push on the base during the run (a disturbance; none by default).
+    push: PushConfig = dc.field(default_factory=PushConfig)
     visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
 
 
@@ -286,4 +289,5 @@ def validate_scenario(scenario: Scenario) -> None:
             f"{scenario.terrain.kind!r} needs gait.base_motion='stop_and_go'"
         )
     scenario.fall.validate("fall")
+    scenario.push.validate("push")
     scenario.visualization.validate("visualization")
