@@ -151,8 +151,17 @@ def run(args) -> int:
         meshcat = Meshcat(MeshcatParams(host="localhost"))
         if args.meshcat:
             print(f"hosc-run: Meshcat is at {meshcat.web_url()}", flush=True)
-    # Live, a walk follows the sliders in the Meshcat page (they start at the scenario's gait command).
-    teleop = args.meshcat and scenario.plan.kind == "walk"
+    # Live, a replanning walk follows the sliders in the Meshcat page (they start at the scenario's command); a
+    # walk with a fixed step_length (Fig. 4's) keeps its step, and the continuous base and a walk that does not
+    # replan (gait.anchor_to_feet: false) are planned once.
+    gait = scenario.gait
+    teleop = (
+        args.meshcat
+        and scenario.plan.kind == "walk"
+        and gait.base_motion == "stop_and_go"
+        and gait.anchor_to_feet
+        and gait.step_length == 0
+    )
     if teleop:
         print("hosc-run: the sliders in the Meshcat page command the walk at each touchdown", flush=True)
     try:
@@ -272,9 +281,10 @@ def run(args) -> int:
             f"{metrics['distance_m']:.3f} m",
             file=sys.stderr,
         )
-    elif short is not None and short > scenario.gait.support_margin:
+    elif short is not None and short > scenario.gait.support_margin and not teleop:
         # A walk whose base ends further behind the plan's than the plan's own margin inside the support
-        # triangles did not walk what was asked (its feet landed short, and the re-anchoring followed them).
+        # triangles did not walk what was asked (its feet landed short, and the replans followed them). Driven by
+        # the sliders, the walk goes where the user takes it.
         print(
             f"hosc-run: the walk ended {short:.3f} m short: the base travelled {metrics['distance_m']:.3f} m of the "
             f"planned {metrics['distance_m'] + short:.3f} m",

@@ -119,6 +119,7 @@ class Simulation:
                     )
                 )
             metrics["distance_planned_m"] = self.plan.distance_planned()
+            metrics.update(self.plan.ReplanStatistics(self.plan.GetMyContextFromRoot(root_context)))
         if self.estimate_log is not None:
             metrics.update(EstimatorMetrics(state.data(), self.estimate_log.FindLog(root_context).data()))
         return metrics

@@ -528,3 +528,26 @@ def test_a_command_beyond_the_gaits_limits_is_scaled_onto_them():
     np.testing.assert_array_equal(planner._command_in(context), np.zeros(3))
     # Unconnected: the gait's.
     np.testing.assert_array_equal(planner._command_in(planner.CreateDefaultContext()), [scenario.gait.speed, 0, 0])
+
+
+def test_a_replan_that_finds_no_way_points_keeps_the_forecast_and_counts_it():
+    # Feet measured in a stance too narrow for the support margin (a 2 cm square): no way-point fits the shrunk
+    # triangles, so the shift and swing the last replan forecast are kept, and the run's count says so.
+    scenario, planner = _scenario_planner("FlatWalk")
+    context = planner.CreateDefaultContext()
+    swing = next(segment for segment in planner.segments if segment.kind == "swing")
+    rows_before, start_before = planner._positions(context)
+    rows_before = rows_before.copy()
+    huddled = np.array([[0.01, 0.01, 0.015], [0.01, -0.01, 0.015], [-0.01, 0.01, 0.015], [-0.01, -0.01, 0.015]])
+    planner._measured_feet = lambda context: huddled
+    planner.GetInputPort("state").FixValue(context, np.zeros(37))
+    context.SetTime(swing.t1)
+    context.SetDiscreteState(planner.EvalUniquePeriodicDiscreteUpdate(context))
+    rows, start = planner._positions(context)
+    index = planner._index_of[id(swing)] + 1
+    assert start == index
+    np.testing.assert_array_equal(
+        rows[: len(rows_before) - (index - start_before)], rows_before[index - start_before :]
+    )
+    np.testing.assert_array_equal(rows[-1], planner._rows[start + len(rows) - 1])
+    assert planner.ReplanStatistics(context) == {"replan_zmp_relaxed": 1, "replan_infeasible": 1}

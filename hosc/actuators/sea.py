@@ -109,7 +109,11 @@ class SeaConfig:
     HAA: SeaParameters = dc.field(default_factory=lambda: _sea(0.0225))
     HFE: SeaParameters = dc.field(default_factory=lambda: _sea(0.0224))
     KFE: SeaParameters = dc.field(default_factory=lambda: _sea(0.0033))
-    # What the drives report as their torque measurement (TORQUE_SENSORS): `deflection` on a robot.
+    # What the drives report as their torque measurement (`controller` input `tau_measured`): `deflection`, the
+    # spring's torque k (phi_g - q) from the two quantized encoders at the drive's sample (a real series elastic
+    # actuator). For experiments, with `hardware: sim` only: `spring_and_damper`, the spring's and its damper's
+    # torque at the sample, exact; `applied`, the torque the spring and damper apply until the next drive step (an
+    # ideal sensor one drive period ahead). The drive's own torque loop always runs on the deflection.
     torque_sensor: str = "deflection"
 
     def validate(self, prefix: str = "sea") -> None:

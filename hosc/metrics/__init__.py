@@ -42,9 +42,12 @@ METRICS = {
     "distance_planned_m": "the plan's distance (its footholds' centroid from first to last, in the plane) [m]",
     "mean_speed_mps": "the base's travel over the walking time, from the first step to the plan's end (or the run's"
     " end if it ends first) [m/s]",
-    "distance_short_m": "how much less the base travelled along x than the plan's base references do from start to"
-    " end, before any re-anchoring (negative: further) [m]",
+    "distance_short_m": "how much less the base travelled along x than the plan as built takes its base from start"
+    " to end, before any replanning or re-anchoring (negative: further) [m]",
     "steps": "swings completed",
+    "replan_zmp_relaxed": "touchdown replans whose way-points could not keep the ZMP bounds (gait.zmp_margin)",
+    "replan_infeasible": "touchdown replans that found no way-points in the measured support triangles and kept the"
+    " last forecast",
     "planned_friction_max": "the most friction (29) needs standing still at any of the plan's way-points",
     "base_pos_swing_mean_abs_error_m": "mean distance of the base from its reference during swings (Fig. 4) [m]",
     "support_margin_min_m": "smallest distance of the CoG's ground projection inside the stance triangle during "

@@ -14,7 +14,7 @@ def WalkMetrics(
     """distance_m (along the world x axis), lateral_distance_m (along y), heading_change_rad (the base's turn about
     the vertical, positive to the left), mean_speed_mps (over the walking time: from the first step to the plan's
     end, or to the run's end if it ends first), distance_short_m (how much less the base travelled than the plan's
-    base references do from start to end, before any re-anchoring; negative: further),
+    base references do from start to end, before any replanning or re-anchoring; negative: further),
     base_pos_swing_mean_abs_error_m, support_margin_min_m, touchdown_error_max_m, swing_foot_rms_error_m (RMS
     distance of each swing foot from its reference during its swing, Fig. 7b), planned_friction_max (the largest of
     the plan's quasi-static friction figures, FootstepPlanner.waypoint_friction).
@@ -34,7 +34,7 @@ def WalkMetrics(
     start, end = np.searchsorted(times, [walk_start, walk_end])
     end = min(end, len(times) - 1)
     walked = float(x[end] - x[start]) if duration > 0 else 0.0
-    # The plan as made, not as re-anchored: feet that land short shift every later reference back with them.
+    # The plan as built, not as replanned: feet that land short move every later reference back with them.
     planned_travel = plan.base_reference_at(plan.duration())[0] - plan.base_reference_at(0.0)[0]
     swing_errors, margins, touchdown_errors, swing_foot_errors = [], [], [], []
     for segment in plan.segments:

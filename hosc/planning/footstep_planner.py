@@ -127,10 +127,11 @@ class GaitConfig:
     # How long after a touchdown the feet are measured for the continuous base's re-anchoring [s] (the stop-and-go
     # walk replans at the touchdown itself, when the shift after it starts).
     anchor_delay: float = 0.05
-    # Start each swing trajectory at the swing foot's measured position rather than at its planned foothold.
-    # The re-anchoring shifts all feet by their mean offset, so a single foot can sit a few millimetres off its
-    # reference at lift-off; pressed into the ground by its position loop, the swing leg then does not move
-    # while its predicted acceleration (Eq. 19) tilts the stance forces.
+    # Start each swing trajectory at the swing foot's measured position just before lift-off rather than at its
+    # planned foothold. A foot can sit a few millimetres off its reference at lift-off (it was measured at the
+    # last touchdown, or shifted with the other feet by their mean offset); pressed into the ground by its
+    # position loop, the swing leg then does not move while its predicted acceleration (Eq. 19) tilts the stance
+    # forces.
     swing_from_measured: bool = True
     # Way-point of each swing: `intersection` (in the shrunk support triangles of this swing and, where they
     # intersect, the next one) or `own_triangle` (this swing's only, so the base can stay near the ridge).
@@ -153,7 +154,7 @@ class GaitConfig:
         check_range(f"{prefix}.speed", self.speed, 0.0, 0.5)
         check_range(f"{prefix}.lateral_speed", self.lateral_speed, -0.5, 0.5)
         cycle = len(LEGS) * (self.swing_duration + self.shift_duration)
-        fastest_turn = MAX_TURN_PER_CYCLE / cycle
+        fastest, fastest_lateral, fastest_turn = CommandLimits(self)
         check_range(f"{prefix}.yaw_rate", self.yaw_rate, -fastest_turn, fastest_turn)
         if not (isinstance(self.steps, int) and 0 <= self.steps <= 10000):
             raise ValueError(
@@ -165,7 +166,6 @@ class GaitConfig:
                 f"{prefix}.lateral_speed=0 never do; allowed: {prefix}.steps >= 1 (e.g. for turning in place)"
             )
         if self.step_length == 0:
-            fastest = 1.6 * MAX_STEP_LENGTH / cycle
             if self.lateral_speed == 0 and self.speed > fastest * (1 + 1e-9):  # the bound allowed despite rounding
                 raise ValueError(
                     f"{prefix}.speed={self.speed!r} is out of range for {prefix}.swing_duration="
@@ -175,7 +175,6 @@ class GaitConfig:
                     f"allow more, e.g. 0.1 m/s with {prefix}.swing_duration: 0.3, {prefix}.shift_duration: 0.3 and "
                     f"{prefix}.base_motion: continuous"
                 )
-            fastest_lateral = 1.6 * MAX_LATERAL_STEP / cycle
             if math.hypot(self.speed / fastest, self.lateral_speed / fastest_lateral) > 1 + 1e-9:
                 raise ValueError(
                     f"{prefix}.speed={self.speed!r} with {prefix}.lateral_speed={self.lateral_speed!r} is out of "
@@ -222,7 +221,7 @@ GRAVITY = 9.81
 # Phases of a shift at which its ZMP is bounded: early, while the leg that just landed still carries little
 # (x < 1/8 of Eq. 33), in the previous swing's triangle; late, while the next swing leg does, in its own.
 ZMP_PHASES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0)
-# s: how often the planner looks for a touchdown to re-anchor on and for a swing about to start (the
+# s: how often the planner looks for a touchdown to replan (or re-anchor) on and for a swing about to start (the
 # controller's period)
 CHECK_PERIOD = 0.0025
 LIFT_OFF_LEAD = 0.005  # s: how long before a swing its foot is measured (the foot is unloaded and at rest)
@@ -234,8 +233,8 @@ MAX_STEP_LENGTH = 0.15
 # ... and sideways [m]: measured on SideStep (0.3 m to the left) at the default durations, steps of 0.05 m
 # (0.02 m/s) walk with 0.5 mm of slip, steps of 0.075 m (0.03 m/s) saturate the hip abduction and fall.
 MAX_LATERAL_STEP = 0.05
-# The replanned positions a walk keeps in its state: the shift under way and the segments up to the next
-# touchdown's replan (shift, swing, shift), and one more.
+# The replanned positions a walk keeps in its state: the shift under way and the swing after it, and the
+# forecast of the next shift and swing, which a replan that finds no way-points keeps.
 WINDOW_ROWS = 4
 
 
@@ -388,6 +387,7 @@ class FootstepPlanner(BalancePlan):
         name: FootstepPlanner
         input_ports:
         - state
+        - velocity_command
         output_ports:
         - support_state
         - base_references
@@ -395,9 +395,13 @@ class FootstepPlanner(BalancePlan):
         - load_transition
         - anchor_offset
 
-    The plan is made for the whole walk when the system is built, on the known terrain, with the receding
-    three-step way-point QP above, and re-anchored to the measured feet at each touchdown (see above; the
-    `state` input is the controller's [q; v], read only for that). `anchor_offset()` is the current shift.
+    A plan for the whole walk is made when the system is built, on the known terrain, with the receding
+    three-step way-point QP above; the stop-and-go walk replans its next steps from the measured feet at each
+    touchdown, the continuous base is re-anchored to them (see above; the `state` input is the controller's
+    [q; v], read only for that). `velocity_command` (forward, lateral [m/s], yaw rate [rad/s]) takes effect at
+    the next replan; unconnected, the gait's speed, lateral_speed and yaw_rate. `anchor_offset()` is the
+    continuous base's current shift (zero for the replanned walk), `ReplanStatistics(context)` the run's replan
+    counts.
     """
 
     def __init__(
@@ -464,6 +468,8 @@ class FootstepPlanner(BalancePlan):
         if self._replanning:
             initial = np.concatenate([[0.0], self._rows[:WINDOW_ROWS].ravel()])
             self._window = self.DeclareDiscreteState(initial)
+        # The run's replans whose way-points could not keep the ZMP bounds, and those that found no way-points.
+        self._replan_counts = self.DeclareDiscreteState(2)
         # [forward speed along the heading [m/s], lateral speed to its left [m/s], yaw rate [rad/s]] taking effect
         # at the next touchdown; unconnected: the gait's speed, lateral_speed and yaw_rate.
         self._command = self.DeclareVectorInputPort("velocity_command", 3)
@@ -637,7 +643,7 @@ class FootstepPlanner(BalancePlan):
             leg = order[(k + j) % 4]
             heading += yaw_rate * step_time
             new = stances[-1].copy()
-            new[leg] = self._next_foothold(stances[-1], leg, base[2], heading, command)
+            new[leg] = self._next_foothold(stances[-1], leg, base[2], heading, command, count=False)
             new[leg, 2] += sinking
             stances.append(new)
             legs.append(leg)
@@ -648,9 +654,25 @@ class FootstepPlanner(BalancePlan):
         if legs:
             triangles = [np.delete(stances[j][:, :2], legs[j], axis=0) for j in range(len(legs))]
             previous_triangle = np.delete(feet[:, :2], self.swing_legs[k], axis=0)
+            relaxed = self.zmp_relaxed_steps
             w, _ = self._waypoints(
                 base[:2], triangles, min(3, len(legs)), previous_triangle, self._base_height, all_steps=True
             )
+            counts = context.get_discrete_state(self._replan_counts).value().copy()
+            counts[0] += self.zmp_relaxed_steps - relaxed
+            self.zmp_relaxed_steps = relaxed  # the plan as built's count; the run's is in its context
+            if w is None:
+                # No way-points inside the measured triangles (the feet far off their footholds): the previous
+                # replan's forecast of the next shift and swing is kept, the plan as built after them, counted.
+                counts[1] += 1
+                kept = rows[index - start :]
+                forecast = np.vstack([kept, self._rows[index + len(kept) : index + WINDOW_ROWS]])
+                padded = np.zeros((WINDOW_ROWS, reference_kernels.ROW_SIZE))
+                padded[: len(forecast)] = forecast
+                discrete_state.set_value(self._window, np.concatenate([[index], padded.ravel()]))
+                discrete_state.set_value(self._replan_counts, counts)
+                return
+            discrete_state.set_value(self._replan_counts, counts)
         for r in range(WINDOW_ROWS):
             i = index + r
             if i >= len(self.segments):
@@ -696,6 +718,11 @@ class FootstepPlanner(BalancePlan):
         # On the stem only along its axis: a lateral or vertical shift would take the footholds off its surface.
         offset = np.mean(measured - planned, axis=0) * self._anchor_axes
         discrete_state.set_value(self._anchor, np.concatenate([offset, [k + 1]]))
+
+    def ReplanStatistics(self, context) -> dict:
+        """The run's replan counts (the metrics replan_zmp_relaxed and replan_infeasible)."""
+        relaxed, infeasible = context.get_discrete_state(self._replan_counts).value()
+        return {"replan_zmp_relaxed": int(relaxed), "replan_infeasible": int(infeasible)}
 
     def _CalcAnchorOffset(self, context, output):
         output.SetFromVector(self.anchor_offset(context))
@@ -747,7 +774,14 @@ class FootstepPlanner(BalancePlan):
         return g.yaw_rate * (step + 1) * (g.swing_duration + g.shift_duration)
 
     def _next_foothold(
-        self, feet: np.ndarray, leg: int, base_z: float, heading: float = 0.0, command: tuple | None = None
+        self,
+        feet: np.ndarray,
+        leg: int,
+        base_z: float,
+        heading: float = 0.0,
+        command: tuple | None = None,
+        *,
+        count: bool = True,
     ) -> np.ndarray:
         """The foothold of `leg` after the stance `feet`, by the rule, for a base heading `heading` [rad] after
         the step: the step and the home offset turned to it. (The stance's own heading, StanceHeading, then lags
@@ -763,7 +797,7 @@ class FootstepPlanner(BalancePlan):
         step = self.step_vector(heading, command)
         if np.linalg.norm(step) > 2.0 * reach / 1.6:
             step = step * (2.0 * reach / 1.6) / np.linalg.norm(step)
-            self.shortened_steps += 1
+            self.shortened_steps += count
         target = centroid + step + offset
         # Reach: the base advances with the centroid, 0.4 r_s per step, turned to the heading; shorten the step
         # until the foot is within MAX_REACH of where its hip will be after this step.
@@ -774,7 +808,7 @@ class FootstepPlanner(BalancePlan):
             if np.linalg.norm(centre - hip) <= MAX_REACH:
                 return centre
             target = centroid + 0.8 * (target - centroid)
-            self.shortened_steps += 1
+            self.shortened_steps += count
         return centre
 
     def _make_segments(self) -> list[Segment]:
@@ -1018,6 +1052,8 @@ class FootstepPlanner(BalancePlan):
             w, disjoint = self._waypoint_program(
                 previous, triangles, horizon, previous_triangle, height, zmp=False, all_steps=all_steps
             )
+        if w is None and all_steps:
+            return None, disjoint  # a replan: its caller falls back
         if w is None:
             margin = self._gait.support_margin
             raise RuntimeError(
