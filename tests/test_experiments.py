@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 
 from hosc.experiments.fig9 import StanceSlips
-from hosc.experiments.robustness import NOISE_FIELDS, ROBUSTNESS_MASS_SCALE, ROBUSTNESS_NOISE_SCALE, RobustnessTrials
+from hosc.experiments.robustness import (
+    NOISE_FIELDS,
+    ROBUSTNESS_MASS_SCALE,
+    ROBUSTNESS_NOISE_SCALE,
+    ROBUSTNESS_PUSH_DURATION,
+    ROBUSTNESS_PUSH_FORCE,
+    RobustnessTrials,
+)
 from hosc.experiments.sweep import RunSweep, Strict, WilsonInterval, WriteJson
 from hosc.scenario import dump_scenario, load_scenario, load_scenario_text
 
@@ -212,6 +219,11 @@ def test_robustness_trials_draw_their_perturbations_reproducibly_within_the_rang
         if key.startswith("StemWalk"):
             assert 0.9 * 0.27 <= scenario.terrain.stem_radius <= 1.1 * 0.27
             assert 0.9 * 0.7 <= scenario.terrain.friction <= 1.1 * 0.7
+        # A lateral push within its ranges, in the run's first 80 %.
+        assert scenario.push.force[0] == scenario.push.force[2] == 0.0
+        assert ROBUSTNESS_PUSH_FORCE[0] <= abs(scenario.push.force[1]) <= ROBUSTNESS_PUSH_FORCE[1]
+        assert 1.0 <= scenario.push.start <= 0.8 * scenario.simulation_duration
+        assert scenario.push.duration == ROBUSTNESS_PUSH_DURATION and scenario.push.active()
 
 
 def test_stance_slip_is_measured_from_each_stance_start_and_skips_the_swings():

@@ -1,5 +1,5 @@
 """The robustness campaign: Monte-Carlo success rates of the walks on the estimate under perturbed sensors,
-model mass and terrain, with 95 % Wilson intervals."""
+model mass and terrain and a lateral push of the base, with 95 % Wilson intervals."""
 
 import os
 
@@ -15,6 +15,10 @@ ROBUSTNESS_MASS_SCALE = (0.9, 1.1)  # controller model's body mass, +-10 %
 ROBUSTNESS_FRICTION_SCALE = (0.9, 1.1)  # terrain friction, +-10 % about the scenario's
 ROBUSTNESS_STEM_RADIUS_SCALE = (0.9, 1.1)  # stem radius, +-10 % about the scenario's
 ROBUSTNESS_MIN_DISTANCE_FRACTION = 0.9  # success: no fall, no error and 90 % of the planned distance walked
+# A lateral push of the base: U(5, 15) N to either side for 0.2 s, at a time drawn over the first 80 % of the run.
+ROBUSTNESS_PUSH_FORCE = (5.0, 15.0)
+ROBUSTNESS_PUSH_DURATION = 0.2
+ROBUSTNESS_PUSH_WINDOW = (1.0, 0.8)  # from 1 s to this fraction of the scenario's simulation_duration
 NOISE_FIELDS = (
     "accelerometer_noise_density",
     "gyro_noise_density",
@@ -29,8 +33,9 @@ NOISE_FIELDS = (
 
 def RobustnessTrials(seeds: int) -> tuple[dict, dict]:
     """Scenario texts and drawn perturbations of the campaign: `seeds` trials per scenario, each with its own
-    random seed (sensor noise and the estimator), sensor noise scale, controller model mass, terrain friction
-    and (on the stem) stem radius, drawn from a generator seeded by the trial's index."""
+    random seed (sensor noise and the estimator), sensor noise scale, controller model mass, terrain friction,
+    (on the stem) stem radius and a lateral push of the base, drawn from a generator seeded by the trial's
+    index."""
     from hosc.scenario import load_scenario
 
     trials, parameters = {}, {}
@@ -49,12 +54,21 @@ def RobustnessTrials(seeds: int) -> tuple[dict, dict]:
             if nominal.terrain.kind == "stem":
                 drawn["stem_radius"] = nominal.terrain.stem_radius * float(rng.uniform(*ROBUSTNESS_STEM_RADIUS_SCALE))
                 terrain["stem_radius"] = drawn["stem_radius"]
+            side = 1.0 if rng.random() < 0.5 else -1.0
+            drawn["push_force_y"] = side * float(rng.uniform(*ROBUSTNESS_PUSH_FORCE))
+            start, end = ROBUSTNESS_PUSH_WINDOW
+            drawn["push_start"] = float(rng.uniform(start, end * nominal.simulation_duration))
             override = {
                 "random_seed": drawn["random_seed"],
                 "estimator": "ekf",
                 "sensors": {field: getattr(nominal.sensors, field) * noise for field in NOISE_FIELDS},
                 "controller": {"model_mass_scale": drawn["model_mass_scale"]},
                 "terrain": terrain,
+                "push": {
+                    "force": [0.0, drawn["push_force_y"], 0.0],
+                    "start": drawn["push_start"],
+                    "duration": ROBUSTNESS_PUSH_DURATION,
+                },
             }
             key = f"{name}_{k:03d}"
             trials[key] = ScenarioText(name, override)
@@ -69,9 +83,9 @@ def _succeeded(result: dict) -> bool:
 
 
 def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
-    """Monte-Carlo campaign over seeds, sensor noise, +-10 % body mass in the controller model, terrain friction
-    and stem radius, with the state estimator in the loop: the success rate of FlatWalk and StemWalk with its
-    95 % Wilson interval."""
+    """Monte-Carlo campaign over seeds, sensor noise, +-10 % body mass in the controller model, terrain friction,
+    stem radius and a lateral push, with the state estimator in the loop: the success rate of FlatWalk and
+    StemWalk with its 95 % Wilson interval."""
     plt = Pyplot()
     sweep = sweep if sweep is not None else Sweep()
     os.makedirs(out, exist_ok=True)
@@ -117,6 +131,8 @@ def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
     notes = [
         f"{sweep.seeds} trials per scenario (--seeds); the estimator (OC-EKF) runs in every trial. Perturbations: "
         f"sensor noise x U{ROBUSTNESS_NOISE_SCALE}, controller model mass x U{ROBUSTNESS_MASS_SCALE}, friction x "
-        f"U{ROBUSTNESS_FRICTION_SCALE}, stem radius x U{ROBUSTNESS_STEM_RADIUS_SCALE}.",
+        f"U{ROBUSTNESS_FRICTION_SCALE}, stem radius x U{ROBUSTNESS_STEM_RADIUS_SCALE}, a lateral push of "
+        f"U{ROBUSTNESS_PUSH_FORCE} N to either side for {ROBUSTNESS_PUSH_DURATION} s at a time drawn from "
+        f"{ROBUSTNESS_PUSH_WINDOW[0]} s to {ROBUSTNESS_PUSH_WINDOW[1]:.0%} of the scenario's duration.",
     ]
     return {"claims": claims, "metrics": {"success": rates, "trials": table}, "notes": notes}
