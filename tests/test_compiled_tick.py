@@ -62,18 +62,21 @@ def test_the_kernels_constants_are_the_reference_ones():
     assert kernels.LATE_FOOT_SEARCH.tolist() == search
 
 
-@pytest.mark.parametrize("kind", ["flat", "stem"])
+@pytest.mark.parametrize("kind", ["flat", "stem", "slope", "steps", "rough"])
 def test_the_kernels_terrain_normals_are_the_terrains(kind):
     from hosc.scenario import TerrainConfig
 
     terrain = Terrain(TerrainConfig(kind=kind, stem_radius=0.31))
-    points = np.random.default_rng(2).normal(scale=0.2, size=(50, 3))
-    normals = np.empty((50, 3))
+    rng = np.random.default_rng(2)
+    points = rng.normal(scale=0.2, size=(100, 3))
+    # Over the boxes' edges and faces, above and inside them.
+    points[:, 0] = rng.uniform(-0.5, 2.5, size=100)
+    normals = np.empty((100, 3))
     for point, normal in zip(points, normals, strict=True):
-        kernels.terrain_normal_into(hybrid_osc._KERNEL_TERRAINS[kind], terrain.radius, point, normal)
-    np.testing.assert_allclose(normals, terrain.normals_at(points), rtol=0, atol=1e-15)
+        kernels.terrain_normal_into(hybrid_osc._KERNEL_TERRAINS[kind], terrain.kernel_parameters(), point, normal)
+    np.testing.assert_allclose(normals, terrain.normals_at(points), rtol=0, atol=1e-12)
     for point, normal in zip(points, normals, strict=True):
-        np.testing.assert_allclose(normal, terrain.closest_point(point)[1], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(normal, terrain.closest_point(point)[1], rtol=0, atol=1e-12)
 
 
 def test_the_jacobi_svd_is_an_svd_and_finds_the_null_space():

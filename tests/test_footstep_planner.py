@@ -551,3 +551,29 @@ def test_a_replan_that_finds_no_way_points_keeps_the_forecast_and_counts_it():
     )
     np.testing.assert_array_equal(rows[-1], planner._rows[start + len(rows) - 1])
     assert planner.ReplanStatistics(context) == {"replan_zmp_relaxed": 1, "replan_infeasible": 1}
+
+
+@pytest.mark.parametrize("kind", ["steps", "rough"])
+def test_footholds_keep_clear_of_the_terrains_edges_and_rest_on_it(kind):
+    terrain = Terrain(TerrainConfig(kind=kind))
+    feet = np.array([terrain.sphere_resting_point(x, y, 0.015)[0] for x, y in NOMINAL])
+
+    def planner(margin):
+        gait = GaitConfig(distance=2.0, edge_margin=margin, step_height=0.08)
+        return FootstepPlanner(
+            config=gait, base_position=np.array([0.0, 0.0, 0.345]), foot_positions=feet, terrain=terrain
+        )
+
+    clear, free = planner(0.04), planner(0.0)
+    footholds = np.array([f[leg] for f, leg in zip(clear.footholds, clear.swing_legs, strict=True)])
+    ok = terrain.clear_of_edges(footholds[:, :2], 0.04)
+    assert ok.sum() == len(footholds) - clear.edge_footholds
+    assert clear.edge_footholds <= 0.1 * len(footholds)
+    assert clear.edge_moved_footholds > 0
+    for foothold in footholds:
+        # Each foot rests on the terrain: its sphere touches it and does not sink into it.
+        assert terrain.signed_distance(foothold) == pytest.approx(0.015, abs=1e-9)
+    # Without the margin the rule's footholds land on edges.
+    loose = np.array([f[leg] for f, leg in zip(free.footholds, free.swing_legs, strict=True)])
+    assert not terrain.clear_of_edges(loose[:, :2], 0.04).all()
+    assert free.edge_moved_footholds == 0

@@ -65,3 +65,87 @@ def test_a_foot_beside_the_stem_is_rejected():
         r"0\.270 m",
     ):
         terrain.sphere_resting_point(0.0, 0.4, 0.015)
+
+
+@pytest.mark.parametrize("kind", ["slope", "steps", "rough"])
+def test_box_terrains_queries_match_scene_graph(kind):
+    """Heights, closest points, normals and resting feet of the union of boxes against Drake's distance queries on
+    the simulated geometry."""
+    station, plant, scene_graph, terrain = _station(kind)
+    context = station.CreateDefaultContext()
+    query = station.GetOutputPort("query_object").Eval(context)
+    scene = plant.GetModelInstanceByName(kind)
+    ids = {g for b in plant.GetBodyIndices(scene) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))}
+    assert len(ids) == len(terrain.boxes)
+
+    def nearest(p):
+        return min(
+            (d for d in query.ComputeSignedDistanceToPoint(p, threshold=10.0) if d.id_G in ids),
+            key=lambda d: d.distance,
+        )
+
+    rng = np.random.default_rng(4)
+    for _ in range(60):
+        x, y = rng.uniform(-0.5, 2.5), rng.uniform(-0.5, 0.5)
+        h = terrain.height(x, y)
+        # The height is on the surface: just above it outside every box, just below it inside one.
+        assert terrain.signed_distance(np.array([x, y, h])) == pytest.approx(0.0, abs=1e-12)
+        assert nearest(np.array([x, y, h + 1e-6])).distance > 0.0
+        assert nearest(np.array([x, y, h - 1e-6])).distance < 0.0
+        p = np.array([x, y, h + rng.uniform(0.005, 0.2)])
+        result = nearest(p)
+        assert terrain.signed_distance(p) == pytest.approx(result.distance, abs=1e-12)
+        closest, normal = terrain.closest_point(p)
+        np.testing.assert_allclose(normal, result.grad_W, atol=1e-12)
+        centre, contact, contact_normal = terrain.sphere_resting_point(x, y, 0.015)
+        np.testing.assert_allclose(centre[:2], [x, y], atol=0)
+        assert nearest(centre).distance == pytest.approx(0.015, abs=1e-10)
+        assert nearest(centre - [0, 0, 1e-6]).distance < 0.015
+        np.testing.assert_allclose(contact + 0.015 * contact_normal, centre, atol=1e-10)
+
+
+def test_the_slope_and_the_steps_have_their_shapes():
+    slope = Terrain(TerrainConfig(kind="slope", slope_deg=15.0, start=0.6, ramp_length=0.5, top_length=0.5))
+    rise = 0.5 * np.tan(np.radians(15.0))
+    for x, z in ((0.5, 0.0), (0.85, 0.25 * np.tan(np.radians(15.0))), (1.3, rise), (1.85, rise / 2), (2.2, 0.0)):
+        assert slope.height(x, 0.1) == pytest.approx(z, abs=1e-12)
+    np.testing.assert_allclose(slope.normal(0.85, 0.0), [-np.sin(np.radians(15.0)), 0, np.cos(np.radians(15.0))])
+    np.testing.assert_allclose(slope.normal(1.85, 0.0), [np.sin(np.radians(15.0)), 0, np.cos(np.radians(15.0))])
+    steps = Terrain(TerrainConfig(kind="steps", step_rise=0.06, step_tread=0.3, step_count=2, top_length=0.5))
+    heights = [steps.height(x, 0.0) for x in (0.5, 0.7, 1.0, 1.3, 1.55, 1.8)]
+    np.testing.assert_allclose(heights, [0.0, 0.06, 0.12, 0.12, 0.06, 0.0], atol=1e-12)
+
+
+def test_the_rough_field_keeps_its_bounds_and_its_seed():
+    config = TerrainConfig(kind="rough", rough_height=0.04, rough_tilt_deg=15.0, rough_seed=7)
+    rough = Terrain(config)
+    xs = np.linspace(config.start + 0.01, config.start + config.rough_length - 0.01, 40)
+    ys = np.linspace(-0.5, 0.5, 21)
+    heights = np.array([[rough.height(x, y) for y in ys] for x in xs])
+    # A box's top corner is at most half its diagonal times sin(tilt) above or below its centre.
+    corner = rough.boxes[-1].half[0] * np.sqrt(2) * np.sin(np.radians(15.0))
+    assert np.abs(heights).max() <= 0.04 + corner
+    assert heights.std() > 0.01
+    # At each cell's centre the surface is its box's top: at most rough_height high, tilted at most rough_tilt_deg.
+    cells = rough.boxes[3:]
+    assert len(cells) == round(config.rough_length / config.rough_cell) * round(config.rough_width / config.rough_cell)
+    for box in cells:
+        top = box.centre + box.half[2] * box.rotation[:, 2]
+        assert abs(top[2]) <= 0.04
+        assert rough.height(*top[:2]) == pytest.approx(top[2], abs=1e-12)
+        assert np.degrees(np.arccos(rough.normal(*top[:2])[2])) <= 15.0 + 1e-9
+    again = Terrain(config)
+    assert [b.centre.tolist() for b in again.boxes] == [b.centre.tolist() for b in rough.boxes]
+    other = Terrain(TerrainConfig(kind="rough", rough_seed=8))
+    assert other.height(1.0, 0.0) != rough.height(1.0, 0.0)
+
+
+def test_a_slope_steeper_than_the_friction_holds_is_refused():
+    with pytest.raises(
+        ValueError, match=r"terrain\.slope_deg=25\.0 needs friction above tan\(slope\) = 0\.466; terrain\.friction=0\.4"
+    ):
+        TerrainConfig(kind="slope", slope_deg=25.0, friction=0.4).validate()
+    with pytest.raises(
+        ValueError, match=r"terrain\.step_rise=0\.2 is out of range; allowed: 0\.0 <= terrain\.step_rise <= 0\.12"
+    ):
+        TerrainConfig(kind="steps", step_rise=0.2).validate()

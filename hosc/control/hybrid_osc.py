@@ -104,7 +104,13 @@ _NO_VALUES = np.zeros(0)
 _NO_TRANSITION = np.array([0.0] * 6 + [-1.0, -1.0, 0.0])
 _ALL_IN_CONTACT = np.ones(SUPPORT_STATE_SIZE)
 _NO_TORQUES = np.zeros(NUM_JOINTS)
-_KERNEL_TERRAINS = {"flat": kernels.TERRAIN_FLAT, "stem": kernels.TERRAIN_STEM}
+_KERNEL_TERRAINS = {
+    "flat": kernels.TERRAIN_FLAT,
+    "stem": kernels.TERRAIN_STEM,
+    "slope": kernels.TERRAIN_BOXES,
+    "steps": kernels.TERRAIN_BOXES,
+    "rough": kernels.TERRAIN_BOXES,
+}
 _JOINT_REFERENCE_OUTPUTS = (kernels.OUT_Q_DESIRED, kernels.OUT_V_DESIRED, kernels.OUT_JOINT_MODE)
 
 
@@ -424,7 +430,7 @@ class ControllerTick:
             c.fallback_joint_damping,
             TORQUE_EXCESS_TOLERANCE,
             _KERNEL_TERRAINS[terrain.kind],
-            float(terrain.radius),
+            terrain.kernel_parameters(),
             layout,
         )
         work = (

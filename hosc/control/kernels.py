@@ -1100,20 +1100,53 @@ D_QDD = 11  # the first of 18
 # Terrains whose normals step() computes.
 TERRAIN_FLAT = 0
 TERRAIN_STEM = 1
+TERRAIN_BOXES = 2
 STATUS_NO_SUPPORT = 1
 _LARGEST = 1.7976931348623157e308
 LATE_FOOT_SEARCH = np.array([0.005, 0.1, 0.03])  # as hosc.control.hybrid_osc's LATE_FOOT_* (checked by a test)
 
 
 @njit(cache=_CACHE)
-def terrain_normal_into(kind, radius, p, out):
-    """The outward normal at the terrain point closest to p (as hosc.model.terrain.Terrain.normals_at)."""
+def terrain_normal_into(kind, parameters, p, out):
+    """The outward normal at the terrain point closest to p (as hosc.model.terrain.Terrain.normals_at); parameters
+    as Terrain.kernel_parameters gives them."""
     if kind == TERRAIN_FLAT:
         out[0], out[1], out[2] = 0.0, 0.0, 1.0
-    else:
-        dz = p[2] + radius
+    elif kind == TERRAIN_STEM:
+        dz = p[2] + parameters[0]
         norm = math.hypot(p[1], dz)
         out[0], out[1], out[2] = 0.0, p[1] / norm, dz / norm
+    else:
+        # The nearest box: its closest point's direction outside it, its nearest face's normal inside.
+        best = _LARGEST
+        p_B = np.empty(3)
+        for b in range(parameters.shape[0] // 15):
+            box = parameters[15 * b : 15 * b + 15]
+            for i in range(3):
+                p_B[i] = 0.0
+                for j in range(3):
+                    p_B[i] += box[3 + 3 * j + i] * (p[j] - box[j])  # R_WB^T (p - centre)
+            gap2, depth, axis = 0.0, _LARGEST, 0
+            for i in range(3):
+                excess = abs(p_B[i]) - box[12 + i]
+                if excess > 0.0:
+                    gap2 += excess * excess
+                if -excess < depth:
+                    depth, axis = -excess, i
+            distance = math.sqrt(gap2) if gap2 > 0.0 else -depth
+            if distance < best:
+                best = distance
+                for j in range(3):
+                    if gap2 > 0.0:
+                        # R_WB (p_B - clamp(p_B)) / distance
+                        value = 0.0
+                        for i in range(3):
+                            excess = abs(p_B[i]) - box[12 + i]
+                            if excess > 0.0:
+                                value += box[3 + 3 * j + i] * math.copysign(excess, p_B[i])
+                        out[j] = value / distance
+                    else:
+                        out[j] = box[3 + 3 * j + axis] if p_B[axis] >= 0.0 else -box[3 + 3 * j + axis]
 
 
 @njit(cache=_CACHE)
@@ -1161,7 +1194,7 @@ def step(q_in, v_in, planned, contact, base_ref, foot_ref_in, transition, tau_me
         fallback_damping,
         excess_tolerance,
         terrain_kind,
-        terrain_radius,
+        terrain_parameters,
         layout,
     ) = settings
     out, motion, M, h, positions, jacobians, jdot_v, tau, d, memory_out = work
@@ -1183,7 +1216,7 @@ def step(q_in, v_in, planned, contact, base_ref, foot_ref_in, transition, tau_me
         support[i] = 1 if planned_support and not awaiting else 0
         if awaiting:
             # Search for the ground: reach further down the longer the foot is late.
-            terrain_normal_into(terrain_kind, terrain_radius, foot_ref[9 * i : 9 * i + 3], normal)
+            terrain_normal_into(terrain_kind, terrain_parameters, foot_ref[9 * i : 9 * i + 3], normal)
             reach = min(LATE_FOOT_SEARCH[0] + LATE_FOOT_SEARCH[1] * late, LATE_FOOT_SEARCH[2])
             for c in range(3):
                 foot_ref[9 * i + c] -= reach * normal[c]
@@ -1221,7 +1254,7 @@ def step(q_in, v_in, planned, contact, base_ref, foot_ref_in, transition, tau_me
             memory_out[MEM_MEASURED_QDD : MEM_MEASURED_QDD + 12] = measured_qdd
         true_normals = np.empty((4, 3))
         for i in range(4):
-            terrain_normal_into(terrain_kind, terrain_radius, positions[i], true_normals[i])
+            terrain_normal_into(terrain_kind, terrain_parameters, positions[i], true_normals[i])
         normals = true_normals
         if flat:
             normals = np.zeros((4, 3))

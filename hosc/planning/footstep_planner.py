@@ -108,6 +108,11 @@ class GaitConfig:
     # Swing clearance h [m], and how far below the new foothold the swing ends [m].
     step_height: float = 0.05
     touchdown_depth: float = 0.01
+    # How far [m] a foothold keeps from the terrain's edges (steps, the rough field's boxes, the slope's kinks):
+    # the rule's foothold moves to the nearest one whose surface within this margin is one face, within
+    # EDGE_SEARCH_RADIUS (8 cm) and the leg's reach. Twice the foot's radius plus a centimetre for where
+    # it lands. No effect on flat ground and the stem.
+    edge_margin: float = 0.04
     # Safety margin by which the support triangles are shrunk for the base way-points [m].
     support_margin: float = 0.04
     # ... and the margin [m] by which the zero-moment point (cart-table model) stays inside them while a leg is
@@ -187,6 +192,7 @@ class GaitConfig:
         check_range(f"{prefix}.step_length", self.step_length, 0.0, 0.3)
         check_range(f"{prefix}.step_height", self.step_height, 0.0, 0.2)
         check_range(f"{prefix}.touchdown_depth", self.touchdown_depth, 0.0, 0.05)
+        check_range(f"{prefix}.edge_margin", self.edge_margin, 0.0, 0.1)
         check_range(f"{prefix}.support_margin", self.support_margin, 0.0, 0.15)
         check_range(f"{prefix}.zmp_margin", self.zmp_margin, 0.0, 0.15)
         check_range(f"{prefix}.anchor_delay", self.anchor_delay, 0.0, self.shift_duration)
@@ -226,6 +232,7 @@ ZMP_PHASES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0)
 CHECK_PERIOD = 0.0025
 LIFT_OFF_LEAD = 0.005  # s: how long before a swing its foot is measured (the foot is unloaded and at rest)
 MAX_REACH = 0.38  # m, hip to foot centre; the segments are 2 x 0.2 m
+EDGE_SEARCH_RADIUS = 0.08  # m, how far a foothold may move off an edge (gait.edge_margin): about half a step
 # The longest step r_s [m] FlatWalk's stance carries without saturating a joint: measured at the default
 # durations, 0.15 m steps walk 1 m with no saturated tick, 0.175 m saturates on 143 ticks and slips 12 mm, 0.2 m
 # saturates and falls.
@@ -426,6 +433,8 @@ class FootstepPlanner(BalancePlan):
         self._terrain = terrain
         self._foot_weighting = foot_weighting
         self.shortened_steps = 0
+        self.edge_moved_footholds = 0  # footholds moved off the terrain's edges (gait.edge_margin)
+        self.edge_footholds = 0  # footholds left near an edge, no clear one being within reach and the search
         self.diagonal_shifts = 0
         self.zmp_relaxed_steps = 0  # steps whose way-points could not keep the ZMP bounds (gait.zmp_margin)
         self.footholds: list[np.ndarray] = []  # foot centres (4 x 3) after each step
@@ -446,7 +455,7 @@ class FootstepPlanner(BalancePlan):
             self._references_of.append(references)
         # [offset (3); index of the next swing segment to anchor on]
         self._anchor = self.DeclareDiscreteState(4)
-        self._anchor_axes = np.ones(3) if terrain.kind == "flat" else np.array([1.0, 0.0, 0.0])
+        self._anchor_axes = np.array([1.0, 0.0, 0.0]) if terrain.kind == "stem" else np.ones(3)
         self._swing_ends = [(i, seg.t1) for i, seg in enumerate(self.segments) if seg.kind == "swing"]
         # The offset in effect, for the run's logs and metrics (the references are the plan's shifted by it).
         self.DeclareVectorOutputPort(
@@ -619,7 +628,7 @@ class FootstepPlanner(BalancePlan):
         rows = window[1:].reshape(WINDOW_ROWS, reference_kernels.ROW_SIZE)
         now = rows[swing_index - start]
         feet = self._measured_feet(context)
-        if self._terrain.kind != "flat":
+        if self._terrain.kind == "stem":
             # On the stem only along its axis: across it the measured feet would leave its surface.
             planned = now[reference_kernels.ROW_FEET :].reshape(len(LEGS), 9)[:, 0:3].copy()
             planned[self.swing_legs[k]] = now[reference_kernels.ROW_FOOT_TO : reference_kernels.ROW_FOOT_TO + 3]
@@ -806,9 +815,27 @@ class FootstepPlanner(BalancePlan):
         for _ in range(20):
             centre, _, _ = self._terrain.sphere_resting_point(target[0], target[1], FOOT_RADIUS)
             if np.linalg.norm(centre - hip) <= MAX_REACH:
-                return centre
+                break
             target = centroid + 0.8 * (target - centroid)
             self.shortened_steps += count
+        return self._clear_of_edges(centre, hip, count)
+
+    def _clear_of_edges(self, centre: np.ndarray, hip: np.ndarray, count: bool) -> np.ndarray:
+        """The foothold nearest to `centre` whose surface is clear of the terrain's edges by gait.edge_margin and
+        within reach of the hip: searched on circles 1 cm apart out to EDGE_SEARCH_RADIUS (moves counted in
+        edge_moved_footholds); `centre` itself where none is (counted in edge_footholds)."""
+        margin = self._gait.edge_margin
+        if self._terrain.clear_of_edges(centre[:2], margin)[0]:
+            return centre
+        for radius in np.arange(1, round(EDGE_SEARCH_RADIUS / 0.01) + 1) * 0.01:
+            angles = np.linspace(0.0, 2 * np.pi, max(8, math.ceil(2 * np.pi * radius / 0.01)), endpoint=False)
+            ring = centre[:2] + radius * np.column_stack([np.cos(angles), np.sin(angles)])
+            for candidate in ring[self._terrain.clear_of_edges(ring, margin)]:
+                moved, _, _ = self._terrain.sphere_resting_point(candidate[0], candidate[1], FOOT_RADIUS)
+                if np.linalg.norm(moved - hip) <= MAX_REACH:
+                    self.edge_moved_footholds += count
+                    return moved
+        self.edge_footholds += count
         return centre
 
     def _make_segments(self) -> list[Segment]:
