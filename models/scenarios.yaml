@@ -33,6 +33,15 @@ StemShift:
   controller: {kind: hybrid_osc, force_method: min_tangential, normals: terrain}
   plan: {kind: balance, circle_radius: 0.0, lift_legs: [LF], shift_targets: [[-0.075, 0.0]], hold_duration: 1.5}
 
+# StarlETH stands on rough ground: each foot on a face of a box of the seeded field (tops within +-4 cm,
+# tilted up to 15 degrees), the contact forces along the true surface normals (Eq. 29).
+RoughStand:
+  simulation_duration: 3.0
+  terrain: {kind: rough, friction: 0.8, rough_seed: 3}
+  initial_state: {base_xy: [1.2, 0.0], base_height: 0.345}
+  controller: {kind: hybrid_osc, force_method: min_tangential, normals: terrain}
+  plan: {kind: stand}
+
 # The static walk of Sec. VII-A, 2 m on flat ground, with hybrid control (Sec. V): swing legs position
 # controlled by the actuators' LQG loops with predicted swing-leg accelerations (Eq. 19), the rest by the
 # operational space controller; base way-points in the shrunk support triangles; contact forces blended over

@@ -149,3 +149,36 @@ def test_a_slope_steeper_than_the_friction_holds_is_refused():
         ValueError, match=r"terrain\.step_rise=0\.2 is out of range; allowed: 0\.0 <= terrain\.step_rise <= 0\.12"
     ):
         TerrainConfig(kind="steps", step_rise=0.2).validate()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("normals", ["terrain", "flat"])
+def test_rough_stand_stands_on_tilted_boxes_without_slipping(normals):
+    """RoughStand: each foot on a face of a box tilted up to 15 degrees, the robot stands for 3 s on the true normals
+    and on the flat-ground assumption, with no foot slipping."""
+    from pydrake.systems.analysis import Simulator
+
+    from hosc.diagrams.simulation import MakeSimulation
+    from hosc.scenario import load_scenario
+
+    scenario = load_scenario(scenario_name="RoughStand", scenario_text=f"{{controller: {{normals: {normals}}}}}")
+    terrain = Terrain(scenario.terrain)
+    offsets = np.array([(0.25 * sx, 0.185 * sy) for sx in (1, -1) for sy in (1, -1)])
+    feet = offsets + scenario.initial_state.base_xy
+    # The scenario's feet stand on faces, 2 cm clear of the boxes' edges, on faces of different tilts.
+    assert terrain.clear_of_edges(feet, 0.02).all()
+    tilts = [np.arccos(terrain.sphere_resting_point(x, y, 0.015)[2][2]) for x, y in feet]
+    assert max(tilts) - min(tilts) > np.radians(3.0)
+    simulation = MakeSimulation(scenario)
+    simulator = Simulator(simulation.diagram)
+    simulation.SetInitialState(simulator.get_mutable_context())
+    simulator.AdvanceTo(scenario.simulation_duration)
+    metrics = simulation.Metrics(simulator.get_context())
+    assert not metrics["fell"]
+    # Stiction: the feet stay within a millimetre (a foot's radius is 15 mm).
+    assert metrics["foot_slip_max_m"] < 1e-3
+    if normals == "flat":
+        # Vertical forces on a face tilted by theta have the tangential-to-normal ratio tan(theta): the flat-ground
+        # assumption needs the friction of the steepest face under a foot, within the 5 % its small tangential
+        # forces for the base's regulation add or take.
+        assert metrics["required_mu_max"] == pytest.approx(np.tan(max(tilts)), rel=0.05)
