@@ -345,8 +345,20 @@ def test_a_continuous_base_that_cannot_keep_its_bounds_is_refused_naming_them():
     )
 
 
+STEPS = "{terrain: {kind: steps}}"
+SLOPE = "{terrain: {kind: slope, start: 0.5, ramp_length: 0.45, top_length: 0.4}, gait: {distance: 2.1}}"
+
+
 @pytest.mark.parametrize(
-    "scenario_name, text", [("FlatWalk", "{}"), ("FlatWalk", FAST), ("StemWalk", "{}"), ("TurnInPlace", "{}")]
+    "scenario_name, text",
+    [
+        ("FlatWalk", "{}"),
+        ("FlatWalk", FAST),
+        ("StemWalk", "{}"),
+        ("TurnInPlace", "{}"),
+        ("FlatWalk", STEPS),
+        ("FlatWalk", SLOPE),
+    ],
 )
 def test_the_compiled_references_equal_the_python_ones_over_a_walk(scenario_name, text):
     """The output ports (reference_kernels) against references_at (Python), at random times and segment ends,
@@ -577,3 +589,120 @@ def test_footholds_keep_clear_of_the_terrains_edges_and_rest_on_it(kind):
     loose = np.array([f[leg] for f, leg in zip(free.footholds, free.swing_legs, strict=True)])
     assert not terrain.clear_of_edges(loose[:, :2], 0.04).all()
     assert free.edge_moved_footholds == 0
+
+
+def _attitude(quaternion):
+    from pydrake.common.eigen_geometry import Quaternion
+    from pydrake.math import RollPitchYaw
+
+    rpy = RollPitchYaw(Quaternion(quaternion / np.linalg.norm(quaternion)))
+    return rpy.roll_angle(), rpy.pitch_angle(), rpy.yaw_angle()
+
+
+def test_on_a_ramp_the_base_lies_parallel_to_it_with_its_hips_at_the_level_height_over_the_feet(monkeypatch):
+    # 10 degrees up a ramp 2 m long: once all four feet are on it, the base pitches by the ramp's inclination
+    # (nose up), does not roll, and its hips stand as high over the feet, on average, as standing level (with
+    # the reach limit out of the way: test_the_base_keeps_every_foot_within_reach_of_its_hip checks it).
+    import hosc.planning.footstep_planner as footstep_planner
+    from hosc.model.leg_kinematics import hip_position_in_base
+    from hosc.model.starleth import FOOT_RADIUS
+
+    monkeypatch.setattr(footstep_planner, "BASE_REACH", 1.0)
+    _, planner = _scenario_planner(
+        "FlatWalk", "{terrain: {kind: slope, slope_deg: 10, start: 0.4, ramp_length: 2.0}, gait: {distance: 1.2}}"
+    )
+    level = planner._base_height
+    on_ramp = 0
+    for segment in planner.segments:
+        if segment.kind != "swing" or segment.feet[:, 0].min() < 0.4 + 0.05:
+            continue
+        on_ramp += 1
+        assert segment.pitch_to == pytest.approx(-np.radians(10.0), abs=1e-9)
+        assert segment.roll_to == pytest.approx(0.0, abs=1e-9)
+        roll, pitch, yaw = _attitude(planner.base_reference_at(0.5 * (segment.t0 + segment.t1))[9:13])
+        assert (roll, pitch, yaw) == pytest.approx((0.0, -np.radians(10.0), 0.0), abs=1e-9)
+        hips_z = [segment.base_from[2] + np.sin(np.radians(10.0)) * hip_position_in_base(leg)[0] for leg in LEGS]
+        contacts_z = [planner._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[1][2] for f in segment.feet]
+        assert np.mean(np.subtract(hips_z, contacts_z)) == pytest.approx(level, abs=1e-9)
+    assert on_ramp >= 4
+
+
+def test_the_bases_angular_velocity_and_acceleration_are_the_derivatives_of_its_attitude():
+    # On the steps the base yaws not, but pitches and rolls through the shifts: w from the quaternion's
+    # derivative (w = 2 q' q*, in the world) and the derivative of w, by central differences.
+    _, planner = _scenario_planner("FlatWalk", STEPS)
+    dt = 1e-6
+    tilted = 0
+    for segment in planner.segments[1:-1]:
+        if segment.kind != "shift" or abs(segment.pitch_to - segment.pitch_from) + abs(segment.roll_to) < 1e-3:
+            continue
+        tilted += 1
+        for t in np.linspace(segment.t0, segment.t1, 5)[1:-1]:
+            q = planner.base_reference_at(t)[9:13]
+            q_dot = (planner.base_reference_at(t + dt)[9:13] - planner.base_reference_at(t - dt)[9:13]) / (2 * dt)
+            w, x, y, z = q
+            conjugate = np.array([w, -x, -y, -z])
+            a, b = q_dot, conjugate  # 2 q' q*: its vector part
+            product = np.array(
+                [
+                    a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+                    a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+                    a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+                ]
+            )
+            reference = planner.base_reference_at(t)
+            np.testing.assert_allclose(reference[13:16], 2 * product, atol=1e-6)
+            w_dot = (planner.base_reference_at(t + dt)[13:16] - planner.base_reference_at(t - dt)[13:16]) / (2 * dt)
+            np.testing.assert_allclose(reference[16:19], w_dot, atol=1e-5)
+    assert tilted >= 4
+
+
+def test_swings_over_the_steps_clear_them_and_the_plain_profile_would_not():
+    # Every swing of the plan, sampled finely: the foot's sphere stays off the terrain (its centre at least a
+    # radius from it), though the gait's own clearance alone (the same profile with step_height) would put it
+    # into a riser; on flat ground each swing keeps the gait's step_height.
+    from hosc.model.starleth import FOOT_RADIUS
+
+    _, planner = _scenario_planner("FlatWalk", STEPS)
+    terrain, gait = planner._terrain, planner._gait
+    raised, plain_hits = 0, 0
+    for segment in planner.segments:
+        if segment.kind != "swing":
+            continue
+        raised += segment.swing_height > gait.step_height
+        for t in np.linspace(0.0, gait.swing_duration, 201):
+            args = (t, gait.swing_duration, segment.foot_from, segment.foot_to)
+            p, _, _ = SwingTrajectory(*args, segment.swing_height, gait.touchdown_depth)
+            distance = terrain.signed_distance(p)
+            # At touchdown the foot ends touchdown_depth into the ground, by design.
+            assert distance >= FOOT_RADIUS - gait.touchdown_depth - 1e-9
+            if 0.05 < t / gait.swing_duration < 0.95:
+                assert distance >= FOOT_RADIUS
+            plain, _, _ = SwingTrajectory(*args, gait.step_height, gait.touchdown_depth)
+            plain_hits += terrain.signed_distance(plain) < FOOT_RADIUS - gait.touchdown_depth - 1e-9
+    assert raised >= 4 and plain_hits > 0
+    assert planner.capped_swing_heights == 0
+    _, flat = _scenario_planner("FlatWalk")
+    assert {segment.swing_height for segment in flat.segments if segment.kind == "swing"} == {gait.step_height}
+
+
+@pytest.mark.parametrize("text", [STEPS, SLOPE, "{terrain: {kind: rough}}"])
+def test_the_base_keeps_every_foot_within_reach_of_its_hip(text):
+    # Through every swing: the four feet at rest and the swing's landing within BASE_REACH of their hips, with
+    # the base where the plan puts it, turned by its heading, pitch and roll.
+    from pydrake.math import RollPitchYaw
+
+    from hosc.model.leg_kinematics import hip_position_in_base
+    from hosc.planning.footstep_planner import BASE_REACH
+
+    _, planner = _scenario_planner("FlatWalk", text)
+    tilted = 0
+    for segment in planner.segments:
+        if segment.kind != "swing":
+            continue
+        R = RollPitchYaw(segment.roll_to, segment.pitch_to, segment.yaw_to).ToRotationMatrix().matrix()
+        tilted += abs(segment.pitch_to) + abs(segment.roll_to) > 0.02
+        for leg, foot in [*enumerate(segment.feet), (segment.leg, segment.foot_to)]:
+            hip = segment.base_from + R @ hip_position_in_base(LEGS[leg])
+            assert np.linalg.norm(foot - hip) <= BASE_REACH + 1e-9
+    assert tilted >= 4

@@ -343,6 +343,17 @@ class Terrain:
             return float(np.hypot(p_W[1], p_W[2] + self.radius) - self.radius)
         return float(self._box_distances(p_W)[0].min())
 
+    def signed_distances(self, points_W: np.ndarray) -> np.ndarray:
+        """signed_distance of each row of points_W (k x 3), at once."""
+        points = np.asarray(points_W, dtype=float).reshape(-1, 3)
+        if self.kind not in BOX_KINDS:
+            return np.array([self.signed_distance(p) for p in points])
+        p_B = np.einsum("nji,knj->kni", self._rotations, points[:, None, :] - self._centres)
+        clamped = np.clip(p_B, -self._halves, self._halves)
+        outside = np.linalg.norm(p_B - clamped, axis=2)
+        depth = (self._halves - np.abs(p_B)).min(axis=2)
+        return np.where(outside == 0.0, -depth, outside).min(axis=1)
+
     def sphere_resting_point(self, x: float, y: float, sphere_radius: float):
         """Centre of a sphere of the given radius resting on the surface with its centre at (x, y).
 

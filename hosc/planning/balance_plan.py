@@ -111,6 +111,14 @@ class Segment:
     # The base's heading [rad] at the start and end (walks turn it in their shifts).
     yaw_from: float = 0.0
     yaw_to: float = 0.0
+    # Its pitch and roll [rad], R = Rz(yaw) Ry(pitch) Rx(roll) (negative pitch: nose up; positive roll: left side
+    # up), at the start and end (walks on sloped ground tilt the base to the plane of the feet in their shifts).
+    pitch_from: float = 0.0
+    pitch_to: float = 0.0
+    roll_from: float = 0.0
+    roll_to: float = 0.0
+    # A swing's clearance [m] (the h of its trajectory); None: the gait's step_height.
+    swing_height: float | None = None
 
 
 class BalancePlan(LeafSystem):

@@ -70,7 +70,7 @@ from hosc.linalg import rotation_from_wxyz
 from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
 from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.model.starleth import FOOT_RADIUS
-from hosc.model.terrain import Terrain
+from hosc.model.terrain import BOX_KINDS, Terrain
 from hosc.planning import reference_kernels
 from hosc.planning.balance_plan import BalancePlan, MinimumJerkBlend, Segment
 from hosc.planning.references import (
@@ -232,6 +232,15 @@ ZMP_PHASES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0)
 CHECK_PERIOD = 0.0025
 LIFT_OFF_LEAD = 0.005  # s: how long before a swing its foot is measured (the foot is unloaded and at rest)
 MAX_REACH = 0.38  # m, hip to foot centre; the segments are 2 x 0.2 m
+# How far from its hip the base's height keeps a foot on the box terrains [m]: short of MAX_REACH, so that a leg
+# keeps a bent knee (a straight one is singular for the swing's inverse kinematics) within its tracking errors.
+BASE_REACH = 0.36
+# A swing's clearance over a box terrain: checked at 63 instants of its path (every 1/64 of the swing; the foot
+# moves at most 0.15 m / 64 * pi / 2 = 3.7 mm between them, a quarter of its radius), at most GaitConfig's largest
+# step_height, to 0.2 m / 2^12 = 0.05 mm.
+SWING_CLEARANCE_SAMPLES = np.linspace(0.0, 1.0, 65)[1:-1]
+MAX_SWING_HEIGHT = 0.2
+SWING_HEIGHT_BISECTIONS = 12
 EDGE_SEARCH_RADIUS = 0.08  # m, how far a foothold may move off an edge (gait.edge_margin): about half a step
 # The longest step r_s [m] FlatWalk's stance carries without saturating a joint: measured at the default
 # durations, 0.15 m steps walk 1 m with no saturated tick, 0.175 m saturates on 143 ticks and slips 12 mm, 0.2 m
@@ -434,6 +443,7 @@ class FootstepPlanner(BalancePlan):
         self._foot_weighting = foot_weighting
         self.shortened_steps = 0
         self.edge_moved_footholds = 0  # footholds moved off the terrain's edges (gait.edge_margin)
+        self.capped_swing_heights = 0  # swings whose clearance over the terrain needs more than MAX_SWING_HEIGHT
         self.edge_footholds = 0  # footholds left near an edge, no clear one being within reach and the search
         self.diagonal_shifts = 0
         self.zmp_relaxed_steps = 0  # steps whose way-points could not keep the ZMP bounds (gait.zmp_margin)
@@ -507,12 +517,16 @@ class FootstepPlanner(BalancePlan):
         rows = np.array([self._row(segment, self._references_of[i]) for i, segment in enumerate(self.segments)])
         return timing, (quintic, quintic_duration, self._knots is not None), rows
 
-    @staticmethod
-    def _row(segment: Segment, feet_at_rest: np.ndarray) -> np.ndarray:
+    def _row(self, segment: Segment, feet_at_rest: np.ndarray) -> np.ndarray:
         row = np.zeros(reference_kernels.ROW_SIZE)
         row[reference_kernels.ROW_BASE_FROM : reference_kernels.ROW_BASE_FROM + 3] = segment.base_from
         row[reference_kernels.ROW_BASE_TO : reference_kernels.ROW_BASE_TO + 3] = segment.base_to
         row[reference_kernels.ROW_YAW_FROM], row[reference_kernels.ROW_YAW_TO] = segment.yaw_from, segment.yaw_to
+        row[reference_kernels.ROW_PITCH_FROM] = segment.pitch_from
+        row[reference_kernels.ROW_PITCH_TO] = segment.pitch_to
+        row[reference_kernels.ROW_ROLL_FROM], row[reference_kernels.ROW_ROLL_TO] = segment.roll_from, segment.roll_to
+        height = self._gait.step_height if segment.swing_height is None else segment.swing_height
+        row[reference_kernels.ROW_SWING_HEIGHT] = height
         if segment.kind == "swing":
             row[reference_kernels.ROW_FOOT_FROM : reference_kernels.ROW_FOOT_FROM + 3] = segment.foot_from
             row[reference_kernels.ROW_FOOT_TO : reference_kernels.ROW_FOOT_TO + 3] = segment.foot_to
@@ -536,6 +550,11 @@ class FootstepPlanner(BalancePlan):
             base_to=row[reference_kernels.ROW_BASE_TO : reference_kernels.ROW_BASE_TO + 3].copy(),
             yaw_from=float(row[reference_kernels.ROW_YAW_FROM]),
             yaw_to=float(row[reference_kernels.ROW_YAW_TO]),
+            pitch_from=float(row[reference_kernels.ROW_PITCH_FROM]),
+            pitch_to=float(row[reference_kernels.ROW_PITCH_TO]),
+            roll_from=float(row[reference_kernels.ROW_ROLL_FROM]),
+            roll_to=float(row[reference_kernels.ROW_ROLL_TO]),
+            swing_height=float(row[reference_kernels.ROW_SWING_HEIGHT]),
         )
         segment.feet_at_rest = row[reference_kernels.ROW_FEET :].copy()
         if segment.kind == "swing":
@@ -558,7 +577,6 @@ class FootstepPlanner(BalancePlan):
             quintic_duration,
             continuous,
             self._gait.swing_duration,
-            self._gait.step_height,
             self._gait.touchdown_depth,
             discrete.get_vector(self._anchor).value()[:3],
             discrete.get_vector(self._lift_off).value(),
@@ -660,6 +678,8 @@ class FootstepPlanner(BalancePlan):
         new_rows = np.zeros((WINDOW_ROWS, reference_kernels.ROW_SIZE))
         index = swing_index + 1  # the shift after the touchdown, under way since it
         yaw = float(now[reference_kernels.ROW_YAW_TO])
+        pitch = float(now[reference_kernels.ROW_PITCH_TO])
+        roll = float(now[reference_kernels.ROW_ROLL_TO])
         if legs:
             triangles = [np.delete(stances[j][:, :2], legs[j], axis=0) for j in range(len(legs))]
             previous_triangle = np.delete(feet[:, :2], self.swing_legs[k], axis=0)
@@ -689,26 +709,25 @@ class FootstepPlanner(BalancePlan):
             nominal = self.segments[i]
             j = (i - index) // 2  # the step of this shift or swing among the replanned ones
             if j < len(legs):
-                # The base's height over the ground under the feet that carry the swing, as planned (the contact
-                # points', not the foot centres').
-                support_z = np.mean(
-                    [
-                        self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[1][2]
-                        for f in np.delete(stances[j], legs[j], axis=0)
-                    ]
-                )
-                target = np.array([*w[j], support_z + self._base_height + sinking])
                 half = (yaw + headings[j]) / 2
+                pitch_to, roll_to, base_z = self._stance_attitude(
+                    stances[j], legs[j], stances[j + 1][legs[j]], half, w[j]
+                )
+                target = np.array([*w[j], base_z + sinking])
                 if nominal.kind == "shift":
-                    segment = dc.replace(nominal, base_from=base, base_to=target, yaw_from=yaw, yaw_to=half)
+                    turn = _Attitude((yaw, pitch, roll), (half, pitch_to, roll_to))
+                    segment = dc.replace(nominal, base_from=base, base_to=target, **turn)
                 else:
-                    segment = dc.replace(nominal, base_from=target, base_to=target, yaw_from=half, yaw_to=headings[j])
-                    segment.foot_from, segment.foot_to = stances[j][legs[j]], stances[j + 1][legs[j]]
-                    base, yaw = target, headings[j]
+                    foot_from, foot_to = stances[j][legs[j]], stances[j + 1][legs[j]]
+                    turn = _Attitude((half, pitch_to, roll_to), (headings[j], pitch_to, roll_to))
+                    height = self._swing_height(foot_from, foot_to, count=False)
+                    segment = dc.replace(nominal, base_from=target, base_to=target, swing_height=height, **turn)
+                    segment.foot_from, segment.foot_to = foot_from, foot_to
+                    base, yaw, pitch, roll = target, headings[j], pitch_to, roll_to
                 at_rest = stances[j]
             else:
                 # The last shift and the final hold: standing where the last step left the base.
-                segment = dc.replace(nominal, base_from=base, base_to=base, yaw_from=yaw, yaw_to=yaw)
+                segment = dc.replace(nominal, base_from=base, base_to=base, **_Attitude((yaw, pitch, roll)))
                 at_rest = stances[-1]
             references = np.zeros(SWING_FOOT_REFERENCE_SIZE)
             references.reshape(len(LEGS), 9)[:, 0:3] = at_rest
@@ -838,6 +857,77 @@ class FootstepPlanner(BalancePlan):
         self.edge_footholds += count
         return centre
 
+    def _stance_attitude(
+        self, feet: np.ndarray, swing_leg: int, landing: np.ndarray, heading: float, base_xy: np.ndarray
+    ) -> tuple[float, float, float]:
+        """The base's pitch and roll [rad] and height [m] for the swing of `swing_leg` from the stance `feet` (foot
+        centres, 4 x 3) to `landing`, for a base heading and way-point.
+
+        On flat ground and on the stem (level along its axis): level, at the walk's base height over the mean
+        height of the ground under the three feet that carry the swing (their contact points). On the box
+        terrains: parallel to the least-squares plane through the four feet's contact points (its slope along
+        the heading gives the pitch, across it the roll), and at the height that gives the four hips on average
+        the height over their feet they have standing level, lowered where that would put a foot, or the
+        landing, further than BASE_REACH from its hip.
+        """
+        z = np.array([self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[1][2] for f in feet])
+        if self._terrain.kind not in BOX_KINDS:
+            return 0.0, 0.0, float(np.mean(np.delete(z, swing_leg))) + self._base_height
+        forward = np.array([math.cos(heading), math.sin(heading)])
+        along = feet[:, :2] @ forward
+        across = feet[:, :2] @ np.array([-forward[1], forward[0]])
+        plane = np.column_stack([np.ones(len(feet)), along - along.mean(), across - across.mean()])
+        _, slope, side_slope = np.linalg.lstsq(plane, z, rcond=None)[0]
+        # Nose up on a rise (Ry(pitch) turns the base's x axis to -z for pitch > 0); the roll that then lays the
+        # base's y axis in the plane (left side up for roll > 0).
+        pitch = -math.atan(slope)
+        roll = math.atan(side_slope * math.cos(pitch))
+        # The hips (in the base's x-y plane) in the world relative to the base's origin: Ry(pitch) Rx(roll) p_B,
+        # turned to the heading.
+        hips_B = np.array(self._hips)
+        ct, st, cr, sr = math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
+        rise = -st * hips_B[:, 0] + ct * sr * hips_B[:, 1]
+        hips_xy = base_xy + np.column_stack([ct * hips_B[:, 0] + st * sr * hips_B[:, 1], cr * hips_B[:, 1]]) @ (
+            PlanarRotation(heading).T
+        )
+        height = float(np.mean(z - rise)) + self._base_height
+        for leg, target in [*enumerate(feet), (swing_leg, landing)]:
+            horizontal = float(np.sum((target[:2] - hips_xy[leg]) ** 2))
+            if horizontal < BASE_REACH**2:
+                height = min(height, target[2] + math.sqrt(BASE_REACH**2 - horizontal) - rise[leg])
+        return pitch, roll, height
+
+    def _swing_height(self, start: np.ndarray, end: np.ndarray, count: bool) -> float:
+        """The clearance h of a swing from `start` to `end` (foot centres): gait.step_height where that keeps the
+        foot's sphere at least half of it, step_height sin^2(pi t / T) / 2, off the terrain along the whole path
+        (always on flat ground and on the stem, where the line between footholds never dips into the ground), or
+        the least h that does, found by bisection, where the ground rises above that line (a step's riser, a
+        box's edge); at most MAX_SWING_HEIGHT (counted in capped_swing_heights). The swing's planned end below
+        its foothold (gait.touchdown_depth) is allowed for as it is reached."""
+        h, depth = self._gait.step_height, self._gait.touchdown_depth
+        if self._terrain.kind not in BOX_KINDS:
+            return h
+        s = 0.5 - 0.5 * np.cos(np.pi * SWING_CLEARANCE_SAMPLES)
+        bump = np.sin(np.pi * SWING_CLEARANCE_SAMPLES) ** 2
+        line = start + s[:, None] * (end - np.array([0.0, 0.0, depth]) - start)
+        allowed = FOOT_RADIUS - s * depth + 0.5 * h * bump - 1e-9
+
+        def clears(height):
+            points = line.copy()
+            points[:, 2] += height * bump
+            return bool(np.all(self._terrain.signed_distances(points) >= allowed))
+
+        if clears(h):
+            return h
+        if not clears(MAX_SWING_HEIGHT):
+            self.capped_swing_heights += count
+            return MAX_SWING_HEIGHT
+        low, high = h, MAX_SWING_HEIGHT
+        for _ in range(SWING_HEIGHT_BISECTIONS):
+            middle = 0.5 * (low + high)
+            low, high = (low, middle) if clears(middle) else (middle, high)
+        return high
+
     def _make_segments(self) -> list[Segment]:
         g = self._gait
         feet = self._feet0.copy()
@@ -905,38 +995,34 @@ class FootstepPlanner(BalancePlan):
         t = g.settle_duration
         landed = None
         for k, ((before, after), leg) in enumerate(zip(plans, legs, strict=True)):
-            support_z = np.mean(
-                [
-                    self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[1][2]
-                    for f in np.delete(before, leg, axis=0)
-                ]
-            )
-            target = np.array([*waypoints[k], support_z + base_height])
+            yaw = self.commanded_heading(k)
+            half = (segments[-1].yaw_to + yaw) / 2
+            # On sloped ground the base pitches to the plane of the feet that carry the swing, in the shift, and
+            # holds that through the swing.
+            pitch, roll, base_z = self._stance_attitude(before, leg, after[leg], half, waypoints[k])
+            target = np.array([*waypoints[k], base_z])
             start = segments[-1].base_to
             shift = g.shift_duration
             # The base turns through each step, half in its shift and half in its swing, to the heading commanded
             # by the step's touchdown (gait.yaw_rate on average); turning about its own vertical, it keeps the CoG
             # where the way-points put it.
-            yaw = self.commanded_heading(k)
-            half = (segments[-1].yaw_to + yaw) / 2
-            segments.append(
-                Segment(
-                    "shift",
-                    t,
-                    t + shift,
-                    start,
-                    target,
-                    landed_leg=landed,
-                    next_leg=leg,
-                    yaw_from=segments[-1].yaw_to,
-                    yaw_to=half,
-                )
-            )
+            before_shift = (segments[-1].yaw_to, segments[-1].pitch_to, segments[-1].roll_to)
+            turn = _Attitude(before_shift, (half, pitch, roll))
+            segments.append(Segment("shift", t, t + shift, start, target, landed_leg=landed, next_leg=leg, **turn))
             t += shift
             swing_end = target
             if self._knots is not None:
                 swing_end = np.array([*self._knots[2 * k + 2, 0], target[2]])
-            swing = Segment("swing", t, t + g.swing_duration, target, swing_end, leg, yaw_from=half, yaw_to=yaw)
+            swing = Segment(
+                "swing",
+                t,
+                t + g.swing_duration,
+                target,
+                swing_end,
+                leg,
+                swing_height=self._swing_height(before[leg], after[leg], count=True),
+                **_Attitude((half, pitch, roll), (yaw, pitch, roll)),
+            )
             swing.foot_from, swing.foot_to, swing.feet = before[leg], after[leg], before
             segments.append(swing)
             t += g.swing_duration
@@ -946,12 +1032,10 @@ class FootstepPlanner(BalancePlan):
             self.waypoints.append(target)
         last = segments[-1].base_to
         final = last if self._knots is None else np.array([*self._knots[-1, 0], last[2]])
-        yaw = segments[-1].yaw_to
-        segments.append(
-            Segment("shift", t, t + g.shift_duration, last, final, landed_leg=landed, yaw_from=yaw, yaw_to=yaw)
-        )
+        level = _Attitude((segments[-1].yaw_to, segments[-1].pitch_to, segments[-1].roll_to))
+        segments.append(Segment("shift", t, t + g.shift_duration, last, final, landed_leg=landed, **level))
         t += g.shift_duration
-        segments.append(Segment("hold", t, np.inf, final, final, yaw_from=yaw, yaw_to=yaw))
+        segments.append(Segment("hold", t, np.inf, final, final, **level))
         self._final_feet = feet
         return segments
 
@@ -1016,15 +1100,17 @@ class FootstepPlanner(BalancePlan):
             reference = base_reference(
                 np.array([p[0], p[1], segment.base_from[2]]), np.append(v, 0.0), np.append(a, 0.0)
             )
-        # The heading: a minimum-jerk turn over each segment from yaw_from to yaw_to.
-        yaw, rate, acceleration = segment.yaw_to, 0.0, 0.0
-        if segment.kind != "hold":
+        # The heading, pitch and roll: minimum-jerk turns over each segment from their values at its start to
+        # those at its end.
+        ends = [(segment.yaw_from, segment.yaw_to), (segment.pitch_from, segment.pitch_to)]
+        ends.append((segment.roll_from, segment.roll_to))
+        if segment.kind == "hold":
+            attitude = [(end, 0.0, 0.0) for _, end in ends]
+        else:
             duration = segment.t1 - segment.t0
             b, db, ddb = MinimumJerkBlend((t - segment.t0) / duration, duration)
-            turn = segment.yaw_to - segment.yaw_from
-            yaw, rate, acceleration = segment.yaw_from + b * turn, db * turn, ddb * turn
-        reference[9:13] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        reference[15], reference[18] = rate, acceleration
+            attitude = [(start + b * (end - start), db * (end - start), ddb * (end - start)) for start, end in ends]
+        reference[9:13], reference[13:16], reference[16:19] = AttitudeReference(*attitude)
         return reference
 
     def load_transition_at(self, t: float) -> np.ndarray:
@@ -1134,7 +1220,7 @@ class FootstepPlanner(BalancePlan):
             self._gait.swing_duration,
             segment.foot_from,
             segment.foot_to,
-            self._gait.step_height,
+            self._gait.step_height if segment.swing_height is None else segment.swing_height,
             self._gait.touchdown_depth,
         )
         references[p_slice], references[v_slice], references[a_slice] = p, v, a
@@ -1154,6 +1240,36 @@ class FootstepPlanner(BalancePlan):
     def distance_planned(self) -> float:
         """How far the footholds' centroid moves from the first stance to the last, in the plane [m]."""
         return float(np.linalg.norm(self._final_feet[:, :2].mean(axis=0) - self._feet0[:, :2].mean(axis=0)))
+
+
+def _Attitude(start: tuple, end: tuple | None = None) -> dict:
+    """A segment's heading, pitch and roll from `start` to `end` (yaw, pitch, roll) [rad], as Segment's fields."""
+    end = start if end is None else end
+    return dict(
+        yaw_from=start[0], yaw_to=end[0], pitch_from=start[1], pitch_to=end[1], roll_from=start[2], roll_to=end[2]
+    )
+
+
+def AttitudeReference(yaw: tuple, pitch: tuple, roll: tuple = (0.0, 0.0, 0.0)):
+    """The quaternion (wxyz) of R = Rz(yaw) Ry(pitch) Rx(roll), and the angular velocity and acceleration in the
+    world, for yaw, pitch and roll given as (angle, rate, acceleration) [rad, rad/s, rad/s^2]."""
+    (psi, psi_dot, psi_ddot), (theta, theta_dot, theta_ddot), (phi, phi_dot, phi_ddot) = yaw, pitch, roll
+    # The product of the three turns' quaternions, written out (Drake's RotationMatrix.ToQuaternion may return the
+    # other sign): (cos psi/2, 0, 0, sin psi/2) (cos theta/2, 0, sin theta/2, 0) (cos phi/2, sin phi/2, 0, 0).
+    cz, sz = math.cos(psi / 2), math.sin(psi / 2)
+    cy, sy = math.cos(theta / 2), math.sin(theta / 2)
+    cx, sx = math.cos(phi / 2), math.sin(phi / 2)
+    w0, x0, y0, z0 = cz * cy, -sz * sy, cz * sy, sz * cy
+    quaternion = np.array([w0 * cx - x0 * sx, w0 * sx + x0 * cx, y0 * cx + z0 * sx, z0 * cx - y0 * sx])
+    # w = psi' z + theta' a + phi' b with a = Rz(psi) y and b = Rz(psi) Ry(theta) x, and its derivative.
+    z = np.array([0.0, 0.0, 1.0])
+    a = np.array([-math.sin(psi), math.cos(psi), 0.0])
+    b = np.array([math.cos(psi) * math.cos(theta), math.sin(psi) * math.cos(theta), -math.sin(theta)])
+    w_zy = psi_dot * z + theta_dot * a
+    w = w_zy + phi_dot * b
+    w_dot = psi_ddot * z + theta_ddot * a + phi_ddot * b + psi_dot * theta_dot * np.cross(z, a)
+    w_dot += phi_dot * np.cross(w_zy, b)
+    return quaternion, w, w_dot
 
 
 def SwingBlend(t: float, T: float) -> tuple[float, float, float]:

@@ -30,14 +30,20 @@ BASE_START = SUPPORT_START + SUPPORT_STATE_SIZE
 FEET_START = BASE_START + BASE_REFERENCE_SIZE
 TRANSITION_START = FEET_START + SWING_FOOT_REFERENCE_SIZE
 REFERENCES_SIZE = TRANSITION_START + LOAD_TRANSITION_SIZE
-# A segment's positions in one row: base end points and headings, swing foot end points, feet at rest.
+# A segment's positions in one row: base end points, headings, pitches and rolls, a swing's clearance and its foot's end
+# points, feet at rest.
 ROW_BASE_FROM = 0
 ROW_BASE_TO = 3
 ROW_YAW_FROM = 6
 ROW_YAW_TO = 7
-ROW_FOOT_FROM = 8
-ROW_FOOT_TO = 11
-ROW_FEET = 14
+ROW_PITCH_FROM = 8
+ROW_PITCH_TO = 9
+ROW_ROLL_FROM = 10
+ROW_ROLL_TO = 11
+ROW_SWING_HEIGHT = 12
+ROW_FOOT_FROM = 13
+ROW_FOOT_TO = 16
+ROW_FEET = 19
 ROW_SIZE = ROW_FEET + SWING_FOOT_REFERENCE_SIZE
 
 
@@ -59,6 +65,37 @@ def _swing_blend(t, T):
 
 
 @njit(cache=True)
+def _attitude_into(angles, rates, accelerations, base):
+    # As hosc.planning.footstep_planner.AttitudeReference: the quaternion (wxyz) of Rz(yaw) Ry(pitch) Rx(roll)
+    # and the angular velocity and acceleration in the world, for angles, rates, accelerations (yaw, pitch, roll).
+    yaw, pitch, roll = angles[0], angles[1], angles[2]
+    cz, sz = math.cos(yaw / 2), math.sin(yaw / 2)
+    cy, sy = math.cos(pitch / 2), math.sin(pitch / 2)
+    cx, sx = math.cos(roll / 2), math.sin(roll / 2)
+    w, x, y, z = cz * cy, -sz * sy, cz * sy, sz * cy  # Rz Ry
+    base[9], base[10], base[11], base[12] = w * cx - x * sx, w * sx + x * cx, y * cx + z * sx, z * cx - y * sx
+    c, s, ct, st = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+    # w = yaw' z + pitch' a + roll' b with a = Rz y, b = Rz Ry x; w' adds yaw' pitch' (z x a) + roll' (w_zy x b).
+    a = np.array([-s, c, 0.0])
+    b = np.array([c * ct, s * ct, -st])
+    w_zy = np.array([0.0, 0.0, rates[0]]) + rates[1] * a
+    z_cross_a = np.array([-c, -s, 0.0])
+    w_zy_cross_b = np.array(
+        [w_zy[1] * b[2] - w_zy[2] * b[1], w_zy[2] * b[0] - w_zy[0] * b[2], w_zy[0] * b[1] - w_zy[1] * b[0]]
+    )
+    for j in range(3):
+        base[13 + j] = rates[1] * a[j] + rates[2] * b[j]
+        base[16 + j] = (
+            accelerations[1] * a[j]
+            + accelerations[2] * b[j]
+            + rates[0] * rates[1] * z_cross_a[j]
+            + rates[2] * w_zy_cross_b[j]
+        )
+    base[15] += rates[0]
+    base[18] += accelerations[0]
+
+
+@njit(cache=True)
 def walk_references_into(
     t,
     t0,
@@ -74,7 +111,6 @@ def walk_references_into(
     quintic_duration,
     continuous,
     swing_duration,
-    step_height,
     touchdown_depth,
     offset,
     lift_off,
@@ -98,6 +134,9 @@ def walk_references_into(
     foot_from = row[ROW_FOOT_FROM : ROW_FOOT_FROM + 3]
     foot_to = row[ROW_FOOT_TO : ROW_FOOT_TO + 3]
     yaw_from, yaw_to = row[ROW_YAW_FROM], row[ROW_YAW_TO]
+    pitch_from, pitch_to = row[ROW_PITCH_FROM], row[ROW_PITCH_TO]
+    roll_from, roll_to = row[ROW_ROLL_FROM], row[ROW_ROLL_TO]
+    step_height = row[ROW_SWING_HEIGHT]
     out[:] = 0.0
     k = kind[i]
     # support_state
@@ -136,17 +175,19 @@ def walk_references_into(
     else:
         for c in range(3):
             base[c] = base_from[c]
-    # The heading: a minimum-jerk turn over each segment from yaw_from to yaw_to.
-    yaw, rate, acceleration = yaw_to, 0.0, 0.0
+    # The heading, pitch and roll: minimum-jerk turns over each segment from their values at its start to those
+    # at its end; R = Rz(yaw) Ry(pitch) Rx(roll).
+    angles = np.array([yaw_to, pitch_to, roll_to])
+    rates = np.zeros(3)
+    accelerations = np.zeros(3)
     if k != KIND_HOLD:
         duration = t1[i] - t0[i]
         b, db, ddb = _minimum_jerk((t - t0[i]) / duration, duration)
-        turn = yaw_to - yaw_from
-        yaw, rate, acceleration = yaw_from + b * turn, db * turn, ddb * turn
-    base[9] = math.cos(yaw / 2)
-    base[12] = math.sin(yaw / 2)
-    base[15] = rate
-    base[18] = acceleration
+        starts = np.array([yaw_from, pitch_from, roll_from])
+        for a in range(3):
+            turn = angles[a] - starts[a]
+            angles[a], rates[a], accelerations[a] = starts[a] + b * turn, db * turn, ddb * turn
+    _attitude_into(angles, rates, accelerations, base)
     for c in range(3):
         base[c] += offset[c]
     # swing_foot_references: the feet at rest, the swing foot on its trajectory (Sec. VII-A with errata 1).
