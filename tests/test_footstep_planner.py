@@ -682,6 +682,12 @@ def test_swings_over_the_steps_clear_them_and_the_plain_profile_would_not():
             plain_hits += terrain.signed_distance(plain) < FOOT_RADIUS - gait.touchdown_depth - 1e-9
     assert raised >= 4 and plain_hits > 0
     assert planner.capped_swing_heights == 0
+    # A replan's feet have sunk a little into the ground under load: that alone raises no swing.
+    sunk = np.array([0.0, 0.0, 0.0005])
+    for segment in planner.segments:
+        if segment.kind == "swing" and segment.swing_height == gait.step_height:
+            height = planner._swing_height(segment.foot_from - sunk, segment.foot_to - sunk, count=False)
+            assert height == gait.step_height
     _, flat = _scenario_planner("FlatWalk")
     assert {segment.swing_height for segment in flat.segments if segment.kind == "swing"} == {gait.step_height}
 

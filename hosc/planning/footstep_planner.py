@@ -903,14 +903,18 @@ class FootstepPlanner(BalancePlan):
         (always on flat ground and on the stem, where the line between footholds never dips into the ground), or
         the least h that does, found by bisection, where the ground rises above that line (a step's riser, a
         box's edge); at most MAX_SWING_HEIGHT (counted in capped_swing_heights). The swing's planned end below
-        its foothold (gait.touchdown_depth) is allowed for as it is reached."""
+        its foothold (gait.touchdown_depth) is allowed for as it is reached, and so is a foot that has sunk into the
+        ground under its load, at the start and at the end."""
         h, depth = self._gait.step_height, self._gait.touchdown_depth
         if self._terrain.kind not in BOX_KINDS:
             return h
         s = 0.5 - 0.5 * np.cos(np.pi * SWING_CLEARANCE_SAMPLES)
         bump = np.sin(np.pi * SWING_CLEARANCE_SAMPLES) ** 2
         line = start + s[:, None] * (end - np.array([0.0, 0.0, depth]) - start)
-        allowed = FOOT_RADIUS - s * depth + 0.5 * h * bump - 1e-9
+        # A measured foot sinks a little into the ground under load (the replan's), and a planned one is lowered by
+        # that: each end's own distance, if less than the radius, is the line's floor there.
+        ends = np.minimum(self._terrain.signed_distances(np.vstack([start, end])), FOOT_RADIUS)
+        allowed = (1 - s) * ends[0] + s * ends[1] - s * depth + 0.5 * h * bump - 1e-9
 
         def clears(height):
             points = line.copy()
