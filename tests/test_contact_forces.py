@@ -506,3 +506,49 @@ def test_the_cone_program_of_eq_31_finds_the_nonlinear_programs_optimum(robot_mo
         assert result.mu_required.max() <= 0.6 + 1e-5, solver
         assert np.all(np.abs(result.tau) <= limit + 1e-5), solver
     np.testing.assert_allclose(results["clarabel"].tau, results["snopt"].tau, rtol=0, atol=1e-3)
+
+
+def test_unilateral_min_tangential_presses_with_every_foot_it_can_and_changes_nothing_where_the_closed_form_does(
+    robot_model, stand_positions
+):
+    # Standing, one foot on a face tilted 20 degrees: (29)'s closed form leaves that foot and its diagonal
+    # partner unloaded (the level diagonal carries the weight with no tangential force at all); unilateral has
+    # all four press with min_normal_force at least, for the same motion (Eq. 1). On three feet whose statics
+    # leave one foot at zero (the CoG over the diagonal), lifting it would take kilonewtons of internal force:
+    # the soft bound leaves it, and no force grows beyond the weight. On level ground, where the closed form
+    # presses with every foot, it is used unchanged.
+    robot_model.SetState(stand_positions, np.zeros(18))
+    M, h, qdd = robot_model.CalcMassMatrix(), robot_model.CalcGravityTerm(), np.zeros(18)
+    J_s = robot_model.CalcSupportJacobian(FEET)
+    solution = SolveInverseDynamics(M=M, h=h, J_s=J_s, qdd=qdd)
+    F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
+    weight = -F_sm.reshape(4, 3)[:, 2].sum()
+    level = np.tile([0.0, 0.0, 1.0], (4, 1))
+    tilted = level.copy()
+    tilted[0] = [np.sin(np.radians(20.0)), 0.0, np.cos(np.radians(20.0))]
+    config = AllocatorConfig(unilateral=True)
+
+    def allocate(normals, unloaded=None, **settings):
+        allocator = ContactForceAllocator(AllocatorConfig(**settings), torque_limit=LARGE_LIMIT)
+        result = allocator.AllocateInternalForces(
+            F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, unloaded=unloaded
+        )
+        return result, -np.einsum("ij,ij->i", normals, result.F_s.reshape(4, 3))
+
+    free, free_normal = allocate(tilted)
+    assert free_normal[0] < 1e-6 and free_normal[3] < 1e-6
+    result, normal = allocate(tilted, unilateral=True)
+    assert result.normal_limited and not result.fallback
+    assert np.all(normal >= config.min_normal_force - 1e-4)
+    residual = M @ qdd + h + J_s.T @ result.F_s
+    residual[6:] -= result.tau
+    np.testing.assert_allclose(residual, 0.0, atol=1e-6)
+    # Three feet (RF unloaded), LH left at zero by the statics: left there.
+    three, three_normal = allocate(tilted, unloaded=1, unilateral=True)
+    assert three_normal[2] < config.min_normal_force
+    assert np.abs(three.F_s).max() < weight
+    # Level ground, four feet: the closed form itself.
+    plain, _ = allocate(level)
+    level_result, level_normal = allocate(level, unilateral=True)
+    assert np.all(level_normal > config.min_normal_force) and not level_result.normal_limited
+    np.testing.assert_array_equal(level_result.tau, plain.tau)

@@ -203,6 +203,7 @@ class TickMemory:
     allocator_fallbacks: int = 0
     allocator_torque_limited: int = 0
     allocator_torque_infeasible: int = 0
+    allocator_normal_limited: int = 0  # distributions (29) gave with every foot pressing by its QP (unilateral)
     # Ticks on which the effort limits clipped a torque by more than TORQUE_EXCESS_TOLERANCE (one bit of the drives'
     # torque command: a solution at an active limit overshoots it by rounding), and the most any tick clipped [N m].
     torque_saturated_ticks: int = 0
@@ -228,6 +229,7 @@ class TickMemory:
             self.allocator_torque_infeasible,
             self.torque_saturated_ticks,
             self.torque_saturation_max,
+            self.allocator_normal_limited,
         )
         return x
 
@@ -249,6 +251,7 @@ class TickMemory:
             allocator_torque_infeasible=int(x[kernels.MEM_TORQUE_INFEASIBLE]),
             torque_saturated_ticks=int(x[kernels.MEM_SATURATED_TICKS]),
             torque_saturation_max=float(x[kernels.MEM_SATURATION_MAX]),
+            allocator_normal_limited=int(x[kernels.MEM_NORMAL_LIMITED]),
         )
 
 
@@ -283,6 +286,7 @@ class _Work:
     fallbacks: int = 0
     torque_limited: int = 0
     torque_infeasible: int = 0
+    normal_limited: int = 0
     fallback_this_tick: bool = False  # the main allocation (not Eq. 33's three-leg ones) fell back
 
 
@@ -336,16 +340,18 @@ class ControllerTick:
         self._saturation_index = slice(start, start + NUM_JOINTS)
         self._hybrid = config.mode == "hybrid"
         self.compiled = config.implementation == "compiled"
-        # The force methods the compiled tick computes itself; the others (and limit_torques, which may need a
-        # QP) go through the allocator, as in the reference.
+        # The force methods the compiled tick computes itself; the others (and limit_torques and unilateral, which
+        # may need a QP) go through the allocator, as in the reference.
         self._closed_form = None
-        if self.compiled and not config.limit_torques:
+        if self.compiled and not (config.limit_torques or config.unilateral):
             self._closed_form = _CLOSED_FORM_METHODS.get(config.force_method)
         self._weighting = kernels.WEIGHTING_LOAD if config.foot_weighting == "load" else kernels.WEIGHTING_FIXED
         # The programs (30) and (31) start from (29), which the compiled tick then computes for them (with
         # limit_torques the start is the torque-limited (29), which the allocator computes itself).
         self._program_start = (
-            self.compiled and config.force_method in ("min_friction", "min_torque") and not config.limit_torques
+            self.compiled
+            and config.force_method in ("min_friction", "min_torque")
+            and not (config.limit_torques or config.unilateral)
         )
         # The compiled tick evaluates the paper's tasks itself; any other task (a subclass, the CoG task, a task
         # with row weights) is evaluated by its Evaluate and its rows handed over.
@@ -553,6 +559,7 @@ class ControllerTick:
             allocator_torque_infeasible=memory.allocator_torque_infeasible + work.torque_infeasible,
             torque_saturated_ticks=memory.torque_saturated_ticks + (saturation > TORQUE_EXCESS_TOLERANCE),
             torque_saturation_max=max(memory.torque_saturation_max, saturation),
+            allocator_normal_limited=memory.allocator_normal_limited + work.normal_limited,
         )
         outputs = TickOutputs(
             tau=tau,
@@ -998,6 +1005,7 @@ class ControllerTick:
         work.fallback_this_tick = work.fallback_this_tick or (unloaded is None and allocation.fallback)
         work.torque_limited += int(allocation.torque_limited)
         work.torque_infeasible += int(allocation.torque_infeasible)
+        work.normal_limited += int(allocation.normal_limited)
         return allocation.tau_0
 
     def _update_measured_acceleration(self, q_joints, work: _Work):
@@ -1163,6 +1171,7 @@ class HybridOperationalSpaceController(LeafSystem):
             "allocator_fallbacks": memory.allocator_fallbacks,
             "allocator_torque_limited": memory.allocator_torque_limited,
             "allocator_torque_infeasible": memory.allocator_torque_infeasible,
+            "allocator_normal_limited": memory.allocator_normal_limited,
         }
 
     def _Update(self, context, discrete_state):

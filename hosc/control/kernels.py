@@ -1083,7 +1083,8 @@ MEM_TORQUE_LIMITED = 81
 MEM_TORQUE_INFEASIBLE = 82
 MEM_SATURATED_TICKS = 83
 MEM_SATURATION_MAX = 84
-MEMORY_SIZE = 85
+MEM_NORMAL_LIMITED = 85
+MEMORY_SIZE = 86
 # step()'s `layout` argument: where the diagnostics' entries are (MakeDiagnosticsView's order).
 D_STATUS = 0
 D_NUM_SUPPORT = 1

@@ -58,6 +58,9 @@ CONE_SMOOTHING = 1e-9
 # Torque excess [N m] above which the torque-limited (29) reports that the limits could not be met, and the
 # controller counts a tick as saturated: one bit of the drives' torque command (hosc.can.frames.TORQUE_SCALE).
 TORQUE_EXCESS_TOLERANCE = 1e-3
+# How far below min_normal_force (29)'s closed form may leave a foot before unilateral calls its QP [N]: OSQP's
+# own tolerance (eps_abs 1e-5, on forces of tens of newtons) is well below it.
+NORMAL_FORCE_TOLERANCE = 1e-3
 # Smallest normal force LoadWeights() divides by, relative to the support's mean normal force.
 LOAD_WEIGHT_FLOOR = 0.1
 SOLVERS = ("snopt", "ipopt", "clarabel")
@@ -85,6 +88,11 @@ class AllocatorConfig:
     # joint than its limit, a QP finds the least tangential force within them, instead of the torques being
     # clamped (which changes the contact forces it chose). (30) and (31) always are.
     limit_torques: bool = False
+    # Keep (29) (and its Eq. 33 variants) unilateral: where the closed form would have a support foot press with
+    # less than min_normal_force along its normal, or pull on the ground (on mixed normals it can: one foot on a
+    # ramp, the others level), a QP finds the least tangential force with every support foot pressing at least
+    # that hard (and within the torque limits with limit_torques). (30) and (31) always are.
+    unilateral: bool = False
     # Smallest normal force a stance foot must press with in the optimizing methods [N].
     min_normal_force: float = 2.0
     # Iteration limit of the SQP of (30) and (31) (major iterations for SNOPT, iterations for IPOPT).
@@ -124,6 +132,9 @@ class AllocationResult:
     # runs it (the controller, in its Context) adds these up.
     torque_limited: bool = False
     torque_infeasible: bool = False
+    # Whether (29) would have pulled on the ground or pressed too lightly and its QP gave the distribution
+    # (unilateral).
+    normal_limited: bool = False
 
 
 @dc.dataclass(frozen=True)
@@ -135,6 +146,7 @@ class _Tangential:
     status: str = "ok"
     torque_limited: bool = False
     torque_infeasible: bool = False
+    normal_limited: bool = False
 
 
 def ContactFrames(normals: np.ndarray) -> np.ndarray:
@@ -566,11 +578,13 @@ class _ConeTorqueProgram:
 
 
 class _TorqueLimitedTangentialProgram:
-    """Eq. (29) subject to the joint torque limits: a QP, built once per number of internal-force variables.
+    """Eq. (29) subject to the joint torque limits and, where asked, to unilateral contact: a QP, built once per
+    number of internal-force variables and of pressing feet.
 
     minimize |D^T (F_sm + A tau_0)|^2 + TOTAL_FORCE_WEIGHT |F_sm + A tau_0|^2
-    subject to -tau_max <= tau_m + N_P tau_0 <= tau_max. (For an unloaded foot the caller passes the problem
-    in the coordinates w of tau_0 = particular + Z w, _unloaded_parametrization, so no equality is needed.)
+    subject to -tau_max <= tau_m + N_P tau_0 <= tau_max and -n_i . (F_sm + A tau_0)_i >= min_normal_force for
+    the pressing feet i. (For an unloaded foot the caller passes the problem in the coordinates w of
+    tau_0 = particular + Z w, _unloaded_parametrization, so no equality is needed.)
 
     The small second term stands in for the least-total-force choice that (29)'s closed form makes in the
     directions the tangential cost leaves free (_tangential_then_total). OSQP (with solution polishing) solves
@@ -584,15 +598,25 @@ class _TorqueLimitedTangentialProgram:
 
     TOTAL_FORCE_WEIGHT = 1e-4
     EXCESS_WEIGHT = 1e4  # per N m of excess, against squared newtons of tangential force
+    # Per newton a pressing foot falls short of min_normal_force, against squared newtons of tangential force:
+    # raising a normal force by d through internal forces of k d newtons is taken while k^2 d < PRESS_WEIGHT / 2,
+    # e.g. a foot pulling with 26 N fixed by tangential forces up to 4 times that, not by 30 times.
+    PRESS_WEIGHT = 1e3
 
-    def __init__(self, *, num_internal: int, num_joints: int):
-        self.num_joints, self.num_internal = num_joints, num_internal
+    def __init__(self, *, num_internal: int, num_joints: int, num_pressing: int = 0):
+        self.num_joints, self.num_internal, self.num_pressing = num_joints, num_internal, num_pressing
         self.hard = self._program(with_excess=False)
         self.soft = self._program(with_excess=True)
         self.solver = OsqpSolver()
         self.options = SolverOptions()
         for name, value in (("eps_abs", 1e-5), ("eps_rel", 1e-5), ("polishing", 1), ("max_iter", 4000), ("verbose", 0)):
             self.options.SetOption(OsqpSolver.id(), name, value)
+        if num_pressing:
+            # With the feet's normal forces bounded, OSQP (first order, to 1e-5) left the directions the small
+            # total-force weight alone penalizes far from the optimum: hundreds of newtons of internal force
+            # between two feet, measured on a walk onto a ramp. Clarabel's interior point solves them exactly.
+            self.solver = ClarabelSolver()
+            self.options = SolverOptions()
 
     def _program(self, *, with_excess: bool) -> dict:
         nj, r = self.num_joints, self.num_internal
@@ -610,11 +634,28 @@ class _TorqueLimitedTangentialProgram:
         n = len(variables)
         upper = prog.AddLinearConstraint(np.zeros((nj, n)), np.full(nj, -np.inf), np.zeros(nj), variables)
         lower = prog.AddLinearConstraint(np.zeros((nj, n)), np.zeros(nj), np.full(nj, np.inf), variables)
-        return dict(prog=prog, tau_0=tau_0, cost=cost, upper=upper, lower=lower, excess=with_excess)
+        pressing = None
+        if self.num_pressing:
+            # N (F_sm + A tau_0) - s <= -min_normal_force with s >= 0 at the price PRESS_WEIGHT per newton: the
+            # bound is soft, because in a three-foot support the normal forces are the statics' (the CoG's place
+            # in the triangle) and tangential forces move them only through the feet's heights, so that lifting
+            # a foot the statics leave at zero to min_normal_force can take kilonewtons of internal force.
+            k = self.num_pressing
+            short = prog.NewContinuousVariables(k, "s")
+            prog.AddBoundingBoxConstraint(0.0, np.inf, short)
+            prog.AddLinearCost(np.full(k, self.PRESS_WEIGHT), 0.0, short)
+            pressing = prog.AddLinearConstraint(
+                np.zeros((k, r + k)), np.full(k, -np.inf), np.zeros(k), np.concatenate([tau_0, short])
+            )
+        return dict(prog=prog, tau_0=tau_0, cost=cost, upper=upper, lower=lower, pressing=pressing, excess=with_excess)
 
-    def _solve(self, program, *, Q, c, tau_m, N_P, tau_limit, warm_tau_0):
+    def _solve(self, program, *, Q, c, tau_m, N_P, tau_limit, warm_tau_0, pressing):
         nj = self.num_joints
         program["cost"].evaluator().UpdateCoefficients(Q, c)
+        if pressing is not None:
+            G, h = pressing
+            k = len(h)
+            program["pressing"].evaluator().UpdateCoefficients(np.hstack([G, -np.eye(k)]), np.full(k, -np.inf), h)
         if program["excess"]:
             upper_A, lower_A = np.hstack([N_P, -np.eye(nj)]), np.hstack([N_P, np.eye(nj)])
             guess = np.concatenate(
@@ -625,13 +666,18 @@ class _TorqueLimitedTangentialProgram:
             guess = warm_tau_0
         program["upper"].evaluator().UpdateCoefficients(upper_A, np.full(nj, -np.inf), tau_limit - tau_m)
         program["lower"].evaluator().UpdateCoefficients(lower_A, -tau_limit - tau_m, np.full(nj, np.inf))
+        if pressing is not None:
+            guess = np.concatenate([guess, np.maximum(pressing[0] @ warm_tau_0 - pressing[1], 0.0)])
         return self.solver.Solve(program["prog"], guess, self.options)
 
-    def solve(self, *, F_sm, A, D_T, tau_m, N_P, tau_limit, warm_tau_0):
+    def solve(self, *, F_sm, A, D_T, tau_m, N_P, tau_limit, warm_tau_0, pressing=None):
         """tau_0, the largest torque excess [N m] (0 when the limits hold) and "ok"; or None, inf and the
-        solver's status."""
+        solver's status. pressing: (N, min_normal_force) with N (k x 3c) the pressing feet's normals n_i^T in
+        their blocks, or None."""
         B, b = D_T @ A, D_T @ F_sm
         w = self.TOTAL_FORCE_WEIGHT
+        # N (F_sm + A tau_0) <= -min_normal_force: each pressing foot's force on the ground along its normal.
+        rows = None if pressing is None else (pressing[0] @ A, -pressing[1] - pressing[0] @ F_sm)
         arguments = dict(
             Q=2 * (B.T @ B + w * A.T @ A),
             c=2 * (B.T @ b + w * A.T @ F_sm),
@@ -639,13 +685,14 @@ class _TorqueLimitedTangentialProgram:
             N_P=N_P,
             tau_limit=tau_limit,
             warm_tau_0=warm_tau_0,
+            pressing=rows,
         )
         # The closed form that brought us here least-squares the total force in (29)'s free directions, the QP
         # weighs it by TOTAL_FORCE_WEIGHT, so the QP's unconstrained minimizer can meet the limits where the
         # closed form did not. Then it is the solution, and OSQP is not called: its polish, finding no active
         # constraint, would print a note to stdout whatever its verbosity (OSQP 1.0).
         free = np.linalg.lstsq(arguments["Q"], -arguments["c"], rcond=None)[0]
-        if np.all(np.abs(tau_m + N_P @ free) <= tau_limit):
+        if np.all(np.abs(tau_m + N_P @ free) <= tau_limit) and (rows is None or np.all(rows[0] @ free <= rows[1])):
             return free, 0.0, "ok"
         program = self.hard
         result = self._solve(program, **arguments)
@@ -674,7 +721,8 @@ class ContactForceAllocator:
         self.torque_limit = np.asarray(torque_limit, dtype=float)
         self.W = np.ones_like(self.torque_limit) if torque_weight is None else np.asarray(torque_weight)
         self._programs: dict[tuple[int, int], _FrictionProgram] = {}
-        self._tangential_programs: dict[int, _TorqueLimitedTangentialProgram] = {}  # by number of variables
+        # By number of variables and of pressing feet.
+        self._tangential_programs: dict[tuple[int, int], _TorqueLimitedTangentialProgram] = {}
 
     def _program(self, num_feet: int, num_internal: int):
         key = (num_feet, num_internal)
@@ -696,25 +744,38 @@ class ContactForceAllocator:
         """tau_0 of (29), or with limit_torques of its torque-limited QP where the closed form exceeds a limit
         (if the QP fails, the closed form is used and `fallback` says so); closed_form: (29)'s tau_0 without
         `unloaded` if known."""
-        if closed_form is not None and unloaded is None and not self.config.limit_torques:
+        limits, unilateral = self.config.limit_torques, self.config.unilateral
+        if closed_form is not None and unloaded is None and not (limits or unilateral):
             return _Tangential(np.asarray(closed_form, dtype=float))
         tau_0, alphas = _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, self.config.foot_weighting)
-        if not self.config.limit_torques:
+        if not (limits or unilateral):
             return _Tangential(tau_0)
         # Only the joints the internal forces act on: a swing leg's torque (rows of N_P that are zero) is the
         # same for every distribution, so its limit is the output clamp's business, not the allocation's.
-        limit = np.where(np.abs(N_P).max(axis=1) > 1e-9, self.torque_limit, np.inf)
-        if np.all(np.abs(tau_m + N_P @ tau_0) <= limit):
+        limit = np.full(len(self.torque_limit), np.inf)
+        if limits:
+            limit = np.where(np.abs(N_P).max(axis=1) > 1e-9, self.torque_limit, np.inf)
+        torques_hold = bool(np.all(np.abs(tau_m + N_P @ tau_0) <= limit))
+        pressing, presses = None, True
+        if unilateral:
+            # The pressing feet's normals n_i^T in their blocks: N F_s stacks n_i . F_s,i.
+            feet = [i for i in range(len(frames)) if i != unloaded]
+            N = np.zeros((len(feet), A.shape[0]))
+            for row, i in enumerate(feet):
+                N[row, 3 * i : 3 * i + 3] = frames[i][:, 2]
+            pressing = (N, self.config.min_normal_force)
+            presses = bool(np.all(-(N @ (F_sm + A @ tau_0)) >= self.config.min_normal_force - NORMAL_FORCE_TOLERANCE))
+        if torques_hold and presses:
             return _Tangential(tau_0)
         particular, Z = np.zeros(A.shape[1]), np.eye(A.shape[1])
         if unloaded is not None:
             particular, Z = _unloaded_parametrization(F_sm, A, unloaded)
         if Z.shape[1] == 0:
             return _Tangential(tau_0)  # the unloaded foot fixes every internal force
-        key = Z.shape[1]
+        key = (Z.shape[1], 0 if pressing is None else len(pressing[0]))
         if key not in self._tangential_programs:
             self._tangential_programs[key] = _TorqueLimitedTangentialProgram(
-                num_internal=key, num_joints=len(self.torque_limit)
+                num_internal=key[0], num_joints=len(self.torque_limit), num_pressing=key[1]
             )
         w, excess, status = self._tangential_programs[key].solve(
             F_sm=F_sm + A @ particular,
@@ -724,19 +785,17 @@ class ContactForceAllocator:
             N_P=N_P @ Z,
             tau_limit=limit,
             warm_tau_0=Z.T @ (tau_0 - particular),
+            pressing=pressing,
         )
         limited = None if w is None else particular + Z @ w
         if limited is None or not np.all(np.isfinite(limited)):
             return _Tangential(tau_0, fallback=True, status=status)
+        flags = dict(torque_limited=not torques_hold, normal_limited=not presses)
         if excess > TORQUE_EXCESS_TOLERANCE:
             # No internal force keeps every joint within its limit: the least excess is used, and reported.
-            return _Tangential(
-                limited,
-                status=f"torque limits exceeded by {excess:.2f} N m at least",
-                torque_limited=True,
-                torque_infeasible=True,
-            )
-        return _Tangential(limited, torque_limited=True)
+            status = f"torque limits exceeded by {excess:.2f} N m at least"
+            return _Tangential(limited, status=status, torque_infeasible=True, **flags)
+        return _Tangential(limited, **flags)
 
     def Allocate(
         self,
@@ -865,4 +924,5 @@ class ContactForceAllocator:
             A=A,
             torque_limited=tangential.torque_limited,
             torque_infeasible=tangential.torque_infeasible,
+            normal_limited=tangential.normal_limited,
         )

@@ -26,6 +26,7 @@ METRICS = {
     "allocator_fallbacks": "distributions in which a force optimizer failed and (29) was used",
     "allocator_torque_limited": "distributions that (29) gave within the torque limits by its QP (limit_torques)",
     "allocator_torque_infeasible": "of those, the ones in which no distribution met every limit",
+    "allocator_normal_limited": "distributions that (29) gave with every support foot pressing by its QP (unilateral)",
     "torque_saturated_ticks": "controller ticks on which the effort limits clipped a torque by more than 1e-3 N m"
     " (one bit of the drives' torque command)",
     "torque_saturation_max_nm": "the most the effort limits clipped a joint's torque on any tick [N m]",
