@@ -120,8 +120,9 @@ def walk_references_into(
 
     The segments (n): their start and end times, kind (KIND_*), swing leg, landed and next leg of a shift (-1 for
     none), and for a continuous base each segment's quintic (n, 6, 2: monomial coefficients in the phase s) and
-    duration; rows (m, ROW_SIZE): the positions of segments start to start + m - 1 (ROW_* layout: base end points
-    and headings, swing foot end points, the feet at rest laid out as the foot references), and forecast (n,
+    duration; rows (m, ROW_SIZE): the positions of segments start to start + m - 1 (ROW_* layout: base end points,
+    headings, pitches and rolls, the swing's clearance and its foot's end points, the feet at rest laid out as the
+    foot references), and forecast (n,
     ROW_SIZE) those of every segment, for the segments outside rows. offset: the anchor
     offset (3); lift_off: [measured - planned start of the swing foot (3); index of its segment].
     """
