@@ -65,34 +65,29 @@ def _swing_blend(t, T):
 
 
 @njit(cache=True)
-def _attitude_into(angles, rates, accelerations, base):
+def _attitude_into(yaw, pitch, roll, rates, accelerations, base):
     # As hosc.planning.footstep_planner.AttitudeReference: the quaternion (wxyz) of Rz(yaw) Ry(pitch) Rx(roll)
-    # and the angular velocity and acceleration in the world, for angles, rates, accelerations (yaw, pitch, roll).
-    yaw, pitch, roll = angles[0], angles[1], angles[2]
+    # and the angular velocity and acceleration in the world, for the rates and accelerations (yaw, pitch, roll)
+    # as tuples. Scalars only: this runs at every evaluation of the references.
+    yaw_rate, pitch_rate, roll_rate = rates
+    yaw_acceleration, pitch_acceleration, roll_acceleration = accelerations
     cz, sz = math.cos(yaw / 2), math.sin(yaw / 2)
     cy, sy = math.cos(pitch / 2), math.sin(pitch / 2)
     cx, sx = math.cos(roll / 2), math.sin(roll / 2)
     w, x, y, z = cz * cy, -sz * sy, cz * sy, sz * cy  # Rz Ry
     base[9], base[10], base[11], base[12] = w * cx - x * sx, w * sx + x * cx, y * cx + z * sx, z * cx - y * sx
     c, s, ct, st = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
-    # w = yaw' z + pitch' a + roll' b with a = Rz y, b = Rz Ry x; w' adds yaw' pitch' (z x a) + roll' (w_zy x b).
-    a = np.array([-s, c, 0.0])
-    b = np.array([c * ct, s * ct, -st])
-    w_zy = np.array([0.0, 0.0, rates[0]]) + rates[1] * a
-    z_cross_a = np.array([-c, -s, 0.0])
-    w_zy_cross_b = np.array(
-        [w_zy[1] * b[2] - w_zy[2] * b[1], w_zy[2] * b[0] - w_zy[0] * b[2], w_zy[0] * b[1] - w_zy[1] * b[0]]
-    )
-    for j in range(3):
-        base[13 + j] = rates[1] * a[j] + rates[2] * b[j]
-        base[16 + j] = (
-            accelerations[1] * a[j]
-            + accelerations[2] * b[j]
-            + rates[0] * rates[1] * z_cross_a[j]
-            + rates[2] * w_zy_cross_b[j]
-        )
-    base[15] += rates[0]
-    base[18] += accelerations[0]
+    # w = yaw' z + pitch' a + roll' b with a = Rz y = (-s, c, 0), b = Rz Ry x; w' adds yaw' pitch' (z x a) with
+    # z x a = (-c, -s, 0), and roll' (w_zy x b) with w_zy = yaw' z + pitch' a.
+    b0, b1, b2 = c * ct, s * ct, -st
+    w0, w1, w2 = -s * pitch_rate, c * pitch_rate, yaw_rate
+    base[13] = w0 + roll_rate * b0
+    base[14] = w1 + roll_rate * b1
+    base[15] = w2 + roll_rate * b2
+    turn = yaw_rate * pitch_rate
+    base[16] = -s * pitch_acceleration + roll_acceleration * b0 - turn * c + roll_rate * (w1 * b2 - w2 * b1)
+    base[17] = c * pitch_acceleration + roll_acceleration * b1 - turn * s + roll_rate * (w2 * b0 - w0 * b2)
+    base[18] = yaw_acceleration + roll_acceleration * b2 + roll_rate * (w0 * b1 - w1 * b0)
 
 
 @njit(cache=True)
@@ -178,17 +173,20 @@ def walk_references_into(
             base[c] = base_from[c]
     # The heading, pitch and roll: minimum-jerk turns over each segment from their values at its start to those
     # at its end; R = Rz(yaw) Ry(pitch) Rx(roll).
-    angles = np.array([yaw_to, pitch_to, roll_to])
-    rates = np.zeros(3)
-    accelerations = np.zeros(3)
-    if k != KIND_HOLD:
+    if k == KIND_HOLD:
+        _attitude_into(yaw_to, pitch_to, roll_to, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), base)
+    else:
         duration = t1[i] - t0[i]
         b, db, ddb = _minimum_jerk((t - t0[i]) / duration, duration)
-        starts = np.array([yaw_from, pitch_from, roll_from])
-        for a in range(3):
-            turn = angles[a] - starts[a]
-            angles[a], rates[a], accelerations[a] = starts[a] + b * turn, db * turn, ddb * turn
-    _attitude_into(angles, rates, accelerations, base)
+        turn, tilt, lean = yaw_to - yaw_from, pitch_to - pitch_from, roll_to - roll_from
+        _attitude_into(
+            yaw_from + b * turn,
+            pitch_from + b * tilt,
+            roll_from + b * lean,
+            (db * turn, db * tilt, db * lean),
+            (ddb * turn, ddb * tilt, ddb * lean),
+            base,
+        )
     for c in range(3):
         base[c] += offset[c]
     # swing_foot_references: the feet at rest, the swing foot on its trajectory (Sec. VII-A with errata 1).
