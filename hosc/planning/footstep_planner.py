@@ -702,6 +702,7 @@ class FootstepPlanner(BalancePlan):
                 discrete_state.set_value(self._replan_counts, counts)
                 return
             discrete_state.set_value(self._replan_counts, counts)
+        attitudes = {}
         for r in range(WINDOW_ROWS):
             i = index + r
             if i >= len(self.segments):
@@ -710,9 +711,9 @@ class FootstepPlanner(BalancePlan):
             j = (i - index) // 2  # the step of this shift or swing among the replanned ones
             if j < len(legs):
                 half = (yaw + headings[j]) / 2
-                pitch_to, roll_to, base_z = self._stance_attitude(
-                    stances[j], legs[j], stances[j + 1][legs[j]], half, w[j]
-                )
+                if j not in attitudes:  # a step's shift and swing share it
+                    attitudes[j] = self._stance_attitude(stances[j], legs[j], stances[j + 1][legs[j]], half, w[j])
+                pitch_to, roll_to, base_z = attitudes[j]
                 target = np.array([*w[j], base_z + sinking])
                 if nominal.kind == "shift":
                     turn = _Attitude((yaw, pitch, roll), (half, pitch_to, roll_to))
