@@ -552,3 +552,71 @@ def test_unilateral_min_tangential_presses_with_every_foot_it_can_and_changes_no
     level_result, level_normal = allocate(level, unilateral=True)
     assert np.all(level_normal > config.min_normal_force) and not level_result.normal_limited
     np.testing.assert_array_equal(level_result.tau, plain.tau)
+
+
+def _least_friction_by_bisection(F_sm, A, frames, min_normal_force, tau_m, N_P, tau_limit, tolerance=1e-7):
+    """(30)'s optimum, independently of the SQP: the least mu at which the cones |g_t,i| <= mu g_z,i, the normal
+    forces' lower bound and the torque limits admit an internal force (a second-order cone feasibility problem
+    for each mu, Clarabel), by bisection; (30) is quasi-convex, so this is its global optimum."""
+    from pydrake.solvers import ClarabelSolver, MathematicalProgram
+
+    c, r = len(frames), A.shape[1]
+    C = -np.einsum("cji,cjk->cik", np.asarray(frames), A.reshape(c, 3, r))
+    d = -np.einsum("cji,cj->ci", np.asarray(frames), F_sm.reshape(c, 3))
+
+    def feasible(mu):
+        prog = MathematicalProgram()
+        tau_0 = prog.NewContinuousVariables(r)
+        for C_i, d_i in zip(C, d, strict=True):
+            prog.AddLorentzConeConstraint(np.vstack([mu * C_i[2], C_i[:2]]), np.r_[mu * d_i[2], d_i[:2]], tau_0)
+            prog.AddLinearConstraint(C_i[2][None, :], [min_normal_force - d_i[2]], [np.inf], tau_0)
+        prog.AddLinearConstraint(N_P, -tau_limit - tau_m, tau_limit - tau_m, tau_0)
+        return ClarabelSolver().Solve(prog).is_success()
+
+    low, high = 0.0, 10.0
+    while high - low > tolerance:
+        middle = 0.5 * (low + high)
+        low, high = (low, middle) if feasible(middle) else (middle, high)
+    return high
+
+
+@pytest.mark.parametrize("num_feet", [3, 4])
+def test_min_friction_finds_the_global_optimum_of_equation_30(robot_model, num_feet):
+    # Moving stances on the stem (faces tilted by up to 40 degrees): the SQP (started by Lawson's iterations from
+    # (29)) ends at the least friction ratio any internal force allows, found independently by bisection on mu
+    # over the second-order cone feasibility problems. Within SNOPT's optimality tolerance (1e-5, relative).
+    from hosc.forces.contact_forces import ContactFrames
+    from hosc.forces.friction_start import LAWSON_ITERATIONS, lawson_start
+
+    rng = np.random.default_rng(30 + num_feet)
+    terrain, stance, feet = _stem_stance(num_feet)
+    limit = np.full(12, 40.0)
+    allocator = ContactForceAllocator(AllocatorConfig(force_method="min_friction"), torque_limit=limit)
+    tangential = ContactForceAllocator(AllocatorConfig(force_method="min_tangential"), torque_limit=limit)
+    checked = 0
+    for _ in range(8):
+        q = stance.copy()
+        q[7:] += rng.uniform(-0.02, 0.02, 12)
+        M, h, J_s, _, qdd, solution = _motion(robot_model, q, rng.normal(scale=0.1, size=18), feet, rng)
+        normals = terrain.normals_at(robot_model.CalcFootPositions(feet))
+        args = dict(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals)
+        result = allocator.Allocate(**args)
+        start = tangential.Allocate(**args)
+        if result.fallback:
+            continue  # no distribution presses with every foot: nothing to compare
+        frames = ContactFrames(normals)
+        optimum = _least_friction_by_bisection(result.F_sm, result.A, frames, 2.0, solution.tau_m, solution.N_P, limit)
+        assert result.mu_required.max() == pytest.approx(optimum, abs=1e-4)
+        assert np.all(np.abs(result.tau) <= limit + 1e-6)
+        # Lawson's start needs no more friction than (29)'s (inf: not every foot presses with min_normal_force),
+        # and (without binding torque limits) no less than the optimum.
+        C = -np.einsum("cji,cjk->cik", frames, result.A.reshape(num_feet, 3, -1)).reshape(3 * num_feet, -1)
+        d = -np.einsum("cji,cj->ci", frames, result.F_sm.reshape(num_feet, 3)).ravel()
+        _, lawson_ratio = lawson_start(C, d, start.tau_0, 2.0, 0.1, LAWSON_ITERATIONS)
+        g_start = (C @ start.tau_0 + d).reshape(num_feet, 3)
+        start_ratio = start.mu_required.max() if g_start[:, 2].min() >= 2.0 else np.inf
+        assert lawson_ratio <= start_ratio + 1e-12
+        if np.all(np.abs(start.tau) < limit):
+            assert lawson_ratio >= optimum - 1e-6
+        checked += 1
+    assert checked >= 6

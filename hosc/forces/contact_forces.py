@@ -44,16 +44,18 @@ from pydrake.solvers import (
 )
 from pydrake.symbolic import sqrt
 
+from hosc.forces.friction_start import LAWSON_ITERATIONS, lawson_start
 from hosc.linalg import complete_qr, solve_upper_triangular, svd
 from hosc.validation import check_choice, check_range
 
 FORCE_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_torque", "selective")
 WEIGHTINGS = ("fixed", "load")
-# Constraint tolerance for accepting an SQP iterate left by the iteration limit (N, N m).
+# Constraint tolerance for accepting an SQP iterate left by the iteration limit, in the program's units (FORCE_SCALE
+# newtons, N m): 1 mN and 1e-5 N m.
 ITERATE_TOLERANCE = 1e-5
-# The SQP's friction cones are |f_t| = sqrt(f_x^2 + f_y^2 + CONE_SMOOTHING^2) <= mu f_n [N]: far below a drive's
-# torque resolution mapped to the foot, so the cone is the same; an unloaded foot (f = 0) misses it by this much,
-# well inside the solvers' feasibility tolerance.
+# The SQP's friction cones are |f_t| = sqrt(f_x^2 + f_y^2 + CONE_SMOOTHING^2) <= mu f_n (in FORCE_SCALE N): far below
+# a drive's torque resolution mapped to the foot, so the cone is the same; an unloaded foot (f = 0) misses it by this
+# much, well inside the solvers' feasibility tolerance.
 CONE_SMOOTHING = 1e-9
 # Torque excess [N m] above which the torque-limited (29) reports that the limits could not be met, and the
 # controller counts a tick as saturated: one bit of the drives' torque command (hosc.can.frames.TORQUE_SCALE).
@@ -64,6 +66,11 @@ NORMAL_FORCE_TOLERANCE = 1e-3
 # Smallest normal force LoadWeights() divides by, relative to the support's mean normal force.
 LOAD_WEIGHT_FLOOR = 0.1
 SOLVERS = ("snopt", "ipopt", "clarabel")
+# The SQP programs' unit of force [N], about a foot's share of StarlETH's weight: their forces are of order one
+# beside the friction ratio, so that SNOPT's optimality test, relative to the variables' scale, is met where the
+# ratio is optimal too. In newtons it stopped up to 4e-4 above (30)'s optimum in 52 of 820 of hosc-bench's
+# stances; in this unit the optimum is found in all of them (one run each, compared stance by stance).
+FORCE_SCALE = 100.0
 
 
 @dc.dataclass
@@ -402,7 +409,8 @@ def ProjectedProgress(r_b: np.ndarray, r_0: np.ndarray, r_1: np.ndarray) -> floa
 
 
 class _FrictionProgram:
-    """The SQP of Eq. (30) or (31) for one support size, built once; coefficients change per call."""
+    """The SQP of Eq. (30) or (31) for one support size, built once; coefficients change per call. Its forces are
+    in FORCE_SCALE newtons."""
 
     def __init__(self, *, method: str, num_feet: int, num_internal: int, num_joints: int, config: AllocatorConfig):
         self.method = method
@@ -432,7 +440,8 @@ class _FrictionProgram:
             prog.AddConstraint(tangential - self.s * gz[i], -np.inf, 0.0)
         # Every stance foot presses with at least min_normal_force; an unloaded foot (Eq. 33's F^{i}, F^{j})
         # gets g = 0 instead, set per call.
-        self.g_lower = np.tile([-np.inf, -np.inf, config.min_normal_force], c)
+        self.min_normal_force = config.min_normal_force
+        self.g_lower = np.tile([-np.inf, -np.inf, config.min_normal_force / FORCE_SCALE], c)
         self.g_bounds = prog.AddBoundingBoxConstraint(self.g_lower, np.full(3 * c, np.inf), self.g)
         if method == "min_friction":
             prog.AddBoundingBoxConstraint(0.0, 10.0, self.s)
@@ -448,6 +457,10 @@ class _FrictionProgram:
             self.options.SetOption(SnoptSolver.id(), "Major iterations limit", config.max_iterations)
             self.options.SetOption(SnoptSolver.id(), "Major feasibility tolerance", 1e-6)
             self.options.SetOption(SnoptSolver.id(), "Major optimality tolerance", 1e-5)
+            # No iteration log: SNOPT formats its lines even with no print file open (a tenth of the solve's time
+            # on hosc-bench's stances).
+            self.options.SetOption(SnoptSolver.id(), "Major print level", 0)
+            self.options.SetOption(SnoptSolver.id(), "Minor print level", 0)
         else:
             self.options.SetOption(IpoptSolver.id(), "max_iter", config.max_iterations)
             self.options.SetOption(IpoptSolver.id(), "print_level", 0)
@@ -461,7 +474,8 @@ class _FrictionProgram:
 
     def solve(self, *, F_sm, A, frames, tau_m, N_P, tau_limit, W, warm_tau_0, unloaded=None):
         """tau_0 and "ok" (or a note on the iterate used), or None and the solver's status; `unloaded`: index of
-        a foot held at zero force."""
+        a foot held at zero force. warm_tau_0: (29)'s solution, the start (for (30) on a full support, the start
+        is Lawson's from it, see hosc.forces.friction_start)."""
         c = len(frames)
         lower, upper = self.g_lower, self.g_upper
         if unloaded is not None:
@@ -469,6 +483,7 @@ class _FrictionProgram:
             lower[3 * unloaded : 3 * unloaded + 3] = 0.0
             upper[3 * unloaded : 3 * unloaded + 3] = 0.0
         self.g_bounds.evaluator().set_bounds(lower, upper)
+        F_sm, A = F_sm / FORCE_SCALE, A / FORCE_SCALE
         # [R | A] with R = diag(R_i): only the frames' blocks and A change.
         equation = self.force_matrix
         for i, frame in enumerate(frames):
@@ -480,14 +495,22 @@ class _FrictionProgram:
             # (tau_m + N_P tau_0)^T W (tau_m + N_P tau_0) = tau_0^T (N_P^T W N_P) tau_0 + 2 tau_m^T W N_P tau_0 + ...
             WN = W[:, None] * N_P
             self.torque_cost.evaluator().UpdateCoefficients(2 * N_P.T @ WN, 2 * WN.T @ tau_m, tau_m @ (W * tau_m))
-        f = -(F_sm + A @ warm_tau_0)
-        g = np.einsum("cji,cj->ci", np.asarray(frames), f.reshape(c, 3))  # R_i^T f_i per foot
+        # The reactions in the contact frames, g_i = R_i^T f_i = C_i tau_0 + d_i, f = -(F_sm + A tau_0).
+        frames = np.asarray(frames)
+        C = -np.einsum("cji,cjk->cik", frames, A.reshape(c, 3, -1)).reshape(3 * c, -1)
+        d = -np.einsum("cji,cj->ci", frames, F_sm.reshape(c, 3)).ravel()
+        start = np.asarray(warm_tau_0, dtype=float)
+        if self.method == "min_friction" and unloaded is None:
+            start, _ = lawson_start(
+                C, d, start, self.min_normal_force / FORCE_SCALE, LOAD_WEIGHT_FLOOR, LAWSON_ITERATIONS
+            )
+        g = (C @ start + d).reshape(c, 3)
         if unloaded is not None:
             g[unloaded] = 0.0
-        start_friction = float(np.max(np.hypot(g[:, 0], g[:, 1]) / np.maximum(g[:, 2], 1e-6)))
+        start_friction = float(np.max(np.hypot(g[:, 0], g[:, 1]) / np.maximum(g[:, 2], 1e-6 / FORCE_SCALE)))
         # The start in the program's own variable order (tau_0, g, mu), without a lookup per variable.
         guess = self.initial_guess
-        guess[self.tau_0_index] = warm_tau_0
+        guess[self.tau_0_index] = start
         guess[self.g_index] = g.ravel()
         guess[self.s_index] = min(start_friction + 1e-3, 10.0)
         result = self.solver.Solve(self.prog, guess, self.options)
@@ -495,7 +518,7 @@ class _FrictionProgram:
         if not result.is_success():
             status = str(result.get_solution_result())
             # Out of iterations, the last iterate is still a valid distribution if it meets every constraint,
-            # and for (30) worth taking if it needs no more friction than the (29) start: use it, not more
+            # and for (30) worth taking if it needs no more friction than its start: use it, not more
             # iterations, so the worst-case solve time stays bounded.
             x = result.get_x_val()
             usable = (
