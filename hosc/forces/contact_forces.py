@@ -68,8 +68,8 @@ LOAD_WEIGHT_FLOOR = 0.1
 SOLVERS = ("snopt", "ipopt", "clarabel")
 # The SQP programs' unit of force [N], about a foot's share of StarlETH's weight: their forces are of order one
 # beside the friction ratio, so that SNOPT's optimality test, relative to the variables' scale, is met where the
-# ratio is optimal too. In newtons it stopped up to 4e-4 above (30)'s optimum in 52 of 820 of hosc-bench's
-# stances; in this unit the optimum is found in all of them (one run each, compared stance by stance).
+# ratio is optimal too. Compared stance by stance on 820 of hosc-bench's stances (one run each): in newtons, the
+# program ended up to 4e-4 above the ratio it reaches in this unit in 52 of them, and never more than 1e-4 below it.
 FORCE_SCALE = 100.0
 
 
