@@ -4,7 +4,8 @@ Experiments: speed (hosc-bench's stages and FlatWalk's realtime factor), fig4 (s
 Sec. VII-C), fig5 (required friction per force method on the stem, and support changes with Eq. 33,
 Sec. VIII-A), fig6 (the SEA's LQG position controller, Sec. VIII-B), fig7 (the same controller in an idealized
 and in a realistic simulation), fig9 (walking on the tree stem with and without the surface normals),
-robustness (Monte-Carlo success rates with 95 % intervals), scaling (the same sweep with one and two workers)
+robustness (Monte-Carlo success rates with 95 % intervals), terrain (the force methods walking a slope, steps and
+a rough field, beyond the paper; not part of all), scaling (the same sweep with one and two workers)
 and all (every one of them and an index of the paper's claims).
 
 Trials run in local worker processes (--workers), on a Dask LocalCluster of that many processes (--dask), or
@@ -36,7 +37,8 @@ def _parser() -> argparse.ArgumentParser:
         "--seeds",
         type=int,
         default=ROBUSTNESS_MIN_TRIALS,
-        help=f"Monte-Carlo trials per scenario for robustness (default {ROBUSTNESS_MIN_TRIALS})",
+        help=f"Monte-Carlo trials per scenario for robustness, per terrain kind and force method for terrain "
+        f"(default {ROBUSTNESS_MIN_TRIALS})",
     )
     parser.add_argument(
         "--docs",

@@ -249,8 +249,8 @@ def test_bad_experiment_names_and_worker_counts_exit_2_naming_what_is_allowed(tm
     result = _experiment("fig8", "--out", str(tmp_path))
     assert result.returncode == 2
     assert (
-        "unknown experiment 'fig8'; available: speed, fig4, fig5, fig6, fig7, fig9, robustness, scaling, all"
-        in result.stderr
+        "unknown experiment 'fig8'; available: speed, fig4, fig5, fig6, fig7, fig9, robustness, terrain, scaling, "
+        "all" in result.stderr
     )
     result = _experiment("fig5", "--out", str(tmp_path), "--workers", "0")
     assert result.returncode == 2
@@ -398,3 +398,77 @@ def test_all_writes_an_index_of_every_claim_and_keeps_going_past_a_broken_experi
     assert "old table" not in text and text.endswith(f"{README_TABLE_END}\n\nmore\n")
     assert "| [first](docs/results.md#first) | what first measures. | 1 of 1 |" in text
     assert "| [third](docs/results.md#third) | what third measures. | 0 of 1 |" in text
+
+
+def test_terrain_trials_walk_each_course_with_each_force_method_on_the_same_ground_per_seed():
+    from hosc.experiments.terrain import TERRAIN_COURSES, TERRAIN_METHODS, TerrainTrials
+
+    trials, parameters = TerrainTrials(2)
+    assert len(trials) == len(TERRAIN_COURSES) * len(TERRAIN_METHODS) * 2
+    assert TerrainTrials(2) == (trials, parameters)
+    for key, text in trials.items():
+        scenario = load_scenario_text(text)
+        drawn = parameters[key]
+        assert key == f"{drawn['kind']}_{drawn['method']}_{drawn['seed']:03d}"
+        assert scenario.terrain.kind == drawn["kind"] and scenario.plan.kind == "walk"
+        assert 0.9 * 0.8 <= scenario.terrain.friction == drawn["friction"] <= 1.1 * 0.8
+        assert scenario.controller.force_method == TERRAIN_METHODS[drawn["method"]]["force_method"]
+        assert scenario.controller.normals == TERRAIN_METHODS[drawn["method"]]["normals"]
+        # Every method of a seed walks the same ground: the same friction and (rough) the same field.
+        first = load_scenario_text(trials[f"{drawn['kind']}_true_normals_{drawn['seed']:03d}"])
+        assert scenario.terrain == first.terrain
+        if drawn["kind"] == "rough":
+            assert scenario.terrain.rough_seed == drawn["seed"]
+    assert parameters["slope_true_normals_000"]["friction"] != parameters["slope_true_normals_001"]["friction"]
+
+
+def test_terrain_summary_counts_successes_and_pairs_the_slips_by_seed():
+    from hosc.experiments.terrain import SummarizeTerrain, TerrainTrials
+
+    _, parameters = TerrainTrials(3)
+    results = {}
+    for key, p in parameters.items():
+        walked = {"fell": False, "distance_m": 2.0, "distance_planned_m": 2.0, "required_mu_max": 0.3}
+        slip = {"true_normals": 0.002, "flat_normals": 0.004, "min_friction": 0.001}[p["method"]]
+        results[key] = {**walked, "foot_slip_max_m": slip}
+    # On the slope one true-normal walk falls, one stops short; on the steps the flat assumption slips less.
+    results["slope_true_normals_000"] = {"fell": True, "distance_m": 0.5, "distance_planned_m": 2.0}
+    results["slope_true_normals_001"]["distance_m"] = 1.7
+    for k in range(3):
+        results[f"steps_flat_normals_{k:03d}"]["foot_slip_max_m"] = 0.001
+    summary, claims = SummarizeTerrain(results, parameters)
+    claims = {claim["id"]: claim for claim in claims}
+    assert summary["slope"]["true_normals"]["successes"] == 1 and summary["slope"]["true_normals"]["falls"] == 1
+    assert summary["rough"]["true_normals"]["success_rate"] == 1.0
+    assert summary["slope"]["flat_normals"]["slip_median_m"] == 0.004
+    assert not claims["terrain_slope_walks"]["holds"] and claims["terrain_rough_walks"]["holds"]
+    # The fallen seed pairs with nothing: two pairs on the slope.
+    assert claims["terrain_slope_normals_slip_less"]["measured"] == {"pairs": 2, "true_normals_smaller": 2}
+    assert claims["terrain_slope_normals_slip_less"]["holds"]
+    assert not claims["terrain_steps_normals_slip_less"]["holds"]
+
+
+def test_the_terrain_experiment_writes_its_results_report_and_plot(tmp_path):
+    # The walks themselves take minutes each; here the sweep returns a metric set per trial, so that what
+    # RunTerrain makes of them (claims, strict JSON, report, plot) is what is tested.
+    from hosc.experiments.common import Sweep
+    from hosc.experiments.runner import RunExperiment
+
+    class RecordedSweep(Sweep):
+        def run(self, trials, out, **kwargs):
+            self.keys = sorted(trials)
+            return {
+                key: {"fell": "rough" in key, "distance_m": 2.0, "distance_planned_m": 2.0, "foot_slip_max_m": 0.003}
+                for key in trials
+            }
+
+    sweep = RecordedSweep(seeds=2)
+    results = RunExperiment("terrain", str(tmp_path), sweep)
+    assert len(sweep.keys) == 18
+    written = _strict_load(tmp_path / "results.json")
+    claims = {claim["id"]: claim["holds"] for claim in written["claims"]}
+    assert claims["terrain_slope_walks"] and claims["terrain_steps_walks"] and not claims["terrain_rough_walks"]
+    assert written["metrics"]["summary"]["rough"]["min_friction"]["falls"] == 2
+    assert results["experiment"] == "terrain"
+    for name in ("report.md", "report.html", "terrain.png"):
+        assert (tmp_path / name).stat().st_size > 500

@@ -8,9 +8,10 @@ import numpy as np
 
 from hosc.experiments.sweep import RunSweep
 
-EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling", "all")
+EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "terrain", "scaling", "all")
 # What `all` runs, in this order: speed first, on a machine the sweeps have not loaded yet; scaling last (both
-# measure the machine, not the paper).
+# measure the machine, not the paper). terrain is not in it: it goes beyond the paper, and at the default --seeds
+# its 360 walks take hours on two cores (run it on its own, e.g. with --seeds 5).
 ALL_EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling")
 GRAVITY = 9.81  # m/s^2
 ROBUSTNESS_MIN_TRIALS = 40  # the default number of Monte-Carlo trials per scenario

@@ -81,6 +81,7 @@ _TITLES = {
     "fig7": "Fig. 7",
     "fig9": "Fig. 9",
     "robustness": "Robustness",
+    "terrain": "Terrain",
     "scaling": "Scaling",
 }
 

@@ -14,6 +14,7 @@ from hosc.experiments.robustness import RunRobustness
 from hosc.experiments.scaling import RunScaling
 from hosc.experiments.speed import RunSpeed
 from hosc.experiments.sweep import WriteJson
+from hosc.experiments.terrain import RunTerrain
 
 RUNNERS = {
     "speed": RunSpeed,
@@ -23,6 +24,7 @@ RUNNERS = {
     "fig7": RunFig7,
     "fig9": RunFig9,
     "robustness": RunRobustness,
+    "terrain": RunTerrain,
     "scaling": RunScaling,
 }
 

@@ -1,0 +1,188 @@
+"""The force methods on terrain: the static walk over a slope, a staircase and a rough field, with (29) on the
+true surface normals, (29) under the flat-ground assumption and (30), over seeds.
+
+The paper motivates the surface-normal distribution with rough terrain ("For walking in rough terrain it becomes
+very important to align all contact forces with the local surface normal directions") and shows it on the tree
+stem only. Here each terrain kind is walked by FlatWalk's gait on ground truth, once per seed and method; a seed
+draws the terrain's friction (+-10 % about 0.8) and, on the rough field, the field itself (rough_seed). Measured
+per trial: success (no fall and 90 % of the planned distance), the largest slip of a foot within one stance
+(the simulator's slip speed, integrated) and the largest friction ratio the commanded forces needed about the
+true normals.
+"""
+
+import os
+
+import numpy as np
+
+from hosc.experiments.common import Claim, Failed, Pyplot, SaveFigure, ScenarioText, Sweep
+from hosc.experiments.sweep import WilsonInterval
+
+# The courses, each started 0.5-0.6 m ahead of the robot on level ground (FlatWalk's gait).
+TERRAIN_COURSES = {
+    # 15 degrees up a 0.45 m ramp, a 0.4 m level top and down again.
+    "slope": {
+        "terrain": {"kind": "slope", "start": 0.5, "slope_deg": 15.0, "ramp_length": 0.45, "top_length": 0.4},
+        "gait": {"distance": 2.1},
+        "simulation_duration": 48.0,
+    },
+    # Two 6 cm steps up (the second the 0.5 m landing) and two down, treads 0.3 m.
+    "steps": {
+        "terrain": {"kind": "steps", "start": 0.5, "step_rise": 0.06, "step_tread": 0.3, "step_count": 2},
+        "gait": {"distance": 2.0},
+        "simulation_duration": 45.0,
+    },
+    # The 1.5 m x 1.2 m field of 15 cm boxes, tops within +-4 cm, tilted up to 15 degrees (one field per seed).
+    "rough": {
+        "terrain": {"kind": "rough", "start": 0.6},
+        "gait": {"distance": 2.6},
+        "simulation_duration": 60.0,
+    },
+}
+# The force methods compared. On every one the controller keeps the forces within the torque limits and every
+# support foot pressing; (29) weights the feet by their loads (foot_weighting: load), which on the rough field
+# keeps an unloading foot's tangential force falling with its normal force.
+TERRAIN_METHODS = {
+    "true_normals": {
+        "force_method": "min_tangential",
+        "normals": "terrain",
+        "foot_weighting": "load",
+        "unilateral": True,
+        "limit_torques": True,
+    },
+    "flat_normals": {
+        "force_method": "min_tangential",
+        "normals": "flat",
+        "foot_weighting": "load",
+        "unilateral": True,
+        "limit_torques": True,
+    },
+    "min_friction": {"force_method": "min_friction", "normals": "terrain"},
+}
+TERRAIN_FRICTION = 0.8
+TERRAIN_FRICTION_SCALE = (0.9, 1.1)
+TERRAIN_MIN_DISTANCE_FRACTION = 0.9  # success: no fall, no error and 90 % of the planned distance walked
+TERRAIN_REQUIRED_SUCCESS = 0.9  # the success rate the walks must reach on every kind (RoughWalk's target)
+
+
+def TerrainTrials(seeds: int) -> tuple[dict, dict]:
+    """Scenario texts and drawn parameters: `seeds` trials per terrain kind and force method; the k-th trial of
+    every method on a kind walks the same terrain at the same friction (paired comparisons)."""
+    trials, parameters = {}, {}
+    for kind, course in TERRAIN_COURSES.items():
+        for k in range(seeds):
+            rng = np.random.default_rng([k, list(TERRAIN_COURSES).index(kind), 20])
+            friction = TERRAIN_FRICTION * float(rng.uniform(*TERRAIN_FRICTION_SCALE))
+            terrain = {**course["terrain"], "friction": friction}
+            if kind == "rough":
+                terrain["rough_seed"] = k
+            for method, controller in TERRAIN_METHODS.items():
+                override = {**course, "random_seed": 1000 + k, "terrain": terrain, "controller": controller}
+                key = f"{kind}_{method}_{k:03d}"
+                trials[key] = ScenarioText("FlatWalk", override)
+                parameters[key] = {"kind": kind, "method": method, "seed": k, "friction": friction}
+    return trials, parameters
+
+
+def Succeeded(result: dict) -> bool:
+    return not Failed(result) and result.get("distance_m", 0.0) >= TERRAIN_MIN_DISTANCE_FRACTION * result.get(
+        "distance_planned_m", np.inf
+    )
+
+
+def SummarizeTerrain(results: dict, parameters: dict) -> tuple[dict, list]:
+    """Per kind and method: success rate with its 95 % Wilson interval, the median and largest per-stance slip
+    and required friction over the trials that did not fall; and the claims."""
+    summary, claims = {}, []
+    for kind in TERRAIN_COURSES:
+        summary[kind] = {}
+        for method in TERRAIN_METHODS:
+            keys = [key for key, p in parameters.items() if p["kind"] == kind and p["method"] == method]
+            ok = [key for key in keys if Succeeded(results[key])]
+            walked = [key for key in keys if not Failed(results[key])]
+            slips = [results[key]["foot_slip_max_m"] for key in walked if "foot_slip_max_m" in results[key]]
+            friction = [results[key]["required_mu_max"] for key in walked if "required_mu_max" in results[key]]
+            low, high = WilsonInterval(len(ok), len(keys))
+            summary[kind][method] = {
+                "trials": len(keys),
+                "successes": len(ok),
+                "success_rate": len(ok) / len(keys) if keys else float("nan"),
+                "wilson_95": [low, high],
+                "falls": sum(bool(results[key].get("fell", False)) for key in keys),
+                "errors": sum("error" in results[key] for key in keys),
+                "slip_median_m": float(np.median(slips)) if slips else float("nan"),
+                "slip_max_m": float(np.max(slips)) if slips else float("nan"),
+                "required_mu_median": float(np.median(friction)) if friction else float("nan"),
+                "distance_median_m": float(np.median([results[key].get("distance_m", 0.0) for key in keys]))
+                if keys
+                else float("nan"),
+            }
+        true = summary[kind]["true_normals"]
+        claims.append(
+            Claim(
+                f"terrain_{kind}_walks",
+                f"the walk over the {kind} course with (29) on the true normals succeeds (no fall, 90 % of the "
+                "distance)",
+                {key: true[key] for key in ("trials", "successes", "success_rate", "wilson_95")},
+                f"success rate >= {TERRAIN_REQUIRED_SUCCESS:.0%}",
+                true["trials"] > 0 and true["success_rate"] >= TERRAIN_REQUIRED_SUCCESS,
+            )
+        )
+        # Paired over the seeds both walked: the true normals' largest stance slip against the flat assumption's.
+        pairs = []
+        for key, p in parameters.items():
+            if p["kind"] != kind or p["method"] != "true_normals":
+                continue
+            flat = f"{kind}_flat_normals_{p['seed']:03d}"
+            if not Failed(results[key]) and not Failed(results[flat]):
+                pairs.append((results[key]["foot_slip_max_m"], results[flat]["foot_slip_max_m"]))
+        smaller = sum(a < b for a, b in pairs)
+        claims.append(
+            Claim(
+                f"terrain_{kind}_normals_slip_less",
+                f"on the {kind} course the true normals slip less than the flat-ground assumption (largest "
+                "per-stance slip, paired by seed over the trials where neither fell)",
+                {"pairs": len(pairs), "true_normals_smaller": smaller},
+                "smaller in more than half of at least one pair",
+                len(pairs) > 0 and smaller > len(pairs) / 2,
+            )
+        )
+    return summary, claims
+
+
+def RunTerrain(out: str, sweep: Sweep | None = None) -> dict:
+    """Each terrain kind with each force method over `sweep.seeds` seeds: success rates, slips and required
+    friction, a plot and the claims."""
+    plt = Pyplot()
+    sweep = sweep if sweep is not None else Sweep()
+    os.makedirs(out, exist_ok=True)
+    trials, parameters = TerrainTrials(sweep.seeds)
+    results = sweep.run(trials, out)
+    summary, claims = SummarizeTerrain(results, parameters)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    width = 0.8 / len(TERRAIN_METHODS)
+    x = np.arange(len(TERRAIN_COURSES))
+    for m, method in enumerate(TERRAIN_METHODS):
+        rates = [summary[kind][method]["success_rate"] for kind in TERRAIN_COURSES]
+        errors = np.array(
+            [
+                [rate - summary[kind][method]["wilson_95"][0], summary[kind][method]["wilson_95"][1] - rate]
+                for kind, rate in zip(TERRAIN_COURSES, rates, strict=True)
+            ]
+        ).T
+        axes[0].bar(x + (m - 1) * width, rates, width, yerr=errors, capsize=3, label=method)
+        slips = [1e3 * summary[kind][method]["slip_median_m"] for kind in TERRAIN_COURSES]
+        axes[1].bar(x + (m - 1) * width, slips, width, label=method)
+    for ax, label in zip(axes, ("success rate (95 % Wilson)", "median largest stance slip [mm]"), strict=True):
+        ax.set_xticks(x, list(TERRAIN_COURSES))
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
+    axes[0].set_ylim(0.0, 1.05)
+    SaveFigure(fig, out, "terrain.png")
+    table = {key: {**parameters[key], "success": Succeeded(results[key]), **results[key]} for key in trials}
+    notes = [
+        f"{sweep.seeds} trials per terrain kind and force method (--seeds), FlatWalk's gait on ground truth; "
+        f"friction {TERRAIN_FRICTION} x U{TERRAIN_FRICTION_SCALE} per seed, the rough field drawn from the seed. "
+        "Slip and required friction are over the trials that did not fall.",
+    ]
+    return {"claims": claims, "metrics": {"summary": summary, "trials": table}, "notes": notes}
