@@ -434,6 +434,7 @@ def test_terrain_summary_counts_successes_and_pairs_the_slips_by_seed():
     # On the slope one true-normal walk falls, one stops short; on the steps the flat assumption slips less.
     results["slope_true_normals_000"] = {"fell": True, "distance_m": 0.5, "distance_planned_m": 2.0}
     results["slope_true_normals_001"]["distance_m"] = 1.7
+    results["slope_true_normals_002"]["required_mu_max"] = None  # pulled on the ground once: inf, null in JSON
     for k in range(3):
         results[f"steps_flat_normals_{k:03d}"]["foot_slip_max_m"] = 0.001
     summary, claims = SummarizeTerrain(results, parameters)
@@ -441,6 +442,8 @@ def test_terrain_summary_counts_successes_and_pairs_the_slips_by_seed():
     assert summary["slope"]["true_normals"]["successes"] == 1 and summary["slope"]["true_normals"]["falls"] == 1
     assert summary["rough"]["true_normals"]["success_rate"] == 1.0
     assert summary["slope"]["flat_normals"]["slip_median_m"] == 0.004
+    assert summary["slope"]["true_normals"]["required_mu_unbounded"] == 1
+    assert summary["slope"]["true_normals"]["required_mu_median"] == 0.3
     assert not claims["terrain_slope_walks"]["holds"] and claims["terrain_rough_walks"]["holds"]
     # The fallen seed pairs with nothing: two pairs on the slope.
     assert claims["terrain_slope_normals_slip_less"]["measured"] == {"pairs": 2, "true_normals_smaller": 2}

@@ -10,6 +10,7 @@ per trial: success (no fall and 90 % of the planned distance), the largest slip 
 true normals.
 """
 
+import math
 import os
 
 import numpy as np
@@ -83,6 +84,10 @@ def TerrainTrials(seeds: int) -> tuple[dict, dict]:
     return trials, parameters
 
 
+def _finite(value) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value)
+
+
 def Succeeded(result: dict) -> bool:
     return not Failed(result) and result.get("distance_m", 0.0) >= TERRAIN_MIN_DISTANCE_FRACTION * result.get(
         "distance_planned_m", np.inf
@@ -100,7 +105,11 @@ def SummarizeTerrain(results: dict, parameters: dict) -> tuple[dict, list]:
             ok = [key for key in keys if Succeeded(results[key])]
             walked = [key for key in keys if not Failed(results[key])]
             slips = [results[key]["foot_slip_max_m"] for key in walked if "foot_slip_max_m" in results[key]]
-            friction = [results[key]["required_mu_max"] for key in walked if "required_mu_max" in results[key]]
+            # A run whose forces pulled on the ground at some tick needed unbounded friction (inf, null in the
+            # trial's strict JSON): counted apart from the finite figures.
+            friction = [results[key].get("required_mu_max") for key in walked]
+            unbounded = sum(not _finite(value) for value in friction)
+            friction = [value for value in friction if _finite(value)]
             low, high = WilsonInterval(len(ok), len(keys))
             summary[kind][method] = {
                 "trials": len(keys),
@@ -112,6 +121,7 @@ def SummarizeTerrain(results: dict, parameters: dict) -> tuple[dict, list]:
                 "slip_median_m": float(np.median(slips)) if slips else float("nan"),
                 "slip_max_m": float(np.max(slips)) if slips else float("nan"),
                 "required_mu_median": float(np.median(friction)) if friction else float("nan"),
+                "required_mu_unbounded": unbounded,
                 "distance_median_m": float(np.median([results[key].get("distance_m", 0.0) for key in keys]))
                 if keys
                 else float("nan"),
@@ -183,6 +193,7 @@ def RunTerrain(out: str, sweep: Sweep | None = None) -> dict:
     notes = [
         f"{sweep.seeds} trials per terrain kind and force method (--seeds), FlatWalk's gait on ground truth; "
         f"friction {TERRAIN_FRICTION} x U{TERRAIN_FRICTION_SCALE} per seed, the rough field drawn from the seed. "
-        "Slip and required friction are over the trials that did not fall.",
+        "Slip and required friction are over the trials that did not fall; required_mu_unbounded counts those whose "
+        "forces pulled on the ground at some tick.",
     ]
     return {"claims": claims, "metrics": {"summary": summary, "trials": table}, "notes": notes}
