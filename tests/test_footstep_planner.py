@@ -712,3 +712,36 @@ def test_the_base_keeps_every_foot_within_reach_of_its_hip(text):
             hip = segment.base_from + R @ hip_position_in_base(LEGS[leg])
             assert np.linalg.norm(foot - hip) <= BASE_REACH + 1e-9
     assert tilted >= 4
+
+
+def test_a_foothold_moved_off_an_edge_widens_the_support():
+    # Of the spots clear of the edges at the least distance from the rule's foothold, the one furthest from the
+    # other feet: a foothold moved inward would narrow the next support triangles.
+    from hosc.planning.footstep_planner import MAX_REACH
+
+    terrain = Terrain(TerrainConfig(kind="rough"))
+    feet = np.array([terrain.sphere_resting_point(x, y, 0.015)[0] for x, y in NOMINAL])
+    planner = FootstepPlanner(
+        config=GaitConfig(distance=2.0), base_position=np.array([0.0, 0.0, 0.345]), foot_positions=feet, terrain=terrain
+    )
+    others = np.array([0.9, 0.0])
+    checked = 0
+    for x in np.arange(0.7, 1.9, 0.037):
+        centre = terrain.sphere_resting_point(x, -0.19, 0.015)[0]
+        if terrain.clear_of_edges(centre[:2], 0.04)[0]:
+            continue
+        hip = np.array([x, -0.12, 0.345])
+        moved = planner._clear_of_edges(centre, hip, False, away_from=others)
+        if np.allclose(moved, centre):
+            continue  # no spot within reach
+        assert terrain.clear_of_edges(moved[:2], 0.04)[0]
+        radius = np.linalg.norm(moved[:2] - centre[:2])
+        angles = np.linspace(0.0, 2 * np.pi, 720, endpoint=False)
+        ring = centre[:2] + radius * np.column_stack([np.cos(angles), np.sin(angles)])
+        spots = [terrain.sphere_resting_point(*p, 0.015)[0] for p in ring[terrain.clear_of_edges(ring, 0.04)]]
+        spots = [s for s in spots if np.linalg.norm(s - hip) <= MAX_REACH]
+        furthest = max(np.linalg.norm(s[:2] - others) for s in spots)
+        # Within the search circle's spacing (1 cm between its points).
+        assert np.linalg.norm(moved[:2] - others) >= furthest - 0.01
+        checked += 1
+    assert checked >= 5

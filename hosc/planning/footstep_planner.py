@@ -838,23 +838,33 @@ class FootstepPlanner(BalancePlan):
                 break
             target = centroid + 0.8 * (target - centroid)
             self.shortened_steps += count
-        return self._clear_of_edges(centre, hip, count)
+        others = np.delete(feet[:, :2], leg, axis=0).mean(axis=0)
+        return self._clear_of_edges(centre, hip, count, away_from=others)
 
-    def _clear_of_edges(self, centre: np.ndarray, hip: np.ndarray, count: bool) -> np.ndarray:
+    def _clear_of_edges(
+        self, centre: np.ndarray, hip: np.ndarray, count: bool, away_from: np.ndarray | None = None
+    ) -> np.ndarray:
         """The foothold nearest to `centre` whose surface is clear of the terrain's edges by gait.edge_margin and
         within reach of the hip: searched on circles 1 cm apart out to EDGE_SEARCH_RADIUS (moves counted in
-        edge_moved_footholds); `centre` itself where none is (counted in edge_footholds)."""
+        edge_moved_footholds); `centre` itself where none is (counted in edge_footholds). Of the good spots on
+        the nearest circle, the one furthest from `away_from` (the other feet's centroid), so that a moved
+        foothold widens the support triangles it makes rather than narrows them."""
         margin = self._gait.edge_margin
         if self._terrain.clear_of_edges(centre[:2], margin)[0]:
             return centre
         for radius in np.arange(1, round(EDGE_SEARCH_RADIUS / 0.01) + 1) * 0.01:
             angles = np.linspace(0.0, 2 * np.pi, max(8, math.ceil(2 * np.pi * radius / 0.01)), endpoint=False)
             ring = centre[:2] + radius * np.column_stack([np.cos(angles), np.sin(angles)])
+            good = []
             for candidate in ring[self._terrain.clear_of_edges(ring, margin)]:
                 moved, _, _ = self._terrain.sphere_resting_point(candidate[0], candidate[1], FOOT_RADIUS)
                 if np.linalg.norm(moved - hip) <= MAX_REACH:
-                    self.edge_moved_footholds += count
-                    return moved
+                    good.append(moved)
+            if good:
+                self.edge_moved_footholds += count
+                if away_from is None:
+                    return good[0]
+                return max(good, key=lambda moved: float(np.sum((moved[:2] - away_from) ** 2)))
         self.edge_footholds += count
         return centre
 
