@@ -87,6 +87,20 @@ Teleop:
   plan: {kind: walk}
   gait: {speed: 0.0, steps: 600, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0}
 
+# The static walk across the rough field of RoughStand's kind (seed 0: 15 cm boxes, tops within +-4 cm, tilted up
+# to 15 degrees, from 0.6 m to 2.1 m ahead), 2.6 m: footholds kept clear of the boxes' edges (gait.edge_margin), the
+# base tilted to the plane of the feet, swings raised over the boxes, the contact forces along the true normals (29)
+# with load-adapted weights (an unloading foot's tangential force falls with its normal force), every foot pressing
+# and within the torque limits.
+RoughWalk:
+  simulation_duration: 60.0
+  terrain: {kind: rough, friction: 0.8, rough_seed: 0}
+  actuators: sea
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, normals: terrain,
+               foot_weighting: load, unilateral: true, limit_torques: true}
+  plan: {kind: walk}
+  gait: {speed: 0.05, distance: 2.6, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0}
+
 # The static walk along the tree stem (friction 0.7, flanks inclined 40 degrees): the feet land on the stem's
 # surface and the contact forces follow the true surface normals (Eq. 29), with geometric weights adapted to
 # the feet's loads and within the joints' torque limits. The base way-points stay near the stem's ridge line,
