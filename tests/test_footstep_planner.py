@@ -744,6 +744,4 @@ def test_a_foothold_moved_off_an_edge_widens_the_support():
         # Within the search circle's spacing (1 cm between its points).
         assert np.linalg.norm(moved[:2] - others) >= furthest - 0.01
         checked += 1
-        if checked == 5:
-            break
-    assert checked == 5
+    assert checked >= 5
