@@ -58,6 +58,16 @@ def Failed(result: dict) -> bool:
     return "error" in result or bool(result.get("fell", True))
 
 
+# A walk's success: no fall, no error and this fraction of the planned distance walked.
+WALK_MIN_DISTANCE_FRACTION = 0.9
+
+
+def WalkedTheCourse(result: dict) -> bool:
+    return not Failed(result) and result.get("distance_m", 0.0) >= WALK_MIN_DISTANCE_FRACTION * result.get(
+        "distance_planned_m", np.inf
+    )
+
+
 def TrialLogs(out: str, key: str) -> dict:
     with np.load(os.path.join(out, "trials", f"{key}.npz")) as data:
         return dict(data)

@@ -4,8 +4,15 @@ import os
 
 import numpy as np
 
-from hosc.experiments.common import Claim, Pyplot, SaveFigure, ScenarioText, Sweep, TrialLogs
-from hosc.experiments.robustness import ROBUSTNESS_MIN_DISTANCE_FRACTION
+from hosc.experiments.common import (
+    WALK_MIN_DISTANCE_FRACTION,
+    Claim,
+    Pyplot,
+    SaveFigure,
+    ScenarioText,
+    Sweep,
+    TrialLogs,
+)
 
 # Fig. 9: the stem walk at friction 0.7 with the flat-ground force assumption and with the true normals (29).
 FIG9_FLAT_SLIP = 0.05  # m: "slips" (the acceptance's bound)
@@ -82,7 +89,7 @@ def RunFig9(out: str, sweep: Sweep | None = None) -> dict:
     terrain_walks = (
         "error" not in terrain
         and not terrain["fell"]
-        and terrain["distance_m"] >= ROBUSTNESS_MIN_DISTANCE_FRACTION * terrain["distance_planned_m"]
+        and terrain["distance_m"] >= WALK_MIN_DISTANCE_FRACTION * terrain["distance_planned_m"]
         and terrain["lf_slip_per_stance_max_m"] < FIG9_TERRAIN_SLIP
     )
     claims = [

@@ -5,7 +5,15 @@ import os
 
 import numpy as np
 
-from hosc.experiments.common import ROBUSTNESS_MIN_TRIALS, Claim, Failed, Pyplot, SaveFigure, ScenarioText, Sweep
+from hosc.experiments.common import (
+    ROBUSTNESS_MIN_TRIALS,
+    Claim,
+    Pyplot,
+    SaveFigure,
+    ScenarioText,
+    Sweep,
+    WalkedTheCourse,
+)
 from hosc.experiments.sweep import WilsonInterval
 
 # The robustness campaign: each trial draws its perturbations from its own seed.
@@ -14,7 +22,6 @@ ROBUSTNESS_NOISE_SCALE = (0.5, 1.5)  # all sensor noise figures scaled by U(0.5,
 ROBUSTNESS_MASS_SCALE = (0.9, 1.1)  # controller model's body mass, +-10 %
 ROBUSTNESS_FRICTION_SCALE = (0.9, 1.1)  # terrain friction, +-10 % about the scenario's
 ROBUSTNESS_STEM_RADIUS_SCALE = (0.9, 1.1)  # stem radius, +-10 % about the scenario's
-ROBUSTNESS_MIN_DISTANCE_FRACTION = 0.9  # success: no fall, no error and 90 % of the planned distance walked
 # A lateral push of the base: U(5, 15) N to either side for 0.2 s, at a time drawn over the first 80 % of the run.
 ROBUSTNESS_PUSH_FORCE = (5.0, 15.0)
 ROBUSTNESS_PUSH_DURATION = 0.2
@@ -76,12 +83,6 @@ def RobustnessTrials(seeds: int) -> tuple[dict, dict]:
     return trials, parameters
 
 
-def _succeeded(result: dict) -> bool:
-    return not Failed(result) and result.get("distance_m", 0.0) >= ROBUSTNESS_MIN_DISTANCE_FRACTION * result.get(
-        "distance_planned_m", np.inf
-    )
-
-
 def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
     """Monte-Carlo campaign over seeds, sensor noise, +-10 % body mass in the controller model, terrain friction,
     stem radius and a lateral push, with the state estimator in the loop: the success rate of FlatWalk and
@@ -95,7 +96,7 @@ def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
     fig, axes = plt.subplots(1, len(ROBUSTNESS_SCENARIOS), figsize=(11, 4), squeeze=False)
     for ax, (name, required) in zip(axes[0], ROBUSTNESS_SCENARIOS.items(), strict=True):
         keys = [key for key in trials if key.startswith(f"{name}_")]
-        successes = sum(_succeeded(results[key]) for key in keys)
+        successes = sum(WalkedTheCourse(results[key]) for key in keys)
         low, high = WilsonInterval(successes, len(keys))
         rates[name] = {
             "trials": len(keys),
@@ -115,7 +116,7 @@ def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
         )
         masses = [parameters[key]["model_mass_scale"] for key in keys]
         noise = [parameters[key]["sensor_noise_scale"] for key in keys]
-        ok = [_succeeded(results[key]) for key in keys]
+        ok = [WalkedTheCourse(results[key]) for key in keys]
         ax.scatter(
             masses, noise, c=["tab:blue" if s else "tab:red" for s in ok], marker="o", label="blue: success, red: fail"
         )
@@ -127,7 +128,7 @@ def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
     SaveFigure(fig, out, "robustness.png")
-    table = {key: {**parameters[key], "success": _succeeded(results[key]), **results[key]} for key in trials}
+    table = {key: {**parameters[key], "success": WalkedTheCourse(results[key]), **results[key]} for key in trials}
     notes = [
         f"{sweep.seeds} trials per scenario (--seeds); the estimator (OC-EKF) runs in every trial. Perturbations: "
         f"sensor noise x U{ROBUSTNESS_NOISE_SCALE}, controller model mass x U{ROBUSTNESS_MASS_SCALE}, friction x "

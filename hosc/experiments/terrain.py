@@ -15,7 +15,7 @@ import os
 
 import numpy as np
 
-from hosc.experiments.common import Claim, Failed, Pyplot, SaveFigure, ScenarioText, Sweep
+from hosc.experiments.common import Claim, Failed, Pyplot, SaveFigure, ScenarioText, Sweep, WalkedTheCourse
 from hosc.experiments.sweep import WilsonInterval
 
 # The courses, each started 0.5-0.6 m ahead of the robot on level ground (FlatWalk's gait).
@@ -61,7 +61,6 @@ TERRAIN_METHODS = {
 }
 TERRAIN_FRICTION = 0.8
 TERRAIN_FRICTION_SCALE = (0.9, 1.1)
-TERRAIN_MIN_DISTANCE_FRACTION = 0.9  # success: no fall, no error and 90 % of the planned distance walked
 TERRAIN_REQUIRED_SUCCESS = 0.9  # the success rate the walks must reach on every kind (RoughWalk's target)
 
 
@@ -88,12 +87,6 @@ def _finite(value) -> bool:
     return isinstance(value, int | float) and math.isfinite(value)
 
 
-def Succeeded(result: dict) -> bool:
-    return not Failed(result) and result.get("distance_m", 0.0) >= TERRAIN_MIN_DISTANCE_FRACTION * result.get(
-        "distance_planned_m", np.inf
-    )
-
-
 def SummarizeTerrain(results: dict, parameters: dict) -> tuple[dict, list]:
     """Per kind and method: success rate with its 95 % Wilson interval, the median and largest per-stance slip
     and required friction over the trials that did not fall; and the claims."""
@@ -102,7 +95,7 @@ def SummarizeTerrain(results: dict, parameters: dict) -> tuple[dict, list]:
         summary[kind] = {}
         for method in TERRAIN_METHODS:
             keys = [key for key, p in parameters.items() if p["kind"] == kind and p["method"] == method]
-            ok = [key for key in keys if Succeeded(results[key])]
+            ok = [key for key in keys if WalkedTheCourse(results[key])]
             walked = [key for key in keys if not Failed(results[key])]
             slips = [results[key]["foot_slip_max_m"] for key in walked if "foot_slip_max_m" in results[key]]
             # A run whose forces pulled on the ground at some tick needed unbounded friction (inf, null in the
@@ -189,7 +182,7 @@ def RunTerrain(out: str, sweep: Sweep | None = None) -> dict:
         ax.legend(fontsize=8)
     axes[0].set_ylim(0.0, 1.05)
     SaveFigure(fig, out, "terrain.png")
-    table = {key: {**parameters[key], "success": Succeeded(results[key]), **results[key]} for key in trials}
+    table = {key: {**parameters[key], "success": WalkedTheCourse(results[key]), **results[key]} for key in trials}
     notes = [
         f"{sweep.seeds} trials per terrain kind and force method (--seeds), FlatWalk's gait on ground truth; "
         f"friction {TERRAIN_FRICTION} x U{TERRAIN_FRICTION_SCALE} per seed, the rough field drawn from the seed. "
