@@ -841,9 +841,7 @@ class FootstepPlanner(BalancePlan):
         others = np.delete(feet[:, :2], leg, axis=0).mean(axis=0)
         return self._clear_of_edges(centre, hip, count, away_from=others)
 
-    def _clear_of_edges(
-        self, centre: np.ndarray, hip: np.ndarray, count: bool, away_from: np.ndarray | None = None
-    ) -> np.ndarray:
+    def _clear_of_edges(self, centre: np.ndarray, hip: np.ndarray, count: bool, away_from: np.ndarray) -> np.ndarray:
         """The foothold nearest to `centre` whose surface is clear of the terrain's edges by gait.edge_margin and
         within reach of the hip: searched on circles 1 cm apart out to EDGE_SEARCH_RADIUS (moves counted in
         edge_moved_footholds); `centre` itself where none is (counted in edge_footholds). Of the good spots on
@@ -862,8 +860,6 @@ class FootstepPlanner(BalancePlan):
                     good.append(moved)
             if good:
                 self.edge_moved_footholds += count
-                if away_from is None:
-                    return good[0]
                 return max(good, key=lambda moved: float(np.sum((moved[:2] - away_from) ** 2)))
         self.edge_footholds += count
         return centre
