@@ -32,43 +32,23 @@ RIDGE = 1e-9
 
 
 @njit(cache=True)
-def _largest_ratio(C, d, tau, min_normal):
-    """max_i |g_t,i| / g_z,i at tau, and whether every g_z,i >= min_normal."""
-    c = C.shape[0] // 3
-    largest, pressing = 0.0, True
-    for i in range(c):
-        gx, gy, gz = d[3 * i], d[3 * i + 1], d[3 * i + 2]
-        for j in range(tau.shape[0]):
-            gx += C[3 * i, j] * tau[j]
-            gy += C[3 * i + 1, j] * tau[j]
-            gz += C[3 * i + 2, j] * tau[j]
-        if gz < min_normal or gz <= 0.0:
-            pressing = False
-            continue
-        ratio = math.sqrt(gx * gx + gy * gy) / gz
-        if ratio > largest:
-            largest = ratio
-    return largest, pressing
-
-
-@njit(cache=True)
 def lawson_start(C, d, tau_start, min_normal, floor_fraction, iterations):
     """(tau_0, largest ratio) of the best pressing iterate (every g_z >= min_normal) among tau_start and the Lawson
     steps from it; C (3c x r), d (3c): the reactions g = C tau_0 + d in the contact frames, rows x, y, z per foot.
     A normal force below floor_fraction of the feet's mean is taken at that floor in the weights."""
     c, r = C.shape[0] // 3, C.shape[1]
     best = tau_start.copy()
-    best_ratio, pressing = _largest_ratio(C, d, best, min_normal)
-    if not pressing:
-        best_ratio = np.inf
+    best_ratio = np.inf
     tau = tau_start.copy()
     u = np.ones(c)
     ratios = np.zeros(c)
     normals = np.zeros(c)
     H = np.zeros((r, r))
     rhs = np.zeros((r, 1))
-    for _ in range(iterations):
-        mean = 0.0
+    # Each pass evaluates the iterate (the start first), keeps it if it is the best pressing one, and takes the
+    # next Lawson step; the last step's iterate is evaluated by one more pass that stops there.
+    for step in range(iterations + 1):
+        mean, largest, pressing = 0.0, 0.0, True
         for i in range(c):
             gx, gy, gz = d[3 * i], d[3 * i + 1], d[3 * i + 2]
             for j in range(r):
@@ -78,7 +58,14 @@ def lawson_start(C, d, tau_start, min_normal, floor_fraction, iterations):
             normals[i] = gz
             mean += gz / c
             ratios[i] = math.sqrt(gx * gx + gy * gy) / max(gz, 1e-12)
-        if not mean > 0.0:
+            if gz < min_normal or gz <= 0.0:
+                pressing = False
+            elif ratios[i] > largest:
+                largest = ratios[i]
+        if pressing and largest < best_ratio:
+            best_ratio = largest
+            best[:] = tau
+        if step == iterations or not mean > 0.0:
             break
         floor = floor_fraction * mean
         total = 0.0
@@ -110,8 +97,4 @@ def lawson_start(C, d, tau_start, min_normal, floor_fraction, iterations):
         cholesky_solve_in_place(L, rhs)
         for j in range(r):
             tau[j] = rhs[j, 0]
-        ratio, pressing = _largest_ratio(C, d, tau, min_normal)
-        if pressing and ratio < best_ratio:
-            best_ratio = ratio
-            best[:] = tau
     return best, best_ratio
