@@ -7,6 +7,7 @@ from hosc.model.naming import LEGS
 from hosc.model.terrain import Terrain
 from hosc.planning.footstep_planner import (
     FOOTFALL_ORDER,
+    MAX_REACH,
     CommandLimits,
     FootstepPlanner,
     PlanarRotation,
@@ -655,6 +656,27 @@ def test_the_bases_angular_velocity_and_acceleration_are_the_derivatives_of_its_
             w_dot = (planner.base_reference_at(t + dt)[13:16] - planner.base_reference_at(t - dt)[13:16]) / (2 * dt)
             np.testing.assert_allclose(reference[16:19], w_dot, atol=1e-5)
     assert tilted >= 4
+
+
+def test_a_foothold_down_a_step_lies_ahead_of_the_foot_within_reach_of_the_lowered_base():
+    """A front foot at the edge of a tread, the base still at the height of the stance on the landing behind: its
+    next foothold is a step ahead on the lower ground, within reach of its hip where the base will be as it lands
+    (the base's present height would put the lower ground out of reach, and shortening the step towards the
+    stance's centroid pulled the foothold under the belly: (1.40, 0.00) in the case below)."""
+    _, planner = _scenario_planner(
+        "FlatWalk", "{terrain: {kind: steps, start: 0.5, step_rise: 0.06, step_tread: 0.3, step_count: 2}}"
+    )
+    # LF and RF on the lower tread (top 0.06 m, 4 cm short of its edge at 1.6 m), LH and RH on the landing (0.12 m).
+    feet = np.array([[1.558, 0.152, 0.075], [1.564, -0.160, 0.075], [1.200, 0.200, 0.135], [1.238, -0.185, 0.135]])
+    rf = LEGS.index("RF")
+    step = planner.step_vector(0.0)
+    foothold = planner._next_foothold(feet, rf, 0.435, 0.0, count=False)
+    assert foothold[0] >= feet[rf, 0] + step[0]
+    assert abs(foothold[1] - feet[rf, 1]) <= 0.05
+    assert planner._terrain.signed_distance(foothold) == pytest.approx(0.015, abs=1e-9)
+    assert foothold[2] == pytest.approx(0.015, abs=1e-9)  # on the ground past the last step
+    hip = planner._swing_pose(feet, rf, foothold, 0.0, feet[:, :2].mean(axis=0) + 0.4 * step)[3][rf]
+    assert np.linalg.norm(foothold - hip) <= MAX_REACH
 
 
 def test_swings_over_the_steps_clear_them_and_the_plain_profile_would_not():

@@ -834,6 +834,10 @@ class FootstepPlanner(BalancePlan):
         hip = np.array([*hip_xy, base_z])
         for _ in range(20):
             centre, _, _ = self._terrain.sphere_resting_point(target[0], target[1], FOOT_RADIUS)
+            if self._terrain.kind in BOX_KINDS:
+                # Where the base will be as the foot lands: lowered for a landing below the stance (a step down),
+                # which the base's present height would put out of reach and the rule then pull under the base.
+                hip = self._swing_pose(feet, leg, centre, heading, centroid + 0.4 * step)[3][leg]
             if np.linalg.norm(centre - hip) <= MAX_REACH:
                 break
             target = centroid + 0.8 * (target - centroid)
@@ -868,7 +872,14 @@ class FootstepPlanner(BalancePlan):
         self, feet: np.ndarray, swing_leg: int, landing: np.ndarray, heading: float, base_xy: np.ndarray
     ) -> tuple[float, float, float]:
         """The base's pitch and roll [rad] and height [m] for the swing of `swing_leg` from the stance `feet` (foot
-        centres, 4 x 3) to `landing`, for a base heading and way-point.
+        centres, 4 x 3) to `landing`, for a base heading and way-point (see _swing_pose)."""
+        return self._swing_pose(feet, swing_leg, landing, heading, base_xy)[:3]
+
+    def _swing_pose(
+        self, feet: np.ndarray, swing_leg: int, landing: np.ndarray, heading: float, base_xy: np.ndarray
+    ) -> tuple[float, float, float, np.ndarray]:
+        """The base's pitch and roll [rad], its height [m] and where its four hips are (4 x 3, world) for the swing
+        of `swing_leg` from the stance `feet` (foot centres, 4 x 3) to `landing`, for a base heading and way-point.
 
         On flat ground and on the stem (level along its axis): level, at the walk's base height over the mean
         height of the ground under the three feet that carry the swing (their contact points). On the box
@@ -879,7 +890,9 @@ class FootstepPlanner(BalancePlan):
         """
         z = np.array([self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[1][2] for f in feet])
         if self._terrain.kind not in BOX_KINDS:
-            return 0.0, 0.0, float(np.mean(np.delete(z, swing_leg))) + self._base_height
+            height = float(np.mean(np.delete(z, swing_leg))) + self._base_height
+            hips_xy = base_xy + np.array(self._hips) @ PlanarRotation(heading).T
+            return 0.0, 0.0, height, np.column_stack([hips_xy, np.full(len(feet), height)])
         forward = np.array([math.cos(heading), math.sin(heading)])
         along = feet[:, :2] @ forward
         across = feet[:, :2] @ np.array([-forward[1], forward[0]])
@@ -902,7 +915,7 @@ class FootstepPlanner(BalancePlan):
             horizontal = float(np.sum((target[:2] - hips_xy[leg]) ** 2))
             if horizontal < BASE_REACH**2:
                 height = min(height, target[2] + math.sqrt(BASE_REACH**2 - horizontal) - rise[leg])
-        return pitch, roll, height
+        return pitch, roll, height, np.column_stack([hips_xy, height + rise])
 
     def _swing_height(self, start: np.ndarray, end: np.ndarray, count: bool) -> float:
         """The clearance h of a swing from `start` to `end` (foot centres): gait.step_height where that keeps the
