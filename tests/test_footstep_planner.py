@@ -543,27 +543,54 @@ def test_a_command_beyond_the_gaits_limits_is_scaled_onto_them():
     np.testing.assert_array_equal(planner._command_in(planner.CreateDefaultContext()), [scenario.gait.speed, 0, 0])
 
 
-def test_a_replan_that_finds_no_way_points_keeps_the_forecast_and_counts_it():
-    # Feet measured in a stance too narrow for the support margin (a 2 cm square): no way-point fits the shrunk
-    # triangles, so the shift and swing the last replan forecast are kept, and the run's count says so.
+def test_a_replan_that_finds_no_way_points_keeps_the_forecast_with_the_base_reference_continuous():
+    # The first touchdown replans from feet measured 3 cm off their footholds, so that the window's positions are
+    # no longer the plan's as built. At the second the feet are measured in a stance too narrow for the support
+    # margin (a 2 cm square): no way-point fits the shrunk triangles, so the footholds the first replan forecast
+    # are kept, the plan as built after them, and the run's count says so. The base reference goes on from where
+    # the base is at the touchdown, without a jump (the forecast and the plan as built after it were laid out
+    # from other way-points: taken as they were, the reference jumped where they met), moving only in the shifts.
+    from hosc.planning import reference_kernels as rk
+
     scenario, planner = _scenario_planner("FlatWalk")
     context = planner.CreateDefaultContext()
-    swing = next(segment for segment in planner.segments if segment.kind == "swing")
+    first, second = [segment for segment in planner.segments if segment.kind == "swing"][:2]
+    planner.GetInputPort("state").FixValue(context, np.zeros(37))
+    displaced = first.feet.copy()
+    displaced[first.leg] = first.foot_to
+    displaced[:, :2] += [0.03, 0.0]
+    planner._measured_feet = lambda context: displaced
+    context.SetTime(first.t1)
+    context.SetDiscreteState(planner.EvalUniquePeriodicDiscreteUpdate(context))
     rows_before, start_before = planner._positions(context)
     rows_before = rows_before.copy()
+    assert not np.allclose(rows_before, planner._rows[start_before : start_before + len(rows_before)])
+
+    context.SetTime(second.t1)
+    reference_before = planner.GetOutputPort("base_references").Eval(context).copy()
     huddled = np.array([[0.01, 0.01, 0.015], [0.01, -0.01, 0.015], [-0.01, 0.01, 0.015], [-0.01, -0.01, 0.015]])
     planner._measured_feet = lambda context: huddled
-    planner.GetInputPort("state").FixValue(context, np.zeros(37))
-    context.SetTime(swing.t1)
     context.SetDiscreteState(planner.EvalUniquePeriodicDiscreteUpdate(context))
     rows, start = planner._positions(context)
-    index = planner._index_of[id(swing)] + 1
+    index = planner._index_of[id(second)] + 1
     assert start == index
-    np.testing.assert_array_equal(
-        rows[: len(rows_before) - (index - start_before)], rows_before[index - start_before :]
-    )
-    np.testing.assert_array_equal(rows[-1], planner._rows[start + len(rows) - 1])
     assert planner.ReplanStatistics(context) == {"replan_zmp_relaxed": 1, "replan_infeasible": 1}
+    # The footholds and swings: the first replan's forecast, then the plan's as built.
+    feet = slice(rk.ROW_SWING_HEIGHT, None)
+    kept = len(rows_before) - (index - start_before)
+    np.testing.assert_array_equal(rows[:kept, feet], rows_before[index - start_before :, feet])
+    np.testing.assert_array_equal(rows[kept:, feet], planner._rows[start + kept : start + len(rows), feet])
+    # The base: continuous at the touchdown and at every segment boundary of the window; still in the swings.
+    np.testing.assert_allclose(planner.GetOutputPort("base_references").Eval(context), reference_before, atol=1e-12)
+    for r in range(1, len(rows)):
+        boundary = planner.segments[index + r].t0
+        context.SetTime(boundary - 1e-9)
+        before = planner.GetOutputPort("base_references").Eval(context)[:3].copy()
+        context.SetTime(boundary)
+        np.testing.assert_allclose(planner.GetOutputPort("base_references").Eval(context)[:3], before, atol=1e-6)
+        if planner.segments[index + r].kind == "swing":
+            base_from = rows[r, rk.ROW_BASE_FROM : rk.ROW_BASE_FROM + 3]
+            np.testing.assert_array_equal(base_from, rows[r, rk.ROW_BASE_TO : rk.ROW_BASE_TO + 3])
 
 
 @pytest.mark.parametrize("kind", ["steps", "rough"])

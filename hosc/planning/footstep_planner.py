@@ -696,6 +696,11 @@ class FootstepPlanner(BalancePlan):
                 counts[1] += 1
                 kept = rows[index - start :]
                 forecast = np.vstack([kept, self._rows[index + len(kept) : index + WINDOW_ROWS]])
+                kinds = [
+                    self.segments[i].kind if i < len(self.segments) else "hold"
+                    for i in range(index, index + len(forecast))
+                ]
+                _JoinBasePoses(forecast, now, kinds)
                 padded = np.zeros((WINDOW_ROWS, reference_kernels.ROW_SIZE))
                 padded[: len(forecast)] = forecast
                 discrete_state.set_value(self._window, np.concatenate([[index], padded.ravel()]))
@@ -1264,6 +1269,30 @@ class FootstepPlanner(BalancePlan):
     def distance_planned(self) -> float:
         """How far the footholds' centroid moves from the first stance to the last, in the plane [m]."""
         return float(np.linalg.norm(self._final_feet[:, :2].mean(axis=0) - self._feet0[:, :2].mean(axis=0)))
+
+
+# A row's base pose: position, then yaw, pitch and roll (ROW_* layout), where a segment starts and where it ends.
+_POSE_FROM = np.r_[
+    reference_kernels.ROW_BASE_FROM : reference_kernels.ROW_BASE_FROM + 3,
+    [reference_kernels.ROW_YAW_FROM, reference_kernels.ROW_PITCH_FROM, reference_kernels.ROW_ROLL_FROM],
+]
+_POSE_TO = np.r_[
+    reference_kernels.ROW_BASE_TO : reference_kernels.ROW_BASE_TO + 3,
+    [reference_kernels.ROW_YAW_TO, reference_kernels.ROW_PITCH_TO, reference_kernels.ROW_ROLL_TO],
+]
+
+
+def _JoinBasePoses(rows: np.ndarray, before: np.ndarray, kinds: list[str]) -> None:
+    """Makes the base's reference continuous through `rows` (in place), the segment of `before` ending where they
+    start: each starts where the one before it ended; a shift then moves on to its own end pose, a swing or hold
+    stays there. (A forecast from an older replan, or the plan as built, was laid out from other way-points:
+    taken as they are, the base reference jumped, by 6.5 cm on the steps.)"""
+    pose = before[_POSE_TO]
+    for row, kind in zip(rows, kinds, strict=True):
+        row[_POSE_FROM] = pose
+        if kind != "shift":
+            row[_POSE_TO] = pose
+        pose = row[_POSE_TO]
 
 
 def _Attitude(start: tuple, end: tuple | None = None) -> dict:
