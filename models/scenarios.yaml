@@ -101,6 +101,29 @@ RoughWalk:
   plan: {kind: walk}
   gait: {speed: 0.05, distance: 2.6, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0}
 
+# FlatWalk's gait 15 degrees up a 0.45 m ramp (from 0.5 m ahead), over a 0.4 m level top and down again: the
+# base pitched to the plane of the feet, the contact forces along the true normals (29) with load-adapted weights,
+# every foot pressing and within the torque limits.
+SlopeWalk:
+  simulation_duration: 48.0
+  terrain: {kind: slope, friction: 0.8, start: 0.5, slope_deg: 15.0, ramp_length: 0.45, top_length: 0.4}
+  actuators: sea
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, normals: terrain,
+               foot_weighting: load, unilateral: true, limit_torques: true}
+  plan: {kind: walk}
+  gait: {speed: 0.05, distance: 2.1, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0}
+
+# Two 6 cm steps up (treads 0.3 m, from 0.5 m ahead; the second is a 0.5 m landing) and two down, with SlopeWalk's
+# controller: footholds clear of the edges, swings raised over them, the base lowered for each step down.
+StepsWalk:
+  simulation_duration: 45.0
+  terrain: {kind: steps, friction: 0.8, start: 0.5, step_rise: 0.06, step_tread: 0.3, step_count: 2}
+  actuators: sea
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, normals: terrain,
+               foot_weighting: load, unilateral: true, limit_torques: true}
+  plan: {kind: walk}
+  gait: {speed: 0.05, distance: 2.0, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0}
+
 # The static walk along the tree stem (friction 0.7, flanks inclined 40 degrees): the feet land on the stem's
 # surface and the contact forces follow the true surface normals (Eq. 29), with geometric weights adapted to
 # the feet's loads and within the joints' torque limits. The base way-points stay near the stem's ridge line,

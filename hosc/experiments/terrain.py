@@ -18,46 +18,23 @@ import numpy as np
 from hosc.experiments.common import Claim, Failed, Pyplot, SaveFigure, ScenarioText, Sweep, WalkedTheCourse
 from hosc.experiments.sweep import WilsonInterval
 
-# The courses, each started 0.5-0.6 m ahead of the robot on level ground (FlatWalk's gait).
-TERRAIN_COURSES = {
-    # 15 degrees up a 0.45 m ramp, a 0.4 m level top and down again.
-    "slope": {
-        "terrain": {"kind": "slope", "start": 0.5, "slope_deg": 15.0, "ramp_length": 0.45, "top_length": 0.4},
-        "gait": {"distance": 2.1},
-        "simulation_duration": 48.0,
-    },
-    # Two 6 cm steps up (the second the 0.5 m landing) and two down, treads 0.3 m.
-    "steps": {
-        "terrain": {"kind": "steps", "start": 0.5, "step_rise": 0.06, "step_tread": 0.3, "step_count": 2},
-        "gait": {"distance": 2.0},
-        "simulation_duration": 45.0,
-    },
-    # The 1.5 m x 1.2 m field of 15 cm boxes, tops within +-4 cm, tilted up to 15 degrees (one field per seed).
-    "rough": {
-        "terrain": {"kind": "rough", "start": 0.6},
-        "gait": {"distance": 2.6},
-        "simulation_duration": 60.0,
-    },
-}
-# The force methods compared. On every one the controller keeps the forces within the torque limits and every
-# support foot pressing; (29) weights the feet by their loads (foot_weighting: load), which on the rough field
-# keeps an unloading foot's tangential force falling with its normal force.
+# The courses: the scenarios that walk each terrain kind (FlatWalk's gait, started 0.5-0.6 m ahead of the robot on
+# level ground), with the force method and the friction of each trial over theirs.
+TERRAIN_COURSES = {"slope": "SlopeWalk", "steps": "StepsWalk", "rough": "RoughWalk"}
+# The force methods compared. (29) keeps the forces within the torque limits and every support foot pressing, and
+# weights the feet by their loads (foot_weighting: load), which on the rough field keeps an unloading foot's
+# tangential force falling with its normal force; (30) is the paper's program as it stands.
+_PRESSING_WITHIN_LIMITS = {"foot_weighting": "load", "unilateral": True, "limit_torques": True}
 TERRAIN_METHODS = {
-    "true_normals": {
-        "force_method": "min_tangential",
+    "true_normals": {"force_method": "min_tangential", "normals": "terrain", **_PRESSING_WITHIN_LIMITS},
+    "flat_normals": {"force_method": "min_tangential", "normals": "flat", **_PRESSING_WITHIN_LIMITS},
+    "min_friction": {
+        "force_method": "min_friction",
         "normals": "terrain",
-        "foot_weighting": "load",
-        "unilateral": True,
-        "limit_torques": True,
+        "foot_weighting": "fixed",
+        "unilateral": False,
+        "limit_torques": False,
     },
-    "flat_normals": {
-        "force_method": "min_tangential",
-        "normals": "flat",
-        "foot_weighting": "load",
-        "unilateral": True,
-        "limit_torques": True,
-    },
-    "min_friction": {"force_method": "min_friction", "normals": "terrain"},
 }
 TERRAIN_FRICTION = 0.8
 TERRAIN_FRICTION_SCALE = (0.9, 1.1)
@@ -68,17 +45,17 @@ def TerrainTrials(seeds: int) -> tuple[dict, dict]:
     """Scenario texts and drawn parameters: `seeds` trials per terrain kind and force method; the k-th trial of
     every method on a kind walks the same terrain at the same friction (paired comparisons)."""
     trials, parameters = {}, {}
-    for kind, course in TERRAIN_COURSES.items():
+    for kind, scenario_name in TERRAIN_COURSES.items():
         for k in range(seeds):
             rng = np.random.default_rng([k, list(TERRAIN_COURSES).index(kind), 20])
             friction = TERRAIN_FRICTION * float(rng.uniform(*TERRAIN_FRICTION_SCALE))
-            terrain = {**course["terrain"], "friction": friction}
+            terrain = {"friction": friction}
             if kind == "rough":
                 terrain["rough_seed"] = k
             for method, controller in TERRAIN_METHODS.items():
-                override = {**course, "random_seed": 1000 + k, "terrain": terrain, "controller": controller}
+                override = {"random_seed": 1000 + k, "terrain": terrain, "controller": controller}
                 key = f"{kind}_{method}_{k:03d}"
-                trials[key] = ScenarioText("FlatWalk", override)
+                trials[key] = ScenarioText(scenario_name, override)
                 parameters[key] = {"kind": kind, "method": method, "seed": k, "friction": friction}
     return trials, parameters
 
