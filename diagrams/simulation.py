@@ -8,7 +8,7 @@ from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, LogVectorOutput, VectorLogSink
 
 from hosc.actuators.sea import MODE_TORQUE, SeaActuatorBank
 from hosc.control.hybrid_osc import HybridOperationalSpaceController
@@ -25,7 +25,7 @@ from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.naming import NUM_JOINTS, NUM_VELOCITIES
 from hosc.model.robot_model import RobotModel
 from hosc.model.terrain import Terrain
-from hosc.planning.balance_plan import BalancePlan
+from hosc.planning.balance_plan import REFERENCE_PARTS, BalancePlan
 from hosc.planning.footstep_planner import CommandLimits, FootstepPlanner
 from hosc.scenario import Scenario
 
@@ -196,8 +196,14 @@ def MakeSimulation(
                 foot_normals=terrain.normals_at(feet),
             )
         builder.AddNamedSystem("plan", plan)
+        # The plan's four parts through one C++ Demultiplexer of its `references`: one Python output callback per
+        # time for every reader (the controller's four inputs, the monitor, the sensors, the logs) instead of one
+        # per part and reader (about 1800 a simulated second of FlatWalk, 5 % of its wall time).
+        parts = builder.AddNamedSystem("plan_parts", Demultiplexer([size for _, size in REFERENCE_PARTS]))
+        builder.Connect(plan.GetOutputPort("references"), parts.get_input_port())
+        plan_output = {name: parts.get_output_port(i) for i, (name, _) in enumerate(REFERENCE_PARTS)}
         for name in ("support_state", "base_references", "swing_foot_references", "load_transition"):
-            builder.Connect(plan.GetOutputPort(name), controller.GetInputPort(name))
+            builder.Connect(plan_output[name], controller.GetInputPort(name))
     sensors, estimate_log = None, None
     if scenario.estimator == "ekf":
         period = scenario.controller.period
@@ -207,7 +213,7 @@ def MakeSimulation(
             builder.Connect(station.GetOutputPort(name), sensors.GetInputPort(name))
         builder.Connect(station.GetOutputPort("foot_contact"), sensors.GetInputPort("foot_contact"))
         if plan is not None:
-            builder.Connect(plan.GetOutputPort("support_state"), sensors.GetInputPort("planned_support"))
+            builder.Connect(plan_output["support_state"], sensors.GetInputPort("planned_support"))
         else:
             always = builder.AddNamedSystem("planned_support_source", ConstantVectorSource(np.ones(4)))
             builder.Connect(always.get_output_port(), sensors.GetInputPort("planned_support"))
@@ -279,7 +285,7 @@ def MakeSimulation(
         ),
     )
     if plan is not None:
-        builder.Connect(plan.GetOutputPort("base_references"), monitor.GetInputPort("base_references"))
+        builder.Connect(plan_output["base_references"], monitor.GetInputPort("base_references"))
     builder.Connect(station.GetOutputPort("state"), monitor.GetInputPort("state"))
     builder.Connect(station.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results"))
     state_log = LogVectorOutput(station.GetOutputPort("state"), builder, LOG_PERIOD)
@@ -291,9 +297,9 @@ def MakeSimulation(
     diagnostics_log.set_name("diagnostics_log")
     base_reference_log = foot_reference_log = None
     if plan is not None:
-        base_reference_log = LogVectorOutput(plan.GetOutputPort("base_references"), builder, LOG_PERIOD)
+        base_reference_log = LogVectorOutput(plan_output["base_references"], builder, LOG_PERIOD)
         base_reference_log.set_name("base_reference_log")
-        foot_reference_log = LogVectorOutput(plan.GetOutputPort("swing_foot_references"), builder, LOG_PERIOD)
+        foot_reference_log = LogVectorOutput(plan_output["swing_foot_references"], builder, LOG_PERIOD)
         foot_reference_log.set_name("foot_reference_log")
 
     if meshcat is not None:

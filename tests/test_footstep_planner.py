@@ -380,6 +380,8 @@ def test_the_compiled_references_equal_the_python_ones_over_a_walk(scenario_name
         context.SetDiscreteState(planner._lift_off, [*rng.normal(0.0, 0.005, 3), lift_off])
         compiled = np.concatenate([planner.GetOutputPort(name).Eval(context) for name in ports])
         np.testing.assert_allclose(compiled, planner.references_at(context), rtol=0, atol=1e-12)
+        # `references`, which the diagram splits, is the four end to end.
+        np.testing.assert_array_equal(planner.GetOutputPort("references").Eval(context), compiled)
     assert swings > 100
     if planner._replanning:
         # And on replanned positions: after each touchdown, through the segments it replanned.

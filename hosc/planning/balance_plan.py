@@ -35,6 +35,13 @@ _SUPPORT = slice(SUPPORT_START, SUPPORT_START + SUPPORT_STATE_SIZE)
 _BASE = slice(BASE_START, BASE_START + BASE_REFERENCE_SIZE)
 _FEET = slice(FEET_START, FEET_START + SWING_FOOT_REFERENCE_SIZE)
 _TRANSITION = slice(TRANSITION_START, TRANSITION_START + LOAD_TRANSITION_SIZE)
+# The parts of the `references` output, in its order: (output port, size).
+REFERENCE_PARTS = (
+    ("support_state", SUPPORT_STATE_SIZE),
+    ("base_references", BASE_REFERENCE_SIZE),
+    ("swing_foot_references", SWING_FOOT_REFERENCE_SIZE),
+    ("load_transition", LOAD_TRANSITION_SIZE),
+)
 
 
 @dc.dataclass
@@ -132,6 +139,10 @@ class BalancePlan(LeafSystem):
         - base_references
         - swing_foot_references
         - load_transition
+        - references
+
+    `references` is the four others end to end ([support_state; base_references; swing_foot_references;
+    load_transition], REFERENCE_PARTS), for a diagram that splits it with one Demultiplexer.
     """
 
     def __init__(
@@ -177,6 +188,12 @@ class BalancePlan(LeafSystem):
                 lambda context, output, part=part: self._CalcPart(context, output, part),
                 prerequisites_of_calc={self._references.ticket()},
             )
+        self.DeclareVectorOutputPort(
+            "references",
+            REFERENCES_SIZE,
+            lambda context, output: output.SetFromVector(self._references.Eval(context)),
+            prerequisites_of_calc={self._references.ticket()},
+        )
 
     def _make_segments(self) -> list[Segment]:
         c = self._config

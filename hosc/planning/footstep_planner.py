@@ -409,6 +409,7 @@ class FootstepPlanner(BalancePlan):
         - base_references
         - swing_foot_references
         - load_transition
+        - references
         - anchor_offset
 
     A plan for the whole walk is made when the system is built, on the known terrain, with the receding
