@@ -90,14 +90,17 @@ Teleop:
 # The static walk across the rough field of RoughStand's kind (seed 0: 15 cm boxes, tops within +-4 cm, tilted up
 # to 15 degrees, from 0.6 m to 2.1 m ahead), 2.6 m: footholds kept clear of the boxes' edges (gait.edge_margin), the
 # base tilted to the plane of the feet, swings raised over the boxes, the contact forces along the true normals (29)
-# with load-adapted weights (an unloading foot's tangential force falls with its normal force), every foot pressing
-# and within the torque limits.
+# with load-adapted weights (an unloading foot's tangential force falls with its normal force), within the torque
+# limits and every support foot pressing with at least 20 N, about a tenth of the robot's weight: at the default
+# 2 N a foot that has just landed rested on its box with 0-2 N through the shift after (the base crossing the
+# diagonal of the two others, which then carry it all) and slid 12 mm there; at 10 N, 8.4 mm; at 20 N, 2.4 mm.
 RoughWalk:
   simulation_duration: 60.0
   terrain: {kind: rough, friction: 0.8, rough_seed: 0}
   actuators: sea
   controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, normals: terrain,
-               foot_weighting: load, unilateral: true, limit_torques: true}
+               foot_weighting: load, unilateral: true, limit_torques: true,
+               min_normal_force: 20.0}
   plan: {kind: walk}
   gait: {speed: 0.05, distance: 2.6, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0}
 

@@ -185,14 +185,15 @@ def test_a_live_command_through_the_velocity_command_port_turns_the_walk():
     assert turned["heading_change_rad"] == pytest.approx(0.48, rel=0.33)
 
 
-@pytest.mark.parametrize("name", ["SlopeWalk", "StepsWalk"])
+@pytest.mark.parametrize("name", ["SlopeWalk", "StepsWalk", "RoughWalk"])
 def test_the_terrain_walks_cross_their_course_without_a_fall_and_slip_under_a_centimetre(name):
-    # Up 15 degrees and down again, or up two 6 cm steps and down two: the whole course (90 % of the planned
-    # distance, as the experiments count a walk), each foot sliding less than 1 cm within a stance.
+    # Up 15 degrees and down again, up two 6 cm steps and down two, or across the rough field: the whole course
+    # (90 % of the planned distance, as the experiments count a walk), each foot sliding less than 1 cm within a
+    # stance.
     from hosc.experiments.common import WALK_MIN_DISTANCE_FRACTION
 
     scenario, _, metrics = _walk(name, "{}")
-    assert scenario.terrain.kind in ("slope", "steps")
+    assert scenario.terrain.kind in ("slope", "steps", "rough")
     assert metrics["fell"] is False
     assert metrics["distance_m"] >= WALK_MIN_DISTANCE_FRACTION * metrics["distance_planned_m"]
     assert metrics["foot_slip_max_m"] < 0.01
