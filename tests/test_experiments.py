@@ -202,9 +202,10 @@ def test_the_wilson_interval_bounds_solve_its_defining_equation():
 
 def test_robustness_trials_draw_their_perturbations_reproducibly_within_the_ranges():
     trials, parameters = RobustnessTrials(3)
-    assert sorted(trials) == [f"{name}_{k:03d}" for name in ("FlatWalk", "StemWalk") for k in range(3)]
+    names = ("FlatWalk", "RoughWalk", "StemWalk")
+    assert sorted(trials) == [f"{name}_{k:03d}" for name in names for k in range(3)]
     assert RobustnessTrials(3) == (trials, parameters)
-    assert len(set(trials.values())) == 6
+    assert len(set(trials.values())) == 9
     nominal = load_scenario(scenario_name="StemWalk")
     for key, text in trials.items():
         scenario = load_scenario_text(text)
@@ -219,6 +220,10 @@ def test_robustness_trials_draw_their_perturbations_reproducibly_within_the_rang
         if key.startswith("StemWalk"):
             assert 0.9 * 0.27 <= scenario.terrain.stem_radius <= 1.1 * 0.27
             assert 0.9 * 0.7 <= scenario.terrain.friction <= 1.1 * 0.7
+        if key.startswith("RoughWalk"):
+            # The scenario's field, under the same perturbations.
+            assert scenario.terrain.kind == "rough" and scenario.terrain.rough_seed == 0
+            assert 0.9 * 0.8 <= scenario.terrain.friction <= 1.1 * 0.8
         # A lateral push within its ranges, in the run's first 80 %.
         assert scenario.push.force[0] == scenario.push.force[2] == 0.0
         assert ROBUSTNESS_PUSH_FORCE[0] <= abs(scenario.push.force[1]) <= ROBUSTNESS_PUSH_FORCE[1]

@@ -17,7 +17,9 @@ from hosc.experiments.common import (
 from hosc.experiments.sweep import WilsonInterval
 
 # The robustness campaign: each trial draws its perturbations from its own seed.
-ROBUSTNESS_SCENARIOS = {"FlatWalk": 0.95, "StemWalk": 0.90}  # scenario -> required success rate
+# scenario -> required success rate: the flat walk nearly always, the stem (thin and slippery at the low ends of
+# the draws) and the rough field (a fixed field, seed 0; the draws perturb all else) a little less often.
+ROBUSTNESS_SCENARIOS = {"FlatWalk": 0.99, "StemWalk": 0.95, "RoughWalk": 0.90}
 ROBUSTNESS_NOISE_SCALE = (0.5, 1.5)  # all sensor noise figures scaled by U(0.5, 1.5)
 ROBUSTNESS_MASS_SCALE = (0.9, 1.1)  # controller model's body mass, +-10 %
 ROBUSTNESS_FRICTION_SCALE = (0.9, 1.1)  # terrain friction, +-10 % about the scenario's
@@ -85,15 +87,15 @@ def RobustnessTrials(seeds: int) -> tuple[dict, dict]:
 
 def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
     """Monte-Carlo campaign over seeds, sensor noise, +-10 % body mass in the controller model, terrain friction,
-    stem radius and a lateral push, with the state estimator in the loop: the success rate of FlatWalk and
-    StemWalk with its 95 % Wilson interval."""
+    stem radius and a lateral push, with the state estimator in the loop: the success rate of each of
+    ROBUSTNESS_SCENARIOS with its 95 % Wilson interval."""
     plt = Pyplot()
     sweep = sweep if sweep is not None else Sweep()
     os.makedirs(out, exist_ok=True)
     trials, parameters = RobustnessTrials(sweep.seeds)
     results = sweep.run(trials, out)
     rates, claims = {}, []
-    fig, axes = plt.subplots(1, len(ROBUSTNESS_SCENARIOS), figsize=(11, 4), squeeze=False)
+    fig, axes = plt.subplots(1, len(ROBUSTNESS_SCENARIOS), figsize=(5 * len(ROBUSTNESS_SCENARIOS), 4), squeeze=False)
     for ax, (name, required) in zip(axes[0], ROBUSTNESS_SCENARIOS.items(), strict=True):
         keys = [key for key in trials if key.startswith(f"{name}_")]
         successes = sum(WalkedTheCourse(results[key]) for key in keys)
