@@ -23,7 +23,8 @@ from hosc.experiments.sweep import WilsonInterval
 TERRAIN_COURSES = {"slope": "SlopeWalk", "steps": "StepsWalk", "rough": "RoughWalk"}
 # The force methods compared. (29) keeps the forces within the torque limits and every support foot pressing, and
 # weights the feet by their loads (foot_weighting: load), which on the rough field keeps an unloading foot's
-# tangential force falling with its normal force; (30) is the paper's program as it stands.
+# tangential force falling with its normal force; (30) is the paper's program, with FlatWalk's other settings (the
+# course's min_normal_force holds for every method).
 _PRESSING_WITHIN_LIMITS = {"foot_weighting": "load", "unilateral": True, "limit_torques": True}
 TERRAIN_METHODS = {
     "true_normals": {"force_method": "min_tangential", "normals": "terrain", **_PRESSING_WITHIN_LIMITS},
