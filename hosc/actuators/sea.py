@@ -28,7 +28,22 @@ import numpy as np
 import scipy.linalg
 from pydrake.systems.framework import LeafSystem
 
-from hosc.actuators.sea_kernels import drive_step
+from hosc.actuators.sea_kernels import (
+    _B_G,
+    _D,
+    _J_G,
+    _K,
+    _K_TAU,
+    _KD_CASCADE,
+    _KP_CASCADE,
+    _OMEGA_MAX,
+    _RES_G,
+    _RES_Q,
+    _T_V,
+    _TAU_MAX,
+    PARAMETER_ROWS,
+    drive_step,
+)
 from hosc.validation import check_range
 
 JOINT_MODES = ("torque", "position", "cascaded", "freeze", "disable")
@@ -221,28 +236,30 @@ class SeaDriveLoops:
         self._K_blk = scipy.linalg.block_diag(*[k[None, :] for k in self._K])
         self._measured_rows = np.ravel(np.column_stack([4 * np.arange(n), 4 * np.arange(n) + 2]))
         # The same designs joint by joint, for the compiled step.
-        self._kernel_designs = (
-            np.array(self._A),
-            np.array(self._B),
-            np.array(self._K),
-            np.array([np.asarray(L).reshape(4, 2) for L in self._L]),
-        )
-        self._kernel_parameters = (
-            self.period,
-            self._k,
-            self._d,
-            self._J_g,
-            self._b_g,
-            self._T_v,
-            self._omega_max,
-            self._tau_max,
-            self._K_tau,
-            self._res_q,
-            self._res_g,
-            self._kp_cascade,
-            self._kd_cascade,
-            TORQUE_SENSORS.index(torque_sensor),
-        )
+        # The same designs and parameters joint by joint, packed for the compiled step.
+        designs = np.zeros((n, 4, 8))
+        for i in range(n):
+            designs[i, :, 0:4] = self._A[i]
+            designs[i, :, 4] = self._B[i]
+            designs[i, :, 5] = self._K[i]
+            designs[i, :, 6:8] = np.asarray(self._L[i]).reshape(4, 2)
+        parameters = np.empty((PARAMETER_ROWS, n))
+        for row, value in (
+            (_K, self._k),
+            (_D, self._d),
+            (_J_G, self._J_g),
+            (_B_G, self._b_g),
+            (_T_V, self._T_v),
+            (_OMEGA_MAX, self._omega_max),
+            (_TAU_MAX, self._tau_max),
+            (_K_TAU, self._K_tau),
+            (_RES_Q, self._res_q),
+            (_RES_G, self._res_g),
+            (_KP_CASCADE, self._kp_cascade),
+            (_KD_CASCADE, self._kd_cascade),
+        ):
+            parameters[row] = value
+        self._kernel_arguments = (self.period, TORQUE_SENSORS.index(torque_sensor), parameters, designs)
 
     def InitialState(self, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None):
         """(gear, x_hat, tau_spring, tau_measured) at rest; with q and a preload, phi_g = q + tau / k."""
@@ -275,16 +292,14 @@ class SeaDriveLoops:
         """
         as_float = np.asarray
         return drive_step(
-            as_float(q, dtype=float),
-            as_float(qd, dtype=float),
+            np.concatenate([as_float(q, dtype=float), as_float(qd, dtype=float)]),
             as_float(tau_des, dtype=float),
             as_float(q_des, dtype=float),
             as_float(v_des, dtype=float),
-            as_float(mode, dtype=np.int64),
+            as_float(mode, dtype=float),
             as_float(gear, dtype=float),
             as_float(x_hat, dtype=float),
-            *self._kernel_parameters,
-            *self._kernel_designs,
+            *self._kernel_arguments,
         )
 
     def StepReference(self, q, qd, tau_des, q_des, v_des, mode, gear, x_hat):
@@ -390,6 +405,10 @@ class SeaActuatorBank(LeafSystem):
         self._estimate_index = self.DeclareDiscreteState(estimate)
         self._tau_spring_index = self.DeclareDiscreteState(tau_spring)
         self._tau_measured_index = self.DeclareDiscreteState(tau_measured)
+        self._group_ints = tuple(
+            int(index)
+            for index in (self._gear_index, self._estimate_index, self._tau_spring_index, self._tau_measured_index)
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Update)
         self.DeclareStateOutputPort("tau_spring", self._tau_spring_index)
         self.DeclareStateOutputPort("tau_measured", self._tau_measured_index)
@@ -408,21 +427,21 @@ class SeaActuatorBank(LeafSystem):
     def _Update(self, context, discrete_state):
         # The compiled step straight on the ports' values: this runs at 1 kHz, where each Python-level call of
         # the update (port evaluations, conversions, state writes) is a visible share of a simulated second.
-        n = self.n
-        x = self._joint_state.Eval(context)
+        # The groups are addressed by plain ints: with Drake's typed indices each state access costs about 1.5 us
+        # more, in pybind11's overload resolution.
+        gear_index, estimate_index, tau_spring_index, tau_measured_index = self._group_ints
+        state = context.get_discrete_state()
         gear, x_hat, tau_spring, tau_measured = drive_step(
-            x[:n],
-            x[n:],
+            self._joint_state.Eval(context),
             self._tau_desired.Eval(context),
             self._q_desired.Eval(context),
             self._v_desired.Eval(context),
-            np.rint(self._mode.Eval(context)).astype(np.int64),
-            context.get_discrete_state(self._gear_index).value(),
-            context.get_discrete_state(self._estimate_index).value(),
-            *self.loops._kernel_parameters,
-            *self.loops._kernel_designs,
+            self._mode.Eval(context),
+            state.get_value(gear_index),
+            state.get_value(estimate_index),
+            *self.loops._kernel_arguments,
         )
-        discrete_state.set_value(self._gear_index, gear)
-        discrete_state.set_value(self._estimate_index, x_hat)
-        discrete_state.set_value(self._tau_spring_index, tau_spring)
-        discrete_state.set_value(self._tau_measured_index, tau_measured)
+        discrete_state.set_value(gear_index, gear)
+        discrete_state.set_value(estimate_index, x_hat)
+        discrete_state.set_value(tau_spring_index, tau_spring)
+        discrete_state.set_value(tau_measured_index, tau_measured)

@@ -14,40 +14,45 @@ _TORQUE, _POSITION, _CASCADED, _FREEZE, _DISABLE = 0, 1, 2, 3, 4
 _DEFLECTION, _SPRING_AND_DAMPER, _APPLIED = 0, 1, 2
 
 
+# The rows of drive_step's per-joint parameter array.
+(
+    _K,
+    _D,
+    _J_G,
+    _B_G,
+    _T_V,
+    _OMEGA_MAX,
+    _TAU_MAX,
+    _K_TAU,
+    _RES_Q,
+    _RES_G,
+    _KP_CASCADE,
+    _KD_CASCADE,
+) = range(12)
+PARAMETER_ROWS = 12
+
+
 @njit(cache=True)
-def drive_step(
-    q,
-    qd,
-    tau_des,
-    q_des,
-    v_des,
-    mode,
-    gear,
-    x_hat,
-    period,
-    k,
-    d,
-    J_g,
-    b_g,
-    T_v,
-    omega_max,
-    tau_max,
-    K_tau,
-    res_q,
-    res_g,
-    kp_cascade,
-    kd_cascade,
-    sensor,
-    A,
-    B,
-    K,
-    L,
-):
+def drive_step(joint_state, tau_des, q_des, v_des, mode, gear, x_hat, period, sensor, parameters, designs):
     """(gear, x_hat, tau_spring, tau_measured) after one drive period; see SeaDriveLoops.Step.
 
-    A (n, 4, 4), B (n, 4), K (n, 4), L (n, 4, 2): each joint's LQG design; sensor: what tau_measured reports
-    (_DEFLECTION, _SPRING_AND_DAMPER, _APPLIED); the rest per joint (n)."""
-    n = q.shape[0]
+    joint_state [q; q_dot] (2 n); mode the JOINT_MODES index of each joint, as floats (rounded) or integers;
+    parameters (PARAMETER_ROWS, n): k, d, J_g, b_g, T_v, omega_max, tau_max, K_tau, the encoders' resolutions
+    res_q and res_g, kp_cascade, kd_cascade; designs (n, 4, 8): each joint's LQG design [A | B | K | L] with A
+    4 x 4, B and K as columns, L 4 x 2; sensor: what tau_measured reports (_DEFLECTION, _SPRING_AND_DAMPER,
+    _APPLIED). Few arguments, because numba checks the type of each one at every call: with the parameters and
+    designs as 18 separate arguments the call from Python cost about 9 us, packed about 4 us (FlatWalk's states)."""
+    n = tau_des.shape[0]
+    q = joint_state[:n]
+    qd = joint_state[n:]
+    k, d, J_g, b_g, T_v = parameters[_K], parameters[_D], parameters[_J_G], parameters[_B_G], parameters[_T_V]
+    omega_max, tau_max, K_tau = parameters[_OMEGA_MAX], parameters[_TAU_MAX], parameters[_K_TAU]
+    res_q, res_g = parameters[_RES_Q], parameters[_RES_G]
+    kp_cascade, kd_cascade = parameters[_KP_CASCADE], parameters[_KD_CASCADE]
+    A = designs[:, :, 0:4]
+    B = designs[:, :, 4]
+    K = designs[:, :, 5]
+    L = designs[:, :, 6:8]
     h = period
     new_gear = np.empty(4 * n)
     new_estimate = np.empty(4 * n)
@@ -72,7 +77,7 @@ def drive_step(
         for a in range(4):
             new_estimate[4 * i + a] = x_pred[a] + (L[i, a, 0] * innovation_q + L[i, a, 1] * innovation_g)
         # The mode's gear-velocity command.
-        m = mode[i]
+        m = int(np.rint(mode[i]))
         u = 0.0
         if m == _TORQUE:
             u = qd[i] + K_tau[i] * (tau_des[i] - tau_meas)
