@@ -124,6 +124,29 @@ def test_the_run_monitor_ends_the_run_at_a_fall_and_names_its_reason():
     assert metrics["foot_slip_max_m"] == 0.0 and "base_pos_rms_error_m" not in metrics
 
 
+def test_the_run_monitors_roll_and_pitch_are_drakes():
+    from pydrake.common.eigen_geometry import Quaternion
+    from pydrake.math import RollPitchYaw
+
+    from hosc.metrics.run_monitor import RollPitchDegrees
+
+    rng = np.random.default_rng(3)
+    for k in range(2000):
+        # Random attitudes, near-level ones (the walks') and pitches near +-90 degrees; quaternions of any norm.
+        if k % 3 == 0:
+            wxyz = rng.normal(size=4)
+        else:
+            rpy = rng.uniform(-np.pi, np.pi, 3)
+            rpy[1] = rng.choice([rng.uniform(-0.3, 0.3), np.sign(rng.normal()) * rng.uniform(1.5, np.pi / 2)])
+            wxyz = RollPitchYaw(rpy).ToQuaternion().wxyz()
+            if k % 3 == 1:
+                rpy[:2] *= 0.05
+                wxyz = RollPitchYaw(rpy).ToQuaternion().wxyz()
+        scale = rng.uniform(0.5, 2.0)
+        expected = np.degrees(RollPitchYaw(Quaternion(wxyz / np.linalg.norm(wxyz))).vector()[:2])
+        np.testing.assert_allclose(RollPitchDegrees(*(scale * wxyz)), expected, rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("actuators", ["ideal", "sea"])
 def test_the_station_is_named_station_whatever_its_actuators(actuators):
     # The diagram's name labels it in --graphviz and in every connection map.

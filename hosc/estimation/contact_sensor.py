@@ -25,7 +25,8 @@ class FootContactSensor(LeafSystem):
         if not threshold >= 0:
             raise ValueError(f"threshold={threshold!r} is out of range; allowed: threshold >= 0")
         self._threshold = threshold
-        self._foot_bodies = {plant.GetFrameByName(foot).body().index(): i for i, foot in enumerate(FEET)}
+        # Keyed by ints: hashing Drake's BodyIndex costs microseconds.
+        self._foot_bodies = {int(plant.GetFrameByName(foot).body().index()): i for i, foot in enumerate(FEET)}
         self._contacts = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
         self.DeclareVectorOutputPort("foot_contact", len(FEET), self._Calc)
 
@@ -37,7 +38,7 @@ class FootContactSensor(LeafSystem):
             info = results.point_pair_contact_info(i)
             # The force is only read for a foot not yet known to be in contact (each pybind call costs about a
             # microsecond, and this runs at every plant step).
-            leg_a, leg_b = feet.get(info.bodyA_index(), -1), feet.get(info.bodyB_index(), -1)
+            leg_a, leg_b = feet.get(int(info.bodyA_index()), -1), feet.get(int(info.bodyB_index()), -1)
             if (leg_a < 0 or flags[leg_a]) and (leg_b < 0 or flags[leg_b]):
                 continue
             if abs(float(info.contact_force() @ info.point_pair().nhat_BA_W)) > self._threshold:

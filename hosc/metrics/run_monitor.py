@@ -4,9 +4,7 @@ import dataclasses as dc
 import math
 
 import numpy as np
-from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
-from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import EventStatus, LeafSystem
 
@@ -25,6 +23,17 @@ class FallConfig:
     def validate(self, prefix: str = "fall") -> None:
         check_range(f"{prefix}.max_base_drop", self.max_base_drop, 0.0, 1.0, low_open=True)
         check_range(f"{prefix}.max_tilt_deg", self.max_tilt_deg, 0.0, 180.0, low_open=True)
+
+
+def RollPitchDegrees(w: float, x: float, y: float, z: float) -> tuple[float, float]:
+    """Roll and pitch [deg] of the quaternion (w, x, y, z), not necessarily of unit norm, in Drake's RollPitchYaw
+    convention (R = Rz(yaw) Ry(pitch) Rx(roll)): from the rotation matrix's last row and first column, as
+    RollPitchYaw(Quaternion) (tested against it). In floats: at the monitor's 250 Hz, building the two pydrake
+    objects cost about 26 us of its 88 us sample."""
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    r20, r21, r22 = s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)
+    r00, r10 = 1.0 - s * (y * y + z * z), s * (x * y + w * z)
+    return math.degrees(math.atan2(r21, r22)), math.degrees(math.atan2(-r20, math.hypot(r00, r10)))
 
 
 # Contacts pressing less than this [N] (a foot grazing the ground) are left out of friction_ratio_max.
@@ -93,8 +102,9 @@ class RunMonitor(LeafSystem):
         initial = np.zeros(_STATE_SIZE)
         initial[_HEIGHT_MIN] = np.inf
         self._figures = self.DeclareDiscreteState(initial)
+        self._figures_int = int(self._figures)  # a plain int: Drake's typed index costs about 1.5 us per access
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Sample)
-        self._foot_bodies = {plant.GetFrameByName(foot).body().index(): i for i, foot in enumerate(FEET)}
+        self._foot_bodies = {int(plant.GetFrameByName(foot).body().index()): i for i, foot in enumerate(FEET)}
         self._period = period
 
     def _foot_contacts(self, contact_results) -> tuple[dict[int, float], float]:
@@ -103,8 +113,9 @@ class RunMonitor(LeafSystem):
         feet = self._foot_bodies
         for i in range(contact_results.num_point_pair_contacts()):
             info = contact_results.point_pair_contact_info(i)
-            legs = [leg for leg in (feet.get(info.bodyA_index()), feet.get(info.bodyB_index())) if leg is not None]
-            if not legs:
+            # Keyed by ints: hashing Drake's BodyIndex costs microseconds.
+            leg_a, leg_b = feet.get(int(info.bodyA_index())), feet.get(int(info.bodyB_index()))
+            if leg_a is None and leg_b is None:
                 continue
             slip = info.slip_speed()
             # Float arithmetic on the 3-vectors: numpy's per-call overhead would dominate (this runs at 250 Hz).
@@ -112,29 +123,29 @@ class RunMonitor(LeafSystem):
             nx, ny, nz = info.point_pair().nhat_BA_W.tolist()
             f_dot_n = fx * nx + fy * ny + fz * nz
             f_n = abs(f_dot_n)
-            for leg in legs:
-                speeds[leg] = slip
-                if f_n > MIN_NORMAL_FORCE_FOR_RATIO:
-                    tx, ty, tz = fx - f_dot_n * nx, fy - f_dot_n * ny, fz - f_dot_n * nz
-                    ratio_max = max(ratio_max, math.sqrt(tx * tx + ty * ty + tz * tz) / f_n)
+            if f_n > MIN_NORMAL_FORCE_FOR_RATIO:
+                tx, ty, tz = fx - f_dot_n * nx, fy - f_dot_n * ny, fz - f_dot_n * nz
+                ratio_max = max(ratio_max, math.sqrt(tx * tx + ty * ty + tz * tz) / f_n)
+            for leg in (leg_a, leg_b):
+                if leg is not None:
+                    speeds[leg] = slip
         return speeds, ratio_max
 
     def _Sample(self, context, discrete_state):
-        m = context.get_discrete_state(self._figures).value().copy()
+        m = context.get_discrete_state(self._figures_int).value().copy()
         if m[_FELL]:
             return EventStatus.ReachedTermination(self, f"fell: {self._fall_reason(m)}")
         x = self._state.Eval(context)
         q = x[:NUM_POSITIONS]
-        quaternion = Quaternion(q[:4] / np.linalg.norm(q[:4]))
-        rpy = np.rad2deg(RollPitchYaw(quaternion).vector())
-        z = q[6]
+        w, qx, qy, qz, _, _, z = q[:7].tolist()
+        roll, pitch = RollPitchDegrees(w, qx, qy, qz)
         m[_HEIGHT_MIN] = min(m[_HEIGHT_MIN], z)
-        m[_ROLL_MAX] = max(m[_ROLL_MAX], abs(rpy[0]))
-        m[_PITCH_MAX] = max(m[_PITCH_MAX], abs(rpy[1]))
+        m[_ROLL_MAX] = max(m[_ROLL_MAX], abs(roll))
+        m[_PITCH_MAX] = max(m[_PITCH_MAX], abs(pitch))
 
         if self._base_references is not None:
-            error = self._base_references.Eval(context)[:3] - q[4:7]
-            m[_ERROR_SQUARES] += float(error @ error)
+            ex, ey, ez = (self._base_references.Eval(context)[:3] - q[4:7]).tolist()
+            m[_ERROR_SQUARES] += ex * ex + ey * ey + ez * ez
             m[_ERROR_COUNT] += 1
 
         # Slip is the distance a foot slides on the terrain within one stance phase: the integral of the
@@ -152,11 +163,11 @@ class RunMonitor(LeafSystem):
 
         if z < self._initial_base_height - self._fall.max_base_drop:
             m[_FELL], m[_FALL_KIND] = 1.0, _DROP
-        elif max(abs(rpy[0]), abs(rpy[1])) > self._fall.max_tilt_deg:
+        elif max(abs(roll), abs(pitch)) > self._fall.max_tilt_deg:
             m[_FELL], m[_FALL_KIND] = 1.0, _TILT
         if m[_FELL]:
-            m[_FALL_Z], m[_FALL_ROLL], m[_FALL_PITCH] = z, rpy[0], rpy[1]
-        discrete_state.set_value(self._figures, m)
+            m[_FALL_Z], m[_FALL_ROLL], m[_FALL_PITCH] = z, roll, pitch
+        discrete_state.set_value(self._figures_int, m)
         if m[_FELL]:
             return EventStatus.ReachedTermination(self, f"fell: {self._fall_reason(m)}")
         return EventStatus.Succeeded()
