@@ -26,7 +26,7 @@ from hosc.model.naming import NUM_JOINTS, NUM_VELOCITIES
 from hosc.model.robot_model import RobotModel
 from hosc.model.terrain import Terrain
 from hosc.planning.balance_plan import REFERENCE_PARTS, BalancePlan
-from hosc.planning.footstep_planner import CommandLimits, FootstepPlanner
+from hosc.planning.footstep_planner import GRAVITY, CommandLimits, FootstepPlanner
 from hosc.scenario import Scenario
 
 LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
@@ -187,6 +187,7 @@ def MakeSimulation(
                 foot_positions=feet,
                 terrain=terrain,
                 foot_weighting=scenario.controller.foot_weighting,
+                robot_weight=GRAVITY * model.total_mass(),
             )
         else:
             plan = BalancePlan(

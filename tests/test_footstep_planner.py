@@ -7,6 +7,7 @@ from hosc.model.naming import LEGS
 from hosc.model.terrain import Terrain
 from hosc.planning.footstep_planner import (
     FOOTFALL_ORDER,
+    GRAVITY,
     MAX_REACH,
     CommandLimits,
     FootstepPlanner,
@@ -145,6 +146,7 @@ def _scenario_planner(name: str, text: str = "{}"):
         foot_positions=model.CalcFootPositions(),
         terrain=terrain,
         foot_weighting=scenario.controller.foot_weighting,
+        robot_weight=GRAVITY * model.total_mass(),
     )
     return scenario, planner
 
@@ -576,7 +578,11 @@ def test_a_replan_that_finds_no_way_points_keeps_the_forecast_with_the_base_refe
     rows, start = planner._positions(context)
     index = planner._index_of[id(second)] + 1
     assert start == index
-    assert planner.ReplanStatistics(context) == {"replan_zmp_relaxed": 1, "replan_infeasible": 1}
+    assert planner.ReplanStatistics(context) == {
+        "replan_zmp_relaxed": 1,
+        "replan_infeasible": 1,
+        "replan_friction_relaxed": 0,
+    }
     # The footholds and swings: the first replan's forecast, then the plan's as built.
     feet = slice(rk.ROW_SWING_HEIGHT, None)
     kept = len(rows_before) - (index - start_before)
@@ -796,3 +802,66 @@ def test_a_foothold_moved_off_an_edge_widens_the_support():
         assert np.linalg.norm(moved[:2] - others) >= furthest - 0.01
         checked += 1
     assert checked >= 5
+
+
+# appended to tests/test_footstep_planner.py
+
+
+def test_the_friction_pyramids_of_a_way_point_lie_inside_the_cone_and_hold_all_but_its_outer_eight_percent():
+    from hosc.forces.contact_forces import StaticReactionsAffine
+    from hosc.planning.footstep_planner import PYRAMID_FACES, _FrictionPyramids
+
+    terrain = Terrain(TerrainConfig(kind="stem", friction=0.7, stem_radius=0.27))
+    centres = [terrain.sphere_resting_point(x, y, 0.03)[0] for x, y in ((0.25, 0.1), (-0.25, 0.12), (0.25, -0.11))]
+    contacts, normals = (np.array(v) for v in zip(*(terrain.closest_point(c) for c in centres), strict=True))
+    mu, least = 0.6, 0.05
+    A, b = _FrictionPyramids(contacts, normals, mu, least)
+    g0, gx, gy = StaticReactionsAffine(contacts, normals)
+    inside = outside = 0
+    for w in np.random.default_rng(5).uniform(-0.3, 0.3, (4000, 2)):
+        g = g0 + gx * w[0] + gy * w[1]
+        ratio = np.hypot(g[:, 0], g[:, 1]) / np.where(g[:, 2] > 0, g[:, 2], np.nan)
+        kept = bool(np.all(A @ w <= b + 1e-12))
+        if kept:
+            inside += 1
+            assert np.all(g[:, 2] >= least - 1e-12) and np.all(ratio <= mu + 1e-12)
+        elif np.all(g[:, 2] >= least) and np.all(ratio <= mu * np.cos(np.pi / PYRAMID_FACES)):
+            pytest.fail(f"a way-point whose stance needs friction {np.max(ratio):.3f} is cut off")
+        else:
+            outside += 1
+    assert inside > 100 and outside > 100  # both sides of the boundary were sampled
+
+
+def test_a_stance_friction_keeps_every_way_point_within_it_or_counts_the_stance():
+    from hosc.forces.contact_forces import StaticTangentialFriction
+
+    def planned_friction(planner):
+        """Eq. (29)'s static friction (fixed weights) of each swing's stance at its way-point."""
+        figures = []
+        for swing in (segment for segment in planner.segments if segment.kind == "swing"):
+            stance = np.delete(np.asarray(swing.feet).reshape(4, 3), swing.leg, axis=0)
+            contacts, normals = zip(*(planner._terrain.closest_point(c) for c in stance), strict=True)
+            w = np.asarray(swing.base_from)[:2]
+            figures.append(StaticTangentialFriction(np.array(contacts), np.array(normals), w[None, :])[0])
+        return np.array(figures)
+
+    _, free = _scenario_planner("StemWalk")
+    unconstrained = planned_friction(free)
+    limit = float(np.median(unconstrained))
+    assert np.sum(unconstrained > limit + 1e-3) >= 3  # without the bound, several stances need more
+    _, bounded = _scenario_planner("StemWalk", f"{{gait: {{stance_friction: {limit!r}}}}}")
+    constrained = planned_friction(bounded)
+    assert bounded.friction_relaxed_steps == 0
+    # Each way-point's stance within the bound (the pyramid is inscribed in the cone), and the walk the same.
+    assert np.all(constrained <= limit + 1e-6), constrained
+    assert len(bounded.waypoints) == len(free.waypoints)
+
+
+def test_a_stance_no_way_point_can_hold_is_planned_without_the_bound_and_counted():
+    # Three feet cannot each press with 100 N under a robot of 23 kg: no stance holds it, every step is planned
+    # without it and counted, and the walk is the one planned without the bound.
+    _, free = _scenario_planner("FlatWalk")
+    _, planner = _scenario_planner("FlatWalk", "{gait: {stance_friction: 0.8, stance_min_normal_force: 100.0}}")
+    assert planner._robot_weight < 300.0
+    assert planner.friction_relaxed_steps == len(planner.waypoints) > 0
+    np.testing.assert_allclose(np.array(planner.waypoints), np.array(free.waypoints), atol=1e-9)

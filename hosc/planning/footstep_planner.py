@@ -29,6 +29,11 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   last quarter of each shift and inside the previous swing's over the first quarter (where the landed leg is
   still nearly unloaded), sampled at ZMP_PHASES; these constraints are linear in consecutive way-points. If
   they cannot be met the way-points are planned without them (counted in `zmp_relaxed_steps`).
+- Friction-aware way-points (gait.stance_friction > 0, any terrain): with the CoG above w, the quasi-static
+  reactions of Eq. (29) with fixed weights are affine in w (StaticReactionsAffine), so keeping every foot of a
+  three-foot stance inside a friction pyramid of that coefficient and above gait.stance_min_normal_force adds
+  linear constraints on w to the same QP. A stance that no way-point lets stand so is reported: its steps are
+  planned without the pyramids and counted (`friction_relaxed_steps`, the metric replan_friction_relaxed).
 - Continuous base (gait.base_motion: continuous, flat ground): instead of standing still during each swing and
   shifting between way-points, the base follows one trajectory through the whole walk, a quintic per phase with
   position, velocity and acceleration continuous at the phase boundaries, from one QP (ContinuousBaseKnots): the
@@ -65,7 +70,7 @@ import numpy as np
 import scipy.spatial
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, Solve
 
-from hosc.forces.contact_forces import StaticTangentialFriction
+from hosc.forces.contact_forces import StaticReactionsAffine, StaticTangentialFriction
 from hosc.linalg import rotation_from_wxyz
 from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
 from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
@@ -151,6 +156,19 @@ class GaitConfig:
     # the way-point QP. On the tree stem the friction a three-foot stance needs grows quickly as the CoG moves
     # off the stem's axis (models/starleth/README.md); 0 on flat ground.
     ridge_weight: float = 0.0
+    # Friction coefficient a three-foot stance may need at its way-point (0: not planned for). The way-point QP
+    # then keeps each stance foot's quasi-static reaction by Eq. (29) (fixed weights, the base standing for the
+    # CoG; StaticReactionsAffine, linear in the way-point) inside the friction pyramid of this coefficient (8
+    # faces, inscribed in the cone) and pressing on the terrain with at least stance_min_normal_force. A stance
+    # that cannot meet it is planned without it and counted (`friction_relaxed_steps`, the metric
+    # replan_friction_relaxed): such a stance asks more friction than the plan allows. The joints' torque limits
+    # are not planned for: on a stem of radius 0.244 m at friction 0.65, 0.5 lowered the plan's largest static
+    # friction from 0.64 to 0.49 but moved the base off the ridge, the joints saturated (118 ticks) and the robot
+    # fell in the first shift, where the plan without it walks; on RoughWalk's fields it changed the largest slip
+    # from 2.4 to 4.9 mm (seed 0) and from 47 to 39 mm (seed 3). So no scenario sets it yet.
+    stance_friction: float = 0.0
+    # The least normal force [N] of each foot of a three-foot stance, with stance_friction > 0.
+    stance_min_normal_force: float = 0.0
 
     def validate(self, prefix: str = "gait") -> None:
         check_range(f"{prefix}.swing_duration", self.swing_duration, 0.0, 5.0, low_open=True)
@@ -197,6 +215,8 @@ class GaitConfig:
         check_range(f"{prefix}.zmp_margin", self.zmp_margin, 0.0, 0.15)
         check_range(f"{prefix}.anchor_delay", self.anchor_delay, 0.0, self.shift_duration)
         check_range(f"{prefix}.ridge_weight", self.ridge_weight, 0.0, 1e4)
+        check_range(f"{prefix}.stance_friction", self.stance_friction, 0.0, 2.0)
+        check_range(f"{prefix}.stance_min_normal_force", self.stance_min_normal_force, 0.0, 100.0)
         check_choice(f"{prefix}.waypoint_rule", self.waypoint_rule, ("intersection", "own_triangle"))
         check_choice(f"{prefix}.base_motion", self.base_motion, BASE_MOTIONS)
         if self.base_motion == "stop_and_go" and self.shift_duration < STOP_AND_GO_MIN_SHIFT:
@@ -430,9 +450,14 @@ class FootstepPlanner(BalancePlan):
         terrain: Terrain,
         home_stance: tuple[float, float] = (0.50, 0.37),
         foot_weighting: str = "fixed",
+        robot_weight: float | None = None,
     ):
         """home_stance: (length, width) [m] of the home position that defines the offsets r_O,i.
-        foot_weighting: the controller's controller.foot_weighting, for the planned friction figures."""
+        foot_weighting: the controller's controller.foot_weighting, for the planned friction figures.
+        robot_weight: the robot's weight [N], which gait.stance_min_normal_force is a share of (needed then)."""
+        if config.stance_friction > 0 and config.stance_min_normal_force > 0 and not robot_weight:
+            raise ValueError("gait.stance_min_normal_force needs the robot's weight: pass robot_weight")
+        self._robot_weight = robot_weight
         if config.base_motion == "continuous" and terrain.kind != "flat":
             raise ValueError(
                 f"gait.base_motion='continuous' is for flat ground (its ZMP model); terrain.kind={terrain.kind!r} "
@@ -448,6 +473,8 @@ class FootstepPlanner(BalancePlan):
         self.edge_footholds = 0  # footholds left near an edge, no clear one being within reach and the search
         self.diagonal_shifts = 0
         self.zmp_relaxed_steps = 0  # steps whose way-points could not keep the ZMP bounds (gait.zmp_margin)
+        # steps whose way-points could not keep their stances within gait.stance_friction
+        self.friction_relaxed_steps = 0
         self.footholds: list[np.ndarray] = []  # foot centres (4 x 3) after each step
         self.swing_legs: list[int] = []
         self.waypoints: list[np.ndarray] = []
@@ -489,7 +516,7 @@ class FootstepPlanner(BalancePlan):
             initial = np.concatenate([[0.0], self._rows[:WINDOW_ROWS].ravel()])
             self._window = self.DeclareDiscreteState(initial)
         # The run's replans whose way-points could not keep the ZMP bounds, and those that found no way-points.
-        self._replan_counts = self.DeclareDiscreteState(2)
+        self._replan_counts = self.DeclareDiscreteState(3)  # ZMP relaxed, infeasible, friction relaxed
         # [forward speed along the heading [m/s], lateral speed to its left [m/s], yaw rate [rad/s]] taking effect
         # at the next touchdown; unconnected: the gait's speed, lateral_speed and yaw_rate.
         self._command = self.DeclareVectorInputPort("velocity_command", 3)
@@ -684,13 +711,17 @@ class FootstepPlanner(BalancePlan):
         if legs:
             triangles = [np.delete(stances[j][:, :2], legs[j], axis=0) for j in range(len(legs))]
             previous_triangle = np.delete(feet[:, :2], self.swing_legs[k], axis=0)
-            relaxed = self.zmp_relaxed_steps
+            relaxed, friction = self.zmp_relaxed_steps, self.friction_relaxed_steps
+            horizon = min(3, len(legs))
+            supports = [self._stance_support(stances[j], legs[j]) for j in range(horizon)]
             w, _ = self._waypoints(
-                base[:2], triangles, min(3, len(legs)), previous_triangle, self._base_height, all_steps=True
+                base[:2], triangles, horizon, previous_triangle, self._base_height, all_steps=True, supports=supports
             )
             counts = context.get_discrete_state(self._replan_counts).value().copy()
             counts[0] += self.zmp_relaxed_steps - relaxed
-            self.zmp_relaxed_steps = relaxed  # the plan as built's count; the run's is in its context
+            counts[2] += self.friction_relaxed_steps - friction
+            # The plan as built's counts; the run's are in its context.
+            self.zmp_relaxed_steps, self.friction_relaxed_steps = relaxed, friction
             if w is None:
                 # No way-points inside the measured triangles (the feet far off their footholds): the previous
                 # replan's forecast of the next shift and swing is kept, the plan as built after them, counted.
@@ -755,9 +786,13 @@ class FootstepPlanner(BalancePlan):
         discrete_state.set_value(self._anchor, np.concatenate([offset, [k + 1]]))
 
     def ReplanStatistics(self, context) -> dict:
-        """The run's replan counts (the metrics replan_zmp_relaxed and replan_infeasible)."""
-        relaxed, infeasible = context.get_discrete_state(self._replan_counts).value()
-        return {"replan_zmp_relaxed": int(relaxed), "replan_infeasible": int(infeasible)}
+        """The run's replan counts (the metrics replan_zmp_relaxed, replan_infeasible, replan_friction_relaxed)."""
+        relaxed, infeasible, friction = context.get_discrete_state(self._replan_counts).value()
+        return {
+            "replan_zmp_relaxed": int(relaxed),
+            "replan_infeasible": int(infeasible),
+            "replan_friction_relaxed": int(friction),
+        }
 
     def _CalcAnchorOffset(self, context, output):
         output.SetFromVector(self.anchor_offset(context))
@@ -1003,8 +1038,14 @@ class FootstepPlanner(BalancePlan):
                 w = self._knots[2 * k + 1, 0]
             else:
                 horizon = min(3, len(plans) - k)
+                supports = [self._stance_support(plans[k + j][0], legs[k + j]) for j in range(horizon)]
                 w, pure_shift = self._waypoints(
-                    previous, triangles[k : k + horizon + 1], horizon, triangles[k - 1] if k > 0 else None, base_height
+                    previous,
+                    triangles[k : k + horizon + 1],
+                    horizon,
+                    triangles[k - 1] if k > 0 else None,
+                    base_height,
+                    supports=supports,
                 )
                 if pure_shift:
                     # The next two swing legs are diagonal: the base crosses the diagonal in this step's shift.
@@ -1183,12 +1224,31 @@ class FootstepPlanner(BalancePlan):
                     np.hstack([(1 - c) * A, c * A]), -np.inf * np.ones(3), bound, np.concatenate([w[j - 1], w[j]])
                 )
 
-    def _waypoints(self, previous, triangles, horizon, previous_triangle=None, height=0.0, *, all_steps=False):
+    def _stance_support(self, feet: np.ndarray, leg: int):
+        """The pyramid constraints of the three-foot stance of `feet` (4 x 3 centres) without `leg` on its
+        way-point (A w <= b, see _FrictionPyramids), or None without gait.stance_friction."""
+        if self._gait.stance_friction <= 0:
+            return None
+        stance = np.delete(np.asarray(feet, dtype=float), leg, axis=0)
+        contacts, normals = zip(*(self._terrain.closest_point(centre) for centre in stance), strict=True)
+        least = self._gait.stance_min_normal_force / self._robot_weight if self._robot_weight else 0.0
+        return _FrictionPyramids(np.array(contacts), np.array(normals), self._gait.stance_friction, least)
+
+    def _waypoints(
+        self, previous, triangles, horizon, previous_triangle=None, height=0.0, *, all_steps=False, supports=None
+    ):
         """w_k (2) from the QP over the next `horizon` steps (all_steps: w_k ... w_k+horizon-1, horizon x 2), and
-        whether T_k and T_k+1 were disjoint."""
+        whether T_k and T_k+1 were disjoint. supports: per step, its stance's friction pyramids (or None)."""
         w, disjoint = self._waypoint_program(
-            previous, triangles, horizon, previous_triangle, height, zmp=True, all_steps=all_steps
+            previous, triangles, horizon, previous_triangle, height, zmp=True, all_steps=all_steps, supports=supports
         )
+        if w is None and supports is not None and any(support is not None for support in supports):
+            # A stance asks more friction than gait.stance_friction wherever its way-point may be: without the
+            # pyramids, counted.
+            self.friction_relaxed_steps += 1
+            w, disjoint = self._waypoint_program(
+                previous, triangles, horizon, previous_triangle, height, zmp=True, all_steps=all_steps
+            )
         if w is None:
             # The ZMP bounds cannot all be met (a long shift): the way-points alone, counted.
             self.zmp_relaxed_steps += 1
@@ -1205,7 +1265,9 @@ class FootstepPlanner(BalancePlan):
             )
         return w, disjoint
 
-    def _waypoint_program(self, previous, triangles, horizon, previous_triangle, height, *, zmp, all_steps=False):
+    def _waypoint_program(
+        self, previous, triangles, horizon, previous_triangle, height, *, zmp, all_steps=False, supports=None
+    ):
         margin = self._gait.support_margin
         prog = MathematicalProgram()
         w = prog.NewContinuousVariables(horizon, 2, "w")
@@ -1213,6 +1275,9 @@ class FootstepPlanner(BalancePlan):
         for j in range(horizon):
             own = ShrunkTriangle(triangles[j], margin)
             prog.AddLinearConstraint(own[0], -np.inf * np.ones(3), own[1], w[j])
+            if supports is not None and supports[j] is not None:
+                A, b = supports[j]
+                prog.AddLinearConstraint(A, -np.inf * np.ones(len(b)), b, w[j])
             if zmp and self._gait.zmp_margin > 0 and self._terrain.kind == "flat":
                 self._zmp_constraints(prog, w, j, previous, triangles, previous_triangle, height)
             if j + 1 < len(triangles) and self._gait.waypoint_rule == "intersection":
@@ -1281,6 +1346,31 @@ _POSE_TO = np.r_[
     reference_kernels.ROW_BASE_TO : reference_kernels.ROW_BASE_TO + 3,
     [reference_kernels.ROW_YAW_TO, reference_kernels.ROW_PITCH_TO, reference_kernels.ROW_ROLL_TO],
 ]
+
+
+# Faces of the friction pyramid of the way-point QP: inscribed in the cone, so a reaction inside it is inside the
+# cone, and within cos(pi / 8) (8 %) of it.
+PYRAMID_FACES = 8
+
+
+def _FrictionPyramids(contacts: np.ndarray, normals: np.ndarray, mu: float, least: float):
+    """(A, b) with A w <= b exactly where the quasi-static reactions of Eq. (29) (fixed weights) on the feet at
+    `contacts` with `normals` lie in friction pyramids of coefficient mu (PYRAMID_FACES faces) and press with at
+    least `least` times the weight, for the CoG above w: the reactions are affine in w (StaticReactionsAffine)."""
+    g0, gx, gy = StaticReactionsAffine(contacts, normals)
+    angles = 2 * np.pi * np.arange(PYRAMID_FACES) / PYRAMID_FACES
+    directions = np.column_stack([np.cos(angles), np.sin(angles)])
+    mu_inscribed = mu * np.cos(np.pi / PYRAMID_FACES)
+    rows, bounds = [], []
+    for i in range(len(g0)):
+        # d . g_t <= mu g_n:  (d . gx_t - mu gx_n) w_x + (d . gy_t - mu gy_n) w_y <= mu g0_n - d . g0_t.
+        for d in directions:
+            rows.append([d @ gx[i, :2] - mu_inscribed * gx[i, 2], d @ gy[i, :2] - mu_inscribed * gy[i, 2]])
+            bounds.append(mu_inscribed * g0[i, 2] - d @ g0[i, :2])
+        # g_n >= least:  -(gx_n w_x + gy_n w_y) <= g0_n - least.
+        rows.append([-gx[i, 2], -gy[i, 2]])
+        bounds.append(g0[i, 2] - least)
+    return np.array(rows), np.array(bounds)
 
 
 def _JoinBasePoses(rows: np.ndarray, before: np.ndarray, kinds: list[str]) -> None:
