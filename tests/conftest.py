@@ -31,3 +31,20 @@ def random_state(rng: np.random.Generator, q_nominal: np.ndarray):
     q[7:] += rng.uniform(-0.4, 0.4, 12)
     v = rng.normal(scale=1.0, size=18)
     return q, v
+
+
+def walk(name: str, text: str):
+    """Simulate the scenario `name` with `text` merged over it, to the end of its plan and half a second more:
+    (scenario, simulation, metrics)."""
+    from pydrake.systems.analysis import Simulator
+
+    from hosc.diagrams.simulation import MakeSimulation
+
+    scenario = load_scenario(scenario_name=name, scenario_text=text)
+    simulation = MakeSimulation(scenario)
+    simulator = Simulator(simulation.diagram)
+    simulation.SetInitialState(simulator.get_mutable_context())
+    duration = min(scenario.simulation_duration, simulation.plan.duration() + 0.5)
+    simulator.AdvanceTo(duration)
+    metrics = simulation.Metrics(simulator.get_context())
+    return scenario, simulation, metrics

@@ -4,6 +4,7 @@ sideways."""
 import math
 
 import pytest
+from conftest import walk as _walk
 from pydrake.systems.analysis import Simulator
 
 from hosc.diagrams.simulation import MakeSimulation
@@ -11,17 +12,6 @@ from hosc.scenario import load_scenario
 
 # Closed-loop simulations: deselect with -m 'not slow'.
 pytestmark = pytest.mark.slow
-
-
-def _walk(name: str, text: str):
-    scenario = load_scenario(scenario_name=name, scenario_text=text)
-    simulation = MakeSimulation(scenario)
-    simulator = Simulator(simulation.diagram)
-    simulation.SetInitialState(simulator.get_mutable_context())
-    duration = min(scenario.simulation_duration, simulation.plan.duration() + 0.5)
-    simulator.AdvanceTo(duration)
-    metrics = simulation.Metrics(simulator.get_context())
-    return scenario, simulation, metrics
 
 
 @pytest.fixture(scope="module")
@@ -183,17 +173,3 @@ def test_a_live_command_through_the_velocity_command_port_turns_the_walk():
     assert abs(straight["heading_change_rad"]) < math.radians(1)
     # Six steps of 1 s at 0.08 rad/s: 0.48 rad commanded; the base turns with the steps (within a third).
     assert turned["heading_change_rad"] == pytest.approx(0.48, rel=0.33)
-
-
-@pytest.mark.parametrize("name", ["SlopeWalk", "StepsWalk", "RoughWalk"])
-def test_the_terrain_walks_cross_their_course_without_a_fall_and_slip_under_a_centimetre(name):
-    # Up 15 degrees and down again, up two 6 cm steps and down two, or across the rough field: the whole course
-    # (90 % of the planned distance, as the experiments count a walk), each foot sliding less than 1 cm within a
-    # stance.
-    from hosc.experiments.common import WALK_MIN_DISTANCE_FRACTION
-
-    scenario, _, metrics = _walk(name, "{}")
-    assert scenario.terrain.kind in ("slope", "steps", "rough")
-    assert metrics["fell"] is False
-    assert metrics["distance_m"] >= WALK_MIN_DISTANCE_FRACTION * metrics["distance_planned_m"]
-    assert metrics["foot_slip_max_m"] < 0.01
