@@ -188,6 +188,7 @@ def MakeSimulation(
                 terrain=terrain,
                 foot_weighting=scenario.controller.foot_weighting,
                 robot_weight=GRAVITY * model.total_mass(),
+                torque_limits=model.effort_limit,
             )
         else:
             plan = BalancePlan(

@@ -130,7 +130,11 @@ StepsWalk:
 # The static walk along the tree stem (friction 0.7, flanks inclined 40 degrees): the feet land on the stem's
 # surface and the contact forces follow the true surface normals (Eq. 29), with geometric weights adapted to
 # the feet's loads and within the joints' torque limits. The base way-points stay near the stem's ridge line,
-# where the three-foot stances need the least friction (gait.ridge_weight).
+# where the three-foot stances need the least friction (gait.ridge_weight), and only where each three-foot
+# stance can stand quasi-statically with friction 0.5 (80 % of the robustness campaign's lowest, 0.63; the rest
+# left to the shifts' dynamics and the estimate's errors) within 90 % of the joints' torque limits (10 % for
+# the linearized legs' Jacobians): on the thinnest and most slippery stems of that campaign's draws the walks
+# that fell without these bounds walk.
 StemWalk:
   simulation_duration: 30.0
   terrain: {kind: stem, friction: 0.7, stem_radius: 0.27}
@@ -140,4 +144,4 @@ StemWalk:
                foot_weighting: load, limit_torques: true}
   plan: {kind: walk}
   gait: {speed: 0.05, distance: 1.2, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0,
-         ridge_weight: 20.0, waypoint_rule: own_triangle}
+         ridge_weight: 20.0, waypoint_rule: own_triangle, stance_friction: 0.5, stance_torque_ratio: 0.9}

@@ -620,38 +620,3 @@ def test_min_friction_finds_the_global_optimum_of_equation_30(robot_model, num_f
             assert lawson_ratio >= optimum - 1e-6
         checked += 1
     assert checked >= 6
-
-
-# appended to tests/test_contact_forces.py
-
-
-@pytest.mark.parametrize("kind", ["stem", "rough"])
-def test_the_affine_static_reactions_carry_the_weight_as_eq_29_does(kind):
-    from hosc.forces.contact_forces import ContactFrames, StaticReactionsAffine, StaticTangentialFriction
-
-    terrain = Terrain(TerrainConfig(kind=kind, friction=0.7, stem_radius=0.27, rough_seed=3))
-    rng = np.random.default_rng(11)
-    for _ in range(20):
-        centres = np.column_stack([rng.uniform(-0.3, 0.3, 3), rng.uniform(-0.2, 0.2, 3), np.zeros(3)])
-        if kind == "stem":
-            centres[:, 1] = rng.uniform(-0.15, 0.15, 3)
-        points = [terrain.sphere_resting_point(x, y, FOOT_RADIUS)[0] for x, y, _ in centres]
-        contacts, normals = zip(*(terrain.closest_point(p) for p in points), strict=True)
-        contacts, normals = np.array(contacts), np.array(normals)
-        g0, gx, gy = StaticReactionsAffine(contacts, normals)
-        frames = ContactFrames(normals)
-        for cog in rng.uniform(-0.2, 0.2, (5, 2)):
-            g = g0 + gx * cog[0] + gy * cog[1]
-            f = np.einsum("cij,cj->ci", frames, g)  # back to the world: f_i = R_i g_i
-            # Per unit weight: the reactions carry it, and their moment about the CoG vanishes (any CoG height).
-            np.testing.assert_allclose(f.sum(axis=0), [0.0, 0.0, 1.0], atol=1e-9)
-            moment = sum(np.cross(p - np.array([*cog, 0.3]), fi) for p, fi in zip(contacts, f, strict=True))
-            np.testing.assert_allclose(moment, 0.0, atol=1e-9)
-            # And they are Eq. (29)'s: the friction they need is StaticTangentialFriction's.
-            normal, tangential = g[:, 2], np.hypot(g[:, 0], g[:, 1])
-            ratio = np.max(tangential / normal) if np.all(normal > 1e-9) else np.inf
-            expected = StaticTangentialFriction(contacts, normals, cog[None, :])[0]
-            if np.isfinite(expected):
-                assert ratio == pytest.approx(expected, rel=1e-9)
-            else:
-                assert not np.isfinite(ratio)

@@ -147,6 +147,7 @@ def _scenario_planner(name: str, text: str = "{}"):
         terrain=terrain,
         foot_weighting=scenario.controller.foot_weighting,
         robot_weight=GRAVITY * model.total_mass(),
+        torque_limits=model.effort_limit,
     )
     return scenario, planner
 
@@ -807,54 +808,111 @@ def test_a_foothold_moved_off_an_edge_widens_the_support():
 # appended to tests/test_footstep_planner.py
 
 
-def test_the_friction_pyramids_of_a_way_point_lie_inside_the_cone_and_hold_all_but_its_outer_eight_percent():
-    from hosc.forces.contact_forces import StaticReactionsAffine
-    from hosc.planning.footstep_planner import PYRAMID_FACES, _FrictionPyramids
+def _stance_friction_needed(planner, torque_share: float) -> np.ndarray:
+    """For each swing of the plan, the least friction coefficient at which some quasi-static distribution of
+    its three feet's reactions holds the robot with the CoG above the way-point, every stance joint within
+    torque_share of its limit (tau_i = -J_i^T f_i, the legs' Jacobians in the planned pose): by bisection over
+    linear programs (scipy's HiGHS), each foot's cone as a 32-face inscribed pyramid."""
+    import scipy.optimize
+    from pydrake.math import RollPitchYaw
+
+    from hosc.forces.contact_forces import ContactFrames
+    from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, leg_inverse_kinematics
+    from hosc.model.robot_model import RobotModel
+
+    model = RobotModel()
+    weight, limits = GRAVITY * model.total_mass(), model.effort_limit.reshape(4, 3)
+    faces = 32
+    angles = 2 * np.pi * np.arange(faces) / faces
+    figures = []
+    for swing in (segment for segment in planner.segments if segment.kind == "swing"):
+        feet = np.asarray(swing.feet).reshape(4, 3)
+        legs = [i for i in range(4) if i != swing.leg]
+        contacts, normals = (
+            np.array(v) for v in zip(*(planner._terrain.closest_point(c) for c in feet[legs]), strict=True)
+        )
+        base = np.asarray(swing.base_from)
+        R = RollPitchYaw(swing.roll_from, swing.pitch_from, swing.yaw_from).ToRotationMatrix().matrix()
+        q = np.array([leg_inverse_kinematics(LEGS[i], R.T @ (feet[i] - base)) for i in range(4)])
+        _, jacobians = feet_positions_and_jacobians_in_base(q.ravel())
+        E = np.zeros((6, 9))
+        for k, p in enumerate(contacts):
+            E[0:3, 3 * k : 3 * k + 3] = np.eye(3)
+            E[3:6, 3 * k : 3 * k + 3] = [[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]]
+        e = np.array([0.0, 0.0, 1.0, base[1], -base[0], 0.0])
+
+        def holds(mu, contacts=contacts, normals=normals, legs=legs, jacobians=jacobians, R=R, E=E, e=e):
+            rows, bounds = [], []
+            for k, frame in enumerate(ContactFrames(normals)):
+                t1, t2, n = frame.T
+                torque = -weight * (R @ jacobians[legs[k]]).T
+                pairs = [(np.cos(a) * t1 + np.sin(a) * t2 - mu * np.cos(np.pi / faces) * n, 0.0) for a in angles]
+                pairs.append((-n, 0.0))
+                pairs += [(s * torque[j], torque_share * limits[legs[k], j]) for j in range(3) for s in (1, -1)]
+                for row, bound in pairs:
+                    full = np.zeros(9)
+                    full[3 * k : 3 * k + 3] = row
+                    rows.append(full)
+                    bounds.append(bound)
+            result = scipy.optimize.linprog(
+                np.zeros(9), A_ub=rows, b_ub=bounds, A_eq=E, b_eq=e, bounds=[(None, None)] * 9, method="highs"
+            )
+            return result.status == 0
+
+        low, high = 0.0, 3.0
+        if not holds(high):
+            figures.append(np.inf)
+            continue
+        for _ in range(20):
+            middle = (low + high) / 2
+            low, high = (low, middle) if holds(middle) else (middle, high)
+        figures.append(high)
+    return np.array(figures)
+
+
+def test_a_stance_bound_keeps_each_way_point_where_its_stance_can_stand_within_friction_and_torque():
+    thin = "{terrain: {stem_radius: 0.244, friction: 0.65}"
+    _, free = _scenario_planner("StemWalk", thin + ", gait: {stance_friction: 0.0, stance_torque_ratio: 0.0}}")
+    bound = 0.45
+    # Planned without the bound, some stances on this thin stem need more friction than that, whatever the
+    # distribution of their reactions within the joints' torque limits.
+    assert np.max(_stance_friction_needed(free, 1.0)) > bound + 0.05
+    _, planner = _scenario_planner(
+        "StemWalk", thin + f", gait: {{stance_friction: {bound}, stance_torque_ratio: 0.9}}}}"
+    )
+    assert planner.friction_relaxed_steps == 0
+    assert len(planner.waypoints) == len(free.waypoints)
+    # With it, every stance can stand within the bound at the joints' full limits: the planner keeps 10 % of
+    # the torque for the linearization of the legs' Jacobians, and its 8-face pyramid lies inside the cone.
+    assert np.all(_stance_friction_needed(planner, 1.0) <= bound)
+
+
+def test_the_stance_bounds_friction_pyramids_lie_inside_the_cone():
+    from hosc.forces.contact_forces import ContactFrames
+    from hosc.planning.footstep_planner import PYRAMID_FACES, _StanceSupport
 
     terrain = Terrain(TerrainConfig(kind="stem", friction=0.7, stem_radius=0.27))
     centres = [terrain.sphere_resting_point(x, y, 0.03)[0] for x, y in ((0.25, 0.1), (-0.25, 0.12), (0.25, -0.11))]
     contacts, normals = (np.array(v) for v in zip(*(terrain.closest_point(c) for c in centres), strict=True))
     mu, least = 0.6, 0.05
-    A, b = _FrictionPyramids(contacts, normals, mu, least)
-    g0, gx, gy = StaticReactionsAffine(contacts, normals)
-    inside = outside = 0
-    for w in np.random.default_rng(5).uniform(-0.3, 0.3, (4000, 2)):
-        g = g0 + gx * w[0] + gy * w[1]
-        ratio = np.hypot(g[:, 0], g[:, 1]) / np.where(g[:, 2] > 0, g[:, 2], np.nan)
-        kept = bool(np.all(A @ w <= b + 1e-12))
-        if kept:
-            inside += 1
-            assert np.all(g[:, 2] >= least - 1e-12) and np.all(ratio <= mu + 1e-12)
-        elif np.all(g[:, 2] >= least) and np.all(ratio <= mu * np.cos(np.pi / PYRAMID_FACES)):
-            pytest.fail(f"a way-point whose stance needs friction {np.max(ratio):.3f} is cut off")
-        else:
-            outside += 1
-    assert inside > 100 and outside > 100  # both sides of the boundary were sampled
-
-
-def test_a_stance_friction_keeps_every_way_point_within_it_or_counts_the_stance():
-    from hosc.forces.contact_forces import StaticTangentialFriction
-
-    def planned_friction(planner):
-        """Eq. (29)'s static friction (fixed weights) of each swing's stance at its way-point."""
-        figures = []
-        for swing in (segment for segment in planner.segments if segment.kind == "swing"):
-            stance = np.delete(np.asarray(swing.feet).reshape(4, 3), swing.leg, axis=0)
-            contacts, normals = zip(*(planner._terrain.closest_point(c) for c in stance), strict=True)
-            w = np.asarray(swing.base_from)[:2]
-            figures.append(StaticTangentialFriction(np.array(contacts), np.array(normals), w[None, :])[0])
-        return np.array(figures)
-
-    _, free = _scenario_planner("StemWalk")
-    unconstrained = planned_friction(free)
-    limit = float(np.median(unconstrained))
-    assert np.sum(unconstrained > limit + 1e-3) >= 3  # without the bound, several stances need more
-    _, bounded = _scenario_planner("StemWalk", f"{{gait: {{stance_friction: {limit!r}}}}}")
-    constrained = planned_friction(bounded)
-    assert bounded.friction_relaxed_steps == 0
-    # Each way-point's stance within the bound (the pyramid is inscribed in the cone), and the walk the same.
-    assert np.all(constrained <= limit + 1e-6), constrained
-    assert len(bounded.waypoints) == len(free.waypoints)
+    _, _, A, a = _StanceSupport(contacts, normals, mu, least, None).Rows()
+    frames = ContactFrames(normals)
+    rng = np.random.default_rng(5)
+    kept = 0
+    for _ in range(5000):
+        # Each foot's force: a normal part and a tangential one up to 1.2 mu times it, in a random direction.
+        normal = rng.uniform(0.0, 1.0, 3)
+        ratio = rng.uniform(0.0, 1.2 * mu, 3)
+        angle = rng.uniform(0.0, 2 * np.pi, 3)
+        g = np.column_stack([ratio * normal * np.cos(angle), ratio * normal * np.sin(angle), normal])
+        f = np.einsum("cij,cj->ci", frames, g).ravel()
+        inside = bool(np.all(A @ f <= a + 1e-12))
+        kept += inside
+        if inside:  # inside the cone and pressing enough
+            assert np.all(normal >= least - 1e-12) and np.all(ratio <= mu + 1e-12)
+        else:  # not cut off within cos(pi / 8) of the cone
+            assert np.any(normal < least) or np.any(ratio > mu * np.cos(np.pi / PYRAMID_FACES))
+    assert 500 < kept < 4500  # both sides of the boundary were sampled
 
 
 def test_a_stance_no_way_point_can_hold_is_planned_without_the_bound_and_counted():

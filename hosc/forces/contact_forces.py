@@ -348,40 +348,6 @@ def SupportTransitionWeights(x: float) -> tuple[float, float, float]:
     return 2 * (1 - x), 0.0, 2 * x - 1
 
 
-def _StaticEquilibrium(contacts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """E^+ and the null space N of E (6 x 3c), the map from the reactions at `contacts` (c x 3) to their total
-    force and moment about the origin."""
-    c = len(contacts)
-    E = np.zeros((6, 3 * c))
-    for i, p in enumerate(contacts):
-        E[0:3, 3 * i : 3 * i + 3] = np.eye(3)
-        E[3:6, 3 * i : 3 * i + 3] = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
-    return np.linalg.pinv(E), scipy.linalg.null_space(E)
-
-
-def StaticReactionsAffine(
-    contacts: np.ndarray, normals: np.ndarray, alphas=None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Eq. (29)'s quasi-static reactions as an affine function of the CoG's horizontal position, for planning.
-
-    As in StaticTangentialFriction, with fixed weights `alphas` (ones by default): the reaction of foot i in
-    its contact frame per unit weight is g_i = g0_i + gx_i c_x + gy_i c_y for the CoG above (c_x, c_y), since
-    the right-hand side [e_z; c x e_z] is linear in the CoG. Returns g0, gx, gy (c x 3 each; column 2 is the
-    normal component). Linear constraints on the reactions are thus linear in the CoG (the way-point QP's
-    friction pyramids)."""
-    contacts = np.asarray(contacts, dtype=float).reshape(-1, 3)
-    c = len(contacts)
-    frames = ContactFrames(normals)
-    alphas = np.ones(c) if alphas is None else np.asarray(alphas, dtype=float)
-    M, N = _StaticEquilibrium(contacts)
-    if N.size:
-        D_T = TangentialSelection(frames, alphas)
-        M = (np.eye(3 * c) - N @ np.linalg.pinv(D_T @ N) @ D_T) @ M
-    # b = [0, 0, 1, c_y, -c_x, 0]: f = M[:, 2] + M[:, 3] c_y - M[:, 4] c_x, then g_i = R_i^T f_i.
-    g0, gx, gy = (np.einsum("cji,cj->ci", frames, column.reshape(c, 3)) for column in (M[:, 2], -M[:, 4], M[:, 3]))
-    return g0, gx, gy
-
-
 def StaticTangentialFriction(
     contacts: np.ndarray, normals: np.ndarray, cog_xy: np.ndarray, alphas=None, weighting: str = "fixed"
 ) -> np.ndarray:
@@ -402,7 +368,12 @@ def StaticTangentialFriction(
     c = len(contacts)
     frames = ContactFrames(normals)
     alphas = np.ones(c) if alphas is None else np.asarray(alphas, dtype=float)
-    E_pinv, N = _StaticEquilibrium(contacts)
+    E = np.zeros((6, 3 * c))
+    for i, p in enumerate(contacts):
+        E[0:3, 3 * i : 3 * i + 3] = np.eye(3)
+        E[3:6, 3 * i : 3 * i + 3] = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+    E_pinv = np.linalg.pinv(E)
+    N = scipy.linalg.null_space(E)
 
     def reactions(alphas):
         """The map from the right-hand side [e_z; c x e_z] to the reactions f (3c x 6)."""

@@ -50,7 +50,8 @@ METRICS = {
     "replan_infeasible": "touchdown replans that found no way-points in the measured support triangles and kept the"
     " last forecast",
     "replan_friction_relaxed": "touchdown replans whose way-points could not keep their three-foot stances within"
-    " gait.stance_friction (such a stance asks more friction than the plan allows)",
+    " gait.stance_friction and gait.stance_torque_ratio (such a stance asks more friction or torque than the plan"
+    " allows)",
     "planned_friction_max": "the most friction (29) needs standing still at any of the plan's way-points",
     "base_pos_swing_mean_abs_error_m": "mean distance of the base from its reference during swings (Fig. 4) [m]",
     "support_margin_min_m": "smallest distance of the CoG's ground projection inside the stance triangle during "

@@ -29,11 +29,14 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   last quarter of each shift and inside the previous swing's over the first quarter (where the landed leg is
   still nearly unloaded), sampled at ZMP_PHASES; these constraints are linear in consecutive way-points. If
   they cannot be met the way-points are planned without them (counted in `zmp_relaxed_steps`).
-- Friction-aware way-points (gait.stance_friction > 0, any terrain): with the CoG above w, the quasi-static
-  reactions of Eq. (29) with fixed weights are affine in w (StaticReactionsAffine), so keeping every foot of a
-  three-foot stance inside a friction pyramid of that coefficient and above gait.stance_min_normal_force adds
-  linear constraints on w to the same QP. A stance that no way-point lets stand so is reported: its steps are
-  planned without the pyramids and counted (`friction_relaxed_steps`, the metric replan_friction_relaxed).
+- Friction- and torque-aware way-points (gait.stance_friction, gait.stance_torque_ratio; any terrain): the QP
+  also carries, for each three-foot stance, the feet's reactions f_i (per unit weight) as variables, which must
+  hold the robot up with the CoG above w (sum f_i = e_z, sum p_i x f_i = w x e_z: linear in f and w), lie in
+  friction pyramids of gait.stance_friction, press with gait.stance_min_normal_force and ask each stance joint
+  at most gait.stance_torque_ratio of its torque limit quasi-statically (tau_i = -J_i^T f_i). So a way-point is
+  kept only where some distribution, such as the controller's torque-limited one, can stand the stance. A
+  stance that no way-point lets stand so is reported: its steps are planned without these bounds and counted
+  (`friction_relaxed_steps`, the metric replan_friction_relaxed).
 - Continuous base (gait.base_motion: continuous, flat ground): instead of standing still during each swing and
   shifting between way-points, the base follows one trajectory through the whole walk, a quintic per phase with
   position, velocity and acceleration continuous at the phase boundaries, from one QP (ContinuousBaseKnots): the
@@ -68,11 +71,16 @@ import math
 
 import numpy as np
 import scipy.spatial
+from pydrake.math import RollPitchYaw
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, Solve
 
-from hosc.forces.contact_forces import StaticReactionsAffine, StaticTangentialFriction
+from hosc.forces.contact_forces import ContactFrames, StaticTangentialFriction
 from hosc.linalg import rotation_from_wxyz
-from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
+from hosc.model.leg_kinematics import (
+    feet_positions_and_jacobians_in_base,
+    hip_position_in_base,
+    leg_inverse_kinematics,
+)
 from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.model.starleth import FOOT_RADIUS
 from hosc.model.terrain import BOX_KINDS, Terrain
@@ -156,19 +164,20 @@ class GaitConfig:
     # the way-point QP. On the tree stem the friction a three-foot stance needs grows quickly as the CoG moves
     # off the stem's axis (models/starleth/README.md); 0 on flat ground.
     ridge_weight: float = 0.0
-    # Friction coefficient a three-foot stance may need at its way-point (0: not planned for). The way-point QP
-    # then keeps each stance foot's quasi-static reaction by Eq. (29) (fixed weights, the base standing for the
-    # CoG; StaticReactionsAffine, linear in the way-point) inside the friction pyramid of this coefficient (8
-    # faces, inscribed in the cone) and pressing on the terrain with at least stance_min_normal_force. A stance
-    # that cannot meet it is planned without it and counted (`friction_relaxed_steps`, the metric
-    # replan_friction_relaxed): such a stance asks more friction than the plan allows. The joints' torque limits
-    # are not planned for: on a stem of radius 0.244 m at friction 0.65, 0.5 lowered the plan's largest static
-    # friction from 0.64 to 0.49 but moved the base off the ridge, the joints saturated (118 ticks) and the robot
-    # fell in the first shift, where the plan without it walks; on RoughWalk's fields it changed the largest slip
-    # from 2.4 to 4.9 mm (seed 0) and from 47 to 39 mm (seed 3). So no scenario sets it yet.
+    # Friction coefficient a three-foot stance may need at its way-point (0: not planned for): the way-point QP
+    # keeps only way-points where some distribution of the stance's quasi-static reactions lies inside friction
+    # pyramids of this coefficient (8 faces, inscribed in the cone), each foot pressing with at least
+    # stance_min_normal_force, and (with stance_torque_ratio > 0) within the joints' torque limits. A stance that
+    # cannot is planned without these bounds and counted (`friction_relaxed_steps`, the metric
+    # replan_friction_relaxed): it asks more friction or torque than the plan allows.
     stance_friction: float = 0.0
-    # The least normal force [N] of each foot of a three-foot stance, with stance_friction > 0.
+    # The least normal force [N] of each foot of a three-foot stance, with stance_friction or stance_torque_ratio
+    # > 0.
     stance_min_normal_force: float = 0.0
+    # Share of each joint's torque limit that the stance's quasi-static joint torques -J_i^T f_i may use (0: not
+    # planned for), each stance leg's Jacobian taken where the base is as the QP is set up, then again where its
+    # solution puts the base, in the stance's attitude (the leg's own weight left out).
+    stance_torque_ratio: float = 0.0
 
     def validate(self, prefix: str = "gait") -> None:
         check_range(f"{prefix}.swing_duration", self.swing_duration, 0.0, 5.0, low_open=True)
@@ -217,6 +226,7 @@ class GaitConfig:
         check_range(f"{prefix}.ridge_weight", self.ridge_weight, 0.0, 1e4)
         check_range(f"{prefix}.stance_friction", self.stance_friction, 0.0, 2.0)
         check_range(f"{prefix}.stance_min_normal_force", self.stance_min_normal_force, 0.0, 100.0)
+        check_range(f"{prefix}.stance_torque_ratio", self.stance_torque_ratio, 0.0, 1.0)
         check_choice(f"{prefix}.waypoint_rule", self.waypoint_rule, ("intersection", "own_triangle"))
         check_choice(f"{prefix}.base_motion", self.base_motion, BASE_MOTIONS)
         if self.base_motion == "stop_and_go" and self.shift_duration < STOP_AND_GO_MIN_SHIFT:
@@ -451,13 +461,18 @@ class FootstepPlanner(BalancePlan):
         home_stance: tuple[float, float] = (0.50, 0.37),
         foot_weighting: str = "fixed",
         robot_weight: float | None = None,
+        torque_limits: np.ndarray | None = None,
     ):
         """home_stance: (length, width) [m] of the home position that defines the offsets r_O,i.
         foot_weighting: the controller's controller.foot_weighting, for the planned friction figures.
-        robot_weight: the robot's weight [N], which gait.stance_min_normal_force is a share of (needed then)."""
+        robot_weight: the robot's weight [N], which gait.stance_min_normal_force is a share of (needed then).
+        torque_limits: the joints' torque limits [N m] (12, JOINTS order), for gait.stance_torque_ratio."""
         if config.stance_friction > 0 and config.stance_min_normal_force > 0 and not robot_weight:
             raise ValueError("gait.stance_min_normal_force needs the robot's weight: pass robot_weight")
+        if config.stance_torque_ratio > 0 and (not robot_weight or torque_limits is None):
+            raise ValueError("gait.stance_torque_ratio needs the robot's weight and torque limits")
         self._robot_weight = robot_weight
+        self._torque_limits = None if torque_limits is None else np.asarray(torque_limits, dtype=float).reshape(4, 3)
         if config.base_motion == "continuous" and terrain.kind != "flat":
             raise ValueError(
                 f"gait.base_motion='continuous' is for flat ground (its ZMP model); terrain.kind={terrain.kind!r} "
@@ -713,9 +728,9 @@ class FootstepPlanner(BalancePlan):
             previous_triangle = np.delete(feet[:, :2], self.swing_legs[k], axis=0)
             relaxed, friction = self.zmp_relaxed_steps, self.friction_relaxed_steps
             horizon = min(3, len(legs))
-            supports = [self._stance_support(stances[j], legs[j]) for j in range(horizon)]
+            stance_steps = [(stances[j], legs[j], stances[j + 1][legs[j]], headings[j]) for j in range(horizon)]
             w, _ = self._waypoints(
-                base[:2], triangles, horizon, previous_triangle, self._base_height, all_steps=True, supports=supports
+                base[:2], triangles, horizon, previous_triangle, self._base_height, all_steps=True, stances=stance_steps
             )
             counts = context.get_discrete_state(self._replan_counts).value().copy()
             counts[0] += self.zmp_relaxed_steps - relaxed
@@ -1038,14 +1053,17 @@ class FootstepPlanner(BalancePlan):
                 w = self._knots[2 * k + 1, 0]
             else:
                 horizon = min(3, len(plans) - k)
-                supports = [self._stance_support(plans[k + j][0], legs[k + j]) for j in range(horizon)]
+                stance_steps = [
+                    (plans[k + j][0], legs[k + j], plans[k + j][1][legs[k + j]], self.commanded_heading(k + j))
+                    for j in range(horizon)
+                ]
                 w, pure_shift = self._waypoints(
                     previous,
                     triangles[k : k + horizon + 1],
                     horizon,
                     triangles[k - 1] if k > 0 else None,
                     base_height,
-                    supports=supports,
+                    stances=stance_steps,
                 )
                 if pure_shift:
                     # The next two swing legs are diagonal: the base crosses the diagonal in this step's shift.
@@ -1224,37 +1242,96 @@ class FootstepPlanner(BalancePlan):
                     np.hstack([(1 - c) * A, c * A]), -np.inf * np.ones(3), bound, np.concatenate([w[j - 1], w[j]])
                 )
 
-    def _stance_support(self, feet: np.ndarray, leg: int):
-        """The pyramid constraints of the three-foot stance of `feet` (4 x 3 centres) without `leg` on its
-        way-point (A w <= b, see _FrictionPyramids), or None without gait.stance_friction."""
-        if self._gait.stance_friction <= 0:
+    def _stance_support(self, feet: np.ndarray, leg: int, landing: np.ndarray, heading: float, base_xy):
+        """The bounds on the reactions of the three-foot stance of `feet` (4 x 3 centres) without `leg` (which
+        swings to `landing` at `heading`) for the way-point QP, or None without gait.stance_friction and
+        gait.stance_torque_ratio; the legs' Jacobians where the base stands above base_xy."""
+        g = self._gait
+        if g.stance_friction <= 0 and g.stance_torque_ratio <= 0:
             return None
-        stance = np.delete(np.asarray(feet, dtype=float), leg, axis=0)
-        contacts, normals = zip(*(self._terrain.closest_point(centre) for centre in stance), strict=True)
-        least = self._gait.stance_min_normal_force / self._robot_weight if self._robot_weight else 0.0
-        return _FrictionPyramids(np.array(contacts), np.array(normals), self._gait.stance_friction, least)
+        feet = np.asarray(feet, dtype=float)
+        stance_legs = [i for i in range(len(LEGS)) if i != leg]
+        contacts, normals = (
+            np.array(v) for v in zip(*(self._terrain.closest_point(c) for c in feet[stance_legs]), strict=True)
+        )
+        least = g.stance_min_normal_force / self._robot_weight if self._robot_weight else 0.0
+        torques = None
+        if g.stance_torque_ratio > 0:
+            torques = self._stance_torque_maps(feet, leg, landing, heading, stance_legs, np.asarray(base_xy))
+        return _StanceSupport(contacts, normals, g.stance_friction, least, torques)
+
+    def _stance_torque_maps(self, feet, leg, landing, heading, stance_legs, base_xy):
+        """(T, limit): the stance legs' joint torques T_i f_i = -W J_i^T f_i for reactions f_i per unit weight
+        (3 x 3 x 3), and their bounds stance_torque_ratio tau_max (3 x 3); the Jacobians where the base stands
+        above base_xy. None where a foot is out of reach from there."""
+        pitch, roll, height = self._stance_attitude(feet, leg, landing, heading, base_xy)
+        R = RollPitchYaw(roll, pitch, heading).ToRotationMatrix().matrix()
+        base = np.array([*base_xy, height])
+        q = np.zeros((len(LEGS), 3))
+        for i in stance_legs:
+            try:
+                q[i] = leg_inverse_kinematics(LEGS[i], R.T @ (feet[i] - base))
+            except ValueError:
+                return None  # left to the reach checks
+        _, jacobians = feet_positions_and_jacobians_in_base(q.ravel())
+        T = np.array([-self._robot_weight * (R @ jacobians[i]).T for i in stance_legs])
+        return T, self._gait.stance_torque_ratio * self._torque_limits[stance_legs]
 
     def _waypoints(
-        self, previous, triangles, horizon, previous_triangle=None, height=0.0, *, all_steps=False, supports=None
+        self, previous, triangles, horizon, previous_triangle=None, height=0.0, *, all_steps=False, stances=None
     ):
         """w_k (2) from the QP over the next `horizon` steps (all_steps: w_k ... w_k+horizon-1, horizon x 2), and
-        whether T_k and T_k+1 were disjoint. supports: per step, its stance's friction pyramids (or None)."""
-        w, disjoint = self._waypoint_program(
-            previous, triangles, horizon, previous_triangle, height, zmp=True, all_steps=all_steps, supports=supports
-        )
-        if w is None and supports is not None and any(support is not None for support in supports):
-            # A stance asks more friction than gait.stance_friction wherever its way-point may be: without the
-            # pyramids, counted.
-            self.friction_relaxed_steps += 1
+        whether T_k and T_k+1 were disjoint. stances: per step, (feet, swing leg, landing, heading) for the bounds
+        on its stance's reactions (gait.stance_friction, gait.stance_torque_ratio)."""
+        bounded = stances is not None and (self._gait.stance_friction > 0 or self._gait.stance_torque_ratio > 0)
+
+        def program(supports, zmp=True, intersection=True):
             w, disjoint = self._waypoint_program(
-                previous, triangles, horizon, previous_triangle, height, zmp=True, all_steps=all_steps
+                previous,
+                triangles,
+                horizon,
+                previous_triangle,
+                height,
+                zmp=zmp,
+                all_steps=True,
+                supports=supports,
+                intersection=intersection,
             )
+            return w, disjoint
+
+        def supports(steps, at):
+            """The stance bounds of the first `steps` steps, the torques' Jacobians where the base stands at `at`
+            (per step)."""
+            return [self._stance_support(*stances[j], at[j]) if j < steps else None for j in range(horizon)]
+
+        w = None
+        if bounded:
+            # All the horizon's stances bounded, else the first one's alone (the step taken now), else that one
+            # without the next swing's triangle (gait.waypoint_rule intersection: the stance's region may lie
+            # outside it, the four-foot shift after the swing then crossing into it), else none.
+            # The legs' Jacobians first where the base is now.
+            here = [previous] * horizon
+            for steps, intersection in ((horizon, True), (1, True), (1, False)):
+                w, disjoint = program(supports(steps, at=here), intersection=intersection)
+                if w is not None and self._gait.stance_torque_ratio > 0:
+                    # Once more with the legs' Jacobians where the way-points put the base.
+                    again, _ = program(supports(steps, at=w), intersection=intersection)
+                    w = again if again is not None else w
+                if w is not None:
+                    break
+            if w is None:
+                # The step's stance asks more friction than gait.stance_friction or more torque than
+                # gait.stance_torque_ratio allows wherever its way-point may be: planned without those bounds,
+                # counted.
+                self.friction_relaxed_steps += 1
+        if w is None:
+            w, disjoint = program(None)
         if w is None:
             # The ZMP bounds cannot all be met (a long shift): the way-points alone, counted.
             self.zmp_relaxed_steps += 1
-            w, disjoint = self._waypoint_program(
-                previous, triangles, horizon, previous_triangle, height, zmp=False, all_steps=all_steps
-            )
+            w, disjoint = program(None, zmp=False)
+        if w is not None and not all_steps:
+            w = w[0]
         if w is None and all_steps:
             return None, disjoint  # a replan: its caller falls back
         if w is None:
@@ -1266,7 +1343,17 @@ class FootstepPlanner(BalancePlan):
         return w, disjoint
 
     def _waypoint_program(
-        self, previous, triangles, horizon, previous_triangle, height, *, zmp, all_steps=False, supports=None
+        self,
+        previous,
+        triangles,
+        horizon,
+        previous_triangle,
+        height,
+        *,
+        zmp,
+        all_steps=False,
+        supports=None,
+        intersection=True,
     ):
         margin = self._gait.support_margin
         prog = MathematicalProgram()
@@ -1276,11 +1363,10 @@ class FootstepPlanner(BalancePlan):
             own = ShrunkTriangle(triangles[j], margin)
             prog.AddLinearConstraint(own[0], -np.inf * np.ones(3), own[1], w[j])
             if supports is not None and supports[j] is not None:
-                A, b = supports[j]
-                prog.AddLinearConstraint(A, -np.inf * np.ones(len(b)), b, w[j])
+                supports[j].AddTo(prog, w[j])
             if zmp and self._gait.zmp_margin > 0 and self._terrain.kind == "flat":
                 self._zmp_constraints(prog, w, j, previous, triangles, previous_triangle, height)
-            if j + 1 < len(triangles) and self._gait.waypoint_rule == "intersection":
+            if j + 1 < len(triangles) and self._gait.waypoint_rule == "intersection" and (intersection or j > 0):
                 both = _Intersection(own, ShrunkTriangle(triangles[j + 1], margin))
                 if both is not None:
                     prog.AddLinearConstraint(both[0], -np.inf * np.ones(6), both[1], w[j])
@@ -1348,29 +1434,60 @@ _POSE_TO = np.r_[
 ]
 
 
-# Faces of the friction pyramid of the way-point QP: inscribed in the cone, so a reaction inside it is inside the
-# cone, and within cos(pi / 8) (8 %) of it.
+# Faces of the friction pyramids of the way-point QP: inscribed in the cone, so a reaction inside one is inside
+# the cone, and within cos(pi / 8) (8 %) of it.
 PYRAMID_FACES = 8
 
 
-def _FrictionPyramids(contacts: np.ndarray, normals: np.ndarray, mu: float, least: float):
-    """(A, b) with A w <= b exactly where the quasi-static reactions of Eq. (29) (fixed weights) on the feet at
-    `contacts` with `normals` lie in friction pyramids of coefficient mu (PYRAMID_FACES faces) and press with at
-    least `least` times the weight, for the CoG above w: the reactions are affine in w (StaticReactionsAffine)."""
-    g0, gx, gy = StaticReactionsAffine(contacts, normals)
-    angles = 2 * np.pi * np.arange(PYRAMID_FACES) / PYRAMID_FACES
-    directions = np.column_stack([np.cos(angles), np.sin(angles)])
-    mu_inscribed = mu * np.cos(np.pi / PYRAMID_FACES)
-    rows, bounds = [], []
-    for i in range(len(g0)):
-        # d . g_t <= mu g_n:  (d . gx_t - mu gx_n) w_x + (d . gy_t - mu gy_n) w_y <= mu g0_n - d . g0_t.
-        for d in directions:
-            rows.append([d @ gx[i, :2] - mu_inscribed * gx[i, 2], d @ gy[i, :2] - mu_inscribed * gy[i, 2]])
-            bounds.append(mu_inscribed * g0[i, 2] - d @ g0[i, :2])
-        # g_n >= least:  -(gx_n w_x + gy_n w_y) <= g0_n - least.
-        rows.append([-gx[i, 2], -gy[i, 2]])
-        bounds.append(g0[i, 2] - least)
-    return np.array(rows), np.array(bounds)
+@dc.dataclass
+class _StanceSupport:
+    """A three-foot stance's bounds on its quasi-static reactions, for the way-point QP (see the module's
+    docstring): the feet's contact points and normals (3 x 3), the friction coefficient mu (0: unbounded), the
+    least normal force per unit weight, and (T, limit) for the joint torques or None."""
+
+    contacts: np.ndarray
+    normals: np.ndarray
+    mu: float
+    least: float
+    torques: tuple | None
+
+    def Rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(E, e, A, a): E [f; w] = e (force and moment balance about the origin, per unit weight), A f <= a."""
+        c = len(self.contacts)
+        E = np.zeros((6, 3 * c + 2))
+        for i, p in enumerate(self.contacts):
+            E[0:3, 3 * i : 3 * i + 3] = np.eye(3)
+            E[3:6, 3 * i : 3 * i + 3] = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+        # sum p_i x f_i = c x e_z = (w_y, -w_x, 0).
+        E[3, 3 * c + 1], E[4, 3 * c] = -1.0, 1.0
+        e = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+        rows, bounds = [], []
+        frames = ContactFrames(self.normals)
+        angles = 2 * np.pi * np.arange(PYRAMID_FACES) / PYRAMID_FACES
+        for i, R in enumerate(frames):
+            t1, t2, n = R[:, 0], R[:, 1], R[:, 2]
+            block = np.zeros((0, 3))
+            if self.mu > 0:
+                mu = self.mu * np.cos(np.pi / PYRAMID_FACES)
+                block = np.array([np.cos(a) * t1 + np.sin(a) * t2 - mu * n for a in angles])
+            block = np.vstack([block, -n])  # n . f_i >= least
+            rows.append(np.hstack([np.zeros((len(block), 3 * i)), block, np.zeros((len(block), 3 * (c - i - 1)))]))
+            bounds.append(np.concatenate([np.zeros(len(block) - 1), [-self.least]]))
+        if self.torques is not None:
+            T, limit = self.torques
+            for i in range(c):
+                block = np.zeros((3, 3 * c))
+                block[:, 3 * i : 3 * i + 3] = T[i]
+                rows.extend([block, -block])
+                bounds.extend([limit[i], limit[i]])
+        return E, e, np.vstack(rows), np.concatenate(bounds)
+
+    def AddTo(self, prog: MathematicalProgram, w) -> None:
+        """The reactions as new variables of `prog`, bound to the way-point w (2 variables)."""
+        f = prog.NewContinuousVariables(3 * len(self.contacts), "f")
+        E, e, A, a = self.Rows()
+        prog.AddLinearEqualityConstraint(E, e, np.concatenate([f, w]))
+        prog.AddLinearConstraint(A, np.full(len(a), -np.inf), a, f)
 
 
 def _JoinBasePoses(rows: np.ndarray, before: np.ndarray, kinds: list[str]) -> None:
