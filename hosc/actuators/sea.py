@@ -28,22 +28,7 @@ import numpy as np
 import scipy.linalg
 from pydrake.systems.framework import LeafSystem
 
-from hosc.actuators.sea_kernels import (
-    _B_G,
-    _D,
-    _J_G,
-    _K,
-    _K_TAU,
-    _KD_CASCADE,
-    _KP_CASCADE,
-    _OMEGA_MAX,
-    _RES_G,
-    _RES_Q,
-    _T_V,
-    _TAU_MAX,
-    PARAMETER_ROWS,
-    drive_step,
-)
+from hosc.actuators.sea_kernels import PARAMETER_NAMES, drive_step
 from hosc.validation import check_range
 
 JOINT_MODES = ("torque", "position", "cascaded", "freeze", "disable")
@@ -243,22 +228,7 @@ class SeaDriveLoops:
             designs[i, :, 4] = self._B[i]
             designs[i, :, 5] = self._K[i]
             designs[i, :, 6:8] = np.asarray(self._L[i]).reshape(4, 2)
-        parameters = np.empty((PARAMETER_ROWS, n))
-        for row, value in (
-            (_K, self._k),
-            (_D, self._d),
-            (_J_G, self._J_g),
-            (_B_G, self._b_g),
-            (_T_V, self._T_v),
-            (_OMEGA_MAX, self._omega_max),
-            (_TAU_MAX, self._tau_max),
-            (_K_TAU, self._K_tau),
-            (_RES_Q, self._res_q),
-            (_RES_G, self._res_g),
-            (_KP_CASCADE, self._kp_cascade),
-            (_KD_CASCADE, self._kd_cascade),
-        ):
-            parameters[row] = value
+        parameters = np.array([getattr(self, f"_{name}") for name in PARAMETER_NAMES])
         self._kernel_arguments = (self.period, TORQUE_SENSORS.index(torque_sensor), parameters, designs)
 
     def InitialState(self, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None):

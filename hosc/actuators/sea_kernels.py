@@ -14,7 +14,21 @@ _TORQUE, _POSITION, _CASCADED, _FREEZE, _DISABLE = 0, 1, 2, 3, 4
 _DEFLECTION, _SPRING_AND_DAMPER, _APPLIED = 0, 1, 2
 
 
-# The rows of drive_step's per-joint parameter array.
+# The rows of drive_step's per-joint parameter array, by name (as SeaDriveLoops' attributes, with a leading _).
+PARAMETER_NAMES = (
+    "k",
+    "d",
+    "J_g",
+    "b_g",
+    "T_v",
+    "omega_max",
+    "tau_max",
+    "K_tau",
+    "res_q",
+    "res_g",
+    "kp_cascade",
+    "kd_cascade",
+)
 (
     _K,
     _D,
@@ -28,8 +42,7 @@ _DEFLECTION, _SPRING_AND_DAMPER, _APPLIED = 0, 1, 2
     _RES_G,
     _KP_CASCADE,
     _KD_CASCADE,
-) = range(12)
-PARAMETER_ROWS = 12
+) = range(len(PARAMETER_NAMES))
 
 
 @njit(cache=True)
@@ -37,7 +50,7 @@ def drive_step(joint_state, tau_des, q_des, v_des, mode, gear, x_hat, period, se
     """(gear, x_hat, tau_spring, tau_measured) after one drive period; see SeaDriveLoops.Step.
 
     joint_state [q; q_dot] (2 n); mode the JOINT_MODES index of each joint, as floats (rounded) or integers;
-    parameters (PARAMETER_ROWS, n): k, d, J_g, b_g, T_v, omega_max, tau_max, K_tau, the encoders' resolutions
+    parameters (len(PARAMETER_NAMES), n): k, d, J_g, b_g, T_v, omega_max, tau_max, K_tau, the encoders' resolutions
     res_q and res_g, kp_cascade, kd_cascade; designs (n, 4, 8): each joint's LQG design [A | B | K | L] with A
     4 x 4, B and K as columns, L 4 x 2; sensor: what tau_measured reports (_DEFLECTION, _SPRING_AND_DAMPER,
     _APPLIED). Few arguments, because numba checks the type of each one at every call: with the parameters and
