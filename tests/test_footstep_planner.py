@@ -805,9 +805,6 @@ def test_a_foothold_moved_off_an_edge_widens_the_support():
     assert checked >= 5
 
 
-# appended to tests/test_footstep_planner.py
-
-
 def _stance_friction_needed(planner, torque_share: float) -> np.ndarray:
     """For each swing of the plan, the least friction coefficient at which some quasi-static distribution of
     its three feet's reactions holds the robot with the CoG above the way-point, every stance joint within
