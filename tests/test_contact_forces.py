@@ -1,12 +1,16 @@
 """The contact force allocator (Sec. VI): internal forces, the methods of Eqs. (26)-(32), the stem figure."""
 
+import os
+
 import numpy as np
 import pytest
 import scipy.linalg
 from conftest import random_state
 
 from hosc.control.inverse_dynamics import SolveInverseDynamics
+from hosc.forces import contact_forces
 from hosc.forces.contact_forces import (
+    TORQUE_EXCESS_TOLERANCE,
     AllocatorConfig,
     ContactForceAllocator,
     LoadWeights,
@@ -422,6 +426,27 @@ def test_a_torque_limited_qp_whose_unconstrained_minimizer_meets_the_limits_is_n
     allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True), torque_limit=limit - 0.01)
     result = allocator.Allocate(**common)
     assert solves == [1] and result.torque_limited
+
+
+def test_a_minimizer_within_a_torque_bit_of_the_limits_is_taken_and_osqp_stays_quiet_when_it_runs(monkeypatch, capfd):
+    # A stance captured from a perturbed StemWalk (robustness draw 40): the QP's unconstrained minimizer exceeds
+    # one joint's limit by about 1e-4 N m. Handed to OSQP 1.0, the program came back with no active constraint,
+    # and OSQP's polish printed a line on stdout despite verbose 0.
+    case = dict(np.load(os.path.join(os.path.dirname(__file__), "data", "osqp_no_active_set_stance.npz")))
+    program = _TorqueLimitedTangentialProgram(num_internal=6, num_joints=12)
+    tau_0, excess, status = program.solve(**case)
+    assert status == "ok" and 0.0 < excess <= TORQUE_EXCESS_TOLERANCE
+    assert capfd.readouterr().out == ""
+    # Where OSQP does run on it (no tolerance), its note does not reach the process's standard output either,
+    # and its solution is the same command to the drives: torques within one bit (TORQUE_EXCESS_TOLERANCE) of the
+    # minimizer's, and within the limits to that bit.
+    monkeypatch.setattr(contact_forces, "TORQUE_EXCESS_TOLERANCE", 0.0)
+    print("before", flush=True)
+    solved, solved_excess, status = program.solve(**case)
+    print("after", flush=True)
+    assert capfd.readouterr().out == "before\nafter\n"
+    assert status == "ok" and solved_excess <= TORQUE_EXCESS_TOLERANCE
+    assert np.abs(case["N_P"] @ (solved - tau_0)).max() <= TORQUE_EXCESS_TOLERANCE
 
 
 def test_an_unloaded_foot_within_the_torque_limits_carries_nothing(robot_model):

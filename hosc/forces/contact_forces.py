@@ -29,8 +29,11 @@ evaluates in C++, and the changing geometry enters only the linear equality f = 
 solve fails, the (29) solution is used and the failure is counted and reported.
 """
 
+import contextlib
 import dataclasses as dc
 import math
+import os
+import sys
 
 import numpy as np
 import scipy.linalg
@@ -600,6 +603,30 @@ class _ConeTorqueProgram:
         return tau_0, "ok"
 
 
+@contextlib.contextmanager
+def _c_stdout_silenced():
+    """Standard output closed at the file-descriptor level for the block. OSQP 1.0's solution polish, when it
+    finds no active constraint, prints "Polishing not needed - no active set detected at optimal point" with C's
+    printf whatever its `verbose` setting, and contextlib.redirect_stdout reaches only Python's sys.stdout. The
+    block's own Python output is flushed first and goes nowhere too; where descriptor 1 cannot be duplicated
+    (closed), the block runs as is. It points descriptor 1 away for the whole process: the controller's threads
+    do not print while a QP solves."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError):
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
 class _TorqueLimitedTangentialProgram:
     """Eq. (29) subject to the joint torque limits and, where asked, to unilateral contact: a QP, built once per
     number of internal-force variables and of pressing feet.
@@ -691,12 +718,15 @@ class _TorqueLimitedTangentialProgram:
         program["lower"].evaluator().UpdateCoefficients(lower_A, -tau_limit - tau_m, np.full(nj, np.inf))
         if pressing is not None:
             guess = np.concatenate([guess, np.maximum(pressing[0] @ warm_tau_0 - pressing[1], 0.0)])
-        return self.solver.Solve(program["prog"], guess, self.options)
+        if self.num_pressing:
+            return self.solver.Solve(program["prog"], guess, self.options)  # Clarabel: quiet at its defaults
+        with _c_stdout_silenced():
+            return self.solver.Solve(program["prog"], guess, self.options)
 
     def solve(self, *, F_sm, A, D_T, tau_m, N_P, tau_limit, warm_tau_0, pressing=None):
-        """tau_0, the largest torque excess [N m] (0 when the limits hold) and "ok"; or None, inf and the
-        solver's status. pressing: (N, min_normal_force) with N (k x 3c) the pressing feet's normals n_i^T in
-        their blocks, or None."""
+        """tau_0, the largest torque excess [N m] (at most TORQUE_EXCESS_TOLERANCE where the limits hold) and
+        "ok"; or None, inf and the solver's status. pressing: (N, min_normal_force) with N (k x 3c) the pressing
+        feet's normals n_i^T in their blocks, or None."""
         B, b = D_T @ A, D_T @ F_sm
         w = self.TOTAL_FORCE_WEIGHT
         # N (F_sm + A tau_0) <= -min_normal_force: each pressing foot's force on the ground along its normal.
@@ -712,11 +742,14 @@ class _TorqueLimitedTangentialProgram:
         )
         # The closed form that brought us here least-squares the total force in (29)'s free directions, the QP
         # weighs it by TOTAL_FORCE_WEIGHT, so the QP's unconstrained minimizer can meet the limits where the
-        # closed form did not. Then it is the solution, and OSQP is not called: its polish, finding no active
-        # constraint, would print a note to stdout whatever its verbosity (OSQP 1.0).
+        # closed form did not. Then it is the solution, and OSQP is not called. "Meet" is to within
+        # TORQUE_EXCESS_TOLERANCE, one bit of the drives' torque command: OSQP's solution (to eps 1e-5 on its
+        # scaled problem) cannot tell such a miss from a hit either (on a stance of a perturbed StemWalk whose
+        # minimizer missed by 1e-4 N m, OSQP returned a point 2e-4 N m inside, with no active constraint).
         free = np.linalg.lstsq(arguments["Q"], -arguments["c"], rcond=None)[0]
-        if np.all(np.abs(tau_m + N_P @ free) <= tau_limit) and (rows is None or np.all(rows[0] @ free <= rows[1])):
-            return free, 0.0, "ok"
+        free_excess = float(np.max(np.abs(tau_m + N_P @ free) - tau_limit, initial=0.0))
+        if free_excess <= TORQUE_EXCESS_TOLERANCE and (rows is None or np.all(rows[0] @ free <= rows[1])):
+            return free, free_excess, "ok"
         program = self.hard
         result = self._solve(program, **arguments)
         if not result.is_success():
