@@ -104,6 +104,42 @@ def test_box_terrains_queries_match_scene_graph(kind):
         np.testing.assert_allclose(contact + 0.015 * contact_normal, centre, atol=1e-10)
 
 
+@pytest.mark.parametrize("kind", ["slope", "steps", "rough"])
+def test_the_compiled_nearest_box_is_the_numpy_reference(kind):
+    """Terrain's queries run on hosc.model.terrain_kernels; the numpy form (Terrain._box_distances, each box's
+    distance, closest point and normal, then the least) is the reference: over the boxes' faces, edges and
+    corners, above, beside and inside them."""
+    terrain = Terrain(TerrainConfig(kind=kind))
+    rng = np.random.default_rng(7)
+    points = np.column_stack([rng.uniform(-0.5, 2.5, 300), rng.uniform(-0.5, 0.5, 300), rng.uniform(-0.15, 0.25, 300)])
+    # Points exactly on box corners and faces, where the nearest box and face are ties.
+    corners = [b.centre + b.rotation @ (b.half * rng.choice([-1.0, 1.0], size=3)) for b in terrain.boxes[:20]]
+    faces = [b.centre + b.rotation @ (b.half * np.array([0.3, -0.2, 1.0])) for b in terrain.boxes[:20]]
+    points = np.vstack([points, corners, faces])
+    normals = terrain.normals_at(points)
+    for point, normal in zip(points, normals, strict=True):
+        distance, closest, reference_normals = terrain._box_distances(point)
+        b = int(np.argmin(distance))
+        got_closest, got_normal = terrain.closest_point(point)
+        np.testing.assert_allclose(got_closest, closest[b], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got_normal, reference_normals[b], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(normal, reference_normals[b], rtol=0, atol=1e-12)
+        assert terrain.signed_distance(point) == pytest.approx(distance[b], abs=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["slope", "steps", "rough"])
+def test_the_compiled_faces_are_the_numpy_reference(kind):
+    terrain = Terrain(TerrainConfig(kind=kind))
+    rng = np.random.default_rng(8)
+    # Over the course, far off it (-1), and on the boxes' vertical edges.
+    points = np.column_stack([rng.uniform(-1.0, 3.0, 2000), rng.uniform(-0.8, 0.8, 2000)])
+    edges = np.array([(b.centre + b.rotation @ (b.half * [1.0, -1.0, 1.0]))[:2] for b in terrain.boxes])
+    points = np.vstack([points, edges, [[100.0, 0.0], [0.0, -100.0]]])
+    faces = terrain.faces_at(points)
+    np.testing.assert_array_equal(faces, terrain._faces_reference(points))
+    assert (faces == -1).any() and len(np.unique(faces)) > 3
+
+
 def test_the_slope_and_the_steps_have_their_shapes():
     slope = Terrain(TerrainConfig(kind="slope", slope_deg=15.0, start=0.6, ramp_length=0.5, top_length=0.5))
     rise = 0.5 * np.tan(np.radians(15.0))

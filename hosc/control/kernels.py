@@ -30,6 +30,7 @@ from hosc.compiled_linalg import cholesky_lower, cholesky_solve_in_place, rotati
 from hosc.model.dynamics_kernels import mass_matrix_and_bias_into
 from hosc.model.leg_kernels import HIP_SIGN_X, HIP_SIGN_Y, leg_in_base_into
 from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
+from hosc.model.terrain_kernels import nearest_box_into
 
 _CACHE = True
 
@@ -1119,35 +1120,7 @@ def terrain_normal_into(kind, parameters, p, out):
         out[0], out[1], out[2] = 0.0, p[1] / norm, dz / norm
     else:
         # The nearest box: its closest point's direction outside it, its nearest face's normal inside.
-        best = _LARGEST
-        p_B = np.empty(3)
-        for b in range(parameters.shape[0] // 15):
-            box = parameters[15 * b : 15 * b + 15]
-            for i in range(3):
-                p_B[i] = 0.0
-                for j in range(3):
-                    p_B[i] += box[3 + 3 * j + i] * (p[j] - box[j])  # R_WB^T (p - centre)
-            gap2, depth, axis = 0.0, _LARGEST, 0
-            for i in range(3):
-                excess = abs(p_B[i]) - box[12 + i]
-                if excess > 0.0:
-                    gap2 += excess * excess
-                if -excess < depth:
-                    depth, axis = -excess, i
-            distance = math.sqrt(gap2) if gap2 > 0.0 else -depth
-            if distance < best:
-                best = distance
-                for j in range(3):
-                    if gap2 > 0.0:
-                        # R_WB (p_B - clamp(p_B)) / distance
-                        value = 0.0
-                        for i in range(3):
-                            excess = abs(p_B[i]) - box[12 + i]
-                            if excess > 0.0:
-                                value += box[3 + 3 * j + i] * math.copysign(excess, p_B[i])
-                        out[j] = value / distance
-                    else:
-                        out[j] = box[3 + 3 * j + axis] if p_B[axis] >= 0.0 else -box[3 + 3 * j + axis]
+        nearest_box_into(parameters, p, np.empty(3), out)
 
 
 @njit(cache=_CACHE)

@@ -24,6 +24,7 @@ from pydrake.geometry import ProximityProperties, RoleAssign
 from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import CoulombFriction
 
+from hosc.model import terrain_kernels
 from hosc.validation import check_choice, check_range
 
 TERRAIN_KINDS = ("flat", "stem", "slope", "steps", "rough")
@@ -201,15 +202,17 @@ class Terrain:
             self._centres = np.array([b.centre for b in self.boxes])
             self._rotations = np.array([b.rotation for b in self.boxes])
             self._halves = np.array([b.half for b in self.boxes])
+            self._parameters = np.ascontiguousarray(
+                np.concatenate([np.concatenate([b.centre, b.rotation.ravel(), b.half]) for b in self.boxes]),
+                dtype=float,
+            )
 
     def kernel_parameters(self) -> np.ndarray:
         """The terrain for hosc.control.kernels.terrain_normal_into: [R] for the stem, one row of 15 per box
         (centre, R_WB row by row, half sizes) for the box terrains, empty for flat ground."""
         if self.kind == "stem":
             return np.array([self.radius])
-        return np.array(
-            [np.concatenate([b.centre, b.rotation.ravel(), b.half]) for b in self.boxes], dtype=float
-        ).ravel()
+        return self._parameters.copy() if self.boxes else np.zeros(0)
 
     def _slabs(self, points_xy: np.ndarray, inflate: float = 0.0):
         """Where the vertical lines through the rows (x, y) of points_xy enter and leave each box (grown by
@@ -236,7 +239,15 @@ class Terrain:
 
     def faces_at(self, points_xy: np.ndarray) -> np.ndarray:
         """For each row (x, y) of points_xy, which box face the surface above it is: box index times 6 plus the
-        face's axis times 2 plus 1 for its negative side (-1 off every box). Box terrains only."""
+        face's axis times 2 plus 1 for its negative side (-1 off every box). Box terrains only; compiled
+        (hosc.model.terrain_kernels.faces_into), with _faces_reference its numpy form."""
+        points = np.ascontiguousarray(np.asarray(points_xy, dtype=float).reshape(-1, 2))
+        faces = np.empty(len(points), dtype=np.int64)
+        terrain_kernels.faces_into(self._parameters, points, faces)
+        return faces
+
+    def _faces_reference(self, points_xy: np.ndarray) -> np.ndarray:
+        """faces_at by numpy's slabs of every point and box at once: the reference of the compiled form."""
         points = np.asarray(points_xy, dtype=float).reshape(-1, 2)
         enter, leave, high = self._slabs(points)
         leave = np.where(enter <= leave, leave, -np.inf)
@@ -283,7 +294,8 @@ class Terrain:
         return sign[b] * self._rotations[b][:, axis[b]]
 
     def _box_distances(self, p_W: np.ndarray):
-        """Each box's signed distance from p_W, its closest surface point and the outward normal there."""
+        """Each box's signed distance from p_W, its closest surface point and the outward normal there: the numpy
+        form of hosc.model.terrain_kernels.nearest_box_into, which the queries use, kept as its reference."""
         p_B = np.einsum("nji,nj->ni", self._rotations, p_W - self._centres)
         clamped = np.clip(p_B, -self._halves, self._halves)
         gap = p_B - clamped
@@ -314,9 +326,9 @@ class Terrain:
             radial = np.array([0.0, p_W[1], p_W[2] + self.radius])
             n = radial / np.linalg.norm(radial)
             return np.array([p_W[0], 0.0, -self.radius]) + self.radius * n, n
-        distance, closest, normals = self._box_distances(p_W)
-        b = int(np.argmin(distance))
-        return closest[b], normals[b]
+        closest, normal = np.empty(3), np.empty(3)
+        terrain_kernels.nearest_box_into(self._parameters, np.ascontiguousarray(p_W), closest, normal)
+        return closest, normal
 
     def normals_at(self, points_W: np.ndarray) -> np.ndarray:
         """Outward normals at the surface points closest to each row of points_W (k x 3)."""
@@ -324,7 +336,10 @@ class Terrain:
         if self.kind == "flat":
             return _UPS[: len(points)].copy() if len(points) <= len(_UPS) else np.tile(_UP, (len(points), 1))
         if self.kind in BOX_KINDS:
-            return np.array([self.closest_point(p)[1] for p in points]).reshape(-1, 3)
+            points = np.ascontiguousarray(points)
+            closest, normals, distances = np.empty_like(points), np.empty_like(points), np.empty(len(points))
+            terrain_kernels.nearest_boxes_into(self._parameters, points, closest, normals, distances)
+            return normals
         # Float arithmetic per point: numpy's per-call overhead dominates for a handful of feet.
         out = np.zeros((len(points), 3))
         for k, (_, y, z) in enumerate(points.tolist()):
@@ -341,7 +356,8 @@ class Terrain:
             return float(p_W[2])
         if self.kind == "stem":
             return float(np.hypot(p_W[1], p_W[2] + self.radius) - self.radius)
-        return float(self._box_distances(p_W)[0].min())
+        closest, normal = np.empty(3), np.empty(3)
+        return float(terrain_kernels.nearest_box_into(self._parameters, np.ascontiguousarray(p_W), closest, normal))
 
     def signed_distances(self, points_W: np.ndarray) -> np.ndarray:
         """signed_distance of each row of points_W (k x 3), at once."""
@@ -374,39 +390,15 @@ class Terrain:
         return centre, contact, normal
 
     def _resting_height(self, x: float, y: float, r: float) -> float:
-        """The highest z at which a sphere of radius r centred at (x, y, z) touches a box: per box, the top of
-        the interval of the vertical line within r of it (an interval, the box grown by r being convex), by a
-        ternary search for the line's closest approach and a bisection above it (distance is convex along the
-        line). Closed forms exist (the grown box's faces, edges' cylinders and corners' spheres); the search is
-        shorter, and within 1e-12 m of Drake's distance queries (tests/test_terrain.py)."""
-        enter, leave, hit, _, _ = self._vertical_exits(x, y, inflate=r)
-        if not hit.any():
+        """The highest z at which a sphere of radius r centred at (x, y, z) touches a box
+        (hosc.model.terrain_kernels.resting_height: per box, a ternary search for the vertical line's closest
+        approach and a bisection above it). Closed forms exist (the grown box's faces, edges' cylinders and
+        corners' spheres); the search is shorter, and within 1e-10 m of Drake's distance queries
+        (tests/test_terrain.py)."""
+        height, code = terrain_kernels.resting_height(self._parameters, float(x), float(y), float(r))
+        if code != 0:
             raise ValueError(f"a foot at ({x:.3f}, {y:.3f}) m is off the terrain")
-        boxes = np.flatnonzero(hit)
-        centres, rotations, halves = self._centres[boxes], self._rotations[boxes], self._halves[boxes]
-
-        def distance(z):  # each box's unsigned distance from (x, y, z[b])
-            p = np.column_stack([np.full(len(z), x), np.full(len(z), y), z])
-            p_B = np.einsum("nji,nj->ni", rotations, p - centres)
-            return np.linalg.norm(p_B - np.clip(p_B, -halves, halves), axis=1)
-
-        low, high = enter[boxes].copy(), leave[boxes].copy()
-        for _ in range(50):
-            a, b = low + (high - low) / 3, high - (high - low) / 3
-            closer = distance(a) < distance(b)
-            high = np.where(closer, b, high)
-            low = np.where(closer, low, a)
-        closest = (low + high) / 2
-        touching = distance(closest) < r
-        if not touching.any():
-            raise ValueError(f"a foot at ({x:.3f}, {y:.3f}) m is off the terrain")
-        low, high = closest[touching], leave[boxes][touching]
-        centres, rotations, halves = centres[touching], rotations[touching], halves[touching]
-        for _ in range(50):
-            middle = (low + high) / 2
-            inside = distance(middle) < r
-            low, high = np.where(inside, middle, low), np.where(inside, high, middle)
-        return float(high.max())
+        return float(height)
 
     def scene_sdf(self) -> str:
         """The scene file's SDFormat text with this terrain's parameters applied."""
