@@ -2,11 +2,12 @@
 closest point and normal, and the height at which a foot's sphere rests.
 
 A walk asks them at every tick (the controller's and the estimator's normals under four feet) and at every
-touchdown (the planner's search for a foothold clear of the edges, a few hundred resting heights); over a field of
-a hundred boxes, numpy's per-call overhead made them a third of a RoughWalk's wall time (measured by cProfile on
-an 8 s walk). The boxes come as Terrain.kernel_parameters gives them: one row of 15 per box, its centre, R_WB row
-by row and its half sizes. Terrain keeps the numpy form of the nearest-box query (Terrain._box_distances) as the
-reference the tests hold these to.
+touchdown (the planner's search for a foothold clear of the edges, a few hundred resting heights). Over the rough
+field's boxes, numpy's per-call overhead dominated them: the first 8 s of RoughWalk on the estimate took 20.5-21.0 s
+of wall time with the numpy queries and 11.5-11.9 s with these (two alternated runs each, on a 2-core machine
+running two other simulations). The boxes come as Terrain.kernel_parameters gives them: one row of 15 per box, its
+centre, R_WB row by row and its half sizes. Terrain keeps the numpy forms of the nearest-box and face queries
+(Terrain._box_distances, Terrain._faces_reference) as the references the tests hold these to.
 """
 
 import math
