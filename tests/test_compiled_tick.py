@@ -154,19 +154,28 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
         terrain=reference._terrain,
     )
     assert compiled.compiled and not reference.compiled
-    # FlatWalk and Balance take the tick in one compiled call (kernels.step); StemWalk's torque-limited (29) goes
-    # through the allocator's QP.
+    # FlatWalk and Balance take the tick in one compiled call (kernels.step); StemWalk's torque-limited (29) is
+    # the compiled closed form where it keeps the limits and the allocator's QP where it does not.
     assert (compiled._whole_step is not None) == (scenario_name != "StemWalk")
     ticks = _sample(recorded, 250)
     assert len(ticks) >= 200
-    kinds = {"swing": 0, "transition": 0}
+    kinds = {"swing": 0, "transition": 0, "closed_form": 0, "limited": 0}
+    allocations = []
+    allocate = compiled._allocator.AllocateInternalForces
+    compiled._allocator.AllocateInternalForces = lambda **kwargs: allocations.append(1) or allocate(**kwargs)
     # Wall-clock figures, the one part of the diagnostics that is not a function of the inputs.
     timings = [reference.Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
     for k in ticks:
         inputs, memory, expected, expected_memory = recorded[k]
+        allocations.clear()
         outputs, next_memory = compiled.Step(inputs, memory)
         kinds["swing"] += not np.all(inputs.planned_support > 0.5)
         kinds["transition"] += bool(np.any(inputs.load_transition[6:8] >= 0))
+        limited = next_memory.allocator_torque_limited > memory.allocator_torque_limited
+        kinds["limited"] += limited
+        kinds["closed_form"] += not limited
+        # The allocator runs only on the ticks whose closed form misses a limit.
+        assert bool(allocations) == limited or compiled._whole_step is not None, f"tick {k}"
         np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=TORQUE_TOLERANCE, err_msg=f"tick {k}")
         d, d_expected = outputs.diagnostics.copy(), expected.diagnostics.copy()
         d[timings] = d_expected[timings] = 0.0
@@ -181,6 +190,9 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
         np.testing.assert_allclose(next_memory.to_vector(), expected_memory.to_vector(), rtol=0, atol=1e-8)
     if scenario_name != "Balance":
         assert kinds["swing"] >= 50 and kinds["transition"] >= 20, kinds
+    if scenario_name == "StemWalk":
+        # Both of the torque-limited (29)'s ways: the closed form and, where it misses a limit, the QP.
+        assert kinds["closed_form"] >= 50 and kinds["limited"] >= 20, kinds
 
 
 # Configurations the scenarios do not run by default, each replayed on the same recorded states through both

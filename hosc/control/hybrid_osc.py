@@ -35,6 +35,7 @@ from hosc.control.tasks import (
     swing_rows,
 )
 from hosc.forces.contact_forces import (
+    NORMAL_FORCE_TOLERANCE,
     TORQUE_EXCESS_TOLERANCE,
     ContactForceAllocator,
     ContactFrames,
@@ -345,6 +346,18 @@ class ControllerTick:
         self._closed_form = None
         if self.compiled and not (config.limit_torques or config.unilateral):
             self._closed_form = _CLOSED_FORM_METHODS.get(config.force_method)
+        # With limit_torques or unilateral, (29)'s closed form is what the allocator uses wherever it keeps the
+        # limits and every pressing foot's normal force, which on most ticks it does: the compiled tick computes
+        # it, with Eq. (33)'s three-leg distributions, and checks each as the allocator would (the guard), and
+        # only where one misses does the allocator take over with its QP.
+        self._guard_limits, self._guard_min_normal = _NO_VALUES, -np.inf
+        if self.compiled and config.force_method == "min_tangential" and (config.limit_torques or config.unilateral):
+            self._closed_form = kernels.METHOD_MIN_TANGENTIAL
+            self._guard_limits = np.full(NUM_JOINTS, np.inf)
+            if config.limit_torques:
+                self._guard_limits = np.asarray(self._allocator.torque_limit, dtype=float).copy()
+            if config.unilateral:
+                self._guard_min_normal = config.min_normal_force - NORMAL_FORCE_TOLERANCE
         self._weighting = kernels.WEIGHTING_LOAD if config.foot_weighting == "load" else kernels.WEIGHTING_FIXED
         # The programs (30) and (31) start from (29), which the compiled tick then computes for them (with
         # limit_torques the start is the torque-limited (29), which the allocator computes itself).
@@ -383,6 +396,7 @@ class ControllerTick:
         self._whole_step = None
         if (
             self._closed_form is not None
+            and len(self._guard_limits) == 0
             and not self._given_tasks
             and config.compensation != "estimated"
             and config.projection == "qr"
@@ -734,6 +748,8 @@ class ControllerTick:
             self._config.support_change == "eq33",
             UNLOADED_FORCE,
             self._program_start,
+            self._guard_limits,
+            self._guard_min_normal,
             out,
             motion,
         )
@@ -758,7 +774,7 @@ class ControllerTick:
         tau_m = motion[kernels.MOTION_TAU_M : kernels.MOTION_TAU_M + NUM_JOINTS].copy()
         if not _all_finite(tau_m):
             return self._fallback(v, d, STATUS_NOT_FINITE)
-        if self._closed_form is None:
+        if self._closed_form is None or status == kernels.STATUS_ALLOCATE:
             rows = int(motion[kernels.MOTION_ROWS])
             F_sm = motion[kernels.MOTION_F_SM : kernels.MOTION_F_SM + rows].copy()
             N_P = motion[kernels.MOTION_N_P : kernels.MOTION_N_P + 144].reshape(12, 12)[:, :r].copy()

@@ -639,6 +639,9 @@ COMPENSATION_PREDICTED = 3
 STATUS_OK = 0
 STATUS_RANK_DEFICIENT = 2
 STATUS_NOT_FINITE = 3
+# Not a diagnostics status: the guarded closed form (tick()'s guard_limits) missed a limit, so the outputs stop
+# at F_sm and A and the caller allocates, as without a closed form.
+STATUS_ALLOCATE = 4
 MIN_SHIFT_FOR_PROGRESS = 0.02  # as hosc.control.hybrid_osc (checked by a test)
 MODE_POSITION = 1.0  # as hosc.actuators.sea.MODE_POSITION (checked by a test)
 # tick()'s `out` vector: fixed entries, then per task its rank, residual and error (3 x the number of tasks).
@@ -725,6 +728,35 @@ def _projected_progress(r_b, r_0, r_1):
 
 
 @njit(cache=_CACHE)
+def _closed_form_holds(F_sm, A, frames, tau_m, N_P, tau_0, unloaded, limits, min_normal):
+    """Whether a closed-form distribution keeps the torque limits (on the joints the internal forces act on) and
+    every pressing foot's least normal force (but `unloaded`'s), with the comparisons of
+    ContactForceAllocator._tangential (a NaN fails them)."""
+    r = N_P.shape[1]
+    if r == 0:
+        return True  # no internal force: nothing to choose, as the allocator takes it
+    tau = tau_m + N_P @ tau_0
+    for i in range(tau.shape[0]):
+        acted = 0.0
+        for j in range(r):
+            acted = max(acted, abs(N_P[i, j]))
+        limit = limits[i] if acted > 1e-9 else np.inf
+        if not abs(tau[i]) <= limit:
+            return False
+    if min_normal > -np.inf:
+        F_s = F_sm + A @ tau_0
+        for k in range(frames.shape[0]):
+            if k == unloaded:
+                continue
+            normal = 0.0
+            for a in range(3):
+                normal -= frames[k, a, 2] * F_s[3 * k + a]
+            if not normal >= min_normal:
+                return False
+    return True
+
+
+@njit(cache=_CACHE)
 def tick(
     q,
     v,
@@ -768,6 +800,8 @@ def tick(
     eq33,
     unloaded_force,
     program_start,
+    guard_limits,
+    guard_min_normal,
     out,
     motion,
 ):
@@ -778,7 +812,11 @@ def tick(
     tasks' rows in given_*, task t's rows at given_offsets[t]:given_offsets[t + 1]); normals, true_normals
     (4, 3): at every foot; closed_form: whether `method` (METHOD_*) is computed here; else the outputs stop at
     F_sm and A and the caller allocates; program_start: whether to compute (29) for the caller as the start of
-    its force program.
+    its force program. guard_limits (12; empty: no guard): with a closed form, the torque limits of
+    limit_torques (inf for none) and guard_min_normal the least normal force of unilateral (-inf for none), less
+    its tolerance: each distribution the tick uses (Eq. 33's three-leg ones too) must keep them, as the
+    allocator checks (29) before its QP; where one does not, the status is STATUS_ALLOCATE and the outputs stop at
+    F_sm and A.
 
     Writes its results into `out` (layout: the OUT_* offsets), tau_m into `motion` and, when the caller allocates
     the forces, F_sm, N_P, A and (29)'s tau_0 too (layout: the MOTION_* offsets), so that no array is returned;
@@ -980,6 +1018,10 @@ def tick(
                 frames = contact_frames(used)
                 foot_alphas = alphas[legs].copy()
                 tau_0 = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, -1)
+                guarded = guard_limits.shape[0] > 0
+                holds = not guarded or _closed_form_holds(
+                    F_sm, A, frames, tau_m, N_P, tau_0, -1, guard_limits, guard_min_normal
+                )
                 landed, next_leg = int(transition[6]), int(transition[7])
                 if eq33 and c == 4 and (landed >= 0 or next_leg >= 0) and A.shape[1] > 0:
                     shift = transition[3:6] - transition[0:3]
@@ -999,7 +1041,12 @@ def tick(
                             if leg < 0:
                                 blend += w * tau_0
                             else:
-                                blend += w * internal_forces(F_sm, A, frames, foot_alphas, method, weighting, leg)
+                                three = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, leg)
+                                if guarded and holds:
+                                    holds = _closed_form_holds(
+                                        F_sm, A, frames, tau_m, N_P, three, leg, guard_limits, guard_min_normal
+                                    )
+                                blend += w * three
                     tau_0 = w_4 * tau_0 + blend
                 F_s = F_sm + A @ tau_0
                 mu_used = required_friction(F_s, frames, unloaded_force).max()
@@ -1013,6 +1060,8 @@ def tick(
                 tau = tau_m + N_P @ tau_0  # the caller applies the effort limits, as a stage it reports
                 if not math.isfinite(tau @ tau):
                     status = STATUS_NOT_FINITE
+                if not holds:
+                    status = STATUS_ALLOCATE  # the caller allocates, non-finite forces or not, as the reference
             elif program_start and A.shape[1] > 0:
                 # (29) in this tick's basis of the internal forces: the start of the caller's force program, as
                 # the allocator would compute it.
@@ -1035,7 +1084,7 @@ def tick(
     out[OUT_TASKS + num_tasks : OUT_TASKS + 2 * num_tasks] = task_residuals
     out[OUT_TASKS + 2 * num_tasks : OUT_TASKS + 3 * num_tasks] = task_errors
     motion[MOTION_TAU_M : MOTION_TAU_M + 12] = tau_m
-    if not closed_form:
+    if not closed_form or status == STATUS_ALLOCATE:
         rows, r = F_sm.shape[0], N_P.shape[1]
         motion[MOTION_ROWS] = rows
         motion[MOTION_F_SM : MOTION_F_SM + rows] = F_sm
@@ -1276,6 +1325,8 @@ def step(q_in, v_in, planned, contact, base_ref, foot_ref_in, transition, tau_me
             eq33,
             unloaded_force,
             False,
+            np.zeros(0),
+            -np.inf,
             out,
             motion,
         )
