@@ -195,6 +195,47 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
         assert kinds["closed_form"] >= 50 and kinds["limited"] >= 20, kinds
 
 
+@pytest.mark.slow
+def test_the_unilateral_closed_form_is_the_references_where_every_foot_presses_enough():
+    # RoughWalk's (29) is unilateral (every pressing foot at least 20 N) and within the torque limits: where the
+    # closed form and Eq. (33)'s three-leg distributions keep both, the compiled tick takes them without the
+    # allocator, to rounding; elsewhere both implementations solve the QP (Clarabel's, with N_P in another
+    # basis): the same optimum to the solver's tolerance, as in the force programs' test below.
+    reference, recorded = _recorded_ticks("RoughWalk", 5.0)
+    compiled = ControllerTick(
+        model=reference._model,
+        config=dc.replace(reference._config, implementation="compiled"),
+        q_joint_nominal=reference._q_joint_nominal,
+        terrain=reference._terrain,
+    )
+    assert compiled._config.unilateral and compiled._whole_step is None
+    allocations = []
+    allocate = compiled._allocator.AllocateInternalForces
+    compiled._allocator.AllocateInternalForces = lambda **kwargs: allocations.append(1) or allocate(**kwargs)
+    timings = [reference.Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
+    kinds = {"closed_form": 0, "qp": 0}
+    for k in _sample(recorded, 200):
+        inputs, memory, expected, expected_memory = recorded[k]
+        allocations.clear()
+        outputs, next_memory = compiled.Step(inputs, memory)
+        limited = (
+            next_memory.allocator_normal_limited + next_memory.allocator_torque_limited
+            > memory.allocator_normal_limited + memory.allocator_torque_limited
+        )
+        assert bool(allocations) == limited, f"tick {k}"
+        if limited:
+            kinds["qp"] += 1
+            np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=1e-2, err_msg=f"tick {k}")
+            continue
+        kinds["closed_form"] += 1
+        np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=TORQUE_TOLERANCE, err_msg=f"tick {k}")
+        d, d_expected = outputs.diagnostics.copy(), expected.diagnostics.copy()
+        d[timings] = d_expected[timings] = 0.0
+        np.testing.assert_allclose(d, d_expected, rtol=0, atol=1e-8, err_msg=f"tick {k}")
+        np.testing.assert_allclose(next_memory.to_vector(), expected_memory.to_vector(), rtol=0, atol=1e-8)
+    assert kinds["closed_form"] >= 50 and kinds["qp"] >= 10, kinds
+
+
 # Configurations the scenarios do not run by default, each replayed on the same recorded states through both
 # implementations: every swing-leg compensation, projection and closed-form force method, the weighted
 # pseudo-inverse, flat normals, abrupt support changes, load weights, the torque-limited (29) and a program.
