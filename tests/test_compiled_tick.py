@@ -58,6 +58,7 @@ def test_the_kernels_constants_are_the_reference_ones():
     assert kernels.STATUS_RANK_DEFICIENT == hybrid_osc.STATUS_RANK_DEFICIENT
     assert kernels.STATUS_NOT_FINITE == hybrid_osc.STATUS_NOT_FINITE
     assert kernels.STATUS_NO_SUPPORT == hybrid_osc.STATUS_NO_SUPPORT
+    assert kernels.STATUS_ALLOCATE not in hybrid_osc.STATUS_NAMES  # internal to the tick, never reported
     search = [hybrid_osc.LATE_FOOT_REACH, hybrid_osc.LATE_FOOT_SEARCH_SPEED, hybrid_osc.LATE_FOOT_MAX_REACH]
     assert kernels.LATE_FOOT_SEARCH.tolist() == search
 
@@ -77,6 +78,36 @@ def test_the_kernels_terrain_normals_are_the_terrains(kind):
     np.testing.assert_allclose(normals, terrain.normals_at(points), rtol=0, atol=1e-12)
     for point, normal in zip(points, normals, strict=True):
         np.testing.assert_allclose(normal, terrain.closest_point(point)[1], rtol=0, atol=1e-12)
+
+
+def test_the_guard_of_the_closed_form_checks_what_the_allocator_checks():
+    # Three feet on flat ground under 200 N, one internal-force direction in N_P (rows 0-2 act).
+    rng = np.random.default_rng(3)
+    frames = np.repeat(np.eye(3)[None], 3, axis=0)
+    F_sm = np.tile([0.0, 0.0, -60.0], 3)  # the feet push down: each ground reaction presses with 60 N
+    A = rng.normal(size=(9, 1))
+    N_P = np.zeros((12, 1))
+    N_P[:3, 0] = [1.0, -0.5, 0.25]
+    tau_m = np.full(12, 10.0)
+    tau_0 = np.array([2.0])  # joint 0 at 12 N m
+    limits = np.full(12, np.inf)
+
+    def holds(tau_0=tau_0, limits=limits, min_normal=-np.inf, unloaded=-1, N_P=N_P, tau_m=tau_m):
+        return kernels._closed_form_holds(F_sm, A, frames, tau_m, N_P, tau_0, unloaded, limits, min_normal)
+
+    assert holds()
+    # A torque limit binds only on the joints the internal forces act on (joint 5 at 10 N m is not one).
+    assert not holds(limits=np.full(12, 11.9)) and holds(limits=np.r_[np.full(3, 12.1), np.full(9, 5.0)])
+    # Every foot but the unloaded one presses with at least the least normal force.
+    normals = -(F_sm + A @ tau_0).reshape(3, 3)[:, 2]
+    weakest = int(np.argmin(normals))
+    assert holds(min_normal=normals.min()) and not holds(min_normal=normals.min() + 1e-9)
+    assert holds(min_normal=normals.min() + 1e-9, unloaded=weakest) == (
+        np.delete(normals, weakest).min() >= normals.min() + 1e-9
+    )
+    # A NaN fails the checks, as the allocator's comparisons do; without internal forces there is nothing to check.
+    assert not holds(tau_0=np.array([np.nan]))
+    assert holds(tau_0=np.zeros(0), N_P=np.zeros((12, 0)), tau_m=np.full(12, np.nan))
 
 
 def test_the_jacobi_svd_is_an_svd_and_finds_the_null_space():

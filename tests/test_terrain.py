@@ -125,6 +125,13 @@ def test_the_compiled_nearest_box_is_the_numpy_reference(kind):
         np.testing.assert_allclose(got_normal, reference_normals[b], rtol=0, atol=1e-12)
         np.testing.assert_allclose(normal, reference_normals[b], rtol=0, atol=1e-12)
         assert terrain.signed_distance(point) == pytest.approx(distance[b], abs=1e-12)
+    # A point that is not finite has no nearest box, and a foot off the boxes has nowhere to rest.
+    nan = np.array([np.nan, 0.0, 0.1])
+    assert np.isnan(terrain.signed_distance(nan)) and np.isnan(terrain.closest_point(nan)).all()
+    assert np.isnan(terrain.normals_at(nan)).all()
+    for x, y in ((np.nan, 0.0), (100.0, 0.0)):
+        with pytest.raises(ValueError, match=r"is off the terrain"):
+            terrain.sphere_resting_point(x, y, 0.015)
 
 
 @pytest.mark.parametrize("kind", ["slope", "steps", "rough"])
@@ -137,6 +144,9 @@ def test_the_compiled_faces_are_the_numpy_reference(kind):
     points = np.vstack([points, edges, [[100.0, 0.0], [0.0, -100.0]]])
     faces = terrain.faces_at(points)
     np.testing.assert_array_equal(faces, terrain._faces_reference(points))
+    # A point that is not finite is on no face (and so never clear of the edges).
+    assert terrain.faces_at([[np.nan, 0.0], [0.5, np.inf]]).tolist() == [-1, -1]
+    assert not terrain.clear_of_edges(np.array([[np.nan, 0.0]]), 0.04).any()
     assert (faces == -1).any() and len(np.unique(faces)) > 3
 
 

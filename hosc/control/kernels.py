@@ -639,8 +639,9 @@ COMPENSATION_PREDICTED = 3
 STATUS_OK = 0
 STATUS_RANK_DEFICIENT = 2
 STATUS_NOT_FINITE = 3
-# Not a diagnostics status: the guarded closed form (tick()'s guard_limits) missed a limit, so the outputs stop
-# at F_sm and A and the caller allocates, as without a closed form.
+# Not a diagnostics status: the guarded closed form (tick()'s guard_limits) missed a limit, so the caller
+# allocates from F_sm, A and N_P in `motion`, as without a closed form (the closed form's values in `out` are
+# not the tick's).
 STATUS_ALLOCATE = 4
 MIN_SHIFT_FOR_PROGRESS = 0.02  # as hosc.control.hybrid_osc (checked by a test)
 MODE_POSITION = 1.0  # as hosc.actuators.sea.MODE_POSITION (checked by a test)
@@ -1046,6 +1047,10 @@ def tick(
                                     holds = _closed_form_holds(
                                         F_sm, A, frames, tau_m, N_P, three, leg, guard_limits, guard_min_normal
                                     )
+                                    if not holds and _unloaded_parametrization(F_sm, A, leg)[1].shape[1] == 0:
+                                        # The unloaded foot fixes every internal force: the allocator keeps the
+                                        # closed form, unflagged, and so does the tick.
+                                        holds = True
                                 blend += w * three
                     tau_0 = w_4 * tau_0 + blend
                 F_s = F_sm + A @ tau_0

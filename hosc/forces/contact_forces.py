@@ -34,6 +34,7 @@ import dataclasses as dc
 import math
 import os
 import sys
+import threading
 
 import numpy as np
 import scipy.linalg
@@ -603,28 +604,46 @@ class _ConeTorqueProgram:
         return tau_0, "ok"
 
 
+# One silenced block at a time: two overlapping ones, from two threads, could otherwise restore each other's
+# descriptor and leave standard output closed.
+_STDOUT_LOCK = threading.Lock()
+
+
 @contextlib.contextmanager
 def _c_stdout_silenced():
     """Standard output closed at the file-descriptor level for the block. OSQP 1.0's solution polish, when it
     finds no active constraint, prints "Polishing not needed - no active set detected at optimal point" with C's
-    printf whatever its `verbose` setting, and contextlib.redirect_stdout reaches only Python's sys.stdout. The
-    block's own Python output is flushed first and goes nowhere too; where descriptor 1 cannot be duplicated
-    (closed), the block runs as is. It points descriptor 1 away for the whole process: the controller's threads
-    do not print while a QP solves."""
-    try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError):
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
+    printf whatever its `verbose` setting, and contextlib.redirect_stdout reaches only Python's sys.stdout. Python's
+    buffered output is flushed first; what the block writes, from C or from Python, is dropped. Where descriptor 1
+    cannot be duplicated (closed, or no standard output at all), the block runs as is. Descriptor 1 is the whole
+    process's: blocks in several threads take turns."""
+
+    def flush():
+        try:
+            if sys.stdout is not None:
+                sys.stdout.flush()
+        except (OSError, ValueError):
+            pass  # a closed or broken stdout: nothing to keep
+
+    with _STDOUT_LOCK:
+        flush()
+        saved = devnull = None
+        try:
+            saved = os.dup(1)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+        except OSError:
+            if saved is not None:
+                os.close(saved)
+            yield
+            return
+        try:
+            os.dup2(devnull, 1)
+            yield
+        finally:
+            flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+            os.close(devnull)
 
 
 class _TorqueLimitedTangentialProgram:

@@ -327,7 +327,7 @@ class Terrain:
             n = radial / np.linalg.norm(radial)
             return np.array([p_W[0], 0.0, -self.radius]) + self.radius * n, n
         closest, normal = np.empty(3), np.empty(3)
-        terrain_kernels.nearest_box_into(self._parameters, np.ascontiguousarray(p_W), closest, normal)
+        terrain_kernels.nearest_box_into(self._parameters, np.ascontiguousarray(p_W.reshape(3)), closest, normal)
         return closest, normal
 
     def normals_at(self, points_W: np.ndarray) -> np.ndarray:
@@ -357,7 +357,8 @@ class Terrain:
         if self.kind == "stem":
             return float(np.hypot(p_W[1], p_W[2] + self.radius) - self.radius)
         closest, normal = np.empty(3), np.empty(3)
-        return float(terrain_kernels.nearest_box_into(self._parameters, np.ascontiguousarray(p_W), closest, normal))
+        point = np.ascontiguousarray(p_W.reshape(3))
+        return float(terrain_kernels.nearest_box_into(self._parameters, point, closest, normal))
 
     def signed_distances(self, points_W: np.ndarray) -> np.ndarray:
         """signed_distance of each row of points_W (k x 3), at once."""

@@ -8,6 +8,10 @@ of wall time with the numpy queries and 11.5-11.9 s with these (two alternated r
 running two other simulations). The boxes come as Terrain.kernel_parameters gives them: one row of 15 per box, its
 centre, R_WB row by row and its half sizes. Terrain keeps the numpy forms of the nearest-box and face queries
 (Terrain._box_distances, Terrain._faces_reference) as the references the tests hold these to.
+
+hosc.control.kernels' compiled tick calls nearest_box_into, and numba's on-disk cache of a function does not
+notice a change in another file's function it calls: after editing this file, remove the __pycache__
+directories under hosc/ so that the tick is compiled again.
 """
 
 import math
@@ -26,8 +30,12 @@ BISECTION_STEPS = 50  # the top of the touching interval: 2^-50 of it, below 1e-
 def nearest_box_into(parameters, p, closest, normal):
     """The signed distance of p from the nearest box (negative inside: the depth below that box's nearest face),
     with its closest surface point into closest (3) and the outward normal there into normal (3). The first box of
-    the least distance wins, as numpy's argmin."""
-    best = _LARGEST
+    the least distance wins, as numpy's argmin. A point that is not finite has no nearest box: NaN throughout."""
+    for j in range(3):
+        closest[j], normal[j] = np.nan, np.nan
+    if not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
+        return np.nan
+    best = np.inf
     p_B = np.empty(3)
     for b in range(parameters.shape[0] // BOX_ROW):
         box = parameters[BOX_ROW * b : BOX_ROW * b + BOX_ROW]
@@ -109,8 +117,11 @@ def resting_height(parameters, x, y, r):
     """The highest z at which a sphere of radius r centred at (x, y, z) touches a box: per box, the top of the
     interval of the vertical line within r of it (an interval: the box grown by r is convex), by a ternary search
     for the line's closest approach and a bisection above it (the distance is convex along the line). Returns
-    (height, code): code 0, or 1 when the line misses every grown box, 2 when it meets some but touches none."""
+    (height, code): code 0, or 1 when the line misses every grown box (or x, y is not finite), 2 when it meets
+    some but touches none."""
     best = -np.inf
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r)):
+        return best, 1
     any_hit = False
     for b in range(parameters.shape[0] // BOX_ROW):
         box = parameters[BOX_ROW * b : BOX_ROW * b + BOX_ROW]
@@ -146,11 +157,14 @@ def faces_into(parameters, points_xy, out):
     """For each row (x, y) of points_xy, which box face the surface above it is (Terrain.faces_at): box index
     times 6 plus the face's axis times 2 plus 1 for its negative side, -1 off every box. The box whose top the
     vertical line leaves highest (the first of equal ones), and the axis of the slab it leaves through last (the
-    first of equal ones)."""
+    first of equal ones). A point that is not finite is on no face."""
     count = parameters.shape[0] // BOX_ROW
     for k in range(points_xy.shape[0]):
         x, y = points_xy[k, 0], points_xy[k, 1]
         best, face = -np.inf, -1
+        if not (math.isfinite(x) and math.isfinite(y)):
+            out[k] = -1
+            continue
         for b in range(count):
             box = parameters[BOX_ROW * b : BOX_ROW * b + BOX_ROW]
             enter, leave, axis, parallel_miss = -np.inf, np.inf, 0, False
