@@ -583,6 +583,9 @@ def test_a_replan_that_finds_no_way_points_keeps_the_forecast_with_the_base_refe
         "replan_zmp_relaxed": 1,
         "replan_infeasible": 1,
         "replan_friction_relaxed": 0,
+        "replan_horizon_relaxed": 0,
+        "replan_intersection_relaxed": 0,
+        "replan_torque_unmapped": 0,
     }
     # The footholds and swings: the first replan's forecast, then the plan's as built.
     feet = slice(rk.ROW_SWING_HEIGHT, None)
@@ -920,3 +923,170 @@ def test_a_stance_no_way_point_can_hold_is_planned_without_the_bound_and_counted
     assert planner._robot_weight < 300.0
     assert planner.friction_relaxed_steps == len(planner.waypoints) > 0
     np.testing.assert_allclose(np.array(planner.waypoints), np.array(free.waypoints), atol=1e-9)
+
+
+# A ZMP margin [m] no shift of FlatWalk's plan keeps (measured: at 0.08 every step keeps its ZMP bounds, at 0.1
+# none does; its triangles' incircles have radii of 0.12 m, the ZMP overshooting the way-points).
+ZMP_MARGIN_NO_SHIFT_KEEPS = 0.1
+
+
+def _least_normal_force_share(planner) -> np.ndarray:
+    """For each swing of a flat-ground plan, the least share of the weight one of its three stance feet carries
+    with the CoG above the way-point: on flat ground the three normal forces are fixed by the force and moment
+    balance alone, the CoG's barycentric coordinates in the triangle of the feet."""
+    shares = []
+    for swing in (segment for segment in planner.segments if segment.kind == "swing"):
+        triangle = np.delete(np.asarray(swing.feet)[:, :2], swing.leg, axis=0)
+        A = np.vstack([triangle.T, np.ones(3)])
+        shares.append(np.min(np.linalg.solve(A, [*np.asarray(swing.base_from)[:2], 1.0])))
+    return np.array(shares)
+
+
+def test_a_zmp_bound_no_way_point_meets_is_shed_before_the_stance_bounds():
+    # A ZMP margin no shift can keep on flat ground, with a stance bound that binds: the ZMP bounds are what
+    # fails, so the steps are counted as ZMP-relaxed and the stance bounds stay.
+    margin = f"{{gait: {{zmp_margin: {ZMP_MARGIN_NO_SHIFT_KEEPS}"
+    _, free = _scenario_planner("FlatWalk", margin + "}}")
+    assert free.zmp_relaxed_steps == len(free.waypoints) > 0
+    newtons = 45.0  # on each of the three stance feet, a fifth of the weight
+    least = newtons / free._robot_weight
+    assert np.min(_least_normal_force_share(free)) < least - 0.02  # the bound binds
+    _, planner = _scenario_planner(
+        "FlatWalk", margin + f", stance_friction: 0.8, stance_min_normal_force: {newtons}}}}}"
+    )
+    assert planner.friction_relaxed_steps == 0
+    assert planner.zmp_relaxed_steps == len(planner.waypoints) == len(free.waypoints)
+    assert np.all(_least_normal_force_share(planner) >= least - 1e-6)
+
+
+def _refusing(original, refuse):
+    """FootstepPlanner._waypoint_program that finds no way-points where refuse(supports, intersection)."""
+
+    def program(self, *args, supports=None, intersection=True, **kwargs):
+        if supports is not None and refuse(supports, intersection):
+            return None, False
+        return original(self, *args, supports=supports, intersection=intersection, **kwargs)
+
+    return program
+
+
+@pytest.mark.parametrize("sheds", ["horizon", "intersection"])
+def test_each_stance_bound_the_way_point_qp_sheds_is_counted(monkeypatch, sheds):
+    original = FootstepPlanner._waypoint_program
+    gait = GaitConfig(distance=1.5, stance_friction=0.8)
+    bounded = _planner(NOMINAL, gait)
+    assert bounded.horizon_relaxed_steps == bounded.intersection_relaxed_steps == 0
+    if sheds == "horizon":
+        # No way-points with a later stance of the horizon bounded: only the step taken now is.
+        refuse = lambda supports, intersection: any(s is not None for s in supports[1:])  # noqa: E731
+    else:
+        # ... nor with the first stance bounded inside the next swing's triangle.
+        refuse = lambda supports, intersection: intersection  # noqa: E731
+    monkeypatch.setattr(FootstepPlanner, "_waypoint_program", _refusing(original, refuse))
+    planner = _planner(NOMINAL, gait)
+    steps = len(planner.waypoints)
+    # The last step's horizon is that step alone: it sheds nothing of the horizon.
+    assert planner.horizon_relaxed_steps == steps - 1
+    assert planner.intersection_relaxed_steps == (steps if sheds == "intersection" else 0)
+    assert planner.friction_relaxed_steps == planner.zmp_relaxed_steps == 0
+
+
+def test_a_stance_whose_feet_the_torque_map_cannot_reach_keeps_its_friction_bound_and_is_counted(monkeypatch):
+    thin = "{terrain: {stem_radius: 0.244, friction: 0.65}, gait: {stance_friction: 0.45, stance_torque_ratio: "
+    _, friction_only = _scenario_planner("StemWalk", thin + "0.0}}")
+    monkeypatch.setattr(FootstepPlanner, "_stance_torque_maps", lambda self, *args: None)
+    _, planner = _scenario_planner("StemWalk", thin + "0.9}}")
+    assert planner.torque_unmapped_steps == len(planner.waypoints) > 0
+    assert planner.friction_relaxed_steps == 0
+    np.testing.assert_allclose(np.array(planner.waypoints), np.array(friction_only.waypoints), atol=1e-9)
+
+
+def test_the_relinearized_torque_bounds_keep_the_first_map_where_the_second_has_none(monkeypatch):
+    thin = "{terrain: {stem_radius: 0.244, friction: 0.65}, gait: {stance_friction: 0.45, stance_torque_ratio: 0.9}}"
+    calls = []
+    original = FootstepPlanner._waypoints
+
+    def recorded(self, *args, **kwargs):
+        calls.append((args, kwargs))
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(FootstepPlanner, "_waypoints", recorded)
+    _, planner = _scenario_planner("StemWalk", thin)
+    monkeypatch.undo()
+    real = planner._stance_torque_maps
+    solutions = {}
+    for where in ("first", "second"):
+        found = []
+        for args, kwargs in calls[:4]:
+            previous = np.asarray(args[0])
+            if where == "first":
+                # Both linearizations where the base is when the QP is set up: the first one's solution.
+                planner._stance_torque_maps = lambda *a, previous=previous: real(*a[:-1], previous)
+            else:
+                # The second linearization finds every foot out of reach: it keeps the first's bounds.
+                planner._stance_torque_maps = lambda *a, previous=previous: (
+                    real(*a) if np.array_equal(a[-1], previous) else None
+                )
+            found.append(planner._waypoints(*args, **kwargs)[0])
+        solutions[where] = np.array(found)
+    assert planner.torque_unmapped_steps == 0
+    np.testing.assert_allclose(solutions["second"], solutions["first"], atol=1e-9)
+    # The torque bounds bind: with the torque maps dropped instead, the way-points differ.
+    planner._stance_torque_maps = lambda *a: None
+    dropped = np.array([planner._waypoints(*args, **kwargs)[0] for args, kwargs in calls[:4]])
+    assert np.max(np.abs(dropped - solutions["first"])) > 1e-3
+
+
+@pytest.mark.parametrize("name", ["StemWalk", "SlopeWalk", "TurnInPlace"])
+def test_the_stance_torque_map_is_drakes_static_joint_torque_for_the_reactions(name):
+    # tau = -J^T f for a reaction f on a foot standing still, from Drake's inverse dynamics (which leaves out
+    # gravity and the other force elements): the sign, the base's attitude and the joints' order.
+    from pydrake.math import RollPitchYaw
+    from pydrake.multibody.math import SpatialForce
+    from pydrake.multibody.tree import MultibodyForces
+
+    from hosc.model.leg_kinematics import leg_inverse_kinematics
+    from hosc.model.naming import FEET
+    from hosc.model.robot_model import RobotModel
+
+    _, planner = _scenario_planner(name)
+    model = RobotModel()
+    plant, context = model.plant, model.context
+    rng = np.random.default_rng(3)
+    checked, attitudes = 0, []
+    swings = [segment for segment in planner.segments if segment.kind == "swing"]
+    for swing in swings[:: max(1, len(swings) // 6)][:6]:
+        feet, leg = np.asarray(swing.feet), swing.leg
+        base_xy = np.asarray(swing.base_from)[:2]
+        T, _ = planner._stance_torque_maps(
+            feet, leg, swing.foot_to, swing.yaw_from, [i for i in range(4) if i != leg], base_xy
+        )
+        pitch, roll, height = planner._stance_attitude(feet, leg, swing.foot_to, swing.yaw_from, base_xy)
+        R = RollPitchYaw(roll, pitch, swing.yaw_from).ToRotationMatrix()
+        attitudes.append(np.abs([roll, pitch, swing.yaw_from]))
+        base = np.array([*base_xy, height])
+        q = np.zeros(19)
+        q[0:4] = R.ToQuaternion().wxyz()
+        q[4:7] = base
+        for i in range(4):
+            if i != leg:
+                q[7 + 3 * i : 10 + 3 * i] = leg_inverse_kinematics(LEGS[i], R.matrix().T @ (feet[i] - base))
+        model.SetState(q, np.zeros(18))
+        for k, i in enumerate(i for i in range(4) if i != leg):
+            f = rng.normal(size=3)
+            frame = model.foot_frames[FEET[i]]
+            forces = MultibodyForces(plant)
+            # The foot centre's offset in its body, expressed in the world (the frame the force is given in).
+            p_BF_W = frame.body().EvalPoseInWorld(context).rotation() @ frame.GetFixedPoseInBodyFrame().translation()
+            frame.body().AddInForce(
+                context, p_BF_W, SpatialForce(np.zeros(3), planner._robot_weight * f), plant.world_frame(), forces
+            )
+            tau = model.S @ plant.CalcInverseDynamics(context, np.zeros(18), forces)
+            np.testing.assert_allclose(T[k] @ f, tau[3 * i : 3 * i + 3], atol=1e-9)
+            np.testing.assert_allclose(np.delete(tau, np.s_[3 * i : 3 * i + 3]), 0.0, atol=1e-9)
+            checked += 1
+    assert checked == 18
+    # SlopeWalk pitches the base on the slope, TurnInPlace turns it (> 0.1 rad somewhere).
+    turned = {"StemWalk": None, "SlopeWalk": 1, "TurnInPlace": 2}[name]
+    if turned is not None:
+        assert np.max(np.array(attitudes)[:, turned]) > 0.1

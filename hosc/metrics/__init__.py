@@ -52,6 +52,12 @@ METRICS = {
     "replan_friction_relaxed": "touchdown replans whose way-points could not keep their three-foot stances within"
     " gait.stance_friction and gait.stance_torque_ratio (such a stance asks more friction or torque than the plan"
     " allows)",
+    "replan_horizon_relaxed": "touchdown replans that kept those stance bounds for the step taken now but not for"
+    " the later steps of their horizon",
+    "replan_intersection_relaxed": "touchdown replans that kept them for the step taken now only with its way-point"
+    " outside the next swing's support triangle (gait.waypoint_rule intersection)",
+    "replan_torque_unmapped": "touchdown replans whose first stance was bounded without its joint torques, a foot"
+    " being out of the legs' reach where its Jacobians were to be taken",
     "planned_friction_max": "the most friction (29) needs standing still at any of the plan's way-points",
     "base_pos_swing_mean_abs_error_m": "mean distance of the base from its reference during swings (Fig. 4) [m]",
     "support_margin_min_m": "smallest distance of the CoG's ground projection inside the stance triangle during "

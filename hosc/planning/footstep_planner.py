@@ -34,9 +34,19 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   hold the robot up with the CoG above w (sum f_i = e_z, sum p_i x f_i = w x e_z: linear in f and w), lie in
   friction pyramids of gait.stance_friction, press with gait.stance_min_normal_force and ask each stance joint
   at most gait.stance_torque_ratio of its torque limit quasi-statically (tau_i = -J_i^T f_i). So a way-point is
-  kept only where some distribution, such as the controller's torque-limited one, can stand the stance. A
-  stance that no way-point lets stand so is reported: its steps are planned without these bounds and counted
-  (`friction_relaxed_steps`, the metric replan_friction_relaxed).
+  kept only where some distribution, such as the controller's torque-limited one, can stand the stance. The
+  torques are linearized at the leg's foot centre, not at its contact point a foot radius below it: the
+  difference is the moment of the tangential reaction about the centre, at most FOOT_RADIUS |f_t| on any joint
+  (StemWalk: 0.015 m x 0.5 x the 75 N a foot of a three-foot stance carries on average, 0.6 N m, 3 % of the
+  19 N m limits, inside the 10 % that its stance_torque_ratio 0.9 keeps). Where the bounds cannot all be met the
+  QP sheds them in a fixed order, each step counted (attributes, and the run's replan_* metrics): the later
+  stances of the horizon (`horizon_relaxed_steps`: only the step taken now is bounded), then the intersection
+  rule for that step (`intersection_relaxed_steps`: its way-point may lie outside the next swing's triangle,
+  the four-foot shift after the swing crossing into it), then, on flat ground, the ZMP bounds with the stance
+  bounds kept (`zmp_relaxed_steps`); a stance that no way-point lets stand even so is planned without the
+  stance bounds (`friction_relaxed_steps`, the metric replan_friction_relaxed). A stance whose foot is out of
+  reach of the legs' inverse kinematics from the base's linearization point, and from its feet's centroid,
+  keeps its friction bound alone (`torque_unmapped_steps`).
 - Continuous base (gait.base_motion: continuous, flat ground): instead of standing still during each swing and
   shifting between way-points, the base follows one trajectory through the whole walk, a quintic per phase with
   position, velocity and acceleration continuous at the phase boundaries, from one QP (ContinuousBaseKnots): the
@@ -167,9 +177,11 @@ class GaitConfig:
     # Friction coefficient a three-foot stance may need at its way-point (0: not planned for): the way-point QP
     # keeps only way-points where some distribution of the stance's quasi-static reactions lies inside friction
     # pyramids of this coefficient (8 faces, inscribed in the cone), each foot pressing with at least
-    # stance_min_normal_force, and (with stance_torque_ratio > 0) within the joints' torque limits. A stance that
-    # cannot is planned without these bounds and counted (`friction_relaxed_steps`, the metric
-    # replan_friction_relaxed): it asks more friction or torque than the plan allows.
+    # stance_min_normal_force, and (with stance_torque_ratio > 0) within the joints' torque limits. Where the QP
+    # cannot meet them all it bounds only the step taken now, then drops the intersection rule for it, then (flat
+    # ground) the ZMP bounds, each counted (metrics replan_horizon_relaxed, replan_intersection_relaxed,
+    # replan_zmp_relaxed); a stance that still cannot is planned without these bounds and counted
+    # (replan_friction_relaxed): it asks more friction or torque than the plan allows.
     stance_friction: float = 0.0
     # The least normal force [N] of each foot of a three-foot stance, with stance_friction or stance_torque_ratio
     # > 0.
@@ -282,6 +294,16 @@ MAX_LATERAL_STEP = 0.05
 # The replanned positions a walk keeps in its state: the shift under way and the swing after it, and the
 # forecast of the next shift and swing, which a replan that finds no way-points keeps.
 WINDOW_ROWS = 4
+# The run's replan counts (metrics) in the order of their discrete state, each with the planner's attribute that
+# counts the same relaxation in the way-point QP (see the module's docstring), if any.
+REPLAN_COUNTS = {
+    "replan_zmp_relaxed": "zmp_relaxed_steps",
+    "replan_infeasible": None,
+    "replan_friction_relaxed": "friction_relaxed_steps",
+    "replan_horizon_relaxed": "horizon_relaxed_steps",
+    "replan_intersection_relaxed": "intersection_relaxed_steps",
+    "replan_torque_unmapped": "torque_unmapped_steps",
+}
 
 
 def ShrunkTriangle(vertices: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
@@ -487,9 +509,13 @@ class FootstepPlanner(BalancePlan):
         self.capped_swing_heights = 0  # swings whose clearance over the terrain needs more than MAX_SWING_HEIGHT
         self.edge_footholds = 0  # footholds left near an edge, no clear one being within reach and the search
         self.diagonal_shifts = 0
+        # The plan as built's relaxations of the way-point QP (see above), counted by step.
         self.zmp_relaxed_steps = 0  # steps whose way-points could not keep the ZMP bounds (gait.zmp_margin)
         # steps whose way-points could not keep their stances within gait.stance_friction
         self.friction_relaxed_steps = 0
+        self.horizon_relaxed_steps = 0  # the stance bounds kept for the step taken now only
+        self.intersection_relaxed_steps = 0  # ... and only outside the next swing's triangle
+        self.torque_unmapped_steps = 0  # the step's stance without its torque bounds (a foot out of reach)
         self.footholds: list[np.ndarray] = []  # foot centres (4 x 3) after each step
         self.swing_legs: list[int] = []
         self.waypoints: list[np.ndarray] = []
@@ -531,7 +557,7 @@ class FootstepPlanner(BalancePlan):
             initial = np.concatenate([[0.0], self._rows[:WINDOW_ROWS].ravel()])
             self._window = self.DeclareDiscreteState(initial)
         # The run's replans whose way-points could not keep the ZMP bounds, and those that found no way-points.
-        self._replan_counts = self.DeclareDiscreteState(3)  # ZMP relaxed, infeasible, friction relaxed
+        self._replan_counts = self.DeclareDiscreteState(len(REPLAN_COUNTS))
         # [forward speed along the heading [m/s], lateral speed to its left [m/s], yaw rate [rad/s]] taking effect
         # at the next touchdown; unconnected: the gait's speed, lateral_speed and yaw_rate.
         self._command = self.DeclareVectorInputPort("velocity_command", 3)
@@ -726,21 +752,22 @@ class FootstepPlanner(BalancePlan):
         if legs:
             triangles = [np.delete(stances[j][:, :2], legs[j], axis=0) for j in range(len(legs))]
             previous_triangle = np.delete(feet[:, :2], self.swing_legs[k], axis=0)
-            relaxed, friction = self.zmp_relaxed_steps, self.friction_relaxed_steps
+            before = {name: getattr(self, attribute) for name, attribute in REPLAN_COUNTS.items() if attribute}
             horizon = min(3, len(legs))
             stance_steps = [(stances[j], legs[j], stances[j + 1][legs[j]], headings[j]) for j in range(horizon)]
             w, _ = self._waypoints(
                 base[:2], triangles, horizon, previous_triangle, self._base_height, all_steps=True, stances=stance_steps
             )
             counts = context.get_discrete_state(self._replan_counts).value().copy()
-            counts[0] += self.zmp_relaxed_steps - relaxed
-            counts[2] += self.friction_relaxed_steps - friction
-            # The plan as built's counts; the run's are in its context.
-            self.zmp_relaxed_steps, self.friction_relaxed_steps = relaxed, friction
+            # The plan as built's counts stay as they were; the run's are in its context.
+            for i, (name, attribute) in enumerate(REPLAN_COUNTS.items()):
+                if attribute:
+                    counts[i] += getattr(self, attribute) - before[name]
+                    setattr(self, attribute, before[name])
             if w is None:
                 # No way-points inside the measured triangles (the feet far off their footholds): the previous
                 # replan's forecast of the next shift and swing is kept, the plan as built after them, counted.
-                counts[1] += 1
+                counts[list(REPLAN_COUNTS).index("replan_infeasible")] += 1
                 kept = rows[index - start :]
                 forecast = np.vstack([kept, self._rows[index + len(kept) : index + WINDOW_ROWS]])
                 kinds = [
@@ -801,13 +828,9 @@ class FootstepPlanner(BalancePlan):
         discrete_state.set_value(self._anchor, np.concatenate([offset, [k + 1]]))
 
     def ReplanStatistics(self, context) -> dict:
-        """The run's replan counts (the metrics replan_zmp_relaxed, replan_infeasible, replan_friction_relaxed)."""
-        relaxed, infeasible, friction = context.get_discrete_state(self._replan_counts).value()
-        return {
-            "replan_zmp_relaxed": int(relaxed),
-            "replan_infeasible": int(infeasible),
-            "replan_friction_relaxed": int(friction),
-        }
+        """The run's replan counts, by the metrics' names (REPLAN_COUNTS)."""
+        counts = context.get_discrete_state(self._replan_counts).value()
+        return {name: int(count) for name, count in zip(REPLAN_COUNTS, counts, strict=True)}
 
     def _CalcAnchorOffset(self, context, output):
         output.SetFromVector(self.anchor_offset(context))
@@ -1258,6 +1281,11 @@ class FootstepPlanner(BalancePlan):
         torques = None
         if g.stance_torque_ratio > 0:
             torques = self._stance_torque_maps(feet, leg, landing, heading, stance_legs, np.asarray(base_xy))
+            if torques is None:
+                # A foot out of reach from base_xy: linearized where the base would stand above the stance's
+                # feet' centroid (inside its support triangle, where the way-point lies).
+                centroid = feet[stance_legs, :2].mean(axis=0)
+                torques = self._stance_torque_maps(feet, leg, landing, heading, stance_legs, centroid)
         return _StanceSupport(contacts, normals, g.stance_friction, least, torques)
 
     def _stance_torque_maps(self, feet, leg, landing, heading, stance_legs, base_xy):
@@ -1304,26 +1332,48 @@ class FootstepPlanner(BalancePlan):
             (per step)."""
             return [self._stance_support(*stances[j], at[j]) if j < steps else None for j in range(horizon)]
 
+        def bounded_ladder(zmp):
+            """The way-points with the stance bounds, shed in the docstring's order: (w, disjoint, the supports
+            used, how many stances are bounded, whether with the intersection rule), or None."""
+            ladder = [(horizon, True), (1, True), (1, False)] if horizon > 1 else [(1, True), (1, False)]
+            for steps, intersection in ladder:
+                # The legs' Jacobians first where the base is now.
+                first = supports(steps, at=[previous] * horizon)
+                w, disjoint = program(first, zmp=zmp, intersection=intersection)
+                if w is None:
+                    continue
+                used = first
+                if self._gait.stance_torque_ratio > 0:
+                    # Once more with the legs' Jacobians where the way-points put the base; a stance whose feet
+                    # the inverse kinematics cannot reach from there keeps the first linearization.
+                    second = [
+                        one if again is not None and again.torques is None and one.torques is not None else again
+                        for one, again in zip(first, supports(steps, at=w), strict=True)
+                    ]
+                    again, _ = program(second, zmp=zmp, intersection=intersection)
+                    if again is not None:
+                        w, used = again, second
+                return w, disjoint, used, steps, intersection
+            return None
+
         w = None
         if bounded:
-            # All the horizon's stances bounded, else the first one's alone (the step taken now), else that one
-            # without the next swing's triangle (gait.waypoint_rule intersection: the stance's region may lie
-            # outside it, the four-foot shift after the swing then crossing into it), else none.
-            # The legs' Jacobians first where the base is now.
-            here = [previous] * horizon
-            for steps, intersection in ((horizon, True), (1, True), (1, False)):
-                w, disjoint = program(supports(steps, at=here), intersection=intersection)
-                if w is not None and self._gait.stance_torque_ratio > 0:
-                    # Once more with the legs' Jacobians where the way-points put the base.
-                    again, _ = program(supports(steps, at=w), intersection=intersection)
-                    w = again if again is not None else w
-                if w is not None:
-                    break
-            if w is None:
+            found = bounded_ladder(zmp=True)
+            if found is None and self._gait.zmp_margin > 0 and self._terrain.kind == "flat":
+                # The ZMP bounds may be what no way-point meets (a long shift): the stance bounds kept without them.
+                found = bounded_ladder(zmp=False)
+                if found is not None:
+                    self.zmp_relaxed_steps += 1
+            if found is None:
                 # The step's stance asks more friction than gait.stance_friction or more torque than
                 # gait.stance_torque_ratio allows wherever its way-point may be: planned without those bounds,
                 # counted.
                 self.friction_relaxed_steps += 1
+            else:
+                w, disjoint, used, steps, intersection = found
+                self.horizon_relaxed_steps += int(steps < horizon)
+                self.intersection_relaxed_steps += int(not intersection)
+                self.torque_unmapped_steps += int(self._gait.stance_torque_ratio > 0 and used[0].torques is None)
         if w is None:
             w, disjoint = program(None)
         if w is None:
