@@ -92,23 +92,29 @@ def MakeStarlethStation(scenario: Scenario, *, name: str = "station"):
         initial = dict(initial_joints=q0[7:], initial_torques=tau_static)
         parameters = [getattr(scenario.sea, joint.split("_")[1]) for joint in JOINTS]
         if scenario.hardware == "sim":
+            # The bank reads the joints' [q; v] where they are in the plant's state [q (19); v (18)].
             sea = builder.AddNamedSystem(
                 "sea",
                 SeaActuatorBank(
-                    parameters, period=scenario.sea.period, torque_sensor=scenario.sea.torque_sensor, **initial
+                    parameters,
+                    period=scenario.sea.period,
+                    torque_sensor=scenario.sea.torque_sensor,
+                    state_layout=(NUM_POSITIONS + NUM_VELOCITIES, 7, NUM_POSITIONS + 6),
+                    **initial,
                 ),
             )
+            builder.Connect(plant.get_state_output_port(), sea.GetInputPort("joint_state"))
         else:
             from hosc.diagrams.can_actuators import CanActuators
 
             sea = builder.AddSystem(CanActuators(scenario, parameters, **initial))
-        # [q; v] of the joints out of the plant state [q (19); v (18)].
-        selection = np.zeros((2 * NUM_JOINTS, NUM_POSITIONS + NUM_VELOCITIES))
-        selection[:NUM_JOINTS, 7:NUM_POSITIONS] = np.eye(NUM_JOINTS)
-        selection[NUM_JOINTS:, NUM_POSITIONS + 6 :] = np.eye(NUM_JOINTS)
-        joint_state = builder.AddNamedSystem("joint_state", MatrixGain(selection))
-        builder.Connect(plant.get_state_output_port(), joint_state.get_input_port())
-        builder.Connect(joint_state.get_output_port(), sea.GetInputPort("joint_state"))
+            # [q; v] of the joints out of the plant state [q (19); v (18)].
+            selection = np.zeros((2 * NUM_JOINTS, NUM_POSITIONS + NUM_VELOCITIES))
+            selection[:NUM_JOINTS, 7:NUM_POSITIONS] = np.eye(NUM_JOINTS)
+            selection[NUM_JOINTS:, NUM_POSITIONS + 6 :] = np.eye(NUM_JOINTS)
+            joint_state = builder.AddNamedSystem("joint_state", MatrixGain(selection))
+            builder.Connect(plant.get_state_output_port(), joint_state.get_input_port())
+            builder.Connect(joint_state.get_output_port(), sea.GetInputPort("joint_state"))
         builder.Connect(sea.GetOutputPort("tau_spring"), plant.get_actuation_input_port())
         for port in ("tau_desired", "q_desired", "v_desired", "joint_mode"):
             builder.ExportInput(sea.GetInputPort(port), port)

@@ -104,8 +104,7 @@ def test_the_bank_estimator_converges_from_a_wrong_initial_estimate():
     simulator = Simulator(bank)
     context = simulator.get_mutable_context()
     bank.SetGearState(context, np.array([0.0]))
-    estimate_index = 1  # the estimator's discrete state group
-    context.get_mutable_discrete_state(estimate_index).SetFromVector([0.2, 1.0, -0.1, 0.0])
+    bank.SetEstimate(context, [0.2, 1.0, -0.1, 0.0])
     for name, value in (
         ("joint_state", [0.0, 0.0]),
         ("tau_desired", [0.0]),
@@ -115,7 +114,7 @@ def test_the_bank_estimator_converges_from_a_wrong_initial_estimate():
     ):
         bank.GetInputPort(name).FixValue(context, value)
     simulator.AdvanceTo(1.0)
-    assert np.abs(context.get_discrete_state(estimate_index).get_value()[[0, 2]]).max() < 2e-3
+    assert np.abs(bank.GearAndEstimate(context)[1][[0, 2]]).max() < 2e-3
 
 
 @pytest.mark.slow
@@ -208,3 +207,46 @@ def test_the_compiled_drive_step_is_the_reference_step(torque_sensor):
             np.testing.assert_array_equal(
                 tau_measured, k * (np.round(gear[:n] / loops._res_g) * loops._res_g - loops.MeasureJoints(q))
             )
+
+
+def test_the_bank_reads_the_joints_where_the_state_layout_puts_them():
+    # Reading the joints out of a longer state (the plant's, as the station wires it) is the same step, to the
+    # bit, as reading [q; q_dot] selected from it.
+    from pydrake.systems.analysis import Simulator
+
+    parameters = [SeaParameters()] * 3
+    rng = np.random.default_rng(11)
+    size, q_start, v_start = 13, 4, 9
+    whole = SeaActuatorBank(parameters, state_layout=(size, q_start, v_start))
+    selected = SeaActuatorBank(parameters)
+    state = rng.normal(size=size)
+    runs = []
+    for bank, joint_state in (
+        (whole, state),
+        (selected, np.r_[state[q_start : q_start + 3], state[v_start : v_start + 3]]),
+    ):
+        simulator = Simulator(bank)
+        context = simulator.get_mutable_context()
+        bank.SetGearState(context, np.array([0.1, -0.2, 0.3]), np.zeros(3), np.array([1.0, -2.0, 0.5]))
+        bank.GetInputPort("joint_state").FixValue(context, joint_state)
+        for name, value in (
+            ("tau_desired", [2.0, -1.0, 0.5]),
+            ("q_desired", [0.1, 0.0, -0.1]),
+            ("v_desired", [0.0] * 3),
+        ):
+            bank.GetInputPort(name).FixValue(context, value)
+        bank.GetInputPort("joint_mode").FixValue(context, [0.0, 1.0, 2.0])
+        simulator.AdvanceTo(0.05)
+        runs.append(
+            [bank.GetOutputPort(port).Eval(context).copy() for port in ("tau_spring", "tau_measured", "gear_state")]
+            + list(bank.GearAndEstimate(context))
+        )
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(runs[0][0]).max() > 0.1  # the springs carry load
+
+
+@pytest.mark.parametrize("layout", [(13, 4, 11), (13, 4, 5), (5, 0, 3), (13, -1, 9)])
+def test_a_bad_state_layout_is_rejected_naming_it(layout):
+    with pytest.raises(ValueError, match=rf"state_layout=\({layout[0]}, {layout[1]}, {layout[2]}\) is out of range"):
+        SeaActuatorBank([SeaParameters()] * 3, state_layout=layout)

@@ -28,7 +28,7 @@ import numpy as np
 import scipy.linalg
 from pydrake.systems.framework import LeafSystem
 
-from hosc.actuators.sea_kernels import PARAMETER_NAMES, drive_step
+from hosc.actuators.sea_kernels import PARAMETER_NAMES, drive_step, drive_step_into
 from hosc.validation import check_range
 
 JOINT_MODES = ("torque", "position", "cascaded", "freeze", "disable")
@@ -338,7 +338,9 @@ class SeaActuatorBank(LeafSystem):
         - tau_measured
         - gear_state
 
-    joint_state is [q; q_dot] of the n joints, tau_desired the torque reference (torque mode) or the load
+    joint_state is [q; q_dot] of the n joints, or with state_layout = (size, q_start, v_start) a vector of that
+    size with the joints' angles from q_start on and their rates from v_start on (the plant's state, read without
+    a selection system in between). tau_desired is the torque reference (torque mode) or the load
     feedforward (position and cascaded modes), joint_mode one of JOINT_MODES' indices per joint (a float input,
     rounded). tau_spring, the spring torque to apply to the joints, is held between updates; gear_state is
     [phi_g; phi_g_dot; u; motor torque J_g phi_g_ddot + b_g phi_g_dot + tau_s] (4 n). The step is SeaDriveLoops'.
@@ -355,6 +357,7 @@ class SeaActuatorBank(LeafSystem):
         initial_joints: np.ndarray | None = None,
         initial_torques: np.ndarray | None = None,
         torque_sensor: str = "deflection",
+        state_layout: tuple[int, int, int] | None = None,
     ):
         super().__init__()
         self.loops = SeaDriveLoops(parameters, period=period, torque_sensor=torque_sensor)
@@ -362,8 +365,16 @@ class SeaActuatorBank(LeafSystem):
         self.n = n
         self.period = period
         self.parameters = list(parameters)
+        size, q_start, v_start = (2 * n, 0, n) if state_layout is None else state_layout
+        if not (0 <= q_start <= size - n and 0 <= v_start <= size - n and abs(q_start - v_start) >= n):
+            raise ValueError(
+                f"state_layout={state_layout!r} is out of range; allowed: (size, q_start, v_start) with the {n} "
+                "angles and the rates inside size, apart"
+            )
+        # Where drive_step_into reads each joint's angle and rate.
+        self._layout = np.array([q_start + np.arange(n), v_start + np.arange(n)], dtype=np.int64)
 
-        self._joint_state = self.DeclareVectorInputPort("joint_state", 2 * n)
+        self._joint_state = self.DeclareVectorInputPort("joint_state", size)
         self._tau_desired = self.DeclareVectorInputPort("tau_desired", n)
         self._q_desired = self.DeclareVectorInputPort("q_desired", n)
         self._v_desired = self.DeclareVectorInputPort("v_desired", n)
@@ -371,47 +382,65 @@ class SeaActuatorBank(LeafSystem):
         # Gear state [phi_g; phi_g_dot; last command u; motor torque], estimator state x_hat (4 per joint),
         # and the held outputs.
         gear, estimate, tau_spring, tau_measured = self.loops.DefaultState(initial_joints, initial_torques)
-        self._gear_index = self.DeclareDiscreteState(gear)
-        self._estimate_index = self.DeclareDiscreteState(estimate)
+        # The gear and the estimate in one group: each group costs the update two more calls.
+        self._drive_index = self.DeclareDiscreteState(np.concatenate([gear, estimate]))
         self._tau_spring_index = self.DeclareDiscreteState(tau_spring)
         self._tau_measured_index = self.DeclareDiscreteState(tau_measured)
         self._group_ints = tuple(
-            int(index)
-            for index in (self._gear_index, self._estimate_index, self._tau_spring_index, self._tau_measured_index)
+            int(index) for index in (self._drive_index, self._tau_spring_index, self._tau_measured_index)
         )
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Update)
         self.DeclareStateOutputPort("tau_spring", self._tau_spring_index)
         self.DeclareStateOutputPort("tau_measured", self._tau_measured_index)
-        self.DeclareStateOutputPort("gear_state", self._gear_index)
+        self.DeclareVectorOutputPort(
+            "gear_state",
+            4 * n,
+            self._CalcGearState,
+            prerequisites_of_calc={self.discrete_state_ticket(self._drive_index)},
+        )
+
+    def _CalcGearState(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._drive_index).value()[: 4 * self.n])
+
+    def GearAndEstimate(self, context) -> tuple[np.ndarray, np.ndarray]:
+        """(gear state (4 n), the LQG estimate x_hat joint by joint (4 n)) in `context`."""
+        drive = context.get_discrete_state(self._drive_index).value()
+        return drive[: 4 * self.n].copy(), drive[4 * self.n :].copy()
+
+    def SetEstimate(self, context, x_hat: np.ndarray) -> None:
+        """Sets the LQG estimate x_hat (4 n, joint by joint [q, q_dot, phi_g, phi_g_dot]) in `context`."""
+        x_hat = np.asarray(x_hat, dtype=float)
+        if x_hat.shape != (4 * self.n,):
+            raise ValueError(f"x_hat has shape {x_hat.shape}; allowed: ({4 * self.n},)")
+        drive = context.get_discrete_state(self._drive_index).value().copy()
+        drive[4 * self.n :] = x_hat
+        context.get_mutable_discrete_state(self._drive_index).SetFromVector(drive)
 
     def SetGearState(
         self, context, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None
     ) -> None:
         """Initial gear angles; with q and a preload torque, phi_g = q + tau / k so the springs start loaded."""
         gear, estimate, tau_spring, tau_measured = self.loops.InitialState(phi_g, q, tau_preload)
-        context.get_mutable_discrete_state(self._gear_index).SetFromVector(gear)
-        context.get_mutable_discrete_state(self._estimate_index).SetFromVector(estimate)
+        context.get_mutable_discrete_state(self._drive_index).SetFromVector(np.concatenate([gear, estimate]))
         context.get_mutable_discrete_state(self._tau_spring_index).SetFromVector(tau_spring)
         context.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(tau_measured)
 
     def _Update(self, context, discrete_state):
-        # The compiled step straight on the ports' values: this runs at 1 kHz, where each Python-level call of
-        # the update (port evaluations, conversions, state writes) is a visible share of a simulated second.
-        # The groups are addressed by plain ints: with Drake's typed indices each state access costs about 1.5 us
-        # more, in pybind11's overload resolution.
-        gear_index, estimate_index, tau_spring_index, tau_measured_index = self._group_ints
-        state = context.get_discrete_state()
-        gear, x_hat, tau_spring, tau_measured = drive_step(
+        # The compiled step straight on the ports' values, written into the new state: this runs at 1 kHz, where
+        # each Python-level call of the update (port evaluations, conversions, state writes) is a visible share of
+        # a simulated second. The groups are addressed by plain ints: with Drake's typed indices each state access
+        # costs about 1.5 us more, in pybind11's overload resolution.
+        drive_index, tau_spring_index, tau_measured_index = self._group_ints
+        drive_step_into(
             self._joint_state.Eval(context),
+            self._layout,
             self._tau_desired.Eval(context),
             self._q_desired.Eval(context),
             self._v_desired.Eval(context),
             self._mode.Eval(context),
-            state.get_value(gear_index),
-            state.get_value(estimate_index),
+            context.get_discrete_state().get_value(drive_index),
             *self.loops._kernel_arguments,
+            discrete_state.get_mutable_value(drive_index),
+            discrete_state.get_mutable_value(tau_spring_index),
+            discrete_state.get_mutable_value(tau_measured_index),
         )
-        discrete_state.set_value(gear_index, gear)
-        discrete_state.set_value(estimate_index, x_hat)
-        discrete_state.set_value(tau_spring_index, tau_spring)
-        discrete_state.set_value(tau_measured_index, tau_measured)

@@ -49,15 +49,63 @@ PARAMETER_NAMES = (
 def drive_step(joint_state, tau_des, q_des, v_des, mode, gear, x_hat, period, sensor, parameters, designs):
     """(gear, x_hat, tau_spring, tau_measured) after one drive period; see SeaDriveLoops.Step.
 
-    joint_state [q; q_dot] (2 n); mode the JOINT_MODES index of each joint, as floats (rounded) or integers;
-    parameters (len(PARAMETER_NAMES), n): k, d, J_g, b_g, T_v, omega_max, tau_max, K_tau, the encoders' resolutions
-    res_q and res_g, kp_cascade, kd_cascade; designs (n, 4, 8): each joint's LQG design [A | B | K | L] with A
-    4 x 4, B and K as columns, L 4 x 2; sensor: what tau_measured reports (_DEFLECTION, _SPRING_AND_DAMPER,
-    _APPLIED). Few arguments, because numba checks the type of each one at every call: with the parameters and
-    designs as 18 separate arguments the call from Python cost about 9 us, packed about 4 us (FlatWalk's states)."""
+    joint_state [q; q_dot] (2 n); the rest as drive_step_into's. New arrays, for callers outside a
+    simulation's 1 kHz loop (the CAN drive nodes, the tests)."""
     n = tau_des.shape[0]
-    q = joint_state[:n]
-    qd = joint_state[n:]
+    layout = np.empty((2, n), dtype=np.int64)
+    for i in range(n):
+        layout[0, i], layout[1, i] = i, n + i
+    drive = np.concatenate((gear, x_hat))
+    new_drive, tau_spring, tau_measured = np.empty(8 * n), np.empty(n), np.empty(n)
+    drive_step_into(
+        joint_state,
+        layout,
+        tau_des,
+        q_des,
+        v_des,
+        mode,
+        drive,
+        period,
+        sensor,
+        parameters,
+        designs,
+        new_drive,
+        tau_spring,
+        tau_measured,
+    )
+    return new_drive[: 4 * n].copy(), new_drive[4 * n :].copy(), tau_spring, tau_measured
+
+
+@njit(cache=True)
+def drive_step_into(
+    joint_state,
+    layout,
+    tau_des,
+    q_des,
+    v_des,
+    mode,
+    drive,
+    period,
+    sensor,
+    parameters,
+    designs,
+    new_drive,
+    tau_spring,
+    tau_measured,
+):
+    """One drive period from drive = [gear (4 n); x_hat (4 n)], written into new_drive (the same, after it),
+    tau_spring and tau_measured (n each); see SeaDriveLoops.Step.
+
+    joint_state holds joint i's angle at layout[0, i] and its rate at layout[1, i] (the plant's whole state, read
+    where it is); mode the JOINT_MODES index of each joint, as floats (rounded) or integers; parameters
+    (len(PARAMETER_NAMES), n): k, d, J_g, b_g, T_v, omega_max, tau_max, K_tau, the encoders' resolutions res_q
+    and res_g, kp_cascade, kd_cascade; designs (n, 4, 8): each joint's LQG design [A | B | K | L] with A 4 x 4,
+    B and K as columns, L 4 x 2; sensor: what tau_measured reports (_DEFLECTION, _SPRING_AND_DAMPER, _APPLIED).
+    Written in place and with the parameters packed because the bank calls it 1000 times a simulated second,
+    where numba's per-call work shows: it checks the type of each argument (with the parameters and designs as
+    18 separate arguments the call from Python cost about 9 us, packed about 4 us, FlatWalk's states) and boxes
+    each array it returns (about 0.6 us an array), and each Drake state group costs two more calls."""
+    n = tau_des.shape[0]
     k, d, J_g, b_g, T_v = parameters[_K], parameters[_D], parameters[_J_G], parameters[_B_G], parameters[_T_V]
     omega_max, tau_max, K_tau = parameters[_OMEGA_MAX], parameters[_TAU_MAX], parameters[_K_TAU]
     res_q, res_g = parameters[_RES_Q], parameters[_RES_G]
@@ -67,45 +115,42 @@ def drive_step(joint_state, tau_des, q_des, v_des, mode, gear, x_hat, period, se
     K = designs[:, :, 5]
     L = designs[:, :, 6:8]
     h = period
-    new_gear = np.empty(4 * n)
-    new_estimate = np.empty(4 * n)
-    tau_spring = np.empty(n)
-    tau_measured = np.empty(n)
     x_ref = np.empty(4)
+    x_pred = np.empty(4)
     for i in range(n):
-        phi, phid, u_prev = gear[i], gear[n + i], gear[2 * n + i]
+        q_i, qd_i = joint_state[layout[0, i]], joint_state[layout[1, i]]
+        phi, phid, u_prev = drive[i], drive[n + i], drive[2 * n + i]
         # Encoders and the spring-deflection torque sensor.
-        q_meas = np.rint(q[i] / res_q[i]) * res_q[i]
+        q_meas = np.rint(q_i / res_q[i]) * res_q[i]
         phi_meas = np.rint(phi / res_g[i]) * res_g[i]
         tau_meas = k[i] * (phi_meas - q_meas)
         # Steady-state Kalman filter: predict with the last command, correct with [q_meas, phi_meas].
-        x_pred = np.empty(4)
         for a in range(4):
             s = 0.0
             for b in range(4):
-                s += A[i, a, b] * x_hat[4 * i + b]
+                s += A[i, a, b] * drive[4 * n + 4 * i + b]
             x_pred[a] = s + B[i, a] * u_prev
         innovation_q = q_meas - x_pred[0]
         innovation_g = phi_meas - x_pred[2]
         for a in range(4):
-            new_estimate[4 * i + a] = x_pred[a] + (L[i, a, 0] * innovation_q + L[i, a, 1] * innovation_g)
+            new_drive[4 * n + 4 * i + a] = x_pred[a] + (L[i, a, 0] * innovation_q + L[i, a, 1] * innovation_g)
         # The mode's gear-velocity command.
         m = int(np.rint(mode[i]))
         u = 0.0
         if m == _TORQUE:
-            u = qd[i] + K_tau[i] * (tau_des[i] - tau_meas)
+            u = qd_i + K_tau[i] * (tau_des[i] - tau_meas)
         elif m == _POSITION:
             x_ref[0], x_ref[1], x_ref[2], x_ref[3] = q_des[i], v_des[i], q_des[i] + tau_des[i] / k[i], v_des[i]
             s = 0.0
             for a in range(4):
-                s += K[i, a] * (new_estimate[4 * i + a] - x_ref[a])
+                s += K[i, a] * (new_drive[4 * n + 4 * i + a] - x_ref[a])
             u = v_des[i] - s
         elif m == _CASCADED:
-            tau_ref = kp_cascade[i] * (q_des[i] - q_meas) + kd_cascade[i] * (v_des[i] - qd[i]) + tau_des[i]
-            u = qd[i] + K_tau[i] * (tau_ref - tau_meas)
+            tau_ref = kp_cascade[i] * (q_des[i] - q_meas) + kd_cascade[i] * (v_des[i] - qd_i) + tau_des[i]
+            u = qd_i + K_tau[i] * (tau_ref - tau_meas)
         u = min(max(u, -omega_max[i]), omega_max[i])
         # Gear side: the velocity loop, limited by the motor's torque; a disabled drive leaves it to the spring.
-        tau_s = k[i] * (phi - q[i]) + d[i] * (phid - qd[i])
+        tau_s = k[i] * (phi - q_i) + d[i] * (phid - qd_i)
         acceleration = (u - phid) / T_v[i]
         motor_torque = min(max(J_g[i] * acceleration + b_g[i] * phid + tau_s, -tau_max[i]), tau_max[i])
         if m == _DISABLE:
@@ -115,12 +160,11 @@ def drive_step(joint_state, tau_des, q_des, v_des, mode, gear, x_hat, period, se
         phi = phi + h * phid
         if m == _DISABLE:
             u = phid
-        new_gear[i], new_gear[n + i], new_gear[2 * n + i], new_gear[3 * n + i] = phi, phid, u, motor_torque
-        tau_spring[i] = k[i] * (phi - q[i]) + d[i] * (phid - qd[i])
+        new_drive[i], new_drive[n + i], new_drive[2 * n + i], new_drive[3 * n + i] = phi, phid, u, motor_torque
+        tau_spring[i] = k[i] * (phi - q_i) + d[i] * (phid - qd_i)
         if sensor == _SPRING_AND_DAMPER:  # at the sample, exact
-            tau_measured[i] = k[i] * (gear[i] - q[i]) + d[i] * (gear[n + i] - qd[i])
+            tau_measured[i] = k[i] * (drive[i] - q_i) + d[i] * (drive[n + i] - qd_i)
         elif sensor == _APPLIED:
             tau_measured[i] = tau_spring[i]
         else:
             tau_measured[i] = tau_meas
-    return new_gear, new_estimate, tau_spring, tau_measured
