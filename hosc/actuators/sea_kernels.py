@@ -101,10 +101,12 @@ def drive_step_into(
     (len(PARAMETER_NAMES), n): k, d, J_g, b_g, T_v, omega_max, tau_max, K_tau, the encoders' resolutions res_q
     and res_g, kp_cascade, kd_cascade; designs (n, 4, 8): each joint's LQG design [A | B | K | L] with A 4 x 4,
     B and K as columns, L 4 x 2; sensor: what tau_measured reports (_DEFLECTION, _SPRING_AND_DAMPER, _APPLIED).
-    Written in place and with the parameters packed because the bank calls it 1000 times a simulated second,
-    where numba's per-call work shows: it checks the type of each argument (with the parameters and designs as
-    18 separate arguments the call from Python cost about 9 us, packed about 4 us, FlatWalk's states) and boxes
-    each array it returns (about 0.6 us an array), and each Drake state group costs two more calls."""
+    Written in place, on the plant's state where it is and with the parameters packed, because the bank calls it
+    1000 times a simulated second, where numba's per-call work shows: it checks the type of each argument (with
+    the parameters and designs as 18 separate arguments the call from Python cost about 9 us, packed about 4 us,
+    FlatWalk's states) and boxes each array it returns (about 0.6 us an array). With the selection of the joints'
+    state, the returned arrays and one state group fewer gone, the bank's update in FlatWalk took 28 us (median)
+    instead of 38 us (2-core machine, both cores busy with other simulations)."""
     n = tau_des.shape[0]
     k, d, J_g, b_g, T_v = parameters[_K], parameters[_D], parameters[_J_G], parameters[_B_G], parameters[_T_V]
     omega_max, tau_max, K_tau = parameters[_OMEGA_MAX], parameters[_TAU_MAX], parameters[_K_TAU]
