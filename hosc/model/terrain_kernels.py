@@ -96,20 +96,22 @@ def _box_distance(box, x, y, z):
 @njit(cache=True)
 def _vertical_interval(box, x, y, inflate):
     """Where the vertical line through (x, y) enters and leaves the box grown by `inflate` along each axis (the
-    slab method): (enter, leave), enter > leave when it misses."""
-    enter, leave = -np.inf, np.inf
+    slab method), and the axis of the slab it leaves through (the first of equal ones): (enter, leave, axis),
+    enter > leave when it misses."""
+    enter, leave, axis = -np.inf, np.inf, 0
     for i in range(3):
         o = box[3 + i] * (x - box[0]) + box[6 + i] * (y - box[1]) + box[9 + i] * (0.0 - box[2])
         d = box[9 + i]  # (R_WB^T e_z)_i
         half = box[12 + i] + inflate
         if abs(d) < PARALLEL:
             if abs(o) > half:
-                return np.inf, -np.inf
+                return np.inf, -np.inf, 0
             continue
         t1, t2 = (-half - o) / d, (half - o) / d
         enter = max(enter, min(t1, t2))
-        leave = min(leave, max(t1, t2))
-    return enter, leave
+        if max(t1, t2) < leave:
+            leave, axis = max(t1, t2), i
+    return enter, leave, axis
 
 
 @njit(cache=True)
@@ -125,7 +127,7 @@ def resting_height(parameters, x, y, r):
     any_hit = False
     for b in range(parameters.shape[0] // BOX_ROW):
         box = parameters[BOX_ROW * b : BOX_ROW * b + BOX_ROW]
-        enter, leave = _vertical_interval(box, x, y, r)
+        enter, leave, _ = _vertical_interval(box, x, y, r)
         if not enter <= leave:
             continue
         any_hit = True
@@ -167,27 +169,8 @@ def faces_into(parameters, points_xy, out):
             continue
         for b in range(count):
             box = parameters[BOX_ROW * b : BOX_ROW * b + BOX_ROW]
-            enter, leave, axis, parallel_miss = -np.inf, np.inf, 0, False
-            leave_axis = np.inf
-            for i in range(3):
-                o = box[3 + i] * (x - box[0]) + box[6 + i] * (y - box[1]) + box[9 + i] * (0.0 - box[2])
-                d = box[9 + i]
-                half = box[12 + i]
-                if abs(d) < PARALLEL:
-                    if abs(o) > half:
-                        parallel_miss = True
-                        high = -np.inf
-                    else:
-                        high = np.inf
-                    low = -high
-                else:
-                    t1, t2 = (-half - o) / d, (half - o) / d
-                    low, high = min(t1, t2), max(t1, t2)
-                enter = max(enter, low)
-                leave = min(leave, high)
-                if high < leave_axis:
-                    leave_axis, axis = high, i
-            if parallel_miss or not enter <= leave:
+            enter, leave, axis = _vertical_interval(box, x, y, 0.0)
+            if not enter <= leave:
                 continue
             if leave > best:
                 best = leave
