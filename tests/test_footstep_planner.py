@@ -970,21 +970,27 @@ def _refusing(original, refuse):
     return program
 
 
-@pytest.mark.parametrize("sheds", ["horizon", "intersection"])
+@pytest.mark.parametrize("sheds", ["horizon", "intersection", "own_triangle"])
 def test_each_stance_bound_the_way_point_qp_sheds_is_counted(monkeypatch, sheds):
     original = FootstepPlanner._waypoint_program
-    gait = GaitConfig(distance=1.5, stance_friction=0.8)
+    rule = "own_triangle" if sheds == "own_triangle" else "intersection"
+    gait = GaitConfig(distance=1.5, stance_friction=0.8, waypoint_rule=rule)
     bounded = _planner(NOMINAL, gait)
     assert bounded.horizon_relaxed_steps == bounded.intersection_relaxed_steps == 0
     if sheds == "horizon":
         # No way-points with a later stance of the horizon bounded: only the step taken now is.
         refuse = lambda supports, intersection: any(s is not None for s in supports[1:])  # noqa: E731
     else:
-        # ... nor with the first stance bounded inside the next swing's triangle.
+        # ... nor with the first stance bounded inside the next swing's triangle (with the intersection rule).
         refuse = lambda supports, intersection: intersection  # noqa: E731
     monkeypatch.setattr(FootstepPlanner, "_waypoint_program", _refusing(original, refuse))
     planner = _planner(NOMINAL, gait)
     steps = len(planner.waypoints)
+    if sheds == "own_triangle":
+        # Without the intersection rule there is none to drop: no bounded way-point, every step counted so.
+        assert planner.friction_relaxed_steps == steps > 0
+        assert planner.horizon_relaxed_steps == planner.intersection_relaxed_steps == 0
+        return
     # The last step's horizon is that step alone: it sheds nothing of the horizon.
     assert planner.horizon_relaxed_steps == steps - 1
     assert planner.intersection_relaxed_steps == (steps if sheds == "intersection" else 0)

@@ -1335,7 +1335,9 @@ class FootstepPlanner(BalancePlan):
         def bounded_ladder(zmp):
             """The way-points with the stance bounds, shed in the docstring's order: (w, disjoint, the supports
             used, how many stances are bounded, whether with the intersection rule), or None."""
-            ladder = [(horizon, True), (1, True), (1, False)] if horizon > 1 else [(1, True), (1, False)]
+            ladder = [(horizon, True), (1, True)] if horizon > 1 else [(1, True)]
+            if self._gait.waypoint_rule == "intersection":
+                ladder.append((1, False))  # (with own_triangle the same program as the one before)
             for steps, intersection in ladder:
                 # The legs' Jacobians first where the base is now.
                 first = supports(steps, at=[previous] * horizon)
