@@ -946,6 +946,8 @@ def test_a_zmp_bound_no_way_point_meets_is_shed_before_the_stance_bounds():
     # A ZMP margin no shift can keep on flat ground, with a stance bound that binds: the ZMP bounds are what
     # fails, so the steps are counted as ZMP-relaxed and the stance bounds stay.
     margin = f"{{gait: {{zmp_margin: {ZMP_MARGIN_NO_SHIFT_KEEPS}"
+    _, kept = _scenario_planner("FlatWalk", "{gait: {zmp_margin: 0.08}}")
+    assert kept.zmp_relaxed_steps == 0
     _, free = _scenario_planner("FlatWalk", margin + "}}")
     assert free.zmp_relaxed_steps == len(free.waypoints) > 0
     newtons = 45.0  # on each of the three stance feet, a fifth of the weight
@@ -959,13 +961,17 @@ def test_a_zmp_bound_no_way_point_meets_is_shed_before_the_stance_bounds():
     assert np.all(_least_normal_force_share(planner) >= least - 1e-6)
 
 
-def _refusing(original, refuse):
-    """FootstepPlanner._waypoint_program that finds no way-points where refuse(supports, intersection)."""
+def _refusing(original, refuse, flags):
+    """FootstepPlanner._waypoint_program that finds no way-points where refuse(supports, the intersection rule
+    binds the first way-point); appends that flag of every bounded program to `flags`."""
 
-    def program(self, *args, supports=None, intersection=True, **kwargs):
-        if supports is not None and refuse(supports, intersection):
-            return None, False
-        return original(self, *args, supports=supports, intersection=intersection, **kwargs)
+    def program(self, previous, triangles, *args, supports=None, intersection=True, **kwargs):
+        if supports is not None:
+            binds = intersection and len(triangles) > 1 and self._gait.waypoint_rule == "intersection"
+            flags.append(binds)
+            if refuse(supports, binds):
+                return None, False
+        return original(self, previous, triangles, *args, supports=supports, intersection=intersection, **kwargs)
 
     return program
 
@@ -979,21 +985,28 @@ def test_each_stance_bound_the_way_point_qp_sheds_is_counted(monkeypatch, sheds)
     assert bounded.horizon_relaxed_steps == bounded.intersection_relaxed_steps == 0
     if sheds == "horizon":
         # No way-points with a later stance of the horizon bounded: only the step taken now is.
-        refuse = lambda supports, intersection: any(s is not None for s in supports[1:])  # noqa: E731
+        refuse = lambda supports, binds: any(s is not None for s in supports[1:])  # noqa: E731
+    elif sheds == "intersection":
+        # ... nor with the first stance bounded inside the next swing's triangle.
+        refuse = lambda supports, binds: binds  # noqa: E731
     else:
-        # ... nor with the first stance bounded inside the next swing's triangle (with the intersection rule).
-        refuse = lambda supports, intersection: intersection  # noqa: E731
-    monkeypatch.setattr(FootstepPlanner, "_waypoint_program", _refusing(original, refuse))
+        # No bounded way-point at all.
+        refuse = lambda supports, binds: True  # noqa: E731
+    flags = []
+    monkeypatch.setattr(FootstepPlanner, "_waypoint_program", _refusing(original, refuse, flags))
     planner = _planner(NOMINAL, gait)
     steps = len(planner.waypoints)
     if sheds == "own_triangle":
-        # Without the intersection rule there is none to drop: no bounded way-point, every step counted so.
+        # Without the intersection rule there is none to drop: every step counted as unbounded, after the
+        # horizon's bounds and the first stance's, with the ZMP bounds and without (four programs a step, two for
+        # the last).
         assert planner.friction_relaxed_steps == steps > 0
         assert planner.horizon_relaxed_steps == planner.intersection_relaxed_steps == 0
+        assert len(flags) == 4 * steps - 2 and not any(flags)
         return
-    # The last step's horizon is that step alone: it sheds nothing of the horizon.
+    # The last step's horizon is that step alone, with no next triangle: it sheds nothing.
     assert planner.horizon_relaxed_steps == steps - 1
-    assert planner.intersection_relaxed_steps == (steps if sheds == "intersection" else 0)
+    assert planner.intersection_relaxed_steps == (steps - 1 if sheds == "intersection" else 0)
     assert planner.friction_relaxed_steps == planner.zmp_relaxed_steps == 0
 
 
@@ -1007,8 +1020,8 @@ def test_a_stance_whose_feet_the_torque_map_cannot_reach_keeps_its_friction_boun
     np.testing.assert_allclose(np.array(planner.waypoints), np.array(friction_only.waypoints), atol=1e-9)
 
 
-def test_the_relinearized_torque_bounds_keep_the_first_map_where_the_second_has_none(monkeypatch):
-    thin = "{terrain: {stem_radius: 0.244, friction: 0.65}, gait: {stance_friction: 0.45, stance_torque_ratio: 0.9}}"
+def _recorded_waypoint_calls(monkeypatch, text):
+    """The StemWalk planner of `text` and the arguments of its way-point QPs as it was built."""
     calls = []
     original = FootstepPlanner._waypoints
 
@@ -1017,8 +1030,31 @@ def test_the_relinearized_torque_bounds_keep_the_first_map_where_the_second_has_
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(FootstepPlanner, "_waypoints", recorded)
-    _, planner = _scenario_planner("StemWalk", thin)
+    _, planner = _scenario_planner("StemWalk", text)
     monkeypatch.undo()
+    return planner, calls
+
+
+THIN_BOUNDED_STEM = (
+    "{terrain: {stem_radius: 0.244, friction: 0.65}, gait: {stance_friction: 0.45, stance_torque_ratio: 0.9}}"
+)
+
+
+def _reachable_only(real, *places):
+    """A torque map that finds the feet out of reach except where the base stands at one of `places` or above
+    the stance feet's centroid (with "centroid" among them)."""
+
+    def torque_maps(feet, leg, landing, heading, stance_legs, base_xy):
+        spots = [feet[stance_legs, :2].mean(axis=0) if isinstance(p, str) else p for p in places]
+        if any(np.array_equal(base_xy, spot) for spot in spots):
+            return real(feet, leg, landing, heading, stance_legs, base_xy)
+        return None
+
+    return torque_maps
+
+
+def test_the_relinearized_torque_bounds_keep_the_first_map_where_the_second_has_none(monkeypatch):
+    planner, calls = _recorded_waypoint_calls(monkeypatch, THIN_BOUNDED_STEM)
     real = planner._stance_torque_maps
     solutions = {}
     for where in ("first", "second"):
@@ -1029,10 +1065,9 @@ def test_the_relinearized_torque_bounds_keep_the_first_map_where_the_second_has_
                 # Both linearizations where the base is when the QP is set up: the first one's solution.
                 planner._stance_torque_maps = lambda *a, previous=previous: real(*a[:-1], previous)
             else:
-                # The second linearization finds every foot out of reach: it keeps the first's bounds.
-                planner._stance_torque_maps = lambda *a, previous=previous: (
-                    real(*a) if np.array_equal(a[-1], previous) else None
-                )
+                # The second linearization finds every foot out of reach (also from above the centroid, which
+                # only the first linearization falls back to): it keeps the first's bounds.
+                planner._stance_torque_maps = _reachable_only(real, previous)
             found.append(planner._waypoints(*args, **kwargs)[0])
         solutions[where] = np.array(found)
     assert planner.torque_unmapped_steps == 0
@@ -1041,6 +1076,43 @@ def test_the_relinearized_torque_bounds_keep_the_first_map_where_the_second_has_
     planner._stance_torque_maps = lambda *a: None
     dropped = np.array([planner._waypoints(*args, **kwargs)[0] for args, kwargs in calls[:4]])
     assert np.max(np.abs(dropped - solutions["first"])) > 1e-3
+    # Only the first linearization falls back to the stance feet's centroid: the second, where the solution
+    # puts the base, keeps the first's instead.
+    planner._stance_torque_maps = real
+    seen = []
+    original = planner._stance_support
+    planner._stance_support = lambda *a, centroid=True: (
+        seen.append((np.array(a[-1]), centroid)) or original(*a, centroid=centroid)
+    )
+    for args, kwargs in calls[:4]:
+        seen.clear()
+        planner._waypoints(*args, **kwargs)
+        previous = np.asarray(args[0])
+        assert seen and all(centroid == np.array_equal(at, previous) for at, centroid in seen)
+    feet, leg, landing, heading = calls[0][1]["stances"][0]
+    planner._stance_torque_maps = _reachable_only(real, "centroid")
+    assert original(feet, leg, landing, heading, calls[0][0][0]).torques is not None
+    assert original(feet, leg, landing, heading, calls[0][0][0], centroid=False).torques is None
+
+
+def test_a_stance_out_of_reach_from_the_base_is_linearized_above_its_feet_centroid(monkeypatch):
+    planner, calls = _recorded_waypoint_calls(monkeypatch, THIN_BOUNDED_STEM)
+    real = planner._stance_torque_maps
+    planner._stance_torque_maps = lambda *a: None
+    dropped = np.array([planner._waypoints(*args, **kwargs)[0] for args, kwargs in calls[:4]])
+    assert planner.torque_unmapped_steps == 4
+    planner.torque_unmapped_steps = 0
+    found = []
+    for args, kwargs in calls[:4]:
+        # Out of reach where the base is (args[0]), reachable above the centroid and wherever else.
+        previous = np.asarray(args[0])
+        planner._stance_torque_maps = lambda *a, previous=previous: (
+            None if np.array_equal(a[-1], previous) else real(*a)
+        )
+        found.append(planner._waypoints(*args, **kwargs)[0])
+    assert planner.torque_unmapped_steps == 0
+    # Bounded by the torques: not the way-points planned without them.
+    assert np.max(np.abs(np.array(found) - dropped)) > 1e-3
 
 
 @pytest.mark.parametrize("name", ["StemWalk", "SlopeWalk", "TurnInPlace"])

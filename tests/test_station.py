@@ -152,3 +152,20 @@ def test_the_station_is_named_station_whatever_its_actuators(actuators):
     # The diagram's name labels it in --graphviz and in every connection map.
     station, _, _, _ = MakeStarlethStation(Scenario(actuators=actuators))
     assert station.get_name() == "station"
+
+
+def test_the_sea_bank_reads_each_joint_where_the_plant_keeps_it():
+    # The bank takes the plant's state as it is: its layout must be where Drake puts each joint's angle and
+    # rate, in hosc.model.naming.JOINTS order.
+    from hosc.actuators.sea import SeaActuatorBank
+    from hosc.model.naming import JOINTS
+
+    station, plant, _, _ = MakeStarlethStation(Scenario(actuators="sea"))
+    bank = next(system for system in station.GetSystems() if isinstance(system, SeaActuatorBank))
+    positions, velocities = [], []
+    for name in JOINTS:
+        joint = plant.GetJointByName(name)
+        positions.append(joint.position_start())
+        velocities.append(plant.num_positions() + joint.velocity_start())
+    np.testing.assert_array_equal(bank._layout, [positions, velocities])
+    assert bank.GetInputPort("joint_state").size() == plant.num_positions() + plant.num_velocities()

@@ -94,7 +94,8 @@ def drive_step_into(
     tau_measured,
 ):
     """One drive period from drive = [gear (4 n); x_hat (4 n)], written into new_drive (the same, after it),
-    tau_spring and tau_measured (n each); see SeaDriveLoops.Step.
+    tau_spring and tau_measured (n each), none of which may overlap drive (it is read after they are written);
+    see SeaDriveLoops.Step.
 
     joint_state holds joint i's angle at layout[0, i] and its rate at layout[1, i] (the plant's whole state, read
     where it is); mode the JOINT_MODES index of each joint, as floats (rounded) or integers; parameters
@@ -104,9 +105,10 @@ def drive_step_into(
     Written in place, on the plant's state where it is and with the parameters packed, because the bank calls it
     1000 times a simulated second, where numba's per-call work shows: it checks the type of each argument (with
     the parameters and designs as 18 separate arguments the call from Python cost about 9 us, packed about 4 us,
-    FlatWalk's states) and boxes each array it returns (about 0.6 us an array). With the selection of the joints'
-    state, the returned arrays and one state group fewer gone, the bank's update in FlatWalk took 28 us (median)
-    instead of 38 us (2-core machine, both cores busy with other simulations)."""
+    FlatWalk's states) and boxes each array it returns (a numba function returning four 12-vectors took 2.3-2.9 us
+    a call). With the selection of the joints' state, the returned arrays and one state group fewer gone, the
+    bank's update (SeaActuatorBank._Update timed over 2 s of FlatWalk) took 28 us (median) instead of 38 us
+    (2-core machine, both cores busy with other simulations)."""
     n = tau_des.shape[0]
     k, d, J_g, b_g, T_v = parameters[_K], parameters[_D], parameters[_J_G], parameters[_B_G], parameters[_T_V]
     omega_max, tau_max, K_tau = parameters[_OMEGA_MAX], parameters[_TAU_MAX], parameters[_K_TAU]

@@ -54,8 +54,8 @@ METRICS = {
     " allows)",
     "replan_horizon_relaxed": "touchdown replans that kept those stance bounds for the step taken now but not for"
     " the later steps of their horizon",
-    "replan_intersection_relaxed": "touchdown replans that kept them for the step taken now only with its way-point"
-    " outside the next swing's support triangle (gait.waypoint_rule intersection)",
+    "replan_intersection_relaxed": "touchdown replans that kept them for the step taken now only by letting its"
+    " way-point lie outside the next swing's support triangle (gait.waypoint_rule intersection)",
     "replan_torque_unmapped": "touchdown replans whose first stance was bounded without its joint torques, a foot"
     " being out of the legs' reach where its Jacobians were to be taken",
     "planned_friction_max": "the most friction (29) needs standing still at any of the plan's way-points",

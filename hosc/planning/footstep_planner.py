@@ -42,11 +42,14 @@ Footfall order LH, LF, RH, RF, one leg at a time, with a four-leg shift of the b
   QP sheds them in a fixed order, each step counted (attributes, and the run's replan_* metrics): the later
   stances of the horizon (`horizon_relaxed_steps`: only the step taken now is bounded), then the intersection
   rule for that step (`intersection_relaxed_steps`: its way-point may lie outside the next swing's triangle,
-  the four-foot shift after the swing crossing into it), then, on flat ground, the ZMP bounds with the stance
-  bounds kept (`zmp_relaxed_steps`); a stance that no way-point lets stand even so is planned without the
-  stance bounds (`friction_relaxed_steps`, the metric replan_friction_relaxed). A stance whose foot is out of
-  reach of the legs' inverse kinematics from the base's linearization point, and from its feet's centroid,
-  keeps its friction bound alone (`torque_unmapped_steps`).
+  the four-foot shift after the swing crossing into it); where even the first stance cannot be bounded so on
+  flat ground, the ZMP bounds go and the stance bounds stay (`zmp_relaxed_steps`, the same order tried again
+  from all the horizon's stances); a stance that no way-point lets stand even so is planned without the stance
+  bounds (`friction_relaxed_steps`, the metric replan_friction_relaxed). The torque maps are taken where the
+  base is when the QP is set up (or, a foot being out of the legs' reach from there, above the stance feet's
+  centroid), then again where the solution puts it (keeping the first where a foot is out of reach from
+  there); a stance out of reach from both keeps its friction and normal-force bounds without the torques
+  (`torque_unmapped_steps`, counted for the step taken now).
 - Continuous base (gait.base_motion: continuous, flat ground): instead of standing still during each swing and
   shifting between way-points, the base follows one trajectory through the whole walk, a quintic per phase with
   position, velocity and acceleration continuous at the phase boundaries, from one QP (ContinuousBaseKnots): the
@@ -556,7 +559,8 @@ class FootstepPlanner(BalancePlan):
         if self._replanning:
             initial = np.concatenate([[0.0], self._rows[:WINDOW_ROWS].ravel()])
             self._window = self.DeclareDiscreteState(initial)
-        # The run's replans whose way-points could not keep the ZMP bounds, and those that found no way-points.
+        # The run's replan counts (REPLAN_COUNTS: the relaxations of the way-point QP, the replans that found no
+        # way-points).
         self._replan_counts = self.DeclareDiscreteState(len(REPLAN_COUNTS))
         # [forward speed along the heading [m/s], lateral speed to its left [m/s], yaw rate [rad/s]] taking effect
         # at the next touchdown; unconnected: the gait's speed, lateral_speed and yaw_rate.
@@ -1265,10 +1269,13 @@ class FootstepPlanner(BalancePlan):
                     np.hstack([(1 - c) * A, c * A]), -np.inf * np.ones(3), bound, np.concatenate([w[j - 1], w[j]])
                 )
 
-    def _stance_support(self, feet: np.ndarray, leg: int, landing: np.ndarray, heading: float, base_xy):
+    def _stance_support(
+        self, feet: np.ndarray, leg: int, landing: np.ndarray, heading: float, base_xy, *, centroid: bool = True
+    ):
         """The bounds on the reactions of the three-foot stance of `feet` (4 x 3 centres) without `leg` (which
         swings to `landing` at `heading`) for the way-point QP, or None without gait.stance_friction and
-        gait.stance_torque_ratio; the legs' Jacobians where the base stands above base_xy."""
+        gait.stance_torque_ratio; the legs' Jacobians where the base stands above base_xy, or (centroid) above
+        the stance feet's centroid where a foot is out of reach from there."""
         g = self._gait
         if g.stance_friction <= 0 and g.stance_torque_ratio <= 0:
             return None
@@ -1281,11 +1288,11 @@ class FootstepPlanner(BalancePlan):
         torques = None
         if g.stance_torque_ratio > 0:
             torques = self._stance_torque_maps(feet, leg, landing, heading, stance_legs, np.asarray(base_xy))
-            if torques is None:
+            if torques is None and centroid:
                 # A foot out of reach from base_xy: linearized where the base would stand above the stance's
                 # feet' centroid (inside its support triangle, where the way-point lies).
-                centroid = feet[stance_legs, :2].mean(axis=0)
-                torques = self._stance_torque_maps(feet, leg, landing, heading, stance_legs, centroid)
+                middle = feet[stance_legs, :2].mean(axis=0)
+                torques = self._stance_torque_maps(feet, leg, landing, heading, stance_legs, middle)
         return _StanceSupport(contacts, normals, g.stance_friction, least, torques)
 
     def _stance_torque_maps(self, feet, leg, landing, heading, stance_legs, base_xy):
@@ -1327,17 +1334,21 @@ class FootstepPlanner(BalancePlan):
             )
             return w, disjoint
 
-        def supports(steps, at):
+        def supports(steps, at, centroid=True):
             """The stance bounds of the first `steps` steps, the torques' Jacobians where the base stands at `at`
-            (per step)."""
-            return [self._stance_support(*stances[j], at[j]) if j < steps else None for j in range(horizon)]
+            (per step; see _stance_support for centroid)."""
+            return [
+                self._stance_support(*stances[j], at[j], centroid=centroid) if j < steps else None
+                for j in range(horizon)
+            ]
 
         def bounded_ladder(zmp):
             """The way-points with the stance bounds, shed in the docstring's order: (w, disjoint, the supports
             used, how many stances are bounded, whether with the intersection rule), or None."""
             ladder = [(horizon, True), (1, True)] if horizon > 1 else [(1, True)]
-            if self._gait.waypoint_rule == "intersection":
-                ladder.append((1, False))  # (with own_triangle the same program as the one before)
+            if self._gait.waypoint_rule == "intersection" and len(triangles) > 1:
+                # (With own_triangle, or no next triangle, the same program as the one before.)
+                ladder.append((1, False))
             for steps, intersection in ladder:
                 # The legs' Jacobians first where the base is now.
                 first = supports(steps, at=[previous] * horizon)
@@ -1350,7 +1361,7 @@ class FootstepPlanner(BalancePlan):
                     # the inverse kinematics cannot reach from there keeps the first linearization.
                     second = [
                         one if again is not None and again.torques is None and one.torques is not None else again
-                        for one, again in zip(first, supports(steps, at=w), strict=True)
+                        for one, again in zip(first, supports(steps, at=w, centroid=False), strict=True)
                     ]
                     again, _ = program(second, zmp=zmp, intersection=intersection)
                     if again is not None:
@@ -1362,7 +1373,8 @@ class FootstepPlanner(BalancePlan):
         if bounded:
             found = bounded_ladder(zmp=True)
             if found is None and self._gait.zmp_margin > 0 and self._terrain.kind == "flat":
-                # The ZMP bounds may be what no way-point meets (a long shift): the stance bounds kept without them.
+                # The ZMP bounds may be what no way-point meets (a long shift): the stance bounds kept without them,
+                # the ladder from its top again (all the horizon's stances bounded where they can be).
                 found = bounded_ladder(zmp=False)
                 if found is not None:
                     self.zmp_relaxed_steps += 1
