@@ -548,16 +548,18 @@ def test_a_command_beyond_the_gaits_limits_is_scaled_onto_them():
     np.testing.assert_array_equal(planner._command_in(planner.CreateDefaultContext()), [scenario.gait.speed, 0, 0])
 
 
-def test_a_replan_that_finds_no_way_points_keeps_the_forecast_with_the_base_reference_continuous():
+@pytest.mark.parametrize("name", ["FlatWalk", "RoughWalk"])
+def test_a_replan_that_finds_no_way_points_keeps_the_forecast_with_the_base_reference_continuous(name):
     # The first touchdown replans from feet measured 3 cm off their footholds, so that the window's positions are
     # no longer the plan's as built. At the second the feet are measured in a stance too narrow for the support
     # margin (a 2 cm square): no way-point fits the shrunk triangles, so the footholds the first replan forecast
     # are kept, the plan as built after them, and the run's count says so. The base reference goes on from where
     # the base is at the touchdown, without a jump (the forecast and the plan as built after it were laid out
     # from other way-points: taken as they were, the reference jumped where they met), moving only in the shifts.
+    # On flat ground the way-points are tried without the ZMP bounds too (counted); elsewhere there are none.
     from hosc.planning import reference_kernels as rk
 
-    scenario, planner = _scenario_planner("FlatWalk")
+    scenario, planner = _scenario_planner(name)
     context = planner.CreateDefaultContext()
     first, second = [segment for segment in planner.segments if segment.kind == "swing"][:2]
     planner.GetInputPort("state").FixValue(context, np.zeros(37))
@@ -580,7 +582,7 @@ def test_a_replan_that_finds_no_way_points_keeps_the_forecast_with_the_base_refe
     index = planner._index_of[id(second)] + 1
     assert start == index
     assert planner.ReplanStatistics(context) == {
-        "replan_zmp_relaxed": 1,
+        "replan_zmp_relaxed": 1 if name == "FlatWalk" else 0,
         "replan_infeasible": 1,
         "replan_friction_relaxed": 0,
         "replan_horizon_relaxed": 0,

@@ -1312,6 +1312,11 @@ class FootstepPlanner(BalancePlan):
         T = np.array([-self._robot_weight * (R @ jacobians[i]).T for i in stance_legs])
         return T, self._gait.stance_torque_ratio * self._torque_limits[stance_legs]
 
+    @property
+    def _zmp_bounded(self) -> bool:
+        """Whether the way-point QP bounds the shifts' ZMP (gait.zmp_margin, flat ground only)."""
+        return self._gait.zmp_margin > 0 and self._terrain.kind == "flat"
+
     def _waypoints(
         self, previous, triangles, horizon, previous_triangle=None, height=0.0, *, all_steps=False, stances=None
     ):
@@ -1372,7 +1377,7 @@ class FootstepPlanner(BalancePlan):
         w = None
         if bounded:
             found = bounded_ladder(zmp=True)
-            if found is None and self._gait.zmp_margin > 0 and self._terrain.kind == "flat":
+            if found is None and self._zmp_bounded:
                 # The ZMP bounds may be what no way-point meets (a long shift): the stance bounds kept without them,
                 # the ladder from its top again (all the horizon's stances bounded where they can be).
                 found = bounded_ladder(zmp=False)
@@ -1390,7 +1395,7 @@ class FootstepPlanner(BalancePlan):
                 self.torque_unmapped_steps += int(self._gait.stance_torque_ratio > 0 and used[0].torques is None)
         if w is None:
             w, disjoint = program(None)
-        if w is None:
+        if w is None and self._zmp_bounded:
             # The ZMP bounds cannot all be met (a long shift): the way-points alone, counted.
             self.zmp_relaxed_steps += 1
             w, disjoint = program(None, zmp=False)
@@ -1428,7 +1433,7 @@ class FootstepPlanner(BalancePlan):
             prog.AddLinearConstraint(own[0], -np.inf * np.ones(3), own[1], w[j])
             if supports is not None and supports[j] is not None:
                 supports[j].AddTo(prog, w[j])
-            if zmp and self._gait.zmp_margin > 0 and self._terrain.kind == "flat":
+            if zmp and self._zmp_bounded:
                 self._zmp_constraints(prog, w, j, previous, triangles, previous_triangle, height)
             if j + 1 < len(triangles) and self._gait.waypoint_rule == "intersection" and (intersection or j > 0):
                 both = _Intersection(own, ShrunkTriangle(triangles[j + 1], margin))
