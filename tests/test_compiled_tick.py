@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from hosc.actuators.sea import MODE_POSITION
+from hosc import compiled_linalg
 from hosc.control import hybrid_osc, kernels
 from hosc.control.hybrid_osc import ControllerTick, TickMemory
 from hosc.diagrams.simulation import MakeSimulation
-from hosc.forces import contact_forces
+from hosc.forces import contact_forces, force_kernels
 from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.naming import FEET
 from hosc.model.terrain import Terrain
@@ -51,16 +51,29 @@ def test_the_closed_form_foot_kinematics_agree_with_drake(robot_model):
             np.testing.assert_allclose(jdot_v[i], robot_model.CalcFootJdotV(foot), rtol=0, atol=1e-12)
 
 
-def test_the_kernels_constants_are_the_reference_ones():
-    assert kernels.LOAD_WEIGHT_FLOOR == contact_forces.LOAD_WEIGHT_FLOOR
-    assert kernels.MIN_SHIFT_FOR_PROGRESS == hybrid_osc.MIN_SHIFT_FOR_PROGRESS
-    assert kernels.MODE_POSITION == MODE_POSITION
-    assert kernels.STATUS_RANK_DEFICIENT == hybrid_osc.STATUS_RANK_DEFICIENT
-    assert kernels.STATUS_NOT_FINITE == hybrid_osc.STATUS_NOT_FINITE
-    assert kernels.STATUS_NO_SUPPORT == hybrid_osc.STATUS_NO_SUPPORT
+def test_the_kernels_status_codes_are_the_diagnostics():
     assert kernels.STATUS_ALLOCATE not in hybrid_osc.STATUS_NAMES  # internal to the tick, never reported
-    search = [hybrid_osc.LATE_FOOT_REACH, hybrid_osc.LATE_FOOT_SEARCH_SPEED, hybrid_osc.LATE_FOOT_MAX_REACH]
-    assert kernels.LATE_FOOT_SEARCH.tolist() == search
+    codes = (kernels.STATUS_OK, kernels.STATUS_NO_SUPPORT, kernels.STATUS_RANK_DEFICIENT, kernels.STATUS_NOT_FINITE)
+    assert set(codes) == set(hybrid_osc.STATUS_NAMES)
+
+
+def test_the_memory_vector_is_laid_out_from_its_declaration():
+    memory = TickMemory(
+        q_history=np.arange(36.0).reshape(3, 12),
+        q_history_count=2,
+        awaiting_contact=np.array([True, False, True, False]),
+        late_time=np.array([0.1, 0.0, 0.2, 0.0]),
+        allocator_normal_limited=7,
+        torque_saturation_max=1.5,
+    )
+    x = memory.to_vector()
+    assert x.shape == (kernels.MEMORY.size,)
+    np.testing.assert_array_equal(x[kernels.MEM_Q_HISTORY : kernels.MEM_Q_HISTORY + 36], np.arange(36.0))
+    assert x[kernels.MEM_NORMAL_LIMITED] == 7 and x[kernels.MEM_SATURATION_MAX] == 1.5
+    np.testing.assert_array_equal(x[kernels.MEM_AWAITING : kernels.MEM_AWAITING + 4], [1, 0, 1, 0])
+    back = TickMemory.from_vector(x)
+    for field in dc.fields(TickMemory):
+        np.testing.assert_array_equal(getattr(back, field.name), getattr(memory, field.name), err_msg=field.name)
 
 
 @pytest.mark.parametrize("kind", ["flat", "stem", "slope", "steps", "rough"])
@@ -93,7 +106,7 @@ def test_the_guard_of_the_closed_form_checks_what_the_allocator_checks():
     limits = np.full(12, np.inf)
 
     def holds(tau_0=tau_0, limits=limits, min_normal=-np.inf, unloaded=-1, N_P=N_P, tau_m=tau_m):
-        return kernels._closed_form_holds(F_sm, A, frames, tau_m, N_P, tau_0, unloaded, limits, min_normal)
+        return force_kernels.closed_form_holds(F_sm, A, frames, tau_m, N_P, tau_0, unloaded, limits, min_normal)
 
     assert holds()
     # A torque limit binds only on the joints the internal forces act on (joint 5 at 10 N m is not one).
@@ -114,11 +127,11 @@ def test_the_jacobi_svd_is_an_svd_and_finds_the_null_space():
     rng = np.random.default_rng(0)
     for rows, cols, rank in ((8, 6, 5), (6, 3, 3), (12, 4, 2), (3, 3, 3)):
         B = rng.normal(size=(rows, rank)) @ rng.normal(size=(rank, cols))
-        W, sigma, V = kernels.jacobi_svd(B)
+        W, sigma, V = compiled_linalg.jacobi_svd(B)
         np.testing.assert_allclose(V.T @ V, np.eye(cols), atol=1e-13)
         np.testing.assert_allclose(W @ V.T, B, atol=1e-12)
         np.testing.assert_allclose(sigma, np.linalg.svd(B, compute_uv=False), atol=1e-12)
-        x, Z, found = kernels.pinv_and_null_space(B, np.ones(rows), 1e-9)
+        x, Z, found = compiled_linalg.pinv_and_null_space(B, np.ones(rows), 1e-9)
         assert found == rank
         np.testing.assert_allclose(x, np.linalg.pinv(B) @ np.ones(rows), atol=1e-10)
         np.testing.assert_allclose(B @ Z, 0.0, atol=1e-12)
@@ -130,7 +143,7 @@ def test_the_qr_path_is_taken_only_where_it_equals_the_svd():
     V, _ = np.linalg.qr(np.random.default_rng(2).normal(size=(6, 6)))
     for smallest, rank in ((1e-3, 3), (1e-8, 2)):
         A = U @ np.diag([2.0, 1.0, smallest]) @ V[:3]
-        x, Z, found = kernels.pinv_and_null_space(A, np.ones(3), 1e-6)
+        x, Z, found = compiled_linalg.pinv_and_null_space(A, np.ones(3), 1e-6)
         assert found == rank
         assert Z.shape == (6, 6 - rank)
         np.testing.assert_allclose(A @ Z, 0.0, atol=1e-7)
@@ -185,9 +198,8 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
         terrain=reference._terrain,
     )
     assert compiled.compiled and not reference.compiled
-    # FlatWalk and Balance take the tick in one compiled call (kernels.step); StemWalk's torque-limited (29) is
-    # the compiled closed form where it keeps the limits and the allocator's QP where it does not.
-    assert (compiled._whole_step is not None) == (scenario_name != "StemWalk")
+    # StemWalk's torque-limited (29) is the compiled closed form where it keeps the limits and the allocator's QP
+    # where it does not.
     ticks = _sample(recorded, 250)
     assert len(ticks) >= 200
     kinds = {"swing": 0, "transition": 0, "closed_form": 0, "limited": 0}
@@ -206,7 +218,7 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
         kinds["limited"] += limited
         kinds["closed_form"] += not limited
         # The allocator runs only on the ticks whose closed form misses a limit.
-        assert bool(allocations) == limited or compiled._whole_step is not None, f"tick {k}"
+        assert bool(allocations) == limited, f"tick {k}"
         np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=TORQUE_TOLERANCE, err_msg=f"tick {k}")
         d, d_expected = outputs.diagnostics.copy(), expected.diagnostics.copy()
         d[timings] = d_expected[timings] = 0.0
@@ -239,7 +251,7 @@ def test_the_unilateral_closed_form_is_the_references_where_every_foot_presses_e
         q_joint_nominal=reference._q_joint_nominal,
         terrain=reference._terrain,
     )
-    assert compiled._config.unilateral and compiled._whole_step is None
+    assert compiled._config.unilateral
     allocations = []
     allocate = compiled._allocator.AllocateInternalForces
     compiled._allocator.AllocateInternalForces = lambda **kwargs: allocations.append(1) or allocate(**kwargs)
@@ -461,7 +473,6 @@ def test_a_late_foot_searches_for_the_ground_alike_in_both_implementations(flatw
     # further the longer it is late: a touchdown replayed with that foot's contact switch open for 12 ticks.
     recorded_reference, recorded = flatwalk_ticks if scenario == "FlatWalk" else stemwalk_ticks
     ticks = _both_implementations(recorded_reference, dict(limit_torques=False))
-    assert ticks["compiled"]._whole_step is not None
     timings = [ticks["reference"].Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
     touchdowns = [
         k

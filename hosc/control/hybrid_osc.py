@@ -18,15 +18,18 @@ import numpy as np
 from pydrake.common.containers import namedview
 from pydrake.systems.framework import LeafSystem
 
-from hosc.actuators.sea import MODE_POSITION
 from hosc.control import kernels
 from hosc.control.config import ControllerConfig
 from hosc.control.inverse_dynamics import InverseDynamicsResult, SolveInverseDynamics, SupportProjection
+from hosc.control.kernels import (
+    MIN_SHIFT_FOR_PROGRESS,
+    STATUS_NO_SUPPORT,
+    STATUS_NOT_FINITE,
+    STATUS_OK,
+    STATUS_RANK_DEFICIENT,
+)
 from hosc.control.task_prioritization import PrioritizeTasks, TaskTerms
 from hosc.control.tasks import (
-    BaseOrientationTask,
-    BasePositionTask,
-    JointPostureTask,
     MakeTasks,
     SupportTask,
     SwingFootTask,
@@ -34,6 +37,7 @@ from hosc.control.tasks import (
     TaskState,
     swing_rows,
 )
+from hosc.forces import force_kernels
 from hosc.forces.contact_forces import (
     NORMAL_FORCE_TOLERANCE,
     TORQUE_EXCESS_TOLERANCE,
@@ -44,9 +48,8 @@ from hosc.forces.contact_forces import (
     RequiredFriction,
     SupportTransitionWeights,
 )
-from hosc.linalg import complete_qr, rotation_from_wxyz
+from hosc.linalg import complete_qr
 from hosc.model import dynamics_kernels
-from hosc.model.leg_kinematics import leg_inverse_kinematics
 from hosc.model.naming import (
     FEET,
     JOINT_TYPES,
@@ -55,7 +58,6 @@ from hosc.model.naming import (
     NUM_JOINTS,
     NUM_POSITIONS,
     NUM_VELOCITIES,
-    leg_joint_indices,
 )
 from hosc.model.robot_model import RobotModel
 from hosc.model.terrain import Terrain
@@ -64,7 +66,6 @@ from hosc.planning.references import (
     LOAD_TRANSITION_SIZE,
     SUPPORT_STATE_SIZE,
     SWING_FOOT_REFERENCE_SIZE,
-    foot_reference_slices,
 )
 
 # A foot carrying less than this [N] counts as unloaded in the required-friction figures (Eq. 33 unloads a
@@ -72,19 +73,11 @@ from hosc.planning.references import (
 UNLOADED_FORCE = 2.0
 
 _UP = np.tile([0.0, 0.0, 1.0], (len(LEGS), 1))
-# A planned support foot that has not touched the ground is moved this far [m] along the surface normal
-# below its foothold, and further at the search speed up to the maximum reach, until it does.
-LATE_FOOT_REACH = 0.005
-LATE_FOOT_SEARCH_SPEED = 0.1  # m/s
-LATE_FOOT_MAX_REACH = 0.03  # m
-# Below this way-point distance [m] the load progress x of Eq. (33) is the shift's elapsed time fraction.
-MIN_SHIFT_FOR_PROGRESS = 0.02
-
 # The force methods that the compiled tick computes in closed form.
 _CLOSED_FORM_METHODS = {
-    "none": kernels.METHOD_NONE,
-    "min_force": kernels.METHOD_MIN_FORCE,
-    "min_tangential": kernels.METHOD_MIN_TANGENTIAL,
+    "none": force_kernels.METHOD_NONE,
+    "min_force": force_kernels.METHOD_MIN_FORCE,
+    "min_tangential": force_kernels.METHOD_MIN_TANGENTIAL,
 }
 
 _COMPENSATION_KINDS = {
@@ -92,13 +85,6 @@ _COMPENSATION_KINDS = {
     "measured": kernels.COMPENSATION_MEASURED,
     "estimated": kernels.COMPENSATION_GIVEN,
     "predicted": kernels.COMPENSATION_PREDICTED,
-}
-_KERNEL_TASKS = {
-    SupportTask: kernels.TASK_SUPPORT,
-    BasePositionTask: kernels.TASK_BASE_POSITION,
-    SwingFootTask: kernels.TASK_SWING_FOOT,
-    BaseOrientationTask: kernels.TASK_BASE_ORIENTATION,
-    JointPostureTask: kernels.TASK_JOINT_POSTURE,
 }
 _NO_ROWS = np.zeros((0, NUM_VELOCITIES))
 _NO_VALUES = np.zeros(0)
@@ -116,10 +102,13 @@ _JOINT_REFERENCE_OUTPUTS = (kernels.OUT_Q_DESIRED, kernels.OUT_V_DESIRED, kernel
 
 
 def _kernel_kind(task) -> int:
-    """The kernel's kind for a task: its own for the paper's tasks as such (not subclasses, no row weights)."""
-    if task.weight is None and type(task) in _KERNEL_TASKS:
-        return _KERNEL_TASKS[type(task)]
-    return kernels.TASK_GIVEN
+    """The compiled tick's kind for a task: the kernel_kind its class registers (hosc.control.tasks), where the
+    task is evaluated as that class evaluates it (a subclass that overrides Evaluate is evaluated by its own) and
+    has no row weights; else TASK_GIVEN, its rows from its Evaluate."""
+    owner = next(klass for klass in type(task).__mro__ if "kernel_kind" in vars(klass))
+    if task.kernel_kind is None or task.weight is not None or type(task).Evaluate is not owner.Evaluate:
+        return kernels.TASK_GIVEN
+    return task.kernel_kind
 
 
 def _weighted(task, terms: TaskTerms) -> TaskTerms:
@@ -129,10 +118,6 @@ def _weighted(task, terms: TaskTerms) -> TaskTerms:
 
 
 # Values of the diagnostics' `status` entry.
-STATUS_OK = 0.0
-STATUS_NO_SUPPORT = 1.0  # no foot in support: joint damping
-STATUS_RANK_DEFICIENT = 2.0  # the support constraints or P S^T lost rank: joint damping
-STATUS_NOT_FINITE = 3.0  # a NaN or infinity appeared in the solution: joint damping
 STATUS_NAMES = {
     STATUS_OK: "ok",
     STATUS_NO_SUPPORT: "fallback_no_support",
@@ -210,50 +195,30 @@ class TickMemory:
     torque_saturated_ticks: int = 0
     torque_saturation_max: float = 0.0
 
-    SIZE = kernels.MEMORY_SIZE  # the layout: kernels.MEM_*
+    SIZE = kernels.MEMORY.size  # the layout: kernels.MEMORY, block by block as these fields
 
     def to_vector(self) -> np.ndarray:
-        # Slice assignments into one array: np.concatenate of the fields costs several times more per tick.
         x = np.empty(TickMemory.SIZE)
-        n, f = NUM_JOINTS, SUPPORT_STATE_SIZE
-        x[kernels.MEM_Q_HISTORY : kernels.MEM_Q_HISTORY + 3 * n] = self.q_history.ravel()
-        x[kernels.MEM_Q_HISTORY_COUNT] = self.q_history_count
-        x[kernels.MEM_MEASURED_QDD : kernels.MEM_MEASURED_QDD + n] = self.measured_qdd
-        x[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES] = self.previous_qdd
-        x[kernels.MEM_AWAITING : kernels.MEM_AWAITING + f] = self.awaiting_contact
-        x[kernels.MEM_LATE_TIME : kernels.MEM_LATE_TIME + f] = self.late_time
-        x[kernels.MEM_PLANNED_BEFORE : kernels.MEM_PLANNED_BEFORE + f] = self.planned_before
-        x[kernels.MEM_REQUIRED_MU_MAX :] = (
-            self.required_mu_max,
-            self.allocator_fallbacks,
-            self.allocator_torque_limited,
-            self.allocator_torque_infeasible,
-            self.torque_saturated_ticks,
-            self.torque_saturation_max,
-            self.allocator_normal_limited,
-        )
+        for name in kernels.MEMORY.names:
+            x[kernels.MEMORY.slice(name)] = np.ravel(getattr(self, name))
         return x
 
     @staticmethod
     def from_vector(x: np.ndarray) -> "TickMemory":
-        n, f = NUM_JOINTS, SUPPORT_STATE_SIZE
         x = np.array(x, dtype=float)  # one copy, of which the fields are views: the context's vector stays apart
-        return TickMemory(
-            q_history=x[kernels.MEM_Q_HISTORY : kernels.MEM_Q_HISTORY + 3 * n].reshape(3, n),
-            q_history_count=int(x[kernels.MEM_Q_HISTORY_COUNT]),
-            measured_qdd=x[kernels.MEM_MEASURED_QDD : kernels.MEM_MEASURED_QDD + n],
-            previous_qdd=x[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES],
-            awaiting_contact=x[kernels.MEM_AWAITING : kernels.MEM_AWAITING + f] > 0.5,
-            late_time=x[kernels.MEM_LATE_TIME : kernels.MEM_LATE_TIME + f],
-            planned_before=x[kernels.MEM_PLANNED_BEFORE : kernels.MEM_PLANNED_BEFORE + f] > 0.5,
-            required_mu_max=float(x[kernels.MEM_REQUIRED_MU_MAX]),
-            allocator_fallbacks=int(x[kernels.MEM_FALLBACKS]),
-            allocator_torque_limited=int(x[kernels.MEM_TORQUE_LIMITED]),
-            allocator_torque_infeasible=int(x[kernels.MEM_TORQUE_INFEASIBLE]),
-            torque_saturated_ticks=int(x[kernels.MEM_SATURATED_TICKS]),
-            torque_saturation_max=float(x[kernels.MEM_SATURATION_MAX]),
-            allocator_normal_limited=int(x[kernels.MEM_NORMAL_LIMITED]),
-        )
+        fields = {}
+        for field in dc.fields(TickMemory):
+            block = x[kernels.MEMORY.slice(field.name)]
+            default = getattr(_DEFAULT_MEMORY, field.name)
+            if isinstance(default, np.ndarray):
+                fields[field.name] = block.reshape(default.shape) if default.dtype != bool else block > 0.5
+            else:
+                fields[field.name] = type(default)(block[0])
+        return TickMemory(**fields)
+
+
+_DEFAULT_MEMORY = TickMemory()
+assert sorted(field.name for field in dc.fields(TickMemory)) == sorted(kernels.MEMORY.names)
 
 
 @dc.dataclass(frozen=True)
@@ -352,13 +317,14 @@ class ControllerTick:
         # only where one misses does the allocator take over with its QP.
         self._guard_limits, self._guard_min_normal = _NO_VALUES, -np.inf
         if self.compiled and config.force_method == "min_tangential" and (config.limit_torques or config.unilateral):
-            self._closed_form = kernels.METHOD_MIN_TANGENTIAL
+            self._closed_form = force_kernels.METHOD_MIN_TANGENTIAL
             self._guard_limits = np.full(NUM_JOINTS, np.inf)
             if config.limit_torques:
                 self._guard_limits = np.asarray(self._allocator.torque_limit, dtype=float).copy()
             if config.unilateral:
                 self._guard_min_normal = config.min_normal_force - NORMAL_FORCE_TOLERANCE
-        self._weighting = kernels.WEIGHTING_LOAD if config.foot_weighting == "load" else kernels.WEIGHTING_FIXED
+        load = config.foot_weighting == "load"
+        self._weighting = force_kernels.WEIGHTING_LOAD if load else force_kernels.WEIGHTING_FIXED
         # The programs (30) and (31) start from (29), which the compiled tick then computes for them (with
         # limit_torques the start is the torque-limited (29), which the allocator computes itself).
         self._program_start = (
@@ -366,48 +332,66 @@ class ControllerTick:
             and config.force_method in ("min_friction", "min_torque")
             and not (config.limit_torques or config.unilateral)
         )
-        # The compiled tick evaluates the paper's tasks itself; any other task (a subclass, the CoG task, a task
-        # with row weights) is evaluated by its Evaluate and its rows handed over.
+        # The compiled tick evaluates the tasks whose math it has (by their class's kernel_kind); any other task (one
+        # of your own, a subclass with its own Evaluate, the CoG task, a task with row weights) is evaluated by its
+        # Evaluate and its rows handed over.
         kinds = [_kernel_kind(task) for task in self.tasks]
-        postures = [t for t, kind in enumerate(kinds) if kind == kernels.TASK_JOINT_POSTURE]
-        for t in postures[1:]:
-            kinds[t] = kernels.TASK_GIVEN  # the kernel has one nominal posture; any further one is given
         self._kinds = np.array(kinds, dtype=np.int64)
         self._given_tasks = [t for t, kind in enumerate(kinds) if kind == kernels.TASK_GIVEN]
         self._kp = np.array([task.kp for task in self.tasks])
         self._kd = np.array([task.kd for task in self.tasks])
-        self._posture_nominal = self.tasks[postures[0]].q_joint_nominal if postures else np.zeros(NUM_JOINTS)
+        q_nominal = np.zeros((len(self.tasks), NUM_JOINTS))
+        for t, task in enumerate(self.tasks):
+            if kinds[t] == kernels.TASK_JOINT_POSTURE:
+                q_nominal[t] = task.q_joint_nominal
         self._compensation = _COMPENSATION_KINDS[config.compensation]
-        self._no_offsets = np.zeros(len(self.tasks) + 1, dtype=np.int64)
-        self._no_errors = np.zeros(len(self.tasks))
         start = self._diagnostics_index_of["F_LF_x"]
         self._force_index = np.arange(start, start + 3 * len(LEGS))
-        # The compiled tick's output buffers and the kinematics' (scratch, like the model's context).
+        self._terrain_kind = _KERNEL_TERRAINS[terrain.kind]
+        self._terrain_parameters = terrain.kernel_parameters()
+        # The compiled tick's output buffers (scratch, like the model's context).
         self._out = np.zeros(kernels.OUT_TASKS + 3 * len(self.tasks))
         self._motion = np.zeros(kernels.MOTION_SIZE)
-        self._feet = (np.zeros((4, 3)), np.zeros((4, 3, NUM_VELOCITIES)), np.zeros((4, 3)))
-        # The compiled tick's M and h come from the model's parameters as its context holds them now (a mass
-        # mismatch included), read once.
-        self._tree = dynamics_kernels.MakeTreeParameters(model.plant, model.context).arrays() if self.compiled else None
-        self._M, self._h = np.zeros((NUM_VELOCITIES, NUM_VELOCITIES)), np.zeros(NUM_VELOCITIES)
-        # The whole tick in one compiled call (kernels.step) where nothing of it needs Python: a closed-form force
-        # method, only the paper's tasks, no compensation by Eq. (18)'s pseudo-inverse, the QR projection, and a
-        # terrain whose normals the kernel knows. Everything else goes through _torques, as the reference does.
-        self._whole_step = None
-        if (
-            self._closed_form is not None
-            and len(self._guard_limits) == 0
-            and not self._given_tasks
-            and config.compensation != "estimated"
-            and config.projection == "qr"
-            and terrain.kind in _KERNEL_TERRAINS
-        ):
-            self._whole_step = self._whole_step_arguments(model, terrain)
+        self._settings = self._step_settings(model, q_nominal)
+        self._no_given = kernels.Given(
+            J=_NO_ROWS,
+            jdot_v=_NO_VALUES,
+            r_dd=_NO_VALUES,
+            offsets=np.zeros(len(self.tasks) + 1, dtype=np.int64),
+            errors=np.zeros(len(self.tasks)),
+            qdd_k=_NO_VALUES,
+            P=_NO_ROWS,
+        )
+        # Where a stage needs Python: a task the kernel does not evaluate, Eq. (18)'s pseudo-inverse, a projection
+        # other than the QR one (Eqs. 5, 7), between begin and solve; the allocator, after solve.
+        self._python_rows = bool(self._given_tasks) or config.compensation == "estimated" or config.projection != "qr"
+        if self.compiled:
+            # The compiled tick's M and h come from the model's parameters as its context holds them now (a mass
+            # mismatch included), read once.
+            self._tree = dynamics_kernels.MakeTreeParameters(model.plant, model.context).arrays()
+            self._work = kernels.StepWork(
+                q=np.zeros(NUM_POSITIONS),
+                support=np.zeros(len(LEGS), dtype=np.int64),
+                foot_ref=np.zeros(SWING_FOOT_REFERENCE_SIZE),
+                M=np.zeros((NUM_VELOCITIES, NUM_VELOCITIES)),
+                h=np.zeros(NUM_VELOCITIES),
+                positions=np.zeros((len(LEGS), 3)),
+                jacobians=np.zeros((len(LEGS), 3, NUM_VELOCITIES)),
+                jdot_v=np.zeros((len(LEGS), 3)),
+                true_normals=np.zeros((len(LEGS), 3)),
+                normals=np.zeros((len(LEGS), 3)),
+                measured_qdd=np.zeros(NUM_JOINTS),
+                tau=np.zeros(NUM_JOINTS),
+                d=np.zeros(self.num_diagnostics),
+                memory_out=np.zeros(TickMemory.SIZE),
+                out=self._out,
+                motion=self._motion,
+            )
 
-    def _whole_step_arguments(self, model: RobotModel, terrain: Terrain) -> tuple:
-        """kernels.step's settings and its work buffers."""
+    def _step_settings(self, model: RobotModel, q_nominal: np.ndarray) -> kernels.StepSettings:
+        """The compiled tick's constants."""
         c, T, index = self._config, len(self.tasks), self._diagnostics_index_of
-        layout = np.zeros(12, dtype=np.int64)
+        layout = np.zeros(kernels.LAYOUT_SIZE, dtype=np.int64)
         for entry, name in (
             (kernels.D_STATUS, "status"),
             (kernels.D_NUM_SUPPORT, "num_support"),
@@ -427,43 +411,36 @@ class ControllerTick:
         assert self._task_error_index == list(
             range(layout[kernels.D_TASK_RANKS] + 2 * T, layout[kernels.D_TASK_RANKS] + 3 * T)
         )
-        settings = (
-            self._kinds,
-            self._kp,
-            self._kd,
-            self._posture_nominal,
-            self._hybrid,
-            self._compensation,
-            c.singular_value_tolerance,
-            self._w_inv_sqrt,
-            self._torque_weight is not None,
-            c.normals == "flat",
-            self._foot_weights,
-            self._closed_form,
-            self._weighting,
-            c.support_change == "eq33",
-            UNLOADED_FORCE,
-            c.measured_encoder_resolution,
-            c.period,
-            c.measured_acceleration_cutoff,
-            np.asarray(model.effort_limit, dtype=float),
-            c.fallback_joint_damping,
-            TORQUE_EXCESS_TOLERANCE,
-            _KERNEL_TERRAINS[terrain.kind],
-            terrain.kernel_parameters(),
-            layout,
+        return kernels.StepSettings(
+            task_kinds=self._kinds,
+            task_kp=self._kp,
+            task_kd=self._kd,
+            q_nominal=q_nominal,
+            hybrid=self._hybrid,
+            compensation=self._compensation,
+            tolerance=c.singular_value_tolerance,
+            w_inv_sqrt=self._w_inv_sqrt,
+            weighted=self._torque_weight is not None,
+            flat=c.normals == "flat",
+            alphas=self._foot_weights,
+            closed_form=self._closed_form is not None,
+            method=force_kernels.METHOD_NONE if self._closed_form is None else self._closed_form,
+            weighting=self._weighting,
+            eq33=c.support_change == "eq33",
+            unloaded_force=UNLOADED_FORCE,
+            program_start=self._program_start,
+            guard_limits=self._guard_limits,
+            guard_min_normal=self._guard_min_normal,
+            resolution=c.measured_encoder_resolution,
+            period=c.period,
+            cutoff=c.measured_acceleration_cutoff,
+            effort_limit=np.asarray(model.effort_limit, dtype=float),
+            fallback_damping=c.fallback_joint_damping,
+            excess_tolerance=TORQUE_EXCESS_TOLERANCE,
+            terrain_kind=self._terrain_kind,
+            terrain_parameters=self._terrain_parameters,
+            layout=layout,
         )
-        work = (
-            self._out,
-            self._motion,
-            self._M,
-            self._h,
-            *self._feet,
-            np.zeros(NUM_JOINTS),
-            np.zeros(self.num_diagnostics),
-            np.zeros(TickMemory.SIZE),
-        )
-        return settings, work
 
     def NeedsFootContact(self, planned_support: np.ndarray, memory: np.ndarray) -> bool:
         """Whether the tick reads `foot_contact` with this plan and memory (TickMemory's vector): only for a swing
@@ -472,67 +449,181 @@ class ControllerTick:
 
     def StepVectors(self, inputs: TickInputs, memory: np.ndarray) -> tuple[TickOutputs, np.ndarray]:
         """Step with the memory as its vector (TickMemory.to_vector), as the controller keeps it in its Context."""
-        if self._whole_step is None:
-            outputs, next_memory = self._step(inputs, TickMemory.from_vector(memory))
-            return outputs, next_memory.to_vector()
-        start = time.perf_counter()
-        settings, work = self._whole_step
-        try:
-            references = kernels.step(
-                np.asarray(inputs.q, dtype=float),
-                np.asarray(inputs.v, dtype=float),
-                np.asarray(inputs.planned_support, dtype=float),
-                _ALL_IN_CONTACT if inputs.foot_contact is None else np.asarray(inputs.foot_contact, dtype=float),
-                np.asarray(inputs.base_references, dtype=float),
-                np.asarray(inputs.swing_foot_references, dtype=float),
-                _NO_TRANSITION if inputs.load_transition is None else np.asarray(inputs.load_transition, dtype=float),
-                _NO_TORQUES if inputs.tau_measured is None else np.asarray(inputs.tau_measured, dtype=float),
-                np.asarray(memory, dtype=float),
-                settings,
-                self._tree,
-                work,
-            )
-        except np.linalg.LinAlgError:
-            # As the reference handles it (a fallback), by the general path.
-            outputs, next_memory = self._step(inputs, TickMemory.from_vector(memory))
-            return outputs, next_memory.to_vector()
-        out, tau, d, next_memory = work[0], work[-3], work[-2], work[-1]
-        d = d.copy()
-        d[self._diagnostics_index_of["tick_us"]] = (time.perf_counter() - start) * 1e6
-        joints = [None, None, None]
-        if references:
-            joints = [out[k : k + NUM_JOINTS].copy() for k in _JOINT_REFERENCE_OUTPUTS]
-        return TickOutputs(tau.copy(), d, *joints), next_memory.copy()
+        if self.compiled:
+            return self._compiled_step(inputs, np.asarray(memory, dtype=float))
+        outputs, next_memory = self._reference_step(inputs, TickMemory.from_vector(memory))
+        return outputs, next_memory.to_vector()
 
     def Step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
         """The outputs of this tick and the memory for the next."""
-        if self._whole_step is not None:
-            outputs, next_memory = self.StepVectors(inputs, memory.to_vector())
-            return outputs, TickMemory.from_vector(next_memory)
-        return self._step(inputs, memory)
+        outputs, next_memory = self.StepVectors(inputs, memory.to_vector())
+        return outputs, TickMemory.from_vector(next_memory)
 
-    def _step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
+    def _compiled_step(self, inputs: TickInputs, memory: np.ndarray) -> tuple[TickOutputs, np.ndarray]:
+        """The production tick: the stages of kernels.step, in one compiled call where no stage needs Python, else
+        begin, the rows Python gives, solve, the allocator and finish one by one."""
+        start = time.perf_counter()
+        settings, work = self._settings, self._work
+        arrays = kernels.StepInputs(
+            q=np.asarray(inputs.q, dtype=float),
+            v=np.asarray(inputs.v, dtype=float),
+            planned=np.asarray(inputs.planned_support, dtype=float),
+            contact=_ALL_IN_CONTACT if inputs.foot_contact is None else np.asarray(inputs.foot_contact, dtype=float),
+            base_ref=np.asarray(inputs.base_references, dtype=float),
+            foot_ref=np.asarray(inputs.swing_foot_references, dtype=float),
+            transition=_NO_TRANSITION if inputs.load_transition is None else np.asarray(inputs.load_transition, float),
+            tau_measured=_NO_TORQUES if inputs.tau_measured is None else np.asarray(inputs.tau_measured, dtype=float),
+        )
+        try:
+            if self._python_rows:
+                status = kernels.begin(arrays, memory, settings, self._tree, work)
+                if status == STATUS_OK:
+                    status = kernels.solve(arrays, memory, self._given(arrays, work), settings, work)
+            else:
+                status = kernels.step(arrays, memory, self._no_given, settings, self._tree, work)
+            if status == kernels.STATUS_ALLOCATE:
+                status = self._compiled_allocation(arrays, memory, work)
+                kernels.finish(status, arrays, memory, settings, work)
+            elif self._python_rows:
+                kernels.finish(status, arrays, memory, settings, work)
+        except np.linalg.LinAlgError:
+            # As the reference handles it: joint damping, the swing legs' references computed anyway.
+            if self._hybrid:
+                kernels.swing_joint_references_into(
+                    work.q, arrays.v, work.support, work.foot_ref, work.jacobians, *self._joint_references()
+                )
+            kernels.finish(STATUS_NOT_FINITE, arrays, memory, settings, work)
+        d = work.d.copy()
+        d[self._diagnostics_index_of["tick_us"]] = (time.perf_counter() - start) * 1e6
+        joints = [None, None, None]
+        # The swing legs' references are this tick's wherever begin passed its checks (hybrid mode); elsewhere the
+        # controller holds the last ones.
+        if self._hybrid and work.support.any() and _all_finite(arrays.q) and _all_finite(arrays.v):
+            joints = [self._out[k : k + NUM_JOINTS].copy() for k in _JOINT_REFERENCE_OUTPUTS]
+        return TickOutputs(work.tau.copy(), d, *joints), work.memory_out.copy()
+
+    def _joint_references(self):
+        return tuple(self._out[k : k + NUM_JOINTS] for k in _JOINT_REFERENCE_OUTPUTS)
+
+    def _task_state(self, arrays, work) -> TaskState:
+        return TaskState(
+            q=work.q,
+            v=arrays.v,
+            support=work.support > 0,
+            base_references=arrays.base_ref,
+            swing_foot_references=work.foot_ref,
+            foot_positions=work.positions,
+            foot_jacobians=work.jacobians,
+            foot_jdot_v=work.jdot_v,
+            M=work.M,
+            h=work.h,
+            model=self._model,
+        )
+
+    def _given(self, arrays, work) -> kernels.Given:
+        """What Python gives the compiled tick between begin and solve: the rows of the tasks it does not evaluate,
+        Eq. (18)'s swing-leg accelerations (compensation `estimated`), the projection P (Eqs. 5, 7)."""
+        state = self._task_state(arrays, work)
+        if self._given_tasks:
+            self._model.SetState(work.q, arrays.v)  # a task the kernel does not evaluate may ask the model anything
+        given = [None] * len(self.tasks)
+        for t in self._given_tasks:
+            task = self.tasks[t]
+            terms = task.Evaluate(state)
+            if terms is not None and task.weight is not None:
+                terms = _weighted(task, terms)
+            given[t] = terms
+        rows = [
+            0 if terms is None or (self._hybrid and isinstance(task, SwingFootTask)) else len(terms.r_dd_desired)
+            for task, terms in zip(self.tasks, given, strict=True)
+        ]
+        offsets = np.zeros(len(rows) + 1, dtype=np.int64)
+        offsets[1:] = np.cumsum(rows)
+        chosen = [terms for terms, k in zip(given, rows, strict=True) if k > 0]
+        qdd_k, P = _NO_VALUES, _NO_ROWS
+        support = state.support
+        if self._hybrid and not support.all() and self._config.compensation == "estimated":
+            work_terms = _Work(
+                foot_contact=arrays.contact,
+                tau_measured=arrays.tau_measured,
+                q_history=None,
+                q_history_count=0,
+                measured_qdd=work.measured_qdd,
+                previous_qdd=None,
+            )
+            qdd_k = self._swing_joint_task(state, work_terms).r_dd_desired
+        if self._config.projection != "qr":
+            J_s = state.foot_jacobians[support].reshape(-1, NUM_VELOCITIES)
+            P = np.ascontiguousarray(SupportProjection(self._config.projection, state.M, J_s))
+        return kernels.Given(
+            J=np.vstack([terms.J for terms in chosen]) if chosen else _NO_ROWS,
+            jdot_v=np.concatenate([terms.Jdot_v for terms in chosen]) if chosen else _NO_VALUES,
+            r_dd=np.concatenate([terms.r_dd_desired for terms in chosen]) if chosen else _NO_VALUES,
+            offsets=offsets,
+            errors=np.array([0.0 if terms is None else terms.error for terms in given]),
+            qdd_k=np.asarray(qdd_k, dtype=float),
+            P=P,
+        )
+
+    def _compiled_allocation(self, arrays, memory: np.ndarray, work) -> float:
+        """The allocator's stage of the compiled tick (a force program, or the QP where the guard missed a limit):
+        tau from F_sm, A and N_P in `motion`, its counts into the next memory. Returns the status."""
+        motion, out = self._motion, self._out
+        r = int(out[kernels.OUT_INTERNAL_DIM])
+        rows = int(motion[kernels.MOTION_ROWS])
+        F_sm = motion[kernels.MOTION_F_SM : kernels.MOTION_F_SM + rows].copy()
+        N_P = motion[kernels.MOTION_N_P : kernels.MOTION_N_P + 144].reshape(12, 12)[:, :r].copy()
+        A = motion[kernels.MOTION_A : kernels.MOTION_A + 12 * rows].reshape(rows, 12)[:, :r].copy()
+        start = kernels.MOTION_TANGENTIAL_TAU_0
+        tangential = motion[start : start + r].copy() if self._program_start else None
+        tau_m = motion[kernels.MOTION_TAU_M : kernels.MOTION_TAU_M + NUM_JOINTS].copy()
+        solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=None, rank=int(out[kernels.OUT_TORQUE_RANK]))
+        counts = _Work(
+            foot_contact=arrays.contact,
+            tau_measured=arrays.tau_measured,
+            q_history=None,
+            q_history_count=0,
+            measured_qdd=None,
+            previous_qdd=None,
+        )
+        state = self._task_state(arrays, work)
+        qdd = out[kernels.OUT_QDD : kernels.OUT_QDD + NUM_VELOCITIES].copy()
+        motion_forces = (F_sm, A, tangential)
+        tau = self._allocate(state, qdd, solution, None, arrays.transition, work.d, counts, motion=motion_forces)
+        next_memory = work.memory_out
+        next_memory[kernels.MEM_FALLBACKS] += counts.fallbacks
+        next_memory[kernels.MEM_TORQUE_LIMITED] += counts.torque_limited
+        next_memory[kernels.MEM_TORQUE_INFEASIBLE] += counts.torque_infeasible
+        next_memory[kernels.MEM_NORMAL_LIMITED] += counts.normal_limited
+        if counts.required_mu is not None:
+            next_memory[kernels.MEM_REQUIRED_MU_MAX] = max(memory[kernels.MEM_REQUIRED_MU_MAX], counts.required_mu)
+        if not _all_finite(tau):
+            return STATUS_NOT_FINITE
+        work.tau[:] = tau
+        return STATUS_OK
+
+    def _reference_step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
+        """The reference tick: numpy and Drake for the kinematics, dynamics, Algorithm 1, Eq. (8) and the force
+        methods (the specification the compiled tick is tested against), the compiled code's stages for the rest
+        (the late feet, the swing legs' inverse kinematics, the effort limits and the fallback)."""
         start = time.perf_counter()
         planned = np.asarray(inputs.planned_support, dtype=float)
-        contact = np.ones(SUPPORT_STATE_SIZE) if inputs.foot_contact is None else np.asarray(inputs.foot_contact)
-        # A foot the plan puts back in support only counts once it has touched the ground: a late foot stays a
-        # swing foot, reaching down for the ground. Once down it stays a support foot even when Eq. (33)
-        # unloads it below the contact threshold before its next lift-off.
-        planned_support = planned > 0.5
-        awaiting = memory.awaiting_contact | (planned_support & ~memory.planned_before)
-        awaiting = awaiting & planned_support & (contact < 0.5)
-        late_time = np.where(awaiting, memory.late_time + self._config.period, 0.0)
-        foot_ref = inputs.swing_foot_references
-        if awaiting.any():
-            foot_ref = np.array(foot_ref, dtype=float)
-            for i in np.flatnonzero(awaiting):
-                p_slice, v_slice, a_slice = foot_reference_slices(i)
-                _, normal = self._terrain.closest_point(foot_ref[p_slice])
-                # Search for the ground: reach further down the longer the foot is late.
-                reach = min(LATE_FOOT_REACH + LATE_FOOT_SEARCH_SPEED * late_time[i], LATE_FOOT_MAX_REACH)
-                foot_ref[p_slice] = foot_ref[p_slice] - reach * normal
-                foot_ref[v_slice] = 0.0
-                foot_ref[a_slice] = 0.0
+        contact = _ALL_IN_CONTACT if inputs.foot_contact is None else np.asarray(inputs.foot_contact, dtype=float)
+        memory_vector = memory.to_vector()
+        next_vector = memory_vector.copy()
+        support = np.zeros(len(LEGS), dtype=np.int64)
+        foot_ref = np.array(inputs.swing_foot_references, dtype=float)
+        kernels.late_feet_into(
+            planned,
+            contact,
+            memory_vector,
+            self._config.period,
+            self._terrain_kind,
+            self._terrain_parameters,
+            support,
+            foot_ref,
+            next_vector,
+        )
         q, v = np.asarray(inputs.q), np.asarray(inputs.v)
         work = _Work(
             foot_contact=contact,
@@ -542,31 +633,23 @@ class ControllerTick:
             measured_qdd=memory.measured_qdd,
             previous_qdd=memory.previous_qdd,
         )
-        tau, diagnostics = self._torques(
-            q, v, np.where(awaiting, 0.0, planned), inputs.base_references, foot_ref, inputs.load_transition, work
-        )
-        # The effort limits, as a stage of their own: wherever they bind, Eq. (1) no longer holds for the forces
-        # the allocator chose, so the clipped torque is reported (limit_torques: true keeps it at zero wherever
-        # a distribution within the limits exists).
-        limit = self._model.effort_limit
-        applied = np.minimum(np.maximum(tau, -limit), limit)
-        clipped = tau - applied
-        diagnostics[self._saturation_index] = clipped
-        saturation = float(np.max(np.abs(clipped)))
-        tau = applied
+        tau, diagnostics = self._torques(q, v, support, inputs.base_references, foot_ref, inputs.load_transition, work)
+        tau = np.array(tau, dtype=float)
+        saturation = kernels.effort_limits_into(tau, self._settings.effort_limit, diagnostics[self._saturation_index])
         diagnostics[self._diagnostics_index_of["allocator_fallbacks"]] = memory.allocator_fallbacks + work.fallbacks
         diagnostics[self._diagnostics_index_of["tick_us"]] = (time.perf_counter() - start) * 1e6
         required_mu_max = memory.required_mu_max
         if work.required_mu is not None:
             required_mu_max = max(required_mu_max, work.required_mu)
+        late = TickMemory.from_vector(next_vector)
         next_memory = TickMemory(
             q_history=work.q_history,
             q_history_count=work.q_history_count,
             measured_qdd=work.measured_qdd,
             previous_qdd=work.previous_qdd,
-            awaiting_contact=awaiting,
-            late_time=late_time,
-            planned_before=planned_support,
+            awaiting_contact=late.awaiting_contact,
+            late_time=late.late_time,
+            planned_before=late.planned_before,
             required_mu_max=required_mu_max,
             allocator_fallbacks=memory.allocator_fallbacks + work.fallbacks,
             allocator_torque_limited=memory.allocator_torque_limited + work.torque_limited,
@@ -599,12 +682,7 @@ class ControllerTick:
         return outputs.tau, outputs.diagnostics
 
     def _kinematics(self, q, v):
-        """Foot positions (4, 3), Jacobians (4, 3, 18) and J_dot v (4, 3), after SetState on the model: in closed
-        form (compiled) or from Drake (reference)."""
-        if self.compiled:
-            positions, jacobians, jdot_v = self._feet
-            kernels.feet_kinematics_into(q, v, positions, jacobians, jdot_v)
-            return positions, jacobians, jdot_v
+        """Foot positions (4, 3), Jacobians (4, 3, 18) and J_dot v (4, 3) from Drake, after SetState on the model."""
         model = self._model
         return (
             model.CalcFootPositions(),
@@ -623,25 +701,22 @@ class ControllerTick:
         if not support.any():
             return self._fallback(v, d, STATUS_NO_SUPPORT)
         model = self._model
-        if self.compiled:
-            q = np.array(q, dtype=float)
-            w, x, y, z = q[:4].tolist()
-            q[:4] /= math.sqrt(w * w + x * x + y * y + z * z)  # as RobotModel.SetState normalizes it
-            v = np.asarray(v, dtype=float)
-            M, h = self._M, self._h
-            dynamics_kernels.mass_matrix_and_bias_into(q, v, *self._tree, M, h)
-            if self._given_tasks:
-                model.SetState(q, v)  # a task the kernel does not evaluate may ask the model anything
-        else:
-            model.SetState(q, v)
-            q = model.q()  # with the quaternion normalized
-            v = np.asarray(v, dtype=float)
-            M, h = np.ascontiguousarray(model.CalcMassMatrix()), model.CalcCoriolisTerm() + model.CalcGravityTerm()
+        model.SetState(q, v)
+        q = model.q()  # with the quaternion normalized
+        v = np.asarray(v, dtype=float)
+        M, h = np.ascontiguousarray(model.CalcMassMatrix()), model.CalcCoriolisTerm() + model.CalcGravityTerm()
         positions, jacobians, jdot_v = self._kinematics(q, v)
         if self._hybrid:
-            self._update_measured_acceleration(q[7:], work)
-            if not self.compiled:
-                self._swing_joint_references(q, v, support, foot_ref, jacobians, work)
+            work.q_history, work.measured_qdd, work.q_history_count = kernels.measured_acceleration(
+                np.asarray(q[7:], dtype=float),
+                self._config.measured_encoder_resolution,
+                np.ascontiguousarray(work.q_history, dtype=float),
+                work.q_history_count,
+                np.asarray(work.measured_qdd, dtype=float),
+                self._config.period,
+                self._config.measured_acceleration_cutoff,
+            )
+            self._swing_joint_references(q, v, support, foot_ref, jacobians, work)
         state = TaskState(
             q=q,
             v=v,
@@ -656,147 +731,9 @@ class ControllerTick:
             model=model,
         )
         try:
-            if self.compiled:
-                return self._compiled_solve(state, transition, d, work)
             return self._solve(state, transition, d, work)
         except np.linalg.LinAlgError:
-            if self.compiled and self._hybrid:
-                # As the reference has them by now: the swing legs' references are computed before the solve.
-                self._swing_joint_references(q, v, support, foot_ref, jacobians, work)
             return self._fallback(v, d, STATUS_NOT_FINITE)
-
-    def _compiled_solve(self, state: TaskState, transition, d, work: _Work):
-        """_solve by kernels.tick, with the numerical core compiled: the same results to rounding for the closed
-        forms. The programs (min_friction, min_torque, limit_torques) get N_P in another orthonormal basis of the
-        same space, so they agree with the reference to the solvers' tolerances (and, for the non-convex Eq. 30,
-        may stop at another local optimum)."""
-        index = self._diagnostics_index_of
-        support = state.support
-        given = [None] * len(self.tasks)
-        for t in self._given_tasks:
-            task = self.tasks[t]
-            terms = task.Evaluate(state)
-            if terms is not None and task.weight is not None:
-                terms = _weighted(task, terms)
-            given[t] = terms
-        if any(terms is not None for terms in given):
-            rows = [
-                0 if terms is None or (self._hybrid and isinstance(task, SwingFootTask)) else len(terms.r_dd_desired)
-                for task, terms in zip(self.tasks, given, strict=True)
-            ]
-            offsets = np.zeros(len(rows) + 1, dtype=np.int64)
-            offsets[1:] = np.cumsum(rows)
-            chosen = [terms for terms, k in zip(given, rows, strict=True) if k > 0]
-            given_J = np.vstack([terms.J for terms in chosen]) if chosen else _NO_ROWS
-            given_jdot_v = np.concatenate([terms.Jdot_v for terms in chosen]) if chosen else _NO_VALUES
-            given_r_dd = np.concatenate([terms.r_dd_desired for terms in chosen]) if chosen else _NO_VALUES
-            errors = np.array([0.0 if terms is None else terms.error for terms in given])
-        else:
-            offsets, errors = self._no_offsets, self._no_errors
-            given_J, given_jdot_v, given_r_dd = _NO_ROWS, _NO_VALUES, _NO_VALUES
-        given_qdd_k = _NO_VALUES
-        if self._hybrid and not support.all() and self._config.compensation == "estimated":
-            given_qdd_k = self._swing_joint_task(state, work).r_dd_desired
-        projection_qr = self._config.projection == "qr"
-        P_given = _NO_ROWS
-        if not projection_qr:
-            J_s = state.foot_jacobians[support].reshape(-1, NUM_VELOCITIES)
-            P_given = SupportProjection(self._config.projection, state.M, J_s)
-        true_normals = self._terrain.normals_at(state.foot_positions)
-        flat = self._config.normals == "flat"
-        out, motion = self._out, self._motion
-        status = kernels.tick(
-            state.q,
-            state.v,
-            support.astype(np.int64),
-            work.foot_contact,
-            state.base_references,
-            state.swing_foot_references,
-            _NO_TRANSITION if transition is None else np.asarray(transition, dtype=float),
-            state.M,
-            state.h,
-            state.foot_positions,
-            state.foot_jacobians,
-            state.foot_jdot_v,
-            self._kinds,
-            self._kp,
-            self._kd,
-            self._posture_nominal,
-            given_J,
-            given_jdot_v,
-            given_r_dd,
-            offsets,
-            errors,
-            self._hybrid,
-            self._compensation,
-            work.tau_measured,
-            work.measured_qdd,
-            work.previous_qdd,
-            given_qdd_k,
-            self._config.singular_value_tolerance,
-            projection_qr,
-            P_given,
-            self._w_inv_sqrt,
-            self._torque_weight is not None,
-            _UP if flat else true_normals,
-            true_normals,
-            flat,
-            self._foot_weights,
-            self._closed_form is not None,
-            kernels.METHOD_NONE if self._closed_form is None else self._closed_form,
-            self._weighting,
-            self._config.support_change == "eq33",
-            UNLOADED_FORCE,
-            self._program_start,
-            self._guard_limits,
-            self._guard_min_normal,
-            out,
-            motion,
-        )
-        T = len(self.tasks)
-        tasks = kernels.OUT_TASKS
-        d[self._task_rank_index] = out[tasks : tasks + T]
-        d[self._task_residual_index] = out[tasks + T : tasks + 2 * T]
-        d[self._task_error_index] = out[tasks + 2 * T : tasks + 3 * T]
-        qdd = out[kernels.OUT_QDD : kernels.OUT_QDD + NUM_VELOCITIES].copy()
-        d[-NUM_VELOCITIES:] = qdd
-        work.previous_qdd = qdd
-        if self._hybrid:
-            work.q_desired = out[kernels.OUT_Q_DESIRED : kernels.OUT_Q_DESIRED + NUM_JOINTS].copy()
-            work.v_desired = out[kernels.OUT_V_DESIRED : kernels.OUT_V_DESIRED + NUM_JOINTS].copy()
-            work.joint_mode = out[kernels.OUT_JOINT_MODE : kernels.OUT_JOINT_MODE + NUM_JOINTS].copy()
-        v = state.v
-        if status == kernels.STATUS_RANK_DEFICIENT:
-            return self._fallback(v, d, STATUS_RANK_DEFICIENT)
-        r = int(out[kernels.OUT_INTERNAL_DIM])
-        d[index["torque_rank"]] = out[kernels.OUT_TORQUE_RANK]
-        d[index["internal_force_dim"]] = r
-        tau_m = motion[kernels.MOTION_TAU_M : kernels.MOTION_TAU_M + NUM_JOINTS].copy()
-        if not _all_finite(tau_m):
-            return self._fallback(v, d, STATUS_NOT_FINITE)
-        if self._closed_form is None or status == kernels.STATUS_ALLOCATE:
-            rows = int(motion[kernels.MOTION_ROWS])
-            F_sm = motion[kernels.MOTION_F_SM : kernels.MOTION_F_SM + rows].copy()
-            N_P = motion[kernels.MOTION_N_P : kernels.MOTION_N_P + 144].reshape(12, 12)[:, :r].copy()
-            A = motion[kernels.MOTION_A : kernels.MOTION_A + 12 * rows].reshape(rows, 12)[:, :r].copy()
-            start = kernels.MOTION_TANGENTIAL_TAU_0
-            tangential = motion[start : start + r].copy() if self._program_start else None
-            solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=None, rank=int(out[kernels.OUT_TORQUE_RANK]))
-            tau = self._allocate(state, qdd, solution, None, transition, d, work, motion=(F_sm, A, tangential))
-            if not _all_finite(tau):
-                return self._fallback(v, d, STATUS_NOT_FINITE)
-            d[index["status"]] = STATUS_OK
-            return tau, d
-        d[index["load_progress"]] = out[kernels.OUT_LOAD_PROGRESS]
-        d[index["mu_required_max"]] = out[kernels.OUT_MU_USED]
-        d[index["mu_required_true_max"]] = out[kernels.OUT_MU_TRUE]
-        if support.sum() >= 2:
-            work.required_mu = float(out[kernels.OUT_MU_TRUE])
-        d[self._force_index] = out[kernels.OUT_FORCES : kernels.OUT_FORCES + 12]
-        if status == kernels.STATUS_NOT_FINITE:
-            return self._fallback(v, d, STATUS_NOT_FINITE)
-        d[index["status"]] = STATUS_OK
-        return out[kernels.OUT_TAU : kernels.OUT_TAU + NUM_JOINTS].copy(), d
 
     def _solve(self, state: TaskState, transition, d, work: _Work):
         index = self._diagnostics_index_of
@@ -1024,64 +961,27 @@ class ControllerTick:
         work.normal_limited += int(allocation.normal_limited)
         return allocation.tau_0
 
-    def _update_measured_acceleration(self, q_joints, work: _Work):
-        """V-B: double difference of the encoder angles (quantized as the encoders are), low-pass filtered."""
-        if self.compiled:
-            work.q_history, work.measured_qdd, work.q_history_count = kernels.measured_acceleration(
-                np.asarray(q_joints, dtype=float),
-                self._config.measured_encoder_resolution,
-                np.ascontiguousarray(work.q_history, dtype=float),
-                work.q_history_count,
-                np.asarray(work.measured_qdd, dtype=float),
-                self._config.period,
-                self._config.measured_acceleration_cutoff,
-            )
-            return
-        resolution = self._config.measured_encoder_resolution
-        quantized = np.round(q_joints / resolution) * resolution if resolution > 0 else np.array(q_joints)
-        history = np.vstack([work.q_history[1:], quantized])
-        work.q_history, work.q_history_count = history, min(work.q_history_count + 1, 3)
-        if work.q_history_count == 3:
-            h = self._config.period
-            raw = (history[2] - 2 * history[1] + history[0]) / (h * h)
-            alpha = 1.0 - math.exp(-2.0 * math.pi * self._config.measured_acceleration_cutoff * h)
-            work.measured_qdd = work.measured_qdd + alpha * (raw - work.measured_qdd)
-
     def _swing_joint_references(self, q, v, support, foot_ref, jacobians, work: _Work):
-        """Joint references of the swing legs by inverse kinematics of their foot references (base frame)."""
-        R_WB = rotation_from_wxyz(q[:4])
-        p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
-        work.q_desired = q[7:].copy()
+        """Joint references of the swing legs by inverse kinematics of their foot references (the compiled code's)."""
+        work.q_desired = np.array(q[7:], dtype=float)
         work.v_desired = np.zeros(NUM_JOINTS)
         work.joint_mode = np.zeros(NUM_JOINTS)
-        for i, leg in enumerate(LEGS):
-            if support[i]:
-                continue
-            p_slice, v_slice, _ = foot_reference_slices(i)
-            joints = leg_joint_indices(leg)
-            p_W = foot_ref[p_slice]
-            try:
-                q_leg = leg_inverse_kinematics(leg, R_WB.T @ (p_W - p_WB))
-            except ValueError:
-                continue  # out of reach: the leg stays torque controlled this tick
-            # Joint rates that move the foot at the reference velocity relative to the moving base.
-            J_leg = jacobians[i][:, [6 + j for j in joints]]
-            r = p_W - p_WB
-            w_cross_r = np.array(
-                [w_W[1] * r[2] - w_W[2] * r[1], w_W[2] * r[0] - w_W[0] * r[2], w_W[0] * r[1] - w_W[1] * r[0]]
-            )
-            relative = foot_ref[v_slice] - v_WB - w_cross_r
-            try:
-                rates = np.linalg.solve(J_leg, relative)
-            except np.linalg.LinAlgError:  # a straight knee: the least-squares rates
-                rates = np.linalg.lstsq(J_leg, relative, rcond=None)[0]
-            work.q_desired[joints] = q_leg
-            work.v_desired[joints] = rates
-            work.joint_mode[joints] = MODE_POSITION
+        kernels.swing_joint_references_into(
+            np.asarray(q, dtype=float),
+            np.asarray(v, dtype=float),
+            np.asarray(support, dtype=float),
+            np.asarray(foot_ref, dtype=float),
+            np.ascontiguousarray(jacobians, dtype=float),
+            work.q_desired,
+            work.v_desired,
+            work.joint_mode,
+        )
 
     def _fallback(self, v, d, status):
         d[self._diagnostics_index_of["status"]] = status
-        return -self._config.fallback_joint_damping * np.nan_to_num(v[6:]), d
+        tau = np.zeros(NUM_JOINTS)
+        kernels.joint_damping_into(np.asarray(v, dtype=float), self._config.fallback_joint_damping, tau)
+        return tau, d
 
 
 def CheckTasks(tasks) -> None:

@@ -21,28 +21,39 @@ basis; what the closed forms output is invariant to it, and the force programs, 
 their variables, agree with the reference to their solvers' tolerances.
 """
 
+import collections
 import math
 
 import numpy as np
 from numba import njit
 
-from hosc.compiled_linalg import cholesky_lower, cholesky_solve_in_place, rotation_from_wxyz
+from hosc.actuators.sea import MODE_POSITION
+from hosc.compiled_linalg import (
+    EPS,
+    complete_qr,
+    pinv_and_null_space,
+    rotation_from_wxyz,
+    solve_upper,
+    solve_upper_transposed,
+    well_conditioned,
+)
+from hosc.forces.force_kernels import (
+    METHOD_MIN_TANGENTIAL,
+    closed_form_holds,
+    contact_frames,
+    internal_forces,
+    projected_progress,
+    required_friction,
+    support_transition_weights,
+    unloaded_parametrization,
+)
+from hosc.layout import Layout
 from hosc.model.dynamics_kernels import mass_matrix_and_bias_into
 from hosc.model.leg_kernels import HIP_SIGN_X, HIP_SIGN_Y, leg_in_base_into
 from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
 from hosc.model.terrain_kernels import nearest_box_into
 
 _CACHE = True
-
-# Force methods with a closed form, as codes for the kernels.
-METHOD_NONE = 0
-METHOD_MIN_FORCE = 1
-METHOD_MIN_TANGENTIAL = 2
-WEIGHTING_FIXED = 0
-WEIGHTING_LOAD = 1
-# numpy.linalg.lstsq's rcond=None: machine epsilon times the larger dimension.
-_EPS = 2.220446049250313e-16
-LOAD_WEIGHT_FLOOR = 0.1  # as hosc.forces.contact_forces.LOAD_WEIGHT_FLOOR (checked by a test)
 
 _HIP_SIGN_X, _HIP_SIGN_Y = HIP_SIGN_X, HIP_SIGN_Y
 
@@ -117,262 +128,6 @@ def feet_kinematics_into(q, v, positions, jacobians, jdot_v):
             jdot_v[i, a] = a1[a] + 2.0 * a2[a] + a3[a]
 
 
-# Factorizations -----------------------------------------------------------------------------------------------
-
-
-@njit(cache=_CACHE)
-def complete_qr(A):
-    """A = Q [R; 0] for a tall m x k A: Householder reflections, Q (m x m) accumulated, R (k x k)."""
-    m, k = A.shape
-    work = A.copy()
-    Q = np.eye(m)
-    u = np.empty(m)
-    for j in range(k):
-        norm = 0.0
-        for i in range(j, m):
-            norm += work[i, j] * work[i, j]
-        norm = math.sqrt(norm)
-        if norm == 0.0:
-            continue
-        alpha = -norm if work[j, j] >= 0.0 else norm
-        for i in range(j, m):
-            u[i] = work[i, j]
-        u[j] -= alpha
-        unorm2 = 0.0
-        for i in range(j, m):
-            unorm2 += u[i] * u[i]
-        if unorm2 == 0.0:
-            continue
-        scale = 2.0 / unorm2
-        # work <- (I - 2 u u^T / u^T u) work, Q <- Q (I - 2 u u^T / u^T u)
-        for c in range(j, k):
-            s = 0.0
-            for i in range(j, m):
-                s += u[i] * work[i, c]
-            s *= scale
-            for i in range(j, m):
-                work[i, c] -= s * u[i]
-        for r in range(m):
-            s = 0.0
-            for i in range(j, m):
-                s += Q[r, i] * u[i]
-            s *= scale
-            for i in range(j, m):
-                Q[r, i] -= s * u[i]
-    R = np.zeros((k, k))
-    for i in range(k):
-        for c in range(i, k):
-            R[i, c] = work[i, c]
-    return Q, R
-
-
-@njit(cache=_CACHE)
-def certified_full_rank(R, tolerance):
-    """Whether every singular value of R (upper triangular, k x k) exceeds tolerance * max(largest, 1), proved
-    by bounds: sigma_min >= 1 / |R^-1|_F and sigma_max <= |R|_F. Where this says True, a decomposition by QR
-    gives what the SVD with the same rank tolerance gives (the pseudo-inverse of a full-rank matrix is unique);
-    where it says False, the caller uses the SVD."""
-    k = R.shape[0]
-    if k == 0:
-        return False
-    frobenius = 0.0
-    for i in range(k):
-        if R[i, i] == 0.0:
-            return False
-        for j in range(i, k):
-            frobenius += R[i, j] * R[i, j]
-    # R^-1 column by column (upper triangular), accumulating its Frobenius norm.
-    inverse_frobenius = 0.0
-    x = np.empty(k)
-    for c in range(k):
-        for i in range(k - 1, -1, -1):
-            s = 1.0 if i == c else 0.0
-            for j in range(i + 1, k):
-                s -= R[i, j] * x[j]
-            x[i] = s / R[i, i]
-            inverse_frobenius += x[i] * x[i]
-    return 1.0 / math.sqrt(inverse_frobenius) > tolerance * max(math.sqrt(frobenius), 1.0)
-
-
-@njit(cache=_CACHE)
-def jacobi_svd(B):
-    """B V = W with V (n x n) orthogonal and W's columns orthogonal, for a tall m x n B (m >= n): one-sided
-    Jacobi (Hestenes), to full relative accuracy. sigma_j = |W_j|, sorted in decreasing order (W and V with
-    them). Returns (W, sigma, V): B = sum_j (W_j / sigma_j) sigma_j V_j^T.
-
-    For the few columns here (at most 6) this is a few microseconds, several times less than LAPACK's dgesdd
-    with its workspace, and gives the full V, so the null space too."""
-    m, n = B.shape
-    W = B.copy()
-    V = np.eye(n)
-    for _ in range(60):
-        rotated = False
-        for p in range(n - 1):
-            for q in range(p + 1, n):
-                alpha, beta, gamma = 0.0, 0.0, 0.0
-                for i in range(m):
-                    alpha += W[i, p] * W[i, p]
-                    beta += W[i, q] * W[i, q]
-                    gamma += W[i, p] * W[i, q]
-                if gamma == 0.0 or abs(gamma) <= 1e-15 * math.sqrt(alpha * beta):
-                    continue
-                rotated = True
-                zeta = (beta - alpha) / (2.0 * gamma)
-                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
-                c = 1.0 / math.sqrt(1.0 + t * t)
-                s = c * t
-                for i in range(m):
-                    wp, wq = W[i, p], W[i, q]
-                    W[i, p] = c * wp - s * wq
-                    W[i, q] = s * wp + c * wq
-                for i in range(n):
-                    vp, vq = V[i, p], V[i, q]
-                    V[i, p] = c * vp - s * vq
-                    V[i, q] = s * vp + c * vq
-        if not rotated:
-            break
-    sigma = np.empty(n)
-    for j in range(n):
-        s = 0.0
-        for i in range(m):
-            s += W[i, j] * W[i, j]
-        sigma[j] = math.sqrt(s)
-    order = np.argsort(-sigma)
-    return np.ascontiguousarray(W[:, order]), sigma[order], np.ascontiguousarray(V[:, order])
-
-
-@njit(cache=_CACHE)
-def _jacobi_pinv_apply(W, sigma, V, rank, b):
-    """V_r diag(1 / sigma_r^2) W_r^T b: the pseudo-inverse of B = W V^T, truncated at `rank`, applied to b."""
-    n = V.shape[0]
-    x = np.zeros(n)
-    for j in range(rank):
-        s = 0.0
-        for i in range(W.shape[0]):
-            s += W[i, j] * b[i]
-        s /= sigma[j] * sigma[j]
-        for i in range(n):
-            x[i] += V[i, j] * s
-    return x
-
-
-@njit(cache=_CACHE)
-def pinv_and_null_space(A, b, tolerance):
-    """(A^+ b, an orthonormal basis of null(A), rank) with singular values at or below
-    tolerance * max(largest, 1) counted as zero, as the reference's SVD gives them. Wide matrices of full row
-    rank by a QR of A^T (certified_full_rank), tall ones by one-sided Jacobi, the rest by LAPACK's SVD."""
-    m, n = A.shape
-    if m == 0 or n == 0:
-        return np.zeros(n), np.eye(n), 0
-    if m <= n:
-        Q, R = complete_qr(np.ascontiguousarray(A.T))
-        if certified_full_rank(R, tolerance):
-            x = np.ascontiguousarray(Q[:, :m]) @ solve_upper_transposed(R, b)
-            return x, np.ascontiguousarray(Q[:, m:]), m
-        U, sigma, Vt = np.linalg.svd(np.ascontiguousarray(A), full_matrices=True)
-        rank = _rank(sigma, tolerance)
-        return _pinv_apply(U, sigma, Vt, rank, b), np.ascontiguousarray(Vt[rank:].T), rank
-    W, sigma, V = jacobi_svd(A)
-    rank = _rank(sigma, tolerance)
-    return _jacobi_pinv_apply(W, sigma, V, rank, b), np.ascontiguousarray(V[:, rank:]), rank
-
-
-@njit(cache=_CACHE)
-def solve_upper(R, B):
-    """R^-1 B for upper-triangular R (k x k) and B (k x p)."""
-    k, p = B.shape
-    X = B.copy()
-    for c in range(p):
-        for i in range(k - 1, -1, -1):
-            s = X[i, c]
-            for j in range(i + 1, k):
-                s -= R[i, j] * X[j, c]
-            X[i, c] = s / R[i, i]
-    return X
-
-
-@njit(cache=_CACHE)
-def solve_upper_transposed(R, b):
-    """R^-T b for upper-triangular R (k x k) and a vector b (k)."""
-    k = b.shape[0]
-    x = b.copy()
-    for i in range(k):
-        s = x[i]
-        for j in range(i):
-            s -= R[j, i] * x[j]
-        x[i] = s / R[i, i]
-    return x
-
-
-@njit(cache=_CACHE)
-def _well_conditioned(R, tolerance, floor):
-    """Whether |diag R| has no entry at or below tolerance * max(max |diag R|, floor) (and R is not empty)."""
-    k = R.shape[0]
-    if k == 0:
-        return False
-    smallest, largest = math.inf, 0.0
-    for i in range(k):
-        d = abs(R[i, i])
-        smallest = min(smallest, d)
-        largest = max(largest, d)
-    return smallest > tolerance * max(largest, floor)
-
-
-@njit(cache=_CACHE)
-def svd(A):
-    """Full SVD, as numpy.linalg.svd(A, full_matrices=True), also for empty matrices."""
-    m, n = A.shape
-    if m == 0 or n == 0:
-        return np.eye(m), np.zeros(0), np.eye(n)
-    return np.linalg.svd(np.ascontiguousarray(A), full_matrices=True)
-
-
-@njit(cache=_CACHE)
-def _rank(sigma, tolerance):
-    top = sigma[0] if sigma.shape[0] else 0.0
-    threshold = tolerance * max(top, 1.0)
-    rank = 0
-    for s in sigma:
-        if s > threshold:
-            rank += 1
-    return rank
-
-
-@njit(cache=_CACHE)
-def _pinv_apply(U, sigma, Vt, rank, b):
-    """Vt[:rank].T @ ((U[:, :rank].T @ b) / sigma[:rank])."""
-    n = Vt.shape[1]
-    x = np.zeros(n)
-    for i in range(rank):
-        s = 0.0
-        for r in range(U.shape[0]):
-            s += U[r, i] * b[r]
-        s /= sigma[i]
-        for j in range(n):
-            x[j] += Vt[i, j] * s
-    return x
-
-
-@njit(cache=_CACHE)
-def least_squares(matrix, target, rcond):
-    """argmin |matrix x - target| by a Cholesky solve of the normal equations when they are well conditioned,
-    else the minimum-norm least squares (as hosc.forces.contact_forces._least_squares)."""
-    n = matrix.shape[1]
-    if n == 0:
-        return np.zeros(0)
-    L, ok = cholesky_lower(matrix.T @ matrix)
-    if ok:
-        smallest, largest = math.inf, 0.0
-        for i in range(n):
-            smallest = min(smallest, L[i, i])
-            largest = max(largest, L[i, i])
-        if smallest > math.sqrt(rcond) * max(largest, 1e-12):
-            y = (matrix.T @ target).reshape(n, 1)
-            cholesky_solve_in_place(L, y)
-            return y[:, 0].copy()
-    return np.linalg.lstsq(np.ascontiguousarray(matrix), np.ascontiguousarray(target), rcond)[0]
-
-
 # Algorithm 1 and Eq. (8) ----------------------------------------------------------------------------------------
 
 
@@ -391,7 +146,7 @@ def prioritize(J, jdot_v, r_dd, offsets, n, tolerance, Q, R, use_qr):
     first = 0
     if use_qr and num_tasks > 0:
         m = R.shape[0]
-        if _well_conditioned(R, tolerance, 1.0):
+        if well_conditioned(R, tolerance, 1.0):
             rhs = r_dd[offsets[0] : offsets[1]] - jdot_v[offsets[0] : offsets[1]]
             qdd += np.ascontiguousarray(Q[:, :m]) @ solve_upper_transposed(R, rhs)
             Z = np.ascontiguousarray(Q[:, m:])
@@ -461,153 +216,11 @@ def motion_forces(M, h, J_s, qdd, tau_m, N_P, Q, R):
         rhs[6 + j, 0] += tau_m[j]
         for c in range(r):
             rhs[6 + j, 1 + c] = N_P[j, c]
-    if _well_conditioned(R, 1e-9, 1.0):
+    if well_conditioned(R, 1e-9, 1.0):
         solution = solve_upper(R, np.ascontiguousarray(Q[:, :m].T) @ rhs)
     else:
-        solution = np.linalg.lstsq(np.ascontiguousarray(J_s.T), rhs, _EPS * max(n, m))[0]
+        solution = np.linalg.lstsq(np.ascontiguousarray(J_s.T), rhs, EPS * max(n, m))[0]
     return solution[:, 0].copy(), np.ascontiguousarray(solution[:, 1:])
-
-
-# Sec. VI's closed forms ---------------------------------------------------------------------------------------
-
-
-@njit(cache=_CACHE)
-def contact_frames(normals):
-    """As hosc.forces.contact_forces.ContactFrames (normals already checked to be directions)."""
-    c = normals.shape[0]
-    frames = np.empty((c, 3, 3))
-    for i in range(c):
-        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
-        norm = math.sqrt(nx * nx + ny * ny + nz * nz)
-        nx, ny, nz = nx / norm, ny / norm, nz / norm
-        if abs(nx) < 0.9:
-            ax, ay, az = 0.0, -nz, ny
-        else:
-            ax, ay, az = nz, 0.0, -nx
-        a_norm = math.sqrt(ax * ax + ay * ay + az * az)
-        ax, ay, az = ax / a_norm, ay / a_norm, az / a_norm
-        frames[i, 0, 0], frames[i, 0, 1], frames[i, 0, 2] = ax, ny * az - nz * ay, nx
-        frames[i, 1, 0], frames[i, 1, 1], frames[i, 1, 2] = ay, nz * ax - nx * az, ny
-        frames[i, 2, 0], frames[i, 2, 1], frames[i, 2, 2] = az, nx * ay - ny * ax, nz
-    return frames
-
-
-@njit(cache=_CACHE)
-def required_friction(F_s, frames, unloaded_below):
-    """As hosc.forces.contact_forces.RequiredFriction."""
-    c = frames.shape[0]
-    ratio = np.empty(c)
-    for i in range(c):
-        g = np.zeros(3)
-        for a in range(3):
-            for b in range(3):
-                g[a] -= frames[i, b, a] * F_s[3 * i + b]
-        magnitude = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
-        if unloaded_below > 0 and magnitude < unloaded_below:
-            ratio[i] = 0.0
-        elif g[2] > 1e-9:
-            ratio[i] = math.sqrt(g[0] * g[0] + g[1] * g[1]) / g[2]
-        else:
-            ratio[i] = math.inf
-    return ratio
-
-
-@njit(cache=_CACHE)
-def _tangential_selection(frames, alphas):
-    c = frames.shape[0]
-    D_T = np.zeros((2 * c, 3 * c))
-    for i in range(c):
-        for a in range(2):
-            for b in range(3):
-                D_T[2 * i + a, 3 * i + b] = alphas[i] * frames[i, b, a]
-    return D_T
-
-
-@njit(cache=_CACHE)
-def _tangential_then_total(B, b, A, F):
-    x, Z, rank = pinv_and_null_space(B, b, 1e-9)
-    x = -x
-    if rank < B.shape[1]:
-        x = x - Z @ least_squares(A @ Z, F + A @ x, 1e-9)
-    return x
-
-
-@njit(cache=_CACHE)
-def _unloaded_parametrization(F_sm, A, unloaded):
-    """(particular, Z): every tau_0 with which foot `unloaded` carries no force is particular + Z w."""
-    C = np.ascontiguousarray(A[3 * unloaded : 3 * unloaded + 3])
-    d = -F_sm[3 * unloaded : 3 * unloaded + 3]
-    r = C.shape[1]
-    if r <= 3:
-        return np.linalg.lstsq(C, d, _EPS * max(3, r))[0], np.zeros((r, 0))
-    Q, R = complete_qr(np.ascontiguousarray(C.T))
-    if not _well_conditioned(R, 1e-9, 1.0):
-        _, sigma, Vt = svd(C)
-        top = max(sigma[0], 1.0)
-        rank = 0
-        for s in sigma:
-            if s > 1e-9 * top:
-                rank += 1
-        return np.linalg.lstsq(C, d, _EPS * max(3, r))[0], np.ascontiguousarray(Vt[rank:].T)
-    return np.ascontiguousarray(Q[:, :3]) @ solve_upper_transposed(R, d), np.ascontiguousarray(Q[:, 3:])
-
-
-@njit(cache=_CACHE)
-def _min_tangential(F_sm, A, frames, alphas, unloaded):
-    D_T = _tangential_selection(frames, alphas)
-    if unloaded < 0:
-        return _tangential_then_total(D_T @ A, D_T @ F_sm, A, F_sm)
-    particular, Z = _unloaded_parametrization(F_sm, A, unloaded)
-    if Z.shape[1] == 0:
-        return particular
-    F_particular = F_sm + A @ particular
-    AZ = A @ Z
-    w = _tangential_then_total(D_T @ AZ, D_T @ F_particular, AZ, F_particular)
-    return particular + Z @ w
-
-
-@njit(cache=_CACHE)
-def _load_weights(normal_forces, alphas, unloaded):
-    c = normal_forces.shape[0]
-    total, count = 0.0, 0
-    for i in range(c):
-        if i != unloaded:
-            total += normal_forces[i]
-            count += 1
-    weights = alphas.copy()
-    mean = total / count if count else 0.0
-    if not mean > 0.0:
-        return weights
-    for i in range(c):
-        if i != unloaded:
-            weights[i] *= mean / max(normal_forces[i], LOAD_WEIGHT_FLOOR * mean)
-    return weights
-
-
-@njit(cache=_CACHE)
-def internal_forces(F_sm, A, frames, alphas, method, weighting, unloaded):
-    """tau_0 of a closed-form force method: none, (26) or (29) (with `weighting` fixed or load); with
-    unloaded >= 0, (29) with that support foot carrying nothing (Eq. 33's three-leg distributions), as
-    ContactForceAllocator.AllocateInternalForces without limit_torques."""
-    r = A.shape[1]
-    if r == 0:
-        return np.zeros(0)
-    if unloaded < 0 and method == METHOD_NONE:
-        return np.zeros(r)
-    if unloaded < 0 and method == METHOD_MIN_FORCE:
-        return -least_squares(A, F_sm, 1e-9)
-    tau_0 = _min_tangential(F_sm, A, frames, alphas, unloaded)
-    if weighting == WEIGHTING_FIXED:
-        return tau_0
-    F_s = F_sm + A @ tau_0
-    c = frames.shape[0]
-    normal_forces = np.empty(c)
-    for i in range(c):
-        s = 0.0
-        for a in range(3):
-            s += frames[i, a, 2] * F_s[3 * i + a]
-        normal_forces[i] = -s
-    return _min_tangential(F_sm, A, frames, _load_weights(normal_forces, alphas, unloaded), unloaded)
 
 
 def CompiledCodeIsCached() -> bool:
@@ -635,16 +248,17 @@ COMPENSATION_NONE = 0
 COMPENSATION_MEASURED = 1
 COMPENSATION_GIVEN = 2
 COMPENSATION_PREDICTED = 3
-# tick()'s status codes (as the controller's diagnostics status values).
+# The tick's status codes: the controller's diagnostics `status` values (hosc.control.hybrid_osc.STATUS_NAMES).
 STATUS_OK = 0
-STATUS_RANK_DEFICIENT = 2
-STATUS_NOT_FINITE = 3
+STATUS_NO_SUPPORT = 1  # no foot in support: joint damping
+STATUS_RANK_DEFICIENT = 2  # the support constraints or P S^T lost rank: joint damping
+STATUS_NOT_FINITE = 3  # a NaN or infinity appeared in the solution: joint damping
 # Not a diagnostics status: the guarded closed form (tick()'s guard_limits) missed a limit, so the caller
 # allocates from F_sm, A and N_P in `motion`, as without a closed form (the closed form's values in `out` are
 # not the tick's).
 STATUS_ALLOCATE = 4
-MIN_SHIFT_FOR_PROGRESS = 0.02  # as hosc.control.hybrid_osc (checked by a test)
-MODE_POSITION = 1.0  # as hosc.actuators.sea.MODE_POSITION (checked by a test)
+# Below this way-point distance [m] the load progress x of Eq. (33) is the shift's elapsed time fraction.
+MIN_SHIFT_FOR_PROGRESS = 0.02
 # tick()'s `out` vector: fixed entries, then per task its rank, residual and error (3 x the number of tasks).
 OUT_STATUS = 0
 OUT_TAU = 1
@@ -719,42 +333,31 @@ def _pd(kp, kd, error, error_rate, feedforward):
 
 
 @njit(cache=_CACHE)
-def _projected_progress(r_b, r_0, r_1):
-    delta = r_1 - r_0
-    length = math.sqrt(delta @ delta)
-    if length < 1e-9:
-        return 1.0
-    n_01 = delta / length
-    return min(max(((r_b - r_0) @ n_01) / (delta @ n_01), 0.0), 1.0)
-
-
-@njit(cache=_CACHE)
-def _closed_form_holds(F_sm, A, frames, tau_m, N_P, tau_0, unloaded, limits, min_normal):
-    """Whether a closed-form distribution keeps the torque limits (on the joints the internal forces act on) and
-    every pressing foot's least normal force (but `unloaded`'s), with the comparisons of
-    ContactForceAllocator._tangential (a NaN fails them)."""
-    r = N_P.shape[1]
-    if r == 0:
-        return True  # no internal force: nothing to choose, as the allocator takes it
-    tau = tau_m + N_P @ tau_0
-    for i in range(tau.shape[0]):
-        acted = 0.0
-        for j in range(r):
-            acted = max(acted, abs(N_P[i, j]))
-        limit = limits[i] if acted > 1e-9 else np.inf
-        if not abs(tau[i]) <= limit:
-            return False
-    if min_normal > -np.inf:
-        F_s = F_sm + A @ tau_0
-        for k in range(frames.shape[0]):
-            if k == unloaded:
-                continue
-            normal = 0.0
-            for a in range(3):
-                normal -= frames[k, a, 2] * F_s[3 * k + a]
-            if not normal >= min_normal:
-                return False
-    return True
+def swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v_desired, joint_mode):
+    """The position-controlled swing legs' joint references (hybrid mode, Sec. V): for each leg not in support
+    (support: 0/1 per leg), the joint angles that put its foot at its reference (inverse kinematics in the base
+    frame) and the joint rates that move it at the reference velocity relative to the moving base, through the
+    foot's Jacobian (4, 3, 18) given; written into q_desired, v_desired and joint_mode (MODE_POSITION) at its joints.
+    A leg whose reference is out of reach is left as it is: torque controlled this tick."""
+    R_WB = rotation_from_wxyz(q[0:4])
+    p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
+    for i in range(4):
+        if support[i] > 0.5:
+            continue
+        p_W = foot_ref[9 * i : 9 * i + 3]
+        ok, q_leg = leg_inverse_kinematics(i, R_WB.T @ (p_W - p_WB))
+        if not ok:
+            continue
+        J_leg = np.ascontiguousarray(jacobians[i, :, 6 + 3 * i : 9 + 3 * i])
+        relative = foot_ref[9 * i + 3 : 9 * i + 6] - v_WB - _cross(w_W, p_W - p_WB)
+        try:
+            rates = np.linalg.solve(J_leg, relative)
+        except Exception:  # a straight knee: the least-squares rates
+            rates = np.linalg.lstsq(J_leg, relative, EPS * 3)[0]
+        for j in range(3):
+            q_desired[3 * i + j] = q_leg[j]
+            v_desired[3 * i + j] = rates[j]
+            joint_mode[3 * i + j] = MODE_POSITION
 
 
 @njit(cache=_CACHE)
@@ -829,7 +432,6 @@ def tick(
     swing = np.flatnonzero(support == 0)
     c = legs.shape[0]
     ns = swing.shape[0]
-    R_WB = rotation_from_wxyz(q[0:4])
     task_errors = np.zeros(num_tasks)
     task_ranks = np.zeros(num_tasks)
     task_residuals = np.zeros(num_tasks)
@@ -838,22 +440,7 @@ def tick(
     v_desired = np.zeros(12)
     joint_mode = np.zeros(12)
     if hybrid:
-        p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
-        for i in swing:
-            p_W = foot_ref[9 * i : 9 * i + 3]
-            ok, q_leg = leg_inverse_kinematics(i, R_WB.T @ (p_W - p_WB))
-            if not ok:
-                continue  # out of reach: the leg stays torque controlled this tick
-            J_leg = np.ascontiguousarray(jacobians[i, :, 6 + 3 * i : 9 + 3 * i])
-            relative = foot_ref[9 * i + 3 : 9 * i + 6] - v_WB - _cross(w_W, p_W - p_WB)
-            try:
-                rates = np.linalg.solve(J_leg, relative)
-            except Exception:  # a straight knee: the least-squares rates
-                rates = np.linalg.lstsq(J_leg, relative, _EPS * 3)[0]
-            for j in range(3):
-                q_desired[3 * i + j] = q_leg[j]
-                v_desired[3 * i + j] = rates[j]
-                joint_mode[3 * i + j] = MODE_POSITION
+        swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v_desired, joint_mode)
     # Rows of each task this tick, in the order Algorithm 1 solves them.
     extra = hybrid and ns > 0  # the swing joints' accelerations, right after the support constraints
     rows = np.zeros(num_tasks, dtype=np.int64)
@@ -921,7 +508,7 @@ def tick(
                 rate = foot_ref[9 * i + 3 : 9 * i + 6] - jacobians[i] @ v
                 rdd[row + 3 * k : row + 3 * k + 3] = _pd(kp, kd, error, rate, foot_ref[9 * i + 6 : 9 * i + 9])
         elif kind == TASK_JOINT_POSTURE:
-            error = q_nominal - q[7:]
+            error = q_nominal[t] - q[7:]
             for a in range(12):
                 J[row + a, 6 + a] = 1.0
             rdd[row : row + 12] = _pd(kp, kd, error, -v[6:], np.zeros(12))
@@ -1020,22 +607,18 @@ def tick(
                 foot_alphas = alphas[legs].copy()
                 tau_0 = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, -1)
                 guarded = guard_limits.shape[0] > 0
-                holds = not guarded or _closed_form_holds(
+                holds = not guarded or closed_form_holds(
                     F_sm, A, frames, tau_m, N_P, tau_0, -1, guard_limits, guard_min_normal
                 )
                 landed, next_leg = int(transition[6]), int(transition[7])
                 if eq33 and c == 4 and (landed >= 0 or next_leg >= 0) and A.shape[1] > 0:
                     shift = transition[3:6] - transition[0:3]
                     if math.sqrt(shift @ shift) >= MIN_SHIFT_FOR_PROGRESS:
-                        x = _projected_progress(q[4:7], transition[0:3], transition[3:6])
+                        x = projected_progress(q[4:7], transition[0:3], transition[3:6])
                     else:
                         x = transition[8]
                     load_progress = x
-                    x = min(max(x, 0.0), 1.0)
-                    if x <= 0.5:
-                        w_4, w_i, w_j = 2 * x, 1 - 2 * x, 0.0
-                    else:
-                        w_4, w_i, w_j = 2 * (1 - x), 0.0, 2 * x - 1
+                    w_4, w_i, w_j = support_transition_weights(x)
                     blend = np.zeros(tau_0.shape[0])
                     for w, leg in ((w_i, landed), (w_j, next_leg)):
                         if w > 0.0:
@@ -1044,10 +627,10 @@ def tick(
                             else:
                                 three = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, leg)
                                 if guarded and holds:
-                                    holds = _closed_form_holds(
+                                    holds = closed_form_holds(
                                         F_sm, A, frames, tau_m, N_P, three, leg, guard_limits, guard_min_normal
                                     )
-                                    if not holds and _unloaded_parametrization(F_sm, A, leg)[1].shape[1] == 0:
+                                    if not holds and unloaded_parametrization(F_sm, A, leg)[1].shape[1] == 0:
                                         # The unloaded foot fixes every internal force: the allocator keeps the
                                         # closed form, unflagged, and so does the tick.
                                         holds = True
@@ -1122,25 +705,41 @@ def measured_acceleration(q_joints, resolution, history, count, measured, period
     return new_history, new_measured, count
 
 
-# A whole tick for the closed-form force methods ------------------------------------------------------------------
+# The staged tick: begin, solve, finish --------------------------------------------------------------------------
 
-# TickMemory's vector (hosc.control.hybrid_osc.TickMemory.to_vector lays it out).
-MEM_Q_HISTORY = 0  # (3, 12), oldest first
-MEM_Q_HISTORY_COUNT = 36
-MEM_MEASURED_QDD = 37
-MEM_PREVIOUS_QDD = 49
-MEM_AWAITING = 67
-MEM_LATE_TIME = 71
-MEM_PLANNED_BEFORE = 75
-MEM_REQUIRED_MU_MAX = 79
-MEM_FALLBACKS = 80
-MEM_TORQUE_LIMITED = 81
-MEM_TORQUE_INFEASIBLE = 82
-MEM_SATURATED_TICKS = 83
-MEM_SATURATION_MAX = 84
-MEM_NORMAL_LIMITED = 85
-MEMORY_SIZE = 86
-# step()'s `layout` argument: where the diagnostics' entries are (MakeDiagnosticsView's order).
+# TickMemory's vector, as hosc.control.hybrid_osc.TickMemory's fields (its to_vector and from_vector use this too).
+MEMORY = Layout(
+    ("q_history", 36),  # (3, 12), oldest first
+    ("q_history_count", 1),
+    ("measured_qdd", 12),
+    ("previous_qdd", 18),
+    ("awaiting_contact", 4),
+    ("late_time", 4),
+    ("planned_before", 4),
+    ("required_mu_max", 1),
+    ("allocator_fallbacks", 1),
+    ("allocator_torque_limited", 1),
+    ("allocator_torque_infeasible", 1),
+    ("torque_saturated_ticks", 1),
+    ("torque_saturation_max", 1),
+    ("allocator_normal_limited", 1),
+)
+MEM_Q_HISTORY = MEMORY.start("q_history")
+MEM_Q_HISTORY_COUNT = MEMORY.start("q_history_count")
+MEM_MEASURED_QDD = MEMORY.start("measured_qdd")
+MEM_PREVIOUS_QDD = MEMORY.start("previous_qdd")
+MEM_AWAITING = MEMORY.start("awaiting_contact")
+MEM_LATE_TIME = MEMORY.start("late_time")
+MEM_PLANNED_BEFORE = MEMORY.start("planned_before")
+MEM_REQUIRED_MU_MAX = MEMORY.start("required_mu_max")
+MEM_FALLBACKS = MEMORY.start("allocator_fallbacks")
+MEM_TORQUE_LIMITED = MEMORY.start("allocator_torque_limited")
+MEM_TORQUE_INFEASIBLE = MEMORY.start("allocator_torque_infeasible")
+MEM_SATURATED_TICKS = MEMORY.start("torque_saturated_ticks")
+MEM_SATURATION_MAX = MEMORY.start("torque_saturation_max")
+MEM_NORMAL_LIMITED = MEMORY.start("allocator_normal_limited")
+MEMORY_SIZE = MEMORY.size
+# StepSettings.layout: where the diagnostics' entries are (MakeDiagnosticsView's order).
 D_STATUS = 0
 D_NUM_SUPPORT = 1
 D_TORQUE_RANK = 2
@@ -1153,13 +752,77 @@ D_SATURATION = 8  # the first of 12
 D_FORCES = 9  # the first of 12
 D_TASK_RANKS = 10  # the first of one per task; residuals and errors follow in blocks of as many
 D_QDD = 11  # the first of 18
-# Terrains whose normals step() computes.
+LAYOUT_SIZE = 12
+# Terrains whose normals the kernels compute (hosc.model.terrain.Terrain.kernel_parameters).
 TERRAIN_FLAT = 0
 TERRAIN_STEM = 1
 TERRAIN_BOXES = 2
-STATUS_NO_SUPPORT = 1
 _LARGEST = 1.7976931348623157e308
-LATE_FOOT_SEARCH = np.array([0.005, 0.1, 0.03])  # as hosc.control.hybrid_osc's LATE_FOOT_* (checked by a test)
+# A planned support foot that has not touched the ground is moved this far [m] along the surface normal below its
+# foothold, and further at the search speed up to the maximum reach, until it does (late_feet_into).
+LATE_FOOT_REACH = 0.005
+LATE_FOOT_SEARCH_SPEED = 0.1  # m/s
+LATE_FOOT_MAX_REACH = 0.03  # m
+
+# What the staged tick reads, its constants, the rows and terms Python hands it, and its buffers.
+StepInputs = collections.namedtuple(
+    "StepInputs", ["q", "v", "planned", "contact", "base_ref", "foot_ref", "transition", "tau_measured"]
+)
+StepSettings = collections.namedtuple(
+    "StepSettings",
+    [
+        "task_kinds",  # TASK_* per task, in priority order
+        "task_kp",
+        "task_kd",
+        "q_nominal",  # (T, 12): each joint posture task's nominal joint angles
+        "hybrid",  # the hybrid mode of Sec. V
+        "compensation",  # COMPENSATION_*
+        "tolerance",  # the singular value tolerance of the pseudo-inverses
+        "w_inv_sqrt",  # W^-1/2 of Eq. (8)'s weighted pseudo-inverse (12)
+        "weighted",  # whether W is not the identity
+        "flat",  # the flat-ground normals (Fig. 9)
+        "alphas",  # Eq. (28)'s geometric weights per leg (4)
+        "closed_form",  # whether the tick computes the force method in closed form
+        "method",  # METHOD_* of that closed form
+        "weighting",  # WEIGHTING_*
+        "eq33",  # Eq. (33)'s load transitions
+        "unloaded_force",  # below this [N] a foot counts as unloaded in the required friction
+        "program_start",  # compute (29) as the start of Python's force program
+        "guard_limits",  # the torque limits the closed form must keep (12; empty: no guard)
+        "guard_min_normal",  # the least normal force it must keep [N] (-inf: none)
+        "resolution",  # the encoders' resolution for V-B [rad]
+        "period",  # [s]
+        "cutoff",  # V-B's low-pass cut-off [Hz]
+        "effort_limit",  # (12) [N m]
+        "fallback_damping",  # [N m s/rad]
+        "excess_tolerance",  # a clipped torque above this counts the tick as saturated [N m]
+        "terrain_kind",  # TERRAIN_*
+        "terrain_parameters",
+        "layout",  # D_* -> index into the diagnostics
+    ],
+)
+Given = collections.namedtuple("Given", ["J", "jdot_v", "r_dd", "offsets", "errors", "qdd_k", "P"])
+StepWork = collections.namedtuple(
+    "StepWork",
+    [
+        "q",  # (19) the positions with the quaternion normalized
+        "support",  # (4) int: the feet that support this tick (late feet are not)
+        "foot_ref",  # (36) the swing foot references, the late feet's moved down
+        "M",
+        "h",
+        "positions",
+        "jacobians",
+        "jdot_v",
+        "true_normals",  # (4, 3) the terrain's normals at the feet
+        "normals",  # (4, 3) the normals the forces are shaped along
+        "measured_qdd",  # (12) V-B's filtered joint accelerations
+        "tau",  # (12) the torques applied
+        "d",  # the diagnostics
+        "memory_out",  # the next memory
+        "out",  # tick()'s outputs (OUT_*)
+        "motion",  # tick()'s motion (MOTION_*)
+    ],
+)
 
 
 @njit(cache=_CACHE)
@@ -1190,48 +853,15 @@ def needs_foot_contact(planned, memory):
 
 
 @njit(cache=_CACHE)
-def step(q_in, v_in, planned, contact, base_ref, foot_ref_in, transition, tau_measured, memory, settings, tree, work):
-    """ControllerTick.Step for the closed-form force methods, with no task given by Python: the late feet's search
-    for the ground, the kinematics and dynamics, tick(), the effort limits and the next memory, in one call.
+def late_feet_into(planned, contact, memory, period, terrain_kind, terrain_parameters, support, foot_ref, memory_out):
+    """Which feet support this tick (support, 0/1 per leg), and the late feet's search for the ground.
 
-    settings: the tick's constants (ControllerTick builds the tuple); tree: the dynamics' parameters
-    (hosc.model.dynamics_kernels); work: (out, motion, M, h, positions, jacobians, jdot_v, tau, d, memory_out),
-    written. Returns whether the swing legs' joint references in out (OUT_Q_DESIRED...) are this tick's (False:
-    a fallback before they were computed, or torque mode).
-    """
-    (
-        task_kinds,
-        task_kp,
-        task_kd,
-        q_nominal,
-        hybrid,
-        compensation,
-        tolerance,
-        w_inv_sqrt,
-        weighted,
-        flat,
-        alphas,
-        method,
-        weighting,
-        eq33,
-        unloaded_force,
-        resolution,
-        period,
-        cutoff,
-        effort_limit,
-        fallback_damping,
-        excess_tolerance,
-        terrain_kind,
-        terrain_parameters,
-        layout,
-    ) = settings
-    out, motion, M, h, positions, jacobians, jdot_v, tau, d, memory_out = work
-    num_tasks = task_kinds.shape[0]
-    memory_out[:] = memory
-    d[:] = 0.0
-    # A foot the plan puts back in support only counts once it has touched the ground (see ControllerTick.Step).
-    support = np.zeros(4, dtype=np.int64)
-    foot_ref = foot_ref_in.copy()
+    A foot the plan puts back in support (planned > 0.5) only counts once it has touched the ground (contact >= 0.5):
+    a late foot stays a swing foot, its reference moved down along the terrain's normal by LATE_FOOT_REACH and
+    further at LATE_FOOT_SEARCH_SPEED the longer it is late, up to LATE_FOOT_MAX_REACH, at rest. Once down it stays a
+    support foot even when Eq. (33) unloads it below the contact threshold before its next lift-off. Reads the
+    memory's awaiting, late-time and planned-before entries and writes them into memory_out; foot_ref (36) is
+    modified in place."""
     normal = np.empty(3)
     for i in range(4):
         planned_support = planned[i] > 0.5
@@ -1243,137 +873,206 @@ def step(q_in, v_in, planned, contact, base_ref, foot_ref_in, transition, tau_me
         memory_out[MEM_PLANNED_BEFORE + i] = 1.0 if planned_support else 0.0
         support[i] = 1 if planned_support and not awaiting else 0
         if awaiting:
-            # Search for the ground: reach further down the longer the foot is late.
             terrain_normal_into(terrain_kind, terrain_parameters, foot_ref[9 * i : 9 * i + 3], normal)
-            reach = min(LATE_FOOT_SEARCH[0] + LATE_FOOT_SEARCH[1] * late, LATE_FOOT_SEARCH[2])
+            reach = min(LATE_FOOT_REACH + LATE_FOOT_SEARCH_SPEED * late, LATE_FOOT_MAX_REACH)
             for c in range(3):
                 foot_ref[9 * i + c] -= reach * normal[c]
                 foot_ref[9 * i + 3 + c] = 0.0
                 foot_ref[9 * i + 6 + c] = 0.0
-    num_support = support.sum()
-    d[layout[D_NUM_SUPPORT]] = num_support
-    d[layout[D_ALLOCATOR_FALLBACKS]] = memory[MEM_FALLBACKS]
-    references = False
-    status = STATUS_OK
-    if not (math.isfinite(q_in @ q_in) and math.isfinite(v_in @ v_in)):
-        status = STATUS_NOT_FINITE
-    elif num_support == 0:
-        status = STATUS_NO_SUPPORT
-    else:
-        q = q_in.copy()
-        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        for c in range(4):
-            q[c] /= norm  # as RobotModel.SetState normalizes it
-        mass_matrix_and_bias_into(q, v_in, *tree, M, h)
-        feet_kinematics_into(q, v_in, positions, jacobians, jdot_v)
-        measured_qdd = memory[MEM_MEASURED_QDD : MEM_MEASURED_QDD + 12].copy()
-        if hybrid:
-            history, measured_qdd, count = measured_acceleration(
-                q[7:],
-                resolution,
-                memory[MEM_Q_HISTORY : MEM_Q_HISTORY + 36].copy().reshape(3, 12),
-                int(memory[MEM_Q_HISTORY_COUNT]),
-                measured_qdd,
-                period,
-                cutoff,
-            )
-            memory_out[MEM_Q_HISTORY : MEM_Q_HISTORY + 36] = history.ravel()
-            memory_out[MEM_Q_HISTORY_COUNT] = count
-            memory_out[MEM_MEASURED_QDD : MEM_MEASURED_QDD + 12] = measured_qdd
-        true_normals = np.empty((4, 3))
-        for i in range(4):
-            terrain_normal_into(terrain_kind, terrain_parameters, positions[i], true_normals[i])
-        normals = true_normals
-        if flat:
-            normals = np.zeros((4, 3))
-            normals[:, 2] = 1.0
-        status = tick(
-            q,
-            v_in,
-            support,
-            contact,
-            base_ref,
-            foot_ref,
-            transition,
-            M,
-            h,
-            positions,
-            jacobians,
-            jdot_v,
-            task_kinds,
-            task_kp,
-            task_kd,
-            q_nominal,
-            np.zeros((0, 18)),
-            np.zeros(0),
-            np.zeros(0),
-            np.zeros(num_tasks + 1, dtype=np.int64),
-            np.zeros(num_tasks),
-            hybrid,
-            compensation,
-            tau_measured,
-            measured_qdd,
-            memory[MEM_PREVIOUS_QDD : MEM_PREVIOUS_QDD + 18].copy(),
-            np.zeros(0),
-            tolerance,
-            True,
-            np.zeros((0, 18)),
-            w_inv_sqrt,
-            weighted,
-            normals,
-            true_normals,
-            flat,
-            alphas,
-            True,
-            method,
-            weighting,
-            eq33,
-            unloaded_force,
-            False,
-            np.zeros(0),
-            -np.inf,
-            out,
-            motion,
-        )
-        references = hybrid
-        tasks = layout[D_TASK_RANKS]
-        d[tasks : tasks + 3 * num_tasks] = out[OUT_TASKS : OUT_TASKS + 3 * num_tasks]
-        d[layout[D_QDD] : layout[D_QDD] + 18] = out[OUT_QDD : OUT_QDD + 18]
-        memory_out[MEM_PREVIOUS_QDD : MEM_PREVIOUS_QDD + 18] = out[OUT_QDD : OUT_QDD + 18]
-        if status != STATUS_RANK_DEFICIENT:
-            d[layout[D_TORQUE_RANK]] = out[OUT_TORQUE_RANK]
-            d[layout[D_INTERNAL_DIM]] = out[OUT_INTERNAL_DIM]
-            tau_m = motion[MOTION_TAU_M : MOTION_TAU_M + 12]
-            if not math.isfinite(tau_m @ tau_m):
-                status = STATUS_NOT_FINITE
-            else:
-                d[layout[D_LOAD_PROGRESS]] = out[OUT_LOAD_PROGRESS]
-                d[layout[D_MU_USED]] = out[OUT_MU_USED]
-                d[layout[D_MU_TRUE]] = out[OUT_MU_TRUE]
-                if num_support >= 2:
-                    memory_out[MEM_REQUIRED_MU_MAX] = max(memory[MEM_REQUIRED_MU_MAX], out[OUT_MU_TRUE])
-                d[layout[D_FORCES] : layout[D_FORCES] + 12] = out[OUT_FORCES : OUT_FORCES + 12]
-    d[layout[D_STATUS]] = status
-    if status == STATUS_OK:
-        tau[:] = out[OUT_TAU : OUT_TAU + 12]
-    else:
-        # Joint damping instead, never NaN (numpy.nan_to_num's rates: NaN as 0, infinities as the largest floats).
-        for j in range(12):
-            rate = v_in[6 + j]
-            if math.isnan(rate):
-                rate = 0.0
-            elif math.isinf(rate):
-                rate = _LARGEST if rate > 0 else -_LARGEST
-            tau[j] = -fallback_damping * rate
-    # The effort limits, as a stage of their own (see ControllerTick.Step).
+
+
+@njit(cache=_CACHE)
+def joint_damping_into(v, damping, tau):
+    """The fallback torques: joint damping -damping * v_joints, never NaN (numpy.nan_to_num's rates: NaN as 0,
+    infinities as the largest floats)."""
+    for j in range(12):
+        rate = v[6 + j]
+        if math.isnan(rate):
+            rate = 0.0
+        elif math.isinf(rate):
+            rate = _LARGEST if rate > 0 else -_LARGEST
+        tau[j] = -damping * rate
+
+
+@njit(cache=_CACHE)
+def effort_limits_into(tau, effort_limit, clipped):
+    """The effort limits as a stage of their own: tau clipped to +-effort_limit in place, what each limit removed
+    (tau_allocated - tau_applied) into clipped; returns the largest |clipped|. Wherever a limit binds, Eq. (1) no
+    longer holds for the forces the allocator chose, so the clipped torque is reported."""
     saturation = 0.0
     for j in range(12):
         applied = min(max(tau[j], -effort_limit[j]), effort_limit[j])
-        clipped = tau[j] - applied
-        d[layout[D_SATURATION] + j] = clipped
-        saturation = max(saturation, abs(clipped))
+        clipped[j] = tau[j] - applied
+        saturation = max(saturation, abs(clipped[j]))
         tau[j] = applied
-    if saturation > excess_tolerance:
-        memory_out[MEM_SATURATED_TICKS] += 1.0
-    memory_out[MEM_SATURATION_MAX] = max(memory[MEM_SATURATION_MAX], saturation)
-    return references
+    return saturation
+
+
+@njit(cache=_CACHE)
+def begin(inputs, memory, settings, tree, work):
+    """The tick's first stage: the support (late feet, late_feet_into), the checks for a state that cannot be
+    controlled (non-finite: STATUS_NOT_FINITE; no support foot: STATUS_NO_SUPPORT), then the controller model's
+    M and h, the feet's kinematics, V-B's measured accelerations and the terrain's normals into `work`. Starts the
+    next memory and the diagnostics. Returns the status."""
+    s, w, layout = settings, work, settings.layout
+    w.memory_out[:] = memory
+    w.d[:] = 0.0
+    w.foot_ref[:] = inputs.foot_ref
+    late_feet_into(
+        inputs.planned,
+        inputs.contact,
+        memory,
+        s.period,
+        s.terrain_kind,
+        s.terrain_parameters,
+        w.support,
+        w.foot_ref,
+        w.memory_out,
+    )
+    num_support = w.support.sum()
+    w.d[layout[D_NUM_SUPPORT]] = num_support
+    w.d[layout[D_ALLOCATOR_FALLBACKS]] = memory[MEM_FALLBACKS]
+    q_in, v = inputs.q, inputs.v
+    if not (math.isfinite(q_in @ q_in) and math.isfinite(v @ v)):
+        return STATUS_NOT_FINITE
+    if num_support == 0:
+        return STATUS_NO_SUPPORT
+    q = w.q
+    q[:] = q_in
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    for c in range(4):
+        q[c] /= norm  # as RobotModel.SetState normalizes it
+    mass_matrix_and_bias_into(q, v, *tree, w.M, w.h)
+    feet_kinematics_into(q, v, w.positions, w.jacobians, w.jdot_v)
+    w.measured_qdd[:] = memory[MEM_MEASURED_QDD : MEM_MEASURED_QDD + 12]
+    if s.hybrid:
+        history, measured_qdd, count = measured_acceleration(
+            q[7:],
+            s.resolution,
+            memory[MEM_Q_HISTORY : MEM_Q_HISTORY + 36].copy().reshape(3, 12),
+            int(memory[MEM_Q_HISTORY_COUNT]),
+            w.measured_qdd.copy(),
+            s.period,
+            s.cutoff,
+        )
+        w.measured_qdd[:] = measured_qdd
+        w.memory_out[MEM_Q_HISTORY : MEM_Q_HISTORY + 36] = history.ravel()
+        w.memory_out[MEM_Q_HISTORY_COUNT] = count
+        w.memory_out[MEM_MEASURED_QDD : MEM_MEASURED_QDD + 12] = measured_qdd
+    for i in range(4):
+        terrain_normal_into(s.terrain_kind, s.terrain_parameters, w.positions[i], w.true_normals[i])
+    if s.flat:
+        w.normals[:] = 0.0
+        w.normals[:, 2] = 1.0
+    else:
+        w.normals[:] = w.true_normals
+    return STATUS_OK
+
+
+@njit(cache=_CACHE)
+def solve(inputs, memory, given, settings, work):
+    """The tick's second stage, after begin: tick() (Algorithm 1, Eq. 8, the swing legs' references and the closed
+    forms of Sec. VI) with the rows Python gave, its diagnostics and memory. Returns STATUS_OK with the torques in
+    work.tau, a fallback's status, or STATUS_ALLOCATE: the caller distributes the forces from `motion` (no closed
+    form, or the guard missed a limit) and writes work.tau."""
+    s, w, layout = settings, work, settings.layout
+    out, motion, d = w.out, w.motion, w.d
+    num_tasks = s.task_kinds.shape[0]
+    status = tick(
+        w.q,
+        inputs.v,
+        w.support,
+        inputs.contact,
+        inputs.base_ref,
+        w.foot_ref,
+        inputs.transition,
+        w.M,
+        w.h,
+        w.positions,
+        w.jacobians,
+        w.jdot_v,
+        s.task_kinds,
+        s.task_kp,
+        s.task_kd,
+        s.q_nominal,
+        given.J,
+        given.jdot_v,
+        given.r_dd,
+        given.offsets,
+        given.errors,
+        s.hybrid,
+        s.compensation,
+        inputs.tau_measured,
+        w.measured_qdd,
+        memory[MEM_PREVIOUS_QDD : MEM_PREVIOUS_QDD + 18].copy(),
+        given.qdd_k,
+        s.tolerance,
+        given.P.shape[0] == 0,
+        given.P,
+        s.w_inv_sqrt,
+        s.weighted,
+        w.normals,
+        w.true_normals,
+        s.flat,
+        s.alphas,
+        s.closed_form,
+        s.method,
+        s.weighting,
+        s.eq33,
+        s.unloaded_force,
+        s.program_start,
+        s.guard_limits,
+        s.guard_min_normal,
+        out,
+        motion,
+    )
+    tasks = layout[D_TASK_RANKS]
+    d[tasks : tasks + 3 * num_tasks] = out[OUT_TASKS : OUT_TASKS + 3 * num_tasks]
+    d[layout[D_QDD] : layout[D_QDD] + 18] = out[OUT_QDD : OUT_QDD + 18]
+    w.memory_out[MEM_PREVIOUS_QDD : MEM_PREVIOUS_QDD + 18] = out[OUT_QDD : OUT_QDD + 18]
+    if status == STATUS_RANK_DEFICIENT:
+        return status
+    d[layout[D_TORQUE_RANK]] = out[OUT_TORQUE_RANK]
+    d[layout[D_INTERNAL_DIM]] = out[OUT_INTERNAL_DIM]
+    tau_m = motion[MOTION_TAU_M : MOTION_TAU_M + 12]
+    if not math.isfinite(tau_m @ tau_m):
+        return STATUS_NOT_FINITE
+    if not s.closed_form or status == STATUS_ALLOCATE:
+        return STATUS_ALLOCATE
+    d[layout[D_LOAD_PROGRESS]] = out[OUT_LOAD_PROGRESS]
+    d[layout[D_MU_USED]] = out[OUT_MU_USED]
+    d[layout[D_MU_TRUE]] = out[OUT_MU_TRUE]
+    if w.support.sum() >= 2:
+        w.memory_out[MEM_REQUIRED_MU_MAX] = max(memory[MEM_REQUIRED_MU_MAX], out[OUT_MU_TRUE])
+    d[layout[D_FORCES] : layout[D_FORCES] + 12] = out[OUT_FORCES : OUT_FORCES + 12]
+    if status == STATUS_NOT_FINITE:
+        return status
+    w.tau[:] = out[OUT_TAU : OUT_TAU + 12]
+    return STATUS_OK
+
+
+@njit(cache=_CACHE)
+def finish(status, inputs, memory, settings, work):
+    """The tick's last stage: joint damping where the status is a fallback's, then the effort limits (what they
+    clip in the diagnostics, the saturated ticks and the largest clip in the memory)."""
+    s, w, layout = settings, work, settings.layout
+    w.d[layout[D_STATUS]] = status
+    w.d[layout[D_ALLOCATOR_FALLBACKS]] = w.memory_out[MEM_FALLBACKS]
+    if status != STATUS_OK:
+        joint_damping_into(inputs.v, s.fallback_damping, w.tau)
+    saturation = effort_limits_into(w.tau, s.effort_limit, w.d[layout[D_SATURATION] : layout[D_SATURATION] + 12])
+    if saturation > s.excess_tolerance:
+        w.memory_out[MEM_SATURATED_TICKS] += 1.0
+    w.memory_out[MEM_SATURATION_MAX] = max(memory[MEM_SATURATION_MAX], saturation)
+
+
+@njit(cache=_CACHE)
+def step(inputs, memory, given, settings, tree, work):
+    """A whole tick where no stage needs Python (the three stages in one call): returns the status, which is
+    STATUS_ALLOCATE where the caller must distribute the forces before it calls finish() itself."""
+    status = begin(inputs, memory, settings, tree, work)
+    if status == STATUS_OK:
+        status = solve(inputs, memory, given, settings, work)
+    if status != STATUS_ALLOCATE:
+        finish(status, inputs, memory, settings, work)
+    return status

@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from hosc.control import kernels
 from hosc.control.task_prioritization import PdAcceleration, QuaternionOrientationError, TaskTerms
 from hosc.model.naming import LEGS, NUM_JOINTS, NUM_VELOCITIES
 from hosc.planning.references import foot_reference_slices, split_base_reference
@@ -66,6 +67,10 @@ class Task(abc.ABC):
             sqrt(weight)). The weights change nothing where the task can be met.
     """
 
+    # The compiled tick's code for this class's math (kernels.TASK_*), or None: its rows come from Evaluate. A
+    # subclass inherits it only as long as it keeps its base's Evaluate.
+    kernel_kind: int | None = None
+
     def __init__(self, name: str, *, kp: float = 0.0, kd: float = 0.0, weight=None):
         if not name or not isinstance(name, str):
             raise ValueError(f"task name={name!r} must be a nonempty string")
@@ -96,6 +101,8 @@ class SupportTask(Task):
     Always the first task on a floating base; the controller uses its rows for Eqs. (4)-(8) and (21)-(23) too.
     """
 
+    kernel_kind = kernels.TASK_SUPPORT
+
     def __init__(self, *, kd: float = 0.0):
         super().__init__("support", kd=kd)
 
@@ -107,6 +114,8 @@ class SupportTask(Task):
 
 class BasePositionTask(Task):
     """The base origin's position p_WB follows the plan's base reference (Sec. VII-B)."""
+
+    kernel_kind = kernels.TASK_BASE_POSITION
 
     def __init__(self, *, kp: float, kd: float, name: str = "base_position"):
         super().__init__(name, kp=kp, kd=kd)
@@ -135,6 +144,8 @@ class CenterOfMassTask(Task):
 class BaseOrientationTask(Task):
     """The base orientation follows the plan's quaternion; the error is the rotation vector of q_des q^-1."""
 
+    kernel_kind = kernels.TASK_BASE_ORIENTATION
+
     def __init__(self, *, kp: float, kd: float, name: str = "base_orientation"):
         super().__init__(name, kp=kp, kd=kd)
 
@@ -145,7 +156,14 @@ class BaseOrientationTask(Task):
 
 
 class SwingFootTask(Task):
-    """The swing feet follow their references (stacked, 3 rows per swing foot); error: the largest distance."""
+    """The swing feet follow their references (stacked, 3 rows per swing foot); error: the largest distance.
+
+    In hybrid mode (Sec. V) the swing legs are position controlled by their actuators, so this task has no rows
+    there: Algorithm 1 takes the swing legs' joint accelerations in their place (right after the support
+    constraints), and the task reports its tracking error in the diagnostics only.
+    """
+
+    kernel_kind = kernels.TASK_SWING_FOOT
 
     def __init__(self, *, kp: float, kd: float, name: str = "swing_foot"):
         super().__init__(name, kp=kp, kd=kd)
@@ -168,6 +186,8 @@ class SwingFootTask(Task):
 
 class JointPostureTask(Task):
     """The joints keep a nominal posture (the lowest priority in the paper's hierarchy)."""
+
+    kernel_kind = kernels.TASK_JOINT_POSTURE
 
     def __init__(self, *, kp: float, kd: float, q_joint_nominal, name: str = "joint_posture"):
         super().__init__(name, kp=kp, kd=kd)

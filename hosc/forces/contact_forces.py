@@ -48,6 +48,8 @@ from pydrake.solvers import (
 )
 from pydrake.symbolic import sqrt
 
+from hosc.forces import force_kernels
+from hosc.forces.force_kernels import LOAD_WEIGHT_FLOOR, NORMAL_FORCE_TOLERANCE
 from hosc.forces.friction_start import LAWSON_ITERATIONS, lawson_start
 from hosc.linalg import complete_qr, solve_upper_triangular, svd
 from hosc.validation import check_choice, check_range
@@ -64,11 +66,6 @@ CONE_SMOOTHING = 1e-9
 # Torque excess [N m] above which the torque-limited (29) reports that the limits could not be met, and the
 # controller counts a tick as saturated: one bit of the drives' torque command (hosc.can.frames.TORQUE_SCALE).
 TORQUE_EXCESS_TOLERANCE = 1e-3
-# How far below min_normal_force (29)'s closed form may leave a foot before unilateral calls its QP [N]: OSQP's
-# own tolerance (eps_abs 1e-5, on forces of tens of newtons) is well below it.
-NORMAL_FORCE_TOLERANCE = 1e-3
-# Smallest normal force LoadWeights() divides by, relative to the support's mean normal force.
-LOAD_WEIGHT_FLOOR = 0.1
 SOLVERS = ("snopt", "ipopt", "clarabel")
 # The SQP programs' unit of force [N], about a foot's share of StarlETH's weight: their forces are of order one
 # beside the friction ratio, so that SNOPT's optimality test, relative to the variables' scale, is met where the
@@ -345,11 +342,9 @@ def _min_tangential(F_sm, A, frames, alphas, unloaded):
 
 
 def SupportTransitionWeights(x: float) -> tuple[float, float, float]:
-    """Weights (w_4, w_i, w_j) of Eq. (33): F_desired = w_4 F^{4} + w_i F^{i} + w_j F^{j}; they sum to one."""
-    x = min(max(float(x), 0.0), 1.0)
-    if x <= 0.5:
-        return 2 * x, 1 - 2 * x, 0.0
-    return 2 * (1 - x), 0.0, 2 * x - 1
+    """Weights (w_4, w_i, w_j) of Eq. (33): F_desired = w_4 F^{4} + w_i F^{i} + w_j F^{j}; they sum to one
+    (force_kernels.support_transition_weights, which the compiled tick uses too)."""
+    return force_kernels.support_transition_weights(float(x))
 
 
 def StaticTangentialFriction(
@@ -403,13 +398,9 @@ def StaticTangentialFriction(
 
 
 def ProjectedProgress(r_b: np.ndarray, r_0: np.ndarray, r_1: np.ndarray) -> float:
-    """x = (r_b - r_0) . n_01 / ((r_1 - r_0) . n_01), the base's progress between way-points (Sec. VII-D2)."""
-    delta = np.asarray(r_1) - np.asarray(r_0)
-    length = np.linalg.norm(delta)
-    if length < 1e-9:
-        return 1.0
-    n_01 = delta / length
-    return float(np.clip((np.asarray(r_b) - r_0) @ n_01 / (delta @ n_01), 0.0, 1.0))
+    """x = (r_b - r_0) . n_01 / ((r_1 - r_0) . n_01), the base's progress between way-points (Sec. VII-D2)
+    (force_kernels.projected_progress, which the compiled tick uses too)."""
+    return force_kernels.projected_progress(*(np.asarray(r, dtype=float) for r in (r_b, r_0, r_1)))
 
 
 class _FrictionProgram:
@@ -830,7 +821,8 @@ class ContactForceAllocator:
         limit = np.full(len(self.torque_limit), np.inf)
         if limits:
             limit = np.where(np.abs(N_P).max(axis=1) > 1e-9, self.torque_limit, np.inf)
-        torques_hold = bool(np.all(np.abs(tau_m + N_P @ tau_0) <= limit))
+        # The guard's checks, as the compiled tick makes them (force_kernels).
+        torques_hold = force_kernels.torques_within_limits(tau_m + N_P @ tau_0, np.ascontiguousarray(N_P), limit)
         pressing, presses = None, True
         if unilateral:
             # The pressing feet's normals n_i^T in their blocks: N F_s stacks n_i . F_s,i.
@@ -839,7 +831,10 @@ class ContactForceAllocator:
             for row, i in enumerate(feet):
                 N[row, 3 * i : 3 * i + 3] = frames[i][:, 2]
             pressing = (N, self.config.min_normal_force)
-            presses = bool(np.all(-(N @ (F_sm + A @ tau_0)) >= self.config.min_normal_force - NORMAL_FORCE_TOLERANCE))
+            # N's rows are the pressing feet's already (the unloaded one left out).
+            presses = force_kernels.feet_press(
+                -(N @ (F_sm + A @ tau_0)), -1, self.config.min_normal_force - NORMAL_FORCE_TOLERANCE
+            )
         if torques_hold and presses:
             return _Tangential(tau_0)
         particular, Z = np.zeros(A.shape[1]), np.eye(A.shape[1])
