@@ -199,26 +199,35 @@ class TickMemory:
 
     def to_vector(self) -> np.ndarray:
         x = np.empty(TickMemory.SIZE)
-        for name in kernels.MEMORY.names:
-            x[kernels.MEMORY.slice(name)] = np.ravel(getattr(self, name))
+        for name, block, _ in _MEMORY_BLOCKS:
+            x[block] = np.ravel(getattr(self, name))
         return x
 
     @staticmethod
     def from_vector(x: np.ndarray) -> "TickMemory":
         x = np.array(x, dtype=float)  # one copy, of which the fields are views: the context's vector stays apart
-        fields = {}
-        for field in dc.fields(TickMemory):
-            block = x[kernels.MEMORY.slice(field.name)]
-            default = getattr(_DEFAULT_MEMORY, field.name)
-            if isinstance(default, np.ndarray):
-                fields[field.name] = block.reshape(default.shape) if default.dtype != bool else block > 0.5
-            else:
-                fields[field.name] = type(default)(block[0])
-        return TickMemory(**fields)
+        return TickMemory(**{name: read(x[block]) for name, block, read in _MEMORY_BLOCKS})
 
 
-_DEFAULT_MEMORY = TickMemory()
-assert sorted(field.name for field in dc.fields(TickMemory)) == sorted(kernels.MEMORY.names)
+def _memory_blocks():
+    """(field, its block of kernels.MEMORY, how to read it back) for each of TickMemory's fields."""
+    default = TickMemory()
+    assert sorted(field.name for field in dc.fields(TickMemory)) == sorted(kernels.MEMORY.names)
+    blocks = []
+    for field in dc.fields(TickMemory):
+        value = getattr(default, field.name)
+        if isinstance(value, np.ndarray) and value.dtype == bool:
+            read = lambda block: block > 0.5  # noqa: E731
+        elif isinstance(value, np.ndarray):
+            read = lambda block, shape=value.shape: block.reshape(shape)  # noqa: E731
+        else:
+            kind = type(value)
+            read = lambda block, kind=kind: kind(block[0])  # noqa: E731
+        blocks.append((field.name, kernels.MEMORY.slice(field.name), read))
+    return tuple(blocks)
+
+
+_MEMORY_BLOCKS = _memory_blocks()
 
 
 @dc.dataclass(frozen=True)
