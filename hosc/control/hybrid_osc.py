@@ -395,7 +395,11 @@ class ControllerTick:
                 memory_out=np.zeros(TickMemory.SIZE),
                 out=self._out,
                 motion=self._motion,
+                began=np.zeros(1, dtype=np.int64),
             )
+            # As the compiled entry points take them (kernels: plain tuples).
+            self._raw_settings, self._raw_work = tuple(self._settings), tuple(self._work)
+            self._raw_no_given = tuple(self._no_given)
 
     def _step_settings(self, model: RobotModel, q_nominal: np.ndarray) -> kernels.StepSettings:
         """The compiled tick's constants."""
@@ -472,7 +476,7 @@ class ControllerTick:
         """The production tick: the stages of kernels.step, in one compiled call where no stage needs Python, else
         begin, the rows Python gives, solve, the allocator and finish one by one."""
         start = time.perf_counter()
-        settings, work = self._settings, self._work
+        work = self._work
         arrays = kernels.StepInputs(
             q=np.asarray(inputs.q, dtype=float),
             v=np.asarray(inputs.v, dtype=float),
@@ -483,31 +487,33 @@ class ControllerTick:
             transition=_NO_TRANSITION if inputs.load_transition is None else np.asarray(inputs.load_transition, float),
             tau_measured=_NO_TORQUES if inputs.tau_measured is None else np.asarray(inputs.tau_measured, dtype=float),
         )
+        raw_inputs, settings, raw_work = tuple(arrays), self._raw_settings, self._raw_work
         try:
             if self._python_rows:
-                status = kernels.begin(arrays, memory, settings, self._tree, work)
+                status = kernels.begin(raw_inputs, memory, settings, self._tree, raw_work)
                 if status == STATUS_OK:
-                    status = kernels.solve(arrays, memory, self._given(arrays, work), settings, work)
+                    given = tuple(self._given(arrays, work))
+                    status = kernels.solve(raw_inputs, memory, given, settings, raw_work)
             else:
-                status = kernels.step(arrays, memory, self._no_given, settings, self._tree, work)
+                status = kernels.step(raw_inputs, memory, self._raw_no_given, settings, self._tree, raw_work)
             if status == kernels.STATUS_ALLOCATE:
                 status = self._compiled_allocation(arrays, memory, work)
-                kernels.finish(status, arrays, memory, settings, work)
+                kernels.finish(status, raw_inputs, memory, settings, raw_work)
             elif self._python_rows:
-                kernels.finish(status, arrays, memory, settings, work)
+                kernels.finish(status, raw_inputs, memory, settings, raw_work)
         except np.linalg.LinAlgError:
             # As the reference handles it: joint damping, the swing legs' references computed anyway.
             if self._hybrid:
                 kernels.swing_joint_references_into(
                     work.q, arrays.v, work.support, work.foot_ref, work.jacobians, *self._joint_references()
                 )
-            kernels.finish(STATUS_NOT_FINITE, arrays, memory, settings, work)
+            kernels.finish(STATUS_NOT_FINITE, raw_inputs, memory, settings, raw_work)
         d = work.d.copy()
         d[self._diagnostics_index_of["tick_us"]] = (time.perf_counter() - start) * 1e6
         joints = [None, None, None]
         # The swing legs' references are this tick's wherever begin passed its checks (hybrid mode); elsewhere the
         # controller holds the last ones.
-        if self._hybrid and work.support.any() and _all_finite(arrays.q) and _all_finite(arrays.v):
+        if self._hybrid and work.began[0]:
             joints = [self._out[k : k + NUM_JOINTS].copy() for k in _JOINT_REFERENCE_OUTPUTS]
         return TickOutputs(work.tau.copy(), d, *joints), work.memory_out.copy()
 

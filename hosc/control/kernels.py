@@ -821,6 +821,7 @@ StepWork = collections.namedtuple(
         "memory_out",  # the next memory
         "out",  # tick()'s outputs (OUT_*)
         "motion",  # tick()'s motion (MOTION_*)
+        "began",  # (1) int: 1 where begin() passed its checks (the swing legs' references are this tick's)
     ],
 )
 
@@ -909,12 +910,13 @@ def effort_limits_into(tau, effort_limit, clipped):
 
 
 @njit(cache=_CACHE)
-def begin(inputs, memory, settings, tree, work):
+def _begin(inputs, memory, settings, tree, work):
     """The tick's first stage: the support (late feet, late_feet_into), the checks for a state that cannot be
     controlled (non-finite: STATUS_NOT_FINITE; no support foot: STATUS_NO_SUPPORT), then the controller model's
     M and h, the feet's kinematics, V-B's measured accelerations and the terrain's normals into `work`. Starts the
     next memory and the diagnostics. Returns the status."""
     s, w, layout = settings, work, settings.layout
+    w.began[0] = 0
     w.memory_out[:] = memory
     w.d[:] = 0.0
     w.foot_ref[:] = inputs.foot_ref
@@ -966,11 +968,12 @@ def begin(inputs, memory, settings, tree, work):
         w.normals[:, 2] = 1.0
     else:
         w.normals[:] = w.true_normals
+    w.began[0] = 1
     return STATUS_OK
 
 
 @njit(cache=_CACHE)
-def solve(inputs, memory, given, settings, work):
+def _solve(inputs, memory, given, settings, work):
     """The tick's second stage, after begin: tick() (Algorithm 1, Eq. 8, the swing legs' references and the closed
     forms of Sec. VI) with the rows Python gave, its diagnostics and memory. Returns STATUS_OK with the torques in
     work.tau, a fallback's status, or STATUS_ALLOCATE: the caller distributes the forces from `motion` (no closed
@@ -1052,7 +1055,7 @@ def solve(inputs, memory, given, settings, work):
 
 
 @njit(cache=_CACHE)
-def finish(status, inputs, memory, settings, work):
+def _finish(status, inputs, memory, settings, work):
     """The tick's last stage: joint damping where the status is a fallback's, then the effort limits (what they
     clip in the diagnostics, the saturated ticks and the largest clip in the memory)."""
     s, w, layout = settings, work, settings.layout
@@ -1066,13 +1069,37 @@ def finish(status, inputs, memory, settings, work):
     w.memory_out[MEM_SATURATION_MAX] = max(memory[MEM_SATURATION_MAX], saturation)
 
 
+# The entry points from Python take the named tuples above as plain tuples (tuple(named)) and name them here:
+# numba types a plain tuple of arrays in its compiled dispatcher, a named tuple through Python (several microseconds
+# a call for these).
+
+
+@njit(cache=_CACHE)
+def begin(inputs, memory, settings, tree, work):
+    """_begin, from Python."""
+    return _begin(StepInputs(*inputs), memory, StepSettings(*settings), tree, StepWork(*work))
+
+
+@njit(cache=_CACHE)
+def solve(inputs, memory, given, settings, work):
+    """_solve, from Python."""
+    return _solve(StepInputs(*inputs), memory, Given(*given), StepSettings(*settings), StepWork(*work))
+
+
+@njit(cache=_CACHE)
+def finish(status, inputs, memory, settings, work):
+    """_finish, from Python."""
+    _finish(status, StepInputs(*inputs), memory, StepSettings(*settings), StepWork(*work))
+
+
 @njit(cache=_CACHE)
 def step(inputs, memory, given, settings, tree, work):
-    """A whole tick where no stage needs Python (the three stages in one call): returns the status, which is
-    STATUS_ALLOCATE where the caller must distribute the forces before it calls finish() itself."""
-    status = begin(inputs, memory, settings, tree, work)
+    """A whole tick where no stage needs Python (the three stages in one call), from Python as begin() etc.: returns
+    the status, which is STATUS_ALLOCATE where the caller must distribute the forces before it calls finish()."""
+    named_inputs, named_settings, named_work = StepInputs(*inputs), StepSettings(*settings), StepWork(*work)
+    status = _begin(named_inputs, memory, named_settings, tree, named_work)
     if status == STATUS_OK:
-        status = solve(inputs, memory, given, settings, work)
+        status = _solve(named_inputs, memory, Given(*given), named_settings, named_work)
     if status != STATUS_ALLOCATE:
-        finish(status, inputs, memory, settings, work)
+        _finish(status, named_inputs, memory, named_settings, named_work)
     return status
