@@ -12,7 +12,11 @@ CONTROLLER_KINDS = ("joint_pd", "hybrid_osc")
 TASK_NAMES = ("support", "base_position", "com_position", "swing_foot", "base_orientation", "joint_posture")
 IMPLEMENTATIONS = ("compiled", "reference")
 COMPENSATIONS = ("none", "measured", "estimated", "predicted")
-FORCE_METHOD_CHOICES = tuple(method for method in FORCE_METHODS if method != "selective")
+
+
+def force_method_choices() -> tuple[str, ...]:
+    """The force methods a scenario may name: every registered one but those that need desired forces."""
+    return tuple(name for name, method in FORCE_METHODS.items() if method.scenario_choice)
 
 
 @dc.dataclass
@@ -99,8 +103,8 @@ class ControllerConfig(AllocatorConfig):
         for i, weight in enumerate(self.torque_weight):
             check_range(f"{prefix}.torque_weight[{i}]", weight, 0.0, 1e6, low_open=True)
         check_range(f"{prefix}.singular_value_tolerance", self.singular_value_tolerance, 0.0, 1e-1, low_open=True)
-        # `selective` (Eq. 32) needs desired forces, which no plan here gives.
-        check_choice(f"{prefix}.force_method", self.force_method, FORCE_METHOD_CHOICES)
+        # Not `selective` (Eq. 32): it needs desired forces, which no plan here gives.
+        check_choice(f"{prefix}.force_method", self.force_method, force_method_choices())
         check_choice(f"{prefix}.normals", self.normals, ("terrain", "flat"))
         AllocatorConfig.validate(self, prefix)
         if len(self.foot_weights) != len(LEGS):

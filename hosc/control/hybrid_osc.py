@@ -39,6 +39,7 @@ from hosc.control.tasks import (
 )
 from hosc.forces import force_kernels
 from hosc.forces.contact_forces import (
+    FORCE_METHODS,
     NORMAL_FORCE_TOLERANCE,
     TORQUE_EXCESS_TOLERANCE,
     ContactForceAllocator,
@@ -73,12 +74,6 @@ from hosc.planning.references import (
 UNLOADED_FORCE = 2.0
 
 _UP = np.tile([0.0, 0.0, 1.0], (len(LEGS), 1))
-# The force methods that the compiled tick computes in closed form.
-_CLOSED_FORM_METHODS = {
-    "none": force_kernels.METHOD_NONE,
-    "min_force": force_kernels.METHOD_MIN_FORCE,
-    "min_tangential": force_kernels.METHOD_MIN_TANGENTIAL,
-}
 
 _COMPENSATION_KINDS = {
     "none": kernels.COMPENSATION_NONE,
@@ -315,18 +310,19 @@ class ControllerTick:
         self._saturation_index = slice(start, start + NUM_JOINTS)
         self._hybrid = config.mode == "hybrid"
         self.compiled = config.implementation == "compiled"
-        # The force methods the compiled tick computes itself; the others (and limit_torques and unilateral, which
-        # may need a QP) go through the allocator, as in the reference.
+        # The force methods whose closed form the compiled tick computes itself; the others (and, with limit_torques
+        # or unilateral, which may need a QP, the unguarded ones) go through the allocator, as in the reference.
+        force_method = FORCE_METHODS[config.force_method]
+        limited = config.limit_torques or config.unilateral
         self._closed_form = None
-        if self.compiled and not (config.limit_torques or config.unilateral):
-            self._closed_form = _CLOSED_FORM_METHODS.get(config.force_method)
-        # With limit_torques or unilateral, (29)'s closed form is what the allocator uses wherever it keeps the
-        # limits and every pressing foot's normal force, which on most ticks it does: the compiled tick computes
-        # it, with Eq. (33)'s three-leg distributions, and checks each as the allocator would (the guard), and
-        # only where one misses does the allocator take over with its QP.
+        if self.compiled and (not limited or force_method.guarded):
+            self._closed_form = force_method.closed_form
+        # With limit_torques or unilateral, a guarded closed form ((29)'s) is what the allocator uses wherever it
+        # keeps the limits and every pressing foot's normal force, which on most ticks it does: the compiled tick
+        # computes it, with Eq. (33)'s three-leg distributions, and checks each as the allocator would (the guard),
+        # and only where one misses does the allocator take over with its QP.
         self._guard_limits, self._guard_min_normal = _NO_VALUES, -np.inf
-        if self.compiled and config.force_method == "min_tangential" and (config.limit_torques or config.unilateral):
-            self._closed_form = force_kernels.METHOD_MIN_TANGENTIAL
+        if self._closed_form is not None and limited:
             self._guard_limits = np.full(NUM_JOINTS, np.inf)
             if config.limit_torques:
                 self._guard_limits = np.asarray(self._allocator.torque_limit, dtype=float).copy()
@@ -336,11 +332,7 @@ class ControllerTick:
         self._weighting = force_kernels.WEIGHTING_LOAD if load else force_kernels.WEIGHTING_FIXED
         # The programs (30) and (31) start from (29), which the compiled tick then computes for them (with
         # limit_torques the start is the torque-limited (29), which the allocator computes itself).
-        self._program_start = (
-            self.compiled
-            and config.force_method in ("min_friction", "min_torque")
-            and not (config.limit_torques or config.unilateral)
-        )
+        self._program_start = self.compiled and force_method.program and not limited
         # The compiled tick evaluates the tasks whose math it has (by their class's kernel_kind); any other task (one
         # of your own, a subclass with its own Evaluate, the CoG task, a task with row weights) is evaluated by its
         # Evaluate and its rows handed over.
