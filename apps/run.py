@@ -136,8 +136,6 @@ def run(args) -> int:
         return EXIT_BAD_INPUT
 
     from pydrake.geometry import Meshcat, MeshcatParams
-    from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-    from pydrake.systems.framework import EventStatus
 
     from hosc.control import kernels
 
@@ -190,55 +188,25 @@ def run(args) -> int:
             "2 cores, then cached)",
             flush=True,
         )
-    simulator = Simulator(simulation.diagram)
-    ApplySimulatorConfig(scenario.simulator_config, simulator)
-    if args.realtime is not None:
-        simulator.set_target_realtime_rate(args.realtime)
-    simulation.SetInitialState(simulator.get_mutable_context())
-
     duration = scenario.simulation_duration
-    error = None
-    if scenario.hardware == "sim":
-        # Compiled code loaded (or compiled) before the clock starts and before the recording: the realtime
-        # factor measures the simulation. Over CAN a throwaway run would send frames, so there the first ticks
-        # load it.
-        try:
-            simulation.WarmUp()
-        except Exception as failure:  # noqa: BLE001  (reported as the run's failure, its results still written)
-            error = f"{type(failure).__name__}: {failure}"
-    wall_start = time.perf_counter()
-    last_print = [wall_start]
+    last_print = [time.perf_counter()]
 
-    def progress(root_context):
+    def progress(t, wall_time):
         now = time.perf_counter()
         if now - last_print[0] >= PROGRESS_WALL_PERIOD:
             last_print[0] = now
-            t = root_context.get_time()
-            print(
-                f"hosc-run: t = {t:.2f} / {duration:.2f} s, realtime factor {t / (now - wall_start):.2f}",
-                flush=True,
-            )
-        return EventStatus.Succeeded()
+            print(f"hosc-run: t = {t:.2f} / {duration:.2f} s, realtime factor {t / wall_time:.2f}", flush=True)
 
-    simulator.set_monitor(progress)
-    if meshcat is not None and args.html_out:
-        meshcat.StartRecording(frames_per_second=1.0 / scenario.visualization.publish_period)
-    try:
-        if error is None:
-            simulator.Initialize()
-            simulator.AdvanceTo(duration)
-    except Exception as failure:  # noqa: BLE001  (whatever failed, the run's results are still written)
-        error = f"{type(failure).__name__}: {failure}"
-    wall_time = time.perf_counter() - wall_start
-    context = simulator.get_context()
+    def start_recording():
+        if meshcat is not None and args.html_out:
+            meshcat.StartRecording(frames_per_second=1.0 / scenario.visualization.publish_period)
+
+    # Over CAN a warm-up would send frames, so there the first ticks load the compiled code.
+    result = simulation.Run(duration, realtime_rate=args.realtime, progress=progress, before_start=start_recording)
+    context, error = result.context, result.error
     sim_time = context.get_time()
-    metrics.update(simulation.Metrics(context))
-    metrics.update(
-        {
-            "wall_time_s": wall_time,
-            "realtime_factor": sim_time / wall_time if wall_time > 0 else math.inf,
-        }
-    )
+    metrics.update(result.metrics)
+    wall_time = metrics["wall_time_s"]
     if scenario.hardware != "sim":
         # The CAN path's figures; closing it writes out its log file.
         metrics.update(simulation.sea.Metrics(simulation.sea.GetMyContextFromRoot(context)))

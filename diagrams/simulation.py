@@ -1,13 +1,16 @@
 """The closed-loop simulation: station, controller, run monitor, loggers and (optionally) Meshcat."""
 
 import dataclasses as dc
+import math
+import time
+from collections.abc import Callable
 
 import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, LogVectorOutput, VectorLogSink
 
 from hosc.actuators.sea import MODE_TORQUE, SeaActuatorBank
@@ -61,6 +64,70 @@ class Simulation:
     base_reference_log: VectorLogSink | None = None
     foot_reference_log: VectorLogSink | None = None
     hardware: str = "sim"  # the scenario's hardware: sim, or one of the CAN paths
+    simulator_config: SimulatorConfig = dc.field(default_factory=SimulatorConfig)  # the scenario's
+    simulation_duration: float = 0.0  # the scenario's [s]
+
+    def Run(
+        self,
+        duration: float | None = None,
+        *,
+        realtime_rate: float | None = None,
+        progress: Callable[[float, float], None] | None = None,
+        before_start: Callable[[], None] | None = None,
+        warm_up: bool = True,
+        stop_after_plan: bool = False,
+    ) -> "RunResult":
+        """Simulates a run from its initial state (SetInitialState) with the scenario's simulator_config, to
+        `duration` (default: the scenario's simulation_duration) or to a fall, at which the run monitor ends it.
+        It never raises for what happens in the run: a failure is the result's `error`, and the metrics are those
+        of the run up to it.
+
+        Args:
+            realtime_rate: the simulator's target realtime rate (None: as fast as it goes).
+            progress: called as progress(simulated time, wall time since the start) at every step of the simulator.
+            before_start: called after the warm-up, just before the clock starts (a recording starts there).
+            warm_up: load the compiled code first (WarmUp; hardware: sim only), so the realtime factor measures the
+                simulation.
+            stop_after_plan: end a walk half a second after its plan ends, if that comes first.
+        """
+        duration = self.simulation_duration if duration is None else duration
+        if stop_after_plan and isinstance(self.plan, FootstepPlanner):
+            duration = min(duration, self.plan.duration() + 0.5)
+        simulator = Simulator(self.diagram)
+        ApplySimulatorConfig(self.simulator_config, simulator)
+        if realtime_rate is not None:
+            simulator.set_target_realtime_rate(realtime_rate)
+        self.SetInitialState(simulator.get_mutable_context())
+        error = None
+        if warm_up and self.hardware == "sim":
+            try:
+                self.WarmUp()
+            except Exception as failure:  # noqa: BLE001  (reported as the run's failure)
+                error = f"{type(failure).__name__}: {failure}"
+        if before_start is not None:
+            before_start()
+        start = time.perf_counter()
+        if progress is not None:
+
+            def monitor(root_context):
+                progress(root_context.get_time(), time.perf_counter() - start)
+                return EventStatus.Succeeded()
+
+            simulator.set_monitor(monitor)
+        if error is None:
+            try:
+                simulator.Initialize()
+                simulator.AdvanceTo(duration)
+            except Exception as failure:  # noqa: BLE001  (whatever failed, the run's results are still there)
+                error = f"{type(failure).__name__}: {failure}"
+        wall_time = time.perf_counter() - start
+        context = simulator.get_context()
+        metrics = self.Metrics(context)
+        metrics["wall_time_s"] = wall_time
+        metrics["realtime_factor"] = context.get_time() / wall_time if wall_time > 0 else math.inf
+        if error is not None:
+            metrics["error"] = error
+        return RunResult(simulator=simulator, context=context, metrics=metrics, error=error)
 
     def WarmUp(self) -> None:
         """Simulates a throwaway context of this diagram for WARM_UP_DURATION, so that the compiled parts (the
@@ -123,6 +190,17 @@ class Simulation:
         if self.estimate_log is not None:
             metrics.update(EstimatorMetrics(state.data(), self.estimate_log.FindLog(root_context).data()))
         return metrics
+
+
+@dc.dataclass
+class RunResult:
+    """What Simulation.Run gives back: the simulator (its context holds the run's state, logs and figures), its
+    context, the run's metrics and what failed, if anything."""
+
+    simulator: Simulator
+    context: object
+    metrics: dict
+    error: str | None = None
 
 
 def MakeScenarioTasks(scenario: Scenario) -> list[Task]:
@@ -347,4 +425,6 @@ def MakeSimulation(
         base_reference_log=base_reference_log,
         foot_reference_log=foot_reference_log,
         hardware=scenario.hardware,
+        simulator_config=scenario.simulator_config,
+        simulation_duration=scenario.simulation_duration,
     )

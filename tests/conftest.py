@@ -36,15 +36,10 @@ def random_state(rng: np.random.Generator, q_nominal: np.ndarray):
 def walk(name: str, text: str):
     """Simulate the scenario `name` with `text` merged over it, to the end of its plan and half a second more:
     (scenario, simulation, metrics)."""
-    from pydrake.systems.analysis import Simulator
-
     from hosc.diagrams.simulation import MakeSimulation
 
     scenario = load_scenario(scenario_name=name, scenario_text=text)
     simulation = MakeSimulation(scenario)
-    simulator = Simulator(simulation.diagram)
-    simulation.SetInitialState(simulator.get_mutable_context())
-    duration = min(scenario.simulation_duration, simulation.plan.duration() + 0.5)
-    simulator.AdvanceTo(duration)
-    metrics = simulation.Metrics(simulator.get_context())
-    return scenario, simulation, metrics
+    result = simulation.Run(stop_after_plan=True, warm_up=False)
+    assert result.error is None, result.error
+    return scenario, simulation, result.metrics

@@ -78,11 +78,8 @@ def RunTrial(scenario_text: str, log_path: str | None = None) -> dict:
     Args:
         log_path: if given, the run's time series are written there (see _save_logs), also after a fall.
     """
-    from pydrake.systems.analysis import Simulator
-
     from hosc import LimitBlasThreads
     from hosc.diagrams.simulation import MakeSimulation
-    from hosc.planning.footstep_planner import FootstepPlanner
     from hosc.scenario import load_scenario_text
 
     LimitBlasThreads()
@@ -91,14 +88,13 @@ def RunTrial(scenario_text: str, log_path: str | None = None) -> dict:
     try:
         scenario = load_scenario_text(scenario_text)
         simulation = MakeSimulation(scenario)
-        simulator = Simulator(simulation.diagram)
-        simulation.SetInitialState(simulator.get_mutable_context())
-        duration = scenario.simulation_duration
-        if isinstance(simulation.plan, FootstepPlanner):
-            duration = min(duration, simulation.plan.duration() + 0.5)
-        simulator.AdvanceTo(duration)
-        context = simulator.get_context()
-        metrics.update(simulation.Metrics(context))
+        result = simulation.Run(warm_up=False, stop_after_plan=True)
+        if result.error is not None:
+            metrics["error"] = result.error
+            metrics["wall_time_s"] = time.perf_counter() - start
+            return metrics
+        context = result.context
+        metrics.update(result.metrics)
         metrics.update(_continuity(simulation, context))
         if log_path is not None:
             _save_logs(log_path, simulation, context)
