@@ -259,30 +259,45 @@ STATUS_NOT_FINITE = 3  # a NaN or infinity appeared in the solution: joint dampi
 STATUS_ALLOCATE = 4
 # Below this way-point distance [m] the load progress x of Eq. (33) is the shift's elapsed time fraction.
 MIN_SHIFT_FOR_PROGRESS = 0.02
-# tick()'s `out` vector: fixed entries, then per task its rank, residual and error (3 x the number of tasks).
-OUT_STATUS = 0
-OUT_TAU = 1
-OUT_QDD = 13
-OUT_TORQUE_RANK = 31
-OUT_INTERNAL_DIM = 32
-OUT_MU_USED = 33
-OUT_MU_TRUE = 34
-OUT_LOAD_PROGRESS = 35
-OUT_FORCES = 36
-OUT_Q_DESIRED = 48
-OUT_V_DESIRED = 60
-OUT_JOINT_MODE = 72
-OUT_TASKS = 84
-# tick()'s `motion` vector (written when the caller allocates the forces): the number of force rows 3c, tau_m
-# (12), F_sm (3c), N_P (12 x r, rows of 12), A (3c x r, rows of 12) and (29)'s tau_0 (r), the start of the
-# caller's force program; r is out[OUT_INTERNAL_DIM].
-MOTION_ROWS = 0
-MOTION_TAU_M = 1
-MOTION_F_SM = 13
-MOTION_N_P = 25
-MOTION_A = 25 + 144
-MOTION_TANGENTIAL_TAU_0 = 25 + 2 * 144
-MOTION_SIZE = MOTION_TANGENTIAL_TAU_0 + 12
+# tick()'s `out` vector: these blocks, then per task its rank, residual and error (3 x the number of tasks).
+OUT = Layout(
+    ("status", 1),
+    ("tau", 12),
+    ("qdd", 18),
+    ("torque_rank", 1),
+    ("internal_dim", 1),
+    ("mu_used", 1),
+    ("mu_true", 1),
+    ("load_progress", 1),
+    ("forces", 12),
+    ("q_desired", 12),
+    ("v_desired", 12),
+    ("joint_mode", 12),
+)
+OUT_STATUS = OUT.start("status")
+OUT_TAU = OUT.start("tau")
+OUT_QDD = OUT.start("qdd")
+OUT_TORQUE_RANK = OUT.start("torque_rank")
+OUT_INTERNAL_DIM = OUT.start("internal_dim")
+OUT_MU_USED = OUT.start("mu_used")
+OUT_MU_TRUE = OUT.start("mu_true")
+OUT_LOAD_PROGRESS = OUT.start("load_progress")
+OUT_FORCES = OUT.start("forces")
+OUT_Q_DESIRED = OUT.start("q_desired")
+OUT_V_DESIRED = OUT.start("v_desired")
+OUT_JOINT_MODE = OUT.start("joint_mode")
+OUT_TASKS = OUT.size
+# tick()'s `motion` vector (written when the caller allocates the forces): the number of force rows 3c, tau_m, F_sm
+# (3c), N_P (12 x r, rows of 12), A (3c x r, rows of 12) and (29)'s tau_0 (r), the start of the caller's force
+# program; r is out[OUT_INTERNAL_DIM].
+MOTION = Layout(("rows", 1), ("tau_m", 12), ("F_sm", 12), ("N_P", 144), ("A", 144), ("tangential_tau_0", 12))
+MOTION_ROWS = MOTION.start("rows")
+MOTION_TAU_M = MOTION.start("tau_m")
+MOTION_F_SM = MOTION.start("F_sm")
+MOTION_N_P = MOTION.start("N_P")
+MOTION_A = MOTION.start("A")
+MOTION_TANGENTIAL_TAU_0 = MOTION.start("tangential_tau_0")
+MOTION_SIZE = MOTION.size
 
 
 @njit(cache=_CACHE)
@@ -361,60 +376,14 @@ def swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v
 
 
 @njit(cache=_CACHE)
-def tick(
-    q,
-    v,
-    support,
-    foot_contact,
-    base_ref,
-    foot_ref,
-    transition,
-    M,
-    h,
-    positions,
-    jacobians,
-    jdot_v,
-    task_kinds,
-    task_kp,
-    task_kd,
-    q_nominal,
-    given_J,
-    given_jdot_v,
-    given_r_dd,
-    given_offsets,
-    given_errors,
-    hybrid,
-    compensation,
-    tau_measured,
-    measured_qdd,
-    previous_qdd,
-    given_qdd_k,
-    tolerance,
-    use_qr_projection,
-    P_given,
-    w_inv_sqrt,
-    weighted,
-    normals,
-    true_normals,
-    flat,
-    alphas,
-    closed_form,
-    method,
-    weighting,
-    eq33,
-    unloaded_force,
-    program_start,
-    guard_limits,
-    guard_min_normal,
-    out,
-    motion,
-):
+def tick(inputs, memory, given, settings, work):
     """One tick's numerical core (Algorithm 1, Eqs. 8, 19-23, 26, 29, 33 and the swing legs' inverse kinematics),
     as hosc.control.hybrid_osc.ControllerTick's reference path computes it.
 
-    support: 0/1 per leg (the feet that support this tick); task_kinds etc.: the hierarchy in order (given
-    tasks' rows in given_*, task t's rows at given_offsets[t]:given_offsets[t + 1]); normals, true_normals
-    (4, 3): at every foot; closed_form: whether `method` (METHOD_*) is computed here; else the outputs stop at
+    Reads the tick's inputs, the memory, the rows Python gave, the settings and begin()'s results in the work (see
+    StepInputs, Given, StepSettings, StepWork): the support (0/1 per leg, the feet that support this tick), the
+    hierarchy in order (given tasks' rows in given, task t's rows at given.offsets[t]:given.offsets[t + 1]), the
+    normals at every foot; closed_form: whether `method` (METHOD_*) is computed here; else the outputs stop at
     F_sm and A and the caller allocates; program_start: whether to compute (29) for the caller as the start of
     its force program. guard_limits (12; empty: no guard): with a closed form, the torque limits of
     limit_torques (inf for none) and guard_min_normal the least normal force of unilateral (-inf for none), less
@@ -426,6 +395,33 @@ def tick(
     the forces, F_sm, N_P, A and (29)'s tau_0 too (layout: the MOTION_* offsets), so that no array is returned;
     returns the status.
     """
+    s, w = settings, work
+    q, v, support, foot_contact, base_ref = w.q, inputs.v, w.support, inputs.contact, inputs.base_ref
+    foot_ref, transition, M, h = w.foot_ref, inputs.transition, w.M, w.h
+    positions, jacobians, jdot_v = w.positions, w.jacobians, w.jdot_v
+    task_kinds, task_kp, task_kd, q_nominal = s.task_kinds, s.task_kp, s.task_kd, s.q_nominal
+    given_J, given_jdot_v, given_r_dd, given_offsets, given_errors = (
+        given.J,
+        given.jdot_v,
+        given.r_dd,
+        given.offsets,
+        given.errors,
+    )
+    hybrid, compensation, tau_measured, measured_qdd = s.hybrid, s.compensation, inputs.tau_measured, w.measured_qdd
+    previous_qdd = memory[MEM_PREVIOUS_QDD : MEM_PREVIOUS_QDD + 18].copy()
+    given_qdd_k, tolerance, use_qr_projection, P_given = given.qdd_k, s.tolerance, given.P.shape[0] == 0, given.P
+    w_inv_sqrt, weighted, normals, true_normals, flat, alphas = (
+        s.w_inv_sqrt,
+        s.weighted,
+        w.normals,
+        w.true_normals,
+        s.flat,
+        s.alphas,
+    )
+    closed_form, method, weighting = s.closed_form, s.method, s.weighting
+    eq33, unloaded_force = s.eq33, s.unloaded_force
+    program_start, guard_limits, guard_min_normal = s.program_start, s.guard_limits, s.guard_min_normal
+    out, motion = w.out, w.motion
     n = 18
     num_tasks = task_kinds.shape[0]
     legs = np.flatnonzero(support)
@@ -981,54 +977,7 @@ def _solve(inputs, memory, given, settings, work):
     s, w, layout = settings, work, settings.layout
     out, motion, d = w.out, w.motion, w.d
     num_tasks = s.task_kinds.shape[0]
-    status = tick(
-        w.q,
-        inputs.v,
-        w.support,
-        inputs.contact,
-        inputs.base_ref,
-        w.foot_ref,
-        inputs.transition,
-        w.M,
-        w.h,
-        w.positions,
-        w.jacobians,
-        w.jdot_v,
-        s.task_kinds,
-        s.task_kp,
-        s.task_kd,
-        s.q_nominal,
-        given.J,
-        given.jdot_v,
-        given.r_dd,
-        given.offsets,
-        given.errors,
-        s.hybrid,
-        s.compensation,
-        inputs.tau_measured,
-        w.measured_qdd,
-        memory[MEM_PREVIOUS_QDD : MEM_PREVIOUS_QDD + 18].copy(),
-        given.qdd_k,
-        s.tolerance,
-        given.P.shape[0] == 0,
-        given.P,
-        s.w_inv_sqrt,
-        s.weighted,
-        w.normals,
-        w.true_normals,
-        s.flat,
-        s.alphas,
-        s.closed_form,
-        s.method,
-        s.weighting,
-        s.eq33,
-        s.unloaded_force,
-        s.program_start,
-        s.guard_limits,
-        s.guard_min_normal,
-        out,
-        motion,
-    )
+    status = tick(inputs, memory, given, s, w)
     tasks = layout[D_TASK_RANKS]
     d[tasks : tasks + 3 * num_tasks] = out[OUT_TASKS : OUT_TASKS + 3 * num_tasks]
     d[layout[D_QDD] : layout[D_QDD] + 18] = out[OUT_QDD : OUT_QDD + 18]
