@@ -1,5 +1,5 @@
 """Writes docs/reference.md: the commands' flags, every scenario field with the comment that documents it in the
-code, the named scenarios and every metrics key. tests/test_reference.py checks the file against the code, so
+code, the named scenarios and every metrics key. tests/apps/test_reference.py checks the file against the code, so
 run this after adding a field, a metric or a flag (and edit the prose around the tables by hand if needed):
 
     .venv/bin/python tools/write_reference.py
@@ -88,7 +88,7 @@ def Reference() -> str:
     lines = [
         "# Reference",
         "",
-        "The commands, the scenario fields and the metrics, as the code defines them (`tests/test_reference.py`",
+        "The commands, the scenario fields and the metrics, as the code defines them (`tests/apps/test_reference.py`",
         "checks that this page lists exactly those; `tools/write_reference.py` rewrites it).",
         "",
         "## Commands",

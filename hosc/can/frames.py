@@ -3,7 +3,7 @@
 StarlETH's host talks to its drives over four parallel CAN buses (Hutter 2012, Sec. VIII-A); hosc puts one leg
 on each bus (LF, RF, LH, RH), so every bus carries three drive nodes: 1 HAA, 2 HFE, 3 KFE. The frames use
 CANopen-compatible 11-bit COB-IDs with payloads of hosc's own, described in `models/can/starleth.dbc`
-(the reference for cantools and the tests; `tests/test_can_frames.py` proves this module bit-identical to it):
+(the reference for cantools and the tests; `tests/can/test_can_frames.py` proves this module bit-identical to it):
 
 | frame | COB-ID | DLC | from, rate | payload (little-endian) |
 |---|---|---|---|---|

@@ -18,32 +18,17 @@ from hosc.linalg import complete_qr, solve_upper_triangular, svd
 
 
 def ContactFrames(normals: np.ndarray) -> np.ndarray:
-    """Rotations R_i (c x 3 x 3) whose columns are two tangents t_i and the unit normal n_i."""
-    # Plain float arithmetic: for a handful of 3-vectors it is several times faster than numpy's per-call
-    # overhead (numpy.cross alone costs about 20 us), and this runs every controller tick.
-    rows = np.asarray(normals, dtype=float).reshape(-1, 3).tolist()
-    frames = np.empty((len(rows), 3, 3))
-    for i, (nx, ny, nz) in enumerate(rows):
+    """Rotations R_i (c x 3 x 3) whose columns are two tangents t_i and the unit normal n_i (the compiled tick's
+    force_kernels.contact_frames, after a check that every normal is a direction)."""
+    normals = np.ascontiguousarray(normals, dtype=float).reshape(-1, 3)
+    for i, (nx, ny, nz) in enumerate(normals.tolist()):
         norm = math.sqrt(nx * nx + ny * ny + nz * nz)
         if not math.isfinite(norm) or norm < 1e-9:
             raise ValueError(
                 f"contact normal {[nx, ny, nz]} of support foot {i} is not a direction; "
                 "every support foot needs a normal"
             )
-        nx, ny, nz = nx / norm, ny / norm, nz / norm
-        # t1 = e x n with e = x, or y where n is close to x.
-        if abs(nx) < 0.9:
-            ax, ay, az = 0.0, -nz, ny
-        else:
-            ax, ay, az = nz, 0.0, -nx
-        a_norm = math.sqrt(ax * ax + ay * ay + az * az)
-        ax, ay, az = ax / a_norm, ay / a_norm, az / a_norm
-        frames[i] = (
-            (ax, ny * az - nz * ay, nx),
-            (ay, nz * ax - nx * az, ny),
-            (az, nx * ay - ny * ax, nz),
-        )
-    return frames
+    return force_kernels.contact_frames(normals)
 
 
 def RequiredFriction(

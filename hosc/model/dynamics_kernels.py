@@ -6,7 +6,7 @@ FlatWalk, where the calls between the simulator's own work find cold caches; thi
 computes them from the robot's parameters as the controller's own MultibodyPlant context holds them (so a mass
 mismatch set there is kept), for any floating-base tree of revolute and weld joints, with Drake's conventions:
 generalized velocities v = [w_WB (world), v_WBo (world), joint rates], the actuators' reflected inertia on M's
-diagonal, and h = b + g = CalcBiasTerm - CalcGravityGeneralizedForces. tests/test_dynamics_kernels.py compares
+diagonal, and h = b + g = CalcBiasTerm - CalcGravityGeneralizedForces. tests/model/test_dynamics_kernels.py compares
 both with Drake's on sampled states.
 
 The method: each body's spatial Jacobian J_i (6 x nv, about its centre of mass, in the world frame) and bias

@@ -395,7 +395,7 @@ class Terrain:
         (hosc.model.terrain_kernels.resting_height: per box, a ternary search for the vertical line's closest
         approach and a bisection above it). Closed forms exist (the grown box's faces, edges' cylinders and
         corners' spheres); the search is shorter, and within 1e-10 m of Drake's distance queries
-        (tests/test_terrain.py)."""
+        (tests/model/test_terrain.py)."""
         height, code = terrain_kernels.resting_height(self._parameters, float(x), float(y), float(r))
         if code != 0:
             raise ValueError(f"a foot at ({x:.3f}, {y:.3f}) m is off the terrain")

@@ -22,7 +22,7 @@ from hosc.control.tasks import (
 from hosc.model.robot_model import RobotModel
 from hosc.model.terrain import Terrain
 
-DOCS = pathlib.Path(__file__).resolve().parent.parent / "docs" / "tasks.md"
+DOCS = pathlib.Path(__file__).resolve().parents[2] / "docs" / "tasks.md"
 
 
 def _docs_example() -> str:

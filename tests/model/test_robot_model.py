@@ -173,7 +173,7 @@ def test_each_cylindrical_links_inertia_is_symmetric_about_the_axis_it_is_drawn_
 
     from pydrake.math import RollPitchYaw
 
-    root = ET.parse(Path(__file__).resolve().parents[1] / "models" / "starleth" / "starleth.urdf").getroot()
+    root = ET.parse(Path(__file__).resolve().parents[2] / "models" / "starleth" / "starleth.urdf").getroot()
     checked = 0
     for link in root.iter("link"):
         visual = link.find("visual")

@@ -11,7 +11,7 @@ from pydrake.systems.analysis import Simulator
 from hosc.diagrams.simulation import MakeSimulation
 from hosc.scenario import load_scenario
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 READERS = ("controller", "plan", "state_estimator", "sensors")
 CONFIGURATIONS = [
     ("FlatWalk", "{}"),

@@ -432,7 +432,7 @@ def test_a_minimizer_within_a_torque_bit_of_the_limits_is_taken_and_osqp_stays_q
     # A stance captured from a perturbed StemWalk (robustness draw 40): the QP's unconstrained minimizer exceeds
     # one joint's limit by about 1e-4 N m. Handed to OSQP 1.0, the program came back with no active constraint,
     # and OSQP's polish printed a line on stdout despite verbose 0.
-    case = dict(np.load(os.path.join(os.path.dirname(__file__), "data", "osqp_no_active_set_stance.npz")))
+    case = dict(np.load(os.path.join(os.path.dirname(__file__), "..", "data", "osqp_no_active_set_stance.npz")))
     program = _TorqueLimitedTangentialProgram(num_internal=6, num_joints=12)
     tau_0, excess, status = program.solve(**case)
     assert status == "ok" and 0.0 < excess <= TORQUE_EXCESS_TOLERANCE

@@ -10,7 +10,7 @@ from hosc.apps import bench, experiment, run
 from hosc.metrics import METRICS
 from hosc.scenario import default_scenario_file, scenario_field_paths, scenario_names
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def _section(title: str) -> str:
