@@ -37,6 +37,7 @@ from hosc.compiled_linalg import (
     solve_upper_transposed,
     well_conditioned,
 )
+from hosc.control import task_kernels
 from hosc.forces.force_kernels import (
     METHOD_MIN_TANGENTIAL,
     closed_form_holds,
@@ -301,28 +302,6 @@ MOTION_SIZE = MOTION.size
 
 
 @njit(cache=_CACHE)
-def quaternion_error(desired, actual):
-    """As hosc.control.task_prioritization.QuaternionOrientationError, with `desired` normalized first."""
-    n = math.sqrt(desired @ desired)
-    w1, x1, y1, z1 = desired[0] / n, desired[1] / n, desired[2] / n, desired[3] / n
-    w2, x2, y2, z2 = actual[0], actual[1], actual[2], actual[3]
-    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
-    x = -w1 * x2 + x1 * w2 - y1 * z2 + z1 * y2
-    y = -w1 * y2 + x1 * z2 + y1 * w2 - z1 * x2
-    z = -w1 * z2 - x1 * y2 + y1 * x2 + z1 * w2
-    if w < 0:
-        w, x, y, z = -w, -x, -y, -z
-    s = math.sqrt(x * x + y * y + z * z)
-    out = np.empty(3)
-    if s < 1e-12:
-        out[0], out[1], out[2] = 2 * x, 2 * y, 2 * z
-        return out
-    angle = 2.0 * math.atan2(s, w)
-    out[0], out[1], out[2] = x * (angle / s), y * (angle / s), z * (angle / s)
-    return out
-
-
-@njit(cache=_CACHE)
 def leg_inverse_kinematics(i, p_BF):
     """As hosc.model.leg_kinematics.leg_inverse_kinematics for leg index i; (False, angles) when out of reach."""
     l1, l2 = THIGH_LENGTH, SHANK_LENGTH
@@ -340,11 +319,6 @@ def leg_inverse_kinematics(i, p_BF):
     angles[2] = kfe
     angles[1] = math.atan2(-p0, depth) - math.atan2(l2 * math.sin(kfe), l1 + l2 * math.cos(kfe))
     return True, angles
-
-
-@njit(cache=_CACHE)
-def _pd(kp, kd, error, error_rate, feedforward):
-    return kp * error + kd * error_rate + feedforward
 
 
 @njit(cache=_CACHE)
@@ -465,11 +439,7 @@ def tick(inputs, memory, given, settings, work):
         kind = task_kinds[t]
         kp, kd = task_kp[t], task_kd[t]
         if kind == TASK_SWING_FOOT:
-            worst = 0.0
-            for i in swing:
-                error = foot_ref[9 * i : 9 * i + 3] - positions[i]
-                worst = max(worst, math.sqrt(error @ error))
-            task_errors[t] = worst
+            task_errors[t] = task_kernels.swing_foot_error(positions, support, foot_ref)
         if kind == TASK_GIVEN:
             task_errors[t] = given_errors[t]
         if rows[t] == 0:
@@ -477,43 +447,24 @@ def tick(inputs, memory, given, settings, work):
         offsets[num_built] = row
         built_of_task[t] = num_built
         num_built += 1
+        J_t, jdv_t, rdd_t = J[row : row + rows[t]], jdv[row : row + rows[t]], rdd[row : row + rows[t]]
         if kind == TASK_SUPPORT:
-            for k in range(c):
-                i = legs[k]
-                J[row + 3 * k : row + 3 * k + 3] = jacobians[i]
-                jdv[row + 3 * k : row + 3 * k + 3] = jdot_v[i]
-            rdd[row : row + 3 * c] = -kd * (J[row : row + 3 * c] @ v)
+            task_kernels.support_rows_into(jacobians, jdot_v, v, support, kd, J_t, jdv_t, rdd_t)
         elif kind == TASK_BASE_POSITION:
-            error = base_ref[0:3] - q[4:7]
-            for a in range(3):
-                J[row + a, 3 + a] = 1.0
-            rdd[row : row + 3] = _pd(kp, kd, error, base_ref[3:6] - v[3:6], base_ref[6:9])
-            task_errors[t] = math.sqrt(error @ error)
+            task_errors[t] = task_kernels.base_position_rows_into(q, v, base_ref, kp, kd, J_t, rdd_t)
         elif kind == TASK_BASE_ORIENTATION:
-            error = quaternion_error(base_ref[9:13], q[0:4])
-            for a in range(3):
-                J[row + a, a] = 1.0
-            rdd[row : row + 3] = _pd(kp, kd, error, base_ref[13:16] - v[0:3], base_ref[16:19])
-            task_errors[t] = math.sqrt(error @ error)
+            task_errors[t] = task_kernels.base_orientation_rows_into(q, v, base_ref, kp, kd, J_t, rdd_t)
         elif kind == TASK_SWING_FOOT:
-            for k in range(ns):
-                i = swing[k]
-                J[row + 3 * k : row + 3 * k + 3] = jacobians[i]
-                jdv[row + 3 * k : row + 3 * k + 3] = jdot_v[i]
-                error = foot_ref[9 * i : 9 * i + 3] - positions[i]
-                rate = foot_ref[9 * i + 3 : 9 * i + 6] - jacobians[i] @ v
-                rdd[row + 3 * k : row + 3 * k + 3] = _pd(kp, kd, error, rate, foot_ref[9 * i + 6 : 9 * i + 9])
+            task_kernels.swing_foot_rows_into(
+                positions, jacobians, jdot_v, v, support, foot_ref, kp, kd, J_t, jdv_t, rdd_t
+            )
         elif kind == TASK_JOINT_POSTURE:
-            error = q_nominal[t] - q[7:]
-            for a in range(12):
-                J[row + a, 6 + a] = 1.0
-            rdd[row : row + 12] = _pd(kp, kd, error, -v[6:], np.zeros(12))
-            task_errors[t] = math.sqrt(error @ error)
+            task_errors[t] = task_kernels.joint_posture_rows_into(q, v, q_nominal[t], kp, kd, J_t, rdd_t)
         else:
             g0 = given_offsets[t]
-            J[row : row + rows[t]] = given_J[g0 : g0 + rows[t]]
-            jdv[row : row + rows[t]] = given_jdot_v[g0 : g0 + rows[t]]
-            rdd[row : row + rows[t]] = given_r_dd[g0 : g0 + rows[t]]
+            J_t[:] = given_J[g0 : g0 + rows[t]]
+            jdv_t[:] = given_jdot_v[g0 : g0 + rows[t]]
+            rdd_t[:] = given_r_dd[g0 : g0 + rows[t]]
         row += rows[t]
     if extra:
         # Sec. V: the swing legs' joint accelerations q_dd_k, a task J = S_k right after the support constraints.

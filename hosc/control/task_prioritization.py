@@ -100,25 +100,3 @@ def OrientationError(R_WB_desired: RotationMatrix, R_WB: RotationMatrix) -> np.n
     """The rotation vector (world frame) that takes R_WB to R_WB_desired: log(R_des R^T), on SO(3)."""
     angle_axis = (R_WB_desired @ R_WB.inverse()).ToAngleAxis()
     return angle_axis.axis() * angle_axis.angle()
-
-
-def QuaternionOrientationError(quaternion_desired, quaternion) -> np.ndarray:
-    """OrientationError for unit quaternions (w, x, y, z): the rotation vector of q_des q^-1.
-
-    The same log map on SO(3), in float arithmetic (several times faster than building RotationMatrix
-    objects); the sign of either quaternion does not matter.
-    """
-    w1, x1, y1, z1 = (float(c) for c in quaternion_desired)
-    w2, x2, y2, z2 = (float(c) for c in quaternion)
-    # q_des * conj(q)
-    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
-    x = -w1 * x2 + x1 * w2 - y1 * z2 + z1 * y2
-    y = -w1 * y2 + x1 * z2 + y1 * w2 - z1 * x2
-    z = -w1 * z2 - x1 * y2 + y1 * x2 + z1 * w2
-    if w < 0:
-        w, x, y, z = -w, -x, -y, -z
-    s = math.sqrt(x * x + y * y + z * z)
-    if s < 1e-12:
-        return np.array([2 * x, 2 * y, 2 * z])
-    angle = 2.0 * math.atan2(s, w)
-    return np.array([x, y, z]) * (angle / s)

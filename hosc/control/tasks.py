@@ -19,10 +19,10 @@ import math
 
 import numpy as np
 
-from hosc.control import kernels
-from hosc.control.task_prioritization import PdAcceleration, QuaternionOrientationError, TaskTerms
+from hosc.control import kernels, task_kernels
+from hosc.control.task_prioritization import PdAcceleration, TaskTerms
 from hosc.model.naming import LEGS, NUM_JOINTS, NUM_VELOCITIES
-from hosc.planning.references import foot_reference_slices, split_base_reference
+from hosc.planning.references import split_base_reference
 
 # Constant Jacobians of the base: Drake's floating base has v = [w_WB; v_WB; joint rates] in world, so the base
 # origin's Jacobians are selections and their J_dot v vanish.
@@ -55,6 +55,16 @@ class TaskState:
     M: np.ndarray  # mass matrix (18, 18) of the controller's model
     h: np.ndarray  # b + g (18), Eq. (1)
     model: object  # hosc.model.robot_model.RobotModel with this state set, for anything else (e.g. the CoM)
+
+
+def _kinematics(state: TaskState):
+    """The feet's positions, Jacobians and J_dot v and v as the compiled rows take them."""
+    arrays = (state.foot_positions, state.foot_jacobians, state.foot_jdot_v, state.v)
+    return tuple(np.ascontiguousarray(x, dtype=float) for x in arrays)
+
+
+def _support(state: TaskState) -> np.ndarray:
+    return np.asarray(state.support, dtype=float)
 
 
 class Task(abc.ABC):
@@ -107,9 +117,11 @@ class SupportTask(Task):
         super().__init__("support", kd=kd)
 
     def Evaluate(self, state: TaskState) -> TaskTerms:
-        rows = np.flatnonzero(state.support)
-        J = state.foot_jacobians[rows].reshape(-1, NUM_VELOCITIES)
-        return TaskTerms(J, state.foot_jdot_v[rows].reshape(-1), -self.kd * (J @ state.v))
+        m = 3 * int(np.count_nonzero(state.support))
+        J, jdv, rdd = np.zeros((m, NUM_VELOCITIES)), np.zeros(m), np.zeros(m)
+        _, jacobians, jdot_v, v = _kinematics(state)
+        task_kernels.support_rows_into(jacobians, jdot_v, v, _support(state), self.kd, J, jdv, rdd)
+        return TaskTerms(J, jdv, rdd)
 
 
 class BasePositionTask(Task):
@@ -121,9 +133,10 @@ class BasePositionTask(Task):
         super().__init__(name, kp=kp, kd=kd)
 
     def Evaluate(self, state: TaskState) -> TaskTerms:
-        p_des, v_des, a_des, *_ = split_base_reference(state.base_references)
-        error = p_des - state.q[4:7]
-        return TaskTerms(_J_BASE_POSITION, _ZEROS3, self.Pd(error, v_des - state.v[3:6], a_des), _norm(error))
+        J, rdd = np.zeros((3, NUM_VELOCITIES)), np.zeros(3)
+        q, v, base_ref = (np.asarray(x, dtype=float) for x in (state.q, state.v, state.base_references))
+        error = task_kernels.base_position_rows_into(q, v, base_ref, self.kp, self.kd, J, rdd)
+        return TaskTerms(J, np.zeros(3), rdd, error)
 
 
 class CenterOfMassTask(Task):
@@ -150,9 +163,10 @@ class BaseOrientationTask(Task):
         super().__init__(name, kp=kp, kd=kd)
 
     def Evaluate(self, state: TaskState) -> TaskTerms:
-        *_, quaternion, w_des, alpha_des = split_base_reference(state.base_references)
-        error = QuaternionOrientationError(quaternion / _norm(quaternion), state.q[0:4])
-        return TaskTerms(_J_BASE_ORIENTATION, _ZEROS3, self.Pd(error, w_des - state.v[0:3], alpha_des), _norm(error))
+        J, rdd = np.zeros((3, NUM_VELOCITIES)), np.zeros(3)
+        q, v, base_ref = (np.asarray(x, dtype=float) for x in (state.q, state.v, state.base_references))
+        error = task_kernels.base_orientation_rows_into(q, v, base_ref, self.kp, self.kd, J, rdd)
+        return TaskTerms(J, np.zeros(3), rdd, error)
 
 
 class SwingFootTask(Task):
@@ -169,19 +183,15 @@ class SwingFootTask(Task):
         super().__init__(name, kp=kp, kd=kd)
 
     def Evaluate(self, state: TaskState) -> TaskTerms | None:
-        swing = np.flatnonzero(~state.support)
-        if not len(swing):
+        m = 3 * int(np.count_nonzero(~np.asarray(state.support, dtype=bool)))
+        if not m:
             return None
-        ref = state.swing_foot_references
-        J = state.foot_jacobians[swing].reshape(-1, NUM_VELOCITIES)
-        r_dd = np.empty(3 * len(swing))
-        worst = 0.0
-        for k, i in enumerate(swing):
-            p_slice, v_slice, a_slice = foot_reference_slices(i)
-            error = ref[p_slice] - state.foot_positions[i]
-            r_dd[3 * k : 3 * k + 3] = self.Pd(error, ref[v_slice] - J[3 * k : 3 * k + 3] @ state.v, ref[a_slice])
-            worst = max(worst, _norm(error))
-        return TaskTerms(J, state.foot_jdot_v[swing].reshape(-1), r_dd, worst)
+        positions, jacobians, jdot_v, v = _kinematics(state)
+        support, foot_ref = _support(state), np.asarray(state.swing_foot_references, dtype=float)
+        J, jdv, rdd = np.zeros((m, NUM_VELOCITIES)), np.zeros(m), np.zeros(m)
+        gains = (self.kp, self.kd)
+        task_kernels.swing_foot_rows_into(positions, jacobians, jdot_v, v, support, foot_ref, *gains, J, jdv, rdd)
+        return TaskTerms(J, jdv, rdd, task_kernels.swing_foot_error(positions, support, foot_ref))
 
 
 class JointPostureTask(Task):
@@ -194,8 +204,10 @@ class JointPostureTask(Task):
         self.q_joint_nominal = np.array(q_joint_nominal, dtype=float).reshape(NUM_JOINTS)
 
     def Evaluate(self, state: TaskState) -> TaskTerms:
-        error = self.q_joint_nominal - state.q[7:]
-        return TaskTerms(_J_JOINTS, _ZEROS_JOINTS, self.Pd(error, -state.v[6:], _ZEROS_JOINTS), _norm(error))
+        J, rdd = np.zeros((NUM_JOINTS, NUM_VELOCITIES)), np.zeros(NUM_JOINTS)
+        q, v = np.asarray(state.q, dtype=float), np.asarray(state.v, dtype=float)
+        error = task_kernels.joint_posture_rows_into(q, v, self.q_joint_nominal, self.kp, self.kd, J, rdd)
+        return TaskTerms(J, np.zeros(NUM_JOINTS), rdd, error)
 
 
 TASK_CLASSES = {

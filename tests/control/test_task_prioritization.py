@@ -5,7 +5,8 @@ import pytest
 from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RotationMatrix
 
-from hosc.control.task_prioritization import OrientationError, PrioritizeTasks, QuaternionOrientationError, TaskTerms
+from hosc.control.task_kernels import quaternion_error
+from hosc.control.task_prioritization import OrientationError, PrioritizeTasks, TaskTerms
 from hosc.linalg import complete_qr
 from hosc.scenario import load_scenario
 
@@ -82,10 +83,8 @@ def test_orientation_error_is_the_rotation_vector_on_so3(angle):
     quaternion = R_des.ToQuaternion().wxyz()
     flipped = RotationMatrix(Quaternion(-quaternion))
     np.testing.assert_allclose(OrientationError(flipped, R), angle * axis, atol=1e-9)
-    # The float quaternion version used in the controller's tick is the same map.
-    np.testing.assert_allclose(
-        QuaternionOrientationError(-quaternion, R.ToQuaternion().wxyz()), angle * axis, atol=1e-9
-    )
+    # The compiled quaternion version that the orientation task's rows use is the same map.
+    np.testing.assert_allclose(quaternion_error(-quaternion, R.ToQuaternion().wxyz()), angle * axis, atol=1e-9)
 
 
 @pytest.mark.parametrize("seed", range(3))
