@@ -2,10 +2,11 @@
 mode's swing-leg compensation (Sec. V), and the contact force allocator's settings (Sec. VI) it inherits."""
 
 import dataclasses as dc
+import math
 
 from hosc.control.inverse_dynamics import PROJECTIONS
 from hosc.forces.contact_forces import FORCE_METHODS, AllocatorConfig
-from hosc.model.naming import LEGS
+from hosc.model.naming import LEGS, NUM_JOINTS
 from hosc.validation import check_choice, check_range
 
 CONTROLLER_KINDS = ("joint_pd", "hybrid_osc")
@@ -29,6 +30,17 @@ class TaskConfig:
     # [1/s^2], [1/s]. For `support`, kd damps the feet's velocity (r_dd = -kd r_dot); kp is unused there.
     kp: float = 0.0
     kd: float = 0.0
+    # Row weights: empty (none), one positive number for every row, or one per row (3 for the base tasks, 12 for
+    # joint_posture). Algorithm 1 then meets the task in the weighted least-squares sense where it cannot meet it
+    # exactly; where it can, the weights change nothing. Not for support and swing_foot (their rows come and go
+    # with the feet).
+    weight: list[float] = dc.field(default_factory=list)
+    # joint_posture's nominal joint angles, 12 in hosc.model.naming's order [rad]; empty: the initial posture.
+    target: list[float] = dc.field(default_factory=list)
+
+
+# Rows of the tasks that accept row weights, by name.
+_WEIGHTED_ROWS = {"base_position": 3, "com_position": 3, "base_orientation": 3, "joint_posture": 12}
 
 
 def _default_tasks() -> list[TaskConfig]:
@@ -137,5 +149,26 @@ def validate_tasks(tasks: list[TaskConfig], field: str = "controller.tasks") -> 
         seen.add(task.name)
         check_range(f"{field}[{i}].kp", task.kp, 0.0, 1e5)
         check_range(f"{field}[{i}].kd", task.kd, 0.0, 1e4)
+        if task.weight:
+            rows = _WEIGHTED_ROWS.get(task.name)
+            if rows is None:
+                raise ValueError(
+                    f"{field}[{i}].weight: {task.name} takes no row weights; allowed for: {', '.join(_WEIGHTED_ROWS)}"
+                )
+            if len(task.weight) not in (1, rows):
+                raise ValueError(
+                    f"{field}[{i}].weight has {len(task.weight)} entries; allowed: 1 or {rows} (one per row)"
+                )
+            for k, weight in enumerate(task.weight):
+                check_range(f"{field}[{i}].weight[{k}]", weight, 0.0, 1e6, low_open=True)
+        if task.target:
+            if task.name != "joint_posture":
+                raise ValueError(f"{field}[{i}].target: only joint_posture takes a target; {task.name} has none")
+            if len(task.target) != NUM_JOINTS:
+                raise ValueError(
+                    f"{field}[{i}].target has {len(task.target)} entries; allowed: {NUM_JOINTS} joint angles [rad]"
+                )
+            for k, angle in enumerate(task.target):
+                check_range(f"{field}[{i}].target[{k}]", angle, -math.pi, math.pi)
     if "base_position" in seen and "com_position" in seen:
         raise ValueError(f"{field}: use base_position or com_position, not both")

@@ -129,8 +129,8 @@ class BasePositionTask(Task):
 
     kernel_kind = kernels.TASK_BASE_POSITION
 
-    def __init__(self, *, kp: float, kd: float, name: str = "base_position"):
-        super().__init__(name, kp=kp, kd=kd)
+    def __init__(self, *, kp: float, kd: float, name: str = "base_position", weight=None):
+        super().__init__(name, kp=kp, kd=kd, weight=weight)
 
     def Evaluate(self, state: TaskState) -> TaskTerms:
         J, rdd = np.zeros((3, NUM_VELOCITIES)), np.zeros(3)
@@ -142,8 +142,8 @@ class BasePositionTask(Task):
 class CenterOfMassTask(Task):
     """The centre of gravity follows the plan's base reference instead of the base origin (Sec. VII-B)."""
 
-    def __init__(self, *, kp: float, kd: float, name: str = "com_position"):
-        super().__init__(name, kp=kp, kd=kd)
+    def __init__(self, *, kp: float, kd: float, name: str = "com_position", weight=None):
+        super().__init__(name, kp=kp, kd=kd, weight=weight)
 
     def Evaluate(self, state: TaskState) -> TaskTerms:
         p_des, v_des, a_des, *_ = split_base_reference(state.base_references)
@@ -159,8 +159,8 @@ class BaseOrientationTask(Task):
 
     kernel_kind = kernels.TASK_BASE_ORIENTATION
 
-    def __init__(self, *, kp: float, kd: float, name: str = "base_orientation"):
-        super().__init__(name, kp=kp, kd=kd)
+    def __init__(self, *, kp: float, kd: float, name: str = "base_orientation", weight=None):
+        super().__init__(name, kp=kp, kd=kd, weight=weight)
 
     def Evaluate(self, state: TaskState) -> TaskTerms:
         J, rdd = np.zeros((3, NUM_VELOCITIES)), np.zeros(3)
@@ -179,8 +179,8 @@ class SwingFootTask(Task):
 
     kernel_kind = kernels.TASK_SWING_FOOT
 
-    def __init__(self, *, kp: float, kd: float, name: str = "swing_foot"):
-        super().__init__(name, kp=kp, kd=kd)
+    def __init__(self, *, kp: float, kd: float, name: str = "swing_foot", weight=None):
+        super().__init__(name, kp=kp, kd=kd, weight=weight)
 
     def Evaluate(self, state: TaskState) -> TaskTerms | None:
         m = 3 * int(np.count_nonzero(~np.asarray(state.support, dtype=bool)))
@@ -199,8 +199,8 @@ class JointPostureTask(Task):
 
     kernel_kind = kernels.TASK_JOINT_POSTURE
 
-    def __init__(self, *, kp: float, kd: float, q_joint_nominal, name: str = "joint_posture"):
-        super().__init__(name, kp=kp, kd=kd)
+    def __init__(self, *, kp: float, kd: float, q_joint_nominal, name: str = "joint_posture", weight=None):
+        super().__init__(name, kp=kp, kd=kd, weight=weight)
         self.q_joint_nominal = np.array(q_joint_nominal, dtype=float).reshape(NUM_JOINTS)
 
     def Evaluate(self, state: TaskState) -> TaskTerms:
@@ -219,15 +219,18 @@ TASK_CLASSES = {
 
 
 def MakeTasks(task_configs, q_joint_nominal) -> list[Task]:
-    """The hierarchy of a scenario's controller.tasks (hosc.control.config.TaskConfig), highest priority first."""
+    """The hierarchy of a scenario's controller.tasks (hosc.control.config.TaskConfig), highest priority first:
+    gains, row weights and joint_posture's target as configured."""
     tasks = []
     for config in task_configs:
+        weight = list(config.weight) or None
         if config.name == "support":
             tasks.append(SupportTask(kd=config.kd))
         elif config.name == "joint_posture":
-            tasks.append(JointPostureTask(kp=config.kp, kd=config.kd, q_joint_nominal=q_joint_nominal))
+            nominal = list(config.target) or q_joint_nominal
+            tasks.append(JointPostureTask(kp=config.kp, kd=config.kd, q_joint_nominal=nominal, weight=weight))
         else:
-            tasks.append(TASK_CLASSES[config.name](kp=config.kp, kd=config.kd))
+            tasks.append(TASK_CLASSES[config.name](kp=config.kp, kd=config.kd, weight=weight))
     return tasks
 
 

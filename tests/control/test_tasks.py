@@ -122,3 +122,90 @@ def test_a_task_of_the_users_own_enters_the_hierarchy_and_is_tracked(implementat
     # well under a millimetre for StarlETH's weight; 1 mm is 7 % of the 1.5 cm the task asks for.
     assert abs(z - height) < 1e-3, z
     assert abs(d["base_height_error"] - abs(height - z)) < 1e-3
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "{controller: {tasks: [{name: support, weight: [2.0]}]}}",
+            "controller.tasks[0].weight: support takes no row weights; allowed for: base_position, com_position, "
+            "base_orientation, joint_posture",
+        ),
+        (
+            "{controller: {tasks: [{name: support}, {name: base_position, weight: [1.0, 2.0]}]}}",
+            "controller.tasks[1].weight has 2 entries; allowed: 1 or 3 (one per row)",
+        ),
+        (
+            "{controller: {tasks: [{name: support}, {name: base_orientation, weight: [0.0]}]}}",
+            "controller.tasks[1].weight[0]=0.0 is out of range",
+        ),
+        (
+            "{controller: {tasks: [{name: support}, {name: base_position, target: [0.0]}]}}",
+            "controller.tasks[1].target: only joint_posture takes a target; base_position has none",
+        ),
+        (
+            "{controller: {tasks: [{name: support}, {name: joint_posture, target: [0.0, 0.1]}]}}",
+            "controller.tasks[1].target has 2 entries; allowed: 12 joint angles [rad]",
+        ),
+    ],
+)
+def test_bad_task_parameters_are_named_with_what_is_allowed(text, message):
+    with pytest.raises(ValueError) as error:
+        hosc.load_scenario(scenario_name="Balance", scenario_text=text)
+    assert message in str(error.value)
+
+
+def test_a_task_weight_and_a_posture_target_from_yaml_reach_the_hierarchy():
+    target = [0.1, 0.6, -1.2] * 2 + [-0.1, -0.6, 1.2] * 2
+    scenario = hosc.load_scenario(
+        scenario_name="Balance",
+        scenario_text="{controller: {tasks: [{name: support}, {name: base_position, kp: 150, kd: 25, weight: [2.0]},"
+        f" {{name: joint_posture, kp: 20, kd: 5, target: {target}}}]}}}}",
+    )
+    support, base, posture = hosc.MakeScenarioTasks(scenario)
+    np.testing.assert_array_equal(base.weight, [2.0])
+    np.testing.assert_array_equal(posture.q_joint_nominal, target)
+    assert posture.weight is None and support.weight is None
+
+
+def test_a_uniform_task_weight_changes_no_torque_where_the_task_is_met():
+    # Scaling all of a task's rows by sqrt(w) changes neither its pseudo-inverse solution nor its null space: the
+    # weighted base orientation task (evaluated in Python, its rows handed to the compiled tick) gives the torques
+    # of the unweighted one (evaluated in compiled code), on recorded FlatWalk stances and swings.
+    import dataclasses as dc
+
+    from hosc.control.tasks import MakeTasks
+    from hosc.model.initial_state import MakeInitialPositions
+
+    data = np.load(pathlib.Path(__file__).resolve().parents[1] / "data" / "tick_states_FlatWalk.npz")
+    scenario = hosc.load_scenario(scenario_name="FlatWalk")
+    terrain = Terrain(scenario.terrain)
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    model = RobotModel()
+    plain = MakeTasks(scenario.controller.tasks, q0[7:])
+    weighted = [
+        BaseOrientationTask(kp=task.kp, kd=task.kd, weight=[4.0]) if isinstance(task, BaseOrientationTask) else task
+        for task in plain
+    ]
+    ticks = [
+        ControllerTick(model=model, config=scenario.controller, q_joint_nominal=q0[7:], terrain=terrain, tasks=tasks)
+        for tasks in (plain, weighted)
+    ]
+    assert ticks[1]._given_tasks and not ticks[0]._given_tasks
+    from hosc.control.hybrid_osc import TickInputs, TickMemory
+
+    for k in range(0, len(data["q"]), 8):
+        inputs = TickInputs(
+            q=data["q"][k],
+            v=data["v"][k],
+            planned_support=data["planned_support"][k],
+            base_references=data["base_references"][k],
+            swing_foot_references=data["swing_foot_references"][k],
+            load_transition=data["load_transition"][k],
+            tau_measured=data["tau_measured"][k],
+            foot_contact=data["foot_contact"][k],
+        )
+        memory = TickMemory.from_vector(data["memory"][k])
+        (expected, _), (outputs, _) = (tick.Step(dc.replace(inputs), memory) for tick in ticks)
+        np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=1e-9, err_msg=f"state {k}")
