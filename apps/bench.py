@@ -22,7 +22,9 @@ from hosc import LimitBlasThreads
 from hosc.control.hybrid_osc import HybridOperationalSpaceController
 from hosc.control.inverse_dynamics import PROJECTIONS, SolveInverseDynamics
 from hosc.control.joint_pd import JointPdController
-from hosc.control.task_prioritization import PrioritizeTasks
+from hosc.control.task_prioritization import PrioritizeTasks, TaskTerms
+from hosc.control.tasks import Task
+from hosc.diagrams.simulation import MakeScenarioTasks
 from hosc.forces.contact_forces import AllocationResult, AllocatorConfig, ContactForceAllocator, MotionForces
 from hosc.model.initial_state import MakeInitialPositions, StancePositions
 from hosc.model.naming import FEET
@@ -76,6 +78,20 @@ def _allocation_inputs(x: dict) -> dict:
     """The arguments of ContactForceAllocator.Allocate() for one sampled state."""
     keys = ("M", "h", "J_s", "qdd", "normals")
     return {**{key: x[key] for key in keys}, "tau_m": x["solution"].tau_m, "N_P": x["solution"].N_P}
+
+
+class _BaseHeightTask(Task):
+    """docs/tasks.md's example: the base origin at `height` [m] (one row), evaluated in Python."""
+
+    def __init__(self, height: float, *, kp: float = 150.0, kd: float = 25.0):
+        super().__init__("base_height", kp=kp, kd=kd)
+        self.height = height
+        self.J = np.zeros((1, 18))
+        self.J[0, 5] = 1.0
+
+    def Evaluate(self, state):
+        error = np.array([self.height - state.q[6]])
+        return TaskTerms(self.J, np.zeros(1), self.Pd(error, -state.v[5:6], np.zeros(1)), abs(error[0]))
 
 
 def run(samples: int, seed: int = 0) -> dict:
@@ -179,6 +195,14 @@ def run(samples: int, seed: int = 0) -> dict:
     stages["tick_without_forces"] = lambda x: bare_controller.tick.CalcTorques(*x["args"])
     stages["tick_min_friction_snopt"] = lambda x: snopt_controller.tick.CalcTorques(*x["args"])
     stages["tick_joint_pd_baseline"] = lambda x: joint_pd.CalcTorques(x["q"], x["v"])
+    # The default tick with a task of one's own in Python (docs/tasks.md's base height task, right after the support
+    # constraints): what the compiled path costs with a Python task in the hierarchy.
+    hierarchy = MakeScenarioTasks(scenario)
+    hierarchy.insert(1, _BaseHeightTask(height=float(q0[6])))
+    python_task_controller = HybridOperationalSpaceController(
+        model=RobotModel(), config=scenario.controller, q_joint_nominal=q0[7:], terrain=terrain, tasks=hierarchy
+    )
+    stages["tick_with_python_task"] = lambda x: python_task_controller.tick.CalcTorques(*x["args"])
 
     # Each stage runs over all sampled states in a row, as a controller thread runs tick after tick: the
     # figures are for warm caches. (Interleaving every stage per state roughly doubles the small ones.)

@@ -194,34 +194,42 @@ class TickMemory:
 
     def to_vector(self) -> np.ndarray:
         x = np.empty(TickMemory.SIZE)
-        for name, block, _ in _MEMORY_BLOCKS:
-            x[block] = np.ravel(getattr(self, name))
+        for name, start, stop, kind in _MEMORY_BLOCKS:
+            if kind is None or kind is bool:
+                x[start:stop] = getattr(self, name).reshape(-1)
+            else:
+                x[start] = getattr(self, name)
         return x
 
     @staticmethod
     def from_vector(x: np.ndarray) -> "TickMemory":
         x = np.array(x, dtype=float)  # one copy, of which the fields are views: the context's vector stays apart
-        return TickMemory(**{name: read(x[block]) for name, block, read in _MEMORY_BLOCKS})
+        fields = {}
+        for name, start, stop, kind in _MEMORY_BLOCKS:
+            if kind is None:
+                fields[name] = x[start:stop].reshape(_MEMORY_SHAPES[name])
+            elif kind is bool:
+                fields[name] = x[start:stop] > 0.5
+            else:
+                fields[name] = kind(x[start])
+        return TickMemory(**fields)
 
 
 def _memory_blocks():
-    """(field, its block of kernels.MEMORY, how to read it back) for each of TickMemory's fields."""
+    """(field, start and stop of its block of kernels.MEMORY, its kind: None for a float array, bool for a bool
+    array, else the scalar's type) for each of TickMemory's fields."""
     default = TickMemory()
     assert sorted(field.name for field in dc.fields(TickMemory)) == sorted(kernels.MEMORY.names)
     blocks = []
     for field in dc.fields(TickMemory):
         value = getattr(default, field.name)
-        if isinstance(value, np.ndarray) and value.dtype == bool:
-            read = lambda block: block > 0.5  # noqa: E731
-        elif isinstance(value, np.ndarray):
-            read = lambda block, shape=value.shape: block.reshape(shape)  # noqa: E731
-        else:
-            kind = type(value)
-            read = lambda block, kind=kind: kind(block[0])  # noqa: E731
-        blocks.append((field.name, kernels.MEMORY.slice(field.name), read))
+        block = kernels.MEMORY.slice(field.name)
+        kind = type(value) if not isinstance(value, np.ndarray) else (bool if value.dtype == bool else None)
+        blocks.append((field.name, block.start, block.stop, kind))
     return tuple(blocks)
 
 
+_MEMORY_SHAPES = {field.name: np.shape(getattr(TickMemory(), field.name)) for field in dc.fields(TickMemory)}
 _MEMORY_BLOCKS = _memory_blocks()
 
 
@@ -258,6 +266,19 @@ class _Work:
     torque_infeasible: int = 0
     normal_limited: int = 0
     fallback_this_tick: bool = False  # the main allocation (not Eq. 33's three-leg ones) fell back
+
+
+class _ModelAtState:
+    """A RobotModel whose state is set to (q, v) when it is first asked something."""
+
+    def __init__(self, model: RobotModel, q: np.ndarray, v: np.ndarray):
+        self._model, self._state = model, (q, v)
+
+    def __getattr__(self, name):
+        if self._state is not None:
+            self._model.SetState(*self._state)
+            self._state = None
+        return getattr(self._model, name)
 
 
 class ControllerTick:
@@ -481,17 +502,17 @@ class ControllerTick:
         )
         raw_inputs, settings, raw_work = tuple(arrays), self._raw_settings, self._raw_work
         try:
-            if self._python_rows:
+            if not self._python_rows:
+                status = kernels.step(raw_inputs, memory, self._raw_no_given, settings, self._tree, raw_work)
+            else:
                 status = kernels.begin(raw_inputs, memory, settings, self._tree, raw_work)
                 if status == STATUS_OK:
                     given = tuple(self._given(arrays, work))
                     status = kernels.solve(raw_inputs, memory, given, settings, raw_work)
-            else:
-                status = kernels.step(raw_inputs, memory, self._raw_no_given, settings, self._tree, raw_work)
+                else:
+                    kernels.finish(status, raw_inputs, memory, settings, raw_work)
             if status == kernels.STATUS_ALLOCATE:
                 status = self._compiled_allocation(arrays, memory, work)
-                kernels.finish(status, raw_inputs, memory, settings, raw_work)
-            elif self._python_rows:
                 kernels.finish(status, raw_inputs, memory, settings, raw_work)
         except np.linalg.LinAlgError:
             # As the reference handles it: joint damping, the swing legs' references computed anyway.
@@ -532,21 +553,28 @@ class ControllerTick:
         Eq. (18)'s swing-leg accelerations (compensation `estimated`), the projection P (Eqs. 5, 7)."""
         state = self._task_state(arrays, work)
         if self._given_tasks:
-            self._model.SetState(work.q, arrays.v)  # a task the kernel does not evaluate may ask the model anything
-        given = [None] * len(self.tasks)
+            # A task the kernel does not evaluate may ask the model anything: the model's state is set on its first
+            # question (Drake's SetState costs more than a small task itself).
+            state.model = _ModelAtState(self._model, work.q, arrays.v)
+        # The given tasks' rows in priority order; a swing-foot task has none in hybrid mode (see SwingFootTask).
+        offsets = np.zeros(len(self.tasks) + 1, dtype=np.int64)
+        errors = np.zeros(len(self.tasks))
+        chosen, count = [], 0
         for t in self._given_tasks:
             task = self.tasks[t]
             terms = task.Evaluate(state)
-            if terms is not None and task.weight is not None:
+            if terms is None:
+                continue
+            errors[t] = terms.error
+            if self._hybrid and isinstance(task, SwingFootTask):
+                continue
+            if task.weight is not None:
                 terms = _weighted(task, terms)
-            given[t] = terms
-        rows = [
-            0 if terms is None or (self._hybrid and isinstance(task, SwingFootTask)) else len(terms.r_dd_desired)
-            for task, terms in zip(self.tasks, given, strict=True)
-        ]
-        offsets = np.zeros(len(rows) + 1, dtype=np.int64)
-        offsets[1:] = np.cumsum(rows)
-        chosen = [terms for terms, k in zip(given, rows, strict=True) if k > 0]
+            k = len(terms.r_dd_desired)
+            if k:
+                chosen.append(terms)
+                count += k
+            offsets[t + 1 :] = count
         qdd_k, P = _NO_VALUES, _NO_ROWS
         support = state.support
         if self._hybrid and not support.all() and self._config.compensation == "estimated":
@@ -562,13 +590,23 @@ class ControllerTick:
         if self._config.projection != "qr":
             J_s = state.foot_jacobians[support].reshape(-1, NUM_VELOCITIES)
             P = np.ascontiguousarray(SupportProjection(self._config.projection, state.M, J_s))
+        if len(chosen) == 1:
+            (terms,) = chosen
+            J, jdot_v, r_dd = terms.J, terms.Jdot_v, terms.r_dd_desired
+        elif chosen:
+            J = np.vstack([terms.J for terms in chosen])
+            jdot_v = np.concatenate([terms.Jdot_v for terms in chosen])
+            r_dd = np.concatenate([terms.r_dd_desired for terms in chosen])
+        else:
+            J, jdot_v, r_dd = _NO_ROWS, _NO_VALUES, _NO_VALUES
+        as_float = np.ascontiguousarray
         return kernels.Given(
-            J=np.vstack([terms.J for terms in chosen]) if chosen else _NO_ROWS,
-            jdot_v=np.concatenate([terms.Jdot_v for terms in chosen]) if chosen else _NO_VALUES,
-            r_dd=np.concatenate([terms.r_dd_desired for terms in chosen]) if chosen else _NO_VALUES,
+            J=as_float(J, dtype=float),
+            jdot_v=as_float(jdot_v, dtype=float),
+            r_dd=as_float(r_dd, dtype=float),
             offsets=offsets,
-            errors=np.array([0.0 if terms is None else terms.error for terms in given]),
-            qdd_k=np.asarray(qdd_k, dtype=float),
+            errors=errors,
+            qdd_k=as_float(qdd_k, dtype=float),
             P=P,
         )
 

@@ -982,8 +982,13 @@ def begin(inputs, memory, settings, tree, work):
 
 @njit(cache=_CACHE)
 def solve(inputs, memory, given, settings, work):
-    """_solve, from Python."""
-    return _solve(StepInputs(*inputs), memory, Given(*given), StepSettings(*settings), StepWork(*work))
+    """_solve and, unless it returns STATUS_ALLOCATE (then the caller distributes the forces and calls finish()),
+    _finish, from Python."""
+    named_inputs, named_settings, named_work = StepInputs(*inputs), StepSettings(*settings), StepWork(*work)
+    status = _solve(named_inputs, memory, Given(*given), named_settings, named_work)
+    if status != STATUS_ALLOCATE:
+        _finish(status, named_inputs, memory, named_settings, named_work)
+    return status
 
 
 @njit(cache=_CACHE)
