@@ -350,30 +350,14 @@ def swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v
 
 
 @njit(cache=_CACHE)
-def tick(inputs, memory, given, settings, work):
-    """One tick's numerical core (Algorithm 1, Eqs. 8, 19-23, 26, 29, 33 and the swing legs' inverse kinematics),
-    as hosc.control.hybrid_osc.ControllerTick's reference path computes it.
-
-    Reads the tick's inputs, the memory, the rows Python gave, the settings and begin()'s results in the work (see
-    StepInputs, Given, StepSettings, StepWork): the support (0/1 per leg, the feet that support this tick), the
-    hierarchy in order (given tasks' rows in given, task t's rows at given.offsets[t]:given.offsets[t + 1]), the
-    normals at every foot; closed_form: whether `method` (METHOD_*) is computed here; else the outputs stop at
-    F_sm and A and the caller allocates; program_start: whether to compute (29) for the caller as the start of
-    its force program. guard_limits (12; empty: no guard): with a closed form, the torque limits of
-    limit_torques (inf for none) and guard_min_normal the least normal force of unilateral (-inf for none), less
-    its tolerance: each distribution the tick uses (Eq. 33's three-leg ones too) must keep them, as the
-    allocator checks (29) before its QP; where one does not, the status is STATUS_ALLOCATE and the outputs stop at
-    F_sm and A.
-
-    Writes its results into `out` (layout: the OUT_* offsets), tau_m into `motion` and, when the caller allocates
-    the forces, F_sm, N_P, A and (29)'s tau_0 too (layout: the MOTION_* offsets), so that no array is returned;
-    returns the status.
-    """
+def _stack_tasks(inputs, given, settings, work, extra):
+    """The hierarchy's rows in the order Algorithm 1 solves them (tasks without rows this tick left out, room for
+    the swing joints' task right after the support constraints where `extra`): (J, J_dot v, r_dd, each task's
+    position in that order or -1, the offsets of the positions' rows, their number, the tasks' errors)."""
     s, w = settings, work
-    q, v, support, foot_contact, base_ref = w.q, inputs.v, w.support, inputs.contact, inputs.base_ref
-    foot_ref, transition, M, h = w.foot_ref, inputs.transition, w.M, w.h
+    q, v, support, base_ref, foot_ref = w.q, inputs.v, w.support, inputs.base_ref, w.foot_ref
     positions, jacobians, jdot_v = w.positions, w.jacobians, w.jdot_v
-    task_kinds, task_kp, task_kd, q_nominal = s.task_kinds, s.task_kp, s.task_kd, s.q_nominal
+    task_kinds, task_kp, task_kd, q_nominal, hybrid = s.task_kinds, s.task_kp, s.task_kd, s.q_nominal, s.hybrid
     given_J, given_jdot_v, given_r_dd, given_offsets, given_errors = (
         given.J,
         given.jdot_v,
@@ -381,38 +365,12 @@ def tick(inputs, memory, given, settings, work):
         given.offsets,
         given.errors,
     )
-    hybrid, compensation, tau_measured, measured_qdd = s.hybrid, s.compensation, inputs.tau_measured, w.measured_qdd
-    previous_qdd = memory[MEM_PREVIOUS_QDD : MEM_PREVIOUS_QDD + 18].copy()
-    given_qdd_k, tolerance, use_qr_projection, P_given = given.qdd_k, s.tolerance, given.P.shape[0] == 0, given.P
-    w_inv_sqrt, weighted, normals, true_normals, flat, alphas = (
-        s.w_inv_sqrt,
-        s.weighted,
-        w.normals,
-        w.true_normals,
-        s.flat,
-        s.alphas,
-    )
-    closed_form, method, weighting = s.closed_form, s.method, s.weighting
-    eq33, unloaded_force = s.eq33, s.unloaded_force
-    program_start, guard_limits, guard_min_normal = s.program_start, s.guard_limits, s.guard_min_normal
-    out, motion = w.out, w.motion
     n = 18
     num_tasks = task_kinds.shape[0]
-    legs = np.flatnonzero(support)
-    swing = np.flatnonzero(support == 0)
-    c = legs.shape[0]
-    ns = swing.shape[0]
+    c = int(support.sum())
+    ns = 4 - c
     task_errors = np.zeros(num_tasks)
-    task_ranks = np.zeros(num_tasks)
-    task_residuals = np.zeros(num_tasks)
-    # The swing legs' joint references (hybrid mode): inverse kinematics of their foot references.
-    q_desired = q[7:].copy()
-    v_desired = np.zeros(12)
-    joint_mode = np.zeros(12)
-    if hybrid:
-        swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v_desired, joint_mode)
     # Rows of each task this tick, in the order Algorithm 1 solves them.
-    extra = hybrid and ns > 0  # the swing joints' accelerations, right after the support constraints
     rows = np.zeros(num_tasks, dtype=np.int64)
     for t in range(num_tasks):
         kind = task_kinds[t]
@@ -466,42 +424,160 @@ def tick(inputs, memory, given, settings, work):
             jdv_t[:] = given_jdot_v[g0 : g0 + rows[t]]
             rdd_t[:] = given_r_dd[g0 : g0 + rows[t]]
         row += rows[t]
+    return J, jdv, rdd, built_of_task, offsets, num_built, task_errors, total
+
+
+@njit(cache=_CACHE)
+def _swing_joint_accelerations(inputs, memory, given, settings, work):
+    """Sec. V: the swing legs' joint accelerations q_dd_k by the configured compensation (V-A none, V-B measured,
+    V-C Eq. 18 given by Python, V-D Eq. 19), a swing foot on the ground taken as at rest: (their rows in v, q_dd_k)."""
+    s, w = settings, work
+    M, h, compensation, measured_qdd = w.M, w.h, s.compensation, w.measured_qdd
+    tau_measured, foot_contact, given_qdd_k = inputs.tau_measured, inputs.contact, given.qdd_k
+    previous_qdd = memory[MEM_PREVIOUS_QDD : MEM_PREVIOUS_QDD + 18].copy()
+    swing = np.flatnonzero(w.support == 0)
+    ns = swing.shape[0]
+    n = 18
+    swing_rows = np.empty(3 * ns, dtype=np.int64)
+    for k in range(ns):
+        for j in range(3):
+            swing_rows[3 * k + j] = 6 + 3 * swing[k] + j
+    if compensation == COMPENSATION_NONE:
+        qdd_k = np.zeros(3 * ns)  # V-A: neglected
+    elif compensation == COMPENSATION_MEASURED:
+        qdd_k = np.empty(3 * ns)  # V-B
+        for a in range(3 * ns):
+            qdd_k[a] = measured_qdd[swing_rows[a] - 6]
+    elif compensation == COMPENSATION_GIVEN:
+        qdd_k = given_qdd_k.copy()  # V-C, Eq. (18), from Python
+    else:
+        # V-D, Eq. (19): q_dd_k = (S_k M S_k^T)^-1 (tau~_k - S_k M S_d^T q_dd_d - S_k (b + g)).
+        is_swing = np.zeros(n, dtype=np.bool_)
+        for a in range(3 * ns):
+            is_swing[swing_rows[a]] = True
+        M_kk = np.empty((3 * ns, 3 * ns))
+        rhs = np.empty(3 * ns)
+        for a in range(3 * ns):
+            ra = swing_rows[a]
+            known = 0.0
+            for b in range(n):
+                if not is_swing[b]:
+                    known += M[ra, b] * previous_qdd[b]
+            rhs[a] = tau_measured[ra - 6] - known - h[ra]
+            for b in range(3 * ns):
+                M_kk[a, b] = M[ra, swing_rows[b]]
+        qdd_k = np.linalg.solve(M_kk, rhs)
+    if compensation != COMPENSATION_NONE:
+        # A swing foot on the ground is taken as at rest (see the reference's _swing_joint_task).
+        for k in range(ns):
+            if foot_contact[swing[k]] > 0.5:
+                qdd_k[3 * k : 3 * k + 3] = 0.0
+    return swing_rows, qdd_k
+
+
+@njit(cache=_CACHE)
+def _closed_form_distribution(F_sm, A, tau_m, N_P, legs, inputs, settings, work):
+    """Sec. VI's closed form of the configured method for the support feet `legs`, blended over Eq. (33)'s load
+    transition, each distribution checked by the guard where the configuration has one: (tau, whether the guard
+    holds, the required friction about the normals used and the true ones, the load progress, the forces per leg)."""
+    s, w = settings, work
+    q, transition, normals, true_normals, alphas = w.q, inputs.transition, w.normals, w.true_normals, s.alphas
+    method, weighting, eq33, unloaded_force, flat = s.method, s.weighting, s.eq33, s.unloaded_force, s.flat
+    guard_limits, guard_min_normal = s.guard_limits, s.guard_min_normal
+    c = legs.shape[0]
+    load_progress = 0.0
+    F_legs = np.zeros(12)
+    used = np.ascontiguousarray(normals[legs])
+    frames = contact_frames(used)
+    foot_alphas = alphas[legs].copy()
+    tau_0 = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, -1)
+    guarded = guard_limits.shape[0] > 0
+    holds = not guarded or closed_form_holds(F_sm, A, frames, tau_m, N_P, tau_0, -1, guard_limits, guard_min_normal)
+    landed, next_leg = int(transition[6]), int(transition[7])
+    if eq33 and c == 4 and (landed >= 0 or next_leg >= 0) and A.shape[1] > 0:
+        shift = transition[3:6] - transition[0:3]
+        if math.sqrt(shift @ shift) >= MIN_SHIFT_FOR_PROGRESS:
+            x = projected_progress(q[4:7], transition[0:3], transition[3:6])
+        else:
+            x = transition[8]
+        load_progress = x
+        w_4, w_i, w_j = support_transition_weights(x)
+        blend = np.zeros(tau_0.shape[0])
+        for weight, leg in ((w_i, landed), (w_j, next_leg)):
+            if weight > 0.0:
+                if leg < 0:
+                    blend += weight * tau_0
+                else:
+                    three = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, leg)
+                    if guarded and holds:
+                        holds = closed_form_holds(
+                            F_sm, A, frames, tau_m, N_P, three, leg, guard_limits, guard_min_normal
+                        )
+                        if not holds and unloaded_parametrization(F_sm, A, leg)[1].shape[1] == 0:
+                            # The unloaded foot fixes every internal force: the allocator keeps the
+                            # closed form, unflagged, and so does the tick.
+                            holds = True
+                    blend += weight * three
+        tau_0 = w_4 * tau_0 + blend
+    F_s = F_sm + A @ tau_0
+    mu_used = required_friction(F_s, frames, unloaded_force).max()
+    if flat:
+        true_frames = contact_frames(np.ascontiguousarray(true_normals[legs]))
+        mu_true = required_friction(F_s, true_frames, unloaded_force).max()
+    else:
+        mu_true = mu_used
+    for k in range(c):
+        F_legs[3 * legs[k] : 3 * legs[k] + 3] = F_s[3 * k : 3 * k + 3]
+    tau = tau_m + N_P @ tau_0  # the caller applies the effort limits, as a stage it reports
+    return tau, holds, mu_used, mu_true, load_progress, F_legs
+
+
+@njit(cache=_CACHE)
+def tick(inputs, memory, given, settings, work):
+    """One tick's numerical core (Algorithm 1, Eqs. 8, 19-23, 26, 29, 33 and the swing legs' inverse kinematics),
+    as hosc.control.hybrid_osc.ControllerTick's reference path computes it.
+
+    Reads the tick's inputs, the memory, the rows Python gave, the settings and begin()'s results in the work (see
+    StepInputs, Given, StepSettings, StepWork): the support (0/1 per leg, the feet that support this tick), the
+    hierarchy in order (given tasks' rows in given, task t's rows at given.offsets[t]:given.offsets[t + 1]), the
+    normals at every foot; closed_form: whether `method` (METHOD_*) is computed here; else the outputs stop at
+    F_sm and A and the caller allocates; program_start: whether to compute (29) for the caller as the start of
+    its force program. guard_limits (12; empty: no guard): with a closed form, the torque limits of
+    limit_torques (inf for none) and guard_min_normal the least normal force of unilateral (-inf for none), less
+    its tolerance: each distribution the tick uses (Eq. 33's three-leg ones too) must keep them, as the
+    allocator checks (29) before its QP; where one does not, the status is STATUS_ALLOCATE and the outputs stop at
+    F_sm and A.
+
+    Writes its results into `out` (layout: the OUT_* offsets), tau_m into `motion` and, when the caller allocates
+    the forces, F_sm, N_P, A and (29)'s tau_0 too (layout: the MOTION_* offsets), so that no array is returned;
+    returns the status.
+    """
+    s, w = settings, work
+    q, v, support, M, h, jacobians = w.q, inputs.v, w.support, w.M, w.h, w.jacobians
+    foot_ref, normals, alphas, out, motion = w.foot_ref, w.normals, s.alphas, w.out, w.motion
+    hybrid, tolerance, w_inv_sqrt, weighted = s.hybrid, s.tolerance, s.w_inv_sqrt, s.weighted
+    use_qr_projection, P_given = given.P.shape[0] == 0, given.P
+    closed_form, weighting, program_start, task_kinds = s.closed_form, s.weighting, s.program_start, s.task_kinds
+    n = 18
+    num_tasks = task_kinds.shape[0]
+    legs = np.flatnonzero(support)
+    swing = np.flatnonzero(support == 0)
+    c = legs.shape[0]
+    ns = swing.shape[0]
+    task_ranks = np.zeros(num_tasks)
+    task_residuals = np.zeros(num_tasks)
+    # The swing legs' joint references (hybrid mode): inverse kinematics of their foot references.
+    q_desired = q[7:].copy()
+    v_desired = np.zeros(12)
+    joint_mode = np.zeros(12)
+    if hybrid:
+        swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v_desired, joint_mode)
+    # Rows of each task this tick, in the order Algorithm 1 solves them.
+    extra = hybrid and ns > 0  # the swing joints' accelerations, right after the support constraints
+    J, jdv, rdd, built_of_task, offsets, num_built, task_errors, total = _stack_tasks(inputs, given, s, w, extra)
     if extra:
         # Sec. V: the swing legs' joint accelerations q_dd_k, a task J = S_k right after the support constraints.
-        swing_rows = np.empty(3 * ns, dtype=np.int64)
-        for k in range(ns):
-            for j in range(3):
-                swing_rows[3 * k + j] = 6 + 3 * swing[k] + j
-        if compensation == COMPENSATION_NONE:
-            qdd_k = np.zeros(3 * ns)  # V-A: neglected
-        elif compensation == COMPENSATION_MEASURED:
-            qdd_k = np.empty(3 * ns)  # V-B
-            for a in range(3 * ns):
-                qdd_k[a] = measured_qdd[swing_rows[a] - 6]
-        elif compensation == COMPENSATION_GIVEN:
-            qdd_k = given_qdd_k.copy()  # V-C, Eq. (18), from Python
-        else:
-            # V-D, Eq. (19): q_dd_k = (S_k M S_k^T)^-1 (tau~_k - S_k M S_d^T q_dd_d - S_k (b + g)).
-            is_swing = np.zeros(n, dtype=np.bool_)
-            for a in range(3 * ns):
-                is_swing[swing_rows[a]] = True
-            M_kk = np.empty((3 * ns, 3 * ns))
-            rhs = np.empty(3 * ns)
-            for a in range(3 * ns):
-                ra = swing_rows[a]
-                s = 0.0
-                for b in range(n):
-                    if not is_swing[b]:
-                        s += M[ra, b] * previous_qdd[b]
-                rhs[a] = tau_measured[ra - 6] - s - h[ra]
-                for b in range(3 * ns):
-                    M_kk[a, b] = M[ra, swing_rows[b]]
-            qdd_k = np.linalg.solve(M_kk, rhs)
-        if compensation != COMPENSATION_NONE:
-            # A swing foot on the ground is taken as at rest (see the reference's _swing_joint_task).
-            for k in range(ns):
-                if foot_contact[swing[k]] > 0.5:
-                    qdd_k[3 * k : 3 * k + 3] = 0.0
+        swing_rows, qdd_k = _swing_joint_accelerations(inputs, memory, given, s, w)
         # Insert its rows after the support task's (built position 0): shift the rest down.
         support_rows = 3 * c
         extra_rows = 3 * ns
@@ -549,50 +625,9 @@ def tick(inputs, memory, given, settings, work):
         else:
             F_sm, A = motion_forces(M, h, J_s, qdd, tau_m, N_P, Q, R)
             if closed_form:
-                used = np.ascontiguousarray(normals[legs])
-                frames = contact_frames(used)
-                foot_alphas = alphas[legs].copy()
-                tau_0 = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, -1)
-                guarded = guard_limits.shape[0] > 0
-                holds = not guarded or closed_form_holds(
-                    F_sm, A, frames, tau_m, N_P, tau_0, -1, guard_limits, guard_min_normal
+                tau, holds, mu_used, mu_true, load_progress, F_legs = _closed_form_distribution(
+                    F_sm, A, tau_m, N_P, legs, inputs, s, w
                 )
-                landed, next_leg = int(transition[6]), int(transition[7])
-                if eq33 and c == 4 and (landed >= 0 or next_leg >= 0) and A.shape[1] > 0:
-                    shift = transition[3:6] - transition[0:3]
-                    if math.sqrt(shift @ shift) >= MIN_SHIFT_FOR_PROGRESS:
-                        x = projected_progress(q[4:7], transition[0:3], transition[3:6])
-                    else:
-                        x = transition[8]
-                    load_progress = x
-                    w_4, w_i, w_j = support_transition_weights(x)
-                    blend = np.zeros(tau_0.shape[0])
-                    for w, leg in ((w_i, landed), (w_j, next_leg)):
-                        if w > 0.0:
-                            if leg < 0:
-                                blend += w * tau_0
-                            else:
-                                three = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, leg)
-                                if guarded and holds:
-                                    holds = closed_form_holds(
-                                        F_sm, A, frames, tau_m, N_P, three, leg, guard_limits, guard_min_normal
-                                    )
-                                    if not holds and unloaded_parametrization(F_sm, A, leg)[1].shape[1] == 0:
-                                        # The unloaded foot fixes every internal force: the allocator keeps the
-                                        # closed form, unflagged, and so does the tick.
-                                        holds = True
-                                blend += w * three
-                    tau_0 = w_4 * tau_0 + blend
-                F_s = F_sm + A @ tau_0
-                mu_used = required_friction(F_s, frames, unloaded_force).max()
-                if flat:
-                    true_frames = contact_frames(np.ascontiguousarray(true_normals[legs]))
-                    mu_true = required_friction(F_s, true_frames, unloaded_force).max()
-                else:
-                    mu_true = mu_used
-                for k in range(c):
-                    F_legs[3 * legs[k] : 3 * legs[k] + 3] = F_s[3 * k : 3 * k + 3]
-                tau = tau_m + N_P @ tau_0  # the caller applies the effort limits, as a stage it reports
                 if not math.isfinite(tau @ tau):
                     status = STATUS_NOT_FINITE
                 if not holds:
