@@ -8,34 +8,47 @@ In `torque` mode every leg is torque controlled and swing feet are operational-s
 (Sec. V) the swing legs are position controlled by the actuators' LQG loops, with joint references from the
 swing feet's references by inverse kinematics, and their joint accelerations (Sec. V-A to V-D) are a task of
 Algorithm 1 right after the support constraints.
+
+ControllerTick runs the tick as compiled stages (hosc.control.kernels), with Python only for what it is given in
+Python (a task of one's own, Eq. 18, a projection other than QR, the force allocator's programs and QP); its
+reference path, the executable specification, is hosc.control.reference_tick; its data types are in
+hosc.control.tick_data.
 """
 
-import dataclasses as dc
-import math
 import time
 
 import numpy as np
-from pydrake.common.containers import namedview
 from pydrake.systems.framework import LeafSystem
 
 from hosc.control import kernels
 from hosc.control.config import ControllerConfig
-from hosc.control.inverse_dynamics import InverseDynamicsResult, SolveInverseDynamics, SupportProjection
-from hosc.control.kernels import (
+from hosc.control.inverse_dynamics import InverseDynamicsResult, SupportProjection
+from hosc.control.kernels import (  # noqa: F401 (the diagnostics' status codes, re-exported with STATUS_NAMES)
     MIN_SHIFT_FOR_PROGRESS,
     STATUS_NO_SUPPORT,
     STATUS_NOT_FINITE,
     STATUS_OK,
     STATUS_RANK_DEFICIENT,
 )
-from hosc.control.task_prioritization import PrioritizeTasks, TaskTerms
+from hosc.control.reference_tick import ReferenceTick
 from hosc.control.tasks import (
     MakeTasks,
     SupportTask,
     SwingFootTask,
     Task,
     TaskState,
-    swing_rows,
+)
+from hosc.control.tick_data import (  # noqa: F401 (the tick's public data types, re-exported here)
+    STATUS_NAMES,
+    UNLOADED_FORCE,
+    MakeDiagnosticsView,
+    TickInputs,
+    TickMemory,
+    TickOutputs,
+    TickWork,
+    _all_finite,
+    _norm,
+    _weighted,
 )
 from hosc.forces import force_kernels
 from hosc.forces.contact_forces import (
@@ -49,10 +62,8 @@ from hosc.forces.contact_forces import (
     RequiredFriction,
     SupportTransitionWeights,
 )
-from hosc.linalg import complete_qr
 from hosc.model import dynamics_kernels
 from hosc.model.naming import (
-    FEET,
     JOINT_TYPES,
     JOINTS,
     LEGS,
@@ -68,10 +79,6 @@ from hosc.planning.references import (
     SUPPORT_STATE_SIZE,
     SWING_FOOT_REFERENCE_SIZE,
 )
-
-# A foot carrying less than this [N] counts as unloaded in the required-friction figures (Eq. 33 unloads a
-# leg to zero before it lifts, where |f_t| / f_n is meaningless).
-UNLOADED_FORCE = 2.0
 
 _UP = np.tile([0.0, 0.0, 1.0], (len(LEGS), 1))
 
@@ -106,168 +113,6 @@ def _kernel_kind(task) -> int:
     return task.kernel_kind
 
 
-def _weighted(task, terms: TaskTerms) -> TaskTerms:
-    """The task's rows scaled by the square roots of its row weights (weighted least squares in Algorithm 1)."""
-    root = np.sqrt(np.broadcast_to(task.weight, terms.r_dd_desired.shape))
-    return TaskTerms(root[:, None] * terms.J, root * terms.Jdot_v, root * terms.r_dd_desired, terms.error)
-
-
-# Values of the diagnostics' `status` entry.
-STATUS_NAMES = {
-    STATUS_OK: "ok",
-    STATUS_NO_SUPPORT: "fallback_no_support",
-    STATUS_RANK_DEFICIENT: "fallback_rank_deficient",
-    STATUS_NOT_FINITE: "fallback_not_finite",
-}
-
-
-def MakeDiagnosticsView(task_names):
-    """The named layout of the `diagnostics` output for a task list."""
-    names = ["status", "num_support", "torque_rank", "internal_force_dim", "tick_us", "tick_inputs_us"]
-    names += ["allocator_fallback", "allocator_fallbacks", "mu_required_max", "mu_required_true_max"]
-    names += ["load_progress"]
-    # The torque limit's stage: per joint the torque it removed, tau_allocated - tau_applied [N m] (0: not
-    # saturated).
-    names += [f"saturation_{joint}" for joint in JOINTS]
-    names += [f"F_{leg}_{axis}" for leg in LEGS for axis in "xyz"]
-    names += [f"{task}_rank" for task in task_names]
-    names += [f"{task}_residual" for task in task_names]
-    names += [f"{task}_error" for task in task_names]
-    names += [f"qdd_{i}" for i in range(NUM_VELOCITIES)]
-    return namedview("Diagnostics", names)
-
-
-def _norm(x: np.ndarray) -> float:
-    # numpy.linalg.norm costs several microseconds of Python overhead per call; this is the tick's hot path.
-    return math.sqrt(float(x @ x))
-
-
-def _all_finite(x: np.ndarray) -> bool:
-    # x @ x is NaN or inf exactly when some entry is: one dot product instead of isfinite and all.
-    return math.isfinite(float(x @ x))
-
-
-@dc.dataclass(frozen=True)
-class TickInputs:
-    """What the controller reads at a tick: its input ports' values."""
-
-    q: np.ndarray  # generalized positions (19): base quaternion (w, x, y, z), base position [m], joints [rad]
-    v: np.ndarray  # generalized velocities (18): base angular [rad/s] and linear [m/s] (world), joints [rad/s]
-    planned_support: np.ndarray  # the plan's support state per leg (4): 1 support, 0 swing
-    base_references: np.ndarray  # (BASE_REFERENCE_SIZE), see hosc.planning.references
-    swing_foot_references: np.ndarray  # (SWING_FOOT_REFERENCE_SIZE), see hosc.planning.references
-    load_transition: np.ndarray | None = None  # (LOAD_TRANSITION_SIZE), Eq. (33); None: no transition
-    tau_measured: np.ndarray | None = None  # the actuators' torque sensors (12) [N m]; None: zeros
-    foot_contact: np.ndarray | None = None  # contact per foot (4), 1 in contact; None: all in contact
-
-
-@dc.dataclass(frozen=True)
-class TickMemory:
-    """The controller's run state, carried from one tick to the next in the Context (one discrete state vector).
-
-    Everything the tick remembers is here; the tick itself is a function of (TickInputs, TickMemory).
-    """
-
-    # The last (up to) three quantized joint angles, oldest first [rad], for V-B's double difference.
-    q_history: np.ndarray = dc.field(default_factory=lambda: np.zeros((3, NUM_JOINTS)))
-    q_history_count: int = 0
-    measured_qdd: np.ndarray = dc.field(default_factory=lambda: np.zeros(NUM_JOINTS))  # V-B, filtered [rad/s^2]
-    previous_qdd: np.ndarray = dc.field(default_factory=lambda: np.zeros(NUM_VELOCITIES))  # last q_dd_d, Eq. (19)
-    # Feet the plan put back in support that have not touched the ground yet, and for how long [s].
-    awaiting_contact: np.ndarray = dc.field(default_factory=lambda: np.zeros(SUPPORT_STATE_SIZE, dtype=bool))
-    late_time: np.ndarray = dc.field(default_factory=lambda: np.zeros(SUPPORT_STATE_SIZE))
-    planned_before: np.ndarray = dc.field(default_factory=lambda: np.ones(SUPPORT_STATE_SIZE, dtype=bool))
-    # Run statistics: the largest mu_required_true_max of a tick with two or more support feet, the force
-    # optimizer's fallbacks, and the torque-limited (29)'s QP distributions and infeasible ones (a tick blending
-    # Eq. (33)'s distributions may count twice).
-    required_mu_max: float = 0.0
-    allocator_fallbacks: int = 0
-    allocator_torque_limited: int = 0
-    allocator_torque_infeasible: int = 0
-    allocator_normal_limited: int = 0  # distributions (29) gave with every foot pressing by its QP (unilateral)
-    # Ticks on which the effort limits clipped a torque by more than TORQUE_EXCESS_TOLERANCE (one bit of the drives'
-    # torque command: a solution at an active limit overshoots it by rounding), and the most any tick clipped [N m].
-    torque_saturated_ticks: int = 0
-    torque_saturation_max: float = 0.0
-
-    SIZE = kernels.MEMORY.size  # the layout: kernels.MEMORY, block by block as these fields
-
-    def to_vector(self) -> np.ndarray:
-        x = np.empty(TickMemory.SIZE)
-        for name, start, stop, kind in _MEMORY_BLOCKS:
-            if kind is None or kind is bool:
-                x[start:stop] = getattr(self, name).reshape(-1)
-            else:
-                x[start] = getattr(self, name)
-        return x
-
-    @staticmethod
-    def from_vector(x: np.ndarray) -> "TickMemory":
-        x = np.array(x, dtype=float)  # one copy, of which the fields are views: the context's vector stays apart
-        fields = {}
-        for name, start, stop, kind in _MEMORY_BLOCKS:
-            if kind is None:
-                fields[name] = x[start:stop].reshape(_MEMORY_SHAPES[name])
-            elif kind is bool:
-                fields[name] = x[start:stop] > 0.5
-            else:
-                fields[name] = kind(x[start])
-        return TickMemory(**fields)
-
-
-def _memory_blocks():
-    """(field, start and stop of its block of kernels.MEMORY, its kind: None for a float array, bool for a bool
-    array, else the scalar's type) for each of TickMemory's fields."""
-    default = TickMemory()
-    assert sorted(field.name for field in dc.fields(TickMemory)) == sorted(kernels.MEMORY.names)
-    blocks = []
-    for field in dc.fields(TickMemory):
-        value = getattr(default, field.name)
-        block = kernels.MEMORY.slice(field.name)
-        kind = type(value) if not isinstance(value, np.ndarray) else (bool if value.dtype == bool else None)
-        blocks.append((field.name, block.start, block.stop, kind))
-    return tuple(blocks)
-
-
-_MEMORY_SHAPES = {field.name: np.shape(getattr(TickMemory(), field.name)) for field in dc.fields(TickMemory)}
-_MEMORY_BLOCKS = _memory_blocks()
-
-
-@dc.dataclass(frozen=True)
-class TickOutputs:
-    """What the controller outputs after a tick (held until the next one)."""
-
-    tau: np.ndarray  # joint torques (12) [N m], within the effort limits (the clipped part in the diagnostics)
-    diagnostics: np.ndarray  # see MakeDiagnosticsView
-    q_desired: np.ndarray  # joint position references (12) [rad] of the position-controlled swing legs
-    v_desired: np.ndarray  # their joint rate references (12) [rad/s]
-    joint_mode: np.ndarray  # per joint (12): MODE_POSITION for a position-controlled swing joint, else 0
-
-
-@dc.dataclass
-class _Work:
-    """Values one tick computes for its later stages; made fresh at every tick, never kept."""
-
-    foot_contact: np.ndarray
-    tau_measured: np.ndarray
-    q_history: np.ndarray
-    q_history_count: int
-    measured_qdd: np.ndarray
-    previous_qdd: np.ndarray
-    # The swing joints' references; None where the tick did not compute them (a fallback), so that the held
-    # outputs keep the last ones.
-    q_desired: np.ndarray | None = None
-    v_desired: np.ndarray | None = None
-    joint_mode: np.ndarray | None = None
-    extra_task_position: int | None = None
-    required_mu: float | None = None  # mu_required_true_max of this tick if two or more feet support
-    fallbacks: int = 0
-    torque_limited: int = 0
-    torque_infeasible: int = 0
-    normal_limited: int = 0
-    fallback_this_tick: bool = False  # the main allocation (not Eq. 33's three-leg ones) fell back
-
-
 class _ModelAtState:
     """A RobotModel whose state is set to (q, v) when it is first asked something."""
 
@@ -281,7 +126,7 @@ class _ModelAtState:
         return getattr(self._model, name)
 
 
-class ControllerTick:
+class ControllerTick(ReferenceTick):
     """One controller tick as a function of (TickInputs, TickMemory), without the framework.
 
     It holds only what does not change during a run (the configuration, the task hierarchy, the model used as
@@ -578,7 +423,7 @@ class ControllerTick:
         qdd_k, P = _NO_VALUES, _NO_ROWS
         support = state.support
         if self._hybrid and not support.all() and self._config.compensation == "estimated":
-            work_terms = _Work(
+            work_terms = TickWork(
                 foot_contact=arrays.contact,
                 tau_measured=arrays.tau_measured,
                 q_history=None,
@@ -623,7 +468,7 @@ class ControllerTick:
         tangential = motion[start : start + r].copy() if self._program_start else None
         tau_m = motion[kernels.MOTION_TAU_M : kernels.MOTION_TAU_M + NUM_JOINTS].copy()
         solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=None, rank=int(out[kernels.OUT_TORQUE_RANK]))
-        counts = _Work(
+        counts = TickWork(
             foot_contact=arrays.contact,
             tau_measured=arrays.tau_measured,
             q_history=None,
@@ -647,71 +492,6 @@ class ControllerTick:
         work.tau[:] = tau
         return STATUS_OK
 
-    def _reference_step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
-        """The reference tick: numpy and Drake for the kinematics, dynamics, Algorithm 1, Eq. (8) and the force
-        methods (the specification the compiled tick is tested against), the compiled code's stages for the rest
-        (the late feet, the swing legs' inverse kinematics, the effort limits and the fallback)."""
-        start = time.perf_counter()
-        planned = np.asarray(inputs.planned_support, dtype=float)
-        contact = _ALL_IN_CONTACT if inputs.foot_contact is None else np.asarray(inputs.foot_contact, dtype=float)
-        memory_vector = memory.to_vector()
-        next_vector = memory_vector.copy()
-        support = np.zeros(len(LEGS), dtype=np.int64)
-        foot_ref = np.array(inputs.swing_foot_references, dtype=float)
-        kernels.late_feet_into(
-            planned,
-            contact,
-            memory_vector,
-            self._config.period,
-            self._terrain_kind,
-            self._terrain_parameters,
-            support,
-            foot_ref,
-            next_vector,
-        )
-        q, v = np.asarray(inputs.q), np.asarray(inputs.v)
-        work = _Work(
-            foot_contact=contact,
-            tau_measured=np.zeros(NUM_JOINTS) if inputs.tau_measured is None else np.asarray(inputs.tau_measured),
-            q_history=memory.q_history,
-            q_history_count=memory.q_history_count,
-            measured_qdd=memory.measured_qdd,
-            previous_qdd=memory.previous_qdd,
-        )
-        tau, diagnostics = self._torques(q, v, support, inputs.base_references, foot_ref, inputs.load_transition, work)
-        tau = np.array(tau, dtype=float)
-        saturation = kernels.effort_limits_into(tau, self._settings.effort_limit, diagnostics[self._saturation_index])
-        diagnostics[self._diagnostics_index_of["allocator_fallbacks"]] = memory.allocator_fallbacks + work.fallbacks
-        diagnostics[self._diagnostics_index_of["tick_us"]] = (time.perf_counter() - start) * 1e6
-        required_mu_max = memory.required_mu_max
-        if work.required_mu is not None:
-            required_mu_max = max(required_mu_max, work.required_mu)
-        late = TickMemory.from_vector(next_vector)
-        next_memory = TickMemory(
-            q_history=work.q_history,
-            q_history_count=work.q_history_count,
-            measured_qdd=work.measured_qdd,
-            previous_qdd=work.previous_qdd,
-            awaiting_contact=late.awaiting_contact,
-            late_time=late.late_time,
-            planned_before=late.planned_before,
-            required_mu_max=required_mu_max,
-            allocator_fallbacks=memory.allocator_fallbacks + work.fallbacks,
-            allocator_torque_limited=memory.allocator_torque_limited + work.torque_limited,
-            allocator_torque_infeasible=memory.allocator_torque_infeasible + work.torque_infeasible,
-            torque_saturated_ticks=memory.torque_saturated_ticks + (saturation > TORQUE_EXCESS_TOLERANCE),
-            torque_saturation_max=max(memory.torque_saturation_max, saturation),
-            allocator_normal_limited=memory.allocator_normal_limited + work.normal_limited,
-        )
-        outputs = TickOutputs(
-            tau=tau,
-            diagnostics=diagnostics,
-            q_desired=work.q_desired,
-            v_desired=work.v_desired,
-            joint_mode=work.joint_mode,
-        )
-        return outputs, next_memory
-
     def CalcTorques(self, q, v, support, base_ref, foot_ref, transition=None, memory: TickMemory | None = None):
         """(tau, diagnostics) of one tick from a fresh memory (or the given one), with every planned support
         foot on the ground: for tests, benchmarks and scripts."""
@@ -726,199 +506,7 @@ class ControllerTick:
         outputs, _ = self.Step(inputs, memory or TickMemory(planned_before=np.asarray(support) > 0.5))
         return outputs.tau, outputs.diagnostics
 
-    def _kinematics(self, q, v):
-        """Foot positions (4, 3), Jacobians (4, 3, 18) and J_dot v (4, 3) from Drake, after SetState on the model."""
-        model = self._model
-        return (
-            model.CalcFootPositions(),
-            np.array([model.CalcFootJacobian(foot) for foot in FEET]),
-            np.array([model.CalcFootJdotV(foot) for foot in FEET]),
-        )
-
-    def _torques(self, q, v, support, base_ref, foot_ref, transition, work: _Work):
-        # Diagnostics are written by index: namedview attribute access costs about 2 us per field.
-        d = np.zeros(self.num_diagnostics)
-        index = self._diagnostics_index_of
-        support = np.asarray(support) > 0.5
-        d[index["num_support"]] = int(support.sum())
-        if not (_all_finite(q) and _all_finite(v)):
-            return self._fallback(v, d, STATUS_NOT_FINITE)
-        if not support.any():
-            return self._fallback(v, d, STATUS_NO_SUPPORT)
-        model = self._model
-        model.SetState(q, v)
-        q = model.q()  # with the quaternion normalized
-        v = np.asarray(v, dtype=float)
-        M, h = np.ascontiguousarray(model.CalcMassMatrix()), model.CalcCoriolisTerm() + model.CalcGravityTerm()
-        positions, jacobians, jdot_v = self._kinematics(q, v)
-        if self._hybrid:
-            work.q_history, work.measured_qdd, work.q_history_count = kernels.measured_acceleration(
-                np.asarray(q[7:], dtype=float),
-                self._config.measured_encoder_resolution,
-                np.ascontiguousarray(work.q_history, dtype=float),
-                work.q_history_count,
-                np.asarray(work.measured_qdd, dtype=float),
-                self._config.period,
-                self._config.measured_acceleration_cutoff,
-            )
-            self._swing_joint_references(q, v, support, foot_ref, jacobians, work)
-        state = TaskState(
-            q=q,
-            v=v,
-            support=support,
-            base_references=base_ref,
-            swing_foot_references=foot_ref,
-            foot_positions=positions,
-            foot_jacobians=jacobians,
-            foot_jdot_v=jdot_v,
-            M=M,
-            h=h,
-            model=model,
-        )
-        try:
-            return self._solve(state, transition, d, work)
-        except np.linalg.LinAlgError:
-            return self._fallback(v, d, STATUS_NOT_FINITE)
-
-    def _solve(self, state: TaskState, transition, d, work: _Work):
-        index = self._diagnostics_index_of
-        v, M, h = state.v, state.M, state.h
-        terms = self._build_tasks(state, d, work)
-        J_s = terms[0].J
-        num_feet = J_s.shape[0] // 3
-        built = [t for t in terms if t is not None]
-        tolerance = self._config.singular_value_tolerance
-        # One QR of J_s^T serves Algorithm 1's first task (the support constraints), the QR projection
-        # (Eq. 6) and the pseudo-inverse (J_s^T)^+ of Eqs. (21) and (23).
-        support_qr = complete_qr(J_s.T)
-        result = PrioritizeTasks(built, NUM_VELOCITIES, tolerance, first_task_qr=support_qr)
-        qdd, ranks, residuals = result.qdd, result.ranks, result.residuals
-        k_built = 0
-        configured = [t for k, t in enumerate(terms) if k != work.extra_task_position]
-        for k, task_terms in enumerate(configured):
-            if task_terms is not None:
-                if k_built == work.extra_task_position:
-                    k_built += 1  # the swing-joint task has no diagnostics entry of its own
-                d[self._task_rank_index[k]] = ranks[k_built]
-                d[self._task_residual_index[k]] = residuals[k_built]
-                k_built += 1
-        d[-NUM_VELOCITIES:] = qdd
-        work.previous_qdd = qdd
-        if ranks[0] < 3 * num_feet:
-            return self._fallback(v, d, STATUS_RANK_DEFICIENT)
-        solution = SolveInverseDynamics(
-            M=M,
-            h=h,
-            J_s=J_s,
-            qdd=qdd,
-            projection=self._config.projection,
-            torque_weight=self._torque_weight,
-            singular_value_tolerance=tolerance,
-            support_qr=support_qr,
-        )
-        d[index["torque_rank"]] = solution.rank
-        d[index["internal_force_dim"]] = solution.N_P.shape[1]
-        if not _all_finite(solution.tau_m):
-            return self._fallback(v, d, STATUS_NOT_FINITE)
-        tau = self._allocate(state, qdd, solution, support_qr, transition, d, work)
-        if not _all_finite(tau):
-            return self._fallback(v, d, STATUS_NOT_FINITE)
-        d[index["status"]] = STATUS_OK
-        return tau, d
-
-    def _build_tasks(self, state: TaskState, d, work: _Work) -> list:
-        """Each task's terms in priority order; None for a task with nothing to do (no swing foot).
-
-        In hybrid mode the swing feet are not operational-space tasks: their legs are position controlled, and
-        the joint accelerations those legs will have are a task right after the support constraints (Sec. V).
-        """
-        terms = []
-        for k, task in enumerate(self.tasks):
-            task_terms = task.Evaluate(state)
-            d[self._task_error_index[k]] = 0.0 if task_terms is None else task_terms.error
-            if self._hybrid and isinstance(task, SwingFootTask):
-                task_terms = None
-            elif task_terms is not None and task.weight is not None:
-                task_terms = _weighted(task, task_terms)
-            terms.append(task_terms)
-        if self._hybrid and not state.support.all():
-            terms.insert(1, self._swing_joint_task(state, work))
-            work.extra_task_position = 1
-        else:
-            work.extra_task_position = None
-        return terms
-
-    def _swing_joint_task(self, state: TaskState, work: _Work) -> TaskTerms:
-        """The swing legs' joint accelerations q_dd_k as a task J = S_k (Sec. V-A to V-D)."""
-        support = state.support
-        rows = swing_rows(support)
-        J = np.zeros((len(rows), NUM_VELOCITIES))
-        J[np.arange(len(rows)), rows] = 1.0
-        method = self._config.compensation
-        M, h = state.M, state.h
-        if method == "none":
-            qdd_k = np.zeros(len(rows))  # V-A: neglected
-        elif method == "measured":
-            qdd_k = work.measured_qdd[[r - 6 for r in rows]]  # V-B
-        elif method == "estimated":
-            # V-C, Eq. (18): q_dd_k = S_k (P M)^+ P (S^T tau~ - b - g), with the measured SEA torques.
-            J_s = state.foot_jacobians[support].reshape(-1, NUM_VELOCITIES)
-            P = SupportProjection(self._config.projection, M, J_s)
-            generalized = -h.copy()
-            generalized[6:] += work.tau_measured
-            qdd_k = (np.linalg.pinv(P @ M) @ (P @ generalized))[rows]
-        else:
-            # V-D, Eq. (19): q_dd_k = (S_k M S_k^T)^-1 (tau~_k - S_k M S_d^T q_dd_d - S_k (b + g)), with q_dd_d the
-            # torque-controlled part of the last tick's desired acceleration.
-            others = [r for r in range(NUM_VELOCITIES) if r not in rows]
-            M_kk = M[np.ix_(rows, rows)]
-            rhs = work.tau_measured[[r - 6 for r in rows]] - M[np.ix_(rows, others)] @ work.previous_qdd[others]
-            qdd_k = np.linalg.solve(M_kk, rhs - h[rows])
-        if method != "none":
-            # A swing foot on the ground (just before lift-off clears it, or touching down early) does not
-            # accelerate as a free leg would under its actuators' torques: Eqs. (18) and (19) would turn the
-            # torque with which its position loop presses against the ground into a large acceleration, and
-            # Algorithm 1 into reaction forces on the stance feet that can pull on them. Its legs' joints are
-            # taken as at rest instead.
-            k = 0
-            for i in range(len(LEGS)):
-                if not support[i]:
-                    if work.foot_contact[i] > 0.5:
-                        qdd_k[k : k + 3] = 0.0
-                    k += 3
-        return TaskTerms(J, np.zeros(len(rows)), qdd_k)
-
-    def BuildTasks(self, support, base_ref, foot_ref) -> list[TaskTerms]:
-        """The tasks' terms at the current model state (after SetState on the controller's model), for
-        inspection and benchmarks."""
-        model = self._model
-        q, v = model.q(), model.v()
-        positions, jacobians, jdot_v = self._kinematics(q, v)
-        state = TaskState(
-            q=q,
-            v=v,
-            support=np.asarray(support) > 0.5,
-            base_references=base_ref,
-            swing_foot_references=foot_ref,
-            foot_positions=positions,
-            foot_jacobians=jacobians,
-            foot_jdot_v=jdot_v,
-            M=np.ascontiguousarray(model.CalcMassMatrix()),
-            h=model.CalcCoriolisTerm() + model.CalcGravityTerm(),
-            model=model,
-        )
-        work = _Work(
-            foot_contact=np.ones(SUPPORT_STATE_SIZE),
-            tau_measured=np.zeros(NUM_JOINTS),
-            q_history=np.zeros((3, NUM_JOINTS)),
-            q_history_count=0,
-            measured_qdd=np.zeros(NUM_JOINTS),
-            previous_qdd=np.zeros(NUM_VELOCITIES),
-        )
-        terms = self._build_tasks(state, np.zeros(self.num_diagnostics), work)
-        return [t for t in terms if t is not None]
-
-    def _allocate(self, state: TaskState, qdd, solution, support_qr, transition, d, work: _Work, motion=None):
+    def _allocate(self, state: TaskState, qdd, solution, support_qr, transition, d, work: TickWork, motion=None):
         """Sec. VI: tau = tau_m + N_P tau_0 by the force method, blended across support changes (Eq. 33).
         motion: (F_sm, A, tau_0 of the closed form 29) if already computed."""
         index = self._diagnostics_index_of
@@ -983,7 +571,9 @@ class ControllerTick:
             d[start + 3 * leg : start + 3 * leg + 3] = F_s[3 * k : 3 * k + 3]
         return solution.tau_m + solution.N_P @ tau_0
 
-    def _internal_forces(self, F_sm, A, solution, normals, alphas, frames, work: _Work, unloaded=None, tangential=None):
+    def _internal_forces(
+        self, F_sm, A, solution, normals, alphas, frames, work: TickWork, unloaded=None, tangential=None
+    ):
         """tau_0 of the configured force method; with `unloaded`, with that leg carrying nothing (Eq. 33's
         F^{i} or F^{j}); `tangential`: (29)'s tau_0 if known. The counts and the fallback flag go to `work` and
         the diagnostics."""
@@ -1005,28 +595,6 @@ class ControllerTick:
         work.torque_infeasible += int(allocation.torque_infeasible)
         work.normal_limited += int(allocation.normal_limited)
         return allocation.tau_0
-
-    def _swing_joint_references(self, q, v, support, foot_ref, jacobians, work: _Work):
-        """Joint references of the swing legs by inverse kinematics of their foot references (the compiled code's)."""
-        work.q_desired = np.array(q[7:], dtype=float)
-        work.v_desired = np.zeros(NUM_JOINTS)
-        work.joint_mode = np.zeros(NUM_JOINTS)
-        kernels.swing_joint_references_into(
-            np.asarray(q, dtype=float),
-            np.asarray(v, dtype=float),
-            np.asarray(support, dtype=float),
-            np.asarray(foot_ref, dtype=float),
-            np.ascontiguousarray(jacobians, dtype=float),
-            work.q_desired,
-            work.v_desired,
-            work.joint_mode,
-        )
-
-    def _fallback(self, v, d, status):
-        d[self._diagnostics_index_of["status"]] = status
-        tau = np.zeros(NUM_JOINTS)
-        kernels.joint_damping_into(np.asarray(v, dtype=float), self._config.fallback_joint_damping, tau)
-        return tau, d
 
 
 def CheckTasks(tasks) -> None:

@@ -1,0 +1,333 @@
+"""The reference controller tick: numpy and Drake for the kinematics, the dynamics, Algorithm 1, Eq. (8) and the
+force methods, the executable specification the compiled tick (hosc.control.kernels) is tested against. The
+stages that are not themselves cross-checked (the late feet, the swing legs' inverse kinematics, V-B, the
+fallback, the effort limits, the tasks' rows) are the compiled code's, called from here.
+
+`ReferenceTick` is a part of hosc.control.hybrid_osc.ControllerTick (controller.implementation: reference);
+it reads the tick's configuration and shares its force allocation stage (ControllerTick._allocate).
+"""
+
+import time
+
+import numpy as np
+
+from hosc.control import kernels
+from hosc.control.inverse_dynamics import SolveInverseDynamics, SupportProjection
+from hosc.control.kernels import (
+    STATUS_NO_SUPPORT,
+    STATUS_NOT_FINITE,
+    STATUS_OK,
+    STATUS_RANK_DEFICIENT,
+)
+from hosc.control.task_prioritization import PrioritizeTasks, TaskTerms
+from hosc.control.tasks import (
+    SwingFootTask,
+    TaskState,
+    swing_rows,
+)
+from hosc.control.tick_data import (
+    TickInputs,
+    TickMemory,
+    TickOutputs,
+    TickWork,
+    _all_finite,
+    _weighted,
+)
+from hosc.forces.contact_forces import (
+    TORQUE_EXCESS_TOLERANCE,
+)
+from hosc.linalg import complete_qr
+from hosc.model.naming import (
+    FEET,
+    LEGS,
+    NUM_JOINTS,
+    NUM_VELOCITIES,
+)
+from hosc.planning.references import (
+    SUPPORT_STATE_SIZE,
+)
+
+_ALL_IN_CONTACT = np.ones(SUPPORT_STATE_SIZE)
+
+
+class ReferenceTick:
+    """The reference path of ControllerTick (see the module docstring)."""
+
+    def _reference_step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
+        """The reference tick: numpy and Drake for the kinematics, dynamics, Algorithm 1, Eq. (8) and the force
+        methods (the specification the compiled tick is tested against), the compiled code's stages for the rest
+        (the late feet, the swing legs' inverse kinematics, the effort limits and the fallback)."""
+        start = time.perf_counter()
+        planned = np.asarray(inputs.planned_support, dtype=float)
+        contact = _ALL_IN_CONTACT if inputs.foot_contact is None else np.asarray(inputs.foot_contact, dtype=float)
+        memory_vector = memory.to_vector()
+        next_vector = memory_vector.copy()
+        support = np.zeros(len(LEGS), dtype=np.int64)
+        foot_ref = np.array(inputs.swing_foot_references, dtype=float)
+        kernels.late_feet_into(
+            planned,
+            contact,
+            memory_vector,
+            self._config.period,
+            self._terrain_kind,
+            self._terrain_parameters,
+            support,
+            foot_ref,
+            next_vector,
+        )
+        q, v = np.asarray(inputs.q), np.asarray(inputs.v)
+        work = TickWork(
+            foot_contact=contact,
+            tau_measured=np.zeros(NUM_JOINTS) if inputs.tau_measured is None else np.asarray(inputs.tau_measured),
+            q_history=memory.q_history,
+            q_history_count=memory.q_history_count,
+            measured_qdd=memory.measured_qdd,
+            previous_qdd=memory.previous_qdd,
+        )
+        tau, diagnostics = self._torques(q, v, support, inputs.base_references, foot_ref, inputs.load_transition, work)
+        tau = np.array(tau, dtype=float)
+        saturation = kernels.effort_limits_into(tau, self._settings.effort_limit, diagnostics[self._saturation_index])
+        diagnostics[self._diagnostics_index_of["allocator_fallbacks"]] = memory.allocator_fallbacks + work.fallbacks
+        diagnostics[self._diagnostics_index_of["tick_us"]] = (time.perf_counter() - start) * 1e6
+        required_mu_max = memory.required_mu_max
+        if work.required_mu is not None:
+            required_mu_max = max(required_mu_max, work.required_mu)
+        late = TickMemory.from_vector(next_vector)
+        next_memory = TickMemory(
+            q_history=work.q_history,
+            q_history_count=work.q_history_count,
+            measured_qdd=work.measured_qdd,
+            previous_qdd=work.previous_qdd,
+            awaiting_contact=late.awaiting_contact,
+            late_time=late.late_time,
+            planned_before=late.planned_before,
+            required_mu_max=required_mu_max,
+            allocator_fallbacks=memory.allocator_fallbacks + work.fallbacks,
+            allocator_torque_limited=memory.allocator_torque_limited + work.torque_limited,
+            allocator_torque_infeasible=memory.allocator_torque_infeasible + work.torque_infeasible,
+            torque_saturated_ticks=memory.torque_saturated_ticks + (saturation > TORQUE_EXCESS_TOLERANCE),
+            torque_saturation_max=max(memory.torque_saturation_max, saturation),
+            allocator_normal_limited=memory.allocator_normal_limited + work.normal_limited,
+        )
+        outputs = TickOutputs(
+            tau=tau,
+            diagnostics=diagnostics,
+            q_desired=work.q_desired,
+            v_desired=work.v_desired,
+            joint_mode=work.joint_mode,
+        )
+        return outputs, next_memory
+
+    def _kinematics(self, q, v):
+        """Foot positions (4, 3), Jacobians (4, 3, 18) and J_dot v (4, 3) from Drake, after SetState on the model."""
+        model = self._model
+        return (
+            model.CalcFootPositions(),
+            np.array([model.CalcFootJacobian(foot) for foot in FEET]),
+            np.array([model.CalcFootJdotV(foot) for foot in FEET]),
+        )
+
+    def _torques(self, q, v, support, base_ref, foot_ref, transition, work: TickWork):
+        # Diagnostics are written by index: namedview attribute access costs about 2 us per field.
+        d = np.zeros(self.num_diagnostics)
+        index = self._diagnostics_index_of
+        support = np.asarray(support) > 0.5
+        d[index["num_support"]] = int(support.sum())
+        if not (_all_finite(q) and _all_finite(v)):
+            return self._fallback(v, d, STATUS_NOT_FINITE)
+        if not support.any():
+            return self._fallback(v, d, STATUS_NO_SUPPORT)
+        model = self._model
+        model.SetState(q, v)
+        q = model.q()  # with the quaternion normalized
+        v = np.asarray(v, dtype=float)
+        M, h = np.ascontiguousarray(model.CalcMassMatrix()), model.CalcCoriolisTerm() + model.CalcGravityTerm()
+        positions, jacobians, jdot_v = self._kinematics(q, v)
+        if self._hybrid:
+            work.q_history, work.measured_qdd, work.q_history_count = kernels.measured_acceleration(
+                np.asarray(q[7:], dtype=float),
+                self._config.measured_encoder_resolution,
+                np.ascontiguousarray(work.q_history, dtype=float),
+                work.q_history_count,
+                np.asarray(work.measured_qdd, dtype=float),
+                self._config.period,
+                self._config.measured_acceleration_cutoff,
+            )
+            self._swing_joint_references(q, v, support, foot_ref, jacobians, work)
+        state = TaskState(
+            q=q,
+            v=v,
+            support=support,
+            base_references=base_ref,
+            swing_foot_references=foot_ref,
+            foot_positions=positions,
+            foot_jacobians=jacobians,
+            foot_jdot_v=jdot_v,
+            M=M,
+            h=h,
+            model=model,
+        )
+        try:
+            return self._solve(state, transition, d, work)
+        except np.linalg.LinAlgError:
+            return self._fallback(v, d, STATUS_NOT_FINITE)
+
+    def _solve(self, state: TaskState, transition, d, work: TickWork):
+        index = self._diagnostics_index_of
+        v, M, h = state.v, state.M, state.h
+        terms = self._build_tasks(state, d, work)
+        J_s = terms[0].J
+        num_feet = J_s.shape[0] // 3
+        built = [t for t in terms if t is not None]
+        tolerance = self._config.singular_value_tolerance
+        # One QR of J_s^T serves Algorithm 1's first task (the support constraints), the QR projection
+        # (Eq. 6) and the pseudo-inverse (J_s^T)^+ of Eqs. (21) and (23).
+        support_qr = complete_qr(J_s.T)
+        result = PrioritizeTasks(built, NUM_VELOCITIES, tolerance, first_task_qr=support_qr)
+        qdd, ranks, residuals = result.qdd, result.ranks, result.residuals
+        k_built = 0
+        configured = [t for k, t in enumerate(terms) if k != work.extra_task_position]
+        for k, task_terms in enumerate(configured):
+            if task_terms is not None:
+                if k_built == work.extra_task_position:
+                    k_built += 1  # the swing-joint task has no diagnostics entry of its own
+                d[self._task_rank_index[k]] = ranks[k_built]
+                d[self._task_residual_index[k]] = residuals[k_built]
+                k_built += 1
+        d[-NUM_VELOCITIES:] = qdd
+        work.previous_qdd = qdd
+        if ranks[0] < 3 * num_feet:
+            return self._fallback(v, d, STATUS_RANK_DEFICIENT)
+        solution = SolveInverseDynamics(
+            M=M,
+            h=h,
+            J_s=J_s,
+            qdd=qdd,
+            projection=self._config.projection,
+            torque_weight=self._torque_weight,
+            singular_value_tolerance=tolerance,
+            support_qr=support_qr,
+        )
+        d[index["torque_rank"]] = solution.rank
+        d[index["internal_force_dim"]] = solution.N_P.shape[1]
+        if not _all_finite(solution.tau_m):
+            return self._fallback(v, d, STATUS_NOT_FINITE)
+        tau = self._allocate(state, qdd, solution, support_qr, transition, d, work)
+        if not _all_finite(tau):
+            return self._fallback(v, d, STATUS_NOT_FINITE)
+        d[index["status"]] = STATUS_OK
+        return tau, d
+
+    def _build_tasks(self, state: TaskState, d, work: TickWork) -> list:
+        """Each task's terms in priority order; None for a task with nothing to do (no swing foot).
+
+        In hybrid mode the swing feet are not operational-space tasks: their legs are position controlled, and
+        the joint accelerations those legs will have are a task right after the support constraints (Sec. V).
+        """
+        terms = []
+        for k, task in enumerate(self.tasks):
+            task_terms = task.Evaluate(state)
+            d[self._task_error_index[k]] = 0.0 if task_terms is None else task_terms.error
+            if self._hybrid and isinstance(task, SwingFootTask):
+                task_terms = None
+            elif task_terms is not None and task.weight is not None:
+                task_terms = _weighted(task, task_terms)
+            terms.append(task_terms)
+        if self._hybrid and not state.support.all():
+            terms.insert(1, self._swing_joint_task(state, work))
+            work.extra_task_position = 1
+        else:
+            work.extra_task_position = None
+        return terms
+
+    def _swing_joint_task(self, state: TaskState, work: TickWork) -> TaskTerms:
+        """The swing legs' joint accelerations q_dd_k as a task J = S_k (Sec. V-A to V-D)."""
+        support = state.support
+        rows = swing_rows(support)
+        J = np.zeros((len(rows), NUM_VELOCITIES))
+        J[np.arange(len(rows)), rows] = 1.0
+        method = self._config.compensation
+        M, h = state.M, state.h
+        if method == "none":
+            qdd_k = np.zeros(len(rows))  # V-A: neglected
+        elif method == "measured":
+            qdd_k = work.measured_qdd[[r - 6 for r in rows]]  # V-B
+        elif method == "estimated":
+            # V-C, Eq. (18): q_dd_k = S_k (P M)^+ P (S^T tau~ - b - g), with the measured SEA torques.
+            J_s = state.foot_jacobians[support].reshape(-1, NUM_VELOCITIES)
+            P = SupportProjection(self._config.projection, M, J_s)
+            generalized = -h.copy()
+            generalized[6:] += work.tau_measured
+            qdd_k = (np.linalg.pinv(P @ M) @ (P @ generalized))[rows]
+        else:
+            # V-D, Eq. (19): q_dd_k = (S_k M S_k^T)^-1 (tau~_k - S_k M S_d^T q_dd_d - S_k (b + g)), with q_dd_d the
+            # torque-controlled part of the last tick's desired acceleration.
+            others = [r for r in range(NUM_VELOCITIES) if r not in rows]
+            M_kk = M[np.ix_(rows, rows)]
+            rhs = work.tau_measured[[r - 6 for r in rows]] - M[np.ix_(rows, others)] @ work.previous_qdd[others]
+            qdd_k = np.linalg.solve(M_kk, rhs - h[rows])
+        if method != "none":
+            # A swing foot on the ground (just before lift-off clears it, or touching down early) does not
+            # accelerate as a free leg would under its actuators' torques: Eqs. (18) and (19) would turn the
+            # torque with which its position loop presses against the ground into a large acceleration, and
+            # Algorithm 1 into reaction forces on the stance feet that can pull on them. Its legs' joints are
+            # taken as at rest instead.
+            k = 0
+            for i in range(len(LEGS)):
+                if not support[i]:
+                    if work.foot_contact[i] > 0.5:
+                        qdd_k[k : k + 3] = 0.0
+                    k += 3
+        return TaskTerms(J, np.zeros(len(rows)), qdd_k)
+
+    def BuildTasks(self, support, base_ref, foot_ref) -> list[TaskTerms]:
+        """The tasks' terms at the current model state (after SetState on the controller's model), for
+        inspection and benchmarks."""
+        model = self._model
+        q, v = model.q(), model.v()
+        positions, jacobians, jdot_v = self._kinematics(q, v)
+        state = TaskState(
+            q=q,
+            v=v,
+            support=np.asarray(support) > 0.5,
+            base_references=base_ref,
+            swing_foot_references=foot_ref,
+            foot_positions=positions,
+            foot_jacobians=jacobians,
+            foot_jdot_v=jdot_v,
+            M=np.ascontiguousarray(model.CalcMassMatrix()),
+            h=model.CalcCoriolisTerm() + model.CalcGravityTerm(),
+            model=model,
+        )
+        work = TickWork(
+            foot_contact=np.ones(SUPPORT_STATE_SIZE),
+            tau_measured=np.zeros(NUM_JOINTS),
+            q_history=np.zeros((3, NUM_JOINTS)),
+            q_history_count=0,
+            measured_qdd=np.zeros(NUM_JOINTS),
+            previous_qdd=np.zeros(NUM_VELOCITIES),
+        )
+        terms = self._build_tasks(state, np.zeros(self.num_diagnostics), work)
+        return [t for t in terms if t is not None]
+
+    def _swing_joint_references(self, q, v, support, foot_ref, jacobians, work: TickWork):
+        """Joint references of the swing legs by inverse kinematics of their foot references (the compiled code's)."""
+        work.q_desired = np.array(q[7:], dtype=float)
+        work.v_desired = np.zeros(NUM_JOINTS)
+        work.joint_mode = np.zeros(NUM_JOINTS)
+        kernels.swing_joint_references_into(
+            np.asarray(q, dtype=float),
+            np.asarray(v, dtype=float),
+            np.asarray(support, dtype=float),
+            np.asarray(foot_ref, dtype=float),
+            np.ascontiguousarray(jacobians, dtype=float),
+            work.q_desired,
+            work.v_desired,
+            work.joint_mode,
+        )
+
+    def _fallback(self, v, d, status):
+        d[self._diagnostics_index_of["status"]] = status
+        tau = np.zeros(NUM_JOINTS)
+        kernels.joint_damping_into(np.asarray(v, dtype=float), self._config.fallback_joint_damping, tau)
+        return tau, d
