@@ -43,3 +43,28 @@ def walk(name: str, text: str):
     result = simulation.Run(stop_after_plan=True, warm_up=False)
     assert result.error is None, result.error
     return scenario, simulation, result.metrics
+
+
+def recorded_ticks(scenario_name: str):
+    """The controller ticks recorded from a walk (tests/data/tick_states_<scenario>.npz, tools/record_tick_states.py):
+    ([TickInputs], [memory vectors])."""
+    import pathlib
+
+    from hosc.control.hybrid_osc import TickInputs
+
+    data = np.load(pathlib.Path(__file__).resolve().parent / "data" / f"tick_states_{scenario_name}.npz")
+    assert str(data["scenario_name"]) == scenario_name
+    inputs = [
+        TickInputs(
+            q=data["q"][k],
+            v=data["v"][k],
+            planned_support=data["planned_support"][k],
+            base_references=data["base_references"][k],
+            swing_foot_references=data["swing_foot_references"][k],
+            load_transition=data["load_transition"][k],
+            tau_measured=data["tau_measured"][k],
+            foot_contact=data["foot_contact"][k] if data["foot_contact_read"][k] else None,
+        )
+        for k in range(len(data["q"]))
+    ]
+    return inputs, list(data["memory"])

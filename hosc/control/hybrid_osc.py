@@ -322,7 +322,7 @@ class ControllerTick(ReferenceTick):
         """Step with the memory as its vector (TickMemory.to_vector), as the controller keeps it in its Context."""
         if self.compiled:
             return self._compiled_step(inputs, np.asarray(memory, dtype=float))
-        outputs, next_memory = self._reference_step(inputs, TickMemory.from_vector(memory))
+        outputs, next_memory = self._reference_step(inputs, memory)
         return outputs, next_memory.to_vector()
 
     def Step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:

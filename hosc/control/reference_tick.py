@@ -7,6 +7,7 @@ fallback, the effort limits, the tasks' rows) are the compiled code's, called fr
 it reads the tick's configuration and shares its force allocation stage (ControllerTick._allocate).
 """
 
+import dataclasses as dc
 import time
 
 import numpy as np
@@ -53,15 +54,15 @@ _ALL_IN_CONTACT = np.ones(SUPPORT_STATE_SIZE)
 class ReferenceTick:
     """The reference path of ControllerTick (see the module docstring)."""
 
-    def _reference_step(self, inputs: TickInputs, memory: TickMemory) -> tuple[TickOutputs, TickMemory]:
+    def _reference_step(self, inputs: TickInputs, memory_vector: np.ndarray) -> tuple[TickOutputs, TickMemory]:
         """The reference tick: numpy and Drake for the kinematics, dynamics, Algorithm 1, Eq. (8) and the force
         methods (the specification the compiled tick is tested against), the compiled code's stages for the rest
         (the late feet, the swing legs' inverse kinematics, the effort limits and the fallback)."""
         start = time.perf_counter()
         planned = np.asarray(inputs.planned_support, dtype=float)
         contact = _ALL_IN_CONTACT if inputs.foot_contact is None else np.asarray(inputs.foot_contact, dtype=float)
-        memory_vector = memory.to_vector()
-        next_vector = memory_vector.copy()
+        memory = TickMemory.from_vector(memory_vector)
+        next_vector = np.array(memory_vector, dtype=float)
         support = np.zeros(len(LEGS), dtype=np.int64)
         foot_ref = np.array(inputs.swing_foot_references, dtype=float)
         kernels.late_feet_into(
@@ -92,15 +93,13 @@ class ReferenceTick:
         required_mu_max = memory.required_mu_max
         if work.required_mu is not None:
             required_mu_max = max(required_mu_max, work.required_mu)
-        late = TickMemory.from_vector(next_vector)
-        next_memory = TickMemory(
+        # The late feet's entries as late_feet_into wrote them; the rest as this tick leaves them.
+        next_memory = dc.replace(
+            TickMemory.from_vector(next_vector),
             q_history=work.q_history,
             q_history_count=work.q_history_count,
             measured_qdd=work.measured_qdd,
             previous_qdd=work.previous_qdd,
-            awaiting_contact=late.awaiting_contact,
-            late_time=late.late_time,
-            planned_before=late.planned_before,
             required_mu_max=required_mu_max,
             allocator_fallbacks=memory.allocator_fallbacks + work.fallbacks,
             allocator_torque_limited=memory.allocator_torque_limited + work.torque_limited,

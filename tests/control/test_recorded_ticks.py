@@ -10,8 +10,9 @@ import pathlib
 
 import numpy as np
 import pytest
+from conftest import recorded_ticks
 
-from hosc.control.hybrid_osc import ControllerTick, TickInputs, TickMemory
+from hosc.control.hybrid_osc import ControllerTick, TickMemory
 from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.robot_model import RobotModel
 from hosc.model.terrain import Terrain
@@ -29,25 +30,6 @@ DIAGNOSTICS_TOLERANCE = 1e-8
 # Where the allocator's QP gives the distribution both implementations solve it with N_P in another orthonormal
 # basis: the same convex program, so the same optimum to OSQP's tolerance (eps 1e-5 relative on tens of N m).
 QP_TORQUE_TOLERANCE = 1e-2
-
-
-def _load(scenario_name: str) -> tuple[list[TickInputs], list[np.ndarray]]:
-    data = np.load(DATA / f"tick_states_{scenario_name}.npz")
-    assert str(data["scenario_name"]) == scenario_name
-    inputs = [
-        TickInputs(
-            q=data["q"][k],
-            v=data["v"][k],
-            planned_support=data["planned_support"][k],
-            base_references=data["base_references"][k],
-            swing_foot_references=data["swing_foot_references"][k],
-            load_transition=data["load_transition"][k],
-            tau_measured=data["tau_measured"][k],
-            foot_contact=data["foot_contact"][k] if data["foot_contact_read"][k] else None,
-        )
-        for k in range(len(data["q"]))
-    ]
-    return inputs, list(data["memory"])
 
 
 def _ticks(scenario_name: str) -> dict[str, ControllerTick]:
@@ -68,7 +50,7 @@ def _ticks(scenario_name: str) -> dict[str, ControllerTick]:
 
 @pytest.fixture(scope="module", params=SCENARIOS)
 def recorded(request):
-    return request.param, _ticks(request.param), *_load(request.param)
+    return request.param, _ticks(request.param), *recorded_ticks(request.param)
 
 
 def _timings(tick):

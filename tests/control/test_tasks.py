@@ -6,6 +6,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import recorded_ticks
 from pydrake.systems.analysis import Simulator
 
 import hosc
@@ -178,7 +179,7 @@ def test_a_uniform_task_weight_changes_no_torque_where_the_task_is_met():
     from hosc.control.tasks import MakeTasks
     from hosc.model.initial_state import MakeInitialPositions
 
-    data = np.load(pathlib.Path(__file__).resolve().parents[1] / "data" / "tick_states_FlatWalk.npz")
+    recorded, memories = recorded_ticks("FlatWalk")
     scenario = hosc.load_scenario(scenario_name="FlatWalk")
     terrain = Terrain(scenario.terrain)
     q0 = MakeInitialPositions(scenario.initial_state, terrain)
@@ -193,19 +194,10 @@ def test_a_uniform_task_weight_changes_no_torque_where_the_task_is_met():
         for tasks in (plain, weighted)
     ]
     assert ticks[1]._given_tasks and not ticks[0]._given_tasks
-    from hosc.control.hybrid_osc import TickInputs, TickMemory
+    from hosc.control.hybrid_osc import TickMemory
 
-    for k in range(0, len(data["q"]), 8):
-        inputs = TickInputs(
-            q=data["q"][k],
-            v=data["v"][k],
-            planned_support=data["planned_support"][k],
-            base_references=data["base_references"][k],
-            swing_foot_references=data["swing_foot_references"][k],
-            load_transition=data["load_transition"][k],
-            tau_measured=data["tau_measured"][k],
-            foot_contact=data["foot_contact"][k],
-        )
-        memory = TickMemory.from_vector(data["memory"][k])
+    for k in range(0, len(recorded), 8):
+        inputs = recorded[k]
+        memory = TickMemory.from_vector(memories[k])
         (expected, _), (outputs, _) = (tick.Step(dc.replace(inputs), memory) for tick in ticks)
         np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=1e-9, err_msg=f"state {k}")
