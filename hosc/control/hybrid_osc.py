@@ -78,6 +78,7 @@ from hosc.planning.references import (
     LOAD_TRANSITION_SIZE,
     SUPPORT_STATE_SIZE,
     SWING_FOOT_REFERENCE_SIZE,
+    load_transition,
 )
 
 _UP = np.tile([0.0, 0.0, 1.0], (len(LEGS), 1))
@@ -90,7 +91,8 @@ _COMPENSATION_KINDS = {
 }
 _NO_ROWS = np.zeros((0, NUM_VELOCITIES))
 _NO_VALUES = np.zeros(0)
-_NO_TRANSITION = np.array([0.0] * 6 + [-1.0, -1.0, 0.0])
+_NO_TRANSITION = load_transition()
+_NO_CHANGE = ((), True, (), True)  # no legs land or lift: (landed, in the support, lifting, in the support)
 _ALL_IN_CONTACT = np.ones(SUPPORT_STATE_SIZE)
 _NO_TORQUES = np.zeros(NUM_JOINTS)
 _KERNEL_TERRAINS = {
@@ -534,11 +536,16 @@ class ControllerTick(ReferenceTick):
             )
         tau_0 = self._internal_forces(F_sm, A, solution, normals, alphas, frames, work, tangential=tangential)
         d[index["allocator_fallback"]] = float(work.fallback_this_tick)
-        landed, next_leg = (-1, -1) if transition is None else (int(transition[6]), int(transition[7]))
+        landed, landed_supported, lifting, lifting_supported = _NO_CHANGE
+        if transition is not None:
+            legs_in_order = legs.astype(np.int64)
+            landed, landed_supported = force_kernels.transition_feet(transition[6], legs_in_order)
+            lifting, lifting_supported = force_kernels.transition_feet(transition[7], legs_in_order)
         if (
             self._config.support_change == "eq33"
-            and num_feet == len(LEGS)
-            and (landed >= 0 or next_leg >= 0)
+            and len(landed) + len(lifting) > 0
+            and landed_supported
+            and lifting_supported
             and A.shape[1] > 0
         ):
             if _norm(transition[3:6] - transition[0:3]) >= MIN_SHIFT_FOR_PROGRESS:
@@ -549,16 +556,19 @@ class ControllerTick(ReferenceTick):
             d[index["load_progress"]] = x
             # Eq. (33) blends three distributions F = F_sm + A tau_0 with weights that sum to one, so the
             # blend is reached exactly by blending tau_0: this is Eq. (32) with every foot selected. The
-            # three-leg distributions come from the same force method (with that foot unloaded), and only those
-            # with a nonzero weight are computed (at most one of w_i, w_j is).
+            # distributions without the legs that landed and without those that lift next come from the same
+            # force method (with those feet unloaded), and only those with a nonzero weight are computed (at most
+            # one of w_i, w_j is).
             w_4, w_i, w_j = SupportTransitionWeights(x)
 
-            def three_leg(leg):
-                if leg < 0:
+            def unloaded(feet):
+                if len(feet) == 0:
                     return tau_0
-                return self._internal_forces(F_sm, A, solution, normals, alphas, frames, work, unloaded=leg)
+                return self._internal_forces(
+                    F_sm, A, solution, normals, alphas, frames, work, unloaded=tuple(int(k) for k in feet)
+                )
 
-            tau_0 = w_4 * tau_0 + sum(w * three_leg(leg) for w, leg in ((w_i, landed), (w_j, next_leg)) if w > 0.0)
+            tau_0 = w_4 * tau_0 + sum(w * unloaded(feet) for w, feet in ((w_i, landed), (w_j, lifting)) if w > 0.0)
         F_s = F_sm + A @ tau_0
         mu_used = float(RequiredFriction(F_s, frames=frames, unloaded_below=UNLOADED_FORCE).max())
         mu_true = float(RequiredFriction(F_s, true_normals, unloaded_below=UNLOADED_FORCE).max()) if flat else mu_used

@@ -43,9 +43,11 @@ from hosc.forces.force_kernels import (
     closed_form_holds,
     contact_frames,
     internal_forces,
+    no_feet,
     projected_progress,
     required_friction,
     support_transition_weights,
+    transition_feet,
     unloaded_parametrization,
 )
 from hosc.layout import Layout
@@ -490,11 +492,15 @@ def _closed_form_distribution(F_sm, A, tau_m, N_P, legs, inputs, settings, work)
     used = np.ascontiguousarray(normals[legs])
     frames = contact_frames(used)
     foot_alphas = alphas[legs].copy()
-    tau_0 = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, -1)
+    tau_0 = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, no_feet())
     guarded = guard_limits.shape[0] > 0
-    holds = not guarded or closed_form_holds(F_sm, A, frames, tau_m, N_P, tau_0, -1, guard_limits, guard_min_normal)
-    landed, next_leg = int(transition[6]), int(transition[7])
-    if eq33 and c == 4 and (landed >= 0 or next_leg >= 0) and A.shape[1] > 0:
+    holds = not guarded or closed_form_holds(
+        F_sm, A, frames, tau_m, N_P, tau_0, no_feet(), guard_limits, guard_min_normal
+    )
+    landed, landed_supported = transition_feet(transition[6], legs)
+    lifting, lifting_supported = transition_feet(transition[7], legs)
+    changing = landed.shape[0] + lifting.shape[0] > 0
+    if eq33 and changing and landed_supported and lifting_supported and A.shape[1] > 0:
         shift = transition[3:6] - transition[0:3]
         if math.sqrt(shift @ shift) >= MIN_SHIFT_FOR_PROGRESS:
             x = projected_progress(q[4:7], transition[0:3], transition[3:6])
@@ -503,21 +509,21 @@ def _closed_form_distribution(F_sm, A, tau_m, N_P, legs, inputs, settings, work)
         load_progress = x
         w_4, w_i, w_j = support_transition_weights(x)
         blend = np.zeros(tau_0.shape[0])
-        for weight, leg in ((w_i, landed), (w_j, next_leg)):
+        for weight, feet in ((w_i, landed), (w_j, lifting)):
             if weight > 0.0:
-                if leg < 0:
+                if feet.shape[0] == 0:
                     blend += weight * tau_0
                 else:
-                    three = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, leg)
+                    unloaded = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, feet)
                     if guarded and holds:
                         holds = closed_form_holds(
-                            F_sm, A, frames, tau_m, N_P, three, leg, guard_limits, guard_min_normal
+                            F_sm, A, frames, tau_m, N_P, unloaded, feet, guard_limits, guard_min_normal
                         )
-                        if not holds and unloaded_parametrization(F_sm, A, leg)[1].shape[1] == 0:
-                            # The unloaded foot fixes every internal force: the allocator keeps the
+                        if not holds and unloaded_parametrization(F_sm, A, feet)[1].shape[1] == 0:
+                            # The unloaded feet fix every internal force: the allocator keeps the
                             # closed form, unflagged, and so does the tick.
                             holds = True
-                    blend += weight * three
+                    blend += weight * unloaded
         tau_0 = w_4 * tau_0 + blend
     F_s = F_sm + A @ tau_0
     mu_used = required_friction(F_s, frames, unloaded_force).max()
@@ -636,7 +642,9 @@ def tick(inputs, memory, given, settings, work):
                 # (29) in this tick's basis of the internal forces: the start of the caller's force program, as
                 # the allocator would compute it.
                 frames = contact_frames(np.ascontiguousarray(normals[legs]))
-                start = internal_forces(F_sm, A, frames, alphas[legs].copy(), METHOD_MIN_TANGENTIAL, weighting, -1)
+                start = internal_forces(
+                    F_sm, A, frames, alphas[legs].copy(), METHOD_MIN_TANGENTIAL, weighting, no_feet()
+                )
                 motion[MOTION_TANGENTIAL_TAU_0 : MOTION_TANGENTIAL_TAU_0 + start.shape[0]] = start
     out[OUT_STATUS] = status
     out[OUT_TAU : OUT_TAU + 12] = tau

@@ -120,19 +120,19 @@ def _tangential_then_total(B, b, A, F, tolerance=1e-9):
     return x
 
 
-def LoadWeights(normal_forces: np.ndarray, alphas: np.ndarray, *, unloaded: int | None = None) -> np.ndarray:
+def LoadWeights(normal_forces: np.ndarray, alphas: np.ndarray, *, unloaded=None) -> np.ndarray:
     """Eq. (28)'s geometric weights adapted to the loads: alpha_i n_mean / max(n_i, LOAD_WEIGHT_FLOOR n_mean).
 
     With alpha_i = 1 / n_i the cost |D^T F|^2 of (29) becomes sum_i (|t_i^T f_i| / n_i)^2, the sum of the
     squared friction ratios at the given normal forces n_i, so a second (29) with these weights moves
     tangential force from lightly to heavily loaded feet: a closed-form step towards Eq. (30). The floor keeps
-    the weights finite for a foot that carries little. The unloaded foot keeps its weight (it carries nothing
-    either way); so does every foot when the support carries no net normal force.
+    the weights finite for a foot that carries little. The unloaded feet (a foot's index or several) keep their
+    weights (they carry nothing either way); so does every foot when the support carries no net normal force.
     """
     n = np.asarray(normal_forces, dtype=float)
     loaded = np.ones(len(n), dtype=bool)
     if unloaded is not None:
-        loaded[unloaded] = False
+        loaded[np.asarray(unloaded, dtype=int)] = False
     mean = float(n[loaded].mean()) if loaded.any() else 0.0
     weights = np.array(alphas, dtype=float)
     if not mean > 0.0:
@@ -142,8 +142,8 @@ def LoadWeights(normal_forces: np.ndarray, alphas: np.ndarray, *, unloaded: int 
 
 
 def _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, weighting):
-    """tau_0 of Eq. (29), and the weights alpha_i it used in the end; with `unloaded`, subject to that foot
-    carrying no force (Eq. 33's three-leg distributions F^{i} and F^{j} within the four-foot support).
+    """tau_0 of Eq. (29), and the weights alpha_i it used in the end; with `unloaded` (a tuple of support feet),
+    subject to those feet carrying no force (Eq. 33's distributions F^{i} and F^{j} within the support).
 
     Directions that (29) leaves free are set by least total force (see _tangential_then_total).
     weighting: `fixed` uses `alphas` as given; `load` solves once with them, then again with the weights
@@ -159,12 +159,15 @@ def _weighted_min_tangential(F_sm, A, frames, alphas, unloaded, weighting):
 
 
 def _unloaded_parametrization(F_sm, A, unloaded):
-    """tau_0 = particular + Z w: every tau_0 with which foot `unloaded` carries no force (F_sm,k + A_k tau_0 = 0),
-    the least-norm one and a basis Z of the rest (r x 0 when there is none)."""
-    rows = slice(3 * unloaded, 3 * unloaded + 3)
+    """tau_0 = particular + Z w: every tau_0 with which the feet `unloaded` (a tuple of support feet) carry no force
+    (F_sm,k + A_k tau_0 = 0), the least-norm one and a basis Z of the rest (r x 0 when there is none)."""
+    rows = np.concatenate([np.arange(3 * k, 3 * k + 3) for k in unloaded])
     C, d = A[rows], -F_sm[rows]
     if C.shape[1] <= C.shape[0]:
-        return np.linalg.lstsq(C, d, rcond=None)[0], np.zeros((C.shape[1], 0))
+        # Not independent where the feet left can squeeze each other (two of three, a diagonal pair of four).
+        U, sigma, Vt = np.linalg.svd(C)
+        rank = int(np.sum(sigma > 1e-9 * max(sigma[0], 1.0)))
+        return Vt[:rank].T @ ((U[:, :rank].T @ d) / sigma[:rank]), Vt[rank:].T
     # Both from one QR of C^T = Q [R; 0].
     Q, R = complete_qr(C.T)
     diagonal = np.abs(np.diag(R))

@@ -218,15 +218,16 @@ class _FrictionProgram:
         self.force_matrix = np.zeros((3 * c, 3 * c + r))
 
     def solve(self, *, F_sm, A, frames, tau_m, N_P, tau_limit, W, warm_tau_0, unloaded=None):
-        """tau_0 and "ok" (or a note on the iterate used), or None and the solver's status; `unloaded`: index of
-        a foot held at zero force. warm_tau_0: (29)'s solution, the start (for (30) on a full support, the start
-        is Lawson's from it, see hosc.forces.friction_start)."""
+        """tau_0 and "ok" (or a note on the iterate used), or None and the solver's status; `unloaded`: the feet
+        held at zero force (a tuple, or None). warm_tau_0: (29)'s solution, the start (for (30) on a full support,
+        the start is Lawson's from it, see hosc.forces.friction_start)."""
         c = len(frames)
         lower, upper = self.g_lower, self.g_upper
         if unloaded is not None:
             lower, upper = lower.copy(), upper.copy()
-            lower[3 * unloaded : 3 * unloaded + 3] = 0.0
-            upper[3 * unloaded : 3 * unloaded + 3] = 0.0
+            for k in unloaded:
+                lower[3 * k : 3 * k + 3] = 0.0
+                upper[3 * k : 3 * k + 3] = 0.0
         self.g_bounds.evaluator().set_bounds(lower, upper)
         F_sm, A = F_sm / FORCE_SCALE, A / FORCE_SCALE
         # [R | A] with R = diag(R_i): only the frames' blocks and A change.
@@ -251,7 +252,7 @@ class _FrictionProgram:
             )
         g = (C @ start + d).reshape(c, 3)
         if unloaded is not None:
-            g[unloaded] = 0.0
+            g[list(unloaded)] = 0.0
         start_friction = float(np.max(np.hypot(g[:, 0], g[:, 1]) / np.maximum(g[:, 2], 1e-6 / FORCE_SCALE)))
         # The start in the program's own variable order (tau_0, g, mu), without a lookup per variable.
         guess = self.initial_guess
@@ -320,7 +321,7 @@ class _ConeTorqueProgram:
         for i, frame in enumerate(frames):
             C = -frame.T @ A[3 * i : 3 * i + 3]
             d = -frame.T @ F_sm[3 * i : 3 * i + 3]
-            if i == unloaded:
+            if unloaded is not None and i in unloaded:
                 self.cones[i].evaluator().UpdateCoefficients(np.zeros((3, r)), np.array([1.0, 0.0, 0.0]))
                 continue
             self.cones[i].evaluator().UpdateCoefficients(
@@ -331,7 +332,7 @@ class _ConeTorqueProgram:
         if unloaded is None:
             self.unloaded_force.evaluator().UpdateCoefficients(np.zeros((3, r)), np.zeros(3))
         else:
-            rows = slice(3 * unloaded, 3 * unloaded + 3)
+            rows = np.concatenate([np.arange(3 * k, 3 * k + 3) for k in unloaded])
             self.unloaded_force.evaluator().UpdateCoefficients(A[rows], -F_sm[rows])
         self.torque_limits.evaluator().UpdateCoefficients(N_P, -tau_limit - tau_m, tau_limit - tau_m)
         WN = W[:, None] * N_P
@@ -522,6 +523,20 @@ class _TorqueLimitedTangentialProgram:
         return tau_0, excess, "ok"
 
 
+def _support_feet(name: str, feet, c: int) -> tuple[int, ...] | None:
+    """feet (None, a support foot's index or several) as a sorted tuple of distinct indices, or None for none."""
+    if feet is None:
+        return None
+    indices = (feet,) if np.ndim(feet) == 0 else tuple(feet)
+    if not indices:
+        return None
+    if not all(isinstance(k, (int, np.integer)) and 0 <= k < c for k in indices) or len(set(indices)) < len(indices):
+        raise ValueError(f"{name}={feet!r} is out of range; allowed: 0 to {c - 1} (the support feet), each once")
+    if len(indices) == c:
+        raise ValueError(f"{name}={feet!r} unloads every support foot; allowed: at most {c - 1} of the {c} feet")
+    return tuple(sorted(int(k) for k in indices))
+
+
 class ContactForceAllocator:
     """Chooses tau_0 of Eq. (20) by the configured method; a component of the controller tick.
 
@@ -576,14 +591,16 @@ class ContactForceAllocator:
         pressing, presses = None, True
         if unilateral:
             # The pressing feet's normals n_i^T in their blocks: N F_s stacks n_i . F_s,i.
-            feet = [i for i in range(len(frames)) if i != unloaded]
+            feet = [i for i in range(len(frames)) if unloaded is None or i not in unloaded]
             N = np.zeros((len(feet), A.shape[0]))
             for row, i in enumerate(feet):
                 N[row, 3 * i : 3 * i + 3] = frames[i][:, 2]
             pressing = (N, self.config.min_normal_force)
             # N's rows are the pressing feet's already (the unloaded one left out).
             presses = force_kernels.feet_press(
-                -(N @ (F_sm + A @ tau_0)), -1, self.config.min_normal_force - NORMAL_FORCE_TOLERANCE
+                -(N @ (F_sm + A @ tau_0)),
+                force_kernels.no_feet(),
+                self.config.min_normal_force - NORMAL_FORCE_TOLERANCE,
             )
         if torques_hold and presses:
             return Distribution(tau_0)
@@ -591,7 +608,7 @@ class ContactForceAllocator:
         if unloaded is not None:
             particular, Z = _unloaded_parametrization(F_sm, A, unloaded)
         if Z.shape[1] == 0:
-            return Distribution(tau_0)  # the unloaded foot fixes every internal force
+            return Distribution(tau_0)  # the unloaded feet fix every internal force
         key = (Z.shape[1], 0 if pressing is None else len(pressing[0]))
         if key not in self._tangential_programs:
             self._tangential_programs[key] = _TorqueLimitedTangentialProgram(
@@ -672,16 +689,17 @@ class ContactForceAllocator:
         method=None,
         frames=None,
         with_friction: bool = True,
-        unloaded: int | None = None,
+        unloaded=None,
         tangential_tau_0: np.ndarray | None = None,
     ) -> AllocationResult:
         """Allocate() for known F_sm and A (Eqs. 21, 23), so a tick can allocate twice at the cost of once.
 
         with_friction=False leaves mu_required out (None) for callers that compute it themselves.
-        unloaded: index of a support foot that must carry no force, for Eq. (33)'s three-leg distributions
-        F^{i} and F^{j} inside the four-foot support. min_friction and min_torque then solve their own program
-        with that foot's force held at zero, so that the blend ends in the distribution the method will use
-        once the foot lifts; the other methods use the constrained (29).
+        unloaded: a support foot's index, or several, that must carry no force, for Eq. (33)'s distributions
+        F^{i} and F^{j} inside the support (the legs that landed or lift next, one at a time in the static walk,
+        a pair in a trot). min_friction and min_torque then solve their own program with those feet's forces held
+        at zero, so that the blend ends in the distribution the method will use once they lift; the other methods
+        use the constrained (29).
         tangential_tau_0: the closed form (29)'s tau_0 for these F_sm, A, frames and alphas (without `unloaded`),
         if the caller has computed it (the compiled tick does), so that it is not computed twice.
         """
@@ -691,8 +709,7 @@ class ContactForceAllocator:
         frames = ContactFrames(normals) if frames is None else frames
         c = len(frames)
         alphas = np.ones(c) if alphas is None else np.asarray(alphas, dtype=float)
-        if unloaded is not None and not 0 <= unloaded < c:
-            raise ValueError(f"unloaded={unloaded!r} is out of range; allowed: 0 to {c - 1} (the support feet)")
+        unloaded = _support_feet("unloaded", unloaded, c)
         problem = ForceProblem(
             F_sm=F_sm,
             A=A,
@@ -729,8 +746,8 @@ class ContactForceAllocator:
             normal_limited=distribution.normal_limited,
         )
 
-    def Tangential(self, problem: ForceProblem, *, unloaded: int | None = None) -> Distribution:
-        """(29) for the problem (with `unloaded` held at zero), within the torque limits and pressing as the
+    def Tangential(self, problem: ForceProblem, *, unloaded: tuple[int, ...] | None = None) -> Distribution:
+        """(29) for the problem (with the feet `unloaded` held at zero), within the torque limits and pressing as the
         configuration asks (limit_torques, unilateral): what min_tangential distributes and the programs start
         from."""
         closed_form = problem.tangential_tau_0 if unloaded is None else None

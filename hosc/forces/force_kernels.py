@@ -1,5 +1,5 @@
 """Sec. VI's closed forms as compiled code (numba): the contact frames, the required friction, the internal forces
-of (26) and (29) (with an unloaded foot for Eq. 33's three-leg distributions, and the load-adapted weights), the
+of (26) and (29) (with unloaded feet for Eq. 33's distributions F^{i} and F^{j}, and the load-adapted weights), the
 checks that tell whether a closed-form distribution keeps the torque limits and every foot's least normal force
 (the guard of limit_torques and unilateral), Eq. (33)'s weights and the base's progress between way-points.
 
@@ -22,8 +22,10 @@ from hosc.compiled_linalg import (
     svd,
     well_conditioned,
 )
+from hosc.model.naming import LEGS
 
 _CACHE = True
+NUM_LEGS = len(LEGS)
 
 # Force methods with a closed form, as codes for the kernels.
 METHOD_NONE = 0
@@ -100,13 +102,41 @@ def _tangential_then_total(B, b, A, F):
 
 
 @njit(cache=_CACHE)
+def no_feet():
+    """The empty set of support feet (`unloaded` of a distribution in which every foot may carry force)."""
+    return np.empty(0, np.int64)
+
+
+@njit(cache=_CACHE)
+def _is_one_of(k, feet):
+    for f in feet:
+        if f == k:
+            return True
+    return False
+
+
+@njit(cache=_CACHE)
 def unloaded_parametrization(F_sm, A, unloaded):
-    """(particular, Z): every tau_0 with which foot `unloaded` carries no force is particular + Z w."""
-    C = np.ascontiguousarray(A[3 * unloaded : 3 * unloaded + 3])
-    d = -F_sm[3 * unloaded : 3 * unloaded + 3]
-    r = C.shape[1]
-    if r <= 3:
-        return np.linalg.lstsq(C, d, EPS * max(3, r))[0], np.zeros((r, 0))
+    """(particular, Z): every tau_0 with which the support feet `unloaded` (their positions in the support, an
+    int64 array) carry no force is particular + Z w."""
+    m, r = 3 * unloaded.shape[0], A.shape[1]
+    C = np.empty((m, r))
+    d = np.empty(m)
+    for n in range(unloaded.shape[0]):
+        k = unloaded[n]
+        C[3 * n : 3 * n + 3] = A[3 * k : 3 * k + 3]
+        d[3 * n : 3 * n + 3] = -F_sm[3 * k : 3 * k + 3]
+    if r <= m:
+        # As many conditions as internal forces or more, but not independent where the feet left carrying the
+        # robot can squeeze each other (two feet of three, a diagonal pair of four): that squeeze is free.
+        U, sigma, Vt = svd(C)
+        top = max(sigma[0], 1.0) if sigma.shape[0] else 1.0
+        rank = 0
+        for s in sigma:
+            if s > 1e-9 * top:
+                rank += 1
+        particular = np.ascontiguousarray(Vt[:rank].T) @ ((np.ascontiguousarray(U[:, :rank].T) @ d) / sigma[:rank])
+        return particular, np.ascontiguousarray(Vt[rank:].T)
     Q, R = complete_qr(np.ascontiguousarray(C.T))
     if not well_conditioned(R, 1e-9, 1.0):
         _, sigma, Vt = svd(C)
@@ -115,14 +145,14 @@ def unloaded_parametrization(F_sm, A, unloaded):
         for s in sigma:
             if s > 1e-9 * top:
                 rank += 1
-        return np.linalg.lstsq(C, d, EPS * max(3, r))[0], np.ascontiguousarray(Vt[rank:].T)
-    return np.ascontiguousarray(Q[:, :3]) @ solve_upper_transposed(R, d), np.ascontiguousarray(Q[:, 3:])
+        return np.linalg.lstsq(C, d, EPS * max(m, r))[0], np.ascontiguousarray(Vt[rank:].T)
+    return np.ascontiguousarray(Q[:, :m]) @ solve_upper_transposed(R, d), np.ascontiguousarray(Q[:, m:])
 
 
 @njit(cache=_CACHE)
 def _min_tangential(F_sm, A, frames, alphas, unloaded):
     D_T = _tangential_selection(frames, alphas)
-    if unloaded < 0:
+    if unloaded.shape[0] == 0:
         return _tangential_then_total(D_T @ A, D_T @ F_sm, A, F_sm)
     particular, Z = unloaded_parametrization(F_sm, A, unloaded)
     if Z.shape[1] == 0:
@@ -138,7 +168,7 @@ def _load_weights(normal_forces, alphas, unloaded):
     c = normal_forces.shape[0]
     total, count = 0.0, 0
     for i in range(c):
-        if i != unloaded:
+        if not _is_one_of(i, unloaded):
             total += normal_forces[i]
             count += 1
     weights = alphas.copy()
@@ -146,22 +176,23 @@ def _load_weights(normal_forces, alphas, unloaded):
     if not mean > 0.0:
         return weights
     for i in range(c):
-        if i != unloaded:
+        if not _is_one_of(i, unloaded):
             weights[i] *= mean / max(normal_forces[i], LOAD_WEIGHT_FLOOR * mean)
     return weights
 
 
 @njit(cache=_CACHE)
 def internal_forces(F_sm, A, frames, alphas, method, weighting, unloaded):
-    """tau_0 of a closed-form force method: none, (26) or (29) (with `weighting` fixed or load); with
-    unloaded >= 0, (29) with that support foot carrying nothing (Eq. 33's three-leg distributions), as
-    ContactForceAllocator.AllocateInternalForces without limit_torques."""
+    """tau_0 of a closed-form force method: none, (26) or (29) (with `weighting` fixed or load); with feet in
+    `unloaded` (their positions in the support; no_feet() for none), (29) with those support feet carrying nothing
+    (Eq. 33's distributions F^{i} and F^{j}), as ContactForceAllocator.AllocateInternalForces without
+    limit_torques."""
     r = A.shape[1]
     if r == 0:
         return np.zeros(0)
-    if unloaded < 0 and method == METHOD_NONE:
+    if unloaded.shape[0] == 0 and method == METHOD_NONE:
         return np.zeros(r)
-    if unloaded < 0 and method == METHOD_MIN_FORCE:
+    if unloaded.shape[0] == 0 and method == METHOD_MIN_FORCE:
         return -least_squares(A, F_sm, 1e-9)
     tau_0 = _min_tangential(F_sm, A, frames, alphas, unloaded)
     if weighting == WEIGHTING_FIXED:
@@ -208,10 +239,10 @@ def torques_within_limits(tau, N_P, limits):
 
 @njit(cache=_CACHE)
 def feet_press(normal_forces, unloaded, min_normal):
-    """Whether every support foot but `unloaded` (-1: none) presses on the ground with at least min_normal [N]:
+    """Whether every support foot but those in `unloaded` presses on the ground with at least min_normal [N]:
     normal_forces are the ground's reactions along the feet's normals, n_i . (-F_s,i). A NaN fails the comparison."""
     for k in range(normal_forces.shape[0]):
-        if k != unloaded and not normal_forces[k] >= min_normal:
+        if not _is_one_of(k, unloaded) and not normal_forces[k] >= min_normal:
             return False
     return True
 
@@ -237,10 +268,35 @@ def closed_form_holds(F_sm, A, frames, tau_m, N_P, tau_0, unloaded, limits, min_
 
 
 @njit(cache=_CACHE)
+def transition_feet(mask, legs):
+    """The legs of a load transition's bitmask (bit i for leg i of LEGS, as a float: load_transition's landed and
+    lifting legs) as their positions in `legs`, the support's legs in order (an int64 array), and whether every
+    one of them is in the support."""
+    bits = int(mask)
+    count = 0
+    for i in range(NUM_LEGS):
+        if (bits >> i) & 1:
+            count += 1
+    feet = np.empty(count, np.int64)
+    n = 0
+    for i in range(NUM_LEGS):
+        if (bits >> i) & 1:
+            k = -1
+            for j in range(legs.shape[0]):
+                if legs[j] == i:
+                    k = j
+            if k < 0:
+                return feet[:0], False
+            feet[n] = k
+            n += 1
+    return feet, True
+
+
+@njit(cache=_CACHE)
 def support_transition_weights(x):
     """Weights (w_4, w_i, w_j) of Eq. (33) at the load progress x (clipped to [0, 1]): the desired forces are
-    w_4 F^{4} + w_i F^{i} + w_j F^{j}, with F^{i} the distribution without the leg that landed and F^{j} without the
-    one that lifts next; they sum to one."""
+    w_4 F^{4} + w_i F^{i} + w_j F^{j}, with F^{4} the distribution on the whole support, F^{i} the one without the
+    legs that landed and F^{j} without those that lift next; they sum to one."""
     x = min(max(x, 0.0), 1.0)
     if x <= 0.5:
         return 2 * x, 1 - 2 * x, 0.0

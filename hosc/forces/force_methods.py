@@ -25,8 +25,9 @@ class ForceProblem:
     N_P: np.ndarray  # basis of the internal forces' torques (12 x r)
     frames: np.ndarray  # contact frames (c x 3 x 3): two tangents and the normal per support foot
     alphas: np.ndarray  # Eq. (28)'s geometric weights per support foot (c)
-    # A support foot that must carry no force (Eq. 33's three-leg distributions within the four-foot support).
-    unloaded: int | None = None
+    # The support feet (indices into them, sorted) that must carry no force: Eq. (33)'s distributions F^{i} and
+    # F^{j} within the support, one foot in the static walk, a diagonal pair in a trot.
+    unloaded: tuple[int, ...] | None = None
     # (29)'s closed-form tau_0 for this problem without `unloaded`, where the caller has it (the compiled tick).
     tangential_tau_0: np.ndarray | None = None
     F_desired: np.ndarray | None = None  # `selective`: the desired F_s of the selected feet (3k)
@@ -65,10 +66,10 @@ class ForceMethod(abc.ABC):
 
     @abc.abstractmethod
     def distribute(self, allocator, problem: ForceProblem) -> Distribution:
-        """tau_0 for the problem, without an unloaded foot (see distribute_unloaded)."""
+        """tau_0 for the problem, without unloaded feet (see distribute_unloaded)."""
 
     def distribute_unloaded(self, allocator, problem: ForceProblem) -> Distribution:
-        """tau_0 with problem.unloaded carrying nothing (Eq. 33's F^{i}, F^{j}): (29) with that foot held at zero,
+        """tau_0 with the feet problem.unloaded carrying nothing (Eq. 33's F^{i}, F^{j}): (29) with them held at zero,
         within the limits the configuration asks for; programs override it with their own constrained program."""
         return allocator.Tangential(problem, unloaded=problem.unloaded)
 

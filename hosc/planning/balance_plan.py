@@ -1,11 +1,13 @@
-"""Scripted references for standing and for the Balance sequence: a base circle and single-leg lifts.
+"""Scripted references for standing and for the Balance sequence: a base circle and leg lifts.
 
-The Balance sequence exercises the controller of Sec. III on four and on three feet: after settling,
-the base travels once around a horizontal circle; then, for each leg of `lift_legs`, the base shifts over the
-centroid of the other three feet (the support triangle of Sec. VII-A), the leg lifts, is held, and is put
-down where it was, and the base returns. Feet lift off and land along the surface normal. All references
-are smooth (minimum-jerk blends), with their velocity and acceleration given analytically as the feedforward
-terms of the task PD laws.
+The Balance sequence exercises the controller of Sec. III on four and on fewer feet: after settling,
+the base travels once around a horizontal circle; then, for each entry of `lift_legs` (a leg, or legs lifted
+together such as the diagonal pair "LF+RH"), the base shifts over the centroid of the other feet (the support
+triangle of Sec. VII-A; for a diagonal pair the line between the two that stay), the legs lift, are held, and
+are put down where they were, and the base returns. Eq. (33)'s load transitions unload the lifting legs in the
+shift before the lift and load them again in the one after, together. Feet lift off and land along the surface
+normal. All references are smooth (minimum-jerk blends), with their velocity and acceleration given analytically
+as the feedforward terms of the task PD laws.
 """
 
 import bisect
@@ -57,8 +59,8 @@ class PlanConfig:
     circle_duration: float = 3.0
     # Duration of a base shift between stances [s].
     shift_duration: float = 1.0
-    # Legs lifted one after the other, their lift height [m], the time to lift or lower [s], and the time
-    # held on three legs [s].
+    # Legs lifted one after the other ("LF"), or together ("LF+RH": the legs joined by "+"), their lift height
+    # [m], the time to lift or lower [s], and the time held lifted [s].
     lift_legs: list[str] = dc.field(default_factory=lambda: ["LF", "RH"])
     # Base position [m] (x, y relative to the initial base position) held while each leg of lift_legs is
     # up; empty: the centroid of the other three feet. On the tree stem the friction a three-foot stance
@@ -78,8 +80,20 @@ class PlanConfig:
         check_range(f"{prefix}.circle_radius", self.circle_radius, 0.0, 0.1)
         check_range(f"{prefix}.lift_height", self.lift_height, 0.0, 0.2)
         check_range(f"{prefix}.touchdown_depth", self.touchdown_depth, 0.0, 0.05)
-        for i, leg in enumerate(self.lift_legs):
-            check_choice(f"{prefix}.lift_legs[{i}]", leg, LEGS)
+        for i, entry in enumerate(self.lift_legs):
+            legs = str(entry).split("+")
+            if len(legs) == 1:
+                check_choice(f"{prefix}.lift_legs[{i}]", entry, LEGS)
+            elif not all(leg in LEGS for leg in legs):
+                raise ValueError(
+                    f"{prefix}.lift_legs[{i}]={entry!r} is not allowed; allowed: {', '.join(LEGS)}, or two legs "
+                    f"joined by '+' (e.g. LF+RH)"
+                )
+            if len(set(legs)) < len(legs) or len(legs) > len(LEGS) - 2:
+                raise ValueError(
+                    f"{prefix}.lift_legs[{i}]={entry!r} is out of range; allowed: one leg or two different legs "
+                    f"joined by '+' (e.g. LF+RH), so that at least two feet stay on the ground"
+                )
         if self.shift_targets and len(self.shift_targets) != len(self.lift_legs):
             raise ValueError(
                 f"{prefix}.shift_targets has {len(self.shift_targets)} entries; it must be empty or have one (x, y) "
@@ -90,6 +104,11 @@ class PlanConfig:
                 raise ValueError(f"{prefix}.shift_targets[{i}]={target!r} must be (x, y)")
             for k, value in enumerate(target):
                 check_range(f"{prefix}.shift_targets[{i}][{k}]", value, -0.25, 0.25)
+
+
+def lifted_legs(entry: str) -> tuple[int, ...]:
+    """The leg indices (into LEGS, in order) of a lift_legs entry: a leg, or legs joined by "+"."""
+    return tuple(sorted(LEGS.index(leg) for leg in str(entry).split("+")))
 
 
 def MinimumJerkBlend(s: float, duration: float):
@@ -107,14 +126,17 @@ def MinimumJerkBlend(s: float, duration: float):
 
 @dc.dataclass
 class Segment:
-    kind: str  # "hold", "shift", "circle", "lift", "lower", "hold_lifted"
+    """A phase of a plan: its kind and time, the base's motion, and how the support changes (sets of legs, as
+    indices into LEGS: one at a time in the static walk, a diagonal pair in a trot)."""
+
+    kind: str  # "hold", "shift", "circle", "lift", "lower", "hold_lifted", "swing"
     t0: float
     t1: float
     base_from: np.ndarray
     base_to: np.ndarray
-    leg: int | None = None  # the lifted leg, if any
-    landed_leg: int | None = None  # in a shift: the leg that landed just before it
-    next_leg: int | None = None  # in a shift: the leg that lifts right after it
+    legs: tuple[int, ...] = ()  # the legs out of support (lifted or swinging)
+    landed_legs: tuple[int, ...] = ()  # in a shift: the legs that landed just before it
+    next_legs: tuple[int, ...] = ()  # in a shift: the legs that lift right after it
     # The base's heading [rad] at the start and end (walks turn it in their shifts).
     yaw_from: float = 0.0
     yaw_to: float = 0.0
@@ -126,6 +148,13 @@ class Segment:
     roll_to: float = 0.0
     # A swing's clearance [m] (the h of its trajectory); None: the gait's step_height.
     swing_height: float | None = None
+
+    @property
+    def leg(self) -> int | None:
+        """The one leg out of support (None for none), for a plan that moves one leg at a time."""
+        if len(self.legs) > 1:
+            raise ValueError(f"this {self.kind} segment has legs {self.legs} out of support; read Segment.legs")
+        return self.legs[0] if self.legs else None
 
 
 class BalancePlan(LeafSystem):
@@ -203,26 +232,26 @@ class BalancePlan(LeafSystem):
             return segments
         t = c.settle_duration
 
-        def add(kind, duration, base_from, base_to, leg=None, landed_leg=None, next_leg=None):
+        def add(kind, duration, base_from, base_to, legs=(), landed_legs=(), next_legs=()):
             nonlocal t
-            segments.append(Segment(kind, t, t + duration, base_from, base_to, leg, landed_leg, next_leg))
+            segments.append(Segment(kind, t, t + duration, base_from, base_to, legs, landed_legs, next_legs))
             t += duration
 
         if c.circle_radius > 0:
             add("circle", c.circle_duration, base0, base0)
-        for k, leg_name in enumerate(c.lift_legs):
-            leg = LEGS.index(leg_name)
-            others = [i for i in range(len(LEGS)) if i != leg]
+        for k, entry in enumerate(c.lift_legs):
+            legs = lifted_legs(entry)
+            others = [i for i in range(len(LEGS)) if i not in legs]
             target = base0.copy()
             if c.shift_targets:
                 target[:2] = base0[:2] + np.asarray(c.shift_targets[k], dtype=float)
             else:
                 target[:2] = self._feet0[others, :2].mean(axis=0)
-            add("shift", c.shift_duration, base0, target, next_leg=leg)
-            add("lift", c.lift_duration, target, target, leg)
-            add("hold_lifted", c.hold_duration, target, target, leg)
-            add("lower", c.lift_duration, target, target, leg)
-            add("shift", c.shift_duration, target, base0, landed_leg=leg)
+            add("shift", c.shift_duration, base0, target, next_legs=legs)
+            add("lift", c.lift_duration, target, target, legs)
+            add("hold_lifted", c.hold_duration, target, target, legs)
+            add("lower", c.lift_duration, target, target, legs)
+            add("shift", c.shift_duration, target, base0, landed_legs=legs)
         segments.append(Segment("hold", t, np.inf, base0, base0))
         return segments
 
@@ -235,21 +264,21 @@ class BalancePlan(LeafSystem):
         return self.segments[min(bisect.bisect_right(self._segment_ends, t), len(self.segments) - 1)]
 
     def three_leg_intervals(self) -> list[tuple[float, float, str]]:
-        """(start, end, leg) of every interval with a leg out of support."""
+        """(start, end, legs) of every interval with legs out of support, the legs named as in lift_legs."""
         out = []
         for segment in self.segments:
-            if segment.leg is not None:
-                if out and out[-1][2] == LEGS[segment.leg] and out[-1][1] == segment.t0:
+            if segment.legs:
+                name = "+".join(LEGS[leg] for leg in segment.legs)
+                if out and out[-1][2] == name and out[-1][1] == segment.t0:
                     out[-1] = (out[-1][0], segment.t1, out[-1][2])
                 else:
-                    out.append((segment.t0, segment.t1, LEGS[segment.leg]))
+                    out.append((segment.t0, segment.t1, name))
         return out
 
     def support_at(self, t: float) -> np.ndarray:
         segment = self.segment_at(t)
         support = np.ones(SUPPORT_STATE_SIZE)
-        if segment.leg is not None:
-            support[segment.leg] = 0.0
+        support[list(segment.legs)] = 0.0
         return support
 
     def references_at(self, context) -> np.ndarray:
@@ -297,25 +326,27 @@ class BalancePlan(LeafSystem):
         for i in range(len(LEGS)):
             references[foot_reference_slices(i)[0]] = self._feet0[i]
         segment = self.segment_at(t)
-        if segment.leg is None:
+        if not segment.legs:
             return references
-        p_slice, v_slice, a_slice = foot_reference_slices(segment.leg)
         height = self._config.lift_height
-        direction = self._lift_directions[segment.leg]
         duration = segment.t1 - segment.t0
         if segment.kind == "hold_lifted":
-            references[p_slice] = self._feet0[segment.leg] + height * direction
-            return references
-        b, db, ddb = MinimumJerkBlend((t - segment.t0) / duration, duration)
-        if segment.kind == "lower":
-            # From the lift height down to touchdown_depth below the old foothold.
-            span = height + self._config.touchdown_depth
-            offset, rate, acceleration = height - span * b, -span * db, -span * ddb
+            offset, rate, acceleration = height, 0.0, 0.0
         else:
-            offset, rate, acceleration = height * b, height * db, height * ddb
-        references[p_slice] = self._feet0[segment.leg] + offset * direction
-        references[v_slice] = rate * direction
-        references[a_slice] = acceleration * direction
+            b, db, ddb = MinimumJerkBlend((t - segment.t0) / duration, duration)
+            if segment.kind == "lower":
+                # From the lift height down to touchdown_depth below the old foothold.
+                span = height + self._config.touchdown_depth
+                offset, rate, acceleration = height - span * b, -span * db, -span * ddb
+            else:
+                offset, rate, acceleration = height * b, height * db, height * ddb
+        for leg in segment.legs:
+            p_slice, v_slice, a_slice = foot_reference_slices(leg)
+            direction = self._lift_directions[leg]
+            references[p_slice] = self._feet0[leg] + offset * direction
+            if segment.kind != "hold_lifted":
+                references[v_slice] = rate * direction
+                references[a_slice] = acceleration * direction
         return references
 
     def load_transition_at(self, t: float) -> np.ndarray:
@@ -323,4 +354,4 @@ class BalancePlan(LeafSystem):
         if segment.kind != "shift":
             return load_transition()
         fraction = (t - segment.t0) / (segment.t1 - segment.t0)
-        return load_transition(segment.base_from, segment.base_to, segment.landed_leg, segment.next_leg, fraction)
+        return load_transition(segment.base_from, segment.base_to, segment.landed_legs, segment.next_legs, fraction)

@@ -103,6 +103,7 @@ from hosc.planning.references import (
     SWING_FOOT_REFERENCE_SIZE,
     base_reference,
     foot_reference_slices,
+    legs_mask,
     load_transition,
 )
 from hosc.validation import check_choice, check_range
@@ -576,16 +577,13 @@ class FootstepPlanner(BalancePlan):
             if self._knots is not None and segment.kind != "hold":
                 quintic_duration[i], quintic[i] = self._quintics[i - 1]  # segment i is phase i - 1 (after the hold)
 
-        def legs(name):
-            return np.array([-1 if getattr(seg, name) is None else getattr(seg, name) for seg in self.segments])
-
         timing = (
             np.array([seg.t0 for seg in self.segments]),
             np.array([seg.t1 for seg in self.segments]),
             np.array([kinds[seg.kind] for seg in self.segments], dtype=np.int64),
-            legs("leg"),
-            legs("landed_leg"),
-            legs("next_leg"),
+            np.array([-1 if seg.leg is None else seg.leg for seg in self.segments]),
+            np.array([legs_mask(seg.landed_legs) for seg in self.segments]),
+            np.array([legs_mask(seg.next_legs) for seg in self.segments]),
         )
         rows = np.array([self._row(segment, self._references_of[i]) for i, segment in enumerate(self.segments)])
         return timing, (quintic, quintic_duration, self._knots is not None), rows
@@ -852,7 +850,7 @@ class FootstepPlanner(BalancePlan):
         base = self._base_reference(segment, index, t)
         base[0:3] += offset
         transition = self._load_transition(segment, t)
-        if transition[6] >= 0 or transition[7] >= 0:
+        if segment.kind == "shift" and (segment.landed_legs or segment.next_legs):
             transition[0:3] += offset
             transition[3:6] += offset
         feet = self._foot_references(segment, t)
@@ -1109,7 +1107,7 @@ class FootstepPlanner(BalancePlan):
         # Segments: shift (four feet) to w_k, then swing of leg k.
         segments = [Segment("hold", 0.0, g.settle_duration, base, base)]
         t = g.settle_duration
-        landed = None
+        landed = ()
         for k, ((before, after), leg) in enumerate(zip(plans, legs, strict=True)):
             yaw = self.commanded_heading(k)
             half = (segments[-1].yaw_to + yaw) / 2
@@ -1124,7 +1122,7 @@ class FootstepPlanner(BalancePlan):
             # where the way-points put it.
             before_shift = (segments[-1].yaw_to, segments[-1].pitch_to, segments[-1].roll_to)
             turn = _Attitude(before_shift, (half, pitch, roll))
-            segments.append(Segment("shift", t, t + shift, start, target, landed_leg=landed, next_leg=leg, **turn))
+            segments.append(Segment("shift", t, t + shift, start, target, landed_legs=landed, next_legs=(leg,), **turn))
             t += shift
             swing_end = target
             if self._knots is not None:
@@ -1135,21 +1133,21 @@ class FootstepPlanner(BalancePlan):
                 t + g.swing_duration,
                 target,
                 swing_end,
-                leg,
+                (leg,),
                 swing_height=self._swing_height(before[leg], after[leg], count=True),
                 **_Attitude((half, pitch, roll), (yaw, pitch, roll)),
             )
             swing.foot_from, swing.foot_to, swing.feet = before[leg], after[leg], before
             segments.append(swing)
             t += g.swing_duration
-            landed = leg
+            landed = (leg,)
             self.footholds.append(after)
             self.swing_legs.append(leg)
             self.waypoints.append(target)
         last = segments[-1].base_to
         final = last if self._knots is None else np.array([*self._knots[-1, 0], last[2]])
         level = _Attitude((segments[-1].yaw_to, segments[-1].pitch_to, segments[-1].roll_to))
-        segments.append(Segment("shift", t, t + g.shift_duration, last, final, landed_leg=landed, **level))
+        segments.append(Segment("shift", t, t + g.shift_duration, last, final, landed_legs=landed, **level))
         t += g.shift_duration
         segments.append(Segment("hold", t, np.inf, final, final, **level))
         self._final_feet = feet
@@ -1236,8 +1234,10 @@ class FootstepPlanner(BalancePlan):
         if segment.kind != "shift":
             return load_transition()
         fraction = (t - segment.t0) / (segment.t1 - segment.t0)
-        transition = load_transition(segment.base_from, segment.base_to, segment.landed_leg, segment.next_leg, fraction)
-        if self._knots is not None and (transition[6] >= 0 or transition[7] >= 0):
+        transition = load_transition(
+            segment.base_from, segment.base_to, segment.landed_legs, segment.next_legs, fraction
+        )
+        if self._knots is not None and (segment.landed_legs or segment.next_legs):
             # The continuous base does not shift along the line between its end points, so its projected progress
             # is no measure of the shift's phase: r_0 = r_1 tells the controller to blend Eq. (33) by the elapsed
             # time, the phase in which ContinuousBaseKnots holds the ZMP in the loaded feet's triangles.

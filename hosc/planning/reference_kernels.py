@@ -97,8 +97,8 @@ def walk_references_into(
     t1,
     kind,
     leg,
-    landed_leg,
-    next_leg,
+    landed_legs,
+    next_legs,
     rows,
     start,
     forecast,
@@ -113,13 +113,13 @@ def walk_references_into(
 ):
     """Writes [support_state; base_references; swing_foot_references; load_transition] at time t into out.
 
-    The segments (n): their start and end times, kind (KIND_*), swing leg, landed and next leg of a shift (-1 for
-    none), and for a continuous base each segment's quintic (n, 6, 2: monomial coefficients in the phase s) and
-    duration; rows (m, ROW_SIZE): the positions of segments start to start + m - 1 (ROW_* layout: base end points,
-    headings, pitches and rolls, the swing's clearance and its foot's end points, the feet at rest laid out as the
-    foot references), and forecast (n,
-    ROW_SIZE) those of every segment, for the segments outside rows. offset: the anchor
-    offset (3); lift_off: [measured - planned start of the swing foot (3); index of its segment].
+    The segments (n): their start and end times, kind (KIND_*), swing leg, the landed and next legs of a shift
+    (bitmasks, as load_transition holds them; 0 for none), and for a continuous base each segment's quintic (n, 6,
+    2: monomial coefficients in the phase s) and duration; rows (m, ROW_SIZE): the positions of segments start to
+    start + m - 1 (ROW_* layout: base end points, headings, pitches and rolls, the swing's clearance and its foot's
+    end points, the feet at rest laid out as the foot references), and forecast (n, ROW_SIZE) those of every
+    segment, for the segments outside rows. offset: the anchor offset (3); lift_off: [measured - planned start of
+    the swing foot (3); index of its segment].
     """
     n = t1.shape[0]
     i = min(np.searchsorted(t1, t, side="right"), n - 1)
@@ -219,18 +219,16 @@ def walk_references_into(
             feet[j + c] += (1.0 - s) * lift_off[c]
             feet[j + 3 + c] -= ds * lift_off[c]
             feet[j + 6 + c] -= dds * lift_off[c]
-    # load_transition: the shift's way-points, landed and next leg, elapsed fraction (Eq. 33).
+    # load_transition: the shift's way-points, landed and next legs, elapsed fraction (Eq. 33).
     transition = out[TRANSITION_START : TRANSITION_START + LOAD_TRANSITION_SIZE]
-    transition[6] = -1.0
-    transition[7] = -1.0
     if k == KIND_SHIFT:
         for c in range(3):
             transition[c] = base_from[c]
             transition[3 + c] = base_to[c]
-        transition[6] = landed_leg[i]
-        transition[7] = next_leg[i]
+        transition[6] = landed_legs[i]
+        transition[7] = next_legs[i]
         transition[8] = (t - t0[i]) / (t1[i] - t0[i])
-        if landed_leg[i] >= 0 or next_leg[i] >= 0:
+        if landed_legs[i] > 0 or next_legs[i] > 0:
             for c in range(3):
                 if continuous:
                     transition[3 + c] = transition[c]

@@ -105,7 +105,8 @@ def test_the_guard_of_the_closed_form_checks_what_the_allocator_checks():
     tau_0 = np.array([2.0])  # joint 0 at 12 N m
     limits = np.full(12, np.inf)
 
-    def holds(tau_0=tau_0, limits=limits, min_normal=-np.inf, unloaded=-1, N_P=N_P, tau_m=tau_m):
+    def holds(tau_0=tau_0, limits=limits, min_normal=-np.inf, unloaded=(), N_P=N_P, tau_m=tau_m):
+        unloaded = np.array(unloaded, dtype=np.int64)
         return force_kernels.closed_form_holds(F_sm, A, frames, tau_m, N_P, tau_0, unloaded, limits, min_normal)
 
     assert holds()
@@ -115,9 +116,12 @@ def test_the_guard_of_the_closed_form_checks_what_the_allocator_checks():
     normals = -(F_sm + A @ tau_0).reshape(3, 3)[:, 2]
     weakest = int(np.argmin(normals))
     assert holds(min_normal=normals.min()) and not holds(min_normal=normals.min() + 1e-9)
-    assert holds(min_normal=normals.min() + 1e-9, unloaded=weakest) == (
+    assert holds(min_normal=normals.min() + 1e-9, unloaded=[weakest]) == (
         np.delete(normals, weakest).min() >= normals.min() + 1e-9
     )
+    # ... and every foot but the unloaded ones: with the two weakest unloaded, the strongest alone decides.
+    two = list(np.argsort(normals)[:2])
+    assert holds(min_normal=normals.max(), unloaded=two) and not holds(min_normal=normals.max() + 1e-9, unloaded=two)
     # A NaN fails the checks, as the allocator's comparisons do; without internal forces there is nothing to check.
     assert not holds(tau_0=np.array([np.nan]))
     assert holds(tau_0=np.zeros(0), N_P=np.zeros((12, 0)), tau_m=np.full(12, np.nan))
@@ -178,7 +182,7 @@ def _sample(recorded, count: int):
     special = [
         k
         for k, (inputs, *_) in enumerate(recorded)
-        if not np.all(inputs.planned_support > 0.5) or np.any(inputs.load_transition[6:8] >= 0)
+        if not np.all(inputs.planned_support > 0.5) or np.any(inputs.load_transition[6:8] > 0)
     ]
     step = max(1, len(special) // (count // 2))
     chosen = set(special[::step])
@@ -213,7 +217,7 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
         allocations.clear()
         outputs, next_memory = compiled.Step(inputs, memory)
         kinds["swing"] += not np.all(inputs.planned_support > 0.5)
-        kinds["transition"] += bool(np.any(inputs.load_transition[6:8] >= 0))
+        kinds["transition"] += bool(np.any(inputs.load_transition[6:8] > 0))
         limited = next_memory.allocator_torque_limited > memory.allocator_torque_limited
         kinds["limited"] += limited
         kinds["closed_form"] += not limited

@@ -103,6 +103,50 @@ def test_support_changes_are_smooth_with_equation_33_and_jump_without_it():
     assert abrupt_torque_jump > 2 * torque_jump
 
 
+def test_diagonal_pairs_lift_together_with_equation_33_on_both_legs():
+    # A schedule with two legs changing at once: the diagonal pairs LF+RH and RF+LH are lifted 1 cm in turn (0.25 s
+    # up, 0.05 s held, 0.25 s down) while the robot stands on the other diagonal. Eq. (33) unloads both legs of a
+    # pair together in the shift before the lift and loads them together after it.
+    text = (
+        "{simulation_duration: 3.9, plan: {circle_radius: 0.0, lift_legs: [LF+RH, RF+LH], lift_height: 0.01, "
+        "lift_duration: 0.25, hold_duration: 0.05, shift_duration: 0.5}}"
+    )
+    _, simulation, context = _simulate("Balance", text)
+    plan = simulation.plan
+    assert [legs for _, _, legs in plan.three_leg_intervals()] == ["LF+RH", "RF+LH"]
+    assert simulation.Metrics(context)["fell"] is False
+    diagnostics = simulation.diagnostics_log.FindLog(context)
+    names = simulation.controller.Diagnostics._fields
+    times, data = diagnostics.sample_times(), diagnostics.data()
+    forces = data[[names.index(f"F_{leg}_{axis}") for leg in LEGS for axis in "xyz"]]
+    keep = times > 0.2  # after the first ticks have filled the held outputs
+    # Continuous support forces: no commanded contact force changes by more than 2 % of m g from one tick to the
+    # next, through both pairs' lift-offs and touchdowns.
+    assert np.abs(np.diff(forces[:, keep], axis=1)).max() < 0.02 * MG
+    progress = data[names.index("load_progress")]
+    for segment in plan.segments:
+        if segment.kind != "shift":
+            continue
+        legs = segment.next_legs or segment.landed_legs
+        assert len(legs) == 2
+        inside = (times > segment.t0) & (times < segment.t1)
+        # Eq. (33) was blended over the shift (its progress runs from 0 to 1) ...
+        assert progress[inside].min() < 0.1 and progress[inside].max() > 0.9
+        # ... and both legs of the pair are unloaded at its end before they lift (at its start after they land).
+        edge = np.flatnonzero(inside)[-1 if segment.next_legs else 0]
+        for leg in legs:
+            assert np.linalg.norm(forces[3 * leg : 3 * leg + 3, edge]) < 0.02 * MG, (segment.t0, LEGS[leg])
+    # The base stays within 1 cm and 2 degrees of its reference throughout.
+    log = simulation.state_log.FindLog(context)
+    position_error, attitude_error = [], []
+    for t, x in zip(log.sample_times(), log.data().T, strict=True):
+        reference = plan.base_reference_at(t)
+        position_error.append(np.linalg.norm(x[4:7] - reference[0:3]))
+        attitude_error.append(2 * np.arccos(min(1.0, abs(float(np.dot(x[0:4], reference[9:13]))))))
+    assert max(position_error) < 0.01
+    assert np.degrees(max(attitude_error)) < 2.0
+
+
 def test_support_changes_with_the_friction_program_are_smooth_too():
     # Eq. (33) with (30): the three-leg distributions come from (30) with the foot unloaded, so the blend ends
     # where (30) on three feet starts (blending towards (29)'s made a jump at the lift-off). StemShift at

@@ -98,7 +98,7 @@ def test_the_recorded_states_cover_what_the_comparison_needs(recorded):
     assert reference._config.mode == "hybrid"
     for i, leg in enumerate(LEGS):
         assert swing[:, i].sum() >= 10, f"{leg} in swing"
-    assert sum(bool(np.any(x.load_transition[6:8] >= 0)) for x in inputs) >= 10
+    assert sum(bool(np.any(x.load_transition[6:8] > 0)) for x in inputs) >= 10
     on_ground = [
         x.foot_contact is not None and np.any((x.planned_support < 0.5) & (x.foot_contact > 0.5)) for x in inputs
     ]

@@ -126,6 +126,20 @@ def _unit(rng, n=4):
             "{plan: {lift_legs: [LF, XX]}}",
             r"plan\.lift_legs\[1\]='XX' is not allowed; allowed: LF, RF, LH, RH",
         ),
+        (
+            "{plan: {lift_legs: [LF+XX]}}",
+            r"plan\.lift_legs\[0\]='LF\+XX' is not allowed; allowed: LF, RF, LH, RH, or two legs joined by '\+' "
+            r"\(e\.g\. LF\+RH\)",
+        ),
+        (
+            "{plan: {lift_legs: [RH, LF+LF]}}",
+            r"plan\.lift_legs\[1\]='LF\+LF' is out of range; allowed: one leg or two different legs joined by '\+' "
+            r"\(e\.g\. LF\+RH\), so that at least two feet stay on the ground",
+        ),
+        (
+            "{plan: {lift_legs: [LF+RF+LH]}}",
+            r"plan\.lift_legs\[0\]='LF\+RF\+LH' is out of range; allowed: one leg or two different legs",
+        ),
     ],
 )
 def test_bad_controller_settings_are_rejected_naming_the_field(text, message):

@@ -224,7 +224,7 @@ def _shift_zmp_margins(planner: FootstepPlanner, height: float) -> tuple[list[fl
     late, early = [], []
     segments = planner.segments
     for i, shift in enumerate(segments):
-        if shift.kind != "shift" or shift.next_leg is None:
+        if shift.kind != "shift" or not shift.next_legs:
             continue
         following = segments[i + 1]
         delta = shift.base_to[:2] - shift.base_from[:2]
@@ -304,11 +304,11 @@ def test_the_continuous_base_keeps_the_cog_in_each_support_triangle_and_the_zmp_
                 # While Eq. (33), blended by the elapsed time here, leaves the landed or the next swing leg with
                 # less than half its share: the ZMP in the other three feet's triangle.
                 phase = (t - segment.t0) / (segment.t1 - segment.t0)
-                for leg, window in ((segment.landed_leg, phase <= 0.25), (segment.next_leg, phase >= 0.75)):
-                    if leg is not None and window:
-                        triangle = np.delete(feet, leg, axis=0)
+                for legs, window in ((segment.landed_legs, phase <= 0.25), (segment.next_legs, phase >= 0.75)):
+                    if legs and window:
+                        triangle = np.delete(feet, list(legs), axis=0)
                         worst_zmp = min(worst_zmp, SupportMargin(zmp, triangle) - gait.zmp_margin)
-        if segment.kind == "shift" and (segment.landed_leg is not None or segment.next_leg is not None):
+        if segment.kind == "shift" and (segment.landed_legs or segment.next_legs):
             # The controller is told to blend by time: r_0 = r_1.
             transition = planner.load_transition_at(0.5 * (segment.t0 + segment.t1))
             np.testing.assert_array_equal(transition[0:3], transition[3:6])
