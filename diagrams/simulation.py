@@ -29,7 +29,9 @@ from hosc.model.naming import NUM_JOINTS, NUM_VELOCITIES
 from hosc.model.robot_model import RobotModel
 from hosc.model.terrain import Terrain
 from hosc.planning.balance_plan import REFERENCE_PARTS, BalancePlan
-from hosc.planning.footstep_planner import GRAVITY, CommandLimits, FootstepPlanner
+from hosc.planning.base_motion import GRAVITY
+from hosc.planning.footstep_planner import FootstepPlanner
+from hosc.planning.gait import CommandLimits
 from hosc.scenario import Scenario
 
 LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
@@ -91,7 +93,7 @@ class Simulation:
             stop_after_plan: end a walk half a second after its plan ends, if that comes first.
         """
         duration = self.simulation_duration if duration is None else duration
-        if stop_after_plan and isinstance(self.plan, FootstepPlanner):
+        if stop_after_plan and self.plan is not None and self.plan.is_walk:
             duration = min(duration, self.plan.duration() + 0.5)
         simulator = Simulator(self.diagram)
         ApplySimulatorConfig(self.simulator_config, simulator)
@@ -168,7 +170,7 @@ class Simulation:
             inputs = diagnostics.data()[self.controller.Diagnostics._fields.index("tick_inputs_us")]
             metrics["controller_tick_inputs_median_us"] = float(np.median(inputs)) if len(inputs) else None
         state = self.state_log.FindLog(root_context)
-        if isinstance(self.plan, FootstepPlanner):
+        if self.plan is not None and self.plan.is_walk:
             base = self.base_reference_log.FindLog(root_context).data()
             feet = self.foot_reference_log.FindLog(root_context).data()
             metrics.update(WalkMetrics(self.plan, state.sample_times(), state.data(), base, feet))
@@ -323,8 +325,9 @@ def MakeSimulation(
             contact.GetOutputPort("foot_contact" if sensors is None else "foot_switches"),
             controller.GetInputPort("foot_contact"),
         )
-    if isinstance(plan, FootstepPlanner):
+    if plan is not None and plan.HasInputPort("state"):
         builder.Connect(estimator.GetOutputPort("state_estimated"), plan.GetInputPort("state"))
+    if plan is not None and plan.HasInputPort("velocity_command"):
         if teleop:
             gait = scenario.gait
             sliders = builder.AddNamedSystem(

@@ -29,7 +29,7 @@ from hosc.model.initial_state import InitialStateConfig
 from hosc.model.push import PushConfig
 from hosc.model.terrain import TerrainConfig
 from hosc.planning.balance_plan import PlanConfig
-from hosc.planning.footstep_planner import GaitConfig
+from hosc.planning.gait import GaitConfig
 from hosc.validation import check_choice, check_range
 
 

@@ -38,7 +38,6 @@ def _save_logs(path: str, simulation, context) -> None:
     contact forces at every tick, the required friction, the plan's swing phases and the estimate if any."""
     from hosc.model.naming import FEET, LEGS
     from hosc.model.robot_model import RobotModel
-    from hosc.planning.footstep_planner import FootstepPlanner
 
     state = simulation.state_log.FindLog(context)
     times, states = state.sample_times(), state.data()
@@ -61,7 +60,7 @@ def _save_logs(path: str, simulation, context) -> None:
         logs["forces"] = diagnostics.data()[[names.index(f"F_{leg}_{axis}") for leg in LEGS for axis in "xyz"]]
         logs["mu_required"] = diagnostics.data()[names.index("mu_required_true_max")]
         logs["num_support"] = diagnostics.data()[names.index("num_support")]
-    if isinstance(simulation.plan, FootstepPlanner):
+    if simulation.plan is not None and simulation.plan.is_walk:
         logs["swings"] = np.array(
             [(s.t0, s.t1, s.leg) for s in simulation.plan.segments if s.kind == "swing"], dtype=float
         ).reshape(-1, 3)

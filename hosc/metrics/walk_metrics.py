@@ -4,12 +4,13 @@ import numpy as np
 
 from hosc.model.naming import FEET, NUM_POSITIONS
 from hosc.model.robot_model import RobotModel
-from hosc.planning.footstep_planner import FootstepPlanner, SupportMargin
+from hosc.planning.base_motion import SupportMargin
 from hosc.planning.references import foot_reference_slices
+from hosc.planning.walk_plan import WalkPlan
 
 
 def WalkMetrics(
-    plan: FootstepPlanner, times: np.ndarray, states: np.ndarray, base_references: np.ndarray, foot_references
+    plan: WalkPlan, times: np.ndarray, states: np.ndarray, base_references: np.ndarray, foot_references
 ) -> dict:
     """distance_m (along the world x axis), lateral_distance_m (along y), heading_change_rad (the base's turn about
     the vertical, positive to the left), mean_speed_mps (over the walking time: from the first step to the plan's
@@ -17,7 +18,7 @@ def WalkMetrics(
     base references do from start to end, before any replanning or re-anchoring; negative: further),
     base_pos_swing_mean_abs_error_m, support_margin_min_m, touchdown_error_max_m, swing_foot_rms_error_m (RMS
     distance of each swing foot from its reference during its swing, Fig. 7b), planned_friction_max (the largest of
-    the plan's quasi-static friction figures, FootstepPlanner.waypoint_friction).
+    the plan's quasi-static friction figures, WalkPlan.waypoint_friction).
 
     Args:
         times, states: the ground-truth state log (samples x [q; v] columns as logged by Drake).
@@ -82,7 +83,7 @@ def WalkMetrics(
 
 
 def SwingAccelerationMetrics(
-    plan: FootstepPlanner,
+    plan: WalkPlan,
     times: np.ndarray,
     states: np.ndarray,
     log_times: np.ndarray,

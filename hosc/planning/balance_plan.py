@@ -174,6 +174,11 @@ class BalancePlan(LeafSystem):
     load_transition], REFERENCE_PARTS), for a diagram that splits it with one Demultiplexer.
     """
 
+    # What the plan offers a diagram, which asks these rather than the plan's class: whether it is a walk (its
+    # footholds, way-points and swings, for WalkMetrics and the trials' logs); its input ports, if any, are `state`
+    # (the controller's [q; v], from which it measures the feet) and `velocity_command` (HasInputPort).
+    is_walk: bool = False
+
     def __init__(
         self,
         *,

@@ -58,7 +58,7 @@ def _minimum_jerk(s, duration):
 
 @njit(cache=True)
 def _swing_blend(t, T):
-    # As hosc.planning.footstep_planner.SwingBlend.
+    # As hosc.planning.trajectories.SwingBlend.
     t = min(max(t, 0.0), T)
     w = math.pi / T
     return 0.5 - 0.5 * math.cos(w * t), 0.5 * w * math.sin(w * t), 0.5 * w * w * math.cos(w * t)
@@ -66,7 +66,7 @@ def _swing_blend(t, T):
 
 @njit(cache=True)
 def _attitude_into(yaw, pitch, roll, rates, accelerations, base):
-    # As hosc.planning.footstep_planner.AttitudeReference: the quaternion (wxyz) of Rz(yaw) Ry(pitch) Rx(roll)
+    # As hosc.planning.trajectories.AttitudeReference: the quaternion (wxyz) of Rz(yaw) Ry(pitch) Rx(roll)
     # and the angular velocity and acceleration in the world, for the rates and accelerations (yaw, pitch, roll)
     # as tuples. Scalars only: this runs at every evaluation of the references.
     yaw_rate, pitch_rate, roll_rate = rates

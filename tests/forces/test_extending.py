@@ -19,7 +19,7 @@ DOCS = pathlib.Path(__file__).resolve().parents[2] / "docs" / "extending.md"
 @pytest.fixture
 def example():
     """The example's namespace, with its method registered for the test only."""
-    (block,) = re.findall(r"```python\n(.*?)```", DOCS.read_text(), flags=re.S)
+    block = next(b for b in re.findall(r"```python\n(.*?)```", DOCS.read_text(), flags=re.S) if "ForceMethod" in b)
     namespace = {}
     exec(compile(block.replace("simulation = hosc.MakeSimulation(scenario)", ""), str(DOCS), "exec"), namespace)
     yield namespace

@@ -5,18 +5,11 @@ import pytest
 
 from hosc.model.naming import LEGS
 from hosc.model.terrain import Terrain
-from hosc.planning.footstep_planner import (
-    FOOTFALL_ORDER,
-    GRAVITY,
-    MAX_REACH,
-    CommandLimits,
-    FootstepPlanner,
-    PlanarRotation,
-    ShrunkTriangle,
-    StanceHeading,
-    SupportMargin,
-    SwingTrajectory,
-)
+from hosc.planning.base_motion import GRAVITY, ShrunkTriangle, SupportMargin, WaypointPlanner
+from hosc.planning.footholds import MAX_REACH
+from hosc.planning.footstep_planner import FootstepPlanner
+from hosc.planning.gait import FOOTFALL_ORDER, CommandLimits
+from hosc.planning.trajectories import PlanarRotation, StanceHeading, SwingTrajectory
 from hosc.scenario import GaitConfig, TerrainConfig, load_scenario
 
 
@@ -71,7 +64,7 @@ def test_footholds_converge_to_the_staggered_pattern_from_a_perturbed_stance():
         assert np.abs(a - b).max() < 0.002
     # The centroid advances 0.4 r_s per step in the steady pattern.
     centroid = [f[:, 0].mean() for f in reference.footholds]
-    np.testing.assert_allclose(np.diff(centroid)[8:], 0.4 * reference.step_vector()[0], rtol=0.01)
+    np.testing.assert_allclose(np.diff(centroid)[8:], 0.4 * reference.foothold_rule.step_vector()[0], rtol=0.01)
 
 
 def test_every_way_point_lies_in_its_shrunk_support_triangle_and_diagonal_swings_are_reported():
@@ -280,8 +273,6 @@ FAST = "{gait: {speed: 0.1, swing_duration: 0.3, shift_duration: 0.3, base_motio
 def test_the_continuous_base_keeps_the_cog_in_each_support_triangle_and_the_zmp_in_the_support_polygon():
     import scipy.spatial
 
-    from hosc.planning.footstep_planner import GRAVITY
-
     scenario, planner = _scenario_planner("FlatWalk", FAST)
     gait = scenario.gait
     height = planner._base0[2]  # the cart-table model's height: the base above the contacts (flat ground, z = 0)
@@ -402,14 +393,14 @@ def test_the_compiled_references_equal_the_python_ones_over_a_walk(scenario_name
 
 def test_a_turn_places_each_foot_on_the_home_stance_turned_to_the_commanded_heading():
     _, planner = _scenario_planner("TurnInPlace")
-    offsets = np.array(planner._offsets)
+    offsets = np.array(planner.foothold_rule.offsets)
     before = planner._feet0
     for k, (after, leg) in enumerate(zip(planner.footholds, planner.swing_legs, strict=True)):
-        heading = planner.commanded_heading(k)
+        heading = planner.foothold_rule.commanded_heading(k)
         expected = before[:, :2].mean(axis=0) + PlanarRotation(heading) @ offsets[leg]
         np.testing.assert_allclose(after[leg, :2], expected, atol=1e-12)
         before = after
-    assert planner.commanded_heading(len(planner.footholds) - 1) == pytest.approx(np.pi / 2, abs=1e-3)
+    assert planner.foothold_rule.commanded_heading(len(planner.footholds) - 1) == pytest.approx(np.pi / 2, abs=1e-3)
     # The four feet turn with it, behind by what their footholds' last four steps give (each placed about the
     # centre of the stance before it): between one and two and a half steps' turn.
     turn = planner._gait.yaw_rate * (planner._gait.swing_duration + planner._gait.shift_duration)
@@ -645,15 +636,15 @@ def test_on_a_ramp_the_base_lies_parallel_to_it_with_its_hips_at_the_level_heigh
     # 10 degrees up a ramp 2 m long: once all four feet are on it, the base pitches by the ramp's inclination
     # (nose up), does not roll, and its hips stand as high over the feet, on average, as standing level (with
     # the reach limit out of the way: test_the_base_keeps_every_foot_within_reach_of_its_hip checks it).
-    import hosc.planning.footstep_planner as footstep_planner
+    import hosc.planning.footholds as footholds
     from hosc.model.leg_kinematics import hip_position_in_base
     from hosc.model.starleth import FOOT_RADIUS
 
-    monkeypatch.setattr(footstep_planner, "BASE_REACH", 1.0)
+    monkeypatch.setattr(footholds, "BASE_REACH", 1.0)
     _, planner = _scenario_planner(
         "FlatWalk", "{terrain: {kind: slope, slope_deg: 10, start: 0.4, ramp_length: 2.0}, gait: {distance: 1.2}}"
     )
-    level = planner._base_height
+    level = planner.foothold_rule.base_height
     on_ramp = 0
     for segment in planner.segments:
         if segment.kind != "swing" or segment.feet[:, 0].min() < 0.4 + 0.05:
@@ -710,13 +701,13 @@ def test_a_foothold_down_a_step_lies_ahead_of_the_foot_within_reach_of_the_lower
     # LF and RF on the lower tread (top 0.06 m, 4 cm short of its edge at 1.6 m), LH and RH on the landing (0.12 m).
     feet = np.array([[1.558, 0.152, 0.075], [1.564, -0.160, 0.075], [1.200, 0.200, 0.135], [1.238, -0.185, 0.135]])
     rf = LEGS.index("RF")
-    step = planner.step_vector(0.0)
-    foothold = planner._next_foothold(feet, rf, 0.435, 0.0, count=False)
+    step = planner.foothold_rule.step_vector(0.0)
+    foothold = planner.foothold_rule.next_foothold(feet, rf, 0.435, 0.0, count=False)
     assert foothold[0] >= feet[rf, 0] + step[0]
     assert abs(foothold[1] - feet[rf, 1]) <= 0.05
     assert planner._terrain.signed_distance(foothold) == pytest.approx(0.015, abs=1e-9)
     assert foothold[2] == pytest.approx(0.015, abs=1e-9)  # on the ground past the last step
-    hip = planner._swing_pose(feet, rf, foothold, 0.0, feet[:, :2].mean(axis=0) + 0.4 * step)[3][rf]
+    hip = planner.foothold_rule.swing_pose(feet, rf, foothold, 0.0, feet[:, :2].mean(axis=0) + 0.4 * step)[3][rf]
     assert np.linalg.norm(foothold - hip) <= MAX_REACH
 
 
@@ -749,7 +740,7 @@ def test_swings_over_the_steps_clear_them_and_the_plain_profile_would_not():
     sunk = np.array([0.0, 0.0, 0.0005])
     for segment in planner.segments:
         if segment.kind == "swing" and segment.swing_height == gait.step_height:
-            height = planner._swing_height(segment.foot_from - sunk, segment.foot_to - sunk, count=False)
+            height = planner.foothold_rule.swing_height(segment.foot_from - sunk, segment.foot_to - sunk, count=False)
             assert height == gait.step_height
     _, flat = _scenario_planner("FlatWalk")
     assert {segment.swing_height for segment in flat.segments if segment.kind == "swing"} == {gait.step_height}
@@ -762,7 +753,7 @@ def test_the_base_keeps_every_foot_within_reach_of_its_hip(text):
     from pydrake.math import RollPitchYaw
 
     from hosc.model.leg_kinematics import hip_position_in_base
-    from hosc.planning.footstep_planner import BASE_REACH
+    from hosc.planning.footholds import BASE_REACH
 
     _, planner = _scenario_planner("FlatWalk", text)
     tilted = 0
@@ -780,7 +771,7 @@ def test_the_base_keeps_every_foot_within_reach_of_its_hip(text):
 def test_a_foothold_moved_off_an_edge_widens_the_support():
     # Of the spots clear of the edges at the least distance from the rule's foothold, the one furthest from the
     # other feet: a foothold moved inward would narrow the next support triangles.
-    from hosc.planning.footstep_planner import MAX_REACH
+    from hosc.planning.footholds import MAX_REACH
 
     terrain = Terrain(TerrainConfig(kind="rough"))
     feet = np.array([terrain.sphere_resting_point(x, y, 0.015)[0] for x, y in NOMINAL])
@@ -794,7 +785,7 @@ def test_a_foothold_moved_off_an_edge_widens_the_support():
         if terrain.clear_of_edges(centre[:2], 0.04)[0]:
             continue
         hip = np.array([x, -0.12, 0.345])
-        moved = planner._clear_of_edges(centre, hip, False, away_from=others)
+        moved = planner.foothold_rule.clear_of_edges(centre, hip, False, away_from=others)
         if np.allclose(moved, centre):
             continue  # no spot within reach
         assert terrain.clear_of_edges(moved[:2], 0.04)[0]
@@ -891,13 +882,13 @@ def test_a_stance_bound_keeps_each_way_point_where_its_stance_can_stand_within_f
 
 def test_the_stance_bounds_friction_pyramids_lie_inside_the_cone():
     from hosc.forces.contact_forces import ContactFrames
-    from hosc.planning.footstep_planner import PYRAMID_FACES, _StanceSupport
+    from hosc.planning.base_motion import PYRAMID_FACES, StanceSupport
 
     terrain = Terrain(TerrainConfig(kind="stem", friction=0.7, stem_radius=0.27))
     centres = [terrain.sphere_resting_point(x, y, 0.03)[0] for x, y in ((0.25, 0.1), (-0.25, 0.12), (0.25, -0.11))]
     contacts, normals = (np.array(v) for v in zip(*(terrain.closest_point(c) for c in centres), strict=True))
     mu, least = 0.6, 0.05
-    _, _, A, a = _StanceSupport(contacts, normals, mu, least, None).Rows()
+    _, _, A, a = StanceSupport(contacts, normals, mu, least, None).Rows()
     frames = ContactFrames(normals)
     rng = np.random.default_rng(5)
     kept = 0
@@ -964,12 +955,12 @@ def test_a_zmp_bound_no_way_point_meets_is_shed_before_the_stance_bounds():
 
 
 def _refusing(original, refuse, flags):
-    """FootstepPlanner._waypoint_program that finds no way-points where refuse(supports, the intersection rule
+    """WaypointPlanner._program that finds no way-points where refuse(supports, the intersection rule
     binds the first way-point); appends that flag of every bounded program to `flags`."""
 
     def program(self, previous, triangles, *args, supports=None, intersection=True, **kwargs):
         if supports is not None:
-            binds = intersection and len(triangles) > 1 and self._gait.waypoint_rule == "intersection"
+            binds = intersection and len(triangles) > 1 and self.gait.waypoint_rule == "intersection"
             flags.append(binds)
             if refuse(supports, binds):
                 return None, False
@@ -980,7 +971,7 @@ def _refusing(original, refuse, flags):
 
 @pytest.mark.parametrize("sheds", ["horizon", "intersection", "own_triangle"])
 def test_each_stance_bound_the_way_point_qp_sheds_is_counted(monkeypatch, sheds):
-    original = FootstepPlanner._waypoint_program
+    original = WaypointPlanner._program
     rule = "own_triangle" if sheds == "own_triangle" else "intersection"
     gait = GaitConfig(distance=1.5, stance_friction=0.8, waypoint_rule=rule)
     bounded = _planner(NOMINAL, gait)
@@ -995,7 +986,7 @@ def test_each_stance_bound_the_way_point_qp_sheds_is_counted(monkeypatch, sheds)
         # No bounded way-point at all.
         refuse = lambda supports, binds: True  # noqa: E731
     flags = []
-    monkeypatch.setattr(FootstepPlanner, "_waypoint_program", _refusing(original, refuse, flags))
+    monkeypatch.setattr(WaypointPlanner, "_program", _refusing(original, refuse, flags))
     planner = _planner(NOMINAL, gait)
     steps = len(planner.waypoints)
     if sheds == "own_triangle":
@@ -1015,7 +1006,7 @@ def test_each_stance_bound_the_way_point_qp_sheds_is_counted(monkeypatch, sheds)
 def test_a_stance_whose_feet_the_torque_map_cannot_reach_keeps_its_friction_bound_and_is_counted(monkeypatch):
     thin = "{terrain: {stem_radius: 0.244, friction: 0.65}, gait: {stance_friction: 0.45, stance_torque_ratio: "
     _, friction_only = _scenario_planner("StemWalk", thin + "0.0}}")
-    monkeypatch.setattr(FootstepPlanner, "_stance_torque_maps", lambda self, *args: None)
+    monkeypatch.setattr(WaypointPlanner, "stance_torque_maps", lambda self, *args: None)
     _, planner = _scenario_planner("StemWalk", thin + "0.9}}")
     assert planner.torque_unmapped_steps == len(planner.waypoints) > 0
     assert planner.friction_relaxed_steps == 0
@@ -1025,13 +1016,13 @@ def test_a_stance_whose_feet_the_torque_map_cannot_reach_keeps_its_friction_boun
 def _recorded_waypoint_calls(monkeypatch, text):
     """The StemWalk planner of `text` and the arguments of its way-point QPs as it was built."""
     calls = []
-    original = FootstepPlanner._waypoints
+    original = WaypointPlanner.waypoints
 
     def recorded(self, *args, **kwargs):
         calls.append((args, kwargs))
         return original(self, *args, **kwargs)
 
-    monkeypatch.setattr(FootstepPlanner, "_waypoints", recorded)
+    monkeypatch.setattr(WaypointPlanner, "waypoints", recorded)
     _, planner = _scenario_planner("StemWalk", text)
     monkeypatch.undo()
     return planner, calls
@@ -1057,7 +1048,7 @@ def _reachable_only(real, *places):
 
 def test_the_relinearized_torque_bounds_keep_the_first_map_where_the_second_has_none(monkeypatch):
     planner, calls = _recorded_waypoint_calls(monkeypatch, THIN_BOUNDED_STEM)
-    real = planner._stance_torque_maps
+    real = planner.waypoint_planner.stance_torque_maps
     solutions = {}
     for where in ("first", "second"):
         found = []
@@ -1065,53 +1056,53 @@ def test_the_relinearized_torque_bounds_keep_the_first_map_where_the_second_has_
             previous = np.asarray(args[0])
             if where == "first":
                 # Both linearizations where the base is when the QP is set up: the first one's solution.
-                planner._stance_torque_maps = lambda *a, previous=previous: real(*a[:-1], previous)
+                planner.waypoint_planner.stance_torque_maps = lambda *a, previous=previous: real(*a[:-1], previous)
             else:
                 # The second linearization finds every foot out of reach (also from above the centroid, which
                 # only the first linearization falls back to): it keeps the first's bounds.
-                planner._stance_torque_maps = _reachable_only(real, previous)
-            found.append(planner._waypoints(*args, **kwargs)[0])
+                planner.waypoint_planner.stance_torque_maps = _reachable_only(real, previous)
+            found.append(planner.waypoint_planner.waypoints(*args, **kwargs)[0])
         solutions[where] = np.array(found)
     assert planner.torque_unmapped_steps == 0
     np.testing.assert_allclose(solutions["second"], solutions["first"], atol=1e-9)
     # The torque bounds bind: with the torque maps dropped instead, the way-points differ.
-    planner._stance_torque_maps = lambda *a: None
-    dropped = np.array([planner._waypoints(*args, **kwargs)[0] for args, kwargs in calls[:4]])
+    planner.waypoint_planner.stance_torque_maps = lambda *a: None
+    dropped = np.array([planner.waypoint_planner.waypoints(*args, **kwargs)[0] for args, kwargs in calls[:4]])
     assert np.max(np.abs(dropped - solutions["first"])) > 1e-3
     # Only the first linearization falls back to the stance feet's centroid: the second, where the solution
     # puts the base, keeps the first's instead.
-    planner._stance_torque_maps = real
+    planner.waypoint_planner.stance_torque_maps = real
     seen = []
-    original = planner._stance_support
-    planner._stance_support = lambda *a, centroid=True: (
+    original = planner.waypoint_planner.stance_support
+    planner.waypoint_planner.stance_support = lambda *a, centroid=True: (
         seen.append((np.array(a[-1]), centroid)) or original(*a, centroid=centroid)
     )
     for args, kwargs in calls[:4]:
         seen.clear()
-        planner._waypoints(*args, **kwargs)
+        planner.waypoint_planner.waypoints(*args, **kwargs)
         previous = np.asarray(args[0])
         assert seen and all(centroid == np.array_equal(at, previous) for at, centroid in seen)
     feet, leg, landing, heading = calls[0][1]["stances"][0]
-    planner._stance_torque_maps = _reachable_only(real, "centroid")
+    planner.waypoint_planner.stance_torque_maps = _reachable_only(real, "centroid")
     assert original(feet, leg, landing, heading, calls[0][0][0]).torques is not None
     assert original(feet, leg, landing, heading, calls[0][0][0], centroid=False).torques is None
 
 
 def test_a_stance_out_of_reach_from_the_base_is_linearized_above_its_feet_centroid(monkeypatch):
     planner, calls = _recorded_waypoint_calls(monkeypatch, THIN_BOUNDED_STEM)
-    real = planner._stance_torque_maps
-    planner._stance_torque_maps = lambda *a: None
-    dropped = np.array([planner._waypoints(*args, **kwargs)[0] for args, kwargs in calls[:4]])
+    real = planner.waypoint_planner.stance_torque_maps
+    planner.waypoint_planner.stance_torque_maps = lambda *a: None
+    dropped = np.array([planner.waypoint_planner.waypoints(*args, **kwargs)[0] for args, kwargs in calls[:4]])
     assert planner.torque_unmapped_steps == 4
-    planner.torque_unmapped_steps = 0
+    planner.waypoint_planner.torque_unmapped_steps = 0
     found = []
     for args, kwargs in calls[:4]:
         # Out of reach where the base is (args[0]), reachable above the centroid and wherever else.
         previous = np.asarray(args[0])
-        planner._stance_torque_maps = lambda *a, previous=previous: (
+        planner.waypoint_planner.stance_torque_maps = lambda *a, previous=previous: (
             None if np.array_equal(a[-1], previous) else real(*a)
         )
-        found.append(planner._waypoints(*args, **kwargs)[0])
+        found.append(planner.waypoint_planner.waypoints(*args, **kwargs)[0])
     assert planner.torque_unmapped_steps == 0
     # Bounded by the torques: not the way-points planned without them.
     assert np.max(np.abs(np.array(found) - dropped)) > 1e-3
@@ -1138,10 +1129,10 @@ def test_the_stance_torque_map_is_drakes_static_joint_torque_for_the_reactions(n
     for swing in swings[:: max(1, len(swings) // 6)][:6]:
         feet, leg = np.asarray(swing.feet), swing.leg
         base_xy = np.asarray(swing.base_from)[:2]
-        T, _ = planner._stance_torque_maps(
+        T, _ = planner.waypoint_planner.stance_torque_maps(
             feet, leg, swing.foot_to, swing.yaw_from, [i for i in range(4) if i != leg], base_xy
         )
-        pitch, roll, height = planner._stance_attitude(feet, leg, swing.foot_to, swing.yaw_from, base_xy)
+        pitch, roll, height = planner.foothold_rule.stance_attitude(feet, leg, swing.foot_to, swing.yaw_from, base_xy)
         R = RollPitchYaw(roll, pitch, swing.yaw_from).ToRotationMatrix()
         attitudes.append(np.abs([roll, pitch, swing.yaw_from]))
         base = np.array([*base_xy, height])
