@@ -24,7 +24,6 @@ from hosc.control import kernels
 from hosc.control.config import ControllerConfig
 from hosc.control.inverse_dynamics import InverseDynamicsResult, SupportProjection
 from hosc.control.kernels import (  # noqa: F401 (the diagnostics' status codes, re-exported with STATUS_NAMES)
-    MIN_SHIFT_FOR_PROGRESS,
     STATUS_NO_SUPPORT,
     STATUS_NOT_FINITE,
     STATUS_OK,
@@ -58,9 +57,7 @@ from hosc.forces.contact_forces import (
     ContactForceAllocator,
     ContactFrames,
     MotionForces,
-    ProjectedProgress,
     RequiredFriction,
-    SupportTransitionWeights,
 )
 from hosc.model import dynamics_kernels
 from hosc.model.naming import (
@@ -92,7 +89,6 @@ _COMPENSATION_KINDS = {
 _NO_ROWS = np.zeros((0, NUM_VELOCITIES))
 _NO_VALUES = np.zeros(0)
 _NO_TRANSITION = load_transition()
-_NO_CHANGE = ((), True, (), True)  # no legs land or lift: (landed, in the support, lifting, in the support)
 _ALL_IN_CONTACT = np.ones(SUPPORT_STATE_SIZE)
 _NO_TORQUES = np.zeros(NUM_JOINTS)
 _KERNEL_TERRAINS = {
@@ -536,30 +532,18 @@ class ControllerTick(ReferenceTick):
             )
         tau_0 = self._internal_forces(F_sm, A, solution, normals, alphas, frames, work, tangential=tangential)
         d[index["allocator_fallback"]] = float(work.fallback_this_tick)
-        landed, landed_supported, lifting, lifting_supported = _NO_CHANGE
-        if transition is not None:
-            legs_in_order = legs.astype(np.int64)
-            landed, landed_supported = force_kernels.transition_feet(transition[6], legs_in_order)
-            lifting, lifting_supported = force_kernels.transition_feet(transition[7], legs_in_order)
-        if (
-            self._config.support_change == "eq33"
-            and len(landed) + len(lifting) > 0
-            and landed_supported
-            and lifting_supported
-            and A.shape[1] > 0
-        ):
-            if _norm(transition[3:6] - transition[0:3]) >= MIN_SHIFT_FOR_PROGRESS:
-                x = ProjectedProgress(state.q[4:7], transition[0:3], transition[3:6])
-            else:
-                # A shift of a few millimetres: the base's projected progress would be mostly tracking noise.
-                x = float(transition[8])
+        blends = False
+        if transition is not None and self._config.support_change == "eq33" and A.shape[1] > 0:
+            blends, x, w_4, w_i, w_j, landed, lifting = force_kernels.load_transition_blend(
+                np.asarray(transition, dtype=float), legs.astype(np.int64), np.ascontiguousarray(state.q[4:7])
+            )
+        if blends:
             d[index["load_progress"]] = x
             # Eq. (33) blends three distributions F = F_sm + A tau_0 with weights that sum to one, so the
             # blend is reached exactly by blending tau_0: this is Eq. (32) with every foot selected. The
             # distributions without the legs that landed and without those that lift next come from the same
             # force method (with those feet unloaded), and only those with a nonzero weight are computed (at most
             # one of w_i, w_j is).
-            w_4, w_i, w_j = SupportTransitionWeights(x)
 
             def unloaded(feet):
                 if len(feet) == 0:

@@ -43,11 +43,9 @@ from hosc.forces.force_kernels import (
     closed_form_holds,
     contact_frames,
     internal_forces,
+    load_transition_blend,
     no_feet,
-    projected_progress,
     required_friction,
-    support_transition_weights,
-    transition_feet,
     unloaded_parametrization,
 )
 from hosc.layout import Layout
@@ -260,8 +258,6 @@ STATUS_NOT_FINITE = 3  # a NaN or infinity appeared in the solution: joint dampi
 # allocates from F_sm, A and N_P in `motion`, as without a closed form (the closed form's values in `out` are
 # not the tick's).
 STATUS_ALLOCATE = 4
-# Below this way-point distance [m] the load progress x of Eq. (33) is the shift's elapsed time fraction.
-MIN_SHIFT_FOR_PROGRESS = 0.02
 # tick()'s `out` vector: these blocks, then per task its rank, residual and error (3 x the number of tasks).
 OUT = Layout(
     ("status", 1),
@@ -497,34 +493,27 @@ def _closed_form_distribution(F_sm, A, tau_m, N_P, legs, inputs, settings, work)
     holds = not guarded or closed_form_holds(
         F_sm, A, frames, tau_m, N_P, tau_0, no_feet(), guard_limits, guard_min_normal
     )
-    landed, landed_supported = transition_feet(transition[6], legs)
-    lifting, lifting_supported = transition_feet(transition[7], legs)
-    changing = landed.shape[0] + lifting.shape[0] > 0
-    if eq33 and changing and landed_supported and lifting_supported and A.shape[1] > 0:
-        shift = transition[3:6] - transition[0:3]
-        if math.sqrt(shift @ shift) >= MIN_SHIFT_FOR_PROGRESS:
-            x = projected_progress(q[4:7], transition[0:3], transition[3:6])
-        else:
-            x = transition[8]
-        load_progress = x
-        w_4, w_i, w_j = support_transition_weights(x)
-        blend = np.zeros(tau_0.shape[0])
-        for weight, feet in ((w_i, landed), (w_j, lifting)):
-            if weight > 0.0:
-                if feet.shape[0] == 0:
-                    blend += weight * tau_0
-                else:
-                    unloaded = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, feet)
-                    if guarded and holds:
-                        holds = closed_form_holds(
-                            F_sm, A, frames, tau_m, N_P, unloaded, feet, guard_limits, guard_min_normal
-                        )
-                        if not holds and unloaded_parametrization(F_sm, A, feet)[1].shape[1] == 0:
-                            # The unloaded feet fix every internal force: the allocator keeps the
-                            # closed form, unflagged, and so does the tick.
-                            holds = True
-                    blend += weight * unloaded
-        tau_0 = w_4 * tau_0 + blend
+    if eq33 and A.shape[1] > 0:
+        blends, x, w_4, w_i, w_j, landed, lifting = load_transition_blend(transition, legs, q[4:7])
+        if blends:
+            load_progress = x
+            blend = np.zeros(tau_0.shape[0])
+            for weight, feet in ((w_i, landed), (w_j, lifting)):
+                if weight > 0.0:
+                    if feet.shape[0] == 0:
+                        blend += weight * tau_0
+                    else:
+                        unloaded = internal_forces(F_sm, A, frames, foot_alphas, method, weighting, feet)
+                        if guarded and holds:
+                            holds = closed_form_holds(
+                                F_sm, A, frames, tau_m, N_P, unloaded, feet, guard_limits, guard_min_normal
+                            )
+                            if not holds and unloaded_parametrization(F_sm, A, feet)[1].shape[1] == 0:
+                                # The unloaded feet fix every internal force: the allocator keeps the
+                                # closed form, unflagged, and so does the tick.
+                                holds = True
+                        blend += weight * unloaded
+            tau_0 = w_4 * tau_0 + blend
     F_s = F_sm + A @ tau_0
     mu_used = required_friction(F_s, frames, unloaded_force).max()
     if flat:

@@ -38,6 +38,8 @@ LOAD_WEIGHT_FLOOR = 0.1
 # How far below min_normal_force (29)'s closed form may leave a foot before unilateral calls its QP [N]: OSQP's
 # own tolerance (eps_abs 1e-5, on forces of tens of newtons) is well below it.
 NORMAL_FORCE_TOLERANCE = 1e-3
+# Below this way-point distance [m] the load progress x of Eq. (33) is the shift's elapsed time fraction.
+MIN_SHIFT_FOR_PROGRESS = 0.02
 
 
 @njit(cache=_CACHE)
@@ -290,6 +292,27 @@ def transition_feet(mask, legs):
             feet[n] = k
             n += 1
     return feet, True
+
+
+@njit(cache=_CACHE)
+def load_transition_blend(transition, legs, r_b):
+    """Eq. (33) at a tick: whether the support change of `transition` (a load_transition vector) blends on the
+    support `legs` (their indices into LEGS, an int64 array: every leg that lands or lifts must be in it), the load
+    progress x (the base r_b's projected progress between the way-points, or the shift's elapsed time fraction
+    where they lie within MIN_SHIFT_FOR_PROGRESS of each other), the weights (w_4, w_i, w_j) and the legs that
+    landed and that lift next as positions in `legs`."""
+    landed, landed_supported = transition_feet(transition[6], legs)
+    lifting, lifting_supported = transition_feet(transition[7], legs)
+    if landed.shape[0] + lifting.shape[0] == 0 or not (landed_supported and lifting_supported):
+        return False, 0.0, 1.0, 0.0, 0.0, landed, lifting
+    shift = transition[3:6] - transition[0:3]
+    if math.sqrt(shift @ shift) >= MIN_SHIFT_FOR_PROGRESS:
+        x = projected_progress(r_b, transition[0:3], transition[3:6])
+    else:
+        # A shift of a few millimetres: the base's projected progress would be mostly tracking noise.
+        x = transition[8]
+    w_4, w_i, w_j = support_transition_weights(x)
+    return True, x, w_4, w_i, w_j, landed, lifting
 
 
 @njit(cache=_CACHE)
