@@ -230,6 +230,11 @@ class ControllerTick(ReferenceTick):
         # Where a stage needs Python: a task the kernel does not evaluate, Eq. (18)'s pseudo-inverse, a projection
         # other than the QR one (Eqs. 5, 7), between begin and solve; the allocator, after solve.
         self._python_rows = bool(self._given_tasks) or config.compensation == "estimated" or config.projection != "qr"
+        # The Python stage's buffers, filled in place every tick: the TaskState over the work arrays, the given
+        # tasks' row offsets and errors (the compiled stages read them within the tick only).
+        self._state_of_tick = None
+        self._given_offsets = np.zeros(len(self.tasks) + 1, dtype=np.int64)
+        self._given_errors = np.zeros(len(self.tasks))
         if self.compiled:
             # The compiled tick's M and h come from the model's parameters as its context holds them now (a mass
             # mismatch included), read once.
@@ -377,19 +382,26 @@ class ControllerTick(ReferenceTick):
         return tuple(self._out[k : k + NUM_JOINTS] for k in _JOINT_REFERENCE_OUTPUTS)
 
     def _task_state(self, arrays, work) -> TaskState:
-        return TaskState(
-            q=work.q,
-            v=arrays.v,
-            support=work.support > 0,
-            base_references=arrays.base_ref,
-            swing_foot_references=work.foot_ref,
-            foot_positions=work.positions,
-            foot_jacobians=work.jacobians,
-            foot_jdot_v=work.jdot_v,
-            M=work.M,
-            h=work.h,
-            model=self._model,
-        )
+        """The tick's TaskState: one object over the work arrays, which begin() fills in place, with this tick's
+        velocities, base references and support (a new TaskState per tick cost a Python task about 2 us)."""
+        state = self._state_of_tick
+        if state is None:
+            state = self._state_of_tick = TaskState(
+                q=work.q,
+                v=arrays.v,
+                support=np.zeros(len(LEGS), dtype=bool),
+                base_references=arrays.base_ref,
+                swing_foot_references=work.foot_ref,
+                foot_positions=work.positions,
+                foot_jacobians=work.jacobians,
+                foot_jdot_v=work.jdot_v,
+                M=work.M,
+                h=work.h,
+                model=self._model,
+            )
+        state.v, state.base_references, state.model = arrays.v, arrays.base_ref, self._model
+        np.greater(work.support, 0, out=state.support)
+        return state
 
     def _given(self, arrays, work) -> kernels.Given:
         """What Python gives the compiled tick between begin and solve: the rows of the tasks it does not evaluate,
@@ -400,8 +412,9 @@ class ControllerTick(ReferenceTick):
             # question (Drake's SetState costs more than a small task itself).
             state.model = _ModelAtState(self._model, work.q, arrays.v)
         # The given tasks' rows in priority order; a swing-foot task has none in hybrid mode (see SwingFootTask).
-        offsets = np.zeros(len(self.tasks) + 1, dtype=np.int64)
-        errors = np.zeros(len(self.tasks))
+        offsets, errors = self._given_offsets, self._given_errors
+        offsets[:] = 0
+        errors[:] = 0.0
         chosen, count = [], 0
         for t in self._given_tasks:
             task = self.tasks[t]
