@@ -264,7 +264,7 @@ class WaypointPlanner:
     """The stop-and-go base's way-points: the receding QP over the next steps' shrunk support triangles, with the
     ZMP bounds (gait.zmp_margin), the stances' bounds on their reactions (gait.stance_friction, stance_torque_ratio)
     and the ridge cost, shedding bounds in a fixed order where they cannot all be met, each counted (see the
-    planner's module docstring).
+    module's docstring).
 
     robot_weight [N] and torque_limits (4 x 3, N m) are needed for the stances' normal-force and torque bounds;
     foothold_rule gives the stances' attitudes (where the torque maps are taken).
@@ -281,7 +281,8 @@ class WaypointPlanner:
         self.torque_unmapped_steps = 0  # the step's stance without its torque bounds (a foot out of reach)
 
     def zmp_constraints(self, prog, w, j, previous, triangles, previous_triangle, height):
-        """The ZMP of shift j inside the shrunk support triangles while a leg carries little load (see above)."""
+        """The ZMP of shift j inside the shrunk support triangles while a leg carries little load (see the module's
+        docstring)."""
         g = self.gait
         T = g.shift_duration
         end = ShrunkTriangle(triangles[j], g.zmp_margin)

@@ -55,7 +55,7 @@ LIFT_OFF_LEAD = 0.005  # s: how long before a swing its foot is measured (the fo
 # forecast of the next shift and swing, which a replan that finds no way-points keeps.
 WINDOW_ROWS = 4
 # The run's replan counts (metrics) in the order of their discrete state, each with the planner's attribute that
-# counts the same relaxation in the way-point QP (see the module's docstring), if any.
+# counts the same relaxation in the way-point QP (see hosc.planning.base_motion), if any.
 REPLAN_COUNTS = {
     "replan_zmp_relaxed": "zmp_relaxed_steps",
     "replan_infeasible": None,

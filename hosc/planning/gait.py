@@ -18,7 +18,7 @@ from hosc.validation import check_choice, check_range
 
 @dc.dataclass
 class GaitConfig:
-    # The static walk (plan.kind: walk; hosc/planning/footstep_planner.py). Time on four feet before the first step [s].
+    # The static walk (plan.kind: walk; hosc/planning/walk_plan.py). Time on four feet before the first step [s].
     settle_duration: float = 0.5
     # Duration of one leg's swing [s] (t_step of Sec. VII-A) and of the four-leg shift before it [s].
     swing_duration: float = 0.5
