@@ -16,6 +16,9 @@ import numpy as np
 import hosc
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+# A run longer than twice this [s] keeps only its last LOG_WINDOW to 2 LOG_WINDOW seconds of logs, and its metrics
+# as figures gathered on the way (Simulation.Run's log_window): a long drive's memory does not grow with it.
+LOG_WINDOW = 120.0
 PROGRESS_WALL_PERIOD = 2.0  # s of wall time between progress lines
 
 
@@ -28,7 +31,11 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--realtime", type=float, metavar="RATE", help="target realtime rate (default: run free)")
     parser.add_argument("--html_out", metavar="FILE", help="write a self-contained HTML recording")
     parser.add_argument("--metrics_out", metavar="FILE", help="write the run's metrics as JSON")
-    parser.add_argument("--plots_out", metavar="DIR", help="write plots (PNG) to this folder")
+    parser.add_argument(
+        "--plots_out",
+        metavar="DIR",
+        help=f"write plots (PNG) to this folder (of the run's last {LOG_WINDOW:g} to {2 * LOG_WINDOW:g} s if longer)",
+    )
     parser.add_argument("--graphviz", metavar="FILE", help="write the diagram as a graphviz dot file")
     parser.add_argument("--verbose", action="store_true", help="show Drake's and the solvers' informational messages")
     return parser
@@ -202,7 +209,9 @@ def run(args) -> int:
             meshcat.StartRecording(frames_per_second=1.0 / scenario.visualization.publish_period)
 
     # Over CAN a warm-up would send frames, so there the first ticks load the compiled code.
-    result = simulation.Run(duration, realtime_rate=args.realtime, progress=progress, before_start=start_recording)
+    result = simulation.Run(
+        duration, realtime_rate=args.realtime, progress=progress, before_start=start_recording, log_window=LOG_WINDOW
+    )
     context, error = result.context, result.error
     sim_time = context.get_time()
     metrics.update(result.metrics)

@@ -21,9 +21,9 @@ from hosc.diagrams.station import MakeStarlethStation
 from hosc.diagrams.visualization import FollowTheBase, MeshcatVelocitySliders
 from hosc.estimation.sensors import SensorModel
 from hosc.estimation.state_estimator import GroundTruthEstimator, StateEstimator
-from hosc.metrics.estimator_metrics import EstimatorMetrics
+from hosc.metrics.estimator_metrics import EstimatorFigures
 from hosc.metrics.run_monitor import RunMonitor
-from hosc.metrics.walk_metrics import SwingAccelerationMetrics, WalkMetrics
+from hosc.metrics.walk_metrics import SwingAccelerationFigures, WalkFigures
 from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.naming import NUM_JOINTS, NUM_VELOCITIES
 from hosc.model.robot_model import RobotModel
@@ -78,6 +78,7 @@ class Simulation:
         before_start: Callable[[], None] | None = None,
         warm_up: bool = True,
         stop_after_plan: bool = False,
+        log_window: float | None = None,
     ) -> "RunResult":
         """Simulates a run from its initial state (SetInitialState) with the scenario's simulator_config, to
         `duration` (default: the scenario's simulation_duration) or to a fall, at which the run monitor ends it.
@@ -91,6 +92,9 @@ class Simulation:
             warm_up: load the compiled code first (WarmUp; hardware: sim only), so the realtime factor measures the
                 simulation.
             stop_after_plan: end a walk half a second after its plan ends, if that comes first.
+            log_window: for a run longer than this [s], keep only about this much of the logs (the last piece of
+                the run, between log_window and twice that) and the metrics' figures of the rest, so that the run's
+                memory does not grow with its length; None: every log over the whole run.
         """
         duration = self.simulation_duration if duration is None else duration
         if stop_after_plan and self.plan is not None and self.plan.is_walk:
@@ -116,15 +120,25 @@ class Simulation:
                 return EventStatus.Succeeded()
 
             simulator.set_monitor(monitor)
+        figures = RunFigures(self)
         if error is None:
             try:
                 simulator.Initialize()
-                simulator.AdvanceTo(duration)
+                context = simulator.get_context()
+                # In pieces of log_window: after each, its figures are taken and its logs dropped.
+                piece = duration if log_window is None else log_window
+                while True:
+                    target = duration if context.get_time() + 2 * piece > duration else context.get_time() + piece
+                    simulator.AdvanceTo(target)
+                    if target >= duration or context.get_time() < target:  # the end, or the run monitor's
+                        break
+                    figures.add(context)
+                    figures.drop_logs(context)
             except Exception as failure:  # noqa: BLE001  (whatever failed, the run's results are still there)
                 error = f"{type(failure).__name__}: {failure}"
         wall_time = time.perf_counter() - start
         context = simulator.get_context()
-        metrics = self.Metrics(context)
+        metrics = self.Metrics(context, figures)
         metrics["wall_time_s"] = wall_time
         metrics["realtime_factor"] = context.get_time() / wall_time if wall_time > 0 else math.inf
         if error is not None:
@@ -155,43 +169,91 @@ class Simulation:
         generator = RandomGenerator(self.random_seed) if generator is None else generator
         self.diagram.SetRandomContext(root_context, generator)
 
-    def Metrics(self, root_context) -> dict:
+    def Metrics(self, root_context, figures: "RunFigures | None" = None) -> dict:
         """The run's metrics (docs/reference.md) from its context: the run monitor's figures, the walk's and the
-        estimator's against ground truth, the controller's counts and its tick's cost."""
+        estimator's against ground truth, the controller's counts and its tick's cost. figures: those of the run's
+        earlier pieces, whose logs were dropped (Run's log_window)."""
         metrics = self.monitor.Metrics(self.monitor.GetMyContextFromRoot(root_context))
         metrics["sim_time_s"] = root_context.get_time()
         if isinstance(self.controller, HybridOperationalSpaceController):
             metrics.update(self.controller.RunStatistics(self.controller.GetMyContextFromRoot(root_context)))
-        diagnostics = self.diagnostics_log.FindLog(root_context)
-        ticks = diagnostics.data()[self.controller.Diagnostics._fields.index("tick_us")]
+        figures = RunFigures(self) if figures is None else figures
+        figures.add(root_context)
+        ticks = np.concatenate(figures.ticks)
         metrics["controller_tick_median_us"] = float(np.median(ticks)) if len(ticks) else None
         metrics["controller_tick_p99_us"] = float(np.percentile(ticks, 99)) if len(ticks) else None
-        if "tick_inputs_us" in self.controller.Diagnostics._fields:
-            inputs = diagnostics.data()[self.controller.Diagnostics._fields.index("tick_inputs_us")]
+        if figures.tick_inputs:
+            inputs = np.concatenate(figures.tick_inputs)
             metrics["controller_tick_inputs_median_us"] = float(np.median(inputs)) if len(inputs) else None
-        state = self.state_log.FindLog(root_context)
-        if self.plan is not None and self.plan.is_walk:
-            base = self.base_reference_log.FindLog(root_context).data()
-            feet = self.foot_reference_log.FindLog(root_context).data()
-            metrics.update(WalkMetrics(self.plan, state.sample_times(), state.data(), base, feet))
-            fields = self.controller.Diagnostics._fields
-            if "qdd_0" in fields:
-                qdd = diagnostics.data()[[fields.index(f"qdd_{i}") for i in range(NUM_VELOCITIES)]]
-                metrics.update(
-                    SwingAccelerationMetrics(
-                        self.plan,
-                        state.sample_times(),
-                        state.data(),
-                        diagnostics.sample_times(),
-                        qdd,
-                        self.controller.period,
-                    )
-                )
+        if figures.walk is not None:
+            metrics.update(figures.walk.result())
+            if figures.swing_accelerations is not None:
+                metrics.update(figures.swing_accelerations.result())
             metrics["distance_planned_m"] = self.plan.distance_planned()
             metrics.update(self.plan.ReplanStatistics(self.plan.GetMyContextFromRoot(root_context)))
-        if self.estimate_log is not None:
-            metrics.update(EstimatorMetrics(state.data(), self.estimate_log.FindLog(root_context).data()))
+        if figures.estimator is not None:
+            metrics.update(figures.estimator.result())
         return metrics
+
+
+class RunFigures:
+    """What Simulation.Metrics reads from the logs, gathered piece by piece: a run taken in pieces (Run's
+    log_window) adds each piece's logs, then drops them but for the samples the next piece's figures start from."""
+
+    def __init__(self, simulation: Simulation):
+        self._simulation = simulation
+        fields = simulation.controller.Diagnostics._fields
+        self._tick, self._inputs = (
+            fields.index("tick_us"),
+            fields.index("tick_inputs_us") if "tick_inputs_us" in fields else None,
+        )
+        self.ticks, self.tick_inputs = [], []
+        self._diagnostics_until = -np.inf
+        plan = simulation.plan
+        self.walk = self.swing_accelerations = self.estimator = None
+        if plan is not None and plan.is_walk:
+            self.walk = WalkFigures(plan)
+            if "qdd_0" in fields:
+                self._qdd_rows = [fields.index(f"qdd_{i}") for i in range(NUM_VELOCITIES)]
+                self.swing_accelerations = SwingAccelerationFigures(plan, simulation.controller.period)
+        if simulation.estimate_log is not None:
+            self.estimator = EstimatorFigures()
+
+    def add(self, root_context) -> None:
+        """The figures of the logs as the context has them (the samples already added skipped)."""
+        simulation = self._simulation
+        diagnostics = simulation.diagnostics_log.FindLog(root_context)
+        times, data = diagnostics.sample_times(), diagnostics.data()
+        new = times > self._diagnostics_until
+        self.ticks.append(data[self._tick, new])
+        if self._inputs is not None:
+            self.tick_inputs.append(data[self._inputs, new])
+        if len(times):
+            self._diagnostics_until = float(times[-1])
+        state = simulation.state_log.FindLog(root_context)
+        state_times, states = state.sample_times(), state.data()
+        if self.walk is not None:
+            base = simulation.base_reference_log.FindLog(root_context).data()
+            feet = simulation.foot_reference_log.FindLog(root_context).data()
+            self.walk.add(state_times, states, base, feet)
+            if self.swing_accelerations is not None:
+                self.swing_accelerations.add(state_times, states, times, data[self._qdd_rows])
+        if self.estimator is not None:
+            self.estimator.add(state_times, states, simulation.estimate_log.FindLog(root_context).data())
+
+    def drop_logs(self, root_context) -> None:
+        """Empties every log but for its samples from the state log's last one on, where the next piece starts."""
+        simulation = self._simulation
+        since = simulation.state_log.FindLog(root_context).sample_times()[-1]
+        sinks = [simulation.state_log, simulation.tau_log, simulation.diagnostics_log]
+        sinks += [sink for sink in (simulation.estimate_log, simulation.base_reference_log) if sink is not None]
+        sinks += [sink for sink in (simulation.foot_reference_log,) if sink is not None]
+        for sink in sinks:
+            log = sink.FindMutableLog(root_context)
+            times, data = log.sample_times().copy(), log.data().copy()
+            log.Clear()
+            for k in np.flatnonzero(times >= since):
+                log.AddData(times[k], data[:, k])
 
 
 @dc.dataclass
