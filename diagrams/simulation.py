@@ -299,7 +299,42 @@ def MakeSimulation(
     q0 = MakeInitialPositions(scenario.initial_state, terrain)
 
     model = RobotModel(mass_scale=scenario.controller.model_mass_scale)
-    plan = None
+    controller, plan, plan_output = _AddControllerAndPlan(builder, scenario, model, q0, terrain, tasks)
+    estimator, sensors, estimate_log = _AddEstimator(builder, scenario, station, plan_output, q0, terrain)
+    _ConnectTheLoop(builder, scenario, station, controller, plan, estimator, sensors, meshcat if teleop else None)
+    monitor, logs = _AddMonitorAndLogs(builder, scenario, station, plant, controller, plan_output, q0)
+    if meshcat is not None:
+        _AddVisualization(builder, scenario, station, meshcat, q0)
+    diagram = builder.Build()
+    diagram.set_name("hosc_simulation")
+    return Simulation(
+        diagram=diagram,
+        station=station,
+        plant=plant,
+        controller=controller,
+        plan=plan,
+        monitor=monitor,
+        state_log=logs["state_log"],
+        tau_log=logs["tau_log"],
+        diagnostics_log=logs["diagnostics_log"],
+        q0=q0,
+        random_seed=scenario.random_seed,
+        sea=station.GetSubsystemByName("sea") if scenario.actuators == "sea" else None,
+        estimator=estimator,
+        sensors=sensors,
+        estimate_log=estimate_log,
+        base_reference_log=logs["base_reference_log"],
+        foot_reference_log=logs["foot_reference_log"],
+        hardware=scenario.hardware,
+        simulator_config=scenario.simulator_config,
+        simulation_duration=scenario.simulation_duration,
+    )
+
+
+def _AddControllerAndPlan(builder, scenario: Scenario, model: RobotModel, q0, terrain, tasks):
+    """The scenario's controller and, for the operational space controller, its plan with the plan's parts wired
+    to it: (controller, plan or None, the plan's output ports by name or None)."""
+    plan, plan_output = None, None
     if scenario.controller.kind == "joint_pd":
         controller = builder.AddNamedSystem(
             "controller",
@@ -348,6 +383,12 @@ def MakeSimulation(
         plan_output = {name: parts.get_output_port(i) for i, (name, _) in enumerate(REFERENCE_PARTS)}
         for name in ("support_state", "base_references", "swing_foot_references", "load_transition"):
             builder.Connect(plan_output[name], controller.GetInputPort(name))
+    return controller, plan, plan_output
+
+
+def _AddEstimator(builder, scenario: Scenario, station, plan_output, q0, terrain):
+    """The state estimator (the OC-EKF on the sensor models, or the ground truth): (estimator, sensors or None,
+    the estimate's log or None)."""
     sensors, estimate_log = None, None
     if scenario.estimator == "ekf":
         period = scenario.controller.period
@@ -356,7 +397,7 @@ def MakeSimulation(
         for name in ("state", "imu_linear_acceleration", "imu_angular_velocity"):
             builder.Connect(station.GetOutputPort(name), sensors.GetInputPort(name))
         builder.Connect(station.GetOutputPort("foot_contact"), sensors.GetInputPort("foot_contact"))
-        if plan is not None:
+        if plan_output is not None:
             builder.Connect(plan_output["support_state"], sensors.GetInputPort("planned_support"))
         else:
             always = builder.AddNamedSystem("planned_support_source", ConstantVectorSource(np.ones(4)))
@@ -378,6 +419,12 @@ def MakeSimulation(
     else:
         estimator = builder.AddNamedSystem("state_estimator", GroundTruthEstimator())
         builder.Connect(station.GetOutputPort("state"), estimator.GetInputPort("state"))
+    return estimator, sensors, estimate_log
+
+
+def _ConnectTheLoop(builder, scenario: Scenario, station, controller, plan, estimator, sensors, sliders_meshcat):
+    """The controller's and the plan's inputs from the estimator, the sensors and the station, the velocity
+    command (Meshcat sliders where sliders_meshcat is given), and the actuators' inputs from the controller."""
     builder.Connect(estimator.GetOutputPort("state_estimated"), controller.GetInputPort("state"))
     if plan is not None:
         # On the estimate the controller reads the foot switches as the sensors sampled them (ahead of its tick,
@@ -390,12 +437,12 @@ def MakeSimulation(
     if plan is not None and plan.HasInputPort("state"):
         builder.Connect(estimator.GetOutputPort("state_estimated"), plan.GetInputPort("state"))
     if plan is not None and plan.HasInputPort("velocity_command"):
-        if teleop:
+        if sliders_meshcat is not None:
             gait = scenario.gait
             sliders = builder.AddNamedSystem(
                 "velocity_sliders",
                 MeshcatVelocitySliders(
-                    meshcat,
+                    sliders_meshcat,
                     initial=np.array([gait.speed, gait.lateral_speed, gait.yaw_rate]),
                     limits=CommandLimits(gait),
                 ),
@@ -420,16 +467,19 @@ def MakeSimulation(
         zeros = builder.AddNamedSystem("tau_measured_source", ConstantVectorSource(np.zeros(NUM_JOINTS)))
         builder.Connect(zeros.get_output_port(), controller.GetInputPort("tau_measured"))
 
+
+def _AddMonitorAndLogs(builder, scenario: Scenario, station, plant, controller, plan_output, q0):
+    """The run monitor and the logs: (monitor, the logs by Simulation's field names)."""
     monitor = builder.AddNamedSystem(
         "run_monitor",
         RunMonitor(
             plant=plant,
             fall=scenario.fall,
             initial_base_height=q0[6],
-            with_base_references=plan is not None,
+            with_base_references=plan_output is not None,
         ),
     )
-    if plan is not None:
+    if plan_output is not None:
         builder.Connect(plan_output["base_references"], monitor.GetInputPort("base_references"))
     builder.Connect(station.GetOutputPort("state"), monitor.GetInputPort("state"))
     builder.Connect(station.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results"))
@@ -441,55 +491,40 @@ def MakeSimulation(
     diagnostics_log = LogVectorOutput(controller.GetOutputPort("diagnostics"), builder, scenario.controller.period)
     diagnostics_log.set_name("diagnostics_log")
     base_reference_log = foot_reference_log = None
-    if plan is not None:
+    if plan_output is not None:
         base_reference_log = LogVectorOutput(plan_output["base_references"], builder, LOG_PERIOD)
         base_reference_log.set_name("base_reference_log")
         foot_reference_log = LogVectorOutput(plan_output["swing_foot_references"], builder, LOG_PERIOD)
         foot_reference_log.set_name("foot_reference_log")
-
-    if meshcat is not None:
-        MeshcatVisualizer.AddToBuilder(
-            builder,
-            station.GetOutputPort("query_object"),
-            meshcat,
-            MeshcatVisualizerParams(role=Role.kIllustration, publish_period=scenario.visualization.publish_period),
-        )
-        if scenario.visualization.follow_base:
-            follower = builder.AddNamedSystem(
-                "follow_the_base",
-                FollowTheBase(meshcat, base_xy_start=q0[4:6], publish_period=scenario.visualization.publish_period),
-            )
-            builder.Connect(station.GetOutputPort("state"), follower.GetInputPort("state"))
-        if scenario.visualization.publish_contacts:
-            ContactVisualizer.AddToBuilder(
-                builder,
-                station.GetOutputPort("contact_results"),
-                station.GetOutputPort("query_object"),
-                meshcat,
-                ContactVisualizerParams(publish_period=scenario.visualization.publish_period, newtons_per_meter=400.0),
-            )
-
-    diagram = builder.Build()
-    diagram.set_name("hosc_simulation")
-    return Simulation(
-        diagram=diagram,
-        station=station,
-        plant=plant,
-        controller=controller,
-        plan=plan,
-        monitor=monitor,
+    logs = dict(
         state_log=state_log,
         tau_log=tau_log,
         diagnostics_log=diagnostics_log,
-        q0=q0,
-        random_seed=scenario.random_seed,
-        sea=station.GetSubsystemByName("sea") if scenario.actuators == "sea" else None,
-        estimator=estimator,
-        sensors=sensors,
-        estimate_log=estimate_log,
         base_reference_log=base_reference_log,
         foot_reference_log=foot_reference_log,
-        hardware=scenario.hardware,
-        simulator_config=scenario.simulator_config,
-        simulation_duration=scenario.simulation_duration,
     )
+    return monitor, logs
+
+
+def _AddVisualization(builder, scenario: Scenario, station, meshcat: Meshcat, q0) -> None:
+    """Meshcat's view of the run: the robot, the camera following the base, the contact forces."""
+    MeshcatVisualizer.AddToBuilder(
+        builder,
+        station.GetOutputPort("query_object"),
+        meshcat,
+        MeshcatVisualizerParams(role=Role.kIllustration, publish_period=scenario.visualization.publish_period),
+    )
+    if scenario.visualization.follow_base:
+        follower = builder.AddNamedSystem(
+            "follow_the_base",
+            FollowTheBase(meshcat, base_xy_start=q0[4:6], publish_period=scenario.visualization.publish_period),
+        )
+        builder.Connect(station.GetOutputPort("state"), follower.GetInputPort("state"))
+    if scenario.visualization.publish_contacts:
+        ContactVisualizer.AddToBuilder(
+            builder,
+            station.GetOutputPort("contact_results"),
+            station.GetOutputPort("query_object"),
+            meshcat,
+            ContactVisualizerParams(publish_period=scenario.visualization.publish_period, newtons_per_meter=400.0),
+        )
