@@ -245,10 +245,15 @@ class RunFigures:
         """Empties every log but for its samples from the state log's last one on, where the next piece starts."""
         simulation = self._simulation
         since = simulation.state_log.FindLog(root_context).sample_times()[-1]
-        sinks = [simulation.state_log, simulation.tau_log, simulation.diagnostics_log]
-        sinks += [sink for sink in (simulation.estimate_log, simulation.base_reference_log) if sink is not None]
-        sinks += [sink for sink in (simulation.foot_reference_log,) if sink is not None]
-        for sink in sinks:
+        sinks = (
+            simulation.state_log,
+            simulation.tau_log,
+            simulation.diagnostics_log,
+            simulation.estimate_log,
+            simulation.base_reference_log,
+            simulation.foot_reference_log,
+        )
+        for sink in (sink for sink in sinks if sink is not None):
             log = sink.FindMutableLog(root_context)
             times, data = log.sample_times().copy(), log.data().copy()
             log.Clear()

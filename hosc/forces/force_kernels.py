@@ -131,14 +131,8 @@ def unloaded_parametrization(F_sm, A, unloaded):
     if r <= m:
         # As many conditions as internal forces or more, but not independent where the feet left carrying the
         # robot can squeeze each other (two feet of three, a diagonal pair of four): that squeeze is free.
-        U, sigma, Vt = svd(C)
-        top = max(sigma[0], 1.0) if sigma.shape[0] else 1.0
-        rank = 0
-        for s in sigma:
-            if s > 1e-9 * top:
-                rank += 1
-        particular = np.ascontiguousarray(Vt[:rank].T) @ ((np.ascontiguousarray(U[:, :rank].T) @ d) / sigma[:rank])
-        return particular, np.ascontiguousarray(Vt[rank:].T)
+        particular, Z, _ = pinv_and_null_space(C, d, 1e-9)
+        return particular, Z
     Q, R = complete_qr(np.ascontiguousarray(C.T))
     if not well_conditioned(R, 1e-9, 1.0):
         _, sigma, Vt = svd(C)
