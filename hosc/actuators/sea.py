@@ -28,7 +28,7 @@ import numpy as np
 import scipy.linalg
 from pydrake.systems.framework import LeafSystem
 
-from hosc.actuators.sea_kernels import PARAMETER_NAMES, drive_step, drive_step_into
+from hosc.actuators.sea_kernels import PARAMETER_NAMES, DriveCommand, DriveDesign, drive_step, drive_step_into
 from hosc.validation import check_range
 
 JOINT_MODES = ("torque", "position", "cascaded", "freeze", "disable")
@@ -229,7 +229,7 @@ class SeaDriveLoops:
             designs[i, :, 5] = self._K[i]
             designs[i, :, 6:8] = np.asarray(self._L[i]).reshape(4, 2)
         parameters = np.array([getattr(self, f"_{name}") for name in PARAMETER_NAMES])
-        self._kernel_arguments = (self.period, TORQUE_SENSORS.index(torque_sensor), parameters, designs)
+        self.design = DriveDesign(self.period, TORQUE_SENSORS.index(torque_sensor), parameters, designs)
 
     def InitialState(self, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None):
         """(gear, x_hat, tau_spring, tau_measured) at rest; with q and a preload, phi_g = q + tau / k."""
@@ -263,13 +263,15 @@ class SeaDriveLoops:
         as_float = np.asarray
         return drive_step(
             np.concatenate([as_float(q, dtype=float), as_float(qd, dtype=float)]),
-            as_float(tau_des, dtype=float),
-            as_float(q_des, dtype=float),
-            as_float(v_des, dtype=float),
-            as_float(mode, dtype=float),
+            DriveCommand(
+                as_float(tau_des, dtype=float),
+                as_float(q_des, dtype=float),
+                as_float(v_des, dtype=float),
+                as_float(mode, dtype=float),
+            ),
             as_float(gear, dtype=float),
             as_float(x_hat, dtype=float),
-            *self._kernel_arguments,
+            self.design,
         )
 
     def StepReference(self, q, qd, tau_des, q_des, v_des, mode, gear, x_hat):
@@ -373,6 +375,7 @@ class SeaActuatorBank(LeafSystem):
             )
         # Where drive_step_into reads each joint's angle and rate.
         self._layout = np.array([q_start + np.arange(n), v_start + np.arange(n)], dtype=np.int64)
+        self._design = tuple(self.loops.design)
 
         self._joint_state = self.DeclareVectorInputPort("joint_state", size)
         self._tau_desired = self.DeclareVectorInputPort("tau_desired", n)
@@ -428,18 +431,22 @@ class SeaActuatorBank(LeafSystem):
     def _Update(self, context, discrete_state):
         # The compiled step straight on the ports' values, written into the new state: this runs at 1 kHz, where
         # each Python-level call of the update (port evaluations, conversions, state writes) is a visible share of
-        # a simulated second. The groups are addressed by plain ints: with Drake's typed indices each state access
+        # a simulated second. The command and the design go as plain tuples in DriveCommand's and DriveDesign's
+        # order, which the kernel names: numba checks a named tuple's type at each call, about 1.6 us more for
+        # these two (measured). The groups are addressed by plain ints: with Drake's typed indices each state access
         # costs about 1.5 us more, in pybind11's overload resolution.
         drive_index, tau_spring_index, tau_measured_index = self._group_ints
         drive_step_into(
             self._joint_state.Eval(context),
             self._layout,
-            self._tau_desired.Eval(context),
-            self._q_desired.Eval(context),
-            self._v_desired.Eval(context),
-            self._mode.Eval(context),
+            (  # a DriveCommand
+                self._tau_desired.Eval(context),
+                self._q_desired.Eval(context),
+                self._v_desired.Eval(context),
+                self._mode.Eval(context),
+            ),
             context.get_discrete_state().get_value(drive_index),
-            *self.loops._kernel_arguments,
+            self._design,
             discrete_state.get_mutable_value(drive_index),
             discrete_state.get_mutable_value(tau_spring_index),
             discrete_state.get_mutable_value(tau_measured_index),

@@ -6,6 +6,8 @@ block-diagonal products. Here the joints are looped over with their own 4 x 4 LQ
 and same arithmetic per joint (tested against SeaDriveLoops.StepReference to 1e-12).
 """
 
+import collections
+
 import numpy as np
 from numba import njit
 
@@ -45,70 +47,50 @@ PARAMETER_NAMES = (
 ) = range(len(PARAMETER_NAMES))
 
 
+# The joints' commands, one entry per joint: torque, angle and rate, and the JOINT_MODES index (as floats, rounded,
+# or integers).
+DriveCommand = collections.namedtuple("DriveCommand", ["tau", "q", "v", "mode"])
+# The bank's constants: the drive period [s], what tau_measured reports (_DEFLECTION, _SPRING_AND_DAMPER,
+# _APPLIED), the parameters (len(PARAMETER_NAMES), n): k, d, J_g, b_g, T_v, omega_max, tau_max, K_tau, the
+# encoders' resolutions res_q and res_g, kp_cascade, kd_cascade; and designs (n, 4, 8): each joint's LQG design
+# [A | B | K | L] with A 4 x 4, B and K as columns, L 4 x 2.
+DriveDesign = collections.namedtuple("DriveDesign", ["period", "sensor", "parameters", "designs"])
+
+
 @njit(cache=True)
-def drive_step(joint_state, tau_des, q_des, v_des, mode, gear, x_hat, period, sensor, parameters, designs):
+def drive_step(joint_state, command, gear, x_hat, design):
     """(gear, x_hat, tau_spring, tau_measured) after one drive period; see SeaDriveLoops.Step.
 
     joint_state [q; q_dot] (2 n); the rest as drive_step_into's. New arrays, for callers outside a
     simulation's 1 kHz loop (the CAN drive nodes, the tests)."""
-    n = tau_des.shape[0]
+    n = command.tau.shape[0]
     layout = np.empty((2, n), dtype=np.int64)
     for i in range(n):
         layout[0, i], layout[1, i] = i, n + i
     drive = np.concatenate((gear, x_hat))
     new_drive, tau_spring, tau_measured = np.empty(8 * n), np.empty(n), np.empty(n)
-    drive_step_into(
-        joint_state,
-        layout,
-        tau_des,
-        q_des,
-        v_des,
-        mode,
-        drive,
-        period,
-        sensor,
-        parameters,
-        designs,
-        new_drive,
-        tau_spring,
-        tau_measured,
-    )
+    drive_step_into(joint_state, layout, command, drive, design, new_drive, tau_spring, tau_measured)
     return new_drive[: 4 * n].copy(), new_drive[4 * n :].copy(), tau_spring, tau_measured
 
 
 @njit(cache=True)
-def drive_step_into(
-    joint_state,
-    layout,
-    tau_des,
-    q_des,
-    v_des,
-    mode,
-    drive,
-    period,
-    sensor,
-    parameters,
-    designs,
-    new_drive,
-    tau_spring,
-    tau_measured,
-):
+def drive_step_into(joint_state, layout, command, drive, design, new_drive, tau_spring, tau_measured):
     """One drive period from drive = [gear (4 n); x_hat (4 n)], written into new_drive (the same, after it),
     tau_spring and tau_measured (n each), none of which may overlap drive (it is read after they are written);
     see SeaDriveLoops.Step.
 
     joint_state holds joint i's angle at layout[0, i] and its rate at layout[1, i] (the plant's whole state, read
-    where it is); mode the JOINT_MODES index of each joint, as floats (rounded) or integers; parameters
-    (len(PARAMETER_NAMES), n): k, d, J_g, b_g, T_v, omega_max, tau_max, K_tau, the encoders' resolutions res_q
-    and res_g, kp_cascade, kd_cascade; designs (n, 4, 8): each joint's LQG design [A | B | K | L] with A 4 x 4,
-    B and K as columns, L 4 x 2; sensor: what tau_measured reports (_DEFLECTION, _SPRING_AND_DAMPER, _APPLIED).
-    Written in place, on the plant's state where it is and with the parameters packed, because the bank calls it
-    1000 times a simulated second, where numba's per-call work shows: it checks the type of each argument (with
-    the parameters and designs as 18 separate arguments the call from Python cost about 9 us, packed about 4 us,
-    FlatWalk's states) and boxes each array it returns (a numba function returning four 12-vectors took 2.3-2.9 us
-    a call). With the selection of the joints' state, the returned arrays and one state group fewer gone, the
-    bank's update (SeaActuatorBank._Update timed over 2 s of FlatWalk) took 28 us (median) instead of 38 us
-    (2-core machine, both cores busy with other simulations)."""
+    where it is); command: the DriveCommand; design: the bank's DriveDesign. Written in place, on the plant's
+    state where it is and with the parameters packed, because the bank calls it 1000 times a simulated second,
+    where numba's per-call work shows: it checks the type of each argument (with the parameters and designs as 18
+    separate arguments the call from Python cost about 9 us, packed about 4 us, FlatWalk's states) and boxes each
+    array it returns (a numba function returning four 12-vectors took 2.3-2.9 us a call). With the selection of
+    the joints' state, the returned arrays and one state group fewer gone, the bank's update
+    (SeaActuatorBank._Update timed over 2 s of FlatWalk) took 28 us (median) instead of 38 us (2-core machine, both
+    cores busy with other simulations)."""
+    command, design = DriveCommand(*command), DriveDesign(*design)  # named, whether passed named or as tuples
+    tau_des, q_des, v_des, mode = command.tau, command.q, command.v, command.mode
+    period, sensor, parameters, designs = design.period, design.sensor, design.parameters, design.designs
     n = tau_des.shape[0]
     k, d, J_g, b_g, T_v = parameters[_K], parameters[_D], parameters[_J_G], parameters[_B_G], parameters[_T_V]
     omega_max, tau_max, K_tau = parameters[_OMEGA_MAX], parameters[_TAU_MAX], parameters[_K_TAU]

@@ -59,6 +59,7 @@ from hosc.forces.contact_forces import (
     MotionForces,
     RequiredFriction,
 )
+from hosc.forces.force_methods import ForceProblem
 from hosc.model import dynamics_kernels
 from hosc.model.naming import (
     JOINT_TYPES,
@@ -237,8 +238,9 @@ class ControllerTick(ReferenceTick):
         self._given_errors = np.zeros(len(self.tasks))
         if self.compiled:
             # The compiled tick's M and h come from the model's parameters as its context holds them now (a mass
-            # mismatch included), read once.
-            self._tree = dynamics_kernels.MakeTreeParameters(model.plant, model.context).arrays()
+            # mismatch included), read once; as a plain tuple, since numba checks a named tuple's type at each call
+            # (about 0.5 us more), and the tick names it.
+            self._tree = tuple(dynamics_kernels.MakeTreeParameters(model.plant, model.context).arrays())
             self._work = kernels.StepWork(
                 q=np.zeros(NUM_POSITIONS),
                 support=np.zeros(len(LEGS), dtype=np.int64),
@@ -584,18 +586,17 @@ class ControllerTick(ReferenceTick):
         """tau_0 of the configured force method; with `unloaded`, with that leg carrying nothing (Eq. 33's
         F^{i} or F^{j}); `tangential`: (29)'s tau_0 if known. The counts and the fallback flag go to `work` and
         the diagnostics."""
-        allocation = self._allocator.AllocateInternalForces(
-            tangential_tau_0=tangential,
+        problem = ForceProblem(
             F_sm=F_sm,
             A=A,
             tau_m=solution.tau_m,
             N_P=solution.N_P,
-            normals=normals,
+            frames=frames if frames is not None else ContactFrames(normals),
             alphas=alphas,
-            frames=frames,
-            with_friction=False,
             unloaded=unloaded,
+            tangential_tau_0=tangential,
         )
+        allocation = self._allocator.AllocateInternalForces(problem, with_friction=False)
         work.fallbacks += int(allocation.fallback)
         work.fallback_this_tick = work.fallback_this_tick or (unloaded is None and allocation.fallback)
         work.torque_limited += int(allocation.torque_limited)

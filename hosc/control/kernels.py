@@ -49,7 +49,7 @@ from hosc.forces.force_kernels import (
     unloaded_parametrization,
 )
 from hosc.layout import Layout
-from hosc.model.dynamics_kernels import mass_matrix_and_bias_into
+from hosc.model.dynamics_kernels import TreeArrays, mass_matrix_and_bias_into
 from hosc.model.leg_kernels import HIP_SIGN_X, HIP_SIGN_Y, leg_in_base_into
 from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
 from hosc.model.terrain_kernels import nearest_box_into
@@ -923,7 +923,7 @@ def _begin(inputs, memory, settings, tree, work):
     norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     for c in range(4):
         q[c] /= norm  # as RobotModel.SetState normalizes it
-    mass_matrix_and_bias_into(q, v, *tree, w.M, w.h)
+    mass_matrix_and_bias_into(q, v, TreeArrays(*tree), w.M, w.h)
     feet_kinematics_into(q, v, w.positions, w.jacobians, w.jdot_v)
     w.measured_qdd[:] = memory[MEM_MEASURED_QDD : MEM_MEASURED_QDD + 12]
     if s.hybrid:

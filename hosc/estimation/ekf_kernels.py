@@ -7,6 +7,7 @@ specification, and a test runs both side by side on sequences with touchdowns, l
 samples (to 1e-10).
 """
 
+import collections
 import math
 
 import numpy as np
@@ -164,32 +165,23 @@ def _shank_attitude(q_leg):
     return R_x @ R_y
 
 
+# The filter's memory the update reads and writes in place: `state` as in predict(); P (27, 27); feet, feet_lin
+# (4, 3); attitude_at_touchdown (4, 3, 3); contact_count, gated_in_a_row (4, int); counters = [rejected_imu,
+# rejected_encoders, gated].
+EkfMemory = collections.namedtuple(
+    "EkfMemory",
+    ["state", "P", "feet", "feet_lin", "attitude_at_touchdown", "contact_count", "gated_in_a_row", "counters"],
+)
+
+
 @njit(cache=True)
-def update(
-    q_joints,
-    contact,
-    state,
-    P,
-    feet,
-    feet_lin,
-    attitude_at_touchdown,
-    contact_count,
-    gated_in_a_row,
-    counters,
-    leg_status,
-    innovation,
-    normals,
-    parameters,
-    series_1,
-    series_2,
-):
-    """LeggedEkf.Update, in place: `state` as in predict(); feet, feet_lin (4, 3); attitude_at_touchdown
-    (4, 3, 3); contact_count, gated_in_a_row (4, int); counters = [rejected_imu, rejected_encoders, gated];
-    normals (4, 3) the terrain's normal under each foothold, for the rolling correction;
+def update(q_joints, contact, normals, memory, leg_status, innovation, parameters, series_1, series_2):
+    """LeggedEkf.Update, in place on `memory` (EkfMemory), `leg_status` and `innovation` (4 x 3, each leg's,
+    zero for legs not used); normals (4, 3) the terrain's normal under each foothold, for the rolling correction;
     parameters = [R_s, R_alpha, foot_radius, slip_gate, max_joint_angle]. Returns False when the innovation's
     covariance was not positive definite; the contact bookkeeping, gating and touchdowns before that point are
     kept then, as the reference keeps them when it raises."""
-    R_s, R_alpha, radius, gate, max_angle = parameters[0], parameters[1], parameters[2], parameters[3], parameters[4]
+    R_s, R_alpha, max_angle = parameters[0], parameters[1], parameters[4]
     leg_status[:] = _SWING
     innovation[:] = 0.0
     q_legs = q_joints.copy().reshape(4, 3)
@@ -199,14 +191,30 @@ def update(
             if not (math.isfinite(q_legs[i, j]) and abs(q_legs[i, j]) <= max_angle):
                 valid[i] = False
     if not valid.all():
-        counters[1] += 1
+        memory.counters[1] += 1
     kinematic_q = q_legs.copy()
     for i in range(4):
         if not valid[i]:
             kinematic_q[i] = 0.0
     s, J = _feet_in_base(kinematic_q)
-    r = state[0:3]
-    R = state[6:15].copy().reshape(3, 3)
+    stance = _touchdowns(q_legs, valid, contact, s, J, memory, leg_status, R_s, R_alpha)
+    if stance.shape[0] == 0:
+        return True
+    H, Rm, y = _measurements(q_legs, s, J, stance, normals, memory, parameters)
+    PHt = memory.P @ H.T
+    S = H @ PHt + Rm
+    if parameters[3] > 0.0:
+        stance, H, Rm, y, PHt, S = _gate(stance, H, Rm, y, PHt, S, memory, leg_status, innovation, parameters[3])
+    return _correct(stance, H, Rm, y, PHt, S, memory, leg_status, innovation, series_1, series_2)
+
+
+@njit(cache=True)
+def _touchdowns(q_legs, valid, contact, s, J, memory, leg_status, R_s, R_alpha):
+    """The contact bookkeeping: a foot that touched down gets its foothold and covariance (state augmentation);
+    returns the legs in stance since before this sample."""
+    P, contact_count = memory.P, memory.contact_count
+    r = memory.state[0:3]
+    R = memory.state[6:15].copy().reshape(3, 3)
     stance = np.empty(4, dtype=np.int64)
     m = 0
     for i in range(4):
@@ -218,9 +226,9 @@ def update(
             continue
         if contact_count[i] == 0:
             # p_i = r + R s_i with the covariance of that expression (state augmentation).
-            attitude_at_touchdown[i] = R @ _shank_attitude(q_legs[i])
-            feet[i] = r + R @ s[i]
-            feet_lin[i] = feet[i]
+            memory.attitude_at_touchdown[i] = R @ _shank_attitude(q_legs[i])
+            memory.feet[i] = r + R @ s[i]
+            memory.feet_lin[i] = memory.feet[i]
             A = np.zeros((3, 27))
             A[:, 0:3] = np.eye(3)
             A[:, 6:9] = -R @ _skew(s[i])
@@ -235,69 +243,88 @@ def update(
         contact_count[i] += 1
         stance[m] = i
         m += 1
-    if m == 0:
-        return True
+    return stance[:m]
+
+
+@njit(cache=True)
+def _measurements(q_legs, s, J, stance, normals, memory, parameters):
+    """(H, R, y) of the stance legs' kinematic measurements, rolled feet corrected along the terrain's normal."""
+    R_s, R_alpha, radius = parameters[0], parameters[1], parameters[2]
+    state = memory.state
+    r = state[0:3]
+    R = state[6:15].copy().reshape(3, 3)
     C = R.T
     C_lin = state[27:36].copy().reshape(3, 3).T
     r_prior = state[21:24]
+    m = stance.shape[0]
     H = np.zeros((3 * m, 27))
     Rm = np.zeros((3 * m, 3 * m))
     y = np.empty(3 * m)
     for k in range(m):
         i = stance[k]
         H[3 * k : 3 * k + 3, 0:3] = -C_lin
-        H[3 * k : 3 * k + 3, 6:9] = _skew(C_lin @ (feet_lin[i] - r_prior))
+        H[3 * k : 3 * k + 3, 6:9] = _skew(C_lin @ (memory.feet_lin[i] - r_prior))
         H[3 * k : 3 * k + 3, 15 + 3 * i : 18 + 3 * i] = C_lin
         Rm[3 * k : 3 * k + 3, 3 * k : 3 * k + 3] = R_s * np.eye(3) + R_alpha * (J[i] @ J[i].T)
         rolled = np.zeros(3)
         if radius != 0.0:
-            phi = so3_log(R @ _shank_attitude(q_legs[i]) @ attitude_at_touchdown[i].T)
+            phi = so3_log(R @ _shank_attitude(q_legs[i]) @ memory.attitude_at_touchdown[i].T)
             n = normals[i]
             rolled[0] = radius * (phi[1] * n[2] - phi[2] * n[1])  # rho phi x n
             rolled[1] = radius * (phi[2] * n[0] - phi[0] * n[2])
             rolled[2] = radius * (phi[0] * n[1] - phi[1] * n[0])
-        y[3 * k : 3 * k + 3] = s[i] - C @ (feet[i] + rolled - r)
-    PHt = P @ H.T
-    S = H @ PHt + Rm
-    keep = np.ones(m, dtype=np.bool_)
-    if gate > 0.0:
-        d2 = np.empty(m)
+        y[3 * k : 3 * k + 3] = s[i] - C @ (memory.feet[i] + rolled - r)
+    return H, Rm, y
+
+
+@njit(cache=True)
+def _gate(stance, H, Rm, y, PHt, S, memory, leg_status, innovation, gate):
+    """The slip gate: drops the stance legs whose innovation's Mahalanobis distance passes `gate` (keeping the
+    closest ones if every leg does); a leg gated some samples in a row gets its foothold anew at the next."""
+    m = stance.shape[0]
+    d2 = np.empty(m)
+    for k in range(m):
+        block = np.ascontiguousarray(S[3 * k : 3 * k + 3, 3 * k : 3 * k + 3])
+        y_k = y[3 * k : 3 * k + 3].copy()
+        d2[k] = y_k @ np.linalg.solve(block, y_k)
+    keep = np.empty(m, dtype=np.bool_)
+    for k in range(m):
+        keep[k] = d2[k] <= gate
+    if not keep.any():
+        smallest = d2.min()
         for k in range(m):
-            block = np.ascontiguousarray(S[3 * k : 3 * k + 3, 3 * k : 3 * k + 3])
-            y_k = y[3 * k : 3 * k + 3].copy()
-            d2[k] = y_k @ np.linalg.solve(block, y_k)
-        for k in range(m):
-            keep[k] = d2[k] <= gate
-        if not keep.any():
-            smallest = d2.min()
-            for k in range(m):
-                keep[k] = d2[k] <= 1.5 * smallest
-        if not keep.all():
-            for k in range(m):
-                if not keep[k]:
-                    i = stance[k]
-                    leg_status[i] = _GATED
-                    innovation[i] = y[3 * k : 3 * k + 3]
-                    counters[2] += 1
-                    gated_in_a_row[i] += 1
-                    if gated_in_a_row[i] >= _GATED_SAMPLES_BEFORE_REINITIALIZATION:
-                        # The foot has moved: the next sample re-initializes its foothold where it now is.
-                        contact_count[i] = 0
-                        gated_in_a_row[i] = 0
-            kept = int(keep.sum())
-            rows = np.empty(3 * kept, dtype=np.int64)
-            legs = np.empty(kept, dtype=np.int64)
-            n = 0
-            for k in range(m):
-                if keep[k]:
-                    for a in range(3):
-                        rows[3 * n + a] = 3 * k + a
-                    legs[n] = stance[k]
-                    n += 1
-            H, y, PHt = H[rows], y[rows], np.ascontiguousarray(PHt[:, rows])
-            Rm = Rm[rows][:, rows]
-            S = S[rows][:, rows]
-            stance, m = legs, kept
+            keep[k] = d2[k] <= 1.5 * smallest
+    if keep.all():
+        return stance, H, Rm, y, PHt, S
+    for k in range(m):
+        if not keep[k]:
+            i = stance[k]
+            leg_status[i] = _GATED
+            innovation[i] = y[3 * k : 3 * k + 3]
+            memory.counters[2] += 1
+            memory.gated_in_a_row[i] += 1
+            if memory.gated_in_a_row[i] >= _GATED_SAMPLES_BEFORE_REINITIALIZATION:
+                # The foot has moved: the next sample re-initializes its foothold where it now is.
+                memory.contact_count[i] = 0
+                memory.gated_in_a_row[i] = 0
+    kept = int(keep.sum())
+    rows = np.empty(3 * kept, dtype=np.int64)
+    legs = np.empty(kept, dtype=np.int64)
+    n = 0
+    for k in range(m):
+        if keep[k]:
+            for a in range(3):
+                rows[3 * n + a] = 3 * k + a
+            legs[n] = stance[k]
+            n += 1
+    return legs, H[rows], Rm[rows][:, rows], y[rows], np.ascontiguousarray(PHt[:, rows]), S[rows][:, rows]
+
+
+@njit(cache=True)
+def _correct(stance, H, Rm, y, PHt, S, memory, leg_status, innovation, series_1, series_2):
+    """The Kalman correction with the stance legs' measurements (Joseph form); False when S is not positive
+    definite."""
+    state, P = memory.state, memory.P
     # K = P H^T S^-1 by a Cholesky factor of S (symmetric positive definite).
     L, ok = cholesky_lower(np.ascontiguousarray(S))
     if not ok:
@@ -309,16 +336,17 @@ def update(
     IKH = np.eye(27) - K @ H
     P_new = IKH @ P @ IKH.T + K @ Rm @ K.T
     P[:] = 0.5 * (P_new + P_new.T)
+    R = state[6:15].copy().reshape(3, 3)
     state[0:3] += dx[0:3]
     state[3:6] += dx[3:6]
     state[6:15] = (R @ gammas(dx[6:9], 1.0, series_1, series_2)[0]).ravel()
     state[15:18] += dx[9:12]
     state[18:21] += dx[12:15]
     for i in range(4):
-        feet[i] += dx[15 + 3 * i : 18 + 3 * i]
-    for k in range(m):
+        memory.feet[i] += dx[15 + 3 * i : 18 + 3 * i]
+    for k in range(stance.shape[0]):
         i = stance[k]
-        gated_in_a_row[i] = 0
+        memory.gated_in_a_row[i] = 0
         leg_status[i] = _USED
         innovation[i] = y[3 * k : 3 * k + 3]
     return True

@@ -634,20 +634,23 @@ class CompiledLeggedEkf(LeggedEkf):
         self.gated_in_a_row = np.asarray(self.gated_in_a_row, dtype=np.int64)
         self.leg_status = np.asarray(self.leg_status, dtype=float)
         counters = np.array([self.rejected_imu, self.rejected_encoders, self.gated], dtype=np.int64)
+        memory = ekf_kernels.EkfMemory(
+            state=state,
+            P=self.P,
+            feet=self.feet,
+            feet_lin=self.feet_lin,
+            attitude_at_touchdown=self.foot_attitude_at_touchdown,
+            contact_count=self.contact_count,
+            gated_in_a_row=self.gated_in_a_row,
+            counters=counters,
+        )
         ok = ekf_kernels.update(
             np.asarray(q_joints, dtype=float),
             np.asarray(contact, dtype=float),
-            state,
-            self.P,
-            self.feet,
-            self.feet_lin,
-            self.foot_attitude_at_touchdown,
-            self.contact_count,
-            self.gated_in_a_row,
-            counters,
+            self.FootNormals(),
+            memory,
             self.leg_status,
             self.innovation,
-            self.FootNormals(),
             self._update_parameters,
             _SERIES_1,
             _SERIES_2,

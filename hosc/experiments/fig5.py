@@ -45,14 +45,50 @@ def Fig5Trials() -> dict:
 def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
     """Fig. 5 (Sec. VIII-A): (a) the friction each force distribution of Sec. VI needs on the 40-degree stem,
     (b) contact forces and joint torques through support changes with the blending of Eq. (33) and without."""
-    from hosc.model.naming import JOINTS, LEGS
-
     plt = Pyplot()
     sweep = sweep if sweep is not None else Sweep()
     os.makedirs(out, exist_ok=True)
     results = sweep.run(Fig5Trials(), out, save_logs=True)
     weight = RobotWeight()
 
+    required, mean_required, load_weights_required = _PlotFig5a(plt, results, out)
+    jumps = _PlotFig5b(plt, results, out)
+    standing = {
+        method: results[f"stand_{method}"].get("required_mu_max", float("nan")) for method in FIG5_FORCE_METHODS
+    }
+    high = min(required["none"], required["min_force"])
+    claims = _Fig5Claims(required, standing, jumps, weight)
+    notes = [
+        f"5a: StemShift with the stem's friction raised to {FIG5A_FRICTION} so that no method slides and all go "
+        "through the same motion; the figure is the largest commanded tangential/normal force ratio about the true "
+        "surface normals over the ticks with two or more support feet.",
+        "StemStand (four feet, 3 s) with the same friction and methods gives the four-feet claim.",
+        f"Outside the claims: (29) with the geometric weights alpha_i adapted to the feet's loads (StemWalk's "
+        f"controller.foot_weighting: load) needs {load_weights_required:.3f} at most on StemShift, "
+        f"{max(load_weights_required, required['min_friction']) / high:.3f} of min(none, min_force) with (30).",
+        "5b: StemShift at the stem's friction 0.7 with controller.support_change eq33 and abrupt; jumps after "
+        "the first 0.2 s.",
+    ]
+    return {
+        "claims": claims,
+        "metrics": {
+            "required_mu_max": required,
+            "required_mu_mean": mean_required,
+            "required_mu_max_standing": standing,
+            "ratio_of_maxima": max(required["min_tangential"], required["min_friction"]) / high,
+            "required_mu_max_min_tangential_load_weights": load_weights_required,
+            "ratio_of_maxima_min_tangential_load_weights": max(load_weights_required, required["min_friction"]) / high,
+            "support_change": jumps,
+            "m_g_n": weight,
+            "trials": results,
+        },
+        "notes": notes,
+    }
+
+
+def _PlotFig5a(plt, results: dict, out: str) -> tuple[dict, dict, float]:
+    """Fig. 5a's plot; returns (the largest required friction per method, its mean, that of (29) with
+    load-adapted weights)."""
     labels = {
         "none": "tau_0 = 0",
         "min_force": "min force (26)",
@@ -93,6 +129,13 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
     fig.tight_layout()
     SaveFigure(fig, out, "fig5a_required_friction.png")
 
+    return required, mean_required, load_weights_required
+
+
+def _PlotFig5b(plt, results: dict, out: str) -> dict:
+    """Fig. 5b's plot; returns the largest force and torque jumps of each support change, and whether it fell."""
+    from hosc.model.naming import JOINTS, LEGS
+
     jumps = {}
     fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
     for column, support_change in enumerate(FIG5_SUPPORT_CHANGES):
@@ -132,15 +175,18 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
     fig.tight_layout()
     SaveFigure(fig, out, "fig5b_support_change.png")
 
-    standing = {
-        method: results[f"stand_{method}"].get("required_mu_max", float("nan")) for method in FIG5_FORCE_METHODS
-    }
+    return jumps
+
+
+def _Fig5Claims(required: dict, standing: dict, jumps: dict, weight: float) -> list:
+    """Fig. 5's claims from the largest required friction per method (on the stem's walk and standing) and the
+    support changes' jumps."""
     # The paper's words (Sec. VIII-A): with the surface normals the required friction "can be significantly
     # lowered" by (30), and (29) "performs quite as good" "with significantly less computational effort". Read as:
     # (30) at most half of the better of tau_0 = 0 and (26); (29) at most 0.6 of it and 1.5 times (30)'s.
     high = min(required["none"], required["min_force"])
     eq33, abrupt = jumps["eq33"], jumps["abrupt"]
-    claims = [
+    return [
         Claim(
             "fig5a_min_friction_lowers_friction",
             "on the stem, the required friction can be significantly lowered: min_friction (30) needs at most half "
@@ -197,29 +243,3 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
             and abrupt["torque_jump_max_nm"] >= 2 * eq33["torque_jump_max_nm"],
         ),
     ]
-    notes = [
-        f"5a: StemShift with the stem's friction raised to {FIG5A_FRICTION} so that no method slides and all go "
-        "through the same motion; the figure is the largest commanded tangential/normal force ratio about the true "
-        "surface normals over the ticks with two or more support feet.",
-        "StemStand (four feet, 3 s) with the same friction and methods gives the four-feet claim.",
-        f"Outside the claims: (29) with the geometric weights alpha_i adapted to the feet's loads (StemWalk's "
-        f"controller.foot_weighting: load) needs {load_weights_required:.3f} at most on StemShift, "
-        f"{max(load_weights_required, required['min_friction']) / high:.3f} of min(none, min_force) with (30).",
-        "5b: StemShift at the stem's friction 0.7 with controller.support_change eq33 and abrupt; jumps after "
-        "the first 0.2 s.",
-    ]
-    return {
-        "claims": claims,
-        "metrics": {
-            "required_mu_max": required,
-            "required_mu_mean": mean_required,
-            "required_mu_max_standing": standing,
-            "ratio_of_maxima": max(required["min_tangential"], required["min_friction"]) / high,
-            "required_mu_max_min_tangential_load_weights": load_weights_required,
-            "ratio_of_maxima_min_tangential_load_weights": max(load_weights_required, required["min_friction"]) / high,
-            "support_change": jumps,
-            "m_g_n": weight,
-            "trials": results,
-        },
-        "notes": notes,
-    }

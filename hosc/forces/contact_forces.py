@@ -663,65 +663,39 @@ class ContactForceAllocator:
                 f"normals has {np.asarray(normals).reshape(-1, 3).shape[0]} rows; expected one per support foot ({c})"
             )
         F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=tau_m, N_P=N_P)
-        return self.AllocateInternalForces(
-            F_sm=F_sm,
-            A=A,
-            tau_m=tau_m,
-            N_P=N_P,
-            normals=normals,
-            alphas=alphas,
-            F_desired=F_desired,
-            selected_feet=selected_feet,
-            method=method,
-        )
-
-    def AllocateInternalForces(
-        self,
-        *,
-        F_sm,
-        A,
-        tau_m,
-        N_P,
-        normals,
-        alphas=None,
-        F_desired=None,
-        selected_feet=None,
-        method=None,
-        frames=None,
-        with_friction: bool = True,
-        unloaded=None,
-        tangential_tau_0: np.ndarray | None = None,
-    ) -> AllocationResult:
-        """Allocate() for known F_sm and A (Eqs. 21, 23), so a tick can allocate twice at the cost of once.
-
-        with_friction=False leaves mu_required out (None) for callers that compute it themselves.
-        unloaded: a support foot's index, or several, that must carry no force, for Eq. (33)'s distributions
-        F^{i} and F^{j} inside the support (the legs that landed or lift next, one at a time in the static walk,
-        a pair in a trot). min_friction and min_torque then solve their own program with those feet's forces held
-        at zero, so that the blend ends in the distribution the method will use once they lift; the other methods
-        use the constrained (29).
-        tangential_tau_0: the closed form (29)'s tau_0 for these F_sm, A, frames and alphas (without `unloaded`),
-        if the caller has computed it (the compiled tick does), so that it is not computed twice.
-        """
-        name = method or self.config.force_method
-        if name not in FORCE_METHODS:
-            raise ValueError(f"force_method={name!r} is not allowed; allowed: {', '.join(FORCE_METHODS)}")
-        frames = ContactFrames(normals) if frames is None else frames
-        c = len(frames)
-        alphas = np.ones(c) if alphas is None else np.asarray(alphas, dtype=float)
-        unloaded = _support_feet("unloaded", unloaded, c)
         problem = ForceProblem(
             F_sm=F_sm,
             A=A,
             tau_m=tau_m,
             N_P=N_P,
-            frames=frames,
+            frames=ContactFrames(normals),
             alphas=alphas,
-            unloaded=unloaded,
-            tangential_tau_0=tangential_tau_0,
             F_desired=F_desired,
             selected_feet=selected_feet,
         )
+        return self.AllocateInternalForces(problem, method=method)
+
+    def AllocateInternalForces(
+        self, problem: ForceProblem, *, method: str | None = None, with_friction: bool = True
+    ) -> AllocationResult:
+        """Allocate() for a problem whose F_sm and A are known (Eqs. 21, 23), so a tick can allocate twice at the
+        cost of once; `method` overrides the configured one for this call.
+
+        with_friction=False leaves mu_required out (None) for callers that compute it themselves.
+        problem.unloaded: a support foot's index, or several, that must carry no force, for Eq. (33)'s
+        distributions F^{i} and F^{j} inside the support (the legs that landed or lift next, one at a time in the
+        static walk, a pair in a trot). min_friction and min_torque then solve their own program with those feet's
+        forces held at zero, so that the blend ends in the distribution the method will use once they lift; the
+        other methods use the constrained (29). problem.alphas None weights every foot 1.
+        """
+        name = method or self.config.force_method
+        if name not in FORCE_METHODS:
+            raise ValueError(f"force_method={name!r} is not allowed; allowed: {', '.join(FORCE_METHODS)}")
+        frames = problem.frames
+        c = len(frames)
+        alphas = np.ones(c) if problem.alphas is None else np.asarray(problem.alphas, dtype=float)
+        problem = dc.replace(problem, alphas=alphas, unloaded=_support_feet("unloaded", problem.unloaded, c))
+        F_sm, A, tau_m, N_P, unloaded = problem.F_sm, problem.A, problem.tau_m, problem.N_P, problem.unloaded
         force_method = FORCE_METHODS[name]
         if N_P.shape[1] == 0:
             distribution = Distribution(np.zeros(0))

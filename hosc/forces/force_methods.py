@@ -24,7 +24,7 @@ class ForceProblem:
     tau_m: np.ndarray  # motion torques (12), Eq. (8)
     N_P: np.ndarray  # basis of the internal forces' torques (12 x r)
     frames: np.ndarray  # contact frames (c x 3 x 3): two tangents and the normal per support foot
-    alphas: np.ndarray  # Eq. (28)'s geometric weights per support foot (c)
+    alphas: np.ndarray | None = None  # Eq. (28)'s geometric weights per support foot (c); None: all 1
     # The support feet (indices into them, sorted) that must carry no force: Eq. (33)'s distributions F^{i} and
     # F^{j} within the support, one foot in the static walk, a diagonal pair in a trot.
     unloaded: tuple[int, ...] | None = None

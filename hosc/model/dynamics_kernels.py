@@ -15,6 +15,7 @@ w_i x I_i w_i; m_i (a_i - g)]. A body's Jacobian has at most 6 + 3 nonzero colum
 joints), so each term is small.
 """
 
+import collections
 import dataclasses as dc
 import math
 
@@ -46,24 +47,13 @@ class TreeParameters:
     reflected_inertia: np.ndarray  # (nv,) added to M's diagonal
     gravity: np.ndarray  # (3,) [m/s^2]
 
-    def arrays(self) -> tuple:
-        """The kernel's parameter arguments, in order."""
-        return (
-            self.parent,
-            self.q_index,
-            self.v_index,
-            self.R_PJ,
-            self.p_PJ,
-            self.axis,
-            self.R_JC,
-            self.p_JC,
-            self.mass,
-            self.com,
-            self.inertia,
-            self.path,
-            self.reflected_inertia,
-            self.gravity,
-        )
+    def arrays(self) -> "TreeArrays":
+        """The kernel's parameter argument."""
+        return TreeArrays(*(getattr(self, name) for name in TreeArrays._fields))
+
+
+# The robot's parameters as mass_matrix_and_bias_into takes them: TreeParameters' fields, by name.
+TreeArrays = collections.namedtuple("TreeArrays", [field.name for field in dc.fields(TreeParameters)])
 
 
 def MakeTreeParameters(plant, context) -> TreeParameters:
@@ -203,28 +193,12 @@ def _axis_rotation_into(axis, angle, R):
 
 
 @njit(cache=True)
-def mass_matrix_and_bias_into(
-    q,
-    v,
-    parent,
-    q_index,
-    v_index,
-    R_PJ,
-    p_PJ,
-    axis,
-    R_JC,
-    p_JC,
-    mass,
-    com,
-    inertia,
-    path,
-    reflected_inertia,
-    gravity,
-    M,
-    h,
-):
+def mass_matrix_and_bias_into(q, v, tree, M, h):
     """M (nv, nv) and h = b + g (nv) at (q, v) into M and h; q's quaternion need not be normalized (it is here,
-    as RobotModel.SetState does)."""
+    as RobotModel.SetState does); tree: the robot's TreeArrays."""
+    parent, q_index, v_index, path = tree.parent, tree.q_index, tree.v_index, tree.path
+    R_PJ, p_PJ, axis, R_JC, p_JC = tree.R_PJ, tree.p_PJ, tree.axis, tree.R_JC, tree.p_JC
+    mass, com, inertia = tree.mass, tree.com, tree.inertia
     L = parent.shape[0]
     nv = v.shape[0]
     R = np.empty((L, 3, 3))
@@ -329,7 +303,7 @@ def mass_matrix_and_bias_into(
         _matvec_into(I_W, alpha, t2)
         for k in range(3):
             wrench[k] = t2[k] + t1[k]
-            wrench[3 + k] = m * (a_c[k] - gravity[k])
+            wrench[3 + k] = m * (a_c[k] - tree.gravity[k])
         # M += J^T diag(I_W, m 1) J and h += J^T wrench, over this body's columns only.
         for s in range(m_cols):
             cs = columns[s]
@@ -348,4 +322,4 @@ def mass_matrix_and_bias_into(
                 if t != s:
                     M[ct, cs] += acc
     for k in range(nv):
-        M[k, k] += reflected_inertia[k]
+        M[k, k] += tree.reflected_inertia[k]

@@ -162,18 +162,11 @@ class FootstepPlanner(WalkPlan):
         # Compiled (reference_kernels); references_at is the same in Python.
         discrete = context.get_discrete_state()
         rows, start = self._positions(context)
-        quintic, quintic_duration, continuous = self._continuous
         reference_kernels.walk_references_into(
             context.get_time(),
-            *self._timing,
+            self._segment_arrays,
             rows,
             start,
-            self._rows,
-            quintic,
-            quintic_duration,
-            continuous,
-            self._gait.swing_duration,
-            self._gait.touchdown_depth,
             discrete.get_vector(self._anchor).value()[:3],
             discrete.get_vector(self._lift_off).value(),
             value.get_mutable_value(),

@@ -8,6 +8,7 @@ over the plan's segments laid out as arrays (WalkSegments), with the same arithm
 reference: a test compares the two over a walk.
 """
 
+import collections
 import math
 
 import numpy as np
@@ -45,6 +46,29 @@ ROW_FOOT_FROM = 13
 ROW_FOOT_TO = 16
 ROW_FEET = 19
 ROW_SIZE = ROW_FEET + SWING_FOOT_REFERENCE_SIZE
+
+# A plan's segments as walk_references_into takes them (n segments): their start and end times, kind (KIND_*),
+# swing leg (-1 for none), the landed and next legs of a shift (bitmasks, as load_transition holds them; 0 for
+# none); for a continuous base each segment's quintic (n, 6, 2: monomial coefficients in the phase s) and duration,
+# and whether the base is continuous; the positions of every segment as built (n, ROW_SIZE); the gait's swing
+# duration and touchdown depth.
+WalkSegments = collections.namedtuple(
+    "WalkSegments",
+    [
+        "t0",
+        "t1",
+        "kind",
+        "leg",
+        "landed_legs",
+        "next_legs",
+        "quintic",
+        "quintic_duration",
+        "continuous",
+        "forecast",
+        "swing_duration",
+        "touchdown_depth",
+    ],
+)
 
 
 @njit(cache=True)
@@ -91,36 +115,19 @@ def _attitude_into(yaw, pitch, roll, rates, accelerations, base):
 
 
 @njit(cache=True)
-def walk_references_into(
-    t,
-    t0,
-    t1,
-    kind,
-    leg,
-    landed_legs,
-    next_legs,
-    rows,
-    start,
-    forecast,
-    quintic,
-    quintic_duration,
-    continuous,
-    swing_duration,
-    touchdown_depth,
-    offset,
-    lift_off,
-    out,
-):
+def walk_references_into(t, segments, rows, start, offset, lift_off, out):
     """Writes [support_state; base_references; swing_foot_references; load_transition] at time t into out.
 
-    The segments (n): their start and end times, kind (KIND_*), swing leg, the landed and next legs of a shift
-    (bitmasks, as load_transition holds them; 0 for none), and for a continuous base each segment's quintic (n, 6,
-    2: monomial coefficients in the phase s) and duration; rows (m, ROW_SIZE): the positions of segments start to
-    start + m - 1 (ROW_* layout: base end points, headings, pitches and rolls, the swing's clearance and its foot's
-    end points, the feet at rest laid out as the foot references), and forecast (n, ROW_SIZE) those of every
-    segment, for the segments outside rows. offset: the anchor offset (3); lift_off: [measured - planned start of
-    the swing foot (3); index of its segment].
+    segments: the plan's WalkSegments. rows (m, ROW_SIZE): the positions of segments start to start + m - 1
+    (ROW_* layout: base end points, headings, pitches and rolls, the swing's clearance and its foot's end points,
+    the feet at rest laid out as the foot references), as replanned; the segments outside rows take theirs from
+    the forecast. offset: the anchor offset (3); lift_off: [measured - planned start of the swing foot (3); index
+    of its segment].
     """
+    t0, t1, kind, leg = segments.t0, segments.t1, segments.kind, segments.leg
+    landed_legs, next_legs, forecast = segments.landed_legs, segments.next_legs, segments.forecast
+    quintic, quintic_duration, continuous = segments.quintic, segments.quintic_duration, segments.continuous
+    swing_duration, touchdown_depth = segments.swing_duration, segments.touchdown_depth
     n = t1.shape[0]
     i = min(np.searchsorted(t1, t, side="right"), n - 1)
     r = i - start

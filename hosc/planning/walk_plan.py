@@ -78,10 +78,10 @@ class WalkPlan(BalancePlan):
             references = np.zeros(SWING_FOOT_REFERENCE_SIZE)
             references.reshape(len(LEGS), 9)[:, 0:3] = feet
             self._references_of.append(references)
-        self._timing, self._continuous, self._rows = self._lay_out_segments()
+        self._segment_arrays, self._rows = self._lay_out_segments()
 
     def _lay_out_segments(self) -> tuple:
-        """The segments' timing as arrays for reference_kernels.walk_references_into, and their positions as rows."""
+        """The segments as reference_kernels.walk_references_into takes them, and their positions as rows."""
         n = len(self.segments)
         kinds = {"hold": reference_kernels.KIND_HOLD, "shift": reference_kernels.KIND_SHIFT}
         kinds["swing"] = reference_kernels.KIND_SWING
@@ -89,17 +89,22 @@ class WalkPlan(BalancePlan):
         for i, segment in enumerate(self.segments):
             if self._knots is not None and segment.kind != "hold":
                 quintic_duration[i], quintic[i] = self._quintics[i - 1]  # segment i is phase i - 1 (after the hold)
-
-        timing = (
-            np.array([seg.t0 for seg in self.segments]),
-            np.array([seg.t1 for seg in self.segments]),
-            np.array([kinds[seg.kind] for seg in self.segments], dtype=np.int64),
-            np.array([-1 if seg.leg is None else seg.leg for seg in self.segments]),
-            np.array([legs_mask(seg.landed_legs) for seg in self.segments]),
-            np.array([legs_mask(seg.next_legs) for seg in self.segments]),
-        )
         rows = np.array([self._row(segment, self._references_of[i]) for i, segment in enumerate(self.segments)])
-        return timing, (quintic, quintic_duration, self._knots is not None), rows
+        arrays = reference_kernels.WalkSegments(
+            t0=np.array([seg.t0 for seg in self.segments]),
+            t1=np.array([seg.t1 for seg in self.segments]),
+            kind=np.array([kinds[seg.kind] for seg in self.segments], dtype=np.int64),
+            leg=np.array([-1 if seg.leg is None else seg.leg for seg in self.segments]),
+            landed_legs=np.array([legs_mask(seg.landed_legs) for seg in self.segments]),
+            next_legs=np.array([legs_mask(seg.next_legs) for seg in self.segments]),
+            quintic=quintic,
+            quintic_duration=quintic_duration,
+            continuous=self._knots is not None,
+            forecast=rows,
+            swing_duration=float(self._gait.swing_duration),
+            touchdown_depth=float(self._gait.touchdown_depth),
+        )
+        return arrays, rows
 
     def _row(self, segment: Segment, feet_at_rest: np.ndarray) -> np.ndarray:
         row = np.zeros(reference_kernels.ROW_SIZE)

@@ -13,12 +13,14 @@ from hosc.forces.contact_forces import (
     TORQUE_EXCESS_TOLERANCE,
     AllocatorConfig,
     ContactForceAllocator,
+    ContactFrames,
     LoadWeights,
     MotionForces,
     RequiredFriction,
     SupportTransitionWeights,
     _TorqueLimitedTangentialProgram,
 )
+from hosc.forces.force_methods import ForceProblem
 from hosc.model.initial_state import StancePositions
 from hosc.model.naming import FEET, LEGS
 from hosc.model.starleth import FOOT_RADIUS
@@ -27,6 +29,13 @@ from hosc.scenario import TerrainConfig
 
 ALL_METHODS = ("none", "min_force", "min_tangential", "min_friction", "min_torque")
 LARGE_LIMIT = np.full(12, 1e3)
+
+
+def _problem(F_sm, A, solution, normals, unloaded=None):
+    """The ForceProblem of a motion's F_sm and A on these normals (every foot weighted 1)."""
+    return ForceProblem(
+        F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, frames=ContactFrames(normals), unloaded=unloaded
+    )
 
 
 def _kkt_acceleration(model, tau, J_s, Jdot_v):
@@ -318,9 +327,9 @@ def test_an_unloaded_foot_gives_the_three_foot_distribution_of_the_same_method(r
             AllocatorConfig(force_method=method, mu_safety=0.6, solver=solver), torque_limit=limit
         )
         F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
-        result = allocator.AllocateInternalForces(
-            F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, with_friction=False, **kwargs
-        )
+        override = kwargs.pop("method", None)
+        problem = _problem(F_sm, A, solution, normals, **kwargs)
+        result = allocator.AllocateInternalForces(problem, method=override, with_friction=False)
         assert not result.fallback
         return result, normals
 
@@ -346,9 +355,7 @@ def test_an_unloaded_foot_outside_the_support_is_named(robot_model):
     F_sm, A = MotionForces(M=M, h=h, J_s=J_s, qdd=qdd, tau_m=solution.tau_m, N_P=solution.N_P)
     allocator = ContactForceAllocator(AllocatorConfig(), torque_limit=LARGE_LIMIT)
     with pytest.raises(ValueError, match=r"unloaded=3 is out of range; allowed: 0 to 2 \(the support feet\)"):
-        allocator.AllocateInternalForces(
-            F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, unloaded=3
-        )
+        allocator.AllocateInternalForces(_problem(F_sm, A, solution, normals, unloaded=3))
 
 
 def test_load_weights_move_tangential_force_to_the_loaded_feet_and_lower_the_friction(robot_model):
@@ -459,9 +466,7 @@ def test_an_unloaded_foot_within_the_torque_limits_carries_nothing(robot_model):
     normals = terrain.normals_at(robot_model.CalcFootPositions(FEET))
     limit = np.full(12, 19.0)
     allocator = ContactForceAllocator(AllocatorConfig(limit_torques=True, foot_weighting="load"), torque_limit=limit)
-    result = allocator.AllocateInternalForces(
-        F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, unloaded=0
-    )
+    result = allocator.AllocateInternalForces(_problem(F_sm, A, solution, normals, unloaded=0))
     assert result.torque_limited and not result.fallback
     np.testing.assert_allclose(result.F_s[:3], 0.0, atol=1e-5)
     assert np.all(np.abs(result.tau) <= limit + 1e-5)
@@ -555,9 +560,7 @@ def test_unilateral_min_tangential_presses_with_every_foot_it_can_and_changes_no
 
     def allocate(normals, unloaded=None, **settings):
         allocator = ContactForceAllocator(AllocatorConfig(**settings), torque_limit=LARGE_LIMIT)
-        result = allocator.AllocateInternalForces(
-            F_sm=F_sm, A=A, tau_m=solution.tau_m, N_P=solution.N_P, normals=normals, unloaded=unloaded
-        )
+        result = allocator.AllocateInternalForces(_problem(F_sm, A, solution, normals, unloaded=unloaded))
         return result, -np.einsum("ij,ij->i", normals, result.F_s.reshape(4, 3))
 
     free, free_normal = allocate(tilted)

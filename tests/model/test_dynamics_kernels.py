@@ -26,7 +26,7 @@ def _compare(model, rng, n=30):
     tree = dynamics_kernels.MakeTreeParameters(model.plant, model.context).arrays()
     M, h = np.zeros((NUM_VELOCITIES, NUM_VELOCITIES)), np.zeros(NUM_VELOCITIES)
     for q, v in _states(rng, n):
-        dynamics_kernels.mass_matrix_and_bias_into(q, v, *tree, M, h)
+        dynamics_kernels.mass_matrix_and_bias_into(q, v, tree, M, h)
         model.SetState(q, v)
         np.testing.assert_allclose(M, model.CalcMassMatrix(), rtol=0, atol=M_TOLERANCE)
         np.testing.assert_allclose(h, model.CalcCoriolisTerm() + model.CalcGravityTerm(), rtol=0, atol=H_TOLERANCE)
@@ -102,7 +102,7 @@ def test_the_compiled_dynamics_match_drake_on_a_tree_with_welds_offset_frames_an
     for _ in range(20):
         q = np.concatenate([rng.normal(size=4), rng.normal(size=3), rng.uniform(-2, 2, nq - 7)])
         v = rng.normal(size=nv)
-        dynamics_kernels.mass_matrix_and_bias_into(q, v, *tree, M, h)
+        dynamics_kernels.mass_matrix_and_bias_into(q, v, tree, M, h)
         q[:4] /= np.linalg.norm(q[:4])
         plant.SetPositions(context, q)
         plant.SetVelocities(context, v)
