@@ -28,18 +28,21 @@ import numpy as np
 import scipy.linalg
 from pydrake.systems.framework import LeafSystem
 
-from hosc.actuators.sea_kernels import PARAMETER_NAMES, DriveCommand, DriveDesign, drive_step, drive_step_into
+from hosc.actuators.sea_kernels import (  # noqa: F401 (the modes and sensors are sea's names too)
+    JOINT_MODES,
+    MODE_CASCADED,
+    MODE_DISABLE,
+    MODE_FREEZE,
+    MODE_POSITION,
+    MODE_TORQUE,
+    PARAMETER_NAMES,
+    TORQUE_SENSORS,
+    DriveCommand,
+    DriveDesign,
+    drive_step,
+    drive_step_into,
+)
 from hosc.validation import check_range
-
-JOINT_MODES = ("torque", "position", "cascaded", "freeze", "disable")
-MODE_TORQUE, MODE_POSITION, MODE_CASCADED, MODE_FREEZE, MODE_DISABLE = range(len(JOINT_MODES))
-# What a drive reports as tau_measured. `deflection`: the spring's torque k (phi_g - q) from its two quantized
-# encoders at the drive's sample, what a series elastic actuator measures. For experiments on what the
-# controller is blind to: `spring_and_damper`, the spring's and its damper's torque k (phi_g - q) + d (phi_g_dot -
-# q_dot) at the sample, exact; `applied`, the torque the spring and damper apply to the joint until the next drive
-# step (an ideal sensor one drive period ahead of the real one). The drive's own torque loop always runs on the
-# deflection.
-TORQUE_SENSORS = ("deflection", "spring_and_damper", "applied")
 
 
 @dc.dataclass

@@ -11,9 +11,17 @@ import collections
 import numpy as np
 from numba import njit
 
-# As hosc.actuators.sea's MODE_* and TORQUE_SENSORS (checked by a test).
-_TORQUE, _POSITION, _CASCADED, _FREEZE, _DISABLE = 0, 1, 2, 3, 4
-_DEFLECTION, _SPRING_AND_DAMPER, _APPLIED = 0, 1, 2
+# A joint's drive mode, by its index in JOINT_MODES.
+JOINT_MODES = ("torque", "position", "cascaded", "freeze", "disable")
+MODE_TORQUE, MODE_POSITION, MODE_CASCADED, MODE_FREEZE, MODE_DISABLE = range(len(JOINT_MODES))
+# What a drive reports as tau_measured. `deflection`: the spring's torque k (phi_g - q) from its two quantized
+# encoders at the drive's sample, what a series elastic actuator measures. For experiments on what the
+# controller is blind to: `spring_and_damper`, the spring's and its damper's torque k (phi_g - q) + d (phi_g_dot -
+# q_dot) at the sample, exact; `applied`, the torque the spring and damper apply to the joint until the next drive
+# step (an ideal sensor one drive period ahead of the real one). The drive's own torque loop always runs on the
+# deflection.
+TORQUE_SENSORS = ("deflection", "spring_and_damper", "applied")
+SENSOR_DEFLECTION, SENSOR_SPRING_AND_DAMPER, SENSOR_APPLIED = range(len(TORQUE_SENSORS))
 
 
 # The rows of drive_step's per-joint parameter array, by name (as SeaDriveLoops' attributes, with a leading _).
@@ -50,8 +58,8 @@ PARAMETER_NAMES = (
 # The joints' commands, one entry per joint: torque, angle and rate, and the JOINT_MODES index (as floats, rounded,
 # or integers).
 DriveCommand = collections.namedtuple("DriveCommand", ["tau", "q", "v", "mode"])
-# The bank's constants: the drive period [s], what tau_measured reports (_DEFLECTION, _SPRING_AND_DAMPER,
-# _APPLIED), the parameters (len(PARAMETER_NAMES), n): k, d, J_g, b_g, T_v, omega_max, tau_max, K_tau, the
+# The bank's constants: the drive period [s], what tau_measured reports (SENSOR_DEFLECTION, SENSOR_SPRING_AND_DAMPER,
+# SENSOR_APPLIED), the parameters (len(PARAMETER_NAMES), n): k, d, J_g, b_g, T_v, omega_max, tau_max, K_tau, the
 # encoders' resolutions res_q and res_g, kp_cascade, kd_cascade; and designs (n, 4, 8): each joint's LQG design
 # [A | B | K | L] with A 4 x 4, B and K as columns, L 4 x 2.
 DriveDesign = collections.namedtuple("DriveDesign", ["period", "sensor", "parameters", "designs"])
@@ -123,15 +131,15 @@ def drive_step_into(joint_state, layout, command, drive, design, new_drive, tau_
         # The mode's gear-velocity command.
         m = int(np.rint(mode[i]))
         u = 0.0
-        if m == _TORQUE:
+        if m == MODE_TORQUE:
             u = qd_i + K_tau[i] * (tau_des[i] - tau_meas)
-        elif m == _POSITION:
+        elif m == MODE_POSITION:
             x_ref[0], x_ref[1], x_ref[2], x_ref[3] = q_des[i], v_des[i], q_des[i] + tau_des[i] / k[i], v_des[i]
             s = 0.0
             for a in range(4):
                 s += K[i, a] * (new_drive[4 * n + 4 * i + a] - x_ref[a])
             u = v_des[i] - s
-        elif m == _CASCADED:
+        elif m == MODE_CASCADED:
             tau_ref = kp_cascade[i] * (q_des[i] - q_meas) + kd_cascade[i] * (v_des[i] - qd_i) + tau_des[i]
             u = qd_i + K_tau[i] * (tau_ref - tau_meas)
         u = min(max(u, -omega_max[i]), omega_max[i])
@@ -139,18 +147,18 @@ def drive_step_into(joint_state, layout, command, drive, design, new_drive, tau_
         tau_s = k[i] * (phi - q_i) + d[i] * (phid - qd_i)
         acceleration = (u - phid) / T_v[i]
         motor_torque = min(max(J_g[i] * acceleration + b_g[i] * phid + tau_s, -tau_max[i]), tau_max[i])
-        if m == _DISABLE:
+        if m == MODE_DISABLE:
             motor_torque = 0.0
         acceleration = (motor_torque - b_g[i] * phid - tau_s) / J_g[i]
         phid = phid + h * acceleration
         phi = phi + h * phid
-        if m == _DISABLE:
+        if m == MODE_DISABLE:
             u = phid
         new_drive[i], new_drive[n + i], new_drive[2 * n + i], new_drive[3 * n + i] = phi, phid, u, motor_torque
         tau_spring[i] = k[i] * (phi - q_i) + d[i] * (phid - qd_i)
-        if sensor == _SPRING_AND_DAMPER:  # at the sample, exact
+        if sensor == SENSOR_SPRING_AND_DAMPER:  # at the sample, exact
             tau_measured[i] = k[i] * (drive[i] - q_i) + d[i] * (drive[n + i] - qd_i)
-        elif sensor == _APPLIED:
+        elif sensor == SENSOR_APPLIED:
             tau_measured[i] = tau_spring[i]
         else:
             tau_measured[i] = tau_meas

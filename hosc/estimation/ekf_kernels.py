@@ -16,10 +16,12 @@ from numba import njit
 from hosc.compiled_linalg import cholesky_lower, cholesky_solve_in_place
 from hosc.model.leg_kernels import leg_in_base_into
 
-# Leg status values, as hosc.estimation.state_estimator's LEG_* (checked by a test).
-_SWING, _USED, _TOUCHDOWN, _GATED, _REJECTED = 0.0, 1.0, 2.0, 3.0, 4.0
-_GATED_SAMPLES_BEFORE_REINITIALIZATION = 3
-_GRAVITY = np.array([0.0, 0.0, -9.81])
+# Per-leg status values on the estimator's `leg_status` port.
+LEG_SWING, LEG_USED, LEG_TOUCHDOWN, LEG_GATED, LEG_REJECTED = 0.0, 1.0, 2.0, 3.0, 4.0
+# A leg gated on this many consecutive samples has slid: its foothold is re-initialized (one gated sample is
+# an outlier; the 99.95 % gate also rejects about one good sample in 2000).
+GATED_SAMPLES_BEFORE_REINITIALIZATION = 3
+GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2], the world's z up
 _FACTORIALS = np.array([1.0, 1.0, 2.0, 6.0])
 
 
@@ -109,13 +111,13 @@ def predict(f_tilde, omega_tilde, dt, state, P, W_constant, noise, limits, serie
     omega = state[39:42] - b_w
     G = gammas(omega, dt, series_1, series_2)
     R_next = R_k @ G[0]
-    a = _GRAVITY + 0.5 * (R_k + R_next) @ f_hat
+    a = GRAVITY + 0.5 * (R_k + R_next) @ f_hat
     r_next = r + dt * v + 0.5 * dt * dt * a
     v_next = v + dt * a
     # Observability-constrained linearization points from the priors at k and k + 1.
     omega_lin = so3_log(R_lin.T @ R_next) / dt
-    f1_lin = 2.0 / dt**2 * R_lin.T @ (r_next - r_lin - dt * v_lin - 0.5 * dt**2 * _GRAVITY)
-    f2_lin = 1.0 / dt * R_lin.T @ (v_next - v_lin - dt * _GRAVITY)
+    f1_lin = 2.0 / dt**2 * R_lin.T @ (r_next - r_lin - dt * v_lin - 0.5 * dt**2 * GRAVITY)
+    f2_lin = 1.0 / dt * R_lin.T @ (v_next - v_lin - dt * GRAVITY)
     L = gammas(omega_lin, dt, series_1, series_2)
     # TransitionMatrix(R_lin, R_next, dt, f1_lin, f2_lin, omega_lin, f_hat) with Gammas(omega_lin).
     F = np.eye(27)
@@ -182,7 +184,7 @@ def update(q_joints, contact, normals, memory, leg_status, innovation, parameter
     covariance was not positive definite; the contact bookkeeping, gating and touchdowns before that point are
     kept then, as the reference keeps them when it raises."""
     R_s, R_alpha, max_angle = parameters[0], parameters[1], parameters[4]
-    leg_status[:] = _SWING
+    leg_status[:] = LEG_SWING
     innovation[:] = 0.0
     q_legs = q_joints.copy().reshape(4, 3)
     valid = np.ones(4, dtype=np.bool_)
@@ -222,7 +224,7 @@ def _touchdowns(q_legs, valid, contact, s, J, memory, leg_status, R_s, R_alpha):
             contact_count[i] = 0
             continue
         if not valid[i]:
-            leg_status[i] = _REJECTED
+            leg_status[i] = LEG_REJECTED
             continue
         if contact_count[i] == 0:
             # p_i = r + R s_i with the covariance of that expression (state augmentation).
@@ -238,7 +240,7 @@ def _touchdowns(q_legs, valid, contact, s, J, memory, leg_status, R_s, R_alpha):
             P[:, 15 + 3 * i : 18 + 3 * i] = row.T
             P[15 + 3 * i : 18 + 3 * i, 15 + 3 * i : 18 + 3 * i] = block
             contact_count[i] = 1
-            leg_status[i] = _TOUCHDOWN
+            leg_status[i] = LEG_TOUCHDOWN
             continue
         contact_count[i] += 1
         stance[m] = i
@@ -299,11 +301,11 @@ def _gate(stance, H, Rm, y, PHt, S, memory, leg_status, innovation, gate):
     for k in range(m):
         if not keep[k]:
             i = stance[k]
-            leg_status[i] = _GATED
+            leg_status[i] = LEG_GATED
             innovation[i] = y[3 * k : 3 * k + 3]
             memory.counters[2] += 1
             memory.gated_in_a_row[i] += 1
-            if memory.gated_in_a_row[i] >= _GATED_SAMPLES_BEFORE_REINITIALIZATION:
+            if memory.gated_in_a_row[i] >= GATED_SAMPLES_BEFORE_REINITIALIZATION:
                 # The foot has moved: the next sample re-initializes its foothold where it now is.
                 memory.contact_count[i] = 0
                 memory.gated_in_a_row[i] = 0
@@ -347,6 +349,6 @@ def _correct(stance, H, Rm, y, PHt, S, memory, leg_status, innovation, series_1,
     for k in range(stance.shape[0]):
         i = stance[k]
         memory.gated_in_a_row[i] = 0
-        leg_status[i] = _USED
+        leg_status[i] = LEG_USED
         innovation[i] = y[3 * k : 3 * k + 3]
     return True

@@ -51,11 +51,18 @@ from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotrs as _potrs
 
 from hosc.estimation import ekf_kernels
+from hosc.estimation.ekf_kernels import (  # noqa: F401 (the estimator's names too)
+    GATED_SAMPLES_BEFORE_REINITIALIZATION,
+    GRAVITY,
+    LEG_GATED,
+    LEG_REJECTED,
+    LEG_SWING,
+    LEG_TOUCHDOWN,
+    LEG_USED,
+)
 from hosc.linalg import rotation_from_wxyz
 from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base
 from hosc.model.naming import NUM_JOINTS, NUM_LEGS, NUM_POSITIONS, NUM_VELOCITIES
-
-GRAVITY = np.array([0.0, 0.0, -9.81])
 
 # Error-state layout.
 R_, V_, PHI_, BF_, BW_ = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
@@ -69,13 +76,6 @@ def _foot(i: int) -> slice:
 # Nominal-state layout inside the system's discrete state: r (3), v (3), quaternion of R_WB (4), b_f (3),
 # b_omega (3), footholds (12).
 NUM_NOMINAL_STATES = 16 + 3 * NUM_LEGS
-
-# A leg gated on this many consecutive samples has slid: its foothold is re-initialized (one gated sample is
-# an outlier; the 99.95 % gate also rejects about one good sample in 2000).
-GATED_SAMPLES_BEFORE_REINITIALIZATION = 3
-
-# Per-leg status values on the `leg_status` port.
-LEG_SWING, LEG_USED, LEG_TOUCHDOWN, LEG_GATED, LEG_REJECTED = 0.0, 1.0, 2.0, 3.0, 4.0
 
 
 def Skew(w) -> np.ndarray:

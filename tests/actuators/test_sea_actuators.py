@@ -173,13 +173,7 @@ def test_bank_ports_have_the_documented_names_and_sizes():
 
 @pytest.mark.parametrize("torque_sensor", ["deflection", "spring_and_damper", "applied"])
 def test_the_compiled_drive_step_is_the_reference_step(torque_sensor):
-    from hosc.actuators import sea_kernels
-    from hosc.actuators.sea import JOINT_MODES, TORQUE_SENSORS, SeaDriveLoops
-
-    kernel_modes = (sea_kernels._TORQUE, sea_kernels._POSITION, sea_kernels._CASCADED, sea_kernels._FREEZE)
-    assert kernel_modes + (sea_kernels._DISABLE,) == tuple(range(len(JOINT_MODES)))
-    kernel_sensors = (sea_kernels._DEFLECTION, sea_kernels._SPRING_AND_DAMPER, sea_kernels._APPLIED)
-    assert kernel_sensors == tuple(range(len(TORQUE_SENSORS)))
+    from hosc.actuators.sea import JOINT_MODES, SeaDriveLoops
 
     scenario = load_scenario(scenario_name="FlatWalk")
     parameters = [getattr(scenario.sea, joint_type) for joint_type in ("HAA", "HFE", "KFE")] * 4

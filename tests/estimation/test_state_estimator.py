@@ -344,7 +344,6 @@ def test_estimators_share_their_output_ports():
 
 @pytest.mark.parametrize("terrain", [None, "stem"])
 def test_the_compiled_filter_is_the_reference_filter_step_by_step(terrain):
-    from hosc.estimation import ekf_kernels
     from hosc.estimation.state_estimator import (
         LEG_GATED,
         LEG_REJECTED,
@@ -355,19 +354,6 @@ def test_the_compiled_filter_is_the_reference_filter_step_by_step(terrain):
         LeggedEkf,
     )
 
-    assert (
-        ekf_kernels._SWING,
-        ekf_kernels._USED,
-        ekf_kernels._TOUCHDOWN,
-        ekf_kernels._GATED,
-        ekf_kernels._REJECTED,
-    ) == (
-        LEG_SWING,
-        LEG_USED,
-        LEG_TOUCHDOWN,
-        LEG_GATED,
-        LEG_REJECTED,
-    )
     parameters = EkfParameters()
     dt = 0.0025
 
