@@ -37,7 +37,6 @@ from hosc.actuators.sea_kernels import (  # noqa: F401 (the modes and sensors ar
     MODE_TORQUE,
     PARAMETER_NAMES,
     TORQUE_SENSORS,
-    DriveCommand,
     DriveDesign,
     drive_step,
     drive_step_into,
@@ -233,6 +232,7 @@ class SeaDriveLoops:
             designs[i, :, 6:8] = np.asarray(self._L[i]).reshape(4, 2)
         parameters = np.array([getattr(self, f"_{name}") for name in PARAMETER_NAMES])
         self.design = DriveDesign(self.period, TORQUE_SENSORS.index(torque_sensor), parameters, designs)
+        self._design_arguments = tuple(self.design)
 
     def InitialState(self, phi_g: np.ndarray, q: np.ndarray | None = None, tau_preload: np.ndarray | None = None):
         """(gear, x_hat, tau_spring, tau_measured) at rest; with q and a preload, phi_g = q + tau / k."""
@@ -264,9 +264,10 @@ class SeaDriveLoops:
         Compiled (hosc.actuators.sea_kernels); StepReference is the same step in numpy.
         """
         as_float = np.asarray
+        # Plain tuples in DriveCommand's and DriveDesign's order, as in SeaActuatorBank._Update.
         return drive_step(
             np.concatenate([as_float(q, dtype=float), as_float(qd, dtype=float)]),
-            DriveCommand(
+            (
                 as_float(tau_des, dtype=float),
                 as_float(q_des, dtype=float),
                 as_float(v_des, dtype=float),
@@ -274,7 +275,7 @@ class SeaDriveLoops:
             ),
             as_float(gear, dtype=float),
             as_float(x_hat, dtype=float),
-            self.design,
+            self._design_arguments,
         )
 
     def StepReference(self, q, qd, tau_des, q_des, v_des, mode, gear, x_hat):
@@ -378,7 +379,6 @@ class SeaActuatorBank(LeafSystem):
             )
         # Where drive_step_into reads each joint's angle and rate.
         self._layout = np.array([q_start + np.arange(n), v_start + np.arange(n)], dtype=np.int64)
-        self._design = tuple(self.loops.design)
 
         self._joint_state = self.DeclareVectorInputPort("joint_state", size)
         self._tau_desired = self.DeclareVectorInputPort("tau_desired", n)
@@ -449,7 +449,7 @@ class SeaActuatorBank(LeafSystem):
                 self._mode.Eval(context),
             ),
             context.get_discrete_state().get_value(drive_index),
-            self._design,
+            self.loops._design_arguments,
             discrete_state.get_mutable_value(drive_index),
             discrete_state.get_mutable_value(tau_spring_index),
             discrete_state.get_mutable_value(tau_measured_index),

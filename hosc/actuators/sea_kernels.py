@@ -71,7 +71,7 @@ def drive_step(joint_state, command, gear, x_hat, design):
 
     joint_state [q; q_dot] (2 n); the rest as drive_step_into's. New arrays, for callers outside a
     simulation's 1 kHz loop (the CAN drive nodes, the tests)."""
-    n = command.tau.shape[0]
+    n = command[0].shape[0]
     layout = np.empty((2, n), dtype=np.int64)
     for i in range(n):
         layout[0, i], layout[1, i] = i, n + i
