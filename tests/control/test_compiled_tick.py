@@ -209,7 +209,9 @@ def test_the_compiled_tick_matches_the_reference_on_the_states_of_a_run(scenario
     kinds = {"swing": 0, "transition": 0, "closed_form": 0, "limited": 0}
     allocations = []
     allocate = compiled._allocator.AllocateInternalForces
-    compiled._allocator.AllocateInternalForces = lambda **kwargs: allocations.append(1) or allocate(**kwargs)
+    compiled._allocator.AllocateInternalForces = lambda *args, **kwargs: (
+        allocations.append(1) or allocate(*args, **kwargs)
+    )
     # Wall-clock figures, the one part of the diagnostics that is not a function of the inputs.
     timings = [reference.Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
     for k in ticks:
@@ -258,7 +260,9 @@ def test_the_unilateral_closed_form_is_the_references_where_every_foot_presses_e
     assert compiled._config.unilateral
     allocations = []
     allocate = compiled._allocator.AllocateInternalForces
-    compiled._allocator.AllocateInternalForces = lambda **kwargs: allocations.append(1) or allocate(**kwargs)
+    compiled._allocator.AllocateInternalForces = lambda *args, **kwargs: (
+        allocations.append(1) or allocate(*args, **kwargs)
+    )
     timings = [reference.Diagnostics._fields.index(name) for name in ("tick_us", "tick_inputs_us")]
     kinds = {"closed_form": 0, "qp": 0}
     for k in _sample(recorded, 200):
