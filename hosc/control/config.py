@@ -43,6 +43,9 @@ class TaskConfig:
 _WEIGHTED_ROWS = {"base_position": 3, "com_position": 3, "base_orientation": 3, "joint_posture": 12}
 
 
+FORMULATIONS = ("cascade", "hqp")
+
+
 def _default_tasks() -> list[TaskConfig]:
     return [
         TaskConfig(name="support", kp=0.0, kd=0.0),
@@ -101,6 +104,12 @@ class ControllerConfig(AllocatorConfig):
     # Support changes: `eq33` blends the contact forces with the base's progress so that a leg is unloaded
     # before it lifts and loaded gradually after it lands (Eq. 33); `abrupt` switches them at once.
     support_change: str = "eq33"
+    # How the tick solves the tasks and the forces: `cascade`, Algorithm 1 then the force distribution of Sec. VI
+    # with the contact limits after the fact (the paper's); `hqp`, the tasks as priority levels of one hierarchy
+    # over the accelerations and the contact forces with every support foot pressing at least min_normal_force
+    # within its friction cone at mu_safety, and the torques within the effort limits, at every level
+    # (hosc.control.hqp; docs/hqp.md). hqp runs on the numpy path (implementation reference) for now.
+    formulation: str = "cascade"
 
     def validate(self, prefix: str = "controller") -> None:
         check_choice(f"{prefix}.kind", self.kind, CONTROLLER_KINDS)
@@ -131,6 +140,7 @@ class ControllerConfig(AllocatorConfig):
         )
         check_choice(f"{prefix}.implementation", self.implementation, IMPLEMENTATIONS)
         check_choice(f"{prefix}.support_change", self.support_change, ("eq33", "abrupt"))
+        check_choice(f"{prefix}.formulation", self.formulation, FORMULATIONS)
         check_range(f"{prefix}.fallback_joint_damping", self.fallback_joint_damping, 0.0, 100.0)
 
 

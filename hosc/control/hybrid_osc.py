@@ -174,7 +174,8 @@ class ControllerTick(ReferenceTick):
         start = self._diagnostics_index_of[f"saturation_{JOINTS[0]}"]
         self._saturation_index = slice(start, start + NUM_JOINTS)
         self._hybrid = config.mode == "hybrid"
-        self.compiled = config.implementation == "compiled"
+        # The hierarchical formulation runs on the numpy path for now.
+        self.compiled = config.implementation == "compiled" and config.formulation == "cascade"
         # The force methods whose closed form the compiled tick computes itself; the others (and, with limit_torques
         # or unilateral, which may need a QP, the unguarded ones) go through the allocator, as in the reference.
         force_method = FORCE_METHODS[config.force_method]
@@ -568,17 +569,24 @@ class ControllerTick(ReferenceTick):
                 )
 
             tau_0 = w_4 * tau_0 + sum(w * unloaded(feet) for w, feet in ((w_i, landed), (w_j, lifting)) if w > 0.0)
-        F_s = F_sm + A @ tau_0
+        self._record_forces(F_sm + A @ tau_0, legs, frames, true_normals if flat else None, d, work)
+        return solution.tau_m + solution.N_P @ tau_0
+
+    def _record_forces(self, F_s, legs, frames, true_normals, d, work: TickWork) -> None:
+        """The support feet's forces F_s and the friction they need (about the frames' normals, and the terrain's
+        true normals where those differ) in the diagnostics; the latter for the run's largest too."""
+        index = self._diagnostics_index_of
         mu_used = float(RequiredFriction(F_s, frames=frames, unloaded_below=UNLOADED_FORCE).max())
-        mu_true = float(RequiredFriction(F_s, true_normals, unloaded_below=UNLOADED_FORCE).max()) if flat else mu_used
+        mu_true = mu_used
+        if true_normals is not None:
+            mu_true = float(RequiredFriction(F_s, true_normals, unloaded_below=UNLOADED_FORCE).max())
         d[index["mu_required_max"]] = mu_used
         d[index["mu_required_true_max"]] = mu_true
-        if num_feet >= 2:
+        if len(legs) >= 2:
             work.required_mu = mu_true
         start = index["F_LF_x"]
         for k, leg in enumerate(legs):
             d[start + 3 * leg : start + 3 * leg + 3] = F_s[3 * k : 3 * k + 3]
-        return solution.tau_m + solution.N_P @ tau_0
 
     def _internal_forces(
         self, F_sm, A, solution, normals, alphas, frames, work: TickWork, unloaded=None, tangential=None

@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from hosc.control import kernels
+from hosc.control.hqp import BaseEquationRows, ContactInequalities, Equalities, Hierarchy, Torques
 from hosc.control.inverse_dynamics import SolveInverseDynamics, SupportProjection
 from hosc.control.kernels import (
     STATUS_NO_SUPPORT,
@@ -34,6 +35,7 @@ from hosc.control.tick_data import (
     _all_finite,
     _weighted,
 )
+from hosc.forces.closed_forms import ContactFrames, TangentialSelection
 from hosc.forces.contact_forces import (
     TORQUE_EXCESS_TOLERANCE,
 )
@@ -167,13 +169,15 @@ class ReferenceTick:
             model=model,
         )
         try:
+            if self._config.formulation == "hqp":
+                return self._solve_hqp(state, transition, d, work)
             return self._solve(state, transition, d, work)
         except np.linalg.LinAlgError:
             return self._fallback(v, d, STATUS_NOT_FINITE)
 
     def _solve(self, state: TaskState, transition, d, work: TickWork):
         index = self._diagnostics_index_of
-        v, M, h = state.v, state.M, state.h
+        v = state.v
         terms = self._build_tasks(state, d, work)
         J_s = terms[0].J
         num_feet = J_s.shape[0] // 3
@@ -197,21 +201,94 @@ class ReferenceTick:
         work.previous_qdd = qdd
         if ranks[0] < 3 * num_feet:
             return self._fallback(v, d, STATUS_RANK_DEFICIENT)
-        solution = SolveInverseDynamics(
-            M=M,
-            h=h,
-            J_s=J_s,
-            qdd=qdd,
-            projection=self._config.projection,
-            torque_weight=self._torque_weight,
-            singular_value_tolerance=tolerance,
-            support_qr=support_qr,
-        )
+        solution = self._inverse_dynamics(state, J_s, qdd, support_qr)
         d[index["torque_rank"]] = solution.rank
         d[index["internal_force_dim"]] = solution.N_P.shape[1]
         if not _all_finite(solution.tau_m):
             return self._fallback(v, d, STATUS_NOT_FINITE)
         tau = self._allocate(state, qdd, solution, support_qr, transition, d, work)
+        if not _all_finite(tau):
+            return self._fallback(v, d, STATUS_NOT_FINITE)
+        d[index["status"]] = STATUS_OK
+        return tau, d
+
+    def _inverse_dynamics(self, state: TaskState, J_s, qdd, support_qr):
+        """Eq. (8)'s motion torques and the internal forces' torques for q_dd, as configured."""
+        return SolveInverseDynamics(
+            M=state.M,
+            h=state.h,
+            J_s=J_s,
+            qdd=qdd,
+            projection=self._config.projection,
+            torque_weight=self._torque_weight,
+            singular_value_tolerance=self._config.singular_value_tolerance,
+            support_qr=support_qr,
+        )
+
+    def _solve_hqp(self, state: TaskState, transition, d, work: TickWork):
+        """controller.formulation: hqp (hosc.control.hqp): the tasks as levels over [q_dd; F_s] with the contacts'
+        and the joints' limits at every level, then q_dd's least norm, then the force shaping of Sec. VI: the
+        least weighted tangential difference (Eq. 28's D) from the distribution the cascade gives for that q_dd
+        (Eqs. 29 and 33), then that distribution."""
+        index = self._diagnostics_index_of
+        config = self._config
+        v, M, h = state.v, state.M, state.h
+        terms = self._build_tasks(state, d, work)
+        support_terms = terms[0]
+        J_s = support_terms.J
+        n, c = NUM_VELOCITIES, J_s.shape[0] // 3
+        support_qr = complete_qr(J_s.T)
+        diagonal = np.abs(np.diag(support_qr[1]))
+        if c == 0 or diagonal.min() <= config.singular_value_tolerance * max(diagonal.max(), 1.0):
+            return self._fallback(v, d, STATUS_RANK_DEFICIENT)
+        legs = np.flatnonzero(state.support)
+        frames = ContactFrames(self._terrain.normals_at(state.foot_positions[legs]))
+        inequalities = ContactInequalities(
+            M,
+            h,
+            J_s,
+            frames,
+            mu=config.mu_safety,
+            min_normal_force=config.min_normal_force,
+            torque_limit=self._settings.effort_limit,
+        )
+
+        def over_x(J):  # rows over q_dd, as rows over x = [q_dd; F_s]
+            return np.hstack([J, np.zeros((J.shape[0], 3 * c))])
+
+        base = BaseEquationRows(M, h, J_s)
+        equalities = [(over_x(J_s), support_terms.r_dd_desired - support_terms.Jdot_v), (base.A, base.b)]
+        if work.extra_task_position is not None:  # hybrid mode: the position-controlled joints' accelerations
+            given = terms[work.extra_task_position]
+            equalities.append((over_x(given.J), given.r_dd_desired - given.Jdot_v))
+        hierarchy = Hierarchy(
+            Equalities(np.vstack([A for A, _ in equalities]), np.concatenate([b for _, b in equalities])),
+            inequalities,
+            tolerance=config.singular_value_tolerance,
+        )
+        configured = [t for k, t in enumerate(terms) if k != work.extra_task_position]
+        for k, task_terms in enumerate(configured):
+            if k == 0 or task_terms is None:
+                continue
+            report = hierarchy.Level(over_x(task_terms.J), task_terms.r_dd_desired - task_terms.Jdot_v)
+            d[self._task_rank_index[k]] = report.rank
+            d[self._task_residual_index[k]] = report.residual
+        hierarchy.Level(np.eye(n, n + 3 * c), np.zeros(n))  # q_dd's least norm, as Algorithm 1 leaves it
+        qdd = hierarchy.x[:n].copy()
+        solution = self._inverse_dynamics(state, J_s, qdd, support_qr)
+        self._allocate(state, qdd, solution, support_qr, transition, d, work)
+        start = index["F_LF_x"]
+        target = np.concatenate([d[start + 3 * leg : start + 3 * leg + 3] for leg in legs])
+        D_T = TangentialSelection(frames, self._foot_weights[legs])
+        hierarchy.Level(np.hstack([np.zeros((2 * c, n)), D_T]), D_T @ target)
+        hierarchy.Level(np.eye(3 * c, n + 3 * c, n), target)
+        x = hierarchy.x
+        tau = Torques(M, h, J_s, x)
+        self._record_forces(x[n:], legs, frames, None, d, work)
+        d[-NUM_VELOCITIES:] = x[:n]
+        work.previous_qdd = x[:n].copy()
+        work.hqp_relaxed = hierarchy.relaxed
+        work.hqp_failures = hierarchy.qp_failures
         if not _all_finite(tau):
             return self._fallback(v, d, STATUS_NOT_FINITE)
         d[index["status"]] = STATUS_OK

@@ -190,3 +190,5 @@ class TickWork:
     torque_infeasible: int = 0
     normal_limited: int = 0
     fallback_this_tick: bool = False  # the main allocation (not Eq. 33's three-leg ones) fell back
+    hqp_relaxed: bool = False  # formulation hqp: the limits could not all hold and were moved by their least violation
+    hqp_failures: int = 0  # formulation hqp: the QPs that did not end optimal (their level's unbounded step was taken)

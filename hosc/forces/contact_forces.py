@@ -98,7 +98,7 @@ class AllocatorConfig:
     # Solver of min_friction and min_torque: `snopt` or `ipopt` (the paper's nonlinear programs), or for
     # min_torque `clarabel`, which solves (31) as the second-order cone program it is at a fixed mu_safety.
     solver: str = "snopt"
-    # mu_safety of Eq. (31): the friction ratio min_torque may use.
+    # mu_safety of Eq. (31): the friction ratio min_torque, and formulation hqp at every level, may use.
     mu_safety: float = 0.5
     # How (29) uses the geometric weights alpha_i of Eq. (28): `fixed` (as given) or `load` (each tick, scaled
     # by the inverse of the normal force the foot carries under the fixed weights, so (29) minimizes the sum of
@@ -113,7 +113,7 @@ class AllocatorConfig:
     # ramp, the others level), a QP finds the least tangential force with every support foot pressing at least
     # that hard (and within the torque limits with limit_torques). (30) and (31) always are.
     unilateral: bool = False
-    # Smallest normal force a stance foot must press with in the optimizing methods [N].
+    # Smallest normal force a stance foot must press with in the optimizing methods and in formulation hqp [N].
     min_normal_force: float = 2.0
     # Iteration limit of the SQP of (30) and (31) (major iterations for SNOPT, iterations for IPOPT).
     max_iterations: int = 100

@@ -1,0 +1,185 @@
+"""The contact-constrained hierarchy (hosc.control.hqp, controller.formulation: hqp): Algorithm 1 where no limit
+binds, the hierarchy's meaning where one does, and on the recorded walk states (tests/data/tick_states_*.npz) the
+cascade's torques where the cascade keeps every limit and the limits kept where it does not."""
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+from conftest import recorded_ticks
+
+from hosc.control import hqp, kernels
+from hosc.control.hybrid_osc import ControllerTick, TickMemory
+from hosc.control.kernels import STATUS_OK
+from hosc.control.task_prioritization import PrioritizeTasks, TaskTerms
+from hosc.forces.closed_forms import ContactFrames
+from hosc.model.initial_state import MakeInitialPositions
+from hosc.model.naming import FEET, NUM_VELOCITIES
+from hosc.model.robot_model import RobotModel
+from hosc.model.terrain import Terrain
+from hosc.scenario import load_scenario
+
+SCENARIOS = ("FlatWalk", "StemWalk", "RoughWalk")
+# The issue's bound for "the same torques" where no inequality is active.
+SAME_TORQUE = 1e-6
+# DAQP's primal feasibility tolerance (its default primal_tol): how far a QP's solution may miss an inequality
+# [N, N m].
+PRIMAL_TOLERANCE = 1e-6
+
+
+def _no_inequalities(n):
+    return hqp.Inequalities(np.zeros((0, n)), np.zeros(0))
+
+
+def test_without_inequalities_the_hierarchy_is_algorithm_1():
+    rng = np.random.default_rng(3)
+    n = 12
+    for _ in range(20):
+        tasks = [TaskTerms(rng.normal(size=(m, n)), rng.normal(size=m), rng.normal(size=m)) for m in (4, 3, 5, 6)]
+        tasks[2].J[1] = tasks[2].J[0] + tasks[1].J[0]  # a dependent row
+        expected = PrioritizeTasks(tasks, n).qdd
+        first = tasks[0]
+        hierarchy = hqp.Hierarchy(
+            hqp.Equalities(first.J, first.r_dd_desired - first.Jdot_v), _no_inequalities(n), tolerance=1e-6
+        )
+        for task in tasks[1:]:
+            report = hierarchy.Level(task.J, task.r_dd_desired - task.Jdot_v)
+            assert not report.bounded
+        np.testing.assert_allclose(hierarchy.x, expected, rtol=0, atol=1e-10)
+
+
+def test_a_bounded_level_keeps_what_it_reached_and_leaves_the_rest_below():
+    # x in R^2 with x_1 <= 1. Level 1 asks x_1 + x_2 = 4, which it can meet; level 2 asks x_1 = 3, which it can
+    # meet only as far as x_1 = 1 without costing level 1: x = (1, 3).
+    inequalities = hqp.Inequalities(np.array([[1.0, 0.0]]), np.array([1.0]))
+    hierarchy = hqp.Hierarchy(hqp.Equalities(np.zeros((0, 2)), np.zeros(0)), inequalities)
+    first = hierarchy.Level(np.array([[1.0, 1.0]]), np.array([4.0]))
+    second = hierarchy.Level(np.array([[1.0, 0.0]]), np.array([3.0]))
+    np.testing.assert_allclose(hierarchy.x, [1.0, 3.0], atol=1e-7)
+    assert not first.bounded and first.residual == pytest.approx(0.0, abs=1e-12)
+    assert second.bounded and second.residual == pytest.approx(2.0, abs=1e-6)
+    assert second.active == 1
+
+
+def test_a_level_the_limits_bound_is_met_in_the_least_squares_sense_within_them():
+    # Level 1 asks x = (3, 3) within |x_i| <= 1: the nearest point (1, 1); the lower level has nothing left.
+    G = np.vstack([np.eye(2), -np.eye(2)])
+    hierarchy = hqp.Hierarchy(hqp.Equalities(np.zeros((0, 2)), np.zeros(0)), hqp.Inequalities(G, np.ones(4)))
+    report = hierarchy.Level(np.eye(2), np.array([3.0, 3.0]))
+    hierarchy.Level(np.array([[1.0, -1.0]]), np.array([5.0]))
+    np.testing.assert_allclose(hierarchy.x, [1.0, 1.0], atol=1e-7)
+    assert report.bounded and not hierarchy.relaxed
+
+
+def test_limits_that_cannot_hold_with_the_equalities_are_moved_by_their_least_violation():
+    # x_1 = 0 must hold; 1 <= x_1 and x_2 <= 2 cannot all hold: x_1 >= 1 is moved by 1, x_2 <= 2 stays.
+    G = np.array([[-1.0, 0.0], [0.0, 1.0]])
+    hierarchy = hqp.Hierarchy(
+        hqp.Equalities(np.array([[1.0, 0.0]]), np.array([0.0])), hqp.Inequalities(G, np.array([-1.0, 2.0]))
+    )
+    hierarchy.Level(np.array([[0.0, 1.0]]), np.array([5.0]))
+    assert hierarchy.relaxed
+    np.testing.assert_allclose(hierarchy.x, [0.0, 2.0], atol=1e-7)
+    np.testing.assert_allclose(hierarchy.g, [0.0, 2.0], atol=1e-7)
+
+
+def test_an_unknown_formulation_is_named():
+    with pytest.raises(ValueError, match=r"controller\.formulation='qp' is not allowed; allowed: cascade, hqp"):
+        load_scenario(scenario_name="FlatWalk", scenario_text="{controller: {formulation: qp}}")
+
+
+def _ticks(scenario_name):
+    scenario = load_scenario(scenario_name=scenario_name)
+    terrain = Terrain(scenario.terrain)
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    model = RobotModel(mass_scale=scenario.controller.model_mass_scale)
+    ticks = {
+        formulation: ControllerTick(
+            model=model,
+            config=dc.replace(scenario.controller, implementation="reference", formulation=formulation),
+            q_joint_nominal=q0[7:],
+            terrain=terrain,
+        )
+        for formulation in ("cascade", "hqp")
+    }
+    return scenario, terrain, model, ticks
+
+
+def _support(tick, x, vector) -> list[int]:
+    """The legs that support this tick: the plan's, without the late feet (as the tick finds them)."""
+    support = np.zeros(4, dtype=np.int64)
+    contact = np.ones(4) if x.foot_contact is None else np.asarray(x.foot_contact, dtype=float)
+    kernels.late_feet_into(
+        np.asarray(x.planned_support, dtype=float),
+        contact,
+        np.asarray(vector, dtype=float),
+        tick._config.period,
+        tick._terrain_kind,
+        tick._terrain_parameters,
+        support,
+        np.array(x.swing_foot_references, dtype=float),
+        np.array(vector, dtype=float),
+    )
+    return [int(leg) for leg in np.flatnonzero(support)]
+
+
+def _limits(scenario, terrain, model, tick, legs):
+    """The hierarchy's equalities and inequalities at the model's state for these support legs."""
+    J_s = np.vstack([model.CalcFootJacobian(FEET[k]) for k in legs])
+    M, h = model.CalcMassMatrix(), model.CalcCoriolisTerm() + model.CalcGravityTerm()
+    frames = ContactFrames(terrain.normals_at(model.CalcFootPositions()[legs]))
+    inequalities = hqp.ContactInequalities(
+        M,
+        h,
+        J_s,
+        frames,
+        mu=scenario.controller.mu_safety,
+        min_normal_force=scenario.controller.min_normal_force,
+        torque_limit=tick._settings.effort_limit,
+    )
+    return M, h, J_s, hqp.BaseEquationRows(M, h, J_s), inequalities
+
+
+@pytest.mark.parametrize("scenario_name", SCENARIOS)
+def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_keeps_them_elsewhere(scenario_name):
+    scenario, terrain, model, ticks = _ticks(scenario_name)
+    index = ticks["cascade"]._diagnostics_index_of
+    forces = index["F_LF_x"]
+    inputs, memories = recorded_ticks(scenario_name)
+    free = bound = 0
+    for k, (x, vector) in enumerate(zip(inputs, memories, strict=True)):
+        memory = TickMemory.from_vector(vector)
+        cascade, _ = ticks["cascade"].Step(x, memory)
+        outputs, _ = ticks["hqp"].Step(x, memory)
+        legs = _support(ticks["hqp"], x, vector)
+        model.SetState(x.q, x.v)
+        M, h, J_s, base, inequalities = _limits(scenario, terrain, model, ticks["hqp"], legs)
+
+        def solution(d, legs=legs):
+            return np.concatenate([d[-NUM_VELOCITIES:]] + [d[forces + 3 * leg : forces + 3 * leg + 3] for leg in legs])
+
+        if outputs.diagnostics[index["status"]] != STATUS_OK:
+            continue
+        x_cascade, x_hqp = solution(cascade.diagnostics), solution(outputs.diagnostics)
+        label = f"{scenario_name} state {k}"
+        # Both solve Eq. (1) with the support's forces.
+        np.testing.assert_allclose(base.A @ x_hqp, base.b, atol=1e-9, err_msg=label)
+        np.testing.assert_allclose(hqp.Torques(M, h, J_s, x_hqp), outputs.tau, atol=1e-9, err_msg=label)
+        if (inequalities.G @ x_cascade - inequalities.g).max() < -PRIMAL_TOLERANCE:
+            free += 1
+            np.testing.assert_allclose(outputs.tau, cascade.tau, rtol=0, atol=SAME_TORQUE, err_msg=label)
+        else:
+            bound += 1
+            assert (inequalities.G @ x_hqp - inequalities.g).max() <= PRIMAL_TOLERANCE, label
+        # The limits themselves, read off the forces and torques: the ground's reaction on each foot pushes at
+        # least min_normal_force along the terrain's normal and needs at most mu_safety, and |tau| <= the limits.
+        F_s = x_hqp[NUM_VELOCITIES:].reshape(-1, 3)
+        normals = terrain.normals_at(model.CalcFootPositions()[legs])
+        pressing = -np.einsum("ij,ij->i", F_s, normals)
+        assert pressing.min() >= scenario.controller.min_normal_force - PRIMAL_TOLERANCE, label
+        tangential = np.linalg.norm(-F_s - pressing[:, None] * normals, axis=1)
+        assert (tangential / pressing).max() <= scenario.controller.mu_safety + PRIMAL_TOLERANCE, label
+        assert np.all(np.abs(outputs.tau) <= ticks["hqp"]._settings.effort_limit + PRIMAL_TOLERANCE), label
+    # Coverage: each kind of state is there in numbers (with mu_safety 0.5 some 50 to 140 of each walk's states
+    # keep every limit under the cascade, and 20 to 130 do not).
+    assert free >= 25 and bound >= 10, (free, bound)
