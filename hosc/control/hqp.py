@@ -89,13 +89,13 @@ def ContactInequalities(
     frames: np.ndarray,
     *,
     mu: float,
-    min_normal_force: float,
+    min_normal_force,
     torque_limit: np.ndarray,
 ) -> Inequalities:
     """G x <= g for x = [q_dd; F_s]: per support foot (frames c x 3 x 3, columns two tangents and the normal) the
-    ground's reaction -F_i presses at least min_normal_force along the normal and stays within the friction cone
-    at mu (the inscribed polygon of FRICTION_FACETS faces); then |tau| <= torque_limit for the torques of
-    Eq. (1)."""
+    ground's reaction -F_i presses at least min_normal_force (one number, or one per support foot) along the
+    normal and stays within the friction cone at mu (the inscribed polygon of FRICTION_FACETS faces); then
+    |tau| <= torque_limit for the torques of Eq. (1)."""
     n = M.shape[0]
     c = frames.shape[0]
     rows = []
@@ -110,7 +110,9 @@ def ContactInequalities(
         block = np.zeros((1 + FRICTION_FACETS, n + 3 * c))
         block[:, n + 3 * i : n + 3 * i + 3] = foot
         rows.append(block)
-    bounds = np.tile(np.concatenate([[-min_normal_force], np.zeros(FRICTION_FACETS)]), c)
+    bounds = np.zeros((c, 1 + FRICTION_FACETS))
+    bounds[:, 0] = -np.broadcast_to(np.asarray(min_normal_force, dtype=float), (c,))
+    bounds = bounds.ravel()
     T, t = EquationOfMotionRows(M, h, J_s)
     limit = np.asarray(torque_limit, dtype=float)
     G = np.vstack(rows + [T[6:], -T[6:]])

@@ -35,6 +35,7 @@ from hosc.control.tick_data import (
     _all_finite,
     _weighted,
 )
+from hosc.forces import force_kernels
 from hosc.forces.closed_forms import ContactFrames, TangentialSelection
 from hosc.forces.contact_forces import (
     TORQUE_EXCESS_TOLERANCE,
@@ -225,6 +226,21 @@ class ReferenceTick:
             support_qr=support_qr,
         )
 
+    def _least_normal_forces(self, state: TaskState, transition, legs) -> np.ndarray:
+        """The least normal force of each support foot: min_normal_force, scaled down for the legs Eq. (33) is
+        unloading or loading by the weight of the distribution that has them carry nothing (the cascade's shaping
+        unloads a leg before it lifts; a bound on it would hold it pressing to the end)."""
+        forces = np.full(len(legs), self._config.min_normal_force)
+        if transition is None or self._config.support_change != "eq33":
+            return forces
+        blends, _, _, w_i, w_j, landed, lifting = force_kernels.load_transition_blend(
+            np.asarray(transition, dtype=float), legs.astype(np.int64), np.ascontiguousarray(state.q[4:7])
+        )
+        if blends:
+            forces[landed] *= 1.0 - w_i
+            forces[lifting] *= 1.0 - w_j
+        return forces
+
     def _solve_hqp(self, state: TaskState, transition, d, work: TickWork):
         """controller.formulation: hqp (hosc.control.hqp): the tasks as levels over [q_dd; F_s] with the contacts'
         and the joints' limits at every level, then q_dd's least norm, then the force shaping of Sec. VI: the
@@ -249,7 +265,7 @@ class ReferenceTick:
             J_s,
             frames,
             mu=config.mu_safety,
-            min_normal_force=config.min_normal_force,
+            min_normal_force=self._least_normal_forces(state, transition, legs),
             torque_limit=self._settings.effort_limit,
         )
 

@@ -3,6 +3,7 @@ binds, the hierarchy's meaning where one does, and on the recorded walk states (
 cascade's torques where the cascade keeps every limit and the limits kept where it does not."""
 
 import dataclasses as dc
+import types
 
 import numpy as np
 import pytest
@@ -123,21 +124,24 @@ def _support(tick, x, vector) -> list[int]:
     return [int(leg) for leg in np.flatnonzero(support)]
 
 
-def _limits(scenario, terrain, model, tick, legs):
-    """The hierarchy's equalities and inequalities at the model's state for these support legs."""
+def _limits(scenario, terrain, model, tick, legs, x):
+    """The hierarchy's equalities and inequalities at the model's state for these support legs, with the least
+    normal forces the tick gives them (min_normal_force, scaled down for the legs Eq. 33 unloads)."""
     J_s = np.vstack([model.CalcFootJacobian(FEET[k]) for k in legs])
     M, h = model.CalcMassMatrix(), model.CalcCoriolisTerm() + model.CalcGravityTerm()
     frames = ContactFrames(terrain.normals_at(model.CalcFootPositions()[legs]))
+    least = tick._least_normal_forces(types.SimpleNamespace(q=np.asarray(x.q)), x.load_transition, np.array(legs))
+    assert np.all(least <= scenario.controller.min_normal_force)
     inequalities = hqp.ContactInequalities(
         M,
         h,
         J_s,
         frames,
         mu=scenario.controller.mu_safety,
-        min_normal_force=scenario.controller.min_normal_force,
+        min_normal_force=least,
         torque_limit=tick._settings.effort_limit,
     )
-    return M, h, J_s, hqp.BaseEquationRows(M, h, J_s), inequalities
+    return M, h, J_s, hqp.BaseEquationRows(M, h, J_s), inequalities, least
 
 
 @pytest.mark.parametrize("scenario_name", SCENARIOS)
@@ -153,7 +157,7 @@ def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_
         outputs, _ = ticks["hqp"].Step(x, memory)
         legs = _support(ticks["hqp"], x, vector)
         model.SetState(x.q, x.v)
-        M, h, J_s, base, inequalities = _limits(scenario, terrain, model, ticks["hqp"], legs)
+        M, h, J_s, base, inequalities, least = _limits(scenario, terrain, model, ticks["hqp"], legs, x)
 
         def solution(d, legs=legs):
             return np.concatenate([d[-NUM_VELOCITIES:]] + [d[forces + 3 * leg : forces + 3 * leg + 3] for leg in legs])
@@ -172,13 +176,15 @@ def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_
             bound += 1
             assert (inequalities.G @ x_hqp - inequalities.g).max() <= PRIMAL_TOLERANCE, label
         # The limits themselves, read off the forces and torques: the ground's reaction on each foot pushes at
-        # least min_normal_force along the terrain's normal and needs at most mu_safety, and |tau| <= the limits.
+        # least its least normal force along the terrain's normal and needs at most mu_safety, and |tau| <= the limits.
         F_s = x_hqp[NUM_VELOCITIES:].reshape(-1, 3)
         normals = terrain.normals_at(model.CalcFootPositions()[legs])
         pressing = -np.einsum("ij,ij->i", F_s, normals)
-        assert pressing.min() >= scenario.controller.min_normal_force - PRIMAL_TOLERANCE, label
+        assert np.all(pressing >= least - PRIMAL_TOLERANCE), label
         tangential = np.linalg.norm(-F_s - pressing[:, None] * normals, axis=1)
-        assert (tangential / pressing).max() <= scenario.controller.mu_safety + PRIMAL_TOLERANCE, label
+        # (in force, not as a ratio: the feet Eq. 33 unloads carry next to nothing; the inscribed polygon's faces
+        # lie cos(pi / 8) of the cone's radius in, so a face's tolerance is at most 1 / cos(pi / 8) < 2 of it)
+        assert np.all(tangential <= scenario.controller.mu_safety * pressing + 2 * PRIMAL_TOLERANCE), label
         assert np.all(np.abs(outputs.tau) <= ticks["hqp"]._settings.effort_limit + PRIMAL_TOLERANCE), label
     # Coverage: each kind of state is there in numbers (with mu_safety 0.5 some 50 to 140 of each walk's states
     # keep every limit under the cascade, and 20 to 130 do not).
