@@ -717,6 +717,9 @@ class HybridOperationalSpaceController(LeafSystem):
             "allocator_torque_limited": memory.allocator_torque_limited,
             "allocator_torque_infeasible": memory.allocator_torque_infeasible,
             "allocator_normal_limited": memory.allocator_normal_limited,
+            "hqp_bounded_ticks": memory.hqp_bounded_ticks,
+            "hqp_relaxed_ticks": memory.hqp_relaxed_ticks,
+            "hqp_qp_failures": memory.hqp_qp_failures,
         }
 
     def _Update(self, context, discrete_state):

@@ -702,6 +702,9 @@ MEMORY = Layout(
     ("torque_saturated_ticks", 1),
     ("torque_saturation_max", 1),
     ("allocator_normal_limited", 1),
+    ("hqp_bounded_ticks", 1),
+    ("hqp_relaxed_ticks", 1),
+    ("hqp_qp_failures", 1),
 )
 MEM_Q_HISTORY = MEMORY.start("q_history")
 MEM_Q_HISTORY_COUNT = MEMORY.start("q_history_count")

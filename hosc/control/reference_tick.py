@@ -110,6 +110,9 @@ class ReferenceTick:
             torque_saturated_ticks=memory.torque_saturated_ticks + (saturation > TORQUE_EXCESS_TOLERANCE),
             torque_saturation_max=max(memory.torque_saturation_max, saturation),
             allocator_normal_limited=memory.allocator_normal_limited + work.normal_limited,
+            hqp_bounded_ticks=memory.hqp_bounded_ticks + work.hqp_bounded,
+            hqp_relaxed_ticks=memory.hqp_relaxed_ticks + work.hqp_relaxed,
+            hqp_qp_failures=memory.hqp_qp_failures + work.hqp_failures,
         )
         outputs = TickOutputs(
             tau=tau,
@@ -303,6 +306,7 @@ class ReferenceTick:
         self._record_forces(x[n:], legs, frames, None, d, work)
         d[-NUM_VELOCITIES:] = x[:n]
         work.previous_qdd = x[:n].copy()
+        work.hqp_bounded = any(report.bounded for report in hierarchy.reports)
         work.hqp_relaxed = hierarchy.relaxed
         work.hqp_failures = hierarchy.qp_failures
         if not _all_finite(tau):

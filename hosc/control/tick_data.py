@@ -113,6 +113,11 @@ class TickMemory:
     # torque command: a solution at an active limit overshoots it by rounding), and the most any tick clipped [N m].
     torque_saturated_ticks: int = 0
     torque_saturation_max: float = 0.0
+    # controller.formulation hqp: ticks on which a limit bound a level, ticks on which the limits could not all
+    # hold and were moved by their least violation, and QPs that did not end optimal (their level took no step).
+    hqp_bounded_ticks: int = 0
+    hqp_relaxed_ticks: int = 0
+    hqp_qp_failures: int = 0
 
     SIZE = kernels.MEMORY.size  # the layout: kernels.MEMORY, block by block as these fields
 
@@ -190,5 +195,6 @@ class TickWork:
     torque_infeasible: int = 0
     normal_limited: int = 0
     fallback_this_tick: bool = False  # the main allocation (not Eq. 33's three-leg ones) fell back
+    hqp_bounded: bool = False  # formulation hqp: a limit bound a level
     hqp_relaxed: bool = False  # formulation hqp: the limits could not all hold and were moved by their least violation
-    hqp_failures: int = 0  # formulation hqp: the QPs that did not end optimal (their level's unbounded step was taken)
+    hqp_failures: int = 0  # formulation hqp: the QPs that did not end optimal (their level took no step)

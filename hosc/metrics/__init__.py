@@ -27,6 +27,9 @@ METRICS = {
     "allocator_torque_limited": "distributions that (29) gave within the torque limits by its QP (limit_torques)",
     "allocator_torque_infeasible": "of those, the ones in which no distribution met every limit",
     "allocator_normal_limited": "distributions that (29) gave with every support foot pressing by its QP (unilateral)",
+    "hqp_bounded_ticks": "controller.formulation hqp: ticks on which a contact or torque limit bound a task's level",
+    "hqp_relaxed_ticks": "hqp: ticks on which the limits could not all hold and were moved by their least violation",
+    "hqp_qp_failures": "hqp: level QPs that did not end optimal (the level then took no step)",
     "torque_saturated_ticks": "controller ticks on which the effort limits clipped a torque by more than 1e-3 N m"
     " (one bit of the drives' torque command)",
     "torque_saturation_max_nm": "the most the effort limits clipped a joint's torque on any tick [N m]",

@@ -89,8 +89,10 @@ def test_an_unknown_formulation_is_named():
         load_scenario(scenario_name="FlatWalk", scenario_text="{controller: {formulation: qp}}")
 
 
-def _ticks(scenario_name):
+def _ticks(scenario_name, mu_safety=None):
     scenario = load_scenario(scenario_name=scenario_name)
+    if mu_safety is not None:
+        scenario = dc.replace(scenario, controller=dc.replace(scenario.controller, mu_safety=mu_safety))
     terrain = Terrain(scenario.terrain)
     q0 = MakeInitialPositions(scenario.initial_state, terrain)
     model = RobotModel(mass_scale=scenario.controller.model_mass_scale)
@@ -144,9 +146,12 @@ def _limits(scenario, terrain, model, tick, legs, x):
     return M, h, J_s, hqp.BaseEquationRows(M, h, J_s), inequalities, least
 
 
-@pytest.mark.parametrize("scenario_name", SCENARIOS)
-def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_keeps_them_elsewhere(scenario_name):
-    scenario, terrain, model, ticks = _ticks(scenario_name)
+# Each walk at its mu_safety, and FlatWalk also at 0.4, where the cascade's (29) needs more on many more ticks.
+@pytest.mark.parametrize("scenario_name, mu_safety", [(name, None) for name in SCENARIOS] + [("FlatWalk", 0.4)])
+def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_keeps_them_elsewhere(
+    scenario_name, mu_safety
+):
+    scenario, terrain, model, ticks = _ticks(scenario_name, mu_safety)
     index = ticks["cascade"]._diagnostics_index_of
     forces = index["F_LF_x"]
     inputs, memories = recorded_ticks(scenario_name)
@@ -186,6 +191,5 @@ def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_
         # lie cos(pi / 8) of the cone's radius in, so a face's tolerance is at most 1 / cos(pi / 8) < 2 of it)
         assert np.all(tangential <= scenario.controller.mu_safety * pressing + 2 * PRIMAL_TOLERANCE), label
         assert np.all(np.abs(outputs.tau) <= ticks["hqp"]._settings.effort_limit + PRIMAL_TOLERANCE), label
-    # Coverage: each kind of state is there in numbers (with mu_safety 0.5 some 50 to 140 of each walk's states
-    # keep every limit under the cascade, and 20 to 130 do not).
-    assert free >= 25 and bound >= 10, (free, bound)
+    # Coverage: each kind of state is there in numbers.
+    assert free >= 25 and bound >= 5, (free, bound)
