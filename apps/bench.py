@@ -1,11 +1,11 @@
 """Times the controller's stages on the shipped StarlETH model, in 4- and 3-foot support and in a walk.
 
 Prints a table and, with --json, writes {stage: {median_us, p99_us, max_us, n}} (and, for the optimizing force
-methods, solves_not_ok: the solves that ended in an iteration limit or an infeasible program). Every stage runs on the
-same sampled states (standing and on three feet, with small random velocities), stage after stage in one
-process; `tick_walk` and `tick_walk_snopt` run on states of a FlatWalk (swings, hybrid-mode legs and Eq. 33's
-support changes). The table gives each stage's median relative to the joint PD baseline and to the Drake
-dynamics bundle (`dynamics`: M, b, g and the support Jacobians) measured in the same run.
+methods, solves_not_ok: the solves that ended in an iteration limit or an infeasible program). Every stage runs on
+the same sampled states (standing and on three feet, with small random velocities), stage after stage in one
+process; `tick_walk`, `tick_walk_snopt` and `tick_walk_hqp` run on states of a FlatWalk (swings, hybrid-mode legs
+and Eq. 33's support changes). The table gives each stage's median relative to the joint PD baseline and to the
+Drake dynamics bundle (`dynamics`: M, b, g and the support Jacobians) measured in the same run.
 """
 
 import argparse
@@ -203,6 +203,9 @@ def run(samples: int, seed: int = 0) -> dict:
         model=RobotModel(), config=scenario.controller, q_joint_nominal=q0[7:], terrain=terrain, tasks=hierarchy
     )
     stages["tick_with_python_task"] = lambda x: python_task_controller.tick.CalcTorques(*x["args"])
+    # controller.formulation hqp: the contact-constrained hierarchy (on the numpy path).
+    hqp_controller = controller(formulation="hqp")
+    stages["tick_hqp"] = lambda x: hqp_controller.tick.CalcTorques(*x["args"])
 
     # Each stage runs over all sampled states in a row, as a controller thread runs tick after tick: the
     # figures are for warm caches. (Interleaving every stage per state roughly doubles the small ones.)
@@ -244,9 +247,10 @@ def run(samples: int, seed: int = 0) -> dict:
 
 
 def _walk_tick_times_ns(samples: int, duration: float = 8.0) -> dict[str, list[int]]:
-    """tick_walk, tick_walk_snopt: the tick (ControllerTick.StepVectors, without the framework) on states of a
-    FlatWalk: its inputs and memory recorded from a run of `duration` seconds, sampled with every swing and
-    support-change tick weighed as often as they occur."""
+    """tick_walk, tick_walk_snopt, tick_walk_hqp: the tick (ControllerTick.StepVectors, without the framework; the
+    default, with min_friction by SNOPT, with formulation hqp) on states of a FlatWalk: its inputs and memory
+    recorded from a run of `duration` seconds, sampled with every swing and support-change tick weighed as often
+    as they occur."""
     from pydrake.systems.analysis import Simulator
 
     from hosc.control.hybrid_osc import ControllerTick
@@ -276,9 +280,20 @@ def _walk_tick_times_ns(samples: int, duration: float = 8.0) -> dict[str, list[i
         q_joint_nominal=tick._q_joint_nominal,
         terrain=tick._terrain,
     )
+    hqp = ControllerTick(
+        model=RobotModel(),
+        config=dc.replace(config, formulation="hqp"),
+        q_joint_nominal=tick._q_joint_nominal,
+        terrain=tick._terrain,
+    )
     times = {}
     # Timed as the controller steps (StepVectors, the memory as its context's vector).
-    for name, step in (("tick_walk", tick.StepVectors), ("tick_walk_snopt", snopt.StepVectors)):
+    steps = (
+        ("tick_walk", tick.StepVectors),
+        ("tick_walk_snopt", snopt.StepVectors),
+        ("tick_walk_hqp", hqp.StepVectors),
+    )
+    for name, step in steps:
         for inputs, memory in chosen[:5]:
             step(inputs, memory)
         samples_ns = []
