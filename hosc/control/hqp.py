@@ -32,6 +32,8 @@ from hosc.linalg import svd
 
 # A step that misses an inequality by less than this keeps it [the rows' units: N, N m].
 FEASIBILITY_TOLERANCE = 1e-9
+# An inequality within this of its bound counts as active: DAQP's primal feasibility tolerance (its default).
+ACTIVE_TOLERANCE = 1e-6
 # The QPs' Hessian is B^T B + REGULARIZATION (1 + |B|^2) I over the null space's coordinates: DAQP needs it
 # positive definite, and the level's freedom that its rows leave (null(B)) belongs to the levels below.
 REGULARIZATION = 1e-8
@@ -169,6 +171,10 @@ class Hierarchy:
         if equalities.A.shape[0]:
             z, self.Z, _ = _null_space_step(equalities.A, equalities.b, self.tolerance)
             self.x = z
+
+    def ActiveCount(self) -> int:
+        """The inequalities active at x: within ACTIVE_TOLERANCE of their bounds."""
+        return int(np.count_nonzero(self._violation(self.x) >= -ACTIVE_TOLERANCE))
 
     def _violation(self, x: np.ndarray) -> np.ndarray:
         return self.G @ x - self.g

@@ -171,6 +171,7 @@ class ControllerTick(ReferenceTick):
         self._task_rank_index = [self._diagnostics_index_of[f"{name}_rank"] for name in names]
         self._task_residual_index = [self._diagnostics_index_of[f"{name}_residual"] for name in names]
         self._task_error_index = [self._diagnostics_index_of[f"{name}_error"] for name in names]
+        self._task_bounded_index = [self._diagnostics_index_of[f"{name}_bounded"] for name in names]
         start = self._diagnostics_index_of[f"saturation_{JOINTS[0]}"]
         self._saturation_index = slice(start, start + NUM_JOINTS)
         self._hybrid = config.mode == "hybrid"

@@ -292,6 +292,7 @@ class ReferenceTick:
             report = hierarchy.Level(over_x(task_terms.J), task_terms.r_dd_desired - task_terms.Jdot_v)
             d[self._task_rank_index[k]] = report.rank
             d[self._task_residual_index[k]] = report.residual
+            d[self._task_bounded_index[k]] = float(report.bounded)
         hierarchy.Level(np.eye(n, n + 3 * c), np.zeros(n))  # q_dd's least norm, as Algorithm 1 leaves it
         qdd = hierarchy.x[:n].copy()
         solution = self._inverse_dynamics(state, J_s, qdd, support_qr)
@@ -307,6 +308,8 @@ class ReferenceTick:
         d[-NUM_VELOCITIES:] = x[:n]
         work.previous_qdd = x[:n].copy()
         work.hqp_bounded = any(report.bounded for report in hierarchy.reports)
+        d[index["hqp_relaxed"]] = float(hierarchy.relaxed)
+        d[index["hqp_active_constraints"]] = float(hierarchy.ActiveCount())
         work.hqp_relaxed = hierarchy.relaxed
         work.hqp_failures = hierarchy.qp_failures
         if not _all_finite(tau):

@@ -50,6 +50,9 @@ def MakeDiagnosticsView(task_names):
     names = ["status", "num_support", "torque_rank", "internal_force_dim", "tick_us", "tick_inputs_us"]
     names += ["allocator_fallback", "allocator_fallbacks", "mu_required_max", "mu_required_true_max"]
     names += ["load_progress"]
+    # controller.formulation hqp: 1 where the limits could not all hold this tick and were moved by their least
+    # violation, and the limits active at the solution (0 for the cascade).
+    names += ["hqp_relaxed", "hqp_active_constraints"]
     # The torque limit's stage: per joint the torque it removed, tau_allocated - tau_applied [N m] (0: not
     # saturated).
     names += [f"saturation_{joint}" for joint in JOINTS]
@@ -57,6 +60,7 @@ def MakeDiagnosticsView(task_names):
     names += [f"{task}_rank" for task in task_names]
     names += [f"{task}_residual" for task in task_names]
     names += [f"{task}_error" for task in task_names]
+    names += [f"{task}_bounded" for task in task_names]  # hqp: 1 where the limits bound the task's level
     names += [f"qdd_{i}" for i in range(NUM_VELOCITIES)]
     return namedview("Diagnostics", names)
 

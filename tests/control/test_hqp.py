@@ -177,6 +177,9 @@ def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_
         if (inequalities.G @ x_cascade - inequalities.g).max() < -PRIMAL_TOLERANCE:
             free += 1
             np.testing.assert_allclose(outputs.tau, cascade.tau, rtol=0, atol=SAME_TORQUE, err_msg=label)
+            # No level was bounded (the cascade's solution shows each could reach its optimum), none relaxed.
+            bounded = [outputs.diagnostics[index[f"{task.name}_bounded"]] for task in ticks["hqp"].tasks]
+            assert not any(bounded) and outputs.diagnostics[index["hqp_relaxed"]] == 0.0, label
         else:
             bound += 1
             assert (inequalities.G @ x_hqp - inequalities.g).max() <= PRIMAL_TOLERANCE, label
