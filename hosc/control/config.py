@@ -108,7 +108,7 @@ class ControllerConfig(AllocatorConfig):
     # with the contact limits after the fact (the paper's); `hqp`, the tasks as priority levels of one hierarchy
     # over the accelerations and the contact forces with every support foot pressing at least min_normal_force
     # within its friction cone at mu_safety, and the torques within the effort limits, at every level
-    # (hosc.control.hqp; docs/hqp.md). hqp runs on the numpy path (implementation reference) for now.
+    # (hosc.control.hqp; docs/hqp.md).
     formulation: str = "cascade"
 
     def validate(self, prefix: str = "controller") -> None:

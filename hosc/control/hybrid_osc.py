@@ -175,8 +175,9 @@ class ControllerTick(ReferenceTick):
         start = self._diagnostics_index_of[f"saturation_{JOINTS[0]}"]
         self._saturation_index = slice(start, start + NUM_JOINTS)
         self._hybrid = config.mode == "hybrid"
-        # The hierarchical formulation runs on the numpy path for now.
-        self.compiled = config.implementation == "compiled" and config.formulation == "cascade"
+        self.compiled = config.implementation == "compiled"
+        # formulation hqp on the compiled path: begin and finish compiled, the hierarchy (hosc.control.hqp) between.
+        self._hqp = config.formulation == "hqp"
         # The force methods whose closed form the compiled tick computes itself; the others (and, with limit_torques
         # or unilateral, which may need a QP, the unguarded ones) go through the allocator, as in the reference.
         force_method = FORCE_METHODS[config.force_method]
@@ -354,7 +355,12 @@ class ControllerTick(ReferenceTick):
         )
         raw_inputs, settings, raw_work = tuple(arrays), self._raw_settings, self._raw_work
         try:
-            if not self._python_rows:
+            if self._hqp:
+                status = kernels.begin(raw_inputs, memory, settings, self._tree, raw_work)
+                if status == STATUS_OK:
+                    status = self._compiled_hqp(arrays, memory, work)
+                kernels.finish(status, raw_inputs, memory, settings, raw_work)
+            elif not self._python_rows:
                 status = kernels.step(raw_inputs, memory, self._raw_no_given, settings, self._tree, raw_work)
             else:
                 status = kernels.begin(raw_inputs, memory, settings, self._tree, raw_work)
@@ -495,17 +501,44 @@ class ControllerTick(ReferenceTick):
         qdd = out[kernels.OUT_QDD : kernels.OUT_QDD + NUM_VELOCITIES].copy()
         motion_forces = (F_sm, A, tangential)
         tau = self._allocate(state, qdd, solution, None, arrays.transition, work.d, counts, motion=motion_forces)
+        self._count_into_memory(counts, memory, work.memory_out)
+        if not _all_finite(tau):
+            return STATUS_NOT_FINITE
+        work.tau[:] = tau
+        return STATUS_OK
+
+    def _compiled_hqp(self, arrays, memory: np.ndarray, work) -> float:
+        """formulation hqp after the compiled begin: the hierarchy (ReferenceTick._solve_hqp) on the kinematics,
+        dynamics and V-B's accelerations begin computed, its counts into the next memory. Returns the status."""
+        state = self._task_state(arrays, work)
+        state.model = _ModelAtState(self._model, work.q, arrays.v)  # for a task that asks the model
+        counts = TickWork(
+            foot_contact=arrays.contact,
+            tau_measured=arrays.tau_measured,
+            q_history=None,
+            q_history_count=0,
+            measured_qdd=work.measured_qdd,
+            previous_qdd=memory[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES],
+        )
+        tau, d = self._solve_hqp(state, arrays.transition, work.d, counts)
         next_memory = work.memory_out
+        self._count_into_memory(counts, memory, next_memory)
+        next_memory[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES] = counts.previous_qdd
+        next_memory[kernels.MEM_HQP_BOUNDED] += counts.hqp_bounded
+        next_memory[kernels.MEM_HQP_RELAXED] += counts.hqp_relaxed
+        next_memory[kernels.MEM_HQP_FAILURES] += counts.hqp_failures
+        work.tau[:] = tau
+        return d[self._diagnostics_index_of["status"]]
+
+    @staticmethod
+    def _count_into_memory(counts: TickWork, memory: np.ndarray, next_memory: np.ndarray) -> None:
+        """The allocator's counts of a tick's Python stage, and the friction it required, into the next memory."""
         next_memory[kernels.MEM_FALLBACKS] += counts.fallbacks
         next_memory[kernels.MEM_TORQUE_LIMITED] += counts.torque_limited
         next_memory[kernels.MEM_TORQUE_INFEASIBLE] += counts.torque_infeasible
         next_memory[kernels.MEM_NORMAL_LIMITED] += counts.normal_limited
         if counts.required_mu is not None:
             next_memory[kernels.MEM_REQUIRED_MU_MAX] = max(memory[kernels.MEM_REQUIRED_MU_MAX], counts.required_mu)
-        if not _all_finite(tau):
-            return STATUS_NOT_FINITE
-        work.tau[:] = tau
-        return STATUS_OK
 
     def CalcTorques(self, q, v, support, base_ref, foot_ref, transition=None, memory: TickMemory | None = None):
         """(tau, diagnostics) of one tick from a fresh memory (or the given one), with every planned support

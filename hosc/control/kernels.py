@@ -720,6 +720,9 @@ MEM_TORQUE_INFEASIBLE = MEMORY.start("allocator_torque_infeasible")
 MEM_SATURATED_TICKS = MEMORY.start("torque_saturated_ticks")
 MEM_SATURATION_MAX = MEMORY.start("torque_saturation_max")
 MEM_NORMAL_LIMITED = MEMORY.start("allocator_normal_limited")
+MEM_HQP_BOUNDED = MEMORY.start("hqp_bounded_ticks")
+MEM_HQP_RELAXED = MEMORY.start("hqp_relaxed_ticks")
+MEM_HQP_FAILURES = MEMORY.start("hqp_qp_failures")
 MEMORY_SIZE = MEMORY.size
 # StepSettings.layout: where the diagnostics' entries are (MakeDiagnosticsView's order).
 D_STATUS = 0

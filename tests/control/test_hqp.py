@@ -196,3 +196,44 @@ def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_
         assert np.all(np.abs(outputs.tau) <= ticks["hqp"]._settings.effort_limit + PRIMAL_TOLERANCE), label
     # Coverage: each kind of state is there in numbers.
     assert free >= 25 and bound >= 5, (free, bound)
+
+
+@pytest.mark.parametrize("scenario_name", SCENARIOS)
+def test_hqp_on_the_compiled_stages_is_hqp_on_the_reference_path(scenario_name):
+    # The compiled path runs the same hierarchy on the compiled tick's kinematics and dynamics, which agree with
+    # Drake's to rounding; the tolerances are the compiled cascade's against the reference (test_recorded_ticks):
+    # a few hundred ulps of torques up to a few hundred N m, and of diagnostics up to ~1e3 in their units. Where
+    # a level is bounded, DAQP's active-set solution is exact to rounding too.
+    scenario = load_scenario(scenario_name=scenario_name)
+    terrain = Terrain(scenario.terrain)
+    q0 = MakeInitialPositions(scenario.initial_state, terrain)
+    model = RobotModel(mass_scale=scenario.controller.model_mass_scale)
+    ticks = {
+        implementation: ControllerTick(
+            model=model,
+            config=dc.replace(scenario.controller, implementation=implementation, formulation="hqp"),
+            q_joint_nominal=q0[7:],
+            terrain=terrain,
+        )
+        for implementation in ("reference", "compiled")
+    }
+    assert ticks["compiled"].compiled and not ticks["reference"].compiled
+    index = ticks["reference"]._diagnostics_index_of
+    timings = [index["tick_us"], index["tick_inputs_us"]]
+    inputs, memories = recorded_ticks(scenario_name)
+    bounded = 0
+    for k, (x, vector) in enumerate(zip(inputs, memories, strict=True)):
+        memory = TickMemory.from_vector(vector)
+        (expected, expected_memory), (outputs, next_memory) = (
+            ticks[name].Step(x, memory) for name in ("reference", "compiled")
+        )
+        label = f"{scenario_name} state {k}"
+        np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=1e-9, err_msg=label)
+        d, d_expected = outputs.diagnostics.copy(), expected.diagnostics.copy()
+        d[timings] = d_expected[timings] = 0.0
+        np.testing.assert_allclose(d, d_expected, rtol=0, atol=1e-8, err_msg=label)
+        np.testing.assert_allclose(
+            next_memory.to_vector(), expected_memory.to_vector(), rtol=0, atol=1e-8, err_msg=label
+        )
+        bounded += any(d[index[f"{task.name}_bounded"]] for task in ticks["reference"].tasks)
+    assert bounded >= 1 or scenario_name == "FlatWalk"  # at its mu_safety no FlatWalk state bounds a task
