@@ -444,14 +444,7 @@ class ControllerTick(ReferenceTick):
         qdd_k, P = _NO_VALUES, _NO_ROWS
         support = state.support
         if self._hybrid and not support.all() and self._config.compensation == "estimated":
-            work_terms = TickWork(
-                foot_contact=arrays.contact,
-                tau_measured=arrays.tau_measured,
-                q_history=None,
-                q_history_count=0,
-                measured_qdd=work.measured_qdd,
-                previous_qdd=None,
-            )
+            work_terms = self._stage_work(arrays, measured_qdd=work.measured_qdd)
             qdd_k = self._swing_joint_task(state, work_terms).r_dd_desired
         if self._config.projection != "qr":
             J_s = state.foot_jacobians[support].reshape(-1, NUM_VELOCITIES)
@@ -489,14 +482,7 @@ class ControllerTick(ReferenceTick):
         tangential = motion[start : start + r].copy() if self._program_start else None
         tau_m = motion[kernels.MOTION_TAU_M : kernels.MOTION_TAU_M + NUM_JOINTS].copy()
         solution = InverseDynamicsResult(tau_m=tau_m, N_P=N_P, P=None, rank=int(out[kernels.OUT_TORQUE_RANK]))
-        counts = TickWork(
-            foot_contact=arrays.contact,
-            tau_measured=arrays.tau_measured,
-            q_history=None,
-            q_history_count=0,
-            measured_qdd=None,
-            previous_qdd=None,
-        )
+        counts = self._stage_work(arrays)
         state = self._task_state(arrays, work)
         qdd = out[kernels.OUT_QDD : kernels.OUT_QDD + NUM_VELOCITIES].copy()
         motion_forces = (F_sm, A, tangential)
@@ -512,14 +498,8 @@ class ControllerTick(ReferenceTick):
         dynamics and V-B's accelerations begin computed, its counts into the next memory. Returns the status."""
         state = self._task_state(arrays, work)
         state.model = _ModelAtState(self._model, work.q, arrays.v)  # for a task that asks the model
-        counts = TickWork(
-            foot_contact=arrays.contact,
-            tau_measured=arrays.tau_measured,
-            q_history=None,
-            q_history_count=0,
-            measured_qdd=work.measured_qdd,
-            previous_qdd=memory[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES],
-        )
+        previous_qdd = memory[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES]
+        counts = self._stage_work(arrays, measured_qdd=work.measured_qdd, previous_qdd=previous_qdd)
         tau, d = self._solve_hqp(state, arrays.transition, work.d, counts)
         next_memory = work.memory_out
         self._count_into_memory(counts, memory, next_memory)
@@ -529,6 +509,18 @@ class ControllerTick(ReferenceTick):
         next_memory[kernels.MEM_HQP_FAILURES] += counts.hqp_failures
         work.tau[:] = tau
         return d[self._diagnostics_index_of["status"]]
+
+    @staticmethod
+    def _stage_work(arrays, measured_qdd=None, previous_qdd=None) -> TickWork:
+        """The TickWork of a Python stage between the compiled ones: what it reads of the tick and what it counts."""
+        return TickWork(
+            foot_contact=arrays.contact,
+            tau_measured=arrays.tau_measured,
+            q_history=None,
+            q_history_count=0,
+            measured_qdd=measured_qdd,
+            previous_qdd=previous_qdd,
+        )
 
     @staticmethod
     def _count_into_memory(counts: TickWork, memory: np.ndarray, next_memory: np.ndarray) -> None:
