@@ -375,9 +375,7 @@ class ControllerTick(ReferenceTick):
         except np.linalg.LinAlgError:
             # As the reference handles it: joint damping, the swing legs' references computed anyway.
             if self._hybrid:
-                kernels.swing_joint_references_into(
-                    work.q, arrays.v, work.support, work.foot_ref, work.jacobians, *self._joint_references()
-                )
+                self._swing_leg_references(arrays, work)
             kernels.finish(STATUS_NOT_FINITE, raw_inputs, memory, settings, raw_work)
         d = work.d.copy()
         d[self._diagnostics_index_of["tick_us"]] = (time.perf_counter() - start) * 1e6
@@ -390,6 +388,18 @@ class ControllerTick(ReferenceTick):
 
     def _joint_references(self):
         return tuple(self._out[k : k + NUM_JOINTS] for k in _JOINT_REFERENCE_OUTPUTS)
+
+    def _swing_leg_references(self, arrays, work) -> None:
+        """The swing legs' joint references (inverse kinematics of their foot references) into the tick's
+        outputs, every other joint at its angle, at rest, torque controlled: as the compiled solve stage makes them
+        where a tick does not reach it."""
+        q_desired, v_desired, joint_mode = self._joint_references()
+        q_desired[:] = work.q[7:]
+        v_desired[:] = 0.0
+        joint_mode[:] = 0.0
+        kernels.swing_joint_references_into(
+            work.q, arrays.v, work.support, work.foot_ref, work.jacobians, q_desired, v_desired, joint_mode
+        )
 
     def _task_state(self, arrays, work) -> TaskState:
         """The tick's TaskState: one object over the work arrays, which begin() fills in place, with this tick's
@@ -494,8 +504,11 @@ class ControllerTick(ReferenceTick):
         return STATUS_OK
 
     def _compiled_hqp(self, arrays, memory: np.ndarray, work) -> float:
-        """formulation hqp after the compiled begin: the hierarchy (ReferenceTick._solve_hqp) on the kinematics,
-        dynamics and V-B's accelerations begin computed, its counts into the next memory. Returns the status."""
+        """formulation hqp after the compiled begin: the swing legs' inverse kinematics (hybrid mode), then the
+        hierarchy (ReferenceTick._solve_hqp) on the kinematics, dynamics and V-B's accelerations begin computed, its
+        counts into the next memory. Returns the status."""
+        if self._hybrid:  # the swing legs' references, which the cascade's solve stage computes
+            self._swing_leg_references(arrays, work)
         state = self._task_state(arrays, work)
         state.model = _ModelAtState(self._model, work.q, arrays.v)  # for a task that asks the model
         previous_qdd = memory[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES]

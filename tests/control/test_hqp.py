@@ -235,5 +235,10 @@ def test_hqp_on_the_compiled_stages_is_hqp_on_the_reference_path(scenario_name):
         np.testing.assert_allclose(
             next_memory.to_vector(), expected_memory.to_vector(), rtol=0, atol=1e-8, err_msg=label
         )
+        for name in ("q_desired", "v_desired", "joint_mode"):  # the swing legs' position loops' references
+            value, value_expected = getattr(outputs, name), getattr(expected, name)
+            assert (value is None) == (value_expected is None), f"{name}, {label}"
+            if value is not None:
+                np.testing.assert_allclose(value, value_expected, rtol=0, atol=1e-9, err_msg=f"{name}, {label}")
         bounded += any(d[index[f"{task.name}_bounded"]] for task in ticks["reference"].tasks)
     assert bounded >= 1 or scenario_name == "FlatWalk"  # at its mu_safety no FlatWalk state bounds a task
