@@ -45,10 +45,8 @@ _NO_BOUND = -1e30
 # The friction cone as the regular polygon inscribed in it, with this many faces: its vertices lie on the cone, so
 # a force within it needs at most mu (a four-faced pyramid about the tangents would allow mu sqrt(2)).
 FRICTION_FACETS = 8
-_FACET_DIRECTIONS = [
-    (np.cos(2 * np.pi * (k + 0.5) / FRICTION_FACETS), np.sin(2 * np.pi * (k + 0.5) / FRICTION_FACETS))
-    for k in range(FRICTION_FACETS)
-]
+_FACET_ANGLES = 2 * np.pi * (np.arange(FRICTION_FACETS) + 0.5) / FRICTION_FACETS
+_FACET_DIRECTIONS = np.column_stack([np.cos(_FACET_ANGLES), np.sin(_FACET_ANGLES)])  # (faces, 2) about t1, t2
 _FACET_DISTANCE = np.cos(np.pi / FRICTION_FACETS)
 
 
@@ -100,25 +98,24 @@ def ContactInequalities(
     |tau| <= torque_limit for the torques of Eq. (1)."""
     n = M.shape[0]
     c = frames.shape[0]
-    rows = []
-    for i in range(c):
-        t1, t2, normal = frames[i, :, 0], frames[i, :, 1], frames[i, :, 2]
-        foot = np.empty((1 + FRICTION_FACETS, 3))
-        foot[0] = normal  # n . F_i <= -min_normal_force
-        for k, (cos, sin) in enumerate(_FACET_DIRECTIONS):
-            # (cos t1 + sin t2) . F_i <= -mu cos(pi / FRICTION_FACETS) n . F_i: a face of the polygon inscribed
-            # in the cone |F_t| <= -mu n . F_i, so that the ratio stays within mu in every direction.
-            foot[1 + k] = cos * t1 + sin * t2 + _FACET_DISTANCE * mu * normal
-        block = np.zeros((1 + FRICTION_FACETS, n + 3 * c))
-        block[:, n + 3 * i : n + 3 * i + 3] = foot
-        rows.append(block)
-    bounds = np.zeros((c, 1 + FRICTION_FACETS))
-    bounds[:, 0] = -np.broadcast_to(np.asarray(min_normal_force, dtype=float), (c,))
-    bounds = bounds.ravel()
+    rows = 1 + FRICTION_FACETS
+    # Per foot: n . F_i <= -min_normal_force; then for each face, (cos t1 + sin t2) . F_i <= -mu cos(pi / faces)
+    # n . F_i, a face of the polygon inscribed in the cone |F_t| <= -mu n . F_i, so the ratio stays within mu in
+    # every direction.
+    tangents, normals = frames[:, :, :2], frames[:, :, 2]  # (c, 3, 2), (c, 3)
+    feet = np.empty((c, rows, 3))
+    feet[:, 0] = normals
+    feet[:, 1:] = np.einsum("fk,cjk->cfj", _FACET_DIRECTIONS, tangents) + (_FACET_DISTANCE * mu) * normals[:, None]
     T, t = EquationOfMotionRows(M, h, J_s)
+    G = np.zeros((c * rows + 2 * (n - 6), n + 3 * c))
+    for i in range(c):
+        G[i * rows : (i + 1) * rows, n + 3 * i : n + 3 * i + 3] = feet[i]
+    G[c * rows : c * rows + n - 6] = T[6:]
+    G[c * rows + n - 6 :] = -T[6:]
+    bounds = np.zeros((c, rows))
+    bounds[:, 0] = -np.broadcast_to(np.asarray(min_normal_force, dtype=float), (c,))
     limit = np.asarray(torque_limit, dtype=float)
-    G = np.vstack(rows + [T[6:], -T[6:]])
-    g = np.concatenate([bounds, limit - t[6:], limit + t[6:]])
+    g = np.concatenate([bounds.ravel(), limit - t[6:], limit + t[6:]])
     return Inequalities(G, g)
 
 
