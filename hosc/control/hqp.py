@@ -28,7 +28,7 @@ import dataclasses as dc
 import daqp
 import numpy as np
 
-from hosc.linalg import svd
+from hosc.control.task_prioritization import LeastNormStep
 
 # A step that misses an inequality by less than this keeps it [the rows' units: N, N m].
 FEASIBILITY_TOLERANCE = 1e-9
@@ -131,16 +131,6 @@ def Torques(M: np.ndarray, h: np.ndarray, J_s: np.ndarray, x: np.ndarray) -> np.
     return T[6:] @ x + t[6:]
 
 
-def _null_space_step(B: np.ndarray, e: np.ndarray, tolerance: float):
-    """Algorithm 1's step for rows B over the null space's coordinates: (the least-norm least-squares z of
-    B z = e with singular values at or below the tolerance counted as zero, the basis of B's null space, rank)."""
-    U, sigma, Vt = svd(B)
-    bound = tolerance * max(sigma[0] if len(sigma) else 0.0, 1.0)
-    rank = int(np.count_nonzero(sigma > bound))
-    z = Vt[:rank].T @ ((U[:, :rank].T @ e) / sigma[:rank])
-    return z, Vt[rank:].T, rank
-
-
 class Hierarchy:
     """The levels of one solve, added in priority order (Level), over the equalities and inequalities that hold at
     every level. x is the solution so far: the whole solution once the last level is in.
@@ -166,7 +156,7 @@ class Hierarchy:
         self.x = np.zeros(N)
         self.Z = np.eye(N)
         if equalities.A.shape[0]:
-            z, self.Z, _ = _null_space_step(equalities.A, equalities.b, self.tolerance)
+            z, self.Z, _ = LeastNormStep(equalities.A, equalities.b, self.tolerance)
             self.x = z
 
     def ActiveCount(self) -> int:
@@ -181,12 +171,12 @@ class Hierarchy:
         Z = self.Z
         if Z.shape[1] == 0:
             r = A @ self.x - b
-            report = LevelReport(0, False, int(self.active.sum()), float(np.sqrt(r @ r)))
+            report = LevelReport(0, False, self.ActiveCount(), float(np.sqrt(r @ r)))
             self.reports.append(report)
             return report
         B = A @ Z
         e = b - A @ self.x
-        z, null_basis, rank = _null_space_step(B, e, self.tolerance)
+        z, null_basis, rank = LeastNormStep(B, e, self.tolerance)
         bounded = False
         if self._violation(self.x + Z @ z).max(initial=0.0) > FEASIBILITY_TOLERANCE:
             # Algorithm 1's step leaves the inequalities. Its rows' values may still be reached at another point
@@ -205,7 +195,7 @@ class Hierarchy:
         self.x = self.x + Z @ z
         self.Z = Z @ null_basis
         r = A @ self.x - b
-        report = LevelReport(rank, bounded, int(self.active.sum()), float(np.sqrt(r @ r)))
+        report = LevelReport(rank, bounded, self.ActiveCount(), float(np.sqrt(r @ r)))
         self.reports.append(report)
         return report
 

@@ -496,7 +496,7 @@ class ControllerTick(ReferenceTick):
         state = self._task_state(arrays, work)
         qdd = out[kernels.OUT_QDD : kernels.OUT_QDD + NUM_VELOCITIES].copy()
         motion_forces = (F_sm, A, tangential)
-        tau = self._allocate(state, qdd, solution, None, arrays.transition, work.d, counts, motion=motion_forces)
+        tau, _ = self._allocate(state, qdd, solution, None, arrays.transition, work.d, counts, motion=motion_forces)
         self._count_into_memory(counts, memory, work.memory_out)
         if not _all_finite(tau):
             return STATUS_NOT_FINITE
@@ -560,8 +560,8 @@ class ControllerTick(ReferenceTick):
         return outputs.tau, outputs.diagnostics
 
     def _allocate(self, state: TaskState, qdd, solution, support_qr, transition, d, work: TickWork, motion=None):
-        """Sec. VI: tau = tau_m + N_P tau_0 by the force method, blended across support changes (Eq. 33).
-        motion: (F_sm, A, tau_0 of the closed form 29) if already computed."""
+        """Sec. VI: (tau = tau_m + N_P tau_0, the support feet's forces F_s) by the force method, blended across
+        support changes (Eq. 33). motion: (F_sm, A, tau_0 of the closed form 29) if already computed."""
         index = self._diagnostics_index_of
         support = state.support
         legs = np.flatnonzero(support)
@@ -608,8 +608,9 @@ class ControllerTick(ReferenceTick):
                 )
 
             tau_0 = w_4 * tau_0 + sum(w * unloaded(feet) for w, feet in ((w_i, landed), (w_j, lifting)) if w > 0.0)
-        self._record_forces(F_sm + A @ tau_0, legs, frames, true_normals if flat else None, d, work)
-        return solution.tau_m + solution.N_P @ tau_0
+        F_s = F_sm + A @ tau_0
+        self._record_forces(F_s, legs, frames, true_normals if flat else None, d, work)
+        return solution.tau_m + solution.N_P @ tau_0, F_s
 
     def _record_forces(self, F_s, legs, frames, true_normals, d, work: TickWork) -> None:
         """The support feet's forces F_s and the friction they need (about the frames' normals, and the terrain's

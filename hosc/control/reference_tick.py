@@ -210,7 +210,7 @@ class ReferenceTick:
         d[index["internal_force_dim"]] = solution.N_P.shape[1]
         if not _all_finite(solution.tau_m):
             return self._fallback(v, d, STATUS_NOT_FINITE)
-        tau = self._allocate(state, qdd, solution, support_qr, transition, d, work)
+        tau, _ = self._allocate(state, qdd, solution, support_qr, transition, d, work)
         if not _all_finite(tau):
             return self._fallback(v, d, STATUS_NOT_FINITE)
         d[index["status"]] = STATUS_OK
@@ -296,9 +296,7 @@ class ReferenceTick:
         hierarchy.Level(np.eye(n, n + 3 * c), np.zeros(n))  # q_dd's least norm, as Algorithm 1 leaves it
         qdd = hierarchy.x[:n].copy()
         solution = self._inverse_dynamics(state, J_s, qdd, support_qr)
-        self._allocate(state, qdd, solution, support_qr, transition, d, work)
-        start = index["F_LF_x"]
-        target = np.concatenate([d[start + 3 * leg : start + 3 * leg + 3] for leg in legs])
+        _, target = self._allocate(state, qdd, solution, support_qr, transition, d, work)
         D_T = TangentialSelection(frames, self._foot_weights[legs])
         hierarchy.Level(np.hstack([np.zeros((2 * c, n)), D_T]), D_T @ target)
         hierarchy.Level(np.eye(3 * c, n + 3 * c, n), target)

@@ -73,12 +73,8 @@ def PrioritizeTasks(
             continue
         JZ = task.J if Z is None else task.J @ Z
         error = task.r_dd_desired - task.Jdot_v - task.J @ qdd
-        U, sigma, Vt = svd(JZ)
-        tolerance = singular_value_tolerance * max(sigma[0] if len(sigma) else 0.0, 1.0)
-        rank = int(np.count_nonzero(sigma > tolerance))
-        step = Vt[:rank].T @ ((U[:, :rank].T @ error) / sigma[:rank])
+        step, null_basis, rank = LeastNormStep(JZ, error, singular_value_tolerance)
         qdd += step if Z is None else Z @ step
-        null_basis = Vt[rank:].T
         Z = null_basis if Z is None else Z @ null_basis
         ranks.append(rank)
         dims.append(Z.shape[1])
@@ -87,6 +83,17 @@ def PrioritizeTasks(
         r = task.J @ qdd + task.Jdot_v - task.r_dd_desired
         residuals.append(math.sqrt(r @ r))
     return PrioritizationResult(qdd=qdd, ranks=ranks, null_space_dims=dims, residuals=residuals)
+
+
+def LeastNormStep(B: np.ndarray, e: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """(the least-norm least-squares z of B z = e, an orthonormal basis of B's null space, B's rank), with singular
+    values at or below tolerance * max(1, largest) counted as zero (errata 4): Algorithm 1's step in a null space's
+    coordinates."""
+    U, sigma, Vt = svd(B)
+    bound = tolerance * max(sigma[0] if len(sigma) else 0.0, 1.0)
+    rank = int(np.count_nonzero(sigma > bound))
+    z = Vt[:rank].T @ ((U[:, :rank].T @ e) / sigma[:rank])
+    return z, Vt[rank:].T, rank
 
 
 def PdAcceleration(

@@ -89,7 +89,8 @@ def test_an_unknown_formulation_is_named():
         load_scenario(scenario_name="FlatWalk", scenario_text="{controller: {formulation: qp}}")
 
 
-def _ticks(scenario_name, mu_safety=None):
+def _ticks(scenario_name, variants: dict, mu_safety=None):
+    """(scenario, terrain, model, {name: ControllerTick}) with one tick per variant: its controller fields."""
     scenario = load_scenario(scenario_name=scenario_name)
     if mu_safety is not None:
         scenario = dc.replace(scenario, controller=dc.replace(scenario.controller, mu_safety=mu_safety))
@@ -97,13 +98,13 @@ def _ticks(scenario_name, mu_safety=None):
     q0 = MakeInitialPositions(scenario.initial_state, terrain)
     model = RobotModel(mass_scale=scenario.controller.model_mass_scale)
     ticks = {
-        formulation: ControllerTick(
+        name: ControllerTick(
             model=model,
-            config=dc.replace(scenario.controller, implementation="reference", formulation=formulation),
+            config=dc.replace(scenario.controller, **fields),
             q_joint_nominal=q0[7:],
             terrain=terrain,
         )
-        for formulation in ("cascade", "hqp")
+        for name, fields in variants.items()
     }
     return scenario, terrain, model, ticks
 
@@ -151,7 +152,8 @@ def _limits(scenario, terrain, model, tick, legs, x):
 def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_keeps_them_elsewhere(
     scenario_name, mu_safety
 ):
-    scenario, terrain, model, ticks = _ticks(scenario_name, mu_safety)
+    formulations = {name: {"implementation": "reference", "formulation": name} for name in ("cascade", "hqp")}
+    scenario, terrain, model, ticks = _ticks(scenario_name, formulations, mu_safety)
     index = ticks["cascade"]._diagnostics_index_of
     forces = index["F_LF_x"]
     inputs, memories = recorded_ticks(scenario_name)
@@ -204,19 +206,8 @@ def test_hqp_on_the_compiled_stages_is_hqp_on_the_reference_path(scenario_name):
     # Drake's to rounding; the tolerances are the compiled cascade's against the reference (test_recorded_ticks):
     # a few hundred ulps of torques up to a few hundred N m, and of diagnostics up to ~1e3 in their units. Where
     # a level is bounded, DAQP's active-set solution is exact to rounding too.
-    scenario = load_scenario(scenario_name=scenario_name)
-    terrain = Terrain(scenario.terrain)
-    q0 = MakeInitialPositions(scenario.initial_state, terrain)
-    model = RobotModel(mass_scale=scenario.controller.model_mass_scale)
-    ticks = {
-        implementation: ControllerTick(
-            model=model,
-            config=dc.replace(scenario.controller, implementation=implementation, formulation="hqp"),
-            q_joint_nominal=q0[7:],
-            terrain=terrain,
-        )
-        for implementation in ("reference", "compiled")
-    }
+    implementations = {name: {"implementation": name, "formulation": "hqp"} for name in ("reference", "compiled")}
+    _, _, _, ticks = _ticks(scenario_name, implementations)
     assert ticks["compiled"].compiled and not ticks["reference"].compiled
     index = ticks["reference"]._diagnostics_index_of
     timings = [index["tick_us"], index["tick_inputs_us"]]
