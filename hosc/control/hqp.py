@@ -20,7 +20,9 @@ level reached (its rows' values), which is the hierarchy's meaning: a lower leve
 
 Where the inequalities cannot all hold together with the equalities, the least violation of them is found first
 (in the least-squares sense) and the levels are solved within the limits moved that far; the result says so
-(`relaxed`).
+(`relaxed`). The rows an Inequalities marks `soft` (the joints' torque limits, which the actuators' effort limits
+enforce anyway) are moved first, with the others (the contacts') kept; only where those cannot hold by themselves
+are all moved.
 """
 
 import dataclasses as dc
@@ -37,6 +39,12 @@ ACTIVE_TOLERANCE = 1e-6
 # The QPs' Hessian is B^T B + REGULARIZATION (1 + |B|^2) I over the null space's coordinates: DAQP needs it
 # positive definite, and the level's freedom that its rows leave (null(B)) belongs to the levels below.
 REGULARIZATION = 1e-8
+# Where DAQP fails on the regularized Hessian though the level's QP is feasible (its zero step is: a degenerate
+# vertex, such as a foot at its least normal force on two faces of its friction polygon, with the regularization's
+# condition number near 1 / REGULARIZATION), the QP is solved again on B^T B itself by DAQP's proximal-point
+# iterations with this weight (https://darnstrom.github.io/daqp/parameters, eps_prox): on such QPs recorded from
+# RoughWalk, 46 of 46 solve so, against 9 of 46 with the regularized Hessian and a cold start.
+PROXIMAL_WEIGHT = 1e-3
 # DAQP's exit flags (https://darnstrom.github.io/daqp/parameters): 1 optimal, 2 soft optimal, -1 infeasible,
 # -2 cycling, -3 unbounded, -4 iteration limit, -5 nonconvex, -6 initial point infeasible.
 _DAQP_OPTIMAL = (1, 2)
@@ -71,10 +79,12 @@ class Equalities:
 
 @dc.dataclass
 class Inequalities:
-    """Rows that hold at every level: G x <= g."""
+    """Rows that hold at every level: G x <= g. soft: a bool per row, the rows moved first where they cannot all
+    hold (None: none)."""
 
     G: np.ndarray
     g: np.ndarray
+    soft: np.ndarray | None = None
 
 
 def EquationOfMotionRows(M: np.ndarray, h: np.ndarray, J_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -91,11 +101,14 @@ def ContactInequalities(
     mu: float,
     min_normal_force,
     torque_limit: np.ndarray,
+    torque_joints: np.ndarray | None = None,
 ) -> Inequalities:
     """G x <= g for x = [q_dd; F_s]: per support foot (frames c x 3 x 3, columns two tangents and the normal) the
     ground's reaction -F_i presses at least min_normal_force (one number, or one per support foot) along the
     normal and stays within the friction cone at mu (the inscribed polygon of FRICTION_FACETS faces); then
-    |tau| <= torque_limit for the torques of Eq. (1)."""
+    |tau| <= torque_limit for the torques of Eq. (1) of the joints `torque_joints` (indices; None: all), the soft
+    rows. In hybrid mode those are the torque-controlled joints: a position-controlled swing joint's torque is its
+    actuator's position loop's, its acceleration an equality."""
     n = M.shape[0]
     c = frames.shape[0]
     rows = 1 + FRICTION_FACETS
@@ -107,16 +120,20 @@ def ContactInequalities(
     feet[:, 0] = normals
     feet[:, 1:] = np.einsum("fk,cjk->cfj", _FACET_DIRECTIONS, tangents) + (_FACET_DISTANCE * mu) * normals[:, None]
     T, t = EquationOfMotionRows(M, h, J_s)
-    G = np.zeros((c * rows + 2 * (n - 6), n + 3 * c))
+    joints = np.arange(n - 6) if torque_joints is None else np.asarray(torque_joints, dtype=np.int64)
+    k = len(joints)
+    G = np.zeros((c * rows + 2 * k, n + 3 * c))
     for i in range(c):
         G[i * rows : (i + 1) * rows, n + 3 * i : n + 3 * i + 3] = feet[i]
-    G[c * rows : c * rows + n - 6] = T[6:]
-    G[c * rows + n - 6 :] = -T[6:]
+    G[c * rows : c * rows + k] = T[6 + joints]
+    G[c * rows + k :] = -T[6 + joints]
     bounds = np.zeros((c, rows))
     bounds[:, 0] = -np.broadcast_to(np.asarray(min_normal_force, dtype=float), (c,))
-    limit = np.asarray(torque_limit, dtype=float)
-    g = np.concatenate([bounds.ravel(), limit - t[6:], limit + t[6:]])
-    return Inequalities(G, g)
+    limit = np.asarray(torque_limit, dtype=float)[joints]
+    g = np.concatenate([bounds.ravel(), limit - t[6 + joints], limit + t[6 + joints]])
+    soft = np.zeros(len(g), dtype=bool)
+    soft[c * rows :] = True
+    return Inequalities(G, g, soft)
 
 
 def BaseEquationRows(M: np.ndarray, h: np.ndarray, J_s: np.ndarray) -> Equalities:
@@ -148,10 +165,13 @@ class Hierarchy:
     ):
         self.tolerance = tolerance
         self.G, self.g = inequalities.G, inequalities.g.copy()
+        soft = inequalities.soft
+        self.soft = np.zeros(len(self.g), dtype=bool) if soft is None else np.asarray(soft, dtype=bool)
         self.active = np.zeros(len(self.g), dtype=bool) if active is None else np.asarray(active, dtype=bool).copy()
         N = self.G.shape[1]
         self.reports: list[LevelReport] = []
         self.relaxed = False  # the inequalities could not all hold; they were moved by their least violation
+        self.relaxed_hard = False  # ... and the soft rows' alone was not enough: every row was moved
         self.qp_failures = 0  # QPs that ended otherwise than optimal (the level's least-squares step was taken)
         self.x = np.zeros(N)
         self.Z = np.eye(N)
@@ -204,16 +224,16 @@ class Hierarchy:
         x's affine set, they are moved by their least violation first. The zero step if the QP fails."""
         m = B.shape[1]
         H = B.T @ B
-        H[np.diag_indices(m)] += REGULARIZATION * (1.0 + np.trace(H))
         f = -B.T @ e
         GZ = np.ascontiguousarray(GZ)
         for _ in range(2):
             room = self.g - self.G @ self.x
-            z, flag, multipliers = _solve_qp(H, f, GZ, room, self.active)
+            z, flag, multipliers = _solve_semidefinite_qp(H, f, GZ, room, self.active, 1.0 + np.trace(H))
             if flag in _DAQP_OPTIMAL:
                 self.active = multipliers > 0.0
                 return z
-            if flag != _DAQP_INFEASIBLE or self.relaxed:
+            # Infeasible where x itself keeps the inequalities is DAQP's failure, not the limits'.
+            if flag != _DAQP_INFEASIBLE or self.relaxed or room.min(initial=0.0) >= -ACTIVE_TOLERANCE:
                 break
             self._relax(GZ, room)
         self.qp_failures += 1
@@ -221,21 +241,48 @@ class Hierarchy:
 
     def _relax(self, GZ: np.ndarray, room: np.ndarray) -> None:
         """Moves the inequalities' bounds by their least violation in x's affine set (least squares over (z, s)
-        with GZ z - s <= room), and x to where it is reached."""
-        m, k = GZ.shape[1], len(room)
-        H = np.eye(m + k)
-        H[:m, :m] *= REGULARIZATION
-        zs, flag, _ = _solve_qp(H, np.zeros(m + k), np.hstack([GZ, -np.eye(k)]), room, np.zeros(k, dtype=bool))
-        if flag not in _DAQP_OPTIMAL:
+        with GZ z - s <= room), and x to where it is reached: the soft rows' alone with the others kept where that
+        can be met, else every row's."""
+        m = GZ.shape[1]
+        zs = None
+        for rows in (self.soft, np.ones(len(room), dtype=bool)):
+            k = int(np.count_nonzero(rows))
+            if k == 0:
+                continue
+            slack = np.zeros((len(room), k))
+            slack[np.flatnonzero(rows), np.arange(k)] = -1.0
+            H = np.zeros((m + k, m + k))
+            H[m:, m:] = np.eye(k)
+            solution, flag, _ = _solve_semidefinite_qp(
+                H, np.zeros(m + k), np.hstack([GZ, slack]), room, np.zeros(len(room), dtype=bool), 1.0
+            )
+            if flag in _DAQP_OPTIMAL:
+                zs = solution
+                self.relaxed_hard = bool(rows.all() and not self.soft.all())
+                break
+        if zs is None:
             self.qp_failures += 1
-            zs = np.zeros(m + k)
+            zs = np.zeros(m)
         self.x = self.x + self.Z @ zs[:m]
         self.g = self.g + np.maximum(self._violation(self.x), 0.0)
         self.relaxed = True
 
 
-def _solve_qp(H, f, A, upper, active):
-    """DAQP on min 1/2 z^T H z + f^T z with A z <= upper, started from the active set `active`."""
+def _solve_semidefinite_qp(H, f, A, upper, active, scale):
+    """min 1/2 z^T H z + f^T z with A z <= upper for H positive semidefinite: DAQP on H + REGULARIZATION scale I
+    from the active set `active`, and where that does not end optimal, on H by proximal-point iterations
+    (PROXIMAL_WEIGHT) from a cold start."""
+    regularized = H.copy()
+    regularized[np.diag_indices(len(f))] += REGULARIZATION * scale
+    z, flag, multipliers = _solve_qp(regularized, f, A, upper, active)
+    if flag not in _DAQP_OPTIMAL:
+        z, flag, multipliers = _solve_qp(H, f, A, upper, np.zeros(len(upper), dtype=bool), PROXIMAL_WEIGHT)
+    return z, flag, multipliers
+
+
+def _solve_qp(H, f, A, upper, active, proximal_weight=None):
+    """DAQP on min 1/2 z^T H z + f^T z with A z <= upper, started from the active set `active` (with
+    proximal_weight: by its proximal-point iterations, for a semidefinite H)."""
     sense = np.where(active, 1, 0).astype(np.int32)
     lower = np.full(len(upper), _NO_BOUND)
     z, _, flag, info = daqp.solve(
@@ -245,5 +292,6 @@ def _solve_qp(H, f, A, upper, active):
         np.ascontiguousarray(upper),
         lower,
         sense,
+        **({} if proximal_weight is None else {"eps_prox": proximal_weight}),
     )
     return np.asarray(z), flag, np.asarray(info["lam"])

@@ -270,6 +270,8 @@ class ReferenceTick:
             mu=config.mu_safety,
             min_normal_force=self._least_normal_forces(state, transition, legs),
             torque_limit=self._settings.effort_limit,
+            # In hybrid mode only the support legs' joints are torque controlled.
+            torque_joints=np.flatnonzero(np.repeat(state.support, 3)) if self._hybrid else None,
         )
 
         def over_x(J):  # rows over q_dd, as rows over x = [q_dd; F_s]
@@ -306,7 +308,7 @@ class ReferenceTick:
         d[-NUM_VELOCITIES:] = x[:n]
         work.previous_qdd = x[:n].copy()
         work.hqp_bounded = any(report.bounded for report in hierarchy.reports)
-        d[index["hqp_relaxed"]] = float(hierarchy.relaxed)
+        d[index["hqp_relaxed"]] = 2.0 if hierarchy.relaxed_hard else float(hierarchy.relaxed)
         d[index["hqp_active_constraints"]] = float(hierarchy.ActiveCount())
         work.hqp_relaxed = hierarchy.relaxed
         work.hqp_failures = hierarchy.qp_failures

@@ -50,8 +50,9 @@ def MakeDiagnosticsView(task_names):
     names = ["status", "num_support", "torque_rank", "internal_force_dim", "tick_us", "tick_inputs_us"]
     names += ["allocator_fallback", "allocator_fallbacks", "mu_required_max", "mu_required_true_max"]
     names += ["load_progress"]
-    # controller.formulation hqp: 1 where the limits could not all hold this tick and were moved by their least
-    # violation, and the limits active at the solution (0 for the cascade).
+    # controller.formulation hqp: 1 where the limits could not all hold this tick and the torque limits were moved
+    # by their least violation, 2 where the contacts' limits had to move too; and the limits active at the
+    # solution (0 for the cascade).
     names += ["hqp_relaxed", "hqp_active_constraints"]
     # The torque limit's stage: per joint the torque it removed, tau_allocated - tau_applied [N m] (0: not
     # saturated).

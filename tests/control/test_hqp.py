@@ -3,6 +3,7 @@ binds, the hierarchy's meaning where one does, and on the recorded walk states (
 cascade's torques where the cascade keeps every limit and the limits kept where it does not."""
 
 import dataclasses as dc
+import os
 import types
 
 import numpy as np
@@ -84,6 +85,71 @@ def test_limits_that_cannot_hold_with_the_equalities_are_moved_by_their_least_vi
     np.testing.assert_allclose(hierarchy.g, [0.0, 2.0], atol=1e-7)
 
 
+def test_soft_limits_are_moved_before_the_others():
+    # x_1 = 0 must hold. The hard row x_2 <= 1 and the soft row x_1 >= 1 with x_2 >= 3 - x_1 ... : x_1 >= 1 cannot
+    # hold, x_2 <= 1 can. Only the soft rows move: x_1 >= 1 by 1, and x_1 + x_2 >= 3 by 2 (x_2 stays at 1).
+    G = np.array([[0.0, 1.0], [-1.0, 0.0], [-1.0, -1.0]])
+    g = np.array([1.0, -1.0, -3.0])
+    soft = np.array([False, True, True])
+    hierarchy = hqp.Hierarchy(hqp.Equalities(np.array([[1.0, 0.0]]), np.array([0.0])), hqp.Inequalities(G, g, soft))
+    hierarchy.Level(np.array([[0.0, 1.0]]), np.array([5.0]))
+    assert hierarchy.relaxed and not hierarchy.relaxed_hard
+    np.testing.assert_allclose(hierarchy.x, [0.0, 1.0], atol=1e-7)
+    np.testing.assert_allclose(hierarchy.g, [1.0, 0.0, -1.0], atol=1e-7)
+    # Where the soft rows cannot make room by themselves (x_2 <= 1 against x_2 >= 2 with x_2 hard too), all move.
+    hard = hqp.Inequalities(np.array([[0.0, 1.0], [0.0, -1.0]]), np.array([1.0, -2.0]), np.array([False, False]))
+    hierarchy = hqp.Hierarchy(hqp.Equalities(np.array([[1.0, 0.0]]), np.array([0.0])), hard)
+    hierarchy.Level(np.array([[0.0, 1.0]]), np.array([5.0]))
+    assert hierarchy.relaxed and hierarchy.relaxed_hard
+    assert (hard.G @ hierarchy.x - hierarchy.g).max() <= PRIMAL_TOLERANCE
+
+
+def test_contact_inequalities_limit_the_named_joints_and_mark_their_rows_soft():
+    rng = np.random.default_rng(5)
+    n, c = 18, 2
+    M = np.eye(n) + 0.1 * rng.normal(size=(n, n))
+    h, J_s = rng.normal(size=n), rng.normal(size=(3 * c, n))
+    frames = ContactFrames(np.array([[0.0, 0.0, 1.0], [0.0, 0.6, 0.8]]))
+    limit = np.linspace(10.0, 21.0, 12)
+    joints = np.array([3, 4, 5, 9, 10, 11])
+    rows = hqp.ContactInequalities(
+        M, h, J_s, frames, mu=0.5, min_normal_force=2.0, torque_limit=limit, torque_joints=joints
+    )
+    feet_rows = c * (1 + hqp.FRICTION_FACETS)
+    assert rows.G.shape == (feet_rows + 2 * len(joints), n + 3 * c)
+    assert not rows.soft[:feet_rows].any() and rows.soft[feet_rows:].all()
+    # At any x the soft rows are tau_j - limit_j and -tau_j - limit_j of the named joints.
+    x = rng.normal(size=n + 3 * c)
+    tau = hqp.Torques(M, h, J_s, x)
+    np.testing.assert_allclose(
+        (rows.G @ x - rows.g)[feet_rows:], np.concatenate([tau[joints], -tau[joints]]) - np.tile(limit[joints], 2)
+    )
+
+
+def test_a_level_qp_daqp_cannot_solve_regularized_is_solved_by_its_proximal_iterations():
+    # A bounded level's QP recorded on RoughWalk (robustness draw 2, t = 3.51 s): its zero step keeps every
+    # inequality, at a vertex where two feet each hold their least normal force on two faces of their friction
+    # polygons; DAQP on the regularized Hessian reports it infeasible.
+    case = dict(np.load(os.path.join(os.path.dirname(__file__), "..", "data", "hqp_degenerate_level.npz")))
+    H, f, A, upper = case["H"], case["f"], case["A"], case["upper"]
+    assert (A @ np.zeros(len(f)) - upper).max() <= 1e-12  # z = 0 is feasible
+    z, flag, _ = hqp._solve_semidefinite_qp(H, f, A, upper, case["active"].astype(bool), float(case["scale"]))
+    assert flag in (1, 2)
+    assert (A @ z - upper).max() <= PRIMAL_TOLERANCE
+    # The optimum by an independent solver (Clarabel through Drake).
+    from pydrake.solvers import ClarabelSolver, MathematicalProgram
+
+    prog = MathematicalProgram()
+    y = prog.NewContinuousVariables(len(f))
+    prog.AddQuadraticCost(H, f, y, is_convex=True)
+    prog.AddLinearConstraint(A, np.full(len(upper), -np.inf), upper, y)
+    result = ClarabelSolver().Solve(prog)
+    assert result.is_success()
+    optimum = result.get_optimal_cost()
+    cost = 0.5 * z @ H @ z + f @ z
+    assert cost <= optimum + 1e-6 * max(1.0, abs(optimum)), (cost, optimum)
+
+
 def test_an_unknown_formulation_is_named():
     with pytest.raises(ValueError, match=r"controller\.formulation='qp' is not allowed; allowed: cascade, hqp"):
         load_scenario(scenario_name="FlatWalk", scenario_text="{controller: {formulation: qp}}")
@@ -143,8 +209,17 @@ def _limits(scenario, terrain, model, tick, legs, x):
         mu=scenario.controller.mu_safety,
         min_normal_force=least,
         torque_limit=tick._settings.effort_limit,
+        torque_joints=_torque_joints(tick, legs),
     )
     return M, h, J_s, hqp.BaseEquationRows(M, h, J_s), inequalities, least
+
+
+def _torque_joints(tick, legs):
+    """The joints the tick limits: all in torque mode, the support legs' in hybrid mode (the swing legs' are
+    position controlled)."""
+    if tick._config.mode != "hybrid":
+        return np.arange(12)
+    return np.concatenate([np.arange(3 * leg, 3 * leg + 3) for leg in legs])
 
 
 # Each walk at its mu_safety, and FlatWalk also at 0.4, where the cascade's (29) needs more on many more ticks.
@@ -195,7 +270,9 @@ def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_
         # (in force, not as a ratio: the feet Eq. 33 unloads carry next to nothing; the inscribed polygon's faces
         # lie cos(pi / 8) of the cone's radius in, so a face's tolerance is at most 1 / cos(pi / 8) < 2 of it)
         assert np.all(tangential <= scenario.controller.mu_safety * pressing + 2 * PRIMAL_TOLERANCE), label
-        assert np.all(np.abs(outputs.tau) <= ticks["hqp"]._settings.effort_limit + PRIMAL_TOLERANCE), label
+        joints = _torque_joints(ticks["hqp"], legs)
+        limit = ticks["hqp"]._settings.effort_limit[joints]
+        assert np.all(np.abs(hqp.Torques(M, h, J_s, x_hqp)[joints]) <= limit + PRIMAL_TOLERANCE), label
     # Coverage: each kind of state is there in numbers.
     assert free >= 25 and bound >= 5, (free, bound)
 
