@@ -142,6 +142,24 @@ def BaseEquationRows(M: np.ndarray, h: np.ndarray, J_s: np.ndarray) -> Equalitie
     return Equalities(T[:6], -t[:6])
 
 
+def LevelStep(A, b, x, Z, G, g, tolerance, active_tolerance):
+    """Algorithm 1's step for the level A x = b in the coordinates of the null-space basis Z, and what the level's
+    QPs need if it leaves the inequalities G x <= g: (z, null(B)'s basis, B's rank, B = A Z, e = b - A x, G Z,
+    the room g - G x, the step's worst violation (0 if none), x + Z z, Z null(B), |A (x + Z z) - b|, the number of
+    inequalities within active_tolerance of their bounds at x + Z z). hosc.control.hqp_kernels.level_step is the
+    same, compiled."""
+    B = A @ Z
+    e = b - A @ x
+    z, null_basis, rank = LeastNormStep(B, e, tolerance)
+    GZ = G @ Z
+    room = g - G @ x
+    excess = GZ @ z - room
+    x_next = x + Z @ z
+    r = A @ x_next - b
+    active = int(np.count_nonzero(excess >= -active_tolerance))
+    return z, null_basis, rank, B, e, GZ, room, excess.max(initial=0.0), x_next, Z @ null_basis, np.sqrt(r @ r), active
+
+
 def Torques(M: np.ndarray, h: np.ndarray, J_s: np.ndarray, x: np.ndarray) -> np.ndarray:
     """tau = S (M q_dd + h + J_s^T F_s) for x = [q_dd; F_s]."""
     T, t = EquationOfMotionRows(M, h, J_s)
@@ -153,6 +171,7 @@ class Hierarchy:
     every level. x is the solution so far: the whole solution once the last level is in.
 
     active: the inequalities' active set to start each QP from (a bool per row, from the last tick), or None.
+    step: LevelStep, or its compiled equal (hosc.control.hqp_kernels.level_step).
     """
 
     def __init__(
@@ -162,8 +181,10 @@ class Hierarchy:
         *,
         tolerance: float = 1e-6,
         active: np.ndarray | None = None,
+        step=LevelStep,
     ):
         self.tolerance = tolerance
+        self._step = step
         self.G, self.g = inequalities.G, inequalities.g.copy()
         soft = inequalities.soft
         self.soft = np.zeros(len(self.g), dtype=bool) if soft is None else np.asarray(soft, dtype=bool)
@@ -176,8 +197,9 @@ class Hierarchy:
         self.x = np.zeros(N)
         self.Z = np.eye(N)
         if equalities.A.shape[0]:
-            z, self.Z, _ = LeastNormStep(equalities.A, equalities.b, self.tolerance)
-            self.x = z
+            self.x, self.Z = self._step(
+                equalities.A, equalities.b, self.x, self.Z, self.G, self.g, tolerance, ACTIVE_TOLERANCE
+            )[8:10]
 
     def ActiveCount(self) -> int:
         """The inequalities active at x: within ACTIVE_TOLERANCE of their bounds."""
@@ -194,28 +216,29 @@ class Hierarchy:
             report = LevelReport(0, False, self.ActiveCount(), float(np.sqrt(r @ r)))
             self.reports.append(report)
             return report
-        B = A @ Z
-        e = b - A @ self.x
-        z, null_basis, rank = LeastNormStep(B, e, self.tolerance)
+        step = self._step(A, b, self.x, Z, self.G, self.g, self.tolerance, ACTIVE_TOLERANCE)
+        z, null_basis, rank, B, e, GZ, room, worst, x, Z_next, residual, active = step
         bounded = False
-        if self._violation(self.x + Z @ z).max(initial=0.0) > FEASIBILITY_TOLERANCE:
+        if worst > FEASIBILITY_TOLERANCE:
             # Algorithm 1's step leaves the inequalities. Its rows' values may still be reached at another point
             # of the freedom they leave (the levels below choose among those): the nearest such point, if any.
-            GZ = self.G @ Z
-            GZN = np.ascontiguousarray(GZ @ null_basis)
-            room = self.g - self.G @ self.x - GZ @ z
             k = null_basis.shape[1]
-            u, flag, multipliers = _solve_qp(np.eye(k), np.zeros(k), GZN, room, self.active)
+            flag = _DAQP_INFEASIBLE  # with no freedom left (k = 0), the step is the only point
+            if k:
+                GZN = np.ascontiguousarray(GZ @ null_basis)
+                u, flag, multipliers = _solve_qp(np.eye(k), np.zeros(k), GZN, room - GZ @ z, self.active)
             if flag in _DAQP_OPTIMAL:
                 z = z + null_basis @ u
                 self.active = multipliers > 0.0
             else:
                 bounded = True
                 z = self._bounded_step(B, e, GZ)
-        self.x = self.x + Z @ z
-        self.Z = Z @ null_basis
-        r = A @ self.x - b
-        report = LevelReport(rank, bounded, self.ActiveCount(), float(np.sqrt(r @ r)))
+            x = self.x + Z @ z
+            r = A @ x - b
+            residual = np.sqrt(r @ r)
+            active = int(np.count_nonzero(self._violation(x) >= -ACTIVE_TOLERANCE))
+        self.x, self.Z = x, Z_next
+        report = LevelReport(rank, bounded, active, float(residual))
         self.reports.append(report)
         return report
 
@@ -235,14 +258,15 @@ class Hierarchy:
             # Infeasible where x itself keeps the inequalities is DAQP's failure, not the limits'.
             if flag != _DAQP_INFEASIBLE or self.relaxed or room.min(initial=0.0) >= -ACTIVE_TOLERANCE:
                 break
-            self._relax(GZ, room)
+            # x moves by Z dz to where the moved limits hold, and the level's rows ask e - B dz from there.
+            f = -B.T @ (e - B @ self._relax(GZ, room))
         self.qp_failures += 1
         return np.zeros(m)
 
-    def _relax(self, GZ: np.ndarray, room: np.ndarray) -> None:
+    def _relax(self, GZ: np.ndarray, room: np.ndarray) -> np.ndarray:
         """Moves the inequalities' bounds by their least violation in x's affine set (least squares over (z, s)
-        with GZ z - s <= room), and x to where it is reached: the soft rows' alone with the others kept where that
-        can be met, else every row's."""
+        with GZ z - s <= room), and x to where it is reached, by Z dz: the soft rows' alone with the others kept
+        where that can be met, else every row's. Returns dz."""
         m = GZ.shape[1]
         zs = None
         for rows in (self.soft, np.ones(len(room), dtype=bool)):
@@ -266,6 +290,7 @@ class Hierarchy:
         self.x = self.x + self.Z @ zs[:m]
         self.g = self.g + np.maximum(self._violation(self.x), 0.0)
         self.relaxed = True
+        return zs[:m]
 
 
 def _solve_semidefinite_qp(H, f, A, upper, active, scale):

@@ -20,7 +20,7 @@ import time
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from hosc.control import kernels
+from hosc.control import hqp_kernels, kernels
 from hosc.control.config import ControllerConfig
 from hosc.control.inverse_dynamics import InverseDynamicsResult, SupportProjection
 from hosc.control.kernels import (  # noqa: F401 (the diagnostics' status codes, re-exported with STATUS_NAMES)
@@ -176,6 +176,8 @@ class ControllerTick(ReferenceTick):
         self._saturation_index = slice(start, start + NUM_JOINTS)
         self._hybrid = config.mode == "hybrid"
         self.compiled = config.implementation == "compiled"
+        if self.compiled:
+            self._hqp_level_step = hqp_kernels.level_step
         # formulation hqp on the compiled path: begin and finish compiled, the hierarchy (hosc.control.hqp) between.
         self._hqp = config.formulation == "hqp"
         # The force methods whose closed form the compiled tick computes itself; the others (and, with limit_torques

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import recorded_ticks
 
-from hosc.control import hqp, kernels
+from hosc.control import hqp, hqp_kernels, kernels
 from hosc.control.hybrid_osc import ControllerTick, TickMemory
 from hosc.control.kernels import STATUS_OK
 from hosc.control.task_prioritization import PrioritizeTasks, TaskTerms
@@ -48,6 +48,30 @@ def test_without_inequalities_the_hierarchy_is_algorithm_1():
             report = hierarchy.Level(task.J, task.r_dd_desired - task.Jdot_v)
             assert not report.bounded
         np.testing.assert_allclose(hierarchy.x, expected, rtol=0, atol=1e-10)
+
+
+def test_the_compiled_level_step_is_the_numpy_one():
+    rng = np.random.default_rng(11)
+    for trial in range(30):
+        n, k, m = 30, int(rng.integers(1, 13)), int(rng.integers(1, 19))
+        Z = np.linalg.qr(rng.normal(size=(n, k)))[0]
+        A = rng.normal(size=(m, n))
+        if trial % 3 == 0 and m > 1:
+            A[-1] = A[0]  # a dependent row
+        b, x = rng.normal(size=m), rng.normal(size=n)
+        G, g = rng.normal(size=(40, n)), rng.normal(size=40)
+        numpy = hqp.LevelStep(A, b, x, Z, G, g, 1e-6, 1e-6)
+        compiled = hqp_kernels.level_step(A, b, x, Z, G, g, 1e-6, 1e-6)
+        z, null_basis, rank = numpy[:3]
+        assert compiled[2] == rank
+        np.testing.assert_allclose(compiled[0], z, atol=1e-9)
+        # The null spaces are the same subspace (their bases may differ by an orthogonal change of basis).
+        np.testing.assert_allclose(compiled[1] @ compiled[1].T, null_basis @ null_basis.T, atol=1e-9)
+        for a, b_ in zip(compiled[3:8], numpy[3:8], strict=True):
+            np.testing.assert_allclose(a, b_, atol=1e-9)
+        np.testing.assert_allclose(compiled[8], numpy[8], atol=1e-9)
+        np.testing.assert_allclose(compiled[9] @ compiled[9].T, numpy[9] @ numpy[9].T, atol=1e-9)
+        assert compiled[10] == pytest.approx(numpy[10], abs=1e-9) and compiled[11] == numpy[11]
 
 
 def test_a_bounded_level_keeps_what_it_reached_and_leaves_the_rest_below():
@@ -102,6 +126,20 @@ def test_soft_limits_are_moved_before_the_others():
     hierarchy.Level(np.array([[0.0, 1.0]]), np.array([5.0]))
     assert hierarchy.relaxed and hierarchy.relaxed_hard
     assert (hard.G @ hierarchy.x - hierarchy.g).max() <= PRIMAL_TOLERANCE
+
+
+def test_after_moving_the_limits_a_level_asks_its_values_from_where_x_moved():
+    # x_1 = 0 must hold, so x_1 >= 1 cannot; x_1 + x_2 >= 3 can, and the least violation moves x_2 to 3 to keep it.
+    # The level x_2 = 5 then asks 2 more from there (not 5): x = (0, 5).
+    G = np.array([[-1.0, 0.0], [-1.0, -1.0], [0.0, 1.0]])
+    g = np.array([-1.0, -3.0, 10.0])
+    hierarchy = hqp.Hierarchy(
+        hqp.Equalities(np.array([[1.0, 0.0]]), np.array([0.0])), hqp.Inequalities(G, g, np.array([True, True, False]))
+    )
+    report = hierarchy.Level(np.array([[0.0, 1.0]]), np.array([5.0]))
+    assert hierarchy.relaxed
+    np.testing.assert_allclose(hierarchy.x, [0.0, 5.0], atol=1e-6)
+    assert report.residual == pytest.approx(0.0, abs=1e-6)
 
 
 def test_contact_inequalities_limit_the_named_joints_and_mark_their_rows_soft():
