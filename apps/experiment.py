@@ -23,7 +23,7 @@ EXIT_OK, EXIT_CLAIM_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def _parser() -> argparse.ArgumentParser:
-    from hosc.experiments.common import EXPERIMENTS, ROBUSTNESS_MIN_TRIALS
+    from hosc.experiments.common import EXPERIMENTS, MIN_TRIALS_OVER_SEEDS
 
     parser = argparse.ArgumentParser(
         prog="hosc-experiment", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -36,9 +36,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--seeds",
         type=int,
-        default=ROBUSTNESS_MIN_TRIALS,
+        default=MIN_TRIALS_OVER_SEEDS,
         help=f"Monte-Carlo trials per scenario for robustness, per terrain kind and force method for terrain "
-        f"(default {ROBUSTNESS_MIN_TRIALS})",
+        f"(default {MIN_TRIALS_OVER_SEEDS})",
     )
     parser.add_argument(
         "--docs",
@@ -95,9 +95,10 @@ def main(argv=None) -> int:
         WriteResultsDoc(args.out, args.docs, readme if os.path.exists(readme) else None)
         print(f"hosc-experiment: wrote {os.path.join(args.docs, 'results.md')}")
     for claim in results["claims"]:
+        reasons = "".join(f"; {reason}" for reason in claim["reasons"])
         print(
-            f"{'holds' if claim['holds'] else 'FAILS'}  {claim['id']}: {claim['statement']} "
-            f"(measured {FormatMeasured(claim['measured'])}, target {claim['target']})"
+            f"{'holds' if claim['holds'] else 'FAILS'}  {claim['id']} ({claim['label']}): {claim['statement']} "
+            f"(measured {FormatMeasured(claim['measured'])}, target {claim['target']}{reasons})"
         )
     report = "index.md and index.html" if args.name == "all" else "report.md and report.html"
     print(f"hosc-experiment: wrote {os.path.join(args.out, 'results.json')}, {report} and plots")

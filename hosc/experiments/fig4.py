@@ -131,6 +131,11 @@ def RunFig4(
 
     fast, slow = f"{min(durations):.1f}", f"{max(durations):.1f}"
     compensating = [m for m in methods if m != "none"]
+
+    def reads(*keys):
+        """What a claim reads: these trials' base error during swings."""
+        return {"trials": {key: results[key] for key in keys}, "figures": ("base_pos_swing_mean_abs_error_m",)}
+
     claims = []
     if "none" in methods:
         none_fast, none_slow = table["none"][fast], table["none"][slow]
@@ -141,6 +146,7 @@ def RunFig4(
                 {"fast": none_fast, "slow": none_slow},
                 "fast >= 2 x slow",
                 none_fast >= 2 * none_slow,
+                **reads(f"none_{fast}", f"none_{slow}"),
             )
         )
         for m in compensating:
@@ -151,6 +157,7 @@ def RunFig4(
                     {m: table[m][fast], "none": none_fast},
                     "none >= 1.5 x " + m,
                     none_fast >= 1.5 * table[m][fast],
+                    **reads(f"{m}_{fast}", f"none_{fast}"),
                 )
             )
         at_slow = [table[m][slow] for m in methods]
@@ -161,6 +168,7 @@ def RunFig4(
                 {m: table[m][slow] for m in methods},
                 "within 30 % of each other",
                 max(at_slow) <= 1.3 * min(at_slow),
+                **reads(*(f"{m}_{slow}" for m in methods)),
             )
         )
     for m in compensating:
@@ -169,9 +177,10 @@ def RunFig4(
             Claim(
                 f"fig4_{m}_flat",
                 f"{m}: nearly independent of the swing duration",
-                {"min": min(values), "max": max(values)},
+                dict(table[m]),
                 "varies by less than 50 %",
                 max(values) <= 1.5 * min(values),
+                **reads(*(f"{m}_{d:.1f}" for d in durations)),
             )
         )
     metrics = {"base_pos_swing_mean_abs_error_m": table, "trials": results}

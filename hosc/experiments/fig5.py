@@ -57,7 +57,7 @@ def RunFig5(out: str, sweep: Sweep | None = None) -> dict:
         method: results[f"stand_{method}"].get("required_mu_max", float("nan")) for method in FIG5_FORCE_METHODS
     }
     high = min(required["none"], required["min_force"])
-    claims = _Fig5Claims(required, standing, jumps, weight)
+    claims = _Fig5Claims(results, required, standing, jumps, weight)
     notes = [
         f"5a: StemShift with the stem's friction raised to {FIG5A_FRICTION} so that no method slides and all go "
         "through the same motion; the figure is the largest commanded tangential/normal force ratio about the true "
@@ -178,9 +178,15 @@ def _PlotFig5b(plt, results: dict, out: str) -> dict:
     return jumps
 
 
-def _Fig5Claims(required: dict, standing: dict, jumps: dict, weight: float) -> list:
+def _Fig5Claims(results: dict, required: dict, standing: dict, jumps: dict, weight: float) -> list:
     """Fig. 5's claims from the largest required friction per method (on the stem's walk and standing) and the
-    support changes' jumps."""
+    support changes' jumps; each reads its trials of `results`."""
+
+    def reads(figures, *keys):
+        return {"trials": {key: results[key] for key in keys}, "figures": figures}
+
+    friction = ("required_mu_max",)
+    jump = ("contact_force_jump_max_n", "torque_jump_max_nm")
     # The paper's words (Sec. VIII-A): with the surface normals the required friction "can be significantly
     # lowered" by (30), and (29) "performs quite as good" "with significantly less computational effort". Read as:
     # (30) at most half of the better of tau_0 = 0 and (26); (29) at most 0.6 of it and 1.5 times (30)'s.
@@ -199,6 +205,7 @@ def _Fig5Claims(required: dict, standing: dict, jumps: dict, weight: float) -> l
             },
             "min_friction <= 0.5 x min(none, min_force), largest over the run",
             required["min_friction"] <= 0.5 * high,
+            **reads(friction, "a_none", "a_min_force", "a_min_friction"),
         ),
         Claim(
             "fig5a_min_tangential_as_good",
@@ -212,6 +219,7 @@ def _Fig5Claims(required: dict, standing: dict, jumps: dict, weight: float) -> l
             },
             "min_tangential <= 0.6 x min(none, min_force) and <= 1.5 x min_friction, largest over the run",
             required["min_tangential"] <= 0.6 * high and required["min_tangential"] <= 1.5 * required["min_friction"],
+            **reads(friction, "a_none", "a_min_force", "a_min_tangential", "a_min_friction"),
         ),
         Claim(
             "fig5a_normals_halve_friction_on_four_feet",
@@ -221,13 +229,15 @@ def _Fig5Claims(required: dict, standing: dict, jumps: dict, weight: float) -> l
             "max(min_tangential, min_friction) <= 0.5 x min(none, min_force)",
             max(standing["min_tangential"], standing["min_friction"])
             <= 0.5 * min(standing["none"], standing["min_force"]),
+            **reads(friction, *(f"stand_{method}" for method in FIG5_FORCE_METHODS)),
         ),
         Claim(
             "fig5b_eq33_smooth",
             "with Eq. (33) no commanded contact force jumps by 2 % of m g or more from one tick to the next",
             {"jump_n": eq33["contact_force_jump_max_n"], "fraction_of_mg": eq33["contact_force_jump_max_n"] / weight},
             f"< {FIG5B_MAX_JUMP_FRACTION} m g ({FIG5B_MAX_JUMP_FRACTION * weight:.1f} N), without a fall",
-            eq33["contact_force_jump_max_n"] < FIG5B_MAX_JUMP_FRACTION * weight and eq33["fell"] is False,
+            eq33["contact_force_jump_max_n"] < FIG5B_MAX_JUMP_FRACTION * weight,
+            **reads(jump, "b_eq33"),
         ),
         Claim(
             "fig5b_abrupt_jumps",
@@ -241,5 +251,6 @@ def _Fig5Claims(required: dict, standing: dict, jumps: dict, weight: float) -> l
             f">= {FIG5B_VISIBLE_JUMP_FRACTION} m g, and torque jump >= 2 x that with Eq. (33)",
             abrupt["contact_force_jump_max_n"] >= FIG5B_VISIBLE_JUMP_FRACTION * weight
             and abrupt["torque_jump_max_nm"] >= 2 * eq33["torque_jump_max_nm"],
+            **reads(jump, "b_abrupt", "b_eq33"),
         ),
     ]

@@ -5,7 +5,7 @@ import os
 
 import numpy as np
 
-from hosc.experiments.common import Claim, Pyplot, Sweep
+from hosc.experiments.common import CALIBRATION, Claim, Pyplot, Sweep
 
 FIG6_AMPLITUDES = (0.05, 0.1, 0.2, 0.3, 0.45, 0.6)  # rad
 FIG6_FREQUENCIES = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 14.0, 17.0, 20.0, 25.0])
@@ -85,9 +85,18 @@ def RunFig6(out: str, sweep: Sweep | None = None) -> dict:
     fig.savefig(os.path.join(out, "fig6b_bandwidth.png"), dpi=120)
     plt.close(fig)
 
+    return {"claims": Fig6Claims(steps, bandwidths, torque_bandwidth), "metrics": metrics}
+
+
+def Fig6Claims(steps: dict, bandwidths: dict, torque_bandwidth: float) -> list:
+    """Fig. 6's claims from the step figures of each controller (response_analysis.StepFigures), the position
+    bandwidth per amplitude and the locked-output torque bandwidth. The actuator's parameters were tuned to the
+    paper's figures (models/starleth/README.md): K_tau to the torque bandwidth, the LQR weights to the small-signal
+    bandwidth, the gear speed limit to the large-signal one and the cascade's PD gains to the LQG's rise time, so
+    those claims are calibrations; only the damping and the settling are outcomes."""
     small, large = bandwidths[FIG6_AMPLITUDES[0]], bandwidths[FIG6_AMPLITUDES[-1]]
     lqg, cascade = steps["position"], steps["cascaded"]
-    claims = [
+    return [
         Claim(
             "fig6a_damping",
             "LQG overshoots far less than the cascaded controller of the same rise time",
@@ -108,6 +117,7 @@ def RunFig6(out: str, sweep: Sweep | None = None) -> dict:
             {"lqg_s": lqg["rise_time_s"], "cascaded_s": cascade["rise_time_s"]},
             "within 30 %",
             abs(lqg["rise_time_s"] - cascade["rise_time_s"]) <= 0.3 * cascade["rise_time_s"],
+            label=CALIBRATION,
         ),
         Claim(
             "fig6b_small_signal",
@@ -115,9 +125,15 @@ def RunFig6(out: str, sweep: Sweep | None = None) -> dict:
             small,
             "8 to 12 Hz",
             8.0 <= small <= 12.0,
+            label=CALIBRATION,
         ),
         Claim(
-            "fig6b_large_signal", "bandwidth drops to about 4 Hz at 0.6 rad", large, "3 to 6 Hz", 3.0 <= large <= 6.0
+            "fig6b_large_signal",
+            "bandwidth drops to about 4 Hz at 0.6 rad",
+            large,
+            "3 to 6 Hz",
+            3.0 <= large <= 6.0,
+            label=CALIBRATION,
         ),
         Claim(
             "torque_bandwidth",
@@ -125,9 +141,9 @@ def RunFig6(out: str, sweep: Sweep | None = None) -> dict:
             torque_bandwidth,
             "9 to 13 Hz",
             9.0 <= torque_bandwidth <= 13.0,
+            label=CALIBRATION,
         ),
     ]
-    return {"claims": claims, "metrics": metrics}
 
 
 # The compensations of Sec. V-A to V-D; `measured` differentiates StarlETH's 14-bit encoders, as the SEA model

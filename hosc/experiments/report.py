@@ -4,6 +4,7 @@ import html
 import json
 import os
 
+from hosc.experiments.common import CALIBRATION, OUTCOME, PAPER_FIGURES
 from hosc.experiments.sweep import WriteAtomic
 
 
@@ -24,21 +25,43 @@ def FormatMeasured(value) -> str:
     return json.dumps(rounded(Strict(value)))
 
 
+def ClaimResult(claim: dict) -> str:
+    """A claim's result: holds, or does not hold with the reasons its figures could not be used (if any)."""
+    if claim["holds"]:
+        return "holds"
+    reasons = claim.get("reasons") or []
+    return "does not hold" + (f" ({'; '.join(reasons)})" if reasons else "")
+
+
+def _count(claims: list) -> str:
+    return f"{sum(c['holds'] for c in claims)} of {len(claims)}"
+
+
+def ClaimTotals(claims: list) -> str:
+    """The totals of claims that each name their `experiment`: the outcomes of the paper's figures, then apart the
+    calibrations (figures the parameters were tuned to reach) and each experiment beyond the paper."""
+    paper = [c for c in claims if c["experiment"] in PAPER_FIGURES]
+    outcomes = [c for c in paper if c["label"] == OUTCOME]
+    apart = []
+    calibrations = [c for c in paper if c["label"] == CALIBRATION]
+    if calibrations:
+        apart.append(f"{_count(calibrations)} calibrations reached (figures the parameters were tuned to reach)")
+    for name in dict.fromkeys(c["experiment"] for c in claims if c["experiment"] not in PAPER_FIGURES):
+        apart.append(f"{name}: {_count([c for c in claims if c['experiment'] == name])} hold")
+    sentences = [f"{_count(outcomes)} outcomes of the paper's figures hold."] if outcomes else []
+    if apart:
+        sentences.append("Counted apart: " + "; ".join(apart) + ".")
+    return " ".join(sentences) if sentences else "No claims."
+
+
 def WriteReport(name: str, out: str, results: dict, *, index: bool = False) -> None:
     """report.md and report.html (index.md and index.html for `all`): the claims table, notes and the plots."""
-    claims = results["claims"]
-    held = sum(c["holds"] for c in claims)
-    columns = (["experiment"] if index else []) + ["claim", "statement", "measured (hosc)", "target", "result"]
+    claims = results["claims"] if index else [{**c, "experiment": name} for c in results["claims"]]
+    columns = (["experiment"] if index else []) + ["claim", "label", "statement", "measured (hosc)", "target", "result"]
 
     def cells(c):
         row = [c["experiment"]] if index else []
-        return row + [
-            c["id"],
-            c["statement"],
-            FormatMeasured(c["measured"]),
-            c["target"],
-            "holds" if c["holds"] else "does not hold",
-        ]
+        return row + [c["id"], c["label"], c["statement"], FormatMeasured(c["measured"]), c["target"], ClaimResult(c)]
 
     if index:
         images = [
@@ -50,7 +73,7 @@ def WriteReport(name: str, out: str, results: dict, *, index: bool = False) -> N
     else:
         images = sorted(f for f in os.listdir(out) if f.endswith(".png"))
     title = "hosc against the paper (Hutter et al., RSS 2012)" if index else f"hosc-experiment {name}"
-    summary = f"{held} of {len(claims)} claims hold."
+    summary = ClaimTotals(claims)
     markdown = [f"# {title}", "", summary, "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     markdown += ["| " + " | ".join(str(x).replace("|", "/") for x in cells(c)) + " |" for c in claims]
     markdown += [""] + [f"- {note}" for note in results.get("notes", [])]
@@ -146,18 +169,17 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
     os.makedirs(docs, exist_ok=True)
     run = index.get("run", {})
     claims = index["claims"]
-    held = sum(c["holds"] for c in claims)
     lines = [
         "# Results",
         "",
         f"Written by `hosc-experiment all --docs` from the results of one run: {run.get('date', '?')}, "
         f"{run.get('cpus', '?')} CPUs ({run.get('processor', '?')}), Python {run.get('python', '?')}, "
         f"Drake {run.get('drake', '?')}, {run.get('workers', '?')} worker(s), {run.get('seeds', '?')} seeds per "
-        f"robustness scenario. {held} of {len(claims)} of the paper's claims hold.",
+        f"robustness scenario. {ClaimTotals(claims)}",
         "",
     ]
     summary_at = len(lines)
-    table = ["| | what hosc measures | claims that hold |", "|---|---|---|"]
+    table = ["| | what hosc measures | outcomes that hold | calibrations reached |", "|---|---|---|---|"]
     for name in index.get("metrics", {}):
         path = os.path.join(out, name, "results.json")
         if not os.path.exists(path):
@@ -170,13 +192,10 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
         if name == "speed":
             lines += _speed_section(results)
         if mine:
-            lines += ["| claim | statement | measured | target | result |", "|---|---|---|---|---|"]
+            lines += ["| claim | label | statement | measured | target | result |", "|---|---|---|---|---|---|"]
             for c in mine:
-                measured = FormatMeasured(c["measured"]).replace("|", "/")
-                lines.append(
-                    f"| {c['id']} | {c['statement'].replace('|', '/')} | {measured} | "
-                    f"{c['target'].replace('|', '/')} | {'holds' if c['holds'] else 'does not hold'} |"
-                )
+                cells = (c["id"], c["label"], c["statement"], FormatMeasured(c["measured"]), c["target"])
+                lines.append("| " + " | ".join(cell.replace("|", "/") for cell in (*cells, ClaimResult(c))) + " |")
             lines.append("")
         lines += [f"- {note}" for note in results.get("notes", [])]
         rows = _flat(results.get("metrics"))
@@ -191,8 +210,11 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
         wall = results.get("wall_time_s")
         lines += [f"Wall time: {wall:.0f} s." if wall is not None else "", ""]
         if name != "speed":
-            count = f"{sum(c['holds'] for c in mine)} of {len(mine)}" if mine else "none checked"
-            table.append(f"| [{_TITLES.get(name, name)}](docs/results.md#{name}) | {_topic(name)} | {count} |")
+            outcomes, calibrations = ([c for c in mine if c["label"] == label] for label in (OUTCOME, CALIBRATION))
+            counts = [_count(group) if group else "none" for group in (outcomes, calibrations)]
+            table.append(
+                f"| [{_TITLES.get(name, name)}](docs/results.md#{name}) | {_topic(name)} | {counts[0]} | {counts[1]} |"
+            )
     local = [row.replace("(docs/results.md#", "(#") for row in table]
     lines[summary_at:summary_at] = [*local, ""]
     WriteAtomic(os.path.join(docs, "results.md"), "\n".join(lines).rstrip() + "\n")

@@ -6,7 +6,8 @@ import os
 import numpy as np
 
 from hosc.experiments.common import (
-    ROBUSTNESS_MIN_TRIALS,
+    MIN_TRIALS_OVER_SEEDS,
+    WALK_FIGURES,
     Claim,
     Pyplot,
     SaveFigure,
@@ -112,8 +113,12 @@ def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
                 f"robustness_{name}",
                 f"{name} succeeds under the perturbations (no fall, 90 % of the distance)",
                 rates[name],
-                f"success rate >= {required:.0%} over >= {ROBUSTNESS_MIN_TRIALS} trials",
-                rates[name]["success_rate"] >= required and len(keys) >= ROBUSTNESS_MIN_TRIALS,
+                f"success rate >= {required:.0%} over >= {MIN_TRIALS_OVER_SEEDS} trials",
+                rates[name]["success_rate"] >= required,
+                trials={key: results[key] for key in keys},
+                figures=WALK_FIGURES,
+                may_fall=True,
+                seeds=len(keys),
             )
         )
         masses = [parameters[key]["model_mass_scale"] for key in keys]

@@ -24,13 +24,14 @@ def RunScaling(out: str, sweep: Sweep | None = None, *, count: int = SCALING_TRI
 
     os.makedirs(out, exist_ok=True)
     trials = ScalingTrials(count)
-    timing = {}
+    timing, runs = {}, {}
     for workers in (1, 2):
         folder = os.path.join(out, f"workers_{workers}")
         shutil.rmtree(folder, ignore_errors=True)  # a measurement, not a result to resume
         load_before = os.getloadavg()[0]
         start = time.perf_counter()
         results = RunSweep(trials, folder, workers=workers, label=f"scaling, {workers} worker(s)")
+        runs.update({f"workers_{workers}/{key}": result for key, result in results.items()})
         timing[workers] = {
             "wall_time_s": time.perf_counter() - start,
             "failed": sum("error" in r for r in results.values()),
@@ -45,7 +46,8 @@ def RunScaling(out: str, sweep: Sweep | None = None, *, count: int = SCALING_TRI
             f"a {count}-trial sweep with 2 workers finishes at least {SCALING_MIN_SPEEDUP}x faster than with 1",
             {"speedup": speedup, "wall_1_s": timing[1]["wall_time_s"], "wall_2_s": timing[2]["wall_time_s"]},
             f">= {SCALING_MIN_SPEEDUP}",
-            speedup >= SCALING_MIN_SPEEDUP and timing[1]["failed"] == 0 and timing[2]["failed"] == 0,
+            speedup >= SCALING_MIN_SPEEDUP,
+            trials=runs,
         )
     ]
     notes = [

@@ -357,10 +357,15 @@ def test_an_experiment_runs_on_a_dask_cluster_of_separate_processes_given_its_sc
 
 def test_all_writes_an_index_of_every_claim_and_keeps_going_past_a_broken_experiment(tmp_path, monkeypatch):
     import hosc.experiments.runner as experiments
-    from hosc.experiments.common import Claim
+    from hosc.experiments.common import CALIBRATION, Claim
 
     def holds(out, sweep):
-        return {"claims": [Claim("a_holds", "a holds", {"x": np.float64(1.0)}, "x >= 1", True)]}
+        return {
+            "claims": [
+                Claim("a_holds", "a holds", {"x": np.float64(1.0)}, "x >= 1", True),
+                Claim("c_reached", "c is reached", 2.0, "x >= 2", True, label=CALIBRATION),
+            ]
+        }
 
     def fails(out, sweep):
         return {"claims": [Claim("b_fails", "b fails", float("nan"), "x >= 1", False)]}
@@ -368,23 +373,31 @@ def test_all_writes_an_index_of_every_claim_and_keeps_going_past_a_broken_experi
     def breaks(out, sweep):
         raise RuntimeError("no such robot")
 
-    monkeypatch.setattr(experiments, "ALL_EXPERIMENTS", ("first", "second", "third"))
-    monkeypatch.setattr(experiments, "RUNNERS", {"first": holds, "second": breaks, "third": fails})
+    # One of the paper's figures, one that breaks, and one beyond the paper, whose claims are counted apart.
+    monkeypatch.setattr(experiments, "ALL_EXPERIMENTS", ("fig4", "second", "robustness"))
+    monkeypatch.setattr(experiments, "RUNNERS", {"fig4": holds, "second": breaks, "robustness": fails})
     results = experiments.RunAll(str(tmp_path), experiments.Sweep())
-    assert [(c["experiment"], c["id"], c["holds"]) for c in results["claims"]] == [
-        ("first", "a_holds", True),
-        ("third", "b_fails", False),
+    assert [(c["experiment"], c["id"], c["label"], c["holds"]) for c in results["claims"]] == [
+        ("fig4", "a_holds", "outcome", True),
+        ("fig4", "c_reached", "calibration", True),
+        ("robustness", "b_fails", "outcome", False),
     ]
     assert results["notes"] == ["second: RuntimeError: no such robot"]
     index = _strict_load(tmp_path / "results.json")
-    assert index["claims"][1]["measured"] is None
+    assert index["claims"][2]["measured"] is None
+    assert index["claims"][2]["reasons"] == ["measured is nan"]
     markdown = (tmp_path / "index.md").read_text()
-    assert "1 of 2 claims hold." in markdown
-    assert '| first | a_holds | a holds | {"x": 1.0} | x >= 1 | holds |' in markdown
-    assert "| third | b_fails | b fails | null | x >= 1 | does not hold |" in markdown
-    assert "does not hold" in (tmp_path / "index.html").read_text()
-    assert _strict_load(tmp_path / "first" / "results.json")["experiment"] == "first"
-    assert (tmp_path / "third" / "report.md").exists()
+    totals = (
+        "1 of 1 outcomes of the paper's figures hold. Counted apart: 1 of 1 calibrations reached (figures the "
+        "parameters were tuned to reach); robustness: 0 of 1 hold."
+    )
+    assert totals in markdown
+    assert '| fig4 | a_holds | outcome | a holds | {"x": 1.0} | x >= 1 | holds |' in markdown
+    assert "| fig4 | c_reached | calibration | c is reached | 2.0 | x >= 2 | holds |" in markdown
+    assert "| robustness | b_fails | outcome | b fails | null | x >= 1 | does not hold (measured is nan) |" in markdown
+    assert "does not hold (measured is nan)" in (tmp_path / "index.html").read_text()
+    assert _strict_load(tmp_path / "fig4" / "results.json")["experiment"] == "fig4"
+    assert "Counted apart: robustness: 0 of 1 hold." in (tmp_path / "robustness" / "report.md").read_text()
     # docs/results.md and the README's table come from these results, not from anyone's hand.
     from hosc.experiments.report import README_TABLE_BEGIN, README_TABLE_END, WriteResultsDoc
 
@@ -393,16 +406,27 @@ def test_all_writes_an_index_of_every_claim_and_keeps_going_past_a_broken_experi
     readme.write_text(f"# title\n\n{README_TABLE_BEGIN}\nold table\n{README_TABLE_END}\n\nmore\n")
     WriteResultsDoc(str(tmp_path), str(tmp_path / "docs"), str(readme))
     doc = (tmp_path / "docs" / "results.md").read_text()
-    assert "1 of 2 of the paper's claims hold." in doc
-    assert "| [first](#first) | what first measures. | 1 of 1 |" in doc
-    assert '| a_holds | a holds | {"x": 1.0} | x >= 1 | holds |' in doc.split("## first (`hosc-experiment first`)")[1]
+    assert totals in doc.split("\n")[2]
+    assert "| [Fig. 4](#fig4) | what fig4 measures. | 1 of 1 | 1 of 1 |" in doc
+    section = doc.split("## Fig. 4 (`hosc-experiment fig4`)")[1]
+    assert '| a_holds | outcome | a holds | {"x": 1.0} | x >= 1 | holds |' in section
+    assert "| c_reached | calibration | c is reached | 2.0 | x >= 2 | holds |" in section
     assert (
-        "## third (`hosc-experiment third`)" in doc and "| b_fails | b fails | null | x >= 1 | does not hold |" in doc
+        "## Robustness (`hosc-experiment robustness`)" in doc
+        and "| b_fails | outcome | b fails | null | x >= 1 | does not hold (measured is nan) |" in doc
     )
     text = readme.read_text()
     assert "old table" not in text and text.endswith(f"{README_TABLE_END}\n\nmore\n")
-    assert "| [first](docs/results.md#first) | what first measures. | 1 of 1 |" in text
-    assert "| [third](docs/results.md#third) | what third measures. | 0 of 1 |" in text
+    assert "| [Fig. 4](docs/results.md#fig4) | what fig4 measures. | 1 of 1 | 1 of 1 |" in text
+    assert "| [Robustness](docs/results.md#robustness) | what robustness measures. | 0 of 1 | none |" in text
+
+
+def test_a_claim_with_a_label_it_does_not_know_is_refused_naming_the_field():
+    from hosc.experiments.common import Claim
+
+    with pytest.raises(ValueError) as error:
+        Claim("x_holds", "x holds", 1.0, "x >= 1", True, label="tuned")
+    assert str(error.value) == "claim x_holds: label='tuned' is not allowed; allowed: outcome, calibration"
 
 
 def test_terrain_trials_walk_each_course_with_each_force_method_on_the_same_ground_per_seed():

@@ -1,0 +1,259 @@
+"""One rule for every experiment's claims (hosc.experiments.common.Claim): a trial that failed, fell or gave a
+figure that is not finite makes the claims that read it fail, with the reason. Each experiment is fed trial
+results (and logs) that make all its claims hold, then one bad trial at a time; no simulation runs."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from hosc.experiments.common import MIN_TRIALS_OVER_SEEDS, Sweep
+
+FALL = {"fell": True, "sim_time_s": 3.2, "fall_reason": "base tilted past 30 deg"}
+FALL_TEXT = "fell at 3.20 s (base tilted past 30 deg)"
+
+
+class FedSweep(Sweep):
+    """A sweep that runs nothing: `results(key)` is each trial's result and, when the experiment saves logs,
+    `logs(key)` its time series."""
+
+    def __init__(self, results, logs=None, seeds: int = MIN_TRIALS_OVER_SEEDS):
+        super().__init__(seeds=seeds)
+        self.results, self.logs = results, logs
+
+    def run(self, trials, out, save_logs=False, **kwargs):
+        if save_logs:
+            os.makedirs(os.path.join(out, "trials"), exist_ok=True)
+            for key in trials:
+                np.savez(os.path.join(out, "trials", f"{key}.npz"), **self.logs(key))
+        return {key: self.results(key) for key in trials}
+
+
+def _fed(base, **changes):
+    """`base` (key -> result) with the results of some trials changed: key=dict of figures to merge over it."""
+    return lambda key: {**base(key), **changes.get(key.replace(".", "_"), {})}
+
+
+def _claims(results: dict) -> dict:
+    return {claim["id"]: claim for claim in results["claims"]}
+
+
+def _holding(claims: dict) -> set:
+    return {name for name, claim in claims.items() if claim["holds"]}
+
+
+@pytest.fixture
+def quick_scenarios(monkeypatch):
+    """The campaigns' scenario texts without building scenarios (their drawing is tested on its own)."""
+
+    def text(name, override):
+        return json.dumps([name, override])
+
+    for module in ("robustness", "terrain", "scaling"):
+        monkeypatch.setattr(f"hosc.experiments.{module}.ScenarioText", text)
+
+
+def test_a_claim_fails_on_a_fallen_failed_or_non_finite_trial_and_says_why():
+    from hosc.experiments.common import Claim
+
+    walked = {"fell": False, "slip_m": 0.01}
+    cases = {
+        "fallen": ({"a": walked, "b": FALL}, [f"b {FALL_TEXT}"]),
+        "failed": (
+            {"a": walked, "b": {"error": "RuntimeError: solver broke"}},
+            ["b failed: RuntimeError: solver broke"],
+        ),
+        "nan figure": ({"a": walked, "b": {"fell": False, "slip_m": float("nan")}}, ["b: slip_m is nan"]),
+        "missing figure": ({"a": walked, "b": {"fell": False}}, ["b has no figure slip_m"]),
+        "no fall flag": ({"a": walked, "b": {"slip_m": 0.01}}, ["b has no figure fell"]),
+    }
+    assert Claim("c", "s", 0.1, "t", True, trials={"a": walked}, figures=("slip_m",))["holds"]
+    for name, (trials, reasons) in cases.items():
+        claim = Claim("c", "s", 0.1, "t", True, trials=trials, figures=("slip_m",))
+        assert not claim["holds"] and claim["reasons"] == reasons, name
+    # A figure that is not finite in what the claim measured fails it, wherever it sits (max and min skip a NaN
+    # that does not come first).
+    claim = Claim("c", "s", {"a": 1.0, "b": [2.0, float("nan")], "c": float("inf")}, "t", True)
+    assert not claim["holds"] and claim["reasons"] == ["measured.b[1] is nan", "measured.c is inf"]
+    # Where the falls are what the claim counts, a fall is no reason, and the fallen trial's figures are not read.
+    assert Claim("c", "s", 0.5, "t", True, trials={"a": walked, "b": FALL}, figures=("slip_m",), may_fall=True)["holds"]
+    claim = Claim("c", "s", 0.5, "t", True, trials={"b": {"error": "E"}}, may_fall=True)
+    assert claim["reasons"] == ["b failed: E"]
+    # A claim over seeds reads at least MIN_TRIALS_OVER_SEEDS of them.
+    claim = Claim("c", "s", 0.5, "t", True, seeds=MIN_TRIALS_OVER_SEEDS - 1)
+    assert not claim["holds"]
+    assert claim["reasons"] == [f"{MIN_TRIALS_OVER_SEEDS - 1} trials; a claim over seeds needs at least 40"]
+    assert Claim("c", "s", 0.5, "t", True, seeds=MIN_TRIALS_OVER_SEEDS)["holds"]
+    # The reasons stand beside "does not hold" in the reports.
+    from hosc.experiments.report import ClaimResult
+
+    assert ClaimResult(Claim("c", "s", 0.1, "t", True, trials={"b": FALL})) == f"does not hold (b {FALL_TEXT})"
+    assert ClaimResult(Claim("c", "s", 0.1, "t", False)) == "does not hold"
+
+
+def _fig4_walk(key: str) -> dict:
+    method, duration = key.rsplit("_", 1)
+    # none grows for fast swings; every compensation is flat at 1 mm.
+    error = (
+        {"0.2": 0.010, "0.4": 0.006, "0.6": 0.003, "0.8": 0.002, "1.0": 0.0011}[duration] if method == "none" else 0.001
+    )
+    return {"fell": False, "base_pos_swing_mean_abs_error_m": error}
+
+
+def test_fig4_claims_fail_on_a_fallen_failed_or_nan_trial_and_no_other(tmp_path):
+    from hosc.experiments.fig4 import RunFig4
+
+    def run(**changes):
+        return _claims(RunFig4(str(tmp_path), FedSweep(_fed(_fig4_walk, **changes)), diagnosis=()))
+
+    claims = run()
+    assert _holding(claims) == set(claims) and len(claims) == 10
+    # A fallen 0.4 s trial, between the slowest and the fastest swing, where max and min would skip its NaN.
+    claims = run(measured_0_4=FALL)
+    assert _holding(claims) == set(claims) - {"fig4_measured_flat"}
+    assert f"measured_0.4 {FALL_TEXT}" in claims["fig4_measured_flat"]["reasons"]
+    claims = run(estimated_1_0={"base_pos_swing_mean_abs_error_m": float("nan")})
+    assert _holding(claims) == set(claims) - {"fig4_slow_equal", "fig4_estimated_flat"}
+    for name in ("fig4_slow_equal", "fig4_estimated_flat"):
+        assert "estimated_1.0: base_pos_swing_mean_abs_error_m is nan" in claims[name]["reasons"]
+    claims = run(none_0_2={"error": "RuntimeError: no contact"})
+    failing = {"fig4_none_grows"} | {
+        f"fig4_{m}_beats_none" for m in ("measured", "measured_ideal", "estimated", "predicted")
+    }
+    assert _holding(claims) == set(claims) - failing
+    assert all("none_0.2 failed: RuntimeError: no contact" in claims[name]["reasons"] for name in failing)
+
+
+FIG5_FIGURES = {
+    "none": 0.8,
+    "min_force": 0.7,
+    "min_tangential": 0.3,
+    "min_friction": 0.25,
+    "min_tangential_load_weights": 0.3,
+}
+
+
+def _fig5_trial(key: str) -> dict:
+    if key.startswith("b_"):  # the support changes: smooth with Eq. (33), jumps when switched at once
+        jumps = (1.0, 0.1) if key == "b_eq33" else (30.0, 1.0)
+        return {"fell": False, "contact_force_jump_max_n": jumps[0], "torque_jump_max_nm": jumps[1]}
+    return {"fell": False, "required_mu_max": FIG5_FIGURES[key.split("_", 1)[1]]}
+
+
+def _fig5_logs(key: str) -> dict:
+    t = np.linspace(0.0, 2.0, 21)
+    return {
+        "diagnostics_t": t,
+        "num_support": np.full(len(t), 3.0),
+        "mu_required": np.full(len(t), 0.3),
+        "forces": np.ones((12, len(t))),
+        "tau_t": t,
+        "tau": np.ones((12, len(t))),
+    }
+
+
+def test_fig5_claims_fail_on_a_fallen_failed_or_nan_trial_and_no_other(tmp_path):
+    from hosc.experiments.fig5 import RunFig5
+
+    def run(**changes):
+        return _claims(RunFig5(str(tmp_path), FedSweep(_fed(_fig5_trial, **changes), _fig5_logs)))
+
+    claims = run()
+    assert _holding(claims) == set(claims) and len(claims) == 5
+    # Fig. 5a's figure of a walk that fell is no figure.
+    claims = run(a_min_friction=FALL)
+    failing = {"fig5a_min_friction_lowers_friction", "fig5a_min_tangential_as_good"}
+    assert _holding(claims) == set(claims) - failing
+    assert all(f"a_min_friction {FALL_TEXT}" in claims[name]["reasons"] for name in failing)
+    # Nor are the abrupt support change's jumps, which a fall makes only larger.
+    claims = run(b_abrupt=FALL)
+    assert _holding(claims) == set(claims) - {"fig5b_abrupt_jumps"}
+    assert claims["fig5b_abrupt_jumps"]["reasons"] == [f"b_abrupt {FALL_TEXT}"]
+    claims = run(stand_none={"required_mu_max": float("nan")})
+    assert _holding(claims) == set(claims) - {"fig5a_normals_halve_friction_on_four_feet"}
+    assert "stand_none: required_mu_max is nan" in claims["fig5a_normals_halve_friction_on_four_feet"]["reasons"]
+    claims = run(b_eq33={"error": "RuntimeError: no contact"})
+    assert _holding(claims) == set(claims) - {"fig5b_eq33_smooth", "fig5b_abrupt_jumps"}
+    assert claims["fig5b_eq33_smooth"]["reasons"] == ["b_eq33 failed: RuntimeError: no contact"]
+
+
+def test_fig6_claims_fail_on_a_figure_that_is_not_finite_and_the_tuned_ones_are_calibrations():
+    from hosc.experiments.fig6 import FIG6_AMPLITUDES, Fig6Claims
+
+    steps = {
+        "position": {"rise_time_s": 0.04, "overshoot": 0.02, "settling_time_s": 0.1},
+        "cascaded": {"rise_time_s": 0.04, "overshoot": 0.3, "settling_time_s": 0.5},
+    }
+    bandwidths = dict.fromkeys(FIG6_AMPLITUDES, 9.0) | {FIG6_AMPLITUDES[-1]: 4.5}
+    claims = {claim["id"]: claim for claim in Fig6Claims(steps, bandwidths, 11.0)}
+    assert _holding(claims) == set(claims)
+    # K_tau, the LQR weights, the gear speed limit and the cascade's gains were tuned to these figures.
+    assert {name for name, claim in claims.items() if claim["label"] == "calibration"} == {
+        "fig6a_rise",
+        "fig6b_small_signal",
+        "fig6b_large_signal",
+        "torque_bandwidth",
+    }
+    assert {name for name, claim in claims.items() if claim["label"] == "outcome"} == {
+        "fig6a_damping",
+        "fig6a_settling",
+    }
+    # A cascade that never settles (StepFigures: inf), a bandwidth never reached (Bandwidth: nan).
+    unsettled = {**steps, "cascaded": {**steps["cascaded"], "settling_time_s": float("inf")}}
+    claims = {claim["id"]: claim for claim in Fig6Claims(unsettled, bandwidths, float("nan"))}
+    assert _holding(claims) == set(claims) - {"fig6a_settling", "torque_bandwidth"}
+    assert claims["fig6a_settling"]["reasons"] == ["measured.cascaded_s is inf"]
+    assert claims["torque_bandwidth"]["reasons"] == ["measured is nan"]
+
+
+def _campaign_walk(key: str) -> dict:
+    return {"fell": False, "sim_time_s": 30.0, "distance_m": 2.0, "distance_planned_m": 2.0, "foot_slip_max_m": 0.003}
+
+
+def test_robustness_claims_count_a_fall_and_fail_on_a_failed_or_nan_trial_or_too_few(tmp_path, quick_scenarios):
+    from hosc.experiments.robustness import RunRobustness
+
+    def run(seeds=MIN_TRIALS_OVER_SEEDS, **changes):
+        return _claims(RunRobustness(str(tmp_path), FedSweep(_fed(_campaign_walk, **changes), seeds=seeds)))
+
+    claims = run()
+    assert _holding(claims) == set(claims) == {f"robustness_{n}" for n in ("FlatWalk", "StemWalk", "RoughWalk")}
+    # A fall is a failed walk, counted: 39 of 40 is below FlatWalk's 99 %.
+    claims = run(FlatWalk_007=FALL)
+    assert _holding(claims) == {"robustness_StemWalk", "robustness_RoughWalk"}
+    assert claims["robustness_FlatWalk"]["measured"]["successes"] == 39
+    assert claims["robustness_FlatWalk"]["reasons"] == []
+    claims = run(StemWalk_003={"distance_m": float("nan")}, RoughWalk_000={"error": "RuntimeError: worker died"})
+    assert _holding(claims) == {"robustness_FlatWalk"}
+    assert claims["robustness_StemWalk"]["reasons"] == ["StemWalk_003: distance_m is nan"]
+    assert claims["robustness_RoughWalk"]["reasons"] == ["RoughWalk_000 failed: RuntimeError: worker died"]
+    claims = run(seeds=10)
+    assert _holding(claims) == set()
+    assert all(claim["reasons"] == ["10 trials; a claim over seeds needs at least 40"] for claim in claims.values())
+
+
+def test_the_scaling_claim_fails_on_a_fallen_or_failed_trial(tmp_path, monkeypatch, quick_scenarios):
+    import time
+
+    from hosc.experiments.scaling import RunScaling
+
+    def sweep(changes):
+        def run(trials, folder, workers, label):  # one worker four times as slow as two
+            time.sleep(0.2 / workers**2)
+            return {
+                key: {"fell": False, "wall_time_s": 0.01, **changes.get(f"workers_{workers}/{key}", {})}
+                for key in trials
+            }
+
+        return run
+
+    def claim(**changes):
+        monkeypatch.setattr("hosc.experiments.scaling.RunSweep", sweep(changes))
+        return RunScaling(str(tmp_path), count=4)["claims"][0]
+
+    assert claim()["holds"]
+    fallen = claim(**{"workers_2/stand_01": FALL})
+    assert not fallen["holds"] and fallen["reasons"] == [f"workers_2/stand_01 {FALL_TEXT}"]
+    failed = claim(**{"workers_1/stand_03": {"error": "RuntimeError: worker died"}})
+    assert not failed["holds"] and failed["reasons"] == ["workers_1/stand_03 failed: RuntimeError: worker died"]
