@@ -5,12 +5,16 @@ import os
 
 import numpy as np
 
-from hosc.experiments.common import Claim, Failed, Pyplot, SaveFigure, ScenarioText, Sweep, TrialLogs
+from hosc.experiments.common import Claim, Pyplot, SaveFigure, ScenarioText, Sweep, TrialLogs
 
 # Fig. 7: the length of the three walks (FlatWalk's whole walk).
 FIG7_DISTANCE = 2.0  # m
 FIG7_MODEL_MASS_SCALE = 1.05  # the realistic controller's model is 5 % heavier than the simulated robot
-FIG7_MAX_BASE_RMS = 0.02  # m
+# "Agree to a large extent" (a) and "quite accurate foot position tracking" (b) read as a difference an order of
+# magnitude below the motion the panel of Fig. 7 plots, which the plan sets: (a) the base's shifts between the
+# support triangles, its reference's lateral range (x is the walk's progress, z nearly constant); (b) the swing
+# foot's rise, the step height h of the swing trajectory (Sec. VII-A).
+FIG7_AGREEMENT_FRACTION = 0.1
 
 
 def _fig7_trials(distance: float = FIG7_DISTANCE) -> dict:
@@ -38,11 +42,13 @@ def RunFig7(out: str, sweep: Sweep | None = None, *, distance: float = FIG7_DIST
     (a) base trajectories overlaid, (b) swing-foot tracking."""
     from hosc.model.naming import LEGS
     from hosc.planning.references import foot_reference_slices
+    from hosc.scenario import load_scenario_text
 
     plt = Pyplot()
     sweep = sweep if sweep is not None else Sweep()
     os.makedirs(out, exist_ok=True)
-    results = sweep.run(_fig7_trials(distance), out, save_logs=True)
+    trials = _fig7_trials(distance)
+    results = sweep.run(trials, out, save_logs=True)
     styles = {"idealized": "b-", "sea_ground_truth": "g--", "realistic": "r:"}
     logs = {key: TrialLogs(out, key) for key, result in results.items() if "error" not in result}
 
@@ -85,6 +91,12 @@ def RunFig7(out: str, sweep: Sweep | None = None, *, distance: float = FIG7_DIST
 
     rms = _rms_difference(base("idealized"), base("realistic"))
     rms_sea = _rms_difference(base("sea_ground_truth"), base("realistic"))
+    lateral = (
+        float(np.ptp(logs["idealized"]["base_reference"][:, 1]))
+        if "base_reference" in logs.get("idealized", {})
+        else float("nan")
+    )
+    step_height = load_scenario_text(trials["idealized"]).gait.step_height
     summary = {
         key: {
             name: result.get(name)
@@ -93,21 +105,27 @@ def RunFig7(out: str, sweep: Sweep | None = None, *, distance: float = FIG7_DIST
         }
         for key, result in results.items()
     }
-    completed = not Failed(results["idealized"]) and not Failed(results["realistic"])
+    walks = {key: results[key] for key in ("idealized", "realistic")}
+    tracking = {key: results[key].get("swing_foot_rms_error_m", float("nan")) for key in walks}
     claims = [
         Claim(
             "fig7a_base_trajectories_agree",
             "the idealized and the realistic simulation of the same controller agree in base trajectory",
-            {"rms_m": rms, "realistic_fell": results["realistic"].get("fell"), "rms_sea_ground_truth_m": rms_sea},
-            f"RMS difference < {FIG7_MAX_BASE_RMS} m over the whole walk, both complete it",
-            completed and rms < FIG7_MAX_BASE_RMS,
+            {"rms_m": rms, "lateral_range_m": lateral},
+            f"RMS difference over the whole walk < {FIG7_AGREEMENT_FRACTION} x the lateral range of the idealized "
+            "walk's base reference",
+            rms < FIG7_AGREEMENT_FRACTION * lateral,
+            trials=walks,
         ),
         Claim(
             "fig7b_swing_foot_tracking",
-            "the swing feet track their references in both (RMS reported)",
-            {key: results[key].get("swing_foot_rms_error_m") for key in ("idealized", "realistic")},
-            "reported; both walks complete",
-            completed,
+            "the swing feet track their references accurately in both",
+            tracking,
+            f"RMS distance from the reference during swings < {FIG7_AGREEMENT_FRACTION} x the step height h "
+            f"({FIG7_AGREEMENT_FRACTION * step_height:.3f} m) in each walk",
+            all(value < FIG7_AGREEMENT_FRACTION * step_height for value in tracking.values()),
+            trials=walks,
+            figures=("swing_foot_rms_error_m",),
         ),
     ]
     notes = [
@@ -116,4 +134,5 @@ def RunFig7(out: str, sweep: Sweep | None = None, *, distance: float = FIG7_DIST
         "the SEAs' position loops); sea_ground_truth: SEAs and hybrid mode with the true state; realistic: SEAs, "
         f"hybrid mode, noisy sensors and the OC-EKF, controller model mass x {FIG7_MODEL_MASS_SCALE}.",
     ]
-    return {"claims": claims, "metrics": {"runs": summary, "base_rms_difference_m": rms}, "notes": notes}
+    metrics = {"runs": summary, "base_rms_difference_m": rms, "base_rms_difference_sea_ground_truth_m": rms_sea}
+    return {"claims": claims, "metrics": metrics, "notes": notes}

@@ -207,6 +207,56 @@ def test_fig6_claims_fail_on_a_figure_that_is_not_finite_and_the_tuned_ones_are_
     assert claims["torque_bandwidth"]["reasons"] == ["measured is nan"]
 
 
+def _fig7_logs(offset: float = 0.0):
+    def logs(key):
+        from hosc.model.naming import LEGS
+
+        t = np.linspace(0.0, 10.0, 201)
+        reference = np.stack([0.05 * t, 0.03 * np.sin(t), np.full(len(t), 0.345)], axis=1)  # lateral range 6 cm
+        state = np.zeros((37, len(t)))
+        state[4:7] = reference.T + (offset if key == "realistic" else 0.0)
+        swings = np.array([[1.0 + k, 1.5 + k, LEGS.index(leg)] for k, leg in enumerate(("LH", "LF", "RH", "RF"))])
+        return {
+            "t": t,
+            "state": state,
+            "base_reference": reference,
+            "feet": np.zeros((len(t), 4, 3)),
+            "foot_reference": np.zeros((len(t), 36)),
+            "swings": swings,
+        }
+
+    return logs
+
+
+def _fig7_walk(key: str) -> dict:
+    return {"fell": False, "sim_time_s": 12.0, "distance_m": 0.5, "swing_foot_rms_error_m": 0.002}
+
+
+def test_fig7_claims_fail_on_a_fallen_failed_or_nan_walk_and_hold_their_bounds(tmp_path):
+    from hosc.experiments.fig7 import RunFig7
+
+    def run(offset=0.0, **changes):
+        return _claims(RunFig7(str(tmp_path), FedSweep(_fed(_fig7_walk, **changes), _fig7_logs(offset))))
+
+    claims = run(offset=0.001)
+    assert _holding(claims) == set(claims) == {"fig7a_base_trajectories_agree", "fig7b_swing_foot_tracking"}
+    assert claims["fig7a_base_trajectories_agree"]["measured"]["lateral_range_m"] == pytest.approx(0.06, rel=1e-3)
+    claims = run(realistic=FALL)
+    assert _holding(claims) == set()
+    assert all(claim["reasons"] == [f"realistic {FALL_TEXT}"] for claim in claims.values())
+    claims = run(idealized={"error": "RuntimeError: no contact"})
+    assert _holding(claims) == set()
+    assert all("idealized failed: RuntimeError: no contact" in claim["reasons"] for claim in claims.values())
+    claims = run(realistic={"swing_foot_rms_error_m": float("nan")})
+    assert _holding(claims) == {"fig7a_base_trajectories_agree"}
+    assert "realistic: swing_foot_rms_error_m is nan" in claims["fig7b_swing_foot_tracking"]["reasons"]
+    # The bounds: a tenth of the base reference's lateral range (6 mm here), a tenth of FlatWalk's 5 cm step height.
+    assert "fig7a_base_trajectories_agree" not in _holding(run(offset=0.004))  # 6.9 mm RMS over x, y and z
+    claims = run(realistic={"swing_foot_rms_error_m": 0.0051})
+    assert _holding(claims) == {"fig7a_base_trajectories_agree"}
+    assert claims["fig7b_swing_foot_tracking"]["reasons"] == []
+
+
 def _campaign_walk(key: str) -> dict:
     return {"fell": False, "sim_time_s": 30.0, "distance_m": 2.0, "distance_planned_m": 2.0, "foot_slip_max_m": 0.003}
 
