@@ -5,6 +5,7 @@ import os
 import numpy as np
 
 from hosc.experiments.common import (
+    WALK_FIGURES,
     WALK_MIN_DISTANCE_FRACTION,
     Claim,
     Pyplot,
@@ -21,12 +22,14 @@ FIG9_GAIT_CYCLES = 2
 LANDING_SETTLE = 0.05  # s after a touchdown before the stance's slip is measured from the foot's position
 
 
-def StanceSlips(times: np.ndarray, foot: np.ndarray, swings: np.ndarray, leg: int) -> list[float]:
-    """For each stance of the leg (between its swings, from LANDING_SETTLE after touchdown): the largest
-    distance of the foot from where the stance began."""
+def StanceSlips(
+    times: np.ndarray, foot: np.ndarray, swings: np.ndarray, leg: int, until: float = np.inf
+) -> list[float]:
+    """For each stance of the leg (between its swings, from LANDING_SETTLE after touchdown) up to time `until`:
+    the largest distance of the foot from where the stance began."""
     own = swings[swings[:, 2] == leg]
     starts = [0.0] + [t1 + LANDING_SETTLE for t1 in own[:, 1]]
-    ends = list(own[:, 0]) + [np.inf]
+    ends = [min(end, until) for end in [*own[:, 0], np.inf]]
     slips = []
     for start, end in zip(starts, ends, strict=True):
         inside = np.flatnonzero((times >= start) & (times <= end))
@@ -59,16 +62,22 @@ def RunFig9(out: str, sweep: Sweep | None = None) -> dict:
             continue
         logs = TrialLogs(out, normals)
         swings = logs["swings"]
-        slips = StanceSlips(logs["t"], logs["feet"][:, leg], swings, leg)
-        cycle_end = swings[4 * FIG9_GAIT_CYCLES - 1, 1] if len(swings) >= 4 * FIG9_GAIT_CYCLES else np.inf
+        # With the flat-ground assumption the robot "fails after one full step sequence" (Fig. 9): that walk is
+        # judged over its first two gait cycles (four swings each), to the end of the eighth swing.
+        cycles_end = swings[4 * FIG9_GAIT_CYCLES - 1, 1] if len(swings) >= 4 * FIG9_GAIT_CYCLES else float("nan")
+        feet = logs["feet"][:, leg]
+        within = StanceSlips(logs["t"], feet, swings, leg, until=cycles_end)
+        slips = StanceSlips(logs["t"], feet, swings, leg)
         figures[normals] = {
-            "fell": result["fell"],
-            "fall_time_s": result["sim_time_s"] if result["fell"] else None,
-            "two_gait_cycles_end_s": float(cycle_end),
-            "lf_slip_per_stance_max_m": max(slips) if slips else None,
+            "fell": result.get("fell"),
+            "fall_time_s": result.get("sim_time_s", float("nan")) if result.get("fell") else None,
+            "two_gait_cycles_end_s": float(cycles_end),
+            "lf_slip_within_two_cycles_max_m": max(within) if within else float("nan"),
+            "lf_slip_per_stance_max_m": max(slips) if slips else float("nan"),
             "foot_slip_max_m": result.get("foot_slip_max_m"),
-            "distance_m": result.get("distance_m"),
-            "distance_planned_m": result.get("distance_planned_m"),
+            # NaN where the trial has none: the claim then fails, naming it.
+            "distance_m": result.get("distance_m", float("nan")),
+            "distance_planned_m": result.get("distance_planned_m", float("nan")),
         }
         label = "flat-ground assumption" if normals == "flat" else "surface normals (29)"
         for i, axis in enumerate("xyz"):
@@ -80,32 +89,47 @@ def RunFig9(out: str, sweep: Sweep | None = None) -> dict:
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Left-front foot on the tree stem, friction 0.7 (cf. Fig. 9)")
     SaveFigure(fig, out, "fig9_left_front_foot.png")
+    return {"claims": _Fig9Claims(results, figures), "metrics": {"runs": figures}, "notes": []}
 
+
+def _Fig9Claims(results: dict, figures: dict) -> list:
+    """Fig. 9's claims from each walk's figures; the flat-ground walk's fall is what its claim may measure."""
     flat, terrain = figures["flat"], figures["terrain"]
-    flat_fails = "error" not in flat and (
-        (flat["fell"] and flat["fall_time_s"] <= flat["two_gait_cycles_end_s"])
-        or (flat["lf_slip_per_stance_max_m"] or 0.0) > FIG9_FLAT_SLIP
-    )
-    terrain_walks = (
-        "error" not in terrain
-        and not terrain["fell"]
-        and terrain["distance_m"] >= WALK_MIN_DISTANCE_FRACTION * terrain["distance_planned_m"]
-        and terrain["lf_slip_per_stance_max_m"] < FIG9_TERRAIN_SLIP
-    )
-    claims = [
+    if "error" in flat:
+        flat_measured, flat_fails = {}, False
+    else:
+        read = ("fell", "fall_time_s", "two_gait_cycles_end_s", "lf_slip_within_two_cycles_max_m")
+        flat_measured = {key: flat[key] for key in read}
+        fell_early = flat["fell"] and flat["fall_time_s"] <= flat["two_gait_cycles_end_s"]
+        flat_fails = fell_early or flat["lf_slip_within_two_cycles_max_m"] > FIG9_FLAT_SLIP
+    if "error" in terrain:
+        terrain_measured, terrain_walks = {}, False
+    else:
+        terrain_measured = {
+            key: terrain[key] for key in ("fell", "lf_slip_per_stance_max_m", "distance_m", "distance_planned_m")
+        }
+        terrain_walks = (
+            terrain["distance_m"] >= WALK_MIN_DISTANCE_FRACTION * terrain["distance_planned_m"]
+            and terrain["lf_slip_per_stance_max_m"] < FIG9_TERRAIN_SLIP
+        )
+    return [
         Claim(
             "fig9_flat_assumption_fails",
             "with the flat-ground assumption the left-front foot slips or the robot falls within two gait cycles",
-            flat,
-            f"LF slips > {FIG9_FLAT_SLIP} m in a stance, or falls before the end of the {4 * FIG9_GAIT_CYCLES}th swing",
+            flat_measured,
+            f"LF slips > {FIG9_FLAT_SLIP} m in a stance, or the robot falls, before the end of the "
+            f"{4 * FIG9_GAIT_CYCLES}th swing",
             flat_fails,
+            trials={"flat": results["flat"]},
+            may_fall=True,
         ),
         Claim(
             "fig9_normals_walk_on",
             "with the surface-normal least squares (29) it walks on along the stem",
-            terrain,
-            f"no fall, >= 90 % of the planned distance, LF slip < {FIG9_TERRAIN_SLIP} m per stance",
+            terrain_measured,
+            f"no fall, >= 90 % of the planned distance, LF slip < {FIG9_TERRAIN_SLIP} m per stance over the walk",
             terrain_walks,
+            trials={"terrain": results["terrain"]},
+            figures=WALK_FIGURES,
         ),
     ]
-    return {"claims": claims, "metrics": {"runs": figures}, "notes": []}

@@ -257,6 +257,56 @@ def test_fig7_claims_fail_on_a_fallen_failed_or_nan_walk_and_hold_their_bounds(t
     assert claims["fig7b_swing_foot_tracking"]["reasons"] == []
 
 
+def _fig9_logs(slide_from: float | None = None):
+    """The stem walk's logs: twelve swings, LH LF RH RF, one a second (the eighth ends at 8.5 s); the left-front
+    foot stands still, or slides 10 cm over the second after `slide_from` (within one of its stances)."""
+
+    def logs(key):
+        from hosc.model.naming import LEGS
+
+        t = np.linspace(0.0, 14.0, 1401)
+        order = ("LH", "LF", "RH", "RF")
+        swings = np.array([[1.0 + k, 1.5 + k, LEGS.index(order[k % 4])] for k in range(12)])
+        feet = np.zeros((len(t), 4, 3))
+        if slide_from is not None:
+            feet[:, LEGS.index("LF"), 1] = 0.1 * np.clip(t - slide_from, 0.0, 1.0)
+        return {"t": t, "feet": feet, "swings": swings}
+
+    return logs
+
+
+def _fig9_walk(key: str) -> dict:
+    walked = {"fell": False, "sim_time_s": 14.0, "distance_m": 1.25, "distance_planned_m": 1.225}
+    return {**walked, **FALL, "sim_time_s": 5.0} if key == "flat" else walked
+
+
+def test_fig9_claims_fail_on_a_fallen_failed_or_nan_walk_and_judge_the_flat_walk_within_two_gait_cycles(tmp_path):
+    from hosc.experiments.fig9 import RunFig9
+
+    def run(slide_from=None, **changes):
+        return _claims(RunFig9(str(tmp_path), FedSweep(_fed(_fig9_walk, **changes), _fig9_logs(slide_from))))
+
+    claims = run()
+    assert _holding(claims) == set(claims) == {"fig9_flat_assumption_fails", "fig9_normals_walk_on"}
+    claims = run(terrain=FALL)
+    assert _holding(claims) == {"fig9_flat_assumption_fails"}
+    assert claims["fig9_normals_walk_on"]["reasons"] == [f"terrain {FALL_TEXT}"]
+    claims = run(terrain={"distance_m": float("nan")})
+    assert _holding(claims) == {"fig9_flat_assumption_fails"}
+    assert "terrain: distance_m is nan" in claims["fig9_normals_walk_on"]["reasons"]
+    claims = run(flat={"error": "RuntimeError: no contact"})
+    assert _holding(claims) == {"fig9_normals_walk_on"}
+    assert claims["fig9_flat_assumption_fails"]["reasons"] == ["flat failed: RuntimeError: no contact"]
+    # A flat-ground walk that does not fall: it fails the paper's way only if its left-front foot slips in the
+    # first two gait cycles (to 8.5 s), not later; the walk on the normals may slip at no time.
+    standing = {"fell": False, "sim_time_s": 14.0}
+    for slide_from, flat_fails in ((7.0, True), (11.0, False)):
+        claims = run(slide_from=slide_from, flat=standing)
+        assert claims["fig9_flat_assumption_fails"]["holds"] is flat_fails, slide_from
+        assert claims["fig9_flat_assumption_fails"]["reasons"] == []
+        assert not claims["fig9_normals_walk_on"]["holds"]
+
+
 def _campaign_walk(key: str) -> dict:
     return {"fell": False, "sim_time_s": 30.0, "distance_m": 2.0, "distance_planned_m": 2.0, "foot_slip_max_m": 0.003}
 

@@ -231,7 +231,7 @@ def test_robustness_trials_draw_their_perturbations_reproducibly_within_the_rang
         assert scenario.push.duration == ROBUSTNESS_PUSH_DURATION and scenario.push.active()
 
 
-def test_stance_slip_is_measured_from_each_stance_start_and_skips_the_swings():
+def test_stance_slip_is_measured_from_each_stance_start_and_skips_the_swings_up_to_a_time():
     times = np.arange(0.0, 4.0, 0.01)
     foot = np.zeros((len(times), 3))
     foot[(times > 1.0) & (times < 1.5), 2] = 0.05  # the swing lifts the foot
@@ -242,6 +242,10 @@ def test_stance_slip_is_measured_from_each_stance_start_and_skips_the_swings():
     assert len(slips) == 2
     assert slips[0] == pytest.approx(0.0)
     assert slips[1] == pytest.approx(0.02 * 0.99, rel=1e-6)
+    # Up to a time: the stance that has begun by then, to then.
+    slips = StanceSlips(times, foot, swings, leg=0, until=3.5)
+    assert slips == [pytest.approx(0.0), pytest.approx(0.02 * 0.5, rel=1e-6)]
+    assert StanceSlips(times, foot, swings, leg=0, until=1.2) == [pytest.approx(0.0)]
 
 
 def _experiment(*args, timeout=600):
