@@ -12,7 +12,8 @@ from hosc.experiments.sweep import RunSweep
 EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "terrain", "scaling", "all")
 # What `all` runs, in this order: speed first, on a machine the sweeps have not loaded yet; scaling last (both
 # measure the machine, not the paper). terrain is not in it: it goes beyond the paper, and at the default --seeds
-# its 360 walks take hours on two cores (run it on its own, e.g. with --seeds 5).
+# its 360 walks take hours on two cores (run it on its own; with fewer --seeds than MIN_TRIALS_OVER_SEEDS it gives
+# its figures, and its claims fail for too few trials).
 ALL_EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling")
 # The experiments that reproduce the paper's figures: their outcomes are the paper's claims. The others (robustness,
 # terrain, scaling) go beyond the paper and are counted apart.

@@ -15,7 +15,17 @@ import os
 
 import numpy as np
 
-from hosc.experiments.common import Claim, Failed, Pyplot, SaveFigure, ScenarioText, Sweep, WalkedTheCourse
+from hosc.experiments.common import (
+    MIN_TRIALS_OVER_SEEDS,
+    WALK_FIGURES,
+    Claim,
+    Failed,
+    Pyplot,
+    SaveFigure,
+    ScenarioText,
+    Sweep,
+    WalkedTheCourse,
+)
 from hosc.experiments.sweep import WilsonInterval
 
 # The courses: the scenarios that walk each terrain kind (FlatWalk's gait, started 0.5-0.6 m ahead of the robot on
@@ -98,24 +108,28 @@ def SummarizeTerrain(results: dict, parameters: dict) -> tuple[dict, list]:
                 else float("nan"),
             }
         true = summary[kind]["true_normals"]
+        seeds = {key: p for key, p in parameters.items() if p["kind"] == kind and p["method"] == "true_normals"}
         claims.append(
             Claim(
                 f"terrain_{kind}_walks",
                 f"the walk over the {kind} course with (29) on the true normals succeeds (no fall, 90 % of the "
                 "distance)",
                 {key: true[key] for key in ("trials", "successes", "success_rate", "wilson_95")},
-                f"success rate >= {TERRAIN_REQUIRED_SUCCESS:.0%}",
-                true["trials"] > 0 and true["success_rate"] >= TERRAIN_REQUIRED_SUCCESS,
+                f"success rate >= {TERRAIN_REQUIRED_SUCCESS:.0%} over >= {MIN_TRIALS_OVER_SEEDS} trials",
+                true["success_rate"] >= TERRAIN_REQUIRED_SUCCESS,
+                trials={key: results[key] for key in seeds},
+                figures=WALK_FIGURES,
+                may_fall=True,
+                seeds=len(seeds),
             )
         )
         # Paired over the seeds both walked: the true normals' largest stance slip against the flat assumption's.
-        pairs = []
-        for key, p in parameters.items():
-            if p["kind"] != kind or p["method"] != "true_normals":
-                continue
-            flat = f"{kind}_flat_normals_{p['seed']:03d}"
-            if not Failed(results[key]) and not Failed(results[flat]):
-                pairs.append((results[key]["foot_slip_max_m"], results[flat]["foot_slip_max_m"]))
+        paired = {key: f"{kind}_flat_normals_{p['seed']:03d}" for key, p in seeds.items()}
+        pairs = [
+            (results[true_key].get("foot_slip_max_m", np.nan), results[flat_key].get("foot_slip_max_m", np.nan))
+            for true_key, flat_key in paired.items()
+            if not Failed(results[true_key]) and not Failed(results[flat_key])
+        ]
         smaller = sum(a < b for a, b in pairs)
         claims.append(
             Claim(
@@ -123,8 +137,12 @@ def SummarizeTerrain(results: dict, parameters: dict) -> tuple[dict, list]:
                 f"on the {kind} course the true normals slip less than the flat-ground assumption (largest "
                 "per-stance slip, paired by seed over the trials where neither fell)",
                 {"pairs": len(pairs), "true_normals_smaller": smaller},
-                "smaller in more than half of at least one pair",
-                len(pairs) > 0 and smaller > len(pairs) / 2,
+                f"smaller in more than half of >= {MIN_TRIALS_OVER_SEEDS} pairs",
+                smaller > len(pairs) / 2,
+                trials={key: results[key] for pair in paired.items() for key in pair},
+                figures=("foot_slip_max_m",),
+                may_fall=True,
+                seeds=len(pairs),
             )
         )
     return summary, claims

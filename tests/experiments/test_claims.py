@@ -333,6 +333,32 @@ def test_robustness_claims_count_a_fall_and_fail_on_a_failed_or_nan_trial_or_too
     assert all(claim["reasons"] == ["10 trials; a claim over seeds needs at least 40"] for claim in claims.values())
 
 
+def test_the_terrain_claims_count_a_fall_and_fail_on_a_failed_or_nan_trial_or_too_few(tmp_path, quick_scenarios):
+    from hosc.experiments.terrain import RunTerrain
+
+    def slips(key):  # the true normals slip less than the flat-ground assumption on every course
+        return {**_campaign_walk(key), "foot_slip_max_m": 0.004 if "flat_normals" in key else 0.002}
+
+    def run(seeds=MIN_TRIALS_OVER_SEEDS, **changes):
+        return _claims(RunTerrain(str(tmp_path), FedSweep(_fed(slips, **changes), seeds=seeds)))
+
+    claims = run()
+    assert _holding(claims) == set(claims) and len(claims) == 6
+    # A fall is counted in the success rate (39 of 40 is above 90 %) and leaves its seed unpaired: 39 pairs.
+    claims = run(slope_true_normals_004=FALL)
+    assert _holding(claims) == set(claims) - {"terrain_slope_normals_slip_less"}
+    assert claims["terrain_slope_walks"]["measured"]["successes"] == 39
+    assert claims["terrain_slope_normals_slip_less"]["reasons"] == ["39 trials; a claim over seeds needs at least 40"]
+    claims = run(steps_flat_normals_002={"foot_slip_max_m": float("nan")}, rough_true_normals_001={"error": "E"})
+    assert _holding(claims) == {"terrain_slope_walks", "terrain_slope_normals_slip_less", "terrain_steps_walks"}
+    assert claims["terrain_steps_normals_slip_less"]["reasons"] == ["steps_flat_normals_002: foot_slip_max_m is nan"]
+    for name in ("terrain_rough_walks", "terrain_rough_normals_slip_less"):
+        assert "rough_true_normals_001 failed: E" in claims[name]["reasons"]
+    claims = run(seeds=5)
+    assert _holding(claims) == set()
+    assert all("5 trials; a claim over seeds needs at least 40" in claim["reasons"] for claim in claims.values())
+
+
 def test_the_scaling_claim_fails_on_a_fallen_or_failed_trial(tmp_path, monkeypatch, quick_scenarios):
     import time
 

@@ -455,40 +455,62 @@ def test_terrain_trials_walk_each_course_with_each_force_method_on_the_same_grou
     assert parameters["slope_true_normals_000"]["friction"] != parameters["slope_true_normals_001"]["friction"]
 
 
-def test_terrain_summary_counts_successes_and_pairs_the_slips_by_seed():
-    from hosc.experiments.terrain import SummarizeTerrain, TerrainTrials
+def _terrain_parameters(seeds: int) -> dict:
+    """TerrainTrials' drawn parameters without its scenario texts: what SummarizeTerrain reads."""
+    from hosc.experiments.terrain import TERRAIN_COURSES, TERRAIN_METHODS
 
-    _, parameters = TerrainTrials(3)
+    return {
+        f"{kind}_{method}_{k:03d}": {"kind": kind, "method": method, "seed": k, "friction": 0.8}
+        for kind in TERRAIN_COURSES
+        for method in TERRAIN_METHODS
+        for k in range(seeds)
+    }
+
+
+def test_terrain_summary_counts_successes_and_pairs_the_slips_by_seed():
+    from hosc.experiments.common import MIN_TRIALS_OVER_SEEDS
+    from hosc.experiments.terrain import SummarizeTerrain
+
+    seeds = MIN_TRIALS_OVER_SEEDS
+    parameters = _terrain_parameters(seeds)
     results = {}
     for key, p in parameters.items():
         walked = {"fell": False, "distance_m": 2.0, "distance_planned_m": 2.0, "required_mu_max": 0.3}
         slip = {"true_normals": 0.002, "flat_normals": 0.004, "min_friction": 0.001}[p["method"]]
         results[key] = {**walked, "foot_slip_max_m": slip}
-    # On the slope one true-normal walk falls, one stops short; on the steps the flat assumption slips less.
+    # On the slope one true-normal walk falls, four stop short; on the steps the flat assumption slips less.
     results["slope_true_normals_000"] = {"fell": True, "distance_m": 0.5, "distance_planned_m": 2.0}
-    results["slope_true_normals_001"]["distance_m"] = 1.7
-    results["slope_true_normals_002"]["required_mu_max"] = None  # pulled on the ground once: inf, null in JSON
-    for k in range(3):
+    for k in range(1, 5):
+        results[f"slope_true_normals_{k:03d}"]["distance_m"] = 1.7
+    results["slope_true_normals_005"]["required_mu_max"] = None  # pulled on the ground once: inf, null in JSON
+    for k in range(seeds):
         results[f"steps_flat_normals_{k:03d}"]["foot_slip_max_m"] = 0.001
     summary, claims = SummarizeTerrain(results, parameters)
     claims = {claim["id"]: claim for claim in claims}
-    assert summary["slope"]["true_normals"]["successes"] == 1 and summary["slope"]["true_normals"]["falls"] == 1
+    assert summary["slope"]["true_normals"]["successes"] == 35 and summary["slope"]["true_normals"]["falls"] == 1
     assert summary["rough"]["true_normals"]["success_rate"] == 1.0
     assert summary["slope"]["flat_normals"]["slip_median_m"] == 0.004
     assert summary["slope"]["true_normals"]["required_mu_unbounded"] == 1
     assert summary["slope"]["true_normals"]["required_mu_median"] == 0.3
-    assert not claims["terrain_slope_walks"]["holds"] and claims["terrain_rough_walks"]["holds"]
-    # The fallen seed pairs with nothing: two pairs on the slope.
-    assert claims["terrain_slope_normals_slip_less"]["measured"] == {"pairs": 2, "true_normals_smaller": 2}
-    assert claims["terrain_slope_normals_slip_less"]["holds"]
+    # 35 of 40 is below the 90 % the walks must reach.
+    assert not claims["terrain_slope_walks"]["holds"] and claims["terrain_slope_walks"]["reasons"] == []
+    assert claims["terrain_rough_walks"]["holds"]
+    # The fallen seed pairs with nothing: 39 pairs on the slope, one fewer than a claim over seeds needs.
+    assert claims["terrain_slope_normals_slip_less"]["measured"] == {"pairs": 39, "true_normals_smaller": 39}
+    assert claims["terrain_slope_normals_slip_less"]["reasons"] == ["39 trials; a claim over seeds needs at least 40"]
+    assert claims["terrain_rough_normals_slip_less"]["measured"] == {"pairs": 40, "true_normals_smaller": 40}
+    assert claims["terrain_rough_normals_slip_less"]["holds"]
     assert not claims["terrain_steps_normals_slip_less"]["holds"]
 
 
-def test_the_terrain_experiment_writes_its_results_report_and_plot(tmp_path):
+def test_the_terrain_experiment_writes_its_results_report_and_plot(tmp_path, monkeypatch):
     # The walks themselves take minutes each; here the sweep returns a metric set per trial, so that what
-    # RunTerrain makes of them (claims, strict JSON, report, plot) is what is tested.
-    from hosc.experiments.common import Sweep
+    # RunTerrain makes of them (claims, strict JSON, report, plot) is what is tested. Their scenario texts are
+    # tested above; here they are only names.
+    from hosc.experiments.common import MIN_TRIALS_OVER_SEEDS, Sweep
     from hosc.experiments.runner import RunExperiment
+
+    monkeypatch.setattr("hosc.experiments.terrain.ScenarioText", lambda name, override: name)
 
     class RecordedSweep(Sweep):
         def run(self, trials, out, **kwargs):
@@ -498,13 +520,13 @@ def test_the_terrain_experiment_writes_its_results_report_and_plot(tmp_path):
                 for key in trials
             }
 
-    sweep = RecordedSweep(seeds=2)
+    sweep = RecordedSweep(seeds=MIN_TRIALS_OVER_SEEDS)
     results = RunExperiment("terrain", str(tmp_path), sweep)
-    assert len(sweep.keys) == 18
+    assert len(sweep.keys) == 9 * MIN_TRIALS_OVER_SEEDS
     written = _strict_load(tmp_path / "results.json")
     claims = {claim["id"]: claim["holds"] for claim in written["claims"]}
     assert claims["terrain_slope_walks"] and claims["terrain_steps_walks"] and not claims["terrain_rough_walks"]
-    assert written["metrics"]["summary"]["rough"]["min_friction"]["falls"] == 2
+    assert written["metrics"]["summary"]["rough"]["min_friction"]["falls"] == MIN_TRIALS_OVER_SEEDS
     assert results["experiment"] == "terrain"
     for name in ("report.md", "report.html", "terrain.png"):
         assert (tmp_path / name).stat().st_size > 500
