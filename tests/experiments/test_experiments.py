@@ -282,7 +282,9 @@ def test_fig5_writes_strict_results_with_its_claims_a_report_and_the_plots(tmp_p
         "fig5b_eq33_smooth",
         "fig5b_abrupt_jumps",
     }
-    assert all(set(c) == {"id", "statement", "measured", "target", "holds"} for c in claims.values())
+    fields = {"id", "statement", "measured", "target", "holds", "label", "reasons"}
+    assert all(set(c) == fields for c in claims.values())
+    assert all(c["label"] == "outcome" for c in claims.values())
     assert result.returncode == (0 if all(c["holds"] for c in claims.values()) else 1), result.stderr
     # Judged by the paper's words, every claim of the figure holds.
     assert [name for name, claim in claims.items() if not claim["holds"]] == []
