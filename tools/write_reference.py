@@ -114,7 +114,15 @@ def Reference() -> str:
         " optimizing force methods' stages add `solves_not_ok`, the solves that ended in an iteration limit or"
         " an infeasible program.",
         "`hosc-experiment` writes `results.json` per experiment: `claims` (a list of",
-        "`{id, statement, measured, target, holds}`), `metrics` (the figures behind them) and `notes`.",
+        "`{id, statement, measured, target, holds, label, reasons}`), `metrics` (the figures behind them) and"
+        " `notes`. A",
+        "claim's `label` is `outcome`, or `calibration` for a figure the model's parameters were tuned to reach"
+        " (Fig. 6's",
+        "bandwidths and rise time); the totals count the outcomes of the paper's figures and list the calibrations,",
+        "robustness, terrain and scaling apart. A claim holds only if none of the trials it reads failed or fell"
+        " (where a",
+        "fall is not what it counts) and none of its figures is missing or not finite, and a claim over seeds reads at",
+        "least 40 trials; `reasons` lists what kept it from holding on those grounds.",
         "",
         "## Named scenarios",
         "",

@@ -106,10 +106,15 @@ class ControllerConfig(AllocatorConfig):
     support_change: str = "eq33"
     # How the tick solves the tasks and the forces: `cascade`, Algorithm 1 then the force distribution of Sec. VI
     # with the contact limits after the fact (the paper's); `hqp`, the tasks as priority levels of one hierarchy
-    # over the accelerations and the contact forces with every support foot pressing at least min_normal_force
+    # over the accelerations and the contact forces with every support foot pressing at least hqp_min_normal_force
     # within its friction cone at mu_safety, and the torques within the effort limits, at every level
     # (hosc.control.hqp; docs/hqp.md).
     formulation: str = "cascade"
+    # formulation hqp: the least normal force every support foot presses with at every level [N], a hard limit.
+    # min_normal_force, the force programs' and the guard's bound, is the lowest level's target there (through the
+    # distribution of Sec. VI): a hard bound above the forces the plan's stances give at equilibrium leaves an
+    # unbalanced moment (a foot off the diagonal the base crosses carries next to nothing at the crossing).
+    hqp_min_normal_force: float = 2.0
 
     def validate(self, prefix: str = "controller") -> None:
         check_choice(f"{prefix}.kind", self.kind, CONTROLLER_KINDS)
@@ -141,6 +146,7 @@ class ControllerConfig(AllocatorConfig):
         check_choice(f"{prefix}.implementation", self.implementation, IMPLEMENTATIONS)
         check_choice(f"{prefix}.support_change", self.support_change, ("eq33", "abrupt"))
         check_choice(f"{prefix}.formulation", self.formulation, FORMULATIONS)
+        check_range(f"{prefix}.hqp_min_normal_force", self.hqp_min_normal_force, 0.0, 100.0)
         check_range(f"{prefix}.fallback_joint_damping", self.fallback_joint_damping, 0.0, 100.0)
 
 

@@ -233,10 +233,10 @@ class ReferenceTick:
         )
 
     def _least_normal_forces(self, state: TaskState, transition, legs) -> np.ndarray:
-        """The least normal force of each support foot: min_normal_force, scaled down for the legs Eq. (33) is
+        """The least normal force of each support foot: hqp_min_normal_force, scaled down for the legs Eq. (33) is
         unloading or loading by the weight of the distribution that has them carry nothing (the cascade's shaping
         unloads a leg before it lifts; a bound on it would hold it pressing to the end)."""
-        forces = np.full(len(legs), self._config.min_normal_force)
+        forces = np.full(len(legs), self._config.hqp_min_normal_force)
         if transition is None or self._config.support_change != "eq33":
             return forces
         blends, _, _, w_i, w_j, landed, lifting = force_kernels.load_transition_blend(

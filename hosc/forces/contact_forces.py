@@ -113,7 +113,8 @@ class AllocatorConfig:
     # ramp, the others level), a QP finds the least tangential force with every support foot pressing at least
     # that hard (and within the torque limits with limit_torques). (30) and (31) always are.
     unilateral: bool = False
-    # Smallest normal force a stance foot must press with in the optimizing methods and in formulation hqp [N].
+    # Smallest normal force a stance foot must press with in the optimizing methods [N] (formulation hqp: its
+    # distribution's target; the hard least force is hqp_min_normal_force).
     min_normal_force: float = 2.0
     # Iteration limit of the SQP of (30) and (31) (major iterations for SNOPT, iterations for IPOPT).
     max_iterations: int = 100

@@ -191,13 +191,17 @@ def test_a_level_qp_daqp_cannot_solve_regularized_is_solved_by_its_proximal_iter
 def test_an_unknown_formulation_is_named():
     with pytest.raises(ValueError, match=r"controller\.formulation='qp' is not allowed; allowed: cascade, hqp"):
         load_scenario(scenario_name="FlatWalk", scenario_text="{controller: {formulation: qp}}")
+    with pytest.raises(ValueError, match=r"controller\.hqp_min_normal_force=-1\.0 is out of range; allowed: 0\.0 <="):
+        load_scenario(scenario_name="FlatWalk", scenario_text="{controller: {hqp_min_normal_force: -1}}")
 
 
-def _ticks(scenario_name, variants: dict, mu_safety=None):
-    """(scenario, terrain, model, {name: ControllerTick}) with one tick per variant: its controller fields."""
+def _ticks(scenario_name, variants: dict, mu_safety=None, controller=None):
+    """(scenario, terrain, model, {name: ControllerTick}) with one tick per variant: its controller fields (over
+    the scenario's, with mu_safety and the fields `controller` if given)."""
     scenario = load_scenario(scenario_name=scenario_name)
-    if mu_safety is not None:
-        scenario = dc.replace(scenario, controller=dc.replace(scenario.controller, mu_safety=mu_safety))
+    fields = dict(controller or {}) | ({} if mu_safety is None else {"mu_safety": mu_safety})
+    if fields:
+        scenario = dc.replace(scenario, controller=dc.replace(scenario.controller, **fields))
     terrain = Terrain(scenario.terrain)
     q0 = MakeInitialPositions(scenario.initial_state, terrain)
     model = RobotModel(mass_scale=scenario.controller.model_mass_scale)
@@ -233,12 +237,12 @@ def _support(tick, x, vector) -> list[int]:
 
 def _limits(scenario, terrain, model, tick, legs, x):
     """The hierarchy's equalities and inequalities at the model's state for these support legs, with the least
-    normal forces the tick gives them (min_normal_force, scaled down for the legs Eq. 33 unloads)."""
+    normal forces the tick gives them (hqp_min_normal_force, scaled down for the legs Eq. 33 unloads)."""
     J_s = np.vstack([model.CalcFootJacobian(FEET[k]) for k in legs])
     M, h = model.CalcMassMatrix(), model.CalcCoriolisTerm() + model.CalcGravityTerm()
     frames = ContactFrames(terrain.normals_at(model.CalcFootPositions()[legs]))
     least = tick._least_normal_forces(types.SimpleNamespace(q=np.asarray(x.q)), x.load_transition, np.array(legs))
-    assert np.all(least <= scenario.controller.min_normal_force)
+    assert np.all(least <= scenario.controller.hqp_min_normal_force)
     inequalities = hqp.ContactInequalities(
         M,
         h,
@@ -315,19 +319,25 @@ def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_
     assert free >= 25 and bound >= 5, (free, bound)
 
 
-@pytest.mark.parametrize("scenario_name", SCENARIOS)
-def test_hqp_on_the_compiled_stages_is_hqp_on_the_reference_path(scenario_name):
+# Each walk as configured, and with limits that bound levels on many of its states: FlatWalk at mu_safety 0.4,
+# RoughWalk with every foot pressing at least the 20 N its cascade's guard asks.
+@pytest.mark.parametrize(
+    "scenario_name, controller",
+    [(name, {}) for name in SCENARIOS]
+    + [("FlatWalk", {"mu_safety": 0.4}), ("RoughWalk", {"hqp_min_normal_force": 20.0})],
+)
+def test_hqp_on_the_compiled_stages_is_hqp_on_the_reference_path(scenario_name, controller):
     # The compiled path runs the same hierarchy on the compiled tick's kinematics and dynamics, which agree with
     # Drake's to rounding; the tolerances are the compiled cascade's against the reference (test_recorded_ticks):
     # a few hundred ulps of torques up to a few hundred N m, and of diagnostics up to ~1e3 in their units. Where
     # a level is bounded, DAQP's active-set solution is exact to rounding too.
     implementations = {name: {"implementation": name, "formulation": "hqp"} for name in ("reference", "compiled")}
-    _, _, _, ticks = _ticks(scenario_name, implementations)
+    _, _, _, ticks = _ticks(scenario_name, implementations, controller=controller)
     assert ticks["compiled"].compiled and not ticks["reference"].compiled
     index = ticks["reference"]._diagnostics_index_of
     timings = [index["tick_us"], index["tick_inputs_us"]]
     inputs, memories = recorded_ticks(scenario_name)
-    bounded = 0
+    limited = 0
     for k, (x, vector) in enumerate(zip(inputs, memories, strict=True)):
         memory = TickMemory.from_vector(vector)
         (expected, expected_memory), (outputs, next_memory) = (
@@ -346,5 +356,6 @@ def test_hqp_on_the_compiled_stages_is_hqp_on_the_reference_path(scenario_name):
             assert (value is None) == (value_expected is None), f"{name}, {label}"
             if value is not None:
                 np.testing.assert_allclose(value, value_expected, rtol=0, atol=1e-9, err_msg=f"{name}, {label}")
-        bounded += any(d[index[f"{task.name}_bounded"]] for task in ticks["reference"].tasks)
-    assert bounded >= 1 or scenario_name == "FlatWalk"  # at its mu_safety no FlatWalk state bounds a task
+        limited += d[index["hqp_active_constraints"]] > 0  # limits bind at the tick's solution
+    if controller:
+        assert limited >= 5, limited
