@@ -41,49 +41,54 @@ NOISE_FIELDS = (
 )
 
 
-def RobustnessTrials(seeds: int) -> tuple[dict, dict]:
-    """Scenario texts and drawn perturbations of the campaign: `seeds` trials per scenario, each with its own
-    random seed (sensor noise and the estimator), sensor noise scale, controller model mass, terrain friction,
-    (on the stem) stem radius and a lateral push of the base, drawn from a generator seeded by the trial's
-    index."""
+def RobustnessTrials(seeds: int, controller: dict | None = None) -> tuple[dict, dict]:
+    """Scenario texts and drawn perturbations of the campaign: `seeds` trials per scenario (RobustnessDraw), with
+    `controller` (fields of controller.*) merged over every scenario's controller if given."""
     from hosc.scenario import load_scenario
 
     trials, parameters = {}, {}
     for name in ROBUSTNESS_SCENARIOS:
         nominal = load_scenario(scenario_name=name)
         for k in range(seeds):
-            rng = np.random.default_rng([k, list(ROBUSTNESS_SCENARIOS).index(name)])
-            noise = float(rng.uniform(*ROBUSTNESS_NOISE_SCALE))
-            drawn = {
-                "random_seed": 1000 + k,
-                "sensor_noise_scale": noise,
-                "model_mass_scale": float(rng.uniform(*ROBUSTNESS_MASS_SCALE)),
-                "friction": nominal.terrain.friction * float(rng.uniform(*ROBUSTNESS_FRICTION_SCALE)),
-            }
-            terrain = {"friction": drawn["friction"]}
-            if nominal.terrain.kind == "stem":
-                drawn["stem_radius"] = nominal.terrain.stem_radius * float(rng.uniform(*ROBUSTNESS_STEM_RADIUS_SCALE))
-                terrain["stem_radius"] = drawn["stem_radius"]
-            side = 1.0 if rng.random() < 0.5 else -1.0
-            drawn["push_force_y"] = side * float(rng.uniform(*ROBUSTNESS_PUSH_FORCE))
-            start, end = ROBUSTNESS_PUSH_WINDOW
-            drawn["push_start"] = float(rng.uniform(start, end * nominal.simulation_duration))
-            override = {
-                "random_seed": drawn["random_seed"],
-                "estimator": "ekf",
-                "sensors": {field: getattr(nominal.sensors, field) * noise for field in NOISE_FIELDS},
-                "controller": {"model_mass_scale": drawn["model_mass_scale"]},
-                "terrain": terrain,
-                "push": {
-                    "force": [0.0, drawn["push_force_y"], 0.0],
-                    "start": drawn["push_start"],
-                    "duration": ROBUSTNESS_PUSH_DURATION,
-                },
-            }
             key = f"{name}_{k:03d}"
-            trials[key] = ScenarioText(name, override)
-            parameters[key] = drawn
+            trials[key], parameters[key] = RobustnessDraw(name, k, nominal, controller)
     return trials, parameters
+
+
+def RobustnessDraw(name: str, k: int, nominal, controller: dict | None = None) -> tuple[str, dict]:
+    """The k-th trial of scenario `name` (`nominal`, as loaded) and what it drew: its own random seed (sensor
+    noise and the estimator), sensor noise scale, controller model mass, terrain friction, (on the stem) stem
+    radius and a lateral push of the base, from a generator seeded by the trial's index and the scenario's; the
+    same whatever `controller` (fields merged over the scenario's controller) is given."""
+    rng = np.random.default_rng([k, list(ROBUSTNESS_SCENARIOS).index(name)])
+    noise = float(rng.uniform(*ROBUSTNESS_NOISE_SCALE))
+    drawn = {
+        "random_seed": 1000 + k,
+        "sensor_noise_scale": noise,
+        "model_mass_scale": float(rng.uniform(*ROBUSTNESS_MASS_SCALE)),
+        "friction": nominal.terrain.friction * float(rng.uniform(*ROBUSTNESS_FRICTION_SCALE)),
+    }
+    terrain = {"friction": drawn["friction"]}
+    if nominal.terrain.kind == "stem":
+        drawn["stem_radius"] = nominal.terrain.stem_radius * float(rng.uniform(*ROBUSTNESS_STEM_RADIUS_SCALE))
+        terrain["stem_radius"] = drawn["stem_radius"]
+    side = 1.0 if rng.random() < 0.5 else -1.0
+    drawn["push_force_y"] = side * float(rng.uniform(*ROBUSTNESS_PUSH_FORCE))
+    start, end = ROBUSTNESS_PUSH_WINDOW
+    drawn["push_start"] = float(rng.uniform(start, end * nominal.simulation_duration))
+    override = {
+        "random_seed": drawn["random_seed"],
+        "estimator": "ekf",
+        "sensors": {field: getattr(nominal.sensors, field) * noise for field in NOISE_FIELDS},
+        "controller": {"model_mass_scale": drawn["model_mass_scale"], **(controller or {})},
+        "terrain": terrain,
+        "push": {
+            "force": [0.0, drawn["push_force_y"], 0.0],
+            "start": drawn["push_start"],
+            "duration": ROBUSTNESS_PUSH_DURATION,
+        },
+    }
+    return ScenarioText(name, override), drawn
 
 
 def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
