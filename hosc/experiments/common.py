@@ -54,6 +54,7 @@ def Claim(
     figures: tuple = (),
     may_fall: bool = False,
     seeds: int | None = None,
+    min_trials: int = MIN_TRIALS_OVER_SEEDS,
 ) -> dict:
     """A claim as results.json holds it. It holds only if `holds` is true and nothing makes its figures unusable;
     what does is listed in its `reasons`:
@@ -63,16 +64,21 @@ def Claim(
       the fall is read;
     - one of `figures` that a trial it reads lacks or has not finite;
     - a figure in `measured` that is not finite (NaN, infinite), which no comparison may skip;
-    - for a claim over seeds, fewer than MIN_TRIALS_OVER_SEEDS trials (`seeds`: how many it reads).
+    - for a claim over seeds, fewer than `min_trials` trials (`seeds`: how many it reads; MIN_TRIALS_OVER_SEEDS
+      unless the claim's target names more).
     """
     if label not in CLAIM_LABELS:
         raise ValueError(f"claim {claim_id}: label={label!r} is not allowed; allowed: {', '.join(CLAIM_LABELS)}")
+    if min_trials < MIN_TRIALS_OVER_SEEDS:
+        raise ValueError(
+            f"claim {claim_id}: min_trials={min_trials} is not allowed; allowed: an integer >= {MIN_TRIALS_OVER_SEEDS}"
+        )
     reasons = [
         reason for key, result in (trials or {}).items() for reason in _TrialReasons(key, result, figures, may_fall)
     ]
     reasons += [f"{name} is {value}" for name, value in _NonFinite(measured, "measured")]
-    if seeds is not None and seeds < MIN_TRIALS_OVER_SEEDS:
-        reasons.append(f"{seeds} trials; a claim over seeds needs at least {MIN_TRIALS_OVER_SEEDS}")
+    if seeds is not None and seeds < min_trials:
+        reasons.append(f"{seeds} trials; a claim over seeds needs at least {min_trials}")
     return {
         "id": claim_id,
         "statement": statement,
@@ -151,6 +157,13 @@ def WalkedTheCourse(result: dict) -> bool:
     )
 
 
+def TrialsTable(parameters: dict, results: dict) -> dict:
+    """Each trial's parameters, its success (WalkedTheCourse) and its metrics, by key: results.json's `trials`."""
+    return {
+        key: {**drawn, "success": WalkedTheCourse(results[key]), **results[key]} for key, drawn in parameters.items()
+    }
+
+
 def TrialLogs(out: str, key: str) -> dict:
     with np.load(os.path.join(out, "trials", f"{key}.npz")) as data:
         return dict(data)
@@ -160,3 +173,62 @@ def RobotWeight() -> float:
     from hosc.model.robot_model import RobotModel
 
     return RobotModel().total_mass() * GRAVITY
+
+
+def _finite(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _median(values: list) -> float:
+    return float(np.median(values)) if values else float("nan")
+
+
+def _max(values: list) -> float:
+    return float(np.max(values)) if values else float("nan")
+
+
+# What formulation hqp counts in a run (zero for the cascade): levels its limits bound, ticks on which they were
+# relaxed, level QPs that did not end optimal.
+HQP_COUNTS = ("hqp_bounded_ticks", "hqp_relaxed_ticks", "hqp_qp_failures")
+
+
+def TrialsSummary(results: dict, keys: list) -> dict:
+    """The figures of a group of trials (`keys` of `results`): the walks' success rate (WalkedTheCourse) with its
+    95 % Wilson interval, falls and errors; the median and largest per-stance slip, the median and largest
+    required friction and the largest friction ratio in the simulator over the trials that did not fall; the
+    median and largest count of ticks with saturated torques, the controller's median tick time (median over the
+    trials) and its largest p99, and hqp's counts summed, over the trials that ran (fallen ones too)."""
+    from hosc.experiments.sweep import WilsonInterval
+
+    walked = [key for key in keys if not Failed(results[key])]
+    ran = [key for key in keys if "error" not in results[key]]
+
+    def figures(name: str, group: list) -> list:
+        return [results[key][name] for key in group if _finite(results[key].get(name))]
+
+    # A run whose forces pulled on the ground at some tick needed unbounded friction (inf, null in the trial's
+    # strict JSON): counted apart from the finite figures.
+    friction = figures("required_mu_max", walked)
+    successes = sum(WalkedTheCourse(results[key]) for key in keys)
+    low, high = WilsonInterval(successes, len(keys))
+    saturated = figures("torque_saturated_ticks", ran)
+    return {
+        "trials": len(keys),
+        "successes": successes,
+        "success_rate": successes / len(keys) if keys else float("nan"),
+        "wilson_95": [low, high],
+        "falls": sum(bool(results[key].get("fell", False)) for key in keys),
+        "errors": len(keys) - len(ran),
+        "distance_median_m": _median([results[key].get("distance_m", 0.0) for key in keys]),
+        "slip_median_m": _median(figures("foot_slip_max_m", walked)),
+        "slip_max_m": _max(figures("foot_slip_max_m", walked)),
+        "required_mu_median": _median(friction),
+        "required_mu_max": _max(friction),
+        "required_mu_unbounded": len(walked) - len(friction),
+        "friction_ratio_max": _max(figures("friction_ratio_max", walked)),
+        "torque_saturated_ticks_median": _median(saturated),
+        "torque_saturated_ticks_max": _max(saturated),
+        "tick_median_us": _median(figures("controller_tick_median_us", ran)),
+        "tick_p99_max_us": _max(figures("controller_tick_p99_us", ran)),
+        **{name: int(sum(figures(name, ran))) for name in HQP_COUNTS},
+    }

@@ -54,8 +54,25 @@ def ClaimTotals(claims: list) -> str:
     return " ".join(sentences) if sentences else "No claims."
 
 
+def _markdown_table(columns, rows) -> list[str]:
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    return lines + ["| " + " | ".join(str(cell).replace("|", "/") for cell in row) + " |" for row in rows]
+
+
+def _html_table(columns, rows) -> str:
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in row) + "</tr>" for row in rows)
+    return f"<table border='1' cellpadding='4'><tr>{head}</tr>{body}</table>"
+
+
+def TableMarkdown(table: dict) -> list[str]:
+    """An experiment's table of figures (`results["tables"]`: title, columns, rows of cells) as Markdown lines."""
+    return [f"**{table['title']}**", "", *_markdown_table(table["columns"], table["rows"])]
+
+
 def WriteReport(name: str, out: str, results: dict, *, index: bool = False) -> None:
-    """report.md and report.html (index.md and index.html for `all`): the claims table, notes and the plots."""
+    """report.md and report.html (index.md and index.html for `all`): the claims table, notes, the experiment's
+    tables of figures and the plots."""
     claims = results["claims"] if index else [{**c, "experiment": name} for c in results["claims"]]
     columns = (["experiment"] if index else []) + ["claim", "label", "statement", "measured (hosc)", "target", "result"]
 
@@ -74,19 +91,22 @@ def WriteReport(name: str, out: str, results: dict, *, index: bool = False) -> N
         images = sorted(f for f in os.listdir(out) if f.endswith(".png"))
     title = "hosc against the paper (Hutter et al., RSS 2012)" if index else f"hosc-experiment {name}"
     summary = ClaimTotals(claims)
-    markdown = [f"# {title}", "", summary, "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    markdown += ["| " + " | ".join(str(x).replace("|", "/") for x in cells(c)) + " |" for c in claims]
+    markdown = [f"# {title}", "", summary, "", *_markdown_table(columns, [cells(c) for c in claims])]
     markdown += [""] + [f"- {note}" for note in results.get("notes", [])]
+    for table in results.get("tables", []):
+        markdown += ["", *TableMarkdown(table)]
     if index:
         markdown += [""] + [f"- [{e}]({e}/report.md)" for e in dict.fromkeys(c["experiment"] for c in claims)]
     markdown += [""] + [f"![{image}]({image})" for image in images] + [""]
     WriteAtomic(os.path.join(out, "index.md" if index else "report.md"), "\n".join(markdown))
-    head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
-    rows = "".join("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in cells(c)) + "</tr>" for c in claims)
     page = (
         f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title></head><body>"
-        f"<h1>{html.escape(title)}</h1><p>{summary}</p><table border='1' cellpadding='4'><tr>{head}</tr>{rows}</table>"
+        f"<h1>{html.escape(title)}</h1><p>{summary}</p>{_html_table(columns, [cells(c) for c in claims])}"
         + "".join(f"<p>{html.escape(note)}</p>" for note in results.get("notes", []))
+        + "".join(
+            f"<p><b>{html.escape(table['title'])}</b></p>{_html_table(table['columns'], table['rows'])}"
+            for table in results.get("tables", [])
+        )
         + "".join(f"<p><img src='{html.escape(image)}'></p>" for image in images)
         + "</body></html>"
     )
@@ -105,6 +125,7 @@ _TITLES = {
     "fig9": "Fig. 9",
     "robustness": "Robustness",
     "terrain": "Terrain",
+    "solvers": "Solvers",
     "scaling": "Scaling",
 }
 
@@ -158,34 +179,53 @@ def _speed_section(results: dict) -> list[str]:
     return lines + [""]
 
 
+def _results(out: str, name: str) -> dict | None:
+    path = os.path.join(out, name, "results.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
 def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
-    """docs/results.md from the results.json files that `hosc-experiment all --out OUT` wrote, the experiments'
-    plots copied beside it, and (given the README's path) the README's table of the paper's figures between
-    README_TABLE_BEGIN and README_TABLE_END. Nothing in them is written by hand, so they cannot go stale."""
+    """docs/results.md from the results.json files that `hosc-experiment all --out OUT` wrote, and those of the
+    experiments not part of all that were run into OUT/<name> (`hosc-experiment solvers --out OUT/solvers`),
+    the experiments' plots copied beside it, and (given the README's path) the README's table of the paper's
+    figures between README_TABLE_BEGIN and README_TABLE_END. Nothing in them is written by hand, so they cannot go
+    stale."""
     import shutil
+
+    from hosc.experiments.common import ALL_EXPERIMENTS, EXPERIMENTS
 
     with open(os.path.join(out, "results.json")) as f:
         index = json.load(f)
     os.makedirs(docs, exist_ok=True)
     run = index.get("run", {})
-    claims = index["claims"]
+    apart = [
+        name
+        for name in EXPERIMENTS
+        if name not in (*ALL_EXPERIMENTS, "all") and name not in index.get("metrics", {}) and _results(out, name)
+    ]
+    claims = index["claims"] + [
+        {**claim, "experiment": name} for name in apart for claim in _results(out, name).get("claims", [])
+    ]
     lines = [
         "# Results",
         "",
         f"Written by `hosc-experiment all --docs` from the results of one run: {run.get('date', '?')}, "
         f"{run.get('cpus', '?')} CPUs ({run.get('processor', '?')}), Python {run.get('python', '?')}, "
         f"Drake {run.get('drake', '?')}, {run.get('workers', '?')} worker(s), {run.get('seeds', '?')} seeds per "
-        f"robustness scenario. {ClaimTotals(claims)}",
+        f"robustness scenario"
+        + (f"; {', '.join(apart)} (not part of all) from their own runs into the same folder" if apart else "")
+        + f". {ClaimTotals(claims)}",
         "",
     ]
     summary_at = len(lines)
     table = ["| | what hosc measures | outcomes that hold | calibrations reached |", "|---|---|---|---|"]
-    for name in index.get("metrics", {}):
-        path = os.path.join(out, name, "results.json")
-        if not os.path.exists(path):
+    for name in [*index.get("metrics", {}), *apart]:
+        results = _results(out, name)
+        if results is None:
             continue
-        with open(path) as f:
-            results = json.load(f)
         mine = results.get("claims", [])
         lines += [f'<a id="{name}"></a>', "", f"## {_TITLES.get(name, name)} (`hosc-experiment {name}`)", ""]
         lines += [_topic(name), ""]
@@ -198,6 +238,8 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
                 lines.append("| " + " | ".join(cell.replace("|", "/") for cell in (*cells, ClaimResult(c))) + " |")
             lines.append("")
         lines += [f"- {note}" for note in results.get("notes", [])]
+        for figures in results.get("tables", []):
+            lines += ["", *TableMarkdown(figures)]
         rows = _flat(results.get("metrics"))
         if rows:
             lines += ["", "<details><summary>All figures of this experiment</summary>", ""]

@@ -13,6 +13,7 @@ from hosc.experiments.common import (
     SaveFigure,
     ScenarioText,
     Sweep,
+    TrialsTable,
     WalkedTheCourse,
 )
 from hosc.experiments.sweep import WilsonInterval
@@ -140,7 +141,7 @@ def RunRobustness(out: str, sweep: Sweep | None = None) -> dict:
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
     SaveFigure(fig, out, "robustness.png")
-    table = {key: {**parameters[key], "success": WalkedTheCourse(results[key]), **results[key]} for key in trials}
+    table = TrialsTable(parameters, results)
     notes = [
         f"{sweep.seeds} trials per scenario (--seeds); the estimator (OC-EKF) runs in every trial. Perturbations: "
         f"sensor noise x U{ROBUSTNESS_NOISE_SCALE}, controller model mass x U{ROBUSTNESS_MASS_SCALE}, friction x "

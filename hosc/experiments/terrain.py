@@ -10,7 +10,6 @@ per trial: success (no fall and 90 % of the planned distance), the largest slip 
 true normals.
 """
 
-import math
 import os
 
 import numpy as np
@@ -24,9 +23,9 @@ from hosc.experiments.common import (
     SaveFigure,
     ScenarioText,
     Sweep,
-    WalkedTheCourse,
+    TrialsSummary,
+    TrialsTable,
 )
-from hosc.experiments.sweep import WilsonInterval
 
 # The courses: the scenarios that walk each terrain kind (FlatWalk's gait, started 0.5-0.6 m ahead of the robot on
 # level ground), with the force method and the friction of each trial over theirs.
@@ -71,42 +70,15 @@ def TerrainTrials(seeds: int) -> tuple[dict, dict]:
     return trials, parameters
 
 
-def _finite(value) -> bool:
-    return isinstance(value, int | float) and math.isfinite(value)
-
-
 def SummarizeTerrain(results: dict, parameters: dict) -> tuple[dict, list]:
-    """Per kind and method: success rate with its 95 % Wilson interval, the median and largest per-stance slip
-    and required friction over the trials that did not fall; and the claims."""
+    """Per kind and method: the trials' figures (TrialsSummary: success rate with its 95 % Wilson interval, the
+    per-stance slips and required friction over the trials that did not fall, ...); and the claims."""
     summary, claims = {}, []
     for kind in TERRAIN_COURSES:
         summary[kind] = {}
         for method in TERRAIN_METHODS:
             keys = [key for key, p in parameters.items() if p["kind"] == kind and p["method"] == method]
-            ok = [key for key in keys if WalkedTheCourse(results[key])]
-            walked = [key for key in keys if not Failed(results[key])]
-            slips = [results[key]["foot_slip_max_m"] for key in walked if "foot_slip_max_m" in results[key]]
-            # A run whose forces pulled on the ground at some tick needed unbounded friction (inf, null in the
-            # trial's strict JSON): counted apart from the finite figures.
-            friction = [results[key].get("required_mu_max") for key in walked]
-            unbounded = sum(not _finite(value) for value in friction)
-            friction = [value for value in friction if _finite(value)]
-            low, high = WilsonInterval(len(ok), len(keys))
-            summary[kind][method] = {
-                "trials": len(keys),
-                "successes": len(ok),
-                "success_rate": len(ok) / len(keys) if keys else float("nan"),
-                "wilson_95": [low, high],
-                "falls": sum(bool(results[key].get("fell", False)) for key in keys),
-                "errors": sum("error" in results[key] for key in keys),
-                "slip_median_m": float(np.median(slips)) if slips else float("nan"),
-                "slip_max_m": float(np.max(slips)) if slips else float("nan"),
-                "required_mu_median": float(np.median(friction)) if friction else float("nan"),
-                "required_mu_unbounded": unbounded,
-                "distance_median_m": float(np.median([results[key].get("distance_m", 0.0) for key in keys]))
-                if keys
-                else float("nan"),
-            }
+            summary[kind][method] = TrialsSummary(results, keys)
         true = summary[kind]["true_normals"]
         seeds = {key: p for key, p in parameters.items() if p["kind"] == kind and p["method"] == "true_normals"}
         claims.append(
@@ -178,7 +150,7 @@ def RunTerrain(out: str, sweep: Sweep | None = None) -> dict:
         ax.legend(fontsize=8)
     axes[0].set_ylim(0.0, 1.05)
     SaveFigure(fig, out, "terrain.png")
-    table = {key: {**parameters[key], "success": WalkedTheCourse(results[key]), **results[key]} for key in trials}
+    table = TrialsTable(parameters, results)
     notes = [
         f"{sweep.seeds} trials per terrain kind and force method (--seeds), FlatWalk's gait on ground truth; "
         f"friction {TERRAIN_FRICTION} x U{TERRAIN_FRICTION_SCALE} per seed, the rough field drawn from the seed. "

@@ -532,3 +532,14 @@ def test_the_terrain_experiment_writes_its_results_report_and_plot(tmp_path, mon
     assert results["experiment"] == "terrain"
     for name in ("report.md", "report.html", "terrain.png"):
         assert (tmp_path / name).stat().st_size > 500
+
+
+def test_a_claim_over_seeds_may_need_more_trials_than_the_rule_never_fewer():
+    from hosc.experiments.common import MIN_TRIALS_OVER_SEEDS, Claim
+
+    claim = Claim("c", "s", 0.5, "t", True, seeds=99, min_trials=100)
+    assert not claim["holds"] and claim["reasons"] == ["99 trials; a claim over seeds needs at least 100"]
+    assert Claim("c", "s", 0.5, "t", True, seeds=100, min_trials=100)["holds"]
+    with pytest.raises(ValueError) as error:
+        Claim("c", "s", 0.5, "t", True, seeds=10, min_trials=MIN_TRIALS_OVER_SEEDS - 1)
+    assert str(error.value) == "claim c: min_trials=39 is not allowed; allowed: an integer >= 40"
