@@ -5,8 +5,9 @@ Sec. VII-C), fig5 (required friction per force method on the stem, and support c
 Sec. VIII-A), fig6 (the SEA's LQG position controller, Sec. VIII-B), fig7 (the same controller in an idealized
 and in a realistic simulation), fig9 (walking on the tree stem with and without the surface normals),
 robustness (Monte-Carlo success rates with 95 % intervals), terrain (the force methods walking a slope, steps and
-a rough field, beyond the paper; not part of all), scaling (the same sweep with one and two workers)
-and all (every one of them and an index of the paper's claims).
+a rough field, beyond the paper; not part of all), solvers (the cascade against the contact-constrained hierarchy
+hqp on every walking scenario, the robustness draws and less friction, beyond the paper; not part of all), scaling
+(the same sweep with one and two workers) and all (every one of them and an index of the paper's claims).
 
 Trials run in local worker processes (--workers), on a Dask LocalCluster of that many processes (--dask), or
 on the Dask scheduler at --scheduler. An interrupted experiment resumes: run the same command again.
@@ -37,14 +38,15 @@ def _parser() -> argparse.ArgumentParser:
         "--seeds",
         type=int,
         default=MIN_TRIALS_OVER_SEEDS,
-        help=f"Monte-Carlo trials per scenario for robustness, per terrain kind and force method for terrain "
-        f"(default {MIN_TRIALS_OVER_SEEDS})",
+        help=f"Monte-Carlo trials per scenario for robustness, per terrain kind and force method for terrain, "
+        f"per robustness scenario and formulation for solvers (default {MIN_TRIALS_OVER_SEEDS})",
     )
     parser.add_argument(
         "--docs",
         metavar="DIR",
-        help="with all: also write DIR/results.md with the plots beside it, and the results table of the "
-        "README.md next to DIR (between its results markers)",
+        help="with all: also write DIR/results.md with the plots beside it (with the experiments not part of all "
+        "that were run into OUT/NAME), and the results table of the README.md next to DIR (between its results "
+        "markers)",
     )
     return parser
 

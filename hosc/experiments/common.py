@@ -9,14 +9,14 @@ import numpy as np
 
 from hosc.experiments.sweep import RunSweep
 
-EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "terrain", "scaling", "all")
+EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "terrain", "solvers", "scaling", "all")
 # What `all` runs, in this order: speed first, on a machine the sweeps have not loaded yet; scaling last (both
-# measure the machine, not the paper). terrain is not in it: it goes beyond the paper, and at the default --seeds
-# its 360 walks take hours on two cores (run it on its own; with fewer --seeds than MIN_TRIALS_OVER_SEEDS it gives
-# its figures, and its claims fail for too few trials).
+# measure the machine, not the paper). terrain and solvers are not in it: they go beyond the paper, and at the
+# default --seeds their 360 and 264 walks take hours on two cores (run each on its own; with fewer --seeds than
+# their claims over seeds need they give their figures, and those claims fail for too few trials).
 ALL_EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling")
 # The experiments that reproduce the paper's figures: their outcomes are the paper's claims. The others (robustness,
-# terrain, scaling) go beyond the paper and are counted apart.
+# terrain, solvers, scaling) go beyond the paper and are counted apart.
 PAPER_FIGURES = ("fig4", "fig5", "fig6", "fig7", "fig9")
 GRAVITY = 9.81  # m/s^2
 # A claim over seeds (a success rate, a paired comparison) reads at least this many trials, the rule of the
@@ -30,7 +30,8 @@ class Sweep:
 
     workers: int = 1
     client: object = None
-    seeds: int = MIN_TRIALS_OVER_SEEDS  # Monte-Carlo trials per scenario (robustness) or course and method (terrain)
+    # Monte-Carlo trials per scenario (robustness, and solvers per formulation) or course and method (terrain)
+    seeds: int = MIN_TRIALS_OVER_SEEDS
 
     def run(self, trials: dict, out: str, **kwargs) -> dict:
         return RunSweep(trials, out, workers=self.workers, client=self.client, **kwargs)

@@ -12,6 +12,7 @@ from hosc.experiments.fig9 import RunFig9
 from hosc.experiments.report import WriteReport
 from hosc.experiments.robustness import RunRobustness
 from hosc.experiments.scaling import RunScaling
+from hosc.experiments.solvers import RunSolvers
 from hosc.experiments.speed import RunSpeed
 from hosc.experiments.sweep import WriteJson
 from hosc.experiments.terrain import RunTerrain
@@ -25,6 +26,7 @@ RUNNERS = {
     "fig9": RunFig9,
     "robustness": RunRobustness,
     "terrain": RunTerrain,
+    "solvers": RunSolvers,
     "scaling": RunScaling,
 }
 

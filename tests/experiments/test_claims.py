@@ -50,7 +50,7 @@ def quick_scenarios(monkeypatch):
     def text(name, override):
         return json.dumps([name, override])
 
-    for module in ("robustness", "terrain", "scaling"):
+    for module in ("robustness", "terrain", "scaling", "solvers"):
         monkeypatch.setattr(f"hosc.experiments.{module}.ScenarioText", text)
 
 
@@ -357,6 +357,92 @@ def test_the_terrain_claims_count_a_fall_and_fail_on_a_failed_or_nan_trial_or_to
     claims = run(seeds=5)
     assert _holding(claims) == set()
     assert all("5 trials; a claim over seeds needs at least 40" in claim["reasons"] for claim in claims.values())
+
+
+def _solvers_walk(key: str) -> dict:
+    """A walk that meets every target set for hqp: within mu_safety 0.4 and 0.45 in the simulator, 1 mm of slip."""
+    return {
+        **_campaign_walk(key),
+        "foot_slip_max_m": 0.001,
+        "required_mu_max": 0.4,
+        "friction_ratio_max": 0.44,
+        "torque_saturated_ticks": 0,
+        "controller_tick_median_us": 700.0,
+        "controller_tick_p99_us": 1200.0,
+        "hqp_bounded_ticks": 20,
+        "hqp_relaxed_ticks": 0,
+        "hqp_qp_failures": 0,
+    }
+
+
+SOLVERS_CLAIMS = {
+    "solvers_hqp_RoughWalk_draw_044_walks",
+    "solvers_hqp_RoughWalk_campaign",
+    "solvers_hqp_FlatWalk_mu_safety_0.4_friction",
+    "solvers_hqp_FlatWalk_friction_0.4_slip",
+    "solvers_hqp_FlatWalk_friction_0.5_walks",
+    "solvers_hqp_StemWalk_friction_0.5_walks",
+}
+
+
+def test_the_solvers_claims_hold_their_bounds_count_a_campaign_fall_and_fail_on_a_fallen_failed_or_nan_trial(
+    quick_scenarios,
+):
+    from hosc.experiments.solvers import SolversClaims, SolversTrials
+
+    # What RunSolvers gives SolversClaims, drawn once per number of seeds (RunSolvers itself is tested with the
+    # report it writes).
+    parameters = {seeds: SolversTrials(seeds)[1] for seeds in (100, MIN_TRIALS_OVER_SEEDS)}
+
+    def run(seeds=100, **changes):
+        results = _fed(_solvers_walk, **changes)
+        return _claims({"claims": SolversClaims({key: results(key) for key in parameters[seeds]}, parameters[seeds])})
+
+    claims = run()
+    assert _holding(claims) == set(claims) == SOLVERS_CLAIMS
+    # The cascade's walks are shown beside hqp's, not judged: its falls make no claim fail.
+    cascade_falls = {f"{variant}_cascade": FALL for variant in ("FlatWalk_friction_0_5", "StemWalk_friction_0_5")}
+    claims = run(RoughWalk_044_cascade=FALL, **cascade_falls)
+    assert _holding(claims) == SOLVERS_CLAIMS
+    assert claims["solvers_hqp_StemWalk_friction_0.5_walks"]["measured"]["cascade"]["fell"] is True
+    # Draw 44 falls: its own claim fails and says why; in the campaign it is one failed walk of 100 (99 %).
+    claims = run(RoughWalk_044_hqp=FALL)
+    assert _holding(claims) == SOLVERS_CLAIMS - {"solvers_hqp_RoughWalk_draw_044_walks"}
+    assert claims["solvers_hqp_RoughWalk_draw_044_walks"]["reasons"] == [f"RoughWalk_044_hqp {FALL_TEXT}"]
+    assert claims["solvers_hqp_RoughWalk_campaign"]["measured"]["hqp"]["successes"] == 99
+    # A second one is below 99 of 100, with no reason beyond the rate.
+    claims = run(RoughWalk_044_hqp=FALL, RoughWalk_017_hqp={"distance_m": 1.0})
+    assert not claims["solvers_hqp_RoughWalk_campaign"]["holds"]
+    assert claims["solvers_hqp_RoughWalk_campaign"]["reasons"] == []
+    # The bounds: the issue's 0.4 commanded, 0.45 in the simulator, 2 mm of slip on friction 0.4.
+    for changes, failing in (
+        ({"FlatWalk_mu_safety_0_4_hqp": {"required_mu_max": 0.41}}, "solvers_hqp_FlatWalk_mu_safety_0.4_friction"),
+        ({"FlatWalk_mu_safety_0_4_hqp": {"friction_ratio_max": 0.46}}, "solvers_hqp_FlatWalk_mu_safety_0.4_friction"),
+        ({"FlatWalk_friction_0_4_hqp": {"foot_slip_max_m": 0.0021}}, "solvers_hqp_FlatWalk_friction_0.4_slip"),
+        ({"FlatWalk_friction_0_4_hqp": {"distance_m": 1.7}}, "solvers_hqp_FlatWalk_friction_0.4_slip"),
+    ):
+        claims = run(**changes)
+        assert _holding(claims) == SOLVERS_CLAIMS - {failing}, changes
+        assert claims[failing]["reasons"] == [], changes
+    claims = run(FlatWalk_mu_safety_0_4_hqp={"required_mu_max": float("nan")})
+    assert _holding(claims) == SOLVERS_CLAIMS - {"solvers_hqp_FlatWalk_mu_safety_0.4_friction"}
+    reasons = claims["solvers_hqp_FlatWalk_mu_safety_0.4_friction"]["reasons"]
+    assert "FlatWalk_mu_safety_0.4_hqp: required_mu_max is nan" in reasons
+    claims = run(FlatWalk_friction_0_4_hqp=FALL, StemWalk_friction_0_5_hqp={"error": "RuntimeError: no contact"})
+    assert _holding(claims) == SOLVERS_CLAIMS - {
+        "solvers_hqp_FlatWalk_friction_0.4_slip",
+        "solvers_hqp_StemWalk_friction_0.5_walks",
+    }
+    assert claims["solvers_hqp_FlatWalk_friction_0.4_slip"]["reasons"] == [f"FlatWalk_friction_0.4_hqp {FALL_TEXT}"]
+    assert claims["solvers_hqp_StemWalk_friction_0.5_walks"]["reasons"] == [
+        "StemWalk_friction_0.5_hqp failed: RuntimeError: no contact"
+    ]
+    # The campaign's target is 99 of 100 draws: at the default 40 seeds it gives its figures and fails for too few;
+    # draw 44 is walked whatever --seeds is.
+    claims = run(seeds=MIN_TRIALS_OVER_SEEDS)
+    assert _holding(claims) == SOLVERS_CLAIMS - {"solvers_hqp_RoughWalk_campaign"}
+    assert claims["solvers_hqp_RoughWalk_campaign"]["reasons"] == ["40 trials; a claim over seeds needs at least 100"]
+    assert claims["solvers_hqp_RoughWalk_campaign"]["measured"]["hqp"]["trials"] == MIN_TRIALS_OVER_SEEDS
 
 
 def test_the_scaling_claim_fails_on_a_fallen_or_failed_trial(tmp_path, monkeypatch, quick_scenarios):

@@ -258,8 +258,8 @@ def test_bad_experiment_names_and_worker_counts_exit_2_naming_what_is_allowed(tm
     result = _experiment("fig8", "--out", str(tmp_path))
     assert result.returncode == 2
     assert (
-        "unknown experiment 'fig8'; available: speed, fig4, fig5, fig6, fig7, fig9, robustness, terrain, scaling, "
-        "all" in result.stderr
+        "unknown experiment 'fig8'; available: speed, fig4, fig5, fig6, fig7, fig9, robustness, terrain, solvers, "
+        "scaling, all" in result.stderr
     )
     result = _experiment("fig5", "--out", str(tmp_path), "--workers", "0")
     assert result.returncode == 2
@@ -543,3 +543,91 @@ def test_a_claim_over_seeds_may_need_more_trials_than_the_rule_never_fewer():
     with pytest.raises(ValueError) as error:
         Claim("c", "s", 0.5, "t", True, seeds=10, min_trials=MIN_TRIALS_OVER_SEEDS - 1)
     assert str(error.value) == "claim c: min_trials=39 is not allowed; allowed: an integer >= 40"
+
+
+def test_the_solvers_trials_walk_every_walking_scenario_and_the_campaigns_draws_with_each_formulation():
+    from hosc.experiments.solvers import SOLVERS_LEFT_OUT, SOLVERS_VARIANTS, SolversTrials, WalkingScenarios
+    from hosc.scenario import default_scenario_file, scenario_names
+
+    walks = [
+        name
+        for name in scenario_names(default_scenario_file())
+        if load_scenario(scenario_name=name).plan.kind == "walk"
+    ]
+    assert list(WalkingScenarios()) == [name for name in walks if name not in SOLVERS_LEFT_OUT]
+    assert set(SOLVERS_LEFT_OUT) == {"Teleop"}
+    trials, parameters = SolversTrials(1)
+    campaign, _ = RobustnessTrials(1)
+    for formulation in ("cascade", "hqp"):
+        expected = [f"{name}_{formulation}" for name in WalkingScenarios()]
+        expected += [f"{variant}_{formulation}" for variant in SOLVERS_VARIANTS]
+        expected += [f"{draw}_{formulation}" for draw in campaign] + [f"RoughWalk_044_{formulation}"]
+        assert [key for key in trials if parameters[key]["formulation"] == formulation] == expected
+        for key in expected:
+            assert load_scenario_text(trials[key]).controller.formulation == formulation, key
+        for name in WalkingScenarios():
+            scenario = load_scenario_text(trials[f"{name}_{formulation}"])
+            nominal = load_scenario(scenario_name=name)
+            assert scenario.terrain == nominal.terrain and scenario.estimator == nominal.estimator, name
+        # The campaign's draws as the robustness campaign draws them, the formulation all that differs.
+        for draw, text in campaign.items():
+            scenario = load_scenario_text(trials[f"{draw}_{formulation}"])
+            scenario.controller.formulation = "cascade"
+            assert dump_scenario(scenario) == text, draw
+    low = load_scenario_text(trials["FlatWalk_friction_0.4_hqp"])
+    assert low.terrain.friction == 0.4 and low.controller.mu_safety == 0.4
+    bound = load_scenario_text(trials["FlatWalk_mu_safety_0.4_hqp"])
+    assert bound.terrain.friction == 0.8 and bound.controller.mu_safety == 0.4
+    for name in ("FlatWalk", "StemWalk"):
+        assert load_scenario_text(trials[f"{name}_friction_0.5_hqp"]).terrain.friction == 0.5
+    # Draw 44 is RoughWalk's 45th draw of the campaign: alone with fewer seeds, one of the campaign's with more.
+    assert parameters["RoughWalk_044_hqp"]["set"] == "draw"
+    more, drawn = RobustnessTrials(45, {"formulation": "hqp"})
+    assert trials["RoughWalk_044_hqp"] == more["RoughWalk_044"]
+    assert parameters["RoughWalk_044_hqp"]["friction"] == drawn["RoughWalk_044"]["friction"]
+
+
+def test_the_solvers_experiment_writes_its_table_and_plot_and_results_md_adds_its_section(tmp_path, monkeypatch):
+    # The walks take minutes each; here the sweep returns a metric set per trial (the cascade's RoughWalk draws
+    # fall), so that what RunSolvers makes of them is what is tested; their scenario texts are tested above.
+    from hosc.experiments.common import MIN_TRIALS_OVER_SEEDS, Sweep
+    from hosc.experiments.report import WriteResultsDoc
+    from hosc.experiments.runner import RunExperiment
+
+    for module in ("robustness", "solvers"):
+        monkeypatch.setattr(f"hosc.experiments.{module}.ScenarioText", lambda name, override: name)
+
+    class RecordedSweep(Sweep):
+        def run(self, trials, out, **kwargs):
+            self.keys = list(trials)
+            walk = {"fell": False, "distance_m": 2.0, "distance_planned_m": 2.0, "foot_slip_max_m": 0.003}
+            fallen = {**walk, "fell": True, "sim_time_s": 12.0, "fall_reason": "base tilted past 30 deg"}
+            return {key: fallen if key.startswith("RoughWalk_0") and "cascade" in key else walk for key in trials}
+
+    sweep = RecordedSweep(seeds=2)
+    RunExperiment("solvers", str(tmp_path / "solvers"), sweep)
+    assert len(sweep.keys) == 2 * (7 + 4 + 3 * 2 + 1)
+    written = _strict_load(tmp_path / "solvers" / "results.json")
+    assert written["experiment"] == "solvers"
+    campaign = written["metrics"]["summary"]["campaign_RoughWalk"]
+    assert campaign["cascade"]["falls"] == 2 and campaign["hqp"]["successes"] == 2
+    assert campaign["hqp"]["slip_max_m"] == 0.003 and campaign["cascade"]["slip_max_m"] is None
+    rows = {(row[0], row[1]): row for row in written["tables"][0]["rows"]}
+    assert rows[("campaign_RoughWalk", "cascade")][3:5] == ["2", "0"]
+    assert rows[("RoughWalk_draw_044", "hqp")][5] == "3.0 / 3.0"
+    report = (tmp_path / "solvers" / "report.md").read_text()
+    assert "**Figures per group of trials and formulation**" in report
+    assert "| campaign_RoughWalk | cascade | 2 | 2 | 0 | - / - |" in report
+    assert (tmp_path / "solvers" / "solvers.png").stat().st_size > 500
+    # Run into the folder of `all`, its section is in docs/results.md and its claims in the totals.
+    WriteJson(str(tmp_path / "results.json"), {"claims": [], "metrics": {}, "run": {}})
+    WriteResultsDoc(str(tmp_path), str(tmp_path / "docs"))
+    doc = (tmp_path / "docs" / "results.md").read_text()
+    holding = sum(claim["holds"] for claim in written["claims"])
+    assert f"Counted apart: solvers: {holding} of {len(written['claims'])} hold." in doc.split("\n")[2]
+    assert "solvers (not part of all) from their own runs into the same folder" in doc.split("\n")[2]
+    section = doc.split("## Solvers (`hosc-experiment solvers`)")[1]
+    assert "| solvers_hqp_RoughWalk_campaign | outcome |" in section
+    assert "| campaign_RoughWalk | cascade | 2 | 2 | 0 | - / - |" in section
+    assert (tmp_path / "docs" / "solvers.png").exists()
+    assert MIN_TRIALS_OVER_SEEDS > 2 and "2 trials; a claim over seeds needs at least 100" in section
