@@ -23,6 +23,7 @@ u is the gear-velocity command of the selected mode, updated at the drive rate f
 """
 
 import dataclasses as dc
+import math
 
 import numpy as np
 import scipy.linalg
@@ -89,13 +90,9 @@ class SeaParameters:
             "gear_acceleration_noise",
         )
         for field in positive:
-            value = getattr(self, field)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}.{field}={value!r} is out of range; allowed: {field} > 0")
+            check_range(f"{name}.{field}", getattr(self, field), 0.0, math.inf, low_open=True, high_open=True)
         for field in ("spring_damping", "gear_damping", "design_link_damping", "cascade_kp", "cascade_kd"):
-            value = getattr(self, field)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}.{field}={value!r} is out of range; allowed: {field} >= 0")
+            check_range(f"{name}.{field}", getattr(self, field), 0.0, math.inf, high_open=True)
 
 
 def _sea(link_inertia: float) -> SeaParameters:

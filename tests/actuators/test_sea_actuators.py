@@ -1,5 +1,7 @@
 """Series elastic actuators on the single-joint bench, and StarlETH balancing on them."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -142,9 +144,27 @@ def test_balance_on_series_elastic_actuators():
         (
             "spring_stiffness",
             0.0,
-            r"parameters\[0\]\.spring_stiffness=0\.0 is out of range; allowed: spring_stiffness > 0",
+            r"parameters\[0\]\.spring_stiffness=0\.0 is out of range; "
+            r"allowed: 0\.0 < parameters\[0\]\.spring_stiffness < inf",
         ),
-        ("gear_inertia", -1.0, r"parameters\[0\]\.gear_inertia=-1\.0 is out of range; allowed: gear_inertia > 0"),
+        # The range the message states excludes the value (it used to say `spring_stiffness > 0` of inf).
+        (
+            "spring_stiffness",
+            math.inf,
+            r"parameters\[0\]\.spring_stiffness=inf is out of range; "
+            r"allowed: 0\.0 < parameters\[0\]\.spring_stiffness < inf",
+        ),
+        (
+            "gear_inertia",
+            -1.0,
+            r"parameters\[0\]\.gear_inertia=-1\.0 is out of range; allowed: 0\.0 < parameters\[0\]\.gear_inertia < inf",
+        ),
+        (
+            "gear_damping",
+            math.inf,
+            r"parameters\[0\]\.gear_damping=inf is out of range; "
+            r"allowed: 0\.0 <= parameters\[0\]\.gear_damping < inf",
+        ),
         ("max_gear_speed", 0.0, r"parameters\[0\]\.max_gear_speed=0\.0 is out of range"),
     ],
 )
