@@ -9,6 +9,7 @@ rules that involve more than one.
 """
 
 import dataclasses as dc
+import math
 import re
 import typing
 from importlib import resources
@@ -16,7 +17,7 @@ from importlib import resources
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
-from pydrake.systems.analysis import SimulatorConfig
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from hosc.actuators.sea import SeaConfig
 from hosc.can.config import CanConfig
@@ -35,7 +36,7 @@ from hosc.validation import check_choice, check_range
 
 @dc.dataclass
 class Scenario:
-    # Seed for every random element of the run.
+    # Seed for every random element of the run (Drake's RandomGenerator: 0 to 2^32 - 1).
     random_seed: int = 0
     # Simulated time [s].
     simulation_duration: float = 3.0
@@ -79,6 +80,9 @@ class Scenario:
 HARDWARE_KINDS = ("sim", "can_virtual", "shadow", "can")
 ACTUATOR_KINDS = ("ideal", "sea")
 ESTIMATOR_KINDS = ("ground_truth", "ekf")
+# The strings MultibodyPlantConfig documents for these fields.
+DISCRETE_CONTACT_APPROXIMATIONS = ("tamsi", "sap", "similar", "lagged")
+CONTACT_SURFACE_REPRESENTATIONS = ("triangle", "polygon")
 
 
 def default_scenario_file() -> str:
@@ -234,15 +238,49 @@ def load_scenario_text(text: str) -> Scenario:
     return scenario
 
 
+def _validate_drake_configs(scenario: Scenario) -> None:
+    """The fields of Drake's structs and the seed, checked before Drake meets them: Drake refuses them only when the
+    simulation is built or started, with messages that do not name the scenario's field (or, for some, by
+    aborting)."""
+    check_range("random_seed", scenario.random_seed, 0, 2**32 - 1)
+    simulator = scenario.simulator_config
+    check_choice("simulator_config.integration_scheme", simulator.integration_scheme, tuple(GetIntegrationSchemes()))
+    positive = {"low_open": True, "high_open": True}
+    check_range("simulator_config.max_step_size", simulator.max_step_size, 0.0, math.inf, **positive)
+    # Relative: an accuracy of 1 allows errors as large as the state.
+    check_range("simulator_config.accuracy", simulator.accuracy, 0.0, 1.0, low_open=True)
+    check_range("simulator_config.target_realtime_rate", simulator.target_realtime_rate, 0.0, math.inf, high_open=True)
+    if simulator.start_time != 0.0:
+        raise ValueError(
+            f"simulator_config.start_time={simulator.start_time!r} is not allowed; allowed: 0 (a run, its plan and "
+            "its logs start at t = 0)"
+        )
+    plant = scenario.plant_config
+    check_range("plant_config.time_step", plant.time_step, 0.0, 0.01, low_open=True)
+    check_range("plant_config.penetration_allowance", plant.penetration_allowance, 0.0, math.inf, **positive)
+    check_range("plant_config.stiction_tolerance", plant.stiction_tolerance, 0.0, math.inf, **positive)
+    check_range("plant_config.sap_near_rigid_threshold", plant.sap_near_rigid_threshold, 0.0, math.inf, high_open=True)
+    if plant.contact_model != "point":
+        raise ValueError(
+            f"plant_config.contact_model={plant.contact_model!r} is not allowed;"
+            " allowed: point (StarlETH has point feet)"
+        )
+    check_choice(
+        "plant_config.discrete_contact_approximation",
+        plant.discrete_contact_approximation,
+        DISCRETE_CONTACT_APPROXIMATIONS,
+    )
+    check_choice(
+        "plant_config.contact_surface_representation",
+        plant.contact_surface_representation,
+        CONTACT_SURFACE_REPRESENTATIONS,
+    )
+
+
 def validate_scenario(scenario: Scenario) -> None:
     """Raises ValueError naming the first field whose value is outside its allowed range."""
     check_range("simulation_duration", scenario.simulation_duration, 0.0, 1e6)
-    check_range("plant_config.time_step", scenario.plant_config.time_step, 0.0, 0.01, low_open=True)
-    if scenario.plant_config.contact_model != "point":
-        raise ValueError(
-            f"plant_config.contact_model={scenario.plant_config.contact_model!r} is not allowed;"
-            " allowed: point (StarlETH has point feet)"
-        )
+    _validate_drake_configs(scenario)
     scenario.terrain.validate("terrain")
     scenario.initial_state.validate("initial_state")
     check_choice("actuators", scenario.actuators, ACTUATOR_KINDS)

@@ -176,3 +176,61 @@ def test_a_stop_and_go_shift_too_short_to_walk_is_rejected_with_the_alternative(
         scenario_name="FlatWalk",
         scenario_text="{gait: {speed: 0.1, swing_duration: 0.2, shift_duration: 0.4, base_motion: continuous}}",
     )
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "{simulator_config: {start_time: 5.0}}",
+            "simulator_config.start_time=5.0 is not allowed; allowed: 0 (a run, its plan and its logs start at t = 0)",
+        ),
+        (
+            "{simulator_config: {max_step_size: -1.0}}",
+            "simulator_config.max_step_size=-1.0 is out of range; allowed: 0.0 < simulator_config.max_step_size < inf",
+        ),
+        (
+            "{plant_config: {penetration_allowance: 0.0}}",
+            "plant_config.penetration_allowance=0.0 is out of range; allowed: 0.0 < plant_config.penetration_allowance "
+            "< inf",
+        ),
+        (
+            "{plant_config: {stiction_tolerance: 0.0}}",
+            "plant_config.stiction_tolerance=0.0 is out of range; allowed: 0.0 < plant_config.stiction_tolerance < inf",
+        ),
+        (
+            "{plant_config: {sap_near_rigid_threshold: -1.0}}",
+            "plant_config.sap_near_rigid_threshold=-1.0 is out of range; allowed: 0.0 <= "
+            "plant_config.sap_near_rigid_threshold < inf",
+        ),
+        (
+            "{plant_config: {discrete_contact_approximation: LF}}",
+            "plant_config.discrete_contact_approximation='LF' is not allowed; allowed: tamsi, sap, similar, lagged",
+        ),
+        (
+            "{plant_config: {contact_surface_representation: LF}}",
+            "plant_config.contact_surface_representation='LF' is not allowed; allowed: triangle, polygon",
+        ),
+        (
+            "{random_seed: 4294967296}",
+            "random_seed=4294967296 is out of range; allowed: 0 <= random_seed <= 4294967295",
+        ),
+        ("{random_seed: -1}", "random_seed=-1 is out of range; allowed: 0 <= random_seed <= 4294967295"),
+    ],
+)
+def test_drakes_configs_and_the_seed_are_checked_before_drake_meets_them(text, message):
+    # Each was taken, and then refused by Drake when the simulation was built or started (an unknown integration
+    # scheme, a seed beyond 32 bits: a traceback), with Drake's message or by aborting.
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="Stand", scenario_text=text)
+    assert str(error.value) == message
+
+
+def test_the_integration_scheme_is_one_of_drakes():
+    from pydrake.systems.analysis import GetIntegrationSchemes
+
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="Stand", scenario_text="{simulator_config: {integration_scheme: LF}}")
+    assert str(error.value) == (
+        f"simulator_config.integration_scheme='LF' is not allowed; allowed: {', '.join(GetIntegrationSchemes())}"
+    )

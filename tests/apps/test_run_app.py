@@ -395,6 +395,25 @@ def test_hundreds_of_bad_scenario_texts_exit_2_naming_the_field_without_a_traceb
         assert named in err and "Traceback" not in err, (text, named, err)
 
 
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("{simulator_config: {integration_scheme: LF}}", "simulator_config.integration_scheme"),
+        ("{random_seed: -1}", "random_seed"),
+    ],
+)
+def test_a_scenario_drake_would_refuse_at_the_start_exits_2_naming_the_field_without_a_traceback(capsys, text, field):
+    # Both were taken, and the run then ended in a traceback from Drake (ApplySimulatorConfig, RandomGenerator).
+    # In this process: the answer comes before any simulation is built.
+    from hosc.apps import run
+
+    with pytest.raises(SystemExit) as exit_status:
+        run.main(["--scenario_name", "Stand", f"--scenario_text={text}"])
+    err = capsys.readouterr().err
+    assert exit_status.value.code == 2
+    assert err.startswith(f"hosc-run: error: {field}=") and err.count("\n") == 1, err
+
+
 def test_a_recording_alone_starts_no_server_banner_unless_verbose(tmp_path):
     args = ("--scenario_name", "Stand", "--scenario_text", "{simulation_duration: 0.02}")
     quiet = _run(*args, "--html_out", str(tmp_path / "a.html"))
