@@ -234,3 +234,38 @@ def test_the_integration_scheme_is_one_of_drakes():
     assert str(error.value) == (
         f"simulator_config.integration_scheme='LF' is not allowed; allowed: {', '.join(GetIntegrationSchemes())}"
     )
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "{can: {degraded_after_missed: 5}}",
+            "can.stale_after_missed=4 is out of range; allowed: 5 <= can.stale_after_missed <= 100 (from "
+            "can.degraded_after_missed)",
+        ),
+        (
+            "{sea: {period: 0.002}, can: {watchdog_freeze: 0.001}}",
+            "can.watchdog_freeze=0.001 is out of range; allowed: 0.002 <= can.watchdog_freeze <= 1.0 (from sea.period)",
+        ),
+        (
+            "{gait: {shift_duration: 0.03125}}",
+            "gait.anchor_delay=0.05 is out of range; allowed: 0.0 <= gait.anchor_delay <= 0.03125 (from "
+            "gait.shift_duration)",
+        ),
+    ],
+)
+def test_a_range_that_other_fields_set_names_them(text, message):
+    # Changing the other field takes this one out of its range: the message must name the field that was changed.
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="FlatWalk", scenario_text=text)
+    assert str(error.value) == message
+
+
+def test_a_task_named_twice_is_named_at_both_places():
+    text = (
+        "{controller: {tasks: [{name: support}, {name: joint_posture}, {name: base_position}, {name: joint_posture}]}}"
+    )
+    with pytest.raises(ValueError) as error:
+        load_scenario(scenario_name="Balance", scenario_text=text)
+    assert str(error.value) == "controller.tasks[3].name='joint_posture' appears twice (also controller.tasks[1].name)"

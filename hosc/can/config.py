@@ -61,7 +61,7 @@ class CanConfig:
     faults: list[CanFaultConfig] = dc.field(default_factory=list)
 
     def validate(self, prefix: str = "can", *, drive_period: float) -> None:
-        """drive_period: the drive loop's period [s] (sea.period), the shortest watchdog_freeze."""
+        """drive_period: the drive loop's period [s] (the scenario's sea.period), the shortest watchdog_freeze."""
         if len(self.channels) != len(LEGS):
             raise ValueError(
                 f"{prefix}.channels={self.channels!r} must have 4 entries (one bus per leg: LF, RF, LH, RH)"
@@ -74,11 +74,23 @@ class CanConfig:
             )
         check_range(f"{prefix}.bitrate", self.bitrate, 10_000, 1_000_000)
         check_range(f"{prefix}.degraded_after_missed", self.degraded_after_missed, 1, 100)
-        check_range(f"{prefix}.stale_after_missed", self.stale_after_missed, self.degraded_after_missed, 100)
+        check_range(
+            f"{prefix}.stale_after_missed",
+            self.stale_after_missed,
+            self.degraded_after_missed,
+            100,
+            bounds_from=f"{prefix}.degraded_after_missed",
+        )
         check_range(f"{prefix}.rejected_frames_per_second_fault", self.rejected_frames_per_second_fault, 1, 10_000)
         check_range(f"{prefix}.bus_off_backoff", self.bus_off_backoff, 0.0, 10.0, low_open=True)
-        check_range(f"{prefix}.watchdog_freeze", self.watchdog_freeze, drive_period, 1.0)
-        check_range(f"{prefix}.watchdog_disable", self.watchdog_disable, self.watchdog_freeze, 10.0)
+        check_range(f"{prefix}.watchdog_freeze", self.watchdog_freeze, drive_period, 1.0, bounds_from="sea.period")
+        check_range(
+            f"{prefix}.watchdog_disable",
+            self.watchdog_disable,
+            self.watchdog_freeze,
+            10.0,
+            bounds_from=f"{prefix}.watchdog_freeze",
+        )
         check_range(f"{prefix}.emergency_stop_repeats", self.emergency_stop_repeats, 1, 100)
         if self.log_file and not self.log_file.endswith((".asc", ".blf")):
             raise ValueError(f"{prefix}.log_file={self.log_file!r} must end in .asc or .blf (python-can's log formats)")

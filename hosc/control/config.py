@@ -157,12 +157,12 @@ def validate_tasks(tasks: list[TaskConfig], field: str = "controller.tasks") -> 
         raise ValueError(
             f"{field}[0].name={first!r}: the support constraints must be the first task on a floating base"
         )
-    seen = set()
+    seen = {}
     for i, task in enumerate(tasks):
         check_choice(f"{field}[{i}].name", task.name, TASK_NAMES)
         if task.name in seen:
-            raise ValueError(f"{field}[{i}].name={task.name!r} appears twice")
-        seen.add(task.name)
+            raise ValueError(f"{field}[{i}].name={task.name!r} appears twice (also {field}[{seen[task.name]}].name)")
+        seen[task.name] = i
         check_range(f"{field}[{i}].kp", task.kp, 0.0, 1e5)
         check_range(f"{field}[{i}].kd", task.kd, 0.0, 1e4)
         if task.weight:

@@ -113,7 +113,13 @@ class GaitConfig:
         check_range(f"{prefix}.lateral_speed", self.lateral_speed, -0.5, 0.5)
         cycle = len(LEGS) * (self.swing_duration + self.shift_duration)
         fastest, fastest_lateral, fastest_turn = CommandLimits(self)
-        check_range(f"{prefix}.yaw_rate", self.yaw_rate, -fastest_turn, fastest_turn)
+        check_range(
+            f"{prefix}.yaw_rate",
+            self.yaw_rate,
+            -fastest_turn,
+            fastest_turn,
+            bounds_from=f"{prefix}.swing_duration and {prefix}.shift_duration",
+        )
         if not (isinstance(self.steps, int) and 0 <= self.steps <= 10000):
             raise ValueError(
                 f"{prefix}.steps={self.steps!r} is out of range; allowed: an integer, 0 <= {prefix}.steps <= 10000"
@@ -148,7 +154,13 @@ class GaitConfig:
         check_range(f"{prefix}.edge_margin", self.edge_margin, 0.0, 0.1)
         check_range(f"{prefix}.support_margin", self.support_margin, 0.0, 0.15)
         check_range(f"{prefix}.zmp_margin", self.zmp_margin, 0.0, 0.15)
-        check_range(f"{prefix}.anchor_delay", self.anchor_delay, 0.0, self.shift_duration)
+        check_range(
+            f"{prefix}.anchor_delay",
+            self.anchor_delay,
+            0.0,
+            self.shift_duration,
+            bounds_from=f"{prefix}.shift_duration",
+        )
         check_range(f"{prefix}.ridge_weight", self.ridge_weight, 0.0, 1e4)
         check_range(f"{prefix}.stance_friction", self.stance_friction, 0.0, 2.0)
         check_range(f"{prefix}.stance_min_normal_force", self.stance_min_normal_force, 0.0, 100.0)

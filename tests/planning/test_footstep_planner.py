@@ -437,7 +437,8 @@ def test_a_sideways_walk_steps_along_the_headings_left():
     [
         (
             "{gait: {yaw_rate: 0.2}}",
-            "gait.yaw_rate=0.2 is out of range; allowed: -0.1 <= gait.yaw_rate <= 0.1",
+            "gait.yaw_rate=0.2 is out of range; allowed: -0.1 <= gait.yaw_rate <= 0.1 (from gait.swing_duration and "
+            "gait.shift_duration)",
         ),
         (
             "{gait: {speed: 0.0, steps: 0}}",
