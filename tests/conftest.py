@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from hosc import LimitBlasThreads
 from hosc.model.initial_state import MakeInitialPositions
@@ -9,6 +10,11 @@ from hosc.scenario import load_scenario
 
 # As in the apps: one BLAS thread, so that the simulations do not spin the other core.
 LimitBlasThreads()
+
+# The fuzzing tests try the same inputs on every run (derandomized, no example database), each test its own fixed
+# number of examples, without a time limit per example (the first ones load Drake's and hosc's modules).
+settings.register_profile("hosc", derandomize=True, database=None, deadline=None, print_blob=False)
+settings.load_profile("hosc")
 
 
 @pytest.fixture(scope="session")

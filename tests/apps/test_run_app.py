@@ -320,81 +320,6 @@ def test_plots_out_on_a_file_exits_2_naming_the_flag(tmp_path):
     assert result.stderr == f"hosc-run: error: --plots_out={path} is a file; give a folder\n"
 
 
-def _bad_scenario_texts(count: int, seed: int = 0) -> list[tuple[str, str]]:
-    """(scenario_text, what the message must name) for `count` generated bad scenario texts."""
-    import typing
-
-    import yaml
-
-    from hosc.scenario import Scenario, _fields_of, scenario_field_paths
-
-    rng = np.random.default_rng(seed)
-
-    def field_type(path: str):
-        schema = Scenario
-        for part in path.replace("[]", "").split("."):
-            name = part.strip("{}").split(",")[0]
-            kind = _fields_of(schema)[name]
-            schema = typing.get_args(kind)[0] if typing.get_origin(kind) is list else kind
-        return kind
-
-    leaves = [p for p in scenario_field_paths() if "[]" not in p]
-    # Fields whose range is checked, for values of the right type that are no numbers at all.
-    ranged = ["simulation_duration", "terrain.friction", "gait.speed", "gait.swing_duration", "controller.period"]
-    cases = []
-    while len(cases) < count:
-        kind = rng.integers(5)
-        if kind == 0:  # a value of the wrong type at a real field
-            path = str(rng.choice(leaves))
-            if "{" in path:
-                path = path.replace("{HAA,HFE,KFE}", str(rng.choice(["HAA", "HFE", "KFE"])))
-            expected = field_type(path)
-            wrong = {float: "'abc'", int: "'abc'", bool: "'abc'", str: "[1, 2]"}.get(expected, "{x: 1}")
-            if typing.get_origin(expected) is list:
-                wrong = "7"
-            value, named = wrong, path
-        elif kind == 1:  # NaN or an infinity where a range is checked
-            path = str(rng.choice(ranged))
-            value, named = str(rng.choice([".nan", ".inf", "-.inf", "1e400"])), path
-        elif kind == 2:  # an unknown key, nested a few levels deep
-            depth = int(rng.integers(1, 5))
-            path = ".".join(["controller", *[f"k{int(rng.integers(100))}" for _ in range(depth)]])
-            value, named = "1", path.split(".")[0] + "." + path.split(".")[1]
-        elif kind == 3:  # a list or a mapping where a scalar belongs
-            path = str(rng.choice([p for p in leaves if field_type(p) in (float, int, str, bool)]))
-            if "{" in path:
-                path = path.replace("{HAA,HFE,KFE}", "HFE")
-            value, named = str(rng.choice(["[1, 2]", "{a: 1}"])), path
-        else:  # junk bytes
-            junk = bytes(rng.integers(0, 256, int(rng.integers(1, 40)), dtype=np.uint8)).decode("latin-1")
-            try:
-                parsed = yaml.safe_load(junk)
-                if parsed is None or parsed == {}:
-                    continue  # an empty override is allowed
-            except yaml.YAMLError:
-                pass
-            cases.append((junk, "scenario_text"))
-            continue
-        text = value
-        for part in reversed(path.split(".")):
-            text = f"{{{part}: {text}}}"
-        cases.append((text, named))
-    return cases
-
-
-def test_hundreds_of_bad_scenario_texts_exit_2_naming_the_field_without_a_traceback(capsys):
-    # hosc-run's own main(), in this process: the answer comes before any simulation is built.
-    from hosc.apps import run
-
-    for text, named in _bad_scenario_texts(300):
-        with pytest.raises(SystemExit) as exit_status:
-            run.main(["--scenario_name", "Stand", f"--scenario_text={text}"])
-        err = capsys.readouterr().err
-        assert exit_status.value.code == 2, (text, err)
-        assert err.startswith("hosc-run: error: ") and err.count("\n") == 1, (text, err)
-        assert named in err and "Traceback" not in err, (text, named, err)
-
-
 @pytest.mark.parametrize(
     "text, field",
     [
@@ -404,7 +329,8 @@ def test_hundreds_of_bad_scenario_texts_exit_2_naming_the_field_without_a_traceb
 )
 def test_a_scenario_drake_would_refuse_at_the_start_exits_2_naming_the_field_without_a_traceback(capsys, text, field):
     # Both were taken, and the run then ended in a traceback from Drake (ApplySimulatorConfig, RandomGenerator).
-    # In this process: the answer comes before any simulation is built.
+    # In this process: the answer comes before any simulation is built (tests/apps/test_run_input_fuzzing.py
+    # generates the rest).
     from hosc.apps import run
 
     with pytest.raises(SystemExit) as exit_status:
