@@ -382,8 +382,7 @@ def _can_cycle_ns(cycles: int) -> tuple[list[int], list[int]]:
     host.GetInputPort("v_desired").FixValue(host_context, np.zeros(12))
     gear, estimate, _, _ = drives.loops.InitialState(q0[7:], q0[7:], np.full(12, 2.0))
     command = np.zeros((4, 12))
-    book = np.zeros((6, 12))
-    book[1] = -1.0
+    book = drives.InitialBook()
     cycle_ns, step_ns = [], []
     for k in range(cycles + 20):
         t = k * host.period

@@ -34,6 +34,7 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus, LeafSystem
 
 from hosc.actuators.sea import SeaActuatorBank
+from hosc.can import frames
 from hosc.can.drive_nodes import CanDriveNodes
 from hosc.can.host_interface import SAFE_MODES, CanInterface
 from hosc.can.transport import CanLog, CanTransport, FaultInjectingTransport
@@ -209,6 +210,12 @@ class CanActuators(Diagram):
             "can_bus_load_max": float(host["load_max"].max()),
             "can_frames_lost": int(host["frames_lost"].sum() + drives["frames_lost"].sum()),
             "can_frames_rejected": int(host["frames_rejected"].sum() + drives["frames_rejected"].sum()),
+            **{
+                f"can_frames_rejected_{reason}": int(
+                    host[f"rejected_{reason}"].sum() + drives[f"rejected_{reason}"].sum()
+                )
+                for reason in frames.REJECT_REASONS
+            },
             "can_bus_reopened": int(host["reopened"].sum()),
             "can_latency_s": float(self.host.GetOutputPort("latency").Eval(host_context).max()),
             "can_safe_mode": SAFE_MODES[safe_mode],

@@ -13,6 +13,10 @@ NUM_BUSES = len(LEGS)
 NODES_PER_BUS = len(JOINT_TYPES)
 DIAGNOSTICS_PERIOD = 0.020  # s, 50 Hz per drive
 HEARTBEAT_PERIOD = 0.050  # s, 20 Hz per drive
+# The bookkeeping rows, per joint: [tick of the last valid command, its counter (-1: none yet), status, rejected,
+# lost, E-stop latched], then the rejected frames by reason (frames.REJECT_REASONS), which add up to `rejected`.
+BOOK_ROWS = 6 + len(frames.REJECT_REASONS)
+_REJECTED_BY = {reason: 6 + i for i, reason in enumerate(frames.REJECT_REASONS)}
 
 
 class CanDriveNodes(LeafSystem):
@@ -35,7 +39,8 @@ class CanDriveNodes(LeafSystem):
 
     - JointCommand (validated: length, CRC, range; a repeated counter is dropped as a duplicate): held as the
       joint's command; the node answers with one JointState (its encoder, q_dot, its spring-deflection torque
-      sensor, the echoed counter, its status) sampled at this tick;
+      sensor, the echoed counter, its status) sampled at this tick; the other drives' frames are passed over, and
+      a frame under an ID no frame has is dropped;
     - EmergencyStop stop latches FREEZE on every node of the bus until an EmergencyStop reset;
     - watchdog: no valid command for watchdog_freeze (10 ms) freezes the drive (gear velocity 0), for
       watchdog_disable (100 ms) disables it (no motor torque); valid commands return it to operation;
@@ -44,8 +49,9 @@ class CanDriveNodes(LeafSystem):
 
     Until its first command a drive holds FREEZE. tau_spring (to the plant), tau_measured and gear_state are
     SeaActuatorBank's; drive_status (12) is the status each drive reports (hosc.can.frames.DRIVE_STATUSES).
-    Frames the nodes reject (bad frames, duplicates) or miss (commands that did not come within a command_period)
-    are counted (Counters).
+    Frames the nodes reject (bad frames, duplicates, unknown IDs) are counted by reason, and those they miss
+    (commands that did not come within a command_period) too (Counters); a frame that is for no one node (an
+    EmergencyStop, an unknown ID) counts on the first node of its bus.
     """
 
     def __init__(
@@ -90,11 +96,7 @@ class CanDriveNodes(LeafSystem):
         command = np.zeros((4, n))
         command[0] = MODE_FREEZE
         self._command_index = self.DeclareDiscreteState(command.ravel())
-        # Per joint [tick of the last valid command, its counter (-1: none yet), status, rejected, lost,
-        # E-stop latched], and the counters of diagnostics and heartbeat frames.
-        book = np.zeros((6, n))
-        book[1] = -1.0
-        self._book_index = self.DeclareDiscreteState(book.ravel())
+        self._book_index = self.DeclareDiscreteState(self.InitialBook().ravel())
         self._status_index = self.DeclareDiscreteState(n)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._Initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._Tick)
@@ -113,10 +115,20 @@ class CanDriveNodes(LeafSystem):
         context.get_mutable_discrete_state(self._tau_spring_index).SetFromVector(tau_spring)
         context.get_mutable_discrete_state(self._tau_measured_index).SetFromVector(tau_measured)
 
+    @staticmethod
+    def InitialBook() -> np.ndarray:
+        """The bookkeeping (BOOK_ROWS x 12) before the first frame: no command yet."""
+        book = np.zeros((BOOK_ROWS, NUM_JOINTS))
+        book[1] = -1.0
+        return book
+
     def Counters(self, context) -> dict:
-        """The drives' counts per joint: commands rejected, and commands missed."""
-        book = context.get_discrete_state(self._book_index).get_value().reshape(6, -1)
-        return {"frames_rejected": book[3].copy(), "frames_lost": book[4].copy()}
+        """The drives' counts per joint: frames rejected (and by reason, `rejected_<reason>`), and commands
+        missed."""
+        book = context.get_discrete_state(self._book_index).get_value().reshape(BOOK_ROWS, -1)
+        counts = {"frames_rejected": book[3].copy(), "frames_lost": book[4].copy()}
+        counts.update({f"rejected_{reason}": book[row].copy() for reason, row in _REJECTED_BY.items()})
+        return counts
 
     def HeldModes(self, context) -> np.ndarray:
         """The joint mode of each drive's last valid command (JOINT_MODES indices)."""
@@ -137,7 +149,7 @@ class CanDriveNodes(LeafSystem):
         now = context.get_time()
         tick = round(now / self.period)
         command = context.get_discrete_state(self._command_index).get_value().reshape(4, -1).copy()
-        book = context.get_discrete_state(self._book_index).get_value().reshape(6, -1).copy()
+        book = context.get_discrete_state(self._book_index).get_value().reshape(BOOK_ROWS, -1).copy()
         reply = self.ReceiveCommands(now, tick, command, book)
         status, modes = self.Watchdog(tick, command, book)
         n = NUM_JOINTS
@@ -165,7 +177,7 @@ class CanDriveNodes(LeafSystem):
 
     # The parts of a tick (separate so that hosc-bench can time the CAN work without the SEA step).
     def ReceiveCommands(self, now: float, tick: int, command: np.ndarray, book: np.ndarray) -> np.ndarray:
-        """Reads every bus; updates the held command (4 x 12) and the book (6 x 12) in place.
+        """Reads every bus; updates the held command (4 x 12) and the book (BOOK_ROWS x 12) in place.
 
         Returns, per joint, the counter of the command to answer this tick (-1: none).
         """
@@ -179,24 +191,25 @@ class CanDriveNodes(LeafSystem):
                 continue
             for message in messages:
                 kind = frames.FrameKind(message.arbitration_id)
-                if kind is None or kind[0] not in ("command", "emergency_stop"):
-                    continue  # the other nodes' traffic
-                name, node = kind
+                if kind is not None and kind[0] not in ("command", "emergency_stop"):
+                    continue  # the other drives' traffic
+                # A frame for no one node (an EmergencyStop, an unknown ID) counts on the first node of its bus.
+                j = bus * NODES_PER_BUS + (kind[1] - 1 if kind is not None and kind[0] == "command" else 0)
                 try:
-                    if name == "emergency_stop":
+                    if kind is None:
+                        raise frames.FrameError("id", f"no frame has the ID 0x{message.arbitration_id:03X}")
+                    if kind[0] == "emergency_stop":
                         _, stop_or_reset = frames.DecodeEmergencyStop(message.data)
                         book[5, bus * NODES_PER_BUS : (bus + 1) * NODES_PER_BUS] = stop_or_reset == frames.ESTOP_STOP
                         continue
-                    j = bus * NODES_PER_BUS + node - 1
                     counter, mode, position, velocity, torque = frames.DecodeCommand(
                         message.arbitration_id, message.data
                     )
-                except frames.FrameError:
-                    j = bus * NODES_PER_BUS + node - 1 if name == "command" else bus * NODES_PER_BUS
+                    if counter == last_counter[j]:
+                        raise frames.FrameError("counter", "a repeated command")
+                except frames.FrameError as error:
                     book[3, j] += 1.0
-                    continue
-                if counter == last_counter[j]:
-                    book[3, j] += 1.0  # a duplicate
+                    book[_REJECTED_BY[error.reason], j] += 1.0
                     continue
                 if last_counter[j] >= 0:
                     # Commands missed since the last valid one, from the time between them (the 4-bit counter

@@ -23,7 +23,8 @@ wire. A JointState echoes the counter of the command it answers, which lets the 
 
 Encoding raises ValueError naming the field, its value and its range; callers saturate physical values to the
 field ranges first (`Saturate`). Decoding raises FrameError with the reason: `length`, `crc` or `range` (a mode,
-status or command that no frame defines).
+status or command that no frame defines); the receivers add `id` (a frame they take nothing under) and `counter` (a
+repeated command, a late or second JointState), and count every frame they drop by its reason (REJECT_REASONS).
 """
 
 import struct
@@ -56,9 +57,13 @@ TORQUE_RANGE = (-32.768, 32.767)  # N m
 
 BITRATE = 1_000_000  # bit/s, classic CAN's (and CANopen's) maximum
 
+# Why a received frame is dropped, in the order the receivers check: its data length, its CRC, a mode, status or
+# command no frame defines, an ID the receiver takes no frame under, a counter other than the one expected.
+REJECT_REASONS = ("length", "crc", "range", "id", "counter")
+
 
 class FrameError(ValueError):
-    """A received frame that is dropped; reason is `length`, `crc` or `range`."""
+    """A received frame that is dropped; reason is one of REJECT_REASONS."""
 
     def __init__(self, reason: str, message: str):
         super().__init__(message)

@@ -18,11 +18,14 @@ JOINT_HEALTH = ("ok", "degraded", "stale", "fault")
 HEALTH_OK, HEALTH_DEGRADED, HEALTH_STALE, HEALTH_FAULT = range(len(JOINT_HEALTH))
 SAFE_MODES = ("normal", "safe_mode", "emergency_stop")
 NORMAL, SAFE_MODE, EMERGENCY_STOP = range(len(SAFE_MODES))
-# Rows of bus_status, each with one column per bus (LF, RF, LH, RH).
-BUS_STATUS_ROWS = ("up", "frames_lost", "frames_rejected", "reopened", "faulty", "load_max")
+# Rows of bus_status, each with one column per bus (LF, RF, LH, RH): then the frames rejected by reason
+# (frames.REJECT_REASONS), which add up to frames_rejected.
+_STATUS_ROWS = ("up", "frames_lost", "frames_rejected", "reopened", "faulty", "load_max")
+BUS_STATUS_ROWS = _STATUS_ROWS + tuple(f"rejected_{reason}" for reason in frames.REJECT_REASONS)
 NUM_BUSES = len(LEGS)
 NODES_PER_BUS = len(JOINT_TYPES)
-_UP, _LOST, _REJECTED, _REOPENED, _FAULTY, _LOAD_MAX = range(len(BUS_STATUS_ROWS))
+_UP, _LOST, _REJECTED, _REOPENED, _FAULTY, _LOAD_MAX = range(len(_STATUS_ROWS))
+_REJECTED_BY = {reason: BUS_STATUS_ROWS.index(f"rejected_{reason}") for reason in frames.REJECT_REASONS}
 # The bookkeeping vector: per joint (4 x 12) [missed cycles, last sent counter, JointState expected, drive
 # status]; per bus (5 x 4) [down, re-open time, time of the last transmit, bits in the current window, rejected
 # in the current second]; then [EmergencyStop frames left to send, their command, cycle count].
@@ -66,13 +69,13 @@ class CanInterface(LeafSystem):
     - transmit, `transmit_offset` after the controller's tick: one JointCommand per joint (mode, q_des, q_dot_des,
       tau_des saturated to the frame's ranges), and EmergencyStop frames while a stop or reset is being sent;
     - receive, `receive_offset` into the cycle, just before the controller's next tick: drain every bus, validate
-      each frame (length, CRC, range, the echoed counter; rejected frames are dropped and counted) and hold the last
-      valid JointState of each joint.
+      each frame (length, CRC, range, an ID the host takes, the echoed counter; rejected frames are dropped and
+      counted by reason) and hold the last valid JointState of each joint.
 
     The controller therefore sees joint states 1.5-2 ms old (one JointState per command, sampled at the drive tick
     that applied it), as on hardware. Outputs (all held in state, no direct feedthrough): joint_state [q; q_dot]
     (24) and tau_measured (12, the drives' spring-deflection sensors) as decoded; joint_health per joint (ok,
-    degraded, stale, fault: JOINT_HEALTH); bus_status, rows BUS_STATUS_ROWS by bus (6 x 4, row-major); latency per
+    degraded, stale, fault: JOINT_HEALTH); bus_status, rows BUS_STATUS_ROWS by bus (11 x 4, row-major); latency per
     bus [s], from a command's transmission to the JointState that echoes its counter; safe_mode (SAFE_MODES).
 
     Fault handling (the notes' table, thresholds from CanConfig): a missing JointState holds the last value and
@@ -311,8 +314,9 @@ class CanInterface(LeafSystem):
                         drive_statuses[j] = frames.DecodeDiagnostics(message.arbitration_id, data)[1]
                     else:
                         drive_statuses[j] = frames.DecodeHeartbeat(message.arbitration_id, data)[1]
-                except frames.FrameError:
+                except frames.FrameError as error:
                     rejected_here += 1
+                    status[_REJECTED_BY[error.reason], bus] += 1.0
             buses[3, bus] += bits
             if answered_here:
                 latency[bus] = now - buses[2, bus]
@@ -356,6 +360,7 @@ class CanInterface(LeafSystem):
 
     # Figures for the run's metrics.
     def Counters(self, context) -> dict:
-        """The host's counts: frames lost and rejected per bus, and the largest bus load of a cycle."""
+        """The host's counts per bus (BUS_STATUS_ROWS): frames lost, rejected (and by reason), and the largest bus
+        load of a cycle."""
         status = context.get_discrete_state(self._bus_status_index).get_value().reshape(len(BUS_STATUS_ROWS), -1)
         return {row: status[i].copy() for i, row in enumerate(BUS_STATUS_ROWS)}

@@ -86,7 +86,12 @@ METRICS = {
     # The CAN path (hardware other than sim).
     "can_bus_load_max": "largest share of a bus's bit rate one host cycle takes, at worst-case bit stuffing",
     "can_frames_lost": "frames lost on both ends",
-    "can_frames_rejected": "frames rejected (CRC, length, range) on both ends",
+    "can_frames_rejected": "frames rejected on both ends (the sum of the five below)",
+    "can_frames_rejected_length": "of those, frames of another data length than theirs",
+    "can_frames_rejected_crc": "frames that failed their CRC",
+    "can_frames_rejected_range": "frames with a mode, status or command that no frame defines",
+    "can_frames_rejected_id": "frames under an ID the receiver takes nothing under (at the host, a JointCommand too)",
+    "can_frames_rejected_counter": "repeated commands, and late or second JointStates",
     "can_bus_reopened": "buses re-opened after a bus-off",
     "can_latency_s": "largest command-to-state latency [s]",
     "can_safe_mode": "the host's safe mode at the end of the run",

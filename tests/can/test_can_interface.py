@@ -226,8 +226,10 @@ def test_a_short_loss_degrades_the_joint_and_it_recovers_without_the_safe_mode()
     run.Close()
 
 
-@pytest.mark.parametrize("kind", ["state_bit_flip", "state_truncated", "state_out_of_range"])
-def test_corrupted_truncated_and_out_of_range_joint_states_are_dropped_and_counted(kind):
+@pytest.mark.parametrize(
+    "kind, reason", [("state_bit_flip", "crc"), ("state_truncated", "length"), ("state_out_of_range", "range")]
+)
+def test_corrupted_truncated_and_out_of_range_joint_states_are_dropped_and_counted(kind, reason):
     run = CanRun(_fault(kind, "LH_HAA", 3 * PERIOD))
     samples = run.SampleAfterReceives(5)
     health = samples["joint_health"][:, _joint("LH_HAA")]
@@ -235,6 +237,7 @@ def test_corrupted_truncated_and_out_of_range_joint_states_are_dropped_and_count
     bus = _bus("LH_HAA")
     assert run.BusStatus("frames_rejected")[bus] == 3
     assert run.BusStatus("frames_rejected").sum() == 3
+    assert run.BusStatus(f"rejected_{reason}")[bus] == 3
     assert run.BusStatus("frames_lost").sum() == 0
     assert (samples["safe_mode"] == NORMAL).all()
     run.Close()
