@@ -61,6 +61,10 @@ METRICS = {
     " way-point lie outside the next swing's support triangle (gait.waypoint_rule intersection)",
     "replan_torque_unmapped": "touchdown replans whose first stance was bounded without its joint torques, a foot"
     " being out of the legs' reach where its Jacobians were to be taken",
+    "replan_command_not_finite": "touchdown replans whose velocity_command input held a NaN or an infinity (taken as"
+    " zero: the walk steps in place)",
+    "replan_command_limited": "touchdown replans whose velocity_command input was beyond the gait's limits (scaled"
+    " onto them)",
     "planned_friction_max": "the most friction (29) needs standing still at any of the plan's way-points",
     "base_pos_swing_mean_abs_error_m": "mean distance of the base from its reference during swings (Fig. 4) [m]",
     "support_margin_min_m": "smallest distance of the CoG's ground projection inside the stance triangle during "

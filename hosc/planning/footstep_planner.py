@@ -55,7 +55,8 @@ LIFT_OFF_LEAD = 0.005  # s: how long before a swing its foot is measured (the fo
 # forecast of the next shift and swing, which a replan that finds no way-points keeps.
 WINDOW_ROWS = 4
 # The run's replan counts (metrics) in the order of their discrete state, each with the planner's attribute that
-# counts the same relaxation in the way-point QP (see hosc.planning.base_motion), if any.
+# counts the same relaxation in the way-point QP (see hosc.planning.base_motion), if any; the last two count the
+# velocity commands a replan took in place of the one on the input port, by why.
 REPLAN_COUNTS = {
     "replan_zmp_relaxed": "zmp_relaxed_steps",
     "replan_infeasible": None,
@@ -63,6 +64,8 @@ REPLAN_COUNTS = {
     "replan_horizon_relaxed": "horizon_relaxed_steps",
     "replan_intersection_relaxed": "intersection_relaxed_steps",
     "replan_torque_unmapped": "torque_unmapped_steps",
+    "replan_command_not_finite": None,
+    "replan_command_limited": None,
 }
 
 
@@ -87,7 +90,8 @@ class FootstepPlanner(WalkPlan):
     three-step way-point QP above; the stop-and-go walk replans its next steps from the measured feet at each
     touchdown, the continuous base is re-anchored to them (see above; the `state` input is the controller's
     [q; v], read only for that). `velocity_command` (forward, lateral [m/s], yaw rate [rad/s]) takes effect at
-    the next replan; unconnected, the gait's speed, lateral_speed and yaw_rate. `anchor_offset()` is the
+    the next replan; unconnected, the gait's speed, lateral_speed and yaw_rate; a command beyond the gait's limits
+    is scaled onto them, one with a NaN or an infinity taken as zero, each counted. `anchor_offset()` is the
     continuous base's current shift (zero for the replanned walk), `ReplanStatistics(context)` the run's replan
     counts.
     """
@@ -203,20 +207,24 @@ class FootstepPlanner(WalkPlan):
                 discrete_state.set_value(self._lift_off, np.concatenate([delta, [index]]))
                 return
 
-    def _command_in(self, context) -> np.ndarray:
-        """The velocity command (forward, lateral, yaw rate) of the input port, or the gait's, within its limits."""
+    def _command_in(self, context) -> tuple[np.ndarray, str | None]:
+        """The velocity command (forward, lateral, yaw rate) of the input port, or the gait's, within its limits, and
+        why the port's was not taken as it is (None: it was): `not_finite` (a NaN or an infinity: the walk steps in
+        place) or `limited` (beyond the gait's limits: scaled onto them)."""
         g = self._gait
         if not self._command.HasValue(context):
-            return np.array([g.speed, g.lateral_speed, g.yaw_rate])
+            return np.array([g.speed, g.lateral_speed, g.yaw_rate]), None
         forward, lateral, yaw_rate = (float(value) for value in self._command.Eval(context))
         if not all(math.isfinite(value) for value in (forward, lateral, yaw_rate)):
-            return np.zeros(3)
+            return np.zeros(3), "not_finite"
         fastest, fastest_lateral, fastest_turn = CommandLimits(g)
         # Scaled onto the ellipse of GaitConfig.validate's limits where outside it (backwards too).
         scale = math.hypot(forward / fastest, lateral / fastest_lateral)
+        limited = scale > 1.0 or abs(yaw_rate) > fastest_turn
         if scale > 1.0:
             forward, lateral = forward / scale, lateral / scale
-        return np.array([forward, lateral, min(max(yaw_rate, -fastest_turn), fastest_turn)])
+        command = np.array([forward, lateral, min(max(yaw_rate, -fastest_turn), fastest_turn)])
+        return command, "limited" if limited else None
 
     def _Replan(self, context, discrete_state):
         """At each touchdown: the next footholds from the measured feet and the
@@ -245,7 +253,11 @@ class FootstepPlanner(WalkPlan):
         # on at first, and slips: 2.5 mm on FlatWalk without this, 0.4 mm with it).
         resting = [self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[0][2] for f in feet]
         sinking = float(np.mean(feet[:, 2] - np.array(resting)))
-        forward, lateral, yaw_rate = self._command_in(context)
+        (forward, lateral, yaw_rate), problem = self._command_in(context)
+        counts = context.get_discrete_state(self._replan_counts).value().copy()
+        if problem is not None:
+            counts[list(REPLAN_COUNTS).index(f"replan_command_{problem}")] += 1
+            discrete_state.set_value(self._replan_counts, counts)
         # The gait's own command keeps its step_length where it fixes one.
         command = (forward, lateral) if self._command.HasValue(context) else None
         step_time = schedule.step_duration()
@@ -280,7 +292,6 @@ class FootstepPlanner(WalkPlan):
             w, _ = waypoint_planner.waypoints(
                 base[:2], triangles, horizon, previous_triangle, self._base_height, all_steps=True, stances=stance_steps
             )
-            counts = context.get_discrete_state(self._replan_counts).value().copy()
             # The plan as built's counts stay as they were; the run's are in its context.
             for i, (name, attribute) in enumerate(REPLAN_COUNTS.items()):
                 if attribute:

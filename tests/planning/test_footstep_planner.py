@@ -531,13 +531,18 @@ def test_a_command_beyond_the_gaits_limits_is_scaled_onto_them():
     context = planner.CreateDefaultContext()
     fastest, fastest_lateral, fastest_turn = CommandLimits(scenario.gait)
     planner.GetInputPort("velocity_command").FixValue(context, [1.0, 1.0, -1.0])
-    forward, lateral, yaw_rate = planner._command_in(context)
+    (forward, lateral, yaw_rate), problem = planner._command_in(context)
     assert np.hypot(forward / fastest, lateral / fastest_lateral) == pytest.approx(1.0)
     assert forward / lateral == pytest.approx(1.0) and yaw_rate == -fastest_turn
+    assert problem == "limited"
     planner.GetInputPort("velocity_command").FixValue(context, [np.nan, 0.0, 0.0])
-    np.testing.assert_array_equal(planner._command_in(context), np.zeros(3))
+    command, problem = planner._command_in(context)
+    np.testing.assert_array_equal(command, np.zeros(3))
+    assert problem == "not_finite"
     # Unconnected: the gait's.
-    np.testing.assert_array_equal(planner._command_in(planner.CreateDefaultContext()), [scenario.gait.speed, 0, 0])
+    command, problem = planner._command_in(planner.CreateDefaultContext())
+    np.testing.assert_array_equal(command, [scenario.gait.speed, 0, 0])
+    assert problem is None
 
 
 @pytest.mark.parametrize("name", ["FlatWalk", "RoughWalk"])
@@ -580,6 +585,8 @@ def test_a_replan_that_finds_no_way_points_keeps_the_forecast_with_the_base_refe
         "replan_horizon_relaxed": 0,
         "replan_intersection_relaxed": 0,
         "replan_torque_unmapped": 0,
+        "replan_command_not_finite": 0,
+        "replan_command_limited": 0,
     }
     # The footholds and swings: the first replan's forecast, then the plan's as built.
     feet = slice(rk.ROW_SWING_HEIGHT, None)
