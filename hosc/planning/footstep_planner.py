@@ -218,11 +218,15 @@ class FootstepPlanner(WalkPlan):
         if not all(math.isfinite(value) for value in (forward, lateral, yaw_rate)):
             return np.zeros(3), "not_finite"
         fastest, fastest_lateral, fastest_turn = CommandLimits(g)
-        # Scaled onto the ellipse of GaitConfig.validate's limits where outside it (backwards too).
-        scale = math.hypot(forward / fastest, lateral / fastest_lateral)
-        limited = scale > 1.0 or abs(yaw_rate) > fastest_turn
-        if scale > 1.0:
-            forward, lateral = forward / scale, lateral / scale
+        limited = abs(yaw_rate) > fastest_turn
+        # Scaled onto the ellipse of GaitConfig.validate's limits where outside it (backwards too), in its direction,
+        # which is taken first: the ellipse's scale of a command near the largest floats overflows to inf.
+        largest = max(abs(forward), abs(lateral))
+        if largest > 0.0:
+            unit = math.hypot(forward / largest / fastest, lateral / largest / fastest_lateral)
+            if largest * unit > 1.0:
+                forward, lateral = forward / largest / unit, lateral / largest / unit
+                limited = True
         command = np.array([forward, lateral, min(max(yaw_rate, -fastest_turn), fastest_turn)])
         return command, "limited" if limited else None
 

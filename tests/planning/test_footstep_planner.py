@@ -1,7 +1,12 @@
 """The static-walk planner: swing profile, foothold convergence, way-points in the support triangles."""
 
+import math
+import sys
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hosc.model.naming import LEGS
 from hosc.model.terrain import Terrain
@@ -543,6 +548,108 @@ def test_a_command_beyond_the_gaits_limits_is_scaled_onto_them():
     command, problem = planner._command_in(planner.CreateDefaultContext())
     np.testing.assert_array_equal(command, [scenario.gait.speed, 0, 0])
     assert problem is None
+
+
+@pytest.fixture(scope="module")
+def flat_walk_planner():
+    _, planner = _scenario_planner("FlatWalk")
+    return planner
+
+
+@st.composite
+def _velocity_commands(draw, limits):
+    """A velocity command from outside, why the planner must not take it as it is (None, `limited` or `not_finite`)
+    and whether it is beyond the limits of the forward and lateral speeds: inside the gait's limits, beyond them by
+    any amount up to the largest floats, or with a NaN or an infinity in it."""
+    fastest, fastest_lateral, fastest_turn = map(float, limits)  # Python's floats overflow to inf quietly
+    problem = draw(st.sampled_from([None, "limited", "not_finite"]))
+    if problem == "not_finite":
+        values = st.lists(st.floats(), min_size=3, max_size=3)
+        return draw(values.filter(lambda command: not all(map(math.isfinite, command)))), problem, False
+    # Inside: (forward / fastest, lateral / fastest_lateral) within a circle of radius 0.99, the yaw rate within
+    # 0.99 of its limit; beyond: any finite numbers 1 % or more outside.
+    radius, direction = draw(st.floats(0.0, 0.99)), draw(st.floats(-math.pi, math.pi))
+    command = [radius * fastest * math.cos(direction), radius * fastest_lateral * math.sin(direction)]
+    yaw_rate = draw(st.floats(-0.99, 0.99)) * fastest_turn
+    planar = problem == "limited" and draw(st.booleans())
+    # Any finite number, or one near the largest floats (either sign).
+    finite = st.one_of(
+        st.floats(allow_nan=False, allow_infinity=False),
+        st.builds(math.copysign, st.floats(1e300, sys.float_info.max), st.sampled_from([-1.0, 1.0])),
+    )
+    if planar:
+        command = draw(
+            st.tuples(finite, finite).filter(lambda c: math.hypot(c[0] / fastest, c[1] / fastest_lateral) > 1.01)
+        )
+    elif problem == "limited":
+        yaw_rate = draw(finite.filter(lambda rate: abs(rate) > 1.01 * fastest_turn))
+    return [*command, yaw_rate], problem, planar
+
+
+@pytest.fixture(scope="module")
+def command_context(flat_walk_planner):
+    return flat_walk_planner.CreateDefaultContext()
+
+
+@settings(max_examples=200)
+@given(data=st.data())
+def test_a_velocity_command_beyond_the_limits_is_scaled_onto_them_in_its_direction(
+    flat_walk_planner, command_context, data
+):
+    planner, context = flat_walk_planner, command_context
+    limits = CommandLimits(planner._gait)
+    command, problem, planar = data.draw(_velocity_commands(limits).filter(lambda c: c[1] != "not_finite"))
+    planner.GetInputPort("velocity_command").FixValue(context, command)
+    taken, taken_problem = planner._command_in(context)
+    assert taken_problem == problem
+    forward, lateral = taken[:2] / limits[:2]
+    if planar:
+        np.testing.assert_allclose(math.hypot(forward, lateral), 1.0, rtol=1e-12)
+        direction = np.array(command[:2]) / max(map(abs, command[:2]))
+        assert (taken[:2] * direction >= 0.0).all(), (command, taken)
+        np.testing.assert_allclose(taken[0] * direction[1], taken[1] * direction[0], rtol=0, atol=1e-15)
+    else:
+        np.testing.assert_array_equal(taken[:2], command[:2])
+    assert abs(taken[2]) <= limits[2]
+
+
+def test_a_command_near_the_largest_floats_is_scaled_onto_the_limits_not_to_zero(flat_walk_planner):
+    # Its scale on the ellipse overflowed to inf, and the command became zero (found by the test above).
+    planner = flat_walk_planner
+    fastest, fastest_lateral, _ = CommandLimits(planner._gait)
+    context = planner.CreateDefaultContext()
+    planner.GetInputPort("velocity_command").FixValue(context, [0.0, 3.5953862697246325e306, 0.0])
+    command, problem = planner._command_in(context)
+    np.testing.assert_array_equal(command, [0.0, fastest_lateral, 0.0])
+    assert problem == "limited"
+    # Diagonally backwards: where the diagonal meets the ellipse (f / fastest)^2 + (l / fastest_lateral)^2 = 1.
+    planner.GetInputPort("velocity_command").FixValue(context, [-1e308, -1e308, 0.0])
+    command, _ = planner._command_in(context)
+    diagonal = fastest * fastest_lateral / math.hypot(fastest, fastest_lateral)
+    np.testing.assert_allclose(command[:2], [-diagonal, -diagonal], rtol=1e-12)
+
+
+@settings(max_examples=40)
+@given(data=st.data())
+def test_a_velocity_command_of_nan_or_huge_values_replans_finite_references_and_is_counted(flat_walk_planner, data):
+    planner = flat_walk_planner
+    command, problem, _ = data.draw(_velocity_commands(CommandLimits(planner._gait)), label="command")
+    context = planner.CreateDefaultContext()
+    planner.GetInputPort("velocity_command").FixValue(context, command)
+    next(_replan_on_planned_feet(planner, context))  # the first touchdown replans with the command
+    statistics = planner.ReplanStatistics(context)
+    assert statistics["replan_command_not_finite"] == (problem == "not_finite")
+    assert statistics["replan_command_limited"] == (problem == "limited")
+    rows, _ = planner._positions(context)
+    assert np.isfinite(rows).all()
+    if problem == "not_finite":  # taken as zero: the walk steps in place
+        stepping = planner.CreateDefaultContext()
+        planner.GetInputPort("velocity_command").FixValue(stepping, [0.0, 0.0, 0.0])
+        next(_replan_on_planned_feet(planner, stepping))
+        np.testing.assert_array_equal(rows, planner._positions(stepping)[0])
+    for t in np.linspace(context.get_time(), planner.duration(), 7):
+        context.SetTime(t)
+        assert np.isfinite(planner.GetOutputPort("references").Eval(context)).all(), t
 
 
 @pytest.mark.parametrize("name", ["FlatWalk", "RoughWalk"])
