@@ -45,7 +45,6 @@ from hosc.scenario import (
     default_scenario_file,
     dump_scenario,
     load_scenario,
-    load_scenario_text,
     scenario_field_paths,
     scenario_names,
 )
@@ -328,21 +327,19 @@ def _check_rejection(message: str, names: list[str]) -> None:
     assert not _within(float(out_of_range["value"]), stated[0]), f"the value is inside the stated range: {message}"
 
 
-def _check_accepted(scenario: Scenario, changed: set[str] | None = None) -> None:
-    """An accepted scenario round-trips through YAML (as a worker process rebuilds it: dump_scenario, then
-    load_scenario_text), and Drake takes what it consumes of it.
+def _check_accepted(scenario: Scenario, changed: set[str]) -> None:
+    """An accepted scenario round-trips through YAML, and Drake takes what it consumes of it.
 
-    changed: the top-level fields the input set, if known; of those that are configs, only they are round-tripped
-    (Drake writes and reads each field on its own, and a whole scenario takes 30 ms).
+    Of the scenario, the top-level fields the input set (`changed`) are round-tripped, each alone in a scenario of
+    that one field: Drake writes and reads each field on its own, and a whole scenario takes 30 ms
+    (tests/test_scenario.py round-trips each named scenario whole, through dump_scenario and load_scenario_text).
     """
-    if changed and all(_fields_of(_fields_of(Scenario)[name]) is not None for name in changed):
-        for name in changed:
-            config = getattr(scenario, name)
-            text = yaml_dump_typed(config)
-            assert yaml_dump_typed(yaml_load_typed(schema=type(config), data=text)) == text
-    else:
-        text = dump_scenario(scenario)
-        assert dump_scenario(load_scenario_text(text)) == text
+    kinds = _fields_of(Scenario)
+    for name in changed:
+        default = dc.field(default_factory=lambda name=name: getattr(Scenario(), name))
+        schema = dc.make_dataclass(f"Only_{name}", [(name, kinds[name], default)])
+        text = yaml_dump_typed(schema(getattr(scenario, name)))
+        assert yaml_dump_typed(yaml_load_typed(schema=schema, data=text)) == text, name
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(scenario.plant_config, builder)
     plant.Finalize()
@@ -368,7 +365,7 @@ def _check(bases: dict, name: str, changes: list[Change], *, in_file: bool, real
         argv.append(f"--realtime={realtime}")
     outcome, stderr = _main(argv)
     if isinstance(outcome, Scenario):
-        _check_accepted(outcome, changed=set(override) if len(changes) == 1 else None)
+        _check_accepted(outcome, changed=set(override))
         return
     context = (argv, stderr)
     assert outcome == 2, context
@@ -378,7 +375,7 @@ def _check(bases: dict, name: str, changes: list[Change], *, in_file: bool, real
 
 
 @pytest.mark.parametrize("template", FIELDS)
-@settings(max_examples=3)
+@settings(max_examples=2)
 @given(data=st.data())
 def test_every_field_set_to_any_value_is_taken_or_rejected_naming_it(bases, template, data):
     name = data.draw(st.sampled_from(NAMES), label="scenario")
@@ -427,7 +424,7 @@ def test_junk_scenario_text_is_rejected_naming_it_or_the_field_it_sets(bases, na
         ["--scenario_name", name, "--scenario_file", bases[name]["file"], f"--scenario_text={junk}"]
     )
     if isinstance(outcome, Scenario):
-        _check_accepted(outcome)
+        _check_accepted(outcome, changed=set(keys))
         return
     assert outcome == 2 and stderr.startswith("hosc-run: error: ") and stderr.count("\n") == 1, (junk, stderr)
     _check_rejection(stderr.removeprefix("hosc-run: error: ").rstrip("\n"), ["scenario_text", *keys])

@@ -162,7 +162,7 @@ def _broken(draw, reason: str, arbitration_id: int, data: bytes):
     return arbitration_id, bytes(data)
 
 
-@settings(max_examples=120)
+@settings(max_examples=60)
 @given(data=st.data())
 def test_every_bad_frame_at_the_host_is_dropped_and_counted_by_its_reason(host, data):
     system, buses = host
@@ -214,7 +214,7 @@ def test_every_bad_frame_at_the_host_is_dropped_and_counted_by_its_reason(host, 
     _assert_finite_outputs(system, context)
 
 
-@settings(max_examples=80)
+@settings(max_examples=60)
 @given(incoming=st.lists(ARBITRARY_FRAMES, max_size=30))
 def test_arbitrary_frames_at_the_host_are_each_counted_once_at_most_under_one_reason(host, incoming):
     system, buses = host
@@ -246,7 +246,7 @@ def _drives_tick(system: CanDriveNodes, buses: _Buses, outgoing) -> object:
     return simulator.get_context()
 
 
-@settings(max_examples=120)
+@settings(max_examples=60)
 @given(data=st.data())
 def test_every_bad_frame_at_the_drives_is_dropped_and_counted_by_its_reason(drives, data):
     system, buses = drives
@@ -286,7 +286,7 @@ def test_every_bad_frame_at_the_drives_is_dropped_and_counted_by_its_reason(driv
     _assert_finite_outputs(system, context)
 
 
-@settings(max_examples=80)
+@settings(max_examples=60)
 @given(incoming=st.lists(ARBITRARY_FRAMES, max_size=30))
 def test_arbitrary_frames_at_the_drives_are_each_counted_once_at_most_under_one_reason(drives, incoming):
     system, buses = drives

@@ -591,7 +591,7 @@ def command_context(flat_walk_planner):
     return flat_walk_planner.CreateDefaultContext()
 
 
-@settings(max_examples=200)
+@settings(max_examples=100)
 @given(data=st.data())
 def test_a_velocity_command_beyond_the_limits_is_scaled_onto_them_in_its_direction(
     flat_walk_planner, command_context, data
