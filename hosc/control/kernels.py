@@ -348,6 +348,22 @@ def swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v
 
 
 @njit(cache=_CACHE)
+def joint_references_into(inputs, settings, work):
+    """The joints' references into `out` (OUT_Q_DESIRED, OUT_V_DESIRED, OUT_JOINT_MODE): in hybrid mode the swing
+    legs' by inverse kinematics of their foot references (swing_joint_references_into), every other joint at its
+    angle, at rest, torque controlled."""
+    w, out = work, work.out
+    q_desired = out[OUT_Q_DESIRED : OUT_Q_DESIRED + 12]
+    v_desired = out[OUT_V_DESIRED : OUT_V_DESIRED + 12]
+    joint_mode = out[OUT_JOINT_MODE : OUT_JOINT_MODE + 12]
+    q_desired[:] = w.q[7:]
+    v_desired[:] = 0.0
+    joint_mode[:] = 0.0
+    if settings.hybrid:
+        swing_joint_references_into(w.q, inputs.v, w.support, w.foot_ref, w.jacobians, q_desired, v_desired, joint_mode)
+
+
+@njit(cache=_CACHE)
 def _stack_tasks(inputs, given, settings, work, extra):
     """The hierarchy's rows in the order Algorithm 1 solves them (tasks without rows this tick left out, room for
     the swing joints' task right after the support constraints where `extra`): (J, J_dot v, r_dd, each task's
@@ -474,7 +490,45 @@ def _swing_joint_accelerations(inputs, memory, given, settings, work):
 
 
 @njit(cache=_CACHE)
-def _closed_form_distribution(F_sm, A, tau_m, N_P, legs, inputs, settings, work):
+def task_rows(inputs, memory, given, settings, work):
+    """The hierarchy's rows in the order Algorithm 1 solves them: the tasks' (_stack_tasks) and, in hybrid mode with
+    a swing leg, Sec. V's swing-joint task J = S_k, r_dd = q_dd_k right after the support constraints. Returns (J,
+    J_dot v, r_dd, each task's position in that order or -1, the offsets of the positions' rows (num_built + 1 of
+    them), the number of positions, the tasks' errors)."""
+    support = work.support
+    num_tasks = settings.task_kinds.shape[0]
+    c = int(support.sum())
+    ns = 4 - c
+    extra = settings.hybrid and ns > 0  # the swing joints' accelerations, right after the support constraints
+    J, jdv, rdd, built_of_task, offsets, num_built, task_errors, total = _stack_tasks(
+        inputs, given, settings, work, extra
+    )
+    if extra:
+        swing_rows, qdd_k = _swing_joint_accelerations(inputs, memory, given, settings, work)
+        # Insert its rows after the support task's (built position 0): shift the rest down.
+        support_rows = 3 * c
+        extra_rows = 3 * ns
+        J[support_rows + extra_rows :] = J[support_rows : total - extra_rows].copy()
+        jdv[support_rows + extra_rows :] = jdv[support_rows : total - extra_rows].copy()
+        rdd[support_rows + extra_rows :] = rdd[support_rows : total - extra_rows].copy()
+        J[support_rows : support_rows + extra_rows] = 0.0
+        jdv[support_rows : support_rows + extra_rows] = 0.0
+        for a in range(extra_rows):
+            J[support_rows + a, swing_rows[a]] = 1.0
+        rdd[support_rows : support_rows + extra_rows] = qdd_k
+        for b in range(num_built, 1, -1):
+            offsets[b] = offsets[b - 1] + extra_rows
+        offsets[1] = support_rows
+        for t in range(num_tasks):
+            if built_of_task[t] >= 1:
+                built_of_task[t] += 1
+        num_built += 1
+    offsets[num_built] = total
+    return J, jdv, rdd, built_of_task, offsets[: num_built + 1], num_built, task_errors
+
+
+@njit(cache=_CACHE)
+def closed_form_distribution(F_sm, A, tau_m, N_P, legs, inputs, settings, work):
     """Sec. VI's closed form of the configured method for the support feet `legs`, blended over Eq. (33)'s load
     transition, each distribution checked by the guard where the configuration has one: (tau, whether the guard
     holds, the required friction about the normals used and the true ones, the load progress, the forces per leg)."""
@@ -528,6 +582,18 @@ def _closed_form_distribution(F_sm, A, tau_m, N_P, legs, inputs, settings, work)
 
 
 @njit(cache=_CACHE)
+def support_inverse_dynamics(qdd, Q, given, settings, work):
+    """Eq. (8) for q_dd with the configured projection: the QR one (Eq. 6, P = Q_u^T of the support constraints'
+    J_s^T = Q [R; 0]) or the P Python gave (Eqs. 5, 7). Returns (tau_m, N_P, rank) as inverse_dynamics."""
+    s, w = settings, work
+    if given.P.shape[0] == 0:
+        P = np.ascontiguousarray(Q[:, 3 * int(w.support.sum()) :].T)
+    else:
+        P = given.P
+    return inverse_dynamics(P, w.M, w.h, qdd, s.w_inv_sqrt, s.weighted, s.tolerance)
+
+
+@njit(cache=_CACHE)
 def tick(inputs, memory, given, settings, work):
     """One tick's numerical core (Algorithm 1, Eqs. 8, 19-23, 26, 29, 33 and the swing legs' inverse kinematics),
     as hosc.control.hybrid_osc.ControllerTick's reference path computes it.
@@ -548,54 +614,19 @@ def tick(inputs, memory, given, settings, work):
     returns the status.
     """
     s, w = settings, work
-    q, v, support, M, h, jacobians = w.q, inputs.v, w.support, w.M, w.h, w.jacobians
-    foot_ref, normals, alphas, out, motion = w.foot_ref, w.normals, s.alphas, w.out, w.motion
-    hybrid, tolerance, w_inv_sqrt, weighted = s.hybrid, s.tolerance, s.w_inv_sqrt, s.weighted
-    use_qr_projection, P_given = given.P.shape[0] == 0, given.P
-    closed_form, weighting, program_start, task_kinds = s.closed_form, s.weighting, s.program_start, s.task_kinds
+    M, h, out, motion, tolerance, closed_form = w.M, w.h, w.out, w.motion, s.tolerance, s.closed_form
     n = 18
-    num_tasks = task_kinds.shape[0]
-    legs = np.flatnonzero(support)
-    swing = np.flatnonzero(support == 0)
+    num_tasks = s.task_kinds.shape[0]
+    legs = np.flatnonzero(w.support)
     c = legs.shape[0]
-    ns = swing.shape[0]
     task_ranks = np.zeros(num_tasks)
     task_residuals = np.zeros(num_tasks)
-    # The swing legs' joint references (hybrid mode): inverse kinematics of their foot references.
-    q_desired = q[7:].copy()
-    v_desired = np.zeros(12)
-    joint_mode = np.zeros(12)
-    if hybrid:
-        swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v_desired, joint_mode)
-    # Rows of each task this tick, in the order Algorithm 1 solves them.
-    extra = hybrid and ns > 0  # the swing joints' accelerations, right after the support constraints
-    J, jdv, rdd, built_of_task, offsets, num_built, task_errors, total = _stack_tasks(inputs, given, s, w, extra)
-    if extra:
-        # Sec. V: the swing legs' joint accelerations q_dd_k, a task J = S_k right after the support constraints.
-        swing_rows, qdd_k = _swing_joint_accelerations(inputs, memory, given, s, w)
-        # Insert its rows after the support task's (built position 0): shift the rest down.
-        support_rows = 3 * c
-        extra_rows = 3 * ns
-        J[support_rows + extra_rows :] = J[support_rows : total - extra_rows].copy()
-        jdv[support_rows + extra_rows :] = jdv[support_rows : total - extra_rows].copy()
-        rdd[support_rows + extra_rows :] = rdd[support_rows : total - extra_rows].copy()
-        J[support_rows : support_rows + extra_rows] = 0.0
-        jdv[support_rows : support_rows + extra_rows] = 0.0
-        for a in range(extra_rows):
-            J[support_rows + a, swing_rows[a]] = 1.0
-        rdd[support_rows : support_rows + extra_rows] = qdd_k
-        for b in range(num_built, 1, -1):
-            offsets[b] = offsets[b - 1] + extra_rows
-        offsets[1] = support_rows
-        for t in range(num_tasks):
-            if built_of_task[t] >= 1:
-                built_of_task[t] += 1
-        num_built += 1
-    offsets[num_built] = total
+    joint_references_into(inputs, s, w)
+    J, jdv, rdd, built_of_task, offsets, num_built, task_errors = task_rows(inputs, memory, given, s, w)
     # Algorithm 1, with the support constraints' QR shared by Eqs. (6), (21) and (23).
     J_s = np.ascontiguousarray(J[0 : 3 * c])
     Q, R = complete_qr(np.ascontiguousarray(J_s.T))
-    qdd, ranks, _, residuals = prioritize(J, jdv, rdd, offsets[: num_built + 1], n, tolerance, Q, R, True)
+    qdd, ranks, _, residuals = prioritize(J, jdv, rdd, offsets, n, tolerance, Q, R, True)
     for t in range(num_tasks):
         if built_of_task[t] >= 0:
             task_ranks[t] = ranks[built_of_task[t]]
@@ -612,27 +643,25 @@ def tick(inputs, memory, given, settings, work):
     if ranks[0] < 3 * c:
         status = STATUS_RANK_DEFICIENT
     else:
-        m = 3 * c
-        P = np.ascontiguousarray(Q[:, m:].T) if use_qr_projection else P_given
-        tau_m, N_P, torque_rank = inverse_dynamics(P, M, h, qdd, w_inv_sqrt, weighted, tolerance)
+        tau_m, N_P, torque_rank = support_inverse_dynamics(qdd, Q, given, s, w)
         if not math.isfinite(tau_m @ tau_m):
             status = STATUS_NOT_FINITE
         else:
             F_sm, A = motion_forces(M, h, J_s, qdd, tau_m, N_P, Q, R)
             if closed_form:
-                tau, holds, mu_used, mu_true, load_progress, F_legs = _closed_form_distribution(
+                tau, holds, mu_used, mu_true, load_progress, F_legs = closed_form_distribution(
                     F_sm, A, tau_m, N_P, legs, inputs, s, w
                 )
                 if not math.isfinite(tau @ tau):
                     status = STATUS_NOT_FINITE
                 if not holds:
                     status = STATUS_ALLOCATE  # the caller allocates, non-finite forces or not, as the reference
-            elif program_start and A.shape[1] > 0:
+            elif s.program_start and A.shape[1] > 0:
                 # (29) in this tick's basis of the internal forces: the start of the caller's force program, as
                 # the allocator would compute it.
-                frames = contact_frames(np.ascontiguousarray(normals[legs]))
+                frames = contact_frames(np.ascontiguousarray(w.normals[legs]))
                 start = internal_forces(
-                    F_sm, A, frames, alphas[legs].copy(), METHOD_MIN_TANGENTIAL, weighting, no_feet()
+                    F_sm, A, frames, s.alphas[legs].copy(), METHOD_MIN_TANGENTIAL, s.weighting, no_feet()
                 )
                 motion[MOTION_TANGENTIAL_TAU_0 : MOTION_TANGENTIAL_TAU_0 + start.shape[0]] = start
     out[OUT_STATUS] = status
@@ -644,9 +673,6 @@ def tick(inputs, memory, given, settings, work):
     out[OUT_MU_TRUE] = mu_true
     out[OUT_LOAD_PROGRESS] = load_progress
     out[OUT_FORCES : OUT_FORCES + 12] = F_legs
-    out[OUT_Q_DESIRED : OUT_Q_DESIRED + 12] = q_desired
-    out[OUT_V_DESIRED : OUT_V_DESIRED + 12] = v_desired
-    out[OUT_JOINT_MODE : OUT_JOINT_MODE + 12] = joint_mode
     out[OUT_TASKS : OUT_TASKS + num_tasks] = task_ranks
     out[OUT_TASKS + num_tasks : OUT_TASKS + 2 * num_tasks] = task_residuals
     out[OUT_TASKS + 2 * num_tasks : OUT_TASKS + 3 * num_tasks] = task_errors
