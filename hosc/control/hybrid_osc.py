@@ -22,6 +22,7 @@ from pydrake.systems.framework import LeafSystem
 
 from hosc.control import hqp_kernels, kernels
 from hosc.control.config import ControllerConfig
+from hosc.control.hqp import Equalities, Hierarchy, Inequalities
 from hosc.control.inverse_dynamics import InverseDynamicsResult, SupportProjection
 from hosc.control.kernels import (  # noqa: F401 (the diagnostics' status codes, re-exported with STATUS_NAMES)
     STATUS_NO_SUPPORT,
@@ -60,6 +61,7 @@ from hosc.forces.contact_forces import (
     RequiredFriction,
 )
 from hosc.forces.force_methods import ForceProblem
+from hosc.linalg import complete_qr
 from hosc.model import dynamics_kernels
 from hosc.model.naming import (
     JOINT_TYPES,
@@ -176,9 +178,7 @@ class ControllerTick(ReferenceTick):
         self._saturation_index = slice(start, start + NUM_JOINTS)
         self._hybrid = config.mode == "hybrid"
         self.compiled = config.implementation == "compiled"
-        if self.compiled:
-            self._hqp_level_step = hqp_kernels.level_step
-        # formulation hqp on the compiled path: begin and finish compiled, the hierarchy (hosc.control.hqp) between.
+        # formulation hqp on the compiled path: the compiled stages (hosc.control.hqp_kernels) around the hierarchy.
         self._hqp = config.formulation == "hqp"
         # The force methods whose closed form the compiled tick computes itself; the others (and, with limit_torques
         # or unilateral, which may need a QP, the unguarded ones) go through the allocator, as in the reference.
@@ -312,6 +312,8 @@ class ControllerTick(ReferenceTick):
             program_start=self._program_start,
             guard_limits=self._guard_limits,
             guard_min_normal=self._guard_min_normal,
+            mu_safety=c.mu_safety,
+            min_normal_force=c.min_normal_force,
             resolution=c.measured_encoder_resolution,
             period=c.period,
             cutoff=c.measured_acceleration_cutoff,
@@ -358,10 +360,7 @@ class ControllerTick(ReferenceTick):
         raw_inputs, settings, raw_work = tuple(arrays), self._raw_settings, self._raw_work
         try:
             if self._hqp:
-                status = kernels.begin(raw_inputs, memory, settings, self._tree, raw_work)
-                if status == STATUS_OK:
-                    status = self._compiled_hqp(arrays, memory, work)
-                kernels.finish(status, raw_inputs, memory, settings, raw_work)
+                status = self._compiled_hqp(arrays, raw_inputs, memory, work)
             elif not self._python_rows:
                 status = kernels.step(raw_inputs, memory, self._raw_no_given, settings, self._tree, raw_work)
             else:
@@ -505,25 +504,72 @@ class ControllerTick(ReferenceTick):
         work.tau[:] = tau
         return STATUS_OK
 
-    def _compiled_hqp(self, arrays, memory: np.ndarray, work) -> float:
-        """formulation hqp after the compiled begin: the swing legs' inverse kinematics (hybrid mode), then the
-        hierarchy (ReferenceTick._solve_hqp) on the kinematics, dynamics and V-B's accelerations begin computed, its
-        counts into the next memory. Returns the status."""
-        if self._hybrid:  # the swing legs' references, which the cascade's solve stage computes
-            self._swing_leg_references(arrays, work)
-        state = self._task_state(arrays, work)
-        state.model = _ModelAtState(self._model, work.q, arrays.v)  # for a task that asks the model
-        previous_qdd = memory[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES]
-        counts = self._stage_work(arrays, measured_qdd=work.measured_qdd, previous_qdd=previous_qdd)
-        tau, d = self._solve_hqp(state, arrays.transition, work.d, counts)
+    def _compiled_hqp(self, arrays, raw_inputs, memory: np.ndarray, work) -> float:
+        """formulation hqp's tick: the hierarchy (hosc.control.hqp.Hierarchy, with the compiled level step) over the
+        rows, limits and target distribution of the compiled stages (hosc.control.hqp_kernels, after kernels.begin
+        and before kernels.finish), as ReferenceTick._solve_hqp computes them; Python only for what is given in
+        Python (as on the cascade's compiled path: a task of one's own, Eq. 18, a projection other than QR) and for
+        the force allocator where the configured closed form does not give the target. Returns the status."""
+        settings, raw_work, index = self._raw_settings, self._raw_work, self._diagnostics_index_of
+        given = self._raw_no_given
+        if self._python_rows:
+            status = kernels.begin(raw_inputs, memory, settings, self._tree, raw_work)
+            if status == STATUS_OK:
+                given = tuple(self._given(arrays, work))
+                status, *rows = hqp_kernels.rows(raw_inputs, memory, given, settings, raw_work)
+        else:
+            status, *rows = hqp_kernels.begin_rows(raw_inputs, memory, given, settings, self._tree, raw_work)
+        if status != STATUS_OK:
+            kernels.finish(status, raw_inputs, memory, settings, raw_work)
+            return status
+        A_eq, b_eq, G, g, soft, A_levels, b_levels, level_offsets, level_tasks = rows
+        hierarchy = Hierarchy(
+            Equalities(A_eq, b_eq),
+            Inequalities(G, g, soft),
+            tolerance=self._config.singular_value_tolerance,
+            step=hqp_kernels.level_step,
+        )
+        d = work.d
+        offsets = level_offsets.tolist()
+        for level, task in enumerate(level_tasks.tolist()):
+            chosen = slice(offsets[level], offsets[level + 1])
+            report = hierarchy.Level(A_levels[chosen], b_levels[chosen])
+            if task >= 0:
+                d[self._task_rank_index[task]] = report.rank
+                d[self._task_residual_index[task]] = report.residual
+                d[self._task_bounded_index[task]] = float(report.bounded)
+        qdd = hierarchy.x[:NUM_VELOCITIES].copy()
+        status, target, A_tangential, b_tangential, A_forces = hqp_kernels.target(
+            qdd, raw_inputs, given, settings, raw_work
+        )
+        if status == kernels.STATUS_ALLOCATE:
+            target = self._allocated_target(arrays, memory, work, qdd)
+            b_tangential = A_tangential[:, NUM_VELOCITIES:] @ target
+        hierarchy.Level(A_tangential, b_tangential)
+        hierarchy.Level(A_forces, target)
+        status = hqp_kernels.finish(hierarchy.x, raw_inputs, memory, settings, raw_work)
+        d[index["hqp_relaxed"]] = 2.0 if hierarchy.relaxed_hard else float(hierarchy.relaxed)
+        d[index["hqp_active_constraints"]] = float(hierarchy.ActiveCount())
         next_memory = work.memory_out
-        self._count_into_memory(counts, memory, next_memory)
-        next_memory[kernels.MEM_PREVIOUS_QDD : kernels.MEM_PREVIOUS_QDD + NUM_VELOCITIES] = counts.previous_qdd
-        next_memory[kernels.MEM_HQP_BOUNDED] += counts.hqp_bounded
-        next_memory[kernels.MEM_HQP_RELAXED] += counts.hqp_relaxed
-        next_memory[kernels.MEM_HQP_FAILURES] += counts.hqp_failures
-        work.tau[:] = tau
-        return d[self._diagnostics_index_of["status"]]
+        next_memory[kernels.MEM_HQP_BOUNDED] += any(report.bounded for report in hierarchy.reports)
+        next_memory[kernels.MEM_HQP_RELAXED] += hierarchy.relaxed
+        next_memory[kernels.MEM_HQP_FAILURES] += hierarchy.qp_failures
+        return status
+
+    def _allocated_target(self, arrays, memory: np.ndarray, work, qdd: np.ndarray) -> np.ndarray:
+        """formulation hqp's target distribution for q_dd by the allocator, where the compiled closed form does not
+        give it (a force program, or the guard of limit_torques or unilateral missed a limit): Eq. (8) and the
+        allocation as ReferenceTick._solve_hqp computes them (a program or QP over the internal forces reaches its
+        optimum only to its solver's tolerance, so the same basis N_P as the reference's keeps the two paths equal
+        to rounding). Its counts into the next memory."""
+        state = self._task_state(arrays, work)
+        J_s = state.foot_jacobians[state.support].reshape(-1, NUM_VELOCITIES)
+        support_qr = complete_qr(J_s.T)
+        solution = self._inverse_dynamics(state, J_s, qdd, support_qr)
+        counts = self._stage_work(arrays)
+        _, target = self._allocate(state, qdd, solution, support_qr, arrays.transition, work.d, counts)
+        self._count_into_memory(counts, memory, work.memory_out)
+        return target
 
     @staticmethod
     def _stage_work(arrays, measured_qdd=None, previous_qdd=None) -> TickWork:

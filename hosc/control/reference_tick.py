@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from hosc.control import kernels
-from hosc.control.hqp import BaseEquationRows, ContactInequalities, Equalities, Hierarchy, LevelStep, Torques
+from hosc.control.hqp import BaseEquationRows, ContactInequalities, Equalities, Hierarchy, Torques
 from hosc.control.inverse_dynamics import SolveInverseDynamics, SupportProjection
 from hosc.control.kernels import (
     STATUS_NO_SUPPORT,
@@ -56,9 +56,6 @@ _ALL_IN_CONTACT = np.ones(SUPPORT_STATE_SIZE)
 
 class ReferenceTick:
     """The reference path of ControllerTick (see the module docstring)."""
-
-    # The hierarchy's level step (formulation hqp): numpy here, compiled in the compiled tick.
-    _hqp_level_step = staticmethod(LevelStep)
 
     def _reference_step(self, inputs: TickInputs, memory_vector: np.ndarray) -> tuple[TickOutputs, TickMemory]:
         """The reference tick: numpy and Drake for the kinematics, dynamics, Algorithm 1, Eq. (8) and the force
@@ -289,7 +286,6 @@ class ReferenceTick:
             Equalities(np.vstack([A for A, _ in equalities]), np.concatenate([b for _, b in equalities])),
             inequalities,
             tolerance=config.singular_value_tolerance,
-            step=self._hqp_level_step,
         )
         configured = [t for k, t in enumerate(terms) if k != work.extra_task_position]
         for k, task_terms in enumerate(configured):

@@ -84,7 +84,8 @@ def required_friction(F_s, frames, unloaded_below):
 
 
 @njit(cache=_CACHE)
-def _tangential_selection(frames, alphas):
+def tangential_selection(frames, alphas):
+    """As hosc.forces.closed_forms.TangentialSelection: D^T = blockdiag(alpha_i t_i^T) (2c x 3c), Eq. (28)."""
     c = frames.shape[0]
     D_T = np.zeros((2 * c, 3 * c))
     for i in range(c):
@@ -147,7 +148,7 @@ def unloaded_parametrization(F_sm, A, unloaded):
 
 @njit(cache=_CACHE)
 def _min_tangential(F_sm, A, frames, alphas, unloaded):
-    D_T = _tangential_selection(frames, alphas)
+    D_T = tangential_selection(frames, alphas)
     if unloaded.shape[0] == 0:
         return _tangential_then_total(D_T @ A, D_T @ F_sm, A, F_sm)
     particular, Z = unloaded_parametrization(F_sm, A, unloaded)

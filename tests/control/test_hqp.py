@@ -9,6 +9,7 @@ import types
 import numpy as np
 import pytest
 from conftest import recorded_ticks
+from test_compiled_tick import VARIANTS
 
 from hosc.control import hqp, hqp_kernels, kernels
 from hosc.control.hybrid_osc import ControllerTick, TickMemory
@@ -72,6 +73,25 @@ def test_the_compiled_level_step_is_the_numpy_one():
         np.testing.assert_allclose(compiled[8], numpy[8], atol=1e-9)
         np.testing.assert_allclose(compiled[9] @ compiled[9].T, numpy[9] @ numpy[9].T, atol=1e-9)
         assert compiled[10] == pytest.approx(numpy[10], abs=1e-9) and compiled[11] == numpy[11]
+
+
+def test_the_compiled_contact_inequalities_are_the_numpy_ones():
+    rng = np.random.default_rng(13)
+    n = 18
+    for c in (1, 2, 3, 4):
+        M = np.eye(n) + 0.1 * rng.normal(size=(n, n))
+        h, J_s = rng.normal(size=n), rng.normal(size=(3 * c, n))
+        normals = rng.normal(size=(c, 3)) + [0.0, 0.0, 3.0]
+        frames = ContactFrames(normals / np.linalg.norm(normals, axis=1)[:, None])
+        limit, least = rng.uniform(10.0, 40.0, size=12), rng.uniform(0.0, 20.0, size=c)
+        for joints in (np.arange(12), np.sort(rng.choice(12, size=3 * c, replace=False))):
+            numpy = hqp.ContactInequalities(
+                M, h, J_s, frames, mu=0.6, min_normal_force=least, torque_limit=limit, torque_joints=joints
+            )
+            G, g, soft = hqp_kernels.contact_inequalities(M, h, J_s, frames, 0.6, least, limit, joints)
+            np.testing.assert_allclose(G, numpy.G, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(g, numpy.g, rtol=0, atol=1e-12)
+            np.testing.assert_array_equal(soft, numpy.soft)
 
 
 def test_a_bounded_level_keeps_what_it_reached_and_leaves_the_rest_below():
@@ -319,20 +339,19 @@ def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_
     assert free >= 25 and bound >= 5, (free, bound)
 
 
-# Each walk as configured, and with limits that bound levels on many of its states: FlatWalk at mu_safety 0.4,
-# RoughWalk with every foot pressing at least the 20 N its cascade's guard asks.
-@pytest.mark.parametrize(
-    "scenario_name, controller",
-    [(name, {}) for name in SCENARIOS]
-    + [("FlatWalk", {"mu_safety": 0.4}), ("RoughWalk", {"hqp_min_normal_force": 20.0})],
-)
-def test_hqp_on_the_compiled_stages_is_hqp_on_the_reference_path(scenario_name, controller):
-    # The compiled path runs the same hierarchy on the compiled tick's kinematics and dynamics, which agree with
-    # Drake's to rounding; the tolerances are the compiled cascade's against the reference (test_recorded_ticks):
-    # a few hundred ulps of torques up to a few hundred N m, and of diagnostics up to ~1e3 in their units. Where
-    # a level is bounded, DAQP's active-set solution is exact to rounding too.
-    implementations = {name: {"implementation": name, "formulation": "hqp"} for name in ("reference", "compiled")}
-    _, _, _, ticks = _ticks(scenario_name, implementations, controller=controller)
+def _compare_implementations(scenario_name, fields=None) -> int:
+    """Steps the recorded states of a walk through hqp's reference and compiled paths (with the controller fields
+    `fields` changed) and compares their outputs and next memories; returns how many states' solutions have limits that bind.
+
+    The compiled path runs the same hierarchy on the compiled tick's kinematics, dynamics, task rows, limits and
+    target distribution, which agree with the reference's to rounding; the tolerances are the compiled cascade's
+    against the reference (test_recorded_ticks): a few hundred ulps of torques up to a few hundred N m, and of
+    diagnostics up to ~1e3 in their units. Where a level is bounded, DAQP's active-set solution is exact to
+    rounding too."""
+    implementations = {
+        name: {**(fields or {}), "implementation": name, "formulation": "hqp"} for name in ("reference", "compiled")
+    }
+    _, _, _, ticks = _ticks(scenario_name, implementations)
     assert ticks["compiled"].compiled and not ticks["reference"].compiled
     index = ticks["reference"]._diagnostics_index_of
     timings = [index["tick_us"], index["tick_inputs_us"]]
@@ -357,5 +376,55 @@ def test_hqp_on_the_compiled_stages_is_hqp_on_the_reference_path(scenario_name, 
             if value is not None:
                 np.testing.assert_allclose(value, value_expected, rtol=0, atol=1e-9, err_msg=f"{name}, {label}")
         limited += d[index["hqp_active_constraints"]] > 0  # limits bind at the tick's solution
+    return limited
+
+
+# Each walk as configured, and with limits that bind on many of its states: FlatWalk at mu_safety 0.4, RoughWalk
+# with every foot pressing at least the 20 N its cascade's guard asks.
+@pytest.mark.parametrize(
+    "scenario_name, controller",
+    [(name, {}) for name in SCENARIOS]
+    + [("FlatWalk", {"mu_safety": 0.4}), ("RoughWalk", {"hqp_min_normal_force": 20.0})],
+)
+def test_hqp_on_the_compiled_stages_is_hqp_on_the_reference_path(scenario_name, controller):
+    limited = _compare_implementations(scenario_name, controller)
     if controller:
         assert limited >= 5, limited
+
+
+def _weighted_orientation():
+    tasks = load_scenario(scenario_name="FlatWalk").controller.tasks
+    return [dc.replace(task, weight=[2.0]) if task.name == "base_orientation" else task for task in tasks]
+
+
+# On FlatWalk's recorded states, the configurations the compiled cascade is compared in (test_compiled_tick: every
+# swing-leg compensation, including Eq. 18 given by Python, every projection, the weighted pseudo-inverse, flat
+# normals, abrupt support changes, the other closed forms, load weights, the swing feet as tasks in torque mode),
+# then a task with row weights (its rows given by Python) and the allocator's target where the closed form's guard
+# misses a limit.
+HQP_VARIANTS = [
+    *VARIANTS,
+    dict(tasks=_weighted_orientation()),
+    dict(limit_torques=True, unilateral=True, min_normal_force=20.0),
+]
+
+
+@pytest.mark.parametrize(
+    "fields", HQP_VARIANTS, ids=lambda v: ",".join("weighted_task" if k == "tasks" else f"{k}={v[k]}" for k in v)
+)
+def test_hqp_on_the_compiled_stages_is_hqp_on_the_reference_path_in_other_configurations(fields):
+    _compare_implementations("FlatWalk", fields)
+
+
+def test_hqp_on_the_compiled_stages_takes_a_force_programs_target_as_the_reference():
+    # A program reaches its optimum to its solver's tolerance (Clarabel's 1e-8 relative), and its iterations carry
+    # the inputs' rounding further than a closed form: the torques agree as the cascade's do through the programs
+    # (test_compiled_tick), not to rounding.
+    fields = dict(force_method="min_torque", solver="clarabel", formulation="hqp")
+    implementations = {name: {**fields, "implementation": name} for name in ("reference", "compiled")}
+    _, _, _, ticks = _ticks("FlatWalk", implementations)
+    inputs, memories = recorded_ticks("FlatWalk")
+    for k, (x, vector) in enumerate(zip(inputs, memories, strict=True)):
+        memory = TickMemory.from_vector(vector)
+        expected, outputs = (ticks[name].Step(x, memory)[0] for name in ("reference", "compiled"))
+        np.testing.assert_allclose(outputs.tau, expected.tau, rtol=0, atol=1e-2, err_msg=f"FlatWalk state {k}")
