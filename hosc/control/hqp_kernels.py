@@ -47,9 +47,10 @@ from hosc.control.kernels import (
     task_rows,
 )
 from hosc.forces.force_kernels import contact_frames, load_transition_blend, required_friction, tangential_selection
+from hosc.model.naming import NUM_VELOCITIES
 
 _CACHE = True
-_N = 18  # generalized velocities
+_N = NUM_VELOCITIES
 
 
 @njit(cache=_CACHE)
