@@ -110,9 +110,9 @@ def contact_inequalities(M, h, J_s, frames, mu, min_normal_force, torque_limit, 
 
 @njit(cache=_CACHE)
 def least_normal_forces(transition, legs, q, settings):
-    """As ReferenceTick._least_normal_forces: each support foot's min_normal_force, scaled down for the legs Eq. (33)
-    is unloading or loading by the weight of the distribution that has them carry nothing."""
-    forces = np.full(legs.shape[0], settings.min_normal_force)
+    """As ReferenceTick._least_normal_forces: each support foot's hqp_min_normal_force, scaled down for the legs
+    Eq. (33) is unloading or loading by the weight of the distribution that has them carry nothing."""
+    forces = np.full(legs.shape[0], settings.hqp_min_normal_force)
     if not settings.eq33:
         return forces
     blends, _, _, w_i, w_j, landed, lifting = load_transition_blend(transition, legs, q[4:7])

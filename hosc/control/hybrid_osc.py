@@ -313,7 +313,7 @@ class ControllerTick(ReferenceTick):
             guard_limits=self._guard_limits,
             guard_min_normal=self._guard_min_normal,
             mu_safety=c.mu_safety,
-            min_normal_force=c.min_normal_force,
+            hqp_min_normal_force=c.hqp_min_normal_force,
             resolution=c.measured_encoder_resolution,
             period=c.period,
             cutoff=c.measured_acceleration_cutoff,

@@ -802,7 +802,7 @@ StepSettings = collections.namedtuple(
         "guard_limits",  # the torque limits the closed form must keep (12; empty: no guard)
         "guard_min_normal",  # the least normal force it must keep [N] (-inf: none)
         "mu_safety",  # formulation hqp: the friction cones' mu at every level
-        "min_normal_force",  # formulation hqp: the least normal force of a support foot [N]
+        "hqp_min_normal_force",  # formulation hqp: the least normal force of a support foot [N]
         "resolution",  # the encoders' resolution for V-B [rad]
         "period",  # [s]
         "cutoff",  # V-B's low-pass cut-off [Hz]

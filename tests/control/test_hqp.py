@@ -341,7 +341,8 @@ def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_
 
 def _compare_implementations(scenario_name, fields=None) -> int:
     """Steps the recorded states of a walk through hqp's reference and compiled paths (with the controller fields
-    `fields` changed) and compares their outputs and next memories; returns how many states' solutions have limits that bind.
+    `fields` changed) and compares their outputs and next memories; returns how many states' solutions have limits
+    that bind.
 
     The compiled path runs the same hierarchy on the compiled tick's kinematics, dynamics, task rows, limits and
     target distribution, which agree with the reference's to rounding; the tolerances are the compiled cascade's
