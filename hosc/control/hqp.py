@@ -201,6 +201,17 @@ class Hierarchy:
                 equalities.A, equalities.b, self.x, self.Z, self.G, self.g, tolerance, ACTIVE_TOLERANCE
             )[8:10]
 
+    @property
+    def relaxation(self) -> int:
+        """What the limits did this solve: 0 held, 1 the soft rows were moved, 2 every row was (the diagnostics'
+        hqp_relaxed)."""
+        return 2 if self.relaxed_hard else int(self.relaxed)
+
+    @property
+    def bounded(self) -> bool:
+        """Whether a QP bounded some level."""
+        return any(report.bounded for report in self.reports)
+
     def ActiveCount(self) -> int:
         """The inequalities active at x: within ACTIVE_TOLERANCE of their bounds."""
         return int(np.count_nonzero(self._violation(self.x) >= -ACTIVE_TOLERANCE))

@@ -548,10 +548,10 @@ class ControllerTick(ReferenceTick):
         hierarchy.Level(A_tangential, b_tangential)
         hierarchy.Level(A_forces, target)
         status = hqp_kernels.finish(hierarchy.x, raw_inputs, memory, settings, raw_work)
-        d[index["hqp_relaxed"]] = 2.0 if hierarchy.relaxed_hard else float(hierarchy.relaxed)
+        d[index["hqp_relaxed"]] = float(hierarchy.relaxation)
         d[index["hqp_active_constraints"]] = float(hierarchy.ActiveCount())
         next_memory = work.memory_out
-        next_memory[kernels.MEM_HQP_BOUNDED] += any(report.bounded for report in hierarchy.reports)
+        next_memory[kernels.MEM_HQP_BOUNDED] += hierarchy.bounded
         next_memory[kernels.MEM_HQP_RELAXED] += hierarchy.relaxed
         next_memory[kernels.MEM_HQP_FAILURES] += hierarchy.qp_failures
         return status

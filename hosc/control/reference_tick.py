@@ -307,8 +307,8 @@ class ReferenceTick:
         self._record_forces(x[n:], legs, frames, None, d, work)
         d[-NUM_VELOCITIES:] = x[:n]
         work.previous_qdd = x[:n].copy()
-        work.hqp_bounded = any(report.bounded for report in hierarchy.reports)
-        d[index["hqp_relaxed"]] = 2.0 if hierarchy.relaxed_hard else float(hierarchy.relaxed)
+        work.hqp_bounded = hierarchy.bounded
+        d[index["hqp_relaxed"]] = float(hierarchy.relaxation)
         d[index["hqp_active_constraints"]] = float(hierarchy.ActiveCount())
         work.hqp_relaxed = hierarchy.relaxed
         work.hqp_failures = hierarchy.qp_failures
