@@ -4,8 +4,9 @@ the compiled tick to the reference on them (tests/control/test_recorded_ticks.py
 Each file holds what the controller read at a selection of its ticks (TickInputs) and the memory it had then
 (TickMemory's vector), nothing it computed: the tests compute both implementations' outputs themselves. The
 selection covers every leg in swing, Eq. (33)'s load transitions, swing feet touching the ground (the
-compensation's "at rest" rule), the force allocator's QP where (29)'s closed form misses a torque limit or a least
-normal force (the guard), and stances on the terrain's non-vertical normals, and spreads the rest over the run.
+compensation's "at rest" rule), feet that touched down early and support through the rest of their swing, the
+force allocator's QP where (29)'s closed form misses a torque limit or a least normal force (the guard), and
+stances on the terrain's non-vertical normals, and spreads the rest over the run.
 
     .venv/bin/python tools/record_tick_states.py            # FlatWalk, StemWalk, RoughWalk
     .venv/bin/python tools/record_tick_states.py --scenario_name StemWalk
@@ -27,7 +28,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 DURATIONS = {"FlatWalk": 9.0, "StemWalk": 9.0, "RoughWalk": 22.0}
 # Ticks kept per category and in all.
 PER_CATEGORY = 24
-TOTAL = 160
+TOTAL = 200
 FIELDS = (
     "q",
     "v",
@@ -62,7 +63,9 @@ def _record(scenario_name: str, duration: float):
 def _categories(tick, recorded) -> dict[str, list[int]]:
     memory_fields = {"torque_limited": "allocator_torque_limited", "normal_limited": "allocator_normal_limited"}
     categories = {f"swing_{leg}": [] for leg in ("LF", "RF", "LH", "RH")}
-    categories.update(transition=[], swing_foot_on_ground=[], tilted_normals=[], torque_limited=[], normal_limited=[])
+    categories.update(
+        transition=[], swing_foot_on_ground=[], landed_early=[], tilted_normals=[], torque_limited=[], normal_limited=[]
+    )
     for k, (inputs, memory, next_memory) in enumerate(recorded):
         swing = inputs.planned_support < 0.5
         for i, leg in enumerate(("LF", "RF", "LH", "RH")):
@@ -73,6 +76,8 @@ def _categories(tick, recorded) -> dict[str, list[int]]:
         if inputs.foot_contact is not None and np.any(swing & (inputs.foot_contact > 0.5)):
             categories["swing_foot_on_ground"].append(k)
         before, after = TickMemory.from_vector(memory), TickMemory.from_vector(next_memory)
+        if after.early_touchdowns > before.early_touchdowns or np.any(before.landed_early & swing):
+            categories["landed_early"].append(k)
         for category, field in memory_fields.items():
             if getattr(after, field) > getattr(before, field):
                 categories[category].append(k)

@@ -322,6 +322,7 @@ class ControllerTick(ReferenceTick):
             excess_tolerance=TORQUE_EXCESS_TOLERANCE,
             terrain_kind=self._terrain_kind,
             terrain_parameters=self._terrain_parameters,
+            early_touchdown=c.early_touchdown,
             layout=layout,
         )
 
@@ -808,6 +809,7 @@ class HybridOperationalSpaceController(LeafSystem):
             "hqp_bounded_ticks": memory.hqp_bounded_ticks,
             "hqp_relaxed_ticks": memory.hqp_relaxed_ticks,
             "hqp_qp_failures": memory.hqp_qp_failures,
+            "early_touchdowns": memory.early_touchdowns,
         }
 
     def _Update(self, context, discrete_state):

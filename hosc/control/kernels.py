@@ -52,6 +52,7 @@ from hosc.layout import Layout
 from hosc.model.dynamics_kernels import TreeArrays, mass_matrix_and_bias_into
 from hosc.model.leg_kernels import HIP_SIGN_X, HIP_SIGN_Y, leg_in_base_into
 from hosc.model.leg_kinematics import HIP_X, HIP_Y, SHANK_LENGTH, THIGH_LENGTH
+from hosc.model.starleth import FOOT_RADIUS
 from hosc.model.terrain_kernels import nearest_box_into
 
 _CACHE = True
@@ -721,6 +722,8 @@ MEMORY = Layout(
     ("awaiting_contact", 4),
     ("late_time", 4),
     ("planned_before", 4),
+    ("landed_early", 4),
+    ("landed_at", 12),
     ("required_mu_max", 1),
     ("allocator_fallbacks", 1),
     ("allocator_torque_limited", 1),
@@ -731,6 +734,7 @@ MEMORY = Layout(
     ("hqp_bounded_ticks", 1),
     ("hqp_relaxed_ticks", 1),
     ("hqp_qp_failures", 1),
+    ("early_touchdowns", 1),
 )
 MEM_Q_HISTORY = MEMORY.start("q_history")
 MEM_Q_HISTORY_COUNT = MEMORY.start("q_history_count")
@@ -739,6 +743,8 @@ MEM_PREVIOUS_QDD = MEMORY.start("previous_qdd")
 MEM_AWAITING = MEMORY.start("awaiting_contact")
 MEM_LATE_TIME = MEMORY.start("late_time")
 MEM_PLANNED_BEFORE = MEMORY.start("planned_before")
+MEM_LANDED_EARLY = MEMORY.start("landed_early")
+MEM_LANDED_AT = MEMORY.start("landed_at")
 MEM_REQUIRED_MU_MAX = MEMORY.start("required_mu_max")
 MEM_FALLBACKS = MEMORY.start("allocator_fallbacks")
 MEM_TORQUE_LIMITED = MEMORY.start("allocator_torque_limited")
@@ -749,6 +755,7 @@ MEM_NORMAL_LIMITED = MEMORY.start("allocator_normal_limited")
 MEM_HQP_BOUNDED = MEMORY.start("hqp_bounded_ticks")
 MEM_HQP_RELAXED = MEMORY.start("hqp_relaxed_ticks")
 MEM_HQP_FAILURES = MEMORY.start("hqp_qp_failures")
+MEM_EARLY_TOUCHDOWNS = MEMORY.start("early_touchdowns")
 MEMORY_SIZE = MEMORY.size
 # StepSettings.layout: where the diagnostics' entries are (MakeDiagnosticsView's order).
 D_STATUS = 0
@@ -770,10 +777,15 @@ TERRAIN_STEM = 1
 TERRAIN_BOXES = 2
 _LARGEST = 1.7976931348623157e308
 # A planned support foot that has not touched the ground is moved this far [m] along the surface normal below its
-# foothold, and further at the search speed up to the maximum reach, until it does (late_feet_into).
+# foothold, and further at the search speed up to the maximum reach, until it does (support_into).
 LATE_FOOT_REACH = 0.005
 LATE_FOOT_SEARCH_SPEED = 0.1  # m/s
 LATE_FOOT_MAX_REACH = 0.03  # m
+# A swing foot whose reference is at most this far [m] from the terrain when it touches down, as it descends, has
+# landed early (support_into): the foot sphere's radius (the reference is its centre) and one more, for the
+# terrain's tilt under the sphere and the foot's tracking error. Farther up, a touch is not the ground's (the
+# switch also closes on a foot brushing the robot's other leg).
+EARLY_FOOT_REACH = 2 * FOOT_RADIUS
 
 # What the staged tick reads, its constants, the rows and terms Python hands it, and its buffers.
 StepInputs = collections.namedtuple(
@@ -811,6 +823,7 @@ StepSettings = collections.namedtuple(
         "excess_tolerance",  # a clipped torque above this counts the tick as saturated [N m]
         "terrain_kind",  # TERRAIN_*
         "terrain_parameters",
+        "early_touchdown",  # a swing foot that touches the ground as it descends supports from then on
         "layout",  # D_* -> index into the diagnostics
     ],
 )
@@ -819,7 +832,7 @@ StepWork = collections.namedtuple(
     "StepWork",
     [
         "q",  # (19) the positions with the quaternion normalized
-        "support",  # (4) int: the feet that support this tick (late feet are not)
+        "support",  # (4) int: the feet that support this tick (late feet are not, early ones are)
         "foot_ref",  # (36) the swing foot references, the late feet's moved down
         "M",
         "h",
@@ -841,17 +854,19 @@ StepWork = collections.namedtuple(
 
 @njit(cache=_CACHE)
 def terrain_normal_into(kind, parameters, p, out):
-    """The outward normal at the terrain point closest to p (as hosc.model.terrain.Terrain.normals_at); parameters
-    as Terrain.kernel_parameters gives them."""
+    """The outward normal at the terrain point closest to p (as hosc.model.terrain.Terrain.normals_at) into out;
+    returns p's signed distance from the terrain (as Terrain.signed_distance). parameters as
+    Terrain.kernel_parameters gives them."""
     if kind == TERRAIN_FLAT:
         out[0], out[1], out[2] = 0.0, 0.0, 1.0
-    elif kind == TERRAIN_STEM:
+        return p[2]
+    if kind == TERRAIN_STEM:
         dz = p[2] + parameters[0]
         norm = math.hypot(p[1], dz)
         out[0], out[1], out[2] = 0.0, p[1] / norm, dz / norm
-    else:
-        # The nearest box: its closest point's direction outside it, its nearest face's normal inside.
-        nearest_box_into(parameters, p, np.empty(3), out)
+        return norm - parameters[0]
+    # The nearest box: its closest point's direction outside it, its nearest face's normal inside.
+    return nearest_box_into(parameters, p, np.empty(3), out)
 
 
 @njit(cache=_CACHE)
@@ -867,32 +882,60 @@ def needs_foot_contact(planned, memory):
 
 
 @njit(cache=_CACHE)
-def late_feet_into(planned, contact, memory, period, terrain_kind, terrain_parameters, support, foot_ref, memory_out):
-    """Which feet support this tick (support, 0/1 per leg), and the late feet's search for the ground.
+def support_into(planned, contact, memory, settings, support, foot_ref, memory_out):
+    """Which feet support this tick (support, 0/1 per leg), the late feet's search for the ground and the early
+    feet's hold.
 
-    A foot the plan puts back in support (planned > 0.5) only counts once it has touched the ground (contact >= 0.5):
-    a late foot stays a swing foot, its reference moved down along the terrain's normal by LATE_FOOT_REACH and
-    further at LATE_FOOT_SEARCH_SPEED the longer it is late, up to LATE_FOOT_MAX_REACH, at rest. Once down it stays a
-    support foot even when Eq. (33) unloads it below the contact threshold before its next lift-off. Reads the
-    memory's awaiting, late-time and planned-before entries and writes them into memory_out; foot_ref (36) is
-    modified in place."""
+    Late feet: a foot the plan puts back in support (planned > 0.5) only counts once it has touched the ground
+    (contact >= 0.5). A late foot stays a swing foot, its reference moved down along the terrain's normal by
+    LATE_FOOT_REACH and further at LATE_FOOT_SEARCH_SPEED the longer it is late, up to LATE_FOOT_MAX_REACH, at rest.
+    Once down it stays a support foot even when Eq. (33) unloads it below the contact threshold before its next
+    lift-off.
+
+    Early feet (settings.early_touchdown): a swing foot that touches the ground while its reference descends
+    towards the terrain within EARLY_FOOT_REACH of it has landed. Its reference stops where it was at that tick, at
+    rest, until the plan's touchdown: the swing leg's position loop (Sec. V) would otherwise press the rest of the
+    descent (down to gait.touchdown_depth below the foothold) into the ground, unseen by the controller, which
+    treats the foot as swinging. (On RoughWalk the front feet touch down 25-50 ms before the plan's touchdown,
+    and each time the base rocked at 0.4-1.7 rad/s.) The foot stays position controlled, and supports from the
+    plan's touchdown with Eq. (33)'s load transition as planned.
+
+    Reads the memory's awaiting, late-time, planned-before and landed-early entries and writes them (and the
+    early touchdowns' count) into memory_out; foot_ref (36) is modified in place."""
+    s = settings
     normal = np.empty(3)
     for i in range(4):
+        k = 9 * i
         planned_support = planned[i] > 0.5
+        early = memory[MEM_LANDED_EARLY + i] > 0.5 and not planned_support
+        if s.early_touchdown and not early and not planned_support and contact[i] >= 0.5:
+            # Not at the lift-off (the plan's first swing tick, or a foot still rising from the ground).
+            distance = terrain_normal_into(s.terrain_kind, s.terrain_parameters, foot_ref[k : k + 3], normal)
+            descending = foot_ref[k + 3] * normal[0] + foot_ref[k + 4] * normal[1] + foot_ref[k + 5] * normal[2]
+            if memory[MEM_PLANNED_BEFORE + i] <= 0.5 and descending < 0.0 and distance <= EARLY_FOOT_REACH:
+                early = True
+                memory_out[MEM_EARLY_TOUCHDOWNS] += 1.0
+                memory_out[MEM_LANDED_AT + 3 * i : MEM_LANDED_AT + 3 * i + 3] = foot_ref[k : k + 3]
+        memory_out[MEM_LANDED_EARLY + i] = 1.0 if early else 0.0
+        if early:
+            for c in range(3):
+                foot_ref[k + c] = memory_out[MEM_LANDED_AT + 3 * i + c]
+                foot_ref[k + 3 + c] = 0.0
+                foot_ref[k + 6 + c] = 0.0
         awaiting = memory[MEM_AWAITING + i] > 0.5 or (planned_support and memory[MEM_PLANNED_BEFORE + i] <= 0.5)
         awaiting = awaiting and planned_support and contact[i] < 0.5
-        late = memory[MEM_LATE_TIME + i] + period if awaiting else 0.0
+        late = memory[MEM_LATE_TIME + i] + s.period if awaiting else 0.0
         memory_out[MEM_AWAITING + i] = 1.0 if awaiting else 0.0
         memory_out[MEM_LATE_TIME + i] = late
         memory_out[MEM_PLANNED_BEFORE + i] = 1.0 if planned_support else 0.0
         support[i] = 1 if planned_support and not awaiting else 0
         if awaiting:
-            terrain_normal_into(terrain_kind, terrain_parameters, foot_ref[9 * i : 9 * i + 3], normal)
+            terrain_normal_into(s.terrain_kind, s.terrain_parameters, foot_ref[k : k + 3], normal)
             reach = min(LATE_FOOT_REACH + LATE_FOOT_SEARCH_SPEED * late, LATE_FOOT_MAX_REACH)
             for c in range(3):
-                foot_ref[9 * i + c] -= reach * normal[c]
-                foot_ref[9 * i + 3 + c] = 0.0
-                foot_ref[9 * i + 6 + c] = 0.0
+                foot_ref[k + c] -= reach * normal[c]
+                foot_ref[k + 3 + c] = 0.0
+                foot_ref[k + 6 + c] = 0.0
 
 
 @njit(cache=_CACHE)
@@ -924,7 +967,7 @@ def effort_limits_into(tau, effort_limit, clipped):
 
 @njit(cache=_CACHE)
 def _begin(inputs, memory, settings, tree, work):
-    """The tick's first stage: the support (late feet, late_feet_into), the checks for a state that cannot be
+    """The tick's first stage: the support (late and early feet, support_into), the checks for a state that cannot be
     controlled (non-finite: STATUS_NOT_FINITE; no support foot: STATUS_NO_SUPPORT), then the controller model's
     M and h, the feet's kinematics, V-B's measured accelerations and the terrain's normals into `work`. Starts the
     next memory and the diagnostics. Returns the status."""
@@ -933,17 +976,7 @@ def _begin(inputs, memory, settings, tree, work):
     w.memory_out[:] = memory
     w.d[:] = 0.0
     w.foot_ref[:] = inputs.foot_ref
-    late_feet_into(
-        inputs.planned,
-        inputs.contact,
-        memory,
-        s.period,
-        s.terrain_kind,
-        s.terrain_parameters,
-        w.support,
-        w.foot_ref,
-        w.memory_out,
-    )
+    support_into(inputs.planned, inputs.contact, memory, s, w.support, w.foot_ref, w.memory_out)
     num_support = w.support.sum()
     w.d[layout[D_NUM_SUPPORT]] = num_support
     w.d[layout[D_ALLOCATOR_FALLBACKS]] = memory[MEM_FALLBACKS]

@@ -60,7 +60,7 @@ class ReferenceTick:
     def _reference_step(self, inputs: TickInputs, memory_vector: np.ndarray) -> tuple[TickOutputs, TickMemory]:
         """The reference tick: numpy and Drake for the kinematics, dynamics, Algorithm 1, Eq. (8) and the force
         methods (the specification the compiled tick is tested against), the compiled code's stages for the rest
-        (the late feet, the swing legs' inverse kinematics, the effort limits and the fallback)."""
+        (the late and early feet, the swing legs' inverse kinematics, the effort limits and the fallback)."""
         start = time.perf_counter()
         planned = np.asarray(inputs.planned_support, dtype=float)
         contact = _ALL_IN_CONTACT if inputs.foot_contact is None else np.asarray(inputs.foot_contact, dtype=float)
@@ -68,17 +68,7 @@ class ReferenceTick:
         next_vector = np.array(memory_vector, dtype=float)
         support = np.zeros(len(LEGS), dtype=np.int64)
         foot_ref = np.array(inputs.swing_foot_references, dtype=float)
-        kernels.late_feet_into(
-            planned,
-            contact,
-            memory_vector,
-            self._config.period,
-            self._terrain_kind,
-            self._terrain_parameters,
-            support,
-            foot_ref,
-            next_vector,
-        )
+        kernels.support_into(planned, contact, memory_vector, self._settings, support, foot_ref, next_vector)
         q, v = np.asarray(inputs.q), np.asarray(inputs.v)
         work = TickWork(
             foot_contact=contact,
@@ -96,7 +86,7 @@ class ReferenceTick:
         required_mu_max = memory.required_mu_max
         if work.required_mu is not None:
             required_mu_max = max(required_mu_max, work.required_mu)
-        # The late feet's entries as late_feet_into wrote them; the rest as this tick leaves them.
+        # The support's entries as support_into wrote them; the rest as this tick leaves them.
         next_memory = dc.replace(
             TickMemory.from_vector(next_vector),
             q_history=work.q_history,

@@ -106,6 +106,10 @@ class TickMemory:
     awaiting_contact: np.ndarray = dc.field(default_factory=lambda: np.zeros(SUPPORT_STATE_SIZE, dtype=bool))
     late_time: np.ndarray = dc.field(default_factory=lambda: np.zeros(SUPPORT_STATE_SIZE))
     planned_before: np.ndarray = dc.field(default_factory=lambda: np.ones(SUPPORT_STATE_SIZE, dtype=bool))
+    # Swing feet that touched down early (controller.early_touchdown), held at their references of then (4, 3) [m]
+    # until the plan's touchdown.
+    landed_early: np.ndarray = dc.field(default_factory=lambda: np.zeros(SUPPORT_STATE_SIZE, dtype=bool))
+    landed_at: np.ndarray = dc.field(default_factory=lambda: np.zeros((SUPPORT_STATE_SIZE, 3)))
     # Run statistics: the largest mu_required_true_max of a tick with two or more support feet, the force
     # optimizer's fallbacks, and the torque-limited (29)'s QP distributions and infeasible ones (a tick blending
     # Eq. (33)'s distributions may count twice).
@@ -123,6 +127,7 @@ class TickMemory:
     hqp_bounded_ticks: int = 0
     hqp_relaxed_ticks: int = 0
     hqp_qp_failures: int = 0
+    early_touchdowns: int = 0  # swing feet that touched down early (controller.early_touchdown)
 
     SIZE = kernels.MEMORY.size  # the layout: kernels.MEMORY, block by block as these fields
 

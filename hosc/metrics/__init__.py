@@ -30,6 +30,8 @@ METRICS = {
     "hqp_bounded_ticks": "controller.formulation hqp: ticks on which a contact or torque limit bound a task's level",
     "hqp_relaxed_ticks": "hqp: ticks on which the limits could not all hold and were moved by their least violation",
     "hqp_qp_failures": "hqp: level QPs that did not end optimal (the level then took no step)",
+    "early_touchdowns": "swing feet that touched the ground as they descended and supported from then on"
+    " (controller.early_touchdown)",
     "torque_saturated_ticks": "controller ticks on which the effort limits clipped a torque by more than 1e-3 N m"
     " (one bit of the drives' torque command)",
     "torque_saturation_max_nm": "the most the effort limits clipped a joint's torque on any tick [N m]",

@@ -12,6 +12,13 @@ GRAVITY = 9.81
 
 
 @pytest.fixture(scope="module")
+def walk():
+    """FlatWalk's tick, in the hybrid mode of Sec. V, at its first (standing) references."""
+    simulation = MakeSimulation(load_scenario(scenario_name="FlatWalk"))
+    return simulation.controller.tick, simulation.plan, simulation.q0
+
+
+@pytest.fixture(scope="module")
 def balance():
     simulation = MakeSimulation(load_scenario(scenario_name="Balance"))
     return simulation.controller.tick, simulation.plan, simulation.q0
@@ -82,3 +89,72 @@ def test_a_planned_support_foot_still_in_the_air_stays_a_swing_foot_until_it_tou
     outputs, memory = tick.Step(_inputs(plan, q0), memory)
     assert outputs.diagnostics[num_support] == 4 and not memory.awaiting_contact.any()
     assert memory.late_time[0] == 0.0
+
+
+def _swinging_lf(plan, q0, lf_velocity_z: float, lf_height: float = 0.0, **overrides) -> TickInputs:
+    """A tick with LF in its planned swing, its reference lf_height [m] above its stance position and moving along
+    z at lf_velocity_z [m/s]."""
+    references = np.array(plan.foot_references_at(0.0), dtype=float)
+    references[2] += lf_height  # LF's reference (hosc.planning.references.foot_reference_slices)
+    references[5] = lf_velocity_z
+    return _inputs(
+        plan, q0, planned_support=np.array([0.0, 1.0, 1.0, 1.0]), swing_foot_references=references, **overrides
+    )
+
+
+def _lf_joint_reference(tick, inputs, memory):
+    outputs, next_memory = tick.Step(inputs, memory)
+    return outputs.q_desired[0:3].copy(), outputs, next_memory
+
+
+def test_a_swing_foot_that_touches_down_as_it_descends_is_held_where_it_touched_until_the_plans_touchdown(walk):
+    tick, plan, q0 = walk
+    num_support = tick.Diagnostics._fields.index("num_support")
+    open_switch = np.array([0.0, 1.0, 1.0, 1.0])
+    _, memory = tick.Step(_swinging_lf(plan, q0, 0.1, 0.01, foot_contact=open_switch), TickMemory())
+    # Descending onto the ground: it has landed, counted once, and its reference stops where it was then.
+    touched, outputs, memory = _lf_joint_reference(tick, _swinging_lf(plan, q0, -0.1, 0.01), memory)
+    assert memory.landed_early[0] and memory.early_touchdowns == 1
+    np.testing.assert_allclose(memory.landed_at[0], plan.foot_references_at(0.0)[0:3] + [0.0, 0.0, 0.01])
+    # A swing foot still (position controlled, Sec. V), while its planned reference goes on down 5 mm: held there,
+    # at rest, whatever the switch says.
+    assert outputs.diagnostics[num_support] == 3 and np.all(outputs.joint_mode[0:3] > 0)
+    held, outputs, memory = _lf_joint_reference(
+        tick, _swinging_lf(plan, q0, -0.1, 0.005, foot_contact=open_switch), memory
+    )
+    np.testing.assert_allclose(held, touched, atol=1e-12)
+    assert np.all(outputs.v_desired[0:3] == 0.0) and memory.early_touchdowns == 1
+    # Followed, the planned reference would have moved the foot.
+    _, free, _ = _lf_joint_reference(tick, _swinging_lf(plan, q0, -0.1, 0.005, foot_contact=open_switch), TickMemory())
+    assert np.abs(free.q_desired[0:3] - touched).max() > 1e-3
+    # The plan's touchdown finds it down: a support foot, the hold over.
+    outputs, memory = tick.Step(_inputs(plan, q0), memory)
+    assert outputs.diagnostics[num_support] == 4 and not memory.landed_early.any()
+
+
+def test_a_swing_foot_on_the_ground_as_its_reference_rises_is_leaving_it(walk):
+    tick, plan, q0 = walk
+    _, memory = tick.Step(_swinging_lf(plan, q0, 0.1), TickMemory())
+    _, memory = tick.Step(_swinging_lf(plan, q0, 0.1), memory)
+    assert not memory.landed_early.any() and memory.early_touchdowns == 0
+
+
+def test_a_touch_far_above_the_terrain_is_not_a_touchdown(walk):
+    # The switch closes on whatever the foot touches (the robot's other leg, say): above EARLY_FOOT_REACH it is
+    # not taken for the ground.
+    from hosc.control.kernels import EARLY_FOOT_REACH
+
+    tick, plan, q0 = walk
+    _, memory = tick.Step(_swinging_lf(plan, q0, 0.1, 0.05), TickMemory())
+    _, memory = tick.Step(_swinging_lf(plan, q0, -0.1, EARLY_FOOT_REACH + 0.01), memory)
+    assert not memory.landed_early.any() and memory.early_touchdowns == 0
+
+
+def test_without_early_touchdowns_a_swing_foot_follows_its_reference_to_the_plans_touchdown():
+    simulation = MakeSimulation(
+        load_scenario(scenario_name="FlatWalk", scenario_text="{controller: {early_touchdown: false}}")
+    )
+    tick, plan, q0 = simulation.controller.tick, simulation.plan, simulation.q0
+    _, memory = tick.Step(_swinging_lf(plan, q0, 0.1), TickMemory())
+    _, memory = tick.Step(_swinging_lf(plan, q0, -0.1), memory)
+    assert not memory.landed_early.any() and memory.early_touchdowns == 0

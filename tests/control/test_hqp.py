@@ -241,13 +241,11 @@ def _support(tick, x, vector) -> list[int]:
     """The legs that support this tick: the plan's, without the late feet (as the tick finds them)."""
     support = np.zeros(4, dtype=np.int64)
     contact = np.ones(4) if x.foot_contact is None else np.asarray(x.foot_contact, dtype=float)
-    kernels.late_feet_into(
+    kernels.support_into(
         np.asarray(x.planned_support, dtype=float),
         contact,
         np.asarray(vector, dtype=float),
-        tick._config.period,
-        tick._terrain_kind,
-        tick._terrain_parameters,
+        tick._settings,
         support,
         np.array(x.swing_foot_references, dtype=float),
         np.array(vector, dtype=float),

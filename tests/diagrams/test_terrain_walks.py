@@ -19,3 +19,20 @@ def test_the_terrain_walks_cross_their_course_without_a_fall_and_slip_under_a_ce
     assert metrics["fell"] is False
     assert metrics["distance_m"] >= WALK_MIN_DISTANCE_FRACTION * metrics["distance_planned_m"]
     assert metrics["foot_slip_max_m"] < 0.01
+
+
+def test_the_robustness_campaigns_hardest_rough_draw_walks_with_hqp():
+    # RoughWalk_044 of the robustness campaign (the estimate on noisy sensors, mass x 1.081, friction 0.838, a
+    # lateral push): the whole course with the hierarchy, its limits kept (never moved), and the front feet's
+    # early touchdowns held where they touched. Without the hold the position loop pressed them on, rocked the
+    # base, and it rolled over at 36 s.
+    from hosc.experiments.common import WalkedTheCourse
+    from hosc.experiments.robustness import RobustnessDraw
+    from hosc.scenario import load_scenario as load
+
+    text, drawn = RobustnessDraw("RoughWalk", 44, load(scenario_name="RoughWalk"), {"formulation": "hqp"})
+    assert round(drawn["model_mass_scale"], 3) == 1.081 and round(drawn["friction"], 3) == 0.838
+    _, _, metrics = walk("RoughWalk", text)
+    assert WalkedTheCourse(metrics), metrics
+    assert metrics["hqp_relaxed_ticks"] == 0 and metrics["early_touchdowns"] > 0
+    assert metrics["foot_slip_max_m"] < 0.01
