@@ -104,9 +104,9 @@ class ControllerConfig(AllocatorConfig):
     # Support changes: `eq33` blends the contact forces with the base's progress so that a leg is unloaded
     # before it lifts and loaded gradually after it lands (Eq. 33); `abrupt` switches them at once.
     support_change: str = "eq33"
-    # A swing foot that touches the ground while its reference descends (after the swing's highest point) lands
-    # there: it supports from then on, torque controlled, and carries its share of the load at once (counted in
-    # early_touchdowns); false: it stays position controlled along its reference until the plan's touchdown.
+    # A swing foot that touches the ground while its reference descends (after the swing's highest point) has landed:
+    # it is held where it touched, position controlled, until the plan's touchdown (counted in early_touchdowns);
+    # false: its position loop follows the reference on down to the plan's touchdown (the paper's).
     early_touchdown: bool = True
     # How the tick solves the tasks and the forces: `cascade`, Algorithm 1 then the force distribution of Sec. VI
     # with the contact limits after the fact (the paper's); `hqp`, the tasks as priority levels of one hierarchy

@@ -781,10 +781,10 @@ _LARGEST = 1.7976931348623157e308
 LATE_FOOT_REACH = 0.005
 LATE_FOOT_SEARCH_SPEED = 0.1  # m/s
 LATE_FOOT_MAX_REACH = 0.03  # m
-# A swing foot whose reference is at most this far [m] from the terrain when it touches down, as it descends, has
-# landed early (support_into): the foot sphere's radius (the reference is its centre) and one more, for the
-# terrain's tilt under the sphere and the foot's tracking error. Farther up, a touch is not the ground's (the
-# switch also closes on a foot brushing the robot's other leg).
+# A swing foot whose centre is at most this far [m] from the terrain when it touches down, as its reference
+# descends, has landed early (early_feet_into): the foot sphere's radius and one more, for the terrain's tilt under
+# the sphere and the estimate's error. Farther up, a touch is not the ground's (the switch also closes on a foot
+# brushing the robot's other leg).
 EARLY_FOOT_REACH = 2 * FOOT_RADIUS
 
 # What the staged tick reads, its constants, the rows and terms Python hands it, and its buffers.
@@ -883,45 +883,18 @@ def needs_foot_contact(planned, memory):
 
 @njit(cache=_CACHE)
 def support_into(planned, contact, memory, settings, support, foot_ref, memory_out):
-    """Which feet support this tick (support, 0/1 per leg), the late feet's search for the ground and the early
-    feet's hold.
+    """Which feet support this tick (support, 0/1 per leg), and the late feet's search for the ground.
 
-    Late feet: a foot the plan puts back in support (planned > 0.5) only counts once it has touched the ground
-    (contact >= 0.5). A late foot stays a swing foot, its reference moved down along the terrain's normal by
-    LATE_FOOT_REACH and further at LATE_FOOT_SEARCH_SPEED the longer it is late, up to LATE_FOOT_MAX_REACH, at rest.
-    Once down it stays a support foot even when Eq. (33) unloads it below the contact threshold before its next
-    lift-off.
-
-    Early feet (settings.early_touchdown): a swing foot that touches the ground while its reference descends
-    towards the terrain within EARLY_FOOT_REACH of it has landed. Its reference stops where it was at that tick, at
-    rest, until the plan's touchdown: the swing leg's position loop (Sec. V) would otherwise press the rest of the
-    descent (down to gait.touchdown_depth below the foothold) into the ground, unseen by the controller, which
-    treats the foot as swinging. (On RoughWalk the front feet touch down 25-50 ms before the plan's touchdown,
-    and each time the base rocked at 0.4-1.7 rad/s.) The foot stays position controlled, and supports from the
-    plan's touchdown with Eq. (33)'s load transition as planned.
-
-    Reads the memory's awaiting, late-time, planned-before and landed-early entries and writes them (and the
-    early touchdowns' count) into memory_out; foot_ref (36) is modified in place."""
+    A foot the plan puts back in support (planned > 0.5) only counts once it has touched the ground (contact >= 0.5):
+    a late foot stays a swing foot, its reference moved down along the terrain's normal by LATE_FOOT_REACH and
+    further at LATE_FOOT_SEARCH_SPEED the longer it is late, up to LATE_FOOT_MAX_REACH, at rest. Once down it stays a
+    support foot even when Eq. (33) unloads it below the contact threshold before its next lift-off. Reads the
+    memory's awaiting, late-time and planned-before entries and writes them into memory_out; foot_ref (36) is
+    modified in place."""
     s = settings
     normal = np.empty(3)
     for i in range(4):
-        k = 9 * i
         planned_support = planned[i] > 0.5
-        early = memory[MEM_LANDED_EARLY + i] > 0.5 and not planned_support
-        if s.early_touchdown and not early and not planned_support and contact[i] >= 0.5:
-            # Not at the lift-off (the plan's first swing tick, or a foot still rising from the ground).
-            distance = terrain_normal_into(s.terrain_kind, s.terrain_parameters, foot_ref[k : k + 3], normal)
-            descending = foot_ref[k + 3] * normal[0] + foot_ref[k + 4] * normal[1] + foot_ref[k + 5] * normal[2]
-            if memory[MEM_PLANNED_BEFORE + i] <= 0.5 and descending < 0.0 and distance <= EARLY_FOOT_REACH:
-                early = True
-                memory_out[MEM_EARLY_TOUCHDOWNS] += 1.0
-                memory_out[MEM_LANDED_AT + 3 * i : MEM_LANDED_AT + 3 * i + 3] = foot_ref[k : k + 3]
-        memory_out[MEM_LANDED_EARLY + i] = 1.0 if early else 0.0
-        if early:
-            for c in range(3):
-                foot_ref[k + c] = memory_out[MEM_LANDED_AT + 3 * i + c]
-                foot_ref[k + 3 + c] = 0.0
-                foot_ref[k + 6 + c] = 0.0
         awaiting = memory[MEM_AWAITING + i] > 0.5 or (planned_support and memory[MEM_PLANNED_BEFORE + i] <= 0.5)
         awaiting = awaiting and planned_support and contact[i] < 0.5
         late = memory[MEM_LATE_TIME + i] + s.period if awaiting else 0.0
@@ -930,10 +903,46 @@ def support_into(planned, contact, memory, settings, support, foot_ref, memory_o
         memory_out[MEM_PLANNED_BEFORE + i] = 1.0 if planned_support else 0.0
         support[i] = 1 if planned_support and not awaiting else 0
         if awaiting:
-            terrain_normal_into(s.terrain_kind, s.terrain_parameters, foot_ref[k : k + 3], normal)
+            terrain_normal_into(s.terrain_kind, s.terrain_parameters, foot_ref[9 * i : 9 * i + 3], normal)
             reach = min(LATE_FOOT_REACH + LATE_FOOT_SEARCH_SPEED * late, LATE_FOOT_MAX_REACH)
             for c in range(3):
-                foot_ref[k + c] -= reach * normal[c]
+                foot_ref[9 * i + c] -= reach * normal[c]
+                foot_ref[9 * i + 3 + c] = 0.0
+                foot_ref[9 * i + 6 + c] = 0.0
+
+
+@njit(cache=_CACHE)
+def early_feet_into(planned, contact, positions, memory, settings, foot_ref, memory_out):
+    """The early feet's hold (settings.early_touchdown), once the feet's positions (4, 3) are known.
+
+    A swing foot that touches the ground (contact >= 0.5) while its reference descends towards the terrain, its
+    centre within EARLY_FOOT_REACH of it, has landed: its reference is held where the foot is at that tick, at rest,
+    until the plan's touchdown. The swing leg's position loop (Sec. V) would otherwise press the rest of the
+    descent (down to gait.touchdown_depth below the foothold) into the ground, unseen by the controller, which
+    treats the foot as swinging (on RoughWalk the front feet touch down 25-50 ms before the plan's touchdown, and
+    each time the base rocked at 0.4-1.7 rad/s), or drag the foot towards a reference it lags. The foot stays
+    position controlled, and supports from the plan's touchdown, with Eq. (33)'s load transition as planned. Not at
+    a lift-off: on the plan's first swing tick, or while the reference rises, the foot is leaving the ground.
+
+    Reads the memory's planned-before, landed-early and landed-at entries and writes the last two (and the early
+    touchdowns' count) into memory_out; foot_ref (36) is modified in place."""
+    s = settings
+    normal = np.empty(3)
+    for i in range(4):
+        k = 9 * i
+        early = memory[MEM_LANDED_EARLY + i] > 0.5 and planned[i] <= 0.5
+        if s.early_touchdown and not early and planned[i] <= 0.5 and contact[i] >= 0.5:
+            if memory[MEM_PLANNED_BEFORE + i] <= 0.5:
+                distance = terrain_normal_into(s.terrain_kind, s.terrain_parameters, positions[i], normal)
+                descending = foot_ref[k + 3] * normal[0] + foot_ref[k + 4] * normal[1] + foot_ref[k + 5] * normal[2]
+                if descending < 0.0 and distance <= EARLY_FOOT_REACH:
+                    early = True
+                    memory_out[MEM_EARLY_TOUCHDOWNS] += 1.0
+                    memory_out[MEM_LANDED_AT + 3 * i : MEM_LANDED_AT + 3 * i + 3] = positions[i]
+        memory_out[MEM_LANDED_EARLY + i] = 1.0 if early else 0.0
+        if early:
+            for c in range(3):
+                foot_ref[k + c] = memory_out[MEM_LANDED_AT + 3 * i + c]
                 foot_ref[k + 3 + c] = 0.0
                 foot_ref[k + 6 + c] = 0.0
 
@@ -1009,6 +1018,7 @@ def _begin(inputs, memory, settings, tree, work):
         w.memory_out[MEM_MEASURED_QDD : MEM_MEASURED_QDD + 12] = measured_qdd
     for i in range(4):
         terrain_normal_into(s.terrain_kind, s.terrain_parameters, w.positions[i], w.true_normals[i])
+    early_feet_into(inputs.planned, inputs.contact, w.positions, memory, s, w.foot_ref, w.memory_out)
     if s.flat:
         w.normals[:] = 0.0
         w.normals[:, 2] = 1.0

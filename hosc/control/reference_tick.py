@@ -70,6 +70,10 @@ class ReferenceTick:
         foot_ref = np.array(inputs.swing_foot_references, dtype=float)
         kernels.support_into(planned, contact, memory_vector, self._settings, support, foot_ref, next_vector)
         q, v = np.asarray(inputs.q), np.asarray(inputs.v)
+        if np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and support.any():  # as the compiled begin's checks
+            self._model.SetState(q, v)
+            positions = np.ascontiguousarray(self._model.CalcFootPositions())
+            kernels.early_feet_into(planned, contact, positions, memory_vector, self._settings, foot_ref, next_vector)
         work = TickWork(
             foot_contact=contact,
             tau_measured=np.zeros(NUM_JOINTS) if inputs.tau_measured is None else np.asarray(inputs.tau_measured),

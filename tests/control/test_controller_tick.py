@@ -112,12 +112,14 @@ def test_a_swing_foot_that_touches_down_as_it_descends_is_held_where_it_touched_
     num_support = tick.Diagnostics._fields.index("num_support")
     open_switch = np.array([0.0, 1.0, 1.0, 1.0])
     _, memory = tick.Step(_swinging_lf(plan, q0, 0.1, 0.01, foot_contact=open_switch), TickMemory())
-    # Descending onto the ground: it has landed, counted once, and its reference stops where it was then.
+    # Descending onto the ground: it has landed, counted once, and its reference stops where the foot is.
     touched, outputs, memory = _lf_joint_reference(tick, _swinging_lf(plan, q0, -0.1, 0.01), memory)
     assert memory.landed_early[0] and memory.early_touchdowns == 1
-    np.testing.assert_allclose(memory.landed_at[0], plan.foot_references_at(0.0)[0:3] + [0.0, 0.0, 0.01])
+    model = RobotModel()
+    model.SetState(q0, np.zeros(18))
+    np.testing.assert_allclose(memory.landed_at[0], model.CalcFootPositions()[0], atol=1e-12)
     # A swing foot still (position controlled, Sec. V), while its planned reference goes on down 5 mm: held there,
-    # at rest, whatever the switch says.
+    # at rest, whatever the switch says (and were the foot moved, where it touched).
     assert outputs.diagnostics[num_support] == 3 and np.all(outputs.joint_mode[0:3] > 0)
     held, outputs, memory = _lf_joint_reference(
         tick, _swinging_lf(plan, q0, -0.1, 0.005, foot_contact=open_switch), memory
@@ -140,14 +142,18 @@ def test_a_swing_foot_on_the_ground_as_its_reference_rises_is_leaving_it(walk):
 
 
 def test_a_touch_far_above_the_terrain_is_not_a_touchdown(walk):
-    # The switch closes on whatever the foot touches (the robot's other leg, say): above EARLY_FOOT_REACH it is
-    # not taken for the ground.
+    # The switch closes on whatever the foot touches (the robot's other leg, say): a foot centre farther than
+    # EARLY_FOOT_REACH from the terrain has not touched the ground.
     from hosc.control.kernels import EARLY_FOOT_REACH
 
     tick, plan, q0 = walk
-    _, memory = tick.Step(_swinging_lf(plan, q0, 0.1, 0.05), TickMemory())
-    _, memory = tick.Step(_swinging_lf(plan, q0, -0.1, EARLY_FOOT_REACH + 0.01), memory)
+    raised = np.array(q0, dtype=float)
+    raised[6] += EARLY_FOOT_REACH  # the base, and with it every foot, that much higher
+    _, memory = tick.Step(_swinging_lf(plan, raised, 0.1), TickMemory())
+    _, memory = tick.Step(_swinging_lf(plan, raised, -0.1), memory)
     assert not memory.landed_early.any() and memory.early_touchdowns == 0
+    _, memory = tick.Step(_swinging_lf(plan, q0, -0.1), memory)
+    assert memory.landed_early[0] and memory.early_touchdowns == 1
 
 
 def test_without_early_touchdowns_a_swing_foot_follows_its_reference_to_the_plans_touchdown():
