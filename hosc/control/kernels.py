@@ -888,15 +888,16 @@ def support_into(planned, contact, memory, settings, support, foot_ref, memory_o
     A foot the plan puts back in support (planned > 0.5) only counts once it has touched the ground (contact >= 0.5):
     a late foot stays a swing foot, its reference moved down along the terrain's normal by LATE_FOOT_REACH and
     further at LATE_FOOT_SEARCH_SPEED the longer it is late, up to LATE_FOOT_MAX_REACH, at rest. Once down it stays a
-    support foot even when Eq. (33) unloads it below the contact threshold before its next lift-off. Reads the
-    memory's awaiting, late-time and planned-before entries and writes them into memory_out; foot_ref (36) is
-    modified in place."""
+    support foot even when Eq. (33) unloads it below the contact threshold before its next lift-off, and so is a
+    foot that touched down early (early_feet_into). Reads the memory's awaiting, late-time, planned-before and
+    landed-early entries and writes the first three into memory_out; foot_ref (36) is modified in place."""
     s = settings
     normal = np.empty(3)
     for i in range(4):
         planned_support = planned[i] > 0.5
         awaiting = memory[MEM_AWAITING + i] > 0.5 or (planned_support and memory[MEM_PLANNED_BEFORE + i] <= 0.5)
-        awaiting = awaiting and planned_support and contact[i] < 0.5
+        # A foot that touched down early (early_feet_into) is down, though held so lightly that its switch opened.
+        awaiting = awaiting and planned_support and contact[i] < 0.5 and memory[MEM_LANDED_EARLY + i] <= 0.5
         late = memory[MEM_LATE_TIME + i] + s.period if awaiting else 0.0
         memory_out[MEM_AWAITING + i] = 1.0 if awaiting else 0.0
         memory_out[MEM_LATE_TIME + i] = late

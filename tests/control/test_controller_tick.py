@@ -129,9 +129,10 @@ def test_a_swing_foot_that_touches_down_as_it_descends_is_held_where_it_touched_
     # Followed, the planned reference would have moved the foot.
     _, free, _ = _lf_joint_reference(tick, _swinging_lf(plan, q0, -0.1, 0.005, foot_contact=open_switch), TickMemory())
     assert np.abs(free.q_desired[0:3] - touched).max() > 1e-3
-    # The plan's touchdown finds it down: a support foot, the hold over.
-    outputs, memory = tick.Step(_inputs(plan, q0), memory)
-    assert outputs.diagnostics[num_support] == 4 and not memory.landed_early.any()
+    # The plan's touchdown finds it down, though its switch opened: a support foot, not a late one, the hold over.
+    outputs, memory = tick.Step(_inputs(plan, q0, foot_contact=open_switch), memory)
+    assert outputs.diagnostics[num_support] == 4 and not memory.awaiting_contact.any()
+    assert not memory.landed_early.any()
 
 
 def test_a_swing_foot_on_the_ground_as_its_reference_rises_is_leaving_it(walk):
