@@ -42,7 +42,9 @@ FIELDS = (
 
 def _record(scenario_name: str, duration: float):
     """Every tick of a run: (inputs, memory vector, next memory vector)."""
-    scenario = load_scenario(scenario_name=scenario_name, scenario_text=f"{{simulation_duration: {duration}}}")
+    # With controller.early_touchdown, so that the states include feet held after an early touchdown.
+    text = f"{{simulation_duration: {duration}, controller: {{early_touchdown: true}}}}"
+    scenario = load_scenario(scenario_name=scenario_name, scenario_text=text)
     simulation = MakeSimulation(scenario)
     tick = simulation.controller.tick
     original = tick.StepVectors

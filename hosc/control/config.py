@@ -104,10 +104,12 @@ class ControllerConfig(AllocatorConfig):
     # Support changes: `eq33` blends the contact forces with the base's progress so that a leg is unloaded
     # before it lifts and loaded gradually after it lands (Eq. 33); `abrupt` switches them at once.
     support_change: str = "eq33"
-    # A swing foot that touches the ground while its reference descends (after the swing's highest point) has landed:
-    # it is held where it touched, position controlled, until the plan's touchdown (counted in early_touchdowns);
-    # false: its position loop follows the reference on down to the plan's touchdown (the paper's).
-    early_touchdown: bool = True
+    # true: a swing foot that touches the ground while its reference descends (after the swing's highest point) has
+    # landed: it is held where it touched, position controlled, until the plan's touchdown (counted in
+    # early_touchdowns). false: its position loop follows the reference on down to the plan's touchdown (the
+    # paper's). Off by default: it rescues hqp on rough draws whose front touchdowns rocked the base, but the
+    # cascade's RoughWalk slides more with it (docs/hqp.md).
+    early_touchdown: bool = False
     # How the tick solves the tasks and the forces: `cascade`, Algorithm 1 then the force distribution of Sec. VI
     # with the contact limits after the fact (the paper's); `hqp`, the tasks as priority levels of one hierarchy
     # over the accelerations and the contact forces with every support foot pressing at least hqp_min_normal_force

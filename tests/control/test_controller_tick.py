@@ -13,8 +13,11 @@ GRAVITY = 9.81
 
 @pytest.fixture(scope="module")
 def walk():
-    """FlatWalk's tick, in the hybrid mode of Sec. V, at its first (standing) references."""
-    simulation = MakeSimulation(load_scenario(scenario_name="FlatWalk"))
+    """FlatWalk's tick with controller.early_touchdown, in the hybrid mode of Sec. V, at its first (standing)
+    references."""
+    simulation = MakeSimulation(
+        load_scenario(scenario_name="FlatWalk", scenario_text="{controller: {early_touchdown: true}}")
+    )
     return simulation.controller.tick, simulation.plan, simulation.q0
 
 
@@ -158,9 +161,9 @@ def test_a_touch_far_above_the_terrain_is_not_a_touchdown(walk):
 
 
 def test_without_early_touchdowns_a_swing_foot_follows_its_reference_to_the_plans_touchdown():
-    simulation = MakeSimulation(
-        load_scenario(scenario_name="FlatWalk", scenario_text="{controller: {early_touchdown: false}}")
-    )
+    scenario = load_scenario(scenario_name="FlatWalk")
+    assert scenario.controller.early_touchdown is False  # the default
+    simulation = MakeSimulation(scenario)
     tick, plan, q0 = simulation.controller.tick, simulation.plan, simulation.q0
     _, memory = tick.Step(_swinging_lf(plan, q0, 0.1), TickMemory())
     _, memory = tick.Step(_swinging_lf(plan, q0, -0.1), memory)

@@ -30,7 +30,8 @@ def test_a_rough_draw_that_rolled_over_with_hqp_walks_with_its_early_touchdowns_
     from hosc.experiments.robustness import RobustnessDraw
     from hosc.scenario import load_scenario as load
 
-    text, _ = RobustnessDraw("RoughWalk", 17, load(scenario_name="RoughWalk"), {"formulation": "hqp"})
+    controller = {"formulation": "hqp", "early_touchdown": True}
+    text, _ = RobustnessDraw("RoughWalk", 17, load(scenario_name="RoughWalk"), controller)
     _, _, metrics = walk("RoughWalk", text)
     assert WalkedTheCourse(metrics), metrics
     assert metrics["hqp_relaxed_ticks"] == 0 and metrics["early_touchdowns"] > 0
