@@ -823,7 +823,7 @@ StepSettings = collections.namedtuple(
         "excess_tolerance",  # a clipped torque above this counts the tick as saturated [N m]
         "terrain_kind",  # TERRAIN_*
         "terrain_parameters",
-        "early_touchdown",  # a swing foot that touches the ground as it descends supports from then on
+        "early_touchdown",  # a swing foot that touches the ground as it descends is held there (early_feet_into)
         "layout",  # D_* -> index into the diagnostics
     ],
 )
@@ -832,8 +832,8 @@ StepWork = collections.namedtuple(
     "StepWork",
     [
         "q",  # (19) the positions with the quaternion normalized
-        "support",  # (4) int: the feet that support this tick (late feet are not, early ones are)
-        "foot_ref",  # (36) the swing foot references, the late feet's moved down
+        "support",  # (4) int: the feet that support this tick (late feet are not)
+        "foot_ref",  # (36) the swing foot references, the late feet's moved down, the early feet's held
         "M",
         "h",
         "positions",
