@@ -191,8 +191,9 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
     """docs/results.md from the results.json files that `hosc-experiment all --out OUT` wrote, and those of the
     experiments not part of all that were run into OUT/<name> (`hosc-experiment solvers --out OUT/solvers`),
     the experiments' plots copied beside it, and (given the README's path) the README's table of the paper's
-    figures between README_TABLE_BEGIN and README_TABLE_END. Nothing in them is written by hand, so they cannot go
-    stale."""
+    figures between README_TABLE_BEGIN and README_TABLE_END. Nothing in them is written by hand; the page names
+    the commit its results were run at, and a test checks that it names only claims, targets and scenarios that
+    the code has."""
     import shutil
 
     from hosc.experiments.common import ALL_EXPERIMENTS, EXPERIMENTS
@@ -212,7 +213,8 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
     lines = [
         "# Results",
         "",
-        f"Written by `hosc-experiment all --docs` from the results of one run: {run.get('date', '?')}, "
+        f"Written by `hosc-experiment all --docs` from the results of one run at commit {run.get('commit', '?')}, "
+        f"on {run.get('date', '?')}: "
         f"{run.get('cpus', '?')} CPUs ({run.get('processor', '?')}), Python {run.get('python', '?')}, "
         f"Drake {run.get('drake', '?')}, {run.get('workers', '?')} worker(s), {run.get('seeds', '?')} seeds per "
         f"robustness scenario"

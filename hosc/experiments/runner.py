@@ -82,4 +82,26 @@ def _RunDescription(sweep: Sweep) -> dict:
         "drake": importlib.metadata.version("drake"),
         "workers": "Dask" if sweep.client is not None else sweep.workers,
         "seeds": sweep.seeds,
+        "commit": SourceCommit(),
     }
+
+
+def SourceCommit() -> str:
+    """The git commit of the hosc source tree that runs (short hash, "with local changes" when its tracked files
+    differ from it), or the package's version where hosc is not a git checkout."""
+    import importlib.metadata
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+    def git(*arguments: str) -> str:
+        return subprocess.run(
+            ["git", "-C", root, *arguments], capture_output=True, text=True, check=True, timeout=30
+        ).stdout.strip()
+
+    try:
+        commit = git("rev-parse", "--short=12", "HEAD")
+        changed = git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return f"hosc {importlib.metadata.version('hosc')} (not a git checkout)"
+    return f"{commit} with local changes" if changed else commit

@@ -469,3 +469,164 @@ def test_the_scaling_claim_fails_on_a_fallen_or_failed_trial(tmp_path, monkeypat
     assert not fallen["holds"] and fallen["reasons"] == [f"workers_2/stand_01 {FALL_TEXT}"]
     failed = claim(**{"workers_1/stand_03": {"error": "RuntimeError: worker died"}})
     assert not failed["holds"] and failed["reasons"] == ["workers_1/stand_03 failed: RuntimeError: worker died"]
+
+
+# docs/results.md against the code: the page may name only the claims (with their labels, statements and targets)
+# and the scenarios that the code has, and it says at which commit its results were run.
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _code_claims(out: str, monkeypatch) -> dict:
+    """Every experiment's claims as the code states them (id -> experiment, label, statement, target), each
+    experiment fed the trials above (the figures they hold do not matter here), and the claims by experiment."""
+    import time
+
+    from hosc.experiments.fig4 import RunFig4
+    from hosc.experiments.fig5 import RunFig5
+    from hosc.experiments.fig6 import FIG6_AMPLITUDES, Fig6Claims
+    from hosc.experiments.fig7 import RunFig7
+    from hosc.experiments.fig9 import RunFig9
+    from hosc.experiments.robustness import RunRobustness
+    from hosc.experiments.scaling import RunScaling
+    from hosc.experiments.solvers import SolversClaims, SolversTrials
+    from hosc.experiments.terrain import RunTerrain
+
+    def folder(name):
+        os.makedirs(os.path.join(out, name), exist_ok=True)
+        return os.path.join(out, name)
+
+    def scaling_sweep(trials, folder, workers, label):
+        time.sleep(0.01)
+        return {key: {"fell": False, "wall_time_s": 0.01} for key in trials}
+
+    monkeypatch.setattr("hosc.experiments.scaling.RunSweep", scaling_sweep)
+    steps = {kind: {"rise_time_s": 0.04, "overshoot": 0.1, "settling_time_s": 0.1} for kind in ("position", "cascaded")}
+    parameters = SolversTrials(100)[1]
+    claims = {
+        "fig4": RunFig4(folder("fig4"), FedSweep(_fig4_walk), diagnosis=())["claims"],
+        "fig5": RunFig5(folder("fig5"), FedSweep(_fig5_trial, _fig5_logs))["claims"],
+        "fig6": Fig6Claims(steps, dict.fromkeys(FIG6_AMPLITUDES, 9.0), 11.0) if folder("fig6") else [],
+        "fig7": RunFig7(folder("fig7"), FedSweep(_fig7_walk, _fig7_logs()))["claims"],
+        "fig9": RunFig9(folder("fig9"), FedSweep(_fig9_walk, _fig9_logs()))["claims"],
+        "robustness": RunRobustness(folder("robustness"), FedSweep(_campaign_walk, seeds=100))["claims"],
+        "terrain": RunTerrain(folder("terrain"), FedSweep(_campaign_walk, seeds=100))["claims"],
+        "solvers": SolversClaims({key: _solvers_walk(key) for key in parameters}, parameters),
+        "scaling": RunScaling(folder("scaling"))["claims"],
+    }
+    stated = {
+        c["id"]: {"experiment": name, **{k: c[k].replace("|", "/") for k in ("label", "statement", "target")}}
+        for name, group in claims.items()
+        for c in group
+    }
+    return stated, {name: {"claims": group, "notes": []} for name, group in {"speed": [], **claims}.items()}
+
+
+def _page_disagreements(page: str, readme: str, code: dict, scenarios: set, experiments: set) -> list[str]:
+    """What docs/results.md (`page`) and the README's results table say that the code does not: a claim it
+    lacks or states otherwise, a claim of a listed experiment that the page leaves out, a CamelCase word that is
+    not a scenario, no commit in the header, a README table other than the page's own."""
+    import re
+
+    from hosc.experiments.common import ALL_EXPERIMENTS
+    from hosc.experiments.report import README_TABLE_BEGIN, README_TABLE_END
+
+    found = []
+    header = re.search(r"at commit ([0-9a-f]{7,40})(?: with local changes)?, on (\d{4}-\d\d-\d\d)", page)
+    if header is None:
+        found.append("the header names no commit and date")
+    elif "with local changes" in header.group(0):
+        found.append(f"the results were run on commit {header.group(1)} with local changes")
+    sections = re.split(r"^## .*\(`hosc-experiment (\w+)`\)$", page, flags=re.MULTILINE)
+    listed = dict(zip(sections[1::2], sections[2::2], strict=True))
+    for name in sorted(set(listed) - experiments):
+        found.append(f"experiment {name} is not an experiment of the code")
+    for name in ALL_EXPERIMENTS + ("terrain",):
+        if name not in listed:
+            found.append(f"experiment {name} has no section")
+    for name, text in listed.items():
+        rows = [line.split(" | ") for line in text.splitlines() if line.startswith("| ")]
+        page_claims = {row[0][2:]: row for row in rows if len(row) == 6 and row[0] != "| claim"}
+        for claim_id, row in page_claims.items():
+            stated = code.get(claim_id)
+            if stated is None or stated["experiment"] != name:
+                found.append(f"claim {claim_id} is not a claim of experiment {name}")
+                continue
+            for column, field in ((1, "label"), (2, "statement"), (4, "target")):
+                if row[column] != stated[field]:
+                    found.append(f"claim {claim_id}: {field} {row[column]!r}; the code's: {stated[field]!r}")
+        for claim_id in sorted(k for k, c in code.items() if c["experiment"] == name and k not in page_claims):
+            found.append(f"claim {claim_id} of experiment {name} is not on the page")
+    for word in sorted(set(re.findall(r"\b[A-Z][a-z]+(?:[A-Z][a-z0-9]+)+\b", page)) - scenarios):
+        found.append(f"{word} is not a scenario")
+    summary = [line.replace("](#", "](docs/results.md#") for line in page.split("\n\n")[2].splitlines()]
+    begin, end = readme.find(README_TABLE_BEGIN), readme.find(README_TABLE_END)
+    if begin < 0 or end < 0 or readme[begin + len(README_TABLE_BEGIN) : end].strip().splitlines() != summary:
+        found.append("the README's results table is not the page's")
+    return found
+
+
+@pytest.fixture
+def code(tmp_path, monkeypatch, quick_scenarios):
+    from hosc.experiments.common import EXPERIMENTS
+    from hosc.scenario import default_scenario_file, scenario_names
+
+    claims, results = _code_claims(str(tmp_path / "fed"), monkeypatch)
+    return claims, results, set(scenario_names(default_scenario_file())), set(EXPERIMENTS) - {"all"}
+
+
+def test_the_results_page_check_passes_the_page_the_code_writes_and_fails_on_an_edited_claim_target_or_scenario(
+    code, tmp_path
+):
+    from hosc.experiments.common import ALL_EXPERIMENTS
+    from hosc.experiments.report import README_TABLE_BEGIN, README_TABLE_END, WriteResultsDoc
+    from hosc.experiments.sweep import WriteJson
+
+    claims, results, scenarios, experiments = code
+    out, docs = tmp_path / "fed", tmp_path / "docs"
+    for name, result in results.items():
+        os.makedirs(out / name, exist_ok=True)
+        WriteJson(str(out / name / "results.json"), result)
+    index = {
+        "claims": [{**c, "experiment": name} for name in ALL_EXPERIMENTS for c in results[name]["claims"]],
+        "metrics": {name: {} for name in ALL_EXPERIMENTS},
+        "run": {"commit": "0123456789ab", "date": "2026-12-25", "seeds": 100},
+    }
+    WriteJson(str(out / "results.json"), index)
+    (tmp_path / "README.md").write_text(f"# hosc\n\n{README_TABLE_BEGIN}\n{README_TABLE_END}\n")
+    WriteResultsDoc(str(out), str(docs), str(tmp_path / "README.md"))
+    page, readme = (docs / "results.md").read_text(), (tmp_path / "README.md").read_text()
+    assert _page_disagreements(page, readme, claims, scenarios, experiments) == []
+    claim = "robustness_StemWalk"
+    edits = {
+        page.replace(f"| {claim} |", f"| {claim}_renamed |", 1): [
+            f"claim {claim}_renamed is not a claim of experiment robustness",
+            f"claim {claim} of experiment robustness is not on the page",
+        ],
+        page.replace(f" | {claims[claim]['target']} | ", " | a target of old | ", 1): [
+            f"claim {claim}: target 'a target of old'; the code's: {claims[claim]['target']!r}"
+        ],
+        page + "\n- StemCrawl walks the course.\n": ["StemCrawl is not a scenario"],
+        page.replace("at commit ", "at commit of ", 1): ["the header names no commit and date"],
+        page.replace("0123456789ab", "0123456789ab with local changes", 1): [
+            "the results were run on commit 0123456789ab with local changes"
+        ],
+    }
+    for edited, expected in edits.items():
+        assert edited != page
+        assert _page_disagreements(edited, readme, claims, scenarios, experiments) == expected
+    assert _page_disagreements(page, readme.replace("| [Fig. 4]", "| [Fig. 4a]"), claims, scenarios, experiments) == [
+        "the README's results table is not the page's"
+    ]
+
+
+def test_the_run_names_the_commit_of_the_source_it_ran():
+    import subprocess
+
+    from hosc.experiments.runner import SourceCommit
+
+    commit = SourceCommit()
+    if not os.path.isdir(os.path.join(ROOT, ".git")):
+        assert commit.endswith("(not a git checkout)")
+        return
+    head = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True)
+    assert commit in (head.stdout.strip(), f"{head.stdout.strip()} with local changes")
