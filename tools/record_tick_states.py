@@ -42,8 +42,10 @@ FIELDS = (
 
 def _record(scenario_name: str, duration: float):
     """Every tick of a run: (inputs, memory vector, next memory vector)."""
-    # With controller.early_touchdown, so that the states include feet held after an early touchdown.
-    text = f"{{simulation_duration: {duration}, controller: {{early_touchdown: true}}}}"
+    # With controller.early_touchdown, so that the states include feet held after an early touchdown, and
+    # controller.lost_feet, so that their memory holds the support feet's anchors (no foot is lost in these walks:
+    # tests/control/test_controller_tick.py loses one).
+    text = f"{{simulation_duration: {duration}, controller: {{early_touchdown: true, lost_feet: true}}}}"
     scenario = load_scenario(scenario_name=scenario_name, scenario_text=text)
     simulation = MakeSimulation(scenario)
     tick = simulation.controller.tick

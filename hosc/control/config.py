@@ -110,6 +110,12 @@ class ControllerConfig(AllocatorConfig):
     # paper's). Off by default: it rescues hqp on rough draws whose front touchdowns rocked the base, but the
     # cascade's RoughWalk slides more with it (docs/hqp.md).
     early_touchdown: bool = False
+    # true: a support foot whose switch opens after its centre moved more than the foot's radius from where it
+    # stood when it began to support has lost the ground (it bounced off as it touched down, or slid off): it is
+    # dropped from the support, position controlled again and searching for the ground below its foothold as a
+    # late foot, until its switch closes (counted in lost_feet). false: a foot the plan and its touchdown put in
+    # support supports until the plan lifts it (the paper's). Off by default, as early_touchdown (docs/hqp.md).
+    lost_feet: bool = False
     # How the tick solves the tasks and the forces: `cascade`, Algorithm 1 then the force distribution of Sec. VI
     # with the contact limits after the fact (the paper's); `hqp`, the tasks as priority levels of one hierarchy
     # over the accelerations and the contact forces with every support foot pressing at least hqp_min_normal_force

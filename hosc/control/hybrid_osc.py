@@ -323,13 +323,15 @@ class ControllerTick(ReferenceTick):
             terrain_kind=self._terrain_kind,
             terrain_parameters=self._terrain_parameters,
             early_touchdown=c.early_touchdown,
+            lost_feet=c.lost_feet,
             layout=layout,
         )
 
     def NeedsFootContact(self, planned_support: np.ndarray, memory: np.ndarray) -> bool:
         """Whether the tick reads `foot_contact` with this plan and memory (TickMemory's vector): only for a swing
-        foot or a foot the plan puts back in support. Where it does not, TickInputs.foot_contact may be None."""
-        return kernels.needs_foot_contact(np.asarray(planned_support, dtype=float), memory)
+        foot or a foot the plan puts back in support, and always with controller.lost_feet. Where it does not,
+        TickInputs.foot_contact may be None."""
+        return kernels.needs_foot_contact(np.asarray(planned_support, dtype=float), memory, self._config.lost_feet)
 
     def StepVectors(self, inputs: TickInputs, memory: np.ndarray) -> tuple[TickOutputs, np.ndarray]:
         """Step with the memory as its vector (TickMemory.to_vector), as the controller keeps it in its Context."""
@@ -810,6 +812,7 @@ class HybridOperationalSpaceController(LeafSystem):
             "hqp_relaxed_ticks": memory.hqp_relaxed_ticks,
             "hqp_qp_failures": memory.hqp_qp_failures,
             "early_touchdowns": memory.early_touchdowns,
+            "lost_feet": memory.lost_feet,
         }
 
     def _Update(self, context, discrete_state):

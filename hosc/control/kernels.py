@@ -724,6 +724,8 @@ MEMORY = Layout(
     ("planned_before", 4),
     ("landed_early", 4),
     ("landed_at", 12),
+    ("anchored", 4),
+    ("anchored_at", 12),
     ("required_mu_max", 1),
     ("allocator_fallbacks", 1),
     ("allocator_torque_limited", 1),
@@ -735,6 +737,7 @@ MEMORY = Layout(
     ("hqp_relaxed_ticks", 1),
     ("hqp_qp_failures", 1),
     ("early_touchdowns", 1),
+    ("lost_feet", 1),
 )
 MEM_Q_HISTORY = MEMORY.start("q_history")
 MEM_Q_HISTORY_COUNT = MEMORY.start("q_history_count")
@@ -745,6 +748,8 @@ MEM_LATE_TIME = MEMORY.start("late_time")
 MEM_PLANNED_BEFORE = MEMORY.start("planned_before")
 MEM_LANDED_EARLY = MEMORY.start("landed_early")
 MEM_LANDED_AT = MEMORY.start("landed_at")
+MEM_ANCHORED = MEMORY.start("anchored")
+MEM_ANCHORED_AT = MEMORY.start("anchored_at")
 MEM_REQUIRED_MU_MAX = MEMORY.start("required_mu_max")
 MEM_FALLBACKS = MEMORY.start("allocator_fallbacks")
 MEM_TORQUE_LIMITED = MEMORY.start("allocator_torque_limited")
@@ -756,6 +761,7 @@ MEM_HQP_BOUNDED = MEMORY.start("hqp_bounded_ticks")
 MEM_HQP_RELAXED = MEMORY.start("hqp_relaxed_ticks")
 MEM_HQP_FAILURES = MEMORY.start("hqp_qp_failures")
 MEM_EARLY_TOUCHDOWNS = MEMORY.start("early_touchdowns")
+MEM_LOST_FEET = MEMORY.start("lost_feet")
 MEMORY_SIZE = MEMORY.size
 # StepSettings.layout: where the diagnostics' entries are (MakeDiagnosticsView's order).
 D_STATUS = 0
@@ -786,6 +792,11 @@ LATE_FOOT_MAX_REACH = 0.03  # m
 # the sphere and the estimate's error. Farther up, a touch is not the ground's (the switch also closes on a foot
 # brushing the robot's other leg).
 EARLY_FOOT_REACH = 2 * FOOT_RADIUS
+# A support foot whose centre has moved farther than this [m] from where it was when it began to support, with its
+# switch open, has lost the ground (lost_feet_into): the foot sphere's radius. A foot that rolls on its contact
+# point moves its centre by the radius times the angle it turns through, and a leg turns through less than a
+# radian in a stance; the estimate's drift over a stance is millimetres.
+LOST_FOOT_DRIFT = FOOT_RADIUS
 
 # What the staged tick reads, its constants, the rows and terms Python hands it, and its buffers.
 StepInputs = collections.namedtuple(
@@ -824,6 +835,7 @@ StepSettings = collections.namedtuple(
         "terrain_kind",  # TERRAIN_*
         "terrain_parameters",
         "early_touchdown",  # a swing foot that touches the ground as it descends is held there (early_feet_into)
+        "lost_feet",  # a support foot that leaves where it stood, its switch open, is late again (lost_feet_into)
         "layout",  # D_* -> index into the diagnostics
     ],
 )
@@ -870,9 +882,12 @@ def terrain_normal_into(kind, parameters, p, out):
 
 
 @njit(cache=_CACHE)
-def needs_foot_contact(planned, memory):
+def needs_foot_contact(planned, memory, lost_feet):
     """Whether a tick with this plan and memory reads the feet's contact: for a swing foot (its compensation) or
-    a foot the plan puts back in support (whether it has touched down)."""
+    a foot the plan puts back in support (whether it has touched down); with `lost_feet` (settings.lost_feet)
+    always (whether a support foot still touches the ground)."""
+    if lost_feet:
+        return True
     for i in range(4):
         if planned[i] <= 0.5:
             return True
@@ -949,6 +964,48 @@ def early_feet_into(planned, contact, positions, memory, settings, foot_ref, mem
 
 
 @njit(cache=_CACHE)
+def lost_feet_into(contact, positions, memory, settings, support, foot_ref, memory_out):
+    """The support feet that have lost the ground (settings.lost_feet), once the feet's positions (4, 3) are known.
+
+    Each support foot is anchored where it is on the first tick it supports. One whose switch is open
+    (contact < 0.5) and whose centre has moved farther than LOST_FOOT_DRIFT from its anchor is no longer on the
+    ground: it bounced off as it touched down (on RoughWalk a hind foot left the ground 16 ms after its touchdown,
+    swung 17 cm forward under the torques meant to load it, and came down with 900 N), or slid off. It is
+    dropped from the support and counted (lost_feet), and is a late foot again (support_into): position
+    controlled, searching for the ground below its foothold, a support foot once its switch closes. Never the last
+    support foot. Writes support and foot_ref (36) in place, and the memory's anchors, the late feet's entries and
+    the count into memory_out."""
+    s = settings
+    normal = np.empty(3)
+    for i in range(4):
+        k = 9 * i
+        if support[i] == 0:
+            memory_out[MEM_ANCHORED + i] = 0.0
+            continue
+        if memory[MEM_ANCHORED + i] <= 0.5:
+            memory_out[MEM_ANCHORED + i] = 1.0
+            memory_out[MEM_ANCHORED_AT + 3 * i : MEM_ANCHORED_AT + 3 * i + 3] = positions[i]
+            continue
+        if not s.lost_feet or contact[i] >= 0.5 or support.sum() < 2:
+            continue
+        drift = 0.0
+        for c in range(3):
+            drift += (positions[i, c] - memory[MEM_ANCHORED_AT + 3 * i + c]) ** 2
+        if math.sqrt(drift) <= LOST_FOOT_DRIFT:
+            continue
+        support[i] = 0
+        memory_out[MEM_ANCHORED + i] = 0.0
+        memory_out[MEM_AWAITING + i] = 1.0
+        memory_out[MEM_LATE_TIME + i] = 0.0
+        memory_out[MEM_LOST_FEET] += 1.0
+        terrain_normal_into(s.terrain_kind, s.terrain_parameters, foot_ref[k : k + 3], normal)
+        for c in range(3):
+            foot_ref[k + c] -= LATE_FOOT_REACH * normal[c]
+            foot_ref[k + 3 + c] = 0.0
+            foot_ref[k + 6 + c] = 0.0
+
+
+@njit(cache=_CACHE)
 def joint_damping_into(v, damping, tau):
     """The fallback torques: joint damping -damping * v_joints, never NaN (numpy.nan_to_num's rates: NaN as 0,
     infinities as the largest floats)."""
@@ -977,10 +1034,11 @@ def effort_limits_into(tau, effort_limit, clipped):
 
 @njit(cache=_CACHE)
 def _begin(inputs, memory, settings, tree, work):
-    """The tick's first stage: the support (late and early feet, support_into), the checks for a state that cannot be
+    """The tick's first stage: the support (late feet, support_into), the checks for a state that cannot be
     controlled (non-finite: STATUS_NOT_FINITE; no support foot: STATUS_NO_SUPPORT), then the controller model's
-    M and h, the feet's kinematics, V-B's measured accelerations and the terrain's normals into `work`. Starts the
-    next memory and the diagnostics. Returns the status."""
+    M and h, the feet's kinematics, V-B's measured accelerations, the terrain's normals and the early and lost feet
+    (early_feet_into, lost_feet_into) into `work`. Starts the next memory and the diagnostics. Returns the
+    status."""
     s, w, layout = settings, work, settings.layout
     w.began[0] = 0
     w.memory_out[:] = memory
@@ -1020,6 +1078,8 @@ def _begin(inputs, memory, settings, tree, work):
     for i in range(4):
         terrain_normal_into(s.terrain_kind, s.terrain_parameters, w.positions[i], w.true_normals[i])
     early_feet_into(inputs.planned, inputs.contact, w.positions, memory, s, w.foot_ref, w.memory_out)
+    lost_feet_into(inputs.contact, w.positions, memory, s, w.support, w.foot_ref, w.memory_out)
+    w.d[layout[D_NUM_SUPPORT]] = w.support.sum()
     if s.flat:
         w.normals[:] = 0.0
         w.normals[:, 2] = 1.0

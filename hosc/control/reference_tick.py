@@ -74,6 +74,7 @@ class ReferenceTick:
             self._model.SetState(q, v)
             positions = np.ascontiguousarray(self._model.CalcFootPositions())
             kernels.early_feet_into(planned, contact, positions, memory_vector, self._settings, foot_ref, next_vector)
+            kernels.lost_feet_into(contact, positions, memory_vector, self._settings, support, foot_ref, next_vector)
         work = TickWork(
             foot_contact=contact,
             tau_measured=np.zeros(NUM_JOINTS) if inputs.tau_measured is None else np.asarray(inputs.tau_measured),

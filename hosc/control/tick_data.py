@@ -110,6 +110,9 @@ class TickMemory:
     # until the plan's touchdown.
     landed_early: np.ndarray = dc.field(default_factory=lambda: np.zeros(SUPPORT_STATE_SIZE, dtype=bool))
     landed_at: np.ndarray = dc.field(default_factory=lambda: np.zeros((SUPPORT_STATE_SIZE, 3)))
+    # Where each support foot was on the first tick it supported (4, 3) [m], for controller.lost_feet.
+    anchored: np.ndarray = dc.field(default_factory=lambda: np.zeros(SUPPORT_STATE_SIZE, dtype=bool))
+    anchored_at: np.ndarray = dc.field(default_factory=lambda: np.zeros((SUPPORT_STATE_SIZE, 3)))
     # Run statistics: the largest mu_required_true_max of a tick with two or more support feet, the force
     # optimizer's fallbacks, and the torque-limited (29)'s QP distributions and infeasible ones (a tick blending
     # Eq. (33)'s distributions may count twice).
@@ -128,6 +131,7 @@ class TickMemory:
     hqp_relaxed_ticks: int = 0
     hqp_qp_failures: int = 0
     early_touchdowns: int = 0  # swing feet that touched down early (controller.early_touchdown)
+    lost_feet: int = 0  # support feet dropped from the support, having lost the ground (controller.lost_feet)
 
     SIZE = kernels.MEMORY.size  # the layout: kernels.MEMORY, block by block as these fields
 

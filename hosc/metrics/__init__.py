@@ -32,6 +32,8 @@ METRICS = {
     "hqp_qp_failures": "hqp: level QPs that did not end optimal (the level then took no step)",
     "early_touchdowns": "swing feet that touched the ground as they descended and supported from then on"
     " (controller.early_touchdown)",
+    "lost_feet": "support feet that left where they stood with their switch open and were dropped from the support"
+    " until they touched down again (controller.lost_feet)",
     "torque_saturated_ticks": "controller ticks on which the effort limits clipped a torque by more than 1e-3 N m"
     " (one bit of the drives' torque command)",
     "torque_saturation_max_nm": "the most the effort limits clipped a joint's torque on any tick [N m]",

@@ -168,3 +168,78 @@ def test_without_early_touchdowns_a_swing_foot_follows_its_reference_to_the_plan
     _, memory = tick.Step(_swinging_lf(plan, q0, 0.1), TickMemory())
     _, memory = tick.Step(_swinging_lf(plan, q0, -0.1), memory)
     assert not memory.landed_early.any() and memory.early_touchdowns == 0
+
+
+@pytest.fixture(scope="module", params=["compiled", "reference"])
+def lost(request):
+    """FlatWalk's tick with controller.lost_feet, at its first (standing) references, in each implementation."""
+    text = f"{{controller: {{lost_feet: true, implementation: {request.param}}}}}"
+    scenario = load_scenario(scenario_name="FlatWalk", scenario_text=text)
+    simulation = MakeSimulation(scenario)
+    return simulation.controller.tick, simulation.plan, simulation.q0
+
+
+def _lf_moved(q0, hfe: float) -> np.ndarray:
+    """q0 with LF's hip flexion turned by hfe [rad] (its foot swings forward by about 0.4 m times that)."""
+    q = np.array(q0, dtype=float)
+    q[8] += hfe  # LF_HFE (hosc.model.naming.JOINTS, after the base's 7 positions)
+    return q
+
+
+def test_a_support_foot_that_left_where_it_stood_with_its_switch_open_is_late_again_until_it_touches_down(lost):
+    from hosc.control.kernels import LOST_FOOT_DRIFT
+
+    tick, plan, q0 = lost
+    num_support = tick.Diagnostics._fields.index("num_support")
+    open_switch = np.array([0.0, 1.0, 1.0, 1.0])
+    _, memory = tick.Step(_inputs(plan, q0), TickMemory())
+    model = RobotModel()
+    model.SetState(q0, np.zeros(18))
+    standing = model.CalcFootPositions()
+    assert memory.anchored.all()
+    np.testing.assert_allclose(memory.anchored_at, standing, atol=1e-12)
+    # LF 4 cm forward with its switch closed: on the ground (sliding), still supporting, its anchor kept.
+    outputs, still = tick.Step(_inputs(plan, _lf_moved(q0, 0.1)), memory)
+    assert outputs.diagnostics[num_support] == 4 and still.lost_feet == 0
+    np.testing.assert_allclose(still.anchored_at, standing, atol=1e-12)
+    # Rolled a few millimetres with its switch open (Eq. 33 unloading it, say): within the foot's radius, down.
+    rolled = _lf_moved(q0, 0.02)
+    model.SetState(rolled, np.zeros(18))
+    assert 0.002 < np.linalg.norm(model.CalcFootPositions()[0] - standing[0]) < LOST_FOOT_DRIFT
+    outputs, still = tick.Step(_inputs(plan, rolled, foot_contact=open_switch), memory)
+    assert outputs.diagnostics[num_support] == 4 and still.lost_feet == 0
+    # 4 cm off with its switch open: it has lost the ground, counted, a late foot, position controlled.
+    outputs, dropped = tick.Step(_inputs(plan, _lf_moved(q0, 0.1), foot_contact=open_switch), memory)
+    assert outputs.diagnostics[num_support] == 3 and dropped.lost_feet == 1
+    assert dropped.awaiting_contact[0] and not dropped.anchored[0] and np.all(outputs.joint_mode[0:3] > 0)
+    # It searches below its foothold as a late foot does, until its switch closes.
+    outputs, searching = tick.Step(_inputs(plan, _lf_moved(q0, 0.1), foot_contact=open_switch), dropped)
+    assert outputs.diagnostics[num_support] == 3 and searching.awaiting_contact[0]
+    assert searching.late_time[0] == pytest.approx(tick._config.period) and searching.lost_feet == 1
+    outputs, down = tick.Step(_inputs(plan, _lf_moved(q0, 0.1)), searching)
+    assert outputs.diagnostics[num_support] == 4 and not down.awaiting_contact.any()
+    model.SetState(_lf_moved(q0, 0.1), np.zeros(18))
+    np.testing.assert_allclose(down.anchored_at[0], model.CalcFootPositions()[0], atol=1e-12)
+
+
+def test_the_last_support_foot_is_never_dropped(lost):
+    tick, plan, q0 = lost
+    alone = np.array([1.0, 0.0, 0.0, 0.0])
+    _, memory = tick.Step(_inputs(plan, q0, planned_support=alone, foot_contact=np.zeros(4)), TickMemory())
+    assert memory.anchored.tolist() == [True, False, False, False]
+    outputs, memory = tick.Step(
+        _inputs(plan, _lf_moved(q0, 0.1), planned_support=alone, foot_contact=np.zeros(4)), memory
+    )
+    assert outputs.diagnostics[tick.Diagnostics._fields.index("num_support")] == 1 and memory.lost_feet == 0
+
+
+def test_without_lost_feet_a_support_foot_supports_until_the_plan_lifts_it():
+    scenario = load_scenario(scenario_name="FlatWalk")
+    assert scenario.controller.lost_feet is False  # the default
+    simulation = MakeSimulation(scenario)
+    tick, plan, q0 = simulation.controller.tick, simulation.plan, simulation.q0
+    _, memory = tick.Step(_inputs(plan, q0), TickMemory())
+    outputs, memory = tick.Step(_inputs(plan, _lf_moved(q0, 0.1), foot_contact=np.array([0.0, 1, 1, 1])), memory)
+    assert outputs.diagnostics[tick.Diagnostics._fields.index("num_support")] == 4 and memory.lost_feet == 0
+    # Nor does its tick read the switches of feet that support.
+    assert not tick.NeedsFootContact(np.ones(4), memory.to_vector())
