@@ -302,7 +302,9 @@ MOTION_SIZE = MOTION.size
 
 @njit(cache=_CACHE)
 def leg_inverse_kinematics(i, p_BF):
-    """As hosc.model.leg_kinematics.leg_inverse_kinematics for leg index i; (False, angles) when out of reach."""
+    """As hosc.model.leg_kinematics.leg_inverse_kinematics for leg index i: (True, angles). Out of the leg's reach
+    (False, angles): the angles that put the foot at the reachable point nearest p_BF on the line from the hip
+    through it (the knee straight, or folded, as far as it goes)."""
     l1, l2 = THIGH_LENGTH, SHANK_LENGTH
     p0 = p_BF[0] - HIP_X * _HIP_SIGN_X[i]
     p1 = p_BF[1] - HIP_Y * _HIP_SIGN_Y[i]
@@ -312,12 +314,13 @@ def leg_inverse_kinematics(i, p_BF):
     depth = math.hypot(p1, p2)
     reach = math.hypot(p0, depth)
     cos_knee = (reach**2 - l1**2 - l2**2) / (2 * l1 * l2)
-    if not -1.0 <= cos_knee <= 1.0:
-        return False, angles
+    ok = -1.0 <= cos_knee <= 1.0
+    # The foot lies on the line from the hip through p_BF whatever the knee (HFE turns the leg onto it below).
+    cos_knee = min(max(cos_knee, -1.0), 1.0)
     kfe = math.acos(cos_knee) * _HIP_SIGN_X[i]  # front knees one way, hind knees the other
     angles[2] = kfe
     angles[1] = math.atan2(-p0, depth) - math.atan2(l2 * math.sin(kfe), l1 + l2 * math.cos(kfe))
-    return True, angles
+    return ok, angles
 
 
 @njit(cache=_CACHE)
@@ -326,16 +329,16 @@ def swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v
     (support: 0/1 per leg), the joint angles that put its foot at its reference (inverse kinematics in the base
     frame) and the joint rates that move it at the reference velocity relative to the moving base, through the
     foot's Jacobian (4, 3, 18) given; written into q_desired, v_desired and joint_mode (MODE_POSITION) at its joints.
-    A leg whose reference is out of reach is left as it is: torque controlled this tick."""
+    A leg whose reference is out of its reach reaches towards it (leg_inverse_kinematics' nearest point): left
+    torque controlled, it would hang limp under the torques the tick gives a swing leg (on RoughWalk a hind foot,
+    searching for the ground below a foothold at the edge of its reach, swung 30 cm up that way)."""
     R_WB = rotation_from_wxyz(q[0:4])
     p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
     for i in range(4):
         if support[i] > 0.5:
             continue
         p_W = foot_ref[9 * i : 9 * i + 3]
-        ok, q_leg = leg_inverse_kinematics(i, R_WB.T @ (p_W - p_WB))
-        if not ok:
-            continue
+        _, q_leg = leg_inverse_kinematics(i, R_WB.T @ (p_W - p_WB))
         J_leg = np.ascontiguousarray(jacobians[i, :, 6 + 3 * i : 9 + 3 * i])
         relative = foot_ref[9 * i + 3 : 9 * i + 6] - v_WB - _cross(w_W, p_W - p_WB)
         try:

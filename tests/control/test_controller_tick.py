@@ -243,3 +243,21 @@ def test_without_lost_feet_a_support_foot_supports_until_the_plan_lifts_it():
     assert outputs.diagnostics[tick.Diagnostics._fields.index("num_support")] == 4 and memory.lost_feet == 0
     # Nor does its tick read the switches of feet that support.
     assert not tick.NeedsFootContact(np.ones(4), memory.to_vector())
+
+
+def test_a_swing_foot_reference_out_of_reach_stretches_the_leg_towards_it(walk):
+    from hosc.model.leg_kinematics import SHANK_LENGTH, THIGH_LENGTH, foot_position_in_base, hip_position_in_base
+
+    tick, plan, q0 = walk
+    # LF's reference 20 cm below its stance: beyond the leg's 0.4 m.
+    outputs, _ = tick.Step(_swinging_lf(plan, q0, 0.0, -0.2), TickMemory())
+    assert np.all(outputs.joint_mode[0:3] > 0)  # position controlled, not left limp
+    model = RobotModel()
+    model.SetState(q0, np.zeros(18))
+    X_WB = model.CalcBasePose()
+    R_WB, p_WB = X_WB.rotation().matrix(), X_WB.translation()
+    reference = np.array(plan.foot_references_at(0.0), dtype=float)[0:3] - [0.0, 0.0, 0.2]
+    towards = R_WB.T @ (reference - p_WB) - hip_position_in_base("LF")
+    foot = foot_position_in_base("LF", outputs.q_desired[0:3]) - hip_position_in_base("LF")
+    # The foot at the leg's full length on the line from the hip to the reference.
+    np.testing.assert_allclose(foot, (THIGH_LENGTH + SHANK_LENGTH) * towards / np.linalg.norm(towards), atol=1e-9)
