@@ -318,6 +318,7 @@ class ControllerTick(ReferenceTick):
             period=c.period,
             cutoff=c.measured_acceleration_cutoff,
             effort_limit=np.asarray(model.effort_limit, dtype=float),
+            velocity_limit=np.asarray(model.joint_velocity_limit, dtype=float),
             fallback_damping=c.fallback_joint_damping,
             excess_tolerance=TORQUE_EXCESS_TOLERANCE,
             terrain_kind=self._terrain_kind,
@@ -402,7 +403,15 @@ class ControllerTick(ReferenceTick):
         v_desired[:] = 0.0
         joint_mode[:] = 0.0
         kernels.swing_joint_references_into(
-            work.q, arrays.v, work.support, work.foot_ref, work.jacobians, q_desired, v_desired, joint_mode
+            work.q,
+            arrays.v,
+            work.support,
+            work.foot_ref,
+            work.jacobians,
+            self._settings.velocity_limit,
+            q_desired,
+            v_desired,
+            joint_mode,
         )
 
     def _task_state(self, arrays, work) -> TaskState:

@@ -324,14 +324,17 @@ def leg_inverse_kinematics(i, p_BF):
 
 
 @njit(cache=_CACHE)
-def swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v_desired, joint_mode):
+def swing_joint_references_into(q, v, support, foot_ref, jacobians, velocity_limit, q_desired, v_desired, joint_mode):
     """The position-controlled swing legs' joint references (hybrid mode, Sec. V): for each leg not in support
     (support: 0/1 per leg), the joint angles that put its foot at its reference (inverse kinematics in the base
     frame) and the joint rates that move it at the reference velocity relative to the moving base, through the
     foot's Jacobian (4, 3, 18) given; written into q_desired, v_desired and joint_mode (MODE_POSITION) at its joints.
     A leg whose reference is out of its reach reaches towards it (leg_inverse_kinematics' nearest point): left
     torque controlled, it would hang limp under the torques the tick gives a swing leg (on RoughWalk a hind foot,
-    searching for the ground below a foothold at the edge of its reach, swung 30 cm up that way)."""
+    searching for the ground below a foothold at the edge of its reach, swung 30 cm up that way). Rates beyond the
+    joints' velocity limits (12) are scaled down together to them, along the same joint-space direction: near a
+    straight knee the leg's Jacobian is nearly singular, and a few tenths of a metre per second of the base's
+    motion asked 140 rad/s of the knee."""
     R_WB = rotation_from_wxyz(q[0:4])
     p_WB, w_W, v_WB = q[4:7], v[0:3], v[3:6]
     for i in range(4):
@@ -345,9 +348,12 @@ def swing_joint_references_into(q, v, support, foot_ref, jacobians, q_desired, v
             rates = np.linalg.solve(J_leg, relative)
         except Exception:  # a straight knee: the least-squares rates
             rates = np.linalg.lstsq(J_leg, relative, EPS * 3)[0]
+        excess = 1.0
+        for j in range(3):
+            excess = max(excess, abs(rates[j]) / velocity_limit[3 * i + j])
         for j in range(3):
             q_desired[3 * i + j] = q_leg[j]
-            v_desired[3 * i + j] = rates[j]
+            v_desired[3 * i + j] = rates[j] / excess
             joint_mode[3 * i + j] = MODE_POSITION
 
 
@@ -364,7 +370,9 @@ def joint_references_into(inputs, settings, work):
     v_desired[:] = 0.0
     joint_mode[:] = 0.0
     if settings.hybrid:
-        swing_joint_references_into(w.q, inputs.v, w.support, w.foot_ref, w.jacobians, q_desired, v_desired, joint_mode)
+        swing_joint_references_into(
+            w.q, inputs.v, w.support, w.foot_ref, w.jacobians, settings.velocity_limit, q_desired, v_desired, joint_mode
+        )
 
 
 @njit(cache=_CACHE)
@@ -833,6 +841,7 @@ StepSettings = collections.namedtuple(
         "period",  # [s]
         "cutoff",  # V-B's low-pass cut-off [Hz]
         "effort_limit",  # (12) [N m]
+        "velocity_limit",  # (12) [rad/s]: the swing legs' joint rate references keep within it
         "fallback_damping",  # [N m s/rad]
         "excess_tolerance",  # a clipped torque above this counts the tick as saturated [N m]
         "terrain_kind",  # TERRAIN_*

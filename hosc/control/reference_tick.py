@@ -415,6 +415,7 @@ class ReferenceTick:
             np.asarray(support, dtype=float),
             np.asarray(foot_ref, dtype=float),
             np.ascontiguousarray(jacobians, dtype=float),
+            self._settings.velocity_limit,
             work.q_desired,
             work.v_desired,
             work.joint_mode,

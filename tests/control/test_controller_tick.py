@@ -261,3 +261,22 @@ def test_a_swing_foot_reference_out_of_reach_stretches_the_leg_towards_it(walk):
     foot = foot_position_in_base("LF", outputs.q_desired[0:3]) - hip_position_in_base("LF")
     # The foot at the leg's full length on the line from the hip to the reference.
     np.testing.assert_allclose(foot, (THIGH_LENGTH + SHANK_LENGTH) * towards / np.linalg.norm(towards), atol=1e-9)
+
+
+def test_swing_joint_rates_keep_within_the_joints_velocity_limits_at_a_straight_knee(walk):
+    tick, plan, q0 = walk
+    limit = RobotModel().joint_velocity_limit[0:3]
+    # LF's knee all but straight (its Jacobian nearly singular), its reference moving down at 0.3 m/s.
+    straight = np.array(q0, dtype=float)
+    straight[9] = 1e-3  # LF_KFE
+    outputs, _ = tick.Step(_swinging_lf(plan, straight, -0.3, -0.02), TickMemory())
+    rates = outputs.v_desired[0:3]
+    assert np.all(outputs.joint_mode[0:3] > 0)
+    assert np.all(np.abs(rates) <= limit * (1 + 1e-12)) and np.isclose(np.max(np.abs(rates) / limit), 1.0)
+    # Within reach and away from the straight knee, the rates are the foot's reference velocity through the leg.
+    outputs, _ = tick.Step(_swinging_lf(plan, q0, 0.3, 0.02), TickMemory())
+    model = RobotModel()
+    model.SetState(q0, np.zeros(18))
+    J_leg = model.CalcFootJacobian("LF_FOOT")[:, 6:9]
+    np.testing.assert_allclose(outputs.v_desired[0:3], np.linalg.solve(J_leg, [0.0, 0.0, 0.3]), atol=1e-9)
+    assert np.all(np.abs(outputs.v_desired[0:3]) < limit)
