@@ -909,6 +909,21 @@ def needs_foot_contact(planned, memory, lost_feet):
 
 
 @njit(cache=_CACHE)
+def _late_reference_into(settings, i, late, foot_ref):
+    """A late foot's search for the ground: leg i's reference in foot_ref (36) moved down along the terrain's normal
+    by LATE_FOOT_REACH and further at LATE_FOOT_SEARCH_SPEED for each second `late`, up to LATE_FOOT_MAX_REACH, at
+    rest."""
+    normal = np.empty(3)
+    k = 9 * i
+    terrain_normal_into(settings.terrain_kind, settings.terrain_parameters, foot_ref[k : k + 3], normal)
+    reach = min(LATE_FOOT_REACH + LATE_FOOT_SEARCH_SPEED * late, LATE_FOOT_MAX_REACH)
+    for c in range(3):
+        foot_ref[k + c] -= reach * normal[c]
+        foot_ref[k + 3 + c] = 0.0
+        foot_ref[k + 6 + c] = 0.0
+
+
+@njit(cache=_CACHE)
 def support_into(planned, contact, memory, settings, support, foot_ref, memory_out):
     """Which feet support this tick (support, 0/1 per leg), and the late feet's search for the ground.
 
@@ -919,7 +934,6 @@ def support_into(planned, contact, memory, settings, support, foot_ref, memory_o
     foot that touched down early (early_feet_into). Reads the memory's awaiting, late-time, planned-before and
     landed-early entries and writes the first three into memory_out; foot_ref (36) is modified in place."""
     s = settings
-    normal = np.empty(3)
     for i in range(4):
         planned_support = planned[i] > 0.5
         awaiting = memory[MEM_AWAITING + i] > 0.5 or (planned_support and memory[MEM_PLANNED_BEFORE + i] <= 0.5)
@@ -931,12 +945,7 @@ def support_into(planned, contact, memory, settings, support, foot_ref, memory_o
         memory_out[MEM_PLANNED_BEFORE + i] = 1.0 if planned_support else 0.0
         support[i] = 1 if planned_support and not awaiting else 0
         if awaiting:
-            terrain_normal_into(s.terrain_kind, s.terrain_parameters, foot_ref[9 * i : 9 * i + 3], normal)
-            reach = min(LATE_FOOT_REACH + LATE_FOOT_SEARCH_SPEED * late, LATE_FOOT_MAX_REACH)
-            for c in range(3):
-                foot_ref[9 * i + c] -= reach * normal[c]
-                foot_ref[9 * i + 3 + c] = 0.0
-                foot_ref[9 * i + 6 + c] = 0.0
+            _late_reference_into(s, i, late, foot_ref)
 
 
 @njit(cache=_CACHE)
@@ -979,7 +988,7 @@ def early_feet_into(planned, contact, positions, memory, settings, foot_ref, mem
 def lost_feet_into(contact, positions, memory, settings, support, foot_ref, memory_out):
     """The support feet that have lost the ground (settings.lost_feet), once the feet's positions (4, 3) are known.
 
-    Each support foot is anchored where it is on the first tick it supports. One whose switch is open
+    With the rule on, each support foot is anchored where it is on the first tick it supports. One whose switch is open
     (contact < 0.5) and whose centre has moved farther than LOST_FOOT_DRIFT from its anchor is no longer on the
     ground: it bounced off as it touched down (on RoughWalk a hind foot left the ground 16 ms after its touchdown,
     swung 17 cm forward under the torques meant to load it, and came down with 900 N), or slid off. It is
@@ -987,10 +996,9 @@ def lost_feet_into(contact, positions, memory, settings, support, foot_ref, memo
     controlled, searching for the ground below its foothold, a support foot once its switch closes. Never the last
     support foot. Writes support and foot_ref (36) in place, and the memory's anchors, the late feet's entries and
     the count into memory_out."""
-    s = settings
-    normal = np.empty(3)
+    if not settings.lost_feet:
+        return
     for i in range(4):
-        k = 9 * i
         if support[i] == 0:
             memory_out[MEM_ANCHORED + i] = 0.0
             continue
@@ -998,7 +1006,7 @@ def lost_feet_into(contact, positions, memory, settings, support, foot_ref, memo
             memory_out[MEM_ANCHORED + i] = 1.0
             memory_out[MEM_ANCHORED_AT + 3 * i : MEM_ANCHORED_AT + 3 * i + 3] = positions[i]
             continue
-        if not s.lost_feet or contact[i] >= 0.5 or support.sum() < 2:
+        if contact[i] >= 0.5 or support.sum() < 2:
             continue
         drift = 0.0
         for c in range(3):
@@ -1010,11 +1018,7 @@ def lost_feet_into(contact, positions, memory, settings, support, foot_ref, memo
         memory_out[MEM_AWAITING + i] = 1.0
         memory_out[MEM_LATE_TIME + i] = 0.0
         memory_out[MEM_LOST_FEET] += 1.0
-        terrain_normal_into(s.terrain_kind, s.terrain_parameters, foot_ref[k : k + 3], normal)
-        for c in range(3):
-            foot_ref[k + c] -= LATE_FOOT_REACH * normal[c]
-            foot_ref[k + 3 + c] = 0.0
-            foot_ref[k + 6 + c] = 0.0
+        _late_reference_into(settings, i, 0.0, foot_ref)
 
 
 @njit(cache=_CACHE)
