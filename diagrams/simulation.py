@@ -23,6 +23,7 @@ from hosc.estimation.sensors import SensorModel
 from hosc.estimation.state_estimator import GroundTruthEstimator, StateEstimator
 from hosc.metrics.estimator_metrics import EstimatorFigures
 from hosc.metrics.run_monitor import RunMonitor
+from hosc.metrics.trot_metrics import TrotFigures
 from hosc.metrics.walk_metrics import SwingAccelerationFigures, WalkFigures
 from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.naming import NUM_JOINTS, NUM_VELOCITIES
@@ -32,6 +33,7 @@ from hosc.planning.balance_plan import REFERENCE_PARTS, BalancePlan
 from hosc.planning.base_motion import GRAVITY
 from hosc.planning.footstep_planner import FootstepPlanner
 from hosc.planning.gait import CommandLimits
+from hosc.planning.trot import TrotPlanner
 from hosc.scenario import Scenario
 
 LOG_PERIOD = 0.01  # s, sampling of the logs behind the plots
@@ -191,6 +193,9 @@ class Simulation:
                 metrics.update(figures.swing_accelerations.result())
             metrics["distance_planned_m"] = self.plan.distance_planned()
             metrics.update(self.plan.ReplanStatistics(self.plan.GetMyContextFromRoot(root_context)))
+        if figures.trot is not None:
+            metrics.update(figures.trot.result())
+            metrics.update(self.plan.TrotStatistics(self.plan.GetMyContextFromRoot(root_context)))
         if figures.estimator is not None:
             metrics.update(figures.estimator.result())
         return metrics
@@ -210,7 +215,9 @@ class RunFigures:
         self.ticks, self.tick_inputs = [], []
         self._diagnostics_until = -np.inf
         plan = simulation.plan
-        self.walk = self.swing_accelerations = self.estimator = None
+        self.walk = self.swing_accelerations = self.estimator = self.trot = None
+        if isinstance(plan, TrotPlanner):
+            self.trot = TrotFigures(plan.trot_config)
         if plan is not None and plan.is_walk:
             self.walk = WalkFigures(plan)
             if "qdd_0" in fields:
@@ -238,6 +245,8 @@ class RunFigures:
             self.walk.add(state_times, states, base, feet)
             if self.swing_accelerations is not None:
                 self.swing_accelerations.add(state_times, states, times, data[self._qdd_rows])
+        if self.trot is not None:
+            self.trot.add(state_times, states, simulation.base_reference_log.FindLog(root_context).data())
         if self.estimator is not None:
             self.estimator.add(state_times, states, simulation.estimate_log.FindLog(root_context).data())
 
@@ -362,7 +371,9 @@ def _AddControllerAndPlan(builder, scenario: Scenario, model: RobotModel, q0, te
         reference_model = RobotModel()
         reference_model.SetState(q0, np.zeros(reference_model.nv))
         feet = reference_model.CalcFootPositions()
-        if scenario.plan.kind == "walk":
+        if scenario.plan.kind == "walk" and scenario.gait.kind == "trot":
+            plan = TrotPlanner(config=scenario.gait, base_position=q0[4:7], foot_positions=feet, terrain=terrain)
+        elif scenario.plan.kind == "walk":
             plan = FootstepPlanner(
                 config=scenario.gait,
                 base_position=q0[4:7],

@@ -145,3 +145,23 @@ StemWalk:
   plan: {kind: walk}
   gait: {speed: 0.05, distance: 1.2, swing_duration: 0.5, shift_duration: 0.5, step_height: 0.05, touchdown_depth: 0.0,
          ridge_weight: 20.0, waypoint_rule: own_triangle, stance_friction: 0.5, stance_torque_ratio: 0.9}
+
+# A trot at 0.5 m/s, 10 m on flat ground, on the SEAs and the OC-EKF: the diagonal pairs swing in turn (cycle 0.8 s
+# standing, shorter with the speed; duty factor 0.6), their footholds by the capture-point rule from the estimate,
+# the swing legs position controlled (hybrid, Sec. V), the stance legs by the contact-constrained hierarchy (hqp).
+# On two feet a rotation of the base about their diagonal and a motion of the CoG across it are one degree of
+# freedom, which the feet cannot hold both of: the attitude comes before the position here (the paper's order puts
+# the position first, and a trot in it falls within 1.3 s), and the CoG moves across the diagonal as an inverted
+# pendulum that the next footholds catch. Algorithm 1 (formulation: cascade), which fixes the tasks' accelerations
+# before the contact forces, fell within 8 s.
+Trot:
+  simulation_duration: 25.0
+  terrain: {kind: flat, friction: 0.8, ground_length: 16.0}
+  actuators: sea
+  estimator: ekf
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, formulation: hqp,
+               tasks: [{name: support}, {name: base_orientation, kp: 150.0, kd: 25.0},
+                       {name: base_position, kp: 150.0, kd: 25.0}, {name: swing_foot, kp: 400.0, kd: 40.0},
+                       {name: joint_posture, kp: 20.0, kd: 5.0}]}
+  plan: {kind: walk}
+  gait: {kind: trot, speed: 0.5, distance: 10.0}

@@ -69,6 +69,15 @@ METRICS = {
     " zero: the walk steps in place)",
     "replan_command_limited": "touchdown replans whose velocity_command input was beyond the gait's limits (scaled"
     " onto them)",
+    "trot_distance_m": "how far the trot's base moved in the plane from the first sample to the last [m]",
+    "trot_steady_s": "how long the trot's reference velocity was constant and not zero (steady trotting) [s]",
+    "trot_velocity_rms_error_mps": "over the whole gait cycles of steady trotting: RMS of the base's mean velocity"
+    " over each, along the reference's heading, less the commanded speed [m/s]",
+    "trot_velocity_max_error_mps": "... and the largest of them in magnitude [m/s]",
+    "trot_yaw_drift_rad_per_10m": "how far the heading turned from the commanded turn over steady trotting, per 10 m"
+    " walked [rad]",
+    "trot_shortened_steps": "trot footholds the legs' workspace (gait.trot.max_step) shortened, counted on every"
+    " update that moved one",
     "planned_friction_max": "the most friction (29) needs standing still at any of the plan's way-points",
     "base_pos_swing_mean_abs_error_m": "mean distance of the base from its reference during swings (Fig. 4) [m]",
     "support_margin_min_m": "smallest distance of the CoG's ground projection inside the stance triangle during "

@@ -69,13 +69,17 @@ class TerrainConfig:
     rough_length: float = 1.5
     rough_width: float = 1.2
     rough_seed: int = 0
+    # Length of the level ground along x [m], from x = -2.5 m (the robot starts at the origin): 8 m by default (the
+    # ground of models/scenes/flat_ground.sdf); longer for long walks and trots. Not for the stem.
+    ground_length: float = 8.0
 
     def validate(self, prefix: str = "terrain") -> None:
         check_choice(f"{prefix}.kind", self.kind, TERRAIN_KINDS)
         check_range(f"{prefix}.friction", self.friction, 0.0, 5.0, low_open=True)
         check_range(f"{prefix}.stem_radius", self.stem_radius, 0.2, 5.0)
-        # The terrain lies on the 8 m x 4 m ground (models/scenes/flat_ground.sdf, x in [-2.5, 5.5]).
+        # The terrain lies on the ground_length x 4 m ground (x in [-2.5, ground_length - 2.5]; 8 m by default).
         check_range(f"{prefix}.start", self.start, 0.4, 3.0)
+        check_range(f"{prefix}.ground_length", self.ground_length, 8.0, 100.0)
         check_range(f"{prefix}.direction_deg", self.direction_deg, -180.0, 180.0)
         # The feet's friction cones must hold the robot standing on a ramp: tan(slope) < mu.
         check_range(f"{prefix}.slope_deg", self.slope_deg, 0.0, 30.0)
@@ -102,9 +106,18 @@ class TerrainConfig:
 _SCENE_FILES = {"flat": "flat_ground.sdf", "stem": "tree_stem.sdf"}
 _UP = np.array([0.0, 0.0, 1.0])
 _UPS = np.tile(_UP, (8, 1))
-# The level ground of flat_ground.sdf (centre and half sizes), under every box terrain.
-_GROUND_CENTRE = np.array([1.5, 0.0, -0.1])
-_GROUND_HALF = np.array([4.0, 2.0, 0.1])
+# The level ground of flat_ground.sdf, under every box terrain: where it starts along x, and its half width and
+# thickness [m] (its length is terrain.ground_length).
+_GROUND_START = -2.5
+_GROUND_HALF_WIDTH, _GROUND_HALF_THICKNESS = 2.0, 0.1
+
+
+def _ground(config: TerrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The level ground's box: centre and half sizes [m]."""
+    half = np.array([config.ground_length / 2, _GROUND_HALF_WIDTH, _GROUND_HALF_THICKNESS])
+    return np.array([_GROUND_START + half[0], 0.0, -_GROUND_HALF_THICKNESS]), half
+
+
 _DEPTH = 0.2  # how far the boxes reach below their tops [m], into the ground
 # Points on a circle (and half-way to it) at which clear_of_edges looks for another face: 16 around a margin of 4 cm
 # are 1.6 cm apart, about a foot's diameter (3 cm).
@@ -128,10 +141,11 @@ def _yaw_pitch(yaw: float, pitch: float) -> np.ndarray:
 
 def _boxes(config: TerrainConfig) -> list[Box]:
     """The boxes of a slope, steps or rough terrain, the level ground first."""
-    boxes = [Box(_GROUND_CENTRE.copy(), np.eye(3), _GROUND_HALF.copy(), 0)]
+    centre, half = _ground(config)
+    boxes = [Box(centre, np.eye(3), half, 0)]
     yaw = math.radians(config.direction_deg)
     along = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    s0, width = config.start, 2 * _GROUND_HALF[1]
+    s0, width = config.start, 2 * _GROUND_HALF_WIDTH
     if config.kind == "slope":
         theta, length, top = math.radians(config.slope_deg), config.ramp_length, config.top_length
         height = length * math.tan(theta)
@@ -411,6 +425,12 @@ class Terrain:
             stem.find("pose").text = f"1.5 0 {-self.radius!r} 0 1.5707963267948966 0"
             for radius in stem.iter("radius"):
                 radius.text = repr(self.radius)
+        elif self.kind == "flat":
+            ground = root.find("./model/link[@name='ground']")
+            centre, half = _ground(self.config)
+            ground.find("pose").text = " ".join(repr(float(v)) for v in (*centre, 0.0, 0.0, 0.0))
+            for element in (ground.find("visual"), ground.find("collision")):
+                element.find("./geometry/box/size").text = " ".join(repr(float(2 * h)) for h in half)
         elif self.boxes:
             # The ground link is the template of every box's: its geometry, material and contact properties.
             model = root.find("./model")

@@ -106,6 +106,36 @@ class PlanConfig:
                 check_range(f"{prefix}.shift_targets[{i}][{k}]", value, -0.25, 0.25)
 
 
+def DeclareReferenceOutputs(system: LeafSystem, calc):
+    """Declares a planner's output ports: its four parts and `references`, all four end to end, each a slice of one
+    cache entry computed by calc(context, value) once per time and state (the controller reads all four every tick,
+    and each evaluation in Python costs several microseconds on its own). Returns the cache entry."""
+    references = system.DeclareCacheEntry(
+        description="references",
+        value_producer=ValueProducer(allocate=AbstractValue.Make(np.zeros(REFERENCES_SIZE)).Clone, calc=calc),
+        prerequisites_of_calc={system.time_ticket(), system.all_state_ticket()},
+    )
+    for name, size, part in (
+        ("support_state", SUPPORT_STATE_SIZE, _SUPPORT),
+        ("base_references", BASE_REFERENCE_SIZE, _BASE),
+        ("load_transition", LOAD_TRANSITION_SIZE, _TRANSITION),
+        ("swing_foot_references", SWING_FOOT_REFERENCE_SIZE, _FEET),
+    ):
+        system.DeclareVectorOutputPort(
+            name,
+            size,
+            lambda context, output, part=part: output.SetFromVector(references.Eval(context)[part]),
+            prerequisites_of_calc={references.ticket()},
+        )
+    system.DeclareVectorOutputPort(
+        "references",
+        REFERENCES_SIZE,
+        lambda context, output: output.SetFromVector(references.Eval(context)),
+        prerequisites_of_calc={references.ticket()},
+    )
+    return references
+
+
 def lifted_legs(entry: str) -> tuple[int, ...]:
     """The leg indices (into LEGS, in order) of a lift_legs entry: a leg, or legs joined by "+"."""
     return tuple(sorted(LEGS.index(leg) for leg in str(entry).split("+")))
@@ -203,31 +233,7 @@ class BalancePlan(LeafSystem):
         self._segment_ends = [segment.t1 for segment in self.segments]
         # The four outputs are slices of one cache entry, computed once per time and state: the controller reads
         # all four every tick, and each evaluation in Python costs several microseconds on its own.
-        self._references = self.DeclareCacheEntry(
-            description="references",
-            value_producer=ValueProducer(
-                allocate=AbstractValue.Make(np.zeros(REFERENCES_SIZE)).Clone, calc=self._CalcReferences
-            ),
-            prerequisites_of_calc={self.time_ticket(), self.all_state_ticket()},
-        )
-        for name, size, part in (
-            ("support_state", SUPPORT_STATE_SIZE, _SUPPORT),
-            ("base_references", BASE_REFERENCE_SIZE, _BASE),
-            ("load_transition", LOAD_TRANSITION_SIZE, _TRANSITION),
-            ("swing_foot_references", SWING_FOOT_REFERENCE_SIZE, _FEET),
-        ):
-            self.DeclareVectorOutputPort(
-                name,
-                size,
-                lambda context, output, part=part: self._CalcPart(context, output, part),
-                prerequisites_of_calc={self._references.ticket()},
-            )
-        self.DeclareVectorOutputPort(
-            "references",
-            REFERENCES_SIZE,
-            lambda context, output: output.SetFromVector(self._references.Eval(context)),
-            prerequisites_of_calc={self._references.ticket()},
-        )
+        self._references = DeclareReferenceOutputs(self, self._CalcReferences)
 
     def _make_segments(self) -> list[Segment]:
         c = self._config
@@ -295,9 +301,6 @@ class BalancePlan(LeafSystem):
 
     def _CalcReferences(self, context, value):
         value.set_value(self.references_at(context))
-
-    def _CalcPart(self, context, output, part: slice):
-        output.SetFromVector(self._references.Eval(context)[part])
 
     def base_reference_at(self, t: float) -> np.ndarray:
         segment = self.segment_at(t)

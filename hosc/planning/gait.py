@@ -13,11 +13,17 @@ import math
 import numpy as np
 
 from hosc.model.naming import LEGS
+from hosc.planning.trot import TROT_COMMAND_LIMITS, TrotConfig
 from hosc.validation import check_choice, check_range
 
 
 @dc.dataclass
 class GaitConfig:
+    # `walk`: the static walk of Sec. VII-A (hosc/planning/walk_plan.py), `trot`: the diagonal pairs in turn
+    # (hosc/planning/trot.py, with the settings of `trot`; of the fields below it reads settle_duration, speed,
+    # lateral_speed, yaw_rate and distance).
+    kind: str = "walk"
+    trot: TrotConfig = dc.field(default_factory=TrotConfig)
     # The static walk (plan.kind: walk; hosc/planning/walk_plan.py). Time on four feet before the first step [s].
     settle_duration: float = 0.5
     # Duration of one leg's swing [s] (t_step of Sec. VII-A) and of the four-leg shift before it [s].
@@ -106,6 +112,17 @@ class GaitConfig:
     stance_torque_ratio: float = 0.0
 
     def validate(self, prefix: str = "gait") -> None:
+        check_choice(f"{prefix}.kind", self.kind, GAIT_KINDS)
+        if self.kind == "trot":
+            self.trot.validate(f"{prefix}.trot")
+            check_range(f"{prefix}.settle_duration", self.settle_duration, 0.0, 100.0)
+            for i, (field, value) in enumerate((("speed", self.speed), ("lateral_speed", self.lateral_speed))):
+                limit = float(TROT_COMMAND_LIMITS[i])
+                check_range(f"{prefix}.{field}", value, -limit, limit)
+            limit = float(TROT_COMMAND_LIMITS[2])
+            check_range(f"{prefix}.yaw_rate", self.yaw_rate, -limit, limit)
+            check_range(f"{prefix}.distance", self.distance, 0.0, 100.0)
+            return
         check_range(f"{prefix}.swing_duration", self.swing_duration, 0.0, 5.0, low_open=True)
         check_range(f"{prefix}.shift_duration", self.shift_duration, 0.0, 5.0, low_open=True)
         check_range(f"{prefix}.settle_duration", self.settle_duration, 0.0, 100.0)
@@ -178,6 +195,8 @@ class GaitConfig:
 
 
 FOOTFALL_ORDER = ("LH", "LF", "RH", "RF")
+
+GAIT_KINDS = ("walk", "trot")
 
 
 BASE_MOTIONS = ("stop_and_go", "continuous")

@@ -593,6 +593,7 @@ def test_the_solvers_experiment_writes_its_table_and_plot_and_results_md_adds_it
     from hosc.experiments.common import MIN_TRIALS_OVER_SEEDS, Sweep
     from hosc.experiments.report import WriteResultsDoc
     from hosc.experiments.runner import RunExperiment
+    from hosc.experiments.solvers import WalkingScenarios
 
     for module in ("robustness", "solvers"):
         monkeypatch.setattr(f"hosc.experiments.{module}.ScenarioText", lambda name, override: name)
@@ -606,7 +607,7 @@ def test_the_solvers_experiment_writes_its_table_and_plot_and_results_md_adds_it
 
     sweep = RecordedSweep(seeds=2)
     RunExperiment("solvers", str(tmp_path / "solvers"), sweep)
-    assert len(sweep.keys) == 2 * (7 + 4 + 3 * 2 + 1)
+    assert len(sweep.keys) == 2 * (len(WalkingScenarios()) + 4 + 3 * 2 + 1)
     written = _strict_load(tmp_path / "solvers" / "results.json")
     assert written["experiment"] == "solvers"
     campaign = written["metrics"]["summary"]["campaign_RoughWalk"]

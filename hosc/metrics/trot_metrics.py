@@ -1,0 +1,93 @@
+"""The trot's figures of hosc's metrics (docs/reference.md), from a run's state log and the trot's base references.
+
+Steady trotting is where the base's reference velocity is constant (the command reached, before the ramp down):
+its velocity tracking is the distance the base covers in each whole gait cycle of it against the command, in the
+reference's heading (a trot's base sways within a cycle, so its instantaneous velocity is no measure of it), and its
+yaw drift is how far the heading turns from the commanded turn, per 10 m walked.
+"""
+
+import numpy as np
+
+from hosc.planning.trot import TrotConfig
+
+# How constant the reference velocity is over steady trotting [m/s, rad/s]: a ramp's step is acceleration x 2.5 ms.
+_STEADY = 1e-9
+
+
+class TrotFigures:
+    """TrotMetrics over a run whose logs arrive in consecutive pieces (add), each starting where the last one ended."""
+
+    def __init__(self, trot: TrotConfig):
+        self._trot = trot
+        self._until = -np.inf
+        # Per-sample values, one array per piece: time, x, y, heading (unwrapped), reference vx, vy, yaw rate.
+        self._pieces = []
+        self._last_raw = self._last_heading = None
+
+    def add(self, times: np.ndarray, states: np.ndarray, base_references: np.ndarray) -> None:
+        """The next piece of the state log (samples x [q; v] columns) and the base references logged with it (19 x
+        samples)."""
+        new = np.flatnonzero(times > self._until)
+        if not len(new):
+            return
+        w, qx, qy, qz = states[0:4, new]
+        raw = np.arctan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        if self._last_raw is None:
+            heading = np.unwrap(raw)
+        else:
+            heading = np.unwrap(np.concatenate([[self._last_raw], raw]))[1:] - self._last_raw + self._last_heading
+        self._last_raw, self._last_heading = raw[-1], heading[-1]
+        self._pieces.append(
+            np.vstack([times[new], states[4, new], states[5, new], heading, base_references[[3, 4, 15]][:, new]])
+        )
+        self._until = float(times[new[-1]])
+
+    def result(self) -> dict:
+        data = np.hstack(self._pieces) if self._pieces else np.zeros((7, 0))
+        t, x, y, heading, vx, vy, yaw_rate = data
+        metrics = {
+            "trot_distance_m": float(np.hypot(x[-1] - x[0], y[-1] - y[0])) if len(t) else 0.0,
+            "trot_steady_s": 0.0,
+            "trot_velocity_rms_error_mps": None,
+            "trot_velocity_max_error_mps": None,
+            "trot_yaw_drift_rad_per_10m": None,
+        }
+        # The longest stretch of samples with the same nonzero reference velocity.
+        moving = np.hypot(vx, vy) > 0.0
+        same = np.r_[False, (np.abs(np.diff(vx)) < _STEADY) & (np.abs(np.diff(vy)) < _STEADY)]
+        same &= np.r_[False, np.abs(np.diff(yaw_rate)) < _STEADY] & moving
+        best, start = (0, 0), None
+        for k in range(len(t)):
+            if same[k] and start is None:
+                start = k - 1
+            if (not same[k] or k == len(t) - 1) and start is not None:
+                end = k if same[k] else k - 1
+                if t[end] - t[start] > t[best[1]] - t[best[0]]:
+                    best = (start, end)
+                start = None
+        a, b = best
+        if b <= a:
+            return metrics
+        speed = float(np.hypot(vx[a], vy[a]))
+        cycle = self._trot.cycle_at(speed)
+        metrics["trot_steady_s"] = float(t[b] - t[a])
+        cycles = int((t[b] - t[a]) // cycle)
+        if cycles < 1:
+            return metrics
+        errors = []
+        for k in range(cycles):
+            i = a + int(np.searchsorted(t[a : b + 1], t[a] + k * cycle))
+            j = a + int(np.searchsorted(t[a : b + 1], t[a] + (k + 1) * cycle))
+            j = min(j, b)
+            # The base's mean velocity over the cycle, against the reference's, along the reference's heading.
+            mean = np.array([x[j] - x[i], y[j] - y[i]]) / (t[j] - t[i])
+            direction = np.array([vx[i], vy[i]]) / speed
+            errors.append(float(direction @ mean - speed))
+        errors = np.array(errors)
+        metrics["trot_velocity_rms_error_mps"] = float(np.sqrt(np.mean(errors**2)))
+        metrics["trot_velocity_max_error_mps"] = float(np.abs(errors).max())
+        walked = float(np.hypot(x[b] - x[a], y[b] - y[a]))
+        if walked > 0:
+            turned = heading[b] - heading[a] - float(yaw_rate[a]) * (t[b] - t[a])
+            metrics["trot_yaw_drift_rad_per_10m"] = float(abs(turned) / walked * 10.0)
+        return metrics

@@ -1,0 +1,344 @@
+"""A trot under the hybrid operational space controller: the diagonal pairs LF+RH and RF+LH swing in turn, their
+footholds set by an inverted-pendulum (capture-point) rule from the estimate, the base driven by the velocity
+command.
+
+- Contact schedule: a cycle is a swing of LF+RH, a four-foot transition, a swing of RF+LH and a transition. Each
+  foot supports for `duty_factor` of the cycle; the transitions, (duty_factor - 1/2) of a cycle each, are the load
+  transitions of Eq. (33): the pair that just landed is loaded while the next one is unloaded, both legs of a pair
+  together. The cycle time shrinks linearly with the commanded speed, from `cycle_time` standing to
+  `fast_cycle_time` at `fast_speed` (StarlETH's trot: 0.8 s and 0.47 s at 0.8 m/s).
+- Footholds: r_F = r_hip + v_des T_stance / 2 + k (v - v_des) sqrt(h / g), with r_hip the hip's position where
+  the base will be at touchdown, v_des the commanded and v the estimated horizontal velocity of the base, h its
+  height and k `capture_gain`: the foot lands where the base's linear inverted pendulum comes to the commanded
+  velocity. The rule is evaluated on every update of the first `retarget_until` of the swing, then held; a step
+  longer than `max_step` from the hip is shortened to it (the legs' workspace) and counted.
+- Base: its horizontal reference moves with the commanded velocity (ramped at `acceleration`), kept within
+  `max_position_error` of the estimated base so that a push does not wind up its position error; its height is
+  the stance's, its attitude level and turning with the commanded yaw rate. No static-stability constraint.
+- Start and stop: after `gait.settle_duration` on four feet the pairs start stepping in place and the speed ramps
+  up; once the commanded distance is covered (less what the ramp down covers) the speed ramps down to zero, and
+  the trot ends with a transition that loads the last pair and a stand on four feet.
+
+The swing trajectory is the static walk's (hosc.planning.trajectories.SwingTrajectory), retargeted as the
+foothold moves.
+"""
+
+import dataclasses as dc
+import math
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from hosc.linalg import rotation_from_wxyz
+from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
+from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
+from hosc.model.starleth import FOOT_RADIUS
+from hosc.model.terrain import Terrain
+from hosc.planning.balance_plan import DeclareReferenceOutputs
+from hosc.planning.reference_kernels import BASE_START, FEET_START, REFERENCES_SIZE, SUPPORT_START, TRANSITION_START
+from hosc.planning.references import (
+    BASE_REFERENCE_SIZE,
+    LOAD_TRANSITION_SIZE,
+    SUPPORT_STATE_SIZE,
+    SWING_FOOT_REFERENCE_SIZE,
+    load_transition,
+)
+from hosc.planning.trajectories import AttitudeReference, PlanarRotation, SwingTrajectory
+from hosc.validation import check_range
+
+GRAVITY = 9.81
+
+# The diagonal pairs, as indices into LEGS, in the order they swing.
+PAIRS = (tuple(sorted(LEGS.index(leg) for leg in ("LF", "RH"))), tuple(sorted(LEGS.index(leg) for leg in ("RF", "LH"))))
+
+# Phases of the trot (the first entry of its state).
+SETTLE, TRANSITION, SWING, STAND = 0, 1, 2, 3
+
+# The largest forward and lateral speed [m/s] and yaw rate [rad/s] a trot is commanded (StarlETH trotted at up to
+# 0.7 m/s).
+TROT_COMMAND_LIMITS = np.array([0.8, 0.3, 1.0])
+
+UPDATE_PERIOD = 0.0025  # s: the controller's period; the planner reads the estimate and moves its phases this often
+
+
+@dc.dataclass
+class TrotConfig:
+    # Cycle time [s] standing and at fast_speed [m/s], linear in the commanded speed in between (StarlETH's trot:
+    # 0.8 s standing, 0.47 s at 0.8 m/s).
+    cycle_time: float = 0.8
+    fast_cycle_time: float = 0.47
+    fast_speed: float = 0.8
+    # Share of the cycle each foot supports: above 1/2, the four-foot transitions between the swings (in which
+    # Eq. (33) moves the load from one pair to the other) last (duty_factor - 1/2) of a cycle each.
+    duty_factor: float = 0.6
+    # Swing clearance [m] and how far below the foothold the swing ends [m].
+    step_height: float = 0.05
+    touchdown_depth: float = 0.01
+    # k of the capture-point foothold rule, and the share of the swing over which the foothold follows it.
+    capture_gain: float = 1.1
+    retarget_until: float = 0.7
+    # The longest horizontal step [m] from the hip where the base will be at touchdown (the legs' workspace).
+    max_step: float = 0.15
+    # How fast the base's commanded velocity follows the command [m/s^2].
+    acceleration: float = 0.5
+    # How far [m] the base's horizontal reference may lead or lag the estimated base.
+    max_position_error: float = 0.05
+
+    def validate(self, prefix: str = "gait.trot") -> None:
+        check_range(f"{prefix}.cycle_time", self.cycle_time, 0.2, 2.0)
+        check_range(f"{prefix}.fast_cycle_time", self.fast_cycle_time, 0.2, 2.0)
+        check_range(f"{prefix}.fast_speed", self.fast_speed, 0.0, 2.0, low_open=True)
+        check_range(f"{prefix}.duty_factor", self.duty_factor, 0.5, 0.9, low_open=True)
+        check_range(f"{prefix}.step_height", self.step_height, 0.0, 0.2)
+        check_range(f"{prefix}.touchdown_depth", self.touchdown_depth, 0.0, 0.05)
+        check_range(f"{prefix}.capture_gain", self.capture_gain, 0.0, 3.0)
+        check_range(f"{prefix}.retarget_until", self.retarget_until, 0.0, 1.0)
+        check_range(f"{prefix}.max_step", self.max_step, 0.0, 0.3)
+        check_range(f"{prefix}.acceleration", self.acceleration, 0.0, 10.0, low_open=True)
+        check_range(f"{prefix}.max_position_error", self.max_position_error, 0.0, 0.5)
+
+    def cycle_at(self, speed: float) -> float:
+        """The cycle time [s] at a commanded speed [m/s]."""
+        share = min(abs(speed) / self.fast_speed, 1.0)
+        return self.cycle_time + share * (self.fast_cycle_time - self.cycle_time)
+
+
+# The trot's discrete state, by field: (offset, size).
+_FIELDS = {}
+for _name, _size in (
+    ("phase", 1),  # SETTLE, TRANSITION, SWING or STAND
+    ("pair", 1),  # the pair that swings in this swing, or next after this transition
+    ("landed", 1),  # in a transition: the pair that landed just before it (-1: none)
+    ("t0", 1),
+    ("t1", 1),
+    ("base", 4),  # the base reference: x, y, z [m], yaw [rad]
+    ("velocity", 3),  # the commanded velocity in effect: forward, lateral [m/s] (along the heading), yaw rate
+    ("travelled", 1),  # the distance the commanded velocity has covered [m]
+    ("stopping", 1),
+    ("feet", 12),  # the feet at rest (the support feet where they landed, the swing feet where they lifted off)
+    ("targets", 12),  # the swing feet's footholds
+    ("shortened", 1),  # steps the workspace shortened
+):
+    _FIELDS[_name] = (sum(size for _, size in _FIELDS.values()), _size)
+STATE_SIZE = sum(size for _, size in _FIELDS.values())
+
+
+def _slice(name: str) -> slice:
+    offset, size = _FIELDS[name]
+    return slice(offset, offset + size)
+
+
+class TrotPlanner(LeafSystem):
+    """Support state, base and swing-foot references and load transitions of a trot.
+
+    .. pydrake_system::
+
+        name: TrotPlanner
+        input_ports:
+        - state
+        - velocity_command
+        output_ports:
+        - support_state
+        - base_references
+        - swing_foot_references
+        - load_transition
+        - references
+
+    `state` is the controller's [q; v] (estimated or true), read on every update for the footholds;
+    `velocity_command` (forward, lateral [m/s], yaw rate [rad/s], along the base's heading) is followed at
+    `trot.acceleration`; unconnected, the gait's speed, lateral_speed and yaw_rate.
+    """
+
+    is_walk = False
+
+    def __init__(self, *, config, base_position: np.ndarray, foot_positions: np.ndarray, terrain: Terrain):
+        """config: the gait (GaitConfig; its trot, speed, lateral_speed, yaw_rate, distance, settle_duration)."""
+        super().__init__()
+        self._gait, self._trot, self._terrain = config, config.trot, terrain
+        feet = np.asarray(foot_positions, dtype=float).reshape(len(LEGS), 3)
+        self._hips = np.array([hip_position_in_base(leg) for leg in LEGS])
+        ground = np.mean([terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[0][2] for f in feet])
+        self._height = float(base_position[2] - ground)
+        initial = np.zeros(STATE_SIZE)
+        initial[_slice("phase")] = SETTLE
+        initial[_slice("landed")] = -1
+        initial[_slice("t1")] = config.settle_duration
+        initial[_slice("base")] = [*base_position, 0.0]
+        initial[_slice("feet")] = feet.ravel()
+        initial[_slice("targets")] = feet.ravel()
+        self._trot_state = self.DeclareDiscreteState(initial)
+        self._state = self.DeclareVectorInputPort("state", NUM_POSITIONS + NUM_VELOCITIES)
+        self._command = self.DeclareVectorInputPort("velocity_command", 3)
+        self.DeclarePeriodicDiscreteUpdateEvent(UPDATE_PERIOD, 0.0, self._Update)
+        DeclareReferenceOutputs(self, self._CalcReferences)
+
+    # --- what the run asks of a plan -------------------------------------------------------------------------------
+
+    @property
+    def trot_config(self) -> TrotConfig:
+        return self._trot
+
+    def duration(self) -> float:
+        """The trot ends when its distance is covered: no fixed duration."""
+        return math.inf
+
+    def TrotStatistics(self, context) -> dict:
+        s = context.get_discrete_state(self._trot_state).value()
+        return {"trot_shortened_steps": int(s[_slice("shortened")][0])}
+
+    # --- the command --------------------------------------------------------------------------------------------------
+
+    def _commanded(self, context) -> np.ndarray:
+        g = self._gait
+        if not self._command.HasValue(context):
+            return np.array([g.speed, g.lateral_speed, g.yaw_rate])
+        command = np.array(self._command.Eval(context), dtype=float)
+        if not np.all(np.isfinite(command)):
+            return np.zeros(3)
+        return np.clip(command, -TROT_COMMAND_LIMITS, TROT_COMMAND_LIMITS)
+
+    # --- the update ---------------------------------------------------------------------------------------------------
+
+    def _measured(self, context):
+        x = self._state.Eval(context)
+        R = rotation_from_wxyz(x[0:4])
+        feet_B, _ = feet_positions_and_jacobians_in_base(x[7:NUM_POSITIONS])
+        return x[4:7], R, x[4:7] + feet_B @ R.T, x[NUM_POSITIONS + 3 : NUM_POSITIONS + 6]
+
+    def _Update(self, context, discrete_state):
+        t = context.get_time()
+        s = context.get_discrete_state(self._trot_state).value().copy()
+        trot, dt = self._trot, UPDATE_PERIOD
+        base, R, feet, base_velocity = self._measured(context)
+        yaw = s[_slice("base")][3]
+        velocity = s[_slice("velocity")]
+        # The commanded velocity in effect ramps towards the command (towards zero once the distance is covered).
+        target = np.zeros(3) if s[_slice("stopping")][0] else self._commanded(context)
+        if s[_slice("phase")][0] in (SETTLE, STAND):
+            target = np.zeros(3)
+        step = trot.acceleration * dt
+        velocity[:2] += np.clip(target[:2] - velocity[:2], -step, step)
+        velocity[2] += np.clip(target[2] - velocity[2], -4 * step, 4 * step)
+        speed = math.hypot(velocity[0], velocity[1])
+        # The base reference moves with it, within max_position_error of the estimate.
+        planar = PlanarRotation(yaw) @ velocity[:2]
+        position = s[_slice("base")][:2] + planar * dt
+        lead = position - base[:2]
+        if np.linalg.norm(lead) > trot.max_position_error:
+            position = base[:2] + lead * (trot.max_position_error / np.linalg.norm(lead))
+        s[_slice("base")][:2] = position
+        s[_slice("base")][3] = yaw + velocity[2] * dt
+        s[_slice("travelled")] += speed * dt
+        stopping_distance = speed * speed / (2 * trot.acceleration)
+        if self._gait.distance > 0 and s[_slice("travelled")][0] + stopping_distance >= self._gait.distance:
+            s[_slice("stopping")] = 1.0
+        # The phases.
+        phase, pair = int(s[_slice("phase")][0]), int(s[_slice("pair")][0])
+        if t >= s[_slice("t1")][0] - 1e-9 and phase != STAND:
+            cycle = trot.cycle_at(speed)
+            transition = (trot.duty_factor - 0.5) * cycle
+            if phase == SWING:
+                # Touchdown: the pair's feet are at rest where they landed.
+                s[_slice("feet")].reshape(4, 3)[list(PAIRS[pair])] = feet[list(PAIRS[pair])]
+                s[_slice("landed")] = pair
+                pair = 1 - pair
+                s[_slice("pair")] = pair
+                ended = s[_slice("stopping")][0] and speed < 1e-6 and abs(velocity[2]) < 1e-6
+                self._begin(s, TRANSITION, t, transition)
+                if ended:
+                    s[_slice("pair")] = -1
+            elif phase == TRANSITION and s[_slice("pair")][0] < 0:
+                self._begin(s, STAND, t, math.inf)
+            elif phase in (SETTLE, TRANSITION):
+                if phase == SETTLE:
+                    self._begin(s, TRANSITION, t, transition)
+                    s[_slice("landed")] = -1
+                else:
+                    # Lift-off: the pair's swings start where its feet are.
+                    s[_slice("feet")].reshape(4, 3)[list(PAIRS[pair])] = feet[list(PAIRS[pair])]
+                    self._begin(s, SWING, t, (1.0 - trot.duty_factor) * cycle)
+        # The footholds of the swinging pair, by the capture-point rule, for the first retarget_until of the swing.
+        if int(s[_slice("phase")][0]) == SWING:
+            t0, t1 = s[_slice("t0")][0], s[_slice("t1")][0]
+            if (t - t0) <= trot.retarget_until * (t1 - t0) + 1e-9:
+                self._retarget(s, base, R, base_velocity, planar, t1 - t, t1 - t0)
+        discrete_state.set_value(self._trot_state, s)
+
+    @staticmethod
+    def _begin(s, phase, t, duration):
+        s[_slice("phase")] = phase
+        s[_slice("t0")] = t
+        s[_slice("t1")] = t + duration
+
+    def _retarget(self, s, base, R, base_velocity, planar_command, remaining, swing_duration):
+        trot = self._trot
+        pair = PAIRS[int(s[_slice("pair")][0])]
+        yaw = s[_slice("base")][3]
+        heading = PlanarRotation(yaw)
+        stance = trot.duty_factor * trot.cycle_at(float(np.linalg.norm(planar_command)))
+        feedback = trot.capture_gain * (base_velocity[:2] - planar_command) * math.sqrt(self._height / GRAVITY)
+        targets = s[_slice("targets")].reshape(4, 3)
+        for leg in pair:
+            hip = base[:2] + heading @ self._hips[leg][:2] + planar_command * remaining
+            offset = planar_command * stance / 2 + feedback
+            if np.linalg.norm(offset) > trot.max_step:
+                offset *= trot.max_step / np.linalg.norm(offset)
+                s[_slice("shortened")] += 1
+            x, y = hip + offset
+            centre, _, _ = self._terrain.sphere_resting_point(x, y, FOOT_RADIUS)
+            targets[leg] = centre
+
+    # --- the references -----------------------------------------------------------------------------------------------
+
+    def _CalcReferences(self, context, value):
+        value.set_value(self.references_at(context))
+
+    def references_at(self, context) -> np.ndarray:
+        """[support_state; base_references; swing_foot_references; load_transition] in this context."""
+        t = context.get_time()
+        s = context.get_discrete_state(self._trot_state).value()
+        trot = self._trot
+        out = np.zeros(REFERENCES_SIZE)
+        phase, pair = int(s[_slice("phase")][0]), int(s[_slice("pair")][0])
+        support = np.ones(SUPPORT_STATE_SIZE)
+        feet_ref = np.zeros(SWING_FOOT_REFERENCE_SIZE)
+        layout = feet_ref.reshape(len(LEGS), 9)
+        layout[:, 0:3] = s[_slice("feet")].reshape(4, 3)
+        if phase == SWING:
+            t0, t1 = s[_slice("t0")][0], s[_slice("t1")][0]
+            for leg in PAIRS[pair]:
+                support[leg] = 0.0
+                p, v, a = SwingTrajectory(
+                    t - t0,
+                    t1 - t0,
+                    s[_slice("feet")].reshape(4, 3)[leg],
+                    s[_slice("targets")].reshape(4, 3)[leg],
+                    trot.step_height,
+                    trot.touchdown_depth,
+                )
+                layout[leg, 0:3], layout[leg, 3:6], layout[leg, 6:9] = p, v, a
+        x, y, z, yaw = s[_slice("base")]
+        forward, lateral, yaw_rate = s[_slice("velocity")]
+        velocity = np.zeros(3)
+        velocity[:2] = PlanarRotation(yaw) @ np.array([forward, lateral])
+        base = np.zeros(BASE_REFERENCE_SIZE)
+        base[0:3] = x, y, z
+        base[3:6] = velocity
+        base[9:13], base[13:16], base[16:19] = AttitudeReference((yaw, yaw_rate, 0.0), (0.0, 0.0, 0.0))
+        transition = load_transition()
+        if phase == TRANSITION:
+            t0, t1 = s[_slice("t0")][0], s[_slice("t1")][0]
+            landed = int(s[_slice("landed")][0])
+            fraction = min(max((t - t0) / (t1 - t0), 0.0), 1.0)
+            transition = load_transition(
+                base[0:3],
+                base[0:3],
+                PAIRS[landed] if landed >= 0 else (),
+                PAIRS[pair] if pair >= 0 else (),
+                fraction,
+            )
+        out[SUPPORT_START : SUPPORT_START + SUPPORT_STATE_SIZE] = support
+        out[BASE_START : BASE_START + BASE_REFERENCE_SIZE] = base
+        out[FEET_START : FEET_START + SWING_FOOT_REFERENCE_SIZE] = feet_ref
+        out[TRANSITION_START : TRANSITION_START + LOAD_TRANSITION_SIZE] = transition
+        return out

@@ -1,0 +1,25 @@
+"""The trot: Trot on the SEAs and the OC-EKF walks its 10 m at the commanded speed, level, its feet holding."""
+
+import pytest
+from conftest import walk as _walk
+
+# Closed-loop simulations: deselect with -m 'not slow'.
+pytestmark = pytest.mark.slow
+
+
+def test_trot_walks_its_ten_metres_at_half_a_metre_per_second_on_the_estimate():
+    scenario, simulation, metrics = _walk("Trot", "{}")
+    assert scenario.estimator == "ekf" and scenario.actuators == "sea" and scenario.controller.mode == "hybrid"
+    assert metrics["fell"] is False
+    # It covers the commanded distance (its reference stops there; the base within a foot radius of it) ...
+    assert metrics["trot_distance_m"] == pytest.approx(scenario.gait.distance, abs=0.015)
+    # ... trotting steadily for most of it, at the commanded speed: over whole gait cycles within 0.05 m/s RMS and
+    # its heading within 0.05 rad per 10 m of the commanded one (StarlETH's trot, a dynamic gait's usual bounds).
+    assert metrics["trot_steady_s"] > 0.8 * scenario.gait.distance / scenario.gait.speed
+    assert metrics["trot_velocity_rms_error_mps"] <= 0.05
+    assert metrics["trot_yaw_drift_rad_per_10m"] <= 0.05
+    # The stance feet hold: under 1 cm of slip in any stance, the body within a few degrees of level.
+    assert metrics["foot_slip_max_m"] < 0.01
+    assert metrics["roll_max_deg"] < 5.0 and metrics["pitch_max_deg"] < 5.0
+    assert metrics["torque_saturated_ticks"] == 0
+    assert metrics["hqp_relaxed_ticks"] == 0
