@@ -165,3 +165,31 @@ Trot:
                        {name: joint_posture, kp: 20.0, kd: 5.0}]}
   plan: {kind: walk}
   gait: {kind: trot, speed: 0.5, distance: 10.0}
+
+# Trot's gait at 0.7 m/s (StarlETH's fastest trot), 10 m.
+TrotFast:
+  simulation_duration: 20.0
+  terrain: {kind: flat, friction: 0.8, ground_length: 16.0}
+  actuators: sea
+  estimator: ekf
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, formulation: hqp,
+               tasks: [{name: support}, {name: base_orientation, kp: 150.0, kd: 25.0},
+                       {name: base_position, kp: 150.0, kd: 25.0}, {name: swing_foot, kp: 400.0, kd: 40.0},
+                       {name: joint_posture, kp: 20.0, kd: 5.0}]}
+  plan: {kind: walk}
+  gait: {kind: trot, speed: 0.7, distance: 10.0}
+
+# Trot's gait around a circle of 1 m radius: 0.3 m/s and 0.3 rad/s to the left, once round (6.3 m), from 1.2 m to
+# the right of the ground's centre line.
+TrotTurn:
+  simulation_duration: 27.0
+  terrain: {kind: flat, friction: 0.8}
+  initial_state: {base_xy: [0.0, -1.2]}
+  actuators: sea
+  estimator: ekf
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, formulation: hqp,
+               tasks: [{name: support}, {name: base_orientation, kp: 150.0, kd: 25.0},
+                       {name: base_position, kp: 150.0, kd: 25.0}, {name: swing_foot, kp: 400.0, kd: 40.0},
+                       {name: joint_posture, kp: 20.0, kd: 5.0}]}
+  plan: {kind: walk}
+  gait: {kind: trot, speed: 0.3, yaw_rate: 0.3, distance: 6.28}

@@ -70,7 +70,9 @@ METRICS = {
     "replan_command_limited": "touchdown replans whose velocity_command input was beyond the gait's limits (scaled"
     " onto them)",
     "trot_distance_m": "how far the trot's base moved in the plane from the first sample to the last [m]",
-    "trot_steady_s": "how long the trot's reference velocity was constant and not zero (steady trotting) [s]",
+    "trot_turned_rad": "how far the trot's base turned about the vertical from the first sample to the last [rad]",
+    "trot_steady_s": "how long the trot's reference speed and yaw rate were constant, the speed not zero (steady"
+    " trotting) [s]",
     "trot_velocity_rms_error_mps": "over the whole gait cycles of steady trotting: RMS of the base's mean velocity"
     " over each, along the reference's heading, less the commanded speed [m/s]",
     "trot_velocity_max_error_mps": "... and the largest of them in magnitude [m/s]",

@@ -1,6 +1,7 @@
 """The trot's figures of hosc's metrics (docs/reference.md), from a run's state log and the trot's base references.
 
-Steady trotting is where the base's reference velocity is constant (the command reached, before the ramp down):
+Steady trotting is where the base's reference speed and yaw rate are constant (the command reached, before the ramp
+down):
 its velocity tracking is the distance the base covers in each whole gait cycle of it against the command, in the
 reference's heading (a trot's base sways within a cycle, so its instantaneous velocity is no measure of it), and its
 yaw drift is how far the heading turns from the commanded turn, per 10 m walked.
@@ -47,15 +48,16 @@ class TrotFigures:
         t, x, y, heading, vx, vy, yaw_rate = data
         metrics = {
             "trot_distance_m": float(np.hypot(x[-1] - x[0], y[-1] - y[0])) if len(t) else 0.0,
+            "trot_turned_rad": float(heading[-1] - heading[0]) if len(t) else 0.0,
             "trot_steady_s": 0.0,
             "trot_velocity_rms_error_mps": None,
             "trot_velocity_max_error_mps": None,
             "trot_yaw_drift_rad_per_10m": None,
         }
         # The longest stretch of samples with the same nonzero reference velocity.
-        moving = np.hypot(vx, vy) > 0.0
-        same = np.r_[False, (np.abs(np.diff(vx)) < _STEADY) & (np.abs(np.diff(vy)) < _STEADY)]
-        same &= np.r_[False, np.abs(np.diff(yaw_rate)) < _STEADY] & moving
+        speeds = np.hypot(vx, vy)
+        same = np.r_[False, (np.abs(np.diff(speeds)) < _STEADY) & (np.abs(np.diff(yaw_rate)) < _STEADY)]
+        same &= speeds > 0.0
         best, start = (0, 0), None
         for k in range(len(t)):
             if same[k] and start is None:
@@ -79,9 +81,11 @@ class TrotFigures:
             i = a + int(np.searchsorted(t[a : b + 1], t[a] + k * cycle))
             j = a + int(np.searchsorted(t[a : b + 1], t[a] + (k + 1) * cycle))
             j = min(j, b)
-            # The base's mean velocity over the cycle, against the reference's, along the reference's heading.
+            # The base's mean velocity over the cycle, against the reference's, along the reference's direction
+            # half-way through it (a turning trot's chord over a cycle is within 0.2 % of its arc at 0.3 rad/s).
             mean = np.array([x[j] - x[i], y[j] - y[i]]) / (t[j] - t[i])
-            direction = np.array([vx[i], vy[i]]) / speed
+            middle = (i + j) // 2
+            direction = np.array([vx[middle], vy[middle]]) / speed
             errors.append(float(direction @ mean - speed))
         errors = np.array(errors)
         metrics["trot_velocity_rms_error_mps"] = float(np.sqrt(np.mean(errors**2)))

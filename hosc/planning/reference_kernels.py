@@ -89,7 +89,27 @@ def _swing_blend(t, T):
 
 
 @njit(cache=True)
-def _attitude_into(yaw, pitch, roll, rates, accelerations, base):
+def swing_into(t, T, foot_from, foot_to, step_height, touchdown_depth, foot):
+    """The swing foot's position, velocity and acceleration t into a swing of duration T (Sec. VII-A with
+    errata 1; hosc.planning.trajectories.SwingTrajectory) into foot[0:9]."""
+    s, ds, dds = _swing_blend(t, T)
+    tau = min(max(t, 0.0), T)
+    w = math.pi / T
+    h = step_height * math.sin(w * tau) ** 2
+    dh = step_height * w * math.sin(2 * w * tau)
+    ddh = 2 * step_height * w * w * math.cos(2 * w * tau)
+    for c in range(3):
+        delta = foot_to[c] - foot_from[c] - (touchdown_depth if c == 2 else 0.0)
+        foot[c] = foot_from[c] + s * delta
+        foot[3 + c] = ds * delta
+        foot[6 + c] = dds * delta
+    foot[2] += h
+    foot[5] += dh
+    foot[8] += ddh
+
+
+@njit(cache=True)
+def attitude_into(yaw, pitch, roll, rates, accelerations, base):
     # As hosc.planning.trajectories.AttitudeReference: the quaternion (wxyz) of Rz(yaw) Ry(pitch) Rx(roll)
     # and the angular velocity and acceleration in the world, for the rates and accelerations (yaw, pitch, roll)
     # as tuples. Scalars only: this runs at every evaluation of the references.
@@ -181,12 +201,12 @@ def walk_references_into(t, segments, rows, start, offset, lift_off, out):
     # The heading, pitch and roll: minimum-jerk turns over each segment from their values at its start to those
     # at its end; R = Rz(yaw) Ry(pitch) Rx(roll).
     if k == KIND_HOLD:
-        _attitude_into(yaw_to, pitch_to, roll_to, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), base)
+        attitude_into(yaw_to, pitch_to, roll_to, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), base)
     else:
         duration = t1[i] - t0[i]
         b, db, ddb = _minimum_jerk((t - t0[i]) / duration, duration)
         turn, tilt, lean = yaw_to - yaw_from, pitch_to - pitch_from, roll_to - roll_from
-        _attitude_into(
+        attitude_into(
             yaw_from + b * turn,
             pitch_from + b * tilt,
             roll_from + b * lean,
@@ -200,22 +220,7 @@ def walk_references_into(t, segments, rows, start, offset, lift_off, out):
     feet = out[FEET_START : FEET_START + SWING_FOOT_REFERENCE_SIZE]
     feet[:] = row[ROW_FEET : ROW_FEET + SWING_FOOT_REFERENCE_SIZE]
     if k == KIND_SWING:
-        T = swing_duration
-        s, ds, dds = _swing_blend(t - t0[i], T)
-        tau = min(max(t - t0[i], 0.0), T)
-        w = math.pi / T
-        h = step_height * math.sin(w * tau) ** 2
-        dh = step_height * w * math.sin(2 * w * tau)
-        ddh = 2 * step_height * w * w * math.cos(2 * w * tau)
-        j = 9 * leg[i]
-        for c in range(3):
-            delta = foot_to[c] - foot_from[c] - (touchdown_depth if c == 2 else 0.0)
-            feet[j + c] = foot_from[c] + s * delta
-            feet[j + 3 + c] = ds * delta
-            feet[j + 6 + c] = dds * delta
-        feet[j + 2] += h
-        feet[j + 5] += dh
-        feet[j + 8] += ddh
+        swing_into(t - t0[i], swing_duration, foot_from, foot_to, step_height, touchdown_depth, feet[9 * leg[i] :])
     for f in range(SUPPORT_STATE_SIZE):
         for c in range(3):
             feet[9 * f + c] += offset[c]

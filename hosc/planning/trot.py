@@ -19,7 +19,7 @@ command.
   up; once the commanded distance is covered (less what the ramp down covers) the speed ramps down to zero, and
   the trot ends with a transition that loads the last pair and a stand on four feet.
 
-The swing trajectory is the static walk's (hosc.planning.trajectories.SwingTrajectory), retargeted as the
+The swing trajectory is the static walk's (hosc.planning.reference_kernels.swing_into), retargeted as the
 foothold moves.
 """
 
@@ -35,24 +35,35 @@ from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.model.starleth import FOOT_RADIUS
 from hosc.model.terrain import Terrain
 from hosc.planning.balance_plan import DeclareReferenceOutputs
-from hosc.planning.reference_kernels import BASE_START, FEET_START, REFERENCES_SIZE, SUPPORT_START, TRANSITION_START
-from hosc.planning.references import (
-    BASE_REFERENCE_SIZE,
-    LOAD_TRANSITION_SIZE,
-    SUPPORT_STATE_SIZE,
-    SWING_FOOT_REFERENCE_SIZE,
-    load_transition,
+from hosc.planning.reference_kernels import REFERENCES_SIZE
+from hosc.planning.trajectories import PlanarRotation
+from hosc.planning.trot_kernels import (
+    BASE,
+    FEET,
+    LANDED,
+    PAIR,
+    PAIR_LEGS,
+    PHASE,
+    SETTLE,
+    SHORTENED,
+    STAND,
+    STATE_SIZE,
+    STOPPING,
+    SWING,
+    T0,
+    T1,
+    TARGETS,
+    TRANSITION,
+    TRAVELLED,
+    VELOCITY,
+    trot_references_into,
 )
-from hosc.planning.trajectories import AttitudeReference, PlanarRotation, SwingTrajectory
 from hosc.validation import check_range
 
 GRAVITY = 9.81
 
-# The diagonal pairs, as indices into LEGS, in the order they swing.
-PAIRS = (tuple(sorted(LEGS.index(leg) for leg in ("LF", "RH"))), tuple(sorted(LEGS.index(leg) for leg in ("RF", "LH"))))
-
-# Phases of the trot (the first entry of its state).
-SETTLE, TRANSITION, SWING, STAND = 0, 1, 2, 3
+# The diagonal pairs, as indices into LEGS, in the order they swing: LF+RH, then RF+LH.
+PAIRS = PAIR_LEGS
 
 # The largest forward and lateral speed [m/s] and yaw rate [rad/s] a trot is commanded (StarlETH trotted at up to
 # 0.7 m/s).
@@ -81,8 +92,9 @@ class TrotConfig:
     max_step: float = 0.15
     # How fast the base's commanded velocity follows the command [m/s^2].
     acceleration: float = 0.5
-    # How far [m] the base's horizontal reference may lead or lag the estimated base.
+    # How far [m] the base's horizontal reference may lead or lag the estimated base, and its heading [rad].
     max_position_error: float = 0.05
+    max_heading_error: float = 0.1
 
     def validate(self, prefix: str = "gait.trot") -> None:
         check_range(f"{prefix}.cycle_time", self.cycle_time, 0.2, 2.0)
@@ -96,6 +108,7 @@ class TrotConfig:
         check_range(f"{prefix}.max_step", self.max_step, 0.0, 0.3)
         check_range(f"{prefix}.acceleration", self.acceleration, 0.0, 10.0, low_open=True)
         check_range(f"{prefix}.max_position_error", self.max_position_error, 0.0, 0.5)
+        check_range(f"{prefix}.max_heading_error", self.max_heading_error, 0.0, 1.0)
 
     def cycle_at(self, speed: float) -> float:
         """The cycle time [s] at a commanded speed [m/s]."""
@@ -103,24 +116,21 @@ class TrotConfig:
         return self.cycle_time + share * (self.fast_cycle_time - self.cycle_time)
 
 
-# The trot's discrete state, by field: (offset, size).
-_FIELDS = {}
-for _name, _size in (
-    ("phase", 1),  # SETTLE, TRANSITION, SWING or STAND
-    ("pair", 1),  # the pair that swings in this swing, or next after this transition
-    ("landed", 1),  # in a transition: the pair that landed just before it (-1: none)
-    ("t0", 1),
-    ("t1", 1),
-    ("base", 4),  # the base reference: x, y, z [m], yaw [rad]
-    ("velocity", 3),  # the commanded velocity in effect: forward, lateral [m/s] (along the heading), yaw rate
-    ("travelled", 1),  # the distance the commanded velocity has covered [m]
-    ("stopping", 1),
-    ("feet", 12),  # the feet at rest (the support feet where they landed, the swing feet where they lifted off)
-    ("targets", 12),  # the swing feet's footholds
-    ("shortened", 1),  # steps the workspace shortened
-):
-    _FIELDS[_name] = (sum(size for _, size in _FIELDS.values()), _size)
-STATE_SIZE = sum(size for _, size in _FIELDS.values())
+# The trot's discrete state (hosc.planning.trot_kernels), by field: (offset, size).
+_FIELDS = {
+    "phase": (PHASE, 1),
+    "pair": (PAIR, 1),
+    "landed": (LANDED, 1),
+    "t0": (T0, 1),
+    "t1": (T1, 1),
+    "base": (BASE, 4),
+    "velocity": (VELOCITY, 3),
+    "travelled": (TRAVELLED, 1),
+    "stopping": (STOPPING, 1),
+    "feet": (FEET, 12),
+    "targets": (TARGETS, 12),
+    "shortened": (SHORTENED, 1),
+}
 
 
 def _slice(name: str) -> slice:
@@ -227,7 +237,9 @@ class TrotPlanner(LeafSystem):
         if np.linalg.norm(lead) > trot.max_position_error:
             position = base[:2] + lead * (trot.max_position_error / np.linalg.norm(lead))
         s[_slice("base")][:2] = position
-        s[_slice("base")][3] = yaw + velocity[2] * dt
+        measured_yaw = math.atan2(R[1, 0], R[0, 0])
+        lead = math.remainder(yaw + velocity[2] * dt - measured_yaw, math.tau)
+        s[_slice("base")][3] = measured_yaw + min(max(lead, -trot.max_heading_error), trot.max_heading_error)
         s[_slice("travelled")] += speed * dt
         stopping_distance = speed * speed / (2 * trot.acceleration)
         if self._gait.distance > 0 and s[_slice("travelled")][0] + stopping_distance >= self._gait.distance:
@@ -271,16 +283,22 @@ class TrotPlanner(LeafSystem):
         s[_slice("t1")] = t + duration
 
     def _retarget(self, s, base, R, base_velocity, planar_command, remaining, swing_duration):
+        """The swinging pair's footholds: each hip where it will be at touchdown, the base moving and turning as
+        commanded, plus the hip's commanded velocity times half the stance, plus the capture point's feedback."""
         trot = self._trot
         pair = PAIRS[int(s[_slice("pair")][0])]
-        yaw = s[_slice("base")][3]
-        heading = PlanarRotation(yaw)
+        yaw_rate = s[_slice("velocity")][2]
+        # The measured heading, turned on by the commanded yaw rate to the touchdown.
+        heading = PlanarRotation(math.atan2(R[1, 0], R[0, 0]) + yaw_rate * remaining)
         stance = trot.duty_factor * trot.cycle_at(float(np.linalg.norm(planar_command)))
         feedback = trot.capture_gain * (base_velocity[:2] - planar_command) * math.sqrt(self._height / GRAVITY)
         targets = s[_slice("targets")].reshape(4, 3)
         for leg in pair:
-            hip = base[:2] + heading @ self._hips[leg][:2] + planar_command * remaining
-            offset = planar_command * stance / 2 + feedback
+            arm = heading @ self._hips[leg][:2]
+            # The hip's commanded velocity: the base's and its turn about the base's vertical (omega x r).
+            hip_velocity = planar_command + yaw_rate * np.array([-arm[1], arm[0]])
+            hip = base[:2] + planar_command * remaining + arm
+            offset = hip_velocity * stance / 2 + feedback
             if np.linalg.norm(offset) > trot.max_step:
                 offset *= trot.max_step / np.linalg.norm(offset)
                 s[_slice("shortened")] += 1
@@ -291,54 +309,16 @@ class TrotPlanner(LeafSystem):
     # --- the references -----------------------------------------------------------------------------------------------
 
     def _CalcReferences(self, context, value):
-        value.set_value(self.references_at(context))
+        trot = self._trot
+        state = context.get_discrete_state(self._trot_state).value()
+        trot_references_into(
+            context.get_time(), state, trot.step_height, trot.touchdown_depth, value.get_mutable_value()
+        )
 
     def references_at(self, context) -> np.ndarray:
         """[support_state; base_references; swing_foot_references; load_transition] in this context."""
-        t = context.get_time()
-        s = context.get_discrete_state(self._trot_state).value()
-        trot = self._trot
         out = np.zeros(REFERENCES_SIZE)
-        phase, pair = int(s[_slice("phase")][0]), int(s[_slice("pair")][0])
-        support = np.ones(SUPPORT_STATE_SIZE)
-        feet_ref = np.zeros(SWING_FOOT_REFERENCE_SIZE)
-        layout = feet_ref.reshape(len(LEGS), 9)
-        layout[:, 0:3] = s[_slice("feet")].reshape(4, 3)
-        if phase == SWING:
-            t0, t1 = s[_slice("t0")][0], s[_slice("t1")][0]
-            for leg in PAIRS[pair]:
-                support[leg] = 0.0
-                p, v, a = SwingTrajectory(
-                    t - t0,
-                    t1 - t0,
-                    s[_slice("feet")].reshape(4, 3)[leg],
-                    s[_slice("targets")].reshape(4, 3)[leg],
-                    trot.step_height,
-                    trot.touchdown_depth,
-                )
-                layout[leg, 0:3], layout[leg, 3:6], layout[leg, 6:9] = p, v, a
-        x, y, z, yaw = s[_slice("base")]
-        forward, lateral, yaw_rate = s[_slice("velocity")]
-        velocity = np.zeros(3)
-        velocity[:2] = PlanarRotation(yaw) @ np.array([forward, lateral])
-        base = np.zeros(BASE_REFERENCE_SIZE)
-        base[0:3] = x, y, z
-        base[3:6] = velocity
-        base[9:13], base[13:16], base[16:19] = AttitudeReference((yaw, yaw_rate, 0.0), (0.0, 0.0, 0.0))
-        transition = load_transition()
-        if phase == TRANSITION:
-            t0, t1 = s[_slice("t0")][0], s[_slice("t1")][0]
-            landed = int(s[_slice("landed")][0])
-            fraction = min(max((t - t0) / (t1 - t0), 0.0), 1.0)
-            transition = load_transition(
-                base[0:3],
-                base[0:3],
-                PAIRS[landed] if landed >= 0 else (),
-                PAIRS[pair] if pair >= 0 else (),
-                fraction,
-            )
-        out[SUPPORT_START : SUPPORT_START + SUPPORT_STATE_SIZE] = support
-        out[BASE_START : BASE_START + BASE_REFERENCE_SIZE] = base
-        out[FEET_START : FEET_START + SWING_FOOT_REFERENCE_SIZE] = feet_ref
-        out[TRANSITION_START : TRANSITION_START + LOAD_TRANSITION_SIZE] = transition
+        trot = self._trot
+        state = context.get_discrete_state(self._trot_state).value()
+        trot_references_into(context.get_time(), state, trot.step_height, trot.touchdown_depth, out)
         return out

@@ -249,3 +249,27 @@ def test_trot_figures_measure_the_mean_velocity_over_whole_cycles_and_the_headin
     walked = np.hypot(x[-1] - x[100], y[-1] - y[100])
     assert result["trot_yaw_drift_rad_per_10m"] == pytest.approx(0.01 * (t[-1] - t[100]) / 11.0 / walked * 10, rel=1e-6)
     assert result["trot_distance_m"] == pytest.approx(np.hypot(x[-1] - x[0], y[-1] - y[0]))
+
+
+def test_a_turning_trots_footholds_lead_each_hip_by_its_commanded_velocity_with_the_turn():
+    # Turning in place at 0.3 rad/s: each hip moves at omega x r; its foothold is where the turn takes it by the
+    # touchdown, plus omega x r times half the stance (no feedback: the base stands still, as commanded).
+    planner, q0 = _planner(speed=0.0, yaw_rate=0.3, distance=0.0)
+    trot = planner._trot
+    run = _Run(planner, q0)
+    t = 0.0
+    while True:
+        t += 0.0025
+        run.advance(t)
+        s = run.state()
+        if int(s[0]) == SWING and s[_slice("velocity")][2] >= 0.3 - 1e-12:
+            break
+    remaining = s[_slice("t1")][0] - (t - 0.0025)
+    stance = trot.duty_factor * trot.cycle_at(0.0)
+    angle = 0.3 * remaining
+    rotation = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    targets = s[_slice("targets")].reshape(4, 3)
+    for leg in PAIRS[int(s[1])]:
+        arm = rotation @ hip_position_in_base(LEGS[leg])[:2]
+        expected = q0[4:6] + arm + 0.3 * np.array([-arm[1], arm[0]]) * stance / 2
+        np.testing.assert_allclose(targets[leg, :2], expected, atol=1e-9)
