@@ -11,8 +11,11 @@ def test_trot_walks_its_ten_metres_at_half_a_metre_per_second_on_the_estimate():
     scenario, simulation, metrics = _walk("Trot", "{}")
     assert scenario.estimator == "ekf" and scenario.actuators == "sea" and scenario.controller.mode == "hybrid"
     assert metrics["fell"] is False
-    # It covers the commanded distance (its reference stops there; the base within a foot radius of it) ...
-    assert metrics["trot_distance_m"] == pytest.approx(scenario.gait.distance, abs=0.015)
+    # It covers the commanded distance: its reference travels it, leading or lagging the base by at most
+    # gait.trot.max_position_error ...
+    assert metrics["trot_distance_m"] == pytest.approx(
+        scenario.gait.distance, abs=scenario.gait.trot.max_position_error
+    )
     # ... trotting steadily for most of it, at the commanded speed: over whole gait cycles within 0.05 m/s RMS and
     # its heading within 0.05 rad per 10 m of the commanded one (StarlETH's trot, a dynamic gait's usual bounds).
     assert metrics["trot_steady_s"] > 0.8 * scenario.gait.distance / scenario.gait.speed
@@ -23,3 +26,26 @@ def test_trot_walks_its_ten_metres_at_half_a_metre_per_second_on_the_estimate():
     assert metrics["roll_max_deg"] < 5.0 and metrics["pitch_max_deg"] < 5.0
     assert metrics["torque_saturated_ticks"] == 0
     assert metrics["hqp_relaxed_ticks"] == 0
+
+
+def test_trot_fast_walks_its_ten_metres_at_seven_tenths_of_a_metre_per_second():
+    scenario, _, metrics = _walk("TrotFast", "{}")
+    assert scenario.gait.speed == 0.7
+    assert metrics["fell"] is False
+    assert metrics["trot_distance_m"] == pytest.approx(
+        scenario.gait.distance, abs=scenario.gait.trot.max_position_error
+    )
+    assert metrics["trot_velocity_rms_error_mps"] <= 0.05
+    assert metrics["trot_yaw_drift_rad_per_10m"] <= 0.05
+    assert metrics["torque_saturated_ticks"] == 0
+
+
+def test_trot_turn_goes_once_round_its_circle():
+    scenario, _, metrics = _walk("TrotTurn", "{}")
+    assert metrics["fell"] is False
+    # Once round: the base turned through the commanded distance over the commanded radius (2 pi), within 5 %
+    # (the ramps up and down turn less than the speed's share of them would).
+    radius = scenario.gait.speed / scenario.gait.yaw_rate
+    assert metrics["trot_turned_rad"] == pytest.approx(scenario.gait.distance / radius, rel=0.05)
+    assert metrics["trot_velocity_rms_error_mps"] <= 0.05
+    assert metrics["foot_slip_max_m"] < 0.01
