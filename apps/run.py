@@ -167,7 +167,12 @@ def run(args) -> int:
         and gait.anchor_to_feet
         and gait.step_length == 0
     )
-    if teleop:
+    if teleop and gait.kind == "trot":
+        print(
+            "hosc-run: the sliders in the Meshcat page command the trot (followed at gait.trot.acceleration)",
+            flush=True,
+        )
+    elif teleop:
         print("hosc-run: the sliders in the Meshcat page command the walk at each touchdown", flush=True)
     try:
         simulation = hosc.MakeSimulation(scenario, meshcat=meshcat, teleop=teleop)

@@ -193,3 +193,18 @@ TrotTurn:
                        {name: joint_posture, kp: 20.0, kd: 5.0}]}
   plan: {kind: walk}
   gait: {kind: trot, speed: 0.3, yaw_rate: 0.3, distance: 6.28}
+
+# Trot driven from the browser: with `hosc-run --meshcat --realtime 1`, the sliders in the Meshcat page command its
+# forward and lateral speed and yaw rate, followed at gait.trot.acceleration; it trots in place until they move,
+# for 600 s, on a ground 100 m long.
+TrotTeleop:
+  simulation_duration: 600.0
+  terrain: {kind: flat, friction: 0.8, ground_length: 100.0}
+  actuators: sea
+  estimator: ekf
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, formulation: hqp,
+               tasks: [{name: support}, {name: base_orientation, kp: 150.0, kd: 25.0},
+                       {name: base_position, kp: 150.0, kd: 25.0}, {name: swing_foot, kp: 400.0, kd: 40.0},
+                       {name: joint_posture, kp: 20.0, kd: 5.0}]}
+  plan: {kind: walk}
+  gait: {kind: trot, speed: 0.0, distance: 0.0}

@@ -226,7 +226,9 @@ MAX_LATERAL_STEP = 0.05
 
 def CommandLimits(gait: GaitConfig) -> np.ndarray:
     """The largest forward and lateral speed [m/s] and yaw rate [rad/s] the gait's durations allow, each alone
-    (forward and lateral together within the ellipse they span)."""
+    (forward and lateral together within the ellipse they span); a trot's, TROT_COMMAND_LIMITS."""
+    if gait.kind == "trot":
+        return TROT_COMMAND_LIMITS.copy()
     cycle = len(LEGS) * (gait.swing_duration + gait.shift_duration)
     return np.array([1.6 * MAX_STEP_LENGTH / cycle, 1.6 * MAX_LATERAL_STEP / cycle, MAX_TURN_PER_CYCLE / cycle])
 

@@ -16,8 +16,8 @@ command.
   `max_position_error` of the estimated base so that a push does not wind up its position error; its height is
   the stance's, its attitude level and turning with the commanded yaw rate. No static-stability constraint.
 - Start and stop: after `gait.settle_duration` on four feet the pairs start stepping in place and the speed ramps
-  up; once the commanded distance is covered (less what the ramp down covers) the speed ramps down to zero, and
-  the trot ends with a transition that loads the last pair and a stand on four feet.
+  up; once the commanded distance is covered (less what the ramp down covers; gait.distance 0: never) the speed
+  ramps down to zero, and the trot ends with a transition that loads the last pair and a stand on four feet.
 
 The swing trajectory is the static walk's (hosc.planning.reference_kernels.swing_into), retargeted as the
 foothold moves.

@@ -49,3 +49,13 @@ def test_trot_turn_goes_once_round_its_circle():
     assert metrics["trot_turned_rad"] == pytest.approx(scenario.gait.distance / radius, rel=0.05)
     assert metrics["trot_velocity_rms_error_mps"] <= 0.05
     assert metrics["foot_slip_max_m"] < 0.01
+
+
+def test_trot_recovers_from_a_lateral_push_of_40_n_for_a_fifth_of_a_second():
+    # The push (8 N s, 0.35 m/s sideways for the robot's 22.8 kg) comes during steady
+    # trotting at 0.5 m/s; the capture-point footholds catch it and the trot goes on at the commanded speed.
+    text = "{simulation_duration: 14.0, push: {force: [0.0, 40.0, 0.0], start: 8.0, duration: 0.2}}"
+    scenario, _, metrics = _walk("Trot", text)
+    assert metrics["fell"] is False
+    assert metrics["trot_velocity_rms_error_mps"] <= 0.05
+    assert metrics["foot_slip_max_m"] < 0.01
