@@ -30,9 +30,12 @@ from hosc.experiments.common import (
 )
 from hosc.experiments.robustness import ROBUSTNESS_SCENARIOS, RobustnessDraw, RobustnessTrials
 
-# Walking scenarios left out, with why: Teleop waits 600 s for a hand's speed commands and steps in place without
-# them (its gait is FlatWalk's, which is walked).
-SOLVERS_LEFT_OUT = {"Teleop": "600 s of stepping in place, waiting for a hand's speed commands"}
+# Walking scenarios left out, with why: Teleop and TrotTeleop wait 600 s for a hand's speed commands and step in
+# place without them (their gaits are FlatWalk's and Trot's, which are walked).
+SOLVERS_LEFT_OUT = {
+    "Teleop": "600 s of stepping in place, waiting for a hand's speed commands",
+    "TrotTeleop": "600 s of trotting in place, waiting for a hand's speed commands",
+}
 # The bound on the commanded friction ratio in the low-friction trials (controller.mu_safety), and those trials:
 # name -> (scenario, what is changed in it besides the formulation).
 SOLVERS_MU_SAFETY = 0.4

@@ -555,7 +555,7 @@ def test_the_solvers_trials_walk_every_walking_scenario_and_the_campaigns_draws_
         if load_scenario(scenario_name=name).plan.kind == "walk"
     ]
     assert list(WalkingScenarios()) == [name for name in walks if name not in SOLVERS_LEFT_OUT]
-    assert set(SOLVERS_LEFT_OUT) == {"Teleop"}
+    assert set(SOLVERS_LEFT_OUT) == {"Teleop", "TrotTeleop"}
     trials, parameters = SolversTrials(1)
     campaign, _ = RobustnessTrials(1)
     for formulation in ("cascade", "hqp"):
