@@ -6,7 +6,9 @@ Sec. VIII-A), fig6 (the SEA's LQG position controller, Sec. VIII-B), fig7 (the s
 and in a realistic simulation), fig9 (walking on the tree stem with and without the surface normals),
 robustness (Monte-Carlo success rates with 95 % intervals), terrain (the force methods walking a slope, steps and
 a rough field, beyond the paper; not part of all), solvers (the cascade against the contact-constrained hierarchy
-hqp on every walking scenario, the robustness draws and less friction, beyond the paper; not part of all), scaling
+hqp on every walking scenario, the robustness draws and less friction, beyond the paper; not part of all), trot (a
+speed sweep of the trot in hybrid and all-torque mode, pushes growing until it falls and a Monte-Carlo campaign,
+beyond the paper; not part of all), scaling
 (the same sweep with one and two workers) and all (every one of them and an index of the paper's claims).
 
 Trials run in local worker processes (--workers), on a Dask LocalCluster of that many processes (--dask), or

@@ -119,8 +119,8 @@ def Reference() -> str:
         "claim's `label` is `outcome`, or `calibration` for a figure the model's parameters were tuned to reach"
         " (Fig. 6's",
         "bandwidths and rise time); the totals count the outcomes of the paper's figures and list the calibrations,",
-        "robustness, terrain, solvers and scaling apart. A claim holds only if none of the trials it reads failed or"
-        " fell (where a",
+        "robustness, terrain, solvers, trot and scaling apart. A claim holds only if none of the trials it reads"
+        " failed or fell (where a",
         "fall is not what it counts) and none of its figures is missing or not finite, and a claim over seeds reads at",
         "least 40 trials (more where its target names more); `reasons` lists what kept it from holding on those"
         " grounds. An",

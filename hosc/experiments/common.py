@@ -9,10 +9,23 @@ import numpy as np
 
 from hosc.experiments.sweep import RunSweep
 
-EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "terrain", "solvers", "scaling", "all")
+EXPERIMENTS = (
+    "speed",
+    "fig4",
+    "fig5",
+    "fig6",
+    "fig7",
+    "fig9",
+    "robustness",
+    "terrain",
+    "solvers",
+    "trot",
+    "scaling",
+    "all",
+)
 # What `all` runs, in this order: speed first, on a machine the sweeps have not loaded yet; scaling last (both
-# measure the machine, not the paper). terrain and solvers are not in it: they go beyond the paper, and at the
-# default --seeds their 360 and 264 walks take hours on two cores (run each on its own; with fewer --seeds than
+# measure the machine, not the paper). terrain, solvers and trot are not in it: they go beyond the paper, and at the
+# default --seeds their 360, 264 and 94 walks take hours on two cores (run each on its own; with fewer --seeds than
 # their claims over seeds need they give their figures, and those claims fail for too few trials).
 ALL_EXPERIMENTS = ("speed", "fig4", "fig5", "fig6", "fig7", "fig9", "robustness", "scaling")
 # The experiments that reproduce the paper's figures: their outcomes are the paper's claims. The others (robustness,

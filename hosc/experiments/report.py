@@ -126,6 +126,7 @@ _TITLES = {
     "robustness": "Robustness",
     "terrain": "Terrain",
     "solvers": "Solvers",
+    "trot": "Trot",
     "scaling": "Scaling",
 }
 

@@ -56,12 +56,15 @@ def RobustnessTrials(seeds: int, controller: dict | None = None) -> tuple[dict, 
     return trials, parameters
 
 
-def RobustnessDraw(name: str, k: int, nominal, controller: dict | None = None) -> tuple[str, dict]:
+def RobustnessDraw(
+    name: str, k: int, nominal, controller: dict | None = None, *, stream: int | None = None
+) -> tuple[str, dict]:
     """The k-th trial of scenario `name` (`nominal`, as loaded) and what it drew: its own random seed (sensor
     noise and the estimator), sensor noise scale, controller model mass, terrain friction, (on the stem) stem
     radius and a lateral push of the base, from a generator seeded by the trial's index and the scenario's; the
-    same whatever `controller` (fields merged over the scenario's controller) is given."""
-    rng = np.random.default_rng([k, list(ROBUSTNESS_SCENARIOS).index(name)])
+    same whatever `controller` (fields merged over the scenario's controller) is given. stream: the generator's
+    second seed for a scenario outside ROBUSTNESS_SCENARIOS (their index in it by default)."""
+    rng = np.random.default_rng([k, list(ROBUSTNESS_SCENARIOS).index(name) if stream is None else stream])
     noise = float(rng.uniform(*ROBUSTNESS_NOISE_SCALE))
     drawn = {
         "random_seed": 1000 + k,

@@ -16,6 +16,7 @@ from hosc.experiments.solvers import RunSolvers
 from hosc.experiments.speed import RunSpeed
 from hosc.experiments.sweep import WriteJson
 from hosc.experiments.terrain import RunTerrain
+from hosc.experiments.trot import RunTrot
 
 RUNNERS = {
     "speed": RunSpeed,
@@ -27,6 +28,7 @@ RUNNERS = {
     "robustness": RunRobustness,
     "terrain": RunTerrain,
     "solvers": RunSolvers,
+    "trot": RunTrot,
     "scaling": RunScaling,
 }
 

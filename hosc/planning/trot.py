@@ -194,7 +194,10 @@ class TrotPlanner(LeafSystem):
 
     def TrotStatistics(self, context) -> dict:
         s = context.get_discrete_state(self._trot_state).value()
-        return {"trot_shortened_steps": int(s[_slice("shortened")][0])}
+        return {
+            "trot_shortened_steps": int(s[_slice("shortened")][0]),
+            "trot_distance_planned_m": float(self._gait.distance),
+        }
 
     # --- the command --------------------------------------------------------------------------------------------------
 

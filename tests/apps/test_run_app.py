@@ -268,7 +268,7 @@ def test_unknown_experiment_exits_2_listing_the_available_ones(tmp_path):
     assert result.returncode == 2
     assert (
         "unknown experiment 'fig99'; available: speed, fig4, fig5, fig6, fig7, fig9, robustness, terrain, solvers, "
-        "scaling, all" in result.stderr
+        "trot, scaling, all" in result.stderr
     )
 
 

@@ -50,7 +50,7 @@ def quick_scenarios(monkeypatch):
     def text(name, override):
         return json.dumps([name, override])
 
-    for module in ("robustness", "terrain", "scaling", "solvers"):
+    for module in ("robustness", "terrain", "scaling", "solvers", "trot"):
         monkeypatch.setattr(f"hosc.experiments.{module}.ScenarioText", text)
 
 
@@ -359,6 +359,53 @@ def test_the_terrain_claims_count_a_fall_and_fail_on_a_failed_or_nan_trial_or_to
     assert all("5 trials; a claim over seeds needs at least 40" in claim["reasons"] for claim in claims.values())
 
 
+def _trot_walk(key: str) -> dict:
+    """A trot that walks its course (3 m of the sweep, 10 m of the campaign) within 1 cm/s of the command."""
+    planned = 3.0 if key.startswith("speed") else 10.0
+    return {
+        "fell": False,
+        "sim_time_s": 25.0,
+        "trot_distance_m": planned,
+        "trot_distance_planned_m": planned,
+        "trot_velocity_rms_error_mps": 0.01,
+        "foot_slip_max_m": 0.004,
+    }
+
+
+def test_the_trot_claims_count_a_campaign_fall_and_fail_on_a_fallen_failed_or_nan_trial_or_too_few(
+    tmp_path, quick_scenarios
+):
+    from hosc.experiments.trot import RunTrot
+
+    def run(seeds=100, **changes):
+        return _claims(RunTrot(str(tmp_path), FedSweep(_fed(_trot_walk, **changes), seeds=seeds)))
+
+    claims = run()
+    assert _holding(claims) == set(claims) == {"trot_speeds", "trot_push_recovered", "trot_campaign"}
+    # The campaign counts falls and short walks (95 of 100 hold, 94 do not).
+    falls = {f"Trot_{k:03d}": FALL for k in range(4)}
+    claims = run(**falls, Trot_004={"trot_distance_m": 8.9})
+    assert claims["trot_campaign"]["holds"] and claims["trot_campaign"]["measured"]["successes"] == 95
+    claims = run(**falls, Trot_004={"trot_distance_m": 8.9}, Trot_005=FALL)
+    assert _holding(claims) == {"trot_speeds", "trot_push_recovered"}
+    assert claims["trot_campaign"]["measured"]["successes"] == 94
+    # A fallen, failed or NaN trial fails the claim that reads it, with the reason.
+    claims = run(speed_hybrid_0_3=FALL, push_040={"error": "E"})
+    assert _holding(claims) == {"trot_campaign"}
+    assert claims["trot_speeds"]["reasons"] == [f"speed_hybrid_0.3 {FALL_TEXT}"]
+    assert claims["trot_push_recovered"]["reasons"] == ["push_040 failed: E"]
+    claims = run(speed_hybrid_0_7={"trot_velocity_rms_error_mps": float("nan")})
+    assert claims["trot_speeds"]["reasons"] == [
+        "speed_hybrid_0.7: trot_velocity_rms_error_mps is nan",
+        "measured.velocity_rms_error_mps.speed_hybrid_0.7 is nan",
+    ]
+    # Too slow at one speed: the claim does not hold, for no other reason. The all-torque mode is not claimed.
+    claims = run(speed_hybrid_0_5={"trot_velocity_rms_error_mps": 0.06}, speed_torque_0_5=FALL)
+    assert _holding(claims) == {"trot_push_recovered", "trot_campaign"} and claims["trot_speeds"]["reasons"] == []
+    claims = run(seeds=40)
+    assert claims["trot_campaign"]["reasons"] == ["40 trials; a claim over seeds needs at least 100"]
+
+
 def _solvers_walk(key: str) -> dict:
     """A walk that meets every target set for hqp: within mu_safety 0.4 and 0.45 in the simulator, 1 mm of slip."""
     return {
@@ -490,6 +537,7 @@ def _code_claims(out: str, monkeypatch) -> dict:
     from hosc.experiments.scaling import RunScaling
     from hosc.experiments.solvers import SolversClaims, SolversTrials
     from hosc.experiments.terrain import RunTerrain
+    from hosc.experiments.trot import RunTrot
 
     def folder(name):
         os.makedirs(os.path.join(out, name), exist_ok=True)
@@ -511,6 +559,7 @@ def _code_claims(out: str, monkeypatch) -> dict:
         "robustness": RunRobustness(folder("robustness"), FedSweep(_campaign_walk, seeds=100))["claims"],
         "terrain": RunTerrain(folder("terrain"), FedSweep(_campaign_walk, seeds=100))["claims"],
         "solvers": SolversClaims({key: _solvers_walk(key) for key in parameters}, parameters),
+        "trot": RunTrot(folder("trot"), FedSweep(_trot_walk, seeds=100))["claims"],
         "scaling": RunScaling(folder("scaling"))["claims"],
     }
     stated = {

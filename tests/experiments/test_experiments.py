@@ -259,7 +259,7 @@ def test_bad_experiment_names_and_worker_counts_exit_2_naming_what_is_allowed(tm
     assert result.returncode == 2
     assert (
         "unknown experiment 'fig8'; available: speed, fig4, fig5, fig6, fig7, fig9, robustness, terrain, solvers, "
-        "scaling, all" in result.stderr
+        "trot, scaling, all" in result.stderr
     )
     result = _experiment("fig5", "--out", str(tmp_path), "--workers", "0")
     assert result.returncode == 2
