@@ -217,7 +217,7 @@ class RunFigures:
         plan = simulation.plan
         self.walk = self.swing_accelerations = self.estimator = self.trot = None
         if isinstance(plan, TrotPlanner):
-            self.trot = TrotFigures(plan.trot_config)
+            self.trot = TrotFigures(plan.trot_config, GRAVITY * RobotModel().total_mass())
         if plan is not None and plan.is_walk:
             self.walk = WalkFigures(plan)
             if "qdd_0" in fields:
@@ -246,7 +246,14 @@ class RunFigures:
             if self.swing_accelerations is not None:
                 self.swing_accelerations.add(state_times, states, times, data[self._qdd_rows])
         if self.trot is not None:
-            self.trot.add(state_times, states, simulation.base_reference_log.FindLog(root_context).data())
+            tau = simulation.tau_log.FindLog(root_context)
+            self.trot.add(
+                state_times,
+                states,
+                simulation.base_reference_log.FindLog(root_context).data(),
+                tau.sample_times(),
+                tau.data(),
+            )
         if self.estimator is not None:
             self.estimator.add(state_times, states, simulation.estimate_log.FindLog(root_context).data())
 

@@ -79,6 +79,8 @@ METRICS = {
     "trot_velocity_max_error_mps": "... and the largest of them in magnitude [m/s]",
     "trot_yaw_drift_rad_per_10m": "how far the heading turned from the commanded turn over steady trotting, per 10 m"
     " walked [rad]",
+    "trot_cost_of_transport": "over steady trotting: the joints' positive mechanical power (commanded torques times"
+    " joint velocities, at the logs' 10 ms samples) integrated, over the robot's weight times the distance walked",
     "trot_shortened_steps": "trot footholds the legs' workspace (gait.trot.max_step) shortened, counted on every"
     " update that moved one",
     "planned_friction_max": "the most friction (29) needs standing still at any of the plan's way-points",

@@ -239,16 +239,24 @@ def test_trot_figures_measure_the_mean_velocity_over_whole_cycles_and_the_headin
     states[4], states[5] = x, y
     references = np.zeros((19, len(t)))
     references[3] = speed
-    figures = TrotFigures(trot)
+    # One joint turning at 1 rad/s against 2 N m (2 W), another at -1 rad/s under 1 N m (braking: no positive
+    # power), the torques commanded at 400 Hz.
+    states[NUM_POSITIONS + 6] = 1.0
+    states[NUM_POSITIONS + 7] = -1.0
+    tau_times = np.arange(0.0, 12.0, 0.0025)
+    taus = np.zeros((12, len(tau_times)))
+    taus[0], taus[1] = 2.0, 1.0
+    figures = TrotFigures(trot, weight=200.0)
     half = len(t) // 2
-    figures.add(t[: half + 1], states[:, : half + 1], references[:, : half + 1])
-    figures.add(t[half:], states[:, half:], references[:, half:])  # the pieces overlap by a sample
+    figures.add(t[: half + 1], states[:, : half + 1], references[:, : half + 1], tau_times, taus)
+    figures.add(t[half:], states[:, half:], references[:, half:], tau_times, taus)  # the pieces overlap by a sample
     result = figures.result()
     assert result["trot_steady_s"] == pytest.approx(11.0 - 0.01, abs=0.011)
     assert result["trot_velocity_rms_error_mps"] == pytest.approx(0.0, abs=1e-9)
     walked = np.hypot(x[-1] - x[100], y[-1] - y[100])
     assert result["trot_yaw_drift_rad_per_10m"] == pytest.approx(0.01 * (t[-1] - t[100]) / 11.0 / walked * 10, rel=1e-6)
     assert result["trot_distance_m"] == pytest.approx(np.hypot(x[-1] - x[0], y[-1] - y[0]))
+    assert result["trot_cost_of_transport"] == pytest.approx(2.0 * (t[-1] - t[100]) / (200.0 * walked), rel=1e-9)
 
 
 def test_a_turning_trots_footholds_lead_each_hip_by_its_commanded_velocity_with_the_turn():
