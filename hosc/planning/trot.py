@@ -35,6 +35,7 @@ from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.model.starleth import FOOT_RADIUS
 from hosc.model.terrain import Terrain
 from hosc.planning.balance_plan import DeclareReferenceOutputs
+from hosc.planning.base_motion import GRAVITY
 from hosc.planning.reference_kernels import REFERENCES_SIZE
 from hosc.planning.trajectories import PlanarRotation
 from hosc.planning.trot_kernels import (
@@ -59,8 +60,6 @@ from hosc.planning.trot_kernels import (
     trot_references_into,
 )
 from hosc.validation import check_range
-
-GRAVITY = 9.81
 
 # The diagonal pairs, as indices into LEGS, in the order they swing: LF+RH, then RF+LH.
 PAIRS = PAIR_LEGS
@@ -276,7 +275,7 @@ class TrotPlanner(LeafSystem):
         if int(s[_slice("phase")][0]) == SWING:
             t0, t1 = s[_slice("t0")][0], s[_slice("t1")][0]
             if (t - t0) <= trot.retarget_until * (t1 - t0) + 1e-9:
-                self._retarget(s, base, R, base_velocity, planar, t1 - t, t1 - t0)
+                self._retarget(s, base, measured_yaw, base_velocity, planar, t1 - t)
         discrete_state.set_value(self._trot_state, s)
 
     @staticmethod
@@ -285,14 +284,14 @@ class TrotPlanner(LeafSystem):
         s[_slice("t0")] = t
         s[_slice("t1")] = t + duration
 
-    def _retarget(self, s, base, R, base_velocity, planar_command, remaining, swing_duration):
+    def _retarget(self, s, base, measured_yaw, base_velocity, planar_command, remaining):
         """The swinging pair's footholds: each hip where it will be at touchdown, the base moving and turning as
         commanded, plus the hip's commanded velocity times half the stance, plus the capture point's feedback."""
         trot = self._trot
         pair = PAIRS[int(s[_slice("pair")][0])]
         yaw_rate = s[_slice("velocity")][2]
         # The measured heading, turned on by the commanded yaw rate to the touchdown.
-        heading = PlanarRotation(math.atan2(R[1, 0], R[0, 0]) + yaw_rate * remaining)
+        heading = PlanarRotation(measured_yaw + yaw_rate * remaining)
         stance = trot.duty_factor * trot.cycle_at(float(np.linalg.norm(planar_command)))
         feedback = trot.capture_gain * (base_velocity[:2] - planar_command) * math.sqrt(self._height / GRAVITY)
         targets = s[_slice("targets")].reshape(4, 3)
