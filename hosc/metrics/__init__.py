@@ -83,6 +83,10 @@ METRICS = {
     " joint velocities, at the logs' 10 ms samples) integrated, over the robot's weight times the distance walked",
     "trot_shortened_steps": "trot footholds the legs' workspace (gait.trot.max_step) shortened, counted on every"
     " update that moved one",
+    "trot_command_not_finite": "trot planner updates (400 a second) whose velocity_command input held a NaN or an"
+    " infinity (taken as zero: the trot slows to a trot in place)",
+    "trot_command_limited": "trot planner updates whose velocity_command input was beyond the trot's limits"
+    " (clipped onto them)",
     "planned_friction_max": "the most friction (29) needs standing still at any of the plan's way-points",
     "base_pos_swing_mean_abs_error_m": "mean distance of the base from its reference during swings (Fig. 4) [m]",
     "support_margin_min_m": "smallest distance of the CoG's ground projection inside the stance triangle during "

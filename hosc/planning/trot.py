@@ -40,6 +40,8 @@ from hosc.planning.reference_kernels import REFERENCES_SIZE
 from hosc.planning.trajectories import PlanarRotation
 from hosc.planning.trot_kernels import (
     BASE,
+    COMMAND_LIMITED,
+    COMMAND_NOT_FINITE,
     FEET,
     LANDED,
     PAIR,
@@ -129,6 +131,8 @@ _FIELDS = {
     "feet": (FEET, 12),
     "targets": (TARGETS, 12),
     "shortened": (SHORTENED, 1),
+    "command_not_finite": (COMMAND_NOT_FINITE, 1),
+    "command_limited": (COMMAND_LIMITED, 1),
 }
 
 
@@ -195,18 +199,25 @@ class TrotPlanner(LeafSystem):
         s = context.get_discrete_state(self._trot_state).value()
         return {
             "trot_shortened_steps": int(s[_slice("shortened")][0]),
+            "trot_command_not_finite": int(s[_slice("command_not_finite")][0]),
+            "trot_command_limited": int(s[_slice("command_limited")][0]),
             "trot_distance_planned_m": float(self._gait.distance),
         }
 
     # --- the command --------------------------------------------------------------------------------------------------
 
-    def _commanded(self, context) -> np.ndarray:
+    def _commanded(self, context, s) -> np.ndarray:
+        """The command: the velocity_command input's (a NaN or an infinity taken as zero, a value beyond
+        TROT_COMMAND_LIMITS clipped onto them, either counted in the state s) or, unconnected, the gait's."""
         g = self._gait
         if not self._command.HasValue(context):
             return np.array([g.speed, g.lateral_speed, g.yaw_rate])
         command = np.array(self._command.Eval(context), dtype=float)
         if not np.all(np.isfinite(command)):
+            s[_slice("command_not_finite")] += 1
             return np.zeros(3)
+        if np.any(np.abs(command) > TROT_COMMAND_LIMITS):
+            s[_slice("command_limited")] += 1
         return np.clip(command, -TROT_COMMAND_LIMITS, TROT_COMMAND_LIMITS)
 
     # --- the update ---------------------------------------------------------------------------------------------------
@@ -225,7 +236,7 @@ class TrotPlanner(LeafSystem):
         yaw = s[_slice("base")][3]
         velocity = s[_slice("velocity")]
         # The commanded velocity in effect ramps towards the command (towards zero once the distance is covered).
-        target = np.zeros(3) if s[_slice("stopping")][0] else self._commanded(context)
+        target = np.zeros(3) if s[_slice("stopping")][0] else self._commanded(context, s)
         if s[_slice("phase")][0] in (SETTLE, STAND):
             target = np.zeros(3)
         step = trot.acceleration * dt

@@ -28,7 +28,8 @@ PAIR_MASKS = (float(1 << 0 | 1 << 3), float(1 << 1 | 1 << 2))
 # end [s]; the base reference (x, y, z [m], yaw [rad]); the commanded velocity in effect (forward, lateral [m/s]
 # along the heading, yaw rate [rad/s]); the distance it has covered [m]; whether it is stopping; the feet at rest
 # (4 x 3: the support feet where they landed, the swing feet where they lifted off); the swing feet's footholds
-# (4 x 3); the steps the workspace shortened.
+# (4 x 3); the steps the workspace shortened; the updates whose velocity command was not finite, and those whose
+# command was beyond the trot's limits.
 PHASE, PAIR, LANDED, T0, T1 = 0, 1, 2, 3, 4
 BASE = 5
 VELOCITY = 9
@@ -37,7 +38,9 @@ STOPPING = 13
 FEET = 14
 TARGETS = 26
 SHORTENED = 38
-STATE_SIZE = 39
+COMMAND_NOT_FINITE = 39
+COMMAND_LIMITED = 40
+STATE_SIZE = 41
 
 
 @njit(cache=True)

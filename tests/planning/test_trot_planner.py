@@ -184,6 +184,30 @@ def test_the_base_reference_follows_the_command_within_its_lead_of_the_estimate(
     assert reference[2] == pytest.approx(q0[6])
 
 
+def test_a_bad_velocity_command_is_taken_as_zero_or_clipped_and_counted():
+    planner, q0 = _planner(speed=0.0, distance=0.0)
+    run = _Run(planner, q0)
+    command = planner.GetInputPort("velocity_command")
+    # Past the settle (1 s of the default gait), a NaN for 0.5 s: the commanded velocity stays at zero.
+    command.FixValue(run.context, [math.nan, 0.0, 0.0])
+    run.advance(1.5)
+    np.testing.assert_array_equal(run.state()[_slice("velocity")], 0.0)
+    statistics = planner.TrotStatistics(run.context)
+    assert statistics["trot_command_not_finite"] == pytest.approx(1.5 / 0.0025, abs=1)
+    assert statistics["trot_command_limited"] == 0
+    # Then 5 m/s forward and -2 rad/s for 2 s: ramped towards the limits (0.8 m/s, -1 rad/s), never past them.
+    command.FixValue(run.context, [5.0, 0.0, -2.0])
+    run.advance(3.5)
+    velocity = run.state()[_slice("velocity")]
+    np.testing.assert_allclose(velocity, [0.8, 0.0, -1.0], atol=1e-9)
+    statistics = planner.TrotStatistics(run.context)
+    assert statistics["trot_command_limited"] == pytest.approx(2.0 / 0.0025, abs=1)
+    # A command within the limits counts nothing more.
+    command.FixValue(run.context, [0.3, 0.1, 0.2])
+    run.advance(4.0)
+    assert planner.TrotStatistics(run.context) == statistics
+
+
 def test_the_trot_stops_on_four_feet_once_its_distance_is_covered():
     planner, q0 = _planner(speed=0.3, distance=0.5)
     run = _Run(planner, q0, base_velocity=(0.0, 0.0, 0.0))
