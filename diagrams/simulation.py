@@ -500,10 +500,12 @@ def _AddMonitorAndLogs(builder, scenario: Scenario, station, plant, controller, 
             fall=scenario.fall,
             initial_base_height=q0[6],
             with_base_references=plan_output is not None,
+            with_support_state=plan_output is not None,
         ),
     )
     if plan_output is not None:
         builder.Connect(plan_output["base_references"], monitor.GetInputPort("base_references"))
+        builder.Connect(plan_output["support_state"], monitor.GetInputPort("support_state"))
     builder.Connect(station.GetOutputPort("state"), monitor.GetInputPort("state"))
     builder.Connect(station.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results"))
     state_log = LogVectorOutput(station.GetOutputPort("state"), builder, LOG_PERIOD)

@@ -20,6 +20,23 @@ METRICS = {
     "foot_slip_max_m": "largest distance a foot slid within one stance phase (the simulator's slip speed, integrated) "
     "[m]",
     "friction_ratio_max": "largest tangential-to-normal force ratio of a foot contact in the simulator",
+    "stances_completed": "stances of a foot completed in the simulator: from a touchdown (the foot's first contact"
+    " after at least 30 ms off the ground, and given a plan the first after the plan lifted it) to its next one;"
+    " the stance the run starts in is not counted",
+    "duty_factor": "over the completed stances: their total time in contact over the total of their cycles (the"
+    " realized duty factor)",
+    "gait_cycle_mean_s": "over the completed stances: the mean time from a foot's touchdown to its next (the"
+    " realized cycle time) [s]",
+    "foot_slip_mean_m": "over the completed stances: the mean distance a foot slid in one (the simulator's slip"
+    " speed, integrated) [m]",
+    "touchdowns_timed": "swings of the plan whose touchdown in the simulator was timed against the plan's",
+    "touchdown_timing_mean_error_s": "over them: the mean of the actual touchdown's time less the plan's (the"
+    " support state turning from swing to support), positive when late; resolution the monitor's 4 ms [s]",
+    "touchdown_timing_rms_error_s": "... their RMS [s]",
+    "touchdown_timing_max_error_s": "... and the largest in magnitude [s]",
+    "stance_contacts_regained": "contacts a foot regained after at least 30 ms off the ground within one of the"
+    " plan's stances (a bounce after touchdown, or a stance foot that lost the ground): each is part of that"
+    " stance, not a step",
     "base_pos_rms_error_m": "RMS of the base position's distance from its reference [m]",
     # The controller (hybrid_osc), from its Context.
     "required_mu_max": "largest commanded tangential-to-normal force ratio of a stance foot, about the true normal",

@@ -58,8 +58,110 @@ _SLIDE = slice(0, len(FEET))
     _FALL_ROLL,
     _FALL_PITCH,
 ) = range(len(FEET), len(FEET) + 12)
-_STATE_SIZE = len(FEET) + 12
 _DROP, _TILT = 1.0, 2.0
+
+# A foot that leaves the ground for less than this [s] bounced; it did not swing. hosc's swings last 0.19-0.32 s in
+# the trot (gait.trot at 0.8-0.47 s cycles) and longer in the walk.
+MIN_AIR_TIME = 0.03
+
+# The gait's timing, after the figures: per foot, the time of its last sample in contact [s], the touchdown that
+# began its current stance [s] (-1: none yet; the stance the run starts in is not counted), the distance it has slid
+# in that stance [m], the plan's support at the last sample, whether a planned swing awaits its touchdowns, and the
+# planned and the actual touchdown of that swing [s] (-1: not yet); then over the completed stances their total
+# duration, the total of their cycles (touchdown to the next touchdown of the same foot) [s], their number and the
+# total of their slides [m]; over the planned swings the sum of the touchdown timing errors, of their squares, the
+# largest in magnitude [s] and their number; the contacts a foot regained in a stance of the plan.
+_GAIT = len(FEET) + 12
+(_LAST_CONTACT, _STANCE_START, _STANCE_SLIDE, _PLANNED, _OPEN, _T_PLANNED, _T_ACTUAL) = (
+    slice(_GAIT + k * len(FEET), _GAIT + (k + 1) * len(FEET)) for k in range(7)
+)
+(
+    _STANCE_SUM,
+    _CYCLE_SUM,
+    _STANCES,
+    _SLIDE_SUM,
+    _TIMING_SUM,
+    _TIMING_SQUARES,
+    _TIMING_MAX,
+    _TIMINGS,
+    _LOSSES,
+) = range(_GAIT + 7 * len(FEET), _GAIT + 7 * len(FEET) + 9)
+_STATE_SIZE = _GAIT + 7 * len(FEET) + 9
+
+
+def InitialFigures() -> np.ndarray:
+    """The monitor's state at the start of a run (the robot standing on its feet, as the plan has them)."""
+    m = np.zeros(_STATE_SIZE)
+    m[_HEIGHT_MIN] = np.inf
+    m[_STANCE_START] = -1.0
+    m[_PLANNED] = 1.0
+    m[_T_PLANNED] = m[_T_ACTUAL] = -1.0
+    return m
+
+
+def GaitTimingSample(m: np.ndarray, t: float, slide_speeds: dict, planned, period: float) -> None:
+    """Updates the gait timing in the monitor's state m (in place) with a sample at time t: slide_speeds the sliding
+    speed of each foot in contact (by index into FEET), planned the plan's support state (None: no plan).
+
+    A touchdown is a foot's first sample in contact after at least MIN_AIR_TIME without; it completes the stance
+    the foot's last touchdown began, whose duration runs to the foot's last sample in contact before it. Given the
+    plan, only the first such contact after the plan lifted the foot is its touchdown: one after that (the foot
+    bounced, or lost its ground in the stance) is a contact regained in the same stance, and counted. A
+    touchdown's timing error is its time less the plan's touchdown of the same swing (the support state turning
+    from swing to support after the swing began), positive when late; the monitor's sampling period is its
+    resolution."""
+    for i in range(len(FEET)):
+        # The foot's entries (plain offsets: this runs at 250 Hz, and slicing costs more than the arithmetic).
+        last, start, slide, was, open_, t_planned, t_actual = (
+            part.start + i
+            for part in (_LAST_CONTACT, _STANCE_START, _STANCE_SLIDE, _PLANNED, _OPEN, _T_PLANNED, _T_ACTUAL)
+        )
+        if planned is not None:
+            support = float(planned[i]) > 0.5
+            if m[was] > 0.5 and not support:  # the plan lifts the foot: a swing starts, its touchdowns to come
+                m[open_], m[t_planned], m[t_actual] = 1.0, -1.0, -1.0
+            elif support and m[was] <= 0.5 and m[open_] and m[t_planned] < 0:
+                m[t_planned] = t
+            m[was] = 1.0 if support else 0.0
+        if i in slide_speeds:
+            if t - m[last] >= MIN_AIR_TIME - 1e-9:
+                if planned is None or (m[open_] and m[t_actual] < 0):  # a touchdown
+                    if m[start] >= 0:
+                        m[_STANCE_SUM] += m[last] - m[start]
+                        m[_CYCLE_SUM] += t - m[start]
+                        m[_STANCES] += 1
+                        m[_SLIDE_SUM] += m[slide]
+                    m[start], m[slide] = t, 0.0
+                    if m[open_]:
+                        m[t_actual] = t
+                else:  # a contact regained in the plan's stance
+                    m[_LOSSES] += 1
+            m[last] = t
+            m[slide] += slide_speeds[i] * period
+        # The swing's timing, once both its touchdowns have come (in either order).
+        if m[open_] and m[t_planned] >= 0 and m[t_actual] >= 0:
+            error = m[t_actual] - m[t_planned]
+            m[_TIMING_SUM] += error
+            m[_TIMING_SQUARES] += error * error
+            m[_TIMING_MAX] = max(m[_TIMING_MAX], abs(error))
+            m[_TIMINGS] += 1
+            m[open_] = 0.0
+
+
+def GaitTimingMetrics(m: np.ndarray) -> dict:
+    """The gait's figures (docs/reference.md) from the monitor's state m: None where nothing was counted."""
+    stances, timings = int(m[_STANCES]), int(m[_TIMINGS])
+    return {
+        "stances_completed": stances,
+        "duty_factor": float(m[_STANCE_SUM] / m[_CYCLE_SUM]) if stances else None,
+        "gait_cycle_mean_s": float(m[_CYCLE_SUM] / stances) if stances else None,
+        "foot_slip_mean_m": float(m[_SLIDE_SUM] / stances) if stances else None,
+        "touchdowns_timed": timings,
+        "touchdown_timing_mean_error_s": float(m[_TIMING_SUM] / timings) if timings else None,
+        "touchdown_timing_rms_error_s": float(math.sqrt(m[_TIMING_SQUARES] / timings)) if timings else None,
+        "touchdown_timing_max_error_s": float(m[_TIMING_MAX]) if timings else None,
+        "stance_contacts_regained": int(m[_LOSSES]),
+    }
 
 
 class RunMonitor(LeafSystem):
@@ -72,11 +174,14 @@ class RunMonitor(LeafSystem):
         - state
         - contact_results
         - base_references (optional)
+        - support_state (optional)
 
     At every sample (by default every 4 ms, 250 Hz): base height, roll and pitch extremes;
     for each foot in contact, the distance it has slid on the terrain since its contact began
     (`foot_slip_max_m`, the integral of the sliding speed in the simulator's contact results), and the largest
-    tangential-to-normal force ratio of a foot contact (`friction_ratio_max`). A fall
+    tangential-to-normal force ratio of a foot contact (`friction_ratio_max`); the gait's timing (GaitTimingSample:
+    the stances' duty factor and cycle, the slide per stance and, given the plan's support_state, the touchdowns'
+    timing against it). A fall
     (base below its initial height by more than fall.max_base_drop, or tilted past fall.max_tilt_deg)
     returns ReachedTermination, which ends the simulation. The figures are discrete state of the Context;
     `Metrics(context)` reads them.
@@ -89,6 +194,7 @@ class RunMonitor(LeafSystem):
         fall: FallConfig,
         initial_base_height: float,
         with_base_references: bool = False,
+        with_support_state: bool = False,
         period: float = 0.004,
     ):
         super().__init__()
@@ -99,9 +205,8 @@ class RunMonitor(LeafSystem):
         self._base_references = (
             self.DeclareVectorInputPort("base_references", BASE_REFERENCE_SIZE) if with_base_references else None
         )
-        initial = np.zeros(_STATE_SIZE)
-        initial[_HEIGHT_MIN] = np.inf
-        self._figures = self.DeclareDiscreteState(initial)
+        self._support_state = self.DeclareVectorInputPort("support_state", len(FEET)) if with_support_state else None
+        self._figures = self.DeclareDiscreteState(InitialFigures())
         self._figures_int = int(self._figures)  # a plain int: Drake's typed index costs about 1.5 us per access
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._Sample)
         self._foot_bodies = {int(plant.GetFrameByName(foot).body().index()): i for i, foot in enumerate(FEET)}
@@ -160,6 +265,8 @@ class RunMonitor(LeafSystem):
             slide[i] += speeds[i] * self._period
             m[_SLIP_MAX] = max(m[_SLIP_MAX], slide[i])
         m[_SLIDE] = slide
+        planned = self._support_state.Eval(context) if self._support_state is not None else None
+        GaitTimingSample(m, context.get_time(), speeds, planned, self._period)
 
         if z < self._initial_base_height - self._fall.max_base_drop:
             m[_FELL], m[_FALL_KIND] = 1.0, _DROP
@@ -192,6 +299,7 @@ class RunMonitor(LeafSystem):
             "pitch_max_deg": float(m[_PITCH_MAX]),
             "foot_slip_max_m": float(m[_SLIP_MAX]),
             "friction_ratio_max": float(m[_RATIO_MAX]),
+            **GaitTimingMetrics(m),
             **({"fall_reason": self._fall_reason(m)} if fell else {}),
             **(
                 {"base_pos_rms_error_m": float(np.sqrt(m[_ERROR_SQUARES] / m[_ERROR_COUNT]))}
