@@ -465,28 +465,32 @@ class ExclusiveTimer:
         return timed
 
 
+def ProfiledCallbacks() -> dict:
+    """The simulated second's breakdown: per label, a system's class and the callbacks of it that are timed."""
+    from hosc.actuators.sea import SeaActuatorBank
+    from hosc.estimation.contact_sensor import FootContactSensor
+    from hosc.metrics.run_monitor import RunMonitor
+    from hosc.planning.footstep_planner import FootstepPlanner
+
+    return {
+        "controller": (HybridOperationalSpaceController, ("_Update",)),
+        "actuators": (SeaActuatorBank, ("_Update",)),
+        # The planner's output ports are slices of its references' cache entry (_CalcReferences).
+        "planner": (FootstepPlanner, ("_Update", "_CalcAnchorOffset", "_CalcReferences")),
+        "contact_sensor": (FootContactSensor, ("_Calc",)),
+        "run_monitor": (RunMonitor, ("_Sample",)),
+    }
+
+
 def _simulated_second_breakdown(duration: float = 1.0) -> dict:
     """Where the wall time of a simulated second of FlatWalk goes: each system's own callbacks (its updates and
     output calculations, without what they evaluate of other systems), the rest being the plant, the integrator
     and Drake's framework. Measured after 2 s of walking, so that the compiled code is loaded."""
     from pydrake.systems.analysis import Simulator
 
-    from hosc.actuators.sea import SeaActuatorBank
     from hosc.diagrams.simulation import MakeSimulation
-    from hosc.estimation.contact_sensor import FootContactSensor
-    from hosc.metrics.run_monitor import RunMonitor
-    from hosc.planning.footstep_planner import FootstepPlanner
 
-    profiled = {
-        "controller": (HybridOperationalSpaceController, ("_Update",)),
-        "actuators": (SeaActuatorBank, ("_Update",)),
-        "planner": (
-            FootstepPlanner,
-            ("_Update", "_CalcAnchorOffset", "_CalcReferences", "_CalcPart"),
-        ),
-        "contact_sensor": (FootContactSensor, ("_Calc",)),
-        "run_monitor": (RunMonitor, ("_Sample",)),
-    }
+    profiled = ProfiledCallbacks()
     timer = ExclusiveTimer()
     originals = []
     # The systems bind their callbacks when they are built: the class methods are wrapped before, restored after.
