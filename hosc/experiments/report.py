@@ -232,6 +232,14 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
         mine = results.get("claims", [])
         lines += [f'<a id="{name}"></a>', "", f"## {_TITLES.get(name, name)} (`hosc-experiment {name}`)", ""]
         lines += [_topic(name), ""]
+        own = results.get("run")
+        if name in apart and own and own.get("commit") != run.get("commit"):
+            # An experiment not part of all, run at another commit than all's: the section says which.
+            lines += [
+                f"Run on its own at commit {own.get('commit', '?')}, on {own.get('date', '?')}, with "
+                f"{own.get('workers', '?')} worker(s) and {own.get('seeds', '?')} seeds.",
+                "",
+            ]
         if name == "speed":
             lines += _speed_section(results)
         if mine:

@@ -41,6 +41,7 @@ def RunExperiment(name: str, out: str, sweep: Sweep) -> dict:
     results.setdefault("notes", [])
     results["experiment"] = name
     results["wall_time_s"] = time.perf_counter() - start
+    results["run"] = _RunDescription(sweep)
     WriteJson(os.path.join(out, "results.json"), results)
     WriteReport(name, out, results)
     return results
@@ -71,7 +72,7 @@ def RunAll(out: str, sweep: Sweep) -> dict:
 
 
 def _RunDescription(sweep: Sweep) -> dict:
-    """When, where and how `all` ran, for docs/results.md."""
+    """When, where and how an experiment (or `all`) ran, for docs/results.md."""
     import datetime
     import importlib.metadata
     import platform

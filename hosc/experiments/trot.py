@@ -8,7 +8,10 @@ Every trial is Trot's (SEAs, the OC-EKF, the contact-constrained hierarchy) with
   each walk's velocity tracking over whole gait cycles of steady trotting;
 - pushes: a lateral push of TROT_PUSH_DURATION at TROT_PUSH_START, at each force of TROT_PUSH_FORCES;
 - campaign: `seeds` draws of the robustness campaign's perturbations (sensor noise, the controller model's mass,
-  friction, a lateral push) on Trot.
+  friction, a lateral push) on Trot;
+- walk pushes: the static walk (FlatWalk) pushed sideways, to the left and to the right, for WALK_PUSH_DURATION
+  at each of WALK_PUSH_PHASES evenly spaced instants of one of its gait cycles, with each formulation (Algorithm 1,
+  and the contact-constrained hierarchy), run on for WALK_PUSH_AFTER gait cycles after the push.
 """
 
 import os
@@ -54,6 +57,15 @@ TROT_MIN_DISTANCE_FRACTION = 0.9
 # The campaign's draws come from the robustness campaign's generator, on a stream of their own.
 TROT_CAMPAIGN_STREAM = 3
 TROT_FIGURES = ("trot_distance_m", "trot_distance_planned_m")
+# The static walk's pushes: WALK_PUSH_FORCE sideways for WALK_PUSH_DURATION, starting at WALK_PUSH_FIRST (in
+# FlatWalk's steady walking) and at each of WALK_PUSH_PHASES instants a gait cycle (4 x (swing + shift), 4 s) apart
+# / WALK_PUSH_PHASES after it; each run goes on for WALK_PUSH_AFTER gait cycles after its push.
+WALK_PUSH_FORCE = 25.0  # N
+WALK_PUSH_DURATION = 0.2  # s
+WALK_PUSH_FIRST = 10.0  # s
+WALK_PUSH_PHASES = 8
+WALK_PUSH_AFTER = 3
+WALK_PUSH_FORMULATIONS = ("cascade", "hqp")
 
 
 def TrottedTheCourse(result: dict) -> bool:
@@ -64,7 +76,8 @@ def TrottedTheCourse(result: dict) -> bool:
 
 
 def TrotTrials(seeds: int) -> tuple[dict, dict]:
-    """Scenario texts and what each trial is: `speed_{mode}_{v}`, `push_{force}` and `Trot_{k:03d}`."""
+    """Scenario texts and what each trial is: `speed_{mode}_{v}`, `push_{force}`, `walk_push_{formulation}_{side}_{k}`
+    and `Trot_{k:03d}`."""
     from hosc.experiments.robustness import RobustnessDraw
     from hosc.scenario import load_scenario
 
@@ -86,6 +99,27 @@ def TrotTrials(seeds: int) -> tuple[dict, dict]:
         push = {"force": [0.0, force, 0.0], "start": TROT_PUSH_START, "duration": TROT_PUSH_DURATION}
         trials[key] = ScenarioText("Trot", {"simulation_duration": TROT_PUSH_RUN, "push": push})
         parameters[key] = {"set": "push", "force": force}
+    walk = load_scenario(scenario_name="FlatWalk").gait
+    cycle = 4 * (walk.swing_duration + walk.shift_duration)
+    for formulation in WALK_PUSH_FORMULATIONS:
+        for sign, side in ((1.0, "left"), (-1.0, "right")):
+            for k in range(WALK_PUSH_PHASES):
+                key = f"walk_push_{formulation}_{side}_{k}"
+                start = WALK_PUSH_FIRST + k * cycle / WALK_PUSH_PHASES
+                push = {"force": [0.0, sign * WALK_PUSH_FORCE, 0.0], "start": start, "duration": WALK_PUSH_DURATION}
+                override = {
+                    "simulation_duration": round(start + WALK_PUSH_AFTER * cycle, 3),
+                    "push": push,
+                    "controller": {"formulation": formulation},
+                }
+                trials[key] = ScenarioText("FlatWalk", override)
+                parameters[key] = {
+                    "set": "walk_push",
+                    "formulation": formulation,
+                    "side": side,
+                    "phase": k / WALK_PUSH_PHASES,
+                    "start": start,
+                }
     nominal = load_scenario(scenario_name="Trot")
     for k in range(seeds):
         key = f"Trot_{k:03d}"
@@ -121,6 +155,14 @@ def TrotClaims(results: dict, parameters: dict) -> tuple[dict, list]:
             "recovered": not Failed(result),
             "foot_slip_max_m": result.get("foot_slip_max_m"),
         }
+    summary["walk_pushes"] = {
+        formulation: {
+            f"{p['side']}_{p['phase']:.3f}": not Failed(results[key])
+            for key, p in parameters.items()
+            if p["set"] == "walk_push" and p["formulation"] == formulation
+        }
+        for formulation in WALK_PUSH_FORMULATIONS
+    }
     campaign = [key for key, p in parameters.items() if p["set"] == "campaign"]
     # TrialsSummary's figures of the trials, with the successes of a trot (TrottedTheCourse) and their interval.
     successes = sum(TrottedTheCourse(results[key]) for key in campaign)
@@ -159,6 +201,25 @@ def TrotClaims(results: dict, parameters: dict) -> tuple[dict, list]:
             trials=pushed,
         )
     )
+    for formulation in WALK_PUSH_FORMULATIONS:
+        pushed = {
+            key: results[key]
+            for key, p in parameters.items()
+            if p["set"] == "walk_push" and p["formulation"] == formulation
+        }
+        survived = sum(not Failed(result) for result in pushed.values())
+        claims.append(
+            Claim(
+                f"walk_push_{formulation}",
+                f"FlatWalk with formulation {formulation} survives a lateral push of {WALK_PUSH_FORCE:g} N for "
+                f"{WALK_PUSH_DURATION:g} s to either side at each of {WALK_PUSH_PHASES} evenly spaced instants of its "
+                f"gait cycle (no fall in the {WALK_PUSH_AFTER} cycles after it)",
+                {"survived": survived, "pushes": len(pushed)},
+                f"all {2 * WALK_PUSH_PHASES} survived",
+                len(pushed) == 2 * WALK_PUSH_PHASES and survived == len(pushed),
+                trials=pushed,
+            )
+        )
     claims.append(
         Claim(
             "trot_campaign",
@@ -212,6 +273,8 @@ def RunTrot(out: str, sweep: Sweep | None = None) -> dict:
         f"Trot (SEAs, OC-EKF, hqp) at each speed over {TROT_SWEEP_DISTANCE:g} m in hybrid and in all-torque mode; "
         f"pushes of {TROT_PUSH_DURATION:g} s at {TROT_PUSH_START:g} s; {sweep.seeds} campaign draws (--seeds) of the "
         "robustness campaign's perturbations.",
+        f"FlatWalk pushed {WALK_PUSH_FORCE:g} N sideways for {WALK_PUSH_DURATION:g} s at {WALK_PUSH_PHASES} instants "
+        f"of a gait cycle from {WALK_PUSH_FIRST:g} s, to the left and to the right, with each formulation.",
     ]
     table = {key: {**p, **results[key]} for key, p in parameters.items()}
     return {"claims": claims, "metrics": {"summary": summary, "trials": table}, "notes": notes}

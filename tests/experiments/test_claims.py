@@ -381,17 +381,24 @@ def test_the_trot_claims_count_a_campaign_fall_and_fail_on_a_fallen_failed_or_na
         return _claims(RunTrot(str(tmp_path), FedSweep(_fed(_trot_walk, **changes), seeds=seeds)))
 
     claims = run()
-    assert _holding(claims) == set(claims) == {"trot_speeds", "trot_push_recovered", "trot_campaign"}
+    walk_pushes = {"walk_push_cascade", "walk_push_hqp"}
+    assert _holding(claims) == set(claims) == {"trot_speeds", "trot_push_recovered", "trot_campaign", *walk_pushes}
+    assert claims["walk_push_hqp"]["measured"] == {"survived": 16, "pushes": 16}
+    # One fall of the static walk's 16 pushes fails its formulation's claim, with the reason; the other holds.
+    claims = run(walk_push_cascade_right_5=FALL)
+    assert _holding(claims) == {"trot_speeds", "trot_push_recovered", "trot_campaign", "walk_push_hqp"}
+    assert claims["walk_push_cascade"]["measured"] == {"survived": 15, "pushes": 16}
+    assert claims["walk_push_cascade"]["reasons"] == [f"walk_push_cascade_right_5 {FALL_TEXT}"]
     # The campaign counts falls and short walks (95 of 100 hold, 94 do not).
     falls = {f"Trot_{k:03d}": FALL for k in range(4)}
     claims = run(**falls, Trot_004={"trot_distance_m": 8.9})
     assert claims["trot_campaign"]["holds"] and claims["trot_campaign"]["measured"]["successes"] == 95
     claims = run(**falls, Trot_004={"trot_distance_m": 8.9}, Trot_005=FALL)
-    assert _holding(claims) == {"trot_speeds", "trot_push_recovered"}
+    assert _holding(claims) == {"trot_speeds", "trot_push_recovered", *walk_pushes}
     assert claims["trot_campaign"]["measured"]["successes"] == 94
     # A fallen, failed or NaN trial fails the claim that reads it, with the reason.
     claims = run(speed_hybrid_0_3=FALL, push_040={"error": "E"})
-    assert _holding(claims) == {"trot_campaign"}
+    assert _holding(claims) == {"trot_campaign", *walk_pushes}
     assert claims["trot_speeds"]["reasons"] == [f"speed_hybrid_0.3 {FALL_TEXT}"]
     assert claims["trot_push_recovered"]["reasons"] == ["push_040 failed: E"]
     claims = run(speed_hybrid_0_7={"trot_velocity_rms_error_mps": float("nan")})
@@ -401,7 +408,8 @@ def test_the_trot_claims_count_a_campaign_fall_and_fail_on_a_fallen_failed_or_na
     ]
     # Too slow at one speed: the claim does not hold, for no other reason. The all-torque mode is not claimed.
     claims = run(speed_hybrid_0_5={"trot_velocity_rms_error_mps": 0.06}, speed_torque_0_5=FALL)
-    assert _holding(claims) == {"trot_push_recovered", "trot_campaign"} and claims["trot_speeds"]["reasons"] == []
+    assert _holding(claims) == {"trot_push_recovered", "trot_campaign", *walk_pushes}
+    assert claims["trot_speeds"]["reasons"] == []
     claims = run(seeds=40)
     assert claims["trot_campaign"]["reasons"] == ["40 trials; a claim over seeds needs at least 100"]
 
@@ -679,3 +687,23 @@ def test_the_run_names_the_commit_of_the_source_it_ran():
         return
     head = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True)
     assert commit in (head.stdout.strip(), f"{head.stdout.strip()} with local changes")
+
+
+def test_an_experiment_run_apart_at_another_commit_says_so_on_the_page(tmp_path):
+    from hosc.experiments.report import WriteResultsDoc
+    from hosc.experiments.sweep import WriteJson
+
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    os.makedirs(out)
+    all_run = {"commit": "0123456789ab", "date": "2026-12-24", "seeds": 100}
+    WriteJson(str(out / "results.json"), {"claims": [], "metrics": {}, "run": all_run})
+    for name, commit in (("terrain", "0123456789ab"), ("trot", "ba9876543210")):
+        os.makedirs(out / name)
+        run = {**all_run, "commit": commit, "date": "2026-12-25", "workers": 2}
+        WriteJson(str(out / name / "results.json"), {"claims": [], "metrics": {}, "notes": [], "run": run})
+    WriteResultsDoc(str(out), str(docs))
+    page = (docs / "results.md").read_text()
+    trot = page[page.index("(`hosc-experiment trot`)") :]
+    terrain = page[page.index("(`hosc-experiment terrain`)") : page.index("(`hosc-experiment trot`)")]
+    assert "Run on its own at commit ba9876543210, on 2026-12-25, with 2 worker(s) and 100 seeds." in trot
+    assert "Run on its own" not in terrain  # all's commit: the header's says it
