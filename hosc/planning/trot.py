@@ -83,9 +83,12 @@ class TrotConfig:
     # Share of the cycle each foot supports: above 1/2, the four-foot transitions between the swings (in which
     # Eq. (33) moves the load from one pair to the other) last (duty_factor - 1/2) of a cycle each.
     duty_factor: float = 0.6
-    # Swing clearance [m] and how far below the foothold the swing ends [m].
+    # Swing clearance [m] and how far below the foothold the swing ends [m]. At the foothold: a swing that ends
+    # below it drives the position-controlled foot into the ground, and it bounces off; on 20 of hosc-experiment
+    # trot's campaign draws, 0.01 m bounced feet back off the ground in their stances (up to 15 a run) and 14
+    # walked, 0 bounced them (at most 4 a run) and 16 walked.
     step_height: float = 0.05
-    touchdown_depth: float = 0.01
+    touchdown_depth: float = 0.0
     # k of the capture-point foothold rule, and the share of the swing over which the foothold follows it.
     capture_gain: float = 1.1
     retarget_until: float = 0.7

@@ -28,14 +28,10 @@ def test_trot_walks_its_ten_metres_at_half_a_metre_per_second_on_the_estimate():
     assert metrics["hqp_relaxed_ticks"] == 0
     # Its feet keep the schedule: every planned swing ends in a timed touchdown, and a foot's realized cycle lies
     # between the plan's at the commanded speed and standing (its touchdowns follow the plan's, early or late by
-    # about the same each cycle). On flat ground the swing ends touchdown_depth below the ground, so the feet land
-    # no later than planned (to the monitor's 4 ms) and stand at least their planned share of the cycle.
+    # about the same each cycle).
     trot = scenario.gait.trot
     assert metrics["touchdowns_timed"] >= metrics["stances_completed"] > 0
     assert trot.cycle_at(scenario.gait.speed) <= metrics["gait_cycle_mean_s"] <= trot.cycle_time
-    assert metrics["touchdown_timing_mean_error_s"] <= 0.004
-    assert metrics["duty_factor"] >= trot.duty_factor - 0.004 / trot.cycle_at(scenario.gait.speed)
-
 
 def test_trot_fast_walks_its_ten_metres_at_seven_tenths_of_a_metre_per_second():
     scenario, _, metrics = _walk("TrotFast", "{}")
