@@ -33,7 +33,7 @@ from hosc.linalg import rotation_from_wxyz
 from hosc.model.leg_kinematics import feet_positions_and_jacobians_in_base, hip_position_in_base
 from hosc.model.naming import LEGS, NUM_POSITIONS, NUM_VELOCITIES
 from hosc.model.starleth import FOOT_RADIUS
-from hosc.model.terrain import Terrain
+from hosc.model.terrain import BOX_KINDS, Terrain
 from hosc.planning.balance_plan import DeclareReferenceOutputs
 from hosc.planning.base_motion import GRAVITY
 from hosc.planning.reference_kernels import REFERENCES_SIZE
@@ -175,6 +175,13 @@ class TrotPlanner(LeafSystem):
         self._hips = np.array([hip_position_in_base(leg) for leg in LEGS])
         ground = np.mean([terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[0][2] for f in feet])
         self._height = float(base_position[2] - ground)
+        # On the box terrains a foothold keeps gait.edge_margin from the edges, as the walk's do (FootholdRule;
+        # imported here: hosc.planning.footholds imports the gait's config, which imports this module's).
+        self._edges = None
+        if terrain.kind in BOX_KINDS:
+            from hosc.planning.footholds import FootholdRule
+
+            self._edges = FootholdRule(config, terrain, (0.0, 0.0), self._height)
         initial = np.zeros(STATE_SIZE)
         initial[_slice("phase")] = SETTLE
         initial[_slice("landed")] = -1
@@ -320,6 +327,10 @@ class TrotPlanner(LeafSystem):
                 s[_slice("shortened")] += 1
             x, y = hip + offset
             centre, _, _ = self._terrain.sphere_resting_point(x, y, FOOT_RADIUS)
+            if self._edges is not None:
+                hip_3d = np.array([*hip, centre[2] + self._height])
+                others = targets[list(PAIRS[1 - int(s[_slice("pair")][0])])][:, :2].mean(axis=0)
+                centre = self._edges.clear_of_edges(centre, hip_3d, False, away_from=others)
             targets[leg] = centre
 
     # --- the references -----------------------------------------------------------------------------------------------

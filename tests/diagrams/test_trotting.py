@@ -33,6 +33,7 @@ def test_trot_walks_its_ten_metres_at_half_a_metre_per_second_on_the_estimate():
     assert metrics["touchdowns_timed"] >= metrics["stances_completed"] > 0
     assert trot.cycle_at(scenario.gait.speed) <= metrics["gait_cycle_mean_s"] <= trot.cycle_time
 
+
 def test_trot_fast_walks_its_ten_metres_at_seven_tenths_of_a_metre_per_second():
     scenario, _, metrics = _walk("TrotFast", "{}")
     assert scenario.gait.speed == 0.7

@@ -21,8 +21,8 @@ from hosc.scenario import load_scenario
 LF, RF, LH, RH = (LEGS.index(leg) for leg in ("LF", "RF", "LH", "RH"))
 
 
-def _planner(**gait):
-    terrain = Terrain(TerrainConfig(kind="flat", ground_length=16.0))
+def _planner(terrain_config=None, **gait):
+    terrain = Terrain(terrain_config or TerrainConfig(kind="flat", ground_length=16.0))
     q0 = MakeInitialPositions(InitialStateConfig(), terrain)
     model = RobotModel()
     model.SetState(q0, np.zeros(model.nv))
@@ -305,3 +305,22 @@ def test_a_turning_trots_footholds_lead_each_hip_by_its_commanded_velocity_with_
         arm = rotation @ hip_position_in_base(LEGS[leg])[:2]
         expected = q0[4:6] + arm + 0.3 * np.array([-arm[1], arm[0]]) * stance / 2
         np.testing.assert_allclose(targets[leg, :2], expected, atol=1e-9)
+
+
+def test_on_box_terrain_the_footholds_keep_the_edge_margin():
+    # Across a rough field of boxes (tops within 2 cm, 15 degree tilts) at 0.5 m/s: every foothold a swing ends on
+    # lies on one box's face with gait.edge_margin to its edges, as the static walk's do.
+    terrain_config = TerrainConfig(kind="rough", rough_height=0.02, start=0.4)
+    planner, q0 = _planner(terrain_config, speed=0.5, distance=0.0)
+    terrain, margin = planner._terrain, planner._gait.edge_margin
+    run = _Run(planner, q0, base_velocity=(0.5, 0.0, 0.0))
+    landed, phase = [], None
+    for k in range(1, 2000):
+        run.advance(k * 0.0025)
+        s = run.state()
+        if phase == SWING and int(s[0]) != SWING:  # a touchdown: where the pair's swings ended
+            landed += [s[_slice("targets")].reshape(4, 3)[leg].copy() for leg in PAIRS[1 - int(s[1])]]
+        phase = int(s[0])
+    on_field = [f for f in landed if terrain.boxes and 0.4 <= f[0] <= 0.4 + terrain_config.rough_length]
+    assert len(on_field) >= 8
+    assert terrain.clear_of_edges(np.array(on_field)[:, :2], margin).all()
