@@ -707,3 +707,26 @@ def test_an_experiment_run_apart_at_another_commit_says_so_on_the_page(tmp_path)
     terrain = page[page.index("(`hosc-experiment terrain`)") : page.index("(`hosc-experiment trot`)")]
     assert "Run on its own at commit ba9876543210, on 2026-12-25, with 2 worker(s) and 100 seeds." in trot
     assert "Run on its own" not in terrain  # all's commit: the header's says it
+
+
+def test_the_results_page_names_only_the_claims_targets_and_scenarios_of_the_code(code):
+    import re
+    import subprocess
+
+    claims, _, scenarios, experiments = code
+    with open(os.path.join(ROOT, "docs", "results.md")) as f:
+        page = f.read()
+    with open(os.path.join(ROOT, "README.md")) as f:
+        readme = f.read()
+    assert _page_disagreements(page, readme, claims, scenarios, experiments) == []
+    commits = re.findall(r"at commit ([0-9a-f]{7,40})", page)
+    if not os.path.isdir(os.path.join(ROOT, ".git")):
+        return
+    shallow = subprocess.run(
+        ["git", "-C", ROOT, "rev-parse", "--is-shallow-repository"], capture_output=True, text=True
+    )
+    if shallow.stdout.strip() == "true":  # a shallow clone lacks the history the page's commits are in
+        return
+    for commit in commits:  # all's and those of the experiments run apart
+        known = subprocess.run(["git", "-C", ROOT, "cat-file", "-e", f"{commit}^{{commit}}"], capture_output=True)
+        assert known.returncode == 0, f"docs/results.md names commit {commit}, which is not in this repository"
