@@ -40,6 +40,9 @@ def _assert_same_run(first, second):
     np.testing.assert_allclose(first[0], second[0], rtol=0.0, atol=TOLERANCE)
     assert first[1].keys() == second[1].keys()
     for key, value in first[1].items():
+        if value is None:  # a figure with nothing to count in so short a run (the gait's timing): None in both
+            assert second[1][key] is None, key
+            continue
         np.testing.assert_allclose(value, second[1][key], rtol=0.0, atol=TOLERANCE, err_msg=key)
 
 
