@@ -155,13 +155,18 @@ def TrotClaims(results: dict, parameters: dict) -> tuple[dict, list]:
             "recovered": not Failed(result),
             "foot_slip_max_m": result.get("foot_slip_max_m"),
         }
+    # The static walk's pushed trials, by formulation.
+    walk_pushes = {
+        formulation: [
+            key for key, p in parameters.items() if p["set"] == "walk_push" and p["formulation"] == formulation
+        ]
+        for formulation in WALK_PUSH_FORMULATIONS
+    }
     summary["walk_pushes"] = {
         formulation: {
-            f"{p['side']}_{p['phase']:.3f}": not Failed(results[key])
-            for key, p in parameters.items()
-            if p["set"] == "walk_push" and p["formulation"] == formulation
+            f"{parameters[key]['side']}_{parameters[key]['phase']:.3f}": not Failed(results[key]) for key in keys
         }
-        for formulation in WALK_PUSH_FORMULATIONS
+        for formulation, keys in walk_pushes.items()
     }
     campaign = [key for key, p in parameters.items() if p["set"] == "campaign"]
     # TrialsSummary's figures of the trials, with the successes of a trot (TrottedTheCourse) and their interval.
@@ -201,12 +206,8 @@ def TrotClaims(results: dict, parameters: dict) -> tuple[dict, list]:
             trials=pushed,
         )
     )
-    for formulation in WALK_PUSH_FORMULATIONS:
-        pushed = {
-            key: results[key]
-            for key, p in parameters.items()
-            if p["set"] == "walk_push" and p["formulation"] == formulation
-        }
+    for formulation, keys in walk_pushes.items():
+        pushed = {key: results[key] for key in keys}
         survived = sum(not Failed(result) for result in pushed.values())
         claims.append(
             Claim(
