@@ -14,7 +14,12 @@ command.
   longer than `max_step` from the hip is shortened to it (the legs' workspace) and counted.
 - Base: its horizontal reference moves with the commanded velocity (ramped at `acceleration`), kept within
   `max_position_error` of the estimated base so that a push does not wind up its position error; its height is
-  the stance's, its attitude level and turning with the commanded yaw rate. No static-stability constraint.
+  the stance's above the feet, its attitude level and turning with the commanded yaw rate. No static-stability
+  constraint.
+- Heights: the state estimator cannot observe absolute position, so the estimate's height drifts (by 1.5 cm over
+  7 s of trotting on a perturbed draw). The footholds' and the base's heights are therefore taken from where the
+  feet rest as estimated, not from the terrain model's absolute heights: a foothold lies at the terrain's height
+  plus the feet's mean offset from the terrain in the estimate, the base `h` above the feet's mean height.
 - Start and stop: after `gait.settle_duration` on four feet the pairs start stepping in place and the speed ramps
   up; once the commanded distance is covered (less what the ramp down covers; gait.distance 0: never) the speed
   ramps down to zero, and the trot ends with a transition that loads the last pair and a stand on four feet.
@@ -43,6 +48,7 @@ from hosc.planning.trot_kernels import (
     COMMAND_LIMITED,
     COMMAND_NOT_FINITE,
     FEET,
+    GROUND_OFFSET,
     LANDED,
     PAIR,
     PAIR_LEGS,
@@ -71,6 +77,11 @@ PAIRS = PAIR_LEGS
 TROT_COMMAND_LIMITS = np.array([0.8, 0.3, 1.0])
 
 UPDATE_PERIOD = 0.0025  # s: the controller's period; the planner reads the estimate and moves its phases this often
+
+# How fast the base's height reference follows the feet's mean height [m/s]: on uneven ground the mean moves by up
+# to half a box's height difference when a pair lands (1 cm on TrotRough's +-2 cm field), spread over the next
+# transition and swing (0.3 s at 0.5 m/s) rather than a jump of the position reference.
+HEIGHT_RATE = 0.05
 
 
 @dc.dataclass
@@ -136,6 +147,7 @@ _FIELDS = {
     "shortened": (SHORTENED, 1),
     "command_not_finite": (COMMAND_NOT_FINITE, 1),
     "command_limited": (COMMAND_LIMITED, 1),
+    "ground_offset": (GROUND_OFFSET, 1),
 }
 
 
@@ -263,6 +275,8 @@ class TrotPlanner(LeafSystem):
         measured_yaw = math.atan2(R[1, 0], R[0, 0])
         lead = math.remainder(yaw + velocity[2] * dt - measured_yaw, math.tau)
         s[_slice("base")][3] = measured_yaw + min(max(lead, -trot.max_heading_error), trot.max_heading_error)
+        height = float(np.mean(s[_slice("feet")][2::3])) + self._height - s[_slice("base")][2]
+        s[_slice("base")][2] += min(max(height, -HEIGHT_RATE * dt), HEIGHT_RATE * dt)
         s[_slice("travelled")] += speed * dt
         stopping_distance = speed * speed / (2 * trot.acceleration)
         if self._gait.distance > 0 and s[_slice("travelled")][0] + stopping_distance >= self._gait.distance:
@@ -275,6 +289,7 @@ class TrotPlanner(LeafSystem):
             if phase == SWING:
                 # Touchdown: the pair's feet are at rest where they landed.
                 s[_slice("feet")].reshape(4, 3)[list(PAIRS[pair])] = feet[list(PAIRS[pair])]
+                s[_slice("ground_offset")] = self._ground_offset(s)
                 s[_slice("landed")] = pair
                 pair = 1 - pair
                 s[_slice("pair")] = pair
@@ -291,6 +306,7 @@ class TrotPlanner(LeafSystem):
                 else:
                     # Lift-off: the pair's swings start where its feet are.
                     s[_slice("feet")].reshape(4, 3)[list(PAIRS[pair])] = feet[list(PAIRS[pair])]
+                    s[_slice("ground_offset")] = self._ground_offset(s)
                     self._begin(s, SWING, t, (1.0 - trot.duty_factor) * cycle)
         # The footholds of the swinging pair, by the capture-point rule, for the first retarget_until of the swing.
         if int(s[_slice("phase")][0]) == SWING:
@@ -304,6 +320,12 @@ class TrotPlanner(LeafSystem):
         s[_slice("phase")] = phase
         s[_slice("t0")] = t
         s[_slice("t1")] = t + duration
+
+    def _ground_offset(self, s) -> float:
+        """The feet's mean height above the terrain model under them [m], as estimated: where they rest (s's feet)
+        less where a foot resting there has its centre."""
+        feet = s[_slice("feet")].reshape(4, 3)
+        return float(np.mean([f[2] - self._terrain.sphere_resting_point(f[0], f[1], FOOT_RADIUS)[0][2] for f in feet]))
 
     def _retarget(self, s, base, measured_yaw, base_velocity, planar_command, remaining):
         """The swinging pair's footholds: each hip where it will be at touchdown, the base moving and turning as
@@ -331,7 +353,7 @@ class TrotPlanner(LeafSystem):
                 hip_3d = np.array([*hip, centre[2] + self._height])
                 others = targets[list(PAIRS[1 - int(s[_slice("pair")][0])])][:, :2].mean(axis=0)
                 centre = self._edges.clear_of_edges(centre, hip_3d, False, away_from=others)
-            targets[leg] = centre
+            targets[leg] = centre + np.array([0.0, 0.0, s[_slice("ground_offset")][0]])
 
     # --- the references -----------------------------------------------------------------------------------------------
 

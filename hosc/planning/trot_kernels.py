@@ -29,7 +29,8 @@ PAIR_MASKS = (float(1 << 0 | 1 << 3), float(1 << 1 | 1 << 2))
 # along the heading, yaw rate [rad/s]); the distance it has covered [m]; whether it is stopping; the feet at rest
 # (4 x 3: the support feet where they landed, the swing feet where they lifted off); the swing feet's footholds
 # (4 x 3); the steps the workspace shortened; the updates whose velocity command was not finite, and those whose
-# command was beyond the trot's limits.
+# command was beyond the trot's limits; the estimate's height above the terrain model where the feet rest (the mean
+# over the feet of their estimated height less the terrain's under them) [m].
 PHASE, PAIR, LANDED, T0, T1 = 0, 1, 2, 3, 4
 BASE = 5
 VELOCITY = 9
@@ -40,7 +41,8 @@ TARGETS = 26
 SHORTENED = 38
 COMMAND_NOT_FINITE = 39
 COMMAND_LIMITED = 40
-STATE_SIZE = 41
+GROUND_OFFSET = 41
+STATE_SIZE = 42
 
 
 @njit(cache=True)

@@ -152,6 +152,27 @@ def test_footholds_follow_the_capture_point_rule():
         assert targets[leg, 2] == pytest.approx(0.015, abs=1e-9)  # the foot's centre on the ground
 
 
+def test_footholds_and_the_base_height_follow_the_feet_where_the_estimate_has_them():
+    # The estimate's height drifts (the state estimator cannot observe absolute position): here it is 2 cm low
+    # throughout. Once both pairs have lifted off where the estimate has them, the footholds and the base's height
+    # reference are 2 cm low with it: the swings end on the ground and the base keeps its height above the feet.
+    planner, q0 = _planner(speed=0.0, distance=0.0)
+    low = q0.copy()
+    low[6] -= 0.02
+    run = _Run(planner, low)
+    t = 0.0
+    while True:
+        t += 0.0025
+        run.advance(t)
+        s = run.state()
+        if int(s[0]) == SWING and t > 2.0:
+            break
+    assert s[_slice("ground_offset")][0] == pytest.approx(-0.02, abs=1e-9)
+    for leg in PAIRS[int(s[1])]:
+        assert s[_slice("targets")].reshape(4, 3)[leg, 2] == pytest.approx(0.015 - 0.02, abs=1e-9)
+    assert run.references()[BASE_START + 2] == pytest.approx(q0[6] - 0.02, abs=1e-9)
+
+
 def test_a_step_beyond_the_workspace_is_shortened_to_it_and_counted():
     # A push: the base moves at 1.5 m/s while the command is zero, which asks a step of k 1.5 sqrt(h / g) = 0.31 m.
     planner, q0 = _planner(speed=0.0, distance=0.0)
