@@ -63,6 +63,15 @@ class _Run:
     def state(self):
         return self.context.get_discrete_state(0).value()
 
+    def until(self, condition):
+        """Advances in the planner's period until condition(t, state) holds; returns t and the state."""
+        t = self.context.get_time()
+        while True:
+            t += 0.0025
+            self.advance(t)
+            if condition(t, self.state()):
+                return t, self.state()
+
     def references(self):
         return self.planner.references_at(self.context)
 
@@ -126,14 +135,7 @@ def test_footholds_follow_the_capture_point_rule():
     planner, q0 = _planner(speed=0.3, distance=20.0)
     trot = planner._trot
     run = _Run(planner, q0, base_velocity=(0.2, 0.0, 0.0))
-    t = 0.0
-    while True:
-        t += 0.0025
-        run.advance(t)
-        s = run.state()
-        velocity = s[_slice("velocity")]
-        if int(s[0]) == SWING and velocity[0] >= 0.3 - 1e-9 and t > 3.0:
-            break
+    t, s = run.until(lambda t, s: int(s[0]) == SWING and s[_slice("velocity")][0] >= 0.3 - 1e-9 and t > 3.0)
     t0, t1 = s[_slice("t0")][0], s[_slice("t1")][0]
     assert t - t0 < trot.retarget_until * (t1 - t0)
     targets = s[_slice("targets")].reshape(4, 3)
@@ -160,13 +162,7 @@ def test_footholds_and_the_base_height_follow_the_feet_where_the_estimate_has_th
     low = q0.copy()
     low[6] -= 0.02
     run = _Run(planner, low)
-    t = 0.0
-    while True:
-        t += 0.0025
-        run.advance(t)
-        s = run.state()
-        if int(s[0]) == SWING and t > 2.0:
-            break
+    t, s = run.until(lambda t, s: int(s[0]) == SWING and t > 2.0)
     assert s[_slice("ground_offset")][0] == pytest.approx(-0.02, abs=1e-9)
     for leg in PAIRS[int(s[1])]:
         assert s[_slice("targets")].reshape(4, 3)[leg, 2] == pytest.approx(0.015 - 0.02, abs=1e-9)
@@ -178,13 +174,7 @@ def test_a_step_beyond_the_workspace_is_shortened_to_it_and_counted():
     planner, q0 = _planner(speed=0.0, distance=0.0)
     trot = planner._trot
     run = _Run(planner, q0, base_velocity=(1.5, 0.0, 0.0))
-    t = 0.0
-    while True:
-        t += 0.0025
-        run.advance(t)
-        s = run.state()
-        if int(s[0]) == SWING:
-            break
+    t, s = run.until(lambda t, s: int(s[0]) == SWING)
     targets = s[_slice("targets")].reshape(4, 3)
     base = q0[4:7] + np.array([1.5, 0.0, 0.0]) * (t - 0.0025)
     for leg in PAIRS[0]:
@@ -310,13 +300,7 @@ def test_a_turning_trots_footholds_lead_each_hip_by_its_commanded_velocity_with_
     planner, q0 = _planner(speed=0.0, yaw_rate=0.3, distance=0.0)
     trot = planner._trot
     run = _Run(planner, q0)
-    t = 0.0
-    while True:
-        t += 0.0025
-        run.advance(t)
-        s = run.state()
-        if int(s[0]) == SWING and s[_slice("velocity")][2] >= 0.3 - 1e-12:
-            break
+    t, s = run.until(lambda t, s: int(s[0]) == SWING and s[_slice("velocity")][2] >= 0.3 - 1e-12)
     remaining = s[_slice("t1")][0] - (t - 0.0025)
     stance = trot.duty_factor * trot.cycle_at(0.0)
     angle = 0.3 * remaining
