@@ -194,6 +194,22 @@ TrotTurn:
   plan: {kind: walk}
   gait: {kind: trot, speed: 0.3, yaw_rate: 0.3, distance: 6.28}
 
+# Trot's gait at 0.3 m/s over a 2.5 m field of boxes whose level tops lie within +-2 cm of the ground (a 4 cm step
+# at most between neighbours), from 0.6 m ahead, then on flat ground to 5 m: footholds on the terrain model's
+# heights, clear of the boxes' edges, the contact forces along its normals.
+TrotRough:
+  simulation_duration: 20.0
+  terrain: {kind: rough, friction: 0.8, rough_height: 0.02, rough_tilt_deg: 0.0, rough_length: 2.5, ground_length: 16.0}
+  actuators: sea
+  estimator: ekf
+  controller: {kind: hybrid_osc, mode: hybrid, compensation: predicted, force_method: min_tangential, formulation: hqp,
+               normals: terrain,
+               tasks: [{name: support}, {name: base_orientation, kp: 150.0, kd: 25.0},
+                       {name: base_position, kp: 150.0, kd: 25.0}, {name: swing_foot, kp: 400.0, kd: 40.0},
+                       {name: joint_posture, kp: 20.0, kd: 5.0}]}
+  plan: {kind: walk}
+  gait: {kind: trot, speed: 0.3, distance: 5.0}
+
 # Trot driven from the browser: with `hosc-run --meshcat --realtime 1`, the sliders in the Meshcat page command its
 # forward and lateral speed and yaw rate, followed at gait.trot.acceleration; it trots in place until they move,
 # for 600 s, on a ground 100 m long.

@@ -57,6 +57,18 @@ def test_trot_turn_goes_once_round_its_circle():
     assert metrics["foot_slip_max_m"] < 0.01
 
 
+def test_trot_rough_crosses_its_field_of_boxes():
+    # Box tops within +-2 cm of the ground, 4 cm at most between neighbours: the trot crosses the 2.5 m field on
+    # the estimate and walks on to its 5 m at the commanded speed (the bound of the flat trot's tracking).
+    scenario, _, metrics = _walk("TrotRough", "{}")
+    assert scenario.terrain.kind == "rough" and scenario.terrain.rough_height == 0.02
+    assert metrics["fell"] is False
+    assert metrics["trot_distance_m"] == pytest.approx(
+        scenario.gait.distance, abs=scenario.gait.trot.max_position_error
+    )
+    assert metrics["trot_velocity_rms_error_mps"] <= 0.05
+
+
 def test_trot_recovers_from_a_lateral_push_of_40_n_for_a_fifth_of_a_second():
     # The push (8 N s, 0.35 m/s sideways for the robot's 22.8 kg) comes during steady
     # trotting at 0.5 m/s; the capture-point footholds catch it and the trot goes on at the commanded speed.
