@@ -160,15 +160,23 @@ def Failed(result: dict) -> bool:
     return "error" in result or bool(result.get("fell", True))
 
 
-# A walk's success: no fall, no error and this fraction of the planned distance walked.
+# A walk's or a trot's success: no fall, no error and this fraction of the planned distance walked.
 WALK_MIN_DISTANCE_FRACTION = 0.9
-WALK_FIGURES = ("distance_m", "distance_planned_m")  # what WalkedTheCourse reads of a trial that did not fall
+# What WalkedTheCourse reads of a trial that did not fall: a static walk's base travel along x and its plan's, and
+# a trot's distance travelled (by its reference, along its path) and its gait's.
+WALK_FIGURES = ("distance_m", "distance_planned_m")
+TROT_FIGURES = ("trot_distance_m", "trot_distance_planned_m")
+
+
+def CourseFigures(result: dict) -> tuple[str, str]:
+    """The names of a trial's distance walked and planned: TROT_FIGURES for a trot's run, else WALK_FIGURES."""
+    return TROT_FIGURES if "trot_distance_planned_m" in result else WALK_FIGURES
 
 
 def WalkedTheCourse(result: dict) -> bool:
-    return not Failed(result) and result.get("distance_m", 0.0) >= WALK_MIN_DISTANCE_FRACTION * result.get(
-        "distance_planned_m", np.inf
-    )
+    """No fall, no error and WALK_MIN_DISTANCE_FRACTION of the planned distance (CourseFigures)."""
+    distance, planned = CourseFigures(result)
+    return not Failed(result) and result.get(distance, 0.0) >= WALK_MIN_DISTANCE_FRACTION * result.get(planned, np.inf)
 
 
 def TrialsTable(parameters: dict, results: dict) -> dict:
@@ -233,7 +241,7 @@ def TrialsSummary(results: dict, keys: list) -> dict:
         "wilson_95": [low, high],
         "falls": sum(bool(results[key].get("fell", False)) for key in keys),
         "errors": len(keys) - len(ran),
-        "distance_median_m": _median([results[key].get("distance_m", 0.0) for key in keys]),
+        "distance_median_m": _median([results[key].get(CourseFigures(results[key])[0], 0.0) for key in keys]),
         "slip_median_m": _median(figures("foot_slip_max_m", walked)),
         "slip_max_m": _max(figures("foot_slip_max_m", walked)),
         "required_mu_median": _median(friction),

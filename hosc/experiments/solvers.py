@@ -20,6 +20,7 @@ from hosc.experiments.common import (
     HQP_COUNTS,
     WALK_FIGURES,
     Claim,
+    CourseFigures,
     Pyplot,
     SaveFigure,
     ScenarioText,
@@ -133,7 +134,7 @@ def SolversGroups(parameters: dict) -> dict:
 
 def _walk(result: dict) -> dict:
     """What a claim shows of one walk: whether it walked the course, fell or failed, and its figures."""
-    figures = ("distance_m", "distance_planned_m", "foot_slip_max_m", "required_mu_max", "friction_ratio_max")
+    figures = (*CourseFigures(result), "foot_slip_max_m", "required_mu_max", "friction_ratio_max")
     shown = {"walked": WalkedTheCourse(result), **{name: result.get(name) for name in ("fell", "error", *figures)}}
     return {name: value for name, value in shown.items() if value is not None}
 

@@ -16,10 +16,9 @@ Every trial is Trot's (SEAs, the OC-EKF, the contact-constrained hierarchy) with
 
 import os
 
-import numpy as np
-
 from hosc.experiments.common import (
     MIN_TRIALS_OVER_SEEDS,
+    TROT_FIGURES,
     Claim,
     Failed,
     Pyplot,
@@ -27,8 +26,8 @@ from hosc.experiments.common import (
     ScenarioText,
     Sweep,
     TrialsSummary,
+    WalkedTheCourse,
 )
-from hosc.experiments.sweep import WilsonInterval
 
 TROT_SPEEDS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
 TROT_SWEEP_DISTANCE = 3.0  # m
@@ -51,12 +50,10 @@ TROT_PUSH_RUN = 14.0  # s simulated
 # The campaign's success rate, over at least this many trials of the seeds.
 TROT_CAMPAIGN_RATE = 0.95
 TROT_CAMPAIGN_TRIALS = 100
-# Velocity tracking over whole gait cycles of steady trotting, and a course walked: 90 % of its distance.
+# Velocity tracking over whole gait cycles of steady trotting.
 TROT_VELOCITY_RMS = 0.05  # m/s
-TROT_MIN_DISTANCE_FRACTION = 0.9
 # The campaign's draws come from the robustness campaign's generator, on a stream of their own.
 TROT_CAMPAIGN_STREAM = 3
-TROT_FIGURES = ("trot_distance_m", "trot_distance_planned_m")
 # The static walk's pushes: WALK_PUSH_FORCE sideways for WALK_PUSH_DURATION, starting at WALK_PUSH_FIRST (in
 # FlatWalk's steady walking) and at each of WALK_PUSH_PHASES instants a gait cycle (4 x (swing + shift), 4 s) apart
 # / WALK_PUSH_PHASES after it; each run goes on for WALK_PUSH_AFTER gait cycles after its push.
@@ -66,13 +63,6 @@ WALK_PUSH_FIRST = 10.0  # s
 WALK_PUSH_PHASES = 8
 WALK_PUSH_AFTER = 3
 WALK_PUSH_FORMULATIONS = ("cascade", "hqp")
-
-
-def TrottedTheCourse(result: dict) -> bool:
-    """No fall, no error and TROT_MIN_DISTANCE_FRACTION of the course."""
-    return not Failed(result) and result.get("trot_distance_m", 0.0) >= TROT_MIN_DISTANCE_FRACTION * result.get(
-        "trot_distance_planned_m", np.inf
-    )
 
 
 def TrotTrials(seeds: int) -> tuple[dict, dict]:
@@ -136,7 +126,7 @@ def TrotClaims(results: dict, parameters: dict) -> tuple[dict, list]:
         for speed in TROT_SPEEDS:
             result = results[f"speed_{mode}_{speed:.1f}"]
             summary["speeds"][mode][f"{speed:.1f}"] = {
-                "walked": TrottedTheCourse(result),
+                "walked": WalkedTheCourse(result),
                 "fell": bool(result.get("fell", True)),
                 **{
                     name: result.get(name)
@@ -169,14 +159,7 @@ def TrotClaims(results: dict, parameters: dict) -> tuple[dict, list]:
         for formulation, keys in walk_pushes.items()
     }
     campaign = [key for key, p in parameters.items() if p["set"] == "campaign"]
-    # TrialsSummary's figures of the trials, with the successes of a trot (TrottedTheCourse) and their interval.
-    successes = sum(TrottedTheCourse(results[key]) for key in campaign)
-    summary["campaign"] = {
-        **TrialsSummary(results, campaign),
-        "successes": successes,
-        "success_rate": successes / len(campaign) if campaign else float("nan"),
-        "wilson_95": list(WilsonInterval(successes, len(campaign))),
-    }
+    summary["campaign"] = TrialsSummary(results, campaign)
     claims = []
     hybrid = {f"speed_hybrid_{speed:.1f}": results[f"speed_hybrid_{speed:.1f}"] for speed in TROT_SPEEDS}
     errors = {key: result.get("trot_velocity_rms_error_mps") for key, result in hybrid.items()}
@@ -188,7 +171,7 @@ def TrotClaims(results: dict, parameters: dict) -> tuple[dict, list]:
             "whole gait cycles",
             {"velocity_rms_error_mps": errors},
             f"every speed walked, RMS error <= {TROT_VELOCITY_RMS:g} m/s",
-            all(TrottedTheCourse(r) for r in hybrid.values())
+            all(WalkedTheCourse(r) for r in hybrid.values())
             and all(e is not None and e <= TROT_VELOCITY_RMS for e in errors.values()),
             trials=hybrid,
             figures=(*TROT_FIGURES, "trot_velocity_rms_error_mps"),

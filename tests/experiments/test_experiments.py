@@ -534,6 +534,21 @@ def test_the_terrain_experiment_writes_its_results_report_and_plot(tmp_path, mon
         assert (tmp_path / name).stat().st_size > 500
 
 
+def test_a_trot_walks_its_course_by_its_own_distance_and_a_walk_by_its_travel_along_x():
+    from hosc.experiments.common import TrialsSummary, WalkedTheCourse
+
+    # A trot reports the distance its reference travelled along its path (a turning trot's travel along x is
+    # not its course); a static walk its base's travel along x.
+    trot = {"fell": False, "trot_distance_m": 9.98, "trot_distance_planned_m": 10.0}
+    walk = {"fell": False, "distance_m": 1.95, "distance_planned_m": 2.0}
+    assert WalkedTheCourse(trot) and WalkedTheCourse(walk)
+    assert not WalkedTheCourse({**trot, "trot_distance_m": 8.9}) and not WalkedTheCourse({**walk, "distance_m": 1.7})
+    assert not WalkedTheCourse({**trot, "fell": True}) and not WalkedTheCourse({"error": "crashed"})
+    summary = TrialsSummary({"a": trot, "b": walk, "c": {**trot, "trot_distance_m": 3.0}}, ["a", "b", "c"])
+    assert summary["successes"] == 2
+    assert summary["distance_median_m"] == pytest.approx(3.0)
+
+
 def test_a_claim_over_seeds_may_need_more_trials_than_the_rule_never_fewer():
     from hosc.experiments.common import MIN_TRIALS_OVER_SEEDS, Claim
 
