@@ -45,9 +45,11 @@ class Sweep:
     client: object = None
     # Monte-Carlo trials per scenario (robustness, and solvers per formulation) or course and method (terrain)
     seeds: int = MIN_TRIALS_OVER_SEEDS
+    # The trials its sweeps were given and those of them already finished in their folders (resumed, not run).
+    counts: dict = dc.field(default_factory=lambda: {"trials": 0, "resumed": 0})
 
     def run(self, trials: dict, out: str, **kwargs) -> dict:
-        return RunSweep(trials, out, workers=self.workers, client=self.client, **kwargs)
+        return RunSweep(trials, out, workers=self.workers, client=self.client, counts=self.counts, **kwargs)
 
 
 # What a claim's figure is: an outcome of the method, or a calibration (a figure the model's parameters were tuned

@@ -261,7 +261,16 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
             shutil.copyfile(os.path.join(out, name, image), os.path.join(docs, image))
             lines += [f"![{image}]({image})", ""]
         wall = results.get("wall_time_s")
-        lines += [f"Wall time: {wall:.0f} s." if wall is not None else "", ""]
+        resumed = (own or {}).get("resumed", 0)
+        if wall is not None and resumed:
+            # A resumed run (hosc-experiment resumes from the trials already in its folder) times only its own part.
+            lines += [
+                f"Wall time: {wall:.0f} s, of a run that took {resumed} of its {own.get('trials', '?')} trials "
+                "finished from an earlier run into the same folder.",
+                "",
+            ]
+        else:
+            lines += [f"Wall time: {wall:.0f} s." if wall is not None else "", ""]
         if name != "speed":
             outcomes, calibrations = ([c for c in mine if c["label"] == label] for label in (OUTCOME, CALIBRATION))
             counts = [_count(group) if group else "none" for group in (outcomes, calibrations)]

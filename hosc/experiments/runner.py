@@ -37,11 +37,14 @@ def RunExperiment(name: str, out: str, sweep: Sweep) -> dict:
     """Runs one experiment into `out`: results.json (strict JSON), report.md, report.html and the plots."""
     os.makedirs(out, exist_ok=True)
     start = time.perf_counter()
+    before = dict(sweep.counts)
     results = RUNNERS[name](out, sweep)
     results.setdefault("notes", [])
     results["experiment"] = name
     results["wall_time_s"] = time.perf_counter() - start
-    results["run"] = _RunDescription(sweep)
+    # How many of its trials this run found finished from an earlier one (resumed: not timed in wall_time_s).
+    trials, resumed = (sweep.counts.get(k, 0) - before.get(k, 0) for k in ("trials", "resumed"))
+    results["run"] = {**_RunDescription(sweep), "trials": trials, "resumed": resumed}
     WriteJson(os.path.join(out, "results.json"), results)
     WriteReport(name, out, results)
     return results

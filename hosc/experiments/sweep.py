@@ -185,6 +185,7 @@ def RunSweep(
     function: Callable | None = None,
     save_logs: bool = False,
     label: str = "hosc-experiment",
+    counts: dict | None = None,
 ) -> dict[str, dict]:
     """Runs every trial not yet finished under out/trials and returns the metrics of all of them by key.
 
@@ -196,6 +197,8 @@ def RunSweep(
             scalars; module-level so that it pickles (default: hosc.experiments.trial.RunTrial).
         save_logs: give each trial the path out/trials/<key>.npz to write its logs to; a finished trial
             without its logs (and without an error) is run again.
+        counts: if given, its "trials" and "resumed" (those already finished under out/trials, not run here)
+            are increased by this sweep's.
     """
     function = function if function is not None else _trial_function_default()
     folder = os.path.join(out, "trials")
@@ -212,6 +215,9 @@ def RunSweep(
                 continue
         todo[key] = text
     progress = _Progress(len(trials), len(results), sum("error" in r for r in results.values()), label)
+    if counts is not None:
+        counts["trials"] = counts.get("trials", 0) + len(trials)
+        counts["resumed"] = counts.get("resumed", 0) + len(results)
 
     def record(key: str, result: dict) -> None:
         results[key] = Strict(result)

@@ -697,16 +697,20 @@ def test_an_experiment_run_apart_at_another_commit_says_so_on_the_page(tmp_path)
     os.makedirs(out)
     all_run = {"commit": "0123456789ab", "date": "2026-12-24", "seeds": 100}
     WriteJson(str(out / "results.json"), {"claims": [], "metrics": {}, "run": all_run})
-    for name, commit in (("terrain", "0123456789ab"), ("trot", "ba9876543210")):
+    for name, commit, resumed in (("terrain", "0123456789ab", 0), ("trot", "ba9876543210", 150)):
         os.makedirs(out / name)
-        run = {**all_run, "commit": commit, "date": "2026-12-25", "workers": 2}
-        WriteJson(str(out / name / "results.json"), {"claims": [], "metrics": {}, "notes": [], "run": run})
+        run = {**all_run, "commit": commit, "date": "2026-12-25", "workers": 2, "trials": 153, "resumed": resumed}
+        results = {"claims": [], "metrics": {}, "notes": [], "run": run, "wall_time_s": 11.2}
+        WriteJson(str(out / name / "results.json"), results)
     WriteResultsDoc(str(out), str(docs))
     page = (docs / "results.md").read_text()
     trot = page[page.index("(`hosc-experiment trot`)") :]
     terrain = page[page.index("(`hosc-experiment terrain`)") : page.index("(`hosc-experiment trot`)")]
     assert "Run on its own at commit ba9876543210, on 2026-12-25, with 2 worker(s) and 100 seeds." in trot
     assert "Run on its own" not in terrain  # all's commit: the header's says it
+    # A run that resumed trials finished by an earlier one times only its own part, and says so.
+    assert "Wall time: 11 s, of a run that took 150 of its 153 trials finished from an earlier run" in trot
+    assert "Wall time: 11 s.\n" in terrain
 
 
 def test_the_results_page_names_only_the_claims_targets_and_scenarios_of_the_code(code):

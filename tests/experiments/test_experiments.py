@@ -54,8 +54,10 @@ def test_an_interrupted_sweep_resumes_without_rerunning_its_finished_trials(tmp_
     for key in ("x1", "x4"):
         (tmp_path / "trials" / f"{key}.json").write_text(json.dumps({"square": -1, "pid": -1}))
     (tmp_path / "trials" / "x2.json.tmp123").write_text('{"squ')
-    results = RunSweep(trials, str(tmp_path), workers=2, function=_square_trial)
+    counts = {}
+    results = RunSweep(trials, str(tmp_path), workers=2, function=_square_trial, counts=counts)
     assert list(results) == list(trials)
+    assert counts == {"trials": 6, "resumed": 2}  # what an experiment's run records of its trials
     # It says so first.
     assert capsys.readouterr().err.startswith(
         "hosc-experiment: resuming: 2 of 6 trials already done (0 failed), 4 to run\n"
