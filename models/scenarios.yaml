@@ -152,8 +152,8 @@ StemWalk:
 # On two feet a rotation of the base about their diagonal and a motion of the CoG across it are one degree of
 # freedom, which the feet cannot hold both of: the attitude comes before the position here (the paper's order puts
 # the position first, and a trot in it falls within 1.3 s), and the CoG moves across the diagonal as an inverted
-# pendulum that the next footholds catch. Algorithm 1 (formulation: cascade), which fixes the tasks' accelerations
-# before the contact forces, fell within 8 s.
+# pendulum that the next footholds catch. Algorithm 1 (formulation: cascade) walks the nominal run too; hosc-experiment
+# solvers compares the two.
 Trot:
   simulation_duration: 25.0
   terrain: {kind: flat, friction: 0.8, ground_length: 16.0}
