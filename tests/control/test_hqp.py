@@ -15,6 +15,7 @@ from hosc.control import hqp, hqp_kernels, kernels
 from hosc.control.hybrid_osc import ControllerTick, TickMemory
 from hosc.control.kernels import STATUS_OK
 from hosc.control.task_prioritization import PrioritizeTasks, TaskTerms
+from hosc.control.tick_data import TickInputs
 from hosc.forces.closed_forms import ContactFrames
 from hosc.model.initial_state import MakeInitialPositions
 from hosc.model.naming import FEET, NUM_VELOCITIES
@@ -282,6 +283,54 @@ def _torque_joints(tick, legs):
     return np.concatenate([np.arange(3 * leg, 3 * leg + 3) for leg in legs])
 
 
+def _compare_formulations(scenario, terrain, model, ticks, x, vector, label) -> str | None:
+    """Steps one state through the cascade and hqp (ticks "cascade" and "hqp") from the memory `vector` and checks
+    hqp's solution: Eq. (1) with the support's forces, the cascade's torques within SAME_TORQUE where the cascade's
+    own solution keeps every limit strictly ("free": no level bounded, none relaxed), every limit kept where it
+    does not ("bound"); None for a tick that did not end OK."""
+    index = ticks["cascade"]._diagnostics_index_of
+    forces = index["F_LF_x"]
+    memory = TickMemory.from_vector(vector)
+    cascade, _ = ticks["cascade"].Step(x, memory)
+    outputs, _ = ticks["hqp"].Step(x, memory)
+    legs = _support(ticks["hqp"], x, vector)
+    model.SetState(x.q, x.v)
+    M, h, J_s, base, inequalities, least = _limits(scenario, terrain, model, ticks["hqp"], legs, x)
+
+    def solution(d):
+        return np.concatenate([d[-NUM_VELOCITIES:]] + [d[forces + 3 * leg : forces + 3 * leg + 3] for leg in legs])
+
+    if outputs.diagnostics[index["status"]] != STATUS_OK:
+        return None
+    x_cascade, x_hqp = solution(cascade.diagnostics), solution(outputs.diagnostics)
+    # Both solve Eq. (1) with the support's forces.
+    np.testing.assert_allclose(base.A @ x_hqp, base.b, atol=1e-9, err_msg=label)
+    np.testing.assert_allclose(hqp.Torques(M, h, J_s, x_hqp), outputs.tau, atol=1e-9, err_msg=label)
+    if (inequalities.G @ x_cascade - inequalities.g).max() < -PRIMAL_TOLERANCE:
+        kind = "free"
+        np.testing.assert_allclose(outputs.tau, cascade.tau, rtol=0, atol=SAME_TORQUE, err_msg=label)
+        # No level was bounded (the cascade's solution shows each could reach its optimum), none relaxed.
+        bounded = [outputs.diagnostics[index[f"{task.name}_bounded"]] for task in ticks["hqp"].tasks]
+        assert not any(bounded) and outputs.diagnostics[index["hqp_relaxed"]] == 0.0, label
+    else:
+        kind = "bound"
+        assert (inequalities.G @ x_hqp - inequalities.g).max() <= PRIMAL_TOLERANCE, label
+    # The limits themselves, read off the forces and torques: the ground's reaction on each foot pushes at
+    # least its least normal force along the terrain's normal and needs at most mu_safety, and |tau| <= the limits.
+    F_s = x_hqp[NUM_VELOCITIES:].reshape(-1, 3)
+    normals = terrain.normals_at(model.CalcFootPositions()[legs])
+    pressing = -np.einsum("ij,ij->i", F_s, normals)
+    assert np.all(pressing >= least - PRIMAL_TOLERANCE), label
+    tangential = np.linalg.norm(-F_s - pressing[:, None] * normals, axis=1)
+    # (in force, not as a ratio: the feet Eq. 33 unloads carry next to nothing; the inscribed polygon's faces
+    # lie cos(pi / 8) of the cone's radius in, so a face's tolerance is at most 1 / cos(pi / 8) < 2 of it)
+    assert np.all(tangential <= scenario.controller.mu_safety * pressing + 2 * PRIMAL_TOLERANCE), label
+    joints = _torque_joints(ticks["hqp"], legs)
+    limit = ticks["hqp"]._settings.effort_limit[joints]
+    assert np.all(np.abs(hqp.Torques(M, h, J_s, x_hqp)[joints]) <= limit + PRIMAL_TOLERANCE), label
+    return kind
+
+
 # Each walk at its mu_safety, and FlatWalk also at 0.4, where the cascade's (29) needs more on many more ticks.
 @pytest.mark.parametrize("scenario_name, mu_safety", [(name, None) for name in SCENARIOS] + [("FlatWalk", 0.4)])
 def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_keeps_them_elsewhere(
@@ -289,52 +338,34 @@ def test_hqp_gives_the_cascades_torques_where_the_cascade_keeps_every_limit_and_
 ):
     formulations = {name: {"implementation": "reference", "formulation": name} for name in ("cascade", "hqp")}
     scenario, terrain, model, ticks = _ticks(scenario_name, formulations, mu_safety)
-    index = ticks["cascade"]._diagnostics_index_of
-    forces = index["F_LF_x"]
     inputs, memories = recorded_ticks(scenario_name)
     free = bound = 0
     for k, (x, vector) in enumerate(zip(inputs, memories, strict=True)):
-        memory = TickMemory.from_vector(vector)
-        cascade, _ = ticks["cascade"].Step(x, memory)
-        outputs, _ = ticks["hqp"].Step(x, memory)
-        legs = _support(ticks["hqp"], x, vector)
-        model.SetState(x.q, x.v)
-        M, h, J_s, base, inequalities, least = _limits(scenario, terrain, model, ticks["hqp"], legs, x)
-
-        def solution(d, legs=legs):
-            return np.concatenate([d[-NUM_VELOCITIES:]] + [d[forces + 3 * leg : forces + 3 * leg + 3] for leg in legs])
-
-        if outputs.diagnostics[index["status"]] != STATUS_OK:
-            continue
-        x_cascade, x_hqp = solution(cascade.diagnostics), solution(outputs.diagnostics)
-        label = f"{scenario_name} state {k}"
-        # Both solve Eq. (1) with the support's forces.
-        np.testing.assert_allclose(base.A @ x_hqp, base.b, atol=1e-9, err_msg=label)
-        np.testing.assert_allclose(hqp.Torques(M, h, J_s, x_hqp), outputs.tau, atol=1e-9, err_msg=label)
-        if (inequalities.G @ x_cascade - inequalities.g).max() < -PRIMAL_TOLERANCE:
-            free += 1
-            np.testing.assert_allclose(outputs.tau, cascade.tau, rtol=0, atol=SAME_TORQUE, err_msg=label)
-            # No level was bounded (the cascade's solution shows each could reach its optimum), none relaxed.
-            bounded = [outputs.diagnostics[index[f"{task.name}_bounded"]] for task in ticks["hqp"].tasks]
-            assert not any(bounded) and outputs.diagnostics[index["hqp_relaxed"]] == 0.0, label
-        else:
-            bound += 1
-            assert (inequalities.G @ x_hqp - inequalities.g).max() <= PRIMAL_TOLERANCE, label
-        # The limits themselves, read off the forces and torques: the ground's reaction on each foot pushes at
-        # least its least normal force along the terrain's normal and needs at most mu_safety, and |tau| <= the limits.
-        F_s = x_hqp[NUM_VELOCITIES:].reshape(-1, 3)
-        normals = terrain.normals_at(model.CalcFootPositions()[legs])
-        pressing = -np.einsum("ij,ij->i", F_s, normals)
-        assert np.all(pressing >= least - PRIMAL_TOLERANCE), label
-        tangential = np.linalg.norm(-F_s - pressing[:, None] * normals, axis=1)
-        # (in force, not as a ratio: the feet Eq. 33 unloads carry next to nothing; the inscribed polygon's faces
-        # lie cos(pi / 8) of the cone's radius in, so a face's tolerance is at most 1 / cos(pi / 8) < 2 of it)
-        assert np.all(tangential <= scenario.controller.mu_safety * pressing + 2 * PRIMAL_TOLERANCE), label
-        joints = _torque_joints(ticks["hqp"], legs)
-        limit = ticks["hqp"]._settings.effort_limit[joints]
-        assert np.all(np.abs(hqp.Torques(M, h, J_s, x_hqp)[joints]) <= limit + PRIMAL_TOLERANCE), label
+        kind = _compare_formulations(scenario, terrain, model, ticks, x, vector, f"{scenario_name} state {k}")
+        free, bound = free + (kind == "free"), bound + (kind == "bound")
     # Coverage: each kind of state is there in numbers.
     assert free >= 25 and bound >= 5, (free, bound)
+
+
+def test_hqp_gives_the_cascades_torques_on_the_benchs_sampled_states_where_the_cascade_keeps_every_limit():
+    # hosc-bench's states (Balance's stance on four feet and on three with LF lifted, joints and velocities
+    # perturbed), each from a fresh memory, in hybrid and in torque mode.
+    from apps.bench import _states
+
+    for mode in ("hybrid", "torque"):
+        formulations = {
+            name: {"implementation": "reference", "formulation": name, "mode": mode} for name in ("cascade", "hqp")
+        }
+        scenario, terrain, model, ticks = _ticks("Balance", formulations)
+        states = _states(scenario, terrain, RobotModel(), 40, np.random.default_rng(0))
+        kinds = []
+        for k, (q, v, support, base_ref, foot_ref, transition) in enumerate(states):
+            x = TickInputs(q, v, support, base_ref, foot_ref, transition)
+            kinds.append(
+                _compare_formulations(scenario, terrain, model, ticks, x, TickMemory().to_vector(), f"{mode} {k}")
+            )
+        # Most of them leave every limit free (the check that matters here), on four feet and on three.
+        assert kinds.count("free") >= 30 and "free" in kinds[0::2] and "free" in kinds[1::2], (mode, kinds)
 
 
 def _compare_implementations(scenario_name, fields=None) -> int:
