@@ -44,6 +44,12 @@ def _parser() -> argparse.ArgumentParser:
         f"per robustness scenario and formulation for solvers (default {MIN_TRIALS_OVER_SEEDS})",
     )
     parser.add_argument(
+        "--campaigns",
+        metavar="NAME[,NAME]",
+        help="with solvers: run the robustness campaign's draws of these scenarios only (default: every one; "
+        "RoughWalk's draw 44 is run whatever they are)",
+    )
+    parser.add_argument(
         "--docs",
         metavar="DIR",
         help="with all: also write DIR/results.md with the plots beside it (with the experiments not part of all "
@@ -71,6 +77,19 @@ def main(argv=None) -> int:
         return _error(f"--workers={args.workers} is not allowed; allowed: an integer >= 1")
     if args.seeds < 1:
         return _error(f"--seeds={args.seeds} is not allowed; allowed: an integer >= 1")
+    campaigns = None
+    if args.campaigns is not None:
+        from hosc.experiments.robustness import ROBUSTNESS_SCENARIOS
+
+        if args.name != "solvers":
+            return _error("--campaigns needs the experiment 'solvers'")
+        campaigns = tuple(name.strip() for name in args.campaigns.split(","))
+        unknown = [name for name in campaigns if name not in ROBUSTNESS_SCENARIOS]
+        if unknown or not campaigns or len(set(campaigns)) != len(campaigns):
+            return _error(
+                f"--campaigns={args.campaigns} is not allowed; allowed: distinct names among "
+                f"{', '.join(ROBUSTNESS_SCENARIOS)}, separated by commas"
+            )
     LimitBlasThreads()
     client = None
     if args.dask or args.scheduler:
@@ -80,7 +99,7 @@ def main(argv=None) -> int:
             return _error(str(error))
         except OSError as error:
             return _error(f"--scheduler={args.scheduler}: cannot connect ({error})")
-    sweep = Sweep(workers=args.workers, client=client, seeds=args.seeds)
+    sweep = Sweep(workers=args.workers, client=client, seeds=args.seeds, campaigns=campaigns)
     try:
         if args.name == "all":
             results = RunAll(args.out, sweep)

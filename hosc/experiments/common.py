@@ -45,6 +45,8 @@ class Sweep:
     client: object = None
     # Monte-Carlo trials per scenario (robustness, and solvers per formulation) or course and method (terrain)
     seeds: int = MIN_TRIALS_OVER_SEEDS
+    # The robustness scenarios whose campaigns solvers runs (None: every one of ROBUSTNESS_SCENARIOS)
+    campaigns: tuple | None = None
     # The trials its sweeps were given and those of them already finished in their folders (resumed, not run).
     counts: dict = dc.field(default_factory=lambda: {"trials": 0, "resumed": 0})
 

@@ -42,13 +42,14 @@ NOISE_FIELDS = (
 )
 
 
-def RobustnessTrials(seeds: int, controller: dict | None = None) -> tuple[dict, dict]:
-    """Scenario texts and drawn perturbations of the campaign: `seeds` trials per scenario (RobustnessDraw), with
-    `controller` (fields of controller.*) merged over every scenario's controller if given."""
+def RobustnessTrials(seeds: int, controller: dict | None = None, scenarios: tuple | None = None) -> tuple[dict, dict]:
+    """Scenario texts and drawn perturbations of the campaign: `seeds` trials per scenario (RobustnessDraw) of
+    `scenarios` (all of ROBUSTNESS_SCENARIOS by default, in its order), with `controller` (fields of controller.*)
+    merged over every scenario's controller if given."""
     from hosc.scenario import load_scenario
 
     trials, parameters = {}, {}
-    for name in ROBUSTNESS_SCENARIOS:
+    for name in ROBUSTNESS_SCENARIOS if scenarios is None else scenarios:
         nominal = load_scenario(scenario_name=name)
         for k in range(seeds):
             key = f"{name}_{k:03d}"

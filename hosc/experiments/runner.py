@@ -88,6 +88,7 @@ def _RunDescription(sweep: Sweep) -> dict:
         "drake": importlib.metadata.version("drake"),
         "workers": "Dask" if sweep.client is not None else sweep.workers,
         "seeds": sweep.seeds,
+        **({} if sweep.campaigns is None else {"campaigns": list(sweep.campaigns)}),
         "commit": SourceCommit(),
     }
 

@@ -76,11 +76,12 @@ def _with_formulation(override: dict, formulation: str) -> dict:
     return {**override, "controller": {**override.get("controller", {}), "formulation": formulation}}
 
 
-def SolversTrials(seeds: int) -> tuple[dict, dict]:
+def SolversTrials(seeds: int, campaigns: tuple | None = None) -> tuple[dict, dict]:
     """Scenario texts and what each trial is: `{scenario}_{formulation}` for the walking scenarios,
     `{variant}_{formulation}` for SOLVERS_VARIANTS, `{scenario}_{k:03d}_{formulation}` for the robustness draws
     (the campaign's trial of that key walked with that formulation), `seeds` per scenario and RoughWalk's draw
-    SOLVERS_ROUGH_DRAW."""
+    SOLVERS_ROUGH_DRAW; the draws of the `campaigns` scenarios only (all of ROBUSTNESS_SCENARIOS by default), draw
+    SOLVERS_ROUGH_DRAW whatever they are."""
     from hosc.control.config import FORMULATIONS
     from hosc.scenario import load_scenario
 
@@ -95,8 +96,8 @@ def SolversTrials(seeds: int) -> tuple[dict, dict]:
             key = f"{variant}_{formulation}"
             trials[key] = ScenarioText(name, _with_formulation(override, formulation))
             parameters[key] = {"set": "variant", "scenario": name, "variant": variant, "formulation": formulation}
-        campaign, drawn = RobustnessTrials(seeds, {"formulation": formulation})
-        if SOLVERS_ROUGH_DRAW >= seeds:
+        campaign, drawn = RobustnessTrials(seeds, {"formulation": formulation}, campaigns)
+        if SOLVERS_ROUGH_DRAW >= seeds or (campaigns is not None and "RoughWalk" not in campaigns):
             draw = f"RoughWalk_{SOLVERS_ROUGH_DRAW:03d}"
             nominal = load_scenario(scenario_name="RoughWalk")
             campaign[draw], drawn[draw] = RobustnessDraw(
@@ -107,7 +108,7 @@ def SolversTrials(seeds: int) -> tuple[dict, dict]:
             name, k = draw.rsplit("_", 1)
             trials[key] = text
             parameters[key] = {
-                "set": "campaign" if int(k) < seeds else "draw",
+                "set": "campaign" if int(k) < seeds and (campaigns is None or name in campaigns) else "draw",
                 "scenario": name,
                 "draw": int(k),
                 "formulation": formulation,
@@ -342,7 +343,8 @@ def RunSolvers(out: str, sweep: Sweep | None = None) -> dict:
     claims."""
     sweep = sweep if sweep is not None else Sweep()
     os.makedirs(out, exist_ok=True)
-    trials, parameters = SolversTrials(sweep.seeds)
+    campaigns = tuple(ROBUSTNESS_SCENARIOS) if sweep.campaigns is None else tuple(sweep.campaigns)
+    trials, parameters = SolversTrials(sweep.seeds, campaigns)
     results = sweep.run(trials, out)
     groups = SolversGroups(parameters)
     summary = {
@@ -355,8 +357,8 @@ def RunSolvers(out: str, sweep: Sweep | None = None) -> dict:
     notes = [
         f"Each trial once with each formulation: the walking scenarios on ground truth (all with plan kind walk but "
         f"{', '.join(f'{name}: {why}' for name, why in SOLVERS_LEFT_OUT.items())}); the robustness campaign's draws "
-        f"({sweep.seeds} per scenario of {', '.join(ROBUSTNESS_SCENARIOS)}, --seeds) with the state estimator, and "
-        f"RoughWalk's draw {SOLVERS_ROUGH_DRAW}; "
+        f"({sweep.seeds} per scenario of {', '.join(campaigns)}, --seeds and --campaigns) with the state estimator, "
+        f"and RoughWalk's draw {SOLVERS_ROUGH_DRAW}; "
         + "; ".join(f"{variant}: {override}" for variant, (_, override) in SOLVERS_VARIANTS.items())
         + ".",
         "walked: no fall and 90 % of the planned distance (TurnInPlace and SideStep plan no distance along x, so "

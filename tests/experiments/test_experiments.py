@@ -269,6 +269,15 @@ def test_bad_experiment_names_and_worker_counts_exit_2_naming_what_is_allowed(tm
     result = _experiment("robustness", "--out", str(tmp_path), "--seeds", "-3")
     assert result.returncode == 2
     assert "--seeds=-3 is not allowed; allowed: an integer >= 1" in result.stderr
+    result = _experiment("solvers", "--out", str(tmp_path), "--campaigns", "RoughWalk,Stand")
+    assert result.returncode == 2
+    assert (
+        "--campaigns=RoughWalk,Stand is not allowed; allowed: distinct names among FlatWalk, StemWalk, RoughWalk, "
+        "separated by commas" in result.stderr
+    )
+    result = _experiment("robustness", "--out", str(tmp_path), "--campaigns", "RoughWalk")
+    assert result.returncode == 2
+    assert "--campaigns needs the experiment 'solvers'" in result.stderr
     assert not (tmp_path / "trials").exists()
 
 
@@ -602,6 +611,16 @@ def test_the_solvers_trials_walk_every_walking_scenario_and_the_campaigns_draws_
     more, drawn = RobustnessTrials(45, {"formulation": "hqp"})
     assert trials["RoughWalk_044_hqp"] == more["RoughWalk_044"]
     assert parameters["RoughWalk_044_hqp"]["friction"] == drawn["RoughWalk_044"]["friction"]
+    # --campaigns: the draws of the scenarios named only, the rest unchanged; draw 44 alone when RoughWalk is not.
+    rough, rough_parameters = SolversTrials(1, ("RoughWalk",))
+    assert {p["scenario"] for p in rough_parameters.values() if p["set"] == "campaign"} == {"RoughWalk"}
+    assert {k: t for k, t in trials.items() if not k.startswith(("FlatWalk_0", "StemWalk_0"))} == rough
+    stem, stem_parameters = SolversTrials(50, ("StemWalk",))
+    assert (
+        stem_parameters["RoughWalk_044_hqp"]["set"] == "draw"
+        and stem["RoughWalk_044_hqp"] == trials["RoughWalk_044_hqp"]
+    )
+    assert {p["scenario"] for p in stem_parameters.values() if p["set"] == "campaign"} == {"StemWalk"}
 
 
 def test_the_solvers_experiment_writes_its_table_and_plot_and_results_md_adds_its_section(tmp_path, monkeypatch):
