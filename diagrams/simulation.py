@@ -198,6 +198,8 @@ class Simulation:
             metrics.update(self.plan.TrotStatistics(self.plan.GetMyContextFromRoot(root_context)))
         if figures.estimator is not None:
             metrics.update(figures.estimator.result())
+        if isinstance(self.estimator, StateEstimator):
+            metrics.update(self.estimator.RunStatistics(self.estimator.GetMyContextFromRoot(root_context)))
         return metrics
 
 

@@ -169,7 +169,7 @@ def _shank_attitude(q_leg):
 
 # The filter's memory the update reads and writes in place: `state` as in predict(); P (27, 27); feet, feet_lin
 # (4, 3); attitude_at_touchdown (4, 3, 3); contact_count, gated_in_a_row (4, int); counters = [rejected_imu,
-# rejected_encoders, gated].
+# rejected_encoders, gated, relinearized].
 EkfMemory = collections.namedtuple(
     "EkfMemory",
     ["state", "P", "feet", "feet_lin", "attitude_at_touchdown", "contact_count", "gated_in_a_row", "counters"],
@@ -180,7 +180,8 @@ EkfMemory = collections.namedtuple(
 def update(q_joints, contact, normals, memory, leg_status, innovation, parameters, series_1, series_2):
     """LeggedEkf.Update, in place on `memory` (EkfMemory), `leg_status` and `innovation` (4 x 3, each leg's,
     zero for legs not used); normals (4, 3) the terrain's normal under each foothold, for the rolling correction;
-    parameters = [R_s, R_alpha, foot_radius, slip_gate, max_joint_angle]. Returns False when the innovation's
+    parameters = [R_s, R_alpha, foot_radius, slip_gate, max_joint_angle, the squared distance past which a foothold
+    is re-linearized]. Returns False when the innovation's
     covariance was not positive definite; the contact bookkeeping, gating and touchdowns before that point are
     kept then, as the reference keeps them when it raises."""
     R_s, R_alpha, max_angle = parameters[0], parameters[1], parameters[4]
@@ -207,7 +208,16 @@ def update(q_joints, contact, normals, memory, leg_status, innovation, parameter
     S = H @ PHt + Rm
     if parameters[3] > 0.0:
         stance, H, Rm, y, PHt, S = _gate(stance, H, Rm, y, PHt, S, memory, leg_status, innovation, parameters[3])
-    return _correct(stance, H, Rm, y, PHt, S, memory, leg_status, innovation, series_1, series_2)
+    if not _correct(stance, H, Rm, y, PHt, S, memory, leg_status, innovation, series_1, series_2):
+        return False
+    # LeggedEkf.Update's re-linearization of the footholds that moved from their linearization point.
+    for k in range(stance.shape[0]):
+        i = stance[k]
+        d = memory.feet[i] - memory.feet_lin[i]
+        if d @ d > parameters[5]:
+            memory.feet_lin[i] = memory.feet[i]
+            memory.counters[3] += 1
+    return True
 
 
 @njit(cache=True)

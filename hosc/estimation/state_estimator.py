@@ -244,6 +244,13 @@ def PropagateMean(r, v, R, f_hat, omega, dt: float, Gamma_0=None):
     return r + dt * v + 0.5 * dt * dt * a, v + dt * a, R_next
 
 
+# A foothold is re-linearized when its estimate has moved from its linearization point by more than
+# sqrt(RELINEARIZATION_CHI2) kinematic noise figures (sigma_s): chi^2(3) at 99.95 %. Its first estimate is one
+# kinematic measurement, off by about sigma_s in each axis, so the estimate settling from it moves it by less than
+# that but for 1 in 2000 touchdowns; a move beyond it is the foot's or the estimate's drift.
+RELINEARIZATION_CHI2 = 17.73
+
+
 class LeggedEkf:
     """The filter's algorithm on numpy arrays (the LeafSystem below keeps its state in the Drake context).
 
@@ -266,6 +273,11 @@ class LeggedEkf:
         self.Q_v = p.velocity_process_noise**2
         self.Q_p = p.foothold_random_walk**2
         self.R_s = p.kinematic_noise**2
+        # A foothold's estimate that has drifted from its linearization point (RELINEARIZATION_CHI2) is
+        # re-linearized where it now is, as at a touchdown: Jacobians taken about a foothold centimetres away from
+        # its estimate make the corrections inconsistent (on a long four-foot stand after a trot, the heading and
+        # the lateral position stopped following the robot while the footholds drifted).
+        self.relinearization_distance = math.sqrt(RELINEARIZATION_CHI2) * p.kinematic_noise
         self.R_alpha = p.encoder_noise**2
         self.r = np.zeros(3)
         self.v = np.zeros(3)
@@ -287,6 +299,7 @@ class LeggedEkf:
         self.rejected_imu = 0
         self.rejected_encoders = 0
         self.gated = 0
+        self.relinearized = 0
         self._noise_dt = None
         self.transition = np.eye(NUM_ERROR_STATES)  # F of the latest prediction
         self._identity = np.eye(NUM_ERROR_STATES)
@@ -512,6 +525,9 @@ class LeggedEkf:
             self.gated_in_a_row[i] = 0
             self.leg_status[i] = LEG_USED
             self.innovation[i] = y[3 * k : 3 * k + 3]
+            if np.sum((self.feet[i] - self.feet_lin[i]) ** 2) > self.relinearization_distance**2:
+                self.feet_lin[i] = self.feet[i]
+                self.relinearized += 1
 
     def UnobservableDirections(self) -> np.ndarray:
         """The four unobservable error-state directions (columns) at the current linearization point.
@@ -550,6 +566,7 @@ class LeggedEkf:
                 counters,
                 self.foot_attitude_at_touchdown.ravel(),
                 self.gated_in_a_row,
+                [self.relinearized],
             ]
         )
 
@@ -567,9 +584,10 @@ class LeggedEkf:
         self.rejected_imu, self.rejected_encoders, self.gated = (int(x) for x in memory[32:35])
         self.foot_attitude_at_touchdown = memory[35:71].reshape(NUM_LEGS, 3, 3).copy()
         self.gated_in_a_row = memory[71:75].astype(int)
+        self.relinearized = int(memory[75])
 
 
-MEMORY_SIZE = 75
+MEMORY_SIZE = 76
 
 _SERIES_1 = np.array([_SERIES[n][0] for n in range(4)])
 _SERIES_2 = np.array([_SERIES[n][1] for n in range(4)])
@@ -586,7 +604,9 @@ class CompiledLeggedEkf(LeggedEkf):
         # The kernels' constant arguments, built once rather than at every update.
         self._noise_variances = np.array([self.Q_bf, self.Q_w, self.Q_bw])
         self._imu_limits = np.array([p.max_specific_force, p.max_angular_rate])
-        self._update_parameters = np.array([self.R_s, self.R_alpha, p.foot_radius, p.slip_gate, p.max_joint_angle])
+        self._update_parameters = np.array(
+            [self.R_s, self.R_alpha, p.foot_radius, p.slip_gate, p.max_joint_angle, self.relinearization_distance**2]
+        )
 
     def _Pack(self) -> np.ndarray:
         state = np.empty(_EKF_STATE_SIZE)
@@ -633,7 +653,7 @@ class CompiledLeggedEkf(LeggedEkf):
         self.contact_count = np.asarray(self.contact_count, dtype=np.int64)
         self.gated_in_a_row = np.asarray(self.gated_in_a_row, dtype=np.int64)
         self.leg_status = np.asarray(self.leg_status, dtype=float)
-        counters = np.array([self.rejected_imu, self.rejected_encoders, self.gated], dtype=np.int64)
+        counters = np.array([self.rejected_imu, self.rejected_encoders, self.gated, self.relinearized], dtype=np.int64)
         memory = ekf_kernels.EkfMemory(
             state=state,
             P=self.P,
@@ -655,7 +675,7 @@ class CompiledLeggedEkf(LeggedEkf):
             _SERIES_1,
             _SERIES_2,
         )
-        self.rejected_imu, self.rejected_encoders, self.gated = (int(x) for x in counters)
+        self.rejected_imu, self.rejected_encoders, self.gated, self.relinearized = (int(x) for x in counters)
         self._Unpack(state)
         if not ok:
             raise np.linalg.LinAlgError("innovation covariance is not positive definite")
@@ -670,7 +690,9 @@ def _ShankAttitude(q_leg) -> np.ndarray:
     return R_x @ R_y
 
 
-STATUS_SIZE = 4  # imu samples rejected, encoder samples rejected, stance updates gated, 1 if this sample was bad
+# imu samples rejected, encoder samples rejected, stance updates gated, 1 if this sample was bad, footholds
+# re-linearized
+STATUS_SIZE = 5
 
 
 class StateEstimator(LeafSystem):
@@ -697,7 +719,8 @@ class StateEstimator(LeafSystem):
     `covariance` is the 27 x 27 error-state covariance (row-major), `innovation` each leg's kinematic
     innovation (zero for legs not used), `leg_status` per leg: 0 swing, 1 used, 2 touchdown (foothold
     initialized), 3 gated as slipping, 4 encoder sample rejected; `estimator_status` the counts of rejected IMU
-    samples, rejected encoder samples and gated stance updates, and 1.0 when the latest sample was rejected.
+    samples, rejected encoder samples and gated stance updates, 1.0 when the latest sample was rejected, and the
+    count of footholds re-linearized (LeggedEkf.Update). `RunStatistics(context)` reads the counts for the metrics.
 
     The update runs at `offset` within each period, so that the estimate is ready before the controller's tick
     (the estimator runs first in the robot's 400 Hz loop).
@@ -815,8 +838,15 @@ class StateEstimator(LeafSystem):
             "estimate": estimate,
             "innovation": ekf.innovation.ravel().copy(),
             "leg_status": np.array(ekf.leg_status, dtype=float),
-            "status": np.array([ekf.rejected_imu, ekf.rejected_encoders, ekf.gated, 0.0 if accepted else 1.0]),
+            "status": np.array(
+                [ekf.rejected_imu, ekf.rejected_encoders, ekf.gated, 0.0 if accepted else 1.0, ekf.relinearized]
+            ),
         }
+
+    def RunStatistics(self, context) -> dict:
+        """The run's estimator counts for the metrics, from the estimator_status state in this (its own) context."""
+        status = context.get_discrete_state(self._status).value()
+        return {"est_gated_updates": int(status[2]), "est_relinearized_footholds": int(status[4])}
 
     def _Update(self, context, discrete_state):
         ekf = self._ekf

@@ -123,6 +123,9 @@ METRICS = {
     "est_z_drift_m": "largest vertical position error [m]",
     "est_roll_pitch_rmse_deg": "RMS of the tilt error [deg]",
     "est_yaw_drift_deg": "largest yaw error [deg]",
+    "est_gated_updates": "stance legs' kinematic updates the slip gate dropped",
+    "est_relinearized_footholds": "footholds whose estimate moved from the filter's linearization point by more than"
+    " 4.2 times ekf.kinematic_noise (chi^2(3) at 99.95 %) and were re-linearized where they then were",
     # Trials of hosc-experiment.
     "torque_jump_max_nm": "largest tick-to-tick change of a commanded joint torque after 0.2 s [N m]",
     "contact_force_jump_max_n": "largest tick-to-tick change of a commanded contact force after 0.2 s [N]",

@@ -175,6 +175,8 @@ def test_four_stance_feet_leave_exactly_position_and_yaw_unobservable():
         if k == 0:
             null = ekf.UnobservableDirections()
         ekf.Update(sample.q_joints, np.ones(4))
+    # Footholds that stand still are never re-linearized, so the Jacobians keep one linearization point each.
+    assert ekf.relinearized == 0
     observability = np.vstack(blocks)
     singular_values = np.linalg.svd(observability, compute_uv=False)
     relative = singular_values / singular_values[0]
@@ -234,6 +236,40 @@ def test_a_stance_foot_dragged_two_centimetres_disturbs_the_velocity_briefly():
     during = (times >= 1.0) & (times <= 1.6)
     assert errors[during].max() < 0.1
     assert np.all(errors[times >= 1.5] < 0.02)
+
+
+def test_a_foothold_dragged_past_its_noise_is_relinearized_where_its_estimate_is():
+    from hosc.estimation.state_estimator import RELINEARIZATION_CHI2
+
+    def dragged(t):  # RF slides 10 cm along y in 2 s, slowly enough for the slip gate to pass it
+        offset = np.zeros((4, 3))
+        offset[1, 1] = 0.1 * min(1.0, max(0.0, (t - 0.3) / 2.0))
+        return offset
+
+    parameters = POINT_FEET
+    data = MakeData(3.0, DT, 6, REALISTIC_DATA, moving=False, foot_offset=dragged)
+    ekf = StartFilter(data[0], parameters)
+    first = ekf.feet_lin.copy()
+    limit = math.sqrt(RELINEARIZATION_CHI2) * parameters.kinematic_noise
+    assert RELINEARIZATION_CHI2 == pytest.approx(chi2.ppf(0.9995, 3), abs=0.005)
+    moves = 0
+    for sample in data[1:]:
+        ekf.Predict(sample.f_tilde, sample.omega_tilde, DT)
+        before = ekf.feet_lin.copy()
+        ekf.Update(sample.q_joints, np.ones(4))
+        moved = np.flatnonzero(np.any(ekf.feet_lin != before, axis=1))
+        for i in moved:
+            # Re-linearized where the estimate is now, only once it had moved past the limit.
+            np.testing.assert_array_equal(ekf.feet_lin[i], ekf.feet[i])
+            assert np.linalg.norm(ekf.feet[i] - before[i]) > limit
+        moves += len(moved)
+        # The observability constraint holds about the new point: H N = 0.
+        H = np.vstack([ekf.MeasurementJacobian(i) for i in range(4)])
+        np.testing.assert_allclose(H @ ekf.UnobservableDirections(), 0.0, atol=1e-12)
+    assert moves == ekf.relinearized >= 1
+    # Only the dragged foot (its estimate followed it) was re-linearized; the others keep their first estimates.
+    np.testing.assert_array_equal(ekf.feet_lin[[0, 2, 3]], first[[0, 2, 3]])
+    assert ekf.feet[1, 1] - FOOTHOLDS[1, 1] > limit
 
 
 def test_the_gate_rejects_a_kinematic_outlier_that_would_kick_the_velocity():
@@ -357,9 +393,11 @@ def test_the_compiled_filter_is_the_reference_filter_step_by_step(terrain):
     parameters = EkfParameters()
     dt = 0.0025
 
-    def slip(t):  # RH slides 3 cm at t = 0.6 s: the gate rejects it, then the foothold is re-initialized
+    def slip(t):  # RH slides 3 cm at t = 0.6 s: the gate rejects it, then the foothold is re-initialized; RF is
+        # dragged 12 cm along y from 0.1 s to 1.1 s, inside the gate, and re-linearized
         offset = np.zeros((4, 3))
         offset[3, 0] = 0.03 if t > 0.6 else 0.0
+        offset[1, 1] = 0.12 * min(1.0, max(0.0, t - 0.1))
         return offset
 
     data = MakeData(1.2, dt, 11, parameters, foot_offset=slip)
@@ -399,11 +437,12 @@ def test_the_compiled_filter_is_the_reference_filter_step_by_step(terrain):
         np.testing.assert_array_equal(compiled.leg_status, reference.leg_status)
         np.testing.assert_array_equal(compiled.contact_count, reference.contact_count)
         np.testing.assert_array_equal(compiled.gated_in_a_row, reference.gated_in_a_row)
-        assert (compiled.rejected_imu, compiled.rejected_encoders, compiled.gated) == (
+        assert (compiled.rejected_imu, compiled.rejected_encoders, compiled.gated, compiled.relinearized) == (
             reference.rejected_imu,
             reference.rejected_encoders,
             reference.gated,
+            reference.relinearized,
         )
     # The sequence went through every leg status, so every branch of the update was compared.
     assert statuses == {LEG_SWING, LEG_USED, LEG_TOUCHDOWN, LEG_GATED, LEG_REJECTED}
-    assert reference.rejected_imu == 2 and reference.rejected_encoders == 1
+    assert reference.rejected_imu == 2 and reference.rejected_encoders == 1 and reference.relinearized >= 1
