@@ -54,7 +54,8 @@ def _parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="with all: also write DIR/results.md with the plots beside it (with the experiments not part of all "
         "that were run into OUT/NAME), and the results table of the README.md next to DIR (between its results "
-        "markers)",
+        "markers); with an experiment not part of all (terrain, solvers, trot): replace its section of "
+        "DIR/results.md, the page's totals and both tables, and leave the rest of the page as it is",
     )
     return parser
 
@@ -90,6 +91,19 @@ def main(argv=None) -> int:
                 f"--campaigns={args.campaigns} is not allowed; allowed: distinct names among "
                 f"{', '.join(ROBUSTNESS_SCENARIOS)}, separated by commas"
             )
+    if args.docs:
+        from hosc.experiments.common import ALL_EXPERIMENTS
+
+        page = os.path.join(args.docs, "results.md")
+        if args.name in ALL_EXPERIMENTS:
+            return _error(
+                f"--docs with {args.name}: an experiment part of all has its section written by "
+                "hosc-experiment all --docs; allowed: all, or one not part of all ("
+                + ", ".join(n for n in EXPERIMENTS if n not in (*ALL_EXPERIMENTS, "all"))
+                + ")"
+            )
+        if args.name != "all" and not os.path.exists(page):
+            return _error(f"--docs={args.docs}: {page} does not exist; write it first with hosc-experiment all --docs")
     LimitBlasThreads()
     client = None
     if args.dask or args.scheduler:
@@ -110,13 +124,16 @@ def main(argv=None) -> int:
             client.close()
     results = Strict(results)
     if args.docs:
-        if args.name != "all":
-            return _error("--docs needs the experiment 'all' (results.md covers every experiment)")
-        from hosc.experiments.report import WriteResultsDoc
+        from hosc.experiments.report import WriteResultsDoc, WriteResultsSection
 
         readme = os.path.join(os.path.dirname(os.path.abspath(args.docs)), "README.md")
-        WriteResultsDoc(args.out, args.docs, readme if os.path.exists(readme) else None)
-        print(f"hosc-experiment: wrote {os.path.join(args.docs, 'results.md')}")
+        readme = readme if os.path.exists(readme) else None
+        if args.name == "all":
+            WriteResultsDoc(args.out, args.docs, readme)
+            print(f"hosc-experiment: wrote {os.path.join(args.docs, 'results.md')}")
+        else:
+            WriteResultsSection(args.name, args.out, args.docs, readme)
+            print(f"hosc-experiment: wrote the {args.name} section of {os.path.join(args.docs, 'results.md')}")
     for claim in results["claims"]:
         reasons = "".join(f"; {reason}" for reason in claim["reasons"])
         print(

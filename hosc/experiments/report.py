@@ -3,6 +3,7 @@
 import html
 import json
 import os
+import re
 
 from hosc.experiments.common import CALIBRATION, OUTCOME, PAPER_FIGURES
 from hosc.experiments.sweep import WriteAtomic
@@ -188,15 +189,115 @@ def _results(out: str, name: str) -> dict | None:
         return json.load(f)
 
 
+# The head of a section's claims table (WriteResultsSection reads the claims back from it).
+_CLAIMS_HEAD = "| claim | label | statement | measured | target | result |"
+
+
+def _header(described: str, apart: list, claims: list) -> str:
+    """results.md's header line: how the results of `all` were run (`described`), the experiments not part of all
+    on the page, and the claims' totals."""
+    return (
+        described
+        + (
+            f"; {', '.join(apart)} (not part of all) from their own runs, each section naming its commit where it is "
+            "not all's"
+            if apart
+            else ""
+        )
+        + f". {ClaimTotals(claims)}"
+    )
+
+
+def _section(name: str, folder: str, results: dict, docs: str, all_commit: str | None) -> tuple[list[str], str]:
+    """One experiment's section of results.md (from its results.json, `results`, and the plots in `folder`, which
+    are copied into `docs`) and its row of the summary table. A section of an experiment not part of all that ran
+    at another commit than all's (`all_commit`) names its own."""
+    import shutil
+
+    from hosc.experiments.common import ALL_EXPERIMENTS
+
+    mine = results.get("claims", [])
+    lines = [f'<a id="{name}"></a>', "", f"## {_TITLES.get(name, name)} (`hosc-experiment {name}`)", ""]
+    lines += [_topic(name), ""]
+    own = results.get("run")
+    if name not in ALL_EXPERIMENTS and own and own.get("commit") != all_commit:
+        campaigns = own.get("campaigns")
+        only = f" (the robustness campaign's draws of {', '.join(campaigns)} only)" if campaigns else ""
+        lines += [
+            f"Run on its own at commit {own.get('commit', '?')}, on {own.get('date', '?')}, with "
+            f"{own.get('workers', '?')} worker(s) and {own.get('seeds', '?')} seeds{only}.",
+            "",
+        ]
+    if name == "speed":
+        lines += _speed_section(results)
+    if mine:
+        lines += [_CLAIMS_HEAD, "|---|---|---|---|---|---|"]
+        for c in mine:
+            cells = (c["id"], c["label"], c["statement"], FormatMeasured(c["measured"]), c["target"])
+            lines.append("| " + " | ".join(cell.replace("|", "/") for cell in (*cells, ClaimResult(c))) + " |")
+        lines.append("")
+    lines += [f"- {note}" for note in results.get("notes", [])]
+    for figures in results.get("tables", []):
+        lines += ["", *TableMarkdown(figures)]
+    rows = _flat(results.get("metrics"))
+    if rows:
+        lines += ["", "<details><summary>All figures of this experiment</summary>", ""]
+        lines += ["| figure | value |", "|---|---|"] + [f"| `{k}` | {FormatMeasured(v)} |" for k, v in rows]
+        lines += ["", "</details>"]
+    lines.append("")
+    for image in sorted(f for f in os.listdir(folder) if f.endswith(".png")):
+        shutil.copyfile(os.path.join(folder, image), os.path.join(docs, image))
+        lines += [f"![{image}]({image})", ""]
+    wall = results.get("wall_time_s")
+    resumed = (own or {}).get("resumed", 0)
+    if wall is not None and resumed:
+        # A resumed run (hosc-experiment resumes from the trials already in its folder) times only its own part.
+        lines += [
+            f"Wall time: {wall:.0f} s, of a run that took {resumed} of its {own.get('trials', '?')} trials "
+            "finished from an earlier run into the same folder.",
+            "",
+        ]
+    elif wall is not None:
+        lines += [f"Wall time: {wall:.0f} s.", ""]
+    while lines[-1] == "":  # one blank line closes a section, whatever it holds
+        lines.pop()
+    lines.append("")
+    outcomes, calibrations = ([c for c in mine if c["label"] == label] for label in (OUTCOME, CALIBRATION))
+    counts = [_count(group) if group else "none" for group in (outcomes, calibrations)]
+    row = f"| [{_TITLES.get(name, name)}](docs/results.md#{name}) | {_topic(name)} | {counts[0]} | {counts[1]} |"
+    return lines, row
+
+
+_SUMMARY_HEAD = ["| | what hosc measures | outcomes that hold | calibrations reached |", "|---|---|---|---|"]
+
+
+def _write_page(docs: str, header: str, sections: dict, rows: dict, readme: str | None) -> None:
+    """results.md from its header line and its sections (name -> lines) in order, with the summary table of their
+    `rows` (the speed section has none) below the header, and the README's copy of that table."""
+    table = _SUMMARY_HEAD + [rows[name] for name in sections if name in rows]
+    local = [row.replace("(docs/results.md#", "(#") for row in table]
+    lines = ["# Results", "", header, "", *local, ""]
+    for section in sections.values():
+        lines += section
+    WriteAtomic(os.path.join(docs, "results.md"), "\n".join(lines).rstrip() + "\n")
+    if readme is not None:
+        with open(readme) as f:
+            text = f.read()
+        if README_TABLE_BEGIN not in text or README_TABLE_END not in text:
+            raise ValueError(
+                f"{readme} has no results table: it needs the lines {README_TABLE_BEGIN} and {README_TABLE_END}"
+            )
+        begin, end = text.index(README_TABLE_BEGIN) + len(README_TABLE_BEGIN), text.index(README_TABLE_END)
+        WriteAtomic(readme, text[:begin] + "\n" + "\n".join(table) + "\n" + text[end:])
+
+
 def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
     """docs/results.md from the results.json files that `hosc-experiment all --out OUT` wrote, and those of the
     experiments not part of all that were run into OUT/<name> (`hosc-experiment solvers --out OUT/solvers`),
     the experiments' plots copied beside it, and (given the README's path) the README's table of the paper's
     figures between README_TABLE_BEGIN and README_TABLE_END. Nothing in them is written by hand; the page names
     the commit its results were run at, and a test checks that it names only claims, targets and scenarios that
-    the code has."""
-    import shutil
-
+    the code has. WriteResultsSection replaces one section of an experiment not part of all."""
     from hosc.experiments.common import ALL_EXPERIMENTS, EXPERIMENTS
 
     with open(os.path.join(out, "results.json")) as f:
@@ -211,81 +312,83 @@ def WriteResultsDoc(out: str, docs: str, readme: str | None = None) -> None:
     claims = index["claims"] + [
         {**claim, "experiment": name} for name in apart for claim in _results(out, name).get("claims", [])
     ]
-    lines = [
-        "# Results",
-        "",
+    described = (
         f"Written by `hosc-experiment all --docs` from the results of one run at commit {run.get('commit', '?')}, "
         f"on {run.get('date', '?')}: "
         f"{run.get('cpus', '?')} CPUs ({run.get('processor', '?')}), Python {run.get('python', '?')}, "
         f"Drake {run.get('drake', '?')}, {run.get('workers', '?')} worker(s), {run.get('seeds', '?')} seeds per "
         f"robustness scenario"
-        + (f"; {', '.join(apart)} (not part of all) from their own runs into the same folder" if apart else "")
-        + f". {ClaimTotals(claims)}",
-        "",
-    ]
-    summary_at = len(lines)
-    table = ["| | what hosc measures | outcomes that hold | calibrations reached |", "|---|---|---|---|"]
+    )
+    sections, rows = {}, {}
     for name in [*index.get("metrics", {}), *apart]:
         results = _results(out, name)
         if results is None:
             continue
-        mine = results.get("claims", [])
-        lines += [f'<a id="{name}"></a>', "", f"## {_TITLES.get(name, name)} (`hosc-experiment {name}`)", ""]
-        lines += [_topic(name), ""]
-        own = results.get("run")
-        if name in apart and own and own.get("commit") != run.get("commit"):
-            # An experiment not part of all, run at another commit than all's: the section says which.
-            lines += [
-                f"Run on its own at commit {own.get('commit', '?')}, on {own.get('date', '?')}, with "
-                f"{own.get('workers', '?')} worker(s) and {own.get('seeds', '?')} seeds.",
-                "",
-            ]
-        if name == "speed":
-            lines += _speed_section(results)
-        if mine:
-            lines += ["| claim | label | statement | measured | target | result |", "|---|---|---|---|---|---|"]
-            for c in mine:
-                cells = (c["id"], c["label"], c["statement"], FormatMeasured(c["measured"]), c["target"])
-                lines.append("| " + " | ".join(cell.replace("|", "/") for cell in (*cells, ClaimResult(c))) + " |")
-            lines.append("")
-        lines += [f"- {note}" for note in results.get("notes", [])]
-        for figures in results.get("tables", []):
-            lines += ["", *TableMarkdown(figures)]
-        rows = _flat(results.get("metrics"))
-        if rows:
-            lines += ["", "<details><summary>All figures of this experiment</summary>", ""]
-            lines += ["| figure | value |", "|---|---|"] + [f"| `{k}` | {FormatMeasured(v)} |" for k, v in rows]
-            lines += ["", "</details>"]
-        lines.append("")
-        for image in sorted(f for f in os.listdir(os.path.join(out, name)) if f.endswith(".png")):
-            shutil.copyfile(os.path.join(out, name, image), os.path.join(docs, image))
-            lines += [f"![{image}]({image})", ""]
-        wall = results.get("wall_time_s")
-        resumed = (own or {}).get("resumed", 0)
-        if wall is not None and resumed:
-            # A resumed run (hosc-experiment resumes from the trials already in its folder) times only its own part.
-            lines += [
-                f"Wall time: {wall:.0f} s, of a run that took {resumed} of its {own.get('trials', '?')} trials "
-                "finished from an earlier run into the same folder.",
-                "",
-            ]
-        else:
-            lines += [f"Wall time: {wall:.0f} s." if wall is not None else "", ""]
+        sections[name], row = _section(name, os.path.join(out, name), results, docs, run.get("commit"))
         if name != "speed":
-            outcomes, calibrations = ([c for c in mine if c["label"] == label] for label in (OUTCOME, CALIBRATION))
-            counts = [_count(group) if group else "none" for group in (outcomes, calibrations)]
-            table.append(
-                f"| [{_TITLES.get(name, name)}](docs/results.md#{name}) | {_topic(name)} | {counts[0]} | {counts[1]} |"
-            )
-    local = [row.replace("(docs/results.md#", "(#") for row in table]
-    lines[summary_at:summary_at] = [*local, ""]
-    WriteAtomic(os.path.join(docs, "results.md"), "\n".join(lines).rstrip() + "\n")
-    if readme is not None:
-        with open(readme) as f:
-            text = f.read()
-        if README_TABLE_BEGIN not in text or README_TABLE_END not in text:
-            raise ValueError(
-                f"{readme} has no results table: it needs the lines {README_TABLE_BEGIN} and {README_TABLE_END}"
-            )
-        begin, end = text.index(README_TABLE_BEGIN) + len(README_TABLE_BEGIN), text.index(README_TABLE_END)
-        WriteAtomic(readme, text[:begin] + "\n" + "\n".join(table) + "\n" + text[end:])
+            rows[name] = row
+    _write_page(docs, _header(described, apart, claims), sections, rows, readme)
+
+
+# What WriteResultsSection reads back from results.md: the header's account of all's run, the sections by their
+# anchors, a claim's row (id, label, statement, measured, target, result) and a summary table row's section.
+_DESCRIBED = re.compile(r"^(Written by .*? seeds per robustness scenario)", re.MULTILINE)
+_ALL_COMMIT = re.compile(r"from the results of one run at commit ([0-9a-f]{7,40})")
+_ANCHOR = re.compile(r'^<a id="(\w+)"></a>$', re.MULTILINE)
+_ROW_SECTION = re.compile(r"^\| \[[^]]*\]\(#(\w+)\)")
+
+
+def _page_claims(name: str, lines: list[str]) -> list[dict]:
+    """The claims of a section as results.md shows them (the rows of its claims table): id, label and whether it
+    holds."""
+    claims = []
+    if _CLAIMS_HEAD not in lines:
+        return claims
+    for line in lines[lines.index(_CLAIMS_HEAD) + 2 :]:
+        if not line.startswith("| "):
+            break
+        cells = line.removeprefix("| ").removesuffix(" |").split(" | ")
+        claims.append({"id": cells[0], "label": cells[1], "experiment": name, "holds": cells[-1] == "holds"})
+    return claims
+
+
+def WriteResultsSection(name: str, out: str, docs: str, readme: str | None = None) -> None:
+    """Replaces (or adds) the section of `name`, an experiment not part of all, in DOCS/results.md with the results
+    that `hosc-experiment NAME --out OUT` wrote, and with it the header's totals and the summary table (and the
+    README's copy, given its path); the rest of the page, written by WriteResultsDoc, stays as it is. The section
+    names the commit it ran at."""
+    from hosc.experiments.common import ALL_EXPERIMENTS, EXPERIMENTS
+
+    if name in (*ALL_EXPERIMENTS, "all"):
+        raise ValueError(f"{name} is part of all: its section is written by hosc-experiment all --docs")
+    path = os.path.join(docs, "results.md")
+    if not os.path.exists(path):
+        raise ValueError(f"{path} does not exist: write it first with hosc-experiment all --docs {docs}")
+    with open(path) as f:
+        page = f.read()
+    described, all_commit = _DESCRIBED.search(page), _ALL_COMMIT.search(page)
+    anchors = list(_ANCHOR.finditer(page))
+    if described is None or all_commit is None or not anchors:
+        raise ValueError(f"{path} is not a page that hosc-experiment all --docs wrote")
+    sections = {}
+    for anchor, following in zip(anchors, [*anchors[1:], None], strict=True):
+        end = following.start() if following is not None else len(page)
+        # The section's lines as _write_page joined them (the newline before the next anchor is the join's).
+        sections[anchor.group(1)] = page[anchor.start() : end].removesuffix("\n").split("\n")
+    if sections[anchors[-1].group(1)][-1] != "":  # the page's end lost the last section's closing blank line
+        sections[anchors[-1].group(1)].append("")
+    rows = {}
+    for line in page.split("\n\n")[2].splitlines():
+        match = _ROW_SECTION.match(line)
+        if match:
+            rows[match.group(1)] = line.replace("](#", "](docs/results.md#", 1)
+    with open(os.path.join(out, "results.json")) as f:
+        results = json.load(f)
+    sections[name], rows[name] = _section(name, out, results, docs, all_commit.group(1))
+    order = [n for n in sections if n in ALL_EXPERIMENTS] + [
+        n for n in EXPERIMENTS if n in sections and n not in ALL_EXPERIMENTS
+    ]
+    sections = {n: sections[n] for n in order}
+    claims = [c for n, lines in sections.items() for c in _page_claims(n, lines)]
+    apart = [n for n in sections if n not in ALL_EXPERIMENTS]
+    _write_page(docs, _header(described.group(1), apart, claims), sections, rows, readme)

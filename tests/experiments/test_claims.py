@@ -676,6 +676,58 @@ def test_the_results_page_check_passes_the_page_the_code_writes_and_fails_on_an_
     ]
 
 
+def test_a_section_written_apart_gives_the_page_the_whole_page_writer_gives_and_keeps_the_rest(code, tmp_path):
+    from hosc.experiments.common import ALL_EXPERIMENTS
+    from hosc.experiments.report import README_TABLE_BEGIN, README_TABLE_END, WriteResultsDoc, WriteResultsSection
+    from hosc.experiments.sweep import WriteJson
+
+    claims, results, scenarios, experiments = code
+    index = {
+        "claims": [{**c, "experiment": name} for name in ALL_EXPERIMENTS for c in results[name]["claims"]],
+        "metrics": {name: {} for name in ALL_EXPERIMENTS},
+        "run": {"commit": "0123456789ab", "date": "2026-12-25", "seeds": 100},
+    }
+    # The whole page with solvers' results in the folder, and one written without them, then given them apart.
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    for out, names in ((whole, results), (part, [name for name in results if name not in ("solvers", "trot")])):
+        for name in names:
+            os.makedirs(out / name, exist_ok=True)
+            WriteJson(str(out / name / "results.json"), results[name])
+        WriteJson(str(out / "results.json"), index)
+        (out / "README.md").write_text(f"# hosc\n\n{README_TABLE_BEGIN}\n{README_TABLE_END}\n")
+        WriteResultsDoc(str(out), str(out / "docs"), str(out / "README.md"))
+    page = (part / "docs" / "results.md").read_text()
+    assert "(`hosc-experiment solvers`)" not in page and "(`hosc-experiment trot`)" not in page
+    # trot goes after the last section, solvers before it.
+    for name in ("trot", "solvers"):
+        os.makedirs(tmp_path / name)
+        WriteJson(str(tmp_path / name / "results.json"), results[name])
+        WriteResultsSection(name, str(tmp_path / name), str(part / "docs"), str(part / "README.md"))
+    for written in ("docs/results.md", "README.md"):
+        assert (part / written).read_text() == (whole / written).read_text(), written
+    page, readme = (part / "docs" / "results.md").read_text(), (part / "README.md").read_text()
+    assert _page_disagreements(page, readme, claims, scenarios, experiments) == []
+    held = sum(c["holds"] for c in results["solvers"]["claims"])
+    assert f"solvers: {held} of {len(results['solvers']['claims'])} hold" in page.split("\n")[2]
+    # A section run again replaces its own and nothing else: the totals and both tables follow its claims.
+    rerun = {**results["trot"], "claims": [{**c, "holds": False, "reasons": []} for c in results["trot"]["claims"]]}
+    rerun["run"] = {"commit": "ba9876543210", "date": "2026-12-26", "workers": 2, "seeds": 100}
+    os.makedirs(tmp_path / "trot_again")
+    WriteJson(str(tmp_path / "trot_again" / "results.json"), rerun)
+    WriteResultsSection("trot", str(tmp_path / "trot_again"), str(part / "docs"), str(part / "README.md"))
+    after = (part / "docs" / "results.md").read_text()
+    trot = after[after.index('<a id="trot">') :]
+    assert "Run on its own at commit ba9876543210, on 2026-12-26, with 2 worker(s) and 100 seeds." in trot
+    assert f"trot: 0 of {len(rerun['claims'])} hold" in after.split("\n")[2]
+    assert f"| 0 of {len(rerun['claims'])} | none |" in (part / "README.md").read_text()
+    before_sections = page[page.index('<a id="speed">') : page.index('<a id="trot">')]
+    assert before_sections in after  # every other section as it was
+    with pytest.raises(ValueError, match="fig4 is part of all: its section is written by hosc-experiment all --docs"):
+        WriteResultsSection("fig4", str(tmp_path / "solvers"), str(part / "docs"))
+    with pytest.raises(ValueError, match="does not exist: write it first with hosc-experiment all --docs"):
+        WriteResultsSection("solvers", str(tmp_path / "solvers"), str(tmp_path / "nowhere"))
+
+
 def test_the_run_names_the_commit_of_the_source_it_ran():
     import subprocess
 
@@ -697,17 +749,25 @@ def test_an_experiment_run_apart_at_another_commit_says_so_on_the_page(tmp_path)
     os.makedirs(out)
     all_run = {"commit": "0123456789ab", "date": "2026-12-24", "seeds": 100}
     WriteJson(str(out / "results.json"), {"claims": [], "metrics": {}, "run": all_run})
-    for name, commit, resumed in (("terrain", "0123456789ab", 0), ("trot", "ba9876543210", 150)):
+    apart = (("terrain", "0123456789ab", 0), ("solvers", "ab0123456789", 0), ("trot", "ba9876543210", 150))
+    for name, commit, resumed in apart:
         os.makedirs(out / name)
         run = {**all_run, "commit": commit, "date": "2026-12-25", "workers": 2, "trials": 153, "resumed": resumed}
+        if name == "solvers":
+            run["campaigns"] = ["RoughWalk"]
         results = {"claims": [], "metrics": {}, "notes": [], "run": run, "wall_time_s": 11.2}
         WriteJson(str(out / name / "results.json"), results)
     WriteResultsDoc(str(out), str(docs))
     page = (docs / "results.md").read_text()
     trot = page[page.index("(`hosc-experiment trot`)") :]
-    terrain = page[page.index("(`hosc-experiment terrain`)") : page.index("(`hosc-experiment trot`)")]
+    terrain = page[page.index("(`hosc-experiment terrain`)") : page.index("(`hosc-experiment solvers`)")]
     assert "Run on its own at commit ba9876543210, on 2026-12-25, with 2 worker(s) and 100 seeds." in trot
     assert "Run on its own" not in terrain  # all's commit: the header's says it
+    solvers = page[page.index("(`hosc-experiment solvers`)") : page.index("(`hosc-experiment trot`)")]
+    assert (
+        "Run on its own at commit ab0123456789, on 2026-12-25, with 2 worker(s) and 100 seeds (the robustness "
+        "campaign's draws of RoughWalk only)." in solvers
+    )
     # A run that resumed trials finished by an earlier one times only its own part, and says so.
     assert "Wall time: 11 s, of a run that took 150 of its 153 trials finished from an earlier run" in trot
     assert "Wall time: 11 s.\n" in terrain

@@ -278,6 +278,18 @@ def test_bad_experiment_names_and_worker_counts_exit_2_naming_what_is_allowed(tm
     result = _experiment("robustness", "--out", str(tmp_path), "--campaigns", "RoughWalk")
     assert result.returncode == 2
     assert "--campaigns needs the experiment 'solvers'" in result.stderr
+    result = _experiment("fig9", "--out", str(tmp_path), "--docs", str(tmp_path / "docs"))
+    assert result.returncode == 2
+    assert (
+        "--docs with fig9: an experiment part of all has its section written by hosc-experiment all --docs; "
+        "allowed: all, or one not part of all (terrain, solvers, trot)" in result.stderr
+    )
+    result = _experiment("solvers", "--out", str(tmp_path), "--docs", str(tmp_path / "docs"))
+    assert result.returncode == 2
+    page = tmp_path / "docs" / "results.md"
+    assert f"--docs={tmp_path / 'docs'}: {page} does not exist; write it first with hosc-experiment all --docs" in (
+        result.stderr
+    )
     assert not (tmp_path / "trials").exists()
 
 
@@ -662,7 +674,10 @@ def test_the_solvers_experiment_writes_its_table_and_plot_and_results_md_adds_it
     doc = (tmp_path / "docs" / "results.md").read_text()
     holding = sum(claim["holds"] for claim in written["claims"])
     assert f"Counted apart: solvers: {holding} of {len(written['claims'])} hold." in doc.split("\n")[2]
-    assert "solvers (not part of all) from their own runs into the same folder" in doc.split("\n")[2]
+    assert (
+        "solvers (not part of all) from their own runs, each section naming its commit where it is not all's"
+        in doc.split("\n")[2]
+    )
     section = doc.split("## Solvers (`hosc-experiment solvers`)")[1]
     assert "| solvers_hqp_RoughWalk_campaign | outcome |" in section
     assert "| campaign_RoughWalk | cascade | 2 | 2 | 0 | - / - |" in section
