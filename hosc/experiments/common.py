@@ -252,6 +252,7 @@ def TrialsSummary(results: dict, keys: list) -> dict:
         "required_mu_max": _max(friction),
         "required_mu_unbounded": len(walked) - len(friction),
         "friction_ratio_max": _max(figures("friction_ratio_max", walked)),
+        "friction_ratio_loaded_max": _max(figures("friction_ratio_loaded_max", walked)),
         "torque_saturated_ticks_median": _median(saturated),
         "torque_saturated_ticks_max": _max(saturated),
         "tick_median_us": _median(figures("controller_tick_median_us", ran)),

@@ -7,8 +7,9 @@ Each trial runs once per formulation, with nothing else changed: the walking sce
 estimator in the loop), and RoughWalk's draw 44 whatever `seeds` is; FlatWalk with controller.mu_safety 0.4, on
 friction 0.4 with that bound, and FlatWalk and StemWalk on friction 0.5. Measured per trial: falls, the largest
 slip of a foot within one stance, the largest friction ratio the commanded forces needed (required_mu_max) and the
-one the simulator's contacts had (friction_ratio_max), the ticks with saturated torques, the controller's tick
-time, and hqp's counts of bounded levels, relaxed ticks and failed QPs. The claims are the targets set for hqp:
+one the simulator's contacts had (friction_ratio_max, and over the loaded contacts friction_ratio_loaded_max), the
+ticks with saturated torques, the controller's tick time, and hqp's counts of bounded levels, relaxed ticks and
+failed QPs. The claims are the targets set for hqp:
 what hqp must do where the cascade's limits after the fact are not enough.
 """
 
@@ -51,7 +52,9 @@ SOLVERS_VARIANTS = {
 }
 # The targets set for hqp (issue #32):
 # - at mu_safety 0.4 the simulator's contacts need at most this friction ratio (the commanded 0.4 and what the
-#   compliant contacts, the late feet and the torque limits' clipping add to it);
+#   compliant contacts, the late feet and the torque limits' clipping add to it); friction_ratio_loaded_max is
+#   shown beside it: the touchdowns' impacts, which press a few newtons before the controller loads the foot,
+#   reach the contact's own friction coefficient whatever is commanded;
 SOLVERS_FRICTION_RATIO_BOUND = 0.45
 # - on friction 0.4 at that bound a foot slides at most this far within one stance [m];
 SOLVERS_SLIP_BOUND = 0.002
@@ -135,7 +138,13 @@ def SolversGroups(parameters: dict) -> dict:
 
 def _walk(result: dict) -> dict:
     """What a claim shows of one walk: whether it walked the course, fell or failed, and its figures."""
-    figures = (*CourseFigures(result), "foot_slip_max_m", "required_mu_max", "friction_ratio_max")
+    figures = (
+        *CourseFigures(result),
+        "foot_slip_max_m",
+        "required_mu_max",
+        "friction_ratio_max",
+        "friction_ratio_loaded_max",
+    )
     shown = {"walked": WalkedTheCourse(result), **{name: result.get(name) for name in ("fell", "error", *figures)}}
     return {name: value for name, value in shown.items() if value is not None}
 
@@ -243,7 +252,7 @@ SOLVERS_TABLE_COLUMNS = (
     "walked",
     "slip median / max [mm]",
     "required mu median / max",
-    "friction ratio max",
+    "friction ratio max / loaded",
     "saturated ticks median / max",
     "tick median / p99 max [us]",
     "hqp bounded / relaxed ticks / failed QPs",
@@ -265,7 +274,7 @@ def SolversTable(summary: dict) -> dict:
                     _cell([s["slip_median_m"], s["slip_max_m"]], 1e3, 1),
                     _cell([s["required_mu_median"], s["required_mu_max"]])
                     + (f" ({s['required_mu_unbounded']} unbounded)" if s["required_mu_unbounded"] else ""),
-                    _cell([s["friction_ratio_max"]]),
+                    _cell([s["friction_ratio_max"], s["friction_ratio_loaded_max"]]),
                     _cell([s["torque_saturated_ticks_median"], s["torque_saturated_ticks_max"]], digits=0),
                     _cell([s["tick_median_us"], s["tick_p99_max_us"]], digits=0),
                     " / ".join(str(s[name]) for name in HQP_COUNTS),

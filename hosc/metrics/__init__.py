@@ -20,6 +20,8 @@ METRICS = {
     "foot_slip_max_m": "largest distance a foot slid within one stance phase (the simulator's slip speed, integrated) "
     "[m]",
     "friction_ratio_max": "largest tangential-to-normal force ratio of a foot contact in the simulator",
+    "friction_ratio_loaded_max": "the same over the contacts pressing at least 10 N (a loaded foot, not a touchdown's"
+    " impact)",
     "stances_completed": "stances of a foot completed in the simulator: from a touchdown (the foot's first contact"
     " after at least 30 ms off the ground, and given a plan the first after the plan lifted it) to its next one;"
     " the stance the run starts in is not counted",

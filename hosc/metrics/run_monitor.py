@@ -38,6 +38,11 @@ def RollPitchDegrees(w: float, x: float, y: float, z: float) -> tuple[float, flo
 
 # Contacts pressing less than this [N] (a foot grazing the ground) are left out of friction_ratio_max.
 MIN_NORMAL_FORCE_FOR_RATIO = 2.0
+# Contacts pressing at least this [N] carry load the controller distributes, and friction_ratio_loaded_max reads
+# only them: a position-controlled swing foot's touchdown presses with a few newtons (2-8 N on FlatWalk's, in the
+# first 25 ms) before the controller loads it, and its friction ratio is the impact's (up to the contact's friction
+# coefficient whatever the controller commands), not the force distribution's. 10 N is 4 % of the robot's weight.
+LOADED_NORMAL_FORCE = 10.0
 
 
 # The monitor's state vector: the sliding distance of each foot in its current stance phase [m], the figures of
@@ -86,7 +91,9 @@ _GAIT = len(FEET) + 12
     _TIMINGS,
     _LOSSES,
 ) = range(_GAIT + 7 * len(FEET), _GAIT + 7 * len(FEET) + 9)
-_STATE_SIZE = _GAIT + 7 * len(FEET) + 9
+# Last, the largest friction ratio of a loaded contact (LOADED_NORMAL_FORCE).
+_LOADED_RATIO_MAX = _GAIT + 7 * len(FEET) + 9
+_STATE_SIZE = _LOADED_RATIO_MAX + 1
 
 
 def InitialFigures() -> np.ndarray:
@@ -179,7 +186,8 @@ class RunMonitor(LeafSystem):
     At every sample (by default every 4 ms, 250 Hz): base height, roll and pitch extremes;
     for each foot in contact, the distance it has slid on the terrain since its contact began
     (`foot_slip_max_m`, the integral of the sliding speed in the simulator's contact results), and the largest
-    tangential-to-normal force ratio of a foot contact (`friction_ratio_max`); the gait's timing (GaitTimingSample:
+    tangential-to-normal force ratio of a foot contact (`friction_ratio_max`, and `friction_ratio_loaded_max` over
+    the contacts that carry load, LOADED_NORMAL_FORCE); the gait's timing (GaitTimingSample:
     the stances' duty factor and cycle, the slide per stance and, given the plan's support_state, the touchdowns'
     timing against it). A fall
     (base below its initial height by more than fall.max_base_drop, or tilted past fall.max_tilt_deg)
@@ -212,9 +220,11 @@ class RunMonitor(LeafSystem):
         self._foot_bodies = {int(plant.GetFrameByName(foot).body().index()): i for i, foot in enumerate(FEET)}
         self._period = period
 
-    def _foot_contacts(self, contact_results) -> tuple[dict[int, float], float]:
-        """Sliding speed at the contact of each foot that touches the terrain, and the largest friction ratio."""
-        speeds, ratio_max = {}, 0.0
+    def _foot_contacts(self, contact_results) -> tuple[dict[int, float], float, float]:
+        """Sliding speed at the contact of each foot that touches the terrain, the largest friction ratio of a
+        contact pressing more than MIN_NORMAL_FORCE_FOR_RATIO and that of one pressing at least
+        LOADED_NORMAL_FORCE."""
+        speeds, ratio_max, loaded_max = {}, 0.0, 0.0
         feet = self._foot_bodies
         for i in range(contact_results.num_point_pair_contacts()):
             info = contact_results.point_pair_contact_info(i)
@@ -230,11 +240,14 @@ class RunMonitor(LeafSystem):
             f_n = abs(f_dot_n)
             if f_n > MIN_NORMAL_FORCE_FOR_RATIO:
                 tx, ty, tz = fx - f_dot_n * nx, fy - f_dot_n * ny, fz - f_dot_n * nz
-                ratio_max = max(ratio_max, math.sqrt(tx * tx + ty * ty + tz * tz) / f_n)
+                ratio = math.sqrt(tx * tx + ty * ty + tz * tz) / f_n
+                ratio_max = max(ratio_max, ratio)
+                if f_n >= LOADED_NORMAL_FORCE:
+                    loaded_max = max(loaded_max, ratio)
             for leg in (leg_a, leg_b):
                 if leg is not None:
                     speeds[leg] = slip
-        return speeds, ratio_max
+        return speeds, ratio_max, loaded_max
 
     def _Sample(self, context, discrete_state):
         m = context.get_discrete_state(self._figures_int).value().copy()
@@ -255,8 +268,9 @@ class RunMonitor(LeafSystem):
 
         # Slip is the distance a foot slides on the terrain within one stance phase: the integral of the
         # simulator's tangential sliding speed at its contact. A rolling foot sphere does not slide.
-        speeds, ratio_max = self._foot_contacts(self._contacts.Eval(context))
+        speeds, ratio_max, loaded_max = self._foot_contacts(self._contacts.Eval(context))
         m[_RATIO_MAX] = max(m[_RATIO_MAX], ratio_max)
+        m[_LOADED_RATIO_MAX] = max(m[_LOADED_RATIO_MAX], loaded_max)
         slide = m[_SLIDE]
         for i in range(len(FEET)):
             if i not in speeds:
@@ -299,6 +313,7 @@ class RunMonitor(LeafSystem):
             "pitch_max_deg": float(m[_PITCH_MAX]),
             "foot_slip_max_m": float(m[_SLIP_MAX]),
             "friction_ratio_max": float(m[_RATIO_MAX]),
+            "friction_ratio_loaded_max": float(m[_LOADED_RATIO_MAX]),
             **GaitTimingMetrics(m),
             **({"fall_reason": self._fall_reason(m)} if fell else {}),
             **(

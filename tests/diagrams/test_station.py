@@ -124,6 +124,65 @@ def test_the_run_monitor_ends_the_run_at_a_fall_and_names_its_reason():
     assert metrics["foot_slip_max_m"] == 0.0 and "base_pos_rms_error_m" not in metrics
 
 
+class _Contact:
+    """A point contact between the terrain (body 0) and `body`, the force on the body and the terrain's normal."""
+
+    def __init__(self, body, force, normal=(0.0, 0.0, 1.0), slip=0.0):
+        from types import SimpleNamespace
+
+        self._body, self._force, self._slip = body, np.array(force, dtype=float), slip
+        self._pair = SimpleNamespace(nhat_BA_W=np.array(normal, dtype=float))
+
+    def bodyA_index(self):
+        return 0
+
+    def bodyB_index(self):
+        return self._body
+
+    def contact_force(self):
+        return self._force
+
+    def point_pair(self):
+        return self._pair
+
+    def slip_speed(self):
+        return self._slip
+
+
+class _Contacts:
+    def __init__(self, contacts):
+        self._contacts = contacts
+
+    def num_point_pair_contacts(self):
+        return len(self._contacts)
+
+    def point_pair_contact_info(self, i):
+        return self._contacts[i]
+
+
+def test_the_run_monitor_reads_the_friction_ratio_of_every_pressing_contact_and_apart_of_the_loaded_ones():
+    # A touchdown's impact (5 N pressing, 4 N sideways: 0.8) counts in friction_ratio_max only; a loaded foot
+    # (60 N, 18 N sideways: 0.3) in both; a grazing one (1 N, 1 N sideways) in neither. On a tilted terrain normal
+    # the ratio is taken along it.
+    from hosc.metrics.run_monitor import LOADED_NORMAL_FORCE, MIN_NORMAL_FORCE_FOR_RATIO, FallConfig, RunMonitor
+
+    _, plant, _ = _standing_station(0.0)
+    monitor = RunMonitor(plant=plant, fall=FallConfig(), initial_base_height=0.345)
+    feet = [int(plant.GetFrameByName(foot).body().index()) for foot in FEET]
+    assert MIN_NORMAL_FORCE_FOR_RATIO < 5.0 < LOADED_NORMAL_FORCE < 60.0
+    c, s = np.cos(0.2), np.sin(0.2)
+    tilted = (s, 0.0, c)  # a normal tilted 0.2 rad about y; a force of 60 N along it and 18 N across it
+    contacts = [
+        _Contact(feet[0], (4.0, 0.0, 5.0), slip=0.01),
+        _Contact(feet[1], (60 * s + 18 * c, 0.0, 60 * c - 18 * s), normal=tilted),
+        _Contact(feet[2], (1.0, 0.0, 1.0)),
+    ]
+    speeds, ratio_max, loaded_max = monitor._foot_contacts(_Contacts(contacts))
+    assert ratio_max == pytest.approx(0.8) and loaded_max == pytest.approx(0.3)
+    assert speeds == {0: 0.01, 1: 0.0, 2: 0.0}
+    assert monitor._foot_contacts(_Contacts(contacts[2:])) == ({2: 0.0}, 0.0, 0.0)
+
+
 def test_the_run_monitors_roll_and_pitch_are_drakes():
     from pydrake.common.eigen_geometry import Quaternion
     from pydrake.math import RollPitchYaw
