@@ -88,8 +88,7 @@ METRICS = {
     " zero: the walk steps in place)",
     "replan_command_limited": "touchdown replans whose velocity_command input was beyond the gait's limits (scaled"
     " onto them)",
-    "trot_distance_m": "how far the trot's base moved along its path in the plane: the chords between its positions"
-    " a standing gait cycle (gait.trot.cycle_time) apart, summed [m]",
+    "trot_distance_m": "how far the trot's base moved in the plane from the first sample to the last [m]",
     "trot_distance_planned_m": "the trot's commanded distance, gait.distance (0: none) [m]",
     "trot_turned_rad": "how far the trot's base turned about the vertical from the first sample to the last [rad]",
     "trot_steady_s": "how long the trot's reference speed and yaw rate were constant, the speed not zero (steady"

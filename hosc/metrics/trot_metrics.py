@@ -1,12 +1,13 @@
 """The trot's figures of hosc's metrics (docs/reference.md), from a run's state log and the trot's base references.
 
 Steady trotting is where the base's reference speed and yaw rate are constant (the command reached, before the ramp
-down): its velocity tracking is the distance the base covers in each whole gait cycle of it against the command, in
-the reference's heading (a trot's base sways within a cycle, so its instantaneous velocity is no measure of it), and
-its yaw drift is how far the heading turns from the commanded turn, per 10 m walked (along the path, PathLength);
-its cost of transport is the joints' positive mechanical power (the commanded torques times the joints' velocities,
-at the state log's samples, each with the torques of the last controller tick before it) integrated over it, over
-the robot's weight times the distance walked.
+down):
+its velocity tracking is the distance the base covers in each whole gait cycle of it against the command, in the
+reference's heading (a trot's base sways within a cycle, so its instantaneous velocity is no measure of it), and its
+yaw drift is how far the heading turns from the commanded turn, per 10 m walked; its cost of transport is the joints'
+positive mechanical power (the commanded torques times the joints' velocities, at the state log's samples, each
+with the torques of the last controller tick before it) integrated over it, over the robot's weight times the
+distance walked.
 """
 
 import numpy as np
@@ -16,18 +17,6 @@ from hosc.planning.trot import TrotConfig
 
 # How constant the reference velocity is over steady trotting [m/s, rad/s]: a ramp's step is acceleration x 2.5 ms.
 _STEADY = 1e-9
-
-
-def PathLength(t: np.ndarray, x: np.ndarray, y: np.ndarray, window: float) -> float:
-    """How far a base moved along its path in the plane: the chords between its positions `window` apart in time
-    (and to the last), summed. Over a gait cycle's window the sway within a cycle does not count, and a turning
-    trot's arc is its chord within 0.25 % (0.3 m/s at 0.3 rad/s over 0.8 s); the end-to-end chord would count a
-    trot once round a circle as no distance at all."""
-    if len(t) < 2:
-        return 0.0
-    marks = np.searchsorted(t, np.arange(t[0], t[-1], window))
-    marks = np.unique(np.r_[marks, len(t) - 1])
-    return float(np.sum(np.hypot(np.diff(x[marks]), np.diff(y[marks]))))
 
 
 class TrotFigures:
@@ -75,7 +64,7 @@ class TrotFigures:
         data = np.hstack(self._pieces) if self._pieces else np.zeros((8, 0))
         t, x, y, heading, vx, vy, yaw_rate, power = data
         metrics = {
-            "trot_distance_m": PathLength(t, x, y, self._trot.cycle_time),
+            "trot_distance_m": float(np.hypot(x[-1] - x[0], y[-1] - y[0])) if len(t) else 0.0,
             "trot_turned_rad": float(heading[-1] - heading[0]) if len(t) else 0.0,
             "trot_steady_s": 0.0,
             "trot_velocity_rms_error_mps": None,
@@ -119,7 +108,7 @@ class TrotFigures:
         errors = np.array(errors)
         metrics["trot_velocity_rms_error_mps"] = float(np.sqrt(np.mean(errors**2)))
         metrics["trot_velocity_max_error_mps"] = float(np.abs(errors).max())
-        walked = PathLength(t[a : b + 1], x[a : b + 1], y[a : b + 1], self._trot.cycle_time)
+        walked = float(np.hypot(x[b] - x[a], y[b] - y[a]))
         if walked > 0:
             # The power's integral over the samples (each held over the interval after it).
             energy = float(np.sum(power[a:b] * np.diff(t[a : b + 1])))

@@ -53,11 +53,6 @@ def test_trot_turn_goes_once_round_its_circle():
     # (the ramps up and down turn less than the speed's share of them would).
     radius = scenario.gait.speed / scenario.gait.yaw_rate
     assert metrics["trot_turned_rad"] == pytest.approx(scenario.gait.distance / radius, rel=0.05)
-    # Along its path it covers the commanded distance (the chords a standing cycle apart are 0.24 % short of the
-    # arc's 6.28 m), as the straight trots do: a course walked, as the experiments judge it.
-    assert metrics["trot_distance_m"] == pytest.approx(
-        scenario.gait.distance, abs=scenario.gait.trot.max_position_error
-    )
     assert metrics["trot_velocity_rms_error_mps"] <= 0.05
     assert metrics["foot_slip_max_m"] < 0.01
 

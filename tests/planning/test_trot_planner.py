@@ -288,37 +288,10 @@ def test_trot_figures_measure_the_mean_velocity_over_whole_cycles_and_the_headin
     result = figures.result()
     assert result["trot_steady_s"] == pytest.approx(11.0 - 0.01, abs=0.011)
     assert result["trot_velocity_rms_error_mps"] == pytest.approx(0.0, abs=1e-9)
-    # The distance along the path: the sway's 2 cm across chords of 0.4 m (0.8 s apart) lengthens them by at most
-    # 1 - cos(atan(0.04 / 0.4)) = 0.5 %.
-    walked = x[-1] - x[100]
-    assert result["trot_yaw_drift_rad_per_10m"] == pytest.approx(0.01 * (t[-1] - t[100]) / 11.0 / walked * 10, rel=5e-3)
-    assert result["trot_distance_m"] == pytest.approx(x[-1] - x[0], rel=5e-3)
-    assert result["trot_distance_m"] >= x[-1] - x[0]
-    assert result["trot_cost_of_transport"] == pytest.approx(2.0 * (t[-1] - t[100]) / (200.0 * walked), rel=5e-3)
-
-
-def test_a_trot_once_round_a_circle_has_walked_its_circumference_and_turned_once():
-    # TrotTurn's course: 0.3 m/s at 0.3 rad/s, 1 m radius, once round after a standing second. The end-to-end chord
-    # is nil; the path is 2 pi m, less 0.24 % (a chord over 0.8 s of the turn is sin(0.12) / 0.12 of its arc) and
-    # the grid's last step (0.02 %), the turn 2 pi rad.
-    from hosc.metrics.trot_metrics import TrotFigures
-
-    trot = TrotConfig()
-    t = np.arange(0.0, 1.0 + 2 * np.pi / 0.3, 0.004)
-    angle = np.maximum(t - 1.0, 0.0) * 0.3
-    states = np.zeros((NUM_POSITIONS + NUM_VELOCITIES, len(t)))
-    states[0], states[3] = np.cos(angle / 2), np.sin(angle / 2)
-    states[4], states[5] = np.sin(angle), 1.0 - np.cos(angle)
-    references = np.zeros((19, len(t)))
-    moving = t >= 1.0
-    references[3, moving], references[4, moving] = 0.3 * np.cos(angle[moving]), 0.3 * np.sin(angle[moving])
-    references[15, moving] = 0.3
-    figures = TrotFigures(trot, weight=200.0)
-    figures.add(t, states, references, np.zeros(0), np.zeros((12, 0)))
-    result = figures.result()
-    assert np.hypot(states[4, -1] - states[4, 0], states[5, -1] - states[5, 0]) < 0.01
-    assert result["trot_distance_m"] == pytest.approx(2 * np.pi, rel=3e-3)
-    assert result["trot_turned_rad"] == pytest.approx(2 * np.pi, rel=1e-3)
+    walked = np.hypot(x[-1] - x[100], y[-1] - y[100])
+    assert result["trot_yaw_drift_rad_per_10m"] == pytest.approx(0.01 * (t[-1] - t[100]) / 11.0 / walked * 10, rel=1e-6)
+    assert result["trot_distance_m"] == pytest.approx(np.hypot(x[-1] - x[0], y[-1] - y[0]))
+    assert result["trot_cost_of_transport"] == pytest.approx(2.0 * (t[-1] - t[100]) / (200.0 * walked), rel=1e-9)
 
 
 def test_a_turning_trots_footholds_lead_each_hip_by_its_commanded_velocity_with_the_turn():
